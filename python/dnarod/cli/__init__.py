@@ -1,0 +1,46 @@
+"""The ``dnarod`` command line: a thin layer over the public API.
+
+Each concept has its own sub-command group in a module of this package (``dnarod wlc ...`` in
+:mod:`dnarod.cli.wlc`, ...). Commands parse options, call the API, show progress and write files; they
+hold no physics.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from dnarod import __version__
+
+app = typer.Typer(
+    name="dnarod",
+    help="DNA loops with continuum and statistical mechanics: worm-like chains, Kirchhoff rods, lac loops.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"dnarod {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+) -> None:
+    """dnarod: models of DNA loops (units: nm, ns, kT at the stated temperature)."""
+
+
+def _register() -> None:
+    from dnarod.cli import reproduce, wlc
+
+    app.add_typer(wlc.app, name="wlc")
+    app.command("reproduce")(reproduce.reproduce)
+
+
+_register()
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,110 @@
+"""File output: atomic writes of JSON, CSV and HDF5, and checkpoint files.
+
+Every file is first written to a temporary file in the destination directory and then renamed over the
+target (``os.replace`` is atomic on POSIX), so an interrupted run never leaves a truncated result behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success it is renamed to ``path``.
+
+    Examples
+    --------
+    >>> with atomic_path("out.txt") as tmp:          # doctest: +SKIP
+    ...     tmp.write_text("hello")
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, target)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        x = float(obj)
+        # JSON has no NaN/inf: write null rather than an invalid file
+        return x if math.isfinite(x) else None
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: str | os.PathLike[str], data: Any) -> Path:
+    """Write ``data`` as indented JSON atomically (NumPy types converted, non-finite floats as null)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    return Path(path)
+
+
+def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Sequence[float] | np.ndarray],
+              header_comment: str = "") -> Path:
+    """Write equal-length columns to a CSV file atomically; ``header_comment`` lines are prefixed by '#'."""
+    names = list(columns)
+    arrays = [np.asarray(columns[n]) for n in names]
+    lengths = {len(a) for a in arrays}
+    if len(lengths) > 1:
+        raise ValueError(f"columns must have equal lengths, got {dict(zip(names, map(len, arrays)))}")
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        for line in header_comment.splitlines():
+            fh.write(f"# {line}\n")
+        fh.write(",".join(names) + "\n")
+        for row in zip(*arrays):
+            fh.write(",".join(f"{v:.10g}" if isinstance(v, (float, np.floating)) else str(v) for v in row) + "\n")
+    return Path(path)
+
+
+def write_hdf5(path: str | os.PathLike[str], groups: Mapping[str, Mapping[str, Any]],
+               attrs: Mapping[str, Any] | None = None) -> Path:
+    """Write ``{group: {name: array_or_scalar}}`` to an HDF5 file atomically.
+
+    Scalars and strings become attributes of their group; arrays become datasets.
+    """
+    import h5py
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for k, v in (attrs or {}).items():
+                f.attrs[k] = v
+            for gname, content in groups.items():
+                g = f.require_group(gname)
+                for name, value in content.items():
+                    if isinstance(value, (str, int, float, np.integer, np.floating, bool)):
+                        g.attrs[name] = value
+                    else:
+                        g.create_dataset(name, data=np.asarray(value))
+    return Path(path)
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    return json.loads(Path(path).read_text())
