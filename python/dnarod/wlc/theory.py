@@ -1,0 +1,89 @@
+"""Exact results for the phantom discrete worm-like chain, used as independent references.
+
+All results follow from the chain being a Markov chain of tangents whose joint kernel is isotropic
+about the previous tangent: <t_i . t_j> = a^|i-j| with a = <cos theta>.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dnarod import _validate as v
+from dnarod.wlc.chain import DiscreteWLC
+
+
+def r2_exact(n_segments: int, segment_nm: float, mean_cos: float) -> float:
+    """Exact mean squared end-to-end distance <R^2> in nm^2 of the discrete chain.
+
+    <R^2> = N b^2 (1 + a)/(1 - a) - 2 b^2 a (1 - a^N)/(1 - a)^2, a = <cos theta>.
+    """
+    n = v.integer("n_segments", n_segments, 1)
+    b = v.positive("segment_nm", segment_nm, "nm")
+    a = v.in_range("mean_cos", mean_cos, -1.0, 1.0, hi_open=True)
+    return n * b * b * (1 + a) / (1 - a) - 2 * b * b * a * (1 - a**n) / (1 - a) ** 2
+
+
+def r2_continuous(length_nm: float, lp_nm: float) -> float:
+    """<R^2> of the continuous worm-like chain, 2 l_p l - 2 l_p^2 (1 - exp(-l / l_p)), in nm^2."""
+    length = v.positive("length_nm", length_nm, "nm")
+    lp = v.positive("lp_nm", lp_nm, "nm")
+    return 2 * lp * length - 2 * lp * lp * (1 - math.exp(-length / lp))
+
+
+def rg2_exact(n_segments: int, segment_nm: float, mean_cos: float) -> float:
+    """Exact mean squared radius of gyration (nm^2) of the N+1 vertices.
+
+    <Rg^2> = (1 / (N+1)^2) sum_{i<j} <|x_j - x_i|^2>, with <|x_j - x_i|^2> = r2_exact(j - i).
+    """
+    n = v.integer("n_segments", n_segments, 1)
+    total = sum((n + 1 - k) * r2_exact(k, segment_nm, mean_cos) for k in range(1, n + 1))
+    return total / (n + 1) ** 2
+
+
+def three_segment_cdf(chain: DiscreteWLC, r_nm: np.ndarray, n_theta: int = 800) -> np.ndarray:
+    """P(R <= r) for a 3-segment chain by direct numerical integration (no sampling).
+
+    With the middle tangent along z, the outer tangents make angles theta1, theta3 with it and the
+    relative azimuth phi is uniform, so |R|^2 / b^2 = A + B cos(phi) with
+    A = (1 + c1 + c3)^2 + s1^2 + s3^2 and B = 2 s1 s3. The phi-measure of {|R| <= r} is then analytic,
+    (1/pi) arccos(clip((r^2/b^2 - A) / B)), leaving a 2D integral over the joint angles done with
+    Gauss-Legendre quadrature.
+    """
+    if chain.n_segments != 3:
+        raise ValueError(f"three_segment_cdf needs a chain with 3 segments, got {chain.n_segments}")
+    r = np.atleast_1d(np.asarray(r_nm, dtype=float))
+    b = chain.segment_nm
+    # Gauss-Legendre nodes on [0, pi] split at the kernel's width for accuracy at high stiffness
+    split = min(math.pi, 6.0 / math.sqrt(max(chain.g, 1e-9)))
+    xs, ws = [], []
+    for lo, hi in ((0.0, split), (split, math.pi)):
+        if hi > lo:
+            x, w = np.polynomial.legendre.leggauss(n_theta)
+            xs.append(0.5 * (hi - lo) * x + 0.5 * (hi + lo))
+            ws.append(0.5 * (hi - lo) * w)
+    th = np.concatenate(xs)
+    w = np.concatenate(ws) * chain.bend_angle_pdf(th)
+    c, s = np.cos(th), np.sin(th)
+    A = (1 + c[:, None] + c[None, :]) ** 2 + s[:, None] ** 2 + s[None, :] ** 2
+    B = 2 * s[:, None] * s[None, :]
+    W = w[:, None] * w[None, :]
+    out = np.empty_like(r)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i, ri in enumerate(r):
+            q = ri * ri / (b * b)
+            z = np.where(B > 0, (q - A) / np.where(B > 0, B, 1.0), np.where(q >= A, 1.0, -1.0))
+            frac = np.arccos(np.clip(z, -1.0, 1.0)) / math.pi
+            # frac is the measure of phi with A + B cos(phi) <= q: cos(phi) <= z
+            frac = 1.0 - frac
+            out[i] = float(np.sum(W * frac))
+    return out
+
+
+def j_factor_nM(p_within: float, radius_nm: float) -> float:
+    """J factor P(R < a) / (4 pi a^3 / 3) converted from nm^-3 to nM."""
+    from dnarod.units import PER_NM3_TO_NANOMOLAR
+
+    a = v.positive("radius_nm", radius_nm, "nm")
+    return p_within / (4.0 * math.pi * a**3 / 3.0) * PER_NM3_TO_NANOMOLAR
