@@ -166,7 +166,9 @@ fn pivot_run<'py>(
     let mut acc = Vec::with_capacity(n_chains);
     let mut dfin = Vec::with_capacity(n_chains);
     let mut ov = 0u64;
+    let mut fin: Vec<f64> = Vec::with_capacity(n_chains * (n_segments + 1) * 3);
     for c in chains {
+        fin.extend(c.final_positions.iter().flatten().copied());
         r.extend_from_slice(&c.r);
         mc.extend_from_slice(&c.mean_cos);
         acc.push(c.acceptance);
@@ -179,6 +181,7 @@ fn pivot_run<'py>(
     d.set_item("acceptance", acc.into_pyarray(py))?;
     d.set_item("d_final", dfin.into_pyarray(py))?;
     d.set_item("overlaps_rejected", ov)?;
+    d.set_item("final_positions", fin.into_pyarray(py).reshape([n_chains, n_segments + 1, 3])?)?;
     Ok(d)
 }
 

@@ -34,6 +34,7 @@ pub struct PivotChain {
     pub acceptance: f64,
     pub d_final: f64,
     pub overlaps_seen: u64,
+    pub final_positions: Vec<[f64; 3]>,
 }
 
 /// Minimal distance between segments [p0, p1] and [q0, q1].
@@ -124,7 +125,7 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
     let mut d = job.d0.clamp(1e-4, std::f64::consts::PI);
     let total_moves = job.equil_moves + job.records * job.moves_per_record;
     let mut out = PivotChain { r: Vec::with_capacity(job.records), mean_cos: Vec::with_capacity(job.records),
-        acceptance: 0.0, d_final: 0.0, overlaps_seen: 0 };
+        acceptance: 0.0, d_final: 0.0, overlaps_seen: 0, final_positions: Vec::new() };
     let window = 500usize;
     let (mut win_acc, mut win_n, mut nwin) = (0usize, 0usize, 0usize);
     let mut prod_acc = 0u64;
@@ -136,6 +137,7 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
         }
         out.acceptance = 1.0;
         out.d_final = d;
+        out.final_positions = x;
         return out;
     }
     for mv in 0..total_moves {
@@ -233,6 +235,7 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
     let prod_moves = (job.records * job.moves_per_record) as f64;
     out.acceptance = if prod_moves > 0.0 { prod_acc as f64 / prod_moves } else { f64::NAN };
     out.d_final = d;
+    out.final_positions = x;
     out
 }
 

@@ -40,6 +40,7 @@ impl Stream {
     }
 
     /// Uniform on (0, 1]: safe as the argument of a logarithm.
+    #[cfg(test)]
     #[inline]
     pub fn uniform_open0(&mut self) -> f64 {
         ((self.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
@@ -49,19 +50,6 @@ impl Stream {
     #[inline]
     pub fn below(&mut self, n: usize) -> usize {
         (((self.next_u64() >> 32) * n as u64) >> 32) as usize
-    }
-
-    /// A uniformly distributed point on the unit circle, by rejection from the square (no trigonometry).
-    #[inline]
-    pub fn unit_circle(&mut self) -> (f64, f64) {
-        loop {
-            let x = 2.0 * self.uniform() - 1.0;
-            let y = 2.0 * self.uniform() - 1.0;
-            let r2 = x * x + y * y;
-            if r2 > 1e-300 && r2 <= 1.0 {
-                return ((x * x - y * y) / r2, 2.0 * x * y / r2);
-            }
-        }
     }
 
     /// A uniformly distributed unit vector in 3D (Marsaglia 1972).

@@ -10,7 +10,7 @@
 //!   so n_head * n_tail pairs are counted from n_head + n_tail grown halves. It is exact and unbiased, and
 //!   its error comes from independent batches.
 
-use crate::chain::{dot, Bending, Frame};
+use crate::chain::{dot, Bending, Frame, JointSampler};
 use crate::rng::Stream;
 use rayon::prelude::*;
 
@@ -80,7 +80,7 @@ pub struct DirectJob {
     pub ncorr: usize,
 }
 
-fn direct_block(job: &DirectJob, seed: u64, block: u64, count: usize) -> DirectStats {
+fn direct_block(job: &DirectJob, sampler: &JointSampler, seed: u64, block: u64, count: usize) -> DirectStats {
     let mut st = DirectStats::new(job.nbins, job.radii.len(), job.ncorr);
     let mut rng = Stream::new(seed, PURPOSE_DIRECT, block);
     let n = job.n_segments;
@@ -104,8 +104,8 @@ fn direct_block(job: &DirectJob, seed: u64, block: u64, count: usize) -> DirectS
             st.s_corr[0] += 1.0;
         }
         for j in 1..n {
-            let (c, s) = job.bending.sample(&mut rng);
-            let (cp, sp) = rng.unit_circle();
+            let (c, s) = sampler.sample(&mut rng);
+            let (cp, sp) = sampler.azimuth(&mut rng);
             f.bend(c, s, cp, sp);
             s_cos += c;
             for k in 0..3 {
@@ -154,11 +154,12 @@ fn direct_block(job: &DirectJob, seed: u64, block: u64, count: usize) -> DirectS
 /// chunks reproduces one uninterrupted run exactly).
 pub fn direct(job: &DirectJob, seed: u64, first_block: u64, count: usize) -> DirectStats {
     let nblocks = count.div_ceil(BLOCK);
+    let sampler = JointSampler::new(job.bending);
     let parts: Vec<DirectStats> = (0..nblocks)
         .into_par_iter()
         .map(|i| {
             let c = BLOCK.min(count - i * BLOCK);
-            direct_block(job, seed, first_block + i as u64, c)
+            direct_block(job, &sampler, seed, first_block + i as u64, c)
         })
         .collect();
     parts
@@ -170,13 +171,13 @@ pub fn direct(job: &DirectJob, seed: u64, first_block: u64, count: usize) -> Dir
 /// (tail) or, for the head, whose segments are z followed by `len - 1` segments bent backwards.
 /// The kernel is symmetric in its two tangents, so growing backwards uses the same law.
 #[inline]
-fn half_end(bending: &Bending, rng: &mut Stream, len: usize, include_z: bool) -> [f64; 3] {
+fn half_end(sampler: &JointSampler, rng: &mut Stream, len: usize, include_z: bool) -> [f64; 3] {
     let mut f = Frame::z();
     let mut r = if include_z { f.t } else { [0.0; 3] };
     let extra = if include_z { len - 1 } else { len };
     for _ in 0..extra {
-        let (c, s) = bending.sample(rng);
-        let (cp, sp) = rng.unit_circle();
+        let (c, s) = sampler.sample(rng);
+        let (cp, sp) = sampler.azimuth(rng);
         f.bend(c, s, cp, sp);
         for k in 0..3 {
             r[k] += f.t[k];
@@ -197,6 +198,7 @@ pub struct SplitJob {
 fn grow_halves(job: &SplitJob, seed: u64, purpose: u64, batch: u64, len: usize, include_z: bool) -> Vec<[f64; 3]> {
     // each half chain lives in a fixed sub-block of the batch so that the set does not depend on threads
     let nsub = job.halves.div_ceil(BLOCK);
+    let sampler = JointSampler::new(job.bending);
     let parts: Vec<Vec<[f64; 3]>> = (0..nsub)
         .into_par_iter()
         .map(|i| {
@@ -204,7 +206,7 @@ fn grow_halves(job: &SplitJob, seed: u64, purpose: u64, batch: u64, len: usize, 
             let mut rng = Stream::new(seed, purpose, batch * 1_000_003 + i as u64);
             (0..c)
                 .map(|_| {
-                    let e = half_end(&job.bending, &mut rng, len, include_z);
+                    let e = half_end(&sampler, &mut rng, len, include_z);
                     [e[0] * job.b, e[1] * job.b, e[2] * job.b]
                 })
                 .collect()

@@ -108,3 +108,56 @@ def write_hdf5(path: str | os.PathLike[str], groups: Mapping[str, Mapping[str, A
 
 def read_json(path: str | os.PathLike[str]) -> Any:
     return json.loads(Path(path).read_text())
+
+
+def save_equilibrium(results, out_dir: str | os.PathLike[str], stem: str = "wlc_equilibrium") -> dict[str, Path]:
+    """Write worm-like-chain equilibrium results: distributions as CSV and HDF5.
+
+    Parameters
+    ----------
+    results : sequence of dnarod.wlc.EquilibriumResult
+    out_dir : path
+    stem : str
+        File name stem: ``{stem}_distributions.csv`` and ``{stem}.h5``.
+
+    Returns
+    -------
+    dict
+        ``{"csv": path, "hdf5": path}``.
+    """
+    out = Path(out_dir)
+    rows: dict[str, list] = {k: [] for k in ("length_lp", "r_over_l_low", "r_over_l_high", "density", "density_stderr")}
+    groups: dict[str, dict[str, Any]] = {}
+    for res in results:
+        e = res.bin_edges
+        n = len(res.density)
+        rows["length_lp"] += [res.chain.length_lp] * n
+        rows["r_over_l_low"] += list(e[:-1])
+        rows["r_over_l_high"] += list(e[1:])
+        rows["density"] += list(res.density)
+        rows["density_stderr"] += list(res.density_stderr)
+        radii = sorted(res.p_within)
+        g: dict[str, Any] = {
+            "bin_edges_r_over_l": e, "density": res.density, "density_stderr": res.density_stderr,
+            "radii_nm": np.asarray(radii), "p_within": np.asarray([res.p_within[a].value for a in radii]),
+            "p_within_stderr": np.asarray([res.p_within[a].stderr for a in radii]),
+            "method": res.method, "samples": int(res.samples), "seed": int(res.seed),
+            "elapsed_s": float(res.elapsed_s), "r2_mean_nm2": res.r2_nm2.value, "r2_stderr_nm2": res.r2_nm2.stderr,
+            "mean_cos_bend": res.mean_cos_bend.value, "mean_cos_bend_stderr": res.mean_cos_bend.stderr,
+        }
+        g.update({k: val for k, val in res.chain.describe().items()})
+        if res.tangent_correlation is not None:
+            g["tangent_correlation"] = res.tangent_correlation
+        if res.rg2_nm2 is not None:
+            g["rg2_mean_nm2"] = res.rg2_nm2.value
+            g["rg2_stderr_nm2"] = res.rg2_nm2.stderr
+        if res.acceptance is not None:
+            g["acceptance"] = res.acceptance
+            g["autocorrelation_time"] = res.autocorrelation_time
+            g["step_size_rad"] = res.step_size_rad
+        groups[f"length_lp_{res.chain.length_lp:g}"] = g
+    csv = write_csv(out / f"{stem}_distributions.csv", rows,
+                    header_comment="dnarod worm-like chain end-to-end distance density P(R/l; l)\n"
+                                   "density is per unit R/l; stderr is 1 sigma")
+    h5 = write_hdf5(out / f"{stem}.h5", groups, attrs={"format": "dnarod-wlc-equilibrium-1"})
+    return {"csv": csv, "hdf5": h5}

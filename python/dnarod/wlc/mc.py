@@ -417,3 +417,27 @@ def result_to_dict(res: EquilibriumResult) -> dict[str, Any]:
     d = asdict(res)
     d["chain"] = res.chain.describe()
     return d
+
+
+def closure_scan(lengths_lp: Sequence[float], radii_nm: Sequence[float] | float = DEFAULT_RADII_NM, *,
+                 lp_nm: float = 50.0, segment_nm: float = 10.0, law: str = "quadratic",
+                 stiffness: float | None = None, halves: int = 1 << 16, batches: int = 16, seed: int = 0,
+                 threads: int = 0, progress: ProgressFn | None = None) -> dict[float, dict[str, np.ndarray]]:
+    """P(R < a) against chain length (the inset of Figure 5a) with the split-chain estimator.
+
+    Returns ``{a: {"length_lp": x, "value": p, "stderr": e}}``. Lengths are rounded to whole segments.
+    """
+    lengths = v.positive_list("length_lp", lengths_lp)
+    radii = v.positive_list("a_reac_nm", radii_nm, "nm")
+    out = {a: {"length_lp": [], "value": [], "stderr": []} for a in radii}
+    for i, L in enumerate(lengths):
+        n = max(1, round(L * lp_nm / segment_nm))
+        chain = DiscreteWLC(n * segment_nm, segment_nm, lp_nm, law, stiffness)
+        est = closure_probability(chain, radii, halves=halves, batches=batches, seed=seed, threads=threads)
+        for a in radii:
+            out[a]["length_lp"].append(chain.length_lp)
+            out[a]["value"].append(est[a].value)
+            out[a]["stderr"].append(est[a].stderr)
+        if progress is not None:
+            progress(i + 1, len(lengths))
+    return {a: {k: np.asarray(val) for k, val in d.items()} for a, d in out.items()}

@@ -1,0 +1,102 @@
+"""Figures. Every function takes computed results and a path, and writes a PNG atomically.
+
+matplotlib runs with the non-interactive Agg backend, so plotting works on machines without a display.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dnarod.io import atomic_path  # noqa: E402
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike[str], dpi: int = 150) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)
+
+
+def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, np.ndarray]] | None,
+              path: str | os.PathLike[str], *, scale_shortest: float = 0.5,
+              symbols: Sequence[Mapping] | None = None, title: str | None = None) -> Path:
+    """Figure 5a of the seed paper: P(R/l; l) for several lengths, with the P(R < a) inset.
+
+    Parameters
+    ----------
+    densities : sequence of mappings
+        One per length, with keys ``length_lp``, ``bin_edges`` (R/l), ``density`` and ``density_stderr``;
+        drawn as lines with a shaded 2-sigma band (the exact / direct-sampling reference).
+    inset : mapping, optional
+        ``{a_reac_nm: {"length_lp": x, "value": p, "stderr": e}}`` for the inset P(R < a) against l / l_p.
+    path : path
+        PNG to write.
+    scale_shortest : float
+        Factor applied to the curve of l / l_p = 1 (the paper halves it for clarity).
+    symbols : sequence of mappings, optional
+        Same layout as ``densities``; drawn as symbols (e.g. pivot Monte Carlo or Brownian dynamics).
+    """
+    fig, ax = plt.subplots(figsize=(7.0, 5.0))
+    cmap = plt.get_cmap("viridis")
+    lengths = sorted({round(float(d["length_lp"]), 6) for d in densities})
+    colour = {L: cmap(i / max(1, len(lengths) - 1)) for i, L in enumerate(lengths)}
+
+    def factor(L: float) -> float:
+        return scale_shortest if abs(L - 1.0) < 1e-9 else 1.0
+
+    for d in sorted(densities, key=lambda d: -float(d["length_lp"])):
+        L = round(float(d["length_lp"]), 6)
+        e = np.asarray(d["bin_edges"])
+        x = 0.5 * (e[1:] + e[:-1])
+        y = np.asarray(d["density"]) * factor(L)
+        s = np.asarray(d["density_stderr"]) * factor(L)
+        lab = f"l/l_p = {L:g}" + (f" (x{factor(L):g})" if factor(L) != 1.0 else "")
+        ax.plot(x, y, color=colour[L], lw=1.6, label=lab)
+        ax.fill_between(x, y - 2 * s, y + 2 * s, color=colour[L], alpha=0.25, lw=0)
+    for d in symbols or ():
+        L = round(float(d["length_lp"]), 6)
+        e = np.asarray(d["bin_edges"])
+        x = 0.5 * (e[1:] + e[:-1])
+        step = max(1, len(x) // 25)
+        y = np.asarray(d["density"]) * factor(L)
+        s = np.asarray(d["density_stderr"]) * factor(L)
+        ax.errorbar(x[::step], y[::step], yerr=s[::step], fmt="o", ms=3.5, mfc="none",
+                    color=colour.get(L, "k"), lw=0.8)
+    ax.set_xlabel("R / l")
+    ax.set_ylabel("P(R/l; l)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(bottom=0)
+    if inset:
+        # headroom above the curves for the inset in the upper left
+        ax.set_ylim(0, ax.get_ylim()[1] * 1.12)
+    handles, labels = ax.get_legend_handles_labels()
+    if symbols:
+        from matplotlib.lines import Line2D
+
+        handles += [Line2D([], [], color="k", lw=1.6), Line2D([], [], color="k", marker="o", mfc="none", ls="none")]
+        labels += ["direct (exact) sampling", "pivot Monte Carlo"]
+    ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    ax.set_title(title or "Discrete WLC end-to-end distance (l_p = 50 nm, b = 10 nm)")
+    if inset:
+        ins = ax.inset_axes([0.1, 0.6, 0.32, 0.34])
+        for a, style in zip(sorted(inset), ["--", "-", ":", "-."]):
+            d = inset[a]
+            x = np.asarray(d["length_lp"])
+            y = np.asarray(d["value"])
+            err = np.asarray(d["stderr"])
+            ins.plot(x, y, style, color="k", lw=1.2, label=f"a = {a:g} nm")
+            ins.fill_between(x, y - 2 * err, y + 2 * err, color="0.6", alpha=0.4, lw=0)
+        ins.set_yscale("log")
+        ins.set_xlabel("l / l_p", fontsize=8)
+        ins.set_ylabel("P(R < a)", fontsize=8)
+        ins.tick_params(labelsize=7)
+        ins.legend(fontsize=7, frameon=False)
+    return _save(fig, path)
