@@ -64,18 +64,27 @@ fn direct_sample<'py>(
         ncorr: ncorr.min(n_segments),
     };
     let p = pool(threads)?;
-    let st = py.detach(|| p.install(|| sampling::direct(&job, seed, first_block, count)));
+    let blocks = py.detach(|| p.install(|| sampling::direct(&job, seed, first_block, count)));
+    let nb = blocks.len();
+    let mut hist = vec![0u64; nbins];
+    let mut within = vec![0u64; job.radii.len()];
+    let mut n = 0u64;
+    let mut f = vec![0.0f64; nb * 6];
+    let mut corr = vec![0.0f64; nb * job.ncorr];
+    for (i, b) in blocks.iter().enumerate() {
+        n += b.n;
+        hist.iter_mut().zip(&b.hist).for_each(|(a, x)| *a += x);
+        within.iter_mut().zip(&b.within).for_each(|(a, x)| *a += x);
+        f[i * 6..(i + 1) * 6].copy_from_slice(&[b.s_r2, b.s_r4, b.s_cos, b.s_cos2, b.s_rg2, b.s_rg4]);
+        corr[i * job.ncorr..(i + 1) * job.ncorr].copy_from_slice(&b.s_corr);
+    }
     let d = PyDict::new(py);
-    d.set_item("n", st.n)?;
-    d.set_item("hist", st.hist.into_pyarray(py))?;
-    d.set_item("within", st.within.into_pyarray(py))?;
-    d.set_item("s_r2", st.s_r2)?;
-    d.set_item("s_r4", st.s_r4)?;
-    d.set_item("s_cos", st.s_cos)?;
-    d.set_item("s_cos2", st.s_cos2)?;
-    d.set_item("s_rg2", st.s_rg2)?;
-    d.set_item("s_rg4", st.s_rg4)?;
-    d.set_item("s_corr", st.s_corr.into_pyarray(py))?;
+    d.set_item("n", n)?;
+    d.set_item("hist", hist.into_pyarray(py))?;
+    d.set_item("within", within.into_pyarray(py))?;
+    // per-block sums, columns: r2, r4, cos, cos2, rg2, rg4
+    d.set_item("block_sums", f.into_pyarray(py).reshape([nb, 6])?)?;
+    d.set_item("block_corr", corr.into_pyarray(py).reshape([nb, job.ncorr])?)?;
     Ok(d)
 }
 

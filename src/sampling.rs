@@ -48,25 +48,6 @@ impl DirectStats {
         }
     }
 
-    fn merge(mut self, o: DirectStats) -> DirectStats {
-        self.n += o.n;
-        for (a, b) in self.hist.iter_mut().zip(o.hist) {
-            *a += b;
-        }
-        for (a, b) in self.within.iter_mut().zip(o.within) {
-            *a += b;
-        }
-        self.s_r2 += o.s_r2;
-        self.s_r4 += o.s_r4;
-        self.s_cos += o.s_cos;
-        self.s_cos2 += o.s_cos2;
-        self.s_rg2 += o.s_rg2;
-        self.s_rg4 += o.s_rg4;
-        for (a, b) in self.s_corr.iter_mut().zip(o.s_corr) {
-            *a += b;
-        }
-        self
-    }
 }
 
 pub struct DirectJob {
@@ -150,21 +131,19 @@ fn direct_block(job: &DirectJob, sampler: &JointSampler, seed: u64, block: u64, 
     st
 }
 
-/// Sample `count` chains from global block index `first_block` on (so that a long run split into
-/// chunks reproduces one uninterrupted run exactly).
-pub fn direct(job: &DirectJob, seed: u64, first_block: u64, count: usize) -> DirectStats {
+/// Sample `count` chains from global block index `first_block` on, returning the statistics of each
+/// block in order. Callers sum the per-block floats themselves, so that a run split into chunks sums
+/// exactly the same numbers in the same order as one uninterrupted run.
+pub fn direct(job: &DirectJob, seed: u64, first_block: u64, count: usize) -> Vec<DirectStats> {
     let nblocks = count.div_ceil(BLOCK);
     let sampler = JointSampler::new(job.bending);
-    let parts: Vec<DirectStats> = (0..nblocks)
+    (0..nblocks)
         .into_par_iter()
         .map(|i| {
             let c = BLOCK.min(count - i * BLOCK);
             direct_block(job, &sampler, seed, first_block + i as u64, c)
         })
-        .collect();
-    parts
-        .into_iter()
-        .fold(DirectStats::new(job.nbins, job.radii.len(), job.ncorr), |a, b| a.merge(b))
+        .collect()
 }
 
 /// End vector (in units of b) of a half chain of `len` segments whose first segment is bent from z

@@ -191,7 +191,9 @@ def sample_direct(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float]
     chunk = max(core.BLOCK, (v.integer("chunk", chunk, 1) // core.BLOCK) * core.BLOCK)
     radii_arr = np.asarray(radii, dtype=float)
     t0 = time.perf_counter()
-    acc: dict[str, Any] | None = None
+    hist = np.zeros(bins, dtype=np.uint64)
+    within = np.zeros(len(radii), dtype=np.uint64)
+    sums, corr = [], []
     done, block = 0, 0
     while done < samples:
         c = min(chunk, samples - done)
@@ -199,14 +201,16 @@ def sample_direct(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float]
                                   chain.length_nm, bins, radii_arr, gyration, lags, threads)
         block += core.direct_blocks(c)
         done += c
-        if acc is None:
-            acc = dict(part)
-        else:
-            for k, val in part.items():
-                acc[k] = acc[k] + val
+        hist += part["hist"]
+        within += part["within"]
+        sums.append(part["block_sums"])
+        corr.append(part["block_corr"])
         if progress is not None:
             progress(done, samples)
-    assert acc is not None
+    # one summation over all blocks in block order: chunking cannot change the result
+    tot = np.concatenate(sums).sum(axis=0)
+    acc = {"n": samples, "hist": hist, "within": within, "s_r2": tot[0], "s_r4": tot[1], "s_cos": tot[2],
+           "s_cos2": tot[3], "s_rg2": tot[4], "s_rg4": tot[5], "s_corr": np.concatenate(corr).sum(axis=0)}
     elapsed = time.perf_counter() - t0
     N = float(acc["n"])
     mean = lambda s: s / N  # noqa: E731
@@ -215,7 +219,7 @@ def sample_direct(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float]
     dens, dens_se = _density(np.asarray(acc["hist"], dtype=float), samples, edges)
     p_within = {}
     for a, k in zip(radii, acc["within"]):
-        p = k / N
+        p = float(k) / N
         p_within[a] = Estimate(p, math.sqrt(p * (1 - p) / N))
     return EquilibriumResult(
         chain=chain, method="direct", samples=samples, seed=seed, elapsed_s=elapsed,
