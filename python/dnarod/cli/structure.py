@@ -104,7 +104,7 @@ def build_cmd(
         seq = _read_sequence(sequence)
         sol = pdbio.read_rod_solution(solution)
         bp = rebuild.frames_on_rod(sol["s_nm"], sol["r_nm"], sol["d1"], sol["d2"], sol["d3"], seq,
-                                   rise_tolerance=rise_tolerance)
+                                   rise_tolerance=rise_tolerance, omega_per_nm=sol.get("omega_per_nm"))
         if coarse:
             report = rebuild.write_coarse_pdb(out, bp, seq, axes=axes)
         else:

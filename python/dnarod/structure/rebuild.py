@@ -8,8 +8,10 @@ Conventions
   the model: a straight rod with omega = 2 pi / (10.5 x 0.34 nm) gives B-DNA with 10.5 bp per turn.
 * N base pairs sit at s_k = s_0 + k h, k = 0..N-1, with h = L / (N - 1) (L = s_max - s_0), so the first and last
   pairs sit on the rod ends; h must match the B-DNA rise (``DNA_RISE_NM``) within ``rise_tolerance``.
-* Between solution nodes the centreline is a cubic Hermite curve with r' = d3 and the frames are interpolated by
-  quaternion slerp, which is exact for uniform twist and bending between nodes.
+* Between solution nodes the centreline is a cubic Hermite curve with r' = d3, and the relative rotation of the
+  node frames is split into a swing (the minimal turn of d3) and a twist about d3, each interpolated linearly in
+  angle. This is exact for uniformly twisted rods that are straight or bent in a plane (circular arcs), where a
+  plain quaternion slerp is not (the body curvature of a twisted bent rod turns with the twist).
 * All-atom models place the 3DNA B-DNA nucleotide templates in each pair frame (strand II turned 180 deg about
   x): strand I is chain A, residues 1..N 5'->3'; strand II is chain B, residues 1..N 5'->3' (residue j pairs with
   strand-I residue N + 1 - j). The 5'-terminal phosphates are left out.
@@ -69,18 +71,20 @@ def _frames_from_directors(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> np
     return (U * D[:, None, :]) @ Vt
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
-    c = float(np.clip(q0 @ q1, -1.0, 1.0))
-    if c > 1 - 1e-12:
-        q = q0 + t * (q1 - q0)
-        return q / np.linalg.norm(q)
-    a = math.acos(c)
-    return (math.sin((1 - t) * a) * q0 + math.sin(t * a) * q1) / math.sin(a)
+def _swing_twist(Q: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Split a relative rotation Q = Swing(axis, angle) Rz(twist), the swing being the minimal turn of z to Q z."""
+    z = Q[:, 2]
+    axis = np.array([-z[1], z[0], 0.0])  # e_z x z
+    n = float(np.linalg.norm(axis))
+    angle = math.atan2(n, float(z[2]))
+    axis = axis / n if n > 1e-15 else np.array([1.0, 0.0, 0.0])
+    M = fr.rotation_matrix(axis, angle).T @ Q
+    return axis, angle, math.atan2(M[1, 0], M[0, 0])
 
 
 def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray,
                   sequence: str, rise_nm: float | None = None, rise_tolerance: float = 0.05,
-                  phase_deg: float = 0.0) -> RodBasePairs:
+                  phase_deg: float = 0.0, omega_per_nm: np.ndarray | None = None) -> RodBasePairs:
     """Base-pair frames every rise along a rod solution.
 
     Parameters
@@ -100,6 +104,9 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
         Relative tolerance of the rise check.
     phase_deg : float
         Rotation of (d1, d2) about d3 before they become the pair x, y axes, degrees.
+    omega_per_nm : (M,) array, optional
+        The solution's twist density (rad/nm). Needed only when nodes are so far apart that the twist between two
+        of them may exceed 180 deg (about 1.7 nm for B-DNA): it fixes the number of full turns.
 
     Returns
     -------
@@ -108,8 +115,8 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
     Raises
     ------
     ValueError
-        For bad sequences, array shapes, non-increasing s, rods whose length does not fit the sequence, or frames
-        that rotate by more than 150 deg between nodes (too coarse to interpolate).
+        For bad sequences, array shapes, non-increasing s, rods whose length does not fit the sequence, or tangents
+        that turn by more than 150 deg between nodes (too coarse to interpolate).
     """
     from dnarod._validate import finite, nonnegative
     from dnarod.sequence import validate_sequence
@@ -141,14 +148,23 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
                          f"gives a rise of {h:.4g} nm, not {ref_rise:g} nm +- {100 * tol:g}%; valid lengths for this "
                          f"rod are {lo}..{hi} bp")
     Rn = _frames_from_directors(arrs["d1"], arrs["d2"], arrs["d3"])
-    q = np.array([fr.rotation_to_quaternion(x) for x in Rn])
-    for i in range(1, m):
-        if q[i] @ q[i - 1] < 0:
-            q[i] = -q[i]
-        ang = 2 * math.degrees(math.acos(min(1.0, abs(float(q[i] @ q[i - 1])))))
-        if ang > 150.0:
-            raise ValueError(f"rod frames rotate by {ang:.0f} deg between nodes {i - 1} and {i} (s = {s[i - 1]:.4g}, "
-                             f"{s[i]:.4g} nm); need < 150 deg to interpolate: give a finer solution")
+    om = None
+    if omega_per_nm is not None:
+        om = np.asarray(omega_per_nm, float).ravel()
+        if om.shape != (m,):
+            raise ValueError(f"omega_per_nm must have shape ({m},) to match s_nm, got {om.shape}")
+    # per interval: bending swing of d3 and twist about it; with omega the twist is unwrapped to the full turns
+    swing = []
+    for i in range(m - 1):
+        axis, ang, tw = _swing_twist(Rn[i].T @ Rn[i + 1])
+        if math.degrees(ang) > 150.0:
+            raise ValueError(f"rod tangent turns by {math.degrees(ang):.0f} deg between nodes {i} and {i + 1} "
+                             f"(s = {s[i]:.4g}, {s[i + 1]:.4g} nm); need < 150 deg to interpolate: give a finer "
+                             f"solution")
+        if om is not None:
+            expect = 0.5 * (om[i] + om[i + 1]) * (s[i + 1] - s[i])
+            tw += 2.0 * math.pi * round((expect - tw) / (2.0 * math.pi))
+        swing.append((axis, ang, tw))
     sk = s[0] + h * np.arange(n)
     sk[-1] = s[-1]
     idx = np.clip(np.searchsorted(s, sk, side="right") - 1, 0, m - 2)
@@ -156,12 +172,14 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
     ok = np.zeros((n, 3))
     ph = math.radians(finite("phase_deg", phase_deg))
     Rphase = fr.rotation_matrix(np.array([0.0, 0.0, 1.0]), ph)
+    ez = np.array([0.0, 0.0, 1.0])
     r, t = arrs["r_nm"], Rn[:, :, 2]
     for k in range(n):
         i = idx[k]
         ds = s[i + 1] - s[i]
         u = (sk[k] - s[i]) / ds
-        Rk[k] = fr.quaternion_to_rotation(_slerp(q[i], q[i + 1], u)) @ Rphase
+        axis, ang, tw = swing[i]
+        Rk[k] = Rn[i] @ fr.rotation_matrix(axis, u * ang) @ fr.rotation_matrix(ez, u * tw) @ Rphase
         h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
         ok[k] = h00 * r[i] + h10 * ds * t[i] + h01 * r[i + 1] + h11 * ds * t[i + 1]
     return RodBasePairs(sk, Rk, ok, h, seq)

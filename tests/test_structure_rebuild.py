@@ -1,0 +1,167 @@
+"""Building DNA on rod solutions: straight twisted rods, bent rods, coarse/all-atom PDB output and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gemmi
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dnarod import io
+from dnarod.structure import analysis, pdbio, rebuild
+from dnarod.structure import frames as fr
+from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
+
+OMEGA = intrinsic_twist_rad_per_nm()  # 10.5 bp per turn
+
+
+def arc_rod(n_bp: int, radius_nm: float | None, omega: float = OMEGA, nodes: int = 60, rise: float = DNA_RISE_NM):
+    """A planar circular arc (or a straight rod) with uniform twist omega: exact frames at the nodes.
+
+    The untwisted frame (u1, u2, t) is transported by a rotation about u2 = y only, so the twist is omega.
+    """
+    L = (n_bp - 1) * rise
+    s = np.linspace(0.0, L, nodes)
+    th = s / radius_nm if radius_nm else np.zeros_like(s)
+    if radius_nm:
+        r = np.column_stack([radius_nm * (1 - np.cos(th)), np.zeros_like(s), radius_nm * np.sin(th)])
+    else:
+        r = np.column_stack([np.zeros_like(s), np.zeros_like(s), s])
+    t = np.column_stack([np.sin(th), np.zeros_like(s), np.cos(th)])
+    u1 = np.column_stack([np.cos(th), np.zeros_like(s), -np.sin(th)])
+    u2 = np.tile([0.0, 1.0, 0.0], (nodes, 1))
+    c, sn = np.cos(omega * s)[:, None], np.sin(omega * s)[:, None]
+    return s, r, c * u1 + sn * u2, -sn * u1 + c * u2, t
+
+
+def _build_and_reread(tmp_path, rod, seq):
+    bp = rebuild.frames_on_rod(*rod, seq)
+    rep = rebuild.write_atomic_pdb(tmp_path / "m.pdb", bp)
+    dup = pdbio.read_duplexes(tmp_path / "m.pdb")
+    return bp, rep, dup
+
+
+def test_straight_twisted_rod_gives_straight_bdna(tmp_path):
+    seq = "ACGTTGCAAGCTTAGGCATGCCATGAC"
+    bp, rep, dup = _build_and_reread(tmp_path, arc_rod(len(seq), None, nodes=17), seq)
+    assert len(dup) == 1 and dup[0].sequence == seq
+    p, _, _ = fr.step_parameters(dup[0].R, dup[0].origins)
+    # helical repeat 10.5 bp, rise 3.4 A, no bend, no shear
+    assert np.allclose(p[:, 5], 360 / 10.5, atol=0.02)
+    assert abs(360 / p[:, 5].mean() - 10.5) < 0.01
+    assert np.allclose(p[:, 2], 3.4, atol=0.005)
+    assert np.abs(p[:, [0, 1]]).max() < 0.005 and np.abs(p[:, [3, 4]]).max() < 0.02
+    assert analysis.bend_angle_deg(dup[0]) < 0.05
+    st = rep["o3p_distance"]
+    assert st["n"] == 2 * (len(seq) - 1)
+    assert 1.55 < st["min"] and st["max"] < 1.70  # ideal bond 1.607 A
+
+
+@pytest.mark.parametrize("radius_nm, lo, hi", [(10.0, 1.30, 1.95), (5.0, 1.15, 2.20)])
+def test_bent_rod_keeps_backbone_geometry(tmp_path, radius_nm, lo, hi):
+    """Stated bound: O3'-P within [1.30, 1.95] A for a radius of curvature >= 10 nm (2 deg per bp), within
+    [1.15, 2.20] A at 5 nm (3.9 deg per bp, the tightest lac-loop bends); rigid templates cannot do better."""
+    seq = ("GATTACACGT" * 5)[:44]
+    bp, rep, dup = _build_and_reread(tmp_path, arc_rod(len(seq), radius_nm, nodes=23), seq)
+    st = rep["o3p_distance"]
+    assert lo < st["min"] and st["max"] < hi, st
+    assert abs(st["mean"] - rebuild.O3P_BOND_A) < 0.05
+    # independent check of the bend: each step turns the pair normal by h / radius
+    p, _, _ = fr.step_parameters(dup[0].R, dup[0].origins)
+    gamma = np.hypot(p[:, 3], p[:, 4])
+    assert np.allclose(gamma, math.degrees(DNA_RISE_NM / radius_nm), atol=0.02)
+    total = math.degrees((len(seq) - 1) * DNA_RISE_NM / radius_nm)
+    assert abs(analysis.bend_angle_deg(dup[0]) - total) < 0.05
+    # pair origins lie on the arc (to PDB precision)
+    o = dup[0].origins * 0.1
+    d = np.hypot(o[:, 0] - radius_nm, o[:, 2])
+    assert np.abs(d - radius_nm).max() < 1e-3
+
+
+def test_helical_rod_frames_interpolated_between_coarse_nodes():
+    """Uniform-twist frames between nodes 1.3 nm apart (130 deg of twist) are recovered exactly by slerp."""
+    seq = "A" * 31
+    s, r, d1, d2, d3 = arc_rod(len(seq), None, nodes=9)
+    bp = rebuild.frames_on_rod(s, r, d1, d2, d3, seq)
+    sk = bp.s_nm
+    exp_d1 = np.column_stack([np.cos(OMEGA * sk), np.sin(OMEGA * sk), np.zeros_like(sk)])
+    assert np.allclose(bp.R[:, :, 0], exp_d1, atol=1e-12)
+    assert np.allclose(bp.origin_nm[:, 2], sk, atol=1e-12)
+
+
+def test_bad_input():
+    s, r, d1, d2, d3 = arc_rod(20, 8.0)
+    with pytest.raises(ValueError, match=r"sequence length 30 bp does not fit the rod.*valid lengths"):
+        rebuild.frames_on_rod(s, r, d1, d2, d3, "ACGTACGTAC" * 3)
+    with pytest.raises(ValueError, match="only the letters A, C, G, T"):
+        rebuild.frames_on_rod(s, r, d1, d2, d3, "ACGU" * 5)
+    with pytest.raises(ValueError, match="shape"):
+        rebuild.frames_on_rod(s, r[:-1], d1, d2, d3, "ACGT" * 5)
+    with pytest.raises(ValueError, match="increasing"):
+        rebuild.frames_on_rod(s[::-1], r, d1, d2, d3, "ACGT" * 5)
+    s2, r2, e1, e2, e3 = arc_rod(20, 1.0, nodes=3)  # 3 nodes on a 1-nm circle: 185 deg of bend between nodes
+    with pytest.raises(ValueError, match="finer solution"):
+        rebuild.frames_on_rod(s2, r2, e1, e2, e3, "ACGT" * 5)
+
+
+def test_twist_beyond_half_a_turn_between_nodes_needs_omega():
+    """Nodes 3.2 nm apart hold 317 deg of twist: omega_per_nm fixes the turn count and the frames are exact."""
+    seq = "ACGT" * 5
+    s, r, d1, d2, d3 = arc_rod(len(seq), 9.0, nodes=3)
+    bp = rebuild.frames_on_rod(s, r, d1, d2, d3, seq, omega_per_nm=np.full(3, OMEGA))
+    fine = rebuild.frames_on_rod(*arc_rod(len(seq), 9.0, nodes=len(seq)), seq)
+    assert np.allclose(bp.R, fine.R, atol=1e-12)
+    assert np.allclose(bp.origin_nm, fine.origin_nm, atol=1e-3)  # cubic Hermite centreline on a 3-node arc
+
+
+def test_gemmi_reads_all_atom_and_coarse_models(tmp_path):
+    seq = "ACGTTGCAAGCTTAGG"
+    bp = rebuild.frames_on_rod(*arc_rod(len(seq), 12.0), seq)
+    rebuild.write_atomic_pdb(tmp_path / "aa.pdb", bp)
+    st = gemmi.read_structure(str(tmp_path / "aa.pdb"))
+    chains = {ch.name: ch for ch in st[0]}
+    assert set(chains) == {"A", "B"}
+    assert [r.name for r in chains["A"]] == [f"D{b}" for b in seq]
+    assert len(chains["B"]) == len(seq) and chains["B"][0].seqid.num == 1
+    # 5' ends carry no phosphate, the others a full one
+    assert chains["A"][0].find_atom("P", "*") is None and chains["A"][1].find_atom("OP1", "*") is not None
+    rebuild.write_coarse_pdb(tmp_path / "cg.pdb", bp, axes=True)
+    cg = gemmi.read_structure(str(tmp_path / "cg.pdb"))
+    atoms = [a for res in cg[0]["A"] for a in res]
+    assert len(atoms) == 4 * len(seq)
+    bpat = np.array([[a.pos.x, a.pos.y, a.pos.z] for a in atoms if a.name == "BP"])
+    assert np.allclose(bpat, bp.origin_A, atol=1e-3)
+    assert "CONECT" in (tmp_path / "cg.pdb").read_text()
+
+
+def _write_solution(path, rod):
+    s, r, d1, d2, d3 = rod
+    q = np.array([fr.rotation_to_quaternion(np.column_stack([a, b, c])) for a, b, c in zip(d1, d2, d3)])
+    io.write_hdf5(path, {"solution": {"s_nm": s, "r_nm": r, "d1": d1, "d2": d2, "d3": d3, "quaternion": q,
+                                      "omega_per_nm": np.full(len(s), OMEGA)}})
+
+
+def test_cli_build(tmp_path):
+    from dnarod.cli import app
+
+    seq = "GATTACAGATTACAGATTAC"
+    _write_solution(tmp_path / "sol.h5", arc_rod(len(seq), 15.0))
+    runner = CliRunner()
+    res = runner.invoke(app, ["structure", "build", str(tmp_path / "sol.h5"), "--sequence", seq,
+                              "--out", str(tmp_path / "loop.pdb"), "--json", str(tmp_path / "r.json")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["n_bp"] == len(seq) and 1.3 < rep["o3p_distance"]["min"] < rep["o3p_distance"]["max"] < 1.95
+    assert pdbio.read_duplexes(tmp_path / "loop.pdb")[0].sequence == seq
+    (tmp_path / "seq.fa").write_text(">loop\n" + seq[:10] + "\n" + seq[10:] + "\n")
+    res = runner.invoke(app, ["structure", "build", str(tmp_path / "sol.h5"), "--sequence", str(tmp_path / "seq.fa"),
+                              "--out", str(tmp_path / "cg.pdb"), "--coarse"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["structure", "build", str(tmp_path / "sol.h5"), "--sequence", seq + "ACGTA",
+                              "--out", str(tmp_path / "x.pdb")])
+    assert res.exit_code == 2 and "does not fit the rod" in res.output
+    res = runner.invoke(app, ["structure", "build", str(tmp_path / "none.h5"), "--sequence", seq])
+    assert res.exit_code == 2 and "does not exist" in res.output
