@@ -29,8 +29,9 @@ $(BUILT): $(DEPS) $(RUST_SOURCES) pyproject.toml
 venv: $(DEPS)
 build: $(BUILT)
 
-## make test: the whole suite (quick and slow tiers), as CI runs it
+## make test: the whole suite (Rust unit tests, then the quick and slow Python tiers), as CI runs it
 test: $(BUILT)
+	CARGO_TARGET_DIR=target/unit-tests PYO3_PYTHON=$(abspath $(BIN))/python cargo test --release --quiet
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 ## make test-quick: the quick tier only
