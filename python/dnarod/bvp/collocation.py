@@ -1,0 +1,513 @@
+"""Collocation solver for the 13-state rod boundary-value problem.
+
+Scheme
+------
+Lobatto IIIA three-stage collocation (Hermite-Simpson, fourth order) in compressed form, the scheme of
+``scipy.integrate.solve_bvp``: on each interval ``[s_i, s_i + h]``
+
+    y_m = (y_i + y_{i+1}) / 2 + h / 8 (f_i - f_{i+1})
+    0   = y_{i+1} - y_i - h / 6 (f_i + 4 f(y_m) + f_{i+1})
+
+The unknowns are the nodal states; the Newton matrix is block bidiagonal (13 x 13 blocks from the
+complex-step Jacobian of the right-hand side, exact to rounding) plus the boundary rows, factorised by
+``scipy.sparse.linalg.splu``. An external load (possibly nonlocal) adds a dense block coupling the N rows
+of every interval to the positions of all nodes; the load enters the midpoint stage as the mean of its
+nodal values, so with a load the scheme is second order in the load term.
+
+Damped Newton with the affine-invariant natural monotonicity test (Deuflhard): a step ``alpha dx`` is
+accepted when the simplified Newton correction at the new point is smaller than ``(1 - alpha / 2) |dx|``.
+
+Mesh adaptation refines *and* coarsens: the defect of the cubic collocation interpolant at two interior
+points of each interval estimates the local error ``e_i ~ c_i h_i^4``; a new mesh equidistributes
+``e_i^(1/4) / h_i`` with the number of intervals chosen so that every ``e_i`` is below ``tol``.
+Everything is dimensionless (lengths / L, rigidities / A); see :class:`dnarod.rod.equations.Scales`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+from scipy.interpolate import CubicHermiteSpline
+
+from dnarod import _validate as V
+from dnarod.rod.equations import NSTATE, Scales, jacobian_local, rhs_local
+from dnarod.rod.problem import RodProblem
+
+__all__ = ["ConvergenceError", "SolverOptions", "Discretisation", "solve", "newton", "estimate_error", "remesh"]
+
+Array = NDArray[np.float64]
+
+
+class ConvergenceError(RuntimeError):
+    """The solver did not converge. Attributes hold the diagnostics.
+
+    Attributes
+    ----------
+    residual_history : list of float
+        Max-norm of the collocation residual after each Newton iteration (dimensionless).
+    mesh_nodes : int
+        Nodes of the mesh on which it failed.
+    last_step : float
+        Max-norm of the last Newton correction.
+    damping : list of float
+        Damping factors used.
+    """
+
+    def __init__(self, message: str, *, residual_history: list[float] | None = None, mesh_nodes: int = 0,
+                 last_step: float = float("nan"), damping: list[float] | None = None, **extra: Any) -> None:
+        self.residual_history = list(residual_history or [])
+        self.mesh_nodes = int(mesh_nodes)
+        self.last_step = float(last_step)
+        self.damping = list(damping or [])
+        self.extra = extra
+        hist = ", ".join(f"{r:.2e}" for r in self.residual_history[-8:])
+        super().__init__(f"{message} [mesh nodes {self.mesh_nodes}; residual history (last 8): {hist}; "
+                         f"last step {self.last_step:.2e}; damping {self.damping[-8:]}]")
+
+
+@dataclass
+class SolverOptions:
+    """Options of :func:`solve` (all tolerances dimensionless: lengths / L, loads in units of A).
+
+    Parameters
+    ----------
+    tol : float
+        Target local error per interval for mesh adaptation.
+    newton_tol : float
+        Newton stops when the residual max-norm is below this.
+    max_newton : int
+        Newton iterations per mesh.
+    nodes : int
+        Nodes of the initial mesh when the guess has none.
+    min_nodes, max_nodes : int
+        Bounds of the adapted mesh.
+    max_remesh : int
+        Adaptation cycles.
+    adapt : bool
+        If False, solve on the initial mesh only (used for convergence-order studies).
+    coarsen_factor : float
+        Coarsen when the mesh needed is smaller than this fraction of the current one.
+    """
+
+    tol: float = 1e-7
+    newton_tol: float = 1e-10
+    max_newton: int = 40
+    nodes: int = 65
+    min_nodes: int = 17
+    max_nodes: int = 4000
+    max_remesh: int = 8
+    adapt: bool = True
+    coarsen_factor: float = 0.5
+
+    def __post_init__(self) -> None:
+        V.positive("tol", self.tol)
+        V.positive("newton_tol", self.newton_tol)
+        V.integer("max_newton", self.max_newton, 1)
+        V.integer("nodes", self.nodes, 3)
+        V.integer("min_nodes", self.min_nodes, 3)
+        V.integer("max_nodes", self.max_nodes, self.min_nodes)
+        V.integer("max_remesh", self.max_remesh, 0)
+        V.in_range("coarsen_factor", self.coarsen_factor, 0.0, 1.0)
+
+
+def _left_mult(p: Array) -> Array:
+    """Matrix of q -> p q (Hamilton product) acting on (w, x, y, z)."""
+    w, x, y, z = p
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
+
+
+class Discretisation:
+    """Residual and Newton matrix of one problem on one mesh (dimensionless).
+
+    Parameters
+    ----------
+    problem : RodProblem
+    s : ndarray (M,)
+        Mesh in [0, 1] (s / L), strictly increasing, s[0] = 0, s[-1] = 1.
+    """
+
+    def __init__(self, problem: RodProblem, s: Array) -> None:
+        self.problem = problem
+        model = problem.model
+        self.scales = Scales(model.length_nm, model.bending_scale())
+        s = np.asarray(s, dtype=float)
+        if s.ndim != 1 or len(s) < 3 or np.any(np.diff(s) <= 0) or abs(s[0]) > 1e-14 or abs(s[-1] - 1) > 1e-12:
+            raise ValueError("mesh must be strictly increasing from 0 to 1 with at least 3 nodes")
+        self.s = s
+        self.h = np.diff(s)
+        self.M = len(s)
+        L = model.length_nm
+        A = self.scales.rigidity_pN_nm2
+        sm = 0.5 * (s[:-1] + s[1:])
+        self.B_n = model.rigidities(s * L) / A
+        self.u0_n = model.intrinsic_strains(s * L) * L
+        self.B_m = model.rigidities(sm * L) / A
+        self.u0_m = model.intrinsic_strains(sm * L) * L
+        bc = problem.bc
+        self.r0 = bc.start.r_nm / L
+        self.q0 = bc.start.q
+        self.free_end = bc.end is None
+        if not self.free_end:
+            self.r1 = bc.end.r_nm / L
+            self.q1 = bc.end.q
+            self.Vq1 = _left_mult(self.q1 * np.array([1, -1, -1, -1]))[1:]
+        self.load = model.external_force
+        self.n = NSTATE * self.M
+        self._pattern: tuple[Array, Array, Array] | None = None
+
+    # --- load -------------------------------------------------------------------------------------
+    def load_scaled(self, Y: Array) -> Array | None:
+        if self.load is None:
+            return None
+        L = self.scales.length_nm
+        f = np.asarray(self.load(self.s * L, (Y[0:3] * L).T), dtype=float)
+        if f.shape != (self.M, 3):
+            raise ValueError(f"external_force must return an (M, 3) array, got {f.shape}")
+        return f.T / self.scales.load_pN_per_nm
+
+    def load_jacobian_scaled(self, Y: Array) -> Array:
+        """d g_i / d r_j (M, 3, M, 3) in scaled units; analytic if the load provides it, else differences."""
+        L = self.scales.length_nm
+        jac = getattr(self.load, "jacobian", None)
+        if jac is not None:
+            G = np.asarray(jac(self.s * L, (Y[0:3] * L).T), dtype=float).reshape(self.M, 3, self.M, 3)
+            return G * (L / self.scales.load_pN_per_nm)
+        g0 = self.load_scaled(Y)
+        G = np.empty((self.M, 3, self.M, 3))
+        eps = 1e-7
+        for j in range(self.M):
+            for k in range(3):
+                Yp = Y.copy()
+                Yp[k, j] += eps
+                G[:, :, j, k] = ((self.load_scaled(Yp) - g0) / eps).T
+        return G
+
+    # --- residual ---------------------------------------------------------------------------------
+    def stages(self, Y: Array) -> tuple[Array, Array, Array, Array | None]:
+        """Nodal derivatives F (13, M), midpoint states Ym and derivatives Fm (13, M-1), load g."""
+        g = self.load_scaled(Y)
+        F = rhs_local(Y, self.B_n, self.u0_n)
+        if g is not None:
+            F[7:10] -= g
+        Ym = 0.5 * (Y[:, :-1] + Y[:, 1:]) + (self.h / 8.0) * (F[:, :-1] - F[:, 1:])
+        Fm = rhs_local(Ym, self.B_m, self.u0_m)
+        if g is not None:
+            Fm[7:10] -= 0.5 * (g[:, :-1] + g[:, 1:])
+        return F, Ym, Fm, g
+
+    def bc_residual(self, Y: Array) -> tuple[Array, Array]:
+        y0, y1 = Y[:, 0], Y[:, -1]
+        ra = np.concatenate([y0[0:3] - self.r0, y0[3:7] - self.q0])
+        if self.free_end:
+            rb = y1[7:13].copy()
+        else:
+            rb = np.concatenate([y1[0:3] - self.r1, self.Vq1 @ y1[3:7]])
+        return ra, rb
+
+    def residual(self, Y: Array) -> Array:
+        F, Ym, Fm, _ = self.stages(Y)
+        Rint = Y[:, 1:] - Y[:, :-1] - (self.h / 6.0) * (F[:, :-1] + 4.0 * Fm + F[:, 1:])
+        ra, rb = self.bc_residual(Y)
+        return np.concatenate([ra, Rint.T.ravel(), rb])
+
+    # --- Jacobian ---------------------------------------------------------------------------------
+    def _sparsity(self) -> tuple[Array, Array, Array]:
+        """Row/column indices of the local part and the permutation into CSC storage order."""
+        if self._pattern is None:
+            M, n = self.M, NSTATE
+            rows, cols = [], []
+            r7 = np.arange(7)
+            rows.append(np.repeat(r7, n)); cols.append(np.tile(np.arange(n), 7))
+            bi, bj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+            for i in range(M - 1):
+                base = 7 + n * i
+                rows.append((base + bi).ravel()); cols.append((n * i + bj).ravel())
+                rows.append((base + bi).ravel()); cols.append((n * (i + 1) + bj).ravel())
+            rb = 7 + n * (M - 1) + np.arange(6)
+            rows.append(np.repeat(rb, n)); cols.append(np.tile(n * (M - 1) + np.arange(n), 6))
+            rows_a = np.concatenate(rows); cols_a = np.concatenate(cols)
+            probe = sp.csc_matrix((np.arange(1, len(rows_a) + 1, dtype=float), (rows_a, cols_a)),
+                                  shape=(self.n, self.n))
+            perm = probe.data.astype(np.int64) - 1
+            self._pattern = (probe.indices.copy(), probe.indptr.copy(), perm)
+        return self._pattern
+
+    def _bc_blocks(self) -> tuple[Array, Array]:
+        Ba = np.zeros((7, NSTATE))
+        Ba[0:3, 0:3] = np.eye(3)
+        Ba[3:7, 3:7] = np.eye(4)
+        Bb = np.zeros((6, NSTATE))
+        if self.free_end:
+            Bb[:, 7:13] = np.eye(6)
+        else:
+            Bb[0:3, 0:3] = np.eye(3)
+            Bb[3:6, 3:7] = self.Vq1
+        return Ba, Bb
+
+    def interval_blocks(self, Y: Array, Ym: Array) -> tuple[Array, Array, Array, Array]:
+        """Blocks A_i = dR_i/dy_i, B_i = dR_i/dy_{i+1} (M-1, 13, 13) and the stage Jacobians J, Jm."""
+        J = jacobian_local(Y, self.B_n, self.u0_n)
+        Jm = jacobian_local(Ym, self.B_m, self.u0_m)
+        h = self.h[:, None, None]
+        I = np.eye(NSTATE)
+        Ji, Jn = J[:-1], J[1:]
+        A = -I - (h / 6) * Ji - (h / 3) * Jm - (h**2 / 12) * (Jm @ Ji)
+        B = I - (h / 6) * Jn - (h / 3) * Jm + (h**2 / 12) * (Jm @ Jn)
+        return A, B, J, Jm
+
+    def jacobian(self, Y: Array, stages: tuple | None = None) -> sp.csc_matrix:
+        """Newton matrix dR/dY (n x n, CSC) of :meth:`residual`, with Y flattened node-major."""
+        F, Ym, Fm, g = stages if stages is not None else self.stages(Y)
+        A, B, J, Jm = self.interval_blocks(Y, Ym)
+        Ba, Bb = self._bc_blocks()
+        vals = [Ba.ravel()]
+        AB = np.stack([A.reshape(self.M - 1, -1), B.reshape(self.M - 1, -1)], axis=1).ravel()
+        vals.append(AB)
+        vals.append(Bb.ravel())
+        data = np.concatenate(vals)
+        indices, indptr, perm = self._sparsity()
+        Jmat = sp.csc_matrix((data[perm], indices, indptr), shape=(self.n, self.n))
+        if g is not None:
+            Jmat = Jmat + self._load_block(Y, Jm)
+        return Jmat
+
+    def _load_block(self, Y: Array, Jm: Array) -> sp.csc_matrix:
+        G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)
+        h = self.h[:, None, None]
+        E = np.zeros((NSTATE, 3))
+        E[7:10] = -np.eye(3)
+        JmE = Jm @ E                                           # (M-1, 13, 3)
+        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # multiplies G_i
+        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies G_{i+1}
+        D = np.einsum("iab,ibjc->iajc", P, G[:-1]) + np.einsum("iab,ibjc->iajc", Q, G[1:])
+        M = self.M
+        dense = np.zeros((self.n, M, NSTATE))
+        dense[7:7 + NSTATE * (M - 1), :, 0:3] = D.reshape(NSTATE * (M - 1), M, 3)
+        return sp.csc_matrix(dense.reshape(self.n, self.n))
+
+    # --- interpolation ----------------------------------------------------------------------------
+    def interpolant(self, Y: Array) -> CubicHermiteSpline:
+        F, _, _, _ = self.stages(Y)
+        return CubicHermiteSpline(self.s, Y, F, axis=1)
+
+
+# --- Newton -------------------------------------------------------------------------------------------
+@dataclass
+class NewtonResult:
+    Y: Array
+    iterations: int
+    residual_history: list[float]
+    damping: list[float]
+    lu: Any = None
+    jacobian: Any = None
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def newton(disc: Discretisation, Y0: Array, options: SolverOptions) -> NewtonResult:
+    """Damped Newton on one mesh; raises :class:`ConvergenceError` on failure."""
+    Y = np.array(Y0, dtype=float)
+    M = disc.M
+    R = disc.residual(Y)
+    hist = [float(np.max(np.abs(R)))]
+    damping: list[float] = []
+    last = float("nan")
+    lu = Jmat = None
+    for it in range(options.max_newton):
+        if hist[-1] < options.newton_tol:
+            return NewtonResult(Y, it, hist, damping, lu, Jmat)
+        Jmat = disc.jacobian(Y)
+        try:
+            lu = spla.splu(Jmat)
+        except RuntimeError as exc:
+            raise ConvergenceError(f"singular Newton matrix ({exc})", residual_history=hist, mesh_nodes=M,
+                                   last_step=last, damping=damping) from None
+        dx = -lu.solve(R)
+        if not np.all(np.isfinite(dx)):
+            raise ConvergenceError("non-finite Newton step", residual_history=hist, mesh_nodes=M,
+                                   last_step=last, damping=damping)
+        ndx = float(np.max(np.abs(dx)))
+        alpha = 1.0
+        while True:
+            Yt = Y + alpha * dx.reshape(M, NSTATE).T
+            Rt = disc.residual(Yt)
+            if np.all(np.isfinite(Rt)):
+                simplified = float(np.max(np.abs(lu.solve(Rt))))
+                if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
+                    break
+            alpha *= 0.5
+            if alpha < 1e-4:
+                raise ConvergenceError("damped Newton stalled (no acceptable step)", residual_history=hist,
+                                       mesh_nodes=M, last_step=ndx, damping=damping)
+        Y, R = Yt, Rt
+        damping.append(alpha)
+        last = alpha * ndx
+        hist.append(float(np.max(np.abs(R))))
+        if last < 1e-14 and hist[-1] < 100 * options.newton_tol:
+            return NewtonResult(Y, it + 1, hist, damping, lu, Jmat)
+    if hist[-1] < options.newton_tol:
+        return NewtonResult(Y, options.max_newton, hist, damping, lu, Jmat)
+    raise ConvergenceError(f"Newton did not converge in {options.max_newton} iterations", residual_history=hist,
+                           mesh_nodes=M, last_step=last, damping=damping)
+
+
+# --- error estimate and re-meshing ------------------------------------------------------------------
+_TAU = np.array([0.25, 0.75])
+
+
+def estimate_error(disc: Discretisation, Y: Array) -> Array:
+    """Local error estimate per interval (M-1,): h times the max defect of the cubic interpolant."""
+    F, _, _, g = disc.stages(Y)
+    h = disc.h
+    errs = np.zeros(disc.M - 1)
+    for tau in _TAU:
+        h00, h10, h01, h11 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau, -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
+        d00, d10, d01, d11 = 6 * tau**2 - 6 * tau, 3 * tau**2 - 4 * tau + 1, -6 * tau**2 + 6 * tau, 3 * tau**2 - 2 * tau
+        S = h00 * Y[:, :-1] + h10 * h * F[:, :-1] + h01 * Y[:, 1:] + h11 * h * F[:, 1:]
+        dS = (d00 * Y[:, :-1] + d01 * Y[:, 1:]) / h + d10 * F[:, :-1] + d11 * F[:, 1:]
+        st = disc.s[:-1] + tau * h
+        L = disc.scales.length_nm
+        A = disc.scales.rigidity_pN_nm2
+        Bt = disc.problem.model.rigidities(st * L) / A
+        ut = disc.problem.model.intrinsic_strains(st * L) * L
+        fS = rhs_local(S, Bt, ut)
+        if g is not None:
+            fS[7:10] -= (1 - tau) * g[:, :-1] + tau * g[:, 1:]
+        errs = np.maximum(errs, h * np.max(np.abs(dS - fS), axis=0))
+    return errs
+
+
+def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> Array:
+    """A new mesh that equidistributes the estimated error (refines and coarsens)."""
+    h = np.diff(s)
+    # e ~ c h^4: the interval length that would just meet tol, with a safety factor
+    ratio = np.maximum(err / (0.3 * tol), 1e-12) ** 0.25
+    dens = ratio / h
+    # keep the density smooth so that neighbouring intervals differ by at most a factor ~2
+    dens = np.maximum(dens, 0.05 * dens.max())
+    for _ in range(2):
+        dens[1:] = np.maximum(dens[1:], 0.5 * dens[:-1])
+        dens[:-1] = np.maximum(dens[:-1], 0.5 * dens[1:])
+    cum = np.concatenate([[0.0], np.cumsum(dens * h)])
+    n_int = int(np.clip(np.ceil(cum[-1]), min_nodes - 1, max_nodes - 1))
+    targets = np.linspace(0.0, cum[-1], n_int + 1)
+    new = np.interp(targets, cum, s)
+    new[0], new[-1] = 0.0, 1.0
+    return new
+
+
+def _normalise_q(Y: Array) -> Array:
+    Y = Y.copy()
+    Y[3:7] /= np.linalg.norm(Y[3:7], axis=0)
+    return Y
+
+
+# --- driver ---------------------------------------------------------------------------------------
+def initial_state(problem: RodProblem, guess: Any, options: SolverOptions) -> tuple[Array, Array]:
+    """Dimensionless mesh and states from a guess (RodSolution, callable s_nm -> (13, M) physical, None)."""
+    from dnarod.rod.solution import RodSolution
+
+    model = problem.model
+    scales = Scales(model.length_nm, model.bending_scale())
+    if isinstance(guess, RodSolution):
+        if guess.scaled_mesh is not None and abs(guess.problem.model.length_nm - model.length_nm) < 1e-12 * model.length_nm \
+                and abs(guess.scales.rigidity_pN_nm2 - scales.rigidity_pN_nm2) < 1e-12 * scales.rigidity_pN_nm2:
+            return guess.scaled_mesh.copy(), guess.scaled_state.copy()
+        s = guess.s_nm / guess.problem.model.length_nm
+        return s, scales.to_scaled(guess.state)
+    s = np.linspace(0.0, 1.0, options.nodes)
+    if guess is None:
+        from dnarod.rod.exact import straight_state
+
+        return s, scales.to_scaled(straight_state(problem, s * model.length_nm))
+    if callable(guess):
+        Y = np.asarray(guess(s * model.length_nm), dtype=float)
+        if Y.shape != (NSTATE, len(s)):
+            raise ValueError(f"guess(s_nm) must return a (13, M) array, got {Y.shape}")
+        return s, scales.to_scaled(Y)
+    raise TypeError(f"guess must be a RodSolution, a callable s_nm -> (13, M) or None, got {type(guess).__name__}")
+
+
+def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None = None, **kw: Any):
+    """Solve the rod boundary-value problem by collocation with damped Newton and mesh adaptation.
+
+    Parameters
+    ----------
+    problem : RodProblem
+        Model and boundary conditions.
+    guess : RodSolution, callable or None
+        Initial guess: a previous solution (its mesh is reused), a function ``s_nm -> (13, M)`` physical
+        state (r nm, q, N pN, M pN nm), or None for a straight rod along the start tangent.
+    options : SolverOptions, optional
+        Tolerances and mesh bounds; keyword arguments override its fields.
+
+    Returns
+    -------
+    RodSolution
+        With ``diagnostics`` holding Newton iterations, residual history, mesh sizes and error estimate.
+
+    Raises
+    ------
+    ConvergenceError
+        If Newton fails on the finest admissible mesh; carries the residual history, mesh size and last step.
+    """
+    from dnarod.rod.solution import RodSolution
+
+    opts = options or SolverOptions()
+    if kw:
+        opts = SolverOptions(**{**opts.__dict__, **kw})
+    t0 = time.perf_counter()
+    s, Y = initial_state(problem, guess, opts)
+    Y = _normalise_q(Y)
+    total_it = 0
+    meshes: list[int] = []
+    hist_all: list[float] = []
+    failures = 0
+    for cycle in range(opts.max_remesh + 1):
+        disc = Discretisation(problem, s)
+        meshes.append(disc.M)
+        try:
+            res = newton(disc, Y, opts)
+        except ConvergenceError as exc:
+            hist_all += exc.residual_history
+            failures += 1
+            if not opts.adapt or failures > 2 or 2 * disc.M - 1 > opts.max_nodes:
+                raise ConvergenceError("rod BVP did not converge", residual_history=hist_all, mesh_nodes=disc.M,
+                                       last_step=exc.last_step, damping=exc.damping) from exc
+            # a finer mesh often rescues a rough guess
+            s_new = np.linspace(0.0, 1.0, 2 * disc.M - 1) if failures == 1 else np.unique(
+                np.concatenate([s, 0.5 * (s[:-1] + s[1:])]))
+            Y = _normalise_q(disc.interpolant(Y)(s_new))
+            s = s_new
+            continue
+        total_it += res.iterations
+        hist_all += res.residual_history
+        Y = res.Y
+        if not opts.adapt:
+            break
+        err = estimate_error(disc, Y)
+        s_new = remesh(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
+        fine_enough = err.max() <= opts.tol
+        too_fine = len(s_new) < opts.coarsen_factor * disc.M
+        if fine_enough and not too_fine:
+            break
+        if not fine_enough and disc.M >= opts.max_nodes:
+            break
+        Y = _normalise_q(disc.interpolant(Y)(s_new))
+        s = s_new
+    err = estimate_error(disc, Y)
+    diag = {
+        "newton_iterations": total_it,
+        "residual_history": hist_all,
+        "mesh_history": meshes,
+        "mesh_nodes": disc.M,
+        "max_error_estimate": float(err.max()),
+        "elapsed_s": time.perf_counter() - t0,
+    }
+    return RodSolution.from_scaled(problem, disc, Y, diag)

@@ -1,0 +1,350 @@
+"""An equilibrium rod: shape, frames, strains, internal loads, energies, topology, and file export.
+
+The HDF5 layout is documented in docs/rod_solution_format.md (other tools read it: keep the names).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dnarod.geometry import frames_from_quaternions, twist_turns, writhe_turns
+from dnarod.rod.energy import energy_densities
+from dnarod.rod.equations import Scales, body_strains
+from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+
+__all__ = ["RodSolution"]
+
+
+class RodSolution:
+    """Equilibrium state of a Kirchhoff rod on a mesh.
+
+    Attributes
+    ----------
+    problem : RodProblem or None
+        The problem solved (None for a file whose model cannot be rebuilt).
+    s_nm : ndarray (M,)
+        Arclength nodes (nm).
+    state : ndarray (13, M)
+        r (nm), q (w, x, y, z), N (pN, lab), M (pN nm, lab).
+    energies_pN_nm : dict
+        ``bend``, ``twist``, ``external`` and ``total`` (pN nm); fourth-order Simpson quadrature with the
+        collocation midpoints when produced by the solver.
+    diagnostics : dict
+        Solver information (Newton iterations, residual history, mesh sizes, error estimate, elapsed time).
+    stability : dict or None
+        Filled by :func:`dnarod.bvp.stability.stability` (``stable``, ``lowest_eigenvalue``...).
+    """
+
+    def __init__(self, problem: RodProblem | None, s_nm: NDArray, state: NDArray,
+                 energies_pN_nm: dict[str, float] | None = None, diagnostics: dict[str, Any] | None = None,
+                 temperature_K: float | None = None) -> None:
+        self.problem = problem
+        self.s_nm = np.asarray(s_nm, dtype=float)
+        self.state = np.asarray(state, dtype=float)
+        if self.state.shape != (13, len(self.s_nm)):
+            raise ValueError(f"state must be (13, M) with M = len(s_nm), got {self.state.shape}")
+        self.diagnostics = dict(diagnostics or {})
+        self.stability: dict[str, Any] | None = None
+        self.scaled_mesh: NDArray | None = None
+        self.scaled_state: NDArray | None = None
+        self.scales: Scales | None = None
+        if temperature_K is None:
+            temperature_K = problem.model.temperature_K if problem is not None else 298.15
+        self.temperature_K = float(temperature_K)
+        if energies_pN_nm is None:
+            energies_pN_nm = self._trapezoid_energies()
+        self.energies_pN_nm = dict(energies_pN_nm)
+
+    # --- construction from the solver --------------------------------------------------------------
+    @classmethod
+    def from_scaled(cls, problem: RodProblem, disc: Any, Z: NDArray, diagnostics: dict[str, Any]) -> "RodSolution":
+        sc = disc.scales
+        F, Zm, _, _ = disc.stages(Z)
+        bn, tn = energy_densities(Z, disc.B_n, disc.u0_n)
+        bm, tm = energy_densities(Zm, disc.B_m, disc.u0_m)
+        h = disc.h
+        bend = float(np.sum(h / 6 * (bn[:-1] + 4 * bm + bn[1:]))) * sc.energy_pN_nm
+        twist = float(np.sum(h / 6 * (tn[:-1] + 4 * tm + tn[1:]))) * sc.energy_pN_nm
+        L = problem.model.length_nm
+        ext = 0.0
+        ef = problem.model.external_force
+        if ef is not None and getattr(ef, "energy", None) is not None:
+            ext = float(ef.energy(disc.s * L, (Z[0:3] * L).T))
+        en = {"bend": bend, "twist": twist, "external": ext, "total": bend + twist + ext}
+        sol = cls(problem, disc.s * L, sc.to_physical(Z), en, diagnostics)
+        sol.scaled_mesh = disc.s.copy()
+        sol.scaled_state = Z.copy()
+        sol.scales = sc
+        return sol
+
+    def _trapezoid_energies(self) -> dict[str, float]:
+        if self.problem is None:
+            return {"bend": float("nan"), "twist": float("nan"), "external": 0.0, "total": float("nan")}
+        m = self.problem.model
+        b, t = energy_densities(self.state, m.rigidities(self.s_nm), m.intrinsic_strains(self.s_nm))
+        bend, twist = float(np.trapezoid(b, self.s_nm)), float(np.trapezoid(t, self.s_nm))
+        return {"bend": bend, "twist": twist, "external": 0.0, "total": bend + twist}
+
+    # --- fields ---------------------------------------------------------------------------------------
+    @property
+    def nodes(self) -> int:
+        return len(self.s_nm)
+
+    @property
+    def r_nm(self) -> NDArray:
+        return self.state[0:3].T.copy()
+
+    @property
+    def quaternion(self) -> NDArray:
+        q = self.state[3:7].T
+        return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+    @property
+    def frames(self) -> tuple[NDArray, NDArray, NDArray]:
+        """d1, d2, d3, each (M, 3), lab frame."""
+        return frames_from_quaternions(self.quaternion)
+
+    @property
+    def force_pN(self) -> NDArray:
+        """Internal force N(s) (M, 3), lab frame: the force the part s+ exerts on the part s-."""
+        return self.state[7:10].T.copy()
+
+    @property
+    def moment_pN_nm(self) -> NDArray:
+        """Internal moment M(s) (M, 3), lab frame."""
+        return self.state[10:13].T.copy()
+
+    def strains_per_nm(self) -> NDArray:
+        """Body strains (K1, K2, Omega) (M, 3) in rad/nm (totals, intrinsic parts included)."""
+        m = self._model()
+        return body_strains(self.state, m.rigidities(self.s_nm), m.intrinsic_strains(self.s_nm)).T
+
+    def energy_density_kT_per_nm(self) -> NDArray:
+        m = self._model()
+        b, t = energy_densities(self.state, m.rigidities(self.s_nm), m.intrinsic_strains(self.s_nm))
+        return (b + t) / m.kT
+
+    def _model(self):
+        if self.problem is None:
+            raise ValueError("this solution has no model (loaded from a file with callable parameters)")
+        return self.problem.model
+
+    @property
+    def kT(self) -> float:
+        from dnarod.units import kT_pN_nm
+
+        return kT_pN_nm(self.temperature_K)
+
+    @property
+    def energy_kT(self) -> float:
+        return self.energies_pN_nm["total"] / self.kT
+
+    def energies_kT(self) -> dict[str, float]:
+        return {f"energy_{k}_kT" if k != "total" else "energy_kT": v / self.kT for k, v in self.energies_pN_nm.items()}
+
+    # --- topology -------------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return bool(self.problem.closed) if self.problem is not None else bool(
+            np.allclose(self.r_nm[0], self.r_nm[-1], atol=1e-6 * self.s_nm[-1]))
+
+    def twist_turns(self) -> float:
+        """Total twist (1/2 pi) int Omega ds (turns): the twist of the d1 ribbon (Calugareanu-White)."""
+        return twist_turns(self.s_nm, self.strains_per_nm()[:, 2])
+
+    def excess_twist_turns(self) -> float:
+        """Twist of the deviation, (1/2 pi) int (Omega - omega_0) ds (turns)."""
+        om0 = self._model().intrinsic_strains(self.s_nm)[2]
+        return twist_turns(self.s_nm, self.strains_per_nm()[:, 2] - om0)
+
+    def writhe_turns(self) -> float:
+        """Writhe (turns); an open rod is closed by the chord r(L) -> r(0)."""
+        return writhe_turns(self.r_nm, closed=self.closed)
+
+    def link_turns(self) -> float:
+        """Lk = Tw + Wr (turns): an integer for a ring whose frame closes."""
+        return self.twist_turns() + self.writhe_turns()
+
+    # --- end loads ------------------------------------------------------------------------------------
+    def end_forces_pN(self) -> NDArray:
+        """(2, 3): force each end exerts on its support (s = 0: N(0); s = L: -N(L))."""
+        N = self.force_pN
+        return np.stack([N[0], -N[-1]])
+
+    def end_torques_pN_nm(self) -> NDArray:
+        """(2, 3): torque (about the end point) each end exerts on its support (M(0); -M(L))."""
+        M = self.moment_pN_nm
+        return np.stack([M[0], -M[-1]])
+
+    def summary(self) -> dict[str, Any]:
+        """The scalar results, JSON-ready (energies in kT at the model temperature)."""
+        out: dict[str, Any] = dict(self.energies_kT())
+        out.update({
+            "twist_turns": self.twist_turns(),
+            "writhe_turns": self.writhe_turns(),
+            "link_turns": self.link_turns(),
+            "end_force_pN": self.end_forces_pN().tolist(),
+            "end_torque_pN_nm": self.end_torques_pN_nm().tolist(),
+            "mesh_nodes": self.nodes,
+            "newton_iterations": self.diagnostics.get("newton_iterations"),
+        })
+        if self.problem is not None:
+            out["excess_twist_turns"] = self.excess_twist_turns()
+        if self.stability is not None:
+            out["stable"] = self.stability["stable"]
+            out["lowest_eigenvalue"] = self.stability["lowest_eigenvalue"]
+        return out
+
+    # --- I/O ------------------------------------------------------------------------------------------
+    def _datasets(self) -> dict[str, Any]:
+        d1, d2, d3 = self.frames
+        u = self.strains_per_nm()
+        return {
+            "s_nm": self.s_nm, "r_nm": self.r_nm, "d1": d1, "d2": d2, "d3": d3, "quaternion": self.quaternion,
+            "kappa1_per_nm": u[:, 0], "kappa2_per_nm": u[:, 1], "omega_per_nm": u[:, 2],
+            "intrinsic_strains_per_nm": self._model().intrinsic_strains(self.s_nm).T,
+            "force_pN": self.force_pN, "moment_pN_nm": self.moment_pN_nm,
+            "energy_density_kT_per_nm": self.energy_density_kT_per_nm(),
+        }
+
+    def save_hdf5(self, path: str | Path, command: str = "") -> Path:
+        """Write the solution (schema in docs/rod_solution_format.md) atomically."""
+        from dnarod import __version__
+        from dnarod.io import write_hdf5
+
+        group: dict[str, Any] = dict(self._datasets())
+        params = self.problem.parameters() if self.problem is not None else {}
+        group["parameters_json"] = json.dumps(params)
+        group["provenance_json"] = json.dumps({
+            "dnarod_version": __version__, "date": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+            "command": command})
+        group["temperature_K"] = self.temperature_K
+        for k, v in self.energies_kT().items():
+            group[k] = float(v)
+        group["twist_turns"] = self.twist_turns()
+        group["writhe_turns"] = self.writhe_turns()
+        group["link_turns"] = self.link_turns()
+        group["closed"] = bool(self.closed)
+        if self.stability is not None:
+            group["stable"] = bool(self.stability["stable"])
+            group["lowest_eigenvalue"] = float(self.stability["lowest_eigenvalue"])
+        return write_hdf5(path, {"solution": group})
+
+    @classmethod
+    def load_hdf5(cls, path: str | Path) -> "RodSolution":
+        """Read a file written by :meth:`save_hdf5`; the model is rebuilt when its parameters are plain."""
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            g = f["solution"]
+            s = g["s_nm"][()]
+            r = g["r_nm"][()]
+            q = g["quaternion"][()]
+            N = g["force_pN"][()]
+            M = g["moment_pN_nm"][()]
+            attrs = {k: g.attrs[k] for k in g.attrs}
+        params = json.loads(attrs["parameters_json"])
+        problem = _problem_from_parameters(params)
+        state = np.vstack([r.T, q.T, N.T, M.T])
+        T = float(attrs.get("temperature_K", 298.15))
+        from dnarod.units import kT_pN_nm
+
+        kT = kT_pN_nm(T)
+        en = {"bend": float(attrs["energy_bend_kT"]) * kT, "twist": float(attrs["energy_twist_kT"]) * kT,
+              "external": float(attrs.get("energy_external_kT", 0.0)) * kT, "total": float(attrs["energy_kT"]) * kT}
+        sol = cls(problem, s, state, en, {"loaded_from": str(path)}, temperature_K=T)
+        if "stable" in attrs:
+            sol.stability = {"stable": bool(attrs["stable"]), "lowest_eigenvalue": float(attrs["lowest_eigenvalue"])}
+        return sol
+
+    def to_csv(self, path: str | Path) -> Path:
+        """One row per node: s, r, quaternion, strains, force, moment, energy density."""
+        from dnarod.io import write_csv
+
+        d = self._datasets()
+        cols: dict[str, Any] = {"s_nm": d["s_nm"]}
+        for name, arr, comps in (("r_nm", d["r_nm"], "xyz"), ("q", d["quaternion"], "wxyz"),
+                                 ("force_pN", d["force_pN"], "xyz"), ("moment_pN_nm", d["moment_pN_nm"], "xyz")):
+            for i, c in enumerate(comps):
+                cols[f"{name}_{c}"] = arr[:, i]
+        for k in ("kappa1_per_nm", "kappa2_per_nm", "omega_per_nm", "energy_density_kT_per_nm"):
+            cols[k] = d[k]
+        return write_csv(path, cols, header_comment=f"dnarod rod solution; energy {self.energy_kT:.6g} kT "
+                                                    f"at {self.temperature_K} K; lab frame")
+
+    def to_pdb(self, path: str | Path, spacing_nm: float | None = None) -> Path:
+        """Centreline pseudo-atoms (one CA per node or per ``spacing_nm``) bonded in a chain, Angstrom units."""
+        from dnarod.io import atomic_path
+
+        s, r = self.s_nm, self.r_nm
+        if spacing_nm is not None:
+            from dnarod._validate import positive
+
+            positive("spacing_nm", spacing_nm, "nm")
+            s_new = np.linspace(0, s[-1], max(2, int(round(s[-1] / spacing_nm)) + 1))
+            r = np.stack([np.interp(s_new, s, r[:, k]) for k in range(3)], axis=1)
+        n = len(r)
+        if n > 9999:
+            raise ValueError(f"PDB holds at most 9999 pseudo-atoms here, got {n}; pass spacing_nm")
+        lines = ["REMARK   1 dnarod rod centreline pseudo-atoms (coordinates in Angstrom)"]
+        for i, (x, y, z) in enumerate(r * 10.0, start=1):
+            lines.append(f"ATOM  {i:5d}  CA  ROD A{i:4d}    {x:8.3f}{y:8.3f}{z:8.3f}  1.00  0.00           C")
+        for i in range(1, n):
+            lines.append(f"CONECT{i:5d}{i + 1:5d}")
+        lines.append("END")
+        with atomic_path(path) as tmp:
+            tmp.write_text("\n".join(lines) + "\n")
+        return Path(path)
+
+    def plot_3d(self, ax: Any = None, *, frames_every: int = 0, color: str = "C0", title: str | None = None):
+        """Draw the centreline (and optionally d1 every ``frames_every`` nodes) on a 3-D matplotlib axis."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            fig = plt.figure(figsize=(6, 6))
+            ax = fig.add_subplot(projection="3d")
+        r = self.r_nm
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], color=color, lw=2)
+        if frames_every:
+            d1 = self.frames[0]
+            sc = 0.05 * self.s_nm[-1]
+            for i in range(0, len(r), frames_every):
+                ax.plot(*[[r[i, k], r[i, k] + sc * d1[i, k]] for k in range(3)], color="C3", lw=1)
+        ax.set_xlabel("x (nm)"); ax.set_ylabel("y (nm)"); ax.set_zlabel("z (nm)")
+        span = np.ptp(r, axis=0).max() / 2 or 1.0
+        mid = 0.5 * (r.max(0) + r.min(0))
+        for k, setter in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+            setter(mid[k] - span, mid[k] + span)
+        ax.set_title(title or f"E = {self.energy_kT:.3f} kT")
+        return ax.figure
+
+
+def _problem_from_parameters(params: dict[str, Any]) -> RodProblem | None:
+    from dnarod.rod.model import RodModel
+
+    try:
+        m = params["model"]
+
+        def prof(v: Any) -> Any:
+            if isinstance(v, dict):
+                return (np.asarray(v["s_nm"]), np.asarray(v["values"]))
+            if isinstance(v, str):
+                raise ValueError("callable profile")
+            return float(v)
+
+        model = RodModel(length_nm=m["length_nm"], A1=prof(m["A1_pN_nm2"]), A2=prof(m["A2_pN_nm2"]),
+                         C=prof(m["C_pN_nm2"]), kappa1_0=prof(m["kappa1_0_per_nm"]),
+                         kappa2_0=prof(m["kappa2_0_per_nm"]), omega_0=prof(m["omega_0_per_nm"]),
+                         temperature_K=m["temperature_K"])
+        b = params["bc"]
+        start = ClampedEnd(b["start"]["r_nm"], b["start"]["q"])
+        end = None if b["end"] is None else ClampedEnd(b["end"]["r_nm"], b["end"]["q"])
+        return RodProblem(model, BoundaryConditions(start, end), closed=bool(params.get("closed", False)))
+    except (KeyError, ValueError, TypeError):
+        return None

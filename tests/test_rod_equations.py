@@ -1,0 +1,109 @@
+"""The 13-state equations: Jacobians against finite differences, the quaternion invariant, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dnarod.bvp.collocation import Discretisation
+from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_normalize, quat_to_matrix
+from dnarod.rod import BoundaryConditions, ClampedEnd, DistributedForce, RodModel, RodProblem, dna_model
+from dnarod.rod.equations import jacobian_local, lab_rotation_matrix, rhs_local
+
+
+def _random_state(rng, m):
+    Y = rng.normal(size=(13, m))
+    Y[3:7] = quat_normalize(Y[3:7].T).T
+    return Y
+
+
+def test_local_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    Y = _random_state(rng, 5)
+    B = 1 + rng.random((3, 5))
+    u0 = rng.normal(size=(3, 5))
+    J = jacobian_local(Y, B, u0)
+    eps = 1e-6
+    for k in range(13):
+        Yp, Ym = Y.copy(), Y.copy()
+        Yp[k] += eps
+        Ym[k] -= eps
+        fd = (rhs_local(Yp, B, u0) - rhs_local(Ym, B, u0)) / (2 * eps)
+        assert np.allclose(J[:, :, k].T, fd, atol=1e-7)
+
+
+def test_quaternion_norm_is_invariant_and_attracting():
+    rng = np.random.default_rng(3)
+    Y = _random_state(rng, 4)
+    F = rhs_local(Y, np.ones((3, 4)), np.zeros((3, 4)))
+    assert np.allclose(np.sum(Y[3:7] * F[3:7], axis=0), 0.0, atol=1e-14)  # d|q|^2/ds = 0 on |q| = 1
+    Y[3:7] *= 1.1
+    F = rhs_local(Y, np.ones((3, 4)), np.zeros((3, 4)))
+    assert np.all(np.sum(Y[3:7] * F[3:7], axis=0) < 0)  # pulled back towards |q| = 1
+
+
+def test_lab_rotation_map():
+    q = quat_normalize(np.array([0.3, -0.4, 0.5, 0.7]))
+    dth = np.array([1e-6, -2e-6, 3e-6])
+    q2 = quat_mul(quat_from_axis_angle(dth, np.linalg.norm(dth)), q)
+    P = lab_rotation_matrix(q[:, None])[0]
+    assert np.allclose(P @ (q2 - q), dth, rtol=1e-5, atol=1e-12)
+    assert np.allclose(quat_to_matrix(q2) @ quat_to_matrix(q).T - np.eye(3),
+                       np.array([[0, -dth[2], dth[1]], [dth[2], 0, -dth[0]], [-dth[1], dth[0], 0]]), atol=1e-11)
+
+
+def _collocation_fd_check(problem, Y, s):
+    d = Discretisation(problem, s)
+    J = d.jacobian(Y).toarray()
+    x = Y.T.ravel()
+    R0 = d.residual(Y)
+    fd = np.zeros_like(J)
+    for k in range(len(x)):
+        xp, xm = x.copy(), x.copy()
+        xp[k] += 1e-6
+        xm[k] -= 1e-6
+        fd[:, k] = (d.residual(xp.reshape(-1, 13).T) - d.residual(xm.reshape(-1, 13).T)) / 2e-6
+    assert R0.shape == (13 * len(s),)
+    return np.abs(J - fd).max()
+
+
+def test_collocation_jacobian_clamped_and_free_end():
+    rng = np.random.default_rng(5)
+    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0)
+    bc = BoundaryConditions(ClampedEnd([0, 0, 0], [1, 0, 0, 0]), ClampedEnd([1, 2, 20], [0.5, 0.5, 0.5, 0.5]))
+    s = np.linspace(0, 1, 7)
+    Y = _random_state(rng, 7)
+    assert _collocation_fd_check(RodProblem(m, bc), Y, s) < 1e-6
+    bc_free = BoundaryConditions(bc.start, None)
+    assert _collocation_fd_check(RodProblem(m, bc_free), Y, s) < 1e-6
+
+
+def test_collocation_jacobian_with_nonlocal_load():
+    """A nonlocal load (every node pulled towards the centroid) adds a dense block; FD must agree."""
+
+    def force(s, r):
+        return -0.01 * (r - r.mean(axis=0))
+
+    def jac(s, r):
+        M = len(s)
+        J = -0.01 * (np.eye(M)[:, None, :, None] - 1.0 / M) * np.eye(3)[None, :, None, :]
+        return J
+
+    rng = np.random.default_rng(7)
+    s = np.linspace(0, 1, 6)
+    Y = _random_state(rng, 6)
+    bc = BoundaryConditions(ClampedEnd([0, 0, 0], [1, 0, 0, 0]), ClampedEnd([0, 0, 20], [1, 0, 0, 0]))
+    for load in (DistributedForce(force, jac), DistributedForce(force)):
+        m = dna_model(30.0, external_force=load)
+        assert _collocation_fd_check(RodProblem(m, bc), Y, s) < 1e-5
+
+
+def test_model_validation_messages():
+    with pytest.raises(ValueError, match="length_nm"):
+        RodModel(length_nm=-1)
+    with pytest.raises(ValueError, match="A1"):
+        RodModel(length_nm=10, A1=0.0)
+    with pytest.raises(ValueError, match="r_nm"):
+        ClampedEnd([0, 0], [1, 0, 0, 0])
+    with pytest.raises(ValueError, match="rigidities"):
+        RodModel(length_nm=10, C=lambda s: -1 + 0 * s).rigidities(np.linspace(0, 10, 3))
