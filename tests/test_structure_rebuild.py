@@ -165,3 +165,46 @@ def test_cli_build(tmp_path):
     assert res.exit_code == 2 and "does not fit the rod" in res.output
     res = runner.invoke(app, ["structure", "build", str(tmp_path / "none.h5"), "--sequence", seq])
     assert res.exit_code == 2 and "does not exist" in res.output
+
+
+def test_join_loop_to_bound_segments(tmp_path):
+    """Two B-DNA segments cut from one ideal 40-bp duplex; a straight twisted rod between their end frames
+    (from ``ends``) rebuilds the missing 20 bp, and the joined file is again one bonded 40-bp duplex."""
+    seq = "GATTACACGTTGCAAGCTTAGGCATGCCATGACGTACGTA"
+    n = len(seq)
+    P = np.tile([0, 0, DNA_RISE_NM * 10, 0, 0, 360 / 10.5], (n - 1, 1))
+    R, o = fr.frames_from_step_parameters(P, R0=fr.rotation_matrix(np.array([1.0, 2, 3]), 0.7),
+                                          o0=np.array([5.0, -3.0, 8.0]))
+    seg1, _ = rebuild.atomic_records(R[:10], o[:10], seq[:10], chains=("C", "D"), keep_5p_phosphate=True)
+    seg2, _ = rebuild.atomic_records(R[30:], o[30:], seq[30:], chains=("E", "F"), keep_5p_phosphate=True)
+    ops = pdbio.write_pdb(tmp_path / "ops.pdb", pdbio.pdb_atom_lines(seg1 + seg2))
+    case = analysis.ends_report(ops)["cases"][2]  # last pair of segment 1 -> first pair of segment 2
+    assert case["start_bp"] == "C10T:D1A" and case["end_bp"].startswith("E1")
+    R0 = np.column_stack([case["d1_0"], case["d2_0"], case["d3_0"]])
+    RL = np.column_stack([case["d1_L"], case["d2_L"], case["d3_L"]])
+    nloop = 22
+    L = (nloop - 1) * DNA_RISE_NM
+    s = np.linspace(0, L, 15)
+    r = np.asarray(case["r0"]) * 0.1 + s[:, None] * R0[:, 2]
+    rot = [R0 @ fr.rotation_matrix(np.array([0, 0, 1.0]), OMEGA * x) for x in s]
+    # the rod that starts on the first end frame ends on the second one: the frame conventions agree
+    assert fr.rotation_angle_deg(rot[-1], RL) < 0.05
+    assert np.linalg.norm(r[-1] * 10 - np.asarray(case["rL"])) < 0.01
+    bp = rebuild.frames_on_rod(s, r, *[np.array([m[:, c] for m in rot]) for c in range(3)], seq[9:31])
+    rep = rebuild.join_to_structure(tmp_path / "joined.pdb", ops, bp)
+    assert rep["n_bp"] == 20 and rep["chains"] == ["A", "B"]
+    assert len(rep["junctions"]) == 4
+    for j in rep["junctions"]:
+        assert 1.5 < j["distance_A"] < 1.7, j
+    dup = pdbio.read_duplexes(tmp_path / "joined.pdb")
+    assert len(dup) == 1 and dup[0].sequence == seq
+    # the same through the CLI
+    from dnarod.cli import app
+
+    _write_solution(tmp_path / "rod.h5", (s, r, *[np.array([m[:, c] for m in rot]) for c in range(3)]))
+    res = CliRunner().invoke(app, ["structure", "build", str(tmp_path / "rod.h5"), "--sequence", seq[9:31],
+                                   "--join", str(ops), "--out", str(tmp_path / "cli.pdb")])
+    assert res.exit_code == 0, res.output
+    assert pdbio.read_duplexes(tmp_path / "cli.pdb")[0].sequence == seq
+    # and its frames are those of the original duplex
+    assert np.abs(dup[0].origins - o).max() < 0.01

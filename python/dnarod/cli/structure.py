@@ -95,6 +95,10 @@ def build_cmd(
     rise_tolerance: float = typer.Option(0.05, "--rise-tolerance",
                                          help="Allowed relative deviation of rod length/(N-1) from the B-DNA rise."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON report (O3'-P distances, rise used)."),
+    join: Path | None = typer.Option(None, "--join", help="Structure (e.g. protein with bound DNA) to write together "
+                                                          "with the built DNA; the rod must be in its coordinates."),
+    keep_ends: bool = typer.Option(False, "--keep-ends", help="With --join: keep the rod's first and last pair "
+                                                              "(default: drop them, they are the segments' end pairs)."),
 ) -> None:
     """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist)."""
     from dnarod import io
@@ -106,7 +110,11 @@ def build_cmd(
         bp = rebuild.frames_on_rod(sol["s_nm"], sol["r_nm"], sol["d1"], sol["d2"], sol["d3"], seq,
                                    rise_tolerance=rise_tolerance, omega_per_nm=sol.get("omega_per_nm"))
         if coarse:
+            if join is not None:
+                fail("--join builds all-atom DNA; leave out --coarse")
             report = rebuild.write_coarse_pdb(out, bp, seq, axes=axes)
+        elif join is not None:
+            report = rebuild.join_to_structure(out, join, bp, trim_ends=not keep_ends)
         else:
             report = rebuild.write_atomic_pdb(out, bp, seq)
     console.print(f"wrote {out}: {len(seq)} bp, rise {bp.rise_nm * 10:.3f} A")
@@ -114,8 +122,8 @@ def build_cmd(
         st = report["o3p_distance"]
         console.print(f"O3'-P distances: min {st['min']:.3f}  mean {st['mean']:.3f}  max {st['max']:.3f} A "
                       f"({st['n']} links; ideal bond 1.6 A)")
+    for j in report.get("junctions", []):
+        console.print(f"junction {j['built']} - {j['structure']}: {j['distance_A']:.2f} A")
     if json_path is not None:
         io.write_json(json_path, report)
         console.print(f"wrote {json_path}")
-    if report.get("warning"):
-        fail(report["warning"]) if report.get("fatal") else console.print(f"[yellow]warning:[/] {report['warning']}")

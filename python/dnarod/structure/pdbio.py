@@ -139,20 +139,8 @@ def read_nucleotides(path: str | os.PathLike[str], model_index: int = 0) -> list
     ValueError
         When the file is missing or unreadable.
     """
-    import gemmi
-
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"structure file {str(p)!r} does not exist (give a PDB or mmCIF file)")
-    try:
-        st = gemmi.read_structure(str(p))
-    except Exception as exc:
-        try:
-            # old-style entries carry the ID code and line numbers in columns 73-80, where the PDB format now has
-            # element and charge; reading only the first 72 columns keeps what the analysis needs
-            st = gemmi.read_pdb(str(p), max_line_length=72)
-        except Exception:
-            raise ValueError(f"structure file {str(p)!r} could not be read as PDB/mmCIF: {exc}") from None
+    st = _read_gemmi(p)
     if len(st) == 0:
         raise ValueError(f"structure file {str(p)!r} holds no model")
     if not 0 <= model_index < len(st):
@@ -413,6 +401,68 @@ def write_pdb(path: str | os.PathLike[str], lines: Sequence[str], remarks: Seque
     out.append("END")
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(out) + "\n")
+    return Path(path)
+
+
+def chain_names(path: str | os.PathLike[str], model_index: int = 0) -> set[str]:
+    """Chain names of one model of a structure file."""
+    return {ch.name for ch in _read_gemmi(path)[model_index]}
+
+
+def _read_gemmi(path: str | os.PathLike[str]):  # noqa: ANN202 - gemmi.Structure
+    import gemmi
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"structure file {str(p)!r} does not exist (give a PDB or mmCIF file)")
+    try:
+        return gemmi.read_structure(str(p))
+    except Exception as exc:
+        try:
+            return gemmi.read_pdb(str(p), max_line_length=72)
+        except Exception:
+            raise ValueError(f"structure file {str(p)!r} could not be read as PDB/mmCIF: {exc}") from None
+
+
+def write_joined_pdb(path: str | os.PathLike[str], structure: str | os.PathLike[str],
+                     records: Sequence[tuple[str, str, int, str, np.ndarray, str]], remarks: Sequence[str] = ()) -> Path:
+    """Write model 0 of ``structure`` followed by the new chains of ``records`` (see :func:`pdb_atom_lines`)."""
+    import gemmi
+
+    from dnarod.io import atomic_path
+
+    st = _read_gemmi(path=structure)
+    for i in range(len(st) - 1, 0, -1):
+        del st[i]
+    model = st[0]
+    by_chain: dict[str, list] = {}
+    for rec in records:
+        by_chain.setdefault(rec[0], []).append(rec)
+    for name, recs in by_chain.items():
+        ch = gemmi.Chain(name)
+        res = None
+        for _, resname, resnum, atom, xyz, element in recs:
+            if res is None or res.seqid.num != resnum:
+                if res is not None:
+                    ch.add_residue(res)
+                res = gemmi.Residue()
+                res.name = resname
+                res.seqid = gemmi.SeqId(resnum, " ")
+                res.het_flag = "A"
+            a = gemmi.Atom()
+            a.name = atom
+            a.element = gemmi.Element(element)
+            a.pos = gemmi.Position(*map(float, xyz))
+            a.occ = 1.0
+            res.add_atom(a)
+        if res is not None:
+            ch.add_residue(res)
+        model.add_chain(ch)
+    st.setup_entities()
+    for r in remarks:
+        st.raw_remarks.append(f"REMARK   1 {r}"[:80])
+    with atomic_path(path) as tmp:
+        st.write_pdb(str(tmp))
     return Path(path)
 
 

@@ -194,7 +194,8 @@ def ideal_bdna_frames(n_bp: int, twist_deg: float = 36.0, rise_A: float = 3.38) 
 
 
 def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: tuple[str, str] = ("A", "B"),
-                   first_resnum: int = 1) -> tuple[list[tuple[str, str, int, str, np.ndarray, str]], dict[str, Any]]:
+                   first_resnum: int = 1, keep_5p_phosphate: bool = False
+                   ) -> tuple[list[tuple[str, str, int, str, np.ndarray, str]], dict[str, Any]]:
     """All-atom B-DNA of both strands on given base-pair frames.
 
     Parameters
@@ -209,6 +210,8 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         Chain identifiers of strand I and strand II.
     first_resnum : int
         Number of the first residue of each chain.
+    keep_5p_phosphate : bool
+        Keep the phosphate of the 5'-terminal nucleotides (for joining to other DNA); dropped by default.
 
     Returns
     -------
@@ -237,7 +240,7 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
             tpl = pdbio.nucleotide_template(base)
             resnum = first_resnum + j
             for name, xyz in tpl.items():
-                if j == 0 and name in ("P", "OP1", "OP2"):
+                if j == 0 and not keep_5p_phosphate and name in ("P", "OP1", "OP2"):
                     continue
                 records.append((chain, f"D{base}", resnum, name, o[k] + Rb @ xyz, name[0]))
             if prev_o3 is not None:
@@ -304,3 +307,75 @@ def write_coarse_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: s
                     conect=bonds)
     return {"file": str(path), "n_bp": len(bp.sequence), "rise_A": bp.rise_nm / ANGSTROM_NM, "coarse": True,
             "axes": axes}
+
+
+def _junctions(records: list[tuple[str, str, int, str, np.ndarray, str]], chains: tuple[str, str],
+               nts: list[pdbio.Nucleotide]) -> list[dict[str, Any]]:
+    """Backbone gaps between the ends of the built strands and the nearest nucleotides of a structure."""
+    o3 = [(n, n.atoms["O3'"]) for n in nts if "O3'" in n.atoms]
+    p_or_o5 = [(n, n.atoms["P"], "P") if "P" in n.atoms else (n, n.atoms["O5'"], "O5'")
+               for n in nts if "P" in n.atoms or "O5'" in n.atoms]
+    out = []
+    for ch in chains:
+        res = [r for r in records if r[0] == ch]
+        first, last = res[0][2], res[-1][2]
+        p5 = next((r[4] for r in res if r[2] == first and r[3] == "P"), None)
+        o3_end = next((r[4] for r in res if r[2] == last and r[3] == "O3'"), None)
+        if p5 is not None and o3:
+            d = [float(np.linalg.norm(x - p5)) for _, x in o3]
+            k = int(np.argmin(d))
+            out.append({"built": f"{ch}{first} P", "structure": f"{o3[k][0].label} O3'", "distance_A": d[k]})
+        if o3_end is not None and p_or_o5:
+            d = [float(np.linalg.norm(x - o3_end)) for _, x, _ in p_or_o5]
+            k = int(np.argmin(d))
+            n, _, kind = p_or_o5[k]
+            out.append({"built": f"{ch}{last} O3'", "structure": f"{n.label} {kind}", "distance_A": d[k],
+                        **({"note": "partner has no 5' phosphate; O3'-O5' is about 2.6 A when joined"}
+                           if kind == "O5'" else {})})
+    return out
+
+
+def join_to_structure(path: str | os.PathLike[str], structure: str | os.PathLike[str], bp: RodBasePairs,
+                      trim_ends: bool = True, chains: tuple[str, str] | None = None) -> dict[str, Any]:
+    """Write a structure (e.g. protein with bound DNA segments) together with all-atom DNA built on ``bp``.
+
+    Parameters
+    ----------
+    path : path
+        Output PDB file.
+    structure : path
+        PDB/mmCIF file whose model 0 is copied unchanged.
+    bp : RodBasePairs
+        Pairs along the rod, in the structure's coordinates (nm).
+    trim_ends : bool
+        Leave out the first and last pair: use it when the rod's end frames are the terminal pairs of the bound
+        segments (as from ``structure ends``), so that the built strands continue those segments.
+    chains : (str, str), optional
+        Chain names of the built strands (default: the first two names not used in the structure).
+
+    Returns
+    -------
+    dict
+        The :func:`write_atomic_pdb` report plus ``chains`` and ``junctions`` (distances between the built
+        strand ends and the nearest backbone atoms of the structure, Angstrom).
+    """
+    R, o, seq = bp.R, bp.origin_A, bp.sequence
+    if trim_ends:
+        if len(seq) < 3:
+            raise ValueError(f"trim_ends needs at least 3 bp, got {len(seq)}")
+        R, o, seq = R[1:-1], o[1:-1], seq[1:-1]
+    used = pdbio.chain_names(structure)
+    if chains is None:
+        free = [c for c in "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789" if c not in used]
+        if len(free) < 2:
+            raise ValueError(f"structure {str(structure)!r} uses every single-character chain name")
+        chains = (free[0], free[1])
+    elif any(c in used for c in chains):
+        raise ValueError(f"chains {chains} are already used in {str(structure)!r} (used: {sorted(used)})")
+    records, stats = atomic_records(R, o, seq, chains=chains, keep_5p_phosphate=trim_ends)
+    pdbio.write_joined_pdb(path, structure, records, remarks=[
+        f"dnarod: {len(seq)} bp built on a rod solution, chains {chains[0]} (strand I) and {chains[1]} (strand II)"])
+    junctions = _junctions(records, chains, pdbio.read_nucleotides(structure))
+    return {"file": str(path), "n_bp": len(seq), "sequence": seq, "rise_A": bp.rise_nm / ANGSTROM_NM,
+            "n_atoms": len(records), "o3p_distance": stats, "chains": list(chains), "trim_ends": trim_ends,
+            "junctions": junctions}
