@@ -140,3 +140,12 @@ def test_phased_a_tracts_are_curved(table):
     if table == "bolshoy_trifonov_1991":
         # the wedge model's A-tract bend: about 20-30 deg per helical turn
         assert 20 < c["bend_per_turn_deg"] < 30
+
+
+def test_profile_evaluation_on_a_rod_grid():
+    sh = sq.intrinsic_shape("ACGTTA")
+    v = sh.at(np.array([0.0, 0.5 * DNA_RISE_NM, 1.5 * DNA_RISE_NM, 4.99 * DNA_RISE_NM, 10.0]))
+    assert v.shape == (5, 3)
+    assert np.allclose(v[1], [sh.kappa1[0], sh.kappa2[0], sh.omega[0]])
+    assert np.allclose(v[2], [sh.kappa1[1], sh.kappa2[1], sh.omega[1]])
+    assert np.allclose(v[3], v[4]) and np.allclose(v[4], [sh.kappa1[-1], sh.kappa2[-1], sh.omega[-1]])

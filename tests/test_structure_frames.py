@@ -188,3 +188,19 @@ def test_cli_frames_and_ends(tmp_path):
     assert e["duplexes"][0]["ends"]["first"]["bp"] == "A1A:B10T"
     res = runner.invoke(app, ["structure", "frames", str(tmp_path / "missing.pdb")])
     assert res.exit_code == 2 and "does not" in res.output and "exist" in res.output
+
+
+def test_mmcif_gives_the_same_frames(tmp_path):
+    import gemmi
+
+    seq = "CGCGAATTCGCG"
+    R, o = fr.frames_from_step_parameters(_random_params(len(seq) - 1, seed=11) * np.array([1, 1, 1, 0.5, 0.5, 1]))
+    records, _ = rebuild.atomic_records(R, o, seq)
+    pdb = pdbio.write_pdb(tmp_path / "x.pdb", pdbio.pdb_atom_lines(records))
+    st = gemmi.read_structure(str(pdb))
+    st.setup_entities()
+    st.make_mmcif_document().write_file(str(tmp_path / "x.cif"))
+    a = pdbio.read_duplexes(pdb)[0]
+    b = pdbio.read_duplexes(tmp_path / "x.cif")[0]
+    assert a.sequence == b.sequence == seq
+    assert np.allclose(a.R, b.R) and np.allclose(a.origins, b.origins)

@@ -223,6 +223,15 @@ class IntrinsicShape:
     omega: np.ndarray
     table: str
 
+    def at(self, s_nm: np.ndarray | float) -> np.ndarray:
+        """Strains (kappa1, kappa2, omega) in rad/nm at arclengths ``s_nm``: piecewise constant over each step.
+
+        Returns an array of shape (..., 3); s outside [0, (N-1) h] takes the end steps' values.
+        """
+        s = np.asarray(s_nm, float)
+        i = np.clip(np.floor(s / self.step_nm).astype(int), 0, len(self.kappa1) - 1)
+        return np.stack([self.kappa1[i], self.kappa2[i], self.omega[i]], axis=-1)
+
     def as_dict(self) -> dict[str, object]:
         return {"sequence": self.sequence, "table": self.table, "step_nm": self.step_nm, "s_nm": self.s_nm,
                 "kappa1_per_nm": self.kappa1, "kappa2_per_nm": self.kappa2, "omega_per_nm": self.omega}

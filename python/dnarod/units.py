@@ -47,6 +47,10 @@ DNA_HYDRODYNAMIC_DIAMETER_NM = 2.4
 """Hydrodynamic diameter of DNA used for the drag of the bead-rod chain (Klenin et al. 1998)."""
 WATER_RELATIVE_PERMITTIVITY_25C = 78.4
 
+# --- atomic DNA structure (Angstrom and degrees, the 3DNA convention used by dnarod.structure) ----------
+DNA_O3P_BOND_ANGSTROM = 1.607
+"""Ideal O3'-P bond length of the sugar-phosphate backbone (Parkinson et al. 1996, Acta Cryst D52:57)."""
+
 
 def kT_pN_nm(temperature_K: float = DEFAULT_TEMPERATURE_K) -> float:
     """Thermal energy k_B T in pN nm.

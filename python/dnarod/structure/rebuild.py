@@ -30,11 +30,11 @@ import numpy as np
 
 from dnarod.structure import frames as fr
 from dnarod.structure import pdbio
-from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
+from dnarod.units import ANGSTROM_NM, DNA_O3P_BOND_ANGSTROM, DNA_RISE_NM
 
 _COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
-O3P_BOND_A = 1.607
-"""Ideal O3'-P bond length (Angstrom; Parkinson et al. 1996 nucleic-acid restraints)."""
+O3P_BOND_A = DNA_O3P_BOND_ANGSTROM
+"""Ideal O3'-P bond length, Angstrom (from :mod:`dnarod.units`)."""
 
 
 @dataclass
