@@ -149,3 +149,15 @@ def test_profile_evaluation_on_a_rod_grid():
     assert np.allclose(v[1], [sh.kappa1[0], sh.kappa2[0], sh.omega[0]])
     assert np.allclose(v[2], [sh.kappa1[1], sh.kappa2[1], sh.omega[1]])
     assert np.allclose(v[3], v[4]) and np.allclose(v[4], [sh.kappa1[-1], sh.kappa2[-1], sh.omega[-1]])
+
+
+def test_wedge_sum_tilt_sign_agrees_with_3d_frames():
+    """A roll kink (step CA) and a tilt kink (GG) 72 deg of twist apart: wedge sum and 3D chain agree on 9.9 deg
+    (the opposite tilt sign would give 1.6 deg)."""
+    params = {a + b: np.array([0, 0, 3.4, 0, 0, 36.0]) for a in "ACGT" for b in "ACGT"}
+    params["CA"] = np.array([0, 0, 3.4, 0, 5.0, 36.0])
+    params["GG"] = np.array([0, 0, 3.4, 5.0, 0, 36.0])
+    tab = sq.StepTable("two_kinks", params)
+    c = sq.curvature_per_turn("AGGAAAAAAC", n_repeats=12, table=tab)  # steps: AG GG GA AA ... AC CA
+    assert abs(c["wedge_bend_per_period_deg"] - 9.88) < 0.02
+    assert abs(c["bend_per_period_deg"] - c["wedge_bend_per_period_deg"]) < 0.1
