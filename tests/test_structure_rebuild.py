@@ -208,3 +208,37 @@ def test_join_loop_to_bound_segments(tmp_path):
     assert pdbio.read_duplexes(tmp_path / "cli.pdb")[0].sequence == seq
     # and its frames are those of the original duplex
     assert np.abs(dup[0].origins - o).max() < 0.01
+
+
+def _integrate_rod(strains: np.ndarray, h: float, n_sub: int = 8):
+    """Rod with piecewise-constant body strains (one row per step): exact frames, centreline by Gauss-Legendre."""
+    from scipy.linalg import expm
+
+    xg, wg = np.polynomial.legendre.leggauss(n_sub)
+    R = [np.eye(3)]
+    r = [np.zeros(3)]
+    for k in strains:
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        t = 0.5 * h * (xg + 1)
+        dr = sum(w * 0.5 * h * (R[-1] @ expm(ti * K))[:, 2] for ti, w in zip(t, wg))
+        r.append(r[-1] + dr)
+        R.append(R[-1] @ expm(h * K))
+    R = np.array(R)
+    return np.arange(len(R)) * h, np.array(r), R[:, :, 0], R[:, :, 1], R[:, :, 2]
+
+
+def test_sequence_to_rod_to_atoms_recovers_the_table(tmp_path):
+    """Olson 1998 intrinsic shape -> rod -> all-atom model -> 3DNA analysis returns the table's tilt, roll, twist."""
+    from dnarod import sequence as sq
+
+    seq = "GATTACAGGCCTTAAGCGCATG"
+    shape = sq.intrinsic_shape(seq)
+    rod = _integrate_rod(np.column_stack([shape.kappa1, shape.kappa2, shape.omega]), shape.step_nm)
+    bp, rep, dup = _build_and_reread(tmp_path, rod, seq)
+    got, _, _ = fr.step_parameters(dup[0].R, dup[0].origins)
+    table = sq.step_parameters(seq)
+    assert np.abs(got[:, 3:] - table[:, 3:]).max() < 0.02
+    # the inextensible rod has no shift/slide; rise is the chord of a 0.34-nm arc
+    assert np.abs(got[:, :2]).max() < 0.05 and np.allclose(got[:, 2], 3.4, atol=0.01)
+    # rigid templates at the table twists (29-38 deg) stretch or squeeze the backbone by up to ~0.35 A
+    assert 1.45 < rep["o3p_distance"]["min"] and rep["o3p_distance"]["max"] < 2.0
