@@ -242,3 +242,17 @@ def test_sequence_to_rod_to_atoms_recovers_the_table(tmp_path):
     assert np.abs(got[:, :2]).max() < 0.05 and np.allclose(got[:, 2], 3.4, atol=0.01)
     # rigid templates at the table twists (29-38 deg) stretch or squeeze the backbone by up to ~0.35 A
     assert 1.45 < rep["o3p_distance"]["min"] and rep["o3p_distance"]["max"] < 2.0
+
+
+def test_solution_file_with_quaternions_only(tmp_path):
+    s, r, d1, d2, d3 = arc_rod(12, 7.0)
+    q = np.array([fr.rotation_to_quaternion(np.column_stack(m)) for m in zip(d1, d2, d3)])
+    io.write_hdf5(tmp_path / "q.h5", {"solution": {"s_nm": s, "r_nm": r, "quaternion": q}})
+    sol = pdbio.read_rod_solution(tmp_path / "q.h5")
+    assert np.allclose(sol["d1"], d1) and np.allclose(sol["d3"], d3)
+    io.write_hdf5(tmp_path / "bad.h5", {"other": {"x": s}})
+    with pytest.raises(ValueError, match="no group 'solution'"):
+        pdbio.read_rod_solution(tmp_path / "bad.h5")
+    io.write_hdf5(tmp_path / "bad2.h5", {"solution": {"s_nm": s, "r_nm": r}})
+    with pytest.raises(ValueError, match="lacks datasets"):
+        pdbio.read_rod_solution(tmp_path / "bad2.h5")

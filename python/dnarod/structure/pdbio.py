@@ -477,7 +477,8 @@ def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     Returns
     -------
     dict
-        ``s_nm`` (M,), ``r_nm`` (M, 3), ``d1``, ``d2``, ``d3`` (M, 3) and, when present, ``omega_per_nm``.
+        ``s_nm`` (M,), ``r_nm`` (M, 3), ``d1``, ``d2``, ``d3`` (M, 3) and, when present, ``omega_per_nm`` and
+        ``quaternion`` (w, x, y, z). Without director datasets the directors come from the quaternions.
     """
     import h5py
 
@@ -490,13 +491,16 @@ def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
                 raise ValueError(f"rod solution file {str(p)!r} has no group 'solution' (groups: {list(f)})")
             g = f["solution"]
             need = ["s_nm", "r_nm", "d1", "d2", "d3"]
+            if "quaternion" in g:  # directors can be rebuilt from the quaternions
+                need = ["s_nm", "r_nm"]
             missing = [k for k in need if k not in g]
             if missing:
                 raise ValueError(f"rod solution file {str(p)!r}: group 'solution' lacks datasets {missing}")
-            out = {k: np.asarray(g[k][()], float) for k in need}
-            for k in ("omega_per_nm", "quaternion"):
-                if k in g:
-                    out[k] = np.asarray(g[k][()], float)
+            out = {k: np.asarray(g[k][()], float) for k in g if k in
+                   ("s_nm", "r_nm", "d1", "d2", "d3", "omega_per_nm", "quaternion")}
     except OSError as exc:
         raise ValueError(f"rod solution file {str(p)!r} is not a readable HDF5 file: {exc}") from None
+    if "d1" not in out or "d2" not in out or "d3" not in out:
+        R = np.array([fr.quaternion_to_rotation(q) for q in out["quaternion"]])
+        out["d1"], out["d2"], out["d3"] = R[:, :, 0], R[:, :, 1], R[:, :, 2]
     return out
