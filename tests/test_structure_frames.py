@@ -86,6 +86,7 @@ def test_ideal_bdna_pdb_round_trip(tmp_path):
     assert dev[:3].max() < 0.005 and dev[3:].max() < 0.02, dev
 
 
+@pytest.mark.shared
 def test_1cgp_reproduces_reference_steps(reference_dir):
     ref = []
     for line in (reference_dir / "cap_1cgp_steps.txt").read_text().splitlines():
@@ -106,6 +107,7 @@ def test_1cgp_reproduces_reference_steps(reference_dir):
     assert abs(analysis.bend_angle_deg(dup[0], 15, -1) - 36.2) < 0.05
 
 
+@pytest.mark.shared
 def test_packaged_1cgp_extract_matches_the_full_entry(reference_dir):
     full = analysis.duplex_steps(pdbio.read_duplexes(reference_dir / "structures" / "1cgp.pdb")[0])
     packaged = analysis.cap_step_parameters()
@@ -118,6 +120,7 @@ def _frame(d: dict, suffix: str) -> np.ndarray:
     return np.column_stack([d[f"d1{suffix}"], d[f"d2{suffix}"], d[f"d3{suffix}"]])
 
 
+@pytest.mark.shared
 def test_lac_loop_end_frames(reference_dir):
     ref = json.loads((reference_dir / "lac_loop_end_frames.json").read_text())
     rep = analysis.ends_report(reference_dir / "structures" / "lacR_tetramer_model_LacA.pdb")
