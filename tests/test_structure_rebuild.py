@@ -256,3 +256,40 @@ def test_solution_file_with_quaternions_only(tmp_path):
     io.write_hdf5(tmp_path / "bad2.h5", {"solution": {"s_nm": s, "r_nm": r}})
     with pytest.raises(ValueError, match="lacks datasets"):
         pdbio.read_rod_solution(tmp_path / "bad2.h5")
+
+
+def test_closed_minicircle(tmp_path):
+    """105-bp circle with 10 helical turns: closed strands, every link (including N -> 1) within the 5-nm bound."""
+    n, turns = 105, 10
+    L = n * DNA_RISE_NM
+    Rc = L / (2 * math.pi)
+    om = 2 * math.pi * turns / L
+    s = np.linspace(0.0, L, 211)
+    th = s / Rc
+    r = np.column_stack([Rc * (1 - np.cos(th)), np.zeros_like(s), Rc * np.sin(th)])
+    t = np.column_stack([np.sin(th), np.zeros_like(s), np.cos(th)])
+    u1 = np.column_stack([np.cos(th), np.zeros_like(s), -np.sin(th)])
+    u2 = np.tile([0.0, 1.0, 0.0], (len(s), 1))
+    c, sn = np.cos(om * s)[:, None], np.sin(om * s)[:, None]
+    seq = ("GATTACACGTTGCA" * 8)[:n]
+    _write_solution(tmp_path / "ring.h5", (s, r, c * u1 + sn * u2, -sn * u1 + c * u2, t))
+    import h5py
+
+    with h5py.File(tmp_path / "ring.h5", "a") as f:
+        f["solution"].attrs["closed"] = True
+    from dnarod.cli import app
+
+    res = CliRunner().invoke(app, ["structure", "build", str(tmp_path / "ring.h5"), "--sequence", seq,
+                                   "--out", str(tmp_path / "ring.pdb"), "--json", str(tmp_path / "ring.json")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "ring.json").read_text())
+    st = rep["o3p_distance"]
+    assert rep["closed"] and st["n"] == 2 * n
+    assert 1.15 < st["min"] and st["max"] < 2.2
+    dup = pdbio.read_duplexes(tmp_path / "ring.pdb")
+    assert len(dup) == 1 and len(dup[0]) == n and dup[0].sequence == seq
+    R = np.concatenate([dup[0].R, dup[0].R[:1]])
+    o = np.concatenate([dup[0].origins, dup[0].origins[:1]])
+    p, _, _ = fr.step_parameters(R, o)  # all n steps, the closing one included
+    assert np.allclose(p[:, 5], 360.0 * turns / n, atol=0.05)
+    assert np.allclose(np.hypot(p[:, 3], p[:, 4]), math.degrees(DNA_RISE_NM / Rc), atol=0.05)

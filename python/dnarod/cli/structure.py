@@ -108,7 +108,8 @@ def build_cmd(
         seq = _read_sequence(sequence)
         sol = pdbio.read_rod_solution(solution)
         bp = rebuild.frames_on_rod(sol["s_nm"], sol["r_nm"], sol["d1"], sol["d2"], sol["d3"], seq,
-                                   rise_tolerance=rise_tolerance, omega_per_nm=sol.get("omega_per_nm"))
+                                   rise_tolerance=rise_tolerance, omega_per_nm=sol.get("omega_per_nm"),
+                                   closed=sol["closed"])
         if coarse:
             if join is not None:
                 fail("--join builds all-atom DNA; leave out --coarse")

@@ -22,6 +22,7 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -299,6 +300,8 @@ def find_duplexes(nts: Sequence[Nucleotide], min_pairs: int = 2, **pair_options:
         while start in pred and pred[start] != a.order and guard < len(nts):
             start = pred[start]
             guard += 1
+        if pred.get(start) == a.order:  # a closed ring of pairs: start at the first pair in the file
+            start = a.order
         path = [start]
         while True:
             s = successor(path[-1])
@@ -471,14 +474,15 @@ def nucleotide_template(base: str) -> dict[str, np.ndarray]:
     return bdna_nucleotide(base)
 
 
-def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read the ``solution`` group of a rod-solver HDF5 file.
 
     Returns
     -------
     dict
         ``s_nm`` (M,), ``r_nm`` (M, 3), ``d1``, ``d2``, ``d3`` (M, 3) and, when present, ``omega_per_nm`` and
-        ``quaternion`` (w, x, y, z). Without director datasets the directors come from the quaternions.
+        ``quaternion`` (w, x, y, z), and ``closed`` (bool, from the group attribute; False when absent). Without
+        director datasets the directors come from the quaternions.
     """
     import h5py
 
@@ -498,6 +502,7 @@ def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
                 raise ValueError(f"rod solution file {str(p)!r}: group 'solution' lacks datasets {missing}")
             out = {k: np.asarray(g[k][()], float) for k in g if k in
                    ("s_nm", "r_nm", "d1", "d2", "d3", "omega_per_nm", "quaternion")}
+            out["closed"] = bool(g.attrs.get("closed", False))
     except OSError as exc:
         raise ValueError(f"rod solution file {str(p)!r} is not a readable HDF5 file: {exc}") from None
     if "d1" not in out or "d2" not in out or "d3" not in out:

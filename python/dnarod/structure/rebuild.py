@@ -48,6 +48,7 @@ class RodBasePairs:
     origin_nm : (N, 3) pair origins on the centreline, nm
     rise_nm : float, spacing of the pairs along s
     sequence : str, strand-I sequence
+    closed : bool, whether the pairs form a ring (step N -> 1 exists)
     """
 
     s_nm: np.ndarray
@@ -55,6 +56,7 @@ class RodBasePairs:
     origin_nm: np.ndarray
     rise_nm: float
     sequence: str
+    closed: bool = False
 
     @property
     def origin_A(self) -> np.ndarray:
@@ -84,7 +86,8 @@ def _swing_twist(Q: np.ndarray) -> tuple[np.ndarray, float, float]:
 
 def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray,
                   sequence: str, rise_nm: float | None = None, rise_tolerance: float = 0.05,
-                  phase_deg: float = 0.0, omega_per_nm: np.ndarray | None = None) -> RodBasePairs:
+                  phase_deg: float = 0.0, omega_per_nm: np.ndarray | None = None,
+                  closed: bool = False) -> RodBasePairs:
     """Base-pair frames every rise along a rod solution.
 
     Parameters
@@ -107,6 +110,9 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
     omega_per_nm : (M,) array, optional
         The solution's twist density (rad/nm). Needed only when nodes are so far apart that the twist between two
         of them may exceed 180 deg (about 1.7 nm for B-DNA): it fixes the number of full turns.
+    closed : bool
+        A closed rod (ring; the last node repeats the first): N pairs at spacing h = L / N, the last pair one step
+        before the end, so that the ring closes with step N -> 1.
 
     Returns
     -------
@@ -140,11 +146,14 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
     length = float(s[-1] - s[0])
     n = len(seq)
     ref_rise = DNA_RISE_NM if rise_nm is None else float(rise_nm)
-    h = length / (n - 1)
+    steps = n if closed else n - 1
+    h = length / steps
     if abs(h - ref_rise) > tol * ref_rise:
-        lo = math.ceil(length / (ref_rise * (1 + tol))) + 1
-        hi = math.floor(length / (ref_rise * (1 - tol))) + 1 if tol < 1 else n
-        raise ValueError(f"sequence length {n} bp does not fit the rod: length {length:.4g} nm over {n - 1} steps "
+        extra = 0 if closed else 1
+        lo = math.ceil(length / (ref_rise * (1 + tol))) + extra
+        hi = math.floor(length / (ref_rise * (1 - tol))) + extra if tol < 1 else n
+        raise ValueError(f"sequence length {n} bp does not fit the {'closed ' if closed else ''}rod: length "
+                         f"{length:.4g} nm over {steps} steps "
                          f"gives a rise of {h:.4g} nm, not {ref_rise:g} nm +- {100 * tol:g}%; valid lengths for this "
                          f"rod are {lo}..{hi} bp")
     Rn = _frames_from_directors(arrs["d1"], arrs["d2"], arrs["d3"])
@@ -166,7 +175,8 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
             tw += 2.0 * math.pi * round((expect - tw) / (2.0 * math.pi))
         swing.append((axis, ang, tw))
     sk = s[0] + h * np.arange(n)
-    sk[-1] = s[-1]
+    if not closed:
+        sk[-1] = s[-1]
     idx = np.clip(np.searchsorted(s, sk, side="right") - 1, 0, m - 2)
     Rk = np.zeros((n, 3, 3))
     ok = np.zeros((n, 3))
@@ -182,7 +192,7 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
         Rk[k] = Rn[i] @ fr.rotation_matrix(axis, u * ang) @ fr.rotation_matrix(ez, u * tw) @ Rphase
         h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
         ok[k] = h00 * r[i] + h10 * ds * t[i] + h01 * r[i + 1] + h11 * ds * t[i + 1]
-    return RodBasePairs(sk, Rk, ok, h, seq)
+    return RodBasePairs(sk, Rk, ok, h, seq, bool(closed))
 
 
 def ideal_bdna_frames(n_bp: int, twist_deg: float = 36.0, rise_A: float = 3.38) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +204,7 @@ def ideal_bdna_frames(n_bp: int, twist_deg: float = 36.0, rise_A: float = 3.38) 
 
 
 def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: tuple[str, str] = ("A", "B"),
-                   first_resnum: int = 1, keep_5p_phosphate: bool = False
+                   first_resnum: int = 1, keep_5p_phosphate: bool = False, closed: bool = False
                    ) -> tuple[list[tuple[str, str, int, str, np.ndarray, str]], dict[str, Any]]:
     """All-atom B-DNA of both strands on given base-pair frames.
 
@@ -212,14 +222,17 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         Number of the first residue of each chain.
     keep_5p_phosphate : bool
         Keep the phosphate of the 5'-terminal nucleotides (for joining to other DNA); dropped by default.
+    closed : bool
+        Covalently closed circle: every nucleotide keeps its phosphate and the links N -> 1 of both strands are
+        included in the O3'-P statistics.
 
     Returns
     -------
     records : list of (chain, resname, resnum, atom, xyz (Angstrom), element)
         Strand I then strand II, each 5'->3'.
     o3p : dict
-        ``distances`` (list, Angstrom, strand I then strand II), ``min``, ``max``, ``mean``, ``rms_dev`` from the
-        ideal bond (``O3P_BOND_A``), ``n``.
+        ``distances`` (list, Angstrom, strand I then strand II; with ``closed`` each strand ends with its N -> 1
+        link), ``min``, ``max``, ``mean``, ``rms_dev`` from the ideal bond (``O3P_BOND_A``), ``n``.
     """
     from dnarod.sequence import validate_sequence
 
@@ -240,12 +253,16 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
             tpl = pdbio.nucleotide_template(base)
             resnum = first_resnum + j
             for name, xyz in tpl.items():
-                if j == 0 and not keep_5p_phosphate and name in ("P", "OP1", "OP2"):
+                if j == 0 and not (keep_5p_phosphate or closed) and name in ("P", "OP1", "OP2"):
                     continue
                 records.append((chain, f"D{base}", resnum, name, o[k] + Rb @ xyz, name[0]))
+            if j == 0:
+                first_p = o[k] + Rb @ tpl["P"]
             if prev_o3 is not None:
                 dists.append(float(np.linalg.norm(o[k] + Rb @ tpl["P"] - prev_o3)))
             prev_o3 = o[k] + Rb @ tpl["O3'"]
+        if closed:
+            dists.append(float(np.linalg.norm(first_p - prev_o3)))
     d = np.array(dists)
     stats = {"distances": d.tolist(), "n": len(d), "min": float(d.min()) if len(d) else math.nan,
              "max": float(d.max()) if len(d) else math.nan, "mean": float(d.mean()) if len(d) else math.nan,
@@ -257,15 +274,16 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
 def write_atomic_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: str | None = None) -> dict[str, Any]:
     """Write an all-atom model of ``bp`` (see :func:`atomic_records`) and return a report with O3'-P statistics."""
     seq = bp.sequence if sequence is None else sequence
-    records, stats = atomic_records(bp.R, bp.origin_A, seq)
+    records, stats = atomic_records(bp.R, bp.origin_A, seq, closed=bp.closed)
     lines = pdbio.pdb_atom_lines(records)
     pdbio.write_pdb(path, lines, remarks=[
         "dnarod all-atom B-DNA built on a rod solution (3DNA B-DNA templates, Olson 2001 frames)",
-        f"{len(seq)} bp, rise {bp.rise_nm * 10:.3f} A; strand I chain A, strand II chain B",
+        f"{len(seq)} bp{' closed circle' if bp.closed else ''}, rise {bp.rise_nm * 10:.3f} A; "
+        f"strand I chain A, strand II chain B",
         f"O3'-P min {stats['min']:.3f} mean {stats['mean']:.3f} max {stats['max']:.3f} A",
     ])
     return {"file": str(path), "n_bp": len(seq), "sequence": seq, "rise_A": bp.rise_nm / ANGSTROM_NM,
-            "n_atoms": len(records), "o3p_distance": stats}
+            "closed": bp.closed, "n_atoms": len(records), "o3p_distance": stats}
 
 
 def coarse_records(bp: RodBasePairs, axes: bool = False, axis_length_A: float = 3.0
