@@ -3,13 +3,16 @@
 //! Functions here validate only what could crash or hang the kernel; the Python layer validates user
 //! input and gives the error messages.
 
+mod bd;
 mod chain;
 mod pivot;
 mod rng;
 mod sampling;
 
 use chain::{Bending, Law};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3};
+use pyo3::exceptions::PyRuntimeError;
+use rayon::prelude::*;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -205,6 +208,149 @@ fn polyline_overlaps(x: PyReadonlyArray1<'_, f64>, diameter: f64) -> PyResult<bo
     Ok(pivot::has_overlap(&pts, diameter))
 }
 
+fn positions_from(a: &PyReadonlyArray3<'_, f64>, n_segments: usize) -> PyResult<Vec<Vec<[f64; 3]>>> {
+    let arr = a.as_array();
+    let shape = arr.shape();
+    if shape.len() != 3 || shape[1] != n_segments + 1 || shape[2] != 3 {
+        return Err(PyValueError::new_err(format!("initial positions must have shape (n, {}, 3), got {:?}", n_segments + 1, shape)));
+    }
+    let v = a.as_array();
+    Ok((0..shape[0])
+        .map(|t| (0..=n_segments).map(|k| [v[[t, k, 0]], v[[t, k, 1]], v[[t, k, 2]]]).collect())
+        .collect())
+}
+
+fn scheme_of(code: u32) -> PyResult<bd::Scheme> {
+    match code {
+        0 => Ok(bd::Scheme::Midpoint),
+        1 => Ok(bd::Scheme::LeimkuhlerMatthews),
+        _ => Err(PyValueError::new_err(format!("unknown scheme code {code}"))),
+    }
+}
+
+fn step_error(e: bd::StepError, traj: u64) -> PyErr {
+    match e {
+        bd::StepError::NonFinite { step } => {
+            PyRuntimeError::new_err(format!("non-finite positions at step {step} of trajectory {traj}"))
+        }
+        bd::StepError::Constraint { step, residual } => PyRuntimeError::new_err(format!(
+            "bond constraints not satisfied at step {step} of trajectory {traj} (relative residual {residual:.3e})"
+        )),
+    }
+}
+
+/// Equilibrium configurations (count, N+1, 3) of the phantom chain with |R| > min_r, one stream per index.
+#[pyfunction]
+#[pyo3(signature = (n_segments, b, law, g, seed, indices, min_r, threads))]
+#[allow(clippy::too_many_arguments)]
+fn wlc_configurations<'py>(
+    py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, seed: u64,
+    indices: PyReadonlyArray1<'py, u64>, min_r: f64, threads: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let bend = bending(law, g)?;
+    if min_r >= n_segments as f64 * b {
+        return Err(PyValueError::new_err("min_r must be below the contour length"));
+    }
+    let idx = indices.as_slice()?.to_vec();
+    let p = pool(threads)?;
+    let confs: Vec<Vec<[f64; 3]>> = py.detach(|| {
+        p.install(|| idx.par_iter().map(|&i| bd::equilibrium_configuration(n_segments, b, bend, seed, i, min_r)).collect())
+    });
+    let flat: Vec<f64> = confs.into_iter().flatten().flatten().collect();
+    Ok(flat.into_pyarray(py))
+}
+
+/// Brownian dynamics equilibrium runs of independent trajectories (indices select the random streams).
+#[pyfunction]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, steps, record_every, seed, indices, x0, keep_positions, threads))]
+#[allow(clippy::too_many_arguments)]
+fn bd_equilibrium<'py>(
+    py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
+    scheme: u32, steps: u64, record_every: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>,
+    x0: PyReadonlyArray3<'py, f64>, keep_positions: bool, threads: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let bend = bending(law, g)?;
+    let sch = scheme_of(scheme)?;
+    if record_every < 1 || steps < record_every {
+        return Err(PyValueError::new_err("need 1 <= record_every <= steps"));
+    }
+    let idx = indices.as_slice()?.to_vec();
+    let starts = positions_from(&x0, n_segments)?;
+    if starts.len() != idx.len() {
+        return Err(PyValueError::new_err("one initial configuration per trajectory index is required"));
+    }
+    let p = pool(threads)?;
+    let res: Vec<Result<bd::EquilibriumTrace, (bd::StepError, u64)>> = py.detach(|| {
+        p.install(|| {
+            idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
+                bd::run_equilibrium(prm, x, steps, record_every, seed, t, keep_positions).map_err(|e| (e, t))
+            }).collect()
+        })
+    });
+    let nt = idx.len();
+    let nrec = (steps / record_every) as usize;
+    let (mut r, mut mc, mut cm, mut pos, mut err, mut last) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for item in res {
+        let tr = item.map_err(|(e, t)| step_error(e, t))?;
+        r.extend(tr.r);
+        mc.extend(tr.mean_cos);
+        cm.extend(tr.com.iter().flatten().copied());
+        pos.extend(tr.positions.iter().flatten().copied());
+        err.push(tr.max_bond_error);
+        last.extend(tr.last.iter().flatten().copied());
+    }
+    let d = PyDict::new(py);
+    d.set_item("r", r.into_pyarray(py).reshape([nt, nrec])?)?;
+    d.set_item("mean_cos", mc.into_pyarray(py).reshape([nt, nrec])?)?;
+    d.set_item("com", cm.into_pyarray(py).reshape([nt, nrec, 3])?)?;
+    if keep_positions {
+        d.set_item("positions", pos.into_pyarray(py).reshape([nt, nrec, n_segments + 1, 3])?)?;
+    }
+    d.set_item("max_bond_error", err.into_pyarray(py))?;
+    d.set_item("last", last.into_pyarray(py).reshape([nt, n_segments + 1, 3])?)?;
+    Ok(d)
+}
+
+/// First-passage times (in steps) to |R| <= a_reac; censored at max_steps.
+#[pyfunction]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, a_reac, max_steps, seed, indices, x0, threads))]
+#[allow(clippy::too_many_arguments)]
+fn bd_first_passage<'py>(
+    py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
+    scheme: u32, a_reac: f64, max_steps: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>, x0: PyReadonlyArray3<'py, f64>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let bend = bending(law, g)?;
+    let sch = scheme_of(scheme)?;
+    let idx = indices.as_slice()?.to_vec();
+    let starts = positions_from(&x0, n_segments)?;
+    if starts.len() != idx.len() {
+        return Err(PyValueError::new_err("one initial configuration per trajectory index is required"));
+    }
+    let p = pool(threads)?;
+    let res: Vec<Result<(u64, bool, f64), (bd::StepError, u64)>> = py.detach(|| {
+        p.install(|| {
+            idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
+                bd::run_first_passage(prm, x, a_reac, max_steps, seed, t).map_err(|e| (e, t))
+            }).collect()
+        })
+    });
+    let (mut st, mut cen, mut err) = (Vec::new(), Vec::new(), Vec::new());
+    for item in res {
+        let (s, c, e) = item.map_err(|(e, t)| step_error(e, t))?;
+        st.push(s);
+        cen.push(c);
+        err.push(e);
+    }
+    let d = PyDict::new(py);
+    d.set_item("steps", st.into_pyarray(py))?;
+    d.set_item("censored", cen.into_pyarray(py))?;
+    d.set_item("max_bond_error", err.into_pyarray(py))?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -214,5 +360,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(split_counts, m)?)?;
     m.add_function(wrap_pyfunction!(pivot_run, m)?)?;
     m.add_function(wrap_pyfunction!(polyline_overlaps, m)?)?;
+    m.add_function(wrap_pyfunction!(wlc_configurations, m)?)?;
+    m.add_function(wrap_pyfunction!(bd_equilibrium, m)?)?;
+    m.add_function(wrap_pyfunction!(bd_first_passage, m)?)?;
     Ok(())
 }

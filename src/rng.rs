@@ -52,6 +52,13 @@ impl Stream {
         (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 
+    /// Standard normal deviate (ziggurat of rand_distr).
+    #[inline]
+    pub fn normal(&mut self) -> f64 {
+        use rand_distr::Distribution;
+        rand_distr::StandardNormal.sample(&mut self.inner)
+    }
+
     /// A uniformly distributed unit vector in 3D (Marsaglia 1972).
     #[inline]
     pub fn unit_sphere(&mut self) -> [f64; 3] {
