@@ -151,8 +151,14 @@ fn forces(p: &BdParams, x: &[[f64; 3]], ws: &mut Workspace) {
     if n < 2 {
         return;
     }
+    // on the constraint manifold |u| = b to ~1e-12, where one Newton step for 1/sqrt from 1/b is exact to
+    // rounding and much cheaper than sqrt + division; off it (the midpoint predictor) compute it fully
+    let inv_b = 1.0 / p.b;
+    let b2 = p.b * p.b;
     for i in 0..n {
-        ws.inv_len[i] = 1.0 / dot(&ws.u[i], &ws.u[i]).sqrt();
+        let q = dot(&ws.u[i], &ws.u[i]);
+        let eps = q / b2 - 1.0;
+        ws.inv_len[i] = if eps.abs() < 1e-7 { inv_b * (1.0 - 0.5 * eps) } else { 1.0 / q.sqrt() };
     }
     let inv_len = &ws.inv_len;
     // joint cosines, and dU/dc (pN nm) per joint
@@ -297,7 +303,9 @@ impl Integrator {
             if !resid.is_finite() {
                 return Err(StepError::NonFinite { step: step_index });
             }
-            if resid < 1e-13 {
+            // |d|^2 = b^2 to 1e-11 relative: bond lengths exact to 5e-12 (quadratic convergence gets there
+            // in about three iterations from mu = 0)
+            if resid < 1e-11 {
                 converged = true;
                 break;
             }
@@ -477,7 +485,7 @@ mod tests {
             let mut rng = Stream::new(1, 0, 0);
             for s in 0..2000 {
                 it.step(&mut x, &mut rng, s).unwrap();
-                assert!(max_bond_error(&x, 10.0) < 1e-12);
+                assert!(max_bond_error(&x, 10.0) < 1e-11);
             }
         }
     }
@@ -518,11 +526,14 @@ pub struct EquilibriumTrace {
     pub last: Vec<[f64; 3]>,
 }
 
+/// `chunk` numbers the pieces of a long trajectory run in several calls: piece c of trajectory t draws
+/// from its own stream, so that pieces never reuse random numbers.
+#[allow(clippy::too_many_arguments)]
 pub fn run_equilibrium(p: BdParams, x0: Vec<[f64; 3]>, steps: u64, record_every: u64, seed: u64, traj: u64,
-                       keep_positions: bool) -> Result<EquilibriumTrace, StepError> {
+                       chunk: u64, keep_positions: bool) -> Result<EquilibriumTrace, StepError> {
     let b = p.b;
     let mut it = Integrator::new(p);
-    let mut rng = Stream::new(seed, PURPOSE_BD, traj);
+    let mut rng = Stream::new(seed, PURPOSE_BD + (chunk << 16), traj);
     let mut x = x0;
     let nrec = (steps / record_every) as usize;
     let mut out = EquilibriumTrace { r: Vec::with_capacity(nrec), mean_cos: Vec::with_capacity(nrec),

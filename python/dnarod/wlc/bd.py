@@ -1,0 +1,359 @@
+"""Brownian dynamics of the freely draining bead-rod worm-like chain (seed paper eq. 4.3; Hinch 1994).
+
+N + 1 beads of Stokes friction xi = 6 pi eta r_fric are joined by N rigid bonds of length b:
+
+    xi dx_k/dt = f_k^bend + f_k^metric + f_k^stoc + T_k u_k - T_{k-1} u_{k-1}
+
+with the bending force of eq. (4.2), the Fixman metric pseudo-force (so that the chain samples the same
+flexible-chain equilibrium as the Monte Carlo samplers), Brownian forces obeying the fluctuation-dissipation
+relation, and constraint tensions from tridiagonal systems (O(N) per step). Two time-stepping schemes:
+
+``"leimkuhler-matthews"`` (default)
+    One force evaluation per step, Brownian increments averaged over consecutive steps, projection on the
+    bond constraints along the bond directions at the start of the step. Second order for equilibrium
+    averages: at b = 10 nm the bias of <cos theta> is below its 5e-4 standard error up to dt = 2 ns.
+``"midpoint"``
+    Hinch's predictor-corrector (the paper's). First order: <cos theta> is biased by +3.5e-3 per ns of dt
+    at b = 10 nm (see ``docs/wlc_bd.md`` for the time-step study).
+
+Bead friction (Klenin et al. 1998's choice): r_fric makes the total drag of the N + 1 beads equal to that of
+a straight cylinder of the chain's length L and the DNA hydrodynamic diameter d (2.4 nm). With the
+orientation-averaged translational friction of a cylinder (Tirado & Garcia de la Torre 1979),
+
+    zeta_cyl = 3 pi eta L / (ln p + nu(p)),  p = L / d,  nu = 0.312 + 0.565 / p - 0.100 / p^2,
+    (N + 1) 6 pi eta r_fric = zeta_cyl   =>   r_fric = L / (2 (N + 1) (ln p + nu)).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from dnarod import _validate as v
+from dnarod.stats import Estimate, integrated_autocorrelation_time
+from dnarod.units import (
+    DEFAULT_TEMPERATURE_K,
+    DEFAULT_VISCOSITY_MPA_S,
+    DNA_HYDRODYNAMIC_DIAMETER_NM,
+    MPA_S_TO_PN_NS_PER_NM2,
+    kT_pN_nm,
+)
+from dnarod.wlc.chain import DiscreteWLC
+
+SCHEMES = ("leimkuhler-matthews", "midpoint")
+_SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1}
+DEFAULT_DT_NS = 1.0
+"""Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
+
+ProgressFn = Callable[[int, int], None]
+
+
+class IntegrationError(RuntimeError):
+    """The integrator failed (constraints could not be satisfied or numbers became non-finite)."""
+
+
+def cylinder_friction(length_nm: float, diameter_nm: float, viscosity_mPa_s: float) -> float:
+    """Orientation-averaged translational friction (pN ns/nm) of a cylinder (Tirado & Garcia de la Torre 1979)."""
+    L = v.positive("length_nm", length_nm, "nm")
+    d = v.positive("hydrodynamic_diameter_nm", diameter_nm, "nm")
+    eta = v.positive("viscosity_mPa_s", viscosity_mPa_s, "mPa s") * MPA_S_TO_PN_NS_PER_NM2
+    p = L / d
+    if p < 2.0:
+        raise ValueError(f"the cylinder drag formula needs length/diameter >= 2, got {p:.3g} "
+                         f"(length_nm={L:g}, hydrodynamic_diameter_nm={d:g})")
+    nu = 0.312 + 0.565 / p - 0.100 / p**2
+    return 3.0 * math.pi * eta * L / (math.log(p) + nu)
+
+
+@dataclass(frozen=True)
+class BeadRodModel:
+    """The freely draining bead-rod chain and its integrator settings.
+
+    Parameters
+    ----------
+    chain : DiscreteWLC
+        Geometry and bending energy (eq. 4.2).
+    temperature_K : float
+        Temperature (default 298.15 K); kT = k_B T.
+    viscosity_mPa_s : float
+        Solvent viscosity in mPa s (= pN ns / nm^2), default 1.
+    hydrodynamic_diameter_nm : float
+        Diameter of the cylinder whose drag the beads reproduce (default 2.4 nm).
+    dt_ns : float, optional
+        Time step in ns; default 1 ns x (b / 10 nm)^2.
+    scheme : {"leimkuhler-matthews", "midpoint"}
+    metric : bool
+        Include the Fixman metric pseudo-force (default True). Without it the chain samples the
+        rigid-constraint ensemble (<cos theta> = 0.809 instead of 0.8187 at b = 10 nm, l_p = 50 nm).
+    """
+
+    chain: DiscreteWLC
+    temperature_K: float = DEFAULT_TEMPERATURE_K
+    viscosity_mPa_s: float = DEFAULT_VISCOSITY_MPA_S
+    hydrodynamic_diameter_nm: float = DNA_HYDRODYNAMIC_DIAMETER_NM
+    dt_ns: float | None = None
+    scheme: str = "leimkuhler-matthews"
+    metric: bool = True
+    _checked: bool = field(default=False, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.chain, DiscreteWLC):
+            raise TypeError(f"chain must be a DiscreteWLC, got {type(self.chain).__name__}")
+        v.positive("temperature_K", self.temperature_K, "K")
+        v.positive("viscosity_mPa_s", self.viscosity_mPa_s, "mPa s")
+        v.positive("hydrodynamic_diameter_nm", self.hydrodynamic_diameter_nm, "nm")
+        v.choice("scheme", self.scheme, SCHEMES)
+        if self.dt_ns is not None:
+            dt = v.positive("dt_ns", self.dt_ns, "ns")
+            if dt > self.stability_limit_ns:
+                raise ValueError(f"dt_ns={dt:g} ns exceeds the stability limit of this chain, about "
+                                 f"{self.stability_limit_ns:.3g} ns (xi b^2 / (8 g kT)); use a smaller dt_ns")
+        self.friction  # noqa: B018  (validates the drag formula's range)
+
+    @property
+    def kT(self) -> float:
+        """Thermal energy in pN nm."""
+        return kT_pN_nm(self.temperature_K)
+
+    @cached_property
+    def friction(self) -> float:
+        """Bead friction xi in pN ns / nm."""
+        return cylinder_friction(self.chain.length_nm, self.hydrodynamic_diameter_nm,
+                                 self.viscosity_mPa_s) / (self.chain.n_segments + 1)
+
+    @property
+    def bead_radius_nm(self) -> float:
+        """Stokes radius r_fric of a bead, xi / (6 pi eta)."""
+        return self.friction / (6.0 * math.pi * self.viscosity_mPa_s * MPA_S_TO_PN_NS_PER_NM2)
+
+    @property
+    def bead_diffusion_nm2_per_ns(self) -> float:
+        return self.kT / self.friction
+
+    @property
+    def com_diffusion_expected_nm2_per_ns(self) -> float:
+        """Exact centre-of-mass diffusion coefficient of the freely draining chain, kT / ((N + 1) xi)."""
+        return self.kT / ((self.chain.n_segments + 1) * self.friction)
+
+    @property
+    def stability_limit_ns(self) -> float:
+        """Explicit-step stability limit of the bending modes, xi b^2 / (8 g kT) (largest eigenvalue
+        of the discrete bending Hessian is 16 g kT / b^2)."""
+        g = max(self.chain.g, 1e-3)
+        return self.friction * self.chain.segment_nm**2 / (8.0 * g * self.kT)
+
+    @property
+    def dt(self) -> float:
+        """The time step in ns."""
+        return float(self.dt_ns) if self.dt_ns is not None else DEFAULT_DT_NS * (self.chain.segment_nm / 10.0) ** 2
+
+    def _kernel_args(self) -> tuple:
+        c = self.chain
+        return (c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt, self.metric,
+                _SCHEME_CODE[self.scheme])
+
+    def _wrap(self, exc: RuntimeError) -> IntegrationError:
+        return IntegrationError(f"{exc}; dt_ns={self.dt:g} ns, stability limit about {self.stability_limit_ns:.3g} ns "
+                                f"(xi b^2 / (8 g kT)): reduce dt_ns")
+
+    def describe(self) -> dict[str, Any]:
+        return {**self.chain.describe(), "temperature_K": self.temperature_K, "viscosity_mPa_s": self.viscosity_mPa_s,
+                "hydrodynamic_diameter_nm": self.hydrodynamic_diameter_nm, "dt_ns": self.dt, "scheme": self.scheme,
+                "metric": self.metric, "bead_radius_nm": self.bead_radius_nm, "friction_pN_ns_per_nm": self.friction,
+                "kT_pN_nm": self.kT, "stability_limit_ns": self.stability_limit_ns}
+
+
+def initial_configurations(chain: DiscreteWLC, indices: np.ndarray, seed: int, min_r_nm: float = 0.0,
+                           threads: int = 0) -> np.ndarray:
+    """Independent equilibrium configurations (len(indices), N+1, 3) in nm, exact sampler, |R| > min_r_nm.
+
+    Configuration i comes from its own random stream (seed, i): the same index always gives the same chain.
+    """
+    from dnarod import _core
+
+    idx = np.ascontiguousarray(indices, dtype=np.uint64)
+    flat = _core.wlc_configurations(chain.n_segments, chain.segment_nm, chain.law_code, chain.g, seed, idx,
+                                    float(min_r_nm), threads)
+    return np.asarray(flat).reshape(len(idx), chain.n_segments + 1, 3)
+
+
+@dataclass
+class BDEquilibriumResult:
+    """Time averages of Brownian dynamics runs.
+
+    Attributes
+    ----------
+    model : BeadRodModel
+    duration_us : float
+        Simulated time per trajectory.
+    n_trajectories : int
+    record_ns : float
+        Time between records.
+    mean_cos_bend, r2_nm2, com_diffusion_nm2_per_ns : Estimate
+        Errors from the integrated autocorrelation time (time series) or from independent increments (D).
+    max_bond_rel_error : float
+        Largest |bond length - b| / b seen at any record.
+    bin_edges, density, density_stderr : ndarray
+        Time-averaged P(R/l; l).
+    r_nm, mean_cos, com_nm : ndarray
+        The recorded series, shape (trajectories, records[, 3]).
+    positions_nm : ndarray or None
+        (trajectories, records, N+1, 3) when requested.
+    elapsed_s : float
+    """
+
+    model: BeadRodModel
+    duration_us: float
+    n_trajectories: int
+    record_ns: float
+    mean_cos_bend: Estimate
+    r2_nm2: Estimate
+    com_diffusion_nm2_per_ns: Estimate
+    max_bond_rel_error: float
+    bin_edges: np.ndarray
+    density: np.ndarray
+    density_stderr: np.ndarray
+    r_nm: np.ndarray
+    mean_cos: np.ndarray
+    com_nm: np.ndarray
+    positions_nm: np.ndarray | None
+    elapsed_s: float
+    tau_int_records: float = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary of ``dnarod wlc bd`` (keys fixed by the public interface)."""
+        return {
+            "length_lp": self.model.chain.length_lp, "n_segments": self.model.chain.n_segments,
+            "dt_ns": self.model.dt, "duration_us": self.duration_us,
+            "mean_cos_bend": self.mean_cos_bend.value, "mean_cos_bend_stderr": self.mean_cos_bend.stderr,
+            "r2_mean_nm2": self.r2_nm2.value, "r2_stderr_nm2": self.r2_nm2.stderr,
+            "com_diffusion_nm2_per_ns": self.com_diffusion_nm2_per_ns.value,
+            "com_diffusion_expected_nm2_per_ns": self.model.com_diffusion_expected_nm2_per_ns,
+            "max_bond_rel_error": self.max_bond_rel_error, "elapsed_s": self.elapsed_s,
+        }
+
+
+def _com_diffusion(com: np.ndarray, record_steps: int, dt: float, scheme: str) -> Estimate:
+    """D from centre-of-mass displacements over windows of records.
+
+    With the Leimkuhler-Matthews scheme the Brownian increments of consecutive steps overlap, so a window
+    of m steps has variance 2 D dt (m - 1/2) per component instead of 2 D dt m; windows of >= 100 steps
+    keep the correlation of neighbouring windows (1 / (4 m)) negligible.
+    """
+    per = max(1, math.ceil(100 / record_steps))
+    disp = com[:, per::per] - com[:, :-per:per] if com.shape[1] > per else np.empty((0, 0, 3))
+    m = per * record_steps
+    eff = m - 0.5 if scheme == "leimkuhler-matthews" else m
+    sq = np.sum(disp**2, axis=-1).ravel()
+    if sq.size < 2:
+        return Estimate(float("nan"), float("nan"))
+    d = float(sq.mean()) / (6.0 * dt * eff)
+    # |dX|^2 / (2 D t) is chi-square with 3 degrees of freedom: relative variance 2/3 per window
+    return Estimate(d, d * math.sqrt(2.0 / 3.0 / sq.size))
+
+
+def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4, record_ns: float | None = None,
+             equilibrated_start: bool = True, seed: int = 0, threads: int = 0, bins: int = 100,
+             keep_positions: bool = False, chunk_us: float | None = None,
+             progress: ProgressFn | None = None) -> BDEquilibriumResult:
+    """Equilibrium Brownian dynamics: time averages over ``n_trajectories`` independent runs.
+
+    Parameters
+    ----------
+    model : BeadRodModel
+    duration_us : float
+        Simulated time per trajectory in microseconds.
+    n_trajectories : int
+        Independent trajectories (run in parallel); results do not depend on ``threads``.
+    record_ns : float, optional
+        Sampling interval (default max(dt, 10 ns)), rounded to whole steps.
+    equilibrated_start : bool
+        Start from exact equilibrium configurations (default) rather than straight chains.
+    seed, threads, bins
+    keep_positions : bool
+        Also return all recorded bead positions (memory: trajectories x records x (N+1) x 3 floats).
+    chunk_us : float, optional
+        Simulated time per kernel call (progress granularity; fixed by the run, so results depend on it
+        only through the random streams, never on the thread count). Default: the whole duration.
+    progress : callable, optional
+
+    Returns
+    -------
+    BDEquilibriumResult
+
+    Raises
+    ------
+    IntegrationError
+        When the constraints fail or numbers become non-finite; the message names dt and the stability limit.
+    """
+    from dnarod import _core
+
+    dur = v.positive("duration_us", duration_us, "us")
+    ntr = v.integer("n_trajectories", n_trajectories, 1)
+    seed = v.seed("seed", seed)
+    threads = v.threads("threads", threads)
+    bins = v.integer("bins", bins, 1)
+    dt = model.dt
+    rec = max(dt, 10.0) if record_ns is None else v.positive("record_ns", record_ns, "ns")
+    rec_steps = max(1, round(rec / dt))
+    total_steps = max(rec_steps, round(dur * 1000.0 / dt / rec_steps) * rec_steps)
+    if chunk_us is None:
+        chunk_steps = total_steps
+    else:
+        chunk_steps = max(rec_steps, round(v.positive("chunk_us", chunk_us, "us") * 1000.0 / dt / rec_steps) * rec_steps)
+    idx = np.arange(ntr, dtype=np.uint64)
+    n = model.chain.n_segments
+    if equilibrated_start:
+        x = initial_configurations(model.chain, idx, seed, 0.0, threads)
+    else:
+        x = np.zeros((ntr, n + 1, 3))
+        x[:, :, 2] = np.arange(n + 1) * model.chain.segment_nm
+    parts: list[dict] = []
+    t0 = time.perf_counter()
+    done, chunk = 0, 0
+    while done < total_steps:
+        steps = min(chunk_steps, total_steps - done)
+        try:
+            d = _core.bd_equilibrium(*model._kernel_args(), steps, rec_steps, seed, idx, np.ascontiguousarray(x),
+                                     keep_positions, threads, chunk)
+        except RuntimeError as exc:
+            raise model._wrap(exc) from None
+        parts.append(d)
+        x = np.asarray(d["last"])
+        done += steps
+        chunk += 1
+        if progress is not None:
+            progress(done, total_steps)
+    elapsed = time.perf_counter() - t0
+    r = np.concatenate([p["r"] for p in parts], axis=1)
+    mc = np.concatenate([p["mean_cos"] for p in parts], axis=1)
+    com = np.concatenate([p["com"] for p in parts], axis=1)
+    pos = np.concatenate([p["positions"] for p in parts], axis=1) if keep_positions else None
+    err = float(max(np.max(p["max_bond_error"]) for p in parts))
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(com))):
+        raise IntegrationError(f"non-finite positions recorded; dt_ns={dt:g}, stability limit about "
+                               f"{model.stability_limit_ns:.3g} ns")
+
+    def est(series: np.ndarray) -> tuple[Estimate, float]:
+        tau = integrated_autocorrelation_time(series)
+        return Estimate(float(series.mean()), float(math.sqrt(2 * tau * series.var(ddof=1) / series.size))), tau
+
+    mcos, _ = est(mc) if n > 1 else (Estimate(float("nan"), float("nan")), 0.5)
+    r2, tau_r2 = est(r * r)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    hist = np.histogram(r.ravel() / model.chain.length_nm, bins=edges)[0].astype(float)
+    w = np.diff(edges)
+    p = hist / r.size
+    return BDEquilibriumResult(
+        model=model, duration_us=total_steps * dt / 1000.0, n_trajectories=ntr, record_ns=rec_steps * dt,
+        mean_cos_bend=mcos, r2_nm2=r2,
+        com_diffusion_nm2_per_ns=_com_diffusion(com, rec_steps, dt, model.scheme),
+        max_bond_rel_error=err, bin_edges=edges, density=p / w,
+        density_stderr=np.sqrt(2 * tau_r2 * p * (1 - p) / r.size) / w, r_nm=r, mean_cos=mc, com_nm=com,
+        positions_nm=pos, elapsed_s=elapsed, tau_int_records=tau_r2)

@@ -1,0 +1,236 @@
+"""Loop-formation kinetics of the worm-like chain (seed paper, section 4(c), Figure 5b).
+
+Each trajectory starts from an independent equilibrium configuration (exact sampler) with R > a_reac and
+runs the bead-rod Brownian dynamics until R <= a_reac (diffusion-controlled closure). The first-passage
+time is recorded; trajectories that reach ``max_time_ms`` are kept as censored.
+
+Estimators of tau_D (the mean first-passage time):
+
+* no censored trajectory: the sample mean, its standard error std / sqrt(n), the standard deviation
+  (the paper's "dispersion") and the median;
+* with censored trajectories: the maximum-likelihood mean of an exponential tail, total observed time /
+  number of closures (exact for exponentially distributed times, the case of rare closures), with standard
+  error tau / sqrt(closures); the median from the Kaplan-Meier survival curve.
+
+Runs are resumable: each finished trajectory is appended (one line, flushed and fsync'ed) to a CSV file;
+``resume=True`` reads it back and runs only the missing trajectory indices. Trajectory i always uses the
+random streams of index i, so the same seed gives the same times whether trajectories run in one process,
+several threads, or on a Dask cluster (``client=``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dnarod import _validate as v
+from dnarod.io import write_json
+from dnarod.wlc.bd import BeadRodModel, initial_configurations
+
+ProgressFn = Callable[[int, int], None]
+CSV_HEADER = "trajectory,time_ns,censored,max_bond_rel_error\n"
+
+
+@dataclass
+class LoopingResult:
+    """First-passage statistics of one chain length and reaction radius."""
+
+    model: BeadRodModel
+    a_reac_nm: float
+    times_ns: np.ndarray
+    censored: np.ndarray
+    max_bond_rel_error: float
+    elapsed_s: float
+    seed: int
+    theory_sss_ms: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def events(self) -> int:
+        return int(np.count_nonzero(~self.censored))
+
+    def tau_mean_ms(self) -> tuple[float, float]:
+        """(tau_D, standard error) in ms."""
+        t = self.times_ns * 1e-6
+        if self.events == 0:
+            return float("nan"), float("nan")
+        if not np.any(self.censored):
+            return float(t.mean()), float(t.std(ddof=1) / math.sqrt(len(t))) if len(t) > 1 else float("nan")
+        tau = float(t.sum() / self.events)
+        return tau, tau / math.sqrt(self.events)
+
+    def tau_std_ms(self) -> float:
+        t = self.times_ns[~self.censored] * 1e-6
+        return float(t.std(ddof=1)) if len(t) > 1 else float("nan")
+
+    def tau_median_ms(self) -> float:
+        """Kaplan-Meier median (the plain median when nothing is censored)."""
+        t = self.times_ns * 1e-6
+        order = np.argsort(t, kind="stable")
+        ts, cs = t[order], self.censored[order]
+        at_risk = len(ts)
+        surv = 1.0
+        for ti, ci in zip(ts, cs):
+            if not ci:
+                surv *= 1.0 - 1.0 / at_risk
+                if surv <= 0.5:
+                    return float(ti)
+            at_risk -= 1
+        return float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        """JSON summary of ``dnarod wlc looping`` (keys fixed by the public interface)."""
+        m, se = self.tau_mean_ms()
+        return {"length_lp": self.model.chain.length_lp, "a_reac_nm": self.a_reac_nm, "events": self.events,
+                "censored": int(np.count_nonzero(self.censored)), "tau_mean_ms": m, "tau_stderr_ms": se,
+                "tau_std_ms": self.tau_std_ms(), "tau_median_ms": self.tau_median_ms(), "dt_ns": self.model.dt,
+                "theory_sss_ms": self.theory_sss_ms, "elapsed_s": self.elapsed_s}
+
+
+def _read_done(path: Path) -> dict[int, tuple[float, bool, float]]:
+    """Completed trajectories in an append file; an incomplete last line (interrupted write) is ignored."""
+    done: dict[int, tuple[float, bool, float]] = {}
+    if not path.exists():
+        return done
+    text = path.read_text()
+    lines = text.split("\n")
+    if not text.endswith("\n"):
+        lines = lines[:-1]
+    for line in lines:
+        if not line or line.startswith("#") or line.startswith("trajectory"):
+            continue
+        parts = line.split(",")
+        if len(parts) != 4:
+            continue
+        try:
+            done[int(parts[0])] = (float(parts[1]), parts[2].strip() == "1", float(parts[3]))
+        except ValueError:
+            continue
+    return done
+
+
+def _append(path: Path, rows: Sequence[tuple[int, float, bool, float]]) -> None:
+    new = not path.exists()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        data = (CSV_HEADER if new else "") + "".join(f"{i},{t:.6f},{int(c)},{e:.3e}\n" for i, t, c, e in rows)
+        os.write(fd, data.encode())
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _run_batch(args: tuple) -> list[tuple[int, float, bool, float]]:
+    """One batch of trajectories (module-level so that Dask can ship it to workers)."""
+    model, a, max_steps, seed, indices, threads = args
+    from dnarod import _core
+
+    idx = np.asarray(indices, dtype=np.uint64)
+    x0 = initial_configurations(model.chain, idx, seed, a, threads)
+    try:
+        d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads)
+    except RuntimeError as exc:
+        raise model._wrap(exc) from None
+    return [(int(i), float(s) * model.dt, bool(c), float(e))
+            for i, s, c, e in zip(idx, d["steps"], d["censored"], d["max_bond_error"])]
+
+
+def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_time_ms: float = 1000.0,
+                  seed: int = 0, threads: int = 0, output: str | os.PathLike[str] | None = None,
+                  resume: bool = False, client: Any = None, batch: int | None = None,
+                  progress: ProgressFn | None = None) -> LoopingResult:
+    """Loop-closure first-passage times from ``events`` independent equilibrium starts.
+
+    Parameters
+    ----------
+    model : BeadRodModel
+    a_reac_nm : float
+        Reaction radius a in nm (closure when R <= a); must be below the contour length.
+    events : int
+        Number of trajectories (>= 1); trajectory indices are 0 .. events - 1.
+    max_time_ms : float
+        Censoring time per trajectory in ms.
+    seed : int
+        Seed of the per-trajectory streams (initial configuration and dynamics).
+    threads : int
+        Threads per batch (0 = all cores).
+    output : path, optional
+        CSV file to which each finished trajectory is appended as it completes.
+    resume : bool
+        Continue a run from ``output``: finished trajectories are read back and not repeated. Its sidecar
+        ``.meta.json`` must describe the same model, radius, seed and censoring time.
+    client : dask.distributed.Client, optional
+        Spread batches over a Dask cluster instead of the local thread pool.
+    batch : int, optional
+        Trajectories per kernel call (default 2 x threads).
+    progress : callable, optional
+        ``progress(done, events)``.
+
+    Returns
+    -------
+    LoopingResult
+    """
+    a = v.positive("a_reac_nm", a_reac_nm, "nm")
+    if a >= model.chain.length_nm:
+        raise ValueError(f"a_reac_nm must be < the contour length {model.chain.length_nm:g} nm, got {a:g}")
+    events = v.integer("events", events, 1)
+    tmax = v.positive("max_time_ms", max_time_ms, "ms")
+    seed = v.seed("seed", seed)
+    threads = v.threads("threads", threads)
+    max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
+    nb = v.integer("batch", batch, 1) if batch is not None else max(2, 2 * (threads or os.cpu_count() or 1))
+    meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax,
+            "format": "dnarod-first-passage-1"}
+    done: dict[int, tuple[float, bool, float]] = {}
+    out = Path(output) if output is not None else None
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        meta_path = out.with_suffix(out.suffix + ".meta.json")
+        if resume and out.exists():
+            if meta_path.exists():
+                old = json.loads(meta_path.read_text())
+                if old != json.loads(json.dumps(meta)):
+                    raise ValueError(f"cannot resume {out}: it was written for different parameters "
+                                     f"(see {meta_path}); start a new output file")
+            done = {i: r for i, r in _read_done(out).items() if i < events}
+        elif out.exists():
+            out.unlink()
+        write_json(meta_path, meta)
+    todo = [i for i in range(events) if i not in done]
+    t0 = time.perf_counter()
+    batches = [todo[k:k + nb] for k in range(0, len(todo), nb)]
+    if progress is not None:
+        progress(len(done), events)
+
+    def record(rows: list[tuple[int, float, bool, float]]) -> None:
+        for i, t, c, e in rows:
+            done[i] = (t, c, e)
+        if out is not None:
+            _append(out, rows)
+        if progress is not None:
+            progress(len(done), events)
+
+    if client is not None:
+        from dask.distributed import as_completed
+
+        futures = [client.submit(_run_batch, (model, a, max_steps, seed, b, 1), pure=False) for b in batches]
+        for fut in as_completed(futures):
+            record(fut.result())
+    else:
+        for b in batches:
+            record(_run_batch((model, a, max_steps, seed, b, threads)))
+    elapsed = time.perf_counter() - t0
+    ids = sorted(done)
+    times = np.array([done[i][0] for i in ids])
+    cens = np.array([done[i][1] for i in ids], dtype=bool)
+    err = float(max((done[i][2] for i in ids), default=0.0))
+    return LoopingResult(model=model, a_reac_nm=a, times_ns=times, censored=cens, max_bond_rel_error=err,
+                         elapsed_s=elapsed, seed=seed, extra={"resumed": len(ids) - len(todo)})
