@@ -82,10 +82,14 @@ def test_mesh_convergence_order_is_four():
 
 
 def test_energy_from_exported_frames_agrees():
-    sol, ex = _elastica(0.5)
-    d1, d2, d3 = sol.frames
-    fd = energy_from_frames(sol.problem.model, sol.s_nm, d1, d2, d3)
-    assert abs(fd["total"] - sol.energies_pN_nm["total"]) < 1e-4 * ex["E"]
+    """Second-order finite-difference energy from the frames alone converges to the reported energy."""
+    diffs = []
+    for n in (65, 129):
+        sol, ex = _elastica(0.5, nodes=n, adapt=False)
+        fd = energy_from_frames(sol.problem.model, sol.s_nm, *sol.frames)
+        diffs.append(abs(fd["total"] - sol.energies_pN_nm["total"]) / ex["E"])
+    assert diffs[1] < 3e-4
+    assert 3.5 < diffs[0] / diffs[1] < 4.5  # the finite-difference error is O(h^2)
 
 
 def test_mesh_adapts_down_as_well_as_up():
@@ -110,7 +114,7 @@ def test_intrinsic_curvature_and_twist_relax_to_exact_helix(end):
         def guess(s):  # a distorted helix
             Y = helix_state(q0, np.zeros(3), np.array([0.95 * k0, 0.005, 1.05 * w0]), s)
             return Y
-    sol = solve(RodProblem(m, bc), guess)
+    sol = solve(RodProblem(m, bc), guess, tol=1e-8)
     ex = helix_state(q0, np.zeros(3), np.array([k0, 0, w0]), sol.s_nm)
     assert np.abs(sol.r_nm - ex[0:3].T).max() < 1e-5 * L
     assert quat_distance(sol.quaternion, ex[3:7].T).max() < 1e-6

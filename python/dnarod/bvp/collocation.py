@@ -96,7 +96,7 @@ class SolverOptions:
         Coarsen when the mesh needed is smaller than this fraction of the current one.
     """
 
-    tol: float = 1e-7
+    tol: float = 1e-6
     newton_tol: float = 1e-10
     max_newton: int = 40
     nodes: int = 65
@@ -292,10 +292,70 @@ class Discretisation:
         dense[7:7 + NSTATE * (M - 1), :, 0:3] = D.reshape(NSTATE * (M - 1), M, 3)
         return sp.csc_matrix(dense.reshape(self.n, self.n))
 
+    # --- symmetry ------------------------------------------------------------------------------------
+    def is_symmetric_ring(self) -> bool:
+        """True if the problem has the axial symmetry described in :meth:`symmetry_generator`.
+
+        That is the case for an isotropic rod without intrinsic curvature (and without load) whose clamped
+        ends have the same tangent t0 and lie on one line along t0: a closed ring, or a straight or
+        buckled strut between coaxial clamps.
+        """
+        if self.free_end or self.load is not None:
+            return False
+        if not (np.allclose(self.B_n[0], self.B_n[1], rtol=1e-12) and np.allclose(self.B_m[0], self.B_m[1], rtol=1e-12)):
+            return False
+        if np.any(self.u0_n[:2] != 0) or np.any(self.u0_m[:2] != 0):
+            return False
+        from dnarod.geometry import quat_rotate
+
+        t0 = quat_rotate(self.q0, [0, 0, 1.0])
+        t1 = quat_rotate(self.q1, [0, 0, 1.0])
+        return bool(np.allclose(np.cross(self.r1 - self.r0, t0), 0.0, atol=1e-12) and np.allclose(t0, t1, atol=1e-12))
+
+    def symmetry_generator(self, Y: Array) -> Array | None:
+        """Generator (13, M) of the axial symmetry (turn about the clamp axis t0 and every section back).
+
+        delta r = t0 x (r - r0), delta theta_lab = t0 - d3, delta N = t0 x N, delta M = t0 x M; None when
+        the problem has no such symmetry.
+        """
+        if not self.is_symmetric_ring():
+            return None
+        from dnarod.geometry import quat_rotate
+        from dnarod.rod.equations import directors
+
+        t0 = quat_rotate(self.q0, [0, 0, 1.0])
+        d3 = directors(Y[3:7])[2]
+        v = np.zeros_like(Y)
+        v[0:3] = np.cross(t0[:, None], Y[0:3] - self.r0[:, None], axis=0)
+        dth = t0[:, None] - d3
+        w, x, y, z = Y[3:7]
+        # delta q = 1/2 (0, dth) q
+        v[3] = 0.5 * (-dth[0] * x - dth[1] * y - dth[2] * z)
+        v[4] = 0.5 * (dth[0] * w + dth[1] * z - dth[2] * y)
+        v[5] = 0.5 * (-dth[0] * z + dth[1] * w + dth[2] * x)
+        v[6] = 0.5 * (dth[0] * y - dth[1] * x + dth[2] * w)
+        v[7:10] = np.cross(t0[:, None], Y[7:10], axis=0)
+        v[10:13] = np.cross(t0[:, None], Y[10:13], axis=0)
+        nv = np.linalg.norm(v)
+        # a straight rod on the axis is mapped onto itself: no family, nothing to deflate
+        return v / nv if nv > 1e-10 * np.sqrt(v.size) else None
+
     # --- interpolation ----------------------------------------------------------------------------
     def interpolant(self, Y: Array) -> CubicHermiteSpline:
         F, _, _, _ = self.stages(Y)
         return CubicHermiteSpline(self.s, Y, F, axis=1)
+
+
+def left_null_vector(J: sp.spmatrix) -> Array:
+    """Unit vector w with J^T w ~ 0 for a (nearly) singular J: inverse iteration on a slightly shifted J."""
+    n = J.shape[0]
+    eps = 1e-11 * float(abs(J).max())
+    lu = spla.splu((J + eps * sp.eye(n, format="csc")).tocsc())
+    w = np.cos(np.arange(n) * 0.7)
+    for _ in range(2):
+        w = lu.solve(w, trans="T")
+        w /= np.linalg.norm(w)
+    return w
 
 
 # --- Newton -------------------------------------------------------------------------------------------
@@ -310,19 +370,102 @@ class NewtonResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-def newton(disc: Discretisation, Y0: Array, options: SolverOptions) -> NewtonResult:
-    """Damped Newton on one mesh; raises :class:`ConvergenceError` on failure."""
+def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
+           family: Callable[[float], RodProblem] | None = None, p0: float | None = None,
+           arclength: tuple[Array, float, Array, float, float] | None = None) -> NewtonResult:
+    """Damped Newton on one mesh; raises :class:`ConvergenceError` on failure.
+
+    Parameters
+    ----------
+    disc : Discretisation
+        The problem on its mesh (for ``family`` given: the discretisation at ``p0``).
+    Y0 : ndarray (13, M)
+        Dimensionless initial states.
+    options : SolverOptions
+    family, p0 : optional
+        With ``arclength``, the continuation parameter p is an unknown: ``family(p)`` is the problem at p.
+    arclength : (tY, tp, Ypred, ppred, weight), optional
+        Pseudo-arclength condition ``weight <tY, Y - Ypred> + tp (p - ppred) = 0`` (mean over entries).
+
+    Notes
+    -----
+    A closed, isotropic ring without intrinsic curvature has a one-parameter family of equilibria (turn the
+    ring about the clamp tangent and every cross-section back about its own tangent). Newton then works on
+    the bordered system ``R(Y) + mu c = 0``, ``<v, Y - Y0> = 0`` with the analytic generator ``v`` of that
+    symmetry, ``c`` the near-null left vector of the Newton matrix, and the extra unknown ``mu`` (-> 0).
+    """
     Y = np.array(Y0, dtype=float)
-    M = disc.M
-    R = disc.residual(Y)
+    M, n = disc.M, disc.n
+    p = p0
+    v_sym = disc.symmetry_generator(Y)
+    Yref = Y.copy()
+    c_sym: Array | None = None
+    mu = 0.0
+    n_extra = (1 if arclength is not None else 0) + (1 if v_sym is not None else 0)
+
+    def discretisation(pp: float | None) -> Discretisation:
+        if family is None or pp is None or pp == p0:
+            return disc
+        return Discretisation(family(pp), disc.s)
+
+    def full_residual(Yc: Array, pc: float | None, muc: float) -> Array:
+        d = discretisation(pc)
+        R = d.residual(Yc)
+        parts = [R]
+        if c_sym is not None:
+            parts[0] = R + muc * c_sym
+        if v_sym is not None:
+            parts.append(np.array([np.sum(v_sym * (Yc - Yref))]))
+        if arclength is not None:
+            tY, tp, Yp, pp, wgt = arclength
+            parts.append(np.array([wgt * np.mean(tY * (Yc - Yp)) + tp * (pc - pp)]))
+        return np.concatenate(parts)
+
+    def full_matrix(Yc: Array, pc: float | None) -> sp.csc_matrix:
+        d = discretisation(pc)
+        J = d.jacobian(Yc)
+        if n_extra == 0:
+            return J
+        cols, rows = [], []
+        if arclength is not None:
+            dp = 1e-7 * max(1.0, abs(pc))
+            Rp = (Discretisation(family(pc + dp), d.s).residual(Yc) - d.residual(Yc)) / dp
+            cols.append(Rp)
+        if v_sym is not None:
+            cols.append(c_sym)
+        if v_sym is not None:
+            rows.append(v_sym.T.ravel())
+        if arclength is not None:
+            tY, tp, Yp, pp, wgt = arclength
+            rows.append(wgt * tY.T.ravel() / tY.size)
+        Cm = sp.csc_matrix(np.stack(cols, axis=1))
+        Rm = np.stack(rows, axis=0)
+        corner = np.zeros((n_extra, n_extra))
+        if arclength is not None:
+            corner[-1, 0] = arclength[1]
+        return sp.bmat([[J, Cm], [sp.csr_matrix(Rm), sp.csr_matrix(corner)]], format="csc")
+
+    def unpack(x: Array) -> tuple[Array, float | None, float]:
+        dY = x[:n].reshape(M, NSTATE).T
+        k = n
+        dp = None
+        if arclength is not None:
+            dp = float(x[k]); k += 1
+        dmu = float(x[k]) if v_sym is not None else 0.0
+        return dY, dp, dmu
+
+    if v_sym is not None:
+        c_sym = left_null_vector(disc.jacobian(Y))
+
+    R = full_residual(Y, p, mu)
     hist = [float(np.max(np.abs(R)))]
     damping: list[float] = []
     last = float("nan")
     lu = Jmat = None
     for it in range(options.max_newton):
         if hist[-1] < options.newton_tol:
-            return NewtonResult(Y, it, hist, damping, lu, Jmat)
-        Jmat = disc.jacobian(Y)
+            return NewtonResult(Y, it, hist, damping, lu, Jmat, {"p": p, "mu": mu})
+        Jmat = full_matrix(Y, p)
         try:
             lu = spla.splu(Jmat)
         except RuntimeError as exc:
@@ -333,10 +476,13 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions) -> NewtonRes
             raise ConvergenceError("non-finite Newton step", residual_history=hist, mesh_nodes=M,
                                    last_step=last, damping=damping)
         ndx = float(np.max(np.abs(dx)))
+        dY, dp, dmu = unpack(dx)
         alpha = 1.0
         while True:
-            Yt = Y + alpha * dx.reshape(M, NSTATE).T
-            Rt = disc.residual(Yt)
+            Yt = Y + alpha * dY
+            pt = None if dp is None else p + alpha * dp
+            mut = mu + alpha * dmu
+            Rt = full_residual(Yt, pt, mut)
             if np.all(np.isfinite(Rt)):
                 simplified = float(np.max(np.abs(lu.solve(Rt))))
                 if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
@@ -345,16 +491,17 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions) -> NewtonRes
             if alpha < 1e-4:
                 raise ConvergenceError("damped Newton stalled (no acceptable step)", residual_history=hist,
                                        mesh_nodes=M, last_step=ndx, damping=damping)
-        Y, R = Yt, Rt
+        Y, p, mu, R = Yt, pt, mut, Rt
         damping.append(alpha)
         last = alpha * ndx
         hist.append(float(np.max(np.abs(R))))
         if last < 1e-14 and hist[-1] < 100 * options.newton_tol:
-            return NewtonResult(Y, it + 1, hist, damping, lu, Jmat)
+            return NewtonResult(Y, it + 1, hist, damping, lu, Jmat, {"p": p, "mu": mu})
     if hist[-1] < options.newton_tol:
-        return NewtonResult(Y, options.max_newton, hist, damping, lu, Jmat)
+        return NewtonResult(Y, options.max_newton, hist, damping, lu, Jmat, {"p": p, "mu": mu})
     raise ConvergenceError(f"Newton did not converge in {options.max_newton} iterations", residual_history=hist,
                            mesh_nodes=M, last_step=last, damping=damping)
+
 
 
 # --- error estimate and re-meshing ------------------------------------------------------------------

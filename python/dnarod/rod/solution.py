@@ -163,9 +163,25 @@ class RodSolution:
         om0 = self._model().intrinsic_strains(self.s_nm)[2]
         return twist_turns(self.s_nm, self.strains_per_nm()[:, 2] - om0)
 
-    def writhe_turns(self) -> float:
-        """Writhe (turns); an open rod is closed by the chord r(L) -> r(0)."""
-        return writhe_turns(self.r_nm, closed=self.closed)
+    def writhe_turns(self, points: int | None = None) -> float:
+        """Writhe (turns); an open rod is closed by the chord r(L) -> r(0).
+
+        The polygon writhe converges as O(h^2); the centreline is resampled uniformly from the cubic
+        collocation interpolant at n and 2n points (n = ``points``, default max(2 M, 300)) and the two values
+        are Richardson-extrapolated. Without the interpolant (a loaded file) the nodes are used directly.
+        """
+        if self.scaled_mesh is None or self.problem is None:
+            return writhe_turns(self.r_nm, closed=self.closed)
+        from dnarod.bvp.collocation import Discretisation
+
+        n = int(points or max(2 * self.nodes, 300))
+        f = Discretisation(self.problem, self.scaled_mesh).interpolant(self.scaled_state)
+        L = self.problem.model.length_nm
+        w = []
+        for k in (n, 2 * n):
+            r = f(np.linspace(0.0, 1.0, k))[0:3].T * L
+            w.append(writhe_turns(r, closed=self.closed))
+        return float((4 * w[1] - w[0]) / 3)
 
     def link_turns(self) -> float:
         """Lk = Tw + Wr (turns): an integer for a ring whose frame closes."""
