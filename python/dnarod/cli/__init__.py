@@ -33,9 +33,10 @@ def _root(
 
 
 def _register() -> None:
-    from dnarod.cli import reproduce, structure, wlc
+    from dnarod.cli import reproduce, rod, structure, wlc
 
     app.add_typer(wlc.app, name="wlc")
+    app.add_typer(rod.app, name="rod")
     app.add_typer(structure.app, name="structure")
     app.command("reproduce")(reproduce.reproduce)
 

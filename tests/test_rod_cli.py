@@ -1,0 +1,75 @@
+"""The ``dnarod rod`` commands: JSON keys and values."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from dnarod.cli import app
+
+runner = CliRunner()
+
+
+def test_rod_ring_json(tmp_path):
+    js = tmp_path / "ring.json"
+    res = runner.invoke(app, ["rod", "ring", "--twist-turns", "0.5", "--a-over-c", "1.0", "--scan-to", "2.0",
+                              "--steps", "5", "--json", str(js), "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    d = json.loads(js.read_text())
+    for key in ("energy_kT", "energy_exact_kT", "twist_turns", "writhe_turns", "link_turns", "stable",
+                "bifurcation_twist_turns"):
+        assert key in d
+    assert abs(d["energy_kT"] / d["energy_exact_kT"] - 1) < 1e-6
+    assert np.isclose(d["twist_turns"], 0.5, atol=1e-6) and d["stable"] is True
+    assert abs(d["bifurcation_twist_turns"] / np.sqrt(3) - 1) < 1e-2
+    assert (tmp_path / "ring.h5").exists() and (tmp_path / "ring.png").exists()
+
+
+def test_rod_ring_bad_input(tmp_path):
+    res = runner.invoke(app, ["rod", "ring", "--a-over-c", "-1", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "a_over_c" in res.output
+
+
+def test_rod_solve_json(tmp_path):
+    cfg = tmp_path / "loop.toml"
+    cfg.write_text("""
+[model]
+length_nm = 40.0
+[initial]
+type = "ring"
+[bc]
+start_r_nm = [0.0, 0.0, 0.0]
+start_d1 = [0.0, 0.0, 1.0]
+start_d3 = [1.0, 0.0, 0.0]
+end_r_nm = [5.0, 3.0, 2.0]
+end_d1 = [0.0, 0.0, 1.0]
+end_d3 = [-1.0, 0.0, 0.0]
+[[continuation]]
+parameter = "move_end"
+steps = 6
+[[continuation]]
+parameter = "A_over_C"
+to = 1.0
+steps = 3
+""")
+    js = tmp_path / "s.json"
+    res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    d = json.loads(js.read_text())
+    for key in ("energy_kT", "energy_bend_kT", "energy_twist_kT", "twist_turns", "writhe_turns", "link_turns",
+                "stable", "end_force_pN", "end_torque_pN_nm", "newton_iterations", "mesh_nodes", "elapsed_s"):
+        assert key in d, key
+    assert np.isclose(d["energy_kT"], d["energy_bend_kT"] + d["energy_twist_kT"])
+    F = np.array(d["end_force_pN"])
+    assert F.shape == (2, 3) and np.allclose(F[0], -F[1], atol=1e-8)  # no load: the supports balance
+    assert (tmp_path / "solution.h5").exists() and (tmp_path / "solution.png").exists()
+
+
+def test_rod_solve_bad_config(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[model]\nlength_nm = 10\nbogus = 1\n")
+    res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "bogus" in res.output

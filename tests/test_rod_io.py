@@ -1,0 +1,78 @@
+"""RodSolution files: the HDF5 schema (read by the structure builder), CSV, PDB and the 3-D plot."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+
+from dnarod.bvp import solve
+from dnarod.rod import RodSolution, dna_model, ring_problem, ring_state
+from dnarod.rod.energy import energy_from_frames
+
+SCHEMA = ["s_nm", "r_nm", "d1", "d2", "d3", "quaternion", "kappa1_per_nm", "kappa2_per_nm", "omega_per_nm",
+          "force_pN", "moment_pN_nm", "energy_density_kT_per_nm"]
+
+
+def _ring(tw=0.4):
+    m = dna_model(80.0)
+    return solve(ring_problem(m, tw), lambda s: ring_state(m, tw, s))
+
+
+def test_hdf5_schema_and_roundtrip(tmp_path):
+    sol = _ring()
+    path = sol.save_hdf5(tmp_path / "ring.h5", command="pytest")
+    with h5py.File(path, "r") as f:
+        g = f["solution"]
+        M = sol.nodes
+        for name in SCHEMA:
+            assert name in g, name
+        assert g["r_nm"].shape == (M, 3) and g["quaternion"].shape == (M, 4) and g["s_nm"].shape == (M,)
+        for d in ("d1", "d2", "d3"):
+            assert np.allclose(np.linalg.norm(g[d][()], axis=1), 1.0)
+        assert np.allclose(np.cross(g["d1"][()], g["d2"][()]), g["d3"][()])
+        params = json.loads(g.attrs["parameters_json"])
+        prov = json.loads(g.attrs["provenance_json"])
+        assert params["model"]["length_nm"] == 80.0 and prov["command"] == "pytest" and "dnarod_version" in prov
+        assert np.isclose(g.attrs["energy_kT"], sol.energy_kT)
+        # energy density integrates to the energy
+        assert np.isclose(np.trapezoid(g["energy_density_kT_per_nm"][()], g["s_nm"][()]), sol.energy_kT, rtol=1e-4)
+    back = RodSolution.load_hdf5(path)
+    assert np.allclose(back.state, sol.state)
+    assert np.isclose(back.energy_kT, sol.energy_kT)
+    assert back.problem is not None and back.problem.closed
+    # energies recomputed by finite differences of the stored frames
+    fd = energy_from_frames(back.problem.model, back.s_nm, *back.frames)
+    assert abs(fd["total"] - sol.energies_pN_nm["total"]) < 1e-3 * sol.energies_pN_nm["total"]
+
+
+def test_csv_pdb_and_plot(tmp_path):
+    sol = _ring()
+    csv = sol.to_csv(tmp_path / "ring.csv")
+    lines = [ln for ln in csv.read_text().splitlines() if not ln.startswith("#")]
+    assert lines[0].startswith("s_nm,r_nm_x") and len(lines) == sol.nodes + 1
+    pdb = sol.to_pdb(tmp_path / "ring.pdb", spacing_nm=1.0)
+    atoms = [ln for ln in pdb.read_text().splitlines() if ln.startswith("ATOM")]
+    assert len(atoms) == 81
+    x = float(atoms[10][30:38])
+    assert np.isclose(x / 10.0, np.interp(10.0, sol.s_nm, sol.r_nm[:, 0]), atol=1e-3)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    fig = sol.plot_3d(frames_every=10)
+    assert fig.axes
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_summary_end_loads_of_ring_vanish():
+    """A closed ring exerts no net force or torque on its 'clamp' (it only fixes the gauge)."""
+    sol = _ring(0.7)
+    F = sol.end_forces_pN()
+    T = sol.end_torques_pN_nm()
+    assert np.allclose(F[0] + F[1], 0, atol=1e-9) and np.allclose(T[0] + T[1], 0, atol=1e-7)
+    s = sol.summary()
+    for key in ("energy_kT", "energy_bend_kT", "energy_twist_kT", "twist_turns", "writhe_turns", "link_turns"):
+        assert key in s
