@@ -204,7 +204,12 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
         vec![[0.0; 3]; 1]
     };
     let a_max = job.radii.iter().cloned().fold(0.0, f64::max);
-    let radii2: Vec<f64> = job.radii.iter().map(|r| r * r).collect();
+    // pairs are binned into shells between sorted radii (binary search per close pair), and the shell
+    // counts summed into cumulative counts at the end: cost independent of the number of radii
+    let mut order: Vec<usize> = (0..job.radii.len()).collect();
+    order.sort_by(|&i, &j| job.radii[i].partial_cmp(&job.radii[j]).unwrap());
+    let sorted2: Vec<f64> = order.iter().map(|&i| job.radii[i] * job.radii[i]).collect();
+    let a_max2 = a_max * a_max;
 
     // dense cell grid of the tail ends, cell side a_max: a query then scans its 27 neighbour cells
     let mut lo = [f64::INFINITY; 3];
@@ -242,7 +247,7 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
     let counts: Vec<Vec<u64>> = heads
         .par_chunks(BLOCK)
         .map(|chunk| {
-            let mut cnt = vec![0u64; radii2.len()];
+            let mut cnt = vec![0u64; sorted2.len()];
             for hp in chunk {
                 // the tail end must lie within a of -R_head
                 let q = [-hp[0], -hp[1], -hp[2]];
@@ -277,10 +282,9 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
                             for p in &sorted[start[c]..start[c + 1]] {
                                 let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                                 let d2 = dot(&d, &d);
-                                for (k, a2) in radii2.iter().enumerate() {
-                                    if d2 < *a2 {
-                                        cnt[k] += 1;
-                                    }
+                                if d2 < a_max2 {
+                                    // first shell whose radius exceeds the distance
+                                    cnt[sorted2.partition_point(|&a2| a2 <= d2)] += 1;
                                 }
                             }
                         }
@@ -290,11 +294,17 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
             cnt
         })
         .collect();
-    let mut total = vec![0u64; radii2.len()];
+    let mut shells = vec![0u64; sorted2.len()];
     for c in counts {
-        for (a, b) in total.iter_mut().zip(c) {
+        for (a, b) in shells.iter_mut().zip(c) {
             *a += b;
         }
+    }
+    let mut total = vec![0u64; sorted2.len()];
+    let mut run = 0u64;
+    for (k, &i) in order.iter().enumerate() {
+        run += shells[k];
+        total[i] = run;
     }
     total
 }

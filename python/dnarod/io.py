@@ -161,3 +161,82 @@ def save_equilibrium(results, out_dir: str | os.PathLike[str], stem: str = "wlc_
                                    "density is per unit R/l; stderr is 1 sigma")
     h5 = write_hdf5(out / f"{stem}.h5", groups, attrs={"format": "dnarod-wlc-equilibrium-1"})
     return {"csv": csv, "hdf5": h5}
+
+
+def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: np.ndarray, step: np.ndarray,
+               *, group: str = "chain", creator_version: str = "", author: str = "dnarod",
+               bonds: np.ndarray | None = None) -> Path:
+    """Write a trajectory in H5MD 1.1 (readable by MDAnalysis and other H5MD readers).
+
+    Parameters
+    ----------
+    positions_nm : ndarray, shape (frames, particles, 3)
+        Positions in nm (no periodic box: boundary "none").
+    time_ns, step : ndarray, shape (frames,)
+        Time in ns and integration step of each frame.
+    group : str
+        Particle group name under /particles.
+    bonds : ndarray, shape (n_bonds, 2), optional
+        Bonded pairs (particle indices), stored in /connectivity.
+    """
+    import h5py
+
+    from dnarod import __version__
+
+    pos = np.asarray(positions_nm, dtype=float)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions_nm must have shape (frames, particles, 3), got {pos.shape}")
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            h = f.create_group("h5md")
+            h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+            h.create_group("author").attrs["name"] = author
+            c = h.create_group("creator")
+            c.attrs["name"] = "dnarod"
+            c.attrs["version"] = creator_version or __version__
+            g = f.create_group(f"particles/{group}")
+            box = g.create_group("box")
+            box.attrs["dimension"] = np.int32(3)
+            box.attrs["boundary"] = np.array([b"none"] * 3)
+            p = g.create_group("position")
+            ds = p.create_dataset("value", data=pos)
+            ds.attrs["unit"] = "nm"
+            p.create_dataset("step", data=np.asarray(step, dtype=np.int64))
+            t = p.create_dataset("time", data=np.asarray(time_ns, dtype=float))
+            t.attrs["unit"] = "ns"
+            if bonds is not None:
+                f.create_dataset(f"connectivity/{group}_bonds", data=np.asarray(bonds, dtype=np.int64))
+    return Path(path)
+
+
+def write_chain_pdb(path: str | os.PathLike[str], positions_nm: np.ndarray, *, resname: str = "BEA") -> Path:
+    """One chain configuration as a PDB of bonded pseudo-atoms (coordinates in Angstrom) for VMD/PyMOL."""
+    x = np.asarray(positions_nm, dtype=float) * 10.0
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"positions_nm must have shape (particles, 3), got {x.shape}")
+    if x.shape[0] > 99999:
+        raise ValueError("PDB output holds at most 99999 pseudo-atoms")
+    lines = ["REMARK   1 dnarod bead-rod chain, coordinates in Angstrom"]
+    for i, (a, b, c) in enumerate(x, start=1):
+        lines.append(f"ATOM  {i:5d}  C   {resname} A{i % 10000:4d}    {a:8.3f}{b:8.3f}{c:8.3f}  1.00  0.00           C")
+    for i in range(1, len(x)):
+        lines.append(f"CONECT{i:5d}{i + 1:5d}")
+    lines.append("END")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return Path(path)
+
+
+def write_xyz(path: str | os.PathLike[str], positions_nm: np.ndarray, comment: str = "") -> Path:
+    """Configurations (frames, particles, 3) or (particles, 3) as XYZ (Angstrom)."""
+    x = np.asarray(positions_nm, dtype=float) * 10.0
+    if x.ndim == 2:
+        x = x[None]
+    out = []
+    for frame in x:
+        out.append(str(len(frame)))
+        out.append(comment)
+        out += [f"C {a:.4f} {b:.4f} {c:.4f}" for a, b, c in frame]
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(out) + "\n")
+    return Path(path)

@@ -100,3 +100,36 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
         ins.tick_params(labelsize=7)
         ins.legend(fontsize=7, frameon=False)
     return _save(fig, path)
+
+
+def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: str | None = None) -> Path:
+    """Figure 5b: tau_D against l / l_p with dispersion bars, and the SSS theory beside it.
+
+    Parameters
+    ----------
+    rows : sequence of mappings
+        Each with ``length_lp``, ``a_reac_nm``, ``tau_mean_ms``, ``tau_stderr_ms``, ``tau_std_ms`` and
+        optionally ``theory_sss_ms`` and ``censored``.
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 4.6))
+    radii = sorted({float(r["a_reac_nm"]) for r in rows})
+    markers = ["o", "s", "^", "D"]
+    for a, mk in zip(radii, markers):
+        rs = sorted((r for r in rows if float(r["a_reac_nm"]) == a), key=lambda r: r["length_lp"])
+        x = np.array([r["length_lp"] for r in rs], float)
+        y = np.array([r["tau_mean_ms"] for r in rs], float)
+        sd = np.array([r["tau_std_ms"] for r in rs], float)
+        se = np.array([r["tau_stderr_ms"] for r in rs], float)
+        line = ax.errorbar(x, y, yerr=sd, fmt=mk + "-", ms=5, capsize=4, lw=1.2,
+                           label=f"BD, a = {a:g} nm (bars: dispersion)")
+        ax.errorbar(x, y, yerr=se, fmt="none", lw=3, alpha=0.5, color=line[0].get_color())
+        th = [r.get("theory_sss_ms") for r in rs]
+        if all(t is not None and np.isfinite(t) for t in th):
+            ax.plot(x, th, ":", color=line[0].get_color(), lw=1.5, label=f"SSS theory, a = {a:g} nm")
+    ax.set_yscale("log")
+    ax.set_xlabel("l / l_p")
+    ax.set_ylabel("tau_D (ms)")
+    ax.set_title(title or "Figure 5b: diffusional loop-closure time (l_p = 50 nm, b = 10 nm)")
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)

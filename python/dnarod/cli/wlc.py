@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import typer
 
 from dnarod.cli._common import console, fail, float_list, progress_bar, user_errors
 
-app = typer.Typer(help="Discrete worm-like chain: equilibrium statistics (and, later, dynamics).",
+app = typer.Typer(help="Discrete worm-like chain: equilibrium statistics, Brownian dynamics, loop closure.",
                   no_args_is_help=True)
 
 
@@ -66,3 +67,148 @@ def equilibrium_cmd(
         console.print(f"l/l_p={r.chain.length_lp:g}  N={r.chain.n_segments}  <R^2>={r.r2_nm2.value:.5g}±"
                       f"{r.r2_nm2.stderr:.2g} nm^2  {pw}  ({r.elapsed_s:.2f} s)")
     console.print(f"wrote {jpath}, {files['csv']}, {files['hdf5']}, {png}")
+
+
+def _model(length_lp: float, lp_nm: float, segment_nm: float, law: str, stiffness: float | None,
+           temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool):
+    from dnarod.wlc import DiscreteWLC
+    from dnarod.wlc.bd import BeadRodModel
+
+    chain = DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness)
+    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric)
+
+
+@app.command("bd")
+def bd_cmd(
+    length_lp: float = typer.Option(3.0, "--length-lp", help="Chain length l / l_p."),
+    lp_nm: float = typer.Option(50.0, "--lp-nm", help="Persistence length in nm."),
+    segment_nm: float = typer.Option(10.0, "--segment-nm", help="Bond length b in nm."),
+    law: str = typer.Option("quadratic", "--law", help="quadratic (eq. 4.2) | kratky-porod."),
+    stiffness: float | None = typer.Option(None, "--stiffness", help="Joint stiffness g in kT (default: corrected)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step in ns (default 1 ns x (b/10 nm)^2)."),
+    duration_us: float = typer.Option(100.0, "--duration-us", help="Simulated time per trajectory in us."),
+    trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (run in parallel)."),
+    record_ns: float | None = typer.Option(None, "--record-ns", help="Sampling interval in ns (default 10)."),
+    scheme: str = typer.Option("leimkuhler-matthews", "--scheme", help="leimkuhler-matthews | midpoint (Hinch)."),
+    metric: bool = typer.Option(True, "--metric/--no-metric", help="Fixman metric pseudo-force (flexible ensemble)."),
+    temperature_K: float = typer.Option(298.15, "--temperature-K", help="Temperature in K."),
+    viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
+    trajectory: Path | None = typer.Option(None, "--trajectory", help="Write trajectory 0 as H5MD (HDF5) here."),
+    snapshot: Path | None = typer.Option(None, "--snapshot", help="Write the last frame of trajectory 0 (.pdb or .xyz)."),
+    out: Path = typer.Option(Path("results/wlc_bd"), "--out", help="Output directory."),
+    json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/bd_summary.json)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+) -> None:
+    """Equilibrium Brownian dynamics of the bead-rod chain: time averages against the exact values."""
+    from dnarod import io
+    from dnarod.wlc.bd import IntegrationError, simulate
+
+    keep = trajectory is not None or snapshot is not None
+    with user_errors(), progress_bar(progress) as task:
+        model = _model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme, metric)
+        try:
+            res = simulate(model, duration_us, n_trajectories=trajectories, record_ns=record_ns, seed=seed,
+                           threads=threads, keep_positions=keep, chunk_us=max(duration_us / 50, 1e-3),
+                           progress=task(f"BD l/l_p={length_lp:g}", 1))
+        except IntegrationError as exc:
+            fail(str(exc))
+    summary = res.summary()
+    jpath = json_path or out / "bd_summary.json"
+    io.write_json(jpath, summary)
+    io.write_hdf5(out / "bd_timeseries.h5", {"timeseries": {"r_nm": res.r_nm, "mean_cos": res.mean_cos,
+                                                             "com_nm": res.com_nm, "record_ns": res.record_ns}},
+                  attrs={"format": "dnarod-bd-timeseries-1"})
+    if keep:
+        assert res.positions_nm is not None
+        frames = res.positions_nm[0]
+        t = res.record_ns * np.arange(1, len(frames) + 1)
+        if trajectory is not None:
+            n = model.chain.n_segments
+            io.write_h5md(trajectory, frames, t, np.round(t / model.dt).astype(np.int64),
+                          bonds=np.stack([np.arange(n), np.arange(1, n + 1)], axis=1))
+        if snapshot is not None:
+            if snapshot.suffix.lower() == ".xyz":
+                io.write_xyz(snapshot, frames[-1], comment=f"dnarod bead-rod chain t = {t[-1]:g} ns")
+            else:
+                io.write_chain_pdb(snapshot, frames[-1])
+    mc = model.chain.mean_cos_bend
+    console.print(f"<cos theta> = {res.mean_cos_bend.value:.5f} ± {res.mean_cos_bend.stderr:.5f} (exact {mc:.5f}); "
+                  f"D_com = {res.com_diffusion_nm2_per_ns.value:.5g} ± {res.com_diffusion_nm2_per_ns.stderr:.2g} "
+                  f"(exact {model.com_diffusion_expected_nm2_per_ns:.5g}) nm^2/ns; max bond error "
+                  f"{res.max_bond_rel_error:.1e}")
+    console.print(f"wrote {jpath}")
+
+
+@app.command("looping")
+def looping_cmd(
+    length_lp: list[str] = typer.Option(["1,2,3,4,5,6"], "--length-lp", help="Chain length(s) l / l_p."),
+    a_reac_nm: list[str] = typer.Option(["5"], "--a-reac-nm", help="Reaction radius/radii in nm."),
+    events: int = typer.Option(200, "--events", help="Trajectories (first passages) per length and radius."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step in ns (default 1 ns x (b/10 nm)^2)."),
+    max_time_ms: float = typer.Option(1000.0, "--max-time-ms", help="Censoring time per trajectory in ms."),
+    lp_nm: float = typer.Option(50.0, "--lp-nm", help="Persistence length in nm."),
+    segment_nm: float = typer.Option(10.0, "--segment-nm", help="Bond length b in nm."),
+    law: str = typer.Option("quadratic", "--law", help="quadratic | kratky-porod."),
+    scheme: str = typer.Option("leimkuhler-matthews", "--scheme", help="leimkuhler-matthews | midpoint."),
+    temperature_K: float = typer.Option(298.15, "--temperature-K", help="Temperature in K."),
+    viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
+    theory: bool = typer.Option(True, "--theory/--no-theory", help="Also compute the SSS theory."),
+    seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same times on any machine)."),
+    threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread trajectories over."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in OUT without repeating trajectories."),
+    out: Path = typer.Option(Path("results/wlc_looping"), "--out", help="Output directory."),
+    json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/looping_summary.json)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+) -> None:
+    """Loop-closure first-passage times tau_D against chain length (Figure 5b), with SSS theory."""
+    from dnarod import io, plot
+    from dnarod.wlc.bd import IntegrationError
+    from dnarod.wlc.looping import first_passage, sss_theory
+
+    lengths = float_list("--length-lp", length_lp)
+    radii = float_list("--a-reac-nm", a_reac_nm)
+    client = None
+    if scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            fail("--scheduler needs dask.distributed: pip install 'dnarod[distributed]'")
+        client = Client(scheduler)
+    rows, results = [], []
+    try:
+        with user_errors(), progress_bar(progress) as task:
+            for L in lengths:
+                model = _model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True)
+                for a in radii:
+                    f = out / f"first_passage_l{L:g}_a{a:g}.csv"
+                    try:
+                        res = first_passage(model, a, events, max_time_ms=max_time_ms, seed=seed, threads=threads,
+                                            output=f, resume=resume, client=client,
+                                            progress=task(f"l/l_p={L:g} a={a:g} nm", events))
+                    except IntegrationError as exc:
+                        fail(str(exc))
+                    if theory:
+                        res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
+                    results.append(res)
+                    rows.append(res.summary())
+                    io.write_json(json_path or out / "looping_summary.json", rows)
+    except KeyboardInterrupt:
+        console.print("[yellow]interrupted[/]: finished trajectories are saved; rerun with --resume to continue")
+        raise typer.Exit(130) from None
+    finally:
+        if client is not None:
+            client.close()
+    jpath = json_path or out / "looping_summary.json"
+    io.write_hdf5(out / "first_passage.h5",
+                  {f"l{r.model.chain.length_lp:g}_a{r.a_reac_nm:g}": {"time_ns": r.times_ns, "censored": r.censored,
+                                                                     "dt_ns": r.model.dt, "seed": r.seed}
+                   for r in results}, attrs={"format": "dnarod-first-passage-1"})
+    png = plot.figure_5b(rows, out / "figure5b.png")
+    for r in rows:
+        console.print(f"l/l_p={r['length_lp']:g} a={r['a_reac_nm']:g} nm: tau_D = {r['tau_mean_ms']:.4g} ± "
+                      f"{r['tau_stderr_ms']:.2g} ms (sd {r['tau_std_ms']:.3g}, median {r['tau_median_ms']:.3g}, "
+                      f"{r['events']} events, {r['censored']} censored)")
+    console.print(f"wrote {jpath}, {png}")

@@ -234,3 +234,47 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     err = float(max((done[i][2] for i in ids), default=0.0))
     return LoopingResult(model=model, a_reac_nm=a, times_ns=times, censored=cens, max_bond_rel_error=err,
                          elapsed_s=elapsed, seed=seed, extra={"resumed": len(ids) - len(todo)})
+
+
+def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = None, samples: int = 4_000_000,
+               seed: int = 0, threads: int = 0) -> float:
+    """Szabo-Schulten-Schulten tau_D (ms) from the exact equilibrium P(R) and D_rel = 2 kT / xi.
+
+    P(R < r) comes from the split-chain estimator up to R = a + 30 bins (where closures are rare) and from
+    direct sampling beyond. The relative diffusion coefficient of the end beads is their short-time value
+    2 kT / xi, so this theory is a lower bound of the kind SSS give for polymers (labelled as theory).
+    """
+    from dnarod.wlc.mc import closure_probability, sample_direct
+    from dnarod.wlc.theory import sss_mfpt
+
+    ch = model.chain
+    a = v.positive("a_reac_nm", a_reac_nm, "nm")
+    h = a / 5.0 if bin_nm is None else v.positive("bin_nm", bin_nm, "nm")
+    edges = np.arange(a, ch.length_nm + 0.5 * h, h)
+    if edges[-1] < ch.length_nm:
+        edges = np.append(edges, ch.length_nm)
+    edges[-1] = ch.length_nm * (1 + 1e-12)
+    k_split = min(len(edges), 31)
+    split = closure_probability(ch, list(edges[:k_split]), halves=1 << 14, batches=8, seed=seed, threads=threads)
+    cdf = np.empty(len(edges))
+    cdf[:k_split] = [split[float(r)].value for r in edges[:k_split]]
+    if k_split < len(edges):
+        nb = 4000
+        d = sample_direct(ch, samples, radii_nm=[float(edges[k_split - 1])], seed=seed, threads=threads, bins=nb,
+                          gyration=False, correlation_lags=0)
+        fine = np.concatenate([[0.0], np.cumsum(d.density * np.diff(d.bin_edges))])
+        rr = d.bin_edges * ch.length_nm
+        # anchor the direct-sampling tail to the split value at the last split radius
+        base = np.interp(edges[k_split - 1], rr, fine)
+        cdf[k_split:] = cdf[k_split - 1] + np.interp(edges[k_split:], rr, fine) - base
+        # merge intervals that drew no samples so that the density stays positive
+    keep = [0]
+    for i in range(1, len(edges)):
+        if cdf[i] > cdf[keep[-1]] or i == len(edges) - 1:
+            keep.append(i)
+    edges, cdf = edges[keep], cdf[keep]
+    if cdf[-1] <= cdf[-2]:
+        edges, cdf = np.delete(edges, -2), np.delete(cdf, -2)
+    cdf = cdf / cdf[-1]
+    d_rel = 2.0 * model.bead_diffusion_nm2_per_ns
+    return sss_mfpt(edges, cdf, a, d_rel) * 1e-6

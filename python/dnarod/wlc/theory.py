@@ -87,3 +87,50 @@ def j_factor_nM(p_within: float, radius_nm: float) -> float:
 
     a = v.positive("radius_nm", radius_nm, "nm")
     return p_within / (4.0 * math.pi * a**3 / 3.0) * PER_NM3_TO_NANOMOLAR
+
+
+def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm2_per_ns: float) -> float:
+    """Szabo-Schulten-Schulten mean first-passage time (ns) to R = a from an equilibrium start with R > a.
+
+    One-dimensional diffusion in R with the equilibrium radial density p(R), reflecting at the largest R
+    and absorbing at a (Szabo, Schulten & Schulten 1980):
+
+        tau = 1 / (D S(a)) * integral_a^Rmax S(x)^2 / p(x) dx,   S(x) = integral_x^Rmax p(y) dy.
+
+    Parameters
+    ----------
+    r_edges_nm : ndarray
+        Increasing radii (nm) from a (first edge) to the largest R.
+    cdf : ndarray
+        P(R < r) at those radii (absolute probabilities; the last one is 1).
+    a_reac_nm : float
+        Reaction radius; must equal the first edge.
+    d_rel_nm2_per_ns : float
+        Relative diffusion coefficient of the chain ends.
+
+    Returns
+    -------
+    float
+        tau in ns. The density is taken piecewise constant between edges (midpoint rule for the integral).
+    """
+    r = np.asarray(r_edges_nm, dtype=float)
+    F = np.asarray(cdf, dtype=float)
+    a = v.positive("a_reac_nm", a_reac_nm, "nm")
+    D = v.positive("d_rel_nm2_per_ns", d_rel_nm2_per_ns, "nm^2/ns")
+    if r.ndim != 1 or r.shape != F.shape or len(r) < 2:
+        raise ValueError("r_edges_nm and cdf must be 1D arrays of equal length >= 2")
+    if abs(r[0] - a) > 1e-9 * max(a, 1.0):
+        raise ValueError(f"the first edge must be a_reac_nm = {a:g}, got {r[0]:g}")
+    if np.any(np.diff(r) <= 0):
+        raise ValueError("r_edges_nm must increase")
+    total = F[-1]
+    mass = np.diff(F)
+    if np.any(mass <= 0):
+        raise ValueError("the density must be positive in every interval (use wider intervals or more samples)")
+    width = np.diff(r)
+    p = mass / width
+    s_right = total - F[1:]               # S at the right edge of each interval
+    # S is linear inside an interval with constant density: integral of S^2 exactly
+    s_left = s_right + mass
+    integral = np.sum(width * (s_left**2 + s_left * s_right + s_right**2) / 3.0 / p)
+    return float(integral / (D * (total - F[0])))
