@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXE = [sys.executable, "-m", "dnarod"]
@@ -67,5 +68,65 @@ def test_wlc_equilibrium_bad_input_is_a_clear_error(tmp_path: Path, args, needle
     p = run("wlc", "equilibrium", *args, "--samples" if "--samples" not in args else "--seed",
             "100" if "--samples" not in args else "0", "--out", str(tmp_path), "--no-progress", check=False)
     assert p.returncode == 2
+    assert needle in (p.stderr + p.stdout)
+    assert "Traceback" not in p.stderr
+
+
+BD_KEYS = {"length_lp", "n_segments", "dt_ns", "duration_us", "mean_cos_bend", "mean_cos_bend_stderr", "r2_mean_nm2",
+           "r2_stderr_nm2", "com_diffusion_nm2_per_ns", "com_diffusion_expected_nm2_per_ns", "max_bond_rel_error",
+           "elapsed_s"}
+LOOP_KEYS = {"length_lp", "a_reac_nm", "events", "censored", "tau_mean_ms", "tau_stderr_ms", "tau_std_ms",
+             "tau_median_ms", "dt_ns", "theory_sss_ms", "elapsed_s"}
+
+
+def test_wlc_bd_outputs_h5md_and_snapshots(tmp_path: Path):
+    import gemmi
+    import h5py
+
+    j = tmp_path / "bd.json"
+    run("wlc", "bd", "--length-lp", "1", "--duration-us", "2", "--trajectories", "2", "--seed", "1",
+        "--trajectory", str(tmp_path / "t.h5"), "--snapshot", str(tmp_path / "s.pdb"), "--out", str(tmp_path),
+        "--json", str(j), "--no-progress")
+    d = json.loads(j.read_text())
+    assert set(d) == BD_KEYS and d["n_segments"] == 5
+    with h5py.File(tmp_path / "t.h5") as h:
+        assert list(h["h5md"].attrs["version"]) == [1, 1]
+        assert h["h5md/creator"].attrs["name"] == "dnarod"
+        pos = h["particles/chain/position/value"]
+        assert pos.shape[1:] == (6, 3) and pos.attrs["unit"] == "nm"
+        assert h["particles/chain/position/time"].shape == (pos.shape[0],)
+        assert h["particles/chain/box"].attrs["dimension"] == 3
+        assert np.allclose(np.linalg.norm(np.diff(pos[-1], axis=0), axis=1), 10.0)
+    st = gemmi.read_structure(str(tmp_path / "s.pdb"))
+    assert sum(1 for _ in st[0].all()) == 6
+    run("wlc", "bd", "--length-lp", "1", "--duration-us", "1", "--snapshot", str(tmp_path / "s.xyz"),
+        "--out", str(tmp_path), "--no-progress")
+    assert (tmp_path / "s.xyz").read_text().splitlines()[0] == "6"
+
+
+def test_wlc_looping_outputs_and_resume(tmp_path: Path):
+    args = ("wlc", "looping", "--length-lp", "2", "--a-reac-nm", "15,20", "--events", "4", "--seed", "2",
+            "--out", str(tmp_path), "--no-progress")
+    run(*args)
+    data = json.loads((tmp_path / "looping_summary.json").read_text())
+    assert [(d["length_lp"], d["a_reac_nm"]) for d in data] == [(2, 15), (2, 20)]
+    assert all(set(d) == LOOP_KEYS for d in data)
+    assert (tmp_path / "figure5b.png").stat().st_size > 0
+    csv = tmp_path / "first_passage_l2_a15.csv"
+    assert len(csv.read_text().splitlines()) == 5
+    run(*args, "--resume")
+    again = json.loads((tmp_path / "looping_summary.json").read_text())
+    assert [d["tau_mean_ms"] for d in again] == [d["tau_mean_ms"] for d in data]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["wlc", "looping", "--length-lp", "1", "--a-reac-nm", "60", "--events", "2"], "a_reac_nm must be < the contour"),
+    (["wlc", "looping", "--length-lp", "1", "--events", "0"], "events must be >= 1"),
+    (["wlc", "bd", "--dt-ns", "500"], "exceeds the stability limit"),
+    (["wlc", "bd", "--duration-us", "-1"], "duration_us must be > 0"),
+])
+def test_bd_commands_bad_input(tmp_path: Path, args, needle):
+    p = run(*args, "--out", str(tmp_path), "--no-progress", check=False)
+    assert p.returncode == 2, p.stderr
     assert needle in (p.stderr + p.stdout)
     assert "Traceback" not in p.stderr
