@@ -8,7 +8,7 @@ import pytest
 from dnarod.bvp.collocation import Discretisation
 from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rod import BoundaryConditions, ClampedEnd, DistributedForce, RodModel, RodProblem, dna_model
-from dnarod.rod.equations import jacobian_local, lab_rotation_matrix, rhs_local
+from dnarod.rod.equations import jacobian_local, jacobian_local_complex_step, lab_rotation_matrix, rhs_local
 
 
 def _random_state(rng, m):
@@ -30,6 +30,8 @@ def test_local_jacobian_matches_finite_differences():
         Ym[k] -= eps
         fd = (rhs_local(Yp, B, u0) - rhs_local(Ym, B, u0)) / (2 * eps)
         assert np.allclose(J[:, :, k].T, fd, atol=1e-7)
+    # the analytic N and M columns agree with the all-columns complex step to rounding
+    assert np.allclose(J, jacobian_local_complex_step(Y, B, u0), atol=1e-13)
 
 
 def test_quaternion_norm_is_invariant_and_attracting():
@@ -55,6 +57,10 @@ def test_lab_rotation_map():
 def _collocation_fd_check(problem, Y, s):
     d = Discretisation(problem, s)
     J = d.jacobian(Y).toarray()
+    # the band LU used by Newton solves the same matrix
+    if problem.model.external_force is None:
+        b = np.arange(J.shape[0], dtype=float)
+        assert np.allclose(J @ d.factorise(Y).solve(b), b, atol=1e-8 * np.abs(b).max())
     x = Y.T.ravel()
     R0 = d.residual(Y)
     fd = np.zeros_like(J)

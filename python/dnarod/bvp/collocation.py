@@ -123,6 +123,32 @@ def _left_mult(p: Array) -> Array:
     return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
 
 
+class BandedLU:
+    """LAPACK band LU (gbtrf) of the block-bidiagonal Newton matrix; ``solve(b, trans="N"|"T")``."""
+
+    KL, KU = 19, 18   # bandwidths of the row ordering [bc(0) | intervals | bc(L)] with 13 states
+
+    def __init__(self, n: int, rows: Array, cols: Array, data: Array) -> None:
+        from scipy.linalg import lapack
+
+        kl, ku = self.KL, self.KU
+        ab = np.zeros((2 * kl + ku + 1, n))
+        ab[kl + ku + rows - cols, cols] = data
+        self._lub, self._piv, info = lapack.dgbtrf(ab, kl, ku)
+        if info > 0:
+            raise RuntimeError("Factor is exactly singular")
+        self._trs = lapack.dgbtrs
+
+    def solve(self, b: Array, trans: str = "N") -> Array:
+        x, info = self._trs(self._lub, self.KL, self.KU, b, self._piv, trans=0 if trans == "N" else 1)
+        return x
+
+
+_PATTERNS: dict[int, tuple[Array, Array, Array]] = {}
+"""Sparsity patterns of the Newton matrix by node count (they depend on M only)."""
+_COO: dict[int, tuple[Array, Array]] = {}
+
+
 class Discretisation:
     """Residual and Newton matrix of one problem on one mesh (dimensionless).
 
@@ -220,6 +246,8 @@ class Discretisation:
     # --- Jacobian ---------------------------------------------------------------------------------
     def _sparsity(self) -> tuple[Array, Array, Array]:
         """Row/column indices of the local part and the permutation into CSC storage order."""
+        if self._pattern is None and self.M in _PATTERNS:
+            self._pattern = _PATTERNS[self.M]
         if self._pattern is None:
             M, n = self.M, NSTATE
             rows, cols = [], []
@@ -233,10 +261,15 @@ class Discretisation:
             rb = 7 + n * (M - 1) + np.arange(6)
             rows.append(np.repeat(rb, n)); cols.append(np.tile(n * (M - 1) + np.arange(n), 6))
             rows_a = np.concatenate(rows); cols_a = np.concatenate(cols)
+            self._coo = (rows_a, cols_a)
             probe = sp.csc_matrix((np.arange(1, len(rows_a) + 1, dtype=float), (rows_a, cols_a)),
                                   shape=(self.n, self.n))
             perm = probe.data.astype(np.int64) - 1
             self._pattern = (probe.indices.copy(), probe.indptr.copy(), perm)
+            if len(_PATTERNS) > 64:
+                _PATTERNS.clear()
+                _COO.clear()
+            _PATTERNS[self.M] = self._pattern
         return self._pattern
 
     def _bc_blocks(self) -> tuple[Array, Array]:
@@ -261,6 +294,26 @@ class Discretisation:
         A = -I - (h / 6) * Ji - (h / 3) * Jm - (h**2 / 12) * (Jm @ Ji)
         B = I - (h / 6) * Jn - (h / 3) * Jm + (h**2 / 12) * (Jm @ Jn)
         return A, B, J, Jm
+
+    def _local_data(self, Y: Array, stages: tuple | None = None) -> tuple[Array, Array]:
+        F, Ym, Fm, g = stages if stages is not None else self.stages(Y)
+        A, B, J, Jm = self.interval_blocks(Y, Ym)
+        Ba, Bb = self._bc_blocks()
+        AB = np.stack([A.reshape(self.M - 1, -1), B.reshape(self.M - 1, -1)], axis=1).ravel()
+        return np.concatenate([Ba.ravel(), AB, Bb.ravel()]), Jm
+
+    def factorise(self, Y: Array):
+        """LU of the Newton matrix: LAPACK band LU without a load, sparse LU (SuperLU) with one."""
+        if self.load is not None:
+            return spla.splu(self.jacobian(Y))
+        data, _ = self._local_data(Y)
+        if _COO.get(self.M) is None:
+            self._pattern = None
+            _PATTERNS.pop(self.M, None)
+            self._sparsity()
+            _COO[self.M] = self._coo
+        rows, cols = _COO[self.M]
+        return BandedLU(self.n, rows, cols, data)
 
     def jacobian(self, Y: Array, stages: tuple | None = None) -> sp.csc_matrix:
         """Newton matrix dR/dY (n x n, CSC) of :meth:`residual`, with Y flattened node-major."""
@@ -462,16 +515,26 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
     damping: list[float] = []
     last = float("nan")
     lu = Jmat = None
+    chord: Array | None = None   # a simplified-Newton correction that may be used instead of a new LU
+    factorisations = 0
     for it in range(options.max_newton):
         if hist[-1] < options.newton_tol:
-            return NewtonResult(Y, it, hist, damping, lu, Jmat, {"p": p, "mu": mu})
-        Jmat = full_matrix(Y, p)
-        try:
-            lu = spla.splu(Jmat)
-        except RuntimeError as exc:
-            raise ConvergenceError(f"singular Newton matrix ({exc})", residual_history=hist, mesh_nodes=M,
-                                   last_step=last, damping=damping) from None
-        dx = -lu.solve(R)
+            return NewtonResult(Y, it, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
+        if chord is not None:
+            # the last step contracted strongly: the correction with the old factorisation is good enough
+            dx, chord = chord, None
+        else:
+            try:
+                if n_extra == 0:
+                    lu = disc.factorise(Y)
+                else:
+                    Jmat = full_matrix(Y, p)
+                    lu = spla.splu(Jmat)
+            except RuntimeError as exc:
+                raise ConvergenceError(f"singular Newton matrix ({exc})", residual_history=hist, mesh_nodes=M,
+                                       last_step=last, damping=damping) from None
+            factorisations += 1
+            dx = -lu.solve(R)
         if not np.all(np.isfinite(dx)):
             raise ConvergenceError("non-finite Newton step", residual_history=hist, mesh_nodes=M,
                                    last_step=last, damping=damping)
@@ -484,8 +547,11 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
             mut = mu + alpha * dmu
             Rt = full_residual(Yt, pt, mut)
             if np.all(np.isfinite(Rt)):
-                simplified = float(np.max(np.abs(lu.solve(Rt))))
+                corr = -lu.solve(Rt)
+                simplified = float(np.max(np.abs(corr)))
                 if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
+                    if alpha == 1.0 and simplified < 0.05 * ndx:
+                        chord = corr
                     break
             alpha *= 0.5
             if alpha < 1e-4:
@@ -496,9 +562,9 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         last = alpha * ndx
         hist.append(float(np.max(np.abs(R))))
         if last < 1e-14 and hist[-1] < 100 * options.newton_tol:
-            return NewtonResult(Y, it + 1, hist, damping, lu, Jmat, {"p": p, "mu": mu})
+            return NewtonResult(Y, it + 1, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
     if hist[-1] < options.newton_tol:
-        return NewtonResult(Y, options.max_newton, hist, damping, lu, Jmat, {"p": p, "mu": mu})
+        return NewtonResult(Y, options.max_newton, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
     raise ConvergenceError(f"Newton did not converge in {options.max_newton} iterations", residual_history=hist,
                            mesh_nodes=M, last_step=last, damping=damping)
 

@@ -319,6 +319,19 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
     Branch
         Points (parameter, solution, stability), events (folds, bifurcations), ``completed`` and ``message``.
     """
+    branch = _continuation(family, start, stop, guess, method=method, step=step, min_step=min_step,
+                           max_step=max_step, max_steps=max_steps, stability=stability, locate=locate,
+                           options=options, parameter_name=parameter_name, callback=callback)
+    if len(branch.points) >= 2:
+        _detect(branch, family, options or SolverOptions(), locate, stability, final=True)
+    branch.events.sort(key=lambda e: e.index)
+    return branch
+
+
+def _continuation(family: Family, start: float, stop: float, guess: Any, *, method: str, step: float | None,
+                  min_step: float | None, max_step: float | None, max_steps: int, stability: bool, locate: bool,
+                  options: SolverOptions | None, parameter_name: str,
+                  callback: Callable[[BranchPoint], None] | None) -> Branch:
     V.choice("method", method, ["arclength", "natural"])
     start, stop = V.finite("start", start), V.finite("stop", stop)
     if start == stop:
@@ -439,42 +452,44 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
     return branch
 
 
-def _detect(branch: Branch, family: Family, opts: SolverOptions, locate: bool, stability: bool) -> None:
+def _is_turn(pts: list[BranchPoint], j: int) -> bool:
+    """True if the parameter turns back at point j (j-1, j, j+1 exist)."""
+    if j < 1 or j + 1 >= len(pts):
+        return False
+    return (pts[j].parameter - pts[j - 1].parameter) * (pts[j + 1].parameter - pts[j].parameter) < 0
+
+
+def _detect(branch: Branch, family: Family, opts: SolverOptions, locate: bool, stability: bool,
+            final: bool = False) -> None:
+    """Record folds at the newest triple; decide on a bifurcation one point later (when both triples that
+    share the interval are known), or for the last interval when ``final``."""
     pts = branch.points
-    if len(pts) < 2:
-        return
-    i = len(pts) - 2
-    folded = False
-    if len(pts) >= 3:
-        d1 = pts[-2].parameter - pts[-3].parameter
-        d2 = pts[-1].parameter - pts[-2].parameter
-        if d1 * d2 < 0:
-            folded = True
-            # parabola p(sigma) through the three points, sigma = cumulative secant length in p and energy
-            sig = [0.0]
-            for a, b in ((pts[-3], pts[-2]), (pts[-2], pts[-1])):
-                sig.append(sig[-1] + math.hypot(b.parameter - a.parameter,
-                                                b.solution.energy_kT - a.solution.energy_kT))
-            c = np.polyfit(sig, [pts[-3].parameter, pts[-2].parameter, pts[-1].parameter], 2)
-            p_fold = float(c[2] - c[1] ** 2 / (4 * c[0])) if c[0] != 0 else pts[-2].parameter
-            branch.events.append(BranchEvent("fold", p_fold if locate else pts[-2].parameter, len(pts) - 3,
-                                             locate, pts[-2].solution, {"between": (len(pts) - 3, len(pts) - 1)}))
+    if len(pts) >= 3 and not final and _is_turn(pts, len(pts) - 2):
+        sig = [0.0]
+        for a, b in ((pts[-3], pts[-2]), (pts[-2], pts[-1])):
+            sig.append(sig[-1] + math.hypot(b.parameter - a.parameter, b.solution.energy_kT - a.solution.energy_kT))
+        c = np.polyfit(sig, [pts[-3].parameter, pts[-2].parameter, pts[-1].parameter], 2)
+        p_fold = float(c[2] - c[1] ** 2 / (4 * c[0])) if c[0] != 0 else pts[-2].parameter
+        branch.events.append(BranchEvent("fold", p_fold if locate else pts[-2].parameter, len(pts) - 3,
+                                         locate, pts[-2].solution, {"between": (len(pts) - 3, len(pts) - 1)}))
     if not stability:
         return
-    a, b = pts[-2], pts[-1]
+    i = len(pts) - 2 if final else len(pts) - 3   # the interval (i, i+1) to decide on
+    if i < 0:
+        return
+    a, b = pts[i], pts[i + 1]
     if a.lowest_eigenvalue is None or b.lowest_eigenvalue is None:
         return
-    if abs(b.lowest_eigenvalue) < 1e-8 and not folded:
+    if _is_turn(pts, i) or _is_turn(pts, i + 1):
+        return  # a fold exchanges stability: not a bifurcation
+    if abs(b.lowest_eigenvalue) < 1e-8:
         # landed on the critical point itself: report it there; the next sign change is skipped
         branch.events.append(BranchEvent("bifurcation", b.parameter, i + 1, True, b.solution,
                                          {"lowest_eigenvalue": (b.lowest_eigenvalue,), "stable_before": a.stable}))
         return
     if abs(a.lowest_eigenvalue) < 1e-8:
         return
-    if a.lowest_eigenvalue * b.lowest_eigenvalue < 0 and not folded:
-        # a fold also changes stability; only flag a bifurcation if p is monotone around here
-        if len(pts) >= 3 and branch.events and branch.events[-1].kind == "fold" and branch.events[-1].index >= i - 1:
-            return
+    if a.lowest_eigenvalue * b.lowest_eigenvalue < 0:
         if locate:
             p_b, sol_b, ok = _locate_bifurcation(family, a, b, opts)
         else:

@@ -144,16 +144,38 @@ _CSTEP = 1e-30
 
 
 def jacobian_local(Y: NDArray, B: NDArray, u0: NDArray) -> NDArray:
-    """Jacobian d rhs_local / dY, shape (M, 13, 13), by the complex step (exact to rounding).
+    """Jacobian d rhs_local / dY, shape (M, 13, 13).
 
-    All 13 perturbations are evaluated in one vectorised call.
+    The quaternion columns are taken by the complex step (exact to rounding; the four perturbations in one
+    vectorised call); the force and moment enter linearly and their columns are written out:
+    d(M')/dN = -[d3]x and d(q')/dM = 1/2 Q(q) diag(1/B) R^T with ``q (0, u) = Q(q) u``.
     """
+    Y = np.asarray(Y, dtype=float)
+    n, m = Y.shape
+    J = np.zeros((m, n, n))
+    Yc = np.repeat(Y[:, None, :], 4, axis=1).astype(complex)
+    Yc[3 + np.arange(4), np.arange(4), :] += 1j * _CSTEP
+    F = rhs_local(Yc, B[:, None, :], u0[:, None, :])
+    J[:, :, 3:7] = np.transpose(F.imag / _CSTEP, (2, 0, 1))
+    d1, d2, d3 = directors(Y[Q_SLICE])
+    # d(M')/dN = -[d3]x
+    J[:, 10, 8], J[:, 10, 9] = d3[2], -d3[1]
+    J[:, 11, 7], J[:, 11, 9] = -d3[2], d3[0]
+    J[:, 12, 7], J[:, 12, 8] = d3[1], -d3[0]
+    w, x, y, z = Y[Q_SLICE]
+    Q = np.stack([np.stack([-x, -y, -z]), np.stack([w, -z, y]), np.stack([z, w, -x]), np.stack([-y, x, w])])
+    Rt = np.stack([d1 / B[0], d2 / B[1], d3 / B[2]])          # (3 strain, 3 lab, M): du/dM
+    J[:, 3:7, 10:13] = 0.5 * np.einsum("kam,abm->mkb", Q, Rt)
+    return J
+
+
+def jacobian_local_complex_step(Y: NDArray, B: NDArray, u0: NDArray) -> NDArray:
+    """Reference Jacobian with all 13 columns by the complex step (tests compare the two)."""
     Y = np.asarray(Y, dtype=float)
     n, m = Y.shape
     Yc = np.repeat(Y[:, None, :], n, axis=1).astype(complex)
     Yc[np.arange(n), np.arange(n), :] += 1j * _CSTEP
     F = rhs_local(Yc, B[:, None, :], u0[:, None, :])
-    # F[out, dir, node] -> (node, out, dir)
     return np.ascontiguousarray(np.transpose(F.imag / _CSTEP, (2, 0, 1)))
 
 
