@@ -30,7 +30,7 @@ from dnarod.bvp.stability import stability as _stability
 from dnarod.rod.problem import BoundaryConditions, RodProblem
 from dnarod.rod.solution import RodSolution
 
-__all__ = ["Branch", "BranchPoint", "BranchEvent", "continuation", "twist_end", "rotate_end", "move_end",
+__all__ = ["switch_branch", "Branch", "BranchPoint", "BranchEvent", "continuation", "twist_end", "rotate_end", "move_end",
            "model_parameter", "family_from_setter", "ring_twist"]
 
 Family = Callable[[float], RodProblem]
@@ -120,6 +120,30 @@ def ring_twist(model: Any) -> Family:
     from dnarod.rod.problem import ring_problem
 
     return lambda p: ring_problem(model, float(p))
+
+
+def switch_branch(solution: RodSolution, problem: RodProblem, amplitude: float = 0.05,
+                  options: SolverOptions | None = None) -> RodSolution:
+    """Leave an unstable branch: perturb along the lowest second-variation mode and solve ``problem``.
+
+    Parameters
+    ----------
+    solution : RodSolution
+        A solution (typically just past a bifurcation, where the lowest eigenvalue is negative).
+    problem : RodProblem
+        The problem to solve from the perturbed state (often ``solution.problem``).
+    amplitude : float
+        Size of the perturbation, as a fraction of the rod length for positions (max-norm of the mode).
+    """
+    st = solution.check_stability()
+    if st is None:
+        raise ValueError("switch_branch needs a solution produced by the solver")
+    mode = st["lowest_mode"]
+    Z = solution.scaled_state + V.positive("amplitude", amplitude) * mode / np.max(np.abs(mode[0:7]))
+    Z[3:7] /= np.linalg.norm(Z[3:7], axis=0)
+    disc = Discretisation(solution.problem, solution.scaled_mesh)
+    guess = RodSolution.from_scaled(solution.problem, disc, Z, {})
+    return solve(problem, guess, options)
 
 
 # --- branch -----------------------------------------------------------------------------------------

@@ -139,7 +139,8 @@ def stability(solution: Any, k: int = 6, sigma: float = -30.0, tol: float = 1e-6
     dict
         ``stable`` (bool: lowest eigenvalue > tol), ``lowest_eigenvalue`` (units A/L^2),
         ``eigenvalues`` (ascending), ``index`` (number of negative eigenvalues among those computed),
-        ``symmetry_modes`` (eigenvalues dropped as symmetry zero modes), ``eigenvalue_unit_pN`` (A/L^2 in pN).
+        ``symmetry_modes`` (eigenvalues dropped as symmetry zero modes), ``eigenvalue_unit_pN`` (A/L^2 in pN),
+        ``lowest_mode`` (13, M): dimensionless nodal perturbation of the lowest eigenvalue (branch switching).
         The result is also stored in ``solution.stability``.
     """
     if solution.scaled_mesh is None:
@@ -157,6 +158,7 @@ def stability(solution: Any, k: int = 6, sigma: float = -30.0, tol: float = 1e-6
             if c > 0.9 and abs(lam[j]) < 1e-2:
                 keep[j] = False
                 dropped.append(float(lam[j]))
+    modes = vecs[keep][:k]
     lam = lam[keep][:k]
     out = {
         "stable": bool(lam[0] > tol),
@@ -165,6 +167,7 @@ def stability(solution: Any, k: int = 6, sigma: float = -30.0, tol: float = 1e-6
         "index": int(np.sum(lam < -tol)),
         "symmetry_modes": dropped,
         "eigenvalue_unit_pN": disc.scales.force_pN,
+        "lowest_mode": modes[0],
     }
     solution.stability = out
     return out

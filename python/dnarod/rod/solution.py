@@ -198,8 +198,19 @@ class RodSolution:
         M = self.moment_pN_nm
         return np.stack([M[0], -M[-1]])
 
+    def check_stability(self) -> dict[str, Any] | None:
+        """Stability of this equilibrium (computed once, see :func:`dnarod.bvp.stability.stability`).
+
+        None for a solution without its collocation data (e.g. loaded from a file without a stored verdict).
+        """
+        if self.stability is None and self.scaled_mesh is not None and self.problem is not None:
+            from dnarod.bvp.stability import stability
+
+            stability(self)
+        return self.stability
+
     def summary(self) -> dict[str, Any]:
-        """The scalar results, JSON-ready (energies in kT at the model temperature)."""
+        """The scalar results, JSON-ready (energies in kT at the model temperature), stability included."""
         out: dict[str, Any] = dict(self.energies_kT())
         out.update({
             "twist_turns": self.twist_turns(),
@@ -212,6 +223,7 @@ class RodSolution:
         })
         if self.problem is not None:
             out["excess_twist_turns"] = self.excess_twist_turns()
+        self.check_stability()
         if self.stability is not None:
             out["stable"] = self.stability["stable"]
             out["lowest_eigenvalue"] = self.stability["lowest_eigenvalue"]
@@ -247,6 +259,7 @@ class RodSolution:
         group["writhe_turns"] = self.writhe_turns()
         group["link_turns"] = self.link_turns()
         group["closed"] = bool(self.closed)
+        self.check_stability()
         if self.stability is not None:
             group["stable"] = bool(self.stability["stable"])
             group["lowest_eigenvalue"] = float(self.stability["lowest_eigenvalue"])
