@@ -217,7 +217,18 @@ class Discretisation:
 
     # --- residual ---------------------------------------------------------------------------------
     def stages(self, Y: Array) -> tuple[Array, Array, Array, Array | None]:
-        """Nodal derivatives F (13, M), midpoint states Ym and derivatives Fm (13, M-1), load g."""
+        """Nodal derivatives F (13, M), midpoint states Ym and derivatives Fm (13, M-1), load g.
+
+        The last result is cached by array identity (callers never modify a state in place).
+        """
+        cached = getattr(self, "_stage_cache", None)
+        if cached is not None and cached[0] is Y:
+            return cached[1]
+        out = self._stages(Y)
+        self._stage_cache = (Y, out)
+        return out
+
+    def _stages(self, Y: Array) -> tuple[Array, Array, Array, Array | None]:
         g = self.load_scaled(Y)
         F = rhs_local(Y, self.B_n, self.u0_n)
         if g is not None:
@@ -425,7 +436,7 @@ class NewtonResult:
 
 def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
            family: Callable[[float], RodProblem] | None = None, p0: float | None = None,
-           arclength: tuple[Array, float, Array, float, float] | None = None) -> NewtonResult:
+           arclength: tuple[Array, float, Array, float, float] | None = None, lu0: Any = None) -> NewtonResult:
     """Damped Newton on one mesh; raises :class:`ConvergenceError` on failure.
 
     Parameters
@@ -439,6 +450,8 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         With ``arclength``, the continuation parameter p is an unknown: ``family(p)`` is the problem at p.
     arclength : (tY, tp, Ypred, ppred, weight), optional
         Pseudo-arclength condition ``weight <tY, Y - Ypred> + tp (p - ppred) = 0`` (mean over entries).
+    lu0 : factorisation, optional
+        A factorisation of a nearby Newton matrix (the previous continuation step) tried for the first step.
 
     Notes
     -----
@@ -517,6 +530,10 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
     lu = Jmat = None
     chord: Array | None = None   # a simplified-Newton correction that may be used instead of a new LU
     factorisations = 0
+    stale = lu0 is not None and n_extra == 0
+    if stale:
+        lu = lu0
+        chord = -lu0.solve(R)
     for it in range(options.max_newton):
         if hist[-1] < options.newton_tol:
             return NewtonResult(Y, it, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
@@ -541,6 +558,7 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         ndx = float(np.max(np.abs(dx)))
         dY, dp, dmu = unpack(dx)
         alpha = 1.0
+        accepted = True
         while True:
             Yt = Y + alpha * dY
             pt = None if dp is None else p + alpha * dp
@@ -550,13 +568,20 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
                 corr = -lu.solve(Rt)
                 simplified = float(np.max(np.abs(corr)))
                 if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
-                    if alpha == 1.0 and simplified < 0.05 * ndx:
+                    if alpha == 1.0 and simplified < 0.1 * ndx:
                         chord = corr
                     break
+            if stale:
+                accepted = False   # an old factorisation that does not contract: refactorise, do not damp
+                break
             alpha *= 0.5
             if alpha < 1e-4:
                 raise ConvergenceError("damped Newton stalled (no acceptable step)", residual_history=hist,
                                        mesh_nodes=M, last_step=ndx, damping=damping)
+        stale = False
+        if not accepted:
+            chord = None
+            continue
         Y, p, mu, R = Yt, pt, mut, Rt
         damping.append(alpha)
         last = alpha * ndx
@@ -578,22 +603,24 @@ def estimate_error(disc: Discretisation, Y: Array) -> Array:
     """Local error estimate per interval (M-1,): h times the max defect of the cubic interpolant."""
     F, _, _, g = disc.stages(Y)
     h = disc.h
-    errs = np.zeros(disc.M - 1)
+    m = disc.M - 1
+    if getattr(disc, "_tau_profiles", None) is None:
+        L = disc.scales.length_nm
+        st = np.concatenate([disc.s[:-1] + tau * h for tau in _TAU])
+        disc._tau_profiles = (disc.problem.model.rigidities(st * L) / disc.scales.rigidity_pN_nm2,
+                              disc.problem.model.intrinsic_strains(st * L) * L)
+    Bt, ut = disc._tau_profiles
+    S, dS = [], []
     for tau in _TAU:
         h00, h10, h01, h11 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau, -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
         d00, d10, d01, d11 = 6 * tau**2 - 6 * tau, 3 * tau**2 - 4 * tau + 1, -6 * tau**2 + 6 * tau, 3 * tau**2 - 2 * tau
-        S = h00 * Y[:, :-1] + h10 * h * F[:, :-1] + h01 * Y[:, 1:] + h11 * h * F[:, 1:]
-        dS = (d00 * Y[:, :-1] + d01 * Y[:, 1:]) / h + d10 * F[:, :-1] + d11 * F[:, 1:]
-        st = disc.s[:-1] + tau * h
-        L = disc.scales.length_nm
-        A = disc.scales.rigidity_pN_nm2
-        Bt = disc.problem.model.rigidities(st * L) / A
-        ut = disc.problem.model.intrinsic_strains(st * L) * L
-        fS = rhs_local(S, Bt, ut)
-        if g is not None:
-            fS[7:10] -= (1 - tau) * g[:, :-1] + tau * g[:, 1:]
-        errs = np.maximum(errs, h * np.max(np.abs(dS - fS), axis=0))
-    return errs
+        S.append(h00 * Y[:, :-1] + h10 * h * F[:, :-1] + h01 * Y[:, 1:] + h11 * h * F[:, 1:])
+        dS.append((d00 * Y[:, :-1] + d01 * Y[:, 1:]) / h + d10 * F[:, :-1] + d11 * F[:, 1:])
+    fS = rhs_local(np.concatenate(S, axis=1), Bt, ut)
+    if g is not None:
+        fS[7:10] -= np.concatenate([(1 - tau) * g[:, :-1] + tau * g[:, 1:] for tau in _TAU], axis=1)
+    D = np.abs(np.concatenate(dS, axis=1) - fS).max(axis=0)
+    return h * np.maximum(D[:m], D[m:])
 
 
 def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> Array:
@@ -682,11 +709,15 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     meshes: list[int] = []
     hist_all: list[float] = []
     failures = 0
+    err = None
     for cycle in range(opts.max_remesh + 1):
         disc = Discretisation(problem, s)
         meshes.append(disc.M)
         try:
-            res = newton(disc, Y, opts)
+            reuse = getattr(guess, "_factor", None) if cycle == 0 else None
+            if reuse is not None and reuse[0] != disc.M:
+                reuse = None
+            res = newton(disc, Y, opts, lu0=None if reuse is None else reuse[1])
         except ConvergenceError as exc:
             hist_all += exc.residual_history
             failures += 1
@@ -712,9 +743,13 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
             break
         if not fine_enough and disc.M >= opts.max_nodes:
             break
+        if cycle == opts.max_remesh:
+            break
         Y = _normalise_q(disc.interpolant(Y)(s_new))
         s = s_new
-    err = estimate_error(disc, Y)
+        err = None
+    if err is None:
+        err = estimate_error(disc, Y)
     diag = {
         "newton_iterations": total_it,
         "residual_history": hist_all,
@@ -723,4 +758,8 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
         "max_error_estimate": float(err.max()),
         "elapsed_s": time.perf_counter() - t0,
     }
-    return RodSolution.from_scaled(problem, disc, Y, diag)
+    sol = RodSolution.from_scaled(problem, disc, Y, diag)
+    if isinstance(res.lu, BandedLU):
+        # a factorisation for the next continuation step's first Newton step
+        sol._factor = (disc.M, res.lu)
+    return sol
