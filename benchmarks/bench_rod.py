@@ -111,10 +111,10 @@ def run(quick: bool) -> list[dict]:
     target = 2e-7
     _, ref, _ = _dnarod_path(base, family, ps, 1e-10, solve)
     ref = np.array(ref)
-    tol_s, ts, err_s, ns = _first_accurate(lambda tol: _scipy_path(base, family, ps, tol), (1e-3, 1e-4, 1e-5, 1e-6),
+    tol_s, ts, err_s, ns = _first_accurate(lambda tol: _scipy_path(base, family, ps, tol), (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6),
                                           ref, target)
     tol_d, td, err_d, nd = _first_accurate(lambda tol: _dnarod_path(base, family, ps, tol, solve),
-                                          (1e-5, 1e-6, 1e-7, 1e-8), ref, target)
+                                          (1e-5, 3e-6, 1e-6, 1e-7, 1e-8), ref, target)
     note = (f"{steps} natural steps of a 1-turn end rotation of a 60 nm loop; energy error <= {target:g}: "
             f"solve_bvp tol {tol_s:g} (err {err_s:.1e}, {min(ns)}-{max(ns)} nodes), "
             f"dnarod tol {tol_d:g} (err {err_d:.1e}, {min(nd)}-{max(nd)} nodes)")
