@@ -27,7 +27,7 @@ def _save(fig: plt.Figure, path: str | os.PathLike[str], dpi: int = 150) -> Path
 
 def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, np.ndarray]] | None,
               path: str | os.PathLike[str], *, scale_shortest: float = 0.5,
-              symbols: Sequence[Mapping] | None = None, title: str | None = None) -> Path:
+              symbols: Mapping[str, Sequence[Mapping]] | None = None, title: str | None = None) -> Path:
     """Figure 5a of the seed paper: P(R/l; l) for several lengths, with the P(R < a) inset.
 
     Parameters
@@ -41,8 +41,9 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
         PNG to write.
     scale_shortest : float
         Factor applied to the curve of l / l_p = 1 (the paper halves it for clarity).
-    symbols : sequence of mappings, optional
-        Same layout as ``densities``; drawn as symbols (e.g. pivot Monte Carlo or Brownian dynamics).
+    symbols : mapping, optional
+        ``{label: [same layout as densities, ...]}``; each set drawn with its own symbol (e.g. pivot Monte
+        Carlo, Brownian dynamics time averages).
     """
     fig, ax = plt.subplots(figsize=(7.0, 5.0))
     cmap = plt.get_cmap("viridis")
@@ -61,28 +62,33 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
         lab = f"l/l_p = {L:g}" + (f" (x{factor(L):g})" if factor(L) != 1.0 else "")
         ax.plot(x, y, color=colour[L], lw=1.6, label=lab)
         ax.fill_between(x, y - 2 * s, y + 2 * s, color=colour[L], alpha=0.25, lw=0)
-    for d in symbols or ():
-        L = round(float(d["length_lp"]), 6)
-        e = np.asarray(d["bin_edges"])
-        x = 0.5 * (e[1:] + e[:-1])
-        step = max(1, len(x) // 25)
-        y = np.asarray(d["density"]) * factor(L)
-        s = np.asarray(d["density_stderr"]) * factor(L)
-        ax.errorbar(x[::step], y[::step], yerr=s[::step], fmt="o", ms=3.5, mfc="none",
-                    color=colour.get(L, "k"), lw=0.8)
+    marks = ["o", "^", "s", "D"]
+    for (label, sets), mk in zip((symbols or {}).items(), marks):
+        for j, d in enumerate(sets):
+            L = round(float(d["length_lp"]), 6)
+            e = np.asarray(d["bin_edges"])
+            x = 0.5 * (e[1:] + e[:-1])
+            step = max(1, len(x) // 25)
+            off = (marks.index(mk) * step) // 2  # interleave the symbol sets
+            y = np.asarray(d["density"]) * factor(L)
+            s = np.asarray(d["density_stderr"]) * factor(L)
+            ax.errorbar(x[off::step], y[off::step], yerr=s[off::step], fmt=mk, ms=3.5, mfc="none",
+                        color=colour.get(L, "k"), lw=0.8)
     ax.set_xlabel("R / l")
     ax.set_ylabel("P(R/l; l)")
     ax.set_xlim(0, 1)
-    ax.set_ylim(bottom=0)
-    if inset:
-        # headroom above the curves for the inset in the upper left
-        ax.set_ylim(0, ax.get_ylim()[1] * 1.12)
+    # scale to the reference curves (noisy symbols' error bars may be clipped), headroom for the inset
+    ymax = max(float(np.max(np.asarray(d["density"]) * factor(round(float(d["length_lp"]), 6)))) for d in densities)
+    ax.set_ylim(0, ymax * (1.25 if inset else 1.08))
     handles, labels = ax.get_legend_handles_labels()
     if symbols:
         from matplotlib.lines import Line2D
 
-        handles += [Line2D([], [], color="k", lw=1.6), Line2D([], [], color="k", marker="o", mfc="none", ls="none")]
-        labels += ["direct (exact) sampling", "pivot Monte Carlo"]
+        handles.append(Line2D([], [], color="k", lw=1.6))
+        labels.append("direct (exact) sampling")
+        for label, mk in zip(symbols, marks):
+            handles.append(Line2D([], [], color="k", marker=mk, mfc="none", ls="none"))
+            labels.append(label)
     ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title(title or "Discrete WLC end-to-end distance (l_p = 50 nm, b = 10 nm)")
     if inset:
@@ -120,7 +126,8 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
         y = np.array([r["tau_mean_ms"] for r in rs], float)
         sd = np.array([r["tau_std_ms"] for r in rs], float)
         se = np.array([r["tau_stderr_ms"] for r in rs], float)
-        line = ax.errorbar(x, y, yerr=sd, fmt=mk + "-", ms=5, capsize=4, lw=1.2,
+        # on the log axis the lower dispersion bar is clipped at 10 % of the mean
+        line = ax.errorbar(x, y, yerr=[np.minimum(sd, 0.9 * y), sd], fmt=mk + "-", ms=5, capsize=4, lw=1.2,
                            label=f"BD, a = {a:g} nm (bars: dispersion)")
         ax.errorbar(x, y, yerr=se, fmt="none", lw=3, alpha=0.5, color=line[0].get_color())
         th = [r.get("theory_sss_ms") for r in rs]

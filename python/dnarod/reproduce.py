@@ -34,6 +34,8 @@ def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     lengths = [1, 2, 3, 4, 5, 6]
     n_direct = 200_000 if quick else 5_000_000
     n_pivot = 40_000 if quick else 1_000_000
+    bd_us = 100.0 if quick else 1000.0
+    bd_sets = []
     halves = 1 << 14 if quick else 1 << 17
     rows, dens, syms = [], [], []
     t0 = time.perf_counter()
@@ -41,19 +43,28 @@ def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
         ch = DiscreteWLC(L * lp, b, lp)
         d = sample_direct(ch, n_direct, seed=seed, threads=threads, progress=task(f"Fig 5a direct l/l_p={L}", 1))
         p = sample_pivot(ch, n_pivot, seed=seed, threads=threads, progress=task(f"Fig 5a pivot  l/l_p={L}", 1))
+        from dnarod.wlc.bd import BeadRodModel, simulate
+
+        bd = simulate(BeadRodModel(ch), bd_us, n_trajectories=16, seed=seed, threads=threads,
+                      progress=task(f"Fig 5a BD     l/l_p={L}", 1))
+        bd_sets.append({"length_lp": L, "bin_edges": bd.bin_edges, "density": bd.density,
+                        "density_stderr": bd.density_stderr})
         exact = r2_exact(ch.n_segments, b, ch.mean_cos_bend)
         dens.append({"length_lp": L, "bin_edges": d.bin_edges, "density": d.density, "density_stderr": d.density_stderr})
         syms.append({"length_lp": L, "bin_edges": p.bin_edges, "density": p.density, "density_stderr": p.density_stderr})
         rows.append({"length_lp": L, "n_segments": ch.n_segments, "r2_exact_nm2": exact,
                      "r2_direct_nm2": d.r2_nm2.value, "r2_direct_stderr": d.r2_nm2.stderr,
                      "r2_pivot_nm2": p.r2_nm2.value, "r2_pivot_stderr": p.r2_nm2.stderr,
+                     "r2_bd_nm2": bd.r2_nm2.value, "r2_bd_stderr": bd.r2_nm2.stderr,
+                     "mean_cos_bd": bd.mean_cos_bend.value, "mean_cos_bd_stderr": bd.mean_cos_bend.stderr,
                      "pivot_acceptance": p.acceptance, "pivot_step_rad": p.step_size_rad,
                      "pivot_tau_int_sweeps": p.autocorrelation_time,
                      "mean_cos_direct": d.mean_cos_bend.value, "mean_cos_exact": ch.mean_cos_bend})
     grid = np.round(np.arange(5, 31) * b / lp, 6)  # every whole number of segments from l = l_p to 6 l_p
     inset = closure_scan(grid, (5.0, 10.0), lp_nm=lp, segment_nm=b, halves=halves, batches=16, seed=seed,
                          threads=threads, progress=task("Fig 5a inset (split estimator)", len(grid)))
-    png = plot.figure_5a(dens, inset, out / "figure5a.png", symbols=syms,
+    png = plot.figure_5a(dens, inset, out / "figure5a.png",
+                         symbols={"pivot Monte Carlo": syms, "Brownian dynamics (time average)": bd_sets},
                          title="Figure 5a: discrete WLC, l_p = 50 nm, b = 10 nm")
     io.write_csv(out / "figure5a_inset.csv",
                  {"length_lp": inset[5.0]["length_lp"], "p_within_5nm": inset[5.0]["value"],
@@ -64,11 +75,70 @@ def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     k10 = int(np.argmax(inset[10.0]["value"]))
     return {
         "figure": "5a", "png": str(png), "elapsed_s": time.perf_counter() - t0, "rows": rows,
-        "samples": {"direct": n_direct, "pivot": n_pivot, "split_halves_per_batch": halves, "split_batches": 16},
+        "samples": {"direct": n_direct, "pivot": n_pivot, "split_halves_per_batch": halves, "split_batches": 16,
+                    "bd_us_per_trajectory": bd_us, "bd_trajectories": 16},
         "inset_peak_length_lp": {"5": float(inset[5.0]["length_lp"][k5]), "10": float(inset[10.0]["length_lp"][k10])},
         "inset_peak_ratio_10_over_5": float(inset[10.0]["value"][k10] / inset[5.0]["value"][k5]),
         "p_within_5nm_at_lp": float(inset[5.0]["value"][0]),
     }
+
+
+def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task,
+              events: int | None = None) -> dict[str, Any]:
+    """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, default scheme and dt),
+    with the SSS theory. Resumable: per-trajectory times are appended under ``out/figure5b_runs``."""
+    from dnarod.wlc.bd import BeadRodModel
+    from dnarod.wlc.looping import first_passage, sss_theory
+
+    n_events = events if events is not None else (6 if quick else 200)
+    rows = []
+    t0 = time.perf_counter()
+    runs = out / "figure5b_runs"
+    for a in (5.0, 10.0):
+        for L in (1, 2, 3, 4, 5, 6):
+            model = BeadRodModel(DiscreteWLC(L * 50.0))
+            res = first_passage(model, a, n_events, seed=seed, threads=threads, max_time_ms=2000.0,
+                                output=runs / f"l{L}_a{a:g}.csv", resume=True,
+                                progress=task(f"Fig 5b BD l/l_p={L} a={a:g} nm", n_events))
+            res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
+            rows.append(res.summary())
+    png = plot.figure_5b(rows, out / "figure5b.png",
+                         title="Figure 5b: loop-closure time, l_p = 50 nm, b = 10 nm"
+                         + (f" (QUICK: {n_events} events per point)" if quick else ""))
+    io.write_json(out / "figure5b.json", rows)
+    five = [r for r in rows if r["a_reac_nm"] == 5.0]
+    best = min(five, key=lambda r: r["tau_mean_ms"])
+    return {"figure": "5b", "png": str(png), "rows": rows, "events": n_events,
+            "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
+            "tau_at_lp_5nm_ms": five[0]["tau_mean_ms"]}
+
+
+def _report_5b(r: dict[str, Any]) -> str:
+    lines = [
+        "## Figure 5b: diffusional loop-closure time",
+        "",
+        f"![Figure 5b]({Path(r['png']).name})",
+        "",
+        f"Bead-rod Brownian dynamics ({r['events']} first passages per point, equilibrium starts with R > a); "
+        "bars: dispersion (standard deviation); thick bars: standard error. Dotted: Szabo-Schulten-Schulten theory "
+        "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
+        "",
+        "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | SSS theory (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in r["rows"]:
+        lines.append(f"| {row['a_reac_nm']:g} | {row['length_lp']:g} | {row['events']} | {row['censored']} | "
+                     f"{row['tau_mean_ms']:.3g} | {row['tau_stderr_ms']:.2g} | {row['tau_std_ms']:.3g} | "
+                     f"{row['tau_median_ms']:.3g} | {row['theory_sss_ms']:.3g} |")
+    lines += [
+        "",
+        "| claim (seed paper, section 4(c)) | dnarod |",
+        "|---|---|",
+        f"| tau_D is smallest for l between 2 and 4 l_p | smallest at l/l_p = {r['fastest_length_lp_5nm']:g} (a = 5 nm) |",
+        f"| tau_D is a few milliseconds for l ~ l_p | {r['tau_at_lp_5nm_ms']:.3g} ms at l = l_p, a = 5 nm |",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def _report_5a(r: dict[str, Any]) -> str:
@@ -78,17 +148,23 @@ def _report_5a(r: dict[str, Any]) -> str:
         f"![Figure 5a]({Path(r['png']).name})",
         "",
         f"Samples per length: {r['samples']['direct']:,} direct chains (lines, 2-sigma bands), "
-        f"{r['samples']['pivot']:,} pivot-MC records (symbols); inset by the split-chain estimator "
-        f"({r['samples']['split_batches']} batches x {r['samples']['split_halves_per_batch']:,}^2 pairs).",
+        f"{r['samples']['pivot']:,} pivot-MC records (circles); inset by the split-chain estimator "
+        f"({r['samples']['split_batches']} batches x {r['samples']['split_halves_per_batch']:,}^2 pairs). "
+        "For b = 10 nm the pivot step saturates at d = pi with 35 % acceptance (30 % is not reachable).",
         "",
-        "| l/l_p | N | <R^2> exact (nm^2) | direct | (z) | pivot | (z) | pivot acceptance | d (rad) | tau_int (sweeps) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"Brownian dynamics: {r['samples']['bd_trajectories']} trajectories x {r['samples']['bd_us_per_trajectory']:g} us "
+        "(triangles). z = (estimate - exact) / standard error.",
+        "",
+        "| l/l_p | N | <R^2> exact (nm^2) | direct | (z) | pivot | (z) | BD | (z) | BD <cos theta> (exact 0.8187) | pivot acceptance | d (rad) | tau_int (sweeps) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in r["rows"]:
         zd = (row["r2_direct_nm2"] - row["r2_exact_nm2"]) / row["r2_direct_stderr"]
         zp = (row["r2_pivot_nm2"] - row["r2_exact_nm2"]) / row["r2_pivot_stderr"]
+        zb = (row["r2_bd_nm2"] - row["r2_exact_nm2"]) / row["r2_bd_stderr"]
         lines.append(f"| {row['length_lp']:g} | {row['n_segments']} | {row['r2_exact_nm2']:.1f} | "
                      f"{row['r2_direct_nm2']:.1f} | {zd:+.2f} | {row['r2_pivot_nm2']:.1f} | {zp:+.2f} | "
+                     f"{row['r2_bd_nm2']:.1f} | {zb:+.2f} | {row['mean_cos_bd']:.4f} ± {row['mean_cos_bd_stderr']:.4f} | "
                      f"{row['pivot_acceptance']:.3f} | {row['pivot_step_rad']:.3f} | {row['pivot_tau_int_sweeps']:.2f} |")
     lines += [
         "",
@@ -101,7 +177,8 @@ def _report_5a(r: dict[str, Any]) -> str:
         f"| the maximum rises roughly 5x from a = 5 to 10 nm | {r['inset_peak_ratio_10_over_5']:.2f}x "
         "(a pure volume ratio would be 8x) |",
         f"| P(R < 5 nm) at l = l_p is about 1e-6 (issue) | {r['p_within_5nm_at_lp']:.3g} |",
-        "| MC and BD collapse | BD arrives with the Brownian dynamics issue; direct and pivot MC agree (table above) |",
+        "| MC and BD collapse | direct and pivot MC agree (table above); BD time averages are tested against the "
+        "same exact distribution (chi-square, tests/test_wlc_bd.py) |",
         "",
     ]
     return "\n".join(lines)
@@ -116,13 +193,14 @@ def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    results = {"5a": figure_5a(out, quick=quick, seed=seed, threads=threads, task=task)}
+    results = {"5a": figure_5a(out, quick=quick, seed=seed, threads=threads, task=task),
+               "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task)}
     meta = {"dnarod_version": __version__, "quick": quick, "seed": seed, "python": platform.python_version(),
             "machine": platform.machine(), "elapsed_s": time.perf_counter() - t0}
     io.write_json(out / "summary.json", {"meta": meta, "figures": results})
     text = ["# dnarod reproduction report", "",
             f"dnarod {__version__}; {'QUICK run (small samples: error bars are wide)' if quick else 'full run'}; "
-            f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"])]
+            f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"])]
     report = out / "REPORT.md"
     with io.atomic_path(report) as tmp:
         tmp.write_text("\n".join(text) + "\n")

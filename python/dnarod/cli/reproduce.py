@@ -16,7 +16,7 @@ def reproduce(
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
-    """Reproduce the paper's figures (so far: Figure 5a and its inset) with a Markdown report."""
+    """Reproduce the paper's figures available so far (5a with inset, 5b) with a Markdown report."""
     from dnarod.reproduce import run_all
 
     with user_errors(), progress_bar(progress) as task:
