@@ -282,22 +282,39 @@ def _break_symmetry(family: Family, p0: float, p1: float, sol0: RodSolution) -> 
     if d1.is_symmetric_ring():
         return [sol0]
     phis = np.linspace(0.0, 2 * np.pi, 25)[:-1]
-    gs, Ys = [], []
-    for phi in phis:
+    gs, ws = [], []
+
+    def g_of(phi: float, w_ref: np.ndarray | None) -> tuple[float, np.ndarray]:
         Y = _rotate_on_orbit(d0, sol0.scaled_state, phi)
         w = left_null_vector(d0.jacobian(Y))
-        if gs and np.dot(w, wprev) < 0:   # keep a continuous orientation of the null vector
+        if w_ref is not None and np.dot(w, w_ref) < 0:   # keep a continuous orientation of the null vector
             w = -w
-        wprev = w
-        gs.append(float(np.dot(w, (d1.residual(Y) - d0.residual(Y)) / dp)))
-        Ys.append(Y)
+        return float(np.dot(w, (d1.residual(Y) - d0.residual(Y)) / dp)), w
+
+    for phi in phis:
+        g, w = g_of(phi, ws[-1] if ws else None)
+        gs.append(g)
+        ws.append(w)
     gs = np.array(gs)
     cands = []
+    step = 2 * np.pi / len(phis)
     for i in range(len(phis)):
         j = (i + 1) % len(phis)
         if gs[i] == 0 or gs[i] * gs[j] < 0:
-            step = 2 * np.pi / len(phis)
-            phi = phis[i] + step * gs[i] / (gs[i] - gs[j])
+            # secant (regula falsi) refinement of the zero of g between grid points i and i + 1
+            a, ga, b, gb = phis[i], gs[i], phis[i] + step, gs[j]
+            phi = a
+            for _ in range(6):
+                if ga == gb:
+                    break
+                phi = b - gb * (b - a) / (gb - ga)
+                gp, _ = g_of(phi, ws[i])
+                if abs(gp) < 1e-12 * (abs(gs).max() + 1e-300):
+                    break
+                if gp * ga < 0:
+                    b, gb = phi, gp
+                else:
+                    a, ga = phi, gp
             cands.append((abs(gs[i]) + abs(gs[j]), phi))
     out = []
     for _, phi in sorted(cands):
@@ -392,7 +409,10 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
             except ConvergenceError as exc:
                 last_exc = exc
         if results:
-            k = int(np.argmin([r.energies_pN_nm["total"] for r in results]))
+            # prefer a stable continuation of the symmetric start, then the lowest energy
+            rank = [((not r.check_stability()["stable"]) if stability and len(results) > 1 else False,
+                     r.energies_pN_nm["total"]) for r in results]
+            k = min(range(len(results)), key=lambda j: rank[j])
             sol1 = results[k]
             if len(starts) > 1 or starts[0] is not sol0:
                 sol0 = starts[k] if len(results) == len(starts) else starts[0]
