@@ -93,3 +93,30 @@ def test_paper_pipeline_ring_move_end_then_twist_by_whole_turns():
     dlk = br2.last.link_turns() - sol.link_turns()
     assert abs(dlk - round(dlk)) < 1e-2 and round(dlk) % 2 == 1
     assert quat_distance(br2.last.quaternion[-1], target.end.q) < 1e-8
+
+
+@pytest.mark.slow
+def test_lac_like_pipeline_with_intrinsic_twist_and_anisotropy():
+    """76 bp of DNA: ring -> move the end to a clamp -> one turn of the end -> A1/A2 = 4 (the paper's order)."""
+    from dnarod.geometry import quat_mul
+    from dnarod.rod.energy import energy_from_frames
+    from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
+
+    L = 76 * DNA_RISE_NM
+    m = dna_model(L, omega_0=intrinsic_twist_rad_per_nm())
+    ring = ring_problem(m, 0.0)
+    q_end = quat_mul(ring.bc.start.q, quat_from_axis_angle([0.3, -0.5, 0.8], 2.6))
+    target = BoundaryConditions(ring.bc.start, ClampedEnd([3.0, -2.0, 1.5], q_end))
+    br = continuation(move_end(ring, target), 0.0, 1.0, lambda s: ring_state(m, 0.0, s), step=0.1)
+    assert br.completed and br.points[-1].stable
+    br = continuation(twist_end(br.last.problem), 0.0, 1.0, br.last, step=0.1, stability=False)
+    assert br.completed
+    br = continuation(model_parameter(br.last.problem, "anisotropy"), 1.0, 4.0, br.last, step=0.5)
+    assert br.completed
+    sol = br.last
+    assert np.allclose(sol.r_nm[-1], [3.0, -2.0, 1.5], atol=1e-8)
+    assert quat_distance(sol.quaternion[-1], q_end) < 1e-8
+    assert np.isclose(float(sol.problem.model.A1) / float(sol.problem.model.A2), 4.0)
+    fd = energy_from_frames(sol.problem.model, sol.s_nm, *sol.frames)
+    assert abs(fd["total"] / sol.energies_pN_nm["total"] - 1) < 2e-3
+    assert sol.check_stability()["stable"] in (True, False)

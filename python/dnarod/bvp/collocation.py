@@ -159,23 +159,31 @@ class Discretisation:
         Mesh in [0, 1] (s / L), strictly increasing, s[0] = 0, s[-1] = 1.
     """
 
-    def __init__(self, problem: RodProblem, s: Array) -> None:
+    def __init__(self, problem: RodProblem, s: Array, template: "Discretisation | None" = None) -> None:
         self.problem = problem
         model = problem.model
-        self.scales = Scales(model.length_nm, model.bending_scale())
         s = np.asarray(s, dtype=float)
-        if s.ndim != 1 or len(s) < 3 or np.any(np.diff(s) <= 0) or abs(s[0]) > 1e-14 or abs(s[-1] - 1) > 1e-12:
-            raise ValueError("mesh must be strictly increasing from 0 to 1 with at least 3 nodes")
-        self.s = s
-        self.h = np.diff(s)
-        self.M = len(s)
+        if template is not None and template.problem.model is model and template.s.shape == s.shape \
+                and np.array_equal(template.s, s):
+            # same model object on the same mesh (a boundary-condition homotopy): reuse the profiles
+            self.scales, self.s, self.h, self.M = template.scales, template.s, template.h, template.M
+            self.B_n, self.u0_n, self.B_m, self.u0_m = template.B_n, template.u0_n, template.B_m, template.u0_m
+            self._tau_profiles = getattr(template, "_tau_profiles", None)
+        else:
+            self.scales = Scales(model.length_nm, model.bending_scale())
+            if s.ndim != 1 or len(s) < 3 or np.any(np.diff(s) <= 0) or abs(s[0]) > 1e-14 or abs(s[-1] - 1) > 1e-12:
+                raise ValueError("mesh must be strictly increasing from 0 to 1 with at least 3 nodes")
+            self.s = s
+            self.h = np.diff(s)
+            self.M = len(s)
+            L = model.length_nm
+            A = self.scales.rigidity_pN_nm2
+            sm = 0.5 * (s[:-1] + s[1:])
+            self.B_n = model.rigidities(s * L) / A
+            self.u0_n = model.intrinsic_strains(s * L) * L
+            self.B_m = model.rigidities(sm * L) / A
+            self.u0_m = model.intrinsic_strains(sm * L) * L
         L = model.length_nm
-        A = self.scales.rigidity_pN_nm2
-        sm = 0.5 * (s[:-1] + s[1:])
-        self.B_n = model.rigidities(s * L) / A
-        self.u0_n = model.intrinsic_strains(s * L) * L
-        self.B_m = model.rigidities(sm * L) / A
-        self.u0_m = model.intrinsic_strains(sm * L) * L
         bc = problem.bc
         self.r0 = bc.start.r_nm / L
         self.q0 = bc.start.q
@@ -711,7 +719,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     failures = 0
     err = None
     for cycle in range(opts.max_remesh + 1):
-        disc = Discretisation(problem, s)
+        disc = Discretisation(problem, s, template=getattr(guess, "_disc", None) if cycle == 0 else None)
         meshes.append(disc.M)
         try:
             reuse = getattr(guess, "_factor", None) if cycle == 0 else None
@@ -729,6 +737,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
                 np.concatenate([s, 0.5 * (s[:-1] + s[1:])]))
             Y = _normalise_q(disc.interpolant(Y)(s_new))
             s = s_new
+            err = None
             continue
         total_it += res.iterations
         hist_all += res.residual_history
@@ -748,6 +757,9 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
         Y = _normalise_q(disc.interpolant(Y)(s_new))
         s = s_new
         err = None
+    if disc.M != Y.shape[1]:
+        raise ConvergenceError("rod BVP did not converge within max_remesh cycles", residual_history=hist_all,
+                               mesh_nodes=disc.M)
     if err is None:
         err = estimate_error(disc, Y)
     diag = {
@@ -759,6 +771,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
         "elapsed_s": time.perf_counter() - t0,
     }
     sol = RodSolution.from_scaled(problem, disc, Y, diag)
+    sol._disc = disc
     if isinstance(res.lu, BandedLU):
         # a factorisation for the next continuation step's first Newton step
         sol._factor = (disc.M, res.lu)
