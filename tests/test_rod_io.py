@@ -76,3 +76,21 @@ def test_summary_end_loads_of_ring_vanish():
     s = sol.summary()
     for key in ("energy_kT", "energy_bend_kT", "energy_twist_kT", "twist_turns", "writhe_turns", "link_turns"):
         assert key in s
+
+
+def test_interpolation_at_base_pair_steps_and_branch_file(tmp_path):
+    from dnarod.bvp.continuation import continuation, ring_twist
+    from dnarod.geometry import quat_distance
+
+    m = dna_model(80.0)
+    sol = _ring(0.4)
+    s = np.arange(0.0, 80.0, 0.34)
+    r, q = sol.at(s)
+    ex = ring_state(m, 0.4, s)
+    assert np.abs(r - ex[0:3].T).max() < 1e-5 and quat_distance(q, ex[3:7].T).max() < 1e-6
+    br = continuation(ring_twist(m), 0.4, 0.6, sol, method="natural", step=0.1, stability=False)
+    path = br.save_hdf5(tmp_path / "branch.h5")
+    with h5py.File(path, "r") as f:
+        assert np.allclose(f["branch/parameters"][()], br.parameters)
+        assert f["branch/point_002/r_nm"].shape == (br.points[2].solution.nodes, 3)
+        assert np.isclose(f["branch/point_002"].attrs["parameter"], br.parameters[2])

@@ -196,6 +196,29 @@ class Branch:
     def events_of(self, kind: str) -> list[BranchEvent]:
         return [e for e in self.events if e.kind == kind]
 
+    def save_hdf5(self, path: Any, command: str = "") -> Any:
+        """All points in one file: group ``branch`` (attributes ``parameter_name``, ``events_json``) and
+        datasets ``parameters``, ``energies_kT``; ``branch/point_NNN`` with the datasets of docs/rod_solution_format.md plus ``parameter``."""
+        import json
+
+        from dnarod.io import write_hdf5
+
+        groups: dict[str, dict[str, Any]] = {"branch": {
+            "parameter_name": self.parameter_name, "completed": bool(self.completed), "message": self.message,
+            "parameters": self.parameters, "energies_kT": self.energies_kT,
+            "events_json": json.dumps([{"kind": e.kind, "parameter": e.parameter, "index": e.index,
+                                        "located": e.located} for e in self.events])}}
+        for k, pt in enumerate(self.points):
+            g = dict(pt.solution._datasets())
+            g["parameter"] = float(pt.parameter)
+            g["energy_kT"] = float(pt.solution.energy_kT)
+            if pt.stable is not None:
+                g["stable"] = bool(pt.stable)
+                g["lowest_eigenvalue"] = float(pt.lowest_eigenvalue)
+            g["parameters_json"] = json.dumps(pt.solution.problem.parameters() if pt.solution.problem else {})
+            groups[f"branch/point_{k:03d}"] = g
+        return write_hdf5(path, groups, attrs={"command": command})
+
     def summary(self) -> list[dict[str, Any]]:
         return [{"parameter": pt.parameter, "energy_kT": pt.solution.energy_kT, "stable": pt.stable,
                  "lowest_eigenvalue": pt.lowest_eigenvalue, "mesh_nodes": pt.solution.nodes} for pt in self.points]

@@ -120,6 +120,32 @@ class RodSolution:
         """Internal moment M(s) (M, 3), lab frame."""
         return self.state[10:13].T.copy()
 
+    def at(self, s_nm: NDArray) -> tuple[NDArray, NDArray]:
+        """Centreline (k, 3) nm and unit quaternions (k, 4) at arbitrary arclengths (e.g. base-pair steps).
+
+        Uses the cubic Hermite interpolant of the collocation solution (fourth order, the solver's own
+        representation), or linear interpolation and slerp for a solution loaded from a file.
+        """
+        s = np.atleast_1d(np.asarray(s_nm, dtype=float))
+        L = self.s_nm[-1]
+        if np.any(s < -1e-12 * L) or np.any(s > L * (1 + 1e-12)):
+            raise ValueError(f"s_nm must lie in [0, {L:g}] nm")
+        if self.scaled_mesh is not None and self.problem is not None:
+            from dnarod.bvp.collocation import Discretisation
+
+            Z = Discretisation(self.problem, self.scaled_mesh).interpolant(self.scaled_state)(s / L)
+            Y = self.scales.to_physical(Z)
+            r, q = Y[0:3].T, Y[3:7].T
+        else:
+            from dnarod.geometry import slerp
+
+            r = np.stack([np.interp(s, self.s_nm, self.r_nm[:, k]) for k in range(3)], axis=1)
+            idx = np.clip(np.searchsorted(self.s_nm, s) - 1, 0, self.nodes - 2)
+            t = (s - self.s_nm[idx]) / (self.s_nm[idx + 1] - self.s_nm[idx])
+            qs = self.quaternion
+            q = np.stack([slerp(qs[i], qs[i + 1], ti) for i, ti in zip(idx, t)])
+        return r, q / np.linalg.norm(q, axis=1, keepdims=True)
+
     def strains_per_nm(self) -> NDArray:
         """Body strains (K1, K2, Omega) (M, 3) in rad/nm (totals, intrinsic parts included)."""
         m = self._model()
