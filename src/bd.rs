@@ -232,12 +232,13 @@ pub struct Integrator {
     pub max_newton: usize,
     prev: Vec<[f64; 3]>,
     have_prev: bool,
+    pub fallbacks: u64,
 }
 
 impl Integrator {
     pub fn new(p: BdParams) -> Self {
         let n = p.n_segments;
-        Integrator { p, ws: Workspace::new(n), max_newton: 50, prev: vec![[0.0; 3]; n + 1], have_prev: false }
+        Integrator { p, ws: Workspace::new(n), max_newton: 50, prev: vec![[0.0; 3]; n + 1], have_prev: false, fallbacks: 0 }
     }
 
     pub fn step(&mut self, x: &mut [[f64; 3]], rng: &mut Stream, step_index: u64) -> Result<(), StepError> {
@@ -269,7 +270,36 @@ impl Integrator {
         for i in 0..n {
             self.ws.lam[i] = 0.0;
         }
-        self.project(x, step_index)
+        self.project(x, step_index).or_else(|_| self.substeps(x, step_index))
+    }
+
+    /// Fallback for the rare step whose projection has no nearby solution (a large Brownian kick at a
+    /// large dt): the same step is redone as `SUBSTEPS` explicit substeps with the step's Brownian force
+    /// held constant and the deterministic forces and projection directions renewed at each substep.
+    /// The step remains a consistent discretisation, the random path is unchanged, and a run never dies
+    /// on an unlucky draw; the number of fallbacks is counted.
+    fn substeps(&mut self, x: &mut [[f64; 3]], step_index: u64) -> Result<(), StepError> {
+        const SUBSTEPS: usize = 8;
+        let n = self.p.n_segments;
+        let h = self.p.dt / self.p.xi / SUBSTEPS as f64;
+        let x0: Vec<[f64; 3]> = x.to_vec();
+        self.fallbacks += 1;
+        for _ in 0..SUBSTEPS {
+            forces(&self.p, x, &mut self.ws);
+            for k in 0..=n {
+                for a in 0..3 {
+                    self.ws.y[k][a] = x[k][a] + h * (self.ws.f[k][a] + self.ws.r[k][a]);
+                }
+            }
+            for i in 0..n {
+                self.ws.lam[i] = 0.0;
+            }
+            if let Err(e) = self.project(x, step_index) {
+                x.copy_from_slice(&x0);
+                return Err(e);
+            }
+        }
+        Ok(())
     }
 
     /// Move y onto the constraints along the directions ws.u by Newton on the tensions (ws.lam holds
@@ -374,7 +404,7 @@ impl Integrator {
         for i in 0..n {
             ws.lam[i] *= h;
         }
-        self.project(x, step_index)
+        self.project(x, step_index).or_else(|_| self.substeps(x, step_index))
     }
 }
 
@@ -524,6 +554,7 @@ pub struct EquilibriumTrace {
     pub positions: Vec<[f64; 3]>,
     pub max_bond_error: f64,
     pub last: Vec<[f64; 3]>,
+    pub fallbacks: u64,
 }
 
 /// `chunk` numbers the pieces of a long trajectory run in several calls: piece c of trajectory t draws
@@ -537,7 +568,7 @@ pub fn run_equilibrium(p: BdParams, x0: Vec<[f64; 3]>, steps: u64, record_every:
     let mut x = x0;
     let nrec = (steps / record_every) as usize;
     let mut out = EquilibriumTrace { r: Vec::with_capacity(nrec), mean_cos: Vec::with_capacity(nrec),
-        com: Vec::with_capacity(nrec), positions: Vec::new(), max_bond_error: 0.0, last: Vec::new() };
+        com: Vec::with_capacity(nrec), positions: Vec::new(), max_bond_error: 0.0, last: Vec::new(), fallbacks: 0 };
     for s in 1..=steps {
         it.step(&mut x, &mut rng, s)?;
         if s % record_every == 0 {
@@ -551,13 +582,15 @@ pub fn run_equilibrium(p: BdParams, x0: Vec<[f64; 3]>, steps: u64, record_every:
         }
     }
     out.max_bond_error = out.max_bond_error.max(max_bond_error(&x, b));
+    out.fallbacks = it.fallbacks;
     out.last = x;
     Ok(out)
 }
 
-/// Steps until |R| <= a_reac (first passage), or max_steps (censored). Returns (steps, censored, bond error).
+/// Steps until |R| <= a_reac (first passage), or max_steps (censored).
+/// Returns (steps, censored, bond error, fallback steps).
 pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps: u64, seed: u64, traj: u64)
-                         -> Result<(u64, bool, f64), StepError> {
+                         -> Result<(u64, bool, f64, u64), StepError> {
     let b = p.b;
     let mut it = Integrator::new(p);
     let mut rng = Stream::new(seed, PURPOSE_BD, traj);
@@ -569,11 +602,11 @@ pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps:
         let e = sub(&x[x.len() - 1], &x[0]);
         if dot(&e, &e) <= a2 {
             err = err.max(max_bond_error(&x, b));
-            return Ok((s, false, err));
+            return Ok((s, false, err, it.fallbacks));
         }
         if s % 4096 == 0 {
             err = err.max(max_bond_error(&x, b));
         }
     }
-    Ok((max_steps, true, err.max(max_bond_error(&x, b))))
+    Ok((max_steps, true, err.max(max_bond_error(&x, b)), it.fallbacks))
 }

@@ -262,12 +262,12 @@ fn wlc_configurations<'py>(
 
 /// Brownian dynamics equilibrium runs of independent trajectories (indices select the random streams).
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, steps, record_every, seed, indices, x0, keep_positions, threads))]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, steps, record_every, seed, indices, x0, keep_positions, threads, chunk=0))]
 #[allow(clippy::too_many_arguments)]
 fn bd_equilibrium<'py>(
     py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
     scheme: u32, steps: u64, record_every: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>,
-    x0: PyReadonlyArray3<'py, f64>, keep_positions: bool, threads: usize,
+    x0: PyReadonlyArray3<'py, f64>, keep_positions: bool, threads: usize, chunk: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let bend = bending(law, g)?;
     let sch = scheme_of(scheme)?;
@@ -284,13 +284,14 @@ fn bd_equilibrium<'py>(
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
                 let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
-                bd::run_equilibrium(prm, x, steps, record_every, seed, t, keep_positions).map_err(|e| (e, t))
+                bd::run_equilibrium(prm, x, steps, record_every, seed, t, chunk, keep_positions).map_err(|e| (e, t))
             }).collect()
         })
     });
     let nt = idx.len();
     let nrec = (steps / record_every) as usize;
     let (mut r, mut mc, mut cm, mut pos, mut err, mut last) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut fb = Vec::new();
     for item in res {
         let tr = item.map_err(|(e, t)| step_error(e, t))?;
         r.extend(tr.r);
@@ -298,6 +299,7 @@ fn bd_equilibrium<'py>(
         cm.extend(tr.com.iter().flatten().copied());
         pos.extend(tr.positions.iter().flatten().copied());
         err.push(tr.max_bond_error);
+        fb.push(tr.fallbacks);
         last.extend(tr.last.iter().flatten().copied());
     }
     let d = PyDict::new(py);
@@ -309,6 +311,7 @@ fn bd_equilibrium<'py>(
     }
     d.set_item("max_bond_error", err.into_pyarray(py))?;
     d.set_item("last", last.into_pyarray(py).reshape([nt, n_segments + 1, 3])?)?;
+    d.set_item("fallbacks", fb.into_pyarray(py))?;
     Ok(d)
 }
 
@@ -329,7 +332,7 @@ fn bd_first_passage<'py>(
         return Err(PyValueError::new_err("one initial configuration per trajectory index is required"));
     }
     let p = pool(threads)?;
-    let res: Vec<Result<(u64, bool, f64), (bd::StepError, u64)>> = py.detach(|| {
+    let res: Vec<Result<(u64, bool, f64, u64), (bd::StepError, u64)>> = py.detach(|| {
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
                 let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
@@ -337,17 +340,19 @@ fn bd_first_passage<'py>(
             }).collect()
         })
     });
-    let (mut st, mut cen, mut err) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut st, mut cen, mut err, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for item in res {
-        let (s, c, e) = item.map_err(|(e, t)| step_error(e, t))?;
+        let (s, c, e, f) = item.map_err(|(e, t)| step_error(e, t))?;
         st.push(s);
         cen.push(c);
         err.push(e);
+        fb.push(f);
     }
     let d = PyDict::new(py);
     d.set_item("steps", st.into_pyarray(py))?;
     d.set_item("censored", cen.into_pyarray(py))?;
     d.set_item("max_bond_error", err.into_pyarray(py))?;
+    d.set_item("fallbacks", fb.into_pyarray(py))?;
     Ok(d)
 }
 

@@ -102,7 +102,7 @@ def test_bad_time_steps_give_clear_errors():
     with pytest.raises(ValueError, match="scheme must be one of"):
         BeadRodModel(CH10, scheme="euler")
     m = BeadRodModel(CH10, dt_ns=10.0)
-    with pytest.raises(IntegrationError, match=r"dt_ns=10 ns, stability limit about"):
+    with pytest.raises(IntegrationError, match=r"dt_ns=10 ns is too large.*stability limit about"):
         simulate(m, 200.0, n_trajectories=2, seed=1)
 
 

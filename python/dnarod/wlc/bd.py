@@ -48,6 +48,8 @@ from dnarod.wlc.chain import DiscreteWLC
 
 SCHEMES = ("leimkuhler-matthews", "midpoint")
 _SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1}
+MAX_FALLBACK_FRACTION = 1e-4
+"""Largest tolerated fraction of steps that needed the substep fallback before dt is declared too large."""
 DEFAULT_DT_NS = 1.0
 """Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
 
@@ -157,6 +159,13 @@ class BeadRodModel:
         c = self.chain
         return (c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt, self.metric,
                 _SCHEME_CODE[self.scheme])
+
+    def _check_fallbacks(self, fallbacks: int, steps: int) -> None:
+        if steps > 0 and fallbacks > MAX_FALLBACK_FRACTION * steps:
+            raise IntegrationError(
+                f"the bond projection failed in {fallbacks} of {steps} steps (more than {MAX_FALLBACK_FRACTION:g}): "
+                f"dt_ns={self.dt:g} ns is too large for this chain (stability limit about {self.stability_limit_ns:.3g} ns, "
+                "accurate steps are several times smaller): reduce dt_ns")
 
     def _wrap(self, exc: RuntimeError) -> IntegrationError:
         return IntegrationError(f"{exc}; dt_ns={self.dt:g} ns, stability limit about {self.stability_limit_ns:.3g} ns "
@@ -324,6 +333,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
                                      keep_positions, threads, chunk)
         except RuntimeError as exc:
             raise model._wrap(exc) from None
+        model._check_fallbacks(int(np.sum(d["fallbacks"])), steps * ntr)
         parts.append(d)
         x = np.asarray(d["last"])
         done += steps

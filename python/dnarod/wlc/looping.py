@@ -139,6 +139,7 @@ def _run_batch(args: tuple) -> list[tuple[int, float, bool, float]]:
         d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads)
     except RuntimeError as exc:
         raise model._wrap(exc) from None
+    model._check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))
     return [(int(i), float(s) * model.dt, bool(c), float(e))
             for i, s, c, e in zip(idx, d["steps"], d["censored"], d["max_bond_error"])]
 
