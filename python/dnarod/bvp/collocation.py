@@ -372,17 +372,25 @@ class Discretisation:
         ends have the same tangent t0 and lie on one line along t0: a closed ring, or a straight or
         buckled strut between coaxial clamps.
         """
+        cached = getattr(self, "_symmetric", None)
+        if cached is not None:
+            return cached
+        self._symmetric = False
         if self.free_end or self.load is not None:
-            return False
-        if not (np.allclose(self.B_n[0], self.B_n[1], rtol=1e-12) and np.allclose(self.B_m[0], self.B_m[1], rtol=1e-12)):
-            return False
-        if np.any(self.u0_n[:2] != 0) or np.any(self.u0_m[:2] != 0):
             return False
         from dnarod.geometry import quat_rotate
 
         t0 = quat_rotate(self.q0, [0, 0, 1.0])
         t1 = quat_rotate(self.q1, [0, 0, 1.0])
-        return bool(np.allclose(np.cross(self.r1 - self.r0, t0), 0.0, atol=1e-12) and np.allclose(t0, t1, atol=1e-12))
+        if np.max(np.abs(t0 - t1)) > 1e-12 or np.max(np.abs(np.cross(self.r1 - self.r0, t0))) > 1e-12:
+            return False
+        if np.max(np.abs(self.B_n[0] - self.B_n[1])) > 1e-12 * np.max(self.B_n[0]) or \
+                np.max(np.abs(self.B_m[0] - self.B_m[1])) > 1e-12 * np.max(self.B_m[0]):
+            return False
+        if np.any(self.u0_n[:2] != 0) or np.any(self.u0_m[:2] != 0):
+            return False
+        self._symmetric = True
+        return True
 
     def symmetry_generator(self, Y: Array) -> Array | None:
         """Generator (13, M) of the axial symmetry (turn about the clamp axis t0 and every section back).

@@ -82,12 +82,27 @@ class Scales:
 
 def directors(q: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """d1, d2, d3 (each (3, ...)) of quaternion components q (4, ...), normalised by |q|^2."""
+    R = frame_matrix(q)
+    return R[:, 0], R[:, 1], R[:, 2]
+
+
+def frame_matrix(q: NDArray) -> NDArray:
+    """R (3, 3, ...) with columns d1, d2, d3 (lab) of quaternion components q (4, ...), divided by |q|^2."""
     w, x, y, z = q
-    n2 = w * w + x * x + y * y + z * z
-    d1 = np.stack([w * w + x * x - y * y - z * z, 2 * (x * y + w * z), 2 * (x * z - w * y)]) / n2
-    d2 = np.stack([2 * (x * y - w * z), w * w - x * x + y * y - z * z, 2 * (y * z + w * x)]) / n2
-    d3 = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), w * w - x * x - y * y + z * z]) / n2
-    return d1, d2, d3
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    R = np.empty((3, 3) + q.shape[1:], dtype=q.dtype if np.iscomplexobj(q) else float)
+    R[0, 0] = ww + xx - yy - zz
+    R[1, 1] = ww - xx + yy - zz
+    R[2, 2] = ww - xx - yy + zz
+    R[0, 1] = 2 * (xy - wz)
+    R[1, 0] = 2 * (xy + wz)
+    R[0, 2] = 2 * (xz + wy)
+    R[2, 0] = 2 * (xz - wy)
+    R[1, 2] = 2 * (yz - wx)
+    R[2, 1] = 2 * (yz + wx)
+    R /= ww + xx + yy + zz
+    return R
 
 
 def body_strains(Y: NDArray, B: NDArray, u0: NDArray) -> NDArray:
@@ -120,12 +135,13 @@ def rhs_local(Y: NDArray, B: NDArray, u0: NDArray) -> NDArray:
     """
     q = Y[Q_SLICE]
     w, x, y, z = q
-    d1, d2, d3 = directors(q)
+    R = frame_matrix(q)
     M = Y[M_SLICE]
     N = Y[N_SLICE]
-    u1 = (d1[0] * M[0] + d1[1] * M[1] + d1[2] * M[2]) / B[0] + u0[0]
-    u2 = (d2[0] * M[0] + d2[1] * M[1] + d2[2] * M[2]) / B[1] + u0[1]
-    u3 = (d3[0] * M[0] + d3[1] * M[1] + d3[2] * M[2]) / B[2] + u0[2]
+    # body moment R^T M, then the constitutive law
+    Mb = R[0] * M[0] + R[1] * M[1] + R[2] * M[2]
+    u1, u2, u3 = Mb / B + u0
+    d3 = R[:, 2]
     stab = QUAT_STABILISATION * (1.0 - (w * w + x * x + y * y + z * z))
     out = np.empty(Y.shape, dtype=np.result_type(Y, B, float))
     out[0:3] = d3
@@ -134,9 +150,9 @@ def rhs_local(Y: NDArray, B: NDArray, u0: NDArray) -> NDArray:
     out[5] = 0.5 * (w * u2 - x * u3 + z * u1) + stab * y
     out[6] = 0.5 * (w * u3 + x * u2 - y * u1) + stab * z
     out[7:10] = 0.0
-    out[10] = -(d3[1] * N[2] - d3[2] * N[1])
-    out[11] = -(d3[2] * N[0] - d3[0] * N[2])
-    out[12] = -(d3[0] * N[1] - d3[1] * N[0])
+    out[10] = N[1] * d3[2] - N[2] * d3[1]
+    out[11] = N[2] * d3[0] - N[0] * d3[2]
+    out[12] = N[0] * d3[1] - N[1] * d3[0]
     return out
 
 
