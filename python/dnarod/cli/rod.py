@@ -158,7 +158,7 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
     from dnarod.bvp import SolverOptions, solve
     from dnarod.bvp.continuation import continuation, model_parameter, move_end, twist_end
     from dnarod.bvp.stability import stability
-    from dnarod.rod import BoundaryConditions, ClampedEnd, RodProblem, ring_problem, ring_state
+    from dnarod.rod import BoundaryConditions, ClampedEnd, ring_problem, ring_state
 
     model = build_model(cfg.get("model", {}))
     opts = SolverOptions(**cfg.get("solver", {}))
@@ -175,16 +175,10 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
                             omega_0=float(np.mean(model.intrinsic_strains(s_tab)[2])))
         problem = ring_problem(iso, tw)
         sol = solve(problem, lambda s: ring_state(iso, tw, s), opts)
-    elif kind == "straight":
-        bc = cfg.get("bc", {})
-        start = ClampedEnd(bc.get("start_r_nm", [0, 0, 0]), _frame(bc, "start") if ("start_q" in bc or "start_d1" in bc) else [1, 0, 0, 0])
-        from dnarod.geometry import quat_rotate
-
-        end = ClampedEnd(start.r_nm + model.length_nm * quat_rotate(start.q, [0, 0, 1.0]), start.q)
-        problem = RodProblem(model, BoundaryConditions(start, end))
-        sol = solve(problem, None, opts)
     else:
-        raise ValueError(f"[initial] type must be 'ring' or 'straight', got {kind!r}")
+        # a straight rod between clamps at distance L is singular (its tension is undetermined and any
+        # approach of the ends buckles it): the exact ring is the only start offered
+        raise ValueError(f"[initial] type must be 'ring', got {kind!r}")
     report: dict[str, Any] = {"stages": [], "newton_iterations": sol.diagnostics.get("newton_iterations", 0)}
     for k, stage in enumerate(cfg.get("continuation", [])):
         par = stage.get("parameter")
