@@ -36,7 +36,7 @@ from dnarod.io import write_json
 from dnarod.wlc.bd import BeadRodModel, initial_configurations
 
 ProgressFn = Callable[[int, int], None]
-CSV_HEADER = "trajectory,time_ns,censored,max_bond_rel_error\n"
+CSV_HEADER = "trajectory,time_ns,censored,max_bond_rel_error,fallback_steps\n"
 
 
 @dataclass
@@ -95,9 +95,12 @@ class LoopingResult:
                 "theory_sss_ms": self.theory_sss_ms, "elapsed_s": self.elapsed_s}
 
 
-def _read_done(path: Path) -> dict[int, tuple[float, bool, float]]:
+Row = tuple[float, bool, float, int]
+
+
+def _read_done(path: Path) -> dict[int, Row]:
     """Completed trajectories in an append file; an incomplete last line (interrupted write) is ignored."""
-    done: dict[int, tuple[float, bool, float]] = {}
+    done: dict[int, Row] = {}
     if not path.exists():
         return done
     text = path.read_text()
@@ -108,27 +111,27 @@ def _read_done(path: Path) -> dict[int, tuple[float, bool, float]]:
         if not line or line.startswith("#") or line.startswith("trajectory"):
             continue
         parts = line.split(",")
-        if len(parts) != 4:
+        if len(parts) != 5:
             continue
         try:
-            done[int(parts[0])] = (float(parts[1]), parts[2].strip() == "1", float(parts[3]))
+            done[int(parts[0])] = (float(parts[1]), parts[2].strip() == "1", float(parts[3]), int(parts[4]))
         except ValueError:
             continue
     return done
 
 
-def _append(path: Path, rows: Sequence[tuple[int, float, bool, float]]) -> None:
+def _append(path: Path, rows: Sequence[tuple[int, float, bool, float, int]]) -> None:
     new = not path.exists()
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
-        data = (CSV_HEADER if new else "") + "".join(f"{i},{t:.6f},{int(c)},{e:.3e}\n" for i, t, c, e in rows)
+        data = (CSV_HEADER if new else "") + "".join(f"{i},{t:.6f},{int(c)},{e:.3e},{f}\n" for i, t, c, e, f in rows)
         os.write(fd, data.encode())
         os.fsync(fd)
     finally:
         os.close(fd)
 
 
-def _run_batch(args: tuple) -> list[tuple[int, float, bool, float]]:
+def _run_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
     """One batch of trajectories (module-level so that Dask can ship it to workers)."""
     model, a, max_steps, seed, indices, threads = args
     from dnarod import _core
@@ -140,8 +143,8 @@ def _run_batch(args: tuple) -> list[tuple[int, float, bool, float]]:
     except RuntimeError as exc:
         raise model._wrap(exc) from None
     model._check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))
-    return [(int(i), float(s) * model.dt, bool(c), float(e))
-            for i, s, c, e in zip(idx, d["steps"], d["censored"], d["max_bond_error"])]
+    return [(int(i), float(s) * model.dt, bool(c), float(e), int(f))
+            for i, s, c, e, f in zip(idx, d["steps"], d["censored"], d["max_bond_error"], d["fallbacks"])]
 
 
 def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_time_ms: float = 1000.0,
@@ -189,8 +192,8 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
     nb = v.integer("batch", batch, 1) if batch is not None else max(2, 2 * (threads or os.cpu_count() or 1))
     meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax,
-            "format": "dnarod-first-passage-1"}
-    done: dict[int, tuple[float, bool, float]] = {}
+            "format": "dnarod-first-passage-2"}
+    done: dict[int, Row] = {}
     out = Path(output) if output is not None else None
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -211,9 +214,9 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     if progress is not None:
         progress(len(done), events)
 
-    def record(rows: list[tuple[int, float, bool, float]]) -> None:
-        for i, t, c, e in rows:
-            done[i] = (t, c, e)
+    def record(rows: list[tuple[int, float, bool, float, int]]) -> None:
+        for i, t, c, e, f in rows:
+            done[i] = (t, c, e, f)
         if out is not None:
             _append(out, rows)
         if progress is not None:
@@ -233,8 +236,11 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     times = np.array([done[i][0] for i in ids])
     cens = np.array([done[i][1] for i in ids], dtype=bool)
     err = float(max((done[i][2] for i in ids), default=0.0))
+    steps = int(sum(done[i][0] for i in ids) / model.dt)
     return LoopingResult(model=model, a_reac_nm=a, times_ns=times, censored=cens, max_bond_rel_error=err,
-                         elapsed_s=elapsed, seed=seed, extra={"resumed": len(ids) - len(todo)})
+                         elapsed_s=elapsed, seed=seed,
+                         extra={"resumed": len(ids) - len(todo), "steps": steps,
+                                "fallback_steps": int(sum(done[i][3] for i in ids))})
 
 
 def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = None, samples: int = 4_000_000,
