@@ -111,6 +111,9 @@ def test_density_is_normalised_and_j_factor_units():
     assert PER_NM3_TO_NANOMOLAR == pytest.approx(1.66054e9, rel=1e-5)
     j = res.j_factor_nM()[a]
     assert j.value == pytest.approx(res.p_within[a].value * j_factor_nM(1.0, a))
+    j3 = res.j_factor_per_nm3()[a]
+    assert j3.value * PER_NM3_TO_NANOMOLAR == pytest.approx(j.value, rel=1e-12)
+    assert j3.stderr == pytest.approx(res.p_within[a].stderr / (4 / 3 * math.pi * a**3), rel=1e-12)
 
 
 # --- pivot Monte Carlo ----------------------------------------------------------------------------

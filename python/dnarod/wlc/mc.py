@@ -109,6 +109,14 @@ class EquilibriumResult:
             out[a] = Estimate(e.value * f, e.stderr * f)
         return out
 
+    def j_factor_per_nm3(self) -> dict[float, Estimate]:
+        """J(a) = P(R < a) / (4 pi a^3 / 3) in nm^-3, with propagated standard errors."""
+        out = {}
+        for a, e in self.p_within.items():
+            f = 1.0 / (4.0 * math.pi * a**3 / 3.0)
+            out[a] = Estimate(e.value * f, e.stderr * f)
+        return out
+
     def summary(self) -> dict[str, Any]:
         """The JSON summary of the CLI (keys fixed by the public interface)."""
         key = lambda a: f"{a:g}"  # noqa: E731
