@@ -174,7 +174,9 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     client : dask.distributed.Client, optional
         Spread batches over a Dask cluster instead of the local thread pool.
     batch : int, optional
-        Trajectories per kernel call (default 2 x threads).
+        Trajectories per kernel call (default 1 locally: one worker thread per core takes the next
+        trajectory as soon as it is free, which balances the exponentially distributed run times;
+        4 on a Dask cluster).
     progress : callable, optional
         ``progress(done, events)``.
 
@@ -190,7 +192,8 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     seed = v.seed("seed", seed)
     threads = v.threads("threads", threads)
     max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
-    nb = v.integer("batch", batch, 1) if batch is not None else max(2, 2 * (threads or os.cpu_count() or 1))
+    workers = threads or os.cpu_count() or 1
+    nb = v.integer("batch", batch, 1) if batch is not None else (4 if client is not None else 1)
     meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax,
             "format": "dnarod-first-passage-2"}
     done: dict[int, Row] = {}
@@ -229,8 +232,25 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
         for fut in as_completed(futures):
             record(fut.result())
     else:
-        for b in batches:
-            record(_run_batch((model, a, max_steps, seed, b, threads)))
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+        # the kernel releases the GIL: one Python thread per core, each running one single-threaded batch
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            pending = {pool.submit(_run_batch, (model, a, max_steps, seed, b, 1)) for b in batches[:2 * workers]}
+            queued = iter(batches[2 * workers:])
+            try:
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        record(fut.result())
+                        nxt = next(queued, None)
+                        if nxt is not None:
+                            pending.add(pool.submit(_run_batch, (model, a, max_steps, seed, nxt, 1)))
+            except BaseException:
+                # on interrupt, let running trajectories finish into the file but start no new ones
+                for fut in pending:
+                    fut.cancel()
+                raise
     elapsed = time.perf_counter() - t0
     ids = sorted(done)
     times = np.array([done[i][0] for i in ids])
