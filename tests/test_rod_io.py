@@ -94,3 +94,11 @@ def test_interpolation_at_base_pair_steps_and_branch_file(tmp_path):
         assert np.allclose(f["branch/parameters"][()], br.parameters)
         assert f["branch/point_002/r_nm"].shape == (br.points[2].solution.nodes, 3)
         assert np.isclose(f["branch/point_002"].attrs["parameter"], br.parameters[2])
+
+
+def test_loaded_solution_is_a_warm_start(tmp_path):
+    sol = _ring(0.3)
+    back = RodSolution.load_hdf5(sol.save_hdf5(tmp_path / "r.h5"))
+    again = solve(back.problem, back)
+    assert abs(again.energy_kT / sol.energy_kT - 1) < 1e-8
+    assert again.diagnostics["newton_iterations"] <= 2

@@ -675,8 +675,9 @@ def initial_state(problem: RodProblem, guess: Any, options: SolverOptions) -> tu
         if guess.scaled_mesh is not None and abs(guess.problem.model.length_nm - model.length_nm) < 1e-12 * model.length_nm \
                 and abs(guess.scales.rigidity_pN_nm2 - scales.rigidity_pN_nm2) < 1e-12 * scales.rigidity_pN_nm2:
             return guess.scaled_mesh.copy(), guess.scaled_state.copy()
-        s = guess.s_nm / guess.problem.model.length_nm
-        return s, scales.to_scaled(guess.state)
+        # a solution of another model (or from a file): same physical state on the stretched mesh; the
+        # positions stay in nm so that the clamped ends still match when only the length changed
+        return guess.s_nm / guess.s_nm[-1], scales.to_scaled(guess.state)
     s = np.linspace(0.0, 1.0, options.nodes)
     if guess is None:
         from dnarod.rod.exact import straight_state
