@@ -5,12 +5,13 @@
 
 mod bd;
 mod chain;
+mod elec;
 mod pivot;
 mod rng;
 mod sampling;
 
 use chain::{Bending, Law};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyRuntimeError;
 use rayon::prelude::*;
 use pyo3::exceptions::PyValueError;
@@ -356,6 +357,91 @@ fn bd_first_passage<'py>(
     Ok(d)
 }
 
+fn points_from(a: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<Vec<[f64; 3]>> {
+    let v = a.as_array();
+    if v.ncols() != 3 {
+        return Err(PyValueError::new_err(format!("{name} must have shape (n, 3), got {:?}", v.shape())));
+    }
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+}
+
+fn forces_array<'py>(py: Python<'py>, f: Vec<[f64; 3]>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let n = f.len();
+    let flat: Vec<f64> = f.into_iter().flatten().collect();
+    flat.into_pyarray(py).reshape([n, 3])
+}
+
+/// Screened Coulomb self-interaction of point charges: (energy, forces (M, 3)) in units of c q^2 / length.
+#[pyfunction]
+#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads))]
+#[allow(clippy::too_many_arguments)]
+fn dh_self<'py>(
+    py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
+    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
+) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
+    let pts = points_from(&x, "x")?;
+    let qv = q.as_slice()?.to_vec();
+    let sv = match &s {
+        Some(a) => Some(a.as_slice()?.to_vec()),
+        None => None,
+    };
+    if qv.len() != pts.len() || sv.as_ref().is_some_and(|v| v.len() != pts.len()) {
+        return Err(PyValueError::new_err("x, q (and s) must describe the same number of points"));
+    }
+    let p = pool(threads)?;
+    let (e, f) = py.detach(|| {
+        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, kappa, cutoff, c };
+        p.install(|| elec::self_energy_forces(&pr))
+    });
+    Ok((e, forces_array(py, f)?))
+}
+
+/// Dense Jacobian (3M, 3M) of the self-interaction forces with respect to the positions.
+#[pyfunction]
+#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads))]
+#[allow(clippy::too_many_arguments)]
+fn dh_self_jacobian<'py>(
+    py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
+    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let pts = points_from(&x, "x")?;
+    let qv = q.as_slice()?.to_vec();
+    let sv = match &s {
+        Some(a) => Some(a.as_slice()?.to_vec()),
+        None => None,
+    };
+    if qv.len() != pts.len() || sv.as_ref().is_some_and(|v| v.len() != pts.len()) {
+        return Err(PyValueError::new_err("x, q (and s) must describe the same number of points"));
+    }
+    let m = pts.len();
+    let p = pool(threads)?;
+    let jac = py.detach(|| {
+        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, kappa, cutoff, c };
+        p.install(|| elec::self_force_jacobian(&pr))
+    });
+    jac.into_pyarray(py).reshape([3 * m, 3 * m])
+}
+
+/// Interaction of charges (x, q) with fixed charges (y, qy): (energy, forces on x).
+#[pyfunction]
+#[pyo3(signature = (x, q, y, qy, kappa, cutoff, c, threads))]
+#[allow(clippy::too_many_arguments)]
+fn dh_external<'py>(
+    py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, y: PyReadonlyArray2<'py, f64>,
+    qy: PyReadonlyArray1<'py, f64>, kappa: f64, cutoff: f64, c: f64, threads: usize,
+) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
+    let xs = points_from(&x, "x")?;
+    let ys = points_from(&y, "y")?;
+    let qv = q.as_slice()?.to_vec();
+    let qyv = qy.as_slice()?.to_vec();
+    if qv.len() != xs.len() || qyv.len() != ys.len() {
+        return Err(PyValueError::new_err("each set of points needs one charge per point"));
+    }
+    let p = pool(threads)?;
+    let (e, f) = py.detach(|| p.install(|| elec::external_energy_forces(&xs, &qv, &ys, &qyv, kappa, cutoff, c)));
+    Ok((e, forces_array(py, f)?))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -368,5 +454,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wlc_configurations, m)?)?;
     m.add_function(wrap_pyfunction!(bd_equilibrium, m)?)?;
     m.add_function(wrap_pyfunction!(bd_first_passage, m)?)?;
+    m.add_function(wrap_pyfunction!(dh_self, m)?)?;
+    m.add_function(wrap_pyfunction!(dh_self_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(dh_external, m)?)?;
     Ok(())
 }

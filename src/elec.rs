@@ -1,0 +1,308 @@
+//! Screened Coulomb (Debye-Hueckel) interactions between point charges.
+//!
+//!     E = C sum_{pairs} q_i q_j exp(-kappa r_ij) / r_ij
+//!
+//! with C the Bjerrum length (so that E is in kT when charges are in e and lengths in nm) and kappa the
+//! inverse Debye length (0: unscreened). Pairs beyond `cutoff` are skipped (cell list of side `cutoff`);
+//! for the discretised rod, pairs closer than `s_exclude` in arclength are excluded (the near-diagonal of
+//! the self-interaction, where the line-charge model is not valid).
+//!
+//! Each point's force is summed over its own neighbours in a fixed order, so the result is deterministic
+//! and independent of the thread count (every pair is evaluated twice, once for each partner: no races,
+//! no reduction).
+
+use rayon::prelude::*;
+
+pub struct Pairs<'a> {
+    pub x: &'a [[f64; 3]],
+    pub q: &'a [f64],
+    pub s: Option<&'a [f64]>,
+    pub s_exclude: f64,
+    pub kappa: f64,
+    pub cutoff: f64,
+    pub c: f64,
+}
+
+/// phi(r) and its derivative, with F_i = phi(r) (x_i - x_j) q_i q_j C and E_pair = C q q exp(-k r)/r.
+#[inline]
+fn kernel(r: f64, kappa: f64) -> (f64, f64, f64) {
+    let e = (-kappa * r).exp();
+    let u = e / r; // energy per C q q
+    // -dU/dr / r = e (1 + k r) / r^3
+    let phi = e * (1.0 + kappa * r) / (r * r * r);
+    // dphi/dr
+    let dphi = -e * (3.0 + 3.0 * kappa * r + kappa * kappa * r * r) / (r * r * r * r);
+    (u, phi, dphi)
+}
+
+struct Grid {
+    h: f64,
+    lo: [f64; 3],
+    dims: [usize; 3],
+    start: Vec<usize>,
+    items: Vec<usize>,
+}
+
+impl Grid {
+    fn new(x: &[[f64; 3]], h: f64) -> Grid {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in x {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let mut dims = [1usize; 3];
+        for k in 0..3 {
+            dims[k] = (((hi[k] - lo[k]) / h).floor() as usize + 1).min(1 << 10);
+        }
+        let ncell = dims[0] * dims[1] * dims[2];
+        let mut g = Grid { h, lo, dims, start: vec![0; ncell + 1], items: vec![0; x.len()] };
+        for p in x {
+            let c = g.cell(p);
+            g.start[c + 1] += 1;
+        }
+        for i in 0..ncell {
+            g.start[i + 1] += g.start[i];
+        }
+        let mut fill = g.start.clone();
+        for (i, p) in x.iter().enumerate() {
+            let c = g.cell(p);
+            g.items[fill[c]] = i;
+            fill[c] += 1;
+        }
+        g
+    }
+    #[inline]
+    fn coords(&self, p: &[f64; 3]) -> [i64; 3] {
+        let mut c = [0i64; 3];
+        for k in 0..3 {
+            c[k] = (((p[k] - self.lo[k]) / self.h).floor() as i64).clamp(0, self.dims[k] as i64 - 1);
+        }
+        c
+    }
+    #[inline]
+    fn cell(&self, p: &[f64; 3]) -> usize {
+        let c = self.coords(p);
+        (c[0] as usize * self.dims[1] + c[1] as usize) * self.dims[2] + c[2] as usize
+    }
+    /// Calls f(j) for every point j in the cells around p (each candidate exactly once, in a fixed order).
+    #[inline]
+    fn around(&self, p: &[f64; 3], mut f: impl FnMut(usize)) {
+        let c = self.coords(p);
+        for dx in -1i64..=1 {
+            let x = c[0] + dx;
+            if x < 0 || x >= self.dims[0] as i64 {
+                continue;
+            }
+            for dy in -1i64..=1 {
+                let y = c[1] + dy;
+                if y < 0 || y >= self.dims[1] as i64 {
+                    continue;
+                }
+                for dz in -1i64..=1 {
+                    let z = c[2] + dz;
+                    if z < 0 || z >= self.dims[2] as i64 {
+                        continue;
+                    }
+                    let cell = (x as usize * self.dims[1] + y as usize) * self.dims[2] + z as usize;
+                    for &j in &self.items[self.start[cell]..self.start[cell + 1]] {
+                        f(j);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Visit, for point i, all partners j within the cutoff (and outside the arclength exclusion).
+fn for_partners(p: &Pairs, grid: Option<&Grid>, i: usize, mut f: impl FnMut(usize, [f64; 3], f64)) {
+    let xi = p.x[i];
+    let rc2 = p.cutoff * p.cutoff;
+    let mut visit = |j: usize| {
+        if j == i {
+            return;
+        }
+        if let Some(s) = p.s {
+            if (s[i] - s[j]).abs() < p.s_exclude {
+                return;
+            }
+        }
+        let d = [xi[0] - p.x[j][0], xi[1] - p.x[j][1], xi[2] - p.x[j][2]];
+        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if r2 < rc2 && r2 > 0.0 {
+            f(j, d, r2.sqrt());
+        }
+    };
+    match grid {
+        Some(g) => g.around(&xi, &mut visit),
+        None => (0..p.x.len()).for_each(&mut visit),
+    }
+}
+
+fn grid_for(p: &Pairs) -> Option<Grid> {
+    // a cell list pays off only when the cutoff is small against the extent of the points
+    if p.cutoff.is_finite() && p.x.len() > 64 {
+        Some(Grid::new(p.x, p.cutoff))
+    } else {
+        None
+    }
+}
+
+/// Energy and forces of the self-interaction of a set of point charges.
+pub fn self_energy_forces(p: &Pairs) -> (f64, Vec<[f64; 3]>) {
+    let grid = grid_for(p);
+    let per: Vec<(f64, [f64; 3])> = (0..p.x.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut e = 0.0;
+            let mut f = [0.0; 3];
+            for_partners(p, grid.as_ref(), i, |j, d, r| {
+                let (u, phi, _) = kernel(r, p.kappa);
+                let qq = p.c * p.q[i] * p.q[j];
+                e += 0.5 * qq * u;
+                for k in 0..3 {
+                    f[k] += qq * phi * d[k];
+                }
+            });
+            (e, f)
+        })
+        .collect();
+    let e = per.iter().map(|t| t.0).sum();
+    (e, per.into_iter().map(|t| t.1).collect())
+}
+
+/// Energy of the charges `x, q` in the field of fixed charges `y, qy`, and the forces on `x`.
+pub fn external_energy_forces(x: &[[f64; 3]], q: &[f64], y: &[[f64; 3]], qy: &[f64], kappa: f64, cutoff: f64, c: f64)
+                              -> (f64, Vec<[f64; 3]>) {
+    let rc2 = cutoff * cutoff;
+    let grid = if cutoff.is_finite() && y.len() > 64 { Some(Grid::new(y, cutoff)) } else { None };
+    let per: Vec<(f64, [f64; 3])> = (0..x.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut e = 0.0;
+            let mut f = [0.0; 3];
+            let mut visit = |k: usize| {
+                let d = [x[i][0] - y[k][0], x[i][1] - y[k][1], x[i][2] - y[k][2]];
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                if r2 < rc2 && r2 > 0.0 {
+                    let (u, phi, _) = kernel(r2.sqrt(), kappa);
+                    let qq = c * q[i] * qy[k];
+                    e += qq * u;
+                    for a in 0..3 {
+                        f[a] += qq * phi * d[a];
+                    }
+                }
+            };
+            match &grid {
+                Some(g) => g.around(&x[i], &mut visit),
+                None => (0..y.len()).for_each(&mut visit),
+            }
+            (e, f)
+        })
+        .collect();
+    let e = per.iter().map(|t| t.0).sum();
+    (e, per.into_iter().map(|t| t.1).collect())
+}
+
+/// Dense Jacobian dF_i/dx_j (3M x 3M, row-major) of the self-interaction forces, for Newton solvers.
+pub fn self_force_jacobian(p: &Pairs) -> Vec<f64> {
+    let m = p.x.len();
+    let grid = grid_for(p);
+    let rows: Vec<Vec<f64>> = (0..m)
+        .into_par_iter()
+        .map(|i| {
+            // rows 3i..3i+3 of the Jacobian
+            let mut row = vec![0.0; 3 * 3 * m];
+            for_partners(p, grid.as_ref(), i, |j, d, r| {
+                let (_, phi, dphi) = kernel(r, p.kappa);
+                let qq = p.c * p.q[i] * p.q[j];
+                // dF_i/dx_i = qq (phi I + dphi/r d d^T); dF_i/dx_j = -(same)
+                for a in 0..3 {
+                    for b in 0..3 {
+                        let v = qq * ((if a == b { phi } else { 0.0 }) + dphi / r * d[a] * d[b]);
+                        row[a * 3 * m + 3 * i + b] += v;
+                        row[a * 3 * m + 3 * j + b] -= v;
+                    }
+                }
+            });
+            row
+        })
+        .collect();
+    rows.concat()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(n: usize) -> (Vec<[f64; 3]>, Vec<f64>) {
+        let mut rng = crate::rng::Stream::new(2, 0, 0);
+        let x: Vec<[f64; 3]> = (0..n).map(|_| [rng.uniform() * 20.0, rng.uniform() * 20.0, rng.uniform() * 20.0]).collect();
+        let q: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.3).collect();
+        (x, q)
+    }
+
+    #[test]
+    fn forces_are_minus_gradient_and_grid_matches_all_pairs() {
+        let (x, q) = cloud(150);
+        for cutoff in [f64::INFINITY, 8.0] {
+            let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, kappa: 0.3, cutoff, c: 0.7 };
+            let (e, f) = self_energy_forces(&p);
+            // all-pairs reference
+            let mut eref = 0.0;
+            for i in 0..x.len() {
+                for j in i + 1..x.len() {
+                    let d = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
+                    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    if r < cutoff {
+                        eref += 0.7 * q[i] * q[j] * (-0.3 * r).exp() / r;
+                    }
+                }
+            }
+            assert!((e - eref).abs() < 1e-10 * eref.abs().max(1.0));
+            if cutoff.is_infinite() {
+                let h = 1e-6;
+                for &i in &[0usize, 17, 99] {
+                    for a in 0..3 {
+                        let mut xp = x.clone();
+                        xp[i][a] += h;
+                        let mut xm = x.clone();
+                        xm[i][a] -= h;
+                        let ep = self_energy_forces(&Pairs { x: &xp, ..p }).0;
+                        let em = self_energy_forces(&Pairs { x: &xm, ..p }).0;
+                        let fd = -(ep - em) / (2.0 * h);
+                        assert!((fd - f[i][a]).abs() < 1e-6 * (1.0 + fd.abs()), "{fd} vs {}", f[i][a]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let (x, q) = cloud(30);
+        let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, kappa: 0.2, cutoff: f64::INFINITY, c: 1.0 };
+        let jac = self_force_jacobian(&p);
+        let m = x.len();
+        let h = 1e-6;
+        for &j in &[0usize, 7] {
+            for b in 0..3 {
+                let mut xp = x.clone();
+                xp[j][b] += h;
+                let mut xm = x.clone();
+                xm[j][b] -= h;
+                let fp = self_energy_forces(&Pairs { x: &xp, ..p }).1;
+                let fm = self_energy_forces(&Pairs { x: &xm, ..p }).1;
+                for i in 0..m {
+                    for a in 0..3 {
+                        let fd = (fp[i][a] - fm[i][a]) / (2.0 * h);
+                        let an = jac[(3 * i + a) * 3 * m + 3 * j + b];
+                        assert!((fd - an).abs() < 1e-5 * (1.0 + fd.abs()), "i={i} a={a} j={j} b={b}: {fd} vs {an}");
+                    }
+                }
+            }
+        }
+    }
+}
