@@ -20,6 +20,7 @@
 //! leading and trailing principal minors.
 
 use crate::chain::{dot, Bending, Law};
+use crate::chain_elec::ChainElec;
 use crate::rng::Stream;
 
 pub struct BdParams {
@@ -31,6 +32,7 @@ pub struct BdParams {
     pub dt: f64,
     pub metric: bool,
     pub scheme: Scheme,
+    pub elec: Option<ChainElec>,
 }
 
 /// Time-stepping scheme.
@@ -147,6 +149,16 @@ fn forces(p: &BdParams, x: &[[f64; 3]], ws: &mut Workspace) {
     bonds(x, &mut ws.u);
     for f in ws.f.iter_mut() {
         *f = [0.0; 3];
+    }
+    if let Some(el) = &p.elec {
+        // kT/nm -> pN
+        let mut fe = vec![[0.0; 3]; n + 1];
+        el.add_forces(x, &mut fe);
+        for k in 0..=n {
+            for a in 0..3 {
+                ws.f[k][a] += p.kt * fe[k][a];
+            }
+        }
     }
     if n < 2 {
         return;
@@ -452,7 +464,7 @@ mod tests {
     use super::*;
 
     fn params(metric: bool) -> BdParams {
-        BdParams { n_segments: 6, b: 10.0, bending: Bending { law: Law::Quadratic, g: 4.82 }, kt: 4.1, xi: 20.0, dt: 1.0, metric, scheme: Scheme::Midpoint }
+        BdParams { n_segments: 6, b: 10.0, bending: Bending { law: Law::Quadratic, g: 4.82 }, kt: 4.1, xi: 20.0, dt: 1.0, metric, scheme: Scheme::Midpoint, elec: None }
     }
 
     fn metric_energy(x: &[[f64; 3]], kt: f64) -> f64 {

@@ -5,6 +5,7 @@
 
 mod bd;
 mod chain;
+mod chain_elec;
 mod elec;
 mod pivot;
 mod rng;
@@ -17,6 +18,20 @@ use rayon::prelude::*;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+
+type ElecArgs = Option<(usize, f64, f64, f64, f64, usize)>;
+
+fn chain_elec(e: ElecArgs) -> PyResult<Option<chain_elec::ChainElec>> {
+    match e {
+        None => Ok(None),
+        Some((nq, q_point, kappa, cutoff, lb, exclude)) => {
+            if nq < 1 || !(kappa >= 0.0) || !(cutoff > 0.0) || !(lb > 0.0) || !q_point.is_finite() {
+                return Err(PyValueError::new_err("electrostatics needs nq >= 1, kappa >= 0, cutoff > 0, lb > 0"));
+            }
+            Ok(Some(chain_elec::ChainElec { nq, q_point, kappa, cutoff, lb, exclude }))
+        }
+    }
+}
 
 fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
     let mut b = rayon::ThreadPoolBuilder::new();
@@ -136,7 +151,7 @@ fn split_counts<'py>(
 
 /// Pivot Metropolis MC of `n_chains` independent Markov chains (chain indices first_chain..).
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, n_chains, equil_moves, records, moves_per_record, d0, target, ev_diameter, seed, first_chain, threads))]
+#[pyo3(signature = (n_segments, b, law, g, n_chains, equil_moves, records, moves_per_record, d0, target, ev_diameter, seed, first_chain, threads, elec=None))]
 #[allow(clippy::too_many_arguments)]
 fn pivot_run<'py>(
     py: Python<'py>,
@@ -154,6 +169,7 @@ fn pivot_run<'py>(
     seed: u64,
     first_chain: u64,
     threads: usize,
+    elec: ElecArgs,
 ) -> PyResult<Bound<'py, PyDict>> {
     if n_segments < 1 || moves_per_record < 1 {
         return Err(PyValueError::new_err("n_segments >= 1 and moves_per_record >= 1 are required"));
@@ -171,6 +187,7 @@ fn pivot_run<'py>(
         d0,
         target,
         ev_diameter,
+        elec: chain_elec(elec)?,
     };
     let p = pool(threads)?;
     let chains = py.detach(|| p.install(|| pivot::run(&job, seed, first_chain, n_chains)));
@@ -263,13 +280,14 @@ fn wlc_configurations<'py>(
 
 /// Brownian dynamics equilibrium runs of independent trajectories (indices select the random streams).
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, steps, record_every, seed, indices, x0, keep_positions, threads, chunk=0))]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, steps, record_every, seed, indices, x0, keep_positions, threads, chunk=0, elec=None))]
 #[allow(clippy::too_many_arguments)]
 fn bd_equilibrium<'py>(
     py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
     scheme: u32, steps: u64, record_every: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>,
-    x0: PyReadonlyArray3<'py, f64>, keep_positions: bool, threads: usize, chunk: u64,
+    x0: PyReadonlyArray3<'py, f64>, keep_positions: bool, threads: usize, chunk: u64, elec: ElecArgs,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let el = chain_elec(elec)?;
     let bend = bending(law, g)?;
     let sch = scheme_of(scheme)?;
     if record_every < 1 || steps < record_every {
@@ -284,7 +302,7 @@ fn bd_equilibrium<'py>(
     let res: Vec<Result<bd::EquilibriumTrace, (bd::StepError, u64)>> = py.detach(|| {
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
-                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
                 bd::run_equilibrium(prm, x, steps, record_every, seed, t, chunk, keep_positions).map_err(|e| (e, t))
             }).collect()
         })
@@ -318,13 +336,14 @@ fn bd_equilibrium<'py>(
 
 /// First-passage times (in steps) to |R| <= a_reac; censored at max_steps.
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, a_reac, max_steps, seed, indices, x0, threads))]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, a_reac, max_steps, seed, indices, x0, threads, elec=None))]
 #[allow(clippy::too_many_arguments)]
 fn bd_first_passage<'py>(
     py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
     scheme: u32, a_reac: f64, max_steps: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>, x0: PyReadonlyArray3<'py, f64>,
-    threads: usize,
+    threads: usize, elec: ElecArgs,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let el = chain_elec(elec)?;
     let bend = bending(law, g)?;
     let sch = scheme_of(scheme)?;
     let idx = indices.as_slice()?.to_vec();
@@ -336,7 +355,7 @@ fn bd_first_passage<'py>(
     let res: Vec<Result<(u64, bool, f64, u64), (bd::StepError, u64)>> = py.detach(|| {
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
-                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch };
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
                 bd::run_first_passage(prm, x, a_reac, max_steps, seed, t).map_err(|e| (e, t))
             }).collect()
         })
@@ -442,6 +461,18 @@ fn dh_external<'py>(
     Ok((e, forces_array(py, f)?))
 }
 
+/// Electrostatic energies (kT) of chain configurations x (count, N+1, 3).
+#[pyfunction]
+#[pyo3(signature = (x, elec, threads))]
+fn chain_elec_energy<'py>(py: Python<'py>, x: PyReadonlyArray3<'py, f64>, elec: ElecArgs, threads: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let el = chain_elec(elec)?.ok_or_else(|| PyValueError::new_err("electrostatic parameters are required"))?;
+    let n = x.as_array().shape()[1].saturating_sub(1);
+    let confs = positions_from(&x, n)?;
+    let p = pool(threads)?;
+    let e: Vec<f64> = py.detach(|| p.install(|| confs.par_iter().map(|c| el.energy(c)).collect()));
+    Ok(e.into_pyarray(py))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -455,6 +486,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bd_equilibrium, m)?)?;
     m.add_function(wrap_pyfunction!(bd_first_passage, m)?)?;
     m.add_function(wrap_pyfunction!(dh_self, m)?)?;
+    m.add_function(wrap_pyfunction!(chain_elec_energy, m)?)?;
     m.add_function(wrap_pyfunction!(dh_self_jacobian, m)?)?;
     m.add_function(wrap_pyfunction!(dh_external, m)?)?;
     Ok(())

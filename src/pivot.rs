@@ -10,6 +10,7 @@
 //! hashed cell list of segment midpoints (cell side b + D), not by testing all pairs.
 
 use crate::chain::{cross, dot, norm, Bending};
+use crate::chain_elec::ChainElec;
 use crate::rng::Stream;
 use rayon::prelude::*;
 
@@ -26,6 +27,7 @@ pub struct PivotJob {
     pub d0: f64,
     pub target: f64,
     pub ev_diameter: f64,
+    pub elec: Option<ChainElec>,
 }
 
 pub struct PivotChain {
@@ -161,7 +163,16 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
         } else {
             joint_cs(&trial[k - 1], &x[k], &x[k + 1], bond2)
         };
-        let de = job.bending.energy_cs(c_new, s_new) - job.bending.energy_cs(c_old, s_old);
+        let mut de = job.bending.energy_cs(c_new, s_new) - job.bending.energy_cs(c_old, s_old);
+        if let Some(el) = &job.elec {
+            // the moved part is rigidly rotated: only pairs across the pivot change
+            for i in 0..=n {
+                if !range.contains(&i) {
+                    trial[i] = x[i];
+                }
+            }
+            de += if forward { el.move_delta(&x, &trial, |s| s >= k) } else { el.move_delta(&x, &trial, |s| s < k) };
+        }
         let mut accept = de <= 0.0 || rng.uniform() < (-de).exp();
         if accept && ev {
             // fixed part: segments wholly on the other side; moved part: those on this side of k

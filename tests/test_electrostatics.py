@@ -120,3 +120,49 @@ def test_bad_input():
         DebyeHuckel(10.0, charge_model="stigter-1977")
     with pytest.raises(ValueError, match="needs charge_e_per_nm"):
         DebyeHuckel(10.0, charge_model="user")
+
+
+# --- the discrete chain (pivot MC and BD) ---------------------------------------------------------------
+
+def _reweighted_r2(chain, dh, n, seed):
+    """<R^2> with electrostatics by reweighting exact phantom samples with exp(-E_elec): a second algorithm."""
+    from dnarod import _core
+    from dnarod.wlc.bd import initial_configurations
+
+    x = initial_configurations(chain, np.arange(n), seed=seed)
+    e = np.asarray(_core.chain_elec_energy(x, dh.chain_kernel_args(chain.segment_nm), 0))
+    w = np.exp(-(e - e.min()))
+    r2 = np.sum((x[:, -1] - x[:, 0]) ** 2, axis=1)
+    m = float(np.sum(w * r2) / w.sum())
+    # delta-method standard error of the ratio estimator
+    se = float(np.sqrt(np.sum(w**2 * (r2 - m) ** 2)) / w.sum())
+    return m, se
+
+
+def test_chain_electrostatics_pivot_and_bd_agree_with_reweighting():
+    from dnarod.wlc import DiscreteWLC, r2_exact, sample_pivot
+    from dnarod.wlc.bd import BeadRodModel, simulate
+
+    chain = DiscreteWLC(100.0)
+    dh = DebyeHuckel(2.0)  # lambda_D = 6.8 nm: a visible swelling
+    ref, se = _reweighted_r2(chain, dh, 200_000, seed=5)
+    phantom = r2_exact(10, 10.0, chain.mean_cos_bend)
+    assert ref - phantom > 10 * se  # the interaction matters here
+    mc = sample_pivot(chain, 100_000, seed=6, electrostatics=dh)
+    assert abs(mc.r2_nm2.value - ref) < 4 * math.hypot(mc.r2_nm2.stderr, se), (mc.r2_nm2, ref, se)
+    bd = simulate(BeadRodModel(chain, electrostatics=dh), 100.0, n_trajectories=16, seed=7)
+    assert abs(bd.r2_nm2.value - ref) < 4 * math.hypot(bd.r2_nm2.stderr, se), (bd.r2_nm2, ref, se)
+
+
+def test_chain_electrostatics_screening_limit():
+    from dnarod import _core
+    from dnarod.wlc import DiscreteWLC
+    from dnarod.wlc.bd import initial_configurations
+
+    x = initial_configurations(DiscreteWLC(100.0), np.arange(50), seed=1)
+    e_high = np.asarray(_core.chain_elec_energy(x, DebyeHuckel(1e9).chain_kernel_args(10.0), 0))
+    e_low = np.asarray(_core.chain_elec_energy(x, DebyeHuckel(10.0).chain_kernel_args(10.0), 0))
+    assert np.all(np.abs(e_high) < 1e-12) and np.all(e_low >= 0) and e_low.max() > 0
+    nq, qp, kappa, cutoff, lb, ex = DebyeHuckel(10.0).chain_kernel_args(10.0)
+    assert nq * qp == pytest.approx(DebyeHuckel(10.0).line_charge * 10.0)
+    assert ex == 1 and nq >= 2 * 10.0 / DebyeHuckel(10.0).debye_length_nm

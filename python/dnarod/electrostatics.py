@@ -145,6 +145,29 @@ class DebyeHuckel:
     def cutoff_nm(self) -> float:
         return self.cutoff_debye * self.debye_length_nm
 
+    def chain_kernel_args(self, segment_nm: float, exclude_neighbors: int = 1) -> tuple | None:
+        """Parameters of the segment-segment interaction of a discrete chain with bonds of ``segment_nm``.
+
+        Each segment's charge nu b is split into nq = clamp(ceil(2 b / lambda_D), 2, 32) equal point charges
+        (midpoint rule, spacing at most half a Debye length); segments closer than ``exclude_neighbors + 1``
+        in index do not interact (bonded neighbours: their interaction belongs to the bending stiffness).
+        Returns None at infinite ionic strength (no interaction).
+        """
+        b = v.positive("segment_nm", segment_nm, "nm")
+        ex = v.integer("exclude_neighbors", exclude_neighbors, 0)
+        if self.kappa == math.inf:
+            return None
+        lam = self.debye_length_nm
+        nq = 32 if math.isinf(lam) else int(min(32, max(2, math.ceil(2.0 * b / lam))))
+        cutoff = self.cutoff_nm if math.isfinite(self.cutoff_nm) else 1e300
+        return (nq, self.line_charge * b / nq, self.kappa, cutoff, self.bjerrum_length_nm, ex)
+
+    def describe(self) -> dict:
+        return {"ionic_strength_mM": self.ionic_strength_mM, "debye_length_nm": self.debye_length_nm,
+                "charge_model": self.charge_model, "line_charge_e_per_nm": self.line_charge,
+                "bjerrum_length_nm": self.bjerrum_length_nm, "cutoff_debye": self.cutoff_debye,
+                "exclude_nm": self.exclude_nm}
+
     def self_energy_forces(self, points_nm: np.ndarray, charges_e: np.ndarray, s_nm: np.ndarray | None = None,
                            threads: int = 0) -> tuple[float, np.ndarray]:
         """Self-interaction of point charges: energy (kT) and forces (kT/nm), shape (M, 3).

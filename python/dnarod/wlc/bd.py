@@ -93,6 +93,8 @@ class BeadRodModel:
     metric : bool
         Include the Fixman metric pseudo-force (default True). Without it the chain samples the
         rigid-constraint ensemble (<cos theta> = 0.809 instead of 0.8187 at b = 10 nm, l_p = 50 nm).
+    electrostatics : dnarod.electrostatics.DebyeHuckel, optional
+        Screened segment-segment repulsion (forces from ``DebyeHuckel.chain_kernel_args``).
     """
 
     chain: DiscreteWLC
@@ -102,6 +104,7 @@ class BeadRodModel:
     dt_ns: float | None = None
     scheme: str = "leimkuhler-matthews"
     metric: bool = True
+    electrostatics: Any = None
     _checked: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -160,6 +163,11 @@ class BeadRodModel:
         return (c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt, self.metric,
                 _SCHEME_CODE[self.scheme])
 
+    def _elec_args(self) -> tuple | None:
+        if self.electrostatics is None:
+            return None
+        return self.electrostatics.chain_kernel_args(self.chain.segment_nm)
+
     def _check_fallbacks(self, fallbacks: int, steps: int) -> None:
         if steps > 0 and fallbacks > MAX_FALLBACK_FRACTION * steps:
             raise IntegrationError(
@@ -175,7 +183,8 @@ class BeadRodModel:
         return {**self.chain.describe(), "temperature_K": self.temperature_K, "viscosity_mPa_s": self.viscosity_mPa_s,
                 "hydrodynamic_diameter_nm": self.hydrodynamic_diameter_nm, "dt_ns": self.dt, "scheme": self.scheme,
                 "metric": self.metric, "bead_radius_nm": self.bead_radius_nm, "friction_pN_ns_per_nm": self.friction,
-                "kT_pN_nm": self.kT, "stability_limit_ns": self.stability_limit_ns}
+                "kT_pN_nm": self.kT, "stability_limit_ns": self.stability_limit_ns,
+                "electrostatics": None if self.electrostatics is None else self.electrostatics.describe()}
 
 
 def initial_configurations(chain: DiscreteWLC, indices: np.ndarray, seed: int, min_r_nm: float = 0.0,
@@ -330,7 +339,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
         steps = min(chunk_steps, total_steps - done)
         try:
             d = _core.bd_equilibrium(*model._kernel_args(), steps, rec_steps, seed, idx, np.ascontiguousarray(x),
-                                     keep_positions, threads, chunk)
+                                     keep_positions, threads, chunk, model._elec_args())
         except RuntimeError as exc:
             raise model._wrap(exc) from None
         model._check_fallbacks(int(np.sum(d["fallbacks"])), steps * ntr)

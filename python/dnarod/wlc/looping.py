@@ -139,7 +139,8 @@ def _run_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
     idx = np.asarray(indices, dtype=np.uint64)
     x0 = initial_configurations(model.chain, idx, seed, a, threads)
     try:
-        d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads)
+        d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads,
+                                   model._elec_args())
     except RuntimeError as exc:
         raise model._wrap(exc) from None
     model._check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))

@@ -244,7 +244,8 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
                  seed: int = 0, threads: int = 0, bins: int = DEFAULT_BINS, n_chains: int = 8,
                  equilibration_moves: int | None = None, moves_per_record: int | None = None,
                  target_acceptance: float = 0.30, initial_step_rad: float = 0.5,
-                 excluded_volume_nm: float = 0.0, progress: ProgressFn | None = None) -> EquilibriumResult:
+                 excluded_volume_nm: float = 0.0, electrostatics: Any = None,
+                 progress: ProgressFn | None = None) -> EquilibriumResult:
     """Equilibrium statistics by pivot Metropolis Monte Carlo (the paper's algorithm).
 
     Parameters
@@ -267,6 +268,9 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
     excluded_volume_nm : float
         Hard-core diameter D of the segments (0 = phantom chain). Non-adjacent segments closer than D are
         forbidden. Must be < segment length.
+    electrostatics : dnarod.electrostatics.DebyeHuckel, optional
+        Screened segment-segment repulsion (see ``DebyeHuckel.chain_kernel_args``); the energy change of a
+        move is that of the pairs across the pivot.
     progress : callable, optional
         ``progress(done_chains, n_chains)``.
 
@@ -291,6 +295,7 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
     if ev >= chain.segment_nm:
         raise ValueError(f"excluded_volume_nm must be < segment_nm = {chain.segment_nm:g} nm, got {ev:g} nm")
     records = max(1, math.ceil(samples / n_chains))
+    elec = electrostatics.chain_kernel_args(chain.segment_nm) if electrostatics is not None else None
     core = _core()
     t0 = time.perf_counter()
     parts = []
@@ -299,7 +304,7 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
     for first in range(0, n_chains, group):
         k = min(group, n_chains - first)
         parts.append(core.pivot_run(n, chain.segment_nm, chain.law_code, chain.g, k, eq, records, mpr, d0,
-                                    target_acceptance, ev, seed, first, threads))
+                                    target_acceptance, ev, seed, first, threads, elec))
         if progress is not None:
             progress(first + k, n_chains)
     elapsed = time.perf_counter() - t0
@@ -394,7 +399,7 @@ def closure_probability(chain: DiscreteWLC, radii_nm: Sequence[float] | float = 
 
 def equilibrium(chain: DiscreteWLC, method: str = "split", samples: int = 1_000_000, *,
                 radii_nm: Sequence[float] | float = DEFAULT_RADII_NM, seed: int = 0, threads: int = 0,
-                bins: int = DEFAULT_BINS, excluded_volume_nm: float = 0.0,
+                bins: int = DEFAULT_BINS, excluded_volume_nm: float = 0.0, electrostatics: Any = None,
                 progress: ProgressFn | None = None, **kwargs: Any) -> EquilibriumResult:
     """Equilibrium statistics of one chain by ``method`` ("direct", "pivot" or "split").
 
@@ -406,9 +411,13 @@ def equilibrium(chain: DiscreteWLC, method: str = "split", samples: int = 1_000_
     if excluded_volume_nm and method != "pivot":
         raise ValueError(f"excluded_volume_nm={excluded_volume_nm:g} needs method='pivot' (got {method!r}): "
                          "direct and split growth sample the phantom chain")
+    if electrostatics is not None and method != "pivot":
+        raise ValueError(f"electrostatics needs method='pivot' (got {method!r}): direct and split growth "
+                         "sample the phantom chain")
     if method == "pivot":
         return sample_pivot(chain, samples, radii_nm=radii_nm, seed=seed, threads=threads, bins=bins,
-                            excluded_volume_nm=excluded_volume_nm, progress=progress, **kwargs)
+                            excluded_volume_nm=excluded_volume_nm, electrostatics=electrostatics,
+                            progress=progress, **kwargs)
     res = sample_direct(chain, samples, radii_nm=radii_nm, seed=seed, threads=threads, bins=bins,
                         progress=None if method == "split" else progress, **kwargs)
     if method == "split":
