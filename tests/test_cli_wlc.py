@@ -130,3 +130,17 @@ def test_bd_commands_bad_input(tmp_path: Path, args, needle):
     assert p.returncode == 2, p.stderr
     assert needle in (p.stderr + p.stdout)
     assert "Traceback" not in p.stderr
+
+
+def test_wlc_commands_accept_ionic_strength(tmp_path: Path):
+    j = tmp_path / "e.json"
+    run("wlc", "equilibrium", "--length-lp", "1", "--method", "pivot", "--samples", "4000", "--ionic-strength-mM", "10",
+        "--out", str(tmp_path), "--json", str(j), "--no-progress")
+    d = json.loads(j.read_text())[0]
+    assert d["ionic_strength_mM"] == 10 and d["debye_length_nm"] == pytest.approx(3.04, abs=0.01)
+    run("wlc", "bd", "--length-lp", "1", "--duration-us", "1", "--ionic-strength-mM", "25", "--out", str(tmp_path),
+        "--json", str(j), "--no-progress")
+    assert json.loads(j.read_text())["ionic_strength_mM"] == 25
+    p = run("wlc", "equilibrium", "--length-lp", "1", "--method", "direct", "--samples", "100", "--ionic-strength-mM",
+            "-1", "--out", str(tmp_path), "--no-progress", check=False)
+    assert p.returncode == 2 and "ionic_strength_mM must be >= 0" in p.stderr and "Traceback" not in p.stderr

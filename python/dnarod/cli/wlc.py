@@ -27,6 +27,9 @@ def equilibrium_cmd(
     law: str = typer.Option("quadratic", "--law", help="Joint energy: quadratic (eq. 4.2) | kratky-porod."),
     stiffness: float | None = typer.Option(None, "--stiffness",
                                            help="Joint stiffness g in kT (default: corrected so <cos> = exp(-b/l_p))."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
+                                                   help="Screened electrostatics at this ionic strength (pivot only)."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
     bins: int = typer.Option(100, "--bins", help="Histogram bins of R/l."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same result for any --threads)."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
@@ -45,10 +48,12 @@ def equilibrium_cmd(
     results = []
     with user_errors(), progress_bar(progress) as task:
         chains = [DiscreteWLC(L * lp_nm, segment_nm, lp_nm, law, stiffness) for L in lengths]
+        dh = _electrostatics(ionic_strength_mM, charge_model)
         for ch in chains:
             cb = task(f"l/l_p = {ch.length_lp:g} ({method})", 1)
             results.append(equilibrium(ch, method, samples, radii_nm=radii, seed=seed, threads=threads,
-                                       bins=bins, excluded_volume_nm=excluded_volume_nm, progress=cb))
+                                       bins=bins, excluded_volume_nm=excluded_volume_nm, electrostatics=dh,
+                                       progress=cb))
     files = io.save_equilibrium(results, out)
     summary = [r.summary() for r in results]
     jpath = json_path or out / "summary.json"
@@ -69,13 +74,23 @@ def equilibrium_cmd(
     console.print(f"wrote {jpath}, {files['csv']}, {files['hdf5']}, {png}")
 
 
+def _electrostatics(ionic_strength_mM: float | None, charge_model: str, temperature_K: float = 298.15):
+    if ionic_strength_mM is None:
+        return None
+    from dnarod.electrostatics import DebyeHuckel
+
+    return DebyeHuckel(ionic_strength_mM, temperature_K, charge_model)
+
+
 def _model(length_lp: float, lp_nm: float, segment_nm: float, law: str, stiffness: float | None,
-           temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool):
+           temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool,
+           ionic_strength_mM: float | None = None, charge_model: str = "manning"):
     from dnarod.wlc import DiscreteWLC
     from dnarod.wlc.bd import BeadRodModel
 
     chain = DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness)
-    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric)
+    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric,
+                        electrostatics=_electrostatics(ionic_strength_mM, charge_model, temperature_K))
 
 
 @app.command("bd")
@@ -93,6 +108,9 @@ def bd_cmd(
     metric: bool = typer.Option(True, "--metric/--no-metric", help="Fixman metric pseudo-force (flexible ensemble)."),
     temperature_K: float = typer.Option(298.15, "--temperature-K", help="Temperature in K."),
     viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
+                                                   help="Screened segment-segment electrostatics at this ionic strength."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
     trajectory: Path | None = typer.Option(None, "--trajectory", help="Write trajectory 0 as H5MD (HDF5) here."),
@@ -107,7 +125,8 @@ def bd_cmd(
 
     keep = trajectory is not None or snapshot is not None
     with user_errors(), progress_bar(progress) as task:
-        model = _model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme, metric)
+        model = _model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme, metric,
+                       ionic_strength_mM, charge_model)
         try:
             res = simulate(model, duration_us, n_trajectories=trajectories, record_ns=record_ns, seed=seed,
                            threads=threads, keep_positions=keep, chunk_us=max(duration_us / 50, 1e-3),
@@ -154,6 +173,9 @@ def looping_cmd(
     scheme: str = typer.Option("leimkuhler-matthews", "--scheme", help="leimkuhler-matthews | midpoint."),
     temperature_K: float = typer.Option(298.15, "--temperature-K", help="Temperature in K."),
     viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
+                                                   help="Screened segment-segment electrostatics at this ionic strength."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
     theory: bool = typer.Option(True, "--theory/--no-theory", help="Also compute the SSS theory."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same times on any machine)."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
@@ -181,7 +203,8 @@ def looping_cmd(
     try:
         with user_errors(), progress_bar(progress) as task:
             for L in lengths:
-                model = _model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True)
+                model = _model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True,
+                               ionic_strength_mM, charge_model)
                 for a in radii:
                     f = out / f"first_passage_l{L:g}_a{a:g}.csv"
                     try:
@@ -190,7 +213,8 @@ def looping_cmd(
                                             progress=task(f"l/l_p={L:g} a={a:g} nm", events))
                     except IntegrationError as exc:
                         fail(str(exc))
-                    if theory:
+                    if theory and model.electrostatics is None:
+                        # the SSS theory uses the phantom chain's exact P(R)
                         res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
                     results.append(res)
                     rows.append(res.summary())

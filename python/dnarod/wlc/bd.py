@@ -245,8 +245,9 @@ class BDEquilibriumResult:
     tau_int_records: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        """The JSON summary of ``dnarod wlc bd`` (keys fixed by the public interface)."""
-        return {
+        """The JSON summary of ``dnarod wlc bd`` (keys fixed by the public interface; electrostatic runs add
+        ``ionic_strength_mM`` and ``debye_length_nm``)."""
+        out = {
             "length_lp": self.model.chain.length_lp, "n_segments": self.model.chain.n_segments,
             "dt_ns": self.model.dt, "duration_us": self.duration_us,
             "mean_cos_bend": self.mean_cos_bend.value, "mean_cos_bend_stderr": self.mean_cos_bend.stderr,
@@ -255,6 +256,10 @@ class BDEquilibriumResult:
             "com_diffusion_expected_nm2_per_ns": self.model.com_diffusion_expected_nm2_per_ns,
             "max_bond_rel_error": self.max_bond_rel_error, "elapsed_s": self.elapsed_s,
         }
+        if self.model.electrostatics is not None:
+            out["ionic_strength_mM"] = self.model.electrostatics.ionic_strength_mM
+            out["debye_length_nm"] = self.model.electrostatics.debye_length_nm
+        return out
 
 
 def _com_diffusion(com: np.ndarray, record_steps: int, dt: float, scheme: str) -> Estimate:

@@ -89,10 +89,14 @@ class LoopingResult:
     def summary(self) -> dict[str, Any]:
         """JSON summary of ``dnarod wlc looping`` (keys fixed by the public interface)."""
         m, se = self.tau_mean_ms()
-        return {"length_lp": self.model.chain.length_lp, "a_reac_nm": self.a_reac_nm, "events": self.events,
+        out = {"length_lp": self.model.chain.length_lp, "a_reac_nm": self.a_reac_nm, "events": self.events,
                 "censored": int(np.count_nonzero(self.censored)), "tau_mean_ms": m, "tau_stderr_ms": se,
                 "tau_std_ms": self.tau_std_ms(), "tau_median_ms": self.tau_median_ms(), "dt_ns": self.model.dt,
                 "theory_sss_ms": self.theory_sss_ms, "elapsed_s": self.elapsed_s}
+        if self.model.electrostatics is not None:
+            out["ionic_strength_mM"] = self.model.electrostatics.ionic_strength_mM
+            out["debye_length_nm"] = self.model.electrostatics.debye_length_nm
+        return out
 
 
 Row = tuple[float, bool, float, int]

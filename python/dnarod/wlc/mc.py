@@ -136,6 +136,10 @@ class EquilibriumResult:
         if self.method == "pivot":
             d["acceptance"] = self.acceptance
             d["autocorrelation_time"] = self.autocorrelation_time
+        el = self.extra.get("electrostatics")
+        if el is not None:
+            d["ionic_strength_mM"] = el["ionic_strength_mM"]
+            d["debye_length_nm"] = el["debye_length_nm"]
         return d
 
 
@@ -335,6 +339,7 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
         autocorrelation_time=float(tau_r2),
         extra={"n_chains": n_chains, "records_per_chain": records, "moves_per_record": mpr,
                "equilibration_moves": eq, "excluded_volume_nm": ev,
+               "electrostatics": None if electrostatics is None else electrostatics.describe(),
                "overlaps_rejected": int(sum(p["overlaps_rejected"] for p in parts)),
                "acceptance_per_chain": acc.tolist(), "step_size_per_chain_rad": dfin.tolist(),
                "r_series_nm": r},
