@@ -54,6 +54,8 @@ __all__ = ["ElectrostaticForce", "rod_electrostatic_force", "with_electrostatics
 
 Array = NDArray[np.float64]
 
+_NUCLEOTIDES = frozenset({"A", "C", "G", "T", "U", "DA", "DC", "DG", "DT", "DU"})
+
 IONIC_STRENGTH_PARAMETERS = ("ionic_strength_mM", "debye_fraction")
 """Continuation parameters of :func:`ionic_strength_family`."""
 
@@ -394,8 +396,8 @@ def phosphate_charges(pdb_path: str | Path, chains: Any = None, charge_model: st
     pdb_path : path
         PDB or mmCIF file (read with gemmi; the first model is used).
     chains : str or sequence of str, optional
-        Chain names to keep (default: every chain); only DNA residues (DA, DC, DG, DT, DU and their
-        modified forms recognised by gemmi as DNA) contribute.
+        Chain names to keep (default: every chain); only nucleic-acid residues (as tabulated by gemmi:
+        DA, DC, DG, DT, and the one-letter names A, C, G, T, U of old entries) contribute.
     charge_model, temperature_K, charge_e_per_nm
         As for :class:`dnarod.electrostatics.DebyeHuckel`.
 
@@ -411,13 +413,14 @@ def phosphate_charges(pdb_path: str | Path, chains: Any = None, charge_model: st
     from dnarod.electrostatics import dna_charge_e_per_nm
     from dnarod.units import DNA_RISE_NM
 
+    from dnarod.structure.pdbio import _read_gemmi
+
     path = Path(pdb_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"pdb_path: no such file {str(path)!r}")
     if isinstance(chains, str):
         chains = [chains]
     want = None if chains is None else {str(c) for c in chains}
-    st = gemmi.read_structure(str(path))
+    # the project's reader: falls back to 72-column PDB records for old files with junk in the charge columns
+    st = _read_gemmi(path)
     if len(st) == 0:
         raise ValueError(f"{path}: no model in the structure")
     model = st[0]
@@ -430,9 +433,11 @@ def phosphate_charges(pdb_path: str | Path, chains: Any = None, charge_model: st
         if want is not None and ch.name not in want:
             continue
         for res in ch:
+            # old PDB entries (e.g. 1CGP) name DNA residues A, C, G, T, which gemmi tabulates as RNA: any
+            # nucleic-acid residue's phosphate is taken (protein P atoms, e.g. phospho-residues, are not)
+            # (gemmi does not tabulate "T" at all)
             info = gemmi.find_tabulated_residue(res.name)
-            is_dna = (info is not None and info.is_dna()) or res.name.strip() in ("DA", "DC", "DG", "DT", "DU")
-            if not is_dna:
+            if res.name.strip() not in _NUCLEOTIDES and (info is None or not info.is_nucleic_acid()):
                 continue
             for atom in res:
                 if atom.name == "P" and (atom.altloc in ("\0", " ", "A")):

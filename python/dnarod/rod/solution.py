@@ -238,6 +238,12 @@ class RodSolution:
     def summary(self) -> dict[str, Any]:
         """The scalar results, JSON-ready (energies in kT at the model temperature), stability included."""
         out: dict[str, Any] = dict(self.energies_kT())
+        en = self.energies_pN_nm
+        ef = self.problem.model.external_force if self.problem is not None else None
+        # the external load's energy is electrostatic when the load is the Debye-Hueckel one (rod.electrostatics)
+        elec = en.get("external", 0.0) if getattr(ef, "electrostatic", False) else 0.0
+        out["energy_elastic_kT"] = (en["bend"] + en["twist"]) / self.kT
+        out["energy_electrostatic_kT"] = elec / self.kT
         out.update({
             "twist_turns": self.twist_turns(),
             "writhe_turns": self.writhe_turns(),
