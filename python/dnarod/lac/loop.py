@@ -1,0 +1,296 @@
+"""The 76-bp lac repressor loop as a Kirchhoff rod (seed paper, section 3, Figures 3 and 4).
+
+Conventions (docs/lac.md)
+-------------------------
+* Ends: one of the four LacA end-frame cases (:data:`dnarod.lac.frames.END_FRAME_CASES`); the default
+  :data:`DEFAULT_CASE` is chosen so that the U and O loops point away from the repressor (Lewis et al. 1996).
+* Loop length: ``"extend"`` (default) keeps the paper's bookkeeping, loop = operator centre spacing minus 16
+  = 76 steps: the two bound segments are extended into the loop by ideal B-DNA steps (rise 0.34 nm, twist
+  360/10.5 deg) so that 79 - 76 = 3 steps are taken off the model's ~79 steps between terminal base pairs,
+  1.5 at each end. ``"ends"`` clamps the rod directly at the model's terminal base pairs, the rod length being
+  ``length_bp`` steps. Either way the rod length is ``length_bp * 0.34 nm``; the scan in loop length keeps the
+  clamps fixed (the "relocated hand" of the paper).
+* Rod: intrinsic twist of B-DNA (omega_0 = 2 pi / 3.57 nm); A = kT 50 nm; A/C = 2/3 after stage (d).
+  Anisotropy mu = A1 / A2 with A1 the rigidity about d1 (the base-pair short axis, pointing to the major
+  groove: tilt, stiff) and A2 about d2 (the long axis: roll, soft). The default keeps the *harmonic* mean
+  2 / (1/A1 + 1/A2) = kT 50 nm, which is the bending persistence length of a rod whose stiff axis turns
+  quickly with the helical twist, so l_p stays 50 nm (``mean="arithmetic"`` keeps (A1 + A2)/2 instead).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dnarod import _validate as V
+from dnarod.bvp import ConvergenceError, SolverOptions, solve
+from dnarod.bvp.continuation import continuation, family_from_setter, move_end, twist_end
+from dnarod.geometry import quat_from_axis_angle, quat_from_matrix, quat_mul, quat_normalize, quat_to_matrix
+from dnarod.lac.frames import END_FRAME_CASES, TETRAMER_CENTROID_A, OPERATOR_CENTROIDS_A, OPERATOR_SEGMENT_BP
+from dnarod.rod.exact import ring_state
+from dnarod.rod.model import RodModel, dna_model
+from dnarod.rod.problem import RING_FRAME, BoundaryConditions, ClampedEnd, RodProblem
+from dnarod.rod.solution import RodSolution
+from dnarod.units import ANGSTROM_NM, DNA_BP_PER_TURN, DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
+
+__all__ = ["DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends", "lac_model", "ring_guess", "harmonic_rigidities",
+           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "elastic_loops", "Stage"]
+
+PAPER_LOOP_BP = 76
+"""The paper's loop length: O3-O1 operator centre spacing 92 bp minus 16."""
+OPERATOR_CENTRE_SPACING_BP = 92
+MODEL_END_STEPS = OPERATOR_CENTRE_SPACING_BP - (OPERATOR_SEGMENT_BP - 1)
+"""Steps between the terminal base pairs of the model's 14-bp segments at the wild-type spacing (79)."""
+DEFAULT_CASE = 2
+"""Index into END_FRAME_CASES used by default (see docs/lac.md: its U and O loops point away)."""
+MIN_LOOP_BP, MAX_LOOP_BP = 40, 200
+STEP_TWIST_RAD = 2 * math.pi / DNA_BP_PER_TURN
+
+
+def _q_of(R: NDArray) -> NDArray:
+    return quat_normalize(quat_from_matrix(R))
+
+
+@dataclass(frozen=True)
+class LacEnds:
+    """Clamps of the loop (nm, lab = LacA model frame) and the bookkeeping that produced them."""
+
+    start: ClampedEnd
+    end: ClampedEnd
+    case: int
+    convention: str
+    extension_steps: float
+    start_bp: str
+    end_bp: str
+
+    def bc(self) -> BoundaryConditions:
+        return BoundaryConditions(self.start, self.end)
+
+    def describe(self) -> dict[str, Any]:
+        return {"case": self.case, "start_bp": self.start_bp, "end_bp": self.end_bp,
+                "length_convention": self.convention, "extension_steps_each_end": self.extension_steps}
+
+
+def _end_from_case(r_A: Any, d1: Any, d2: Any, d3: Any) -> ClampedEnd:
+    # re-orthonormalise the 4-digit frame (the quaternion and the vectors agree to 1e-4)
+    R = np.column_stack([d1, d2, d3]).astype(float)
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    return ClampedEnd(np.asarray(r_A, float) * ANGSTROM_NM, _q_of(R))
+
+
+def lac_ends(case: int = DEFAULT_CASE, convention: str = "extend", reference_bp: int = PAPER_LOOP_BP) -> LacEnds:
+    """The loop's clamped ends.
+
+    Parameters
+    ----------
+    case : int
+        Index into :data:`END_FRAME_CASES` (0..3).
+    convention : {"extend", "ends"}
+        ``"extend"``: extend each bound segment by ``(79 - reference_bp) / 2`` ideal B-DNA steps into the loop
+        (the paper's "centre spacing minus 16" for ``reference_bp = 76``); ``"ends"``: clamp at the model's
+        terminal base pairs.
+    reference_bp : int
+        Loop length (steps) the extension is made for.
+    """
+    case = V.integer("case", case, 0, len(END_FRAME_CASES) - 1)
+    V.choice("convention", convention, ["extend", "ends"])
+    c = END_FRAME_CASES[case]
+    s = _end_from_case(c["r0"], c["d1_0"], c["d2_0"], c["d3_0"])
+    e = _end_from_case(c["rL"], c["d1_L"], c["d2_L"], c["d3_L"])
+    ext = 0.0
+    if convention == "extend":
+        ext = 0.5 * (MODEL_END_STEPS - V.integer("reference_bp", reference_bp, 1, MODEL_END_STEPS))
+        # ideal B-DNA continuation of the straight bound segment: move along d3 and turn about it
+        s = ClampedEnd(s.r_nm + ext * DNA_RISE_NM * quat_to_matrix(s.q)[:, 2], s.q).rotated_about_tangent(ext * STEP_TWIST_RAD)
+        e = ClampedEnd(e.r_nm - ext * DNA_RISE_NM * quat_to_matrix(e.q)[:, 2], e.q).rotated_about_tangent(-ext * STEP_TWIST_RAD)
+    return LacEnds(s, e, case, convention, ext, c["start_bp"], c["end_bp"])
+
+
+def harmonic_rigidities(A: float, mu: float, mean: str = "harmonic") -> tuple[float, float]:
+    """(A1, A2) with A1 / A2 = mu and the chosen mean equal to A (pN nm^2)."""
+    mu = V.positive("anisotropy", mu)
+    V.choice("mean", mean, ["harmonic", "arithmetic"])
+    if mean == "harmonic":
+        A2 = A * (1 + mu) / (2 * mu)
+    else:
+        A2 = 2 * A / (1 + mu)
+    return mu * A2, A2
+
+
+def lac_model(length_bp: float, *, anisotropy: float = 1.0, a_over_c: float = 2.0 / 3.0, mean: str = "harmonic",
+              temperature_K: float = 298.15) -> RodModel:
+    """DNA rod of ``length_bp`` steps with B-DNA intrinsic twist, A = kT 50 nm, C = A / a_over_c."""
+    L = V.in_range("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP) * DNA_RISE_NM
+    m = dna_model(L, a_over_c=a_over_c, temperature_K=temperature_K, omega_0=intrinsic_twist_rad_per_nm())
+    A = float(m.A1)
+    A1, A2 = harmonic_rigidities(A, anisotropy, mean)
+    return m.replace(A1=A1, A2=A2)
+
+
+def set_anisotropy(problem: RodProblem, mu: float, mean: str = "harmonic", A: float | None = None) -> RodProblem:
+    """The problem with A1 / A2 = mu at fixed (harmonic or arithmetic) mean ``A`` (default kT 50 nm)."""
+    A = kT_pN_nm(problem.model.temperature_K) * 50.0 if A is None else A
+    A1, A2 = harmonic_rigidities(A, mu, mean)
+    return problem.with_model(A1=A1, A2=A2)
+
+
+def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points: int = 400) -> float:
+    """Smallest distance between centreline points more than ``exclude_nm`` apart along the rod (nm).
+
+    Neighbouring points are excluded because their distance is set by the arclength, not by a contact; 10 nm
+    (about 30 bp) is longer than any bend of the loop needs to bring two points back together.
+    """
+    s = np.linspace(0.0, solution.s_nm[-1], points)
+    r, _ = solution.at(s)
+    d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
+    far = np.abs(s[:, None] - s[None, :]) > exclude_nm
+    return float(d[far].min()) if np.any(far) else float("nan")
+
+
+def points_away(solution: RodSolution) -> bool:
+    """True if the loop bulges away from the repressor: its centroid lies beyond the operators' midpoint
+    on the side opposite the tetramer centroid."""
+    mid = 0.5 * (np.asarray(OPERATOR_CENTROIDS_A["EF"]) + np.asarray(OPERATOR_CENTROIDS_A["GH"])) * ANGSTROM_NM
+    prot = np.asarray(TETRAMER_CENTROID_A) * ANGSTROM_NM
+    c = solution.r_nm.mean(axis=0)
+    return bool(np.dot(c - mid, mid - prot) > 0)
+
+
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0) -> dict[str, Any]:
+    """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm)."""
+    e = solution.energies_kT()
+    el = e["energy_bend_kT"] + e["energy_twist_kT"]
+    st = solution.check_stability()
+    return {
+        "energy_total_kT": el + electrostatic_kT,
+        "energy_elastic_kT": el,
+        "energy_bend_kT": e["energy_bend_kT"],
+        "energy_twist_kT": e["energy_twist_kT"],
+        "energy_electrostatic_kT": electrostatic_kT,
+        "twist_turns": solution.twist_turns(),
+        "excess_twist_turns": solution.excess_twist_turns(),
+        "writhe_turns": solution.writhe_turns(),
+        "link_turns": solution.link_turns(),
+        "min_self_distance_nm": min_self_distance_nm(solution),
+        "stable": None if st is None else bool(st["stable"]),
+        "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
+        "points_away": points_away(solution),
+        "end_forces_pN": solution.end_forces_pN().tolist(),
+        "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
+    }
+
+
+def ring_guess(problem_model: RodModel, start: ClampedEnd, plane_angle_rad: float) -> tuple[RodProblem, Callable]:
+    """Closed exact circle clamped at ``start``, its plane turned by ``plane_angle_rad`` about the start tangent.
+
+    The circle of :func:`dnarod.rod.exact.ring_state` (start frame RING_FRAME at the origin, bending about
+    d1) is moved rigidly so that its start frame is ``start.q e3(phi)``, and every section is relabelled by
+    e3(-phi) so that the start frame is ``start.q``; for an isotropic rod that relabelling is a symmetry,
+    so the result is an exact equilibrium bent about the direction at angle phi from d1.
+    """
+    L = problem_model.length_nm
+    Qs = quat_mul(start.q, quat_from_axis_angle([0, 0, 1], plane_angle_rad))
+    G = quat_mul(Qs, np.array([RING_FRAME[0], -RING_FRAME[1], -RING_FRAME[2], -RING_FRAME[3]]))
+    Rg = quat_to_matrix(G)
+    post = quat_from_axis_angle([0, 0, 1], -plane_angle_rad)
+
+    def guess(s_nm: NDArray) -> NDArray:
+        Y = ring_state(problem_model, 0.0, s_nm)
+        out = np.empty_like(Y)
+        out[0:3] = Rg @ Y[0:3] + start.r_nm[:, None]
+        q = quat_mul(quat_mul(G[None, :], Y[3:7].T), post[None, :])
+        out[3:7] = q.T
+        out[7:10] = Rg @ Y[7:10]
+        out[10:13] = Rg @ Y[10:13]
+        return out
+
+    omega0L = float(problem_model.omega_0) * L
+    end = start.rotated_about_tangent(omega0L)
+    return RodProblem(problem_model, BoundaryConditions(start, end), closed=True), guess
+
+
+# --- the Figure 3 pipeline -----------------------------------------------------------------------------
+@dataclass
+class Stage:
+    """One stage of the pipeline: its name, the solution reached and the wall time (s)."""
+
+    name: str
+    solution: RodSolution
+    elapsed_s: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _follow(family: Callable[[float], RodProblem], guess: Any, start: float, stop: float, what: str, *,
+            method: str = "natural", max_steps: int = 200) -> RodSolution:
+    """Continue and insist on reaching ``stop``; failures are raised with the branch's own diagnostics."""
+    try:
+        br = continuation(family, start, stop, guess=guess, method=method, stability=False, max_steps=max_steps)
+    except ConvergenceError as exc:
+        raise ConvergenceError(f"lac pipeline, {what}: {exc}") from exc
+    if not br.completed and method == "natural":
+        # a fold on the natural path: retry with pseudo-arclength, which can turn round it
+        br = continuation(family, start, stop, guess=guess, method="arclength", stability=False, max_steps=max_steps)
+    if not br.completed:
+        raise ConvergenceError(f"lac pipeline, {what}: continuation stopped ({br.message}) at p = "
+                               f"{br.points[-1].parameter:.4g} of [{start}, {stop}]")
+    return br.last
+
+
+def _with_problem(sol: RodSolution, problem: RodProblem) -> RodSolution:
+    """Re-solve ``problem`` from ``sol`` (one Newton solve), so the solution object carries that problem."""
+    return solve(problem, sol)
+
+
+def elastic_loops(length_bp: int = PAPER_LOOP_BP, *, ends: LacEnds | None = None, anisotropy: float = 4.0,
+                  mean: str = "harmonic", plane_angle_rad: float = 0.0,
+                  progress: Callable[[str], None] | None = None) -> dict[str, list[Stage]]:
+    """Stages (a)-(d) of Figure 3 for both loops, returning ``{"U": [...], "O": [...]}``.
+
+    (a) exact closed circle (isotropic, A/C = 1, B-DNA intrinsic twist, zero charge) clamped at the loop start;
+    (b) move the other end to the second repressor hand, position and frame together (positions linearly,
+        frame by slerp; moving the position first and the frame second passes a fold, see docs/lac.md);
+    (c) rotate that end about its tangent by -1 turn: the two solutions differ by one unit of linking number,
+        the underwound one is U and the overwound one is O (classified by the excess twist);
+    (d) A/C from 1 to 2/3, then anisotropy A1/A2 from 1 to ``anisotropy`` at fixed mean rigidity.
+    """
+    ends = ends or lac_ends()
+    say = progress or (lambda _m: None)
+    t = time.perf_counter()
+    m0 = lac_model(length_bp, a_over_c=1.0)
+    ring, g = ring_guess(m0, ends.start, plane_angle_rad)
+    a = solve(ring, g)
+    ta = time.perf_counter() - t
+    say(f"(a) ring: {a.energy_kT:.2f} kT")
+    t = time.perf_counter()
+    b = _follow(move_end(ring, ends.bc()), a, 0.0, 1.0, "(b) move end", method="arclength")
+    tb = time.perf_counter() - t
+    say(f"(b) end moved: {b.energy_kT:.2f} kT")
+    t = time.perf_counter()
+    c = _follow(twist_end(b.problem, -1.0), b, 0.0, 1.0, "(c) rotate end by -1 turn")
+    tc = time.perf_counter() - t
+    say(f"(c) end rotated by -1 turn: {c.energy_kT:.2f} kT")
+    # the two linking-number classes; the one with negative excess twist is underwound
+    pair = sorted([(b, tb, 0.0), (c, tc, -1.0)], key=lambda x: x[0].excess_twist_turns())
+    out: dict[str, list[Stage]] = {}
+    for name, (sol, tt, turns) in zip(("U", "O"), pair):
+        st = [Stage("a_ring", a, ta), Stage("b_move_end", b, tb),
+              Stage("c_rotate_end", sol, tt, {"extra_end_turns": turns})]
+        t = time.perf_counter()
+        d1 = _follow(lambda p, pr=sol.problem: pr.with_model(C=float(pr.model.A1) / p), sol, 1.0, 2.0 / 3.0,
+                     f"{name} (d) A/C 1 -> 2/3")
+        st.append(Stage("d_A_over_C", d1, time.perf_counter() - t))
+        say(f"{name} (d) A/C = 2/3: {d1.energy_kT:.2f} kT")
+        if anisotropy != 1.0:
+            t = time.perf_counter()
+            d2 = _follow(lambda p, pr=d1.problem: set_anisotropy(pr, p, mean), d1, 1.0, float(anisotropy),
+                         f"{name} (d) anisotropy 1 -> {anisotropy}")
+            st.append(Stage("d_anisotropy", d2, time.perf_counter() - t, {"anisotropy": anisotropy, "mean": mean}))
+            say(f"{name} (d) A1/A2 = {anisotropy}: {d2.energy_kT:.2f} kT")
+        out[name] = st
+    return out
