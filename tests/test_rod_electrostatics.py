@@ -249,3 +249,53 @@ def test_phosphates_of_a_pdb(reference_dir):
     assert 0.5 < np.median(step) < 0.8
     with pytest.raises(ValueError, match="chains"):
         phosphate_charges(path, chains="ZZ")
+
+
+_CFG = """
+[model]
+length_nm = 26.0
+[initial]
+type = "ring"
+[bc]
+end_r_nm = [4.0, -1.5, 1.0]
+end_q = [-0.376691494617588, 0.7917679872081037, -0.1712234066443582, 0.4493211739193873]
+[[continuation]]
+parameter = "move_end"
+steps = 5
+"""
+
+
+def test_cli_rod_solve_with_ionic_strength(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    runner = CliRunner()
+    cfg = tmp_path / "loop.toml"
+    cfg.write_text(_CFG)
+    out = {}
+    for tag, extra in (("plain", []), ("salt", ["--ionic-strength-mM", "25", "--charge-model", "manning"])):
+        js = tmp_path / f"{tag}.json"
+        res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / tag), "--json", str(js), *extra])
+        assert res.exit_code == 0, res.output
+        out[tag] = json.loads(js.read_text())
+    p, s = out["plain"], out["salt"]
+    assert p["energy_electrostatic_kT"] == 0.0 and p["ionic_strength_mM"] is None and p["debye_length_nm"] is None
+    assert np.isclose(p["energy_elastic_kT"], p["energy_kT"])
+    assert s["ionic_strength_mM"] == 25.0 and np.isclose(s["debye_length_nm"], 1.922, atol=2e-3)
+    assert np.isclose(s["energy_elastic_kT"] + s["energy_electrostatic_kT"], s["energy_kT"], rtol=1e-12)
+    assert s["energy_electrostatic_kT"] > 0 and s["energy_kT"] > p["energy_kT"]
+    assert s["stages"][-1]["parameter"] == "electrostatics"
+    # the same through the TOML table
+    cfg2 = tmp_path / "loop2.toml"
+    cfg2.write_text(_CFG + "[electrostatics]\nionic_strength_mM = 25.0\nsteps = 4\n")
+    js = tmp_path / "toml.json"
+    res = runner.invoke(app, ["rod", "solve", str(cfg2), "--out", str(tmp_path / "toml"), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    assert np.isclose(json.loads(js.read_text())["energy_kT"], s["energy_kT"], rtol=1e-6)
+    for bad, word in ((["--ionic-strength-mM", "-10"], "ionic_strength_mM"), (["--charge-model", "bare"], "ionic"),
+                      (["--ionic-strength-mM", "10", "--charge-model", "stigter"], "charge_model")):
+        res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "bad"), *bad])
+        assert res.exit_code == 2 and word in res.output, res.output

@@ -153,8 +153,38 @@ def build_model(tab: dict[str, Any]):
                     kappa2_0=prof("kappa2_0_per_nm", 0.0), omega_0=prof("omega_0_per_nm", 0.0), temperature_K=T)
 
 
+ELECTROSTATICS_KEYS = {"ionic_strength_mM", "charge_model", "charge_e_per_nm", "cutoff_debye", "exclude_nm",
+                       "steps", "method"}
+
+
+def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float):
+    """DebyeHuckel from the [electrostatics] table (None without one or without ionic_strength_mM)."""
+    from dnarod.electrostatics import DebyeHuckel
+
+    if not tab:
+        return None
+    bad = set(tab) - ELECTROSTATICS_KEYS
+    if bad:
+        raise ValueError(f"unknown [electrostatics] keys {sorted(bad)}; valid: {sorted(ELECTROSTATICS_KEYS)}")
+    if tab.get("ionic_strength_mM") is None:
+        if set(tab) - {"steps", "method"}:
+            raise ValueError("[electrostatics] needs ionic_strength_mM (mM, > 0)")
+        return None
+    I = float(tab["ionic_strength_mM"])
+    if not I > 0:
+        # I = 0 would be an unscreened Coulomb rod (lambda_D infinite): not a Debye-length continuation target
+        raise ValueError(f"ionic_strength_mM must be > 0 mM, got {I:g}")
+    kw = {k: tab[k] for k in ("charge_model", "charge_e_per_nm", "cutoff_debye", "exclude_nm") if k in tab}
+    return DebyeHuckel(I, temperature_K=temperature_K, **kw)
+
+
 def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str, Any]]:
-    """Run a rod config: initial state, then the continuation schedule. Returns (solution, report)."""
+    """Run a rod config: initial state, then the continuation schedule. Returns (solution, report).
+
+    With an ``[electrostatics]`` table, the Debye-Hueckel load is switched on by continuation in
+    lambda_D / lambda_D(target) from 0 to 1: at the stage ``parameter = "electrostatics"`` of the schedule, or
+    after the last stage when the schedule has none (the closed ring cannot carry it: the end must move first).
+    """
     from dnarod.bvp import SolverOptions, solve
     from dnarod.bvp.continuation import continuation, model_parameter, move_end, twist_end
     from dnarod.bvp.stability import stability
@@ -180,12 +210,30 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
         # approach of the ends buckles it): the exact ring is the only start offered
         raise ValueError(f"[initial] type must be 'ring', got {kind!r}")
     report: dict[str, Any] = {"stages": [], "newton_iterations": sol.diagnostics.get("newton_iterations", 0)}
-    for k, stage in enumerate(cfg.get("continuation", [])):
+    etab = cfg.get("electrostatics") or {}
+    dh = build_electrostatics(etab, model.temperature_K)
+    schedule = list(cfg.get("continuation", []))
+    if dh is not None and not any(st.get("parameter") == "electrostatics" for st in schedule):
+        schedule.append({"parameter": "electrostatics"})
+    report["electrostatics"] = None if dh is None else {
+        "ionic_strength_mM": dh.ionic_strength_mM, "debye_length_nm": dh.debye_length_nm,
+        "charge_model": dh.charge_model, "line_charge_e_per_nm": dh.line_charge}
+    for k, stage in enumerate(schedule):
         par = stage.get("parameter")
         method = stage.get("method", "arclength")
         steps = int(stage.get("steps", 10))
         prob = sol.problem
-        if par == "move_end":
+        if par == "electrostatics":
+            from dnarod.rod.electrostatics import ionic_strength_family
+
+            if dh is None:
+                raise ValueError("an electrostatics stage needs [electrostatics] ionic_strength_mM "
+                                 "(or --ionic-strength-mM)")
+            # natural continuation: the Debye fraction is a monotonic, fold-free parameter for salt
+            method = stage.get("method", etab.get("method", "natural"))
+            steps = int(stage.get("steps", etab.get("steps", 4)))
+            fam, a, b = ionic_strength_family(prob, dh), 0.0, 1.0
+        elif par == "move_end":
             bc = cfg.get("bc")
             if bc is None:
                 raise ValueError("a move_end stage needs a [bc] table with the target boundary conditions")
@@ -223,9 +271,16 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
 
 @app.command("solve")
 def solve_cmd(
-    config: Path = typer.Argument(..., help="TOML file: [model], [initial], [bc], [[continuation]], [solver]."),
+    config: Path = typer.Argument(..., help="TOML file: [model], [initial], [bc], [[continuation]], [solver], "
+                                            "[electrostatics]."),
     out: Path = typer.Option(Path("results/rod"), "--out", help="Output directory (HDF5, CSV, PDB, PNG)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/summary.json)."),
+    ionic_strength_mM: float | None = typer.Option(
+        None, "--ionic-strength-mM", help="Screened (Debye-Hueckel) self-interaction at this ionic strength (mM); "
+                                          "overrides [electrostatics] ionic_strength_mM. Default: none."),
+    charge_model: str | None = typer.Option(
+        None, "--charge-model", help="DNA charge: manning (default, 1/xi of the bare charge), bare or user "
+                                     "(charge_e_per_nm in [electrostatics])."),
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
     from dnarod import io
@@ -237,6 +292,16 @@ def solve_cmd(
     except (OSError, tomllib.TOMLDecodeError) as exc:
         fail(f"cannot read {config}: {exc}")
     with user_errors():
+        if ionic_strength_mM is not None or charge_model is not None:
+            etab = dict(cfg.get("electrostatics") or {})
+            if ionic_strength_mM is not None:
+                etab["ionic_strength_mM"] = ionic_strength_mM
+            if charge_model is not None:
+                etab["charge_model"] = charge_model
+                if etab.get("ionic_strength_mM") is None:
+                    raise ValueError("--charge-model needs --ionic-strength-mM (or [electrostatics] "
+                                     "ionic_strength_mM)")
+            cfg = {**cfg, "electrostatics": etab}
         try:
             sol, report = run_config(cfg, progress=lambda k, p: console.print(f"stage {k}: {p} done"))
         except (ConvergenceError, RuntimeError) as exc:
@@ -247,6 +312,10 @@ def solve_cmd(
     summary.update({"energy_external_kT": s.get("energy_external_kT", 0.0), "lowest_eigenvalue": s["lowest_eigenvalue"],
                     "newton_iterations": report["newton_iterations"], "mesh_nodes": sol.nodes,
                     "stages": report["stages"]})
+    el = report.get("electrostatics")
+    summary.update({"energy_electrostatic_kT": s["energy_electrostatic_kT"], "energy_elastic_kT": s["energy_elastic_kT"],
+                    "debye_length_nm": None if el is None else el["debye_length_nm"],
+                    "ionic_strength_mM": None if el is None else el["ionic_strength_mM"]})
     summary["files"] = _write_outputs(sol, out, "solution", f"dnarod rod solve {config}")
     summary["elapsed_s"] = time.perf_counter() - t0
     io.write_json(json_path or out / "summary.json", summary)
