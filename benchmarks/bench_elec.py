@@ -8,6 +8,9 @@
    continuation in lambda_D / lambda_D(25 mM) from 0 to 1 in 4 natural steps. Two ratios: the full pipeline
    (ring -> loop -> 25 mM) against the plain pipeline (ring -> loop), and one electrostatic Newton iteration
    against one plain Newton iteration on the same mesh.
+
+On a loaded machine run it with ``OPENBLAS_NUM_THREADS=1``: a multithreaded OpenBLAS competing with other
+processes for two cores made the dense 3M x 3M LU 10-100x slower (1.3 ms single-threaded, up to 0.27 s).
 """
 
 from __future__ import annotations
@@ -117,8 +120,8 @@ def run(quick: bool) -> list[dict]:
     t_el = min(per_it(fam(1.0)) for _ in range(1 if quick else 3))
     rows.append({"name": f"electrostatic / plain Newton iteration (M = {loop.nodes})", "unit": "s",
                  "baseline": t_plain, "value": t_el, "ratio": t_plain / t_el, "goal": "",
-                 "note": "dominated by SuperLU of the Newton matrix with the dense load block (the plain solver "
-                         "uses a banded LU); see docs/electrostatics.md"})
+                 "note": "band LU + Woodbury for the dense load block (3M band solves, a 3M x 3M LU) against the "
+                         "plain solver's band LU with chord steps; see docs/electrostatics.md"})
     return rows
 
 

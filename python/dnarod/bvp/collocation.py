@@ -144,6 +144,33 @@ class BandedLU:
         return x
 
 
+class LowRankLU:
+    """Newton matrix ``J = J_band + D E^T`` with a dense load block D (n, 3M) in the position columns only.
+
+    Woodbury: ``J^-1 r = y - Z (I + E^T Z)^-1 y[cols]`` with ``y = J_band^-1 r`` and ``Z = J_band^-1 D``, so the
+    nonlocal load costs 3M band solves and one dense (3M, 3M) LU instead of a sparse LU with dense fill-in.
+    """
+
+    def __init__(self, band: BandedLU, D: Array, cols: Array) -> None:
+        from scipy.linalg import lu_factor
+
+        Z = band.solve(D)
+        if not np.all(np.isfinite(Z)):
+            raise RuntimeError("band factor of the local part is singular")
+        C = np.eye(len(cols)) + Z[cols]
+        self._C = lu_factor(C, check_finite=True)
+        u = np.abs(np.diag(self._C[0]))
+        if u.min() <= 1e-13 * u.max():
+            raise RuntimeError("capacitance matrix of the load block is singular")
+        self.band, self.Z, self.cols = band, Z, cols
+
+    def solve(self, b: Array) -> Array:
+        from scipy.linalg import lu_solve
+
+        y = self.band.solve(b)
+        return y - self.Z @ lu_solve(self._C, y[self.cols])
+
+
 _PATTERNS: dict[int, tuple[Array, Array, Array]] = {}
 """Sparsity patterns of the Newton matrix by node count (they depend on M only)."""
 _COO: dict[int, tuple[Array, Array]] = {}
@@ -322,17 +349,24 @@ class Discretisation:
         return np.concatenate([Ba.ravel(), AB, Bb.ravel()]), Jm
 
     def factorise(self, Y: Array):
-        """LU of the Newton matrix: LAPACK band LU without a load, sparse LU (SuperLU) with one."""
-        if self.load is not None:
-            return spla.splu(self.jacobian(Y))
-        data, _ = self._local_data(Y)
+        """LU of the Newton matrix: LAPACK band LU without a load; with one, the band LU of the local part and
+        a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the whole matrix
+        when the local part alone is singular."""
+        data, Jm = self._local_data(Y)
         if _COO.get(self.M) is None:
             self._pattern = None
             _PATTERNS.pop(self.M, None)
             self._sparsity()
             _COO[self.M] = self._coo
         rows, cols = _COO[self.M]
-        return BandedLU(self.n, rows, cols, data)
+        if self.load is None:
+            return BandedLU(self.n, rows, cols, data)
+        try:
+            band = BandedLU(self.n, rows, cols, data)
+            D, pos = self._load_columns(Y, Jm)
+            return LowRankLU(band, D, pos)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError):
+            return spla.splu(self.jacobian(Y))
 
     def jacobian(self, Y: Array, stages: tuple | None = None) -> sp.csc_matrix:
         """Newton matrix dR/dY (n x n, CSC) of :meth:`residual`, with Y flattened node-major."""
@@ -349,6 +383,25 @@ class Discretisation:
         if g is not None:
             Jmat = Jmat + self._load_block(Y, Jm)
         return Jmat
+
+    def _load_columns(self, Y: Array, Jm: Array) -> tuple[Array, Array]:
+        """The load block as dense columns (n, 3M) and the position columns (3M,) they occupy."""
+        M = self.M
+        D = self._load_dense(Y, Jm)
+        cols = (NSTATE * np.arange(M)[:, None] + np.arange(3)[None, :]).ravel()
+        out = np.zeros((self.n, 3 * M))
+        out[7:7 + NSTATE * (M - 1)] = D.reshape(NSTATE * (M - 1), 3 * M)
+        return out, cols
+
+    def _load_dense(self, Y: Array, Jm: Array) -> Array:
+        G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)
+        h = self.h[:, None, None]
+        E = np.zeros((NSTATE, 3))
+        E[7:10] = -np.eye(3)
+        JmE = Jm @ E                                           # (M-1, 13, 3)
+        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # multiplies G_i
+        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies G_{i+1}
+        return np.einsum("iab,ibjc->iajc", P, G[:-1]) + np.einsum("iab,ibjc->iajc", Q, G[1:])
 
     def _load_block(self, Y: Array, Jm: Array) -> sp.csc_matrix:
         G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)
@@ -781,7 +834,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     }
     sol = RodSolution.from_scaled(problem, disc, Y, diag)
     sol._disc = disc
-    if isinstance(res.lu, BandedLU):
+    if isinstance(res.lu, (BandedLU, LowRankLU)):
         # a factorisation for the next continuation step's first Newton step
         sol._factor = (disc.M, res.lu)
     return sol
