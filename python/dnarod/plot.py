@@ -140,3 +140,78 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
     ax.legend(fontsize=8, frameon=False)
     ax.grid(alpha=0.3, which="both")
     return _save(fig, path)
+
+
+# --- lac repressor loop (Figures 3 and 4) ------------------------------------------------------------------
+def _operator_stub(r_nm: np.ndarray, d3: np.ndarray, into: bool, n_bp: int = 14, rise_nm: float = 0.34) -> np.ndarray:
+    """A straight B-DNA stub of ``n_bp`` base pairs continuing from an end frame (into or out of the loop)."""
+    sgn = 1.0 if into else -1.0
+    t = np.linspace(0.0, (n_bp - 1) * rise_nm, 20)
+    return r_nm[None, :] + sgn * t[:, None] * d3[None, :]
+
+
+def lac_loops_3d(loops: Mapping[str, Sequence[tuple[str, np.ndarray]]], ends: Mapping[str, np.ndarray],
+                 path: str | os.PathLike[str], *, protein_nm: Mapping[str, np.ndarray] | None = None,
+                 title: str | None = None) -> Path:
+    """3D views of lac loops, one panel per key of ``loops`` (e.g. U, O), each with labelled centrelines (nm).
+
+    ``ends`` holds ``r0``, ``d3_0``, ``rL``, ``d3_L`` (nm / unit vectors): the operator segments are drawn as
+    14-bp straight stubs outward from the clamps, for reference only. ``protein_nm``: chain centroids drawn
+    as grey points.
+    """
+    keys = list(loops)
+    fig = plt.figure(figsize=(5.2 * len(keys), 5.0))
+    for i, k in enumerate(keys):
+        ax = fig.add_subplot(1, len(keys), i + 1, projection="3d")
+        cols = plt.cm.viridis(np.linspace(0.15, 0.85, max(1, len(loops[k]))))
+        for (lab, r), c in zip(loops[k], cols):
+            ax.plot(r[:, 0], r[:, 1], r[:, 2], color=c, lw=2.0, label=lab)
+        for st in (_operator_stub(ends["r0"], ends["d3_0"], into=False), _operator_stub(ends["rL"], ends["d3_L"], into=True)):
+            ax.plot(st[:, 0], st[:, 1], st[:, 2], color="C3", lw=6, alpha=0.7, solid_capstyle="round")
+        if protein_nm:
+            p = np.asarray(list(protein_nm.values()))
+            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=400, color="0.6", alpha=0.5)
+        allp = np.vstack([r for _, r in loops[k]])
+        c0, h = allp.mean(axis=0), 0.6 * np.ptp(allp, axis=0).max()
+        ax.set_xlim(c0[0] - h, c0[0] + h); ax.set_ylim(c0[1] - h, c0[1] + h); ax.set_zlim(c0[2] - h, c0[2] + h)
+        ax.set_xlabel("x (nm)"); ax.set_ylabel("y (nm)"); ax.set_zlabel("z (nm)")
+        ax.set_title(f"{k} loop"); ax.legend(fontsize=7, loc="upper left")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def lac_energy_bars(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: str | None = None) -> Path:
+    """Energy bars (Figure 3f style): rows with ``label``, ``loop`` and ``energy_total_kT``,
+    ``energy_elastic_kT``, ``energy_electrostatic_kT`` (kT)."""
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows)), 4.0))
+    x = np.arange(len(rows))
+    w = 0.27
+    for j, (key, lab) in enumerate((("energy_total_kT", "T total"), ("energy_elastic_kT", "E elastic"),
+                                    ("energy_electrostatic_kT", "Q electrostatic"))):
+        ax.bar(x + (j - 1) * w, [r[key] for r in rows], w, label=lab)
+    ax.set_xticks(x, [f"{r['loop']}: {r['label']}" for r in rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("energy (kT)")
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)
+
+
+def lac_length_scan(curves: Mapping[str, Sequence[Mapping]], path: str | os.PathLike[str], *,
+                    title: str | None = None) -> Path:
+    """Figure 4c: elastic energy (kT) versus loop length (bp), one curve per label; optimum marked."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    for i, (lab, rows) in enumerate(curves.items()):
+        n = [r["length_bp"] for r in rows]
+        e = [r["energy_elastic_kT"] for r in rows]
+        ls = "--" if "CAP" in lab else "-"
+        ax.plot(n, e, ls, marker="o", ms=3, color=f"C{i // 2 if len(curves) == 4 else i}", label=lab)
+        k = int(np.argmin(e))
+        ax.plot(n[k], e[k], "*", ms=12, color=ax.lines[-1].get_color())
+    ax.set_xlabel("loop length (bp)")
+    ax.set_ylabel("elastic energy (kT)")
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return _save(fig, path)

@@ -33,11 +33,12 @@ def _root(
 
 
 def _register() -> None:
-    from dnarod.cli import reproduce, rod, structure, wlc
+    from dnarod.cli import lac, reproduce, rod, structure, wlc
 
     app.add_typer(wlc.app, name="wlc")
     app.add_typer(rod.app, name="rod")
     app.add_typer(structure.app, name="structure")
+    app.add_typer(lac.app, name="lac")
     app.command("reproduce")(reproduce.reproduce)
 
 

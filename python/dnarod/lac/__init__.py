@@ -1,0 +1,126 @@
+"""The lac repressor DNA loop (seed paper, section 3; Figures 3 and 4). Conventions: docs/lac.md.
+
+``solve_loop`` runs the Figure 3 pipeline (ring -> move end -> rotate end -> A/C -> anisotropy [-> CAP])
+for the U or the O loop and returns the solution with its report; ``scan_length`` gives the Figure 4c data.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from dnarod import _validate as V
+from dnarod.lac.cap import cap_profiles, cap_segment_nm, with_cap
+from dnarod.lac.frames import CITATION, END_FRAME_CASES
+from dnarod.lac.loop import (DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, MODEL_END_STEPS, PAPER_LOOP_BP, LacEnds,
+                             _follow, elastic_loops, lac_ends, lac_model, loop_report, min_self_distance_nm,
+                             points_away)
+from dnarod.rod.solution import RodSolution
+from dnarod.units import DNA_RISE_NM
+
+__all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends",
+           "lac_model", "elastic_loops", "loop_report", "min_self_distance_nm", "points_away", "solve_loop",
+           "add_cap", "scan_length", "electrostatics_available", "LOOPS"]
+
+LOOPS = ("U", "O")
+
+
+def electrostatics_available() -> bool:
+    """True when the rod electrostatics module (dnarod.rod.electrostatics) is installed."""
+    try:
+        import dnarod.rod.electrostatics  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _check_loop(loop: str) -> str:
+    return V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
+
+
+def add_cap(solution: RodSolution, *, stiffening: float = 20.0, max_steps: int = 600) -> RodSolution:
+    """Continue a plain loop in the CAP strength from 0 to 1 (raises ConvergenceError if it cannot)."""
+    pr = solution.problem
+    base = {k: float(getattr(pr.model, k)) for k in ("A1", "A2", "C")}
+    prof = cap_profiles()
+    return _follow(lambda p: with_cap(pr, p, base=base, stiffening=stiffening, profiles=prof), solution, 0.0, 1.0,
+                   "CAP strength 0 -> 1", max_steps=max_steps)
+
+
+def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
+               ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
+               convention: str = "extend", mean: str = "harmonic",
+               progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
+    """One lac loop through the whole pipeline; returns ``(solution, report)``.
+
+    Parameters
+    ----------
+    loop : {"U", "O"}
+        Underwound or overwound linking-number class.
+    length_bp : int
+        Loop length in base-pair steps (rod length ``length_bp * 0.34 nm``), 40..200.
+    anisotropy : float
+        A1 / A2 (1: isotropic), at fixed ``mean`` rigidity kT 50 nm.
+    ionic_strength_mM : float or None
+        None: no electrostatics. Otherwise needs :mod:`dnarod.rod.electrostatics`.
+    cap : bool
+        Add the CAP segment by continuation in its strength.
+    case, convention : see :func:`dnarod.lac.lac_ends`.
+    """
+    loop = _check_loop(loop)
+    length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
+    V.positive("anisotropy", anisotropy)
+    if ionic_strength_mM is not None:
+        V.positive("ionic_strength_mM", ionic_strength_mM, "mM")
+        if not electrostatics_available():
+            raise NotImplementedError(
+                "ionic_strength_mM needs the rod electrostatics module dnarod.rod.electrostatics, which this "
+                "installation does not have yet; run without an ionic strength (no electrostatics)")
+        raise NotImplementedError("lac loops with electrostatics are not wired up yet (Figure 3e is future work)")
+    t0 = time.perf_counter()
+    ends = lac_ends(case, convention)
+    stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]
+    sol = stages[-1].solution
+    if cap:
+        sol = add_cap(sol)
+    rep = loop_report(sol)
+    out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "ionic_strength_mM": ionic_strength_mM,
+           "cap": bool(cap)}
+    out.update({k: rep[k] for k in ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns",
+                                    "writhe_turns", "link_turns", "min_self_distance_nm", "stable", "end_forces_pN",
+                                    "end_torques_pN_nm")})
+    out["elapsed_s"] = time.perf_counter() - t0
+    out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "rod_length_nm": length_bp * DNA_RISE_NM,
+                      "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
+                                 for s in stages], "citation": CITATION}
+    return sol, out
+
+
+def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_bp: int = 90, anisotropy: float = 4.0,
+                case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic",
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
+
+    The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
+    reached by continuation in the rod length from the previous one.
+    """
+    loop = _check_loop(loop)
+    a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
+    b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
+    t0 = time.perf_counter()
+    sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean)
+    rows = []
+    for n in range(a, b + 1):
+        if n > a:
+            sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
+                          n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp")
+        rep = loop_report(sol)
+        rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
+                                                             "writhe_turns", "link_turns", "min_self_distance_nm",
+                                                             "stable")}})
+        if progress:
+            progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
+    best = min(rows, key=lambda r: r["energy_elastic_kT"])
+    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows,
+            "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
+            "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention, "mean_rigidity": mean}

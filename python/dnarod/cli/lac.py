@@ -1,0 +1,96 @@
+"""``dnarod lac``: the lac repressor loop (seed paper section 3, Figures 3 and 4). Conventions: docs/lac.md."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+import contextlib
+from collections.abc import Iterator
+
+from dnarod.cli._common import console, fail, user_errors
+
+
+@contextlib.contextmanager
+def _lac_errors() -> Iterator[None]:
+    """Input errors, missing features and solver failures as one-line CLI errors."""
+    from dnarod.bvp import ConvergenceError
+
+    with user_errors():
+        try:
+            yield
+        except (NotImplementedError, ConvergenceError) as exc:
+            fail(str(exc))
+
+app = typer.Typer(help="The 76-bp lac repressor DNA loop: U and O solutions, anisotropy, CAP, loop length "
+                       "(energies in kT at 298.15 K, lengths in nm).", no_args_is_help=True)
+
+SOLVE_KEYS = ("loop", "length_bp", "anisotropy", "ionic_strength_mM", "cap", "energy_total_kT", "energy_elastic_kT",
+              "energy_electrostatic_kT", "twist_turns", "writhe_turns", "link_turns", "min_self_distance_nm", "stable",
+              "end_forces_pN", "end_torques_pN_nm", "elapsed_s")
+
+
+@app.command("solve")
+def solve_cmd(
+    loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
+    anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (1 = isotropic)."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Ionic strength (mM); omit for no electrostatics."),
+    cap: bool = typer.Option(False, "--cap", help="Add the CAP segment (continuation in its strength 0 -> 1)."),
+    length_bp: int = typer.Option(76, "--length-bp", help="Loop length in base-pair steps (40..200)."),
+    convention: str = typer.Option("extend", "--convention", help="extend (paper's 76 bp) or ends (clamp at the model's terminal bp)."),
+    case: int = typer.Option(2, "--case", help="End-frame case 0..3 (docs/lac.md)."),
+    mean: str = typer.Option("harmonic", "--mean", help="Mean rigidity kept at kT 50 nm: harmonic or arithmetic."),
+    json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
+    out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
+) -> None:
+    """Solve one lac loop through the Figure 3 pipeline and report energies, topology, contacts and loads."""
+    from dnarod import io
+    from dnarod.lac import solve_loop
+
+    with _lac_errors():
+        sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
+                              cap=cap, case=case, convention=convention, mean=mean,
+                              progress=lambda m: console.print(m))
+    data = {k: rep[k] for k in SOLVE_KEYS}
+    data["details"] = rep["details"]
+    console.print(f"{rep['loop']} loop, {rep['length_bp']} bp: E = {rep['energy_total_kT']:.3f} kT, "
+                  f"Tw = {rep['twist_turns']:.3f}, Wr = {rep['writhe_turns']:.3f}, Lk = {rep['link_turns']:.3f}, "
+                  f"d_min = {rep['min_self_distance_nm']:.2f} nm, stable = {rep['stable']}")
+    if json_path is not None:
+        io.write_json(json_path, data)
+        console.print(f"wrote {json_path}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"lac_{rep['loop']}_{rep['length_bp']}bp" + ("_cap" if cap else "")
+        sol.save_hdf5(out / f"{stem}.h5", command="dnarod lac solve")
+        sol.to_pdb(out / f"{stem}.pdb")
+        console.print(f"wrote {out / (stem + '.h5')} and .pdb")
+
+
+@app.command("scan-length")
+def scan_cmd(
+    loop: str = typer.Option("U", "--loop", help="U or O."),
+    cap: bool = typer.Option(False, "--cap", help="With the CAP segment."),
+    start: int = typer.Option(76, "--from", help="First loop length (bp)."),
+    stop: int = typer.Option(90, "--to", help="Last loop length (bp)."),
+    anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2."),
+    json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
+    out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
+) -> None:
+    """Elastic energy versus loop length (Figure 4c) with fixed clamps; reports the optimal length."""
+    from dnarod import io, plot
+    from dnarod.lac import scan_length
+
+    with _lac_errors():
+        res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy,
+                          progress=lambda m: console.print(m))
+    console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
+    if json_path is not None:
+        io.write_json(json_path, res)
+        console.print(f"wrote {json_path}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        lab = f"{res['loop']}" + (" + CAP" if cap else "")
+        p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}.png")
+        console.print(f"wrote {p}")

@@ -1,0 +1,132 @@
+"""The lac repressor loop (issue 7): embedded ends, the Figure 3 pipeline, energies, CAP, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dnarod.geometry import quat_to_matrix
+from dnarod.lac import END_FRAME_CASES, lac_ends, loop_report, solve_loop
+from dnarod.lac.loop import MODEL_END_STEPS, elastic_loops
+from dnarod.rod.energy import energy_from_frames
+
+
+def test_embedded_frames_equal_reference_json(reference_dir):
+    ref = json.loads((reference_dir / "lac_loop_end_frames.json").read_text())["cases"]
+    assert len(ref) == len(END_FRAME_CASES)
+    for a, b in zip(ref, END_FRAME_CASES):
+        assert a["start_bp"] == b["start_bp"] and a["end_bp"] == b["end_bp"]
+        for k in ("r0", "d1_0", "d2_0", "d3_0", "q0", "rL", "d1_L", "d2_L", "d3_L", "qL"):
+            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
+
+
+def test_clamps_match_frames_and_extension():
+    c = END_FRAME_CASES[2]
+    e = lac_ends(2, "ends")
+    R0 = quat_to_matrix(e.start.q)
+    np.testing.assert_allclose(R0[:, 2], c["d3_0"], atol=2e-4)
+    np.testing.assert_allclose(e.start.r_nm, np.asarray(c["r0"]) / 10, atol=1e-12)
+    x = lac_ends(2, "extend")
+    assert x.extension_steps == pytest.approx(0.5 * (MODEL_END_STEPS - 76)) == pytest.approx(1.5)
+    # extension moves the start clamp 1.5 rises along d3 into the loop
+    np.testing.assert_allclose(x.start.r_nm - e.start.r_nm, 1.5 * 0.34 * R0[:, 2], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def loops():
+    return {conv: elastic_loops(76, ends=lac_ends(2, conv)) for conv in ("extend", "ends")}
+
+
+def _same_rotation(q, p):
+    return min(np.max(np.abs(q - p)), np.max(np.abs(q + p)))
+
+
+def test_boundary_conditions_satisfied(loops):
+    for conv, st in loops.items():
+        ends = lac_ends(2, conv)
+        for k in "UO":
+            sol = st[k][-1].solution
+            q = sol.quaternion
+            assert np.max(np.abs(sol.r_nm[0] - ends.start.r_nm)) < 1e-8
+            assert np.max(np.abs(sol.r_nm[-1] - ends.end.r_nm)) < 1e-8
+            assert _same_rotation(q[0], ends.start.q) < 1e-8
+            # the O loop and the U loop differ by whole turns of the end: same clamp orientation
+            assert _same_rotation(q[-1], ends.end.q) < 1e-7
+
+
+def test_U_and_O_differ_by_one_link_and_are_stable(loops):
+    for st in loops.values():
+        U, O = st["U"][-1].solution, st["O"][-1].solution
+        assert O.link_turns() - U.link_turns() == pytest.approx(1.0, abs=2e-3)
+        assert U.excess_twist_turns() < 0 < O.excess_twist_turns()
+        assert loop_report(U)["stable"] and loop_report(O)["stable"]
+
+
+def test_U_lower_than_O_paper_claim(loops):
+    """The paper's claim holds with the clamps at the model's terminal base pairs ("ends" convention)."""
+    U, O = (loops["ends"][k][-1].solution.energy_kT for k in "UO")
+    assert U < O, f"paper: U below O; dnarod ('ends' convention) gives U = {U:.2f} kT, O = {O:.2f} kT"
+
+
+def test_U_O_order_flips_with_extension_documented(loops):
+    """Measured disagreement (docs/lac.md): extending the LacA segments by 1.5 ideal steps each (the paper's
+    76-bp bookkeeping) turns both clamps by 51 deg and makes O the lower loop. Fails if that ever changes."""
+    U, O = (loops["extend"][k][-1].solution.energy_kT for k in "UO")
+    assert O < U, f"documented: with 'extend', O ({O:.2f} kT) below U ({U:.2f} kT); update docs/lac.md"
+
+
+def test_energy_consistency_and_recomputed_from_frames(loops):
+    for k in "UO":
+        sol = loops["ends"][k][-1].solution
+        rep = loop_report(sol)
+        assert rep["energy_total_kT"] == pytest.approx(rep["energy_elastic_kT"] + rep["energy_electrostatic_kT"], rel=1e-14)
+        s = np.linspace(0.0, sol.s_nm[-1], 4001)
+        r, q = sol.at(s)
+        d = [quat_to_matrix(qq) for qq in q]
+        R = np.stack(d)
+        e = energy_from_frames(sol.problem.model, s, R[:, :, 0], R[:, :, 1], R[:, :, 2])["total"] / sol.kT
+        assert e == pytest.approx(rep["energy_elastic_kT"], rel=2e-4)
+
+
+def test_loops_point_away_and_report_contacts(loops):
+    for k in "UO":
+        rep = loop_report(loops["extend"][k][-1].solution)
+        assert rep["points_away"]
+        assert 2.0 < rep["min_self_distance_nm"] < 30.0
+        f = np.asarray(rep["end_forces_pN"])
+        np.testing.assert_allclose(f[0] + f[1], 0.0, atol=1e-9)  # no distributed load: the hands' forces balance
+
+
+def test_bad_input_errors():
+    with pytest.raises(ValueError, match="loop"):
+        solve_loop("X")
+    with pytest.raises(ValueError, match="length_bp"):
+        solve_loop("U", length_bp=5)
+    with pytest.raises(ValueError, match="convention"):
+        lac_ends(2, "middle")
+    with pytest.raises(ValueError, match="case"):
+        lac_ends(7)
+
+
+def test_cli_json_keys(tmp_path):
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+    from dnarod.cli.lac import SOLVE_KEYS
+
+    js = tmp_path / "u.json"
+    res = CliRunner().invoke(app, ["lac", "solve", "--loop", "U", "--anisotropy", "1", "--json", str(js),
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    data = json.loads(js.read_text())
+    assert set(SOLVE_KEYS) <= set(data)
+    assert list(SOLVE_KEYS) == ["loop", "length_bp", "anisotropy", "ionic_strength_mM", "cap", "energy_total_kT",
+                                "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns",
+                                "link_turns", "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm",
+                                "elapsed_s"]
+    assert data["anisotropy"] == 1.0 and data["ionic_strength_mM"] is None
+    assert (tmp_path / "out" / "lac_U_76bp.h5").exists()
+    bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "Q"])
+    assert bad.exit_code == 2
