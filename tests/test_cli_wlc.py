@@ -114,7 +114,7 @@ def test_wlc_looping_outputs_and_resume(tmp_path: Path):
     assert (tmp_path / "figure5b.png").stat().st_size > 0
     csv = tmp_path / "first_passage_l2_a15.csv"
     assert len(csv.read_text().splitlines()) == 5
-    run(*args, "--resume")
+    run(*args, "--resume", "--no-theory")
     again = json.loads((tmp_path / "looping_summary.json").read_text())
     assert [d["tau_mean_ms"] for d in again] == [d["tau_mean_ms"] for d in data]
 

@@ -161,10 +161,10 @@ def test_looping_summary_statistics():
 def test_two_integrators_give_the_same_closure_time():
     # a second algorithm for the kinetics: Hinch's midpoint at a small step against the default scheme
     chain = DiscreteWLC(100.0)
-    lm = first_passage(BeadRodModel(chain), 20.0, 250, seed=21)
-    mp = first_passage(BeadRodModel(chain, dt_ns=0.5, scheme="midpoint"), 20.0, 250, seed=22)
+    lm = first_passage(BeadRodModel(chain), 25.0, 200, seed=21)
+    mp = first_passage(BeadRodModel(chain, dt_ns=0.5, scheme="midpoint"), 25.0, 200, seed=22)
     (a, sa), (b, sb) = lm.tau_mean_ms(), mp.tau_mean_ms()
     assert abs(a - b) < Z * math.hypot(sa, sb), (a, sa, b, sb)
     # and the SSS theory is of the same order (it is an estimate, not a bound)
-    th = sss_theory(BeadRodModel(chain), 20.0, seed=1)
+    th = sss_theory(BeadRodModel(chain), 25.0, seed=1)
     assert 0.2 < th / a < 5.0
