@@ -390,6 +390,22 @@ fn forces_array<'py>(py: Python<'py>, f: Vec<[f64; 3]>) -> PyResult<Bound<'py, P
     flat.into_pyarray(py).reshape([n, 3])
 }
 
+type SelfInputs = (Vec<[f64; 3]>, Vec<f64>, Option<Vec<f64>>);
+
+fn self_inputs(x: &PyReadonlyArray2<'_, f64>, q: &PyReadonlyArray1<'_, f64>, s: &Option<PyReadonlyArray1<'_, f64>>)
+               -> PyResult<SelfInputs> {
+    let pts = points_from(x, "x")?;
+    let qv = q.as_slice()?.to_vec();
+    let sv = match s {
+        Some(a) => Some(a.as_slice()?.to_vec()),
+        None => None,
+    };
+    if qv.len() != pts.len() || sv.as_ref().is_some_and(|v| v.len() != pts.len()) {
+        return Err(PyValueError::new_err("x, q (and s) must describe the same number of points"));
+    }
+    Ok((pts, qv, sv))
+}
+
 /// Screened Coulomb self-interaction of point charges: (energy, forces (M, 3)) in units of c q^2 / length.
 #[pyfunction]
 #[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads))]
@@ -398,15 +414,7 @@ fn dh_self<'py>(
     py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
     s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
 ) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
-    let pts = points_from(&x, "x")?;
-    let qv = q.as_slice()?.to_vec();
-    let sv = match &s {
-        Some(a) => Some(a.as_slice()?.to_vec()),
-        None => None,
-    };
-    if qv.len() != pts.len() || sv.as_ref().is_some_and(|v| v.len() != pts.len()) {
-        return Err(PyValueError::new_err("x, q (and s) must describe the same number of points"));
-    }
+    let (pts, qv, sv) = self_inputs(&x, &q, &s)?;
     let p = pool(threads)?;
     let (e, f) = py.detach(|| {
         let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, kappa, cutoff, c };
@@ -423,15 +431,7 @@ fn dh_self_jacobian<'py>(
     py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
     s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let pts = points_from(&x, "x")?;
-    let qv = q.as_slice()?.to_vec();
-    let sv = match &s {
-        Some(a) => Some(a.as_slice()?.to_vec()),
-        None => None,
-    };
-    if qv.len() != pts.len() || sv.as_ref().is_some_and(|v| v.len() != pts.len()) {
-        return Err(PyValueError::new_err("x, q (and s) must describe the same number of points"));
-    }
+    let (pts, qv, sv) = self_inputs(&x, &q, &s)?;
     let m = pts.len();
     let p = pool(threads)?;
     let jac = py.detach(|| {
