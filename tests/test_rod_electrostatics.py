@@ -299,3 +299,27 @@ def test_cli_rod_solve_with_ionic_strength(tmp_path):
                       (["--ionic-strength-mM", "10", "--charge-model", "stigter"], "charge_model")):
         res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "bad"), *bad])
         assert res.exit_code == 2 and word in res.output, res.output
+
+
+def test_loop_with_fixed_charges_balances_forces(loop):
+    """Global balance of the solved loop: N(L) - N(0) = -sum_i w_i f_i, and the self-interaction alone sums to
+    zero (Newton's third law, pair by pair), so only the fixed charges move the end forces apart."""
+    # two rows of "phosphates" 2 nm beyond each clamp, continuing the loop's end tangents
+    r, t = loop.r_nm, loop.frames[2]
+    d = 2.0 + 0.34 * np.arange(6)
+    src = np.concatenate([r[0] - np.outer(d, t[0]), r[-1] + np.outer(d, t[-1])])
+    q = np.full(len(src), -0.238)
+    dh = DebyeHuckel(25.0)
+    br = continuation(ionic_strength_family(loop.problem, dh, sources_nm=src, source_charges_e=q), 0.0, 1.0, loop,
+                      method="natural", step=0.25, stability=False)
+    assert br.completed, br.message
+    sol = br.last
+    ef = sol.problem.model.external_force
+    f, w = ef.force(sol.s_nm, sol.r_nm), node_weights(sol.s_nm)
+    N = sol.force_pN
+    total = (w[:, None] * f).sum(axis=0)
+    assert np.allclose(N[-1] - N[0], -total, atol=1e-8 * np.abs(N).max())
+    self_only = rod_electrostatic_force(dh)
+    assert np.abs((w[:, None] * self_only.force(sol.s_nm, sol.r_nm)).sum(axis=0)).max() < 1e-10 * np.abs(f).max()
+    # like charges beyond the clamps repel the loop: the electrostatic energy exceeds the self part alone
+    assert sol.summary()["energy_electrostatic_kT"] > electrostatic_energy_kT(sol, dh) > 0
