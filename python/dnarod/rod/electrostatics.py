@@ -327,8 +327,14 @@ def with_electrostatics(problem: RodProblem, dh: DebyeHuckel | None, **kw: Any) 
     ef = rod_electrostatic_force(dh, **kw)
     ef.temperature_K = problem.model.temperature_K
     out = problem.with_model(external_force=ef)
-    out.meta = {**problem.meta, "ionic_strength_mM": None if dh is None else dh.ionic_strength_mM,
-                "debye_length_nm": 0.0 if dh is None else dh.debye_length_nm}
+    # JSON-ready record (saved in the HDF5 parameters_json); callables are named, fixed charges counted
+    prof = kw.get("charge_profile")
+    out.meta = {**problem.meta, "electrostatics": None if dh is None else {
+        "ionic_strength_mM": dh.ionic_strength_mM, "debye_length_nm": dh.debye_length_nm,
+        "temperature_K": dh.temperature_K, "charge_model": dh.charge_model, "line_charge_e_per_nm": dh.line_charge,
+        "cutoff_debye": dh.cutoff_debye, "exclude_nm": dh.exclude_nm,
+        "charge_profile": None if prof is None else f"callable:{getattr(prof, '__qualname__', repr(prof))}",
+        "fixed_charges": 0 if ef.sources_nm is None else len(ef.sources_nm)}}
     return out
 
 

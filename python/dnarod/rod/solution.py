@@ -287,6 +287,10 @@ class RodSolution:
         group["temperature_K"] = self.temperature_K
         for k, v in self.energies_kT().items():
             group[k] = float(v)
+        ef = self.problem.model.external_force if self.problem is not None else None
+        elec = self.energies_pN_nm.get("external", 0.0) if getattr(ef, "electrostatic", False) else 0.0
+        group["energy_elastic_kT"] = (self.energies_pN_nm["bend"] + self.energies_pN_nm["twist"]) / self.kT
+        group["energy_electrostatic_kT"] = float(elec / self.kT)
         group["twist_turns"] = self.twist_turns()
         group["writhe_turns"] = self.writhe_turns()
         group["link_turns"] = self.link_turns()
