@@ -253,6 +253,20 @@ impl Integrator {
         Integrator { p, ws: Workspace::new(n), max_newton: 50, prev: vec![[0.0; 3]; n + 1], have_prev: false, fallbacks: 0 }
     }
 
+    /// The Brownian draw carried to the next step by the Leimkuhler-Matthews scheme (zeros before the
+    /// first step). Together with the positions it is the full state of the discrete dynamics: a
+    /// trajectory restarted from (x, noise) continues exactly as it would have.
+    pub fn noise_state(&self) -> Vec<[f64; 3]> {
+        if self.have_prev { self.prev.clone() } else { vec![[0.0; 3]; self.prev.len()] }
+    }
+
+    pub fn set_noise_state(&mut self, z: &[[f64; 3]]) {
+        if self.p.scheme == Scheme::LeimkuhlerMatthews {
+            self.prev.copy_from_slice(z);
+            self.have_prev = true;
+        }
+    }
+
     pub fn step(&mut self, x: &mut [[f64; 3]], rng: &mut Stream, step_index: u64) -> Result<(), StepError> {
         match self.p.scheme {
             Scheme::Midpoint => self.step_midpoint(x, rng, step_index),
@@ -621,4 +635,61 @@ pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps:
         }
     }
     Ok((max_steps, true, err.max(max_bond_error(&x, b)), it.fallbacks))
+}
+
+const PURPOSE_FFS: u64 = 30;
+
+pub type State = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// Forward flux sampling, stage 0: an equilibrium run of `steps` from x0, recording every crossing of
+/// R = lambda0 from above (R > lambda0 before the step, R <= lambda0 after) and the state (positions and
+/// the integrator's noise memory) just after it (at most `keep` of them).
+/// Returns (crossings, stored states, fallbacks).
+pub fn ffs_flux(p: BdParams, x0: Vec<[f64; 3]>, lambda0: f64, steps: u64, keep: usize, seed: u64, traj: u64)
+                -> Result<(u64, Vec<State>, u64), StepError> {
+    let mut it = Integrator::new(p);
+    let mut rng = Stream::new(seed, PURPOSE_FFS, traj);
+    let mut x = x0;
+    let mut above = end_distance(&x) > lambda0;
+    let mut crossings = 0u64;
+    let mut stored = Vec::new();
+    for s in 1..=steps {
+        it.step(&mut x, &mut rng, s)?;
+        let now_above = end_distance(&x) > lambda0;
+        if above && !now_above {
+            crossings += 1;
+            if stored.len() < keep {
+                stored.push((x.clone(), it.noise_state()));
+            }
+        }
+        above = now_above;
+    }
+    Ok((crossings, stored, it.fallbacks))
+}
+
+/// Forward flux sampling, one trial: from the state (x0, noise0) run until R <= r_success (outcome 1),
+/// R > r_fail (outcome 0) or max_steps (outcome 2). Returns (outcome, steps, final state, fallbacks).
+/// The noise memory must travel with the positions: with the Leimkuhler-Matthews scheme consecutive
+/// increments share a draw, and dropping it at an interface biases the crossing probabilities.
+#[allow(clippy::too_many_arguments)]
+pub fn ffs_trial(p: BdParams, x0: Vec<[f64; 3]>, noise0: Vec<[f64; 3]>, r_success: f64, r_fail: f64, max_steps: u64,
+                 seed: u64, stage: u64, trial: u64) -> Result<(u8, u64, State, u64), StepError> {
+    let mut it = Integrator::new(p);
+    it.set_noise_state(&noise0);
+    let mut rng = Stream::new(seed, PURPOSE_FFS + 1 + stage, trial);
+    let mut x = x0;
+    for s in 1..=max_steps {
+        it.step(&mut x, &mut rng, s)?;
+        let r = end_distance(&x);
+        if r <= r_success {
+            let z = it.noise_state();
+            return Ok((1, s, (x, z), it.fallbacks));
+        }
+        if r > r_fail {
+            let z = it.noise_state();
+            return Ok((0, s, (x, z), it.fallbacks));
+        }
+    }
+    let z = it.noise_state();
+    Ok((2, max_steps, (x, z), it.fallbacks))
 }

@@ -461,6 +461,98 @@ fn dh_external<'py>(
     Ok((e, forces_array(py, f)?))
 }
 
+/// Forward flux sampling stage 0: crossings of R = lambda0 from above in equilibrium runs.
+#[pyfunction]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, lambda0, steps, keep, seed, indices, x0, threads, elec=None))]
+#[allow(clippy::too_many_arguments)]
+fn bd_ffs_flux<'py>(
+    py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
+    scheme: u32, lambda0: f64, steps: u64, keep: usize, seed: u64, indices: PyReadonlyArray1<'py, u64>,
+    x0: PyReadonlyArray3<'py, f64>, threads: usize, elec: ElecArgs,
+) -> PyResult<Bound<'py, PyDict>> {
+    let el = chain_elec(elec)?;
+    let bend = bending(law, g)?;
+    let sch = scheme_of(scheme)?;
+    let idx = indices.as_slice()?.to_vec();
+    let starts = positions_from(&x0, n_segments)?;
+    let p = pool(threads)?;
+    let res: Vec<Result<(u64, Vec<bd::State>, u64), (bd::StepError, u64)>> = py.detach(|| {
+        p.install(|| {
+            idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
+                bd::ffs_flux(prm, x, lambda0, steps, keep, seed, t).map_err(|e| (e, t))
+            }).collect()
+        })
+    });
+    let (mut cross, mut owner, mut confs, mut noise, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), 0u64);
+    for (k, item) in res.into_iter().enumerate() {
+        let (c, stored, f) = item.map_err(|(e, t)| step_error(e, t))?;
+        cross.push(c);
+        fb += f;
+        for (x, z) in stored {
+            owner.push(k as u64);
+            confs.extend(x.into_iter().flatten());
+            noise.extend(z.into_iter().flatten());
+        }
+    }
+    let nconf = owner.len();
+    let d = PyDict::new(py);
+    d.set_item("crossings", cross.into_pyarray(py))?;
+    d.set_item("owner", owner.into_pyarray(py))?;
+    d.set_item("configurations", confs.into_pyarray(py).reshape([nconf, n_segments + 1, 3])?)?;
+    d.set_item("noise", noise.into_pyarray(py).reshape([nconf, n_segments + 1, 3])?)?;
+    d.set_item("fallbacks", fb)?;
+    Ok(d)
+}
+
+/// Forward flux sampling trials from configurations x0 (one per trial index).
+#[pyfunction]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, r_success, r_fail, max_steps, seed, stage, indices, x0, noise0, threads, elec=None))]
+#[allow(clippy::too_many_arguments)]
+fn bd_ffs_trials<'py>(
+    py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
+    scheme: u32, r_success: f64, r_fail: f64, max_steps: u64, seed: u64, stage: u64,
+    indices: PyReadonlyArray1<'py, u64>, x0: PyReadonlyArray3<'py, f64>, noise0: PyReadonlyArray3<'py, f64>,
+    threads: usize, elec: ElecArgs,
+) -> PyResult<Bound<'py, PyDict>> {
+    let el = chain_elec(elec)?;
+    let bend = bending(law, g)?;
+    let sch = scheme_of(scheme)?;
+    let idx = indices.as_slice()?.to_vec();
+    let starts = positions_from(&x0, n_segments)?;
+    let noises = positions_from(&noise0, n_segments)?;
+    if starts.len() != idx.len() || noises.len() != idx.len() {
+        return Err(PyValueError::new_err("one start state (positions and noise) per trial index is required"));
+    }
+    let p = pool(threads)?;
+    type Trial = (u8, u64, bd::State, u64);
+    let res: Vec<Result<Trial, (bd::StepError, u64)>> = py.detach(|| {
+        p.install(|| {
+            idx.par_iter().zip(starts.into_par_iter().zip(noises.into_par_iter())).map(|(&t, (x, z))| {
+                let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
+                bd::ffs_trial(prm, x, z, r_success, r_fail, max_steps, seed, stage, t).map_err(|e| (e, t))
+            }).collect()
+        })
+    });
+    let (mut out, mut st, mut fin, mut fnoise, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), 0u64);
+    for item in res {
+        let (o, s, (x, z), f) = item.map_err(|(e, t)| step_error(e, t))?;
+        out.push(o);
+        st.push(s);
+        fin.extend(x.into_iter().flatten());
+        fnoise.extend(z.into_iter().flatten());
+        fb += f;
+    }
+    let n = idx.len();
+    let d = PyDict::new(py);
+    d.set_item("outcome", out.into_pyarray(py))?;
+    d.set_item("steps", st.into_pyarray(py))?;
+    d.set_item("final", fin.into_pyarray(py).reshape([n, n_segments + 1, 3])?)?;
+    d.set_item("final_noise", fnoise.into_pyarray(py).reshape([n, n_segments + 1, 3])?)?;
+    d.set_item("fallbacks", fb)?;
+    Ok(d)
+}
+
 /// Electrostatic energies (kT) of chain configurations x (count, N+1, 3).
 #[pyfunction]
 #[pyo3(signature = (x, elec, threads))]
@@ -485,6 +577,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wlc_configurations, m)?)?;
     m.add_function(wrap_pyfunction!(bd_equilibrium, m)?)?;
     m.add_function(wrap_pyfunction!(bd_first_passage, m)?)?;
+    m.add_function(wrap_pyfunction!(bd_ffs_flux, m)?)?;
+    m.add_function(wrap_pyfunction!(bd_ffs_trials, m)?)?;
     m.add_function(wrap_pyfunction!(dh_self, m)?)?;
     m.add_function(wrap_pyfunction!(chain_elec_energy, m)?)?;
     m.add_function(wrap_pyfunction!(dh_self_jacobian, m)?)?;

@@ -124,9 +124,10 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
         rs = sorted((r for r in rows if float(r["a_reac_nm"]) == a), key=lambda r: r["length_lp"])
         x = np.array([r["length_lp"] for r in rs], float)
         y = np.array([r["tau_mean_ms"] for r in rs], float)
-        sd = np.array([r["tau_std_ms"] for r in rs], float)
+        sd = np.array([np.nan if r["tau_std_ms"] is None else r["tau_std_ms"] for r in rs], float)
         se = np.array([r["tau_stderr_ms"] for r in rs], float)
         # on the log axis the lower dispersion bar is clipped at 10 % of the mean
+        sd = np.where(np.isfinite(sd), sd, 0.0)  # FFS gives no dispersion: no bar
         line = ax.errorbar(x, y, yerr=[np.minimum(sd, 0.9 * y), sd], fmt=mk + "-", ms=5, capsize=4, lw=1.2,
                            label=f"BD, a = {a:g} nm (bars: dispersion)")
         ax.errorbar(x, y, yerr=se, fmt="none", lw=3, alpha=0.5, color=line[0].get_color())

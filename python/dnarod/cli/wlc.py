@@ -164,7 +164,10 @@ def bd_cmd(
 def looping_cmd(
     length_lp: list[str] = typer.Option(["1,2,3,4,5,6"], "--length-lp", help="Chain length(s) l / l_p."),
     a_reac_nm: list[str] = typer.Option(["5"], "--a-reac-nm", help="Reaction radius/radii in nm."),
-    events: int = typer.Option(200, "--events", help="Trajectories (first passages) per length and radius."),
+    events: int = typer.Option(200, "--events", help="Trajectories (first passages) per length and radius; "
+                               "with --method ffs, trials per interface."),
+    method: str = typer.Option("brute", "--method", help="brute (first passages) | ffs (forward flux sampling, "
+                               "for rare closures; mean only)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step in ns (default 1 ns x (b/10 nm)^2)."),
     max_time_ms: float = typer.Option(1000.0, "--max-time-ms", help="Censoring time per trajectory in ms."),
     lp_nm: float = typer.Option(50.0, "--lp-nm", help="Persistence length in nm."),
@@ -188,8 +191,12 @@ def looping_cmd(
     """Loop-closure first-passage times tau_D against chain length (Figure 5b), with SSS theory."""
     from dnarod import io, plot
     from dnarod.wlc.bd import IntegrationError
+    from dnarod import _validate
+    from dnarod.wlc.ffs import ffs_closure_time
     from dnarod.wlc.looping import first_passage, sss_theory
 
+    with user_errors():
+        _validate.choice("method", method, ("brute", "ffs"))
     lengths = float_list("--length-lp", length_lp)
     radii = float_list("--a-reac-nm", a_reac_nm)
     client = None
@@ -207,17 +214,24 @@ def looping_cmd(
                                ionic_strength_mM, charge_model)
                 for a in radii:
                     f = out / f"first_passage_l{L:g}_a{a:g}.csv"
+                    th = (sss_theory(model, a, seed=seed, threads=threads)
+                          if theory and model.electrostatics is None else None)  # SSS uses the phantom P(R)
                     try:
-                        res = first_passage(model, a, events, max_time_ms=max_time_ms, seed=seed, threads=threads,
-                                            output=f, resume=resume, client=client,
-                                            progress=task(f"l/l_p={L:g} a={a:g} nm", events))
+                        if method == "ffs":
+                            ffs = ffs_closure_time(model, a, trials=events, seed=seed, threads=threads,
+                                                   progress=task(f"FFS l/l_p={L:g} a={a:g} nm", 1))
+                            ffs.extra["theory_sss_ms"] = th
+                            io.write_json(out / f"ffs_l{L:g}_a{a:g}.json", ffs.details())
+                            rows.append(ffs.summary())
+                        else:
+                            res = first_passage(model, a, events, max_time_ms=max_time_ms, seed=seed,
+                                                threads=threads, output=f, resume=resume, client=client,
+                                                progress=task(f"l/l_p={L:g} a={a:g} nm", events))
+                            res.theory_sss_ms = th
+                            results.append(res)
+                            rows.append(res.summary())
                     except IntegrationError as exc:
                         fail(str(exc))
-                    if theory and model.electrostatics is None:
-                        # the SSS theory uses the phantom chain's exact P(R)
-                        res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
-                    results.append(res)
-                    rows.append(res.summary())
                     io.write_json(json_path or out / "looping_summary.json", rows)
     except KeyboardInterrupt:
         console.print("[yellow]interrupted[/]: finished trajectories are saved; rerun with --resume to continue")
@@ -232,7 +246,7 @@ def looping_cmd(
                    for r in results}, attrs={"format": "dnarod-first-passage-1"})
     png = plot.figure_5b(rows, out / "figure5b.png")
     for r in rows:
+        extra = (f"sd {r['tau_std_ms']:.3g}, median {r['tau_median_ms']:.3g}, " if r["tau_std_ms"] is not None else "FFS, ")
         console.print(f"l/l_p={r['length_lp']:g} a={r['a_reac_nm']:g} nm: tau_D = {r['tau_mean_ms']:.4g} ± "
-                      f"{r['tau_stderr_ms']:.2g} ms (sd {r['tau_std_ms']:.3g}, median {r['tau_median_ms']:.3g}, "
-                      f"{r['events']} events, {r['censored']} censored)")
+                      f"{r['tau_stderr_ms']:.2g} ms ({extra}{r['events']} events, {r['censored']} censored)")
     console.print(f"wrote {jpath}, {png}")
