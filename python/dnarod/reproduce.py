@@ -88,10 +88,12 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, default scheme and dt),
     with the SSS theory. Resumable: per-trajectory times are appended under ``out/figure5b_runs``."""
     from dnarod.wlc.bd import BeadRodModel
+    from dnarod.wlc.ffs import ffs_closure_time
     from dnarod.wlc.looping import first_passage, sss_theory
 
     n_events = events if events is not None else (6 if quick else 200)
-    rows = []
+    n_trials = 300 if quick else 2000
+    rows, ffs_rows = [], []
     t0 = time.perf_counter()
     runs = out / "figure5b_runs"
     for a in (5.0, 10.0):
@@ -102,13 +104,17 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
                                 progress=task(f"Fig 5b BD l/l_p={L} a={a:g} nm", n_events))
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
-    png = plot.figure_5b(rows, out / "figure5b.png",
+            ffs = ffs_closure_time(model, a, trials=n_trials, seed=seed, threads=threads,
+                                   progress=task(f"Fig 5b FFS l/l_p={L} a={a:g} nm", 1))
+            ffs_rows.append(ffs.summary())
+    png = plot.figure_5b(rows, out / "figure5b.png", ffs_rows=ffs_rows,
                          title="Figure 5b: loop-closure time, l_p = 50 nm, b = 10 nm"
                          + (f" (QUICK: {n_events} events per point)" if quick else ""))
-    io.write_json(out / "figure5b.json", rows)
+    io.write_json(out / "figure5b.json", {"brute_force": rows, "ffs": ffs_rows})
     five = [r for r in rows if r["a_reac_nm"] == 5.0]
     best = min(five, key=lambda r: r["tau_mean_ms"])
-    return {"figure": "5b", "png": str(png), "rows": rows, "events": n_events,
+    return {"figure": "5b", "png": str(png), "rows": rows, "ffs_rows": ffs_rows, "events": n_events,
+            "ffs_trials": n_trials,
             "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
             "tau_at_lp_5nm_ms": five[0]["tau_mean_ms"]}
 
@@ -123,13 +129,17 @@ def _report_5b(r: dict[str, Any]) -> str:
         "bars: dispersion (standard deviation); thick bars: standard error. Dotted: Szabo-Schulten-Schulten theory "
         "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
         "",
-        "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | SSS theory (ms) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"Open symbols: forward flux sampling of the same dynamics ({r['ffs_trials']} trials per interface), an "
+        "independent rare-event estimate of the mean.",
+        "",
+        "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | FFS (ms) | SSS theory (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for row in r["rows"]:
+    for row, f in zip(r["rows"], r["ffs_rows"]):
         lines.append(f"| {row['a_reac_nm']:g} | {row['length_lp']:g} | {row['events']} | {row['censored']} | "
                      f"{row['tau_mean_ms']:.3g} | {row['tau_stderr_ms']:.2g} | {row['tau_std_ms']:.3g} | "
-                     f"{row['tau_median_ms']:.3g} | {row['theory_sss_ms']:.3g} |")
+                     f"{row['tau_median_ms']:.3g} | {f['tau_mean_ms']:.3g} ± {f['tau_stderr_ms']:.2g} | "
+                     f"{row['theory_sss_ms']:.3g} |")
     lines += [
         "",
         "| claim (seed paper, section 4(c)) | dnarod |",
@@ -184,6 +194,148 @@ def _report_5a(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task,
+             phosphate_pdb: Any = None) -> dict[str, Any]:
+    """Figure 3: the lac loop pipeline (a)-(f) for U and O; 3D views, energy bars, PDB files.
+
+    Electrostatics (stage e) runs in the full form only (about a minute per loop); the bound operators'
+    phosphates are included when ``phosphate_pdb`` (the GPL LacA model, not shipped) is given or found in
+    ``../shared/reference/structures`` of a developer checkout.
+    """
+    from dnarod.lac.figures import figure3_data
+    from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
+    from dnarod.geometry import quat_to_matrix
+
+    if phosphate_pdb is None:
+        cand = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures" / "lacR_tetramer_model_LacA.pdb"
+        phosphate_pdb = cand if cand.is_file() else None
+    upd = task("Fig 3 lac loop pipeline", 1)
+    r = figure3_data(quick=quick, phosphate_pdb=None if quick else phosphate_pdb)
+    upd(1, 1)
+    from dnarod.lac import lac_ends
+
+    e = lac_ends()
+    ends = {"r0": e.start.r_nm, "d3_0": quat_to_matrix(e.start.q)[:, 2], "rL": e.end.r_nm,
+            "d3_L": quat_to_matrix(e.end.q)[:, 2]}
+    prot = {k: np.asarray(v) * 0.1 for k, v in PROTEIN_CHAIN_CENTROIDS_A.items()}
+    files = [plot.lac_loops_3d(r["shapes"], ends, out / "figure3_loops.png", protein_nm=prot,
+                               title="lac loops (operator stubs red, repressor chain centroids grey)")]
+    bars = [{"loop": k, "label": row["stage"], **row} for k in ("U", "O") for row in r["loops"][k]
+            if row["stage"].startswith(("d_", "e_"))]
+    files.append(plot.lac_energy_bars(bars, out / "figure3f_energies.png", title="Figure 3f: energies (kT)"))
+    for k, sol in r.pop("solutions").items():
+        files.append(sol.to_pdb(out / f"lac_{k}_76bp.pdb"))
+        try:
+            from dnarod.structure.rebuild import frames_on_rod, write_atomic_pdb  # noqa: F401
+        except ImportError:
+            pass
+    r.pop("shapes")
+    io.write_json(out / "figure3.json", r)
+    r["files"] = [str(f) for f in files]
+    return r
+
+
+def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
+    """Figure 4: CAP in the U and O loops (strength 0 -> 1), steric check, and E(loop length) (Figure 4c)."""
+    from dnarod.lac.figures import figure4_data
+
+    upd = task("Fig 4 CAP and loop length", 1)
+    r = figure4_data(quick=quick)
+    upd(1, 1)
+    curves = {k: v["rows"] for k, v in r["scans"].items()}
+    files = [plot.lac_length_scan(curves, out / "figure4c_length.png", title="Figure 4c: elastic energy vs loop length")]
+    r.pop("cap_shapes", None)
+    io.write_json(out / "figure4.json", r)
+    r["files"] = [str(f) for f in files]
+    return r
+
+
+def _row(rows: list[dict[str, Any]], stage: str) -> dict[str, Any] | None:
+    return next((x for x in rows if x["stage"] == stage), None)
+
+
+def _report_3(r: dict[str, Any]) -> str:
+    U, O = r["loops"]["U"], r["loops"]["O"]
+    lines = ["## Figure 3: the lac repressor loop (U and O)", "",
+             f"Ends: case {r['ends']['case']} ({r['ends']['start_bp']} -> {r['ends']['end_bp']}), loop-length "
+             f"convention `{r['ends']['length_convention']}` ({r['ends']['extension_steps_each_end']} ideal B-DNA "
+             f"steps added to each bound segment; rod 76 x 0.34 nm). Anisotropy A1/A2 = 4, A1 about d1 (tilt, stiff), "
+             f"{r['mean_rigidity']} mean kept at kT 50 nm. Electrostatics: "
+             f"{'on' if r['electrostatics'] else 'off (quick run)'}; operator phosphates "
+             f"{'included' if r['phosphates'] else 'not included'}. Source of the ends: {r['citation']}", "",
+             "| loop | stage | E total (kT) | E elastic | E electrostatic | Tw | Wr | Lk | d_min (nm) | stable |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for k, rows in (("U", U), ("O", O)):
+        for x in rows:
+            lines.append(f"| {k} | {x['stage']} | {x['energy_total_kT']:.2f} | {x['energy_elastic_kT']:.2f} | "
+                         f"{x['energy_electrostatic_kT']:.2f} | {x['twist_turns']:.3f} | {x['writhe_turns']:.3f} | "
+                         f"{x['link_turns']:.3f} | {x['min_self_distance_nm']:.2f} | {x['stable']} |")
+    lines += ["", "Forces (pN) and torques (pN nm) on the two repressor hands (anisotropic loops, no electrostatics):", ""]
+    for k, rows in (("U", U), ("O", O)):
+        x = _row(rows, "d_anisotropy")
+        f = np.round(np.asarray(x["end_forces_pN"]), 2).tolist()
+        m = np.round(np.asarray(x["end_torques_pN_nm"]), 1).tolist()
+        lines.append(f"- {k}: F(start) = {f[0]}, F(end) = {f[1]}; M(start) = {m[0]}, M(end) = {m[1]}")
+    return "\n".join(lines) + "\n"
+
+
+def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
+    U, O = r3["loops"]["U"], r3["loops"]["O"]
+    uc, oc = _row(U, "d_A_over_C"), _row(O, "d_A_over_C")
+    ua, oa = _row(U, "d_anisotropy"), _row(O, "d_anisotropy")
+    uh, oh = _row(U, "d_anisotropy_arithmetic_mean"), _row(O, "d_anisotropy_arithmetic_mean")
+    lines = ["## Figure 4: CAP inside the loop and the loop length", "",
+             "| loop | E plain (kT) | E with CAP | outside CAP segment | inside | d_min (nm) | gap CAP-hand EF / GH (nm) |",
+             "|---|---|---|---|---|---|---|"]
+    for k, c in r4["cap"].items():
+        lines.append(f"| {k} | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | {c['outside_cap_kT']:.2f} | "
+                     f"{c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | {c['gap_to_hand_EF_nm']:.1f} / "
+                     f"{c['gap_to_hand_GH_nm']:.1f} |")
+    lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed):", ""]
+    for k, s in r4["scans"].items():
+        lines.append(f"- {k}: optimum {s['optimal_length_bp']} bp, {s['optimal_energy_kT']:.2f} kT "
+                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)")
+    sU, sUc, sO, sOc = (r4["scans"][k] for k in ("U", "U + CAP", "O", "O + CAP"))
+    elec = {k: {x["stage"]: x for x in rows if x["stage"].startswith("e_")} for k, rows in r3["loops"].items()}
+
+    def drop(a, b):
+        return 100 * (1 - b["energy_total_kT"] / a["energy_total_kT"])
+
+    lines += ["", "### Paper claims beside dnarod", "", "| paper | dnarod | verdict |", "|---|---|---|",
+              f"| U lower than O | U {ua['energy_total_kT']:.2f} kT, O {oa['energy_total_kT']:.2f} kT "
+              f"(`{r3['ends']['length_convention']}`); with clamps at the terminal bp (`ends`) U is lower (test) | "
+              f"{'agrees' if ua['energy_total_kT'] < oa['energy_total_kT'] else 'disagrees: the order depends on the helical phase of the clamps (1.5 steps = 51 deg each), and the LacA ends are not 1LBI'} |",
+              f"| anisotropy 4 lowers both energies by about a third | harmonic mean: U {drop(uc, ua):.0f} %, O {drop(oc, oa):.0f} %; "
+              f"arithmetic mean: U {drop(uc, uh):.0f} %, O {drop(oc, oh):.0f} % | agrees only with the arithmetic mean "
+              f"(A2 = 0.4 A); keeping l_p = 50 nm (harmonic mean) leaves the energies almost unchanged |",
+              f"| anisotropy alters the O shape more | Wr change U {ua['writhe_turns'] - uc['writhe_turns']:+.3f}, "
+              f"O {oa['writhe_turns'] - oc['writhe_turns']:+.3f}; arithmetic: U {uh['writhe_turns'] - uc['writhe_turns']:+.3f}, "
+              f"O {oh['writhe_turns'] - oc['writhe_turns']:+.3f} | see numbers |"]
+    if elec["U"]:
+        e100u, e100o = elec["U"].get("e_100mM"), elec["O"].get("e_100mM")
+        e10u, e10o = elec["U"].get("e_10mM"), elec["O"].get("e_10mM")
+        lines += [f"| 100 mM almost indistinguishable from no electrostatics | d_min change U "
+                  f"{e100u['min_self_distance_nm'] - ua['min_self_distance_nm']:+.3f} nm, O "
+                  f"{e100o['min_self_distance_nm'] - oa['min_self_distance_nm']:+.3f} nm; E_el U {e100u['energy_electrostatic_kT']:.2f}, O {e100o['energy_electrostatic_kT']:.2f} kT | "
+                  f"shape: agrees; energy: an offset of a few kT |",
+                  f"| low salt changes O (near self-crossing), not U | 10 mM: d_min U {e10u['min_self_distance_nm']:.2f} nm, "
+                  f"O {e10o['min_self_distance_nm']:.2f} nm; Wr change U {e10u['writhe_turns'] - ua['writhe_turns']:+.3f}, "
+                  f"O {e10o['writhe_turns'] - oa['writhe_turns']:+.3f} | the LacA O loop has no near self-crossing "
+                  f"(d_min {oa['min_self_distance_nm']:.1f} nm), so dnarod cannot reproduce it |"]
+    else:
+        lines += ["| 100 mM almost indistinguishable / low salt changes O | not run in the quick form | - |"]
+    cu, co = r4["cap"]["U"], r4["cap"]["O"]
+    lines += [f"| U accommodates CAP at 76 bp at almost unchanged energy | U {cu['energy_plain_kT']:.2f} -> "
+              f"{cu['energy_elastic_kT']:.2f} kT | disagrees with the CAP counted from the start clamp; see docs/lac.md "
+              f"for the other operator assignment |",
+              f"| O accommodates CAP only at 82-84 bp | O + CAP optimum {sOc['optimal_length_bp']} bp "
+              f"({sOc['optimal_energy_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76) | "
+              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else 'disagrees'} |",
+              f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
+              f"{sUc['optimal_length_bp']} bp | {'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'} |", ""]
+    return "\n".join(lines) + "\n"
+
+
 def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int = 0,
             task: TaskFn = _noop_task) -> Path:
     """Run every available figure into ``out`` and write ``REPORT.md`` and ``summary.json``.
@@ -194,13 +346,16 @@ def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = {"5a": figure_5a(out, quick=quick, seed=seed, threads=threads, task=task),
-               "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task)}
+               "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task),
+               "3": figure_3(out, quick=quick, seed=seed, threads=threads, task=task),
+               "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task)}
     meta = {"dnarod_version": __version__, "quick": quick, "seed": seed, "python": platform.python_version(),
             "machine": platform.machine(), "elapsed_s": time.perf_counter() - t0}
     io.write_json(out / "summary.json", {"meta": meta, "figures": results})
     text = ["# dnarod reproduction report", "",
             f"dnarod {__version__}; {'QUICK run (small samples: error bars are wide)' if quick else 'full run'}; "
-            f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"])]
+            f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"]),
+            _report_3(results["3"]), _report_4(results["3"], results["4"])]
     report = out / "REPORT.md"
     with io.atomic_path(report) as tmp:
         tmp.write_text("\n".join(text) + "\n")

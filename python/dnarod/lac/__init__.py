@@ -10,7 +10,7 @@ import time
 from typing import Any, Callable
 
 from dnarod import _validate as V
-from dnarod.lac.cap import cap_profiles, cap_segment_nm, with_cap
+from dnarod.lac.cap import cap_energy_split_kT, cap_profiles, cap_segment_nm, with_cap
 from dnarod.lac.frames import CITATION, END_FRAME_CASES
 from dnarod.lac.loop import (DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, MODEL_END_STEPS, PAPER_LOOP_BP, LacEnds,
                              _follow, elastic_loops, lac_ends, lac_model, loop_report, min_self_distance_nm,
@@ -38,18 +38,40 @@ def _check_loop(loop: str) -> str:
     return V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
 
 
-def add_cap(solution: RodSolution, *, stiffening: float = 20.0, max_steps: int = 600) -> RodSolution:
-    """Continue a plain loop in the CAP strength from 0 to 1 (raises ConvergenceError if it cannot)."""
+def add_cap(solution: RodSolution, *, stiffening: float = 20.0, step: float = 0.1, min_step: float = 1e-3,
+            kinks_only: bool = True, side: str = "start") -> RodSolution:
+    """Continue a plain loop in the CAP strength from 0 to 1 (natural continuation, step halved on failure).
+
+    Raises
+    ------
+    ConvergenceError
+        If the step falls below ``min_step``, with the strength reached and the solver's diagnostics.
+    """
+    from dnarod.bvp import ConvergenceError, solve
+
     pr = solution.problem
     base = {k: float(getattr(pr.model, k)) for k in ("A1", "A2", "C")}
-    prof = cap_profiles()
-    return _follow(lambda p: with_cap(pr, p, base=base, stiffening=stiffening, profiles=prof), solution, 0.0, 1.0,
-                   "CAP strength 0 -> 1", max_steps=max_steps)
+    prof = cap_profiles(kinks_only=kinks_only, side=side, length_bp=round(pr.model.length_nm / DNA_RISE_NM))
+    lam, h, sol = 0.0, float(step), solution
+    while lam < 1.0:
+        nxt = min(1.0, lam + h)
+        try:
+            sol = solve(with_cap(pr, nxt, base=base, stiffening=stiffening, profiles=prof), sol)
+            lam = nxt
+            h = min(2 * h, 0.25)
+        except ConvergenceError as exc:
+            h *= 0.5
+            if h < min_step:
+                raise ConvergenceError(f"CAP strength continuation stopped at strength {lam:.4g}: {exc}") from exc
+    # a fresh meta dict: problems made by dataclasses.replace share the dict of the plain loop
+    sol.problem = sol.problem.replace(meta={**sol.problem.meta, "cap_strength": 1.0, "cap_side": side,
+                                            "cap_segment_nm": [float(x) for x in prof["segment_nm"]]})
+    return sol
 
 
 def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
                ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
-               convention: str = "extend", mean: str = "harmonic",
+               convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
                progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
     """One lac loop through the whole pipeline; returns ``(solution, report)``.
 
@@ -82,8 +104,10 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]
     sol = stages[-1].solution
     if cap:
-        sol = add_cap(sol)
+        sol = add_cap(sol, side=cap_side)
     rep = loop_report(sol)
+    if cap:
+        rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
     out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "ionic_strength_mM": ionic_strength_mM,
            "cap": bool(cap)}
     out.update({k: rep[k] for k in ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns",
@@ -97,23 +121,31 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
 
 
 def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_bp: int = 90, anisotropy: float = 4.0,
-                case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic",
+                case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
 
     The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
     reached by continuation in the rod length from the previous one.
     """
+    from dnarod.bvp import ConvergenceError, solve
+
     loop = _check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     t0 = time.perf_counter()
-    sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean)
+    sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean,
+                        cap_side=cap_side)
     rows = []
     for n in range(a, b + 1):
         if n > a:
-            sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
-                          n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp")
+            # one step of 0.34 nm (1.3 % of the rod) is a small change: a direct warm-started solve, with
+            # continuation in the length only as the fallback
+            try:
+                sol = solve(sol.problem.with_model(length_nm=n * DNA_RISE_NM), sol)
+            except ConvergenceError:
+                sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
+                              n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp")
         rep = loop_report(sol)
         rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
                                                              "writhe_turns", "link_turns", "min_self_distance_nm",

@@ -39,7 +39,7 @@ from dnarod.rod.solution import RodSolution
 from dnarod.units import ANGSTROM_NM, DNA_BP_PER_TURN, DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
 
 __all__ = ["DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends", "lac_model", "ring_guess", "harmonic_rigidities",
-           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "elastic_loops", "Stage"]
+           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "elastic_loops", "Stage", "add_electrostatics", "operator_phosphates"]
 
 PAPER_LOOP_BP = 76
 """The paper's loop length: O3-O1 operator centre spacing 92 bp minus 16."""
@@ -293,4 +293,59 @@ def elastic_loops(length_bp: int = PAPER_LOOP_BP, *, ends: LacEnds | None = None
             st.append(Stage("d_anisotropy", d2, time.perf_counter() - t, {"anisotropy": anisotropy, "mean": mean}))
             say(f"{name} (d) A1/A2 = {anisotropy}: {d2.energy_kT:.2f} kT")
         out[name] = st
+    return out
+
+
+# --- (e) electrostatics ------------------------------------------------------------------------------------
+OPERATOR_CHAINS = ("E", "F", "G", "H")
+"""DNA chains of the two bound operator segments in the LacA model."""
+
+
+def operator_phosphates(pdb_path: Any, temperature_K: float = 298.15) -> tuple[NDArray, NDArray]:
+    """Phosphate point charges (nm, e) of the bound operators read from the LacA model file.
+
+    The model is GPL-3.0 and not shipped with dnarod: pass its path (e.g. from the developers' ../shared).
+    """
+    from dnarod.rod.electrostatics import phosphate_charges
+
+    return phosphate_charges(pdb_path, chains=list(OPERATOR_CHAINS), temperature_K=temperature_K)
+
+
+def add_electrostatics(solution: RodSolution, ionic_strengths_mM: Any = (100.0, 25.0, 10.0), *,
+                       phosphate_pdb: Any = None, progress: Callable[[str], None] | None = None
+                       ) -> list[tuple[float, RodSolution, float]]:
+    """Stage (e): switch on Debye-Hueckel electrostatics and lower the salt.
+
+    From the elastic loop the Debye length is grown from 0 to its value at the first ionic strength
+    (``debye_fraction`` 0 -> 1), then the ionic strength is continued through the others in order.
+    With ``phosphate_pdb`` the rod also interacts with the phosphates of the bound operator segments;
+    without it (the package does not ship the GPL model) only the rod's self-interaction is included.
+
+    Returns
+    -------
+    list of (ionic_strength_mM, solution, electrostatic_energy_kT)
+    """
+    from dnarod.electrostatics import DebyeHuckel
+    from dnarod.rod.electrostatics import electrostatic_energy_kT, ionic_strength_family
+
+    say = progress or (lambda _m: None)
+    Is = [V.positive("ionic_strength_mM", i, "mM") for i in np.atleast_1d(ionic_strengths_mM)]
+    T = solution.problem.model.temperature_K
+    kw: dict[str, Any] = {}
+    if phosphate_pdb is not None:
+        y, qy = operator_phosphates(phosphate_pdb, T)
+        kw = {"sources_nm": y, "source_charges_e": qy}
+    base = solution.problem.with_model(external_force=None)
+    dh0 = DebyeHuckel(Is[0], temperature_K=T)
+    out = []
+    # a few large steps suffice (the load is weak at 100 mM); the continuation halves them where needed
+    sol = _follow(ionic_strength_family(base, dh0, "debye_fraction", **kw), solution, 0.0, 1.0,
+                  f"(e) Debye length 0 -> {dh0.debye_length_nm:.3g} nm", step=0.25)
+    for k, I in enumerate(Is):
+        if k > 0:
+            sol = _follow(ionic_strength_family(base, dh0, "ionic_strength_mM", **kw), sol, Is[k - 1], I,
+                          f"(e) ionic strength {Is[k - 1]} -> {I} mM", step=0.5 * (I - Is[k - 1]))
+        e = electrostatic_energy_kT(sol, DebyeHuckel(I, temperature_K=T), **kw)
+        say(f"(e) {I:g} mM: total {sol.energy_kT:.2f} kT, electrostatic {e:.2f} kT")
+        out.append((I, sol, float(e)))
     return out

@@ -1,0 +1,143 @@
+"""Data of the seed paper's Figures 3 and 4 (computation only: plots live in dnarod.plot, reports in reproduce).
+
+:func:`figure3_data` runs stages (a)-(f) for U and O and collects every solution's report;
+:func:`figure4_data` adds CAP to both loops and scans the loop length with and without CAP.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from dnarod.lac import add_cap, electrostatics_available, scan_length
+from dnarod.lac.cap import cap_energy_split_kT, cap_segment_nm
+from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENTROIDS_A
+from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
+from dnarod.units import ANGSTROM_NM
+
+__all__ = ["figure3_data", "figure4_data", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM"]
+
+CAP_ENVELOPE_RADIUS_NM = 3.0
+"""Radius of the sphere standing for the CAP dimer (about 45 kDa, 1CGP protein ~ 6 nm across), centred
+2.5 nm from the DNA axis on the outside of the bend at the CAP dyad."""
+CAP_CENTRE_OFFSET_NM = 2.5
+HAND_RADIUS_NM = 2.0
+"""Envelope of a repressor DNA-binding headpiece, centred on the operator duplex axis at its centroid."""
+
+
+def _strip(rep: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in rep.items()}
+
+
+def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
+    """Coarse steric check of the CAP site: gaps (nm) between a CAP sphere and the repressor hands.
+
+    The CAP sphere (radius :data:`CAP_ENVELOPE_RADIUS_NM`) sits at the CAP dyad, displaced by
+    :data:`CAP_CENTRE_OFFSET_NM` from the rod axis opposite to the centre of curvature of the CAP bend (CAP
+    binds on the outside of its bend: the DNA wraps around it... it is on the inner side in 1CGP; we place it
+    on the concave side, where the protein lies in the crystal structure). The hands are spheres of radius
+    :data:`HAND_RADIUS_NM` at the operator centroids. A negative gap means the envelopes overlap.
+    """
+    a, b = cap_segment_nm()
+    s_dyad = 13 * 0.34
+    s = np.linspace(a, b, 41)
+    r, _ = solution.at(s)
+    rd, _ = solution.at(np.array([s_dyad]))
+    rd = rd[0]
+    # concave side of the segment: from the dyad towards the chord midpoint of the segment's ends
+    mid = 0.5 * (r[0] + r[-1])
+    n = mid - rd
+    n = n / max(np.linalg.norm(n), 1e-12)
+    c = rd + CAP_CENTRE_OFFSET_NM * n
+    out = {}
+    for k, v in OPERATOR_CENTROIDS_A.items():
+        h = np.asarray(v) * ANGSTROM_NM
+        out[f"gap_to_hand_{k}_nm"] = float(np.linalg.norm(c - h) - CAP_ENVELOPE_RADIUS_NM - HAND_RADIUS_NM)
+    prot = [np.asarray(v) * ANGSTROM_NM for v in PROTEIN_CHAIN_CENTROIDS_A.values()]
+    out["distance_to_nearest_chain_centroid_nm"] = float(min(np.linalg.norm(c - p) for p in prot))
+    # the rest of the loop (outside the CAP segment) against the CAP sphere
+    sl = np.linspace(0.0, solution.s_nm[-1], 400)
+    rl, _ = solution.at(sl)
+    away = (sl < a - 1.0) | (sl > b + 1.0)
+    out["gap_cap_to_loop_nm"] = float(np.min(np.linalg.norm(rl[away] - c, axis=1)) - CAP_ENVELOPE_RADIUS_NM - 1.0)
+    out["cap_centre_nm"] = c.tolist()
+    return out
+
+
+def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, phosphate_pdb: Any = None,
+                 ionic_strengths_mM: tuple[float, ...] = (100.0, 25.0, 10.0), convention: str = "extend",
+                 mean: str = "harmonic", progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Stages (a)-(f) for U and O; ``electrostatics`` default: on unless ``quick`` (it costs ~1 min/loop)."""
+    say = progress or (lambda _m: None)
+    if electrostatics is None:
+        electrostatics = not quick
+    if electrostatics and not electrostatics_available():
+        say("electrostatics module missing: stage (e) skipped")
+        electrostatics = False
+    t0 = time.perf_counter()
+    ends = lac_ends(convention=convention)
+    res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "loops": {},
+                           "electrostatics": bool(electrostatics), "phosphates": phosphate_pdb is not None,
+                           "shapes": {}}
+    st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean, progress=say)
+    # the isotropic A/C = 2/3 solution is a stage of the same run; an arithmetic-mean variant for comparison
+    arith = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean="arithmetic")
+    for k in ("U", "O"):
+        rows = []
+        shapes = []
+        for s in st[k]:
+            rep = loop_report(s.solution)
+            rows.append({"stage": s.name, "elapsed_s": s.elapsed_s, **_strip(rep)})
+            shapes.append((s.name, s.solution.r_nm))
+        a_rep = loop_report(arith[k][-1].solution)
+        rows.append({"stage": "d_anisotropy_arithmetic_mean", "elapsed_s": arith[k][-1].elapsed_s, **a_rep})
+        if electrostatics:
+            for I, sol, e in add_electrostatics(st[k][-1].solution, ionic_strengths_mM, phosphate_pdb=phosphate_pdb,
+                                                progress=say):
+                rep = loop_report(sol, electrostatic_kT=e)
+                # the solution's energy with the load is elastic + electrostatic already
+                rep["energy_total_kT"] = rep["energy_elastic_kT"] + e
+                rows.append({"stage": f"e_{I:g}mM", "ionic_strength_mM": I, **rep})
+                shapes.append((f"{I:g} mM", sol.r_nm))
+        res["loops"][k] = rows
+        res["shapes"][k] = shapes
+        res.setdefault("solutions", {})[k] = st[k][-1].solution
+    res["elapsed_s"] = time.perf_counter() - t0
+    return res
+
+
+def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str = "harmonic",
+                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """CAP for U and O at 76 bp (strength 0 -> 1), steric check, and E(length) 76..90 with and without CAP."""
+    say = progress or (lambda _m: None)
+    t0 = time.perf_counter()
+    ends = lac_ends(convention=convention)
+    st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean)
+    out: dict[str, Any] = {"cap": {}, "scans": {}, "length_convention": convention}
+    for k in ("U", "O"):
+        plain = st[k][-1].solution
+        t = time.perf_counter()
+        c = add_cap(plain)
+        rep = loop_report(c)
+        rep.update(cap_energy_split_kT(c))
+        rep.update(cap_site_clearance_nm(c))
+        rep["energy_plain_kT"] = plain.energy_kT
+        rep["elapsed_s"] = time.perf_counter() - t
+        out["cap"][k] = rep
+        out.setdefault("cap_shapes", {})[k] = [("no CAP", plain.r_nm), ("CAP", c.r_nm)]
+        say(f"{k} + CAP: {plain.energy_kT:.2f} -> {c.energy_kT:.2f} kT")
+    stop = 84 if quick else 90
+    step_note = "76..84" if quick else "76..90"
+    t = time.perf_counter()
+    for k in ("U", "O"):
+        for cap in (False, True):
+            r = scan_length(k, cap=cap, start_bp=PAPER_LOOP_BP, stop_bp=stop, convention=convention, mean=mean)
+            out["scans"][f"{k}{' + CAP' if cap else ''}"] = r
+            say(f"scan {k} cap={cap}: optimum {r['optimal_length_bp']} bp ({r['optimal_energy_kT']:.2f} kT)")
+    out["scan_elapsed_s"] = time.perf_counter() - t
+    out["scan_range"] = step_note
+    out["elapsed_s"] = time.perf_counter() - t0
+    return out
