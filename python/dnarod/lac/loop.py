@@ -227,10 +227,11 @@ class Stage:
 
 
 def _follow(family: Callable[[float], RodProblem], guess: Any, start: float, stop: float, what: str, *,
-            method: str = "natural", max_steps: int = 200) -> RodSolution:
+            method: str = "natural", max_steps: int = 200, step: float | None = None) -> RodSolution:
     """Continue and insist on reaching ``stop``; failures are raised with the branch's own diagnostics."""
     try:
-        br = continuation(family, start, stop, guess=guess, method=method, stability=False, max_steps=max_steps)
+        br = continuation(family, start, stop, guess=guess, method=method, stability=False, max_steps=max_steps,
+                          step=step)
     except ConvergenceError as exc:
         raise ConvergenceError(f"lac pipeline, {what}: {exc}") from exc
     if not br.completed and method == "natural":
@@ -344,7 +345,7 @@ def add_electrostatics(solution: RodSolution, ionic_strengths_mM: Any = (100.0, 
     for k, I in enumerate(Is):
         if k > 0:
             sol = _follow(ionic_strength_family(base, dh0, "ionic_strength_mM", **kw), sol, Is[k - 1], I,
-                          f"(e) ionic strength {Is[k - 1]} -> {I} mM", step=0.5 * (I - Is[k - 1]))
+                          f"(e) ionic strength {Is[k - 1]} -> {I} mM", step=0.5 * abs(I - Is[k - 1]))
         e = electrostatic_energy_kT(sol, DebyeHuckel(I, temperature_K=T), **kw)
         say(f"(e) {I:g} mM: total {sol.energy_kT:.2f} kT, electrostatic {e:.2f} kT")
         out.append((I, sol, float(e)))
