@@ -281,6 +281,8 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
 
     ch = model.chain
     a = v.positive("a_reac_nm", a_reac_nm, "nm")
+    if a >= ch.length_nm:
+        raise ValueError(f"a_reac_nm must be < the contour length {ch.length_nm:g} nm, got {a:g}")
     h = a / 5.0 if bin_nm is None else v.positive("bin_nm", bin_nm, "nm")
     edges = np.arange(a, ch.length_nm + 0.5 * h, h)
     if edges[-1] < ch.length_nm:
