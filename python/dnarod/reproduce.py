@@ -294,7 +294,8 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
     lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed):", ""]
     for k, s in r4["scans"].items():
         lines.append(f"- {k}: optimum {s['optimal_length_bp']} bp, {s['optimal_energy_kT']:.2f} kT "
-                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)")
+                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)"
+                     + (f"; scan stopped: {s['stopped']['reason']}" if s.get("stopped") else ""))
     sU, sUc, sO, sOc = (r4["scans"][k] for k in ("U", "U + CAP", "O", "O + CAP"))
     elec = {k: {x["stage"]: x for x in rows if x["stage"].startswith("e_")} for k, rows in r3["loops"].items()}
 

@@ -126,9 +126,10 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
     """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
 
     The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
-    reached by continuation in the rod length from the previous one.
+    reached by continuation in the rod length from the previous one. If the branch passes through itself
+    (its linking number jumps), the scan stops there and ``stopped`` says where and why.
     """
-    from dnarod.bvp import ConvergenceError, solve
+    from dnarod.bvp import ConvergenceError
 
     loop = _check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
@@ -137,22 +138,30 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
     sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean,
                         cap_side=cap_side)
     rows = []
+    prev_lk = None
+    stopped: dict[str, Any] | None = None
     for n in range(a, b + 1):
         if n > a:
-            # one step of 0.34 nm (1.3 % of the rod) is a small change: a direct warm-started solve, with
-            # continuation in the length only as the fallback
-            try:
-                sol = solve(sol.problem.with_model(length_nm=n * DNA_RISE_NM), sol)
-            except ConvergenceError:
-                sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
-                              n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp")
-        rep = loop_report(sol)
+            # quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets
+            # Newton jump to another linking-number class (the rod may pass through itself), measured
+            sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
+                          n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp", step=0.25 * DNA_RISE_NM)
+        rep = loop_report(sol, writhe_points=200)
+        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
+            # the equilibrium branch passes through itself (the rod model has no self-contact): beyond this
+            # length the loop of this topology does not exist as a continuation of the 76-bp loop
+            stopped = {"at_bp": n, "reason": f"the branch passes through itself between {n - 1} and {n} bp "
+                                             f"(Lk {prev_lk:.3f} -> {rep['link_turns']:.3f})"}
+            if progress:
+                progress(f"{loop}: {stopped['reason']}; scan stopped")
+            break
+        prev_lk = rep["link_turns"]
         rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
                                                              "writhe_turns", "link_turns", "min_self_distance_nm",
                                                              "stable")}})
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])
-    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows,
+    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows, "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
             "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention, "mean_rigidity": mean}

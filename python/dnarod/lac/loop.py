@@ -149,7 +149,10 @@ def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points
     s = np.linspace(0.0, solution.s_nm[-1], points)
     r, _ = solution.at(s)
     d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
-    far = np.abs(s[:, None] - s[None, :]) > exclude_nm
+    ds = np.abs(s[:, None] - s[None, :])
+    if solution.closed:
+        ds = np.minimum(ds, s[-1] - ds)  # a ring's arclength is periodic
+    far = ds > exclude_nm
     return float(d[far].min()) if np.any(far) else float("nan")
 
 
@@ -162,21 +165,27 @@ def points_away(solution: RodSolution) -> bool:
     return bool(np.dot(c - mid, mid - prot) > 0)
 
 
-def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0) -> dict[str, Any]:
-    """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm)."""
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = None,
+                stability: bool = True) -> dict[str, Any]:
+    """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
+
+    ``writhe_points``: resampling of the centreline for the writhe (default: the solution's own choice).
+    """
     e = solution.energies_kT()
+    wr = solution.writhe_turns(writhe_points)
+    tw = solution.twist_turns()
     el = e["energy_bend_kT"] + e["energy_twist_kT"]
-    st = solution.check_stability()
+    st = solution.check_stability() if stability else None
     return {
         "energy_total_kT": el + electrostatic_kT,
         "energy_elastic_kT": el,
         "energy_bend_kT": e["energy_bend_kT"],
         "energy_twist_kT": e["energy_twist_kT"],
         "energy_electrostatic_kT": electrostatic_kT,
-        "twist_turns": solution.twist_turns(),
+        "twist_turns": tw,
         "excess_twist_turns": solution.excess_twist_turns(),
-        "writhe_turns": solution.writhe_turns(),
-        "link_turns": solution.link_turns(),
+        "writhe_turns": wr,
+        "link_turns": tw + wr,
         "min_self_distance_nm": min_self_distance_nm(solution),
         "stable": None if st is None else bool(st["stable"]),
         "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
