@@ -108,7 +108,8 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
     return _save(fig, path)
 
 
-def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: str | None = None) -> Path:
+def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: str | None = None,
+              ffs_rows: Sequence[Mapping] | None = None) -> Path:
     """Figure 5b: tau_D against l / l_p with dispersion bars, and the SSS theory beside it.
 
     Parameters
@@ -116,6 +117,9 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
     rows : sequence of mappings
         Each with ``length_lp``, ``a_reac_nm``, ``tau_mean_ms``, ``tau_stderr_ms``, ``tau_std_ms`` and
         optionally ``theory_sss_ms`` and ``censored``.
+    ffs_rows : sequence of mappings, optional
+        Forward-flux-sampling estimates (``length_lp``, ``a_reac_nm``, ``tau_mean_ms``, ``tau_stderr_ms``),
+        drawn as open symbols with their standard errors.
     """
     fig, ax = plt.subplots(figsize=(6.5, 4.6))
     radii = sorted({float(r["a_reac_nm"]) for r in rows})
@@ -131,6 +135,11 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
         line = ax.errorbar(x, y, yerr=[np.minimum(sd, 0.9 * y), sd], fmt=mk + "-", ms=5, capsize=4, lw=1.2,
                            label=f"BD, a = {a:g} nm (bars: dispersion)")
         ax.errorbar(x, y, yerr=se, fmt="none", lw=3, alpha=0.5, color=line[0].get_color())
+        fr = sorted((r for r in (ffs_rows or ()) if float(r["a_reac_nm"]) == a), key=lambda r: r["length_lp"])
+        if fr:
+            ax.errorbar([r["length_lp"] + 0.06 for r in fr], [r["tau_mean_ms"] for r in fr],
+                        yerr=[r["tau_stderr_ms"] for r in fr], fmt=mk, mfc="white", ms=6, capsize=3, lw=1,
+                        color=line[0].get_color(), label=f"FFS, a = {a:g} nm (bars: stderr)")
         th = [r.get("theory_sss_ms") for r in rs]
         if all(t is not None and np.isfinite(t) for t in th):
             ax.plot(x, th, ":", color=line[0].get_color(), lw=1.5, label=f"SSS theory, a = {a:g} nm")

@@ -90,7 +90,7 @@ def default_interfaces(model: BeadRodModel, a_reac_nm: float, *, first_fraction:
 
 def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Sequence[float] | None = None,
                      flux_trajectories: int = 16, flux_time_us: float = 50.0, trials: int = 400,
-                     max_trial_time_ms: float = 100.0, seed: int = 0, threads: int = 0,
+                     min_successes: int = 100, max_trial_time_ms: float = 100.0, seed: int = 0, threads: int = 0,
                      progress: ProgressFn | None = None) -> FFSResult:
     """Mean loop-closure time by forward flux sampling.
 
@@ -106,7 +106,12 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     flux_time_us : float
         Length of each flux run (us).
     trials : int
-        Trials per interface.
+        Trials per batch at each interface.
+    min_successes : int
+        Batches of trials are added at an interface until this many succeed (at most 50 batches): it bounds
+        the relative error of each P_i and keeps the pool of starting points for the next stage diverse;
+        with few successes the next stage's trials share a handful of starts and the estimate of tau is
+        both noisier than its binomial error says and biased high (1 / k of a skewed estimate).
     max_trial_time_ms : float
         A trial that neither succeeds nor returns by then is counted as a failure (reported in ``extra``).
     seed, threads, progress
@@ -124,6 +129,7 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     ntr = v.integer("flux_trajectories", flux_trajectories, 2)
     fl_us = v.positive("flux_time_us", flux_time_us, "us")
     trials = v.integer("trials", trials, 1)
+    min_succ = v.integer("min_successes", min_successes, 1)
     tmax = v.positive("max_trial_time_ms", max_trial_time_ms, "ms")
     seed = v.seed("seed", seed)
     threads = v.threads("threads", threads)
@@ -153,23 +159,33 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     timeouts = 0
     max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
     for i in range(len(lam) - 1):
-        pick = rng.integers(0, len(confs), trials)
-        tri = _core.bd_ffs_trials(*args, float(lam[i + 1]), float(lam[0]), max_steps, seed, i,
-                                  np.arange(trials, dtype=np.uint64), np.ascontiguousarray(confs[pick]),
-                                  np.ascontiguousarray(noise[pick]), threads, elec)
-        out = np.asarray(tri["outcome"])
-        ok = out == 1
-        timeouts += int(np.count_nonzero(out == 2))
-        probs.append(float(ok.mean()))
-        ntrials.append(trials)
-        nsucc.append(int(ok.sum()))
+        new_x, new_z = [], []
+        n_run = n_ok = 0
+        for batch in range(50):
+            pick = rng.integers(0, len(confs), trials)
+            ids = np.arange(n_run, n_run + trials, dtype=np.uint64)
+            tri = _core.bd_ffs_trials(*args, float(lam[i + 1]), float(lam[0]), max_steps, seed, i, ids,
+                                      np.ascontiguousarray(confs[pick]), np.ascontiguousarray(noise[pick]),
+                                      threads, elec)
+            out = np.asarray(tri["outcome"])
+            ok = out == 1
+            timeouts += int(np.count_nonzero(out == 2))
+            n_run += trials
+            n_ok += int(ok.sum())
+            new_x.append(np.asarray(tri["final"])[ok])
+            new_z.append(np.asarray(tri["final_noise"])[ok])
+            if n_ok >= min_succ:
+                break
+        probs.append(n_ok / n_run)
+        ntrials.append(n_run)
+        nsucc.append(n_ok)
         if progress is not None:
             progress(i + 1, len(lam) - 1)
-        if not ok.any():
+        if n_ok == 0:
             raise ValueError(f"no trial reached interface {i + 1} ({lam[i + 1]:.3g} nm) from {lam[i]:.3g} nm: "
                              "use more trials or closer interfaces")
-        confs = np.asarray(tri["final"])[ok]
-        noise = np.asarray(tri["final_noise"])[ok]
+        confs = np.concatenate(new_x)
+        noise = np.concatenate(new_z)
     P = np.array(probs)
     k = flux * float(np.prod(P))
     rel2 = flux_rel**2 + float(np.sum((1 - P) / (P * np.array(ntrials))))
