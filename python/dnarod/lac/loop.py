@@ -165,11 +165,13 @@ def points_away(solution: RodSolution) -> bool:
     return bool(np.dot(c - mid, mid - prot) > 0)
 
 
-def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = None,
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,
                 stability: bool = True) -> dict[str, Any]:
     """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
 
-    ``writhe_points``: resampling of the centreline for the writhe (default: the solution's own choice).
+    ``writhe_points``: resampling of the centreline for the writhe (300 and 600 points, Richardson-extrapolated:
+    0.09 nm spacing on the 26 nm loop; the solver's default of twice the mesh costs ~1 s per solution and
+    agrees to 3e-4 turns on the O loop, measured). None: the solution's own choice.
     """
     e = solution.energies_kT()
     wr = solution.writhe_turns(writhe_points)
