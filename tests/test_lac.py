@@ -130,3 +130,20 @@ def test_cli_json_keys(tmp_path):
     assert (tmp_path / "out" / "lac_U_76bp.h5").exists()
     bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "Q"])
     assert bad.exit_code == 2
+
+
+@pytest.mark.slow
+def test_electrostatics_100mM_with_operator_phosphates(reference_dir):
+    """Stage (e) at 100 mM: total = elastic + electrostatic, and the shape is almost that of the uncharged loop
+    (the paper: 100 mM is virtually indistinguishable from no electrostatics)."""
+    pdb = reference_dir / "structures" / "lacR_tetramer_model_LacA.pdb"
+    plain, p = solve_loop("U")
+    sol, rep = solve_loop("U", ionic_strength_mM=100.0, phosphate_pdb=pdb)
+    assert rep["details"]["phosphates"] is True
+    assert rep["energy_electrostatic_kT"] > 0.0
+    assert rep["energy_total_kT"] == pytest.approx(rep["energy_elastic_kT"] + rep["energy_electrostatic_kT"], rel=1e-14)
+    # the solver's own total (bend + twist + load) is the same sum, computed independently by its quadrature
+    assert sol.energy_kT == pytest.approx(rep["energy_total_kT"], rel=1e-3)
+    r0, _ = plain.at(np.linspace(0, plain.s_nm[-1], 200))
+    r1, _ = sol.at(np.linspace(0, sol.s_nm[-1], 200))
+    assert np.max(np.linalg.norm(r1 - r0, axis=1)) < 0.3  # nm

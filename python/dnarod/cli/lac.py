@@ -41,6 +41,8 @@ def solve_cmd(
     convention: str = typer.Option("extend", "--convention", help="extend (paper's 76 bp) or ends (clamp at the model's terminal bp)."),
     case: int = typer.Option(2, "--case", help="End-frame case 0..3 (docs/lac.md)."),
     mean: str = typer.Option("harmonic", "--mean", help="Mean rigidity kept at kT 50 nm: harmonic or arithmetic."),
+    phosphate_pdb: Path | None = typer.Option(None, "--phosphate-pdb", help="LacA model PDB (not shipped, GPL): "
+                                              "adds the bound operators' phosphates to the electrostatics."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
@@ -50,8 +52,11 @@ def solve_cmd(
 
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
-                              cap=cap, case=case, convention=convention, mean=mean,
+                              cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,
                               progress=lambda m: console.print(m))
+    if ionic_strength_mM is not None and phosphate_pdb is None:
+        console.print("note: without --phosphate-pdb only the loop's self-interaction is included (the LacA "
+                      "model with the operators' phosphates is GPL-3.0 and not shipped)")
     data = {k: rep[k] for k in SOLVE_KEYS}
     data["details"] = rep["details"]
     console.print(f"{rep['loop']} loop, {rep['length_bp']} bp: E = {rep['energy_total_kT']:.3f} kT, "

@@ -72,6 +72,7 @@ def add_cap(solution: RodSolution, *, stiffening: float = 20.0, step: float = 0.
 def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
                ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
                convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
+               phosphate_pdb: Any = None,
                progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
     """One lac loop through the whole pipeline; returns ``(solution, report)``.
 
@@ -88,6 +89,9 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     cap : bool
         Add the CAP segment by continuation in its strength.
     case, convention : see :func:`dnarod.lac.lac_ends`.
+    phosphate_pdb : path, optional
+        The LacA model file (GPL-3.0, not shipped): with it the rod also feels the bound operators' phosphates.
+        Without it only the rod's self-interaction is included (``details.phosphates`` says which).
     """
     loop = _check_loop(loop)
     length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
@@ -97,15 +101,23 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
         if not electrostatics_available():
             raise NotImplementedError(
                 "ionic_strength_mM needs the rod electrostatics module dnarod.rod.electrostatics, which this "
-                "installation does not have yet; run without an ionic strength (no electrostatics)")
-        raise NotImplementedError("lac loops with electrostatics are not wired up yet (Figure 3e is future work)")
+                "installation does not have; run without an ionic strength (no electrostatics)")
     t0 = time.perf_counter()
     ends = lac_ends(case, convention)
     stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]
     sol = stages[-1].solution
     if cap:
         sol = add_cap(sol, side=cap_side)
-    rep = loop_report(sol)
+    e_el = 0.0
+    if ionic_strength_mM is not None:
+        from dnarod.lac.loop import add_electrostatics
+
+        chain = [float(ionic_strength_mM)] if ionic_strength_mM >= 100.0 else [100.0, float(ionic_strength_mM)]
+        _, sol, e_el = add_electrostatics(sol, chain, phosphate_pdb=phosphate_pdb, progress=progress)[-1]
+    rep = loop_report(sol, electrostatic_kT=e_el)
+    if ionic_strength_mM is not None:
+        # the loaded solution's bend + twist is the elastic part; the load's energy is reported separately
+        rep["energy_total_kT"] = rep["energy_elastic_kT"] + e_el
     if cap:
         rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
     out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "ionic_strength_mM": ionic_strength_mM,
@@ -114,7 +126,7 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
                                     "writhe_turns", "link_turns", "min_self_distance_nm", "stable", "end_forces_pN",
                                     "end_torques_pN_nm")})
     out["elapsed_s"] = time.perf_counter() - t0
-    out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "rod_length_nm": length_bp * DNA_RISE_NM,
+    out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "phosphates": phosphate_pdb is not None, "rod_length_nm": length_bp * DNA_RISE_NM,
                       "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
                                  for s in stages], "citation": CITATION}
     return sol, out
