@@ -147,3 +147,13 @@ def test_electrostatics_100mM_with_operator_phosphates(reference_dir):
     r0, _ = plain.at(np.linspace(0, plain.s_nm[-1], 200))
     r1, _ = sol.at(np.linspace(0, sol.s_nm[-1], 200))
     assert np.max(np.linalg.norm(r1 - r0, axis=1)) < 0.3  # nm
+
+
+def test_all_atom_pdb_of_the_loop(loops, tmp_path):
+    from dnarod.lac import LOOP_SEQUENCE_76, write_all_atom_pdb
+
+    sol = loops["extend"]["U"][-1].solution
+    info = write_all_atom_pdb(sol, tmp_path / "u.pdb")
+    assert info["n_bp"] == 77 and info["sequence"] == LOOP_SEQUENCE_76
+    assert LOOP_SEQUENCE_76[5:10] == "TGTGA"  # CAP half-site TGTGA at loop bp 6-10 (J01636 1177-1181)
+    assert (tmp_path / "u.pdb").read_text().count("ATOM") == info["n_atoms"]

@@ -224,11 +224,11 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
             if row["stage"].startswith(("d_", "e_"))]
     files.append(plot.lac_energy_bars(bars, out / "figure3f_energies.png", title="Figure 3f: energies (kT)"))
     for k, sol in r.pop("solutions").items():
+        from dnarod.lac import write_all_atom_pdb
+
         files.append(sol.to_pdb(out / f"lac_{k}_76bp.pdb"))
-        try:
-            from dnarod.structure.rebuild import frames_on_rod, write_atomic_pdb  # noqa: F401
-        except ImportError:
-            pass
+        write_all_atom_pdb(sol, out / f"lac_{k}_76bp_atomic.pdb")
+        files.append(out / f"lac_{k}_76bp_atomic.pdb")
     r.pop("shapes")
     io.write_json(out / "figure3.json", r)
     r["files"] = [str(f) for f in files]

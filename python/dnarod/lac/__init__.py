@@ -177,3 +177,23 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
     return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows, "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
             "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention, "mean_rigidity": mean}
+
+
+LOOP_SEQUENCE_76 = "ATTAATGTGAGTTAGCTCACTCATTAGGCACCCCAGGCTTTACACTTTATGCTTCCGGCTCGTATGTTGTGTGGAAT"
+"""The 77-bp (76-step) O3-O1 loop, J01636.1 (GenBank, E. coli lac operon) bp 1172-1248, top strand 5'->3':
+8 bp past the O3 centre to 8 bp before the O1 centre; the CAP dyad lies between its bp 13 and 14."""
+
+
+def write_all_atom_pdb(solution: RodSolution, path: Any, sequence: str | None = None) -> dict[str, Any]:
+    """All-atom B-DNA built on the loop's base-pair frames (:mod:`dnarod.structure.rebuild`).
+
+    The rod's directors are base-pair frames (the model carries the B-DNA intrinsic twist), so no phase is
+    added. Default sequence: :data:`LOOP_SEQUENCE_76` for a 76-step loop, else poly-A (the rod is homogeneous).
+    """
+    from dnarod.structure.rebuild import frames_on_rod, write_atomic_pdb
+
+    n = round(solution.s_nm[-1] / DNA_RISE_NM) + 1
+    seq = sequence or (LOOP_SEQUENCE_76 if n == len(LOOP_SEQUENCE_76) else "A" * n)
+    d1, d2, d3 = solution.frames
+    bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, seq)
+    return write_atomic_pdb(path, bp, seq)
