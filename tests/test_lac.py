@@ -157,3 +157,22 @@ def test_all_atom_pdb_of_the_loop(loops, tmp_path):
     assert info["n_bp"] == 77 and info["sequence"] == LOOP_SEQUENCE_76
     assert LOOP_SEQUENCE_76[5:10] == "TGTGA"  # CAP half-site TGTGA at loop bp 6-10 (J01636 1177-1181)
     assert (tmp_path / "u.pdb").read_text().count("ATOM") == info["n_atoms"]
+
+
+def test_cli_scan_length(tmp_path):
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    js = tmp_path / "s.json"
+    res = CliRunner().invoke(app, ["lac", "scan-length", "--loop", "O", "--from", "76", "--to", "78", "--json", str(js),
+                                   "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(js.read_text())
+    assert [r["length_bp"] for r in data["rows"]] == [76, 77, 78]
+    # the O loop is overwound: a longer rod between fixed clamps relaxes its excess twist
+    e = [r["energy_elastic_kT"] for r in data["rows"]]
+    assert e[0] > e[1] > e[2]
+    assert (tmp_path / "lac_scan_O.png").exists()
+    bad = CliRunner().invoke(app, ["lac", "scan-length", "--from", "90", "--to", "80"])
+    assert bad.exit_code == 2 and "stop_bp" in bad.output
