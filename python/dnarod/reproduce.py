@@ -331,7 +331,7 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
               f"for the other operator assignment |",
               f"| O accommodates CAP only at 82-84 bp | O + CAP optimum {sOc['optimal_length_bp']} bp "
               f"({sOc['optimal_energy_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76) | "
-              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else 'disagrees'} |",
+              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else ('partly: the optimum moves to a longer loop, but by ' + str(sOc['optimal_length_bp'] - 76) + ' bp, not 6-8' if sOc['optimal_length_bp'] > 76 else 'disagrees')} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
               f"{sUc['optimal_length_bp']} bp | {'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'} |", ""]
     return "\n".join(lines) + "\n"
