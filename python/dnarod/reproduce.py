@@ -306,12 +306,13 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
               f"| U lower than O | U {ua['energy_total_kT']:.2f} kT, O {oa['energy_total_kT']:.2f} kT "
               f"(`{r3['ends']['length_convention']}`); with clamps at the terminal bp (`ends`) U is lower (test) | "
               f"{'agrees' if ua['energy_total_kT'] < oa['energy_total_kT'] else 'disagrees: the order depends on the helical phase of the clamps (1.5 steps = 51 deg each), and the LacA ends are not 1LBI'} |",
-              f"| anisotropy 4 lowers both energies by about a third | harmonic mean: U {drop(uc, ua):.0f} %, O {drop(oc, oa):.0f} %; "
-              f"arithmetic mean: U {drop(uc, uh):.0f} %, O {drop(oc, oh):.0f} % | agrees only with the arithmetic mean "
+              f"| anisotropy 4 lowers both energies by about a third | energy change, harmonic mean: U {-drop(uc, ua):+.0f} %, "
+              f"O {-drop(oc, oa):+.0f} %; arithmetic mean: U {-drop(uc, uh):+.0f} %, O {-drop(oc, oh):+.0f} % | agrees only with the arithmetic mean "
               f"(A2 = 0.4 A); keeping l_p = 50 nm (harmonic mean) leaves the energies almost unchanged |",
               f"| anisotropy alters the O shape more | Wr change U {ua['writhe_turns'] - uc['writhe_turns']:+.3f}, "
               f"O {oa['writhe_turns'] - oc['writhe_turns']:+.3f}; arithmetic: U {uh['writhe_turns'] - uc['writhe_turns']:+.3f}, "
-              f"O {oh['writhe_turns'] - oc['writhe_turns']:+.3f} | see numbers |"]
+              f"O {oh['writhe_turns'] - oc['writhe_turns']:+.3f} | "
+              f"{'agrees' if abs(oh['writhe_turns'] - oc['writhe_turns']) > abs(uh['writhe_turns'] - uc['writhe_turns']) else 'disagrees: U changes more (writhe)'} |"]
     if elec["U"]:
         e100u, e100o = elec["U"].get("e_100mM"), elec["O"].get("e_100mM")
         e10u, e10o = elec["U"].get("e_10mM"), elec["O"].get("e_10mM")
