@@ -31,7 +31,7 @@ def main() -> None:
     dur = 100.0 if args.quick else 400.0
     events = 100 if args.quick else 400
     rows = []
-    for scheme, dts in (("leimkuhler-matthews", (0.5, 1.0, 2.0, 3.0)), ("midpoint", (0.25, 0.5, 1.0, 2.0))):
+    for scheme, dts in (("leimkuhler-matthews", (0.5, 1.0, 2.0)), ("midpoint", (0.25, 0.5, 1.0, 2.0))):
         for dt in dts:
             m = BeadRodModel(chain, dt_ns=dt, scheme=scheme)
             t0 = time.perf_counter()
