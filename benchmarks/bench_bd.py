@@ -46,18 +46,27 @@ def _openmm_rate(model: BeadRodModel, steps: int) -> tuple[float, float]:
     ctx = openmm.Context(system, integ, platform, {"Threads": "1"})
     x0 = initial_configurations(ch, np.array([0]), seed=1)[0]
     ctx.setPositions(x0 * unit.nanometer)
-    integ.step(1000)
     t = time.perf_counter()
     cos = []
     chunk = 100
+    nan_restarts = 0
+    good = x0
     for _ in range(steps // chunk):
-        integ.step(chunk)
+        try:
+            integ.step(chunk)
+        except openmm.OpenMMException:
+            # OpenMM's angle force divides by sin(theta) and fails on a nearly straight joint: restart the
+            # chunk from the last good configuration (counted and reported)
+            nan_restarts += 1
+            ctx.setPositions(good * unit.nanometer)
+            continue
         x = ctx.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(unit.nanometer)
+        good = x
         u = np.diff(x, axis=0)
         u /= np.linalg.norm(u, axis=1)[:, None]
         cos.append(np.mean(np.einsum("ij,ij->i", u[:-1], u[1:])))
-    rate = steps / (time.perf_counter() - t)
-    return rate, float(np.mean(cos))
+    rate = (steps // chunk) * chunk / (time.perf_counter() - t)
+    return rate, float(np.mean(cos)), nan_restarts
 
 
 def run(quick: bool) -> list[dict]:
@@ -72,11 +81,11 @@ def run(quick: bool) -> list[dict]:
     ours = steps / (time.perf_counter() - t)
     our_cos = float(np.mean(d["mean_cos"]))
     try:
-        base, omm_cos = _openmm_rate(model, steps // 10 if quick else steps // 5)
+        base, omm_cos, nans = _openmm_rate(model, steps // 10 if quick else steps // 5)
     except ImportError:
         return [{"name": "BD steps/s, 31 beads, 1 core", "unit": "steps/s", "baseline": float("nan"), "value": ours,
                  "ratio": float("nan"), "goal": ">= 20x OpenMM", "note": "openmm not installed: baseline skipped"}]
     return [{"name": "BD steps/s, 31 beads, 1 core (vs OpenMM BrownianIntegrator, CPU)", "unit": "steps/s",
              "baseline": base, "value": ours, "ratio": ours / base, "goal": ">= 20x OpenMM",
              "note": f"<cos theta>: dnarod {our_cos:.4f}, OpenMM {omm_cos:.4f}, exact {math.exp(-0.2):.4f} "
-                     "(single runs; OpenMM samples the rigid-constraint ensemble)"}]
+                     f"(single runs; OpenMM samples the rigid-constraint ensemble); OpenMM NaN restarts: {nans}"}]
