@@ -30,6 +30,7 @@ import numpy as np
 
 from dnarod import _validate as v
 from dnarod.wlc.bd import BeadRodModel, initial_configurations
+from dnarod.wlc.looping import check_a_reac
 
 ProgressFn = Callable[[int, int], None]
 
@@ -123,9 +124,7 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     """
     from dnarod import _core
 
-    a = v.positive("a_reac_nm", a_reac_nm, "nm")
-    if a >= model.chain.length_nm:
-        raise ValueError(f"a_reac_nm must be < the contour length {model.chain.length_nm:g} nm, got {a:g}")
+    a = check_a_reac(model, a_reac_nm)
     ntr = v.integer("flux_trajectories", flux_trajectories, 2)
     fl_us = v.positive("flux_time_us", flux_time_us, "us")
     trials = v.integer("trials", trials, 1)

@@ -102,6 +102,14 @@ class LoopingResult:
 Row = tuple[float, bool, float, int]
 
 
+def check_a_reac(model: BeadRodModel, a_reac_nm: float) -> float:
+    """The reaction radius in nm, validated: positive and below the contour length."""
+    a = v.positive("a_reac_nm", a_reac_nm, "nm")
+    if a >= model.chain.length_nm:
+        raise ValueError(f"a_reac_nm must be < the contour length {model.chain.length_nm:g} nm, got {a:g}")
+    return a
+
+
 def _read_done(path: Path) -> dict[int, Row]:
     """Completed trajectories in an append file; an incomplete last line (interrupted write) is ignored."""
     done: dict[int, Row] = {}
@@ -189,9 +197,7 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     -------
     LoopingResult
     """
-    a = v.positive("a_reac_nm", a_reac_nm, "nm")
-    if a >= model.chain.length_nm:
-        raise ValueError(f"a_reac_nm must be < the contour length {model.chain.length_nm:g} nm, got {a:g}")
+    a = check_a_reac(model, a_reac_nm)
     events = v.integer("events", events, 1)
     tmax = v.positive("max_time_ms", max_time_ms, "ms")
     seed = v.seed("seed", seed)
@@ -280,9 +286,7 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
     from dnarod.wlc.theory import sss_mfpt
 
     ch = model.chain
-    a = v.positive("a_reac_nm", a_reac_nm, "nm")
-    if a >= ch.length_nm:
-        raise ValueError(f"a_reac_nm must be < the contour length {ch.length_nm:g} nm, got {a:g}")
+    a = check_a_reac(model, a_reac_nm)
     h = a / 5.0 if bin_nm is None else v.positive("bin_nm", bin_nm, "nm")
     edges = np.arange(a, ch.length_nm + 0.5 * h, h)
     if edges[-1] < ch.length_nm:
