@@ -14,13 +14,13 @@ from dnarod.cli._common import console, fail, user_errors
 
 @contextlib.contextmanager
 def _lac_errors() -> Iterator[None]:
-    """Input errors, missing features and solver failures as one-line CLI errors."""
+    """Input errors and solver failures as one-line CLI errors."""
     from dnarod.bvp import ConvergenceError
 
     with user_errors():
         try:
             yield
-        except (NotImplementedError, ConvergenceError) as exc:
+        except ConvergenceError as exc:
             fail(str(exc))
 
 app = typer.Typer(help="The 76-bp lac repressor DNA loop: U and O solutions, anisotropy, CAP, loop length "

@@ -20,18 +20,10 @@ from dnarod.units import DNA_RISE_NM
 
 __all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends",
            "lac_model", "elastic_loops", "loop_report", "min_self_distance_nm", "points_away", "solve_loop",
-           "add_cap", "scan_length", "electrostatics_available", "LOOPS"]
+           "add_cap", "scan_length", "LOOPS"]
 
 LOOPS = ("U", "O")
 
-
-def electrostatics_available() -> bool:
-    """True when the rod electrostatics module (dnarod.rod.electrostatics) is installed."""
-    try:
-        import dnarod.rod.electrostatics  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _check_loop(loop: str) -> str:
@@ -98,10 +90,6 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     V.positive("anisotropy", anisotropy)
     if ionic_strength_mM is not None:
         V.positive("ionic_strength_mM", ionic_strength_mM, "mM")
-        if not electrostatics_available():
-            raise NotImplementedError(
-                "ionic_strength_mM needs the rod electrostatics module dnarod.rod.electrostatics, which this "
-                "installation does not have; run without an ionic strength (no electrostatics)")
     t0 = time.perf_counter()
     ends = lac_ends(case, convention)
     stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]

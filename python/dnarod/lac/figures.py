@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dnarod.lac import add_cap, electrostatics_available, scan_length
+from dnarod.lac import add_cap, scan_length
 from dnarod.lac.cap import cap_energy_split_kT, cap_segment_nm
 from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENTROIDS_A
 from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
@@ -74,9 +74,6 @@ def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, pho
     say = progress or (lambda _m: None)
     if electrostatics is None:
         electrostatics = not quick
-    if electrostatics and not electrostatics_available():
-        say("electrostatics module missing: stage (e) skipped")
-        electrostatics = False
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
     res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "loops": {},
