@@ -102,17 +102,18 @@ fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
 
 /// Thomas algorithm for a tridiagonal system (lo[i] x[i-1] + di[i] x[i] + up[i] x[i+1] = rhs[i]).
 /// The systems here are diagonally dominant (|off-diagonals| <= 1 < 2), so no pivoting is needed.
+/// One division per row (the reciprocal pivot is reused): divisions dominated this solve for short chains.
 fn thomas(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64]) {
     let n = di.len();
     if n == 0 {
         return;
     }
-    let mut beta = di[0];
-    rhs[0] /= beta;
+    let mut rb = 1.0 / di[0];
+    rhs[0] *= rb;
     for i in 1..n {
-        tmp[i] = up[i - 1] / beta;
-        beta = di[i] - lo[i] * tmp[i];
-        rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) / beta;
+        tmp[i] = up[i - 1] * rb;
+        rb = 1.0 / (di[i] - lo[i] * tmp[i]);
+        rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) * rb;
     }
     for i in (0..n - 1).rev() {
         let t = tmp[i + 1] * rhs[i + 1];
@@ -336,6 +337,7 @@ impl Integrator {
         let b2 = self.p.b * self.p.b;
         let mut converged = false;
         let mut resid = f64::INFINITY;
+        let umax2 = ws.u.iter().map(|u| dot(u, u)).fold(0.0, f64::max);
         for _ in 0..self.max_newton {
             resid = 0.0;
             for i in 0..n {
@@ -366,8 +368,18 @@ impl Integrator {
                 break;
             }
             thomas(&ws.lo, &ws.di, &ws.up, &mut ws.rhs, &mut ws.tmp);
+            let mut dmax: f64 = 0.0;
             for i in 0..n {
                 ws.lam[i] += ws.rhs[i];
+                dmax = dmax.max(ws.rhs[i].abs());
+            }
+            // g_i(mu) = |d_i(mu)|^2 - b^2 is exactly quadratic in mu, so after a Newton correction D the new
+            // residual is exactly |D_{i-1} u_{i-1} - 2 D_i u_i + D_{i+1} u_{i+1}|^2 <= 16 max|D|^2 max|u|^2:
+            // once that bound is below the tolerance the step is converged without evaluating it again
+            // (saves one of the ~4 residual passes of a typical step)
+            if 16.0 * dmax * dmax * umax2 < 1e-11 * b2 {
+                converged = true;
+                break;
             }
         }
         if !converged {
@@ -532,6 +544,55 @@ mod tests {
     }
 
     #[test]
+    fn end_to_end_variance_matches_dense_projector() {
+        // v^T (I - C^T (C C^T)^-1 C) v by dense Gaussian elimination, for chains of 1..6 bonds
+        let mut rng = Stream::new(5, 0, 0);
+        for nb in 1..=6usize {
+            let x: Vec<[f64; 3]> = (0..=nb).map(|i| [rng.normal() * 4.0, rng.normal() * 4.0, i as f64 * 7.0]).collect();
+            let n = {
+                let v = [rng.normal(), rng.normal(), rng.normal()];
+                let l = dot(&v, &v).sqrt();
+                [v[0] / l, v[1] / l, v[2] / l]
+            };
+            let dim = 3 * (nb + 1);
+            let mut c = vec![vec![0.0; dim]; nb];
+            for i in 0..nb {
+                let u = sub(&x[i + 1], &x[i]);
+                for a in 0..3 {
+                    c[i][3 * i + a] = -u[a];
+                    c[i][3 * (i + 1) + a] = u[a];
+                }
+            }
+            let mut v = vec![0.0; dim];
+            for a in 0..3 {
+                v[a] -= n[a];
+                v[3 * nb + a] += n[a];
+            }
+            let cv: Vec<f64> = c.iter().map(|r| r.iter().zip(&v).map(|(p, q)| p * q).sum()).collect();
+            let mut m: Vec<Vec<f64>> = (0..nb).map(|i| (0..nb).map(|j| c[i].iter().zip(&c[j]).map(|(p, q)| p * q).sum()).collect()).collect();
+            let mut y = cv.clone();
+            for k in 0..nb {
+                for i in k + 1..nb {
+                    let f = m[i][k] / m[k][k];
+                    for j in k..nb {
+                        m[i][j] -= f * m[k][j];
+                    }
+                    y[i] -= f * y[k];
+                }
+            }
+            for k in (0..nb).rev() {
+                for j in k + 1..nb {
+                    y[k] -= m[k][j] * y[j];
+                }
+                y[k] /= m[k][k];
+            }
+            let dense = 2.0 - cv.iter().zip(&y).map(|(p, q)| p * q).sum::<f64>();
+            let ours = end_to_end_variance(&x, &n, 1.0, 2.0, 1.0); // scale 2 kT dt / xi = 1
+            assert!((dense - ours).abs() < 1e-12, "nb={nb}: dense {dense} vs {ours}");
+        }
+    }
+
+    #[test]
     fn steps_keep_bonds() {
         for scheme in [Scheme::Midpoint, Scheme::LeimkuhlerMatthews] {
             let mut p = params(true);
@@ -613,22 +674,101 @@ pub fn run_equilibrium(p: BdParams, x0: Vec<[f64; 3]>, steps: u64, record_every:
     Ok(out)
 }
 
+/// Variance (nm^2) of the end-to-end vector's component along the unit vector `n` accumulated by the
+/// constrained Brownian motion in a time `dt` from configuration x:
+///
+///     var = (2 kT dt / xi) (v^T v - (C v)^T (C C^T)^-1 (C v)),
+///
+/// with v = n at the last bead and -n at the first, C the bond-constraint gradient (rows -u_i at bead i,
+/// +u_i at bead i+1), C C^T = b^2 G and G = tridiag(-c_i, 2, -c_i). C v has only two non-zero entries,
+/// u_0.n and u_{N-1}.n, so two tridiagonal solves give the three elements of G^-1 that are needed. The
+/// rigid end bonds make this smaller than the free-bead value 2 (2 kT dt / xi).
+pub fn end_to_end_variance(x: &[[f64; 3]], n: &[f64; 3], kt: f64, xi: f64, dt: f64) -> f64 {
+    let nb = x.len() - 1;
+    let scale = 2.0 * kt * dt / xi;
+    if nb < 2 {
+        // a dimer's end-to-end length is fixed: only rotation remains
+        let u = sub(&x[1], &x[0]);
+        let w = dot(&u, n);
+        return scale * (2.0 - 2.0 * w * w / dot(&u, &u));
+    }
+    let u: Vec<[f64; 3]> = (0..nb).map(|i| sub(&x[i + 1], &x[i])).collect();
+    let len: Vec<f64> = u.iter().map(|v| dot(v, v).sqrt()).collect();
+    let c: Vec<f64> = (0..nb - 1).map(|i| dot(&u[i], &u[i + 1]) / (len[i] * len[i + 1])).collect();
+    let lo: Vec<f64> = (0..nb).map(|i| if i > 0 { -c[i - 1] } else { 0.0 }).collect();
+    let up: Vec<f64> = (0..nb).map(|i| if i + 1 < nb { -c[i] } else { 0.0 }).collect();
+    let di = vec![2.0; nb];
+    let mut tmp = vec![0.0; nb];
+    let mut z0 = vec![0.0; nb];
+    z0[0] = 1.0;
+    thomas(&lo, &di, &up, &mut z0, &mut tmp);
+    let mut z1 = vec![0.0; nb];
+    z1[nb - 1] = 1.0;
+    thomas(&lo, &di, &up, &mut z1, &mut tmp);
+    // unit bonds: (C v)_i / b with b -> |u_i|
+    let w0 = dot(&u[0], n) / len[0];
+    let w1 = dot(&u[nb - 1], n) / len[nb - 1];
+    let quad = w0 * w0 * z0[0] + 2.0 * w0 * w1 * z0[nb - 1] + w1 * w1 * z1[nb - 1];
+    scale * (2.0 - quad).max(0.0)
+}
+
+/// Probability that the continuous path of |R| dipped to a or below during a step that went from r0 to r1
+/// (both > a), given the end points (Brownian-bridge crossing; half-space approximation of the sphere,
+/// valid when sqrt(var) << a): exp(-2 (r0 - a)(r1 - a) / var).
+#[inline]
+pub fn bridge_hit_probability(r0: f64, r1: f64, a: f64, var: f64) -> f64 {
+    if var <= 0.0 {
+        return 0.0;
+    }
+    (-2.0 * (r0 - a) * (r1 - a) / var).exp()
+}
+
+const PURPOSE_BRIDGE: u64 = 22;
+
 /// Steps until |R| <= a_reac (first passage), or max_steps (censored).
+///
+/// With `bridge`, a closure is also counted when the continuous-time path between two sampled steps
+/// is likely to have crossed a (`bridge_hit_probability`, tested against a uniform from the trajectory's
+/// own bridge stream so that the dynamics' random numbers are unchanged). Sampling R only at the steps
+/// misses excursions below a that return within a step: the first-passage time is then that of a smaller
+/// effective radius, a - 0.58 sqrt(var) (Siegmund's correction), about 10 % too long at a = 5 nm,
+/// dt = 1 ns. The bridge test removes that bias to first order.
 /// Returns (steps, censored, bond error, fallback steps).
-pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps: u64, seed: u64, traj: u64)
-                         -> Result<(u64, bool, f64, u64), StepError> {
+#[allow(clippy::too_many_arguments)]
+pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps: u64, seed: u64, traj: u64,
+                         bridge: bool) -> Result<(u64, bool, f64, u64), StepError> {
     let b = p.b;
+    let (kt, xi, dt) = (p.kt, p.xi, p.dt);
+    // the largest variance the bridge can use (v^T P v <= v^T v = 2): a cheap bound that skips the exact
+    // variance on almost every step
+    let var_max = 4.0 * kt * dt / xi;
     let mut it = Integrator::new(p);
     let mut rng = Stream::new(seed, PURPOSE_BD, traj);
+    let mut brng = Stream::new(seed, PURPOSE_BRIDGE, traj);
     let mut x = x0;
     let a2 = a_reac * a_reac;
     let mut err: f64 = 0.0;
+    let mut r_prev = end_distance(&x);
     for s in 1..=max_steps {
         it.step(&mut x, &mut rng, s)?;
         let e = sub(&x[x.len() - 1], &x[0]);
-        if dot(&e, &e) <= a2 {
+        let r2 = dot(&e, &e);
+        if r2 <= a2 {
             err = err.max(max_bond_error(&x, b));
             return Ok((s, false, err, it.fallbacks));
+        }
+        if bridge {
+            let r = r2.sqrt();
+            let expo = 2.0 * (r_prev - a_reac) * (r - a_reac);
+            if expo < 40.0 * var_max {
+                let nh = [e[0] / r, e[1] / r, e[2] / r];
+                let var = end_to_end_variance(&x, &nh, kt, xi, dt);
+                if brng.uniform() < bridge_hit_probability(r_prev, r, a_reac, var) {
+                    err = err.max(max_bond_error(&x, b));
+                    return Ok((s, false, err, it.fallbacks));
+                }
+            }
+            r_prev = r;
         }
         if s % 4096 == 0 {
             err = err.max(max_bond_error(&x, b));
@@ -669,19 +809,33 @@ pub fn ffs_flux(p: BdParams, x0: Vec<[f64; 3]>, lambda0: f64, steps: u64, keep: 
 
 /// Forward flux sampling, one trial: from the state (x0, noise0) run until R <= r_success (outcome 1),
 /// R > r_fail (outcome 0) or max_steps (outcome 2). Returns (outcome, steps, final state, fallbacks).
+/// `bridge` applies the Brownian-bridge crossing test of `run_first_passage` to r_success (used for the
+/// last interface, the reaction radius, so that FFS and brute force estimate the same quantity).
 /// The noise memory must travel with the positions: with the Leimkuhler-Matthews scheme consecutive
 /// increments share a draw, and dropping it at an interface biases the crossing probabilities.
 #[allow(clippy::too_many_arguments)]
 pub fn ffs_trial(p: BdParams, x0: Vec<[f64; 3]>, noise0: Vec<[f64; 3]>, r_success: f64, r_fail: f64, max_steps: u64,
-                 seed: u64, stage: u64, trial: u64) -> Result<(u8, u64, State, u64), StepError> {
+                 seed: u64, stage: u64, trial: u64, bridge: bool) -> Result<(u8, u64, State, u64), StepError> {
+    let (kt, xi, dt) = (p.kt, p.xi, p.dt);
+    let var_max = 4.0 * kt * dt / xi;
     let mut it = Integrator::new(p);
     it.set_noise_state(&noise0);
     let mut rng = Stream::new(seed, PURPOSE_FFS + 1 + stage, trial);
+    let mut brng = Stream::new(seed, PURPOSE_BRIDGE + (stage << 16), trial);
     let mut x = x0;
+    let mut r_prev = end_distance(&x);
     for s in 1..=max_steps {
         it.step(&mut x, &mut rng, s)?;
         let r = end_distance(&x);
-        if r <= r_success {
+        let mut hit = r <= r_success;
+        if bridge && !hit && 2.0 * (r_prev - r_success) * (r - r_success) < 40.0 * var_max && r_prev > r_success {
+            let e = sub(&x[x.len() - 1], &x[0]);
+            let nh = [e[0] / r, e[1] / r, e[2] / r];
+            let var = end_to_end_variance(&x, &nh, kt, xi, dt);
+            hit = brng.uniform() < bridge_hit_probability(r_prev, r, r_success, var);
+        }
+        r_prev = r;
+        if hit {
             let z = it.noise_state();
             return Ok((1, s, (x, z), it.fallbacks));
         }

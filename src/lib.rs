@@ -336,12 +336,12 @@ fn bd_equilibrium<'py>(
 
 /// First-passage times (in steps) to |R| <= a_reac; censored at max_steps.
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, a_reac, max_steps, seed, indices, x0, threads, elec=None))]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, a_reac, max_steps, seed, indices, x0, threads, elec=None, bridge=true))]
 #[allow(clippy::too_many_arguments)]
 fn bd_first_passage<'py>(
     py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
     scheme: u32, a_reac: f64, max_steps: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>, x0: PyReadonlyArray3<'py, f64>,
-    threads: usize, elec: ElecArgs,
+    threads: usize, elec: ElecArgs, bridge: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let el = chain_elec(elec)?;
     let bend = bending(law, g)?;
@@ -356,7 +356,7 @@ fn bd_first_passage<'py>(
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter()).map(|(&t, x)| {
                 let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
-                bd::run_first_passage(prm, x, a_reac, max_steps, seed, t).map_err(|e| (e, t))
+                bd::run_first_passage(prm, x, a_reac, max_steps, seed, t, bridge).map_err(|e| (e, t))
             }).collect()
         })
     });
@@ -408,16 +408,16 @@ fn self_inputs(x: &PyReadonlyArray2<'_, f64>, q: &PyReadonlyArray1<'_, f64>, s: 
 
 /// Screened Coulomb self-interaction of point charges: (energy, forces (M, 3)) in units of c q^2 / length.
 #[pyfunction]
-#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads))]
+#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads, period=0.0))]
 #[allow(clippy::too_many_arguments)]
 fn dh_self<'py>(
     py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
-    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
+    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize, period: f64,
 ) -> PyResult<(f64, Bound<'py, PyArray2<f64>>)> {
     let (pts, qv, sv) = self_inputs(&x, &q, &s)?;
     let p = pool(threads)?;
     let (e, f) = py.detach(|| {
-        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, kappa, cutoff, c };
+        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, period, kappa, cutoff, c };
         p.install(|| elec::self_energy_forces(&pr))
     });
     Ok((e, forces_array(py, f)?))
@@ -425,17 +425,17 @@ fn dh_self<'py>(
 
 /// Dense Jacobian (3M, 3M) of the self-interaction forces with respect to the positions.
 #[pyfunction]
-#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads))]
+#[pyo3(signature = (x, q, s, s_exclude, kappa, cutoff, c, threads, period=0.0))]
 #[allow(clippy::too_many_arguments)]
 fn dh_self_jacobian<'py>(
     py: Python<'py>, x: PyReadonlyArray2<'py, f64>, q: PyReadonlyArray1<'py, f64>, s: Option<PyReadonlyArray1<'py, f64>>,
-    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize,
+    s_exclude: f64, kappa: f64, cutoff: f64, c: f64, threads: usize, period: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (pts, qv, sv) = self_inputs(&x, &q, &s)?;
     let m = pts.len();
     let p = pool(threads)?;
     let jac = py.detach(|| {
-        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, kappa, cutoff, c };
+        let pr = elec::Pairs { x: &pts, q: &qv, s: sv.as_deref(), s_exclude, period, kappa, cutoff, c };
         p.install(|| elec::self_force_jacobian(&pr))
     });
     jac.into_pyarray(py).reshape([3 * m, 3 * m])
@@ -507,13 +507,13 @@ fn bd_ffs_flux<'py>(
 
 /// Forward flux sampling trials from configurations x0 (one per trial index).
 #[pyfunction]
-#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, r_success, r_fail, max_steps, seed, stage, indices, x0, noise0, threads, elec=None))]
+#[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, r_success, r_fail, max_steps, seed, stage, indices, x0, noise0, threads, elec=None, bridge=false))]
 #[allow(clippy::too_many_arguments)]
 fn bd_ffs_trials<'py>(
     py: Python<'py>, n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool,
     scheme: u32, r_success: f64, r_fail: f64, max_steps: u64, seed: u64, stage: u64,
     indices: PyReadonlyArray1<'py, u64>, x0: PyReadonlyArray3<'py, f64>, noise0: PyReadonlyArray3<'py, f64>,
-    threads: usize, elec: ElecArgs,
+    threads: usize, elec: ElecArgs, bridge: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let el = chain_elec(elec)?;
     let bend = bending(law, g)?;
@@ -530,7 +530,7 @@ fn bd_ffs_trials<'py>(
         p.install(|| {
             idx.par_iter().zip(starts.into_par_iter().zip(noises.into_par_iter())).map(|(&t, (x, z))| {
                 let prm = bd::BdParams { n_segments, b, bending: bend, kt, xi, dt, metric, scheme: sch, elec: el };
-                bd::ffs_trial(prm, x, z, r_success, r_fail, max_steps, seed, stage, t).map_err(|e| (e, t))
+                bd::ffs_trial(prm, x, z, r_success, r_fail, max_steps, seed, stage, t, bridge).map_err(|e| (e, t))
             }).collect()
         })
     });

@@ -190,3 +190,28 @@ def test_two_integrators_give_the_same_closure_time():
     # and the SSS theory is of the same order (it is an estimate, not a bound)
     th = sss_theory(BeadRodModel(chain), 25.0, seed=1)
     assert 0.2 < th / a < 5.0
+
+
+def test_bridge_crossing_removes_the_time_step_bias_of_closure_detection():
+    # A flexible chain (l_p = 10 nm, 4 bonds) closing to a = 8 nm: with R tested only at the steps, tau grows
+    # as sqrt(dt) (missed excursions below a); with the Brownian-bridge test a step of 4 ns agrees with a
+    # 0.5 ns reference. 2000 events each: standard errors ~2.3 %, 4 sigma of the difference.
+    chain = DiscreteWLC(40.0, lp_nm=10.0)
+
+    def tau(dt, bridge):
+        return first_passage(BeadRodModel(chain, dt_ns=dt), 8.0, 2000, seed=3, max_time_ms=100.0,
+                             bridge=bridge).tau_mean_ms()
+
+    (ref, sr), (big, sb), (plain, sp) = tau(0.5, True), tau(4.0, True), tau(4.0, False)
+    assert abs(big - ref) < Z * math.hypot(sr, sb), (ref, sr, big, sb)
+    # power: without the bridge the same step is biased high by many standard errors
+    assert plain - ref > Z * math.hypot(sr, sp), (ref, sr, plain, sp)
+
+
+def test_bridge_does_not_change_the_dynamics():
+    # the bridge draws from its own stream: trajectories are identical until a closure is declared, so
+    # bridged first-passage times are never later than the plain ones of the same trajectory
+    m = BeadRodModel(DiscreteWLC(100.0))
+    a = first_passage(m, 15.0, 12, seed=5, bridge=True).times_ns
+    b = first_passage(m, 15.0, 12, seed=5, bridge=False).times_ns
+    assert np.all(a <= b), (a, b)

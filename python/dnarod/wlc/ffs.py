@@ -91,8 +91,8 @@ def default_interfaces(model: BeadRodModel, a_reac_nm: float, *, first_fraction:
 
 def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Sequence[float] | None = None,
                      flux_trajectories: int = 16, flux_time_us: float = 50.0, trials: int = 400,
-                     min_successes: int = 100, max_trial_time_ms: float = 100.0, seed: int = 0, threads: int = 0,
-                     progress: ProgressFn | None = None) -> FFSResult:
+                     min_successes: int = 100, max_trial_time_ms: float = 100.0, bridge: bool = True,
+                     seed: int = 0, threads: int = 0, progress: ProgressFn | None = None) -> FFSResult:
     """Mean loop-closure time by forward flux sampling.
 
     Parameters
@@ -115,6 +115,10 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
         both noisier than its binomial error says and biased high (1 / k of a skewed estimate).
     max_trial_time_ms : float
         A trial that neither succeeds nor returns by then is counted as a failure (reported in ``extra``).
+    bridge : bool
+        Count a crossing of the last interface (the reaction radius) between two steps by the Brownian-bridge
+        test, as :func:`dnarod.wlc.looping.first_passage` does, so that both estimate the continuous-time
+        closure time (see docs/wlc_bd.md).
     seed, threads, progress
         As elsewhere; results do not depend on ``threads``.
 
@@ -165,7 +169,7 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
             ids = np.arange(n_run, n_run + trials, dtype=np.uint64)
             tri = _core.bd_ffs_trials(*args, float(lam[i + 1]), float(lam[0]), max_steps, seed, i, ids,
                                       np.ascontiguousarray(confs[pick]), np.ascontiguousarray(noise[pick]),
-                                      threads, elec)
+                                      threads, elec, bridge and i == len(lam) - 2)
             out = np.asarray(tri["outcome"])
             ok = out == 1
             timeouts += int(np.count_nonzero(out == 2))

@@ -145,14 +145,14 @@ def _append(path: Path, rows: Sequence[tuple[int, float, bool, float, int]]) -> 
 
 def _run_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
     """One batch of trajectories (module-level so that Dask can ship it to workers)."""
-    model, a, max_steps, seed, indices, threads = args
+    model, a, max_steps, seed, indices, threads, bridge = args
     from dnarod import _core
 
     idx = np.asarray(indices, dtype=np.uint64)
     x0 = initial_configurations(model.chain, idx, seed, a, threads)
     try:
         d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads,
-                                   model._elec_args())
+                                   model._elec_args(), bridge)
     except RuntimeError as exc:
         raise model._wrap(exc) from None
     model._check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))
@@ -162,7 +162,7 @@ def _run_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
 
 def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_time_ms: float = 1000.0,
                   seed: int = 0, threads: int = 0, output: str | os.PathLike[str] | None = None,
-                  resume: bool = False, client: Any = None, batch: int | None = None,
+                  resume: bool = False, client: Any = None, batch: int | None = None, bridge: bool = True,
                   progress: ProgressFn | None = None) -> LoopingResult:
     """Loop-closure first-passage times from ``events`` independent equilibrium starts.
 
@@ -190,6 +190,11 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
         Trajectories per kernel call (default 1 locally: one worker thread per core takes the next
         trajectory as soon as it is free, which balances the exponentially distributed run times;
         4 on a Dask cluster).
+    bridge : bool
+        Also count a closure when the continuous-time path between two steps is likely to have entered
+        R <= a (Brownian-bridge crossing probability from the constrained end-to-end variance; see
+        docs/wlc_bd.md). Without it R is tested only at the steps and tau is that of a smaller effective
+        radius (about 10 % too long at a = 5 nm, dt = 1 ns).
     progress : callable, optional
         ``progress(done, events)``.
 
@@ -205,8 +210,9 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
     workers = threads or os.cpu_count() or 1
     nb = v.integer("batch", batch, 1) if batch is not None else (4 if client is not None else 1)
-    meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax,
-            "format": "dnarod-first-passage-2"}
+    bridge = bool(bridge)
+    meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax, "bridge": bridge,
+            "format": "dnarod-first-passage-3"}
     done: dict[int, Row] = {}
     out = Path(output) if output is not None else None
     if out is not None:
@@ -239,7 +245,7 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     if client is not None:
         from dask.distributed import as_completed
 
-        futures = [client.submit(_run_batch, (model, a, max_steps, seed, b, 1), pure=False) for b in batches]
+        futures = [client.submit(_run_batch, (model, a, max_steps, seed, b, 1, bridge), pure=False) for b in batches]
         for fut in as_completed(futures):
             record(fut.result())
     else:
@@ -247,7 +253,7 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
 
         # the kernel releases the GIL: one Python thread per core, each running one single-threaded batch
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            pending = {pool.submit(_run_batch, (model, a, max_steps, seed, b, 1)) for b in batches[:2 * workers]}
+            pending = {pool.submit(_run_batch, (model, a, max_steps, seed, b, 1, bridge)) for b in batches[:2 * workers]}
             queued = iter(batches[2 * workers:])
             try:
                 while pending:
@@ -256,7 +262,7 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
                         record(fut.result())
                         nxt = next(queued, None)
                         if nxt is not None:
-                            pending.add(pool.submit(_run_batch, (model, a, max_steps, seed, nxt, 1)))
+                            pending.add(pool.submit(_run_batch, (model, a, max_steps, seed, nxt, 1, bridge)))
             except BaseException:
                 # on interrupt, let running trajectories finish into the file but start no new ones
                 for fut in pending:
