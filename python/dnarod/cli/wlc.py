@@ -170,6 +170,8 @@ def looping_cmd(
                                "for rare closures; mean only)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step in ns (default 1 ns x (b/10 nm)^2)."),
     max_time_ms: float = typer.Option(1000.0, "--max-time-ms", help="Censoring time per trajectory in ms."),
+    bridge: bool = typer.Option(True, "--bridge/--no-bridge", help="Count closures between steps by the "
+                                "Brownian-bridge test (removes the sqrt(dt) detection bias)."),
     lp_nm: float = typer.Option(50.0, "--lp-nm", help="Persistence length in nm."),
     segment_nm: float = typer.Option(10.0, "--segment-nm", help="Bond length b in nm."),
     law: str = typer.Option("quadratic", "--law", help="quadratic | kratky-porod."),
@@ -218,14 +220,14 @@ def looping_cmd(
                           if theory and model.electrostatics is None else None)  # SSS uses the phantom P(R)
                     try:
                         if method == "ffs":
-                            ffs = ffs_closure_time(model, a, trials=events, seed=seed, threads=threads,
+                            ffs = ffs_closure_time(model, a, trials=events, seed=seed, threads=threads, bridge=bridge,
                                                    progress=task(f"FFS l/l_p={L:g} a={a:g} nm", 1))
                             ffs.extra["theory_sss_ms"] = th
                             io.write_json(out / f"ffs_l{L:g}_a{a:g}.json", ffs.details())
                             rows.append(ffs.summary())
                         else:
                             res = first_passage(model, a, events, max_time_ms=max_time_ms, seed=seed,
-                                                threads=threads, output=f, resume=resume, client=client,
+                                                threads=threads, output=f, resume=resume, client=client, bridge=bridge,
                                                 progress=task(f"l/l_p={L:g} a={a:g} nm", events))
                             res.theory_sss_ms = th
                             results.append(res)
