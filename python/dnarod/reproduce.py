@@ -83,10 +83,17 @@ def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     }
 
 
+# Figure 5b's time step: with the Brownian-bridge closure test, tau_D(a = 5 nm) at 2 ns agrees with 0.5 ns
+# (benchmarks/bd_closure_dt_study.py, docs/wlc_bd.md), and the equilibrium bias of the Leimkuhler-Matthews
+# scheme stays ~1e-3 in <cos theta>; it halves the cost of the curve against the general default of 1 ns.
+FIGURE_5B_DT_NS = 2.0
+
+
 def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task,
-              events: int | None = None) -> dict[str, Any]:
-    """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, default scheme and dt),
-    with the SSS theory. Resumable: per-trajectory times are appended under ``out/figure5b_runs``."""
+              events: int | None = None, dt_ns: float = FIGURE_5B_DT_NS) -> dict[str, Any]:
+    """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, Leimkuhler-Matthews at
+    ``dt_ns`` with the bridge closure test), with the SSS theory and FFS. Resumable: per-trajectory times
+    are appended under ``out/figure5b_runs``."""
     from dnarod.wlc.bd import BeadRodModel
     from dnarod.wlc.ffs import ffs_closure_time
     from dnarod.wlc.looping import first_passage, sss_theory
@@ -96,14 +103,17 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     rows, ffs_rows = [], []
     t0 = time.perf_counter()
     runs = out / "figure5b_runs"
+    wall = {}
     for a in (5.0, 10.0):
+        ta = time.perf_counter()
         for L in (1, 2, 3, 4, 5, 6):
-            model = BeadRodModel(DiscreteWLC(L * 50.0))
+            model = BeadRodModel(DiscreteWLC(L * 50.0), dt_ns=dt_ns)
             res = first_passage(model, a, n_events, seed=seed, threads=threads, max_time_ms=2000.0,
                                 output=runs / f"l{L}_a{a:g}.csv", resume=True,
                                 progress=task(f"Fig 5b BD l/l_p={L} a={a:g} nm", n_events))
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
+            wall[a] = wall.get(a, 0.0) + res.elapsed_s
             ffs = ffs_closure_time(model, a, trials=n_trials, seed=seed, threads=threads,
                                    progress=task(f"Fig 5b FFS l/l_p={L} a={a:g} nm", 1))
             ffs_rows.append(ffs.summary())
@@ -114,7 +124,8 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     five = [r for r in rows if r["a_reac_nm"] == 5.0]
     best = min(five, key=lambda r: r["tau_mean_ms"])
     return {"figure": "5b", "png": str(png), "rows": rows, "ffs_rows": ffs_rows, "events": n_events,
-            "ffs_trials": n_trials,
+            "ffs_trials": n_trials, "dt_ns": dt_ns,
+            "brute_force_wall_s": {f"{a:g}": w for a, w in wall.items()},
             "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
             "tau_at_lp_5nm_ms": five[0]["tau_mean_ms"]}
 
@@ -125,7 +136,11 @@ def _report_5b(r: dict[str, Any]) -> str:
         "",
         f"![Figure 5b]({Path(r['png']).name})",
         "",
-        f"Bead-rod Brownian dynamics ({r['events']} first passages per point, equilibrium starts with R > a); "
+        f"Bead-rod Brownian dynamics ({r['events']} first passages per point, equilibrium starts with R > a, "
+        f"Leimkuhler-Matthews scheme at dt = {r.get('dt_ns', 1.0):g} ns with the Brownian-bridge closure test; "
+        "brute-force wall time: "
+        + ", ".join(f"{w / 60:.1f} min at a = {a} nm" for a, w in r.get("brute_force_wall_s", {}).items())
+        + " for the six lengths of each radius (resumed trajectories are not counted)); "
         "bars: dispersion (standard deviation); thick bars: standard error. Dotted: Szabo-Schulten-Schulten theory "
         "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
         "",
