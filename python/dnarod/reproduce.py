@@ -103,14 +103,16 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     rows, ffs_rows = [], []
     t0 = time.perf_counter()
     runs = out / "figure5b_runs"
-    wall = {}
+    wall: dict[float, float] = {}
+    cpu: dict[float, float] = {}
     for a in (5.0, 10.0):
-        ta = time.perf_counter()
         for L in (1, 2, 3, 4, 5, 6):
             model = BeadRodModel(DiscreteWLC(L * 50.0), dt_ns=dt_ns)
+            c0 = time.process_time()
             res = first_passage(model, a, n_events, seed=seed, threads=threads, max_time_ms=2000.0,
                                 output=runs / f"l{L}_a{a:g}.csv", resume=True,
                                 progress=task(f"Fig 5b BD l/l_p={L} a={a:g} nm", n_events))
+            cpu[a] = cpu.get(a, 0.0) + time.process_time() - c0  # CPU of this process (all its threads)
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
             wall[a] = wall.get(a, 0.0) + res.elapsed_s
@@ -126,6 +128,7 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     return {"figure": "5b", "png": str(png), "rows": rows, "ffs_rows": ffs_rows, "events": n_events,
             "ffs_trials": n_trials, "dt_ns": dt_ns,
             "brute_force_wall_s": {f"{a:g}": w for a, w in wall.items()},
+            "brute_force_cpu_s": {f"{a:g}": c for a, c in cpu.items()},
             "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
             "tau_at_lp_5nm_ms": five[0]["tau_mean_ms"]}
 
@@ -140,7 +143,9 @@ def _report_5b(r: dict[str, Any]) -> str:
         f"Leimkuhler-Matthews scheme at dt = {r.get('dt_ns', 1.0):g} ns with the Brownian-bridge closure test; "
         "brute-force wall time: "
         + ", ".join(f"{w / 60:.1f} min at a = {a} nm" for a, w in r.get("brute_force_wall_s", {}).items())
-        + " for the six lengths of each radius (resumed trajectories are not counted)); "
+        + " for the six lengths of each radius (CPU time "
+        + ", ".join(f"{c / 60:.1f} core-min" for c in r.get("brute_force_cpu_s", {}).values())
+        + "; resumed trajectories are not counted)); "
         "bars: dispersion (standard deviation); thick bars: standard error. Dotted: Szabo-Schulten-Schulten theory "
         "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
         "",
