@@ -29,7 +29,7 @@ def main() -> None:
     chain = DiscreteWLC(100.0)
     out = Path(args.out) / "closure_dt"
     rows = []
-    for dt, bridge in ((2.0, True), (2.0, False), (1.0, True), (1.0, False), (0.5, True)):
+    for dt, bridge in ((2.0, True), (2.0, False), (0.5, True), (1.0, True), (1.0, False)):
         m = BeadRodModel(chain, dt_ns=dt)
         t0 = time.process_time()
         w0 = time.perf_counter()
