@@ -176,3 +176,62 @@ def test_cli_scan_length(tmp_path):
     assert (tmp_path / "lac_scan_O.png").exists()
     bad = CliRunner().invoke(app, ["lac", "scan-length", "--from", "90", "--to", "80"])
     assert bad.exit_code == 2 and "stop_bp" in bad.output
+
+
+def test_all_atom_loops_do_not_clash_with_the_repressor_model(loops, reference_dir, tmp_path):
+    """All-atom U and O loops (default 'extend' ends) against the LacA atoms: no heavy-atom pair closer than
+    2.5 A with the bound operator DNA or the protein (non-bonded heavy atoms stay above ~3 A)."""
+    from dnarod.lac import write_all_atom_pdb
+    from dnarod.lac.sterics import CLASH_CUTOFF_A, contact_report, structure_atoms
+
+    pdb = reference_dir / "structures" / "lacR_tetramer_model_LacA.pdb"
+    assert CLASH_CUTOFF_A == 2.5
+    for k in "UO":
+        sol = loops["extend"][k][-1].solution
+        rep = contact_report(sol, pdb)
+        assert rep["clashing_loop_atoms_operator_dna"] == 0 and rep["clashing_loop_atoms_protein"] == 0
+        assert rep["min_atom_distance_to_operator_dna_A"] > CLASH_CUTOFF_A
+        assert rep["min_atom_distance_to_protein_A"] > CLASH_CUTOFF_A
+        # the loop body (all but 3 bp at each end) keeps well clear of both
+        assert rep["body_min_atom_distance_to_operator_dna_A"] > 8.0 and rep["body_min_atom_distance_to_protein_A"] > 8.0
+        # the written PDB holds the same atoms: recompute the operator distance from the file (independent path)
+        write_all_atom_pdb(sol, tmp_path / f"{k}.pdb")
+        xyz = structure_atoms(tmp_path / f"{k}.pdb", ["A", "B"])
+        op = structure_atoms(pdb, ["E", "F", "G", "H"])
+        d = np.min(np.linalg.norm(xyz[:, None, :] - op[None, ::7, :], axis=-1))
+        assert d >= rep["min_atom_distance_to_operator_dna_A"] - 1e-3
+
+
+def test_sterics_bad_input(loops, tmp_path):
+    from dnarod.lac.sterics import contact_report, structure_atoms
+
+    with pytest.raises(ValueError, match="does not exist"):
+        structure_atoms(tmp_path / "none.pdb", ["A"])
+    with pytest.raises(ValueError, match="clash_cutoff_A"):
+        contact_report(loops["extend"]["U"][-1].solution, tmp_path / "none.pdb", clash_cutoff_A=-1.0)
+
+
+def test_centroid_offset_agrees_with_points_away(loops):
+    from dnarod.lac.loop import points_away
+    from dnarod.lac.towards import centroid_offset_nm
+
+    for k in "UO":
+        sol = loops["extend"][k][-1].solution
+        assert (centroid_offset_nm(sol) < 0) == points_away(sol)
+
+
+@pytest.mark.slow
+def test_push_towards_repressor_returns_to_the_loop(loops):
+    """A loop pushed until its centroid is on the protein side costs elastic energy and, released, comes back to
+    the loop it started from (no equilibrium pointing towards the repressor on the way)."""
+    from dnarod.lac.towards import push_towards_repressor
+
+    sol = loops["extend"]["O"][-1].solution
+    r = push_towards_repressor(sol, target_offset_nm=0.5)
+    assert r["reached"] and r["pushed"]["offset_nm"] >= 0.5
+    assert r["pushed"]["energy_increase_kT"] > 5.0
+    e = [x["energy_elastic_kT"] for x in r["rows"]]
+    assert all(b > a for a, b in zip(e, e[1:]))  # the push only costs energy along the branch
+    assert r["released"]["returns_to_start"] and r["released"]["offset_nm"] < 0
+    with pytest.raises(ValueError, match="target_offset_nm"):
+        push_towards_repressor(sol, target_offset_nm=0.0)

@@ -216,11 +216,13 @@ def _report_5a(r: dict[str, Any]) -> str:
 
 def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task,
              phosphate_pdb: Any = None) -> dict[str, Any]:
-    """Figure 3: the lac loop pipeline (a)-(f) for U and O; 3D views, energy bars, PDB files.
+    """Figure 3: the lac loop pipeline (a)-(f) for U and O; 3D views (with the 3e shapes at 100/25/10 mM),
+    energy bars, PDB files (centreline and all-atom), the loop-length conventions compared and, in the full
+    form, the search for loops pointing towards the repressor.
 
-    Electrostatics (stage e) runs in the full form only (about a minute per loop); the bound operators'
-    phosphates are included when ``phosphate_pdb`` (the GPL LacA model, not shipped) is given or found in
-    ``../shared/reference/structures`` of a developer checkout.
+    The bound operators' phosphates are included when ``phosphate_pdb`` (the GPL LacA model, not shipped) is
+    given or found in ``../shared/reference/structures`` of a developer checkout; with it the all-atom loops
+    are also checked for clashes with the model's atoms.
     """
     from dnarod.lac.figures import figure3_data
     from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
@@ -230,8 +232,12 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
         cand = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures" / "lacR_tetramer_model_LacA.pdb"
         phosphate_pdb = cand if cand.is_file() else None
     upd = task("Fig 3 lac loop pipeline", 1)
-    r = figure3_data(quick=quick, phosphate_pdb=None if quick else phosphate_pdb)
+    r = figure3_data(quick=quick, phosphate_pdb=phosphate_pdb)
     upd(1, 1)
+    from dnarod.lac.figures import convention_data, towards_data
+
+    r["conventions"] = convention_data(r["mean_rigidity"])
+    r["towards"] = None if quick else towards_data(phosphate_pdb)
     from dnarod.lac import lac_ends
 
     e = lac_ends()
@@ -249,6 +255,10 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
         files.append(sol.to_pdb(out / f"lac_{k}_76bp.pdb"))
         write_all_atom_pdb(sol, out / f"lac_{k}_76bp_atomic.pdb")
         files.append(out / f"lac_{k}_76bp_atomic.pdb")
+        if phosphate_pdb is not None:
+            from dnarod.lac.sterics import contact_report
+
+            r.setdefault("contacts", {})[k] = contact_report(sol, phosphate_pdb)
     r.pop("shapes")
     io.write_json(out / "figure3.json", r)
     r["files"] = [str(f) for f in files]
@@ -296,6 +306,38 @@ def _report_3(r: dict[str, Any]) -> str:
         f = np.round(np.asarray(x["end_forces_pN"]), 2).tolist()
         m = np.round(np.asarray(x["end_torques_pN_nm"]), 1).tolist()
         lines.append(f"- {k}: F(start) = {f[0]}, F(end) = {f[1]}; M(start) = {m[0]}, M(end) = {m[1]}")
+    cv = r.get("conventions")
+    if cv:
+        lines += ["", "Loop-length conventions (U / O total energy, kT, anisotropy 4): "
+                  + "; ".join(f"`{k.split('_')[0]}` {k.split('_')[1]} steps: {v['U']['energy_total_kT']:.2f} / "
+                              f"{v['O']['energy_total_kT']:.2f}" for k, v in cv.items())
+                  + ". `extend` 76 and `ends` 79 both keep the wild-type 92-bp operator spacing; `ends` 76 is a "
+                  "spacing 3 bp shorter."]
+    ct = r.get("contacts")
+    if ct:
+        lines += ["", "All-atom loops against the LacA model (heavy atoms, clash = closer than "
+                  f"{next(iter(ct.values()))['clash_cutoff_A']:g} A):", ""]
+        for k, c in ct.items():
+            lines.append(f"- {k}: closest operator-DNA atom {c['min_atom_distance_to_operator_dna_A']:.2f} A "
+                         f"({c['clashing_loop_atoms_operator_dna']} clashing loop atoms), closest protein atom "
+                         f"{c['min_atom_distance_to_protein_A']:.2f} A ({c['clashing_loop_atoms_protein']}); loop body "
+                         f"(3 bp from each end left out): {c['body_min_atom_distance_to_operator_dna_A']:.1f} A / "
+                         f"{c['body_min_atom_distance_to_protein_A']:.1f} A")
+    tw = r.get("towards")
+    if tw:
+        lines += ["", "Loops pushed towards the repressor (constant force on the loop middle towards the tetramer "
+                  "centroid, then released):", ""]
+        for k, x in tw.items():
+            p, rel = x["pushed"], x["released"]
+            lines.append(f"- {k}: centroid {x['start_offset_nm']:+.2f} -> {p['offset_nm']:+.2f} nm (towards the "
+                         f"protein) at {p['force_pN']:.1f} pN, elastic energy {x['start_energy_kT']:.2f} -> "
+                         f"{p['energy_elastic_kT']:.2f} kT (+{p['energy_increase_kT']:.1f}); loop body to the nearest "
+                         f"protein atom {x['rows'][0].get('body_to_protein_A', float('nan')):.1f} -> "
+                         f"{x['rows'][-1].get('body_to_protein_A', float('nan')):.1f} A; released (load removed): "
+                         f"{'returns to ' + k if rel['returns_to_start'] else 'a different loop'} "
+                         f"({rel['energy_elastic_kT']:.2f} kT, centroid {rel['offset_nm']:+.2f} nm)")
+    else:
+        lines += ["", "Loops towards the repressor: searched in the full run only."]
     return "\n".join(lines) + "\n"
 
 
@@ -322,37 +364,80 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
     def drop(a, b):
         return 100 * (1 - b["energy_total_kT"] / a["energy_total_kT"])
 
-    lines += ["", "### Paper claims beside dnarod", "", "| paper | dnarod | verdict |", "|---|---|---|",
-              f"| U lower than O | U {ua['energy_total_kT']:.2f} kT, O {oa['energy_total_kT']:.2f} kT "
-              f"(`{r3['ends']['length_convention']}`); with clamps at the terminal bp (`ends`) U is lower (test) | "
-              f"{'agrees' if ua['energy_total_kT'] < oa['energy_total_kT'] else 'disagrees: the order depends on the helical phase of the clamps (1.5 steps = 51 deg each), and the LacA ends are not 1LBI'} |",
-              f"| anisotropy 4 lowers both energies by about a third | energy change, harmonic mean: U {-drop(uc, ua):+.0f} %, "
-              f"O {-drop(oc, oa):+.0f} %; arithmetic mean: U {-drop(uc, uh):+.0f} %, O {-drop(oc, oh):+.0f} % | agrees only with the arithmetic mean "
-              f"(A2 = 0.4 A); keeping l_p = 50 nm (harmonic mean) leaves the energies almost unchanged |",
-              f"| anisotropy alters the O shape more | Wr change U {ua['writhe_turns'] - uc['writhe_turns']:+.3f}, "
+    cv = r3.get("conventions") or {}
+    e79 = cv.get("ends_79")
+    e76 = cv.get("ends_76")
+    order_note = ""
+    if e79 and e76:
+        order_note = (f"; `ends` 79 steps (same spacing, clamps at the model's terminal pairs): U {e79['U']['energy_total_kT']:.2f}, "
+                      f"O {e79['O']['energy_total_kT']:.2f}; `ends` 76 steps (a 3-bp shorter spacing): U "
+                      f"{e76['U']['energy_total_kT']:.2f}, O {e76['O']['energy_total_kT']:.2f}")
+    u_low = ua["energy_total_kT"] < oa["energy_total_kT"]
+    tw = r3.get("towards")
+    if tw:
+        tu, to = tw["U"], tw["O"]
+        towards = (f"pushing the loop middle towards the tetramer until the centroid is {tu['pushed']['offset_nm']:.1f} "
+                   f"(U) / {to['pushed']['offset_nm']:.1f} nm (O) on the protein side costs +{tu['pushed']['energy_increase_kT']:.0f} / "
+                   f"+{to['pushed']['energy_increase_kT']:.0f} kT; released, both return to U and O "
+                   f"({'returns' if tu['released']['returns_to_start'] and to['released']['returns_to_start'] else 'NOT all return'}); "
+                   f"the pushed bodies stay {tu['rows'][-1].get('body_to_protein_A', float('nan')):.1f} / "
+                   f"{to['rows'][-1].get('body_to_protein_A', float('nan')):.1f} A from the protein atoms")
+        towards_v = ("partly: higher in energy (as pushed shapes; no separate equilibrium pointing towards the repressor "
+                     "was found: with the LacA ends both clamp tangents point away from the tetramer, and the loop "
+                     "pushed to the protein side springs back); not sterically excluded at these offsets")
+    else:
+        towards, towards_v = "searched in the full run only", "-"
+    pa = all(x.get("points_away") for x in (ua, oa))
+    lines += ["", "### Paper claims beside dnarod", "",
+              "Defaults: ends case 2, loop-length convention `extend` (76 steps between the LacA ends extended by 1.5 ideal "
+              "B-DNA steps each: the wild-type 92-bp spacing), anisotropy at fixed harmonic mean (l_p = 50 nm). "
+              "Both choices are selectable (`convention=`, `mean=`); docs/lac.md gives the argument.", "",
+              "| paper (section 3) | dnarod | agreement: where and why it differs |", "|---|---|---|",
+              f"| both loops point away from the repressor | U and O centroids on the far side of the operators: {pa} | "
+              f"{'agrees' if pa else 'disagrees'} |",
+              f"| U lower than O | `extend` 76: U {ua['energy_total_kT']:.2f}, O {oa['energy_total_kT']:.2f} kT{order_note} | "
+              + ("agrees |" if u_low else
+                 "disagrees at the wild-type spacing (both conventions that keep it give O lower by ~9-10 kT); U is lower "
+                 "only with the 3-bp shorter spacing. The order is set by the helical phase of the clamps (a 1.5-step shift "
+                 "turns each clamp by 51 deg), and the LacA ends (1EFA in the Lewis arrangement) are not 1LBI's |"),
+              f"| loops towards the repressor: higher in energy, sterically excluded | {towards} | {towards_v} |",
+              f"| anisotropy 4 lowers both energies by about a third | harmonic mean: U {-drop(uc, ua):+.0f} %, "
+              f"O {-drop(oc, oa):+.0f} %; arithmetic mean: U {-drop(uc, uh):+.0f} %, O {-drop(oc, oh):+.0f} % | agrees only "
+              f"with the arithmetic mean (A2 = 0.4 A, softer on average); at fixed l_p = 50 nm (harmonic mean, the default) "
+              f"the energies hardly change, so the paper's rigidities were probably not at fixed l_p |",
+              f"| anisotropy alters the O shape more | Wr change (harmonic) U {ua['writhe_turns'] - uc['writhe_turns']:+.3f}, "
               f"O {oa['writhe_turns'] - oc['writhe_turns']:+.3f}; arithmetic: U {uh['writhe_turns'] - uc['writhe_turns']:+.3f}, "
-              f"O {oh['writhe_turns'] - oc['writhe_turns']:+.3f} | "
-              f"{'agrees' if abs(oh['writhe_turns'] - oc['writhe_turns']) > abs(uh['writhe_turns'] - uc['writhe_turns']) else 'disagrees: U changes more (writhe)'} |"]
+              f"O {oh['writhe_turns'] - oc['writhe_turns']:+.3f}; d_min change (arithmetic) U "
+              f"{uh['min_self_distance_nm'] - uc['min_self_distance_nm']:+.2f}, O {oh['min_self_distance_nm'] - oc['min_self_distance_nm']:+.2f} nm | "
+              + ("agrees |" if abs(oh['writhe_turns'] - oc['writhe_turns']) > abs(uh['writhe_turns'] - uc['writhe_turns']) else
+                 "disagrees: the LacA U loop changes more; its O loop is the less bent one (lower energy), so it has "
+                 "less bend to trade for twist |")]
     if elec["U"]:
         e100u, e100o = elec["U"].get("e_100mM"), elec["O"].get("e_100mM")
         e10u, e10o = elec["U"].get("e_10mM"), elec["O"].get("e_10mM")
         lines += [f"| 100 mM almost indistinguishable from no electrostatics | d_min change U "
                   f"{e100u['min_self_distance_nm'] - ua['min_self_distance_nm']:+.3f} nm, O "
-                  f"{e100o['min_self_distance_nm'] - oa['min_self_distance_nm']:+.3f} nm; E_el U {e100u['energy_electrostatic_kT']:.2f}, O {e100o['energy_electrostatic_kT']:.2f} kT | "
-                  f"shape: agrees; energy: an offset of a few kT |",
-                  f"| low salt changes O (near self-crossing), not U | 10 mM: d_min U {e10u['min_self_distance_nm']:.2f} nm, "
-                  f"O {e10o['min_self_distance_nm']:.2f} nm; Wr change U {e10u['writhe_turns'] - ua['writhe_turns']:+.3f}, "
-                  f"O {e10o['writhe_turns'] - oa['writhe_turns']:+.3f} | the LacA O loop has no near self-crossing "
-                  f"(d_min {oa['min_self_distance_nm']:.1f} nm), so dnarod cannot reproduce it |"]
+                  f"{e100o['min_self_distance_nm'] - oa['min_self_distance_nm']:+.3f} nm; Wr change U "
+                  f"{e100u['writhe_turns'] - ua['writhe_turns']:+.4f}, O {e100o['writhe_turns'] - oa['writhe_turns']:+.4f}; "
+                  f"E_el U {e100u['energy_electrostatic_kT']:.2f}, O {e100o['energy_electrostatic_kT']:.2f} kT | "
+                  f"agrees for the shape; the energy carries a nearly equal offset for U and O |",
+                  f"| low salt changes O (near self-crossing), not U; U becomes even more favourable | 10 mM: d_min U "
+                  f"{ua['min_self_distance_nm']:.2f} -> {e10u['min_self_distance_nm']:.2f} nm, O {oa['min_self_distance_nm']:.2f} -> "
+                  f"{e10o['min_self_distance_nm']:.2f} nm; E_el U {e10u['energy_electrostatic_kT']:.2f}, O "
+                  f"{e10o['energy_electrostatic_kT']:.2f} kT | disagrees: the LacA O loop has no near self-crossing "
+                  f"(d_min {oa['min_self_distance_nm']:.1f} nm), so salt acts on both alike and the U-O gap barely moves |"]
     else:
-        lines += ["| 100 mM almost indistinguishable / low salt changes O | not run in the quick form | - |"]
+        lines += ["| 100 mM almost indistinguishable / low salt changes O | not run | - |"]
     cu, co = r4["cap"]["U"], r4["cap"]["O"]
     lines += [f"| U accommodates CAP at 76 bp at almost unchanged energy | U {cu['energy_plain_kT']:.2f} -> "
-              f"{cu['energy_elastic_kT']:.2f} kT | disagrees with the CAP counted from the start clamp; see docs/lac.md "
-              f"for the other operator assignment |",
-              f"| O accommodates CAP only at 82-84 bp | O + CAP optimum {sOc['optimal_length_bp']} bp "
+              f"{cu['energy_elastic_kT']:.2f} kT ({cu['outside_cap_kT']:.2f} outside the CAP segment); O "
+              f"{co['energy_plain_kT']:.2f} -> {co['energy_elastic_kT']:.2f} kT | disagrees (CAP counted from the start "
+              f"clamp; the CAP bend matches 1CGP in sign and direction, tests/test_lac_cap.py): with the LacA clamps "
+              f"the CAP bend direction relative to the clamps is not the paper's; docs/lac.md gives the other operator "
+              f"assignment |",
+              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | O + CAP optimum {sOc['optimal_length_bp']} bp "
               f"({sOc['optimal_energy_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76) | "
-              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else ('partly: the optimum moves to a longer loop, but by ' + str(sOc['optimal_length_bp'] - 76) + ' bp, not 6-8' if sOc['optimal_length_bp'] > 76 else 'disagrees')} |",
+              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, by ' + str(sOc['optimal_length_bp'] - 76) + ' bp, not 6-8 (plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends)' if sOc['optimal_length_bp'] > 76 else 'disagrees')} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
               f"{sUc['optimal_length_bp']} bp | {'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'} |", ""]
     return "\n".join(lines) + "\n"

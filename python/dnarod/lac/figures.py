@@ -18,7 +18,8 @@ from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENT
 from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
 from dnarod.units import ANGSTROM_NM
 
-__all__ = ["figure3_data", "figure4_data", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM"]
+__all__ = ["figure3_data", "figure4_data", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
+           "towards_data"]
 
 CAP_ENVELOPE_RADIUS_NM = 3.0
 """Radius of the sphere standing for the CAP dimer (about 45 kDa, 1CGP protein ~ 6 nm across), centred
@@ -70,10 +71,12 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
 def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, phosphate_pdb: Any = None,
                  ionic_strengths_mM: tuple[float, ...] = (100.0, 25.0, 10.0), convention: str = "extend",
                  mean: str = "harmonic", progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Stages (a)-(f) for U and O; ``electrostatics`` default: on unless ``quick`` (it costs ~1 min/loop)."""
+    """Stages (a)-(f) for U and O (``electrostatics`` default on: stage (e) costs about 6 s of CPU per loop since
+    the stability of the loaded loops is evaluated on a 65-node mesh, :func:`dnarod.lac.loop.stability_verdict`,
+    so the quick form runs it too). ``quick`` is accepted for symmetry with :func:`figure4_data`."""
     say = progress or (lambda _m: None)
     if electrostatics is None:
-        electrostatics = not quick
+        electrostatics = True
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
     res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "loops": {},
@@ -137,4 +140,39 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
     out["scan_elapsed_s"] = time.perf_counter() - t
     out["scan_range"] = step_note
     out["elapsed_s"] = time.perf_counter() - t0
+    return out
+
+
+def convention_data(mean: str = "harmonic") -> dict[str, Any]:
+    """Final U and O energies (kT, anisotropy 4) for the loop-length conventions: ``extend`` at 76 steps (the
+    default), ``ends`` at 76 steps (clamps at the model's terminal pairs, the same rod length) and ``ends`` at 79
+    steps (the model's terminal pairs with the rod as long as the wild-type 92-bp spacing leaves between them).
+
+    ``extend``/76 and ``ends``/79 describe the same wild-type spacing (the first with 1.5 straight ideal steps
+    at each end, the second with those steps flexible); ``ends``/76 is a spacing 3 bp shorter (89 bp)."""
+    from dnarod.lac.loop import elastic_loops, lac_ends, loop_report
+
+    out: dict[str, Any] = {}
+    for conv, n in (("extend", PAPER_LOOP_BP), ("ends", PAPER_LOOP_BP), ("ends", 79)):
+        st = elastic_loops(n, ends=lac_ends(convention=conv), anisotropy=4.0, mean=mean)
+        out[f"{conv}_{n}"] = {k: {x: loop_report(st[k][-1].solution, stability=False)[x]
+                                  for x in ("energy_total_kT", "excess_twist_turns", "writhe_turns")}
+                              for k in ("U", "O")}
+    return out
+
+
+def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0) -> dict[str, Any]:
+    """Targeted search for loops pointing towards the repressor (:func:`dnarod.lac.towards.push_towards_repressor`)
+    from the default U and O loops; solutions are dropped, the rows and verdicts kept."""
+    from dnarod.lac.towards import push_towards_repressor
+
+    st = elastic_loops(PAPER_LOOP_BP, anisotropy=4.0)
+    out: dict[str, Any] = {}
+    for k in ("U", "O"):
+        t = time.perf_counter()
+        r = push_towards_repressor(st[k][-1].solution, target_offset_nm=target_offset_nm, structure_pdb=structure_pdb)
+        r.pop("pushed_solution")
+        r.pop("released_solution")
+        r["elapsed_s"] = time.perf_counter() - t
+        out[k] = r
     return out

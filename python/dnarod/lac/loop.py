@@ -39,7 +39,7 @@ from dnarod.rod.solution import RodSolution
 from dnarod.units import ANGSTROM_NM, DNA_BP_PER_TURN, DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
 
 __all__ = ["DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends", "lac_model", "ring_guess", "harmonic_rigidities",
-           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "elastic_loops", "Stage", "add_electrostatics", "operator_phosphates"]
+           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "stability_verdict", "elastic_loops", "Stage", "add_electrostatics", "operator_phosphates"]
 
 PAPER_LOOP_BP = 76
 """The paper's loop length: O3-O1 operator centre spacing 92 bp minus 16."""
@@ -165,6 +165,43 @@ def points_away(solution: RodSolution) -> bool:
     return bool(np.dot(c - mid, mid - prot) > 0)
 
 
+STABILITY_NODES_LOADED = 65
+"""Uniform mesh on which the stability of a loaded (electrostatic) loop is computed, see :func:`stability_verdict`."""
+
+
+def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES_LOADED) -> dict[str, Any]:
+    """Stability of a loop (``dnarod.bvp.stability``), with the loaded case on a coarser mesh.
+
+    Without an external load this is ``solution.check_stability()``. With one (electrostatics), the dense load
+    block makes the eigenvalue problem on the solution's adapted mesh (~280 nodes) cost 8-20 s per loop on 2
+    cores; the loop is therefore re-solved on ``nodes_loaded`` uniform nodes (one Newton solve from the
+    interpolated state) and the second variation evaluated there. The lowest eigenvalue on 65 nodes agrees
+    with the adapted mesh to 0.1 % at 100, 25 and 10 mM (U loop with the operators' phosphates: 3.5992 vs
+    3.5974, 3.7203 vs 3.7171, 3.8966 vs 3.8926 A/L^2, measured), far inside the margin of the verdict.
+
+    Returns
+    -------
+    dict
+        The stability result, with ``mesh_nodes`` (the mesh it was computed on).
+    """
+    if solution.problem is None or solution.problem.model.external_force is None:
+        st = solution.check_stability()
+        return {**st, "mesh_nodes": solution.nodes} if st is not None else st
+    from dnarod.bvp.stability import stability
+
+    n = V.integer("nodes_loaded", nodes_loaded, 17, 4000)
+    if solution.nodes <= n:
+        return {**solution.check_stability(), "mesh_nodes": solution.nodes}
+    s_nm, Y = solution.s_nm, solution.state
+
+    def guess(s: NDArray) -> NDArray:
+        # linear interpolation of the adapted solution: Newton on the coarse mesh removes the O(h^2) error
+        return np.array([np.interp(s, s_nm, Y[i]) for i in range(Y.shape[0])])
+
+    coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
+    return {**stability(coarse), "mesh_nodes": n}
+
+
 def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,
                 stability: bool = True) -> dict[str, Any]:
     """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
@@ -177,7 +214,7 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
     wr = solution.writhe_turns(writhe_points)
     tw = solution.twist_turns()
     el = e["energy_bend_kT"] + e["energy_twist_kT"]
-    st = solution.check_stability() if stability else None
+    st = stability_verdict(solution) if stability else None
     return {
         "energy_total_kT": el + electrostatic_kT,
         "energy_elastic_kT": el,
@@ -191,6 +228,7 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "min_self_distance_nm": min_self_distance_nm(solution),
         "stable": None if st is None else bool(st["stable"]),
         "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
+        "stability_mesh_nodes": None if st is None else st.get("mesh_nodes"),
         "points_away": points_away(solution),
         "end_forces_pN": solution.end_forces_pN().tolist(),
         "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
