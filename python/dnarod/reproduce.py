@@ -429,15 +429,20 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
     else:
         lines += ["| 100 mM almost indistinguishable / low salt changes O | not run | - |"]
     cu, co = r4["cap"]["U"], r4["cap"]["O"]
+    rows_oc = sOc["rows"]
+    # the first local minimum of E(length): the scan may fall again further out on a reshaped branch
+    loc = next((a for a, b in zip(rows_oc, rows_oc[1:]) if b["energy_elastic_kT"] > a["energy_elastic_kT"]), rows_oc[-1])
     lines += [f"| U accommodates CAP at 76 bp at almost unchanged energy | U {cu['energy_plain_kT']:.2f} -> "
-              f"{cu['energy_elastic_kT']:.2f} kT ({cu['outside_cap_kT']:.2f} outside the CAP segment); O "
+              f"{cu['energy_elastic_kT']:.2f} kT ({cu['outside_cap_kT']:.2f} outside the CAP segment; d_min "
+              f"{cu['min_self_distance_nm']:.2f} nm{', a self-overlap of the 2-nm duplex' if cu['min_self_distance_nm'] < 2.0 else ''}); O "
               f"{co['energy_plain_kT']:.2f} -> {co['energy_elastic_kT']:.2f} kT | disagrees (CAP counted from the start "
               f"clamp; the CAP bend matches 1CGP in sign and direction, tests/test_lac_cap.py): with the LacA clamps "
               f"the CAP bend direction relative to the clamps is not the paper's; docs/lac.md gives the other operator "
               f"assignment |",
-              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | O + CAP optimum {sOc['optimal_length_bp']} bp "
-              f"({sOc['optimal_energy_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76) | "
-              f"{'agrees' if 81 <= sOc['optimal_length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, by ' + str(sOc['optimal_length_bp'] - 76) + ' bp, not 6-8 (plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends)' if sOc['optimal_length_bp'] > 76 else 'disagrees')} |",
+              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | O + CAP: first local minimum {loc['length_bp']} bp "
+              f"({loc['energy_elastic_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76), lowest in the scan "
+              f"{sOc['optimal_length_bp']} bp ({sOc['optimal_energy_kT']:.2f} kT){'' if sOc['optimal_length_bp'] < sOc['rows'][-1]['length_bp'] else ' (the scan end: still falling)'}; plain O optimum {sO['optimal_length_bp']} bp | "
+              f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
               f"{sUc['optimal_length_bp']} bp | {'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'} |", ""]
     return "\n".join(lines) + "\n"
