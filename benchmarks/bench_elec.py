@@ -8,6 +8,9 @@
    continuation in lambda_D / lambda_D(25 mM) from 0 to 1 in 4 natural steps. Two ratios: the full pipeline
    (ring -> loop -> 25 mM) against the plain pipeline (ring -> loop), and one electrostatic Newton iteration
    against one plain Newton iteration on the same mesh.
+3. The same on the 76-bp lac-like loop of tests/test_bvp_continuation.py (intrinsic twist, A1/A2 = 4, 374
+   nodes) at 100 / 25 / 10 mM, with the default charge grid (one charge per bp, factored load Jacobian) and
+   with the charges at the collocation nodes (the scheme before the grid), and the energy change between them.
 
 On a loaded machine run it with ``OPENBLAS_NUM_THREADS=1``: a multithreaded OpenBLAS competing with other
 processes for two cores made the dense 3M x 3M LU 10-100x slower (1.3 ms single-threaded, up to 0.27 s).
@@ -122,6 +125,53 @@ def run(quick: bool) -> list[dict]:
                  "baseline": t_plain, "value": t_el, "ratio": t_plain / t_el, "goal": "",
                  "note": "band LU + Woodbury for the dense load block (3M band solves, a 3M x 3M LU) against the "
                          "plain solver's band LU with chord steps; see docs/electrostatics.md"})
+    rows += _lac_rows(quick)
+    return rows
+
+
+def _lac_loop():
+    from dnarod.bvp.continuation import continuation, model_parameter, move_end, twist_end
+    from dnarod.geometry import quat_from_axis_angle, quat_mul
+    from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
+    from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
+
+    m = dna_model(76 * DNA_RISE_NM, omega_0=intrinsic_twist_rad_per_nm())
+    ring = ring_problem(m, 0.0)
+    q_end = quat_mul(ring.bc.start.q, quat_from_axis_angle([0.3, -0.5, 0.8], 2.6))
+    target = BoundaryConditions(ring.bc.start, ClampedEnd([3.0, -2.0, 1.5], q_end))
+    br = continuation(move_end(ring, target), 0.0, 1.0, lambda s: ring_state(m, 0.0, s), step=0.1, stability=False)
+    br = continuation(twist_end(br.last.problem), 0.0, 1.0, br.last, step=0.1, stability=False)
+    br = continuation(model_parameter(br.last.problem, "anisotropy"), 1.0, 4.0, br.last, step=0.5, stability=False)
+    assert br.completed, br.message
+    return br.last
+
+
+def _lac_rows(quick: bool) -> list[dict]:
+    """Pipeline cost on the 374-node lac-like loop, charge grid against charges at the nodes."""
+    from dnarod.bvp.continuation import continuation
+    from dnarod.rod.electrostatics import DEFAULT_CHARGE_SPACING_NM, ionic_strength_family
+
+    rows = []
+    tp, loop = _time(_lac_loop, 1 if quick else 2)
+    for I in ((25.0,) if quick else (100.0, 25.0, 10.0)):
+        res = {}
+        for label, sp in (("grid", DEFAULT_CHARGE_SPACING_NM), ("nodes", None)):
+            fam = ionic_strength_family(loop.problem, DebyeHuckel(I), charge_spacing_nm=sp)
+
+            def elec():
+                br = continuation(fam, 0.0, 1.0, loop, method="natural", step=0.25, stability=False)
+                assert br.completed, br.message
+                return br
+
+            te, br = _time(elec, 1)
+            res[label] = (te, br.last.summary(), br.last.nodes)
+        (tg, sg, ng), (tn, sn, nn) = res["grid"], res["nodes"]
+        rows.append({"name": f"lac-like loop (374 nodes) electrostatic pipeline / plain, {I:g} mM", "unit": "s",
+                     "baseline": tp, "value": tp + tg, "ratio": tp / (tp + tg), "goal": ">= 1/3 (a few times)",
+                     "note": f"plain {tp:.2f} s; + Debye fraction 0 -> 1: charge grid {tg:.2f} s "
+                             f"({(tp + tg) / tp:.1f}x), charges at the nodes {tn:.2f} s ({(tp + tn) / tp:.1f}x); "
+                             f"E_elec {sg['energy_electrostatic_kT']:.4f} vs {sn['energy_electrostatic_kT']:.4f} kT, "
+                             f"E_total {sg['energy_kT']:.4f} vs {sn['energy_kT']:.4f} kT, nodes {ng} vs {nn}"})
     return rows
 
 

@@ -5,7 +5,9 @@
 //! with C the Bjerrum length (so that E is in kT when charges are in e and lengths in nm) and kappa the
 //! inverse Debye length (0: unscreened). Pairs beyond `cutoff` are skipped (cell list of side `cutoff`);
 //! for the discretised rod, pairs closer than `s_exclude` in arclength are excluded (the near-diagonal of
-//! the self-interaction, where the line-charge model is not valid).
+//! the self-interaction, where the line-charge model is not valid). For a closed ring (`period` > 0, the
+//! contour length) the arclength distance is periodic, min(|s - s'|, period - |s - s'|): otherwise the
+//! points on either side of the junction s = 0 = L would interact as if they were far apart along the rod.
 //!
 //! Each point's force is summed over its own neighbours in a fixed order, so the result is deterministic
 //! and independent of the thread count (every pair is evaluated twice, once for each partner: no races,
@@ -18,6 +20,8 @@ pub struct Pairs<'a> {
     pub q: &'a [f64],
     pub s: Option<&'a [f64]>,
     pub s_exclude: f64,
+    /// contour length of a closed ring (periodic arclength distance); 0 for an open rod
+    pub period: f64,
     pub kappa: f64,
     pub cutoff: f64,
     pub c: f64,
@@ -53,9 +57,18 @@ impl Grid {
                 hi[k] = hi[k].max(p[k]);
             }
         }
+        // cells of side >= the cutoff find every partner in the 27 around a point; a larger side is still
+        // correct (more candidates). A cutoff tiny against the extent (lambda_D -> 0 in a continuation) would
+        // ask for ~1e9 cells: the side grows until there are at most max(4096, 8 n) of them
+        let max_cells = (8 * x.len()).max(4096) as f64;
+        let mut h = h;
+        let count = |h: f64| (0..3).map(|k| ((hi[k] - lo[k]) / h).floor() + 1.0).product::<f64>();
+        while count(h) > max_cells {
+            h *= 1.5;
+        }
         let mut dims = [1usize; 3];
         for k in 0..3 {
-            dims[k] = (((hi[k] - lo[k]) / h).floor() as usize + 1).min(1 << 10);
+            dims[k] = ((hi[k] - lo[k]) / h).floor() as usize + 1;
         }
         let ncell = dims[0] * dims[1] * dims[2];
         let mut g = Grid { h, lo, dims, start: vec![0; ncell + 1], items: vec![0; x.len()] };
@@ -116,6 +129,18 @@ impl Grid {
     }
 }
 
+/// Arclength distance of two points, periodic on a closed ring of contour length `period` (> 0).
+#[inline]
+pub fn arc_distance(a: f64, b: f64, period: f64) -> f64 {
+    let d = (a - b).abs();
+    if period > 0.0 {
+        let d = d % period;
+        d.min(period - d)
+    } else {
+        d
+    }
+}
+
 /// Visit, for point i, all partners j within the cutoff (and outside the arclength exclusion).
 fn for_partners(p: &Pairs, grid: Option<&Grid>, i: usize, mut f: impl FnMut(usize, [f64; 3], f64)) {
     let xi = p.x[i];
@@ -125,7 +150,7 @@ fn for_partners(p: &Pairs, grid: Option<&Grid>, i: usize, mut f: impl FnMut(usiz
             return;
         }
         if let Some(s) = p.s {
-            if (s[i] - s[j]).abs() < p.s_exclude {
+            if arc_distance(s[i], s[j], p.period) < p.s_exclude {
                 return;
             }
         }
@@ -248,7 +273,7 @@ mod tests {
     fn forces_are_minus_gradient_and_grid_matches_all_pairs() {
         let (x, q) = cloud(150);
         for cutoff in [f64::INFINITY, 8.0] {
-            let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, kappa: 0.3, cutoff, c: 0.7 };
+            let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, period: 0.0, kappa: 0.3, cutoff, c: 0.7 };
             let (e, f) = self_energy_forces(&p);
             // all-pairs reference
             let mut eref = 0.0;
@@ -283,7 +308,7 @@ mod tests {
     #[test]
     fn jacobian_matches_finite_differences() {
         let (x, q) = cloud(30);
-        let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, kappa: 0.2, cutoff: f64::INFINITY, c: 1.0 };
+        let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, period: 0.0, kappa: 0.2, cutoff: f64::INFINITY, c: 1.0 };
         let jac = self_force_jacobian(&p);
         let m = x.len();
         let h = 1e-6;
@@ -304,5 +329,49 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn periodic_exclusion_on_a_ring() {
+        // points on a circle: with the periodic distance, the neighbours across s = 0 = L are excluded too,
+        // so every point has the same number of partners and the same |force| (rotational symmetry)
+        let m = 40;
+        let l = 40.0;
+        let rad = l / (2.0 * std::f64::consts::PI);
+        let s: Vec<f64> = (0..m).map(|k| k as f64 * l / m as f64).collect();
+        let x: Vec<[f64; 3]> = s.iter().map(|&t| [rad * (t / rad).cos(), rad * (t / rad).sin(), 0.0]).collect();
+        let q = vec![1.0; m];
+        let p = Pairs { x: &x, q: &q, s: Some(&s), s_exclude: 3.0, period: l, kappa: 0.5, cutoff: f64::INFINITY, c: 1.0 };
+        let (_, f) = self_energy_forces(&p);
+        let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        for fi in &f {
+            assert!((norm(fi) - norm(&f[m / 2])).abs() < 1e-12 * norm(&f[m / 2]));
+        }
+        let open = Pairs { period: 0.0, ..p };
+        let (_, fo) = self_energy_forces(&open);
+        assert!((norm(&fo[0]) - norm(&fo[m / 2])).abs() > 1e-3 * norm(&fo[m / 2]));
+        assert!((arc_distance(0.5, 39.5, l) - 1.0).abs() < 1e-12 && (arc_distance(0.5, 39.5, 0.0) - 39.0).abs() < 1e-12);
+        let jac = self_force_jacobian(&p);
+        // translation invariance of the forces: each row of the Jacobian sums to zero over the columns j
+        for r in 0..3 * m {
+            let mut sums = [0.0; 3];
+            for j in 0..m {
+                for b in 0..3 {
+                    sums[b] += jac[r * 3 * m + 3 * j + b];
+                }
+            }
+            assert!(sums.iter().all(|v| v.abs() < 1e-10));
+        }
+    }
+
+    #[test]
+    fn tiny_cutoff_keeps_the_cell_list_small() {
+        // a cutoff 1e-9 of the extent: same (empty) result as all pairs, without 1e9 cells
+        let (x, q) = cloud(200);
+        let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, period: 0.0, kappa: 1e9, cutoff: 2e-8, c: 1.0 };
+        let g = Grid::new(&x, p.cutoff);
+        assert!(g.start.len() <= 4097 && g.h >= p.cutoff);
+        let (e, _) = self_energy_forces(&p);
+        assert_eq!(e, 0.0);
     }
 }

@@ -166,3 +166,121 @@ def test_chain_electrostatics_screening_limit():
     nq, qp, kappa, cutoff, lb, ex = DebyeHuckel(10.0).chain_kernel_args(10.0)
     assert nq * qp == pytest.approx(DebyeHuckel(10.0).line_charge * 10.0)
     assert ex == 1 and nq >= 2 * 10.0 / DebyeHuckel(10.0).debye_length_nm
+
+
+# --- Stigter's effective charge ---------------------------------------------------------------------------
+
+def _pb_amplitude_by_collocation(kappa_a: float, surface_field: float) -> float:
+    """Second algorithm for the far-field amplitude: solve_bvp (collocation) of the PB equation in t = ln x,
+    u_tt = x^2 sinh u, with the Gauss condition at the surface and the linear tail's Robin condition
+    x u_x = -x K1(x) / K0(x) u at x = kappa a + 30, continued in the surface charge from a weak one."""
+    from scipy.integrate import solve_bvp
+    from scipy.special import k1
+
+    xa, xf = kappa_a, kappa_a + 30.0
+    t = np.linspace(np.log(xa), np.log(xf), 400)
+    x = np.exp(t)
+    y = np.vstack([1e-3 * k0(x), -1e-3 * x * k1(x)])
+    for field in surface_field * np.geomspace(1e-3, 1.0, 12):
+        sol = solve_bvp(lambda t, y: np.vstack([y[1], np.exp(2 * t) * np.sinh(y[0])]),
+                        lambda ya, yb: np.array([ya[1] + xa * field, yb[1] + xf * k1(xf) / k0(xf) * yb[0]]),
+                        t, y, tol=1e-8, max_nodes=100_000)
+        assert sol.success, sol.message
+        t, y = sol.x, sol.y
+    xt = xa + 12.0                                           # in the linear tail: y = A K0(x)
+    return float(sol.sol(np.log(xt))[0] / k0(xt))
+
+
+def test_stigter_charge():
+    from scipy.special import k1
+
+    from dnarod.electrostatics import _pb_far_field, stigter_charge_e_per_nm
+
+    lb = bjerrum_length_nm()
+    # weakly charged cylinder: PB is linear, nu_eff = nu / (kappa a K1(kappa a)) (Debye-Hueckel cylinder)
+    for I in (10.0, 100.0):
+        ka = 1.0 / debye_length_nm(I)
+        assert stigter_charge_e_per_nm(I, bare_e_per_nm=1e-4) / 1e-4 == pytest.approx(1 / (ka * k1(ka)), rel=1e-6)
+    # DNA: shooting (the module) against collocation (solve_bvp) of the nonlinear PB equation
+    for I in (10.0, 100.0):
+        ka = 1.0 / debye_length_nm(I)
+        field = 2 * lb * (2 / 0.34) / ka
+        assert _pb_far_field(ka, field) == pytest.approx(_pb_amplitude_by_collocation(ka, field), rel=1e-4)
+    nu = [stigter_charge_e_per_nm(I) for I in (10.0, 25.0, 100.0)]
+    # nonlinear screening near the surface: far below the bare charge, above Manning's, rising with the salt
+    assert dna_charge_e_per_nm("manning") < nu[0] < nu[1] < nu[2] < 2 / 0.34
+    assert nu == pytest.approx([2.377, 3.079, 5.621], abs=2e-3)       # the values quoted in docs/electrostatics.md
+    dh = DebyeHuckel(25.0, charge_model="stigter")
+    assert dh.line_charge == pytest.approx(nu[1], rel=1e-12) and dh.describe()["charge_model"] == "stigter"
+    with pytest.raises(ValueError, match="stigter.*ionic_strength_mM > 0"):
+        DebyeHuckel(0.0, charge_model="stigter")
+    with pytest.raises(ValueError, match="charge_model must be one of.*stigter"):
+        DebyeHuckel(10.0, charge_model="debye")
+
+
+def test_periodic_arclength_exclusion_on_a_circle():
+    # K equal charges on a circle: with the periodic distance every charge has the same neighbours, so the
+    # forces are radial and equal; open, the charges next to s = 0 = L lose their partners across the junction
+    K, L = 60, 30.0
+    R = L / (2 * np.pi)
+    s = np.arange(K) * L / K
+    x = np.c_[R * np.cos(s / R), R * np.sin(s / R), np.zeros(K)]
+    q = np.full(K, -0.5)
+    dh = DebyeHuckel(25.0)
+    e, f = dh.self_energy_forces(x, q, s, period_nm=L)
+    fr = np.einsum("ij,ij->i", f, x / R)
+    assert np.allclose(fr, fr[0], rtol=1e-12) and fr[0] > 0
+    assert np.abs(f - fr[:, None] * x / R).max() < 1e-12 * fr[0]
+    e_open, f_open = dh.self_energy_forces(x, q, s)
+    # open: the pairs across the junction with |s - s'| >= b but L - |s - s'| < b now interact (and are close)
+    assert e_open > e and abs(np.einsum("ij,ij->i", f_open, x / R)[0] - fr[0]) > 0.1 * fr[0]
+    with pytest.raises(ValueError, match="period_nm"):
+        dh.self_energy_forces(x, q, s, period_nm=-1.0)
+
+
+def test_wlc_cli_json_carries_the_energies(tmp_path):
+    """``dnarod wlc bd`` (time averages of the frames) and ``wlc equilibrium --method pivot`` (reweighted exact
+    samples) report energy_elastic_kT, energy_electrostatic_kT, debye_length_nm, ionic_strength_mM: two
+    algorithms for the same ensemble agree; --charge-model stigter is accepted, unknown names are not."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    runner = CliRunner()
+    common = ["--length-lp", "2", "--lp-nm", "50", "--segment-nm", "10", "--ionic-strength-mM", "2",
+              "--no-progress", "--seed", "3"]
+    js = tmp_path / "bd.json"
+    res = runner.invoke(app, ["wlc", "bd", *common, "--duration-us", "100", "--trajectories", "16",
+                              "--record-ns", "100", "--out", str(tmp_path / "bd"), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    bd = json.loads(js.read_text())
+    js = tmp_path / "eq.json"
+    res = runner.invoke(app, ["wlc", "equilibrium", *common, "--method", "pivot", "--samples", "2000",
+                              "--a-reac-nm", "5", "--out", str(tmp_path / "eq"), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    eq = json.loads(js.read_text())[0]
+    for row in (bd, eq):
+        for k in ("energy_elastic_kT", "energy_electrostatic_kT", "debye_length_nm", "ionic_strength_mM"):
+            assert row[k] is not None, k
+        assert row["ionic_strength_mM"] == 2.0 and row["debye_length_nm"] == pytest.approx(debye_length_nm(2.0))
+        assert row["energy_electrostatic_kT"] > 0
+    for k in ("energy_elastic_kT", "energy_electrostatic_kT"):
+        se = math.hypot(bd[k.replace("_kT", "_stderr_kT")], eq[k.replace("_kT", "_stderr_kT")])
+        assert abs(bd[k] - eq[k]) < 4 * se, (k, bd[k], eq[k], se)
+    assert eq["energy_effective_samples"] > 1000
+    js = tmp_path / "st.json"
+    res = runner.invoke(app, ["wlc", "bd", "--length-lp", "2", "--ionic-strength-mM", "10", "--charge-model", "stigter",
+                              "--duration-us", "2", "--trajectories", "2", "--no-progress", "--out",
+                              str(tmp_path / "st"), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    from dnarod.electrostatics import stigter_charge_e_per_nm
+
+    assert json.loads(js.read_text())["line_charge_e_per_nm"] == pytest.approx(stigter_charge_e_per_nm(10.0))
+    for bad, word in ((["--ionic-strength-mM", "10", "--charge-model", "nonsense"], "charge_model"),
+                      (["--charge-model", "bare"], "ionic-strength"),
+                      (["--ionic-strength-mM", "10", "--charge-model", "user"], "charge_e_per_nm")):
+        res = runner.invoke(app, ["wlc", "bd", "--duration-us", "1", "--no-progress", "--out", str(tmp_path / "b"),
+                                  *bad])
+        assert res.exit_code == 2 and word in res.output, res.output

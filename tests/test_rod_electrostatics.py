@@ -12,8 +12,8 @@ from dnarod.bvp.continuation import continuation, move_end
 from dnarod.electrostatics import DebyeHuckel
 from dnarod.geometry import quat_from_axis_angle, quat_mul
 from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
-from dnarod.rod.electrostatics import (electrostatic_energy_kT, ionic_strength_family, node_weights,
-                                       phosphate_charges, rod_electrostatic_force, with_electrostatics)
+from dnarod.rod.electrostatics import (DEFAULT_CHARGE_SPACING_NM, electrostatic_energy_kT, ionic_strength_family,
+                                       node_weights, phosphate_charges, rod_electrostatic_force, with_electrostatics)
 
 
 def _helix(M: int, L: float = 26.0, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -44,13 +44,15 @@ def _footprint(s):
     return np.where(np.abs(np.asarray(s) - 13.0) < 1.5, 0.0, -1.2)
 
 
+@pytest.mark.parametrize("spacing", [None, DEFAULT_CHARGE_SPACING_NM])
 @pytest.mark.parametrize("profile", [None, _footprint])
-def test_force_is_minus_gradient_of_the_discretised_functional(profile):
+def test_force_is_minus_gradient_of_the_discretised_functional(profile, spacing):
+    """Charges at the nodes and on the (default) charge grid; with q(s) = 0 in a footprint, too."""
     s, r = _helix(70, seed=3)
     dh = DebyeHuckel(10.0)
     src = np.array([[0.0, 0.0, -1.5], [1.0, 2.0, 3.0], [-2.0, 1.0, 4.0]])
     ef = rod_electrostatic_force(dh, charge_profile=profile, sources_nm=src,
-                                 source_charges_e=np.array([-0.3, -0.5, 0.4]))
+                                 source_charges_e=np.array([-0.3, -0.5, 0.4]), charge_spacing_nm=spacing)
     f, w = ef.force(s, r), node_weights(s)
     h = 1e-5
     grad = np.zeros_like(r)
@@ -63,7 +65,11 @@ def test_force_is_minus_gradient_of_the_discretised_functional(profile):
     # central differences: truncation ~h^2 U''' and rounding ~1e-16 U / h, both below 1e-8 of |grad| here
     assert np.abs(w[:, None] * f + grad).max() < 1e-7 * np.abs(grad).max()
     if profile is not None:
-        assert np.all(f[np.abs(s - 13.0) < 1.5] == 0.0)
+        # no charge, no force: exactly inside the footprint with charges at the nodes; on the grid the node
+        # force collects the point forces within two grid steps (hat average and its curvature correction)
+        inside = np.abs(s - 13.0) < 1.5 - (0.0 if spacing is None else 2 * spacing + np.diff(s).max())
+        assert inside.sum() >= 2 and np.all(f[inside] == 0.0)
+        assert np.abs(f[~(np.abs(s - 13.0) < 1.5)]).min(axis=1).max() > 0
 
 
 def test_jacobian_matches_finite_differences_of_the_force():
@@ -82,22 +88,37 @@ def test_jacobian_matches_finite_differences_of_the_force():
     assert np.abs(J - Jfd).max() < 1e-7 * np.abs(Jfd).max()
 
 
-def test_straight_rod_self_energy_converges_at_second_order_on_nonuniform_meshes():
-    """Against the line-charge double integral l_B nu^2 int_b^min(L, r_c) (L - u) e^(-u/lambda) / u du."""
+def test_straight_rod_self_energy_against_the_line_charge_double_integral():
+    """Against l_B nu^2 int_b^min(L, r_c) (L - u) e^(-u/lambda) / u du, charges at the nodes (perturbed meshes)
+    and on the charge grid (independent of the mesh by construction)."""
     dh = DebyeHuckel(10.0)
     L, b, k = 30.0, dh.exclude_nm, dh.kappa
     exact = dh.bjerrum_length_nm * dh.line_charge**2 * quad(lambda u: (L - u) * np.exp(-k * u) / u, b,
                                                              min(L, dh.cutoff_nm), limit=200)[0]
-    errs = []
-    for M in (120, 240, 480):
+    def energy(M, spacing):
         s, _ = _helix(M, L, seed=M)
         r = np.zeros((M, 3))
         r[:, 2] = s
-        e = electrostatic_energy_kT(type("S", (), {"s_nm": s, "r_nm": r})(), dh)
-        errs.append(abs(e / exact - 1))
-    # second order: the error falls by ~4 per halving of h (the exclusion boundary is integrated exactly to h^2)
-    assert errs[-1] < 5e-4
-    assert errs[0] / errs[1] > 3.0 and errs[1] / errs[2] > 3.0
+        return rod_electrostatic_force(dh, charge_spacing_nm=spacing).energy_forces_kT(s, r)[0]
+
+    # nodes: the exclusion boundary integrated to second order with an Euler-Maclaurin end slope; measured
+    # 5.6e-3, 1.1e-3, 2.2e-4, 4.4e-5 at 60, 120, 240, 480 nodes
+    errs = [abs(energy(M, None) / exact - 1) for M in (60, 120, 240, 480)]
+    assert errs[-1] < 1e-4 and all(e1 > 2.5 * e2 for e1, e2 in zip(errs, errs[1:]))
+    # grid: the same energy on any mesh, within 1e-3 at the default spacing (measured 2.9e-4)
+    eg = [energy(M, DEFAULT_CHARGE_SPACING_NM) for M in (60, 240, 480)]
+    assert np.ptp(eg) < 1e-3 * eg[0] and abs(eg[-1] / exact - 1) < 1e-3
+    assert abs(energy(240, DEFAULT_CHARGE_SPACING_NM / 4) / exact - 1) < 1e-4
+
+
+def test_charge_grid_keeps_the_loop_energy(loop):
+    """The default grid against a fine grid (0.02 nm) on the converged loop, 10-100 mM (~1e-3 of U)."""
+    s, r = loop.s_nm, loop.r_nm
+    for I in (10.0, 25.0, 100.0):
+        dh = DebyeHuckel(I)
+        fine = rod_electrostatic_force(dh, charge_spacing_nm=0.02).energy_forces_kT(s, r)[0]
+        grid = rod_electrostatic_force(dh).energy_forces_kT(s, r)[0]
+        assert abs(grid / fine - 1) < 1.5e-3, (I, grid, fine)   # measured 1.0e-3 at 100 mM (0.0024 kT)
 
 
 def test_newton_converges_quadratically_with_the_nonlocal_jacobian(loop):
@@ -210,8 +231,12 @@ def test_bad_input_gives_clear_errors(loop):
         rod_electrostatic_force(DebyeHuckel(10.0), source_charges_e=[-1.0])
     with pytest.raises(ValueError, match="source_charges_e"):
         rod_electrostatic_force(DebyeHuckel(10.0), sources_nm=[[0, 0, 0], [1, 0, 0]], source_charges_e=[-1.0])
-    with pytest.raises(ValueError, match="open rod"):
-        with_electrostatics(ring_problem(dna_model(26.0)), DebyeHuckel(10.0))
+    with pytest.raises(ValueError, match="closed ring.*charge grid"):
+        with_electrostatics(ring_problem(dna_model(26.0)), DebyeHuckel(10.0), charge_spacing_nm=None)
+    with pytest.raises(ValueError, match="ends apart"):
+        with_electrostatics(ring_problem(dna_model(26.0)).replace(closed=False), DebyeHuckel(10.0))
+    with pytest.raises(ValueError, match="charge_spacing_nm"):
+        rod_electrostatic_force(DebyeHuckel(10.0), charge_spacing_nm=0.0)
     with pytest.raises(ValueError, match="temperature_K"):
         with_electrostatics(loop.problem, DebyeHuckel(10.0, temperature_K=310.0))
     with pytest.raises(ValueError, match="parameter"):
@@ -295,8 +320,19 @@ def test_cli_rod_solve_with_ionic_strength(tmp_path):
     res = runner.invoke(app, ["rod", "solve", str(cfg2), "--out", str(tmp_path / "toml"), "--json", str(js)])
     assert res.exit_code == 0, res.output
     assert np.isclose(json.loads(js.read_text())["energy_kT"], s["energy_kT"], rtol=1e-6)
+    # Stigter's effective charge, chosen on the command line
+    js = tmp_path / "stigter.json"
+    res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "st"), "--json", str(js),
+                              "--ionic-strength-mM", "25", "--charge-model", "stigter"])
+    assert res.exit_code == 0, res.output
+    st = json.loads(js.read_text())
+    from dnarod.electrostatics import stigter_charge_e_per_nm
+
+    assert st["charge_model"] == "stigter" and st["line_charge_e_per_nm"] == pytest.approx(stigter_charge_e_per_nm(25))
+    # 2.2 times Manning's charge: about 4.8 times its electrostatic energy (U ~ nu^2, the shape relaxes a little)
+    assert 3.5 * s["energy_electrostatic_kT"] < st["energy_electrostatic_kT"] < 4.84 * s["energy_electrostatic_kT"]
     for bad, word in ((["--ionic-strength-mM", "-10"], "ionic_strength_mM"), (["--charge-model", "bare"], "ionic"),
-                      (["--ionic-strength-mM", "10", "--charge-model", "stigter"], "charge_model")):
+                      (["--ionic-strength-mM", "10", "--charge-model", "stigter-1977"], "charge_model")):
         res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "bad"), *bad])
         assert res.exit_code == 2 and word in res.output, res.output
 
@@ -323,3 +359,152 @@ def test_loop_with_fixed_charges_balances_forces(loop):
     assert np.abs((w[:, None] * self_only.force(sol.s_nm, sol.r_nm)).sum(axis=0)).max() < 1e-10 * np.abs(f).max()
     # like charges beyond the clamps repel the loop: the electrostatic energy exceeds the self part alone
     assert sol.summary()["energy_electrostatic_kT"] > electrostatic_energy_kT(sol, dh) > 0
+
+
+# --- closed rings -----------------------------------------------------------------------------------------
+
+def _circle(M: int, L: float, seed: int | None = None, wobble: float = 0.0):
+    s = np.linspace(0.0, L, M)
+    if seed is not None:
+        rng = np.random.default_rng(seed)
+        s[1:-1] += rng.uniform(-0.3, 0.3, M - 2) * L / M
+    R = L / (2 * np.pi)
+    ph = s / R
+    rad = R * (1 + wobble * np.sin(3 * ph))
+    r = np.c_[rad * np.sin(ph), R - rad * np.cos(ph), wobble * R * np.sin(2 * ph)]
+    r[-1] = r[0]                                                     # the coincident end nodes of a ring
+    return s, r
+
+
+def test_circle_energy_against_an_independent_quadrature():
+    """U of a circle = L l_B nu^2 int_b^(L/2) exp(-r(u)/lambda) / r(u) du, chord r(u) = (L/pi) sin(pi u / L):
+    the periodic exclusion wraps across s = 0 = L (without it the energy differs by far more)."""
+    L = 30.0
+    dh = DebyeHuckel(25.0)
+    k, lb, nu, b = dh.kappa, dh.bjerrum_length_nm, dh.line_charge, dh.exclude_nm
+    chord = lambda u: L / np.pi * np.sin(np.pi * u / L)               # noqa: E731
+    assert chord(L / 2) < dh.cutoff_nm
+    exact = L * lb * nu**2 * quad(lambda u: np.exp(-k * chord(u)) / chord(u), b, L / 2, limit=200)[0]
+    s, r = _circle(600, L, seed=2)           # fine enough that the polygon's own error (~h^2 / 8R) is < 1e-5
+    errs = []
+    for h in (0.68, 0.34, 0.17):
+        ef = rod_electrostatic_force(dh, charge_spacing_nm=h, period_nm=L)
+        errs.append(abs(ef.energy_forces_kT(s, r)[0] / exact - 1))
+    # measured 1.6e-3, 3.4e-4, 8.0e-5: second order
+    assert errs[1] < 1e-3 and errs[0] > 3 * errs[1] > 9 * errs[2]
+    # the force on a circle is radial and uniform; each end node averages the density over its half of the
+    # junction (tangential part ~ h / (3R)), the two together carry the radial force of the junction
+    ef = rod_electrostatic_force(dh, period_nm=L)
+    f, w = ef.force(s, r), node_weights(s)
+    R = L / (2 * np.pi)
+    out = (r - [0, R, 0]) / R
+    fr = np.einsum("ij,ij->i", f, out)
+    # a node's density is an average over its own (asymmetric, on this perturbed mesh) hat: the radial
+    # direction of the hat's centroid, a tangential part of ~(centroid offset) / R, measured <= 3.7e-3
+    assert np.ptp(fr[1:-1]) < 2e-3 * fr[1] and np.abs(f - fr[:, None] * out)[1:-1].max() < 5e-3 * fr[1]
+    junction = w[0] * f[0] + w[-1] * f[-1]
+    assert np.linalg.norm(junction - (w[0] + w[-1]) * fr[1] * out[0]) < 2e-3 * (w[0] + w[-1]) * fr[1]
+    # an open rod on the same circle (no periodic exclusion): the ends interact across the junction
+    assert abs(electrostatic_energy_kT(type("S", (), {"s_nm": s, "r_nm": r})(), dh) / exact - 1) > 0.05
+
+
+def test_ring_force_is_minus_gradient_and_jacobian():
+    L = 20.0
+    s, r = _circle(60, L, seed=5, wobble=0.1)
+    ef = rod_electrostatic_force(DebyeHuckel(10.0), period_nm=L, sources_nm=[[0.0, 4.0, 1.5]],
+                                 source_charges_e=[0.5])
+    f, w = ef.force(s, r), node_weights(s)
+    J = ef.jacobian(s, r)
+    h = 1e-5
+    grad = np.zeros_like(r)
+    Jfd = np.zeros_like(J)
+    for i in range(len(s)):
+        for a in range(3):
+            rp, rm = r.copy(), r.copy()
+            rp[i, a] += h
+            rm[i, a] -= h
+            grad[i, a] = (ef.energy(s, rp) - ef.energy(s, rm)) / (2 * h)
+            Jfd[:, :, i, a] = (ef.force(s, rp) - ef.force(s, rm)) / (2 * h)
+    assert np.abs(w[:, None] * f + grad).max() < 1e-7 * np.abs(grad).max()
+    assert np.abs(J - Jfd).max() < 1e-7 * np.abs(Jfd).max()
+    Lf, Rf = ef.jacobian_factors(s, r)
+    assert np.abs(np.einsum("mar,rnb->manb", Lf, Rf) - J).max() < 1e-12 * np.abs(J).max()
+
+
+def test_ring_bvp_with_electrostatics_stays_a_circle_under_hoop_tension():
+    """The repelled circle is still an equilibrium: same shape and elastic energy, tension N.t = f_r R."""
+    from dnarod.rod import ring_state
+
+    L = 30.0
+    m = dna_model(L)
+    ring = ring_problem(m, 0.0)
+    plain = solve(ring, lambda s: ring_state(m, 0.0, s))
+    sol = solve(with_electrostatics(ring, DebyeHuckel(25.0)), plain)
+    R = L / (2 * np.pi)
+    d = np.linalg.norm(sol.r_nm - [0, R, 0], axis=1)
+    assert np.abs(d - R).max() < 1e-4
+    sm = sol.summary()
+    assert sm["energy_elastic_kT"] == pytest.approx(plain.energy_kT, rel=1e-6)
+    assert sm["energy_electrostatic_kT"] == pytest.approx(electrostatic_energy_kT(sol, DebyeHuckel(25.0)), rel=1e-12)
+    f = sol.problem.model.external_force.force(sol.s_nm, sol.r_nm)
+    fr = np.einsum("ij,ij->i", f, (sol.r_nm - [0, R, 0]) / d[:, None])
+    T = np.einsum("ij,ij->i", sol.force_pN, sol.frames[2])
+    assert np.allclose(T[1:-1], fr[1:-1] * R, rtol=1e-3) and fr.min() > 0
+
+
+# --- continuation from lambda_D = 0 and back; reloading -------------------------------------------------------
+
+def test_debye_fraction_continuation_from_zero_is_reversible(loop):
+    """0 (infinite ionic strength) -> 1 -> 0 in lambda_D / lambda_D(10 mM) on one mesh: the same energies at the
+    same p on the way down, and the plain loop again at p = 0.
+
+    Down, each point is solved from the previous one (no predictor). The continuation driver's secant predictor
+    with fixed steps of 0.25 overshoots on the last step down (the shape hardly changes below p = 0.25, but the
+    secant from p = 0.5 extrapolates the steep part) and Newton lands on another equilibrium (47.8 kT instead
+    of 35.9 kT); with steps of 0.125 its step control brings it back to the plain loop (checked below)."""
+    from dnarod.bvp import SolverOptions
+
+    fam = ionic_strength_family(loop.problem, DebyeHuckel(10.0))
+    fixed = SolverOptions(adapt=False)
+    up = continuation(fam, 0.0, 1.0, loop, method="natural", step=0.25, stability=False, options=fixed)
+    assert up.completed, up.message
+    e_up = {round(pt.parameter, 9): pt.solution.energy_kT for pt in up.points}
+    assert sorted(e_up) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert np.all(np.diff([e_up[p] for p in sorted(e_up)]) > 0)
+    sol = up.last
+    for p in (0.75, 0.5, 0.25, 0.0):
+        sol = solve(fam(p), sol, fixed)
+        assert abs(sol.energy_kT - e_up[p]) < 1e-9 * e_up[p], (p, sol.energy_kT, e_up[p])
+    assert np.abs(sol.r_nm - loop.r_nm).max() < 1e-8 * loop.problem.model.length_nm
+    assert sol.summary()["energy_electrostatic_kT"] == 0.0
+    down = continuation(fam, 1.0, 0.0, up.last, method="natural", step=0.125, stability=False, options=fixed)
+    assert down.completed, down.message
+    assert abs(down.last.energy_kT - loop.energy_kT) < 1e-9 * loop.energy_kT
+    # and on the way: lambda_D -> 0 at p = 1e-9 (a cutoff 1e-8 nm) costs nothing and gives no interaction
+    assert electrostatic_energy_kT(loop, fam(1e-9).model.external_force.dh) == 0.0
+
+
+def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
+    """Save a loop solved with a footprint, fixed charges and Stigter's charge; the loaded solution carries the
+    same load (same energy and force on its mesh) and re-solves in no Newton step."""
+    from dnarod.rod.solution import RodSolution
+
+    src = np.array([[0.0, 0.0, -2.5], [0.5, 0.3, -3.0]])
+    dh = DebyeHuckel(25.0, charge_model="stigter")
+    prob = with_electrostatics(loop.problem, dh, charge_profile=_footprint, sources_nm=src,
+                               source_charges_e=[-0.3, -0.3])
+    sol = solve(prob, loop)
+    path = sol.save_hdf5(tmp_path / "elec.h5")
+    back = RodSolution.load_hdf5(path)
+    ef0, ef1 = sol.problem.model.external_force, back.problem.model.external_force
+    assert ef1.dh == dh and ef1.charge_spacing_nm == ef0.charge_spacing_nm
+    np.testing.assert_array_equal(ef1.sources_nm, src)
+    assert ef1.energy(back.s_nm, back.r_nm) == pytest.approx(ef0.energy(sol.s_nm, sol.r_nm), rel=1e-12)
+    np.testing.assert_allclose(ef1.force(back.s_nm, back.r_nm), ef0.force(sol.s_nm, sol.r_nm), rtol=0, atol=1e-12)
+    assert back.summary()["energy_electrostatic_kT"] == pytest.approx(sol.summary()["energy_electrostatic_kT"])
+    again = solve(back.problem, back, adapt=False)
+    assert again.energy_kT == pytest.approx(sol.energy_kT, rel=1e-9)
+    assert again.diagnostics["newton_iterations"] <= 1
+    # and it can be continued under the reloaded load (here in the ionic strength)
+    rec = back.problem.meta["electrostatics"]
+    assert rec["charge_model"] == "stigter" and rec["fixed_charges"] == 2

@@ -9,8 +9,11 @@ Physical model
 * **Charge.** The bare charge of DNA is 2 e per base pair, 2 / 0.34 = 5.88 e/nm. The default
   (``charge_model="manning"``) reduces it by counterion condensation to the Manning value 1 / xi of the bare
   charge, with xi = l_B / (0.17 nm) = 4.2: nu = e / l_B = 1.40 e/nm (Manning 1978). ``"bare"`` keeps
-  5.88 e/nm; ``"user"`` takes ``charge_e_per_nm``. A charge density profile q(s) may be passed (zero inside a
-  protein footprint, for example).
+  5.88 e/nm; ``"user"`` takes ``charge_e_per_nm``. ``"stigter"`` is the effective Debye-Hueckel charge of
+  Stigter (1977): the line charge whose screened potential 2 l_B nu K0(kappa r) equals the far field of the
+  nonlinear Poisson-Boltzmann potential of a cylinder of radius 1 nm carrying the bare charge; it depends on
+  the ionic strength (:func:`stigter_charge_e_per_nm`). A charge density profile q(s) may be passed (zero
+  inside a protein footprint, for example).
 * **Interaction.** Point charges interact by q q' exp(-r/lambda_D) / (4 pi eps r) = kT l_B q q' exp(-r/lambda_D) / r
   (charges in e). A line charge is represented by point charges at quadrature nodes, q_i = nu(s_i) w_i.
   The self-interaction excludes pairs with |s - s'| < ``exclude_nm`` (default: the DNA diameter, 2 nm),
@@ -37,9 +40,13 @@ from dnarod.units import (
     VACUUM_PERMITTIVITY_F_PER_M,
 )
 
-CHARGE_MODELS = ("manning", "bare", "user")
+import functools
+
+CHARGE_MODELS = ("manning", "bare", "stigter", "user")
 DNA_DIAMETER_NM = 2.0
 """Diameter of the DNA double helix used for the near-diagonal exclusion of the self-interaction."""
+STIGTER_RADIUS_NM = DNA_DIAMETER_NM / 2
+"""Radius of the charged cylinder in Stigter's (1977) Poisson-Boltzmann model of DNA (1.0 nm)."""
 
 
 def water_relative_permittivity(temperature_K: float = DEFAULT_TEMPERATURE_K) -> float:
@@ -76,9 +83,83 @@ def debye_length_nm(ionic_strength_mM: float, temperature_K: float = DEFAULT_TEM
     return 1.0 / math.sqrt(8 * math.pi * bjerrum_length_nm(temperature_K) * n_per_nm3)
 
 
+def _pb_far_field(kappa_a: float, surface_field: float) -> float:
+    """Amplitude A of the far field y -> A K0(x) of the cylindrical Poisson-Boltzmann equation.
+
+    Solves y'' + y'/x = sinh y (x = kappa r, y = e psi / kT) outside x = kappa a with the Gauss condition
+    y'(kappa a) = -surface_field (= 2 l_B nu / (kappa a)) by shooting inwards from x_f = kappa a + 30, where
+    the solution is the linear tail A K0(x) (|y| < 1e-9 there); integrating inwards the growing solution is K0,
+    the decaying one I0, so the integration is stable. A is found by bisection in log A (y'(kappa a) increases
+    monotonically with A).
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+    from scipy.special import k0, k1
+
+    xa, xf = kappa_a, kappa_a + 30.0
+
+    def slope(logA: float) -> float:
+        A = math.exp(logA)
+        # y is clipped in sinh: a trial A far too large overshoots (|y| -> 60, beyond any physical surface
+        # potential) and is reported as such instead of overflowing
+        sol = solve_ivp(lambda x, y: [y[1], math.sinh(min(max(y[0], -60.0), 60.0)) - y[1] / x], (xf, xa),
+                        [A * k0(xf), -A * k1(xf)], method="LSODA", rtol=1e-11, atol=1e-13 * A * k0(xf))
+        if sol.status != 0 or not np.all(np.isfinite(sol.y)) or np.abs(sol.y[0]).max() >= 60.0:
+            return 1e6
+        return -sol.y[1, -1] - surface_field
+
+    lo, hi = -30.0, 25.0
+    return math.exp(brentq(slope, lo, hi, xtol=1e-13, rtol=1e-12))
+
+
+@functools.lru_cache(maxsize=512)
+def _stigter(ionic_strength_mM: float, temperature_K: float, bare_e_per_nm: float, radius_nm: float) -> float:
+    lb = bjerrum_length_nm(temperature_K)
+    kappa = 1.0 / debye_length_nm(ionic_strength_mM, temperature_K)
+    A = _pb_far_field(kappa * radius_nm, 2.0 * lb * bare_e_per_nm / (kappa * radius_nm))
+    return A / (2.0 * lb)
+
+
+def stigter_charge_e_per_nm(ionic_strength_mM: float, temperature_K: float = DEFAULT_TEMPERATURE_K, *,
+                            bare_e_per_nm: float = 2.0 / DNA_RISE_NM, radius_nm: float = STIGTER_RADIUS_NM) -> float:
+    """Effective Debye-Hueckel line charge of DNA (e/nm) after Stigter (1977).
+
+    Stigter, D. (1977) Biopolymers 16, 1435-1448, "Interactions of highly charged colloidal cylinders with
+    applications to double-stranded DNA": DNA is a cylinder of radius a = 1.0 nm with its bare charge
+    (2 e per 0.34 nm) on the surface, in a 1:1 electrolyte described by the nonlinear Poisson-Boltzmann
+    equation. Far from the cylinder the potential is screened, psi -> A K0(kappa r) kT/e, exactly as around a
+    Debye-Hueckel line charge nu_eff, whose potential is 2 l_B nu_eff K0(kappa r). The effective charge
+    ``nu_eff = A / (2 l_B)`` is what the line-charge Debye-Hueckel model of this module needs to reproduce
+    the PB interaction of distant segments (Stigter's effective charge; used for DNA simulations by, e.g.,
+    Vologodskii & Cozzarelli 1995 and Klenin et al. 1998). No tabulated literature numbers are used: the PB
+    equation is solved here (:func:`_pb_far_field`) at the requested ionic strength and temperature, so the
+    charge follows the salt in a continuation.
+
+    For a weakly charged cylinder PB is linear and nu_eff = nu / (kappa a K1(kappa a)) (the linear
+    Debye-Hueckel cylinder; tested). For DNA the nonlinear screening near the surface (counterion
+    condensation) makes nu_eff far smaller than the bare charge: 2.38 e/nm at 10 mM, 3.08 at 25 mM and 5.62 at
+    100 mM at 25 C (computed), against Manning's salt-independent 1.40 e/nm.
+
+    Parameters
+    ----------
+    ionic_strength_mM : float
+        Ionic strength (mM, > 0: the effective charge is a property of the screened far field).
+    temperature_K : float
+        Temperature (K).
+    bare_e_per_nm, radius_nm : float
+        Bare charge density (e/nm, default 2 e / 0.34 nm) and radius (nm, default 1.0) of the cylinder.
+    """
+    I = v.positive("ionic_strength_mM", ionic_strength_mM, "mM")
+    return _stigter(I, v.positive("temperature_K", temperature_K, "K"),
+                    v.positive("bare_e_per_nm", bare_e_per_nm, "e/nm"), v.positive("radius_nm", radius_nm, "nm"))
+
+
 def dna_charge_e_per_nm(charge_model: str = "manning", temperature_K: float = DEFAULT_TEMPERATURE_K,
-                        charge_e_per_nm: float | None = None) -> float:
-    """Linear charge density (e/nm, magnitude) of DNA under the chosen charge model."""
+                        charge_e_per_nm: float | None = None, ionic_strength_mM: float | None = None) -> float:
+    """Linear charge density (e/nm, magnitude) of DNA under the chosen charge model.
+
+    ``"stigter"`` needs ``ionic_strength_mM`` (> 0); ``"user"`` needs ``charge_e_per_nm``.
+    """
     model = v.choice("charge_model", charge_model, CHARGE_MODELS)
     bare = 2.0 / DNA_RISE_NM
     if model == "bare":
@@ -86,6 +167,11 @@ def dna_charge_e_per_nm(charge_model: str = "manning", temperature_K: float = DE
     if model == "manning":
         xi = bjerrum_length_nm(temperature_K) * bare
         return bare / xi
+    if model == "stigter":
+        if ionic_strength_mM is None or not ionic_strength_mM > 0:
+            raise ValueError(f"charge_model='stigter' needs ionic_strength_mM > 0 mM (the effective charge is that "
+                             f"of the screened far field), got ionic_strength_mM={ionic_strength_mM}")
+        return stigter_charge_e_per_nm(ionic_strength_mM, temperature_K)
     if charge_e_per_nm is None:
         raise ValueError("charge_model='user' needs charge_e_per_nm (e/nm)")
     return v.nonnegative("charge_e_per_nm", charge_e_per_nm, "e/nm")
@@ -100,7 +186,9 @@ class DebyeHuckel:
     ionic_strength_mM : float
         Ionic strength of a 1:1 salt in mM (>= 0; 0 means no screening).
     temperature_K : float
-    charge_model : {"manning", "bare", "user"}
+    charge_model : {"manning", "bare", "stigter", "user"}
+        Linear charge density: Manning's 1/xi of the bare charge (default), the bare 2 e / 0.34 nm, Stigter's
+        (1977) effective charge at this ionic strength (:func:`stigter_charge_e_per_nm`), or ``charge_e_per_nm``.
     charge_e_per_nm : float, optional
         Charge density for ``charge_model="user"``.
     cutoff_debye : float
@@ -134,7 +222,8 @@ class DebyeHuckel:
     @property
     def line_charge(self) -> float:
         """DNA linear charge density in e/nm (magnitude)."""
-        return dna_charge_e_per_nm(self.charge_model, self.temperature_K, self.charge_e_per_nm)
+        return dna_charge_e_per_nm(self.charge_model, self.temperature_K, self.charge_e_per_nm,
+                                   self.ionic_strength_mM)
 
     @property
     def kappa(self) -> float:
@@ -164,12 +253,13 @@ class DebyeHuckel:
 
     def describe(self) -> dict:
         return {"ionic_strength_mM": self.ionic_strength_mM, "debye_length_nm": self.debye_length_nm,
-                "charge_model": self.charge_model, "line_charge_e_per_nm": self.line_charge,
+                "charge_model": self.charge_model, "charge_e_per_nm": self.charge_e_per_nm,
+                "line_charge_e_per_nm": self.line_charge,
                 "bjerrum_length_nm": self.bjerrum_length_nm, "cutoff_debye": self.cutoff_debye,
                 "exclude_nm": self.exclude_nm}
 
     def self_energy_forces(self, points_nm: np.ndarray, charges_e: np.ndarray, s_nm: np.ndarray | None = None,
-                           threads: int = 0) -> tuple[float, np.ndarray]:
+                           threads: int = 0, period_nm: float | None = None) -> tuple[float, np.ndarray]:
         """Self-interaction of point charges: energy (kT) and forces (kT/nm), shape (M, 3).
 
         Parameters
@@ -179,6 +269,9 @@ class DebyeHuckel:
             Charges in e (for a line charge: density times quadrature weight).
         s_nm : ndarray, shape (M,), optional
             Arclength of each point; pairs with |s - s'| < ``exclude_nm`` are excluded.
+        period_nm : float, optional
+            Contour length of a closed ring: the arclength distance is then periodic,
+            min(|s - s'|, period - |s - s'|), so that points on both sides of s = 0 = L are neighbours.
         """
         from dnarod import _core
 
@@ -189,18 +282,19 @@ class DebyeHuckel:
         if self.kappa == math.inf:
             return 0.0, np.zeros_like(x)
         e, f = _core.dh_self(x, q, s, self.exclude_nm, self.kappa, self.cutoff_nm, self.bjerrum_length_nm,
-                             v.threads("threads", threads))
+                             v.threads("threads", threads), _period(period_nm))
         return float(e), np.asarray(f)
 
     def self_force_jacobian(self, points_nm: np.ndarray, charges_e: np.ndarray, s_nm: np.ndarray | None = None,
-                            threads: int = 0) -> np.ndarray:
+                            threads: int = 0, period_nm: float | None = None) -> np.ndarray:
         """Dense Jacobian dF/dx (3M, 3M) of :meth:`self_energy_forces` (kT/nm^2), for Newton solvers."""
         from dnarod import _core
 
         x, q = _points_and_charges(points_nm, charges_e, "points_nm", "charges_e")
         s = None if s_nm is None else np.ascontiguousarray(s_nm, dtype=float)
         return np.asarray(_core.dh_self_jacobian(x, q, s, self.exclude_nm, self.kappa, self.cutoff_nm,
-                                                 self.bjerrum_length_nm, v.threads("threads", threads)))
+                                                 self.bjerrum_length_nm, v.threads("threads", threads),
+                                                 _period(period_nm)))
 
     def external_energy_forces(self, points_nm: np.ndarray, charges_e: np.ndarray, sources_nm: np.ndarray,
                                source_charges_e: np.ndarray, threads: int = 0) -> tuple[float, np.ndarray]:
@@ -214,6 +308,11 @@ class DebyeHuckel:
         e, f = _core.dh_external(x, q, y, qy, self.kappa, self.cutoff_nm, self.bjerrum_length_nm,
                                  v.threads("threads", threads))
         return float(e), np.asarray(f)
+
+
+def _period(period_nm: float | None) -> float:
+    """The kernel's period argument: 0 for an open rod."""
+    return 0.0 if period_nm is None else v.positive("period_nm", period_nm, "nm")
 
 
 def _points_and_charges(points, charges, pname: str, qname: str) -> tuple[np.ndarray, np.ndarray]:

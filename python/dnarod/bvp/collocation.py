@@ -151,24 +151,26 @@ class LowRankLU:
     nonlocal load costs 3M band solves and one dense (3M, 3M) LU instead of a sparse LU with dense fill-in.
     """
 
-    def __init__(self, band: BandedLU, D: Array, cols: Array) -> None:
+    def __init__(self, band: BandedLU, D: Array, cols: Array, R: Array | None = None) -> None:
+        # with R (r, 3M): J = J_band + D R E^T, a load Jacobian of rank r = D.shape[1] (factored by the load)
         from scipy.linalg import lu_factor
 
         Z = band.solve(D)
         if not np.all(np.isfinite(Z)):
             raise RuntimeError("band factor of the local part is singular")
-        C = np.eye(len(cols)) + Z[cols]
+        C = np.eye(D.shape[1]) + (Z[cols] if R is None else R @ Z[cols])
         self._C = lu_factor(C, check_finite=True)
         u = np.abs(np.diag(self._C[0]))
         if u.min() <= 1e-13 * u.max():
             raise RuntimeError("capacitance matrix of the load block is singular")
-        self.band, self.Z, self.cols = band, Z, cols
+        self.band, self.Z, self.cols, self.R = band, Z, cols, R
 
     def solve(self, b: Array) -> Array:
         from scipy.linalg import lu_solve
 
         y = self.band.solve(b)
-        return y - self.Z @ lu_solve(self._C, y[self.cols])
+        yc = y[self.cols] if self.R is None else self.R @ y[self.cols]
+        return y - self.Z @ lu_solve(self._C, yc)
 
 
 _PATTERNS: dict[int, tuple[Array, Array, Array]] = {}
@@ -363,6 +365,8 @@ class Discretisation:
             return BandedLU(self.n, rows, cols, data)
         try:
             band = BandedLU(self.n, rows, cols, data)
+            if getattr(self.load, "jacobian_factors", None) is not None:
+                return LowRankLU(band, *self._load_factor_columns(Y, Jm))
             D, pos = self._load_columns(Y, Jm)
             return LowRankLU(band, D, pos)
         except (RuntimeError, np.linalg.LinAlgError, ValueError):
@@ -392,6 +396,24 @@ class Discretisation:
         out = np.zeros((self.n, 3 * M))
         out[7:7 + NSTATE * (M - 1)] = D.reshape(NSTATE * (M - 1), 3 * M)
         return out, cols
+
+    def _load_factor_columns(self, Y: Array, Jm: Array) -> tuple[Array, Array, Array]:
+        """A load Jacobian given as factors G = Lf Rf (rank r): columns D (n, r), positions, Rf (r, 3M)."""
+        M, L = self.M, self.scales.length_nm
+        Lf, Rf = self.load.jacobian_factors(self.s * L, (Y[0:3] * L).T)
+        Lf = np.asarray(Lf, dtype=float).reshape(M, 3, -1) * (L / self.scales.load_pN_per_nm)
+        h = self.h[:, None, None]
+        E = np.zeros((NSTATE, 3))
+        E[7:10] = -np.eye(3)
+        JmE = Jm @ E
+        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # (M-1, 13, 3), multiplies Lf_i
+        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies Lf_{i+1}
+        # inner dimension 3: three broadcast products beat a stacked matmul of tiny matrices
+        D = sum(P[:, :, b, None] * Lf[:-1, None, b, :] + Q[:, :, b, None] * Lf[1:, None, b, :] for b in range(3))
+        out = np.zeros((self.n, Lf.shape[2]))
+        out[7:7 + NSTATE * (M - 1)] = D.reshape(NSTATE * (M - 1), -1)
+        cols = (NSTATE * np.arange(M)[:, None] + np.arange(3)[None, :]).ravel()
+        return out, cols, np.asarray(Rf, dtype=float).reshape(-1, 3 * M)
 
     def _load_dense(self, Y: Array, Jm: Array) -> Array:
         G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)

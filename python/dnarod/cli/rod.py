@@ -154,7 +154,7 @@ def build_model(tab: dict[str, Any]):
 
 
 ELECTROSTATICS_KEYS = {"ionic_strength_mM", "charge_model", "charge_e_per_nm", "cutoff_debye", "exclude_nm",
-                       "steps", "method"}
+                       "charge_spacing_nm", "steps", "method"}
 
 
 def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float):
@@ -167,7 +167,7 @@ def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float):
     if bad:
         raise ValueError(f"unknown [electrostatics] keys {sorted(bad)}; valid: {sorted(ELECTROSTATICS_KEYS)}")
     if tab.get("ionic_strength_mM") is None:
-        if set(tab) - {"steps", "method"}:
+        if set(tab) - {"steps", "method", "charge_spacing_nm"}:
             raise ValueError("[electrostatics] needs ionic_strength_mM (mM, > 0)")
         return None
     I = float(tab["ionic_strength_mM"])
@@ -217,7 +217,8 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
         schedule.append({"parameter": "electrostatics"})
     report["electrostatics"] = None if dh is None else {
         "ionic_strength_mM": dh.ionic_strength_mM, "debye_length_nm": dh.debye_length_nm,
-        "charge_model": dh.charge_model, "line_charge_e_per_nm": dh.line_charge}
+        "charge_model": dh.charge_model, "line_charge_e_per_nm": dh.line_charge,
+        "charge_e_per_nm": dh.charge_e_per_nm}
     for k, stage in enumerate(schedule):
         par = stage.get("parameter")
         method = stage.get("method", "arclength")
@@ -232,7 +233,10 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
             # natural continuation: the Debye fraction is a monotonic, fold-free parameter for salt
             method = stage.get("method", etab.get("method", "natural"))
             steps = int(stage.get("steps", etab.get("steps", 4)))
-            fam, a, b = ionic_strength_family(prob, dh), 0.0, 1.0
+            # the charge grid's spacing (nm; "nodes" for charges at the collocation nodes)
+            sp = etab.get("charge_spacing_nm", "default")
+            kw = {} if sp == "default" else {"charge_spacing_nm": None if sp == "nodes" else float(sp)}
+            fam, a, b = ionic_strength_family(prob, dh, **kw), 0.0, 1.0
         elif par == "move_end":
             bc = cfg.get("bc")
             if bc is None:
@@ -279,8 +283,9 @@ def solve_cmd(
         None, "--ionic-strength-mM", help="Screened (Debye-Hueckel) self-interaction at this ionic strength (mM); "
                                           "overrides [electrostatics] ionic_strength_mM. Default: none."),
     charge_model: str | None = typer.Option(
-        None, "--charge-model", help="DNA charge: manning (default, 1/xi of the bare charge), bare or user "
-                                     "(charge_e_per_nm in [electrostatics])."),
+        None, "--charge-model", help="DNA charge: manning (default, 1/xi of the bare charge), bare, stigter "
+                                     "(Stigter 1977 effective charge, salt dependent) or user (charge_e_per_nm "
+                                     "in [electrostatics])."),
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
     from dnarod import io
@@ -315,7 +320,9 @@ def solve_cmd(
     el = report.get("electrostatics")
     summary.update({"energy_electrostatic_kT": s["energy_electrostatic_kT"], "energy_elastic_kT": s["energy_elastic_kT"],
                     "debye_length_nm": None if el is None else el["debye_length_nm"],
-                    "ionic_strength_mM": None if el is None else el["ionic_strength_mM"]})
+                    "ionic_strength_mM": None if el is None else el["ionic_strength_mM"],
+                    "charge_model": None if el is None else el["charge_model"],
+                    "line_charge_e_per_nm": None if el is None else el["line_charge_e_per_nm"]})
     summary["files"] = _write_outputs(sol, out, "solution", f"dnarod rod solve {config}")
     summary["elapsed_s"] = time.perf_counter() - t0
     io.write_json(json_path or out / "summary.json", summary)

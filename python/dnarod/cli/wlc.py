@@ -29,7 +29,9 @@ def equilibrium_cmd(
                                            help="Joint stiffness g in kT (default: corrected so <cos> = exp(-b/l_p))."),
     ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
                                                    help="Screened electrostatics at this ionic strength (pivot only)."),
-    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare | stigter | user (with --charge-e-per-nm)."),
+    charge_e_per_nm: float | None = typer.Option(None, "--charge-e-per-nm",
+                                                 help="Charge density (e/nm) for --charge-model user."),
     bins: int = typer.Option(100, "--bins", help="Histogram bins of R/l."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same result for any --threads)."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
@@ -48,7 +50,7 @@ def equilibrium_cmd(
     results = []
     with user_errors(), progress_bar(progress) as task:
         chains = [DiscreteWLC(L * lp_nm, segment_nm, lp_nm, law, stiffness) for L in lengths]
-        dh = _electrostatics(ionic_strength_mM, charge_model)
+        dh = _electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm=charge_e_per_nm)
         for ch in chains:
             cb = task(f"l/l_p = {ch.length_lp:g} ({method})", 1)
             results.append(equilibrium(ch, method, samples, radii_nm=radii, seed=seed, threads=threads,
@@ -56,6 +58,10 @@ def equilibrium_cmd(
                                        progress=cb))
     files = io.save_equilibrium(results, out)
     summary = [r.summary() for r in results]
+    if dh is not None:
+        with user_errors():
+            for row, r in zip(summary, results):
+                row.update(_reweighted_energies(r.chain, dh, seed, threads))
     jpath = json_path or out / "summary.json"
     io.write_json(jpath, summary)
     inset = None
@@ -74,23 +80,85 @@ def equilibrium_cmd(
     console.print(f"wrote {jpath}, {files['csv']}, {files['hdf5']}, {png}")
 
 
-def _electrostatics(ionic_strength_mM: float | None, charge_model: str, temperature_K: float = 298.15):
+def _electrostatics(ionic_strength_mM: float | None, charge_model: str, temperature_K: float = 298.15,
+                    charge_e_per_nm: float | None = None):
     if ionic_strength_mM is None:
+        if charge_model != "manning" or charge_e_per_nm is not None:
+            raise ValueError("--charge-model/--charge-e-per-nm need --ionic-strength-mM (mM, >= 0)")
         return None
     from dnarod.electrostatics import DebyeHuckel
 
-    return DebyeHuckel(ionic_strength_mM, temperature_K, charge_model)
+    return DebyeHuckel(ionic_strength_mM, temperature_K, charge_model, charge_e_per_nm)
+
+
+def _energies(chain, dh, x: np.ndarray, threads: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bending and electrostatic energies (kT) of configurations x (n, N+1, 3)."""
+    from dnarod import _core
+
+    b = np.diff(x, axis=1)
+    c = np.einsum("nik,nik->ni", b[:, 1:], b[:, :-1])
+    s = np.linalg.norm(np.cross(b[:, 1:], b[:, :-1]), axis=2)
+    bend = chain.joint_energy(np.arctan2(s, c)).sum(axis=1)
+    args = dh.chain_kernel_args(chain.segment_nm)
+    el = np.zeros(len(x)) if args is None else np.asarray(_core.chain_elec_energy(np.ascontiguousarray(x), args,
+                                                                                  threads))
+    return bend, el
+
+
+def _electrostatic_row(dh, bend: float, bend_se: float | None, el: float, el_se: float | None, method: str) -> dict:
+    return {"energy_elastic_kT": bend, "energy_elastic_stderr_kT": bend_se, "energy_electrostatic_kT": el,
+            "energy_electrostatic_stderr_kT": el_se, "energy_method": method,
+            "ionic_strength_mM": dh.ionic_strength_mM, "debye_length_nm": dh.debye_length_nm,
+            "charge_model": dh.charge_model, "line_charge_e_per_nm": dh.line_charge}
+
+
+def _reweighted_energies(chain, dh, seed: int, threads: int, n: int = 20000) -> dict:
+    """Mean bending and electrostatic energies in the electrostatic ensemble (kT), for the pivot runs.
+
+    The pivot sampler records only R and <cos theta>, so the means are estimated by reweighting n exact
+    phantom chains (the direct sampler, streams independent of the MC run's) with exp(-E_elec): a second
+    algorithm for the same ensemble. ``energy_effective_samples`` (Kish) says how well it is determined.
+    """
+    from dnarod.wlc.bd import initial_configurations
+
+    x = initial_configurations(chain, np.arange(n, dtype=np.uint64) + np.uint64(10**9), seed=seed, threads=threads)
+    bend, el = _energies(chain, dh, x, threads)
+    w = np.exp(-(el - el.min()))
+    w /= w.sum()
+
+    def mean_se(v: np.ndarray) -> tuple[float, float]:
+        m = float(np.sum(w * v))
+        return m, float(np.sqrt(np.sum(w**2 * (v - m) ** 2)))
+
+    (mb, sb), (me, se) = mean_se(bend), mean_se(el)
+    row = _electrostatic_row(dh, mb, sb, me, se, f"reweighted phantom samples (n = {n})")
+    row["energy_effective_samples"] = float(1.0 / np.sum(w**2))
+    return row
+
+
+def _trajectory_energies(model, res, threads: int) -> dict:
+    """Time-averaged bending and electrostatic energies (kT) of the recorded BD frames; the standard error is
+    that of the trajectory means (independent trajectories), None with a single trajectory."""
+    pos = res.positions_nm                                    # (trajectories, records, N+1, 3)
+    T, R = pos.shape[:2]
+    bend, el = _energies(model.chain, model.electrostatics, pos.reshape(T * R, *pos.shape[2:]), threads)
+    mb, me = bend.reshape(T, R).mean(axis=1), el.reshape(T, R).mean(axis=1)
+    se = (lambda v: float(v.std(ddof=1) / np.sqrt(T)) if T > 1 else None)  # noqa: E731
+    return _electrostatic_row(model.electrostatics, float(mb.mean()), se(mb), float(me.mean()), se(me),
+                              f"BD time average ({T} trajectories x {R} records)")
 
 
 def _model(length_lp: float, lp_nm: float, segment_nm: float, law: str, stiffness: float | None,
            temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool,
-           ionic_strength_mM: float | None = None, charge_model: str = "manning"):
+           ionic_strength_mM: float | None = None, charge_model: str = "manning",
+           charge_e_per_nm: float | None = None):
     from dnarod.wlc import DiscreteWLC
     from dnarod.wlc.bd import BeadRodModel
 
     chain = DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness)
     return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric,
-                        electrostatics=_electrostatics(ionic_strength_mM, charge_model, temperature_K))
+                        electrostatics=_electrostatics(ionic_strength_mM, charge_model, temperature_K,
+                                                       charge_e_per_nm))
 
 
 @app.command("bd")
@@ -110,7 +178,9 @@ def bd_cmd(
     viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
     ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
                                                    help="Screened segment-segment electrostatics at this ionic strength."),
-    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare | stigter | user (with --charge-e-per-nm)."),
+    charge_e_per_nm: float | None = typer.Option(None, "--charge-e-per-nm",
+                                                 help="Charge density (e/nm) for --charge-model user."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
     trajectory: Path | None = typer.Option(None, "--trajectory", help="Write trajectory 0 as H5MD (HDF5) here."),
@@ -126,7 +196,9 @@ def bd_cmd(
     keep = trajectory is not None or snapshot is not None
     with user_errors(), progress_bar(progress) as task:
         model = _model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme, metric,
-                       ionic_strength_mM, charge_model)
+                       ionic_strength_mM, charge_model, charge_e_per_nm)
+        # the frames give the time-averaged energies of an electrostatic run
+        keep = keep or model.electrostatics is not None
         try:
             res = simulate(model, duration_us, n_trajectories=trajectories, record_ns=record_ns, seed=seed,
                            threads=threads, keep_positions=keep, chunk_us=max(duration_us / 50, 1e-3),
@@ -134,6 +206,8 @@ def bd_cmd(
         except IntegrationError as exc:
             fail(str(exc))
     summary = res.summary()
+    if model.electrostatics is not None:
+        summary.update(_trajectory_energies(model, res, threads))
     jpath = json_path or out / "bd_summary.json"
     io.write_json(jpath, summary)
     io.write_hdf5(out / "bd_timeseries.h5", {"timeseries": {"r_nm": res.r_nm, "mean_cos": res.mean_cos,
@@ -180,7 +254,9 @@ def looping_cmd(
     viscosity: float = typer.Option(1.0, "--viscosity-mPa-s", help="Solvent viscosity in mPa s."),
     ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM",
                                                    help="Screened segment-segment electrostatics at this ionic strength."),
-    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare."),
+    charge_model: str = typer.Option("manning", "--charge-model", help="DNA charge: manning | bare | stigter | user (with --charge-e-per-nm)."),
+    charge_e_per_nm: float | None = typer.Option(None, "--charge-e-per-nm",
+                                                 help="Charge density (e/nm) for --charge-model user."),
     theory: bool = typer.Option(True, "--theory/--no-theory", help="Also compute the SSS theory."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same times on any machine)."),
     threads: int = typer.Option(0, "--threads", help="Worker threads (0 = all cores)."),
@@ -213,7 +289,7 @@ def looping_cmd(
         with user_errors(), progress_bar(progress) as task:
             for L in lengths:
                 model = _model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True,
-                               ionic_strength_mM, charge_model)
+                               ionic_strength_mM, charge_model, charge_e_per_nm)
                 for a in radii:
                     f = out / f"first_passage_l{L:g}_a{a:g}.csv"
                     th = (sss_theory(model, a, seed=seed, threads=threads)

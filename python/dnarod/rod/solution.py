@@ -280,6 +280,10 @@ class RodSolution:
 
         group: dict[str, Any] = dict(self._datasets())
         params = self.problem.parameters() if self.problem is not None else {}
+        ef0 = self.problem.model.external_force if self.problem is not None else None
+        if getattr(ef0, "electrostatic", False) and hasattr(ef0, "record"):
+            # everything that rebuilds the electrostatic load on load_hdf5 (charge profile sampled on this mesh)
+            params["electrostatics"] = ef0.record(self.s_nm)
         group["parameters_json"] = json.dumps(params)
         group["provenance_json"] = json.dumps({
             "dnarod_version": __version__, "date": _dt.datetime.now(_dt.timezone.utc).isoformat(),
@@ -303,7 +307,12 @@ class RodSolution:
 
     @classmethod
     def load_hdf5(cls, path: str | Path) -> "RodSolution":
-        """Read a file written by :meth:`save_hdf5`; the model is rebuilt when its parameters are plain."""
+        """Read a file written by :meth:`save_hdf5`; the model is rebuilt when its parameters are plain.
+
+        An electrostatic load (``parameters_json['electrostatics']``) is rebuilt with it
+        (:func:`dnarod.rod.electrostatics.load_from_parameters`), so the loaded solution can be re-solved or
+        continued under the same load.
+        """
         import h5py
 
         with h5py.File(path, "r") as f:
@@ -410,6 +419,14 @@ def _problem_from_parameters(params: dict[str, Any]) -> RodProblem | None:
         b = params["bc"]
         start = ClampedEnd(b["start"]["r_nm"], b["start"]["q"])
         end = None if b["end"] is None else ClampedEnd(b["end"]["r_nm"], b["end"]["q"])
-        return RodProblem(model, BoundaryConditions(start, end), closed=bool(params.get("closed", False)))
+        meta = {k: v for k, v in params.items() if k not in ("model", "bc", "closed")}
+        problem = RodProblem(model, BoundaryConditions(start, end), closed=bool(params.get("closed", False)),
+                             meta=meta)
     except (KeyError, ValueError, TypeError):
         return None
+    if params.get("electrostatics"):
+        # outside the try: a load that cannot be rebuilt must not silently vanish from the problem
+        from dnarod.rod.electrostatics import load_from_parameters
+
+        problem = load_from_parameters(problem, params["electrostatics"])
+    return problem
