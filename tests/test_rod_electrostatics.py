@@ -505,6 +505,17 @@ def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
     again = solve(back.problem, back, adapt=False)
     assert again.energy_kT == pytest.approx(sol.energy_kT, rel=1e-9)
     assert again.diagnostics["newton_iterations"] <= 1
-    # and it can be continued under the reloaded load (here in the ionic strength)
     rec = back.problem.meta["electrostatics"]
     assert rec["charge_model"] == "stigter" and rec["fixed_charges"] == 2
+    # and it can be continued under the reloaded load: a 5 % stiffer twist keeps the load in the model
+    from dnarod.bvp.continuation import model_parameter
+
+    C = float(back.problem.model.C)
+    br = continuation(model_parameter(back.problem, "C"), C, 1.05 * C, back, method="natural", step=0.05 * C,
+                      stability=False)
+    assert br.completed, br.message
+    last = br.last
+    assert last.problem.model.external_force is ef1
+    assert last.summary()["energy_electrostatic_kT"] == pytest.approx(
+        electrostatic_energy_kT(last, dh, charge_profile=_footprint, sources_nm=src, source_charges_e=[-0.3, -0.3]),
+        rel=1e-9)

@@ -183,7 +183,7 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
 
     With an ``[electrostatics]`` table, the Debye-Hueckel load is switched on by continuation in
     lambda_D / lambda_D(target) from 0 to 1: at the stage ``parameter = "electrostatics"`` of the schedule, or
-    after the last stage when the schedule has none (the closed ring cannot carry it: the end must move first).
+    after the last stage when the schedule has none (on a closed ring too: its exclusion is periodic).
     """
     from dnarod.bvp import SolverOptions, solve
     from dnarod.bvp.continuation import continuation, model_parameter, move_end, twist_end

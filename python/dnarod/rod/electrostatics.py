@@ -1,8 +1,8 @@
 """Screened electrostatics of the equilibrium rod: the nonlocal Debye-Hueckel load of the BVP (issue 6).
 
-The rod's line charge is discretised at the collocation nodes s_i with the trapezoidal weights w_i of
-:func:`dnarod.electrostatics.line_charges`: node i carries the point charge ``q_i = rho(s_i) w_i`` (e),
-with ``rho`` the *signed* charge density (e/nm; DNA is negative, default ``-dh.line_charge``). The
+The rod's line charge is discretised by point charges: on a fixed charge grid (default, below) or at the
+collocation nodes s_i with the trapezoidal weights w_i of :func:`dnarod.electrostatics.line_charges`, node i
+carrying ``q_i = rho(s_i) w_i`` (e), with ``rho`` the *signed* charge density (e/nm; DNA is negative, default ``-dh.line_charge``). The
 discretised electrostatic functional is
 
     U(r_1 .. r_M) = sum_{i<j, |s_i - s_j| >= b, r_ij < r_c} l_B q_i q_j exp(-r_ij / lambda_D) / r_ij
@@ -38,8 +38,8 @@ centreline,
 
 with r(s) the piecewise-linear interpolant of the nodes and phi_k the hat functions of the grid (the
 integrals of products of hats of the two grids are exact: Simpson on the merged breakpoints), corrected
-for the inward bias of an average on a curve, x_k = A_k - (A_{k+1} - 2 A_k + A_{k-1}) / 12 (:func:`_unsmoothing`). The node
-forces are F_j = sum_k P_kj F_k (P the matrix of these averages), so the virtual-work identity above still
+for the inward bias of an average on a curve, x_k = A_k - (A_{k+1} - 2 A_k + A_{k-1}) / 12
+(:func:`_unsmoothing`). The node forces are F_j = sum_k P_kj F_k (P the matrix of the map r -> x), so the virtual-work identity above still
 holds exactly, and the force density handed to the solver, kT F_j / w_j, is the psi_j-average of the
 continuous piecewise-linear density of the grid (smooth in s, whatever the mesh). The load Jacobian
 factors as G = (W^-1 P^T) (H P), rank 3K (H the point Jacobian), which the solver uses in its Woodbury
