@@ -390,7 +390,7 @@ def test_circle_energy_against_an_independent_quadrature():
     for h in (0.68, 0.34, 0.17):
         ef = rod_electrostatic_force(dh, charge_spacing_nm=h, period_nm=L)
         errs.append(abs(ef.energy_forces_kT(s, r)[0] / exact - 1))
-    # measured 1.6e-3, 3.4e-4, 8.0e-5: second order
+    # measured 3.7e-3, 2.3e-4, 5.6e-5 (U = 9.4926 kT): second order or better
     assert errs[1] < 1e-3 and errs[0] > 3 * errs[1] > 9 * errs[2]
     # the force on a circle is radial and uniform; each end node averages the density over its half of the
     # junction (tangential part ~ h / (3R)), the two together carry the radial force of the junction
