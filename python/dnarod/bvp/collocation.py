@@ -44,6 +44,22 @@ __all__ = ["ConvergenceError", "SolverOptions", "Discretisation", "solve", "newt
 
 Array = NDArray[np.float64]
 
+try:
+    from dnarod import _core as _rust
+except ImportError:   # pragma: no cover - an extension built without it (source checkout)
+    _rust = None
+if _rust is not None and not hasattr(_rust, "rod_residual"):   # pragma: no cover - an older extension
+    _rust = None
+
+RUST_KERNELS = _rust is not None
+"""Use the compiled kernels of ``src/rod.rs`` for the residual, the Newton matrix, its LU and the error
+estimate. False runs the NumPy reference (``rhs_local``, ``jacobian_local``, LAPACK band LU), which the tests
+compare against; both give the same numbers to rounding."""
+
+
+def _use_rust() -> bool:
+    return RUST_KERNELS and _rust is not None
+
 
 class ConvergenceError(RuntimeError):
     """The solver did not converge. Attributes hold the diagnostics.
@@ -265,6 +281,9 @@ class Discretisation:
 
     def _stages(self, Y: Array) -> tuple[Array, Array, Array, Array | None]:
         g = self.load_scaled(Y)
+        if _use_rust():
+            F, Ym, Fm = _rust.rod_stages(Y, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, g)
+            return F, Ym, Fm, g
         F = rhs_local(Y, self.B_n, self.u0_n)
         if g is not None:
             F[7:10] -= g
@@ -284,6 +303,14 @@ class Discretisation:
         return ra, rb
 
     def residual(self, Y: Array) -> Array:
+        if _use_rust():
+            # one call for the residual and the stages, which the Jacobian and the error estimate reuse
+            g = self.load_scaled(Y)
+            end = (None, None) if self.free_end else (self.r1, self.Vq1)
+            R, (F, Ym, Fm) = _rust.rod_residual(Y, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, self.r0,
+                                                self.q0, *end, g)
+            self._stage_cache = (Y, (F, Ym, Fm, g))
+            return R
         F, Ym, Fm, _ = self.stages(Y)
         Rint = Y[:, 1:] - Y[:, :-1] - (self.h / 6.0) * (F[:, :-1] + 4.0 * Fm + F[:, 1:])
         ra, rb = self.bc_residual(Y)
@@ -319,6 +346,12 @@ class Discretisation:
         return self._pattern
 
     def _bc_blocks(self) -> tuple[Array, Array]:
+        cached = getattr(self, "_bc_cache", None)
+        if cached is None:
+            cached = self._bc_cache = self._make_bc_blocks()
+        return cached
+
+    def _make_bc_blocks(self) -> tuple[Array, Array]:
         Ba = np.zeros((7, NSTATE))
         Ba[0:3, 0:3] = np.eye(3)
         Ba[3:7, 3:7] = np.eye(4)
@@ -332,6 +365,8 @@ class Discretisation:
 
     def interval_blocks(self, Y: Array, Ym: Array) -> tuple[Array, Array, Array, Array]:
         """Blocks A_i = dR_i/dy_i, B_i = dR_i/dy_{i+1} (M-1, 13, 13) and the stage Jacobians J, Jm."""
+        if _use_rust():
+            return _rust.rod_blocks(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h)
         J = jacobian_local(Y, self.B_n, self.u0_n)
         Jm = jacobian_local(Ym, self.B_m, self.u0_m)
         h = self.h[:, None, None]
@@ -351,7 +386,20 @@ class Discretisation:
     def factorise(self, Y: Array):
         """LU of the Newton matrix: LAPACK band LU without a load; with one, the band LU of the local part and
         a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the whole matrix
-        when the local part alone is singular."""
+        when the local part alone is singular. With the compiled kernels the blocks are built and factorised
+        in one call (``_core.RodLU``, the same partial pivoting as gbtrf) in place of the band LU."""
+        if _use_rust():
+            _, Ym, _, _ = self.stages(Y)
+            Ba, Bb = self._bc_blocks()
+            if self.load is None:
+                return _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb)[0]
+            try:
+                band, Jm = _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb,
+                                            want_jm=True)
+                D, pos = self._load_columns(Y, Jm)
+                return LowRankLU(band, D, pos)
+            except (RuntimeError, np.linalg.LinAlgError, ValueError):
+                return spla.splu(self.jacobian(Y))
         data, Jm = self._local_data(Y)
         if _COO.get(self.M) is None:
             self._pattern = None
@@ -664,6 +712,9 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
 
 
 
+_REUSABLE_LU: tuple[type, ...] = (BandedLU, LowRankLU) + ((_rust.RodLU,) if _rust is not None else ())
+
+
 # --- error estimate and re-meshing ------------------------------------------------------------------
 _TAU = np.array([0.25, 0.75])
 
@@ -679,6 +730,8 @@ def estimate_error(disc: Discretisation, Y: Array) -> Array:
         disc._tau_profiles = (disc.problem.model.rigidities(st * L) / disc.scales.rigidity_pN_nm2,
                               disc.problem.model.intrinsic_strains(st * L) * L)
     Bt, ut = disc._tau_profiles
+    if _use_rust():
+        return _rust.rod_defect(Y, F, h, Bt, ut, g)
     S, dS = [], []
     for tau in _TAU:
         h00, h10, h01, h11 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau, -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
@@ -834,7 +887,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     }
     sol = RodSolution.from_scaled(problem, disc, Y, diag)
     sol._disc = disc
-    if isinstance(res.lu, (BandedLU, LowRankLU)):
+    if isinstance(res.lu, _REUSABLE_LU):
         # a factorisation for the next continuation step's first Newton step
         sol._factor = (disc.M, res.lu)
     return sol
