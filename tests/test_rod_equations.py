@@ -113,3 +113,90 @@ def test_model_validation_messages():
         ClampedEnd([0, 0], [1, 0, 0, 0])
     with pytest.raises(ValueError, match="rigidities"):
         RodModel(length_nm=10, C=lambda s: -1 + 0 * s).rigidities(np.linspace(0, 10, 3))
+
+
+# --- the compiled kernels (src/rod.rs) against the NumPy reference -------------------------------------
+_core = pytest.importorskip("dnarod._core")
+needs_rust = pytest.mark.skipif(not hasattr(_core, "rod_residual"), reason="extension built without src/rod.rs")
+
+
+@needs_rust
+def test_rust_rhs_and_jacobian_equal_numpy():
+    rng = np.random.default_rng(11)
+    Y = _random_state(rng, 9)
+    Y[3:7, ::2] *= 1.2   # off the unit sphere: the normalisation and the stabilising term both enter
+    B = 1 + rng.random((3, 9))
+    u0 = rng.normal(size=(3, 9))
+    assert np.abs(_core.rod_rhs(Y, B, u0) - rhs_local(Y, B, u0)).max() < 1e-13
+    assert np.abs(_core.rod_jacobian(Y, B, u0) - jacobian_local(Y, B, u0)).max() < 1e-13
+    # the NumPy Jacobian is itself checked against the all-columns complex step above
+    assert np.abs(_core.rod_jacobian(Y, B, u0) - jacobian_local_complex_step(Y, B, u0)).max() < 1e-13
+
+
+def _both_paths(monkeypatch, problem, Y, s):
+    from dnarod.bvp import collocation as C
+
+    out = {}
+    for flag in (False, True):
+        monkeypatch.setattr(C, "RUST_KERNELS", flag)
+        d = Discretisation(problem, s)
+        F, Ym, Fm, _ = d.stages(Y)
+        R = d.residual(Y.copy())
+        A, B, J, Jm = d.interval_blocks(Y, Ym)
+        b = np.cos(np.arange(d.n))
+        out[flag] = dict(F=F, Ym=Ym, Fm=Fm, R=R, A=A, B=B, J=J, Jm=Jm, x=d.factorise(Y).solve(b),
+                         Jmat=d.jacobian(Y).toarray(), err=C.estimate_error(d, Y))
+    return out
+
+
+@needs_rust
+@pytest.mark.parametrize("end", ["clamped", "free", "load"])
+def test_rust_residual_blocks_and_lu_equal_numpy(monkeypatch, end):
+    rng = np.random.default_rng(13)
+    load = None
+    if end == "load":
+        def force(s, r):
+            return -0.01 * (r - r.mean(axis=0))
+
+        load = DistributedForce(force)
+    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0, external_force=load)
+    start = ClampedEnd([0, 0, 0], [1, 0, 0, 0])
+    bc = BoundaryConditions(start, None if end == "free" else ClampedEnd([1, 2, 20], [0.5, 0.5, 0.5, 0.5]))
+    s = np.sort(np.concatenate([[0.0, 1.0], rng.random(9)]))
+    Y = _random_state(rng, len(s))
+    out = _both_paths(monkeypatch, RodProblem(m, bc), Y, s)
+    for key, ref in out[False].items():
+        got = out[True][key]
+        assert got.shape == ref.shape, key
+        scale = max(1.0, float(np.abs(ref).max()))
+        assert np.abs(got - ref).max() <= 1e-13 * scale, (key, np.abs(got - ref).max())
+
+
+@needs_rust
+def test_rust_kernels_name_the_bad_parameter():
+    Y = _random_state(np.random.default_rng(1), 4)
+    B, u0 = np.ones((3, 4)), np.zeros((3, 4))
+    with pytest.raises(ValueError, match="y must have shape"):
+        _core.rod_rhs(Y[:12], B, u0)
+    with pytest.raises(ValueError, match="u0"):
+        _core.rod_rhs(Y, B, u0[:, :3])
+    with pytest.raises(ValueError, match="b .*> 0"):
+        _core.rod_jacobian(Y, 0 * B, u0)
+    h = np.full(3, 1 / 3)
+    args = (Y, B, u0, B[:, :3], u0[:, :3])
+    with pytest.raises(ValueError, match="h must hold 3"):
+        _core.rod_stages(*args, h[:2])
+    with pytest.raises(ValueError, match="h must hold"):
+        _core.rod_stages(*args, -h)
+    with pytest.raises(ValueError, match="r1 and vq1"):
+        _core.rod_residual(*args, h, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    with pytest.raises(ValueError, match="g .*shape"):
+        _core.rod_stages(*args, h, np.zeros((3, 3)))
+    _, Ym, _ = _core.rod_stages(*args, h)
+    with pytest.raises(ValueError, match="bb must have shape"):
+        _core.rod_factor(Y, Ym, *args[1:], h, np.eye(7, 13), np.eye(5, 13))
+    with pytest.raises(RuntimeError, match="singular"):
+        _core.rod_factor(Y, Ym, *args[1:], h, np.zeros((7, 13)), np.eye(6, 13))
+    lu = _core.rod_factor(Y, Ym, *args[1:], h, np.eye(7, 13), np.eye(6, 13, 7))[0]
+    with pytest.raises(ValueError, match=r"b must have shape \(52,\)"):
+        lu.solve(np.zeros(51))
