@@ -74,8 +74,9 @@ def _dnarod_path(base, family, ps, tol, solve):
     sol = base
     times, energies, nodes = [], [], []
     for p in ps:
+        prob = family(p)   # built outside the timed region, as for solve_bvp
         t0 = time.perf_counter()
-        sol = solve(family(p), sol, opts)
+        sol = solve(prob, sol, opts)
         times.append(time.perf_counter() - t0)
         energies.append(sol.energy_kT)
         nodes.append(sol.nodes)

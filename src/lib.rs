@@ -676,6 +676,17 @@ fn rod_jacobian<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadon
     mats_array(py, &j)
 }
 
+/// Bend and twist energy densities (M,) each of states y (13, M); the NumPy reference is
+/// `dnarod.rod.energy.energy_densities`.
+#[pyfunction]
+fn rod_energy_densities<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadonlyArray2<'py, f64>,
+                             u0: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    let ys = rod_states(&y, "y", None)?;
+    let mats = rod_materials(&b, &u0, "b", "u0", ys.len())?;
+    let (bend, twist): (Vec<f64>, Vec<f64>) = ys.iter().zip(&mats).map(|(s, m)| rod::energy_densities(s, m)).unzip();
+    Ok((bend.into_pyarray(py), twist.into_pyarray(py)))
+}
+
 type Stages3<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
 
 /// Collocation residual (13 M,) in the row order [bc(0) | intervals | bc(L)] with the stages F, Ym, Fm.
@@ -872,6 +883,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dh_external, m)?)?;
     m.add_function(wrap_pyfunction!(rod_rhs, m)?)?;
     m.add_function(wrap_pyfunction!(rod_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(rod_energy_densities, m)?)?;
     m.add_function(wrap_pyfunction!(rod_stages, m)?)?;
     m.add_function(wrap_pyfunction!(rod_residual, m)?)?;
     m.add_function(wrap_pyfunction!(rod_blocks, m)?)?;

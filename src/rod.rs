@@ -57,6 +57,14 @@ fn strains(r: &[[f64; 3]; 3], m: &[f64], mat: &Material) -> [f64; 3] {
     u
 }
 
+/// Bend and twist energy densities 1/2 (A1 k1^2 + A2 k2^2) and 1/2 C w^2 of the strain deviations.
+pub fn energy_densities(y: &State, mat: &Material) -> (f64, f64) {
+    let r = frame(&y[3..7]);
+    let u = strains(&r, &y[10..13], mat);
+    let du = [u[0] - mat.u0[0], u[1] - mat.u0[1], u[2] - mat.u0[2]];
+    (0.5 * (mat.b[0] * du[0] * du[0] + mat.b[1] * du[1] * du[1]), 0.5 * mat.b[2] * du[2] * du[2])
+}
+
 /// dY/ds of one state without the external load (the caller subtracts the load from the N rows).
 pub fn rhs_point(y: &State, mat: &Material) -> State {
     let (w, x, yq, z) = (y[3], y[4], y[5], y[6]);

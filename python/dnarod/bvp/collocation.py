@@ -133,6 +133,13 @@ class SolverOptions:
         V.in_range("coarsen_factor", self.coarsen_factor, 0.0, 1.0)
 
 
+def _tangent(q: Array) -> tuple[float, float, float]:
+    """d3 = R(q) e3 of one quaternion (divided by |q|^2, as everywhere in the solver)."""
+    w, x, y, z = (float(v) for v in q)
+    n2 = w * w + x * x + y * y + z * z
+    return 2 * (x * z + w * y) / n2, 2 * (y * z - w * x) / n2, (w * w - x * x - y * y + z * z) / n2
+
+
 def _left_mult(p: Array) -> Array:
     """Matrix of q -> p q (Hamilton product) acting on (w, x, y, z)."""
     w, x, y, z = p
@@ -316,6 +323,17 @@ class Discretisation:
         ra, rb = self.bc_residual(Y)
         return np.concatenate([ra, Rint.T.ravel(), rb])
 
+    def energy_densities(self, Y: Array) -> tuple[Array, Array, Array, Array]:
+        """Bend and twist energy densities at the nodes and at the midpoint stages (units A / L^2)."""
+        _, Ym, _, _ = self.stages(Y)
+        if _use_rust():
+            bn, tn = _rust.rod_energy_densities(Y, self.B_n, self.u0_n)
+            bm, tm = _rust.rod_energy_densities(Ym, self.B_m, self.u0_m)
+            return bn, tn, bm, tm
+        from dnarod.rod.energy import energy_densities
+
+        return (*energy_densities(Y, self.B_n, self.u0_n), *energy_densities(Ym, self.B_m, self.u0_m))
+
     # --- Jacobian ---------------------------------------------------------------------------------
     def _sparsity(self) -> tuple[Array, Array, Array]:
         """Row/column indices of the local part and the permutation into CSC storage order."""
@@ -479,11 +497,13 @@ class Discretisation:
         self._symmetric = False
         if self.free_end or self.load is not None:
             return False
-        from dnarod.geometry import quat_rotate
-
-        t0 = quat_rotate(self.q0, [0, 0, 1.0])
-        t1 = quat_rotate(self.q1, [0, 0, 1.0])
-        if np.max(np.abs(t0 - t1)) > 1e-12 or np.max(np.abs(np.cross(self.r1 - self.r0, t0))) > 1e-12:
+        # called once per Newton solve: scalar arithmetic, not array helpers
+        t0, t1 = _tangent(self.q0), _tangent(self.q1)
+        if max(abs(a - b) for a, b in zip(t0, t1)) > 1e-12:
+            return False
+        dr = [float(v) for v in self.r1 - self.r0]
+        cross = (dr[1] * t0[2] - dr[2] * t0[1], dr[2] * t0[0] - dr[0] * t0[2], dr[0] * t0[1] - dr[1] * t0[0])
+        if max(abs(c) for c in cross) > 1e-12:
             return False
         if np.max(np.abs(self.B_n[0] - self.B_n[1])) > 1e-12 * np.max(self.B_n[0]) or \
                 np.max(np.abs(self.B_m[0] - self.B_m[1])) > 1e-12 * np.max(self.B_m[0]):
@@ -594,6 +614,8 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
     def full_residual(Yc: Array, pc: float | None, muc: float) -> Array:
         d = discretisation(pc)
         R = d.residual(Yc)
+        if n_extra == 0:
+            return R
         parts = [R]
         if c_sym is not None:
             parts[0] = R + muc * c_sym
@@ -776,7 +798,11 @@ def initial_state(problem: RodProblem, guess: Any, options: SolverOptions) -> tu
     from dnarod.rod.solution import RodSolution
 
     model = problem.model
-    scales = Scales(model.length_nm, model.bending_scale())
+    if isinstance(guess, RodSolution) and guess.problem is not None and guess.problem.model is model \
+            and guess.scales is not None:
+        scales = guess.scales   # a continuation step in the boundary conditions: no profile evaluations
+    else:
+        scales = Scales(model.length_nm, model.bending_scale())
     if isinstance(guess, RodSolution):
         if guess.scaled_mesh is not None and abs(guess.problem.model.length_nm - model.length_nm) < 1e-12 * model.length_nm \
                 and abs(guess.scales.rigidity_pN_nm2 - scales.rigidity_pN_nm2) < 1e-12 * scales.rigidity_pN_nm2:

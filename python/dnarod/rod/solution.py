@@ -65,9 +65,7 @@ class RodSolution:
     @classmethod
     def from_scaled(cls, problem: RodProblem, disc: Any, Z: NDArray, diagnostics: dict[str, Any]) -> "RodSolution":
         sc = disc.scales
-        F, Zm, _, _ = disc.stages(Z)
-        bn, tn = energy_densities(Z, disc.B_n, disc.u0_n)
-        bm, tm = energy_densities(Zm, disc.B_m, disc.u0_m)
+        bn, tn, bm, tm = disc.energy_densities(Z)
         h = disc.h
         bend = float(np.sum(h / 6 * (bn[:-1] + 4 * bm + bn[1:]))) * sc.energy_pN_nm
         twist = float(np.sum(h / 6 * (tn[:-1] + 4 * tm + tn[1:]))) * sc.energy_pN_nm
