@@ -802,12 +802,20 @@ impl RodLu {
             [r, k] if *r == n => *k,
             _ => return Err(PyValueError::new_err(format!("b must have shape ({n},) or ({n}, k), got {shape:?}"))),
         };
-        let mut buf: Vec<f64> = v.iter().copied().collect();
-        let lu = &self.lu;
-        let buf = py.detach(move || {
-            lu.solve_in_place(&mut buf, k);
-            buf
-        });
+        // a contiguous b is one copy; iterating a dynamic-rank view element by element is slow
+        let mut buf: Vec<f64> = match b.as_slice() {
+            Ok(sl) => sl.to_vec(),
+            Err(_) => v.iter().copied().collect(),
+        };
+        if k == 1 {
+            self.lu.solve_in_place(&mut buf, 1);
+        } else {
+            let lu = &self.lu;
+            buf = py.detach(move || {
+                lu.solve_in_place(&mut buf, k);
+                buf
+            });
+        }
         if shape.len() == 1 {
             Ok(buf.into_pyarray(py).into_any())
         } else {
@@ -834,12 +842,13 @@ fn rod_factor<'py>(
     u0_n: PyReadonlyArray2<'py, f64>, b_m: PyReadonlyArray2<'py, f64>, u0_m: PyReadonlyArray2<'py, f64>,
     h: PyReadonlyArray1<'py, f64>, ba: PyReadonlyArray2<'py, f64>, bb: PyReadonlyArray2<'py, f64>, want_jm: bool,
 ) -> PyResult<(RodLu, Option<Bound<'py, PyArray3<f64>>>)> {
-    let bl = rod_blocks_of(&y, &ym, &b_n, &u0_n, &b_m, &u0_m, &h)?;
+    let mesh = rod_mesh(&y, &b_n, &u0_n, &b_m, &u0_m, &h)?;
+    let ym = rod_states(&ym, "ym", Some(mesh.y.len() - 1))?;
     let ba: [[f64; rod::NS]; 7] = bc_block(&ba, "ba")?;
     let bb: [[f64; rod::NS]; 6] = bc_block(&bb, "bb")?;
-    let lu = rod::AbdLu::factor(&ba, &bl.a, &bl.b, &bb)
+    let (lu, jm) = rod::factor_collocation(&mesh.y, &ym, &mesh.nodes, &mesh.mids, &mesh.h, &ba, &bb, want_jm)
         .map_err(|e| PyRuntimeError::new_err(format!("Factor is exactly singular (column {})", e.column)))?;
-    let jm = if want_jm { Some(mats_array(py, &bl.jm)?) } else { None };
+    let jm = if want_jm { Some(mats_array(py, &jm)?) } else { None };
     Ok((RodLu { lu }, jm))
 }
 

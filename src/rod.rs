@@ -219,26 +219,18 @@ pub fn interval_residual(y: &[State], st: &Stages, h: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Rows where the local Jacobian can be non-zero (those of N are zero; so are the columns of r).
-const LIVE_ROWS: [usize; 10] = [0, 1, 2, 3, 4, 5, 6, 10, 11, 12];
-/// Inner indices of a product Jm J: live columns of Jm that are also live rows of J.
-const LIVE_INNER: [usize; 7] = [3, 4, 5, 6, 10, 11, 12];
+/// Inner indices k of the products Jm J, per row i of Jm: Jm[i][k] J[k][.] can be non-zero only for these
+/// (r' depends on q; q' on q and M; M' on q and N; the rows of N' are zero and so is J[k] for k in N).
+const INNER_R: &[usize] = &[3, 4, 5, 6];
+const INNER_Q: &[usize] = &[3, 4, 5, 6, 10, 11, 12];
 
-/// Jm J for a Jacobian pair: only the live rows of Jm and the inner indices that are live on both sides
-/// contribute; whole rows of J are added so that the inner loop is a fixed-length vector update.
 #[inline]
-fn product_live(a: &Mat, b: &Mat) -> Mat {
-    let mut p = [[0.0; NS]; NS];
-    for &i in &LIVE_ROWS {
-        let pi = &mut p[i];
-        for &k in &LIVE_INNER {
-            let aik = a[i][k];
-            for (v, bkj) in pi.iter_mut().zip(&b[k]) {
-                *v += aik * bkj;
-            }
-        }
+fn inner_indices(i: usize) -> &'static [usize] {
+    match i {
+        3..=6 => INNER_Q,
+        7..=9 => &[],
+        _ => INNER_R,
     }
-    p
 }
 
 /// Interval blocks A_i = dR_i/dy_i, B_i = dR_i/dy_{i+1} with the nodal and midpoint Jacobians J, Jm.
@@ -252,27 +244,61 @@ pub struct Blocks {
 pub fn interval_blocks(y: &[State], ym: &[State], nodes: &[Material], mids: &[Material], h: &[f64]) -> Blocks {
     let j: Vec<Mat> = y.iter().zip(nodes).map(|(s, m)| jacobian_point(s, m)).collect();
     let jm: Vec<Mat> = ym.iter().zip(mids).map(|(s, m)| jacobian_point(s, m)).collect();
-    let mut a = Vec::with_capacity(jm.len());
-    let mut b = Vec::with_capacity(jm.len());
-    for i in 0..jm.len() {
-        let hi = h[i];
-        let (h6, h3, h12) = (hi / 6.0, hi / 3.0, hi * hi / 12.0);
-        let pa = product_live(&jm[i], &j[i]);
-        let pb = product_live(&jm[i], &j[i + 1]);
-        let mut ai = [[0.0; NS]; NS];
-        let mut bi = [[0.0; NS]; NS];
-        for r in 0..NS {
-            let (ji, jn, jmi) = (&j[i][r], &j[i + 1][r], &jm[i][r]);
-            for c in 0..NS {
-                let e = (r == c) as u8 as f64;
-                ai[r][c] = -e - h6 * ji[c] - h3 * jmi[c] - h12 * pa[r][c];
-                bi[r][c] = e - h6 * jn[c] - h3 * jmi[c] + h12 * pb[r][c];
+    let (a, b) = (0..jm.len()).map(|i| block_pair(&j[i], &j[i + 1], &jm[i], h[i])).unzip();
+    Blocks { a, b, j, jm }
+}
+
+/// A_i = -I - h/6 J_i - h/3 J_m - h^2/12 J_m J_i and B_i = I - h/6 J_{i+1} - h/3 J_m + h^2/12 J_m J_{i+1}.
+/// Only the rows of r, q, M and the columns of q, N, M differ from +-I (J has zero N rows, zero r columns).
+#[inline]
+pub fn block_pair(ji: &Mat, jn: &Mat, jm: &Mat, h: f64) -> (Mat, Mat) {
+    let (h6, h3, h12) = (h / 6.0, h / 3.0, h * h / 12.0);
+    let mut a = [[0.0; NS]; NS];
+    let mut b = [[0.0; NS]; NS];
+    for r in 0..NS {
+        a[r][r] = -1.0;
+        b[r][r] = 1.0;
+        if (7..10).contains(&r) {
+            continue;
+        }
+        let mut pa = [0.0; NS - 3];
+        let mut pb = [0.0; NS - 3];
+        for &k in inner_indices(r) {
+            let c = jm[r][k];
+            for ((x, y), (u, v)) in pa.iter_mut().zip(pb.iter_mut()).zip(ji[k][3..].iter().zip(&jn[k][3..])) {
+                *x += c * u;
+                *y += c * v;
             }
         }
-        a.push(ai);
-        b.push(bi);
+        for col in 3..NS {
+            let e = (r == col) as u8 as f64;
+            a[r][col] = -e - h6 * ji[r][col] - h3 * jm[r][col] - h12 * pa[col - 3];
+            b[r][col] = e - h6 * jn[r][col] - h3 * jm[r][col] + h12 * pb[col - 3];
+        }
     }
-    Blocks { a, b, j, jm }
+    (a, b)
+}
+
+/// LU of the Newton matrix straight from the states: the interval blocks are built one interval at a time
+/// next to the elimination that consumes them (no arrays of blocks); `keep_jm` also returns the midpoint
+/// Jacobians (the load block needs them).
+#[allow(clippy::too_many_arguments)]
+pub fn factor_collocation(y: &[State], ym: &[State], nodes: &[Material], mids: &[Material], h: &[f64],
+                          ba: &[[f64; NS]; NB], bb: &[[f64; NS]; NS - NB], keep_jm: bool)
+                          -> Result<(AbdLu, Vec<Mat>), Singular> {
+    let mut jms = Vec::new();
+    let mut ji = jacobian_point(&y[0], &nodes[0]);
+    let lu = AbdLu::factor_with(ba, bb, ym.len(), |i| {
+        let jn = jacobian_point(&y[i + 1], &nodes[i + 1]);
+        let jm = jacobian_point(&ym[i], &mids[i]);
+        let blocks = block_pair(&ji, &jn, &jm, h[i]);
+        if keep_jm {
+            jms.push(jm);
+        }
+        ji = jn;
+        blocks
+    })?;
+    Ok((lu, jms))
 }
 
 /// h times the max defect |S' - f(S)| of the cubic Hermite interpolant at s_i + tau h, tau = 1/4, 3/4, per
@@ -387,8 +413,14 @@ fn eliminate<const R: usize>(w: &mut [[f64; R]], piv: &mut [u8; NS], col0: usize
 impl AbdLu {
     /// Factorise from the boundary blocks (bc(0) on node 0, bc(L) on the last node) and the interval blocks
     /// (row-major, as built by `interval_blocks`).
+    #[cfg(test)]
     pub fn factor(ba: &[[f64; NS]; NB], a: &[Mat], b: &[Mat], bb: &[[f64; NS]; NS - NB]) -> Result<AbdLu, Singular> {
-        let nint = a.len();
+        AbdLu::factor_with(ba, bb, a.len(), |k| (a[k], b[k]))
+    }
+
+    /// `factor` with the interval blocks (A_k, B_k) supplied in order k = 0..nint by `blocks`.
+    pub fn factor_with<F: FnMut(usize) -> (Mat, Mat)>(ba: &[[f64; NS]; NB], bb: &[[f64; NS]; NS - NB], nint: usize,
+                                                     mut blocks: F) -> Result<AbdLu, Singular> {
         let mut carried = [[0.0; NB]; NS]; // columns of the carried rows
         for r in 0..NB {
             for c in 0..NS {
@@ -397,12 +429,13 @@ impl AbdLu {
         }
         let mut steps = Vec::with_capacity(nint);
         for k in 0..nint {
+            let (ak, bk) = blocks(k);
             let mut w = [[0.0; NR]; NC];
             for c in 0..NS {
                 w[c][..NB].copy_from_slice(&carried[c]);
                 for r in 0..NS {
-                    w[c][NB + r] = a[k][r][c];
-                    w[NS + c][NB + r] = b[k][r][c];
+                    w[c][NB + r] = ak[r][c];
+                    w[NS + c][NB + r] = bk[r][c];
                 }
             }
             let mut piv = [0u8; NS];
