@@ -663,7 +663,7 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         c_sym = left_null_vector(disc.jacobian(Y))
 
     R = full_residual(Y, p, mu)
-    hist = [float(np.max(np.abs(R)))]
+    hist = [float(np.abs(R).max())]
     damping: list[float] = []
     last = float("nan")
     lu = Jmat = None
@@ -691,10 +691,10 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
                                        last_step=last, damping=damping) from None
             factorisations += 1
             dx = -lu.solve(R)
-        if not np.all(np.isfinite(dx)):
+        ndx = float(np.abs(dx).max())
+        if not np.isfinite(ndx):
             raise ConvergenceError("non-finite Newton step", residual_history=hist, mesh_nodes=M,
                                    last_step=last, damping=damping)
-        ndx = float(np.max(np.abs(dx)))
         dY, dp, dmu = unpack(dx)
         alpha = 1.0
         accepted = True
@@ -703,10 +703,13 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
             pt = None if dp is None else p + alpha * dp
             mut = mu + alpha * dmu
             Rt = full_residual(Yt, pt, mut)
-            if np.all(np.isfinite(Rt)):
+            nRt = float(np.abs(Rt).max())
+            if np.isfinite(nRt):
+                if nRt < options.newton_tol:
+                    break   # converged: Newton returns before it would use the simplified correction
                 corr = -lu.solve(Rt)
-                simplified = float(np.max(np.abs(corr)))
-                if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
+                simplified = float(np.abs(corr).max())
+                if simplified <= (1.0 - alpha / 2.0) * ndx:
                     if alpha == 1.0 and simplified < 0.1 * ndx:
                         chord = corr
                     break
@@ -724,7 +727,7 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         Y, p, mu, R = Yt, pt, mut, Rt
         damping.append(alpha)
         last = alpha * ndx
-        hist.append(float(np.max(np.abs(R))))
+        hist.append(nRt)
         if last < 1e-14 and hist[-1] < 100 * options.newton_tol:
             return NewtonResult(Y, it + 1, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
     if hist[-1] < options.newton_tol:
