@@ -425,10 +425,11 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
     sol1 = None
     while sol1 is None:
         p1 = start + direction * min(h, span)
-        results = []
+        results, origins = [], []
         for cand in starts:
             try:
                 results.append(solve(family(p1), cand, opts))
+                origins.append(cand)
             except ConvergenceError as exc:
                 last_exc = exc
         if results:
@@ -438,7 +439,7 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
             k = min(range(len(results)), key=lambda j: rank[j])
             sol1 = results[k]
             if len(starts) > 1 or starts[0] is not sol0:
-                sol0 = starts[k] if len(results) == len(starts) else starts[0]
+                sol0 = origins[k]   # the member the first step really started from (others may have failed)
                 branch.points[0] = _point(start, sol0, stability)
             break
         h /= 2
