@@ -146,7 +146,8 @@ def _both_paths(monkeypatch, problem, Y, s):
         b = np.cos(np.arange(d.n))
         out[flag] = dict(F=F, Ym=Ym, Fm=Fm, R=R, A=A, B=B, J=J, Jm=Jm, x=d.factorise(Y).solve(b),
                          Jmat=d.jacobian(Y).toarray(), err=C.estimate_error(d, Y),
-                         energy=np.concatenate(d.energy_densities(Y)))
+                         energy=np.concatenate(d.energy_densities(Y)),
+                         Jloc=np.concatenate(d.local_jacobians(Y)))
     return out
 
 

@@ -381,6 +381,13 @@ class Discretisation:
             Bb[3:6, 3:7] = self.Vq1
         return Ba, Bb
 
+    def local_jacobians(self, Y: Array) -> tuple[Array, Array]:
+        """Jacobians of the local right-hand side at the nodes (M, 13, 13) and midpoint stages (M-1, 13, 13)."""
+        _, Ym, _, _ = self.stages(Y)
+        if _use_rust():
+            return (_rust.rod_jacobian(Y, self.B_n, self.u0_n), _rust.rod_jacobian(Ym, self.B_m, self.u0_m))
+        return jacobian_local(Y, self.B_n, self.u0_n), jacobian_local(Ym, self.B_m, self.u0_m)
+
     def interval_blocks(self, Y: Array, Ym: Array) -> tuple[Array, Array, Array, Array]:
         """Blocks A_i = dR_i/dy_i, B_i = dR_i/dy_{i+1} (M-1, 13, 13) and the stage Jacobians J, Jm."""
         if _use_rust():

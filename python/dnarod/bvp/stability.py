@@ -27,7 +27,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dnarod.bvp.collocation import Discretisation
-from dnarod.rod.equations import NSTATE, jacobian_local, lab_rotation_matrix
+from dnarod.rod.equations import NSTATE, lab_rotation_matrix
 
 __all__ = ["stability", "second_variation_eigenvalues"]
 
@@ -35,8 +35,7 @@ __all__ = ["stability", "second_variation_eigenvalues"]
 def _pencil(disc: Discretisation, Y: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
     M, n = disc.M, NSTATE
     F, Ym, _, g = disc.stages(Y)
-    Jn = jacobian_local(Y, disc.B_n, disc.u0_n)
-    Jm = jacobian_local(Ym, disc.B_m, disc.u0_m)
+    Jn, Jm = disc.local_jacobians(Y)
     Gn = np.zeros((M, n, n))
     Gn[:, 10:13, 3:7] = -lab_rotation_matrix(Y[3:7])
     Gm = np.zeros((M - 1, n, n))
