@@ -409,22 +409,30 @@ class Discretisation:
         return np.concatenate([Ba.ravel(), AB, Bb.ravel()]), Jm
 
     def factorise(self, Y: Array):
-        """LU of the Newton matrix: LAPACK band LU without a load; with one, the band LU of the local part and
-        a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the whole matrix
-        when the local part alone is singular. With the compiled kernels the blocks are built and factorised
-        in one call (``_core.RodLU``, the same partial pivoting as gbtrf) in place of the band LU."""
+        """LU of the Newton matrix: the LU of the local part (:meth:`local_factor`) without a load; with one,
+        that LU and a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the
+        whole matrix when the local part alone is singular."""
+        if self.load is None:
+            return self.local_factor(Y)[0]
+        try:
+            band, Jm = self.local_factor(Y)
+            D, pos = self._load_columns(Y, Jm)
+            return LowRankLU(band, D, pos)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError):
+            return spla.splu(self.jacobian(Y))
+
+    def local_factor(self, Y: Array) -> tuple[Any, Array | None]:
+        """LU of the local part of the Newton matrix (no load block), with ``solve(b)`` for b (n,) or (n, k),
+        and the midpoint Jacobians Jm (None from the compiled path without a load).
+
+        Compiled: the blocks are built and eliminated in one call (``_core.RodLU``, the partial pivoting of
+        gbtrf); NumPy: LAPACK band LU (:class:`BandedLU`). Raises RuntimeError for an exactly zero pivot.
+        """
         if _use_rust():
             _, Ym, _, _ = self.stages(Y)
             Ba, Bb = self._bc_blocks()
-            if self.load is None:
-                return _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb)[0]
-            try:
-                band, Jm = _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb,
-                                            want_jm=True)
-                D, pos = self._load_columns(Y, Jm)
-                return LowRankLU(band, D, pos)
-            except (RuntimeError, np.linalg.LinAlgError, ValueError):
-                return spla.splu(self.jacobian(Y))
+            return _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb,
+                                    want_jm=self.load is not None)
         data, Jm = self._local_data(Y)
         if _COO.get(self.M) is None:
             self._pattern = None
@@ -432,14 +440,7 @@ class Discretisation:
             self._sparsity()
             _COO[self.M] = self._coo
         rows, cols = _COO[self.M]
-        if self.load is None:
-            return BandedLU(self.n, rows, cols, data)
-        try:
-            band = BandedLU(self.n, rows, cols, data)
-            D, pos = self._load_columns(Y, Jm)
-            return LowRankLU(band, D, pos)
-        except (RuntimeError, np.linalg.LinAlgError, ValueError):
-            return spla.splu(self.jacobian(Y))
+        return BandedLU(self.n, rows, cols, data), Jm
 
     def jacobian(self, Y: Array, stages: tuple | None = None) -> sp.csc_matrix:
         """Newton matrix dR/dY (n x n, CSC) of :meth:`residual`, with Y flattened node-major."""
