@@ -780,6 +780,15 @@ def estimate_error(disc: Discretisation, Y: Array) -> Array:
 
 def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> Array:
     """A new mesh that equidistributes the estimated error (refines and coarsens)."""
+    cum, n_int = _remesh_plan(s, err, tol, min_nodes, max_nodes)
+    targets = np.linspace(0.0, cum[-1], n_int + 1)
+    new = np.interp(targets, cum, s)
+    new[0], new[-1] = 0.0, 1.0
+    return new
+
+
+def _remesh_plan(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> tuple[Array, int]:
+    """Cumulative equidistribution density of :func:`remesh` and the number of intervals it will use."""
     h = np.diff(s)
     # e ~ c h^4: the interval length that would just meet tol, with a safety factor
     ratio = np.maximum(err / (0.3 * tol), 1e-12) ** 0.25
@@ -790,11 +799,7 @@ def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> 
         dens[1:] = np.maximum(dens[1:], 0.5 * dens[:-1])
         dens[:-1] = np.maximum(dens[:-1], 0.5 * dens[1:])
     cum = np.concatenate([[0.0], np.cumsum(dens * h)])
-    n_int = int(np.clip(np.ceil(cum[-1]), min_nodes - 1, max_nodes - 1))
-    targets = np.linspace(0.0, cum[-1], n_int + 1)
-    new = np.interp(targets, cum, s)
-    new[0], new[-1] = 0.0, 1.0
-    return new
+    return cum, int(np.clip(np.ceil(cum[-1]), min_nodes - 1, max_nodes - 1))
 
 
 def _normalise_q(Y: Array) -> Array:
@@ -897,15 +902,16 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
         if not opts.adapt:
             break
         err = estimate_error(disc, Y)
-        s_new = remesh(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
+        _, n_int = _remesh_plan(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
         fine_enough = err.max() <= opts.tol
-        too_fine = len(s_new) < opts.coarsen_factor * disc.M
+        too_fine = n_int + 1 < opts.coarsen_factor * disc.M
         if fine_enough and not too_fine:
             break
         if not fine_enough and disc.M >= opts.max_nodes:
             break
         if cycle == opts.max_remesh:
             break
+        s_new = remesh(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
         Y = _normalise_q(disc.interpolant(Y)(s_new))
         s = s_new
         err = None
