@@ -325,14 +325,24 @@ pub fn defect(y: &[State], f: &[State], h: &[f64], at: &[Material], g: Option<&[
                     fs[7 + c] -= (1.0 - tau) * g[i][c] + tau * g[i + 1][c];
                 }
             }
-            let d = (0..NS).map(|c| (ds[c] - fs[c]).abs()).fold(0.0f64, f64::max);
-            out[i] = out[i].max(d);
+            // NaN propagates (as in NumPy's max) so that a broken state cannot pass for an accurate one
+            let d = (0..NS).map(|c| (ds[c] - fs[c]).abs()).fold(out[i], nan_max);
+            out[i] = d;
         }
     }
     for (o, hi) in out.iter_mut().zip(h) {
         *o *= hi;
     }
     out
+}
+
+#[inline]
+fn nan_max(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
 }
 
 // --- LU of the almost-block-diagonal Newton matrix ------------------------------------------------------
