@@ -44,6 +44,22 @@ __all__ = ["ConvergenceError", "SolverOptions", "Discretisation", "solve", "newt
 
 Array = NDArray[np.float64]
 
+try:
+    from dnarod import _core as _rust
+except ImportError:   # pragma: no cover - an extension built without it (source checkout)
+    _rust = None
+if _rust is not None and not hasattr(_rust, "rod_residual"):   # pragma: no cover - an older extension
+    _rust = None
+
+RUST_KERNELS = _rust is not None
+"""Use the compiled kernels of ``src/rod.rs`` for the residual, the Newton matrix, its LU and the error
+estimate. False runs the NumPy reference (``rhs_local``, ``jacobian_local``, LAPACK band LU), which the tests
+compare against; both give the same numbers to rounding."""
+
+
+def _use_rust() -> bool:
+    return RUST_KERNELS and _rust is not None
+
 
 class ConvergenceError(RuntimeError):
     """The solver did not converge. Attributes hold the diagnostics.
@@ -115,6 +131,13 @@ class SolverOptions:
         V.integer("max_nodes", self.max_nodes, self.min_nodes)
         V.integer("max_remesh", self.max_remesh, 0)
         V.in_range("coarsen_factor", self.coarsen_factor, 0.0, 1.0)
+
+
+def _tangent(q: Array) -> tuple[float, float, float]:
+    """d3 = R(q) e3 of one quaternion (divided by |q|^2, as everywhere in the solver)."""
+    w, x, y, z = (float(v) for v in q)
+    n2 = w * w + x * x + y * y + z * z
+    return 2 * (x * z + w * y) / n2, 2 * (y * z - w * x) / n2, (w * w - x * x - y * y + z * z) / n2
 
 
 def _left_mult(p: Array) -> Array:
@@ -267,6 +290,9 @@ class Discretisation:
 
     def _stages(self, Y: Array) -> tuple[Array, Array, Array, Array | None]:
         g = self.load_scaled(Y)
+        if _use_rust():
+            F, Ym, Fm = _rust.rod_stages(Y, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, g)
+            return F, Ym, Fm, g
         F = rhs_local(Y, self.B_n, self.u0_n)
         if g is not None:
             F[7:10] -= g
@@ -286,10 +312,29 @@ class Discretisation:
         return ra, rb
 
     def residual(self, Y: Array) -> Array:
+        if _use_rust():
+            # one call for the residual and the stages, which the Jacobian and the error estimate reuse
+            g = self.load_scaled(Y)
+            end = (None, None) if self.free_end else (self.r1, self.Vq1)
+            R, (F, Ym, Fm) = _rust.rod_residual(Y, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, self.r0,
+                                                self.q0, *end, g)
+            self._stage_cache = (Y, (F, Ym, Fm, g))
+            return R
         F, Ym, Fm, _ = self.stages(Y)
         Rint = Y[:, 1:] - Y[:, :-1] - (self.h / 6.0) * (F[:, :-1] + 4.0 * Fm + F[:, 1:])
         ra, rb = self.bc_residual(Y)
         return np.concatenate([ra, Rint.T.ravel(), rb])
+
+    def energy_densities(self, Y: Array) -> tuple[Array, Array, Array, Array]:
+        """Bend and twist energy densities at the nodes and at the midpoint stages (units A / L^2)."""
+        _, Ym, _, _ = self.stages(Y)
+        if _use_rust():
+            bn, tn = _rust.rod_energy_densities(Y, self.B_n, self.u0_n)
+            bm, tm = _rust.rod_energy_densities(Ym, self.B_m, self.u0_m)
+            return bn, tn, bm, tm
+        from dnarod.rod.energy import energy_densities
+
+        return (*energy_densities(Y, self.B_n, self.u0_n), *energy_densities(Ym, self.B_m, self.u0_m))
 
     # --- Jacobian ---------------------------------------------------------------------------------
     def _sparsity(self) -> tuple[Array, Array, Array]:
@@ -321,6 +366,12 @@ class Discretisation:
         return self._pattern
 
     def _bc_blocks(self) -> tuple[Array, Array]:
+        cached = getattr(self, "_bc_cache", None)
+        if cached is None:
+            cached = self._bc_cache = self._make_bc_blocks()
+        return cached
+
+    def _make_bc_blocks(self) -> tuple[Array, Array]:
         Ba = np.zeros((7, NSTATE))
         Ba[0:3, 0:3] = np.eye(3)
         Ba[3:7, 3:7] = np.eye(4)
@@ -332,8 +383,17 @@ class Discretisation:
             Bb[3:6, 3:7] = self.Vq1
         return Ba, Bb
 
+    def local_jacobians(self, Y: Array) -> tuple[Array, Array]:
+        """Jacobians of the local right-hand side at the nodes (M, 13, 13) and midpoint stages (M-1, 13, 13)."""
+        _, Ym, _, _ = self.stages(Y)
+        if _use_rust():
+            return (_rust.rod_jacobian(Y, self.B_n, self.u0_n), _rust.rod_jacobian(Ym, self.B_m, self.u0_m))
+        return jacobian_local(Y, self.B_n, self.u0_n), jacobian_local(Ym, self.B_m, self.u0_m)
+
     def interval_blocks(self, Y: Array, Ym: Array) -> tuple[Array, Array, Array, Array]:
         """Blocks A_i = dR_i/dy_i, B_i = dR_i/dy_{i+1} (M-1, 13, 13) and the stage Jacobians J, Jm."""
+        if _use_rust():
+            return _rust.rod_blocks(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h)
         J = jacobian_local(Y, self.B_n, self.u0_n)
         Jm = jacobian_local(Ym, self.B_m, self.u0_m)
         h = self.h[:, None, None]
@@ -351,9 +411,32 @@ class Discretisation:
         return np.concatenate([Ba.ravel(), AB, Bb.ravel()]), Jm
 
     def factorise(self, Y: Array):
-        """LU of the Newton matrix: LAPACK band LU without a load; with one, the band LU of the local part and
-        a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the whole matrix
-        when the local part alone is singular."""
+        """LU of the Newton matrix: the LU of the local part (:meth:`local_factor`) without a load; with one,
+        that LU and a Woodbury correction for the dense load block (:class:`LowRankLU`), or SuperLU of the
+        whole matrix when the local part alone is singular."""
+        if self.load is None:
+            return self.local_factor(Y)[0]
+        try:
+            band, Jm = self.local_factor(Y)
+            if getattr(self.load, "jacobian_factors", None) is not None:
+                return LowRankLU(band, *self._load_factor_columns(Y, Jm))
+            D, pos = self._load_columns(Y, Jm)
+            return LowRankLU(band, D, pos)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError):
+            return spla.splu(self.jacobian(Y))
+
+    def local_factor(self, Y: Array) -> tuple[Any, Array | None]:
+        """LU of the local part of the Newton matrix (no load block), with ``solve(b)`` for b (n,) or (n, k),
+        and the midpoint Jacobians Jm (None from the compiled path without a load).
+
+        Compiled: the blocks are built and eliminated in one call (``_core.RodLU``, the partial pivoting of
+        gbtrf); NumPy: LAPACK band LU (:class:`BandedLU`). Raises RuntimeError for an exactly zero pivot.
+        """
+        if _use_rust():
+            _, Ym, _, _ = self.stages(Y)
+            Ba, Bb = self._bc_blocks()
+            return _rust.rod_factor(Y, Ym, self.B_n, self.u0_n, self.B_m, self.u0_m, self.h, Ba, Bb,
+                                    want_jm=self.load is not None)
         data, Jm = self._local_data(Y)
         if _COO.get(self.M) is None:
             self._pattern = None
@@ -361,16 +444,7 @@ class Discretisation:
             self._sparsity()
             _COO[self.M] = self._coo
         rows, cols = _COO[self.M]
-        if self.load is None:
-            return BandedLU(self.n, rows, cols, data)
-        try:
-            band = BandedLU(self.n, rows, cols, data)
-            if getattr(self.load, "jacobian_factors", None) is not None:
-                return LowRankLU(band, *self._load_factor_columns(Y, Jm))
-            D, pos = self._load_columns(Y, Jm)
-            return LowRankLU(band, D, pos)
-        except (RuntimeError, np.linalg.LinAlgError, ValueError):
-            return spla.splu(self.jacobian(Y))
+        return BandedLU(self.n, rows, cols, data), Jm
 
     def jacobian(self, Y: Array, stages: tuple | None = None) -> sp.csc_matrix:
         """Newton matrix dR/dY (n x n, CSC) of :meth:`residual`, with Y flattened node-major."""
@@ -453,11 +527,13 @@ class Discretisation:
         self._symmetric = False
         if self.free_end or self.load is not None:
             return False
-        from dnarod.geometry import quat_rotate
-
-        t0 = quat_rotate(self.q0, [0, 0, 1.0])
-        t1 = quat_rotate(self.q1, [0, 0, 1.0])
-        if np.max(np.abs(t0 - t1)) > 1e-12 or np.max(np.abs(np.cross(self.r1 - self.r0, t0))) > 1e-12:
+        # called once per Newton solve: scalar arithmetic, not array helpers
+        t0, t1 = _tangent(self.q0), _tangent(self.q1)
+        if max(abs(a - b) for a, b in zip(t0, t1)) > 1e-12:
+            return False
+        dr = [float(v) for v in self.r1 - self.r0]
+        cross = (dr[1] * t0[2] - dr[2] * t0[1], dr[2] * t0[0] - dr[0] * t0[2], dr[0] * t0[1] - dr[1] * t0[0])
+        if max(abs(c) for c in cross) > 1e-12:
             return False
         if np.max(np.abs(self.B_n[0] - self.B_n[1])) > 1e-12 * np.max(self.B_n[0]) or \
                 np.max(np.abs(self.B_m[0] - self.B_m[1])) > 1e-12 * np.max(self.B_m[0]):
@@ -568,6 +644,8 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
     def full_residual(Yc: Array, pc: float | None, muc: float) -> Array:
         d = discretisation(pc)
         R = d.residual(Yc)
+        if n_extra == 0:
+            return R
         parts = [R]
         if c_sym is not None:
             parts[0] = R + muc * c_sym
@@ -615,7 +693,7 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         c_sym = left_null_vector(disc.jacobian(Y))
 
     R = full_residual(Y, p, mu)
-    hist = [float(np.max(np.abs(R)))]
+    hist = [float(np.abs(R).max())]
     damping: list[float] = []
     last = float("nan")
     lu = Jmat = None
@@ -643,10 +721,10 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
                                        last_step=last, damping=damping) from None
             factorisations += 1
             dx = -lu.solve(R)
-        if not np.all(np.isfinite(dx)):
+        ndx = float(np.abs(dx).max())
+        if not np.isfinite(ndx):
             raise ConvergenceError("non-finite Newton step", residual_history=hist, mesh_nodes=M,
                                    last_step=last, damping=damping)
-        ndx = float(np.max(np.abs(dx)))
         dY, dp, dmu = unpack(dx)
         alpha = 1.0
         accepted = True
@@ -655,10 +733,13 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
             pt = None if dp is None else p + alpha * dp
             mut = mu + alpha * dmu
             Rt = full_residual(Yt, pt, mut)
-            if np.all(np.isfinite(Rt)):
+            nRt = float(np.abs(Rt).max())
+            if np.isfinite(nRt):
+                if nRt < options.newton_tol:
+                    break   # converged: Newton returns before it would use the simplified correction
                 corr = -lu.solve(Rt)
-                simplified = float(np.max(np.abs(corr)))
-                if simplified <= (1.0 - alpha / 2.0) * ndx or float(np.max(np.abs(Rt))) < options.newton_tol:
+                simplified = float(np.abs(corr).max())
+                if simplified <= (1.0 - alpha / 2.0) * ndx:
                     if alpha == 1.0 and simplified < 0.1 * ndx:
                         chord = corr
                     break
@@ -676,7 +757,7 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
         Y, p, mu, R = Yt, pt, mut, Rt
         damping.append(alpha)
         last = alpha * ndx
-        hist.append(float(np.max(np.abs(R))))
+        hist.append(nRt)
         if last < 1e-14 and hist[-1] < 100 * options.newton_tol:
             return NewtonResult(Y, it + 1, hist, damping, lu, Jmat, {"p": p, "mu": mu, "factorisations": factorisations})
     if hist[-1] < options.newton_tol:
@@ -684,6 +765,9 @@ def newton(disc: Discretisation, Y0: Array, options: SolverOptions, *,
     raise ConvergenceError(f"Newton did not converge in {options.max_newton} iterations", residual_history=hist,
                            mesh_nodes=M, last_step=last, damping=damping)
 
+
+
+_REUSABLE_LU: tuple[type, ...] = (BandedLU, LowRankLU) + ((_rust.RodLU,) if _rust is not None else ())
 
 
 # --- error estimate and re-meshing ------------------------------------------------------------------
@@ -701,6 +785,8 @@ def estimate_error(disc: Discretisation, Y: Array) -> Array:
         disc._tau_profiles = (disc.problem.model.rigidities(st * L) / disc.scales.rigidity_pN_nm2,
                               disc.problem.model.intrinsic_strains(st * L) * L)
     Bt, ut = disc._tau_profiles
+    if _use_rust():
+        return _rust.rod_defect(Y, F, h, Bt, ut, g)
     S, dS = [], []
     for tau in _TAU:
         h00, h10, h01, h11 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau, -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
@@ -716,6 +802,15 @@ def estimate_error(disc: Discretisation, Y: Array) -> Array:
 
 def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> Array:
     """A new mesh that equidistributes the estimated error (refines and coarsens)."""
+    cum, n_int = _remesh_plan(s, err, tol, min_nodes, max_nodes)
+    targets = np.linspace(0.0, cum[-1], n_int + 1)
+    new = np.interp(targets, cum, s)
+    new[0], new[-1] = 0.0, 1.0
+    return new
+
+
+def _remesh_plan(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> tuple[Array, int]:
+    """Cumulative equidistribution density of :func:`remesh` and the number of intervals it will use."""
     h = np.diff(s)
     # e ~ c h^4: the interval length that would just meet tol, with a safety factor
     ratio = np.maximum(err / (0.3 * tol), 1e-12) ** 0.25
@@ -726,11 +821,7 @@ def remesh(s: Array, err: Array, tol: float, min_nodes: int, max_nodes: int) -> 
         dens[1:] = np.maximum(dens[1:], 0.5 * dens[:-1])
         dens[:-1] = np.maximum(dens[:-1], 0.5 * dens[1:])
     cum = np.concatenate([[0.0], np.cumsum(dens * h)])
-    n_int = int(np.clip(np.ceil(cum[-1]), min_nodes - 1, max_nodes - 1))
-    targets = np.linspace(0.0, cum[-1], n_int + 1)
-    new = np.interp(targets, cum, s)
-    new[0], new[-1] = 0.0, 1.0
-    return new
+    return cum, int(np.clip(np.ceil(cum[-1]), min_nodes - 1, max_nodes - 1))
 
 
 def _normalise_q(Y: Array) -> Array:
@@ -745,7 +836,11 @@ def initial_state(problem: RodProblem, guess: Any, options: SolverOptions) -> tu
     from dnarod.rod.solution import RodSolution
 
     model = problem.model
-    scales = Scales(model.length_nm, model.bending_scale())
+    if isinstance(guess, RodSolution) and guess.problem is not None and guess.problem.model is model \
+            and guess.scales is not None:
+        scales = guess.scales   # a continuation step in the boundary conditions: no profile evaluations
+    else:
+        scales = Scales(model.length_nm, model.bending_scale())
     if isinstance(guess, RodSolution):
         if guess.scaled_mesh is not None and abs(guess.problem.model.length_nm - model.length_nm) < 1e-12 * model.length_nm \
                 and abs(guess.scales.rigidity_pN_nm2 - scales.rigidity_pN_nm2) < 1e-12 * scales.rigidity_pN_nm2:
@@ -829,15 +924,16 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
         if not opts.adapt:
             break
         err = estimate_error(disc, Y)
-        s_new = remesh(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
+        _, n_int = _remesh_plan(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
         fine_enough = err.max() <= opts.tol
-        too_fine = len(s_new) < opts.coarsen_factor * disc.M
+        too_fine = n_int + 1 < opts.coarsen_factor * disc.M
         if fine_enough and not too_fine:
             break
         if not fine_enough and disc.M >= opts.max_nodes:
             break
         if cycle == opts.max_remesh:
             break
+        s_new = remesh(s, err, opts.tol, opts.min_nodes, opts.max_nodes)
         Y = _normalise_q(disc.interpolant(Y)(s_new))
         s = s_new
         err = None
@@ -856,7 +952,7 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     }
     sol = RodSolution.from_scaled(problem, disc, Y, diag)
     sol._disc = disc
-    if isinstance(res.lu, (BandedLU, LowRankLU)):
+    if isinstance(res.lu, _REUSABLE_LU):
         # a factorisation for the next continuation step's first Newton step
         sol._factor = (disc.M, res.lu)
     return sol
