@@ -95,6 +95,7 @@ def test_loops_point_away_and_report_contacts(loops):
         rep = loop_report(loops["extend"][k][-1].solution)
         assert rep["points_away"]
         assert 2.0 < rep["min_self_distance_nm"] < 30.0
+        assert rep["self_overlap"] is False  # the plain loops keep the 2-nm duplex clear of itself
         f = np.asarray(rep["end_forces_pN"])
         np.testing.assert_allclose(f[0] + f[1], 0.0, atol=1e-9)  # no distributed load: the hands' forces balance
 
@@ -173,6 +174,9 @@ def test_cli_scan_length(tmp_path):
     # the O loop is overwound: a longer rod between fixed clamps relaxes its excess twist
     e = [r["energy_elastic_kT"] for r in data["rows"]]
     assert e[0] > e[1] > e[2]
+    # the plain O loop stays clear of itself (d_min ~7.6 nm): no length is flagged and both optima agree
+    assert [r["self_overlap"] for r in data["rows"]] == [False] * 3 and data["self_overlap_bp"] == []
+    assert data["optimal_feasible_length_bp"] == data["optimal_length_bp"] == 78
     assert (tmp_path / "lac_scan_O.png").exists()
     bad = CliRunner().invoke(app, ["lac", "scan-length", "--from", "90", "--to", "80"])
     assert bad.exit_code == 2 and "stop_bp" in bad.output
@@ -235,3 +239,119 @@ def test_push_towards_repressor_returns_to_the_loop(loops):
     assert r["released"]["returns_to_start"] and r["released"]["offset_nm"] < 0
     with pytest.raises(ValueError, match="target_offset_nm"):
         push_towards_repressor(sol, target_offset_nm=0.0)
+
+
+class _Hairpin:
+    """Duck-typed solution: two straight legs ``gap_nm`` apart joined by a semicircle (a hairpin, open ends).
+
+    Independent reference for :func:`min_self_distance_nm`: points more than 10 nm apart along the curve are
+    closest across the legs, at exactly the leg gap (the semicircle is only 1.57 gap long; see the test)."""
+
+    closed = False
+
+    def __init__(self, gap_nm: float, leg_nm: float = 15.0) -> None:
+        self.gap, self.leg = gap_nm, leg_nm
+        self.arc = np.pi * gap_nm / 2
+        self.s_nm = np.array([0.0, 2 * leg_nm + self.arc])
+
+    def at(self, s):
+        s = np.asarray(s, float)
+        r = np.zeros((len(s), 3))
+        a = s < self.leg
+        r[a, 0] = self.leg - s[a]  # leg 1 along y = 0 towards x = 0
+        c = (s >= self.leg) & (s <= self.leg + self.arc)
+        th = (s[c] - self.leg) / (self.gap / 2)
+        r[c, 0] = -(self.gap / 2) * np.sin(th)
+        r[c, 1] = (self.gap / 2) * (1 - np.cos(th))
+        b = s > self.leg + self.arc
+        r[b, 0] = s[b] - self.leg - self.arc  # leg 2 back along y = gap
+        r[b, 1] = self.gap
+        return r, None
+
+
+@pytest.mark.parametrize("gap, overlaps", [(3.0, False), (2.05, False), (1.2, True), (0.3, True)])
+def test_min_self_distance_and_self_overlap_of_a_hairpin(gap, overlaps):
+    """A hairpin whose legs are ``gap`` apart: d_min is the gap (to the sampling spacing), and the loop is flagged
+    as passing through itself exactly when the gap is below the 2-nm DNA diameter."""
+    from dnarod.lac import min_self_distance_nm, self_overlap
+
+    h = _Hairpin(gap)
+    d = min_self_distance_nm(h, points=801)
+    assert d == pytest.approx(gap, abs=0.01)
+    assert self_overlap(d) is overlaps
+
+
+def test_self_overlap_flag_logic():
+    from dnarod.lac import DNA_STERIC_DIAMETER_NM, self_overlap
+
+    assert DNA_STERIC_DIAMETER_NM == 2.0
+    assert self_overlap(0.96) is True  # the U + CAP loop at 76 bp (docs/lac.md)
+    assert self_overlap(1.999) is True and self_overlap(2.0) is False and self_overlap(7.24) is False
+    assert self_overlap(np.float64(1.0)) is True
+    assert self_overlap(float("nan")) is None  # no pair far enough apart along the rod: undefined
+    assert self_overlap(2.5, diameter_nm=3.0) is True
+    with pytest.raises(ValueError, match="min_self_distance"):
+        self_overlap(-0.1)
+    with pytest.raises(ValueError, match="diameter_nm"):
+        self_overlap(1.0, diameter_nm=0.0)
+
+
+def test_first_local_minimum_of_a_scan():
+    from dnarod.lac.figures import first_local_minimum
+
+    rows = [{"length_bp": 76 + i, "energy_elastic_kT": e} for i, e in enumerate([5.0, 4.0, 3.0, 4.0, 5.0, 2.0])]
+    assert first_local_minimum(rows)["length_bp"] == 78  # not the lower value further out (81 bp)
+    assert first_local_minimum(rows[:3])["length_bp"] == 78  # still falling at the end: the last row
+    with pytest.raises(ValueError, match="rows"):
+        first_local_minimum([])
+
+
+def test_report_marks_self_overlapping_lengths():
+    """The Figure 4 report names the lengths whose loop passes through itself and the optimum without them."""
+    from dnarod.reproduce import _overlap_note, _steric_word
+
+    scan = {"self_overlap_bp": [88, 89, 90], "optimal_feasible_length_bp": 79, "optimal_feasible_energy_kT": 52.49}
+    note = _overlap_note(scan)
+    assert "88-90 bp" in note and "optimum 79 bp (52.49 kT)" in note and "sterically impossible" in note
+    assert _overlap_note({"self_overlap_bp": []}) == ""
+    assert "no sterically possible length" in _overlap_note({"self_overlap_bp": [77], "optimal_feasible_length_bp": None})
+    assert _steric_word({"self_overlap": True}).startswith("NO") and _steric_word({"self_overlap": False}) == "yes"
+    from dnarod.reproduce import _other_side_note
+
+    side = {"U": {"energy_plain_kT": 35.21, "energy_elastic_kT": 43.49, "min_self_distance_nm": 5.34, "self_overlap": False},
+            "O": {"energy_plain_kT": 25.21, "energy_elastic_kT": 37.21, "min_self_distance_nm": 5.64, "self_overlap": False}}
+    note = _other_side_note(side)
+    assert "(+8.3)" in note and "(+12.0)" in note and "both sterically possible" in note and "more cheaply" in note
+    side["U"]["self_overlap"] = True
+    assert "both sterically possible" not in _other_side_note(side)
+
+
+def test_length_scan_plot_marks_self_overlap(tmp_path, monkeypatch):
+    """Figure 4c: self-overlapping points get a cross with one legend entry; the optimum star skips them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dnarod import plot
+
+    rows = [{"length_bp": n, "energy_elastic_kT": e, "self_overlap": n >= 79} for n, e in zip(range(76, 81), [5, 4, 3, 2, 1])]
+    captured = {}
+    orig = plot._save
+
+    def grab(fig, path, dpi=150):
+        captured["fig"] = fig
+        return orig(fig, path, dpi)
+
+    monkeypatch.setattr(plot, "_save", grab)
+    # the second curve has no self_overlap key (rows of JSON files written before the flag existed)
+    p = plot.lac_length_scan({"O + CAP": rows, "O": [{"length_bp": 76, "energy_elastic_kT": 9.0}]}, tmp_path / "s.png")
+    assert p.exists()
+    ax = captured["fig"].axes[0]
+    cross = [ln for ln in ax.lines if ln.get_marker() == "x"]
+    assert len(cross) == 1 and list(cross[0].get_xdata()) == [79, 80]
+    stars = [ln for ln in ax.lines if ln.get_marker() == "*"]
+    assert sorted(float(ln.get_xdata()[0]) for ln in stars) == [76.0, 78.0]  # 78: lowest without overlap
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels.count("passes through itself (d_min < 2 nm)") == 1
+    plt.close(captured["fig"])

@@ -46,6 +46,11 @@ def test_cap_continuation_reaches_full_strength(loop):
     assert split["inside_cap_kT"] + split["outside_cap_kT"] == pytest.approx(rep["energy_elastic_kT"], rel=1e-3)
     gaps = cap_site_clearance_nm(sol)
     assert set(gaps) >= {"gap_to_hand_EF_nm", "gap_to_hand_GH_nm", "gap_cap_to_loop_nm"}
+    # measured (docs/lac.md): the U + CAP loop passes through itself (d_min 0.96 nm < the 2-nm duplex), O + CAP
+    # does not (4.39 nm); the flag must follow the distance
+    d = rep["min_self_distance_nm"]
+    assert rep["details"]["self_overlap"] is (d < 2.0)
+    assert rep["details"]["self_overlap"] is (loop == "U")
 
 
 def test_cap_bad_input():

@@ -210,15 +210,27 @@ def lac_energy_bars(rows: Sequence[Mapping], path: str | os.PathLike[str], *, ti
 
 def lac_length_scan(curves: Mapping[str, Sequence[Mapping]], path: str | os.PathLike[str], *,
                     title: str | None = None) -> Path:
-    """Figure 4c: elastic energy (kT) versus loop length (bp), one curve per label; optimum marked."""
+    """Figure 4c: elastic energy (kT) versus loop length (bp), one curve per label; optimum marked.
+
+    Rows with ``self_overlap`` true (the loop passes through itself: sterically impossible, the rod has no
+    self-contact) are marked by a black cross and left out of the optimum star."""
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    overlap_labelled = False
     for i, (lab, rows) in enumerate(curves.items()):
         n = [r["length_bp"] for r in rows]
         e = [r["energy_elastic_kT"] for r in rows]
         ls = "--" if "CAP" in lab else "-"
         ax.plot(n, e, ls, marker="o", ms=3, color=f"C{i // 2 if len(curves) == 4 else i}", label=lab)
-        k = int(np.argmin(e))
-        ax.plot(n[k], e[k], "*", ms=12, color=ax.lines[-1].get_color())
+        col = ax.lines[-1].get_color()
+        bad = [bool(r.get("self_overlap")) for r in rows]
+        if any(bad):
+            ax.plot([x for x, b in zip(n, bad) if b], [y for y, b in zip(e, bad) if b], "x", ms=8, mew=1.5,
+                    color="k", label=None if overlap_labelled else "passes through itself (d_min < 2 nm)")
+            overlap_labelled = True
+        ok = [k for k, b in enumerate(bad) if not b]
+        if ok:
+            k = min(ok, key=lambda j: e[j])
+            ax.plot(n[k], e[k], "*", ms=12, color=col)
     ax.set_xlabel("loop length (bp)")
     ax.set_ylabel("elastic energy (kT)")
     ax.legend()

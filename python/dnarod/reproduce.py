@@ -270,10 +270,17 @@ def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
     from dnarod.lac.figures import figure4_data
 
     upd = task("Fig 4 CAP and loop length", 1)
-    r = figure4_data(quick=quick)
+    # the neighbouring linking-number classes (the helical-phasing check of the O + CAP curve): full run only
+    r = figure4_data(quick=quick, phasing=not quick)
     upd(1, 1)
     curves = {k: v["rows"] for k, v in r["scans"].items()}
     files = [plot.lac_length_scan(curves, out / "figure4c_length.png", title="Figure 4c: elastic energy vs loop length")]
+    if r.get("phasing"):
+        # labelled by each class's linking number (the 76-bp O loop's class is the middle one)
+        ph = {f"O + CAP, Lk {v[0]['link_turns']:.2f}": v for v in
+              [r["scans"]["O + CAP"]["rows"], *(x["rows"] for x in r["phasing"].values())]}
+        files.append(plot.lac_length_scan(ph, out / "figure4c_phasing.png",
+                                          title="O + CAP in three linking-number classes (helical phasing)"))
     r.pop("cap_shapes", None)
     io.write_json(out / "figure4.json", r)
     r["files"] = [str(f) for f in files]
@@ -342,22 +349,46 @@ def _report_3(r: dict[str, Any]) -> str:
 
 
 def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
+    from dnarod.lac.figures import first_local_minimum
+    from dnarod.lac.loop import DNA_STERIC_DIAMETER_NM
+    from dnarod.units import DNA_BP_PER_TURN
+
     U, O = r3["loops"]["U"], r3["loops"]["O"]
     uc, oc = _row(U, "d_A_over_C"), _row(O, "d_A_over_C")
     ua, oa = _row(U, "d_anisotropy"), _row(O, "d_anisotropy")
     uh, oh = _row(U, "d_anisotropy_arithmetic_mean"), _row(O, "d_anisotropy_arithmetic_mean")
     lines = ["## Figure 4: CAP inside the loop and the loop length", "",
-             "| loop | E plain (kT) | E with CAP | outside CAP segment | inside | d_min (nm) | gap CAP-hand EF / GH (nm) |",
-             "|---|---|---|---|---|---|---|"]
+             f"Sterically possible = no two parts of the loop more than 10 nm apart along it come closer than the "
+             f"{DNA_STERIC_DIAMETER_NM:g}-nm DNA diameter (the rod model has no self-contact, so loops that pass "
+             f"through themselves are equilibria of the model, not of DNA).", "",
+             "| loop | E plain (kT) | E with CAP | outside CAP segment | inside | d_min (nm) | sterically possible | "
+             "gap CAP-hand EF / GH (nm) |",
+             "|---|---|---|---|---|---|---|---|"]
     for k, c in r4["cap"].items():
         lines.append(f"| {k} | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | {c['outside_cap_kT']:.2f} | "
-                     f"{c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | {c['gap_to_hand_EF_nm']:.1f} / "
-                     f"{c['gap_to_hand_GH_nm']:.1f} |")
-    lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed):", ""]
+                     f"{c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | {_steric_word(c)} | "
+                     f"{c['gap_to_hand_EF_nm']:.1f} / {c['gap_to_hand_GH_nm']:.1f} |")
+    for k, c in (r4.get("cap_side_end") or {}).items():
+        lines.append(f"| {k}, CAP from the end clamp | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | "
+                     f"{c['outside_cap_kT']:.2f} | {c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | "
+                     f"{_steric_word(c)} | - |")
+    lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed; x in figure4c_length.png: the loop passes "
+              "through itself):", ""]
     for k, s in r4["scans"].items():
         lines.append(f"- {k}: optimum {s['optimal_length_bp']} bp, {s['optimal_energy_kT']:.2f} kT "
-                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)"
+                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)" + _overlap_note(s)
                      + (f"; scan stopped: {s['stopped']['reason']}" if s.get("stopped") else ""))
+    ph = r4.get("phasing") or {}
+    if ph:
+        lines += ["", "Helical phasing (O + CAP in three linking-number classes, figure4c_phasing.png): first local "
+                  "minimum of each class:", ""]
+        for k, s in {"O + CAP, Lk": r4["scans"]["O + CAP"], **ph}.items():
+            m = first_local_minimum(s["rows"])
+            lines.append(f"- Lk {m['link_turns']:.2f} ({s['rows'][0]['length_bp']}..{s['rows'][-1]['length_bp']} bp): "
+                         f"{m['length_bp']} bp, {m['energy_elastic_kT']:.2f} kT (excess link Lk - Tw0 "
+                         f"{m['link_turns'] - m['length_bp'] / DNA_BP_PER_TURN:+.3f} turns, d_min "
+                         f"{m['min_self_distance_nm']:.2f} nm)" + _overlap_note(s)
+                         + (f"; {s['stopped']['reason']}" if s.get("stopped") else ""))
     sU, sUc, sO, sOc = (r4["scans"][k] for k in ("U", "U + CAP", "O", "O + CAP"))
     elec = {k: {x["stage"]: x for x in rows if x["stage"].startswith("e_")} for k, rows in r3["loops"].items()}
 
@@ -431,21 +462,93 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
     cu, co = r4["cap"]["U"], r4["cap"]["O"]
     rows_oc = sOc["rows"]
     # the first local minimum of E(length): the scan may fall again further out on a reshaped branch
-    loc = next((a for a, b in zip(rows_oc, rows_oc[1:]) if b["energy_elastic_kT"] > a["energy_elastic_kT"]), rows_oc[-1])
+    loc = first_local_minimum(rows_oc)
+    u_ok = not cu.get("self_overlap")
     lines += [f"| U accommodates CAP at 76 bp at almost unchanged energy | U {cu['energy_plain_kT']:.2f} -> "
               f"{cu['energy_elastic_kT']:.2f} kT ({cu['outside_cap_kT']:.2f} outside the CAP segment; d_min "
-              f"{cu['min_self_distance_nm']:.2f} nm{', a self-overlap of the 2-nm duplex' if cu['min_self_distance_nm'] < 2.0 else ''}); O "
+              f"{cu['min_self_distance_nm']:.2f} nm{'' if u_ok else ': the loop passes through itself, STERICALLY IMPOSSIBLE for the 2-nm duplex'}); O "
               f"{co['energy_plain_kT']:.2f} -> {co['energy_elastic_kT']:.2f} kT | disagrees (CAP counted from the start "
               f"clamp; the CAP bend matches 1CGP in sign and direction, tests/test_lac_cap.py): with the LacA clamps "
-              f"the CAP bend direction relative to the clamps is not the paper's; docs/lac.md gives the other operator "
-              f"assignment |",
-              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | O + CAP: first local minimum {loc['length_bp']} bp "
-              f"({loc['energy_elastic_kT']:.2f} kT vs {sOc['rows'][0]['energy_elastic_kT']:.2f} at 76), lowest in the scan "
-              f"{sOc['optimal_length_bp']} bp ({sOc['optimal_energy_kT']:.2f} kT){'' if sOc['optimal_length_bp'] < sOc['rows'][-1]['length_bp'] else ' (the scan end: still falling)'}; plain O optimum {sO['optimal_length_bp']} bp | "
-              f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')} |",
+              f"the CAP bend direction relative to the clamps is not the paper's"
+              + ("" if u_ok else "; U + CAP at 76 bp does not exist as a DNA loop (its energy is that of a self-"
+                                  "penetrating rod)")
+              + (_other_side_note(r4["cap_side_end"]) if r4.get("cap_side_end") else
+                 "; docs/lac.md gives the other operator assignment") + " |",
+              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | {_o_cap_claim(sO, sOc, loc, ph)} | "
+              f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')}"
+              f"{'; the second descent of the O + CAP curve is not a second accommodation length but the loop folding onto itself (helical phasing puts the next minimum in the next linking-number class)' if ph else ''} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
-              f"{sUc['optimal_length_bp']} bp | {'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'} |", ""]
+              f"{sUc['optimal_length_bp']} bp{_overlap_note(sUc)} | "
+              f"{'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'}"
+              f"{'' if not sUc['self_overlap_bp'] else ' for plain U; U + CAP passes through itself from ' + str(min(sUc['self_overlap_bp'])) + ' bp, so its optimum is not a DNA loop'} |", ""]
     return "\n".join(lines) + "\n"
+
+
+def _other_side_note(ce: dict[str, Any]) -> str:
+    """The CAP costs with the other operator assignment (CAP counted from the end clamp)."""
+    u, o = ce["U"], ce["O"]
+    du, do = u["energy_elastic_kT"] - u["energy_plain_kT"], o["energy_elastic_kT"] - o["energy_plain_kT"]
+    ok = not (u.get("self_overlap") or o.get("self_overlap"))
+    return (f"; with the other operator assignment (CAP counted from the end clamp) U {u['energy_plain_kT']:.2f} -> "
+            f"{u['energy_elastic_kT']:.2f} kT ({du:+.1f}), O {o['energy_plain_kT']:.2f} -> {o['energy_elastic_kT']:.2f} kT "
+            f"({do:+.1f}), d_min {u['min_self_distance_nm']:.2f} / {o['min_self_distance_nm']:.2f} nm"
+            + (" (both sterically possible)" if ok else "")
+            + (": U takes CAP more cheaply than O, as in the paper, but not at almost unchanged energy" if du < do else
+               ": U does not take CAP more cheaply than O"))
+
+
+def _steric_word(rep: dict[str, Any]) -> str:
+    ov = rep.get("self_overlap")
+    return "unknown" if ov is None else ("NO: passes through itself" if ov else "yes")
+
+
+def _overlap_note(scan: dict[str, Any]) -> str:
+    """'; passes through itself at ...' for a length scan with self-overlapping rows (empty if none)."""
+    from dnarod.lac.loop import DNA_STERIC_DIAMETER_NM
+
+    bad = scan.get("self_overlap_bp") or []
+    if not bad:
+        return ""
+    fe = scan.get("optimal_feasible_length_bp")
+    best = ("no sterically possible length" if fe is None else
+            f"sterically possible optimum {fe} bp ({scan['optimal_feasible_energy_kT']:.2f} kT)")
+    span = f"{bad[0]}" if len(bad) == 1 else f"{bad[0]}-{bad[-1]}"
+    return f"; passes through itself (d_min < {DNA_STERIC_DIAMETER_NM:g} nm, sterically impossible) at {span} bp, {best}"
+
+
+def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], ph: dict[str, Any]) -> str:
+    """The dnarod cell of the "O accommodates CAP at 82-84 bp" row: the first minimum of the O + CAP curve, its
+    rise and second descent, and (full run) the helical-phasing check in the neighbouring Lk classes."""
+    from dnarod.lac.figures import first_local_minimum
+    from dnarod.units import DNA_BP_PER_TURN
+
+    rows = sOc["rows"]
+    after = [r for r in rows if r["length_bp"] > loc["length_bp"]]
+    top = max(after, key=lambda r: r["energy_elastic_kT"]) if after else loc
+    txt = (f"O + CAP (Lk {loc['link_turns']:.2f}): first local minimum {loc['length_bp']} bp ({loc['energy_elastic_kT']:.2f} kT "
+           f"vs {rows[0]['energy_elastic_kT']:.2f} at 76, excess link Lk - Tw0 "
+           f"{loc['link_turns'] - loc['length_bp'] / DNA_BP_PER_TURN:+.2f} turns); plain O optimum {sO['optimal_length_bp']} bp")
+    paper = [r for r in rows if 82 <= r["length_bp"] <= 84]
+    if paper:
+        txt += (f"; at the paper's 82-84 bp: {min(r['energy_elastic_kT'] for r in paper):.2f}-"
+                f"{max(r['energy_elastic_kT'] for r in paper):.2f} kT")
+    if top is not loc and rows[-1]["length_bp"] > top["length_bp"]:
+        last = rows[-1]
+        # where the loop's writhe changes sign after the first minimum: the branch reshapes there
+        flip = next((b["length_bp"] for a, b in zip(after, after[1:])
+                     if a["writhe_turns"] * b["writhe_turns"] < 0), None)
+        txt += (f"; rises to {top['energy_elastic_kT']:.2f} kT at {top['length_bp']} bp"
+                + (f" (the writhe changes sign between {flip - 1} and {flip} bp)" if flip else "")
+                + f", then falls to {last['energy_elastic_kT']:.2f} kT at {last['length_bp']} bp while d_min falls to "
+                f"{last['min_self_distance_nm']:.2f} nm" + _overlap_note(sOc)
+                + (f"; {sOc['stopped']['reason']}" if sOc.get("stopped") else ""))
+    if ph:
+        mins = sorted([first_local_minimum(s["rows"]) for s in ph.values()] + [loc], key=lambda r: r["link_turns"])
+        gaps = [b["length_bp"] - a["length_bp"] for a, b in zip(mins, mins[1:])]
+        txt += ("; first minima of the classes Lk " + " / ".join(f"{m['link_turns']:.2f}" for m in mins) + ": "
+                + " / ".join(f"{m['length_bp']} bp ({m['energy_elastic_kT']:.2f} kT)" for m in mins)
+                + f", {' and '.join(str(g) for g in gaps)} bp apart (helical repeat {DNA_BP_PER_TURN:g} bp)")
+    return txt
 
 
 def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int = 0,

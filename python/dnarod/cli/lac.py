@@ -62,6 +62,9 @@ def solve_cmd(
     console.print(f"{rep['loop']} loop, {rep['length_bp']} bp: E = {rep['energy_total_kT']:.3f} kT, "
                   f"Tw = {rep['twist_turns']:.3f}, Wr = {rep['writhe_turns']:.3f}, Lk = {rep['link_turns']:.3f}, "
                   f"d_min = {rep['min_self_distance_nm']:.2f} nm, stable = {rep['stable']}")
+    if rep["details"].get("self_overlap"):
+        console.print("warning: the loop passes through itself (d_min below the 2-nm DNA diameter; the rod model "
+                      "has no self-contact): sterically impossible")
     if json_path is not None:
         io.write_json(json_path, data)
         console.print(f"wrote {json_path}")
@@ -91,6 +94,11 @@ def scan_cmd(
         res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy,
                           progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
+    if res["self_overlap_bp"]:
+        fe = res["optimal_feasible_length_bp"]
+        console.print(f"the loop passes through itself (d_min < 2 nm, sterically impossible) at "
+                      f"{res['self_overlap_bp']} bp; optimum without those: "
+                      + ("none" if fe is None else f"{fe} bp ({res['optimal_feasible_energy_kT']:.2f} kT)"))
     if json_path is not None:
         io.write_json(json_path, res)
         console.print(f"wrote {json_path}")

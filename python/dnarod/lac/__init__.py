@@ -13,13 +13,14 @@ from dnarod import _validate as V
 from dnarod.lac.cap import cap_energy_split_kT, cap_profiles, cap_segment_nm, with_cap
 from dnarod.lac.frames import CITATION, END_FRAME_CASES
 from dnarod.lac.loop import (DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, MODEL_END_STEPS, PAPER_LOOP_BP, LacEnds,
-                             _follow, elastic_loops, lac_ends, lac_model, loop_report, min_self_distance_nm,
-                             points_away)
+                             DNA_STERIC_DIAMETER_NM, _follow, elastic_loops, lac_ends, lac_model, loop_report,
+                             min_self_distance_nm, points_away, self_overlap)
 from dnarod.rod.solution import RodSolution
 from dnarod.units import DNA_RISE_NM
 
 __all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends",
-           "lac_model", "elastic_loops", "loop_report", "min_self_distance_nm", "points_away", "solve_loop",
+           "lac_model", "elastic_loops", "loop_report", "min_self_distance_nm", "self_overlap", "DNA_STERIC_DIAMETER_NM",
+           "points_away", "solve_loop",
            "add_cap", "scan_length", "LOOPS"]
 
 LOOPS = ("U", "O")
@@ -127,7 +128,10 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
 
     The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
     reached by continuation in the rod length from the previous one. If the branch passes through itself
-    (its linking number jumps), the scan stops there and ``stopped`` says where and why.
+    (its linking number jumps), the scan stops there and ``stopped`` says where and why. Each row carries
+    ``self_overlap`` (:func:`dnarod.lac.loop.self_overlap`: non-neighbouring parts closer than the 2-nm
+    duplex); ``self_overlap_bp`` lists those lengths and ``optimal_feasible_*`` is the optimum without them
+    (None if every length overlaps).
     """
     from dnarod.bvp import ConvergenceError
 
@@ -158,12 +162,19 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
         prev_lk = rep["link_turns"]
         rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
                                                              "writhe_turns", "link_turns", "min_self_distance_nm",
-                                                             "stable")}})
+                                                             "self_overlap", "stable")}})
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])
+    # the rod has no self-contact: lengths whose loop passes through itself are equilibria of the model but not
+    # of DNA, so the optimum is also given over the sterically possible lengths only
+    ok = [r for r in rows if not r["self_overlap"]]
+    best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
     return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows, "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
+            "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
+            "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
+            "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
             "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention, "mean_rigidity": mean}
 
 

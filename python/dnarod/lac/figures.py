@@ -18,7 +18,7 @@ from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENT
 from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
 from dnarod.units import ANGSTROM_NM
 
-__all__ = ["figure3_data", "figure4_data", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
+__all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
            "towards_data"]
 
 CAP_ENVELOPE_RADIUS_NM = 3.0
@@ -109,9 +109,20 @@ def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, pho
     return res
 
 
-def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str = "harmonic",
+PHASING_SCANS_BP = {"O + CAP, Lk - 1": (64, 82), "O + CAP, Lk + 1": (84, 100)}
+"""Length ranges of the O + CAP scans in the neighbouring linking-number classes (:func:`figure4_data` with
+``phasing``). The pipeline's "O" (the end moved from the ring, no extra turn) lands in the class whose Lk is
+nearest the ring's intrinsic twist, so started at 64 bp it is the class one turn below the 76-bp O loop
+(Lk 6.64, the 76-bp U class) and at 84 bp one turn above (Lk 8.64); each row's ``link_turns`` identifies it."""
+
+
+def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str = "harmonic", phasing: bool = False,
                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """CAP for U and O at 76 bp (strength 0 -> 1), steric check, and E(length) 76..90 with and without CAP."""
+    """CAP for U and O at 76 bp (strength 0 -> 1), steric check, and E(length) 76..90 with and without CAP.
+
+    ``phasing``: also scan O + CAP in the linking-number classes one turn below and above
+    (:data:`PHASING_SCANS_BP`, about 100 s of CPU): the test of the helical-phasing reading of Figure 4c
+    (first minima of successive classes one helical repeat apart), in ``out["phasing"]``."""
     say = progress or (lambda _m: None)
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
@@ -129,6 +140,16 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
         out["cap"][k] = rep
         out.setdefault("cap_shapes", {})[k] = [("no CAP", plain.r_nm), ("CAP", c.r_nm)]
         say(f"{k} + CAP: {plain.energy_kT:.2f} -> {c.energy_kT:.2f} kT")
+        # the other operator assignment (CAP counted from the end clamp): which LacA operator is O3 is
+        # arbitrary (docs/lac.md), and the claim table weighs both; a few s of CPU per loop
+        t = time.perf_counter()
+        ce = add_cap(plain, side="end")
+        rep_e = loop_report(ce)
+        rep_e.update(cap_energy_split_kT(ce))
+        rep_e["energy_plain_kT"] = plain.energy_kT
+        rep_e["elapsed_s"] = time.perf_counter() - t
+        out.setdefault("cap_side_end", {})[k] = rep_e
+        say(f"{k} + CAP (side end): {plain.energy_kT:.2f} -> {ce.energy_kT:.2f} kT")
     stop = 84 if quick else 90
     step_note = "76..84" if quick else "76..90"
     t = time.perf_counter()
@@ -139,8 +160,21 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
             say(f"scan {k} cap={cap}: optimum {r['optimal_length_bp']} bp ({r['optimal_energy_kT']:.2f} kT)")
     out["scan_elapsed_s"] = time.perf_counter() - t
     out["scan_range"] = step_note
+    if phasing:
+        for lab, (a, b) in PHASING_SCANS_BP.items():
+            r = scan_length("O", cap=True, start_bp=a, stop_bp=b, convention=convention, mean=mean)
+            out.setdefault("phasing", {})[lab] = r
+            say(f"phasing scan {lab} ({a}..{b} bp): first minimum {first_local_minimum(r['rows'])['length_bp']} bp")
     out["elapsed_s"] = time.perf_counter() - t0
     return out
+
+
+def first_local_minimum(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The first row of an E(length) scan whose successor has a higher elastic energy (the last row if the
+    energy never rises): a scan may fall again further out on a reshaped branch."""
+    if not rows:
+        raise ValueError("rows must hold at least one scan row")
+    return next((a for a, b in zip(rows, rows[1:]) if b["energy_elastic_kT"] > a["energy_elastic_kT"]), rows[-1])
 
 
 def convention_data(mean: str = "harmonic") -> dict[str, Any]:

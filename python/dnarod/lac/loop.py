@@ -39,7 +39,7 @@ from dnarod.rod.solution import RodSolution
 from dnarod.units import ANGSTROM_NM, DNA_BP_PER_TURN, DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
 
 __all__ = ["DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends", "lac_model", "ring_guess", "harmonic_rigidities",
-           "min_self_distance_nm", "loop_report", "set_anisotropy", "points_away", "stability_verdict", "elastic_loops", "Stage", "add_electrostatics", "operator_phosphates"]
+           "min_self_distance_nm", "self_overlap", "DNA_STERIC_DIAMETER_NM", "loop_report", "set_anisotropy", "points_away", "stability_verdict", "elastic_loops", "Stage", "add_electrostatics", "operator_phosphates"]
 
 PAPER_LOOP_BP = 76
 """The paper's loop length: O3-O1 operator centre spacing 92 bp minus 16."""
@@ -156,6 +156,24 @@ def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points
     return float(d[far].min()) if np.any(far) else float("nan")
 
 
+DNA_STERIC_DIAMETER_NM = 2.0
+"""Steric diameter of the B-DNA duplex (phosphate to phosphate ~2.0 nm): two parts of the loop whose axes come
+closer than this overlap. The rod model has no self-contact, so such equilibria are reported, not excluded."""
+
+
+def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM) -> bool | None:
+    """True if a loop with this minimal self-distance (nm, :func:`min_self_distance_nm`) passes through itself.
+
+    The axes of two non-neighbouring parts closer than ``diameter_nm`` mean the duplexes interpenetrate: a
+    sterically impossible loop, whatever its energy. None when the distance is undefined (NaN: no pair of
+    points far enough apart along the rod).
+    """
+    d = V.positive("diameter_nm", diameter_nm, "nm")
+    if isinstance(min_self_distance, (int, float)) and math.isnan(min_self_distance):
+        return None
+    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d
+
+
 def points_away(solution: RodSolution) -> bool:
     """True if the loop bulges away from the repressor: its centroid lies beyond the operators' midpoint
     on the side opposite the tetramer centroid."""
@@ -215,6 +233,7 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
     tw = solution.twist_turns()
     el = e["energy_bend_kT"] + e["energy_twist_kT"]
     st = stability_verdict(solution) if stability else None
+    dmin = min_self_distance_nm(solution)
     return {
         "energy_total_kT": el + electrostatic_kT,
         "energy_elastic_kT": el,
@@ -225,7 +244,8 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "excess_twist_turns": solution.excess_twist_turns(),
         "writhe_turns": wr,
         "link_turns": tw + wr,
-        "min_self_distance_nm": min_self_distance_nm(solution),
+        "min_self_distance_nm": dmin,
+        "self_overlap": self_overlap(dmin),
         "stable": None if st is None else bool(st["stable"]),
         "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
         "stability_mesh_nodes": None if st is None else st.get("mesh_nodes"),
