@@ -45,6 +45,10 @@ DNA_BP_PER_TURN = 10.5
 """Helical repeat of B-DNA in solution (bp per turn), giving the intrinsic twist 2 pi / (10.5 * 0.34 nm)."""
 DNA_HYDRODYNAMIC_DIAMETER_NM = 2.4
 """Hydrodynamic diameter of DNA used for the drag of the bead-rod chain (Klenin et al. 1998)."""
+
+DNA_STERIC_DIAMETER_NM = 2.0
+"""Steric diameter of the B-DNA duplex (phosphate to phosphate ~2.0 nm): two parts of a loop whose axes come
+closer than this overlap."""
 WATER_RELATIVE_PERMITTIVITY_25C = 78.4
 
 # --- atomic DNA structure (Angstrom and degrees, the 3DNA convention used by dnarod.structure) ----------

@@ -156,9 +156,8 @@ def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points
     return float(d[far].min()) if np.any(far) else float("nan")
 
 
-DNA_STERIC_DIAMETER_NM = 2.0
-"""Steric diameter of the B-DNA duplex (phosphate to phosphate ~2.0 nm): two parts of the loop whose axes come
-closer than this overlap. The rod model has no self-contact, so such equilibria are reported, not excluded."""
+# the rod model has no self-contact, so equilibria closer than this are reported, not excluded
+from dnarod.units import DNA_STERIC_DIAMETER_NM  # noqa: E402  (re-exported)
 
 
 def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM) -> bool | None:
