@@ -458,10 +458,11 @@ def test_debye_fraction_continuation_from_zero_is_reversible(loop):
     """0 (infinite ionic strength) -> 1 -> 0 in lambda_D / lambda_D(10 mM) on one mesh: the same energies at the
     same p on the way down, and the plain loop again at p = 0.
 
-    Down, each point is solved from the previous one (no predictor). The continuation driver's secant predictor
-    with fixed steps of 0.25 overshoots on the last step down (the shape hardly changes below p = 0.25, but the
-    secant from p = 0.5 extrapolates the steep part) and Newton lands on another equilibrium (47.8 kT instead
-    of 35.9 kT); with steps of 0.125 its step control brings it back to the plain loop (checked below)."""
+    Down, each point is solved from the previous one (no predictor), then by the continuation driver. Its
+    secant predictor with steps of 0.25 overshoots on the last step down (the shape hardly changes below
+    p = 0.25, but the secant from p = 0.5 extrapolates the steep part), and Newton used to land on another
+    equilibrium (47.8 kT instead of 35.9 kT); the driver now refuses a corrector that moves further than
+    twice the predicted change, halves the step and comes back to the plain loop (checked for 0.25 and 0.125)."""
     from dnarod.bvp import SolverOptions
 
     fam = ionic_strength_family(loop.problem, DebyeHuckel(10.0))
@@ -477,9 +478,10 @@ def test_debye_fraction_continuation_from_zero_is_reversible(loop):
         assert abs(sol.energy_kT - e_up[p]) < 1e-9 * e_up[p], (p, sol.energy_kT, e_up[p])
     assert np.abs(sol.r_nm - loop.r_nm).max() < 1e-8 * loop.problem.model.length_nm
     assert sol.summary()["energy_electrostatic_kT"] == 0.0
-    down = continuation(fam, 1.0, 0.0, up.last, method="natural", step=0.125, stability=False, options=fixed)
-    assert down.completed, down.message
-    assert abs(down.last.energy_kT - loop.energy_kT) < 1e-9 * loop.energy_kT
+    for step in (0.25, 0.125):
+        down = continuation(fam, 1.0, 0.0, up.last, method="natural", step=step, stability=False, options=fixed)
+        assert down.completed, down.message
+        assert abs(down.last.energy_kT - loop.energy_kT) < 1e-9 * loop.energy_kT, (step, down.last.energy_kT)
     # and on the way: lambda_D -> 0 at p = 1e-9 (a cutoff 1e-8 nm) costs nothing and gives no interaction
     assert electrostatic_energy_kT(loop, fam(1e-9).model.external_force.dh) == 0.0
 

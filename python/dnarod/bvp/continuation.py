@@ -392,6 +392,12 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
     return branch
 
 
+JUMP_RATIO = 2.0
+"""Natural continuation refuses a step whose corrector moved the solution more than this times the predicted
+change (plus ``JUMP_FLOOR``, RMS of the scaled state): the sign of a jump to another branch."""
+JUMP_FLOOR = 1e-3
+
+
 def _continuation(family: Family, start: float, stop: float, guess: Any, *, method: str, step: float | None,
                   min_step: float | None, max_step: float | None, max_steps: int, stability: bool, locate: bool,
                   options: SolverOptions | None, parameter_name: str,
@@ -465,6 +471,7 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
         norm = math.sqrt(weight * float(np.mean(dZ * dZ)) + dp * dp)
         tZ, tp = dZ / norm, dp / norm
         accepted = False
+        jumps = 0
         while not accepted:
             if method == "natural":
                 pn = p_cur + direction * h
@@ -476,7 +483,15 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
                 g = RodSolution.from_scaled(family(pn), Discretisation(family(pn), s), Zg, {})
                 try:
                     new = solve(family(pn), g, opts)
-                    accepted = True
+                    # a corrector that moves the solution further from the predictor than the predictor moved
+                    # from the last point has jumped to another equilibrium (an overshooting secant): refuse it
+                    # and halve the step, as for a failed solve
+                    Zn = _on_mesh(new, s)
+                    pred = math.sqrt(weight * float(np.mean((Zg - Z1) ** 2)))
+                    corr = math.sqrt(weight * float(np.mean((Zn - Zg) ** 2)))
+                    accepted = corr <= JUMP_RATIO * pred + JUMP_FLOOR
+                    if not accepted:
+                        jumps += 1
                 except ConvergenceError:
                     pass
             else:
@@ -500,7 +515,8 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
                 h /= 2
                 if h < min_step:
                     branch.completed = False
-                    branch.message = f"step size fell below min_step at p = {p_cur:.6g}"
+                    branch.message = (f"step size fell below min_step at p = {p_cur:.6g}"
+                                      + (f" ({jumps} corrector(s) jumped to another equilibrium)" if jumps else ""))
                     return branch
         iters = new.diagnostics.get("newton_iterations", 3)
         h = min(max_step, h * (1.4 if iters <= 3 else 1.0 if iters <= 6 else 0.6))
