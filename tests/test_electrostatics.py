@@ -44,8 +44,9 @@ def test_parallel_lines_converge_to_k0(h):
     mid = np.abs(s - L / 2) < 10 * lam
     e, _ = dh.external_energy_forces(x1[mid], q[mid], x2, q)
     exact = 2 * dh.bjerrum_length_nm * k0(d / lam)
-    # trapezoidal quadrature of a smooth kernel: error far below 1e-3 once h < d / 10
-    assert e / q[mid].sum() == pytest.approx(exact, rel=2e-3 if h > 0.1 else 2e-4)
+    # trapezoidal quadrature of a kernel analytic in a strip of half-width ~d about the line converges
+    # geometrically (error ~ exp(-2 pi d / h) < 1e-27 here): measured 1e-15 - 2e-14 at 10 / 25 / 100 mM
+    assert e / q[mid].sum() == pytest.approx(exact, rel=1e-11)
 
 
 def test_straight_rod_self_energy_matches_the_line_charge_result():
