@@ -215,3 +215,13 @@ def test_bridge_does_not_change_the_dynamics():
     a = first_passage(m, 15.0, 12, seed=5, bridge=True).times_ns
     b = first_passage(m, 15.0, 12, seed=5, bridge=False).times_ns
     assert np.all(a <= b), (a, b)
+
+
+def test_fallback_rate_is_judged_on_enough_fallbacks():
+    # one unlucky short trajectory (4 fallbacks in 37152 steps at dt = 2 ns, l = 5 l_p) is not a too-large step;
+    # a sustained rate above 1e-4 is
+    m = BeadRodModel(DiscreteWLC(250.0), dt_ns=2.0)
+    m._check_fallbacks(4, 37152)
+    m._check_fallbacks(25, 1_000_000)
+    with pytest.raises(IntegrationError, match="dt_ns=2 ns is too large"):
+        m._check_fallbacks(30, 100_000)

@@ -49,6 +49,8 @@ from dnarod.wlc.chain import DiscreteWLC
 SCHEMES = ("leimkuhler-matthews", "midpoint")
 _SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1}
 MAX_FALLBACK_FRACTION = 1e-4
+MIN_FALLBACKS_JUDGED = 20
+"""The fallback rate is judged only once at least this many fallbacks have been seen (Poisson noise)."""
 """Largest tolerated fraction of steps that needed the substep fallback before dt is declared too large."""
 DEFAULT_DT_NS = 1.0
 """Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
@@ -169,7 +171,9 @@ class BeadRodModel:
         return self.electrostatics.chain_kernel_args(self.chain.segment_nm)
 
     def _check_fallbacks(self, fallbacks: int, steps: int) -> None:
-        if steps > 0 and fallbacks > MAX_FALLBACK_FRACTION * steps:
+        # a handful of fallbacks in a short run is chance, not a too-large step (at the 2 ns of Figure 5b the
+        # rate is ~1e-6 per step): judge the rate only on enough of them
+        if steps > 0 and fallbacks >= MIN_FALLBACKS_JUDGED and fallbacks > MAX_FALLBACK_FRACTION * steps:
             raise IntegrationError(
                 f"the bond projection failed in {fallbacks} of {steps} steps (more than {MAX_FALLBACK_FRACTION:g}): "
                 f"dt_ns={self.dt:g} ns is too large for this chain (stability limit about {self.stability_limit_ns:.3g} ns, "

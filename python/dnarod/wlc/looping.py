@@ -237,6 +237,8 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     def record(rows: list[tuple[int, float, bool, float, int]]) -> None:
         for i, t, c, e, f in rows:
             done[i] = (t, c, e, f)
+        # the fallback rate over everything finished so far (short trajectories are judged together)
+        model._check_fallbacks(sum(r[3] for r in done.values()), round(sum(r[0] for r in done.values()) / model.dt))
         if out is not None:
             _append(out, rows)
         if progress is not None:
