@@ -393,9 +393,11 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
 
 
 JUMP_RATIO = 2.0
-"""Natural continuation refuses a step whose corrector moved the solution more than this times the predicted
-change (plus ``JUMP_FLOOR``, RMS of the scaled state): the sign of a jump to another branch."""
-JUMP_FLOOR = 1e-3
+"""Natural continuation refuses a step whose corrector moved the shape (RMS of positions / L and quaternions)
+more than this times the predicted change plus ``JUMP_FLOOR``: the sign of a jump to another branch. Measured:
+smooth steps of the Debye-length continuation correct the shape by <= 0.01 (predicted 1e-4 on the first,
+convex step); the jump of tests/test_rod_electrostatics.py by 0.56 against a predicted 0.035."""
+JUMP_FLOOR = 0.05
 
 
 def _continuation(family: Family, start: float, stop: float, guess: Any, *, method: str, step: float | None,
@@ -483,12 +485,14 @@ def _continuation(family: Family, start: float, stop: float, guess: Any, *, meth
                 g = RodSolution.from_scaled(family(pn), Discretisation(family(pn), s), Zg, {})
                 try:
                     new = solve(family(pn), g, opts)
-                    # a corrector that moves the solution further from the predictor than the predictor moved
-                    # from the last point has jumped to another equilibrium (an overshooting secant): refuse it
-                    # and halve the step, as for a failed solve
+                    # a corrector that moves the *shape* (positions / L and quaternions) much further from the
+                    # predictor than the predictor moved from the last point has jumped to another equilibrium
+                    # (an overshooting secant): refuse it and halve the step, as for a failed solve. Forces and
+                    # moments are left out: under a steeply growing load (the Debye length) they legitimately
+                    # outrun the secant while the shape follows it.
                     Zn = _on_mesh(new, s)
-                    pred = math.sqrt(weight * float(np.mean((Zg - Z1) ** 2)))
-                    corr = math.sqrt(weight * float(np.mean((Zn - Zg) ** 2)))
+                    pred = math.sqrt(float(np.mean((Zg[:7] - Z1[:7]) ** 2)))
+                    corr = math.sqrt(float(np.mean((Zn[:7] - Zg[:7]) ** 2)))
                     accepted = corr <= JUMP_RATIO * pred + JUMP_FLOOR
                     if not accepted:
                         jumps += 1
