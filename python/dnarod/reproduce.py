@@ -150,7 +150,8 @@ def _report_5b(r: dict[str, Any]) -> str:
         "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
         "",
         f"Open symbols: forward flux sampling of the same dynamics ({r['ffs_trials']} trials per interface), an "
-        "independent rare-event estimate of the mean.",
+        "experimental rare-event estimate of the mean: it agrees with brute force at l = 2 l_p but its binomial "
+        "error bars are too small elsewhere (docs/wlc_bd.md); brute force is the reference.",
         "",
         "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | FFS (ms) | SSS theory (ms) |",
         "|---|---|---|---|---|---|---|---|---|---|",
