@@ -17,7 +17,7 @@ $(BIN)/python:
 
 $(DEPS): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet "maturin>=1.7,<2" \
-	    numpy scipy matplotlib h5py gemmi typer rich \
+	    numpy scipy matplotlib h5py gemmi typer rich threadpoolctl \
 	    pytest hypothesis pytest-xdist "dask[distributed]"
 	touch $@
 

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicHermiteSpline
 
 from dnarod import _validate as V
+from dnarod._blas import single_threaded_blas
 from dnarod.rod.equations import NSTATE, Scales, jacobian_local, rhs_local
 from dnarod.rod.problem import RodProblem
 
@@ -884,6 +885,11 @@ def solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None 
     ConvergenceError
         If Newton fails on the finest admissible mesh; carries the residual history, mesh size and last step.
     """
+    with single_threaded_blas():
+        return _solve(problem, guess, options, **kw)
+
+
+def _solve(problem: RodProblem, guess: Any = None, options: SolverOptions | None = None, **kw: Any):
     from dnarod.rod.solution import RodSolution
 
     opts = options or SolverOptions()

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod._blas import single_threaded_blas
 from dnarod import _validate as V
 from dnarod.bvp.collocation import (ConvergenceError, Discretisation, SolverOptions, estimate_error, newton,
                                     solve)
@@ -383,11 +384,12 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
     Branch
         Points (parameter, solution, stability), events (folds, bifurcations), ``completed`` and ``message``.
     """
-    branch = _continuation(family, start, stop, guess, method=method, step=step, min_step=min_step,
-                           max_step=max_step, max_steps=max_steps, stability=stability, locate=locate,
-                           options=options, parameter_name=parameter_name, callback=callback)
-    if len(branch.points) >= 2:
-        _detect(branch, family, options or SolverOptions(), locate, stability, final=True)
+    with single_threaded_blas():
+        branch = _continuation(family, start, stop, guess, method=method, step=step, min_step=min_step,
+                               max_step=max_step, max_steps=max_steps, stability=stability, locate=locate,
+                               options=options, parameter_name=parameter_name, callback=callback)
+        if len(branch.points) >= 2:
+            _detect(branch, family, options or SolverOptions(), locate, stability, final=True)
     branch.events.sort(key=lambda e: e.index)
     return branch
 
