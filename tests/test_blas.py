@@ -4,6 +4,8 @@ import pytest
 
 threadpoolctl = pytest.importorskip("threadpoolctl")
 
+import scipy.linalg  # noqa: E402,F401  (loads the BLAS libraries the solver uses, as collocation does)
+
 from dnarod._blas import single_threaded_blas  # noqa: E402
 
 
