@@ -39,6 +39,21 @@ def loop():
     return br.last
 
 
+def _central_differences(ef, s, r, h=1e-5, jacobian=False):
+    """Central differences of the energy (-> gradient, (M, 3)) and optionally of the force (-> (M, 3, M, 3))."""
+    grad = np.zeros_like(r)
+    Jfd = np.zeros((len(s), 3, len(s), 3)) if jacobian else None
+    for i in range(len(s)):
+        for a in range(3):
+            rp, rm = r.copy(), r.copy()
+            rp[i, a] += h
+            rm[i, a] -= h
+            grad[i, a] = (ef.energy(s, rp) - ef.energy(s, rm)) / (2 * h)
+            if jacobian:
+                Jfd[:, :, i, a] = (ef.force(s, rp) - ef.force(s, rm)) / (2 * h)
+    return grad, Jfd
+
+
 def _footprint(s):
     # the charge switched off on 3 nm in the middle, as inside a protein footprint
     return np.where(np.abs(np.asarray(s) - 13.0) < 1.5, 0.0, -1.2)
@@ -54,14 +69,7 @@ def test_force_is_minus_gradient_of_the_discretised_functional(profile, spacing)
     ef = rod_electrostatic_force(dh, charge_profile=profile, sources_nm=src,
                                  source_charges_e=np.array([-0.3, -0.5, 0.4]), charge_spacing_nm=spacing)
     f, w = ef.force(s, r), node_weights(s)
-    h = 1e-5
-    grad = np.zeros_like(r)
-    for i in range(len(s)):
-        for a in range(3):
-            rp, rm = r.copy(), r.copy()
-            rp[i, a] += h
-            rm[i, a] -= h
-            grad[i, a] = (ef.energy(s, rp) - ef.energy(s, rm)) / (2 * h)
+    grad, _ = _central_differences(ef, s, r)
     # central differences: truncation ~h^2 U''' and rounding ~1e-16 U / h, both below 1e-8 of |grad| here
     assert np.abs(w[:, None] * f + grad).max() < 1e-7 * np.abs(grad).max()
     if profile is not None:
@@ -415,16 +423,7 @@ def test_ring_force_is_minus_gradient_and_jacobian():
                                  source_charges_e=[0.5])
     f, w = ef.force(s, r), node_weights(s)
     J = ef.jacobian(s, r)
-    h = 1e-5
-    grad = np.zeros_like(r)
-    Jfd = np.zeros_like(J)
-    for i in range(len(s)):
-        for a in range(3):
-            rp, rm = r.copy(), r.copy()
-            rp[i, a] += h
-            rm[i, a] -= h
-            grad[i, a] = (ef.energy(s, rp) - ef.energy(s, rm)) / (2 * h)
-            Jfd[:, :, i, a] = (ef.force(s, rp) - ef.force(s, rm)) / (2 * h)
+    grad, Jfd = _central_differences(ef, s, r, jacobian=True)
     assert np.abs(w[:, None] * f + grad).max() < 1e-7 * np.abs(grad).max()
     assert np.abs(J - Jfd).max() < 1e-7 * np.abs(Jfd).max()
     Lf, Rf = ef.jacobian_factors(s, r)
