@@ -725,6 +725,38 @@ pub fn bridge_hit_probability(r0: f64, r1: f64, a: f64, var: f64) -> f64 {
 
 const PURPOSE_BRIDGE: u64 = 22;
 
+/// The Brownian-bridge closure test between two sampled steps, with its own random stream (so that the
+/// dynamics' random numbers are unchanged).
+struct BridgeTest {
+    a: f64,
+    kt: f64,
+    xi: f64,
+    dt: f64,
+    // the largest variance the bridge can use (v^T P v <= v^T v = 2): a cheap bound that skips the exact
+    // variance on almost every step
+    var_max: f64,
+    rng: Stream,
+}
+
+impl BridgeTest {
+    fn new(p: &BdParams, a: f64, rng: Stream) -> Self {
+        BridgeTest { a, kt: p.kt, xi: p.xi, dt: p.dt, var_max: 4.0 * p.kt * p.dt / p.xi, rng }
+    }
+
+    /// Whether the path from |R| = r_prev to |R| = r (both above a; x the configuration after the step)
+    /// is declared to have crossed a in between.
+    fn crossed(&mut self, x: &[[f64; 3]], r_prev: f64, r: f64) -> bool {
+        let a = self.a;
+        if r_prev <= a || r <= a || 2.0 * (r_prev - a) * (r - a) >= 40.0 * self.var_max {
+            return false;
+        }
+        let e = sub(&x[x.len() - 1], &x[0]);
+        let nh = [e[0] / r, e[1] / r, e[2] / r];
+        let var = end_to_end_variance(x, &nh, self.kt, self.xi, self.dt);
+        self.rng.uniform() < bridge_hit_probability(r_prev, r, a, var)
+    }
+}
+
 /// Steps until |R| <= a_reac (first passage), or max_steps (censored).
 ///
 /// With `bridge`, a closure is also counted when the continuous-time path between two sampled steps
@@ -738,13 +770,9 @@ const PURPOSE_BRIDGE: u64 = 22;
 pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps: u64, seed: u64, traj: u64,
                          bridge: bool) -> Result<(u64, bool, f64, u64), StepError> {
     let b = p.b;
-    let (kt, xi, dt) = (p.kt, p.xi, p.dt);
-    // the largest variance the bridge can use (v^T P v <= v^T v = 2): a cheap bound that skips the exact
-    // variance on almost every step
-    let var_max = 4.0 * kt * dt / xi;
+    let mut test = BridgeTest::new(&p, a_reac, Stream::new(seed, PURPOSE_BRIDGE, traj));
     let mut it = Integrator::new(p);
     let mut rng = Stream::new(seed, PURPOSE_BD, traj);
-    let mut brng = Stream::new(seed, PURPOSE_BRIDGE, traj);
     let mut x = x0;
     let a2 = a_reac * a_reac;
     let mut err: f64 = 0.0;
@@ -759,14 +787,9 @@ pub fn run_first_passage(p: BdParams, x0: Vec<[f64; 3]>, a_reac: f64, max_steps:
         }
         if bridge {
             let r = r2.sqrt();
-            let expo = 2.0 * (r_prev - a_reac) * (r - a_reac);
-            if expo < 40.0 * var_max {
-                let nh = [e[0] / r, e[1] / r, e[2] / r];
-                let var = end_to_end_variance(&x, &nh, kt, xi, dt);
-                if brng.uniform() < bridge_hit_probability(r_prev, r, a_reac, var) {
-                    err = err.max(max_bond_error(&x, b));
-                    return Ok((s, false, err, it.fallbacks));
-                }
+            if test.crossed(&x, r_prev, r) {
+                err = err.max(max_bond_error(&x, b));
+                return Ok((s, false, err, it.fallbacks));
             }
             r_prev = r;
         }
@@ -816,24 +839,16 @@ pub fn ffs_flux(p: BdParams, x0: Vec<[f64; 3]>, lambda0: f64, steps: u64, keep: 
 #[allow(clippy::too_many_arguments)]
 pub fn ffs_trial(p: BdParams, x0: Vec<[f64; 3]>, noise0: Vec<[f64; 3]>, r_success: f64, r_fail: f64, max_steps: u64,
                  seed: u64, stage: u64, trial: u64, bridge: bool) -> Result<(u8, u64, State, u64), StepError> {
-    let (kt, xi, dt) = (p.kt, p.xi, p.dt);
-    let var_max = 4.0 * kt * dt / xi;
+    let mut test = BridgeTest::new(&p, r_success, Stream::new(seed, PURPOSE_BRIDGE + (stage << 16), trial));
     let mut it = Integrator::new(p);
     it.set_noise_state(&noise0);
     let mut rng = Stream::new(seed, PURPOSE_FFS + 1 + stage, trial);
-    let mut brng = Stream::new(seed, PURPOSE_BRIDGE + (stage << 16), trial);
     let mut x = x0;
     let mut r_prev = end_distance(&x);
     for s in 1..=max_steps {
         it.step(&mut x, &mut rng, s)?;
         let r = end_distance(&x);
-        let mut hit = r <= r_success;
-        if bridge && !hit && 2.0 * (r_prev - r_success) * (r - r_success) < 40.0 * var_max && r_prev > r_success {
-            let e = sub(&x[x.len() - 1], &x[0]);
-            let nh = [e[0] / r, e[1] / r, e[2] / r];
-            let var = end_to_end_variance(&x, &nh, kt, xi, dt);
-            hit = brng.uniform() < bridge_hit_probability(r_prev, r, r_success, var);
-        }
+        let hit = r <= r_success || bridge && test.crossed(&x, r_prev, r);
         r_prev = r;
         if hit {
             let z = it.noise_state();
