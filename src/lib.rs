@@ -595,6 +595,16 @@ fn rod_materials(b: &PyReadonlyArray2<'_, f64>, u0: &PyReadonlyArray2<'_, f64>, 
         .collect())
 }
 
+/// Nodal states y (13, M) with their materials b, u0 (3, M) each: the inputs of the pointwise rod kernels.
+type PointInputs = (Vec<rod::State>, Vec<rod::Material>);
+
+fn rod_point_inputs(y: &PyReadonlyArray2<'_, f64>, b: &PyReadonlyArray2<'_, f64>, u0: &PyReadonlyArray2<'_, f64>)
+                    -> PyResult<PointInputs> {
+    let ys = rod_states(y, "y", None)?;
+    let mats = rod_materials(b, u0, "b", "u0", ys.len())?;
+    Ok((ys, mats))
+}
+
 fn rod_steps(h: &PyReadonlyArray1<'_, f64>, m: usize) -> PyResult<Vec<f64>> {
     let v = h.as_array();
     if v.len() != m || v.iter().any(|x| !(*x > 0.0 && x.is_finite())) {
@@ -660,8 +670,7 @@ fn rod_mesh(y: &PyReadonlyArray2<'_, f64>, b_n: &PyReadonlyArray2<'_, f64>, u0_n
 #[pyfunction]
 fn rod_rhs<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadonlyArray2<'py, f64>, u0: PyReadonlyArray2<'py, f64>)
                 -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let ys = rod_states(&y, "y", None)?;
-    let mats = rod_materials(&b, &u0, "b", "u0", ys.len())?;
+    let (ys, mats) = rod_point_inputs(&y, &b, &u0)?;
     let f: Vec<rod::State> = ys.iter().zip(&mats).map(|(s, m)| rod::rhs_point(s, m)).collect();
     states_array(py, &f)
 }
@@ -670,8 +679,7 @@ fn rod_rhs<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadonlyArr
 #[pyfunction]
 fn rod_jacobian<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadonlyArray2<'py, f64>, u0: PyReadonlyArray2<'py, f64>)
                      -> PyResult<Bound<'py, PyArray3<f64>>> {
-    let ys = rod_states(&y, "y", None)?;
-    let mats = rod_materials(&b, &u0, "b", "u0", ys.len())?;
+    let (ys, mats) = rod_point_inputs(&y, &b, &u0)?;
     let j: Vec<rod::Mat> = ys.iter().zip(&mats).map(|(s, m)| rod::jacobian_point(s, m)).collect();
     mats_array(py, &j)
 }
@@ -681,8 +689,7 @@ fn rod_jacobian<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadon
 #[pyfunction]
 fn rod_energy_densities<'py>(py: Python<'py>, y: PyReadonlyArray2<'py, f64>, b: PyReadonlyArray2<'py, f64>,
                              u0: PyReadonlyArray2<'py, f64>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-    let ys = rod_states(&y, "y", None)?;
-    let mats = rod_materials(&b, &u0, "b", "u0", ys.len())?;
+    let (ys, mats) = rod_point_inputs(&y, &b, &u0)?;
     let (bend, twist): (Vec<f64>, Vec<f64>) = ys.iter().zip(&mats).map(|(s, m)| rod::energy_densities(s, m)).unzip();
     Ok((bend.into_pyarray(py), twist.into_pyarray(py)))
 }
