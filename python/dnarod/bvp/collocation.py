@@ -463,52 +463,48 @@ class Discretisation:
             Jmat = Jmat + self._load_block(Y, Jm)
         return Jmat
 
+    def _load_weights(self, Jm: Array) -> tuple[Array, Array]:
+        """P, Q (M-1, 13, 3): interval i's rows depend on the load at nodes i and i+1 through P f_i + Q f_{i+1}
+        (the load enters the N rows, and the midpoint stage as the mean of the nodal loads)."""
+        h = self.h[:, None, None]
+        E = np.zeros((NSTATE, 3))
+        E[7:10] = -np.eye(3)
+        JmE = Jm @ E                                           # (M-1, 13, 3)
+        P = -(h / 6) * (3 * E + (h / 2) * JmE)
+        Q = -(h / 6) * (3 * E - (h / 2) * JmE)
+        return P, Q
+
+    def _position_columns(self) -> Array:
+        """Indices (3M,) of the position unknowns in the node-major state vector."""
+        return (NSTATE * np.arange(self.M)[:, None] + np.arange(3)[None, :]).ravel()
+
     def _load_columns(self, Y: Array, Jm: Array) -> tuple[Array, Array]:
         """The load block as dense columns (n, 3M) and the position columns (3M,) they occupy."""
         M = self.M
         D = self._load_dense(Y, Jm)
-        cols = (NSTATE * np.arange(M)[:, None] + np.arange(3)[None, :]).ravel()
         out = np.zeros((self.n, 3 * M))
         out[7:7 + NSTATE * (M - 1)] = D.reshape(NSTATE * (M - 1), 3 * M)
-        return out, cols
+        return out, self._position_columns()
 
     def _load_factor_columns(self, Y: Array, Jm: Array) -> tuple[Array, Array, Array]:
         """A load Jacobian given as factors G = Lf Rf (rank r): columns D (n, r), positions, Rf (r, 3M)."""
         M, L = self.M, self.scales.length_nm
         Lf, Rf = self.load.jacobian_factors(self.s * L, (Y[0:3] * L).T)
         Lf = np.asarray(Lf, dtype=float).reshape(M, 3, -1) * (L / self.scales.load_pN_per_nm)
-        h = self.h[:, None, None]
-        E = np.zeros((NSTATE, 3))
-        E[7:10] = -np.eye(3)
-        JmE = Jm @ E
-        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # (M-1, 13, 3), multiplies Lf_i
-        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies Lf_{i+1}
+        P, Q = self._load_weights(Jm)                          # multiply Lf_i and Lf_{i+1}
         # inner dimension 3: three broadcast products beat a stacked matmul of tiny matrices
         D = sum(P[:, :, b, None] * Lf[:-1, None, b, :] + Q[:, :, b, None] * Lf[1:, None, b, :] for b in range(3))
         out = np.zeros((self.n, Lf.shape[2]))
         out[7:7 + NSTATE * (M - 1)] = D.reshape(NSTATE * (M - 1), -1)
-        cols = (NSTATE * np.arange(M)[:, None] + np.arange(3)[None, :]).ravel()
-        return out, cols, np.asarray(Rf, dtype=float).reshape(-1, 3 * M)
+        return out, self._position_columns(), np.asarray(Rf, dtype=float).reshape(-1, 3 * M)
 
     def _load_dense(self, Y: Array, Jm: Array) -> Array:
         G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)
-        h = self.h[:, None, None]
-        E = np.zeros((NSTATE, 3))
-        E[7:10] = -np.eye(3)
-        JmE = Jm @ E                                           # (M-1, 13, 3)
-        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # multiplies G_i
-        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies G_{i+1}
+        P, Q = self._load_weights(Jm)                          # multiply G_i and G_{i+1}
         return np.einsum("iab,ibjc->iajc", P, G[:-1]) + np.einsum("iab,ibjc->iajc", Q, G[1:])
 
     def _load_block(self, Y: Array, Jm: Array) -> sp.csc_matrix:
-        G = self.load_jacobian_scaled(Y)                      # (M, 3, M, 3)
-        h = self.h[:, None, None]
-        E = np.zeros((NSTATE, 3))
-        E[7:10] = -np.eye(3)
-        JmE = Jm @ E                                           # (M-1, 13, 3)
-        P = -(h / 6) * (3 * E + (h / 2) * JmE)                 # multiplies G_i
-        Q = -(h / 6) * (3 * E - (h / 2) * JmE)                 # multiplies G_{i+1}
-        D = np.einsum("iab,ibjc->iajc", P, G[:-1]) + np.einsum("iab,ibjc->iajc", Q, G[1:])
+        D = self._load_dense(Y, Jm)
         M = self.M
         dense = np.zeros((self.n, M, NSTATE))
         dense[7:7 + NSTATE * (M - 1), :, 0:3] = D.reshape(NSTATE * (M - 1), M, 3)
