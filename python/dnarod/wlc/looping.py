@@ -234,11 +234,16 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     if progress is not None:
         progress(len(done), events)
 
+    # running totals for the fallback rate over everything finished so far (short trajectories are judged
+    # together)
+    totals = {"fallbacks": sum(r[3] for r in done.values()), "time_ns": sum(r[0] for r in done.values())}
+
     def record(rows: list[tuple[int, float, bool, float, int]]) -> None:
         for i, t, c, e, f in rows:
             done[i] = (t, c, e, f)
-        # the fallback rate over everything finished so far (short trajectories are judged together)
-        model._check_fallbacks(sum(r[3] for r in done.values()), round(sum(r[0] for r in done.values()) / model.dt))
+            totals["fallbacks"] += f
+            totals["time_ns"] += t
+        model._check_fallbacks(totals["fallbacks"], round(totals["time_ns"] / model.dt))
         if out is not None:
             _append(out, rows)
         if progress is not None:
