@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,25 @@ def test_version_and_help():
     for cmd in ([], ["wlc"], ["wlc", "equilibrium"], ["reproduce"]):
         out = run(*cmd, "--help").stdout
         assert "Usage" in out
+
+
+SHARED = {"--lp-nm": "50.0", "--segment-nm": "10.0", "--law": "quadratic", "--ionic-strength-mM": None,
+          "--charge-model": "manning", "--charge-e-per-nm": None, "--threads": "0", "--out": None, "--json": None}
+BD_SHARED = {"--temperature-K": "298.15", "--viscosity-mPa-s": "1.0", "--dt-ns": None,
+             "--scheme": "leimkuhler-matthews"}
+
+
+@pytest.mark.parametrize("cmd", ["equilibrium", "bd", "looping"])
+def test_wlc_commands_share_their_common_options(cmd: str):
+    """The options defined once in cli/options.py are listed by every command, with the same defaults."""
+    p = subprocess.run([*EXE, "wlc", cmd, "--help"], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "COLUMNS": "250"})
+    lines = {ln.split()[1]: ln for ln in p.stdout.splitlines() if ln.startswith("│ --")}
+    for flag, default in (SHARED | (BD_SHARED if cmd != "equilibrium" else {})).items():
+        assert flag in lines, flag
+        if default is not None:
+            assert f"[default: {default}]" in lines[flag], lines[flag]
+    assert "--progress" in lines and "--no-progress" in lines["--progress"]
 
 
 @pytest.mark.parametrize("method", ["direct", "split", "pivot"])
@@ -124,6 +144,8 @@ def test_wlc_looping_outputs_and_resume(tmp_path: Path):
     (["wlc", "looping", "--length-lp", "1", "--events", "0"], "events must be >= 1"),
     (["wlc", "bd", "--dt-ns", "500"], "exceeds the stability limit"),
     (["wlc", "bd", "--duration-us", "-1"], "duration_us must be > 0"),
+    (["wlc", "looping", "--method", "magic"], "method must be one of 'brute', 'ffs'; got 'magic'"),
+    (["wlc", "bd", "--charge-model", "bare"], "--charge-model/--charge-e-per-nm need --ionic-strength-mM"),
 ])
 def test_bd_commands_bad_input(tmp_path: Path, args, needle):
     p = run(*args, "--out", str(tmp_path), "--no-progress", check=False)
