@@ -146,7 +146,7 @@ def bd_cmd(
         model = _bead_rod_model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme,
                                 metric, dh)
         # the frames give the time-averaged energies of an electrostatic run
-        keep = keep or model.electrostatics is not None
+        keep = keep or dh is not None
         try:
             res = simulate(model, duration_us, n_trajectories=trajectories, record_ns=record_ns, seed=seed,
                            threads=threads, keep_positions=keep, chunk_us=max(duration_us / 50, 1e-3),
@@ -154,8 +154,8 @@ def bd_cmd(
         except IntegrationError as exc:
             fail(str(exc))
     summary = res.summary()
-    if model.electrostatics is not None:
-        summary.update(trajectory_energies(model.chain, model.electrostatics, res.positions_nm, threads).summary())
+    if dh is not None:
+        summary.update(trajectory_energies(model.chain, dh, res.positions_nm, threads).summary())
     jpath = json_path or out / "bd_summary.json"
     io.write_json(jpath, summary)
     io.write_hdf5(out / "bd_timeseries.h5", {"timeseries": {"r_nm": res.r_nm, "mean_cos": res.mean_cos,
