@@ -9,7 +9,7 @@ import pytest
 from scipy.linalg import expm
 
 from dnarod import sequence as sq
-from dnarod.structure import frames as fr
+from dnarod import steps
 from dnarod.units import DNA_RISE_NM
 
 
@@ -73,7 +73,7 @@ def test_exact_strain_reproduces_the_step_rotation():
     h = sh.step_nm
     for i in range(len(p)):
         k = np.array([sh.kappa1[i], sh.kappa2[i], sh.omega[i]])
-        T, _, _ = fr.step_transform(np.r_[0, 0, 0, p[i, 3:]])
+        T, _, _ = steps.step_transform(np.r_[0, 0, 0, p[i, 3:]])
         assert np.allclose(expm(h * _skew(k)), T, atol=1e-10)
     lin = sq.intrinsic_shape(seq, method="linear")
     # first order: the two agree to a few per cent of the bend

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from dnarod.structure import analysis, pdbio, rebuild
+from dnarod import steps
 from dnarod.structure import frames as fr
 
 
@@ -33,7 +34,7 @@ def _rz(a: float) -> np.ndarray:
 
 def test_array_round_trip_is_exact():
     P = _random_params(40)
-    R, o = fr.frames_from_step_parameters(P, R0=_rx(20) @ _rz(70), o0=np.array([1.0, -2.0, 3.0]))
+    R, o = steps.frames_from_step_parameters(P, R0=_rx(20) @ _rz(70), o0=np.array([1.0, -2.0, 3.0]))
     back, Rm, om = fr.step_parameters(R, o)
     assert np.abs(back - P).max() < 1e-9
     # mid-step frames are proper rotations and their origins halfway between the pairs
@@ -48,13 +49,13 @@ def test_array_round_trip_is_exact():
     ([0, 0, 0, 0, 10.0, 30.0], _rz(15.0) @ _ry(10.0) @ _rz(15.0)),  # CEHS: roll in the mid-step frame
 ])
 def test_step_rotation_matches_definitions(params, expected):
-    T, _, _ = fr.step_transform(np.array(params, float))
+    T, _, _ = steps.step_transform(np.array(params, float))
     assert np.allclose(T, expected, atol=1e-12)
 
 
 def test_translations_are_in_the_mid_step_frame():
     # pure twist: the mid-step frame is turned by twist/2, so (shift, slide) rotate by that angle in frame i
-    T, Tm, d = fr.step_transform(np.array([1.0, 0, 3.4, 0, 0, 40.0]))
+    T, Tm, d = steps.step_transform(np.array([1.0, 0, 3.4, 0, 0, 40.0]))
     assert np.allclose(d, [math.cos(math.radians(20)), math.sin(math.radians(20)), 3.4])
 
 
@@ -67,7 +68,7 @@ def test_quaternion_round_trip():
         q2 = fr.rotation_to_quaternion(R)
         assert min(np.abs(q2 - q).max(), np.abs(q2 + q).max()) < 1e-10
         # axis-angle of the quaternion agrees with the rotation vector
-        v = fr.rotation_vector(R)
+        v = steps.rotation_vector(R)
         assert np.allclose(fr.rotation_matrix(v, np.linalg.norm(v)), R, atol=1e-9)
 
 
@@ -75,7 +76,7 @@ def test_ideal_bdna_pdb_round_trip(tmp_path):
     """Build all-atom DNA from known step parameters, write PDB, re-read, fit frames: parameters recovered."""
     seq = "GATTACACGTGCAATCGGCT"
     P = _random_params(len(seq) - 1, seed=7) * np.array([1, 1, 1, 0.5, 0.5, 1])
-    R, o = fr.frames_from_step_parameters(P)
+    R, o = steps.frames_from_step_parameters(P)
     records, _ = rebuild.atomic_records(R, o, seq)
     path = pdbio.write_pdb(tmp_path / "ideal.pdb", pdbio.pdb_atom_lines(records))
     dup = pdbio.read_duplexes(path)
@@ -96,12 +97,12 @@ def test_1cgp_reproduces_reference_steps(reference_dir):
     ref = np.array(ref)
     dup = pdbio.read_duplexes(reference_dir / "structures" / "1cgp.pdb")
     assert len(dup) == 1 and len(dup[0]) == 30
-    steps = analysis.duplex_steps(dup[0])
-    got = np.array([[s[k] for k in fr.STEP_PARAMETER_NAMES] for s in steps])
+    rows = analysis.duplex_steps(dup[0])
+    got = np.array([[s[k] for k in fr.STEP_PARAMETER_NAMES] for s in rows])
     dev = np.abs(got - ref).max(axis=0)
     assert dev[:3].max() <= 0.01 and dev[3:].max() <= 0.1, dev
     # the two CAP kinks: roll 39.3 and 29.1 deg at steps 10 and 20
-    assert abs(steps[9]["roll"] - 39.27) < 0.01 and abs(steps[19]["roll"] - 29.10) < 0.01
+    assert abs(rows[9]["roll"] - 39.27) < 0.01 and abs(rows[19]["roll"] - 29.10) < 0.01
     assert abs(analysis.bend_angle_deg(dup[0]) - 93.1) < 0.05
     assert abs(analysis.bend_angle_deg(dup[0], 0, 15) - 65.3) < 0.05
     assert abs(analysis.bend_angle_deg(dup[0], 15, -1) - 36.2) < 0.05
@@ -197,7 +198,7 @@ def test_mmcif_gives_the_same_frames(tmp_path):
     import gemmi
 
     seq = "CGCGAATTCGCG"
-    R, o = fr.frames_from_step_parameters(_random_params(len(seq) - 1, seed=11) * np.array([1, 1, 1, 0.5, 0.5, 1]))
+    R, o = steps.frames_from_step_parameters(_random_params(len(seq) - 1, seed=11) * np.array([1, 1, 1, 0.5, 0.5, 1]))
     records, _ = rebuild.atomic_records(R, o, seq)
     pdb = pdbio.write_pdb(tmp_path / "x.pdb", pdbio.pdb_atom_lines(records))
     st = gemmi.read_structure(str(pdb))

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from dnarod import io
 from dnarod.structure import analysis, pdbio, rebuild
+from dnarod import steps
 from dnarod.structure import frames as fr
 from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
 
@@ -173,7 +174,7 @@ def test_join_loop_to_bound_segments(tmp_path):
     seq = "GATTACACGTTGCAAGCTTAGGCATGCCATGACGTACGTA"
     n = len(seq)
     P = np.tile([0, 0, DNA_RISE_NM * 10, 0, 0, 360 / 10.5], (n - 1, 1))
-    R, o = fr.frames_from_step_parameters(P, R0=fr.rotation_matrix(np.array([1.0, 2, 3]), 0.7),
+    R, o = steps.frames_from_step_parameters(P, R0=fr.rotation_matrix(np.array([1.0, 2, 3]), 0.7),
                                           o0=np.array([5.0, -3.0, 8.0]))
     seg1, _ = rebuild.atomic_records(R[:10], o[:10], seq[:10], chains=("C", "D"), keep_5p_phosphate=True)
     seg2, _ = rebuild.atomic_records(R[30:], o[30:], seq[30:], chains=("E", "F"), keep_5p_phosphate=True)

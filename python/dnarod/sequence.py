@@ -5,7 +5,7 @@ Frame convention
 The rod directors are the base-pair axes of Olson et al. 2001: d1 = x (towards the major groove), d2 = y
 (towards the strand-I backbone), d3 = z (strand I 5'->3'). A base-pair step is the rotation from pair i to pair i+1
 given by tilt (about x), roll (about y) and twist (about z) in the CEHS construction of 3DNA
-(:func:`dnarod.structure.frames.step_transform`). Over a step of length h the rod has the constant strain
+(:func:`dnarod.steps.step_transform`). Over a step of length h the rod has the constant strain
 ``k = (kappa1, kappa2, omega)`` (body components) whose rotation ``exp(h [k]x)`` equals that step rotation exactly,
 so
 
@@ -30,11 +30,16 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
+from dnarod._validate import choice, integer, positive
+from dnarod.data import read_table
+from dnarod.steps import frames_from_step_parameters, rotation_vector, step_transform
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
 BASES = "ACGT"
-_COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
+COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
+"""Watson-Crick partner of each base."""
 WEDGE_MODELS = ("bolshoy_trifonov_1991", "aa_wedge_ulanovsky", "calladine_drew", "cacchione_desantis")
 TABLES = ("olson1998", "olson1998_averages") + WEDGE_MODELS
 """Step tables known to :func:`step_table`."""
@@ -75,7 +80,7 @@ def validate_sequence(sequence: str, name: str = "sequence") -> str:
 
 def complement_step(step: str) -> str:
     """The same step read on the other strand: XY -> comp(Y) comp(X)."""
-    return _COMPLEMENT[step[1]] + _COMPLEMENT[step[0]]
+    return COMPLEMENT[step[1]] + COMPLEMENT[step[0]]
 
 
 @dataclass
@@ -120,9 +125,6 @@ def step_table(name: str = "olson1998") -> StepTable:
     as tabulated; their sign convention is that of Goodsell & Dickerson, which for roll agrees with 3DNA (A-tract
     steps have negative roll, compressing the minor groove).
     """
-    from dnarod._validate import choice
-    from dnarod.data import read_table
-
     choice("table", name, list(TABLES))
     params: dict[str, np.ndarray] = {}
     fc: dict[str, np.ndarray] = {}
@@ -191,10 +193,6 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     A window of one helical turn removes the local roll/tilt pattern and keeps only its mean; it does not follow
     the helical phase, so it is a smoothing of local strains, not an estimate of macroscopic curvature.
     """
-    from scipy.ndimage import uniform_filter1d
-
-    from dnarod._validate import integer
-
     w = integer("smoothing_bp", window, 1)
     if w % 2 == 0:
         raise ValueError(f"smoothing_bp must be odd (a centred window), got {w}")
@@ -238,8 +236,6 @@ class IntrinsicShape:
 
 
 def _step_rotations(params: np.ndarray) -> np.ndarray:
-    from dnarod.structure.frames import step_transform
-
     return np.array([step_transform(np.r_[0.0, 0.0, 0.0, p[3:]])[0] for p in params])
 
 
@@ -266,9 +262,6 @@ def intrinsic_shape(sequence: str, table: str | StepTable = "olson1998", step_nm
     -------
     IntrinsicShape
     """
-    from dnarod._validate import choice, positive
-    from dnarod.structure.frames import rotation_vector
-
     seq = validate_sequence(sequence)
     h = positive("step_nm", step_nm, "nm")
     choice("method", method, ["exact", "linear"])
@@ -320,8 +313,6 @@ def stiffness_profile(sequence: str, table: str | StepTable = "olson1998", step_
     StiffnessProfile
         Rigidities in kT nm: A = f (180/pi)^2 h.
     """
-    from dnarod._validate import choice, positive
-
     seq = validate_sequence(sequence)
     if len(seq) < 2:
         raise ValueError(f"sequence must have at least 2 bp (one step), got {len(seq)}")
@@ -389,9 +380,6 @@ def curvature_per_turn(repeat: str, n_repeats: int = 20, table: str | StepTable 
         ``bend_per_turn_deg`` and ``wedge_bend_per_turn_deg`` (degrees per helical turn),
         ``radius_of_curvature_nm``.
     """
-    from dnarod._validate import integer, positive
-    from dnarod.structure.frames import frames_from_step_parameters
-
     rep = validate_sequence(repeat, "repeat")
     P = len(rep)
     if P < 2:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod.data import structure_path
 from dnarod.structure import frames as fr
 from dnarod.structure.pdbio import BasePair, Duplex, read_duplexes
 
@@ -175,8 +176,6 @@ def cap_step_parameters(path: str | os.PathLike[str] | None = None) -> list[dict
     list of dict
         As :func:`duplex_steps`: ``step``, shift, slide, rise (Angstrom), tilt, roll, twist (deg), ``mid_frame``.
     """
-    from dnarod.data import structure_path
-
     src = structure_path("1cgp_dna") if path is None else path
     return duplex_steps(read_duplexes(src)[0])
 

@@ -27,13 +27,13 @@ from typing import Any
 import numpy as np
 
 from dnarod.data import bdna_nucleotide, standard_base
+from dnarod.sequence import COMPLEMENT
 from dnarod.structure import frames as fr
 
 _BASE_NAMES = {
     "DA": "A", "A": "A", "ADE": "A", "DC": "C", "C": "C", "CYT": "C",
     "DG": "G", "G": "G", "GUA": "G", "DT": "T", "T": "T", "THY": "T",
 }
-_COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
 _O3P_BOND_MAX = 2.5
 _NICK_MAX_ORIGIN_DISTANCE = 7.5
 
@@ -195,7 +195,7 @@ def find_pairs(nts: Sequence[Nucleotide], max_origin_distance: float = 4.5, max_
             if j <= i:
                 continue
             b = nts[j]
-            if _COMPLEMENT[a.base] != b.base or a.chain == b.chain and a.resnum == b.resnum:
+            if COMPLEMENT[a.base] != b.base or a.chain == b.chain and a.resnum == b.resnum:
                 continue
             if float(a.R[:, 2] @ b.R[:, 2]) > cos_max:
                 continue

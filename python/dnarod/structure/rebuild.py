@@ -28,11 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from dnarod._validate import finite, nonnegative
+from dnarod.sequence import COMPLEMENT, validate_sequence
+from dnarod.steps import frames_from_step_parameters
 from dnarod.structure import frames as fr
 from dnarod.structure import pdbio
 from dnarod.units import ANGSTROM_NM, DNA_O3P_BOND_ANGSTROM, DNA_RISE_NM
 
-_COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
 O3P_BOND_A = DNA_O3P_BOND_ANGSTROM
 """Ideal O3'-P bond length, Angstrom (from :mod:`dnarod.units`)."""
 
@@ -124,9 +126,6 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
         For bad sequences, array shapes, non-increasing s, rods whose length does not fit the sequence, or tangents
         that turn by more than 150 deg between nodes (too coarse to interpolate).
     """
-    from dnarod._validate import finite, nonnegative
-    from dnarod.sequence import validate_sequence
-
     seq = validate_sequence(sequence)
     if len(seq) < 2:
         raise ValueError(f"sequence must have at least 2 bp to be built on a rod, got {len(seq)}")
@@ -200,7 +199,7 @@ def ideal_bdna_frames(n_bp: int, twist_deg: float = 36.0, rise_A: float = 3.38) 
     p = np.zeros((n_bp - 1, 6))
     p[:, 2] = rise_A
     p[:, 5] = twist_deg
-    return fr.frames_from_step_parameters(p)
+    return frames_from_step_parameters(p)
 
 
 def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: tuple[str, str] = ("A", "B"),
@@ -234,8 +233,6 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         ``distances`` (list, Angstrom, strand I then strand II; with ``closed`` each strand ends with its N -> 1
         link), ``min``, ``max``, ``mean``, ``rms_dev`` from the ideal bond (``O3P_BOND_A``), ``n``.
     """
-    from dnarod.sequence import validate_sequence
-
     seq = validate_sequence(sequence)
     R = np.asarray(R, float)
     o = np.asarray(origin_A, float)
@@ -248,7 +245,7 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         prev_o3 = None
         for j in range(n):
             k = j if strand == 0 else n - 1 - j
-            base = seq[k] if strand == 0 else _COMPLEMENT[seq[k]]
+            base = seq[k] if strand == 0 else COMPLEMENT[seq[k]]
             Rb = R[k] if strand == 0 else R[k] @ fr.FLIP
             tpl = pdbio.nucleotide_template(base)
             resnum = first_resnum + j
