@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from dnarod.structure import analysis, pdbio, rebuild
-from dnarod import steps
+from dnarod import io, steps
 from dnarod.structure import frames as fr
 
 
@@ -78,7 +78,7 @@ def test_ideal_bdna_pdb_round_trip(tmp_path):
     P = _random_params(len(seq) - 1, seed=7) * np.array([1, 1, 1, 0.5, 0.5, 1])
     R, o = steps.frames_from_step_parameters(P)
     records, _ = rebuild.atomic_records(R, o, seq)
-    path = pdbio.write_pdb(tmp_path / "ideal.pdb", pdbio.pdb_atom_lines(records))
+    path = io.write_pdb(tmp_path / "ideal.pdb", io.pdb_atom_lines(records))
     dup = pdbio.read_duplexes(path)
     assert len(dup) == 1 and dup[0].sequence == seq
     back, _, _ = fr.step_parameters(dup[0].R, dup[0].origins)
@@ -146,7 +146,7 @@ def test_missing_file_and_no_duplex(tmp_path):
     R, o = rebuild.ideal_bdna_frames(8)
     records, _ = rebuild.atomic_records(R, o, "ACGTACGT")
     single = [r for r in records if r[0] == "A"]
-    path = pdbio.write_pdb(tmp_path / "single.pdb", pdbio.pdb_atom_lines(single))
+    path = io.write_pdb(tmp_path / "single.pdb", io.pdb_atom_lines(single))
     with pytest.raises(ValueError, match="no DNA duplex"):
         pdbio.read_duplexes(path)
     bad = tmp_path / "garbage.pdb"
@@ -160,7 +160,7 @@ def test_two_duplexes_are_separated(tmp_path):
     R, o = rebuild.ideal_bdna_frames(6)
     r1, _ = rebuild.atomic_records(R, o, "ACGGTA", chains=("A", "B"))
     r2, _ = rebuild.atomic_records(R, o + np.array([40.0, 0, 0]), "TTGCAA", chains=("C", "D"))
-    path = pdbio.write_pdb(tmp_path / "two.pdb", pdbio.pdb_atom_lines(r1 + r2))
+    path = io.write_pdb(tmp_path / "two.pdb", io.pdb_atom_lines(r1 + r2))
     dup = pdbio.read_duplexes(path)
     assert [d.sequence for d in dup] == ["ACGGTA", "TTGCAA"]
     assert dup[0].pairs[0].label == "A1A:B6T"
@@ -175,7 +175,7 @@ def test_cli_frames_and_ends(tmp_path):
 
     R, o = rebuild.ideal_bdna_frames(10, twist_deg=34.0, rise_A=3.3)
     r1, _ = rebuild.atomic_records(R, o, "ACGTTGCAAC")
-    path = pdbio.write_pdb(tmp_path / "dna.pdb", pdbio.pdb_atom_lines(r1))
+    path = io.write_pdb(tmp_path / "dna.pdb", io.pdb_atom_lines(r1))
     runner = CliRunner()
     res = runner.invoke(app, ["structure", "frames", str(path), "--json", str(tmp_path / "f.json"),
                               "--out", str(tmp_path / "tables")])
@@ -200,7 +200,7 @@ def test_mmcif_gives_the_same_frames(tmp_path):
     seq = "CGCGAATTCGCG"
     R, o = steps.frames_from_step_parameters(_random_params(len(seq) - 1, seed=11) * np.array([1, 1, 1, 0.5, 0.5, 1]))
     records, _ = rebuild.atomic_records(R, o, seq)
-    pdb = pdbio.write_pdb(tmp_path / "x.pdb", pdbio.pdb_atom_lines(records))
+    pdb = io.write_pdb(tmp_path / "x.pdb", io.pdb_atom_lines(records))
     st = gemmi.read_structure(str(pdb))
     st.setup_entities()
     st.make_mmcif_document().write_file(str(tmp_path / "x.cif"))

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from dnarod import io
 from dnarod.structure import analysis, pdbio, rebuild
-from dnarod import steps
+from dnarod import io, steps
 from dnarod.structure import frames as fr
 from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
 
@@ -178,7 +177,7 @@ def test_join_loop_to_bound_segments(tmp_path):
                                           o0=np.array([5.0, -3.0, 8.0]))
     seg1, _ = rebuild.atomic_records(R[:10], o[:10], seq[:10], chains=("C", "D"), keep_5p_phosphate=True)
     seg2, _ = rebuild.atomic_records(R[30:], o[30:], seq[30:], chains=("E", "F"), keep_5p_phosphate=True)
-    ops = pdbio.write_pdb(tmp_path / "ops.pdb", pdbio.pdb_atom_lines(seg1 + seg2))
+    ops = io.write_pdb(tmp_path / "ops.pdb", io.pdb_atom_lines(seg1 + seg2))
     case = analysis.ends_report(ops)["cases"][2]  # last pair of segment 1 -> first pair of segment 2
     assert case["start_bp"] == "C10T:D1A" and case["end_bp"].startswith("E1")
     R0 = np.column_stack([case["d1_0"], case["d2_0"], case["d3_0"]])

@@ -1,4 +1,4 @@
-"""File output: atomic writes of JSON, CSV and HDF5, and checkpoint files.
+"""File output: atomic writes of JSON, CSV, HDF5 (and H5MD trajectories), PDB and XYZ.
 
 Every file is first written to a temporary file in the destination directory and then renamed over the
 target (``os.replace`` is atomic on POSIX), so an interrupted run never leaves a truncated result behind.
@@ -11,11 +11,18 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
+
+from dnarod import __version__
+from dnarod.units import ANGSTROM_NM
+
+_ANGSTROM_PER_NM = 1.0 / ANGSTROM_NM
+# exactly 10.0 in binary: x * _ANGSTROM_PER_NM is the correctly rounded 10 x, as x / ANGSTROM_NM (0.1 rounded) is not
 
 
 @contextlib.contextmanager
@@ -90,8 +97,6 @@ def write_hdf5(path: str | os.PathLike[str], groups: Mapping[str, Mapping[str, A
 
     Scalars and strings become attributes of their group; arrays become datasets.
     """
-    import h5py
-
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             for k, v in (attrs or {}).items():
@@ -182,10 +187,6 @@ def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: 
     bonds : ndarray, shape (n_bonds, 2), optional
         Bonded pairs (particle indices), stored in /connectivity.
     """
-    import h5py
-
-    from dnarod import __version__
-
     pos = np.asarray(positions_nm, dtype=float)
     if pos.ndim != 3 or pos.shape[2] != 3:
         raise ValueError(f"positions_nm must have shape (frames, particles, 3), got {pos.shape}")
@@ -212,27 +213,97 @@ def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: 
     return Path(path)
 
 
-def write_chain_pdb(path: str | os.PathLike[str], positions_nm: np.ndarray, *, resname: str = "BEA") -> Path:
-    """One chain configuration as a PDB of bonded pseudo-atoms (coordinates in Angstrom) for VMD/PyMOL."""
-    x = np.asarray(positions_nm, dtype=float) * 10.0
+# --- PDB -------------------------------------------------------------------------------------------
+PdbRecord = tuple[str, str, int, str, Any, str]
+"""One atom: (chain, residue name, residue number, atom name, xyz in Angstrom, element)."""
+
+
+def _atom_field(name: str) -> str:
+    # PDB atom names of one-letter elements start in column 14
+    return f" {name:<3s}" if len(name) < 4 else name
+
+
+def pdb_atom_lines(records: Iterable[PdbRecord], start_serial: int = 1, hetatm: bool = False,
+                   ter: bool = True) -> list[str]:
+    """Format atom records as fixed-column PDB ATOM (or HETATM) lines.
+
+    Parameters
+    ----------
+    records : iterable of (chain, resname, resnum, atom_name, xyz, element)
+        Coordinates in Angstrom; occupancy 1.00 and B factor 0.00 are written.
+    start_serial : int
+        Serial number of the first atom.
+    hetatm : bool
+        Write HETATM instead of ATOM records.
+    ter : bool
+        Close each chain with a TER record (which takes a serial number); False for a bare pseudo-atom trace.
+
+    Returns
+    -------
+    list of str
+    """
+    lines: list[str] = []
+    serial = start_serial
+    prev_chain = None
+    last = None
+    kind = "HETATM" if hetatm else "ATOM  "
+    for chain, resname, resnum, name, xyz, element in records:
+        if ter and prev_chain is not None and chain != prev_chain and last is not None:
+            lines.append(f"TER   {serial:5d}      {last[1]:>3s} {last[0]}{last[2]:4d}")
+            serial += 1
+        x, y, z = (float(v) for v in xyz)
+        lines.append(f"{kind}{serial:5d} {_atom_field(name)} {resname:>3s} {chain}{resnum:4d}    "
+                     f"{x:8.3f}{y:8.3f}{z:8.3f}{1.0:6.2f}{0.0:6.2f}          {element:>2s}")
+        serial += 1
+        prev_chain = chain
+        last = (chain, resname, resnum)
+    if ter and last is not None:
+        lines.append(f"TER   {serial:5d}      {last[1]:>3s} {last[0]}{last[2]:4d}")
+    return lines
+
+
+def write_pdb(path: str | os.PathLike[str], lines: Sequence[str], remarks: Sequence[str] = (),
+              conect: Sequence[tuple[int, int]] = ()) -> Path:
+    """Write a PDB file atomically: REMARK 1 lines, the atom ``lines`` (:func:`pdb_atom_lines`), CONECT, END.
+
+    This is dnarod's one PDB text writer (rod centrelines, bead chains, all-atom and coarse models);
+    :func:`dnarod.structure.pdbio.write_joined_pdb` adds built chains to an existing structure with gemmi.
+    """
+    out = [f"REMARK   1 {r}"[:80] for r in remarks]
+    out += list(lines)
+    out += [f"CONECT{a:5d}{b:5d}" for a, b in conect]
+    out.append("END")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(out) + "\n")
+    return Path(path)
+
+
+def write_chain_pdb(path: str | os.PathLike[str], positions_nm: np.ndarray, *, resname: str = "BEA",
+                    atom_name: str = "C", remark: str = "dnarod bead-rod chain, coordinates in Angstrom") -> Path:
+    """A chain of pseudo-atoms (one per point, bonded in order) as a PDB for VMD/PyMOL.
+
+    Parameters
+    ----------
+    positions_nm : ndarray, shape (particles, 3)
+        Positions in nm (written in Angstrom), at most 99999.
+    resname, atom_name : str
+        Residue and atom names (element C); residue numbers run 1, 2, ... (modulo 10000), chain A.
+    remark : str
+        The REMARK 1 line.
+    """
+    x = np.asarray(positions_nm, dtype=float) * _ANGSTROM_PER_NM
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"positions_nm must have shape (particles, 3), got {x.shape}")
     if x.shape[0] > 99999:
         raise ValueError("PDB output holds at most 99999 pseudo-atoms")
-    lines = ["REMARK   1 dnarod bead-rod chain, coordinates in Angstrom"]
-    for i, (a, b, c) in enumerate(x, start=1):
-        lines.append(f"ATOM  {i:5d}  C   {resname} A{i % 10000:4d}    {a:8.3f}{b:8.3f}{c:8.3f}  1.00  0.00           C")
-    for i in range(1, len(x)):
-        lines.append(f"CONECT{i:5d}{i + 1:5d}")
-    lines.append("END")
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
-    return Path(path)
+    records = [("A", resname, i % 10000, atom_name, xyz, "C") for i, xyz in enumerate(x, start=1)]
+    return write_pdb(path, pdb_atom_lines(records, ter=False), remarks=[remark],
+                     conect=[(i, i + 1) for i in range(1, len(x))])
 
 
 def write_xyz(path: str | os.PathLike[str], positions_nm: np.ndarray, comment: str = "") -> Path:
     """Configurations (frames, particles, 3) or (particles, 3) as XYZ (Angstrom)."""
-    x = np.asarray(positions_nm, dtype=float) * 10.0
+    x = np.asarray(positions_nm, dtype=float) * _ANGSTROM_PER_NM
     if x.ndim == 2:
         x = x[None]
     out = []

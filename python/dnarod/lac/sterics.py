@@ -38,10 +38,10 @@ def structure_atoms(path: Any, chains: Any) -> np.ndarray:
     ValueError
         If the file cannot be read or holds none of the chains.
     """
-    from dnarod.structure.pdbio import _read_gemmi
+    from dnarod.structure.pdbio import read_structure
 
     want = set(chains)
-    st = _read_gemmi(path)
+    st = read_structure(path)
     xyz = [(a.pos.x, a.pos.y, a.pos.z) for ch in st[0] if ch.name in want for res in ch for a in res
            if a.element.name not in ("H", "D")]
     if not xyz:

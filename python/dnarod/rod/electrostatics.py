@@ -732,14 +732,14 @@ def phosphate_charges(pdb_path: str | Path, chains: Any = None, charge_model: st
     from dnarod.electrostatics import dna_charge_e_per_nm
     from dnarod.units import DNA_RISE_NM
 
-    from dnarod.structure.pdbio import _read_gemmi
+    from dnarod.structure.pdbio import read_structure
 
     path = Path(pdb_path)
     if isinstance(chains, str):
         chains = [chains]
     want = None if chains is None else {str(c) for c in chains}
     # the project's reader: falls back to 72-column PDB records for old files with junk in the charge columns
-    st = _read_gemmi(path)
+    st = read_structure(path)
     if len(st) == 0:
         raise ValueError(f"{path}: no model in the structure")
     model = st[0]

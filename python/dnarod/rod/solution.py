@@ -352,7 +352,7 @@ class RodSolution:
 
     def to_pdb(self, path: str | Path, spacing_nm: float | None = None) -> Path:
         """Centreline pseudo-atoms (one CA per node or per ``spacing_nm``) bonded in a chain, Angstrom units."""
-        from dnarod.io import atomic_path
+        from dnarod.io import write_chain_pdb
 
         s, r = self.s_nm, self.r_nm
         if spacing_nm is not None:
@@ -364,15 +364,8 @@ class RodSolution:
         n = len(r)
         if n > 9999:
             raise ValueError(f"PDB holds at most 9999 pseudo-atoms here, got {n}; pass spacing_nm")
-        lines = ["REMARK   1 dnarod rod centreline pseudo-atoms (coordinates in Angstrom)"]
-        for i, (x, y, z) in enumerate(r * 10.0, start=1):
-            lines.append(f"ATOM  {i:5d}  CA  ROD A{i:4d}    {x:8.3f}{y:8.3f}{z:8.3f}  1.00  0.00           C")
-        for i in range(1, n):
-            lines.append(f"CONECT{i:5d}{i + 1:5d}")
-        lines.append("END")
-        with atomic_path(path) as tmp:
-            tmp.write_text("\n".join(lines) + "\n")
-        return Path(path)
+        return write_chain_pdb(path, r, resname="ROD", atom_name="CA",
+                               remark="dnarod rod centreline pseudo-atoms (coordinates in Angstrom)")
 
     def plot_3d(self, ax: Any = None, *, frames_every: int = 0, color: str = "C0", title: str | None = None):
         """Draw the centreline (and optionally d1 every ``frames_every`` nodes) on a 3-D matplotlib axis."""

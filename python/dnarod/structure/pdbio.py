@@ -1,6 +1,8 @@
-"""Reading nucleic-acid structures (PDB / mmCIF via gemmi), finding Watson-Crick pairs and duplexes; PDB writing.
+"""Reading nucleic-acid structures (PDB / mmCIF via gemmi), finding Watson-Crick pairs and duplexes.
 
-This is the I/O module of :mod:`dnarod.structure`: it is the only one that opens structure files.
+This is the I/O module of :mod:`dnarod.structure`: it is the only one that opens structure files
+(:func:`read_structure`). PDB text is written by :func:`dnarod.io.write_pdb`; :func:`write_joined_pdb` adds
+built chains to a structure read here (gemmi writes it).
 
 Duplex detection
 ----------------
@@ -19,14 +21,16 @@ Duplex detection
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 
 from dnarod.data import bdna_nucleotide, standard_base
+from dnarod.io import atomic_path
 from dnarod.sequence import COMPLEMENT
 from dnarod.structure import frames as fr
 
@@ -141,7 +145,7 @@ def read_nucleotides(path: str | os.PathLike[str], model_index: int = 0) -> list
         When the file is missing or unreadable.
     """
     p = Path(path)
-    st = _read_gemmi(p)
+    st = read_structure(p)
     if len(st) == 0:
         raise ValueError(f"structure file {str(p)!r} holds no model")
     if not 0 <= model_index < len(st):
@@ -356,63 +360,33 @@ def read_duplexes(path: str | os.PathLike[str], model_index: int = 0, min_pairs:
     return dup
 
 
-# --- writing ---------------------------------------------------------------------------------------
-
-_RESNAME = {"A": "DA", "C": "DC", "G": "DG", "T": "DT"}
-
-
-def _element(name: str) -> str:
-    return name.lstrip("0123456789")[0]
-
-
-def _atom_field(name: str) -> str:
-    # PDB atom names of one-letter elements start in column 14
-    return f" {name:<3s}" if len(name) < 4 else name
-
-
-def pdb_atom_lines(records: Iterable[tuple[str, str, int, str, np.ndarray, str]], start_serial: int = 1,
-                   hetatm: bool = False) -> list[str]:
-    """Format ``(chain, resname, resnum, atom_name, xyz, element)`` records as PDB ATOM lines (TER after chains)."""
-    lines: list[str] = []
-    serial = start_serial
-    prev_chain = None
-    last = None
-    kind = "HETATM" if hetatm else "ATOM  "
-    for chain, resname, resnum, name, xyz, element in records:
-        if prev_chain is not None and chain != prev_chain and last is not None:
-            lines.append(f"TER   {serial:5d}      {last[1]:>3s} {last[0]}{last[2]:4d}")
-            serial += 1
-        x, y, z = (float(v) for v in xyz)
-        lines.append(f"{kind}{serial:5d} {_atom_field(name)} {resname:>3s} {chain}{resnum:4d}    "
-                     f"{x:8.3f}{y:8.3f}{z:8.3f}{1.0:6.2f}{0.0:6.2f}          {element:>2s}")
-        serial += 1
-        prev_chain = chain
-        last = (chain, resname, resnum)
-    if last is not None:
-        lines.append(f"TER   {serial:5d}      {last[1]:>3s} {last[0]}{last[2]:4d}")
-    return lines
-
-
-def write_pdb(path: str | os.PathLike[str], lines: Sequence[str], remarks: Sequence[str] = (),
-              conect: Sequence[tuple[int, int]] = ()) -> Path:
-    """Write PDB ``lines`` (ATOM/TER records) with REMARKs and optional CONECT records, atomically."""
-    from dnarod.io import atomic_path
-
-    out = [f"REMARK   1 {r}"[:80] for r in remarks]
-    out += list(lines)
-    out += [f"CONECT{a:5d}{b:5d}" for a, b in conect]
-    out.append("END")
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(out) + "\n")
-    return Path(path)
-
+# --- structure files ---------------------------------------------------------------------------
 
 def chain_names(path: str | os.PathLike[str], model_index: int = 0) -> set[str]:
     """Chain names of one model of a structure file."""
-    return {ch.name for ch in _read_gemmi(path)[model_index]}
+    return {ch.name for ch in read_structure(path)[model_index]}
 
 
-def _read_gemmi(path: str | os.PathLike[str]):  # noqa: ANN202 - gemmi.Structure
+def read_structure(path: str | os.PathLike[str]):  # noqa: ANN201 - gemmi.Structure
+    """Read a PDB or mmCIF file with gemmi: the one structure reader of dnarod.
+
+    Old PDB entries with junk in the columns beyond 72 (e.g. 1CGP) are read again as 72-column records.
+
+    Parameters
+    ----------
+    path : path
+        PDB or mmCIF file.
+
+    Returns
+    -------
+    gemmi.Structure
+        Coordinates in Angstrom, as in the file.
+
+    Raises
+    ------
+    ValueError
+        When the file is missing or cannot be read as PDB/mmCIF.
+    """
     import gemmi
 
     p = Path(path)
@@ -429,12 +403,13 @@ def _read_gemmi(path: str | os.PathLike[str]):  # noqa: ANN202 - gemmi.Structure
 
 def write_joined_pdb(path: str | os.PathLike[str], structure: str | os.PathLike[str],
                      records: Sequence[tuple[str, str, int, str, np.ndarray, str]], remarks: Sequence[str] = ()) -> Path:
-    """Write model 0 of ``structure`` followed by the new chains of ``records`` (see :func:`pdb_atom_lines`)."""
+    """Write model 0 of ``structure`` followed by the new chains of ``records`` (see :func:`dnarod.io.pdb_atom_lines`).
+
+    The structure is copied by gemmi (it knows every record of the input); the new chains are added to it.
+    """
     import gemmi
 
-    from dnarod.io import atomic_path
-
-    st = _read_gemmi(path=structure)
+    st = read_structure(path=structure)
     for i in range(len(st) - 1, 0, -1):
         del st[i]
     model = st[0]
@@ -484,8 +459,6 @@ def read_rod_solution(path: str | os.PathLike[str]) -> dict[str, Any]:
         ``quaternion`` (w, x, y, z), and ``closed`` (bool, from the group attribute; False when absent). Without
         director datasets the directors come from the quaternions.
     """
-    import h5py
-
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"rod solution file {str(p)!r} does not exist")

@@ -16,7 +16,8 @@ Conventions
   x): strand I is chain A, residues 1..N 5'->3'; strand II is chain B, residues 1..N 5'->3' (residue j pairs with
   strand-I residue N + 1 - j). The 5'-terminal phosphates are left out.
 
-Geometry functions here take and return arrays; writing files goes through :mod:`dnarod.structure.pdbio`.
+Geometry functions here take and return arrays; PDB files are written by :func:`dnarod.io.write_pdb`
+(structures read and joined by :mod:`dnarod.structure.pdbio`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from dnarod._validate import finite, nonnegative
+from dnarod.io import pdb_atom_lines, write_pdb
 from dnarod.sequence import COMPLEMENT, validate_sequence
 from dnarod.steps import frames_from_step_parameters
 from dnarod.structure import frames as fr
@@ -272,10 +274,10 @@ def write_atomic_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: s
     """Write an all-atom model of ``bp`` (see :func:`atomic_records`) and return a report with O3'-P statistics."""
     seq = bp.sequence if sequence is None else sequence
     records, stats = atomic_records(bp.R, bp.origin_A, seq, closed=bp.closed)
-    lines = pdbio.pdb_atom_lines(records)
-    pdbio.write_pdb(path, lines, remarks=[
+    lines = pdb_atom_lines(records)
+    write_pdb(path, lines, remarks=[
         "dnarod all-atom B-DNA built on a rod solution (3DNA B-DNA templates, Olson 2001 frames)",
-        f"{len(seq)} bp{' closed circle' if bp.closed else ''}, rise {bp.rise_nm * 10:.3f} A; "
+        f"{len(seq)} bp{' closed circle' if bp.closed else ''}, rise {bp.rise_nm / ANGSTROM_NM:.3f} A; "
         f"strand I chain A, strand II chain B",
         f"O3'-P min {stats['min']:.3f} mean {stats['mean']:.3f} max {stats['max']:.3f} A",
     ])
@@ -316,7 +318,7 @@ def write_coarse_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: s
                      axes: bool = False) -> dict[str, Any]:
     """Write the coarse model (:func:`coarse_records`) with CONECT records; returns a small report."""
     recs, bonds = coarse_records(bp, axes)
-    pdbio.write_pdb(path, pdbio.pdb_atom_lines(recs, hetatm=True),
+    write_pdb(path, pdb_atom_lines(recs, hetatm=True),
                     remarks=["dnarod coarse model: one pseudo-atom per base pair"
                              + (" with frame axes D1 D2 D3 (3 A)" if axes else "")],
                     conect=bonds)
