@@ -4,8 +4,8 @@
    Rust kernel ``DebyeHuckel.self_energy_forces`` against a vectorised NumPy all-pairs implementation of the
    same sum, in the same run (goal >= 20x).
 2. Cost of an electrostatic loop solve relative to the plain solve (goal: no more than a few times): a 26 nm
-   clamped loop (ring -> move_end, as in tests/test_rod_electrostatics.py), then electrostatics at 25 mM by
-   continuation in lambda_D / lambda_D(25 mM) from 0 to 1 in 4 natural steps. Two ratios: the full pipeline
+   clamped loop (ring -> move_end: ``dnarod.electrostatics.examples.clamped_loop``, the loop of
+   tests/test_rod_electrostatics.py), then electrostatics at 25 mM by continuation in lambda_D / lambda_D(25 mM) from 0 to 1 in 4 natural steps. Two ratios: the full pipeline
    (ring -> loop -> 25 mM) against the plain pipeline (ring -> loop), and one electrostatic Newton iteration
    against one plain Newton iteration on the same mesh.
 3. The same on the 76-bp lac-like loop of tests/test_bvp_continuation.py (intrinsic twist, A1/A2 = 4, 374
@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from dnarod.electrostatics import DebyeHuckel, line_charges
+from dnarod.electrostatics.examples import clamped_loop
 
 
 def _numpy_self(dh: DebyeHuckel, x: np.ndarray, q: np.ndarray, s: np.ndarray) -> tuple[float, np.ndarray]:
@@ -54,21 +55,6 @@ def _time(fn, repeat: int) -> tuple[float, object]:
     return best, out
 
 
-def _loop():
-    from dnarod.bvp.continuation import continuation, move_end
-    from dnarod.geometry import quat_from_axis_angle, quat_mul
-    from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
-
-    m = dna_model(26.0)
-    ring = ring_problem(m, 0.0)
-    q_end = quat_mul(ring.bc.start.q, quat_from_axis_angle([0.3, -0.5, 0.8], 1.0))
-    target = BoundaryConditions(ring.bc.start, ClampedEnd([4.0, -1.5, 1.0], q_end))
-    br = continuation(move_end(ring, target), 0.0, 1.0, lambda s: ring_state(m, 0.0, s), step=0.2,
-                      stability=False)
-    assert br.completed, br.message
-    return br.last
-
-
 def run(quick: bool) -> list[dict]:
     rows = []
     # --- 1. kernel -------------------------------------------------------------------------------------
@@ -95,9 +81,9 @@ def run(quick: bool) -> list[dict]:
     # --- 2. solve cost -----------------------------------------------------------------------------------
     from dnarod.bvp import solve
     from dnarod.bvp.continuation import continuation
-    from dnarod.rod.electrostatics import ionic_strength_family
+    from dnarod.electrostatics import ionic_strength_family
 
-    tp, loop = _time(_loop, 1 if quick else 3)
+    tp, loop = _time(clamped_loop, 1 if quick else 3)
     dh = DebyeHuckel(25.0)
     fam = ionic_strength_family(loop.problem, dh)
 
@@ -149,7 +135,7 @@ def _lac_loop():
 def _lac_rows(quick: bool) -> list[dict]:
     """Pipeline cost on the 374-node lac-like loop, charge grid against charges at the nodes."""
     from dnarod.bvp.continuation import continuation
-    from dnarod.rod.electrostatics import DEFAULT_CHARGE_SPACING_NM, ionic_strength_family
+    from dnarod.electrostatics import DEFAULT_CHARGE_SPACING_NM, ionic_strength_family
 
     rows = []
     tp, loop = _time(_lac_loop, 1 if quick else 2)

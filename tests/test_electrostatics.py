@@ -195,7 +195,7 @@ def _pb_amplitude_by_collocation(kappa_a: float, surface_field: float) -> float:
 def test_stigter_charge():
     from scipy.special import k1
 
-    from dnarod.electrostatics import _pb_far_field, stigter_charge_e_per_nm
+    from dnarod.electrostatics import pb_far_field_amplitude, stigter_charge_e_per_nm
 
     lb = bjerrum_length_nm()
     # weakly charged cylinder: PB is linear, nu_eff = nu / (kappa a K1(kappa a)) (Debye-Hueckel cylinder)
@@ -206,7 +206,7 @@ def test_stigter_charge():
     for I in (10.0, 100.0):
         ka = 1.0 / debye_length_nm(I)
         field = 2 * lb * (2 / 0.34) / ka
-        assert _pb_far_field(ka, field) == pytest.approx(_pb_amplitude_by_collocation(ka, field), rel=1e-4)
+        assert pb_far_field_amplitude(ka, field) == pytest.approx(_pb_amplitude_by_collocation(ka, field), rel=1e-4)
     nu = [stigter_charge_e_per_nm(I) for I in (10.0, 25.0, 100.0)]
     # nonlinear screening near the surface: far below the bare charge, above Manning's, rising with the salt
     assert dna_charge_e_per_nm("manning") < nu[0] < nu[1] < nu[2] < 2 / 0.34

@@ -8,12 +8,12 @@ import pytest
 from scipy.integrate import quad
 
 from dnarod.bvp import solve
-from dnarod.bvp.continuation import continuation, move_end
-from dnarod.electrostatics import DebyeHuckel
-from dnarod.geometry import quat_from_axis_angle, quat_mul
-from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
-from dnarod.rod.electrostatics import (DEFAULT_CHARGE_SPACING_NM, electrostatic_energy_kT, ionic_strength_family,
-                                       node_weights, phosphate_charges, rod_electrostatic_force, with_electrostatics)
+from dnarod.bvp.continuation import continuation
+from dnarod.electrostatics import (DEFAULT_CHARGE_SPACING_NM, DebyeHuckel, electrostatic_energy_kT,
+                                   ionic_strength_family, node_weights, phosphate_charges, read_solution,
+                                   rod_electrostatic_force, with_electrostatics)
+from dnarod.electrostatics.examples import clamped_loop
+from dnarod.rod import dna_model, ring_problem
 
 
 def _helix(M: int, L: float = 26.0, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -29,14 +29,7 @@ def _helix(M: int, L: float = 26.0, seed: int | None = None) -> tuple[np.ndarray
 @pytest.fixture(scope="module")
 def loop():
     """A bent clamped loop of 26 nm (ends 4.4 nm apart), from the ring by moving the end (no electrostatics)."""
-    m = dna_model(26.0)
-    ring = ring_problem(m, 0.0)
-    q_end = quat_mul(ring.bc.start.q, quat_from_axis_angle([0.3, -0.5, 0.8], 1.0))
-    target = BoundaryConditions(ring.bc.start, ClampedEnd([4.0, -1.5, 1.0], q_end))
-    br = continuation(move_end(ring, target), 0.0, 1.0, lambda s: ring_state(m, 0.0, s), step=0.2,
-                      stability=False)
-    assert br.completed, br.message
-    return br.last
+    return clamped_loop()
 
 
 def _central_differences(ef, s, r, h=1e-5, jacobian=False):
@@ -488,15 +481,13 @@ def test_debye_fraction_continuation_from_zero_is_reversible(loop):
 def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
     """Save a loop solved with a footprint, fixed charges and Stigter's charge; the loaded solution carries the
     same load (same energy and force on its mesh) and re-solves in no Newton step."""
-    from dnarod.rod.solution import RodSolution
-
     src = np.array([[0.0, 0.0, -2.5], [0.5, 0.3, -3.0]])
     dh = DebyeHuckel(25.0, charge_model="stigter")
     prob = with_electrostatics(loop.problem, dh, charge_profile=_footprint, sources_nm=src,
                                source_charges_e=[-0.3, -0.3])
     sol = solve(prob, loop)
     path = sol.save_hdf5(tmp_path / "elec.h5")
-    back = RodSolution.load_hdf5(path)
+    back = read_solution(path)
     ef0, ef1 = sol.problem.model.external_force, back.problem.model.external_force
     assert ef1.dh == dh and ef1.charge_spacing_nm == ef0.charge_spacing_nm
     np.testing.assert_array_equal(ef1.sources_nm, src)

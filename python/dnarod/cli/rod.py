@@ -225,7 +225,7 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
         steps = int(stage.get("steps", 10))
         prob = sol.problem
         if par == "electrostatics":
-            from dnarod.rod.electrostatics import ionic_strength_family
+            from dnarod.electrostatics import ionic_strength_family
 
             if dh is None:
                 raise ValueError("an electrostatics stage needs [electrostatics] ionic_strength_mM "

@@ -375,7 +375,7 @@ def operator_phosphates(pdb_path: Any, temperature_K: float = 298.15) -> tuple[N
 
     The model is GPL-3.0 and not shipped with dnarod: pass its path (e.g. from the developers' ../shared).
     """
-    from dnarod.rod.electrostatics import phosphate_charges
+    from dnarod.electrostatics import phosphate_charges
 
     return phosphate_charges(pdb_path, chains=list(OPERATOR_CHAINS), temperature_K=temperature_K)
 
@@ -395,7 +395,7 @@ def add_electrostatics(solution: RodSolution, ionic_strengths_mM: Any = (100.0, 
     list of (ionic_strength_mM, solution, electrostatic_energy_kT)
     """
     from dnarod.electrostatics import DebyeHuckel
-    from dnarod.rod.electrostatics import electrostatic_energy_kT, ionic_strength_family
+    from dnarod.electrostatics import electrostatic_energy_kT, ionic_strength_family
 
     say = progress or (lambda _m: None)
     Is = [V.positive("ionic_strength_mM", i, "mM") for i in np.atleast_1d(ionic_strengths_mM)]

@@ -417,7 +417,7 @@ def _problem_from_parameters(params: dict[str, Any]) -> RodProblem | None:
         return None
     if params.get("electrostatics"):
         # outside the try: a load that cannot be rebuilt must not silently vanish from the problem
-        from dnarod.rod.electrostatics import load_from_parameters
+        from dnarod.electrostatics import load_from_parameters
 
         problem = load_from_parameters(problem, params["electrostatics"])
     return problem
