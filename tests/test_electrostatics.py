@@ -22,7 +22,7 @@ def test_screening_constants():
     assert water_relative_permittivity(298.15) == pytest.approx(78.30, abs=0.02)
     # e^2 / (4 pi eps0 k_B) = 1.67101e-5 m K
     assert bjerrum_length_nm(298.15) == pytest.approx(1.67101e-5 / (78.303 * 298.15) * 1e9, rel=1e-4)
-    # the familiar 0.304 / sqrt(I [M]) nm at 25 C
+    # the familiar 0.304 / sqrt(I [M]) nm at 25 C (0.3038: docs/electrostatics.md, test_numbers_quoted_in_the_docs)
     for I in (10.0, 25.0, 100.0):
         assert debye_length_nm(I) == pytest.approx(0.304 / math.sqrt(I / 1000.0), rel=0.01)
     assert debye_length_nm(0.0) == math.inf
@@ -285,3 +285,32 @@ def test_wlc_cli_json_carries_the_energies(tmp_path):
         res = runner.invoke(app, ["wlc", "bd", "--duration-us", "1", "--no-progress", "--out", str(tmp_path / "b"),
                                   *bad])
         assert res.exit_code == 2 and word in res.output, res.output
+
+
+def test_numbers_quoted_in_the_docs():
+    """docs/electrostatics.md quotes the model's numbers in a table of (code expression, value): every value is
+    the expression, evaluated in dnarod.electrostatics, rounded to the digits shown; the prose quotes the same."""
+    import re
+    from pathlib import Path
+
+    import dnarod.electrostatics as E
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "electrostatics.md").read_text()
+    block = doc.split("<!-- numbers: begin")[1].split("<!-- numbers: end -->")[0]
+    rows = re.findall(r"^\| ([^|]+?) \| `([^`]+)` \| (-?[0-9.]+) \|$", block, flags=re.M)
+    assert len(rows) == 13, rows
+    names = {k: getattr(E, k) for k in E.__all__}
+    quoted = {}
+    for label, expr, value in rows:
+        got = eval(expr, {"__builtins__": {}, "math": math, **names})  # noqa: S307 - the project's own doc
+        decimals = len(value.split(".")[1]) if "." in value else 0
+        assert abs(got - float(value)) <= 0.5 * 10.0**-decimals * (1 + 1e-9), (label, expr, got, value)
+        quoted[label] = value
+    # the prose states the same numbers
+    assert f"l_B = {quoted['Bjerrum length l_B (nm)']} nm" in doc
+    assert f"lambda_D = {quoted['lambda_D sqrt(I / M) (nm)']} / sqrt(I / M) nm" in doc
+    assert f"eps_r = {quoted['relative permittivity of water eps_r']} at 25 C" in doc
+    assert f"nu = e / l_B = **{quoted['Manning charge nu = e / l_B (e/nm)']} e/nm**" in doc
+    assert f"xi = l_B / (0.17 nm) = {quoted['Manning parameter xi = l_B / (0.17 nm)']}" in doc
+    for mM in ("100", "25", "10"):
+        assert f"{quoted[f'Debye length at {mM} mM (nm)']} nm ({mM} mM)" in doc.replace("\n  ", " ")

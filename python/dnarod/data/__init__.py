@@ -12,6 +12,8 @@ from importlib import resources
 
 import numpy as np
 
+from dnarod._validate import choice
+
 STEP_TABLES = {
     "olson1998": "olson1998_step_params_and_force_constants.csv",
     "olson1998_averages": "olson1998_step_averages.csv",
@@ -38,8 +40,6 @@ def read_table(name: str) -> tuple[tuple[str, ...], tuple[dict[str, str], ...], 
     (columns, rows, citation)
         Column names, rows as dicts of strings, and the ``#`` header comment (the citation).
     """
-    from dnarod._validate import choice
-
     choice("table", name, list(STEP_TABLES))
     text = _text("step_tables", STEP_TABLES[name])
     comments = [ln[1:].strip() for ln in text.splitlines() if ln.startswith("#")]
@@ -72,8 +72,6 @@ def standard_base(base: str) -> dict[str, np.ndarray]:
     dict
         Atom name -> (3,) coordinates in Angstrom, base atoms and C1'.
     """
-    from dnarod._validate import choice
-
     choice("base", base, ["A", "C", "G", "T"])
     return _parse_pdb_atoms(_text("standard_bases", f"Atomic_{base}.pdb"))
 
@@ -85,8 +83,6 @@ def bdna_nucleotide(base: str) -> dict[str, np.ndarray]:
     Atom names follow the PDB v3 convention (``OP1``, ``OP2``, primes as ``'``); the order is that of the file
     (phosphate first, then sugar, then base).
     """
-    from dnarod._validate import choice
-
     choice("base", base, ["A", "C", "G", "T"])
     return _parse_pdb_atoms(_text("standard_bases", f"BDNA_{base}.pdb"))
 
@@ -97,7 +93,5 @@ PACKAGED_STRUCTURES = {"1cgp_dna": "1cgp_dna.pdb"}
 
 def structure_path(name: str) -> str:
     """File-system path of a packaged structure (``'1cgp_dna'``: the DNA of wwPDB 1CGP)."""
-    from dnarod._validate import choice
-
     choice("structure", name, list(PACKAGED_STRUCTURES))
     return str(resources.files(__name__).joinpath("structures", PACKAGED_STRUCTURES[name]))
