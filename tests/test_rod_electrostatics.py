@@ -511,3 +511,29 @@ def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
     assert last.summary()["energy_electrostatic_kT"] == pytest.approx(
         electrostatic_energy_kT(last, dh, charge_profile=_footprint, sources_nm=src, source_charges_e=[-0.3, -0.3]),
         rel=1e-9)
+
+
+def test_read_solution_rebuilds_a_load_the_rod_reader_only_recorded(loop, tmp_path, monkeypatch):
+    """``read_solution`` rebuilds the load itself when the rod reader keeps only the record (``load_parameters``,
+    the rod room not knowing electrostatics): the same load as a direct rebuild."""
+    from dnarod.rod.solution import RodSolution
+
+    dh = DebyeHuckel(25.0)
+    sol = solve(with_electrostatics(loop.problem, dh, sources_nm=[[0.0, 0.0, -2.5]], source_charges_e=[-0.3]),
+                loop)
+    path = sol.save_hdf5(tmp_path / "rec.h5")
+    name = "read" if hasattr(RodSolution, "read") else "load_hdf5"
+    original = getattr(RodSolution, name)
+
+    def record_only(p):
+        s = original(p)
+        s.load_parameters = s.problem.meta["electrostatics"]
+        s.problem = s.problem.with_model(external_force=None)
+        return s
+
+    monkeypatch.setattr(RodSolution, name, staticmethod(record_only))
+    back = read_solution(path)
+    ef0, ef1 = sol.problem.model.external_force, back.problem.model.external_force
+    assert ef1 is not None and ef1.dh == dh
+    np.testing.assert_array_equal(ef1.sources_nm, [[0.0, 0.0, -2.5]])
+    assert ef1.energy(back.s_nm, back.r_nm) == ef0.energy(sol.s_nm, sol.r_nm)
