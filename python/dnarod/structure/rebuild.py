@@ -16,7 +16,8 @@ Conventions
   x): strand I is chain A, residues 1..N 5'->3'; strand II is chain B, residues 1..N 5'->3' (residue j pairs with
   strand-I residue N + 1 - j). The 5'-terminal phosphates are left out.
 
-Geometry functions here take and return arrays; writing files goes through :mod:`dnarod.structure.pdbio`.
+Geometry functions here take and return arrays; PDB files are written by :func:`dnarod.io.write_pdb`
+(structures read and joined by :mod:`dnarod.structure.pdbio`).
 """
 
 from __future__ import annotations
@@ -28,11 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from dnarod._validate import finite, nonnegative
+from dnarod.io import pdb_atom_lines, write_pdb
+from dnarod.sequence import COMPLEMENT, validate_sequence
+from dnarod.steps import frames_from_step_parameters
 from dnarod.structure import frames as fr
 from dnarod.structure import pdbio
 from dnarod.units import ANGSTROM_NM, DNA_O3P_BOND_ANGSTROM, DNA_RISE_NM
 
-_COMPLEMENT = {"A": "T", "T": "A", "G": "C", "C": "G"}
 O3P_BOND_A = DNA_O3P_BOND_ANGSTROM
 """Ideal O3'-P bond length, Angstrom (from :mod:`dnarod.units`)."""
 
@@ -124,9 +128,6 @@ def frames_on_rod(s_nm: np.ndarray, r_nm: np.ndarray, d1: np.ndarray, d2: np.nda
         For bad sequences, array shapes, non-increasing s, rods whose length does not fit the sequence, or tangents
         that turn by more than 150 deg between nodes (too coarse to interpolate).
     """
-    from dnarod._validate import finite, nonnegative
-    from dnarod.sequence import validate_sequence
-
     seq = validate_sequence(sequence)
     if len(seq) < 2:
         raise ValueError(f"sequence must have at least 2 bp to be built on a rod, got {len(seq)}")
@@ -200,7 +201,7 @@ def ideal_bdna_frames(n_bp: int, twist_deg: float = 36.0, rise_A: float = 3.38) 
     p = np.zeros((n_bp - 1, 6))
     p[:, 2] = rise_A
     p[:, 5] = twist_deg
-    return fr.frames_from_step_parameters(p)
+    return frames_from_step_parameters(p)
 
 
 def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: tuple[str, str] = ("A", "B"),
@@ -234,8 +235,6 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         ``distances`` (list, Angstrom, strand I then strand II; with ``closed`` each strand ends with its N -> 1
         link), ``min``, ``max``, ``mean``, ``rms_dev`` from the ideal bond (``O3P_BOND_A``), ``n``.
     """
-    from dnarod.sequence import validate_sequence
-
     seq = validate_sequence(sequence)
     R = np.asarray(R, float)
     o = np.asarray(origin_A, float)
@@ -248,7 +247,7 @@ def atomic_records(R: np.ndarray, origin_A: np.ndarray, sequence: str, chains: t
         prev_o3 = None
         for j in range(n):
             k = j if strand == 0 else n - 1 - j
-            base = seq[k] if strand == 0 else _COMPLEMENT[seq[k]]
+            base = seq[k] if strand == 0 else COMPLEMENT[seq[k]]
             Rb = R[k] if strand == 0 else R[k] @ fr.FLIP
             tpl = pdbio.nucleotide_template(base)
             resnum = first_resnum + j
@@ -275,10 +274,10 @@ def write_atomic_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: s
     """Write an all-atom model of ``bp`` (see :func:`atomic_records`) and return a report with O3'-P statistics."""
     seq = bp.sequence if sequence is None else sequence
     records, stats = atomic_records(bp.R, bp.origin_A, seq, closed=bp.closed)
-    lines = pdbio.pdb_atom_lines(records)
-    pdbio.write_pdb(path, lines, remarks=[
+    lines = pdb_atom_lines(records)
+    write_pdb(path, lines, remarks=[
         "dnarod all-atom B-DNA built on a rod solution (3DNA B-DNA templates, Olson 2001 frames)",
-        f"{len(seq)} bp{' closed circle' if bp.closed else ''}, rise {bp.rise_nm * 10:.3f} A; "
+        f"{len(seq)} bp{' closed circle' if bp.closed else ''}, rise {bp.rise_nm / ANGSTROM_NM:.3f} A; "
         f"strand I chain A, strand II chain B",
         f"O3'-P min {stats['min']:.3f} mean {stats['mean']:.3f} max {stats['max']:.3f} A",
     ])
@@ -319,7 +318,7 @@ def write_coarse_pdb(path: str | os.PathLike[str], bp: RodBasePairs, sequence: s
                      axes: bool = False) -> dict[str, Any]:
     """Write the coarse model (:func:`coarse_records`) with CONECT records; returns a small report."""
     recs, bonds = coarse_records(bp, axes)
-    pdbio.write_pdb(path, pdbio.pdb_atom_lines(recs, hetatm=True),
+    write_pdb(path, pdb_atom_lines(recs, hetatm=True),
                     remarks=["dnarod coarse model: one pseudo-atom per base pair"
                              + (" with frame axes D1 D2 D3 (3 A)" if axes else "")],
                     conect=bonds)
