@@ -211,3 +211,39 @@ def dna_model(length_nm: float, *, a_over_c: float | None = None, anisotropy: fl
     mu = V.positive("anisotropy", anisotropy)
     A2 = 2 * A / (1 + mu)
     return RodModel(length_nm=length_nm, A1=mu * A2, A2=A2, C=C, temperature_K=temperature_K, **kw)
+
+
+def split_bending_rigidity(A_pN_nm2: float, anisotropy: float, mean: str = "harmonic") -> tuple[float, float]:
+    """Split a bending rigidity into the two principal rigidities of an anisotropic rod.
+
+    Parameters
+    ----------
+    A_pN_nm2 : float
+        The bending rigidity to keep (pN nm^2), e.g. kT l_p.
+    anisotropy : float
+        mu = A1 / A2 (> 0; 1 is isotropic). A1 is the rigidity about d1, A2 about d2.
+    mean : {"harmonic", "arithmetic"}
+        Which mean of (A1, A2) equals ``A_pN_nm2``. ``"harmonic"`` (default): 2 A1 A2 / (A1 + A2) = A, the
+        tangent persistence of a rod whose stiff axis turns quickly with its twist, so l_p is unchanged by
+        the anisotropy. ``"arithmetic"``: (A1 + A2) / 2 = A.
+
+    Returns
+    -------
+    (A1, A2) : tuple of float
+        Principal bending rigidities (pN nm^2), A1 / A2 = ``anisotropy``.
+
+    Examples
+    --------
+    >>> split_bending_rigidity(200.0, 4.0)
+    (500.0, 125.0)
+    >>> split_bending_rigidity(200.0, 4.0, "arithmetic")
+    (320.0, 80.0)
+    """
+    mu = V.positive("anisotropy", anisotropy)
+    V.choice("mean", mean, ["harmonic", "arithmetic"])
+    A = A_pN_nm2
+    if mean == "harmonic":
+        A2 = A * (1 + mu) / (2 * mu)
+    else:
+        A2 = 2 * A / (1 + mu)
+    return mu * A2, A2
