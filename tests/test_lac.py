@@ -9,7 +9,7 @@ import pytest
 
 from dnarod.geometry import quat_to_matrix
 from dnarod.lac import END_FRAME_CASES, lac_ends, loop_report, solve_loop
-from dnarod.lac.loop import MODEL_END_STEPS, elastic_loops
+from dnarod.lac import MODEL_END_STEPS, elastic_loops
 from dnarod.rod.energy import energy_from_frames
 
 
@@ -216,7 +216,7 @@ def test_sterics_bad_input(loops, tmp_path):
 
 
 def test_centroid_offset_agrees_with_points_away(loops):
-    from dnarod.lac.loop import points_away
+    from dnarod.lac import points_away
     from dnarod.lac.towards import centroid_offset_nm
 
     for k in "UO":

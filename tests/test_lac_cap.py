@@ -90,7 +90,7 @@ def test_cap_shape_check_detects_a_wrong_sign():
 
 def test_intrinsic_frames_of_a_uniform_helix():
     """Constant strains: the exact solution is a rotation about the fixed body axis u (exp of s hat(u))."""
-    from dnarod.lac.loop import lac_model
+    from dnarod.lac import lac_model
     from dnarod.structure.frames import rotation_matrix
 
     m = lac_model(76).replace(kappa1_0=0.3, kappa2_0=-0.2)

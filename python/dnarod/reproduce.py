@@ -7,7 +7,6 @@ report says so); the full run uses the sizes quoted in the report.
 
 from __future__ import annotations
 
-import math
 import platform
 import time
 from collections.abc import Callable
@@ -351,8 +350,7 @@ def _report_3(r: dict[str, Any]) -> str:
 
 def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
     from dnarod.lac.figures import first_local_minimum
-    from dnarod.lac.loop import DNA_STERIC_DIAMETER_NM
-    from dnarod.units import DNA_BP_PER_TURN
+    from dnarod.units import DNA_BP_PER_TURN, DNA_STERIC_DIAMETER_NM
 
     U, O = r3["loops"]["U"], r3["loops"]["O"]
     uc, oc = _row(U, "d_A_over_C"), _row(O, "d_A_over_C")
@@ -505,7 +503,7 @@ def _steric_word(rep: dict[str, Any]) -> str:
 
 def _overlap_note(scan: dict[str, Any]) -> str:
     """'; passes through itself at ...' for a length scan with self-overlapping rows (empty if none)."""
-    from dnarod.lac.loop import DNA_STERIC_DIAMETER_NM
+    from dnarod.units import DNA_STERIC_DIAMETER_NM
 
     bad = scan.get("self_overlap_bp") or []
     if not bad:

@@ -1,198 +1,41 @@
 """The lac repressor DNA loop (seed paper, section 3; Figures 3 and 4). Conventions: docs/lac.md.
 
-``solve_loop`` runs the Figure 3 pipeline (ring -> move end -> rotate end -> A/C -> anisotropy [-> CAP])
-for the U or the O loop and returns the solution with its report; ``scan_length`` gives the Figure 4c data.
+Rooms of this package (each imports only those above it, plus :mod:`dnarod.bvp`, :mod:`dnarod.rod`,
+:mod:`dnarod.electrostatics`, :mod:`dnarod.structure` and the base modules):
+
+* :mod:`~dnarod.lac.frames`: the LacA end frames and protein geometry (data, with their citation);
+* :mod:`~dnarod.lac.ends`: those frames as the rod's clamped ends (:func:`lac_ends`, loop-length conventions);
+* :mod:`~dnarod.lac.cap`: the CAP segment (intrinsic strains and stiffening from 1CGP);
+* :mod:`~dnarod.lac.stages`: the continuation stages (a)-(e) of Figure 3 (:func:`elastic_loops`,
+  :func:`add_electrostatics`);
+* :mod:`~dnarod.lac.report`: what is reported and claimed for every loop (:func:`loop_report`);
+* :mod:`~dnarod.lac.pipeline`: :func:`solve_loop`, :func:`scan_length`, :func:`add_cap`, the all-atom loop;
+* :mod:`~dnarod.lac.sterics`, :mod:`~dnarod.lac.towards`, :mod:`~dnarod.lac.figures`: the all-atom contacts,
+  the loops pushed towards the repressor, and the data of Figures 3 and 4 (imported on their own).
+
+This module only re-exports.
 """
 
 from __future__ import annotations
 
-import time
-from typing import Any, Callable
-
-from dnarod import _validate as V
 from dnarod.lac.cap import cap_energy_split_kT, cap_profiles, cap_segment_nm, with_cap
+from dnarod.lac.ends import (DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, MODEL_END_STEPS, PAPER_LOOP_BP, LacEnds,
+                             lac_ends)
 from dnarod.lac.frames import CITATION, END_FRAME_CASES
-from dnarod.lac.loop import (DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, MODEL_END_STEPS, PAPER_LOOP_BP, LacEnds,
-                             DNA_STERIC_DIAMETER_NM, _follow, elastic_loops, lac_ends, lac_model, loop_report,
-                             min_self_distance_nm, points_away, self_overlap)
-from dnarod.rod.solution import RodSolution
-from dnarod.units import DNA_RISE_NM
+from dnarod.lac.pipeline import (LOOP_SEQUENCE_76, LOOPS, add_cap, loop_base_pairs, scan_length, solve_loop,
+                                 write_all_atom_pdb)
+from dnarod.lac.report import (STABILITY_NODES_LOADED, loop_report, min_self_distance_nm, points_away, self_overlap,
+                               stability_verdict)
+from dnarod.lac.stages import (OPERATOR_CHAINS, Stage, add_electrostatics, elastic_loops, follow_family,
+                               harmonic_rigidities, lac_model, operator_phosphates, ring_guess, set_anisotropy)
+from dnarod.units import DNA_STERIC_DIAMETER_NM
 
-__all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "LacEnds", "lac_ends",
-           "lac_model", "elastic_loops", "loop_report", "min_self_distance_nm", "self_overlap", "DNA_STERIC_DIAMETER_NM",
-           "points_away", "solve_loop",
-           "add_cap", "scan_length", "LOOPS"]
-
-LOOPS = ("U", "O")
-
-
-
-def _check_loop(loop: str) -> str:
-    return V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
-
-
-def add_cap(solution: RodSolution, *, stiffening: float = 20.0, step: float = 0.1, min_step: float = 1e-3,
-            kinks_only: bool = True, side: str = "start") -> RodSolution:
-    """Continue a plain loop in the CAP strength from 0 to 1 (natural continuation, step halved on failure).
-
-    Raises
-    ------
-    ConvergenceError
-        If the step falls below ``min_step``, with the strength reached and the solver's diagnostics.
-    """
-    from dnarod.bvp import ConvergenceError, solve
-
-    pr = solution.problem
-    base = {k: float(getattr(pr.model, k)) for k in ("A1", "A2", "C")}
-    prof = cap_profiles(kinks_only=kinks_only, side=side, length_bp=round(pr.model.length_nm / DNA_RISE_NM))
-    lam, h, sol = 0.0, float(step), solution
-    while lam < 1.0:
-        nxt = min(1.0, lam + h)
-        try:
-            sol = solve(with_cap(pr, nxt, base=base, stiffening=stiffening, profiles=prof), sol)
-            lam = nxt
-            h = min(2 * h, 0.25)
-        except ConvergenceError as exc:
-            h *= 0.5
-            if h < min_step:
-                raise ConvergenceError(f"CAP strength continuation stopped at strength {lam:.4g}: {exc}") from exc
-    # a fresh meta dict: problems made by dataclasses.replace share the dict of the plain loop
-    sol.problem = sol.problem.replace(meta={**sol.problem.meta, "cap_strength": 1.0, "cap_side": side,
-                                            "cap_segment_nm": [float(x) for x in prof["segment_nm"]]})
-    return sol
-
-
-def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
-               ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
-               convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-               phosphate_pdb: Any = None,
-               progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
-    """One lac loop through the whole pipeline; returns ``(solution, report)``.
-
-    Parameters
-    ----------
-    loop : {"U", "O"}
-        Underwound or overwound linking-number class.
-    length_bp : int
-        Loop length in base-pair steps (rod length ``length_bp * 0.34 nm``), 40..200.
-    anisotropy : float
-        A1 / A2 (1: isotropic), at fixed ``mean`` rigidity kT 50 nm.
-    ionic_strength_mM : float or None
-        None: no electrostatics. Otherwise needs :mod:`dnarod.rod.electrostatics`.
-    cap : bool
-        Add the CAP segment by continuation in its strength.
-    case, convention : see :func:`dnarod.lac.lac_ends`.
-    phosphate_pdb : path, optional
-        The LacA model file (GPL-3.0, not shipped): with it the rod also feels the bound operators' phosphates.
-        Without it only the rod's self-interaction is included (``details.phosphates`` says which).
-    """
-    loop = _check_loop(loop)
-    length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
-    V.positive("anisotropy", anisotropy)
-    if ionic_strength_mM is not None:
-        V.positive("ionic_strength_mM", ionic_strength_mM, "mM")
-    t0 = time.perf_counter()
-    ends = lac_ends(case, convention)
-    stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]
-    sol = stages[-1].solution
-    if cap:
-        sol = add_cap(sol, side=cap_side)
-    e_el = 0.0
-    if ionic_strength_mM is not None:
-        from dnarod.lac.loop import add_electrostatics
-
-        chain = [float(ionic_strength_mM)] if ionic_strength_mM >= 100.0 else [100.0, float(ionic_strength_mM)]
-        _, sol, e_el = add_electrostatics(sol, chain, phosphate_pdb=phosphate_pdb, progress=progress)[-1]
-    rep = loop_report(sol, electrostatic_kT=e_el)
-    if ionic_strength_mM is not None:
-        # the loaded solution's bend + twist is the elastic part; the load's energy is reported separately
-        rep["energy_total_kT"] = rep["energy_elastic_kT"] + e_el
-    if cap:
-        rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
-    out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "ionic_strength_mM": ionic_strength_mM,
-           "cap": bool(cap)}
-    out.update({k: rep[k] for k in ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns",
-                                    "writhe_turns", "link_turns", "min_self_distance_nm", "stable", "end_forces_pN",
-                                    "end_torques_pN_nm")})
-    out["elapsed_s"] = time.perf_counter() - t0
-    out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "phosphates": phosphate_pdb is not None, "rod_length_nm": length_bp * DNA_RISE_NM,
-                      "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
-                                 for s in stages], "citation": CITATION}
-    return sol, out
-
-
-def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_bp: int = 90, anisotropy: float = 4.0,
-                case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
-
-    The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
-    reached by continuation in the rod length from the previous one. If the branch passes through itself
-    (its linking number jumps), the scan stops there and ``stopped`` says where and why. Each row carries
-    ``self_overlap`` (:func:`dnarod.lac.loop.self_overlap`: non-neighbouring parts closer than the 2-nm
-    duplex); ``self_overlap_bp`` lists those lengths and ``optimal_feasible_*`` is the optimum without them
-    (None if every length overlaps).
-    """
-    from dnarod.bvp import ConvergenceError
-
-    loop = _check_loop(loop)
-    a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
-    b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
-    t0 = time.perf_counter()
-    sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean,
-                        cap_side=cap_side)
-    rows = []
-    prev_lk = None
-    stopped: dict[str, Any] | None = None
-    for n in range(a, b + 1):
-        if n > a:
-            # quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets
-            # Newton jump to another linking-number class (the rod may pass through itself), measured
-            sol = _follow(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
-                          n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp", step=0.25 * DNA_RISE_NM)
-        rep = loop_report(sol, writhe_points=200)
-        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
-            # the equilibrium branch passes through itself (the rod model has no self-contact): beyond this
-            # length the loop of this topology does not exist as a continuation of the 76-bp loop
-            stopped = {"at_bp": n, "reason": f"the branch passes through itself between {n - 1} and {n} bp "
-                                             f"(Lk {prev_lk:.3f} -> {rep['link_turns']:.3f})"}
-            if progress:
-                progress(f"{loop}: {stopped['reason']}; scan stopped")
-            break
-        prev_lk = rep["link_turns"]
-        rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
-                                                             "writhe_turns", "link_turns", "min_self_distance_nm",
-                                                             "self_overlap", "stable")}})
-        if progress:
-            progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
-    best = min(rows, key=lambda r: r["energy_elastic_kT"])
-    # the rod has no self-contact: lengths whose loop passes through itself are equilibria of the model but not
-    # of DNA, so the optimum is also given over the sterically possible lengths only
-    ok = [r for r in rows if not r["self_overlap"]]
-    best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
-    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows, "stopped": stopped,
-            "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
-            "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
-            "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
-            "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
-            "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention, "mean_rigidity": mean}
-
-
-LOOP_SEQUENCE_76 = "ATTAATGTGAGTTAGCTCACTCATTAGGCACCCCAGGCTTTACACTTTATGCTTCCGGCTCGTATGTTGTGTGGAAT"
-"""The 77-bp (76-step) O3-O1 loop, J01636.1 (GenBank, E. coli lac operon) bp 1172-1248, top strand 5'->3':
-8 bp past the O3 centre to 8 bp before the O1 centre; the CAP dyad lies between its bp 13 and 14."""
-
-
-def write_all_atom_pdb(solution: RodSolution, path: Any, sequence: str | None = None) -> dict[str, Any]:
-    """All-atom B-DNA built on the loop's base-pair frames (:mod:`dnarod.structure.rebuild`).
-
-    The rod's directors are base-pair frames (the model carries the B-DNA intrinsic twist), so no phase is
-    added. Default sequence: :data:`LOOP_SEQUENCE_76` for a 76-step loop, else poly-A (the rod is homogeneous).
-    """
-    from dnarod.structure.rebuild import frames_on_rod, write_atomic_pdb
-
-    n = round(solution.s_nm[-1] / DNA_RISE_NM) + 1
-    seq = sequence or (LOOP_SEQUENCE_76 if n == len(LOOP_SEQUENCE_76) else "A" * n)
-    d1, d2, d3 = solution.frames
-    bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, seq)
-    return write_atomic_pdb(path, bp, seq)
+__all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "MIN_LOOP_BP",
+           "MAX_LOOP_BP", "LacEnds", "lac_ends",
+           "lac_model", "harmonic_rigidities", "set_anisotropy", "ring_guess", "Stage", "follow_family",
+           "elastic_loops", "OPERATOR_CHAINS", "operator_phosphates", "add_electrostatics",
+           "loop_report", "min_self_distance_nm", "self_overlap", "points_away", "stability_verdict",
+           "STABILITY_NODES_LOADED", "DNA_STERIC_DIAMETER_NM",
+           "cap_energy_split_kT", "cap_profiles", "cap_segment_nm", "with_cap",
+           "LOOPS", "solve_loop", "add_cap", "scan_length", "LOOP_SEQUENCE_76", "loop_base_pairs",
+           "write_all_atom_pdb"]

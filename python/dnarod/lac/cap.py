@@ -21,7 +21,12 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as V
-from dnarod.rod.problem import RodProblem
+from dnarod.data import structure_path
+from dnarod.lac.stages import lac_model
+from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+from dnarod.structure.analysis import cap_step_parameters
+from dnarod.structure.frames import FLIP, rotation_angle_deg
+from dnarod.structure.pdbio import read_duplexes
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, intrinsic_twist_rad_per_nm
 
 __all__ = ["KINK_STEPS", "cap_energy_split_kT", "CAP_STEPS", "CAP_DYAD_AFTER_LOOP_BP", "cap_profiles", "with_cap", "cap_segment_nm"]
@@ -93,8 +98,6 @@ def cap_profiles(steps: list[dict[str, Any]] | None = None, kinks_only: bool = T
     (default) or every step of the segment carries its crystal geometry.
     """
     if steps is None:
-        from dnarod.structure.analysis import cap_step_parameters
-
         steps = cap_step_parameters()
     tw_B = intrinsic_twist_rad_per_nm() * DNA_RISE_NM
     V.choice("side", side, ["start", "end"])
@@ -255,11 +258,6 @@ def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = Tru
         (bend across each kink, 1CGP bp 8 -> 13 and 18 -> 23) and ``rms_position_A`` (centreline against the
         pair origins after superposing the first pair; shift and slide are not modelled).
     """
-    from dnarod.data import structure_path
-    from dnarod.lac.loop import lac_model
-    from dnarod.structure.frames import FLIP, rotation_angle_deg
-    from dnarod.structure.pdbio import read_duplexes
-
     V.choice("side", side, ["start", "end"])
     if problem is None:
         m = lac_model(length_bp)
@@ -306,9 +304,6 @@ def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = Tru
     }
 
 
-
 def _dummy_bc(L: float) -> Any:
     # the sign check only needs the model: a rod clamped at one end and free at the other is a valid problem
-    from dnarod.rod.problem import BoundaryConditions, ClampedEnd
-
     return BoundaryConditions(ClampedEnd(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])), None)

@@ -7,15 +7,17 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from dnarod.lac import add_cap, scan_length
 from dnarod.lac.cap import cap_energy_split_kT, cap_segment_nm
-from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENTROIDS_A
-from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
+from dnarod.lac.ends import PAPER_LOOP_BP, lac_ends
+from dnarod.lac.frames import CITATION, OPERATOR_CENTROIDS_A, PROTEIN_CHAIN_CENTROIDS_A
+from dnarod.lac.pipeline import add_cap, scan_length
+from dnarod.lac.report import loop_report
+from dnarod.lac.stages import add_electrostatics, elastic_loops
+from dnarod.lac.towards import push_towards_repressor
 from dnarod.units import ANGSTROM_NM
 
 __all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
@@ -72,7 +74,7 @@ def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, pho
                  ionic_strengths_mM: tuple[float, ...] = (100.0, 25.0, 10.0), convention: str = "extend",
                  mean: str = "harmonic", progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Stages (a)-(f) for U and O (``electrostatics`` default on: stage (e) costs about 6 s of CPU per loop since
-    the stability of the loaded loops is evaluated on a 65-node mesh, :func:`dnarod.lac.loop.stability_verdict`,
+    the stability of the loaded loops is evaluated on a 65-node mesh, :func:`dnarod.lac.report.stability_verdict`,
     so the quick form runs it too). ``quick`` is accepted for symmetry with :func:`figure4_data`."""
     say = progress or (lambda _m: None)
     if electrostatics is None:
@@ -184,8 +186,6 @@ def convention_data(mean: str = "harmonic") -> dict[str, Any]:
 
     ``extend``/76 and ``ends``/79 describe the same wild-type spacing (the first with 1.5 straight ideal steps
     at each end, the second with those steps flexible); ``ends``/76 is a spacing 3 bp shorter (89 bp)."""
-    from dnarod.lac.loop import elastic_loops, lac_ends, loop_report
-
     out: dict[str, Any] = {}
     for conv, n in (("extend", PAPER_LOOP_BP), ("ends", PAPER_LOOP_BP), ("ends", 79)):
         st = elastic_loops(n, ends=lac_ends(convention=conv), anisotropy=4.0, mean=mean)
@@ -198,8 +198,6 @@ def convention_data(mean: str = "harmonic") -> dict[str, Any]:
 def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0) -> dict[str, Any]:
     """Targeted search for loops pointing towards the repressor (:func:`dnarod.lac.towards.push_towards_repressor`)
     from the default U and O loops; solutions are dropped, the rows and verdicts kept."""
-    from dnarod.lac.towards import push_towards_repressor
-
     st = elastic_loops(PAPER_LOOP_BP, anisotropy=4.0)
     out: dict[str, Any] = {}
     for k in ("U", "O"):

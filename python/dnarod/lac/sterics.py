@@ -16,15 +16,19 @@ import math
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
-from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
+from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A, PROTEIN_CHAIN_RG_A
+from dnarod.lac.pipeline import loop_base_pairs
+from dnarod.structure.rebuild import atomic_records
+from dnarod.units import ANGSTROM_NM
 
 __all__ = ["PROTEIN_CHAINS", "CLASH_CUTOFF_A", "DNA_RADIUS_NM", "structure_atoms", "loop_atoms",
            "contact_report", "envelope_clearance_nm"]
 
 PROTEIN_CHAINS = ("A", "B", "C", "D")
-"""Repressor chains of the LacA model (the operator DNA is chains E-H, :data:`dnarod.lac.loop.OPERATOR_CHAINS`)."""
+"""Repressor chains of the LacA model (the operator DNA is chains E-H, :data:`dnarod.lac.stages.OPERATOR_CHAINS`)."""
 CLASH_CUTOFF_A = 2.5
 DNA_RADIUS_NM = 1.0
 """Radius of the B-DNA duplex (phosphate radius ~ 0.9-1.0 nm) for centreline clearances."""
@@ -57,13 +61,7 @@ def loop_atoms(solution: Any, sequence: str | None = None) -> tuple[np.ndarray, 
     xyz : (N, 3) heavy-atom coordinates, Angstrom
     labels : list of (chain, residue number, atom name)
     """
-    from dnarod.lac import LOOP_SEQUENCE_76
-    from dnarod.structure.rebuild import atomic_records, frames_on_rod
-
-    n = round(solution.s_nm[-1] / DNA_RISE_NM) + 1
-    seq = sequence or (LOOP_SEQUENCE_76 if n == len(LOOP_SEQUENCE_76) else "A" * n)
-    d1, d2, d3 = solution.frames
-    bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, seq)
+    seq, bp = loop_base_pairs(solution, sequence)
     recs, _ = atomic_records(bp.R, bp.origin_A, seq)
     keep = [r for r in recs if r[5] not in ("H", "D")]
     return np.array([r[4] for r in keep]), [(r[0], r[2], r[3]) for r in keep]
@@ -71,8 +69,6 @@ def loop_atoms(solution: Any, sequence: str | None = None) -> tuple[np.ndarray, 
 
 def _min_pair(a: np.ndarray, b: np.ndarray, cutoff: float) -> tuple[float, int, int, int]:
     """Smallest distance between point sets a, b, its indices, and the number of a-points within ``cutoff``."""
-    from scipy.spatial import cKDTree
-
     tree = cKDTree(b)
     d, j = tree.query(a)
     i = int(np.argmin(d))
@@ -137,8 +133,6 @@ def envelope_clearance_nm(solution: Any) -> dict[str, float]:
 
     Returns ``{chain: gap}`` and ``min``; a negative gap means the tube enters the sphere.
     """
-    from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A, PROTEIN_CHAIN_RG_A
-
     s = np.linspace(0.0, solution.s_nm[-1], 400)
     r, _ = solution.at(s)
     out = {}

@@ -20,6 +20,8 @@ import numpy as np
 from dnarod import _validate as V
 from dnarod.bvp import ConvergenceError, solve
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
+from dnarod.lac.report import loop_report
+from dnarod.lac.sterics import contact_report, envelope_clearance_nm
 from dnarod.rod.model import DistributedForce
 from dnarod.units import ANGSTROM_NM
 
@@ -35,7 +37,7 @@ def repressor_direction() -> tuple[np.ndarray, np.ndarray]:
 
 def centroid_offset_nm(solution: Any) -> float:
     """Signed distance (nm) of the loop centroid from the operators' midpoint along the repressor direction:
-    negative = pointing away (the sign :func:`dnarod.lac.loop.points_away` tests), positive = towards."""
+    negative = pointing away (the sign :func:`dnarod.lac.report.points_away` tests), positive = towards."""
     mid, n = repressor_direction()
     return float(np.dot(np.asarray(solution.r_nm).mean(axis=0) - mid, n))
 
@@ -90,9 +92,6 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
         loop in nm, ``returns_to_start`` and ``newton_from_force_pN``: the pushed loop the load was removed from
         in one Newton solve, None if it was removed by continuation down the same forces), ``pushed_solution`` and ``released_solution`` (RodSolution).
     """
-    from dnarod.lac.loop import loop_report
-    from dnarod.lac.sterics import contact_report, envelope_clearance_nm
-
     tgt = V.positive("target_offset_nm", target_offset_nm, "nm")
     h = V.positive("force_step_pN", force_step_pN, "pN")
     fmax = V.positive("max_force_pN", max_force_pN, "pN")

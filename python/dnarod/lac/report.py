@@ -1,0 +1,132 @@
+"""What is reported for every lac loop, and the claims checked on it: energies, topology, self-distance and
+self-overlap, which side of the operators the loop bulges to, and stability (seed paper, section 3).
+
+The rod model has no self-contact, so equilibria whose axes come closer than the duplex diameter
+(:data:`dnarod.units.DNA_STERIC_DIAMETER_NM`) are reported (``self_overlap``), not excluded.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dnarod import _validate as V
+from dnarod.bvp import SolverOptions, solve
+from dnarod.bvp.stability import stability as bvp_stability
+from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
+from dnarod.rod.solution import RodSolution
+from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
+
+__all__ = ["min_self_distance_nm", "self_overlap", "points_away", "STABILITY_NODES_LOADED", "stability_verdict",
+           "loop_report"]
+
+
+def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points: int = 400) -> float:
+    """Smallest distance between centreline points more than ``exclude_nm`` apart along the rod (nm).
+
+    Neighbouring points are excluded because their distance is set by the arclength, not by a contact; 10 nm
+    (about 30 bp) is longer than any bend of the loop needs to bring two points back together.
+    """
+    s = np.linspace(0.0, solution.s_nm[-1], points)
+    r, _ = solution.at(s)
+    d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
+    ds = np.abs(s[:, None] - s[None, :])
+    if solution.closed:
+        ds = np.minimum(ds, s[-1] - ds)  # a ring's arclength is periodic
+    far = ds > exclude_nm
+    return float(d[far].min()) if np.any(far) else float("nan")
+
+
+def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM) -> bool | None:
+    """True if a loop with this minimal self-distance (nm, :func:`min_self_distance_nm`) passes through itself.
+
+    The axes of two non-neighbouring parts closer than ``diameter_nm`` mean the duplexes interpenetrate: a
+    sterically impossible loop, whatever its energy. None when the distance is undefined (NaN: no pair of
+    points far enough apart along the rod).
+    """
+    d = V.positive("diameter_nm", diameter_nm, "nm")
+    if isinstance(min_self_distance, (int, float)) and math.isnan(min_self_distance):
+        return None
+    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d
+
+
+def points_away(solution: RodSolution) -> bool:
+    """True if the loop bulges away from the repressor: its centroid lies beyond the operators' midpoint
+    on the side opposite the tetramer centroid."""
+    mid = 0.5 * (np.asarray(OPERATOR_CENTROIDS_A["EF"]) + np.asarray(OPERATOR_CENTROIDS_A["GH"])) * ANGSTROM_NM
+    prot = np.asarray(TETRAMER_CENTROID_A) * ANGSTROM_NM
+    c = solution.r_nm.mean(axis=0)
+    return bool(np.dot(c - mid, mid - prot) > 0)
+
+
+STABILITY_NODES_LOADED = 65
+"""Uniform mesh on which the stability of a loaded (electrostatic) loop is computed, see :func:`stability_verdict`."""
+
+
+def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES_LOADED) -> dict[str, Any]:
+    """Stability of a loop (``dnarod.bvp.stability``), with the loaded case on a coarser mesh.
+
+    Without an external load this is ``solution.check_stability()``. With one (electrostatics), the dense load
+    block makes the eigenvalue problem on the solution's adapted mesh (~280 nodes) cost 8-20 s per loop on 2
+    cores; the loop is therefore re-solved on ``nodes_loaded`` uniform nodes (one Newton solve from the
+    interpolated state) and the second variation evaluated there. The lowest eigenvalue on 65 nodes agrees
+    with the adapted mesh to 0.1 % at 100, 25 and 10 mM (U loop with the operators' phosphates: 3.5992 vs
+    3.5974, 3.7203 vs 3.7171, 3.8966 vs 3.8926 A/L^2, measured), far inside the margin of the verdict.
+
+    Returns
+    -------
+    dict
+        The stability result, with ``mesh_nodes`` (the mesh it was computed on).
+    """
+    if solution.problem is None or solution.problem.model.external_force is None:
+        st = solution.check_stability()
+        return {**st, "mesh_nodes": solution.nodes} if st is not None else st
+    n = V.integer("nodes_loaded", nodes_loaded, 17, 4000)
+    if solution.nodes <= n:
+        return {**solution.check_stability(), "mesh_nodes": solution.nodes}
+    s_nm, Y = solution.s_nm, solution.state
+
+    def guess(s: NDArray) -> NDArray:
+        # linear interpolation of the adapted solution: Newton on the coarse mesh removes the O(h^2) error
+        return np.array([np.interp(s, s_nm, Y[i]) for i in range(Y.shape[0])])
+
+    coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
+    return {**bvp_stability(coarse), "mesh_nodes": n}
+
+
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,
+                stability: bool = True) -> dict[str, Any]:
+    """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
+
+    ``writhe_points``: resampling of the centreline for the writhe (300 and 600 points, Richardson-extrapolated:
+    0.09 nm spacing on the 26 nm loop; the solver's default of twice the mesh costs ~1 s per solution and
+    agrees to 3e-4 turns on the O loop, measured). None: the solution's own choice.
+    """
+    e = solution.energies_kT()
+    wr = solution.writhe_turns(writhe_points)
+    tw = solution.twist_turns()
+    el = e["energy_bend_kT"] + e["energy_twist_kT"]
+    st = stability_verdict(solution) if stability else None
+    dmin = min_self_distance_nm(solution)
+    return {
+        "energy_total_kT": el + electrostatic_kT,
+        "energy_elastic_kT": el,
+        "energy_bend_kT": e["energy_bend_kT"],
+        "energy_twist_kT": e["energy_twist_kT"],
+        "energy_electrostatic_kT": electrostatic_kT,
+        "twist_turns": tw,
+        "excess_twist_turns": solution.excess_twist_turns(),
+        "writhe_turns": wr,
+        "link_turns": tw + wr,
+        "min_self_distance_nm": dmin,
+        "self_overlap": self_overlap(dmin),
+        "stable": None if st is None else bool(st["stable"]),
+        "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
+        "stability_mesh_nodes": None if st is None else st.get("mesh_nodes"),
+        "points_away": points_away(solution),
+        "end_forces_pN": solution.end_forces_pN().tolist(),
+        "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
+    }
