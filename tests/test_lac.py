@@ -100,6 +100,26 @@ def test_loops_point_away_and_report_contacts(loops):
         np.testing.assert_allclose(f[0] + f[1], 0.0, atol=1e-9)  # no distributed load: the hands' forces balance
 
 
+def test_bending_split_of_the_lac_rod_and_its_report(loops):
+    """The anisotropic rod keeps the chosen mean of (A1, A2) at kT 50 nm (rod.model.split_bending_rigidity), and
+    every report says which mean (``bending_split``)."""
+    from dnarod.lac import lac_model
+    from dnarod.units import kT_pN_nm
+
+    A = kT_pN_nm(298.15) * 50.0
+    h = lac_model(76, anisotropy=4.0)
+    assert float(h.A1) / float(h.A2) == pytest.approx(4.0, rel=1e-14)
+    assert 2 * float(h.A1) * float(h.A2) / (float(h.A1) + float(h.A2)) == pytest.approx(A, rel=1e-14)
+    a = lac_model(76, anisotropy=4.0, mean="arithmetic")
+    assert 0.5 * (float(a.A1) + float(a.A2)) == pytest.approx(A, rel=1e-14)
+    st = loops["extend"]["U"]
+    assert [s.name for s in st][-1] == "d_anisotropy" and st[-1].info["bending_split"] == "harmonic"
+    assert loop_report(st[-1].solution, stability=False)["bending_split"] == "harmonic"
+    assert loop_report(st[0].solution, stability=False)["bending_split"] is None  # the isotropic ring: no split
+    with pytest.raises(ValueError, match="mean"):
+        lac_model(76, anisotropy=4.0, mean="geometric")
+
+
 def test_bad_input_errors():
     with pytest.raises(ValueError, match="loop"):
         solve_loop("X")
@@ -123,11 +143,12 @@ def test_cli_json_keys(tmp_path):
     assert res.exit_code == 0, res.output
     data = json.loads(js.read_text())
     assert set(SOLVE_KEYS) <= set(data)
-    assert list(SOLVE_KEYS) == ["loop", "length_bp", "anisotropy", "ionic_strength_mM", "cap", "energy_total_kT",
+    assert list(SOLVE_KEYS) == ["loop", "length_bp", "anisotropy", "bending_split", "ionic_strength_mM", "cap", "energy_total_kT",
                                 "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns",
                                 "link_turns", "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm",
                                 "elapsed_s"]
     assert data["anisotropy"] == 1.0 and data["ionic_strength_mM"] is None
+    assert data["bending_split"] == "harmonic"
     assert (tmp_path / "out" / "lac_U_76bp.h5").exists()
     bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "Q"])
     assert bad.exit_code == 2

@@ -297,7 +297,8 @@ def _report_3(r: dict[str, Any]) -> str:
              f"Ends: case {r['ends']['case']} ({r['ends']['start_bp']} -> {r['ends']['end_bp']}), loop-length "
              f"convention `{r['ends']['length_convention']}` ({r['ends']['extension_steps_each_end']} ideal B-DNA "
              f"steps added to each bound segment; rod 76 x 0.34 nm). Anisotropy A1/A2 = 4, A1 about d1 (tilt, stiff), "
-             f"{r['mean_rigidity']} mean kept at kT 50 nm. Electrostatics: "
+             f"{r['mean_rigidity']} mean kept at kT 50 nm (`bending_split` {r['bending_split']}). "
+             f"Electrostatics: "
              f"{'on' if r['electrostatics'] else 'off (quick run)'}; operator phosphates "
              f"{'included' if r['phosphates'] else 'not included'}. Source of the ends: {r['citation']}", "",
              "| loop | stage | E total (kT) | E elastic | E electrostatic | Tw | Wr | Lk | d_min (nm) | stable |",

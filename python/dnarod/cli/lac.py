@@ -26,9 +26,9 @@ def _lac_errors() -> Iterator[None]:
 app = typer.Typer(help="The 76-bp lac repressor DNA loop: U and O solutions, anisotropy, CAP, loop length "
                        "(energies in kT at 298.15 K, lengths in nm).", no_args_is_help=True)
 
-SOLVE_KEYS = ("loop", "length_bp", "anisotropy", "ionic_strength_mM", "cap", "energy_total_kT", "energy_elastic_kT",
-              "energy_electrostatic_kT", "twist_turns", "writhe_turns", "link_turns", "min_self_distance_nm", "stable",
-              "end_forces_pN", "end_torques_pN_nm", "elapsed_s")
+SOLVE_KEYS = ("loop", "length_bp", "anisotropy", "bending_split", "ionic_strength_mM", "cap", "energy_total_kT",
+              "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns", "link_turns",
+              "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm", "elapsed_s")
 
 
 @app.command("solve")

@@ -26,13 +26,13 @@ from dnarod.lac.pipeline import (LOOP_SEQUENCE_76, LOOPS, add_cap, loop_base_pai
                                  write_all_atom_pdb)
 from dnarod.lac.report import (STABILITY_NODES_LOADED, loop_report, min_self_distance_nm, points_away, self_overlap,
                                stability_verdict)
-from dnarod.lac.stages import (OPERATOR_CHAINS, Stage, add_electrostatics, elastic_loops, follow_family,
-                               harmonic_rigidities, lac_model, operator_phosphates, ring_guess, set_anisotropy)
+from dnarod.lac.stages import (OPERATOR_CHAINS, Stage, add_electrostatics, elastic_loops, follow_family, lac_model,
+                              operator_phosphates, ring_guess, set_anisotropy)
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 __all__ = ["CITATION", "END_FRAME_CASES", "DEFAULT_CASE", "PAPER_LOOP_BP", "MODEL_END_STEPS", "MIN_LOOP_BP",
            "MAX_LOOP_BP", "LacEnds", "lac_ends",
-           "lac_model", "harmonic_rigidities", "set_anisotropy", "ring_guess", "Stage", "follow_family",
+           "lac_model", "set_anisotropy", "ring_guess", "Stage", "follow_family",
            "elastic_loops", "OPERATOR_CHAINS", "operator_phosphates", "add_electrostatics",
            "loop_report", "min_self_distance_nm", "self_overlap", "points_away", "stability_verdict",
            "STABILITY_NODES_LOADED", "DNA_STERIC_DIAMETER_NM",

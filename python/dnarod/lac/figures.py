@@ -81,7 +81,8 @@ def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, pho
         electrostatics = True
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
-    res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "loops": {},
+    res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "bending_split": mean,
+                           "loops": {},
                            "electrostatics": bool(electrostatics), "phosphates": phosphate_pdb is not None,
                            "shapes": {}}
     st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean, progress=say)
@@ -129,7 +130,7 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
     st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean)
-    out: dict[str, Any] = {"cap": {}, "scans": {}, "length_convention": convention}
+    out: dict[str, Any] = {"cap": {}, "scans": {}, "length_convention": convention, "bending_split": mean}
     for k in ("U", "O"):
         plain = st[k][-1].solution
         t = time.perf_counter()

@@ -77,6 +77,8 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
         Loop length in base-pair steps (rod length ``length_bp * 0.34 nm``), 40..200.
     anisotropy : float
         A1 / A2 (1: isotropic), at fixed ``mean`` rigidity kT 50 nm.
+    mean : {"harmonic", "arithmetic"}
+        The bending split (:func:`dnarod.rod.model.split_bending_rigidity`): which mean of A1, A2 stays kT 50 nm.
     ionic_strength_mM : float or None
         None: no electrostatics. Otherwise needs :mod:`dnarod.rod.electrostatics`.
     cap : bool
@@ -85,6 +87,14 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     phosphate_pdb : path, optional
         The LacA model file (GPL-3.0, not shipped): with it the rod also feels the bound operators' phosphates.
         Without it only the rod's self-interaction is included (``details.phosphates`` says which).
+
+    Returns
+    -------
+    (RodSolution, dict)
+        The final solution, and its report: ``loop``, ``length_bp``, ``anisotropy``, ``bending_split`` (the
+        ``mean`` asked for), ``ionic_strength_mM``, ``cap``, energies (kT), topology (turns),
+        ``min_self_distance_nm``, ``stable``, end loads (pN, pN nm), ``elapsed_s`` and ``details`` (the whole
+        :func:`dnarod.lac.report.loop_report`, the ends, the stages and the citation).
     """
     loop = _check_loop(loop)
     length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
@@ -107,7 +117,8 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
         rep["energy_total_kT"] = rep["energy_elastic_kT"] + e_el
     if cap:
         rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
-    out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "ionic_strength_mM": ionic_strength_mM,
+    out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "bending_split": mean,
+           "ionic_strength_mM": ionic_strength_mM,
            "cap": bool(cap)}
     out.update({k: rep[k] for k in ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns",
                                     "writhe_turns", "link_turns", "min_self_distance_nm", "stable", "end_forces_pN",
@@ -166,7 +177,8 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_
     # of DNA, so the optimum is also given over the sterically possible lengths only
     ok = [r for r in rows if not r["self_overlap"]]
     best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
-    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "rows": rows, "stopped": stopped,
+    return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "bending_split": mean, "rows": rows,
+            "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
             "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
             "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],

@@ -104,6 +104,10 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
     ``writhe_points``: resampling of the centreline for the writhe (300 and 600 points, Richardson-extrapolated:
     0.09 nm spacing on the 26 nm loop; the solver's default of twice the mesh costs ~1 s per solution and
     agrees to 3e-4 turns on the O loop, measured). None: the solution's own choice.
+
+    ``bending_split`` is the mean of (A1, A2) kept at A when the rod was made anisotropic
+    (:func:`dnarod.lac.stages.set_anisotropy`, recorded in the problem's ``meta``): "harmonic" or
+    "arithmetic", None if the rod was never split (isotropic stages).
     """
     e = solution.energies_kT()
     wr = solution.writhe_turns(writhe_points)
@@ -129,4 +133,5 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "points_away": points_away(solution),
         "end_forces_pN": solution.end_forces_pN().tolist(),
         "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
+        "bending_split": None if solution.problem is None else solution.problem.meta.get("bending_split"),
     }

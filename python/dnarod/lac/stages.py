@@ -6,7 +6,8 @@ Conventions (docs/lac.md)
   Anisotropy mu = A1 / A2 with A1 the rigidity about d1 (the base-pair short axis, pointing to the major
   groove: tilt, stiff) and A2 about d2 (the long axis: roll, soft). The default keeps the *harmonic* mean
   2 / (1/A1 + 1/A2) = kT 50 nm, which is the bending persistence length of a rod whose stiff axis turns
-  quickly with the helical twist, so l_p stays 50 nm (``mean="arithmetic"`` keeps (A1 + A2)/2 instead).
+  quickly with the helical twist, so l_p stays 50 nm (``mean="arithmetic"`` keeps (A1 + A2)/2 instead). The
+  split is :func:`dnarod.rod.model.split_bending_rigidity`; reports state it as ``bending_split``.
 * Stages: (a) exact ring clamped at the loop start, (b) the other end moved to the second hand, (c) that end
   rotated by -1 turn (U and O), (d) A/C and anisotropy, (e) Debye-Hueckel electrostatics at decreasing salt.
   The ends are :func:`dnarod.lac.ends.lac_ends`.
@@ -29,41 +30,49 @@ from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_to_matrix
 from dnarod.lac.ends import MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, LacEnds, lac_ends
 from dnarod.rod.electrostatics import electrostatic_energy_kT, ionic_strength_family, phosphate_charges
 from dnarod.rod.exact import ring_state
-from dnarod.rod.model import RodModel, dna_model
+from dnarod.rod.model import RodModel, dna_model, split_bending_rigidity
 from dnarod.rod.problem import RING_FRAME, BoundaryConditions, ClampedEnd, RodProblem
 from dnarod.rod.solution import RodSolution
-from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
+from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM, intrinsic_twist_rad_per_nm,
+                          kT_pN_nm)
 
-__all__ = ["harmonic_rigidities", "lac_model", "set_anisotropy", "ring_guess", "Stage", "follow_family",
+__all__ = ["lac_model", "set_anisotropy", "ring_guess", "Stage", "follow_family",
            "elastic_loops", "OPERATOR_CHAINS", "operator_phosphates", "add_electrostatics"]
 
 
-def harmonic_rigidities(A: float, mu: float, mean: str = "harmonic") -> tuple[float, float]:
-    """(A1, A2) with A1 / A2 = mu and the chosen mean equal to A (pN nm^2)."""
-    mu = V.positive("anisotropy", mu)
-    V.choice("mean", mean, ["harmonic", "arithmetic"])
-    if mean == "harmonic":
-        A2 = A * (1 + mu) / (2 * mu)
-    else:
-        A2 = 2 * A / (1 + mu)
-    return mu * A2, A2
-
-
 def lac_model(length_bp: float, *, anisotropy: float = 1.0, a_over_c: float = 2.0 / 3.0, mean: str = "harmonic",
-              temperature_K: float = 298.15) -> RodModel:
-    """DNA rod of ``length_bp`` steps with B-DNA intrinsic twist, A = kT 50 nm, C = A / a_over_c."""
+              temperature_K: float = DEFAULT_TEMPERATURE_K) -> RodModel:
+    """DNA rod of ``length_bp`` steps with B-DNA intrinsic twist, A = kT 50 nm, C = A / a_over_c.
+
+    Parameters
+    ----------
+    length_bp : float
+        Rod length in base-pair steps (``length_bp * 0.34`` nm), 40..200.
+    anisotropy : float
+        A1 / A2, split from A = kT 50 nm by :func:`dnarod.rod.model.split_bending_rigidity` with ``mean``.
+    a_over_c : float
+        A / C.
+    mean : {"harmonic", "arithmetic"}
+        The mean of (A1, A2) kept at A (the ``bending_split`` of the reports).
+    temperature_K : float
+        Temperature (K) of kT.
+    """
     L = V.in_range("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP) * DNA_RISE_NM
     m = dna_model(L, a_over_c=a_over_c, temperature_K=temperature_K, omega_0=intrinsic_twist_rad_per_nm())
     A = float(m.A1)
-    A1, A2 = harmonic_rigidities(A, anisotropy, mean)
+    A1, A2 = split_bending_rigidity(A, anisotropy, mean)
     return m.replace(A1=A1, A2=A2)
 
 
 def set_anisotropy(problem: RodProblem, mu: float, mean: str = "harmonic", A: float | None = None) -> RodProblem:
-    """The problem with A1 / A2 = mu at fixed (harmonic or arithmetic) mean ``A`` (default kT 50 nm)."""
-    A = kT_pN_nm(problem.model.temperature_K) * 50.0 if A is None else A
-    A1, A2 = harmonic_rigidities(A, mu, mean)
-    return problem.with_model(A1=A1, A2=A2)
+    """The problem with A1 / A2 = mu at fixed (harmonic or arithmetic) mean ``A`` (pN nm^2, default kT 50 nm).
+
+    The split is :func:`dnarod.rod.model.split_bending_rigidity`; the mean used is recorded in the problem's
+    ``meta["bending_split"]``, from where :func:`dnarod.lac.report.loop_report` reports it.
+    """
+    A = kT_pN_nm(problem.model.temperature_K) * DNA_PERSISTENCE_LENGTH_NM if A is None else A
+    A1, A2 = split_bending_rigidity(A, mu, mean)
+    return problem.with_model(A1=A1, A2=A2).replace(meta={**problem.meta, "bending_split": mean})
 
 
 def ring_guess(problem_model: RodModel, start: ClampedEnd, plane_angle_rad: float) -> tuple[RodProblem, Callable]:
@@ -193,7 +202,8 @@ def elastic_loops(length_bp: int = PAPER_LOOP_BP, *, ends: LacEnds | None = None
             t = time.perf_counter()
             d2 = follow_family(lambda p, pr=d1.problem: set_anisotropy(pr, p, mean), d1, 1.0, float(anisotropy),
                          f"{name} (d) anisotropy 1 -> {anisotropy}")
-            st.append(Stage("d_anisotropy", d2, time.perf_counter() - t, {"anisotropy": anisotropy, "mean": mean}))
+            st.append(Stage("d_anisotropy", d2, time.perf_counter() - t, {"anisotropy": anisotropy, "mean": mean,
+                                                                               "bending_split": mean}))
             say(f"{name} (d) A1/A2 = {anisotropy}: {d2.energy_kT:.2f} kT")
         out[name] = st
     return out
@@ -204,7 +214,7 @@ OPERATOR_CHAINS = ("E", "F", "G", "H")
 """DNA chains of the two bound operator segments in the LacA model."""
 
 
-def operator_phosphates(pdb_path: Any, temperature_K: float = 298.15) -> tuple[NDArray, NDArray]:
+def operator_phosphates(pdb_path: Any, temperature_K: float = DEFAULT_TEMPERATURE_K) -> tuple[NDArray, NDArray]:
     """Phosphate point charges (nm, e) of the bound operators read from the LacA model file.
 
     The model is GPL-3.0 and not shipped with dnarod: pass its path (e.g. from the developers' ../shared).
