@@ -13,9 +13,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dnarod.io import atomic_path  # noqa: E402
+from dnarod.units import DNA_RISE_NM  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: str | os.PathLike[str], dpi: int = 150) -> Path:
@@ -82,8 +84,6 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
     ax.set_ylim(0, ymax * (1.25 if inset else 1.08))
     handles, labels = ax.get_legend_handles_labels()
     if symbols:
-        from matplotlib.lines import Line2D
-
         handles.append(Line2D([], [], color="k", lw=1.6))
         labels.append("direct (exact) sampling")
         for label, mk in zip(symbols, marks):
@@ -153,7 +153,7 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
 
 
 # --- lac repressor loop (Figures 3 and 4) ------------------------------------------------------------------
-def _operator_stub(r_nm: np.ndarray, d3: np.ndarray, into: bool, n_bp: int = 14, rise_nm: float = 0.34) -> np.ndarray:
+def _operator_stub(r_nm: np.ndarray, d3: np.ndarray, into: bool, n_bp: int = 14, rise_nm: float = DNA_RISE_NM) -> np.ndarray:
     """A straight B-DNA stub of ``n_bp`` base pairs continuing from an end frame (into or out of the loop)."""
     sgn = 1.0 if into else -1.0
     t = np.linspace(0.0, (n_bp - 1) * rise_nm, 20)

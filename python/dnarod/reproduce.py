@@ -16,7 +16,17 @@ from typing import Any
 import numpy as np
 
 from dnarod import __version__, io, plot
+from dnarod.geometry import quat_to_matrix
+from dnarod.lac import lac_ends, write_all_atom_pdb
+from dnarod.lac.figures import convention_data, figure3_data, figure4_data, first_local_minimum, towards_data
+from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
+from dnarod.lac.sterics import contact_report
+from dnarod.units import (ANGSTROM_NM, DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM,
+                          DNA_STERIC_DIAMETER_NM)
 from dnarod.wlc import DiscreteWLC, r2_exact, sample_direct, sample_pivot
+from dnarod.wlc.bd import BeadRodModel, simulate
+from dnarod.wlc.ffs import ffs_closure_time
+from dnarod.wlc.looping import first_passage, sss_theory
 from dnarod.wlc.mc import closure_scan
 
 TaskFn = Callable[[str, int], Callable[[int, int], None]]
@@ -29,7 +39,7 @@ def _noop_task(description: str, total: int) -> Callable[[int, int], None]:
 def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
     """Figure 5a: P(R/l; l) for l/l_p = 1..6 (direct sampling as lines, pivot MC as symbols) and the inset
     P(R < a) for a = 5, 10 nm against l/l_p by the split-chain estimator."""
-    lp, b = 50.0, 10.0
+    lp, b = DNA_PERSISTENCE_LENGTH_NM, 10.0
     lengths = [1, 2, 3, 4, 5, 6]
     n_direct = 200_000 if quick else 5_000_000
     n_pivot = 40_000 if quick else 1_000_000
@@ -42,8 +52,6 @@ def figure_5a(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
         ch = DiscreteWLC(L * lp, b, lp)
         d = sample_direct(ch, n_direct, seed=seed, threads=threads, progress=task(f"Fig 5a direct l/l_p={L}", 1))
         p = sample_pivot(ch, n_pivot, seed=seed, threads=threads, progress=task(f"Fig 5a pivot  l/l_p={L}", 1))
-        from dnarod.wlc.bd import BeadRodModel, simulate
-
         bd = simulate(BeadRodModel(ch), bd_us, n_trajectories=16, seed=seed, threads=threads,
                       progress=task(f"Fig 5a BD     l/l_p={L}", 1))
         bd_sets.append({"length_lp": L, "bin_edges": bd.bin_edges, "density": bd.density,
@@ -93,10 +101,6 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, Leimkuhler-Matthews at
     ``dt_ns`` with the bridge closure test), with the SSS theory and FFS. Resumable: per-trajectory times
     are appended under ``out/figure5b_runs``."""
-    from dnarod.wlc.bd import BeadRodModel
-    from dnarod.wlc.ffs import ffs_closure_time
-    from dnarod.wlc.looping import first_passage, sss_theory
-
     n_events = events if events is not None else (6 if quick else 200)
     n_trials = 300 if quick else 2000
     rows, ffs_rows = [], []
@@ -106,7 +110,7 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
     cpu: dict[float, float] = {}
     for a in (5.0, 10.0):
         for L in (1, 2, 3, 4, 5, 6):
-            model = BeadRodModel(DiscreteWLC(L * 50.0), dt_ns=dt_ns)
+            model = BeadRodModel(DiscreteWLC(L * DNA_PERSISTENCE_LENGTH_NM), dt_ns=dt_ns)
             c0 = time.process_time()
             res = first_passage(model, a, n_events, seed=seed, threads=threads, max_time_ms=2000.0,
                                 output=runs / f"l{L}_a{a:g}.csv", resume=True,
@@ -224,40 +228,28 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
     given or found in ``../shared/reference/structures`` of a developer checkout; with it the all-atom loops
     are also checked for clashes with the model's atoms.
     """
-    from dnarod.lac.figures import figure3_data
-    from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
-    from dnarod.geometry import quat_to_matrix
-
     if phosphate_pdb is None:
         cand = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures" / "lacR_tetramer_model_LacA.pdb"
         phosphate_pdb = cand if cand.is_file() else None
     upd = task("Fig 3 lac loop pipeline", 1)
     r = figure3_data(quick=quick, phosphate_pdb=phosphate_pdb)
     upd(1, 1)
-    from dnarod.lac.figures import convention_data, towards_data
-
     r["conventions"] = convention_data(r["mean_rigidity"])
     r["towards"] = None if quick else towards_data(phosphate_pdb)
-    from dnarod.lac import lac_ends
-
     e = lac_ends()
     ends = {"r0": e.start.r_nm, "d3_0": quat_to_matrix(e.start.q)[:, 2], "rL": e.end.r_nm,
             "d3_L": quat_to_matrix(e.end.q)[:, 2]}
-    prot = {k: np.asarray(v) * 0.1 for k, v in PROTEIN_CHAIN_CENTROIDS_A.items()}
+    prot = {k: np.asarray(v) * ANGSTROM_NM for k, v in PROTEIN_CHAIN_CENTROIDS_A.items()}
     files = [plot.lac_loops_3d(r["shapes"], ends, out / "figure3_loops.png", protein_nm=prot,
                                title="lac loops (operator stubs red, repressor chain centroids grey)")]
     bars = [{"loop": k, "label": row["stage"], **row} for k in ("U", "O") for row in r["loops"][k]
             if row["stage"].startswith(("d_", "e_"))]
     files.append(plot.lac_energy_bars(bars, out / "figure3f_energies.png", title="Figure 3f: energies (kT)"))
     for k, sol in r.pop("solutions").items():
-        from dnarod.lac import write_all_atom_pdb
-
         files.append(sol.to_pdb(out / f"lac_{k}_76bp.pdb"))
         write_all_atom_pdb(sol, out / f"lac_{k}_76bp_atomic.pdb")
         files.append(out / f"lac_{k}_76bp_atomic.pdb")
         if phosphate_pdb is not None:
-            from dnarod.lac.sterics import contact_report
-
             r.setdefault("contacts", {})[k] = contact_report(sol, phosphate_pdb)
     r.pop("shapes")
     io.write_json(out / "figure3.json", r)
@@ -267,8 +259,6 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
 
 def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
     """Figure 4: CAP in the U and O loops (strength 0 -> 1), steric check, and E(loop length) (Figure 4c)."""
-    from dnarod.lac.figures import figure4_data
-
     upd = task("Fig 4 CAP and loop length", 1)
     # the neighbouring linking-number classes (the helical-phasing check of the O + CAP curve): full run only
     r = figure4_data(quick=quick, phasing=not quick)
@@ -296,7 +286,7 @@ def _report_3(r: dict[str, Any]) -> str:
     lines = ["## Figure 3: the lac repressor loop (U and O)", "",
              f"Ends: case {r['ends']['case']} ({r['ends']['start_bp']} -> {r['ends']['end_bp']}), loop-length "
              f"convention `{r['ends']['length_convention']}` ({r['ends']['extension_steps_each_end']} ideal B-DNA "
-             f"steps added to each bound segment; rod 76 x 0.34 nm). Anisotropy A1/A2 = 4, A1 about d1 (tilt, stiff), "
+             f"steps added to each bound segment; rod 76 x {DNA_RISE_NM:g} nm). Anisotropy A1/A2 = 4, A1 about d1 (tilt, stiff), "
              f"{r['mean_rigidity']} mean kept at kT 50 nm (`bending_split` {r['bending_split']}). "
              f"Electrostatics: "
              f"{'on' if r['electrostatics'] else 'off (quick run)'}; operator phosphates "
@@ -350,9 +340,6 @@ def _report_3(r: dict[str, Any]) -> str:
 
 
 def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
-    from dnarod.lac.figures import first_local_minimum
-    from dnarod.units import DNA_BP_PER_TURN, DNA_STERIC_DIAMETER_NM
-
     U, O = r3["loops"]["U"], r3["loops"]["O"]
     uc, oc = _row(U, "d_A_over_C"), _row(O, "d_A_over_C")
     ua, oa = _row(U, "d_anisotropy"), _row(O, "d_anisotropy")
@@ -504,8 +491,6 @@ def _steric_word(rep: dict[str, Any]) -> str:
 
 def _overlap_note(scan: dict[str, Any]) -> str:
     """'; passes through itself at ...' for a length scan with self-overlapping rows (empty if none)."""
-    from dnarod.units import DNA_STERIC_DIAMETER_NM
-
     bad = scan.get("self_overlap_bp") or []
     if not bad:
         return ""
@@ -519,9 +504,6 @@ def _overlap_note(scan: dict[str, Any]) -> str:
 def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], ph: dict[str, Any]) -> str:
     """The dnarod cell of the "O accommodates CAP at 82-84 bp" row: the first minimum of the O + CAP curve, its
     rise and second descent, and (full run) the helical-phasing check in the neighbouring Lk classes."""
-    from dnarod.lac.figures import first_local_minimum
-    from dnarod.units import DNA_BP_PER_TURN
-
     rows = sOc["rows"]
     after = [r for r in rows if r["length_bp"] > loc["length_bp"]]
     top = max(after, key=lambda r: r["energy_elastic_kT"]) if after else loc

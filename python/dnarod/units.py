@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 
+from dnarod._validate import positive
+
 # --- exact SI constants (2019 redefinition) -------------------------------------------------------
 BOLTZMANN_J_PER_K = 1.380649e-23
 AVOGADRO_PER_MOL = 6.02214076e23
@@ -74,16 +76,12 @@ def kT_pN_nm(temperature_K: float = DEFAULT_TEMPERATURE_K) -> float:
     >>> round(kT_pN_nm(298.15), 4)
     4.1164
     """
-    from dnarod._validate import positive
-
     positive("temperature_K", temperature_K)
     return BOLTZMANN_J_PER_K * temperature_K * J_TO_PN_NM
 
 
 def intrinsic_twist_rad_per_nm(bp_per_turn: float = DNA_BP_PER_TURN, rise_nm: float = DNA_RISE_NM) -> float:
     """Intrinsic twist density omega_0 = 2 pi / (bp_per_turn * rise) of B-DNA in rad/nm (1.76 by default)."""
-    from dnarod._validate import positive
-
     positive("bp_per_turn", bp_per_turn)
     positive("rise_nm", rise_nm)
     return 2.0 * math.pi / (bp_per_turn * rise_nm)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import typer
 
 from dnarod import __version__
+from dnarod.cli import lac, reproduce, rod, structure, wlc
 
 app = typer.Typer(
     name="dnarod",
@@ -33,8 +34,6 @@ def _root(
 
 
 def _register() -> None:
-    from dnarod.cli import lac, reproduce, rod, structure, wlc
-
     app.add_typer(wlc.app, name="wlc")
     app.add_typer(rod.app, name="rod")
     app.add_typer(structure.app, name="structure")

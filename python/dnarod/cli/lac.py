@@ -2,29 +2,33 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
 
-import contextlib
-from collections.abc import Iterator
-
+from dnarod import io
+from dnarod.bvp import ConvergenceError
 from dnarod.cli._common import console, fail, user_errors
+from dnarod.lac import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, scan_length, solve_loop
+from dnarod.units import DEFAULT_TEMPERATURE_K, DNA_STERIC_DIAMETER_NM
 
 
 @contextlib.contextmanager
 def _lac_errors() -> Iterator[None]:
     """Input errors and solver failures as one-line CLI errors."""
-    from dnarod.bvp import ConvergenceError
-
     with user_errors():
         try:
             yield
         except ConvergenceError as exc:
             fail(str(exc))
 
+
 app = typer.Typer(help="The 76-bp lac repressor DNA loop: U and O solutions, anisotropy, CAP, loop length "
-                       "(energies in kT at 298.15 K, lengths in nm).", no_args_is_help=True)
+                       f"(energies in kT at {DEFAULT_TEMPERATURE_K:g} K, lengths in nm).", no_args_is_help=True)
+
+MEAN_HELP = "Bending split (mean of A1, A2 kept at kT 50 nm): harmonic or arithmetic."
 
 SOLVE_KEYS = ("loop", "length_bp", "anisotropy", "bending_split", "ionic_strength_mM", "cap", "energy_total_kT",
               "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns", "link_turns",
@@ -37,19 +41,17 @@ def solve_cmd(
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (1 = isotropic)."),
     ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Ionic strength (mM); omit for no electrostatics."),
     cap: bool = typer.Option(False, "--cap", help="Add the CAP segment (continuation in its strength 0 -> 1)."),
-    length_bp: int = typer.Option(76, "--length-bp", help="Loop length in base-pair steps (40..200)."),
+    length_bp: int = typer.Option(PAPER_LOOP_BP, "--length-bp", help=f"Loop length in base-pair steps "
+                                  f"({MIN_LOOP_BP}..{MAX_LOOP_BP})."),
     convention: str = typer.Option("extend", "--convention", help="extend (paper's 76 bp) or ends (clamp at the model's terminal bp)."),
-    case: int = typer.Option(2, "--case", help="End-frame case 0..3 (docs/lac.md)."),
-    mean: str = typer.Option("harmonic", "--mean", help="Mean rigidity kept at kT 50 nm: harmonic or arithmetic."),
+    case: int = typer.Option(DEFAULT_CASE, "--case", help="End-frame case 0..3 (docs/lac.md)."),
+    mean: str = typer.Option("harmonic", "--mean", help=MEAN_HELP),
     phosphate_pdb: Path | None = typer.Option(None, "--phosphate-pdb", help="LacA model PDB (not shipped, GPL): "
                                               "adds the bound operators' phosphates to the electrostatics."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
     """Solve one lac loop through the Figure 3 pipeline and report energies, topology, contacts and loads."""
-    from dnarod import io
-    from dnarod.lac import solve_loop
-
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
                               cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,
@@ -63,8 +65,8 @@ def solve_cmd(
                   f"Tw = {rep['twist_turns']:.3f}, Wr = {rep['writhe_turns']:.3f}, Lk = {rep['link_turns']:.3f}, "
                   f"d_min = {rep['min_self_distance_nm']:.2f} nm, stable = {rep['stable']}")
     if rep["details"].get("self_overlap"):
-        console.print("warning: the loop passes through itself (d_min below the 2-nm DNA diameter; the rod model "
-                      "has no self-contact): sterically impossible")
+        console.print(f"warning: the loop passes through itself (d_min below the {DNA_STERIC_DIAMETER_NM:g}-nm DNA "
+                      "diameter; the rod model has no self-contact): sterically impossible")
     if json_path is not None:
         io.write_json(json_path, data)
         console.print(f"wrote {json_path}")
@@ -80,29 +82,29 @@ def solve_cmd(
 def scan_cmd(
     loop: str = typer.Option("U", "--loop", help="U or O."),
     cap: bool = typer.Option(False, "--cap", help="With the CAP segment."),
-    start: int = typer.Option(76, "--from", help="First loop length (bp)."),
+    start: int = typer.Option(PAPER_LOOP_BP, "--from", help="First loop length (bp)."),
     stop: int = typer.Option(90, "--to", help="Last loop length (bp)."),
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2."),
+    mean: str = typer.Option("harmonic", "--mean", help=MEAN_HELP),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
 ) -> None:
     """Elastic energy versus loop length (Figure 4c) with fixed clamps; reports the optimal length."""
-    from dnarod import io, plot
-    from dnarod.lac import scan_length
-
     with _lac_errors():
-        res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy,
+        res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
                           progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
     if res["self_overlap_bp"]:
         fe = res["optimal_feasible_length_bp"]
-        console.print(f"the loop passes through itself (d_min < 2 nm, sterically impossible) at "
+        console.print(f"the loop passes through itself (d_min < {DNA_STERIC_DIAMETER_NM:g} nm, sterically impossible) at "
                       f"{res['self_overlap_bp']} bp; optimum without those: "
                       + ("none" if fe is None else f"{fe} bp ({res['optimal_feasible_energy_kT']:.2f} kT)"))
     if json_path is not None:
         io.write_json(json_path, res)
         console.print(f"wrote {json_path}")
     if out is not None:
+        from dnarod import plot  # matplotlib: only when a figure is asked for
+
         out.mkdir(parents=True, exist_ok=True)
         lab = f"{res['loop']}" + (" + CAP" if cap else "")
         p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}.png")

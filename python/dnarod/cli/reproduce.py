@@ -17,6 +17,7 @@ def reproduce(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Reproduce the paper's figures available so far (5a with inset, 5b) with a Markdown report."""
+    # dnarod.reproduce imports matplotlib and every room of the package: only when this command runs
     from dnarod.reproduce import run_all
 
     with user_errors(), progress_bar(progress) as task:

@@ -6,7 +6,11 @@ from pathlib import Path
 
 import typer
 
+from dnarod import io
 from dnarod.cli._common import console, fail, user_errors
+from dnarod.structure import pdbio, rebuild
+from dnarod.structure.analysis import ends_report, frames_report
+from dnarod.structure.frames import STEP_PARAMETER_NAMES
 
 app = typer.Typer(help="DNA structures: base-pair frames, 3DNA step parameters, duplex ends, rebuilding on rods "
                        "(lengths in Angstrom, angles in degrees).", no_args_is_help=True)
@@ -20,10 +24,6 @@ def frames_cmd(
     model: int = typer.Option(0, "--model", help="Model index (0 = first)."),
 ) -> None:
     """Base-pair frames (Olson et al. 2001) and the six step parameters of every duplex."""
-    from dnarod import io
-    from dnarod.structure.analysis import frames_report
-    from dnarod.structure.frames import STEP_PARAMETER_NAMES
-
     with user_errors():
         rep = frames_report(structure, model)
     for k, dup in enumerate(rep["duplexes"]):
@@ -59,9 +59,6 @@ def ends_cmd(
 ) -> None:
     """Frames of the terminal base pairs of each duplex (d3 out of the duplex); with two duplexes, the four
     loop cases joining them (d3 out of the first, into the second), as the lac loop uses."""
-    from dnarod import io
-    from dnarod.structure.analysis import ends_report
-
     with user_errors():
         rep = ends_report(structure, model)
     for k, dup in enumerate(rep["duplexes"]):
@@ -101,9 +98,6 @@ def build_cmd(
                                                               "(default: drop them, they are the segments' end pairs)."),
 ) -> None:
     """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist)."""
-    from dnarod import io
-    from dnarod.structure import pdbio, rebuild
-
     with user_errors():
         seq = _read_sequence(sequence)
         sol = pdbio.read_rod_solution(solution)

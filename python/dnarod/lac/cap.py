@@ -22,6 +22,7 @@ import numpy as np
 
 from dnarod import _validate as V
 from dnarod.data import structure_path
+from dnarod.lac.ends import PAPER_LOOP_BP
 from dnarod.lac.stages import lac_model
 from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
 from dnarod.structure.analysis import cap_step_parameters
@@ -90,7 +91,7 @@ class _Window:
 
 
 def cap_profiles(steps: list[dict[str, Any]] | None = None, kinks_only: bool = True, *, side: str = "start",
-                 length_bp: int = 76) -> dict[str, Any]:
+                 length_bp: int = PAPER_LOOP_BP) -> dict[str, Any]:
     """Per-step CAP deviations from B-DNA (rad per step) at the loop-step midpoints (nm).
 
     Returns ``s_mid``, ``tilt``, ``roll``, ``dtwist`` (twist minus the B-DNA step twist), all radians per
@@ -234,7 +235,7 @@ def _bend_in_frame(Ra: np.ndarray, Rb: np.ndarray, Rmid: np.ndarray) -> tuple[fl
 
 
 def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = True, side: str = "start",
-                    length_bp: int = 76, cgp_path: Any = None, steps: list[dict[str, Any]] | None = None
+                    length_bp: int = PAPER_LOOP_BP, cgp_path: Any = None, steps: list[dict[str, Any]] | None = None
                     ) -> dict[str, Any]:
     """Compare the CAP mimic's stress-free shape with the base-pair frames of the 1CGP DNA (sign check).
 

@@ -11,14 +11,15 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dnarod.lac.cap import cap_energy_split_kT, cap_segment_nm
+from dnarod.lac.cap import CAP_DYAD_AFTER_LOOP_BP, cap_energy_split_kT, cap_segment_nm
 from dnarod.lac.ends import PAPER_LOOP_BP, lac_ends
 from dnarod.lac.frames import CITATION, OPERATOR_CENTROIDS_A, PROTEIN_CHAIN_CENTROIDS_A
 from dnarod.lac.pipeline import add_cap, scan_length
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops
+from dnarod.lac.sterics import DNA_RADIUS_NM
 from dnarod.lac.towards import push_towards_repressor
-from dnarod.units import ANGSTROM_NM
+from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
 __all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
            "towards_data"]
@@ -45,7 +46,7 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
     :data:`HAND_RADIUS_NM` at the operator centroids. A negative gap means the envelopes overlap.
     """
     a, b = cap_segment_nm()
-    s_dyad = 13 * 0.34
+    s_dyad = CAP_DYAD_AFTER_LOOP_BP * DNA_RISE_NM
     s = np.linspace(a, b, 41)
     r, _ = solution.at(s)
     rd, _ = solution.at(np.array([s_dyad]))
@@ -65,7 +66,7 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
     sl = np.linspace(0.0, solution.s_nm[-1], 400)
     rl, _ = solution.at(sl)
     away = (sl < a - 1.0) | (sl > b + 1.0)
-    out["gap_cap_to_loop_nm"] = float(np.min(np.linalg.norm(rl[away] - c, axis=1)) - CAP_ENVELOPE_RADIUS_NM - 1.0)
+    out["gap_cap_to_loop_nm"] = float(np.min(np.linalg.norm(rl[away] - c, axis=1)) - CAP_ENVELOPE_RADIUS_NM - DNA_RADIUS_NM)
     out["cap_centre_nm"] = c.tolist()
     return out
 

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 from dnarod import _validate as V
 from dnarod.bvp import ConvergenceError, solve
-from dnarod.lac.cap import cap_energy_split_kT, cap_profiles, with_cap
+from dnarod.lac.cap import DEFAULT_STIFFENING, cap_energy_split_kT, cap_profiles, with_cap
 from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, lac_ends
 from dnarod.lac.frames import CITATION
 from dnarod.lac.report import loop_report
@@ -33,9 +33,28 @@ def _check_loop(loop: str) -> str:
     return V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
 
 
-def add_cap(solution: RodSolution, *, stiffening: float = 20.0, step: float = 0.1, min_step: float = 1e-3,
+def add_cap(solution: RodSolution, *, stiffening: float = DEFAULT_STIFFENING, step: float = 0.1, min_step: float = 1e-3,
             kinks_only: bool = True, side: str = "start") -> RodSolution:
     """Continue a plain loop in the CAP strength from 0 to 1 (natural continuation, step halved on failure).
+
+    Parameters
+    ----------
+    solution : RodSolution
+        A plain lac loop (uniform rigidities), e.g. the last stage of :func:`dnarod.lac.stages.elastic_loops`.
+    stiffening : float
+        Factor on the rigidities inside the CAP segment at full strength (:func:`dnarod.lac.cap.with_cap`).
+    step, min_step : float
+        First and smallest strength step (the step doubles after a success, up to 0.25).
+    kinks_only : bool
+        Impose only the kink steps' geometry (:data:`dnarod.lac.cap.KINK_STEPS`) or every step's.
+    side : {"start", "end"}
+        Which clamp the CAP site is counted from (which LacA operator is O3).
+
+    Returns
+    -------
+    RodSolution
+        The loop with CAP; its problem's ``meta`` holds ``cap_strength`` (1), ``cap_side`` and
+        ``cap_segment_nm``.
 
     Raises
     ------
@@ -130,7 +149,7 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     return sol, out
 
 
-def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = 76, stop_bp: int = 90, anisotropy: float = 4.0,
+def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOOP_BP, stop_bp: int = 90, anisotropy: float = 4.0,
                 case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.

@@ -22,7 +22,7 @@ from dnarod import _validate as V
 from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A, PROTEIN_CHAIN_RG_A
 from dnarod.lac.pipeline import loop_base_pairs
 from dnarod.structure.rebuild import atomic_records
-from dnarod.units import ANGSTROM_NM
+from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["PROTEIN_CHAINS", "CLASH_CUTOFF_A", "DNA_RADIUS_NM", "structure_atoms", "loop_atoms",
            "contact_report", "envelope_clearance_nm"]
@@ -30,8 +30,9 @@ __all__ = ["PROTEIN_CHAINS", "CLASH_CUTOFF_A", "DNA_RADIUS_NM", "structure_atoms
 PROTEIN_CHAINS = ("A", "B", "C", "D")
 """Repressor chains of the LacA model (the operator DNA is chains E-H, :data:`dnarod.lac.stages.OPERATOR_CHAINS`)."""
 CLASH_CUTOFF_A = 2.5
-DNA_RADIUS_NM = 1.0
-"""Radius of the B-DNA duplex (phosphate radius ~ 0.9-1.0 nm) for centreline clearances."""
+DNA_RADIUS_NM = DNA_STERIC_DIAMETER_NM / 2
+"""Radius of the B-DNA duplex (phosphate radius ~ 0.9-1.0 nm) for centreline clearances: half
+:data:`dnarod.units.DNA_STERIC_DIAMETER_NM` (1 nm)."""
 
 
 def structure_atoms(path: Any, chains: Any) -> np.ndarray:
