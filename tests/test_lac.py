@@ -1,4 +1,4 @@
-"""The lac repressor loop (issue 7): embedded ends, the Figure 3 pipeline, energies, CAP, CLI."""
+"""The lac repressor loop (issue 7): the Figure 3 pipeline, energies, sterics, CLI (the ends: test_lac_frames.py)."""
 
 from __future__ import annotations
 
@@ -8,30 +8,8 @@ import numpy as np
 import pytest
 
 from dnarod.geometry import quat_to_matrix
-from dnarod.lac import END_FRAME_CASES, lac_ends, loop_report, solve_loop
-from dnarod.lac import MODEL_END_STEPS, elastic_loops
+from dnarod.lac import elastic_loops, lac_ends, loop_report, solve_loop
 from dnarod.rod.energy import energy_from_frames
-
-
-def test_embedded_frames_equal_reference_json(reference_dir):
-    ref = json.loads((reference_dir / "lac_loop_end_frames.json").read_text())["cases"]
-    assert len(ref) == len(END_FRAME_CASES)
-    for a, b in zip(ref, END_FRAME_CASES):
-        assert a["start_bp"] == b["start_bp"] and a["end_bp"] == b["end_bp"]
-        for k in ("r0", "d1_0", "d2_0", "d3_0", "q0", "rL", "d1_L", "d2_L", "d3_L", "qL"):
-            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
-
-
-def test_clamps_match_frames_and_extension():
-    c = END_FRAME_CASES[2]
-    e = lac_ends(2, "ends")
-    R0 = quat_to_matrix(e.start.q)
-    np.testing.assert_allclose(R0[:, 2], c["d3_0"], atol=2e-4)
-    np.testing.assert_allclose(e.start.r_nm, np.asarray(c["r0"]) / 10, atol=1e-12)
-    x = lac_ends(2, "extend")
-    assert x.extension_steps == pytest.approx(0.5 * (MODEL_END_STEPS - 76)) == pytest.approx(1.5)
-    # extension moves the start clamp 1.5 rises along d3 into the loop
-    np.testing.assert_allclose(x.start.r_nm - e.start.r_nm, 1.5 * 0.34 * R0[:, 2], atol=1e-12)
 
 
 @pytest.fixture(scope="module")
