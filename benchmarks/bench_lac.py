@@ -15,6 +15,8 @@ import resource
 import time
 from pathlib import Path
 
+from dnarod.lac.figures import figure3_data, figure4_data
+
 
 def _cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
@@ -22,8 +24,6 @@ def _cpu_s() -> float:
 
 
 def run(quick: bool) -> list[dict]:
-    from dnarod.lac.figures import figure3_data, figure4_data
-
     cores = os.cpu_count()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     pdb = Path(__file__).resolve().parents[2] / "shared" / "reference" / "structures" / "lacR_tetramer_model_LacA.pdb"

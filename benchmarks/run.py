@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from dnarod.io import write_json
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -24,8 +26,6 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="smaller problem sizes")
     ap.add_argument("only", nargs="*", help="run only these modules (e.g. bench_wlc)")
     args = ap.parse_args()
-    from dnarod.io import write_json
-
     rows: list[dict] = []
     for path in sorted(HERE.glob("bench_*.py")):
         if args.only and path.stem not in args.only:

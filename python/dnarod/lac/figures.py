@@ -21,13 +21,14 @@ from dnarod.lac.sterics import DNA_RADIUS_NM
 from dnarod.lac.towards import push_towards_repressor
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
-__all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
-           "towards_data"]
+__all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm",
+           "CAP_ENVELOPE_RADIUS_NM", "convention_data", "towards_data"]
 
 CAP_ENVELOPE_RADIUS_NM = 3.0
 """Radius of the sphere standing for the CAP dimer (about 45 kDa, 1CGP protein ~ 6 nm across), centred
-2.5 nm from the DNA axis on the outside of the bend at the CAP dyad."""
+:data:`CAP_CENTRE_OFFSET_NM` from the DNA axis on the concave side of the CAP bend at the dyad."""
 CAP_CENTRE_OFFSET_NM = 2.5
+"""Distance (nm) of the CAP sphere's centre from the DNA axis."""
 HAND_RADIUS_NM = 2.0
 """Envelope of a repressor DNA-binding headpiece, centred on the operator duplex axis at its centroid."""
 
@@ -40,9 +41,8 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
     """Coarse steric check of the CAP site: gaps (nm) between a CAP sphere and the repressor hands.
 
     The CAP sphere (radius :data:`CAP_ENVELOPE_RADIUS_NM`) sits at the CAP dyad, displaced by
-    :data:`CAP_CENTRE_OFFSET_NM` from the rod axis opposite to the centre of curvature of the CAP bend (CAP
-    binds on the outside of its bend: the DNA wraps around it... it is on the inner side in 1CGP; we place it
-    on the concave side, where the protein lies in the crystal structure). The hands are spheres of radius
+    :data:`CAP_CENTRE_OFFSET_NM` from the rod axis towards the chord of the CAP segment, i.e. on the concave
+    side of the CAP bend, where the protein lies in 1CGP (the DNA wraps around it). The hands are spheres of radius
     :data:`HAND_RADIUS_NM` at the operator centroids. A negative gap means the envelopes overlap.
     """
     a, b = cap_segment_nm()
