@@ -1,4 +1,4 @@
-"""The lac repressor loop (issue 7): embedded ends, the Figure 3 pipeline, energies, CAP, CLI."""
+"""The lac repressor loop (issue 7): the Figure 3 pipeline, energies, sterics, CLI (the ends: test_lac_frames.py)."""
 
 from __future__ import annotations
 
@@ -8,30 +8,8 @@ import numpy as np
 import pytest
 
 from dnarod.geometry import quat_to_matrix
-from dnarod.lac import END_FRAME_CASES, lac_ends, loop_report, solve_loop
-from dnarod.lac.loop import MODEL_END_STEPS, elastic_loops
+from dnarod.lac import elastic_loops, lac_ends, loop_report, solve_loop
 from dnarod.rod.energy import energy_from_frames
-
-
-def test_embedded_frames_equal_reference_json(reference_dir):
-    ref = json.loads((reference_dir / "lac_loop_end_frames.json").read_text())["cases"]
-    assert len(ref) == len(END_FRAME_CASES)
-    for a, b in zip(ref, END_FRAME_CASES):
-        assert a["start_bp"] == b["start_bp"] and a["end_bp"] == b["end_bp"]
-        for k in ("r0", "d1_0", "d2_0", "d3_0", "q0", "rL", "d1_L", "d2_L", "d3_L", "qL"):
-            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=k)
-
-
-def test_clamps_match_frames_and_extension():
-    c = END_FRAME_CASES[2]
-    e = lac_ends(2, "ends")
-    R0 = quat_to_matrix(e.start.q)
-    np.testing.assert_allclose(R0[:, 2], c["d3_0"], atol=2e-4)
-    np.testing.assert_allclose(e.start.r_nm, np.asarray(c["r0"]) / 10, atol=1e-12)
-    x = lac_ends(2, "extend")
-    assert x.extension_steps == pytest.approx(0.5 * (MODEL_END_STEPS - 76)) == pytest.approx(1.5)
-    # extension moves the start clamp 1.5 rises along d3 into the loop
-    np.testing.assert_allclose(x.start.r_nm - e.start.r_nm, 1.5 * 0.34 * R0[:, 2], atol=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +78,26 @@ def test_loops_point_away_and_report_contacts(loops):
         np.testing.assert_allclose(f[0] + f[1], 0.0, atol=1e-9)  # no distributed load: the hands' forces balance
 
 
+def test_bending_split_of_the_lac_rod_and_its_report(loops):
+    """The anisotropic rod keeps the chosen mean of (A1, A2) at kT 50 nm (rod.model.split_bending_rigidity), and
+    every report says which mean (``bending_split``)."""
+    from dnarod.lac import lac_model
+    from dnarod.units import kT_pN_nm
+
+    A = kT_pN_nm(298.15) * 50.0
+    h = lac_model(76, anisotropy=4.0)
+    assert float(h.A1) / float(h.A2) == pytest.approx(4.0, rel=1e-14)
+    assert 2 * float(h.A1) * float(h.A2) / (float(h.A1) + float(h.A2)) == pytest.approx(A, rel=1e-14)
+    a = lac_model(76, anisotropy=4.0, mean="arithmetic")
+    assert 0.5 * (float(a.A1) + float(a.A2)) == pytest.approx(A, rel=1e-14)
+    st = loops["extend"]["U"]
+    assert [s.name for s in st][-1] == "d_anisotropy" and st[-1].info["bending_split"] == "harmonic"
+    assert loop_report(st[-1].solution, stability=False)["bending_split"] == "harmonic"
+    assert loop_report(st[0].solution, stability=False)["bending_split"] is None  # the isotropic ring: no split
+    with pytest.raises(ValueError, match="mean"):
+        lac_model(76, anisotropy=4.0, mean="geometric")
+
+
 def test_bad_input_errors():
     with pytest.raises(ValueError, match="loop"):
         solve_loop("X")
@@ -123,11 +121,12 @@ def test_cli_json_keys(tmp_path):
     assert res.exit_code == 0, res.output
     data = json.loads(js.read_text())
     assert set(SOLVE_KEYS) <= set(data)
-    assert list(SOLVE_KEYS) == ["loop", "length_bp", "anisotropy", "ionic_strength_mM", "cap", "energy_total_kT",
+    assert list(SOLVE_KEYS) == ["loop", "length_bp", "anisotropy", "bending_split", "ionic_strength_mM", "cap", "energy_total_kT",
                                 "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns",
                                 "link_turns", "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm",
                                 "elapsed_s"]
     assert data["anisotropy"] == 1.0 and data["ionic_strength_mM"] is None
+    assert data["bending_split"] == "harmonic"
     assert (tmp_path / "out" / "lac_U_76bp.h5").exists()
     bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "Q"])
     assert bad.exit_code == 2
@@ -216,7 +215,7 @@ def test_sterics_bad_input(loops, tmp_path):
 
 
 def test_centroid_offset_agrees_with_points_away(loops):
-    from dnarod.lac.loop import points_away
+    from dnarod.lac import points_away
     from dnarod.lac.towards import centroid_offset_nm
 
     for k in "UO":

@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as V
-from dnarod.rod.problem import RodProblem
+from dnarod.data import structure_path
+from dnarod.lac.ends import PAPER_LOOP_BP
+from dnarod.lac.stages import lac_model
+from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+from dnarod.structure.analysis import cap_step_parameters
+from dnarod.structure.frames import FLIP, rotation_angle_deg
+from dnarod.structure.pdbio import read_duplexes
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, intrinsic_twist_rad_per_nm
 
 __all__ = ["KINK_STEPS", "cap_energy_split_kT", "CAP_STEPS", "CAP_DYAD_AFTER_LOOP_BP", "cap_profiles", "with_cap", "cap_segment_nm"]
@@ -85,7 +91,7 @@ class _Window:
 
 
 def cap_profiles(steps: list[dict[str, Any]] | None = None, kinks_only: bool = True, *, side: str = "start",
-                 length_bp: int = 76) -> dict[str, Any]:
+                 length_bp: int = PAPER_LOOP_BP) -> dict[str, Any]:
     """Per-step CAP deviations from B-DNA (rad per step) at the loop-step midpoints (nm).
 
     Returns ``s_mid``, ``tilt``, ``roll``, ``dtwist`` (twist minus the B-DNA step twist), all radians per
@@ -93,8 +99,6 @@ def cap_profiles(steps: list[dict[str, Any]] | None = None, kinks_only: bool = T
     (default) or every step of the segment carries its crystal geometry.
     """
     if steps is None:
-        from dnarod.structure.analysis import cap_step_parameters
-
         steps = cap_step_parameters()
     tw_B = intrinsic_twist_rad_per_nm() * DNA_RISE_NM
     V.choice("side", side, ["start", "end"])
@@ -231,7 +235,7 @@ def _bend_in_frame(Ra: np.ndarray, Rb: np.ndarray, Rmid: np.ndarray) -> tuple[fl
 
 
 def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = True, side: str = "start",
-                    length_bp: int = 76, cgp_path: Any = None, steps: list[dict[str, Any]] | None = None
+                    length_bp: int = PAPER_LOOP_BP, cgp_path: Any = None, steps: list[dict[str, Any]] | None = None
                     ) -> dict[str, Any]:
     """Compare the CAP mimic's stress-free shape with the base-pair frames of the 1CGP DNA (sign check).
 
@@ -255,11 +259,6 @@ def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = Tru
         (bend across each kink, 1CGP bp 8 -> 13 and 18 -> 23) and ``rms_position_A`` (centreline against the
         pair origins after superposing the first pair; shift and slide are not modelled).
     """
-    from dnarod.data import structure_path
-    from dnarod.lac.loop import lac_model
-    from dnarod.structure.frames import FLIP, rotation_angle_deg
-    from dnarod.structure.pdbio import read_duplexes
-
     V.choice("side", side, ["start", "end"])
     if problem is None:
         m = lac_model(length_bp)
@@ -306,9 +305,6 @@ def cap_shape_check(problem: RodProblem | None = None, *, kinks_only: bool = Tru
     }
 
 
-
 def _dummy_bc(L: float) -> Any:
     # the sign check only needs the model: a rod clamped at one end and free at the other is a valid problem
-    from dnarod.rod.problem import BoundaryConditions, ClampedEnd
-
     return BoundaryConditions(ClampedEnd(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])), None)

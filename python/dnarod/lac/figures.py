@@ -7,24 +7,28 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from dnarod.lac import add_cap, scan_length
-from dnarod.lac.cap import cap_energy_split_kT, cap_segment_nm
-from dnarod.lac.frames import CITATION, PROTEIN_CHAIN_CENTROIDS_A, OPERATOR_CENTROIDS_A
-from dnarod.lac.loop import (PAPER_LOOP_BP, add_electrostatics, elastic_loops, lac_ends, loop_report)
-from dnarod.units import ANGSTROM_NM
+from dnarod.lac.cap import CAP_DYAD_AFTER_LOOP_BP, cap_energy_split_kT, cap_segment_nm
+from dnarod.lac.ends import PAPER_LOOP_BP, lac_ends
+from dnarod.lac.frames import CITATION, OPERATOR_CENTROIDS_A, PROTEIN_CHAIN_CENTROIDS_A
+from dnarod.lac.pipeline import add_cap, scan_length
+from dnarod.lac.report import loop_report
+from dnarod.lac.stages import add_electrostatics, elastic_loops
+from dnarod.lac.sterics import DNA_RADIUS_NM
+from dnarod.lac.towards import push_towards_repressor
+from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
-__all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm", "CAP_ENVELOPE_RADIUS_NM", "convention_data",
-           "towards_data"]
+__all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm",
+           "CAP_ENVELOPE_RADIUS_NM", "convention_data", "towards_data"]
 
 CAP_ENVELOPE_RADIUS_NM = 3.0
 """Radius of the sphere standing for the CAP dimer (about 45 kDa, 1CGP protein ~ 6 nm across), centred
-2.5 nm from the DNA axis on the outside of the bend at the CAP dyad."""
+:data:`CAP_CENTRE_OFFSET_NM` from the DNA axis on the concave side of the CAP bend at the dyad."""
 CAP_CENTRE_OFFSET_NM = 2.5
+"""Distance (nm) of the CAP sphere's centre from the DNA axis."""
 HAND_RADIUS_NM = 2.0
 """Envelope of a repressor DNA-binding headpiece, centred on the operator duplex axis at its centroid."""
 
@@ -37,13 +41,12 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
     """Coarse steric check of the CAP site: gaps (nm) between a CAP sphere and the repressor hands.
 
     The CAP sphere (radius :data:`CAP_ENVELOPE_RADIUS_NM`) sits at the CAP dyad, displaced by
-    :data:`CAP_CENTRE_OFFSET_NM` from the rod axis opposite to the centre of curvature of the CAP bend (CAP
-    binds on the outside of its bend: the DNA wraps around it... it is on the inner side in 1CGP; we place it
-    on the concave side, where the protein lies in the crystal structure). The hands are spheres of radius
+    :data:`CAP_CENTRE_OFFSET_NM` from the rod axis towards the chord of the CAP segment, i.e. on the concave
+    side of the CAP bend, where the protein lies in 1CGP (the DNA wraps around it). The hands are spheres of radius
     :data:`HAND_RADIUS_NM` at the operator centroids. A negative gap means the envelopes overlap.
     """
     a, b = cap_segment_nm()
-    s_dyad = 13 * 0.34
+    s_dyad = CAP_DYAD_AFTER_LOOP_BP * DNA_RISE_NM
     s = np.linspace(a, b, 41)
     r, _ = solution.at(s)
     rd, _ = solution.at(np.array([s_dyad]))
@@ -63,7 +66,7 @@ def cap_site_clearance_nm(solution: Any) -> dict[str, float]:
     sl = np.linspace(0.0, solution.s_nm[-1], 400)
     rl, _ = solution.at(sl)
     away = (sl < a - 1.0) | (sl > b + 1.0)
-    out["gap_cap_to_loop_nm"] = float(np.min(np.linalg.norm(rl[away] - c, axis=1)) - CAP_ENVELOPE_RADIUS_NM - 1.0)
+    out["gap_cap_to_loop_nm"] = float(np.min(np.linalg.norm(rl[away] - c, axis=1)) - CAP_ENVELOPE_RADIUS_NM - DNA_RADIUS_NM)
     out["cap_centre_nm"] = c.tolist()
     return out
 
@@ -72,14 +75,15 @@ def figure3_data(*, quick: bool = False, electrostatics: bool | None = None, pho
                  ionic_strengths_mM: tuple[float, ...] = (100.0, 25.0, 10.0), convention: str = "extend",
                  mean: str = "harmonic", progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Stages (a)-(f) for U and O (``electrostatics`` default on: stage (e) costs about 6 s of CPU per loop since
-    the stability of the loaded loops is evaluated on a 65-node mesh, :func:`dnarod.lac.loop.stability_verdict`,
+    the stability of the loaded loops is evaluated on a 65-node mesh, :func:`dnarod.lac.report.stability_verdict`,
     so the quick form runs it too). ``quick`` is accepted for symmetry with :func:`figure4_data`."""
     say = progress or (lambda _m: None)
     if electrostatics is None:
         electrostatics = True
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
-    res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "loops": {},
+    res: dict[str, Any] = {"ends": ends.describe(), "citation": CITATION, "mean_rigidity": mean, "bending_split": mean,
+                           "loops": {},
                            "electrostatics": bool(electrostatics), "phosphates": phosphate_pdb is not None,
                            "shapes": {}}
     st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean, progress=say)
@@ -127,7 +131,7 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
     st = elastic_loops(PAPER_LOOP_BP, ends=ends, anisotropy=4.0, mean=mean)
-    out: dict[str, Any] = {"cap": {}, "scans": {}, "length_convention": convention}
+    out: dict[str, Any] = {"cap": {}, "scans": {}, "length_convention": convention, "bending_split": mean}
     for k in ("U", "O"):
         plain = st[k][-1].solution
         t = time.perf_counter()
@@ -184,8 +188,6 @@ def convention_data(mean: str = "harmonic") -> dict[str, Any]:
 
     ``extend``/76 and ``ends``/79 describe the same wild-type spacing (the first with 1.5 straight ideal steps
     at each end, the second with those steps flexible); ``ends``/76 is a spacing 3 bp shorter (89 bp)."""
-    from dnarod.lac.loop import elastic_loops, lac_ends, loop_report
-
     out: dict[str, Any] = {}
     for conv, n in (("extend", PAPER_LOOP_BP), ("ends", PAPER_LOOP_BP), ("ends", 79)):
         st = elastic_loops(n, ends=lac_ends(convention=conv), anisotropy=4.0, mean=mean)
@@ -198,8 +200,6 @@ def convention_data(mean: str = "harmonic") -> dict[str, Any]:
 def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0) -> dict[str, Any]:
     """Targeted search for loops pointing towards the repressor (:func:`dnarod.lac.towards.push_towards_repressor`)
     from the default U and O loops; solutions are dropped, the rows and verdicts kept."""
-    from dnarod.lac.towards import push_towards_repressor
-
     st = elastic_loops(PAPER_LOOP_BP, anisotropy=4.0)
     out: dict[str, Any] = {}
     for k in ("U", "O"):
