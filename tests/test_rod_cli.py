@@ -63,6 +63,7 @@ steps = 3
                 "stable", "end_force_pN", "end_torque_pN_nm", "newton_iterations", "mesh_nodes", "elapsed_s"):
         assert key in d, key
     assert np.isclose(d["energy_kT"], d["energy_bend_kT"] + d["energy_twist_kT"])
+    assert d["bending_split"] == "harmonic"   # the documented default of [model] mean
     F = np.array(d["end_force_pN"])
     assert F.shape == (2, 3) and np.allclose(F[0], -F[1], atol=1e-8)  # no load: the supports balance
     assert (tmp_path / "solution.h5").exists() and (tmp_path / "solution.png").exists()

@@ -202,3 +202,20 @@ def test_rust_kernels_name_the_bad_parameter():
     lu = _core.rod_factor(Y, Ym, *args[1:], h, np.eye(7, 13), np.eye(6, 13, 7))[0]
     with pytest.raises(ValueError, match=r"b must have shape \(52,\)"):
         lu.solve(np.zeros(51))
+
+
+def test_split_bending_rigidity_keeps_the_chosen_mean():
+    from dnarod.rod.model import split_bending_rigidity
+
+    A = 205.0
+    for mu in (1.0, 2.0, 4.0, 0.5):
+        A1, A2 = split_bending_rigidity(A, mu)
+        assert np.isclose(A1 / A2, mu) and np.isclose(2 * A1 * A2 / (A1 + A2), A)
+        B1, B2 = split_bending_rigidity(A, mu, "arithmetic")
+        assert np.isclose(B1 / B2, mu) and np.isclose(0.5 * (B1 + B2), A)
+    # the arithmetic split is the one dna_model and the continuation families used before the choice existed
+    assert split_bending_rigidity(A, 4.0, "arithmetic") == (4.0 * (2 * A / 5.0), 2 * A / 5.0)
+    with pytest.raises(ValueError):
+        split_bending_rigidity(A, 2.0, "geometric")
+    with pytest.raises(ValueError):
+        split_bending_rigidity(A, -1.0)

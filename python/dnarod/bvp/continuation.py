@@ -28,6 +28,7 @@ from dnarod import _validate as V
 from dnarod.bvp.collocation import (ConvergenceError, Discretisation, SolverOptions, estimate_error, newton,
                                     solve)
 from dnarod.bvp.stability import stability as _stability
+from dnarod.rod.model import BENDING_MEANS, split_bending_rigidity
 from dnarod.rod.problem import BoundaryConditions, RodProblem
 from dnarod.rod.solution import RodSolution
 
@@ -79,11 +80,14 @@ def move_end(problem: RodProblem, target: BoundaryConditions, closed_at_start: b
     return fam
 
 
-def model_parameter(problem: RodProblem, name: str) -> Family:
+def model_parameter(problem: RodProblem, name: str, mean: str = "arithmetic") -> Family:
     """Change one model parameter: a RodModel field (``C``, ``A1``, ``length_nm``...) or a derived one.
 
-    Derived names: ``"A_over_C"`` (C = mean(A1, A2) / p), ``"anisotropy"`` (A1/A2 = p at fixed mean),
-    ``"intrinsic_curvature_scale"`` (kappa1_0 and kappa2_0 multiplied by p; callables and tables too).
+    Derived names: ``"A_over_C"`` (C = (A1 + A2) / 2 / p), ``"anisotropy"`` (A1/A2 = p at the fixed current
+    ``mean`` of A1 and A2, split by :func:`dnarod.rod.model.split_bending_rigidity`; "arithmetic" by default
+    here, the convention of the continuation families before the harmonic split existed, so that existing
+    paths keep their numbers; the rod solve config passes its own ``mean``), ``"intrinsic_curvature_scale"``
+    (kappa1_0 and kappa2_0 multiplied by p; callables and tables too).
     """
     m = problem.model
     fields = {"A1", "A2", "C", "kappa1_0", "kappa2_0", "omega_0", "length_nm", "temperature_K"}
@@ -93,6 +97,9 @@ def model_parameter(problem: RodProblem, name: str) -> Family:
         if callable(m.A1) or callable(m.A2) or isinstance(m.A1, tuple) or isinstance(m.A2, tuple):
             raise ValueError(f"{name} continuation needs constant A1 and A2")
         Abar = 0.5 * (float(m.A1) + float(m.A2))
+        V.choice("mean", mean, list(BENDING_MEANS))
+        # the mean the anisotropy family holds fixed
+        Akeep = Abar if mean == "arithmetic" else 2 * float(m.A1) * float(m.A2) / (float(m.A1) + float(m.A2))
 
     def scaled(prof: Any, p: float) -> Any:
         if callable(prof):
@@ -106,9 +113,8 @@ def model_parameter(problem: RodProblem, name: str) -> Family:
         if name == "A_over_C":
             return problem.with_model(C=Abar / V.positive("A_over_C", p))
         if name == "anisotropy":
-            mu = V.positive("anisotropy", p)
-            A2 = 2 * Abar / (1 + mu)
-            return problem.with_model(A1=mu * A2, A2=A2)
+            A1, A2 = split_bending_rigidity(Akeep, p, mean)
+            return problem.with_model(A1=A1, A2=A2)
         if name == "intrinsic_curvature_scale":
             return problem.with_model(kappa1_0=scaled(m.kappa1_0, p), kappa2_0=scaled(m.kappa2_0, p))
         return problem.with_model(**{name: p})

@@ -119,12 +119,13 @@ def _frame(tab: dict[str, Any], prefix: str) -> np.ndarray:
 def build_model(tab: dict[str, Any]):
     """RodModel from the [model] table of a config (see docs/rod_cli.md)."""
     from dnarod.rod import RodModel
+    from dnarod.rod.model import split_bending_rigidity
     from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_TWIST_PERSISTENCE_LENGTH_NM,
                               kT_pN_nm)
 
     known = {"length_nm", "temperature_K", "persistence_length_nm", "twist_persistence_length_nm", "A_over_C",
              "anisotropy", "A1_pN_nm2", "A2_pN_nm2", "C_pN_nm2", "kappa1_0_per_nm", "kappa2_0_per_nm",
-             "omega_0_per_nm"}
+             "omega_0_per_nm", "mean"}
     bad = set(tab) - known
     if bad:
         raise ValueError(f"unknown [model] keys {sorted(bad)}; valid: {sorted(known)}")
@@ -136,11 +137,7 @@ def build_model(tab: dict[str, Any]):
     C = kT * float(tab.get("twist_persistence_length_nm", DNA_TWIST_PERSISTENCE_LENGTH_NM))
     if "A_over_C" in tab:
         C = A / float(tab["A_over_C"])
-    mu = float(tab.get("anisotropy", 1.0))
-    if mu <= 0:
-        raise ValueError(f"anisotropy must be > 0, got {mu}")
-    A2 = 2 * A / (1 + mu)
-    A1 = mu * A2
+    A1, A2 = split_bending_rigidity(A, float(tab.get("anisotropy", 1.0)), tab.get("mean", "harmonic"))
 
     def prof(key: str, default: float) -> Any:
         v = tab.get(key, default)
@@ -209,7 +206,8 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
         # a straight rod between clamps at distance L is singular (its tension is undetermined and any
         # approach of the ends buckles it): the exact ring is the only start offered
         raise ValueError(f"[initial] type must be 'ring', got {kind!r}")
-    report: dict[str, Any] = {"stages": [], "newton_iterations": sol.diagnostics.get("newton_iterations", 0)}
+    report: dict[str, Any] = {"stages": [], "newton_iterations": sol.diagnostics.get("newton_iterations", 0),
+                              "bending_split": cfg.get("model", {}).get("mean", "harmonic")}
     etab = cfg.get("electrostatics") or {}
     dh = build_electrostatics(etab, model.temperature_K)
     schedule = list(cfg.get("continuation", []))
@@ -248,7 +246,7 @@ def run_config(cfg: dict[str, Any], progress: Any = None) -> tuple[Any, dict[str
         elif par == "twist_end":
             fam, a, b = twist_end(prob), 0.0, float(stage.get("turns", 1.0))
         else:
-            fam = model_parameter(prob, par)
+            fam = model_parameter(prob, par, mean=cfg.get("model", {}).get("mean", "harmonic"))
             cur = {"A_over_C": lambda: 0.5 * (float(prob.model.A1) + float(prob.model.A2)) / float(prob.model.C),
                    "anisotropy": lambda: float(prob.model.A1) / float(prob.model.A2),
                    "intrinsic_curvature_scale": lambda: 0.0}.get(par, lambda: float(getattr(prob.model, par)))
@@ -316,7 +314,7 @@ def solve_cmd(
                                  "link_turns", "stable", "end_force_pN", "end_torque_pN_nm")}
     summary.update({"energy_external_kT": s.get("energy_external_kT", 0.0), "lowest_eigenvalue": s["lowest_eigenvalue"],
                     "newton_iterations": report["newton_iterations"], "mesh_nodes": sol.nodes,
-                    "stages": report["stages"]})
+                    "stages": report["stages"], "bending_split": report["bending_split"]})
     el = report.get("electrostatics")
     summary.update({"energy_electrostatic_kT": s["energy_electrostatic_kT"], "energy_elastic_kT": s["energy_elastic_kT"],
                     "debye_length_nm": None if el is None else el["debye_length_nm"],

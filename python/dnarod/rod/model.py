@@ -30,7 +30,41 @@ from dnarod.units import (
 Profile = Union[float, Callable[[NDArray[np.float64]], Any], tuple]
 """A constant, a callable ``f(s_nm) -> values`` or a table ``(s_nm, values)``."""
 
-__all__ = ["RodModel", "ExternalForce", "DistributedForce", "Profile", "dna_model"]
+__all__ = ["RodModel", "ExternalForce", "DistributedForce", "Profile", "dna_model", "split_bending_rigidity",
+           "BENDING_MEANS"]
+
+BENDING_MEANS = ("harmonic", "arithmetic")
+"""The means of (A1, A2) that :func:`split_bending_rigidity` can hold fixed; the first is the default."""
+
+
+def split_bending_rigidity(A_pN_nm2: float, anisotropy: float, mean: str = "harmonic") -> tuple[float, float]:
+    """Bending rigidities (A1, A2) (pN nm^2) with A1 / A2 = ``anisotropy`` and the chosen mean equal to A.
+
+    Parameters
+    ----------
+    A_pN_nm2 : float
+        The bending rigidity to keep (pN nm^2), e.g. ``kT * 50 nm``.
+    anisotropy : float
+        mu = A1 / A2 > 0 (1: isotropic).
+    mean : {"harmonic", "arithmetic"}
+        ``"harmonic"`` (default) keeps ``2 A1 A2 / (A1 + A2) = A``: the tangent persistence length of a rod
+        whose intrinsic twist averages the two bending directions (a fast-twisting anisotropic rod such as
+        DNA) stays ``A / kT``. ``"arithmetic"`` keeps ``(A1 + A2) / 2 = A`` (the paper's section 3(iv) and
+        the rod solve configs written before the choice existed).
+
+    Returns
+    -------
+    (A1, A2) : tuple of float
+        pN nm^2.
+    """
+    mu = V.positive("anisotropy", anisotropy)
+    V.choice("mean", mean, list(BENDING_MEANS))
+    A = float(A_pN_nm2)
+    if mean == "harmonic":
+        A2 = A * (1 + mu) / (2 * mu)
+    else:
+        A2 = 2 * A / (1 + mu)
+    return mu * A2, A2
 
 
 def _eval_profile(name: str, p: Profile, s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -192,7 +226,7 @@ class RodModel:
         return json.dumps(self.parameters())
 
 
-def dna_model(length_nm: float, *, a_over_c: float | None = None, anisotropy: float = 1.0,
+def dna_model(length_nm: float, *, a_over_c: float | None = None, anisotropy: float = 1.0, mean: str = "harmonic",
               temperature_K: float = DEFAULT_TEMPERATURE_K, **kw: Any) -> RodModel:
     """DNA defaults of the seed paper: A = kT 50 nm, C = kT 75 nm.
 
@@ -203,11 +237,12 @@ def dna_model(length_nm: float, *, a_over_c: float | None = None, anisotropy: fl
     a_over_c : float, optional
         If given, C is set to A / a_over_c (A kept at kT 50 nm).
     anisotropy : float
-        mu = A1 / A2 at fixed mean (A1 + A2) / 2 = A (the paper uses mu = 4 in section 3(iv)).
+        mu = A1 / A2 (the paper uses mu = 4 in section 3(iv)).
+    mean : {"harmonic", "arithmetic"}
+        Which mean of (A1, A2) stays A, see :func:`split_bending_rigidity`.
     """
     kT = kT_pN_nm(temperature_K)
     A = kT * DNA_PERSISTENCE_LENGTH_NM
     C = kT * DNA_TWIST_PERSISTENCE_LENGTH_NM if a_over_c is None else A / V.positive("a_over_c", a_over_c)
-    mu = V.positive("anisotropy", anisotropy)
-    A2 = 2 * A / (1 + mu)
-    return RodModel(length_nm=length_nm, A1=mu * A2, A2=A2, C=C, temperature_K=temperature_K, **kw)
+    A1, A2 = split_bending_rigidity(A, anisotropy, mean)
+    return RodModel(length_nm=length_nm, A1=A1, A2=A2, C=C, temperature_K=temperature_K, **kw)
