@@ -55,7 +55,7 @@ def _time(fn, repeat: int) -> tuple[float, object]:
 
 
 def _loop():
-    from dnarod.bvp.continuation import continuation, move_end
+    from dnarod.rod.continuation import continuation, move_end
     from dnarod.geometry import quat_from_axis_angle, quat_mul
     from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
 
@@ -93,8 +93,8 @@ def run(quick: bool) -> list[dict]:
                      "note": f"vectorised NumPy all pairs vs Rust (cell list, all cores); agreement {err:.1e}"})
 
     # --- 2. solve cost -----------------------------------------------------------------------------------
-    from dnarod.bvp import solve
-    from dnarod.bvp.continuation import continuation
+    from dnarod.rod import solve
+    from dnarod.rod.continuation import continuation
     from dnarod.rod.electrostatics import ionic_strength_family
 
     tp, loop = _time(_loop, 1 if quick else 3)
@@ -130,7 +130,7 @@ def run(quick: bool) -> list[dict]:
 
 
 def _lac_loop():
-    from dnarod.bvp.continuation import continuation, model_parameter, move_end, twist_end
+    from dnarod.rod.continuation import continuation, model_parameter, move_end, twist_end
     from dnarod.geometry import quat_from_axis_angle, quat_mul
     from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
     from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
@@ -148,7 +148,7 @@ def _lac_loop():
 
 def _lac_rows(quick: bool) -> list[dict]:
     """Pipeline cost on the 374-node lac-like loop, charge grid against charges at the nodes."""
-    from dnarod.bvp.continuation import continuation
+    from dnarod.rod.continuation import continuation
     from dnarod.rod.electrostatics import DEFAULT_CHARGE_SPACING_NM, ionic_strength_family
 
     rows = []

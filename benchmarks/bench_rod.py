@@ -20,8 +20,8 @@ import numpy as np
 
 
 def _setup():
-    from dnarod.bvp import solve
-    from dnarod.bvp.continuation import continuation, move_end
+    from dnarod.rod import solve
+    from dnarod.rod.continuation import continuation, move_end
     from dnarod.geometry import quat_from_axis_angle
     from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
 
@@ -36,7 +36,7 @@ def _setup():
 def _scipy_path(base, family, ps, tol):
     from scipy.integrate import solve_bvp
 
-    from dnarod.bvp.collocation import Discretisation
+    from dnarod.rod.discretisation import RodDiscretisation as Discretisation
     from dnarod.rod.equations import Scales, rhs_local
 
     x = base.scaled_mesh.copy()
@@ -103,7 +103,7 @@ def _first_accurate(path, ladder, ref, target, repeats=3):
 
 
 def run(quick: bool) -> list[dict]:
-    from dnarod.bvp.continuation import twist_end
+    from dnarod.rod.continuation import twist_end
 
     base, solve = _setup()
     family = twist_end(base.problem)

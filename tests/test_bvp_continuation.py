@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dnarod.bvp import solve
-from dnarod.bvp.continuation import continuation, model_parameter, move_end, ring_twist, rotate_end, twist_end
-from dnarod.bvp.stability import stability
+from dnarod.rod import solve
+from dnarod.rod.continuation import continuation, model_parameter, move_end, ring_twist, rotate_end, twist_end
+from dnarod.rod.stability import stability
 from dnarod.geometry import quat_from_axis_angle, quat_distance
 from dnarod.rod import BoundaryConditions, ClampedEnd, RodProblem, dna_model, ring_problem, ring_state
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from dnarod.bvp import solve
-from dnarod.bvp.continuation import continuation, move_end
+from dnarod.rod import solve
+from dnarod.rod.continuation import continuation, move_end
 from dnarod.electrostatics import DebyeHuckel
 from dnarod.geometry import quat_from_axis_angle, quat_mul
 from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
@@ -138,7 +138,7 @@ def test_newton_converges_quadratically_with_the_nonlocal_jacobian(loop):
     """
     import scipy.sparse.linalg as spla
 
-    from dnarod.bvp.collocation import Discretisation
+    from dnarod.rod.discretisation import RodDiscretisation as Discretisation
 
     fam = ionic_strength_family(loop.problem, DebyeHuckel(25.0))
     near = solve(fam(0.9), loop)
@@ -509,7 +509,7 @@ def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
     rec = back.problem.meta["electrostatics"]
     assert rec["charge_model"] == "stigter" and rec["fixed_charges"] == 2
     # and it can be continued under the reloaded load: a 5 % stiffer twist keeps the load in the model
-    from dnarod.bvp.continuation import model_parameter
+    from dnarod.rod.continuation import model_parameter
 
     C = float(back.problem.model.C)
     br = continuation(model_parameter(back.problem, "C"), C, 1.05 * C, back, method="natural", step=0.05 * C,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dnarod.bvp.collocation import Discretisation
+from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rod import BoundaryConditions, ClampedEnd, DistributedForce, RodModel, RodProblem, dna_model
 from dnarod.rod.equations import jacobian_local, jacobian_local_complex_step, lab_rotation_matrix, rhs_local
@@ -55,7 +55,7 @@ def test_lab_rotation_map():
 
 
 def _collocation_fd_check(problem, Y, s):
-    d = Discretisation(problem, s)
+    d = RodDiscretisation(problem, s)
     J = d.jacobian(Y).toarray()
     # the band LU used by Newton solves the same matrix
     if problem.model.external_force is None:
@@ -134,18 +134,18 @@ def test_rust_rhs_and_jacobian_equal_numpy():
 
 
 def _both_paths(monkeypatch, problem, Y, s):
-    from dnarod.bvp import collocation as C
+    from dnarod.rod import kernels
 
     out = {}
     for flag in (False, True):
-        monkeypatch.setattr(C, "RUST_KERNELS", flag)
-        d = Discretisation(problem, s)
+        monkeypatch.setattr(kernels, "RUST_KERNELS", flag)
+        d = RodDiscretisation(problem, s)
         F, Ym, Fm, _ = d.stages(Y)
         R = d.residual(Y.copy())
         A, B, J, Jm = d.interval_blocks(Y, Ym)
         b = np.cos(np.arange(d.n))
         out[flag] = dict(F=F, Ym=Ym, Fm=Fm, R=R, A=A, B=B, J=J, Jm=Jm, x=d.factorise(Y).solve(b),
-                         Jmat=d.jacobian(Y).toarray(), err=C.estimate_error(d, Y),
+                         Jmat=d.jacobian(Y).toarray(), err=d.estimate_error(Y),
                          energy=np.concatenate(d.energy_densities(Y)),
                          Jloc=np.concatenate(d.local_jacobians(Y)))
     return out
@@ -161,7 +161,8 @@ def test_rust_residual_blocks_and_lu_equal_numpy(monkeypatch, end):
             return -0.01 * (r - r.mean(axis=0))
 
         load = DistributedForce(force)
-    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0, external_force=load)
+    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0, mean="arithmetic",
+                  external_force=load)
     start = ClampedEnd([0, 0, 0], [1, 0, 0, 0])
     bc = BoundaryConditions(start, None if end == "free" else ClampedEnd([1, 2, 20], [0.5, 0.5, 0.5, 0.5]))
     s = np.sort(np.concatenate([[0.0, 1.0], rng.random(9)]))

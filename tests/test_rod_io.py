@@ -7,7 +7,7 @@ import json
 import h5py
 import numpy as np
 
-from dnarod.bvp import solve
+from dnarod.rod import solve
 from dnarod.rod import RodSolution, dna_model, ring_problem, ring_state
 from dnarod.rod.energy import energy_from_frames
 
@@ -79,7 +79,7 @@ def test_summary_end_loads_of_ring_vanish():
 
 
 def test_interpolation_at_base_pair_steps_and_branch_file(tmp_path):
-    from dnarod.bvp.continuation import continuation, ring_twist
+    from dnarod.rod.continuation import continuation, ring_twist
     from dnarod.geometry import quat_distance
 
     m = dna_model(80.0)

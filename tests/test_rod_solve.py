@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import ellipe, ellipk
 
-from dnarod.bvp import ConvergenceError, solve
+from dnarod.rod import ConvergenceError, solve
 from dnarod.geometry import quat_distance, quat_from_axis_angle, quat_mul
 from dnarod.rod import (BoundaryConditions, ClampedEnd, RodProblem, dna_model, helix_state, ring_energy_pN_nm,
                         ring_problem, ring_state)

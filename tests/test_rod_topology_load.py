@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dnarod.bvp import solve
-from dnarod.bvp.continuation import continuation, family_from_setter, model_parameter
+from dnarod.rod import solve
+from dnarod.rod.continuation import continuation, family_from_setter, model_parameter
 from dnarod.geometry import linking_number
 from dnarod.rod import (BoundaryConditions, ClampedEnd, DistributedForce, RodProblem, dna_model, ring_problem,
                         ring_state)

@@ -40,7 +40,7 @@ def add_cap(solution: RodSolution, *, stiffening: float = 20.0, step: float = 0.
     ConvergenceError
         If the step falls below ``min_step``, with the strength reached and the solver's diagnostics.
     """
-    from dnarod.bvp import ConvergenceError, solve
+    from dnarod.rod import ConvergenceError, solve
 
     pr = solution.problem
     base = {k: float(getattr(pr.model, k)) for k in ("A1", "A2", "C")}

@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dnarod import _validate as V
-from dnarod.bvp import ConvergenceError, SolverOptions, solve
-from dnarod.bvp.continuation import continuation, family_from_setter, move_end, twist_end
+from dnarod.rod import ConvergenceError, SolverOptions, solve
+from dnarod.rod.continuation import continuation, family_from_setter, move_end, twist_end
 from dnarod.geometry import quat_from_axis_angle, quat_from_matrix, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.lac.frames import END_FRAME_CASES, TETRAMER_CENTROID_A, OPERATOR_CENTROIDS_A, OPERATOR_SEGMENT_BP
 from dnarod.rod.exact import ring_state
@@ -204,7 +204,7 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
     if solution.problem is None or solution.problem.model.external_force is None:
         st = solution.check_stability()
         return {**st, "mesh_nodes": solution.nodes} if st is not None else st
-    from dnarod.bvp.stability import stability
+    from dnarod.rod.stability import stability
 
     n = V.integer("nodes_loaded", nodes_loaded, 17, 4000)
     if solution.nodes <= n:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as V
-from dnarod.bvp import ConvergenceError, solve
+from dnarod.rod import ConvergenceError, solve
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.rod.model import DistributedForce
 from dnarod.units import ANGSTROM_NM

@@ -10,13 +10,21 @@ import json
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from dnarod.geometry import frames_from_quaternions, twist_turns, writhe_turns
+from dnarod import __version__
+from dnarod.bvp.solve import BVPResult
+from dnarod.geometry import frames_from_quaternions, slerp, twist_turns, writhe_turns
+from dnarod.io import write_csv, write_hdf5
+from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.energy import energy_densities
 from dnarod.rod.equations import Scales, body_strains
+from dnarod.rod.model import RodModel
 from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+from dnarod.rod.stability import stability as rod_stability
+from dnarod.units import DEFAULT_TEMPERATURE_K, kT_pN_nm
 
 __all__ = ["RodSolution"]
 
@@ -38,7 +46,17 @@ class RodSolution:
     diagnostics : dict
         Solver information (Newton iterations, residual history, mesh sizes, error estimate, elapsed time).
     stability : dict or None
-        Filled by :func:`dnarod.bvp.stability.stability` (``stable``, ``lowest_eigenvalue``...).
+        Filled by :func:`dnarod.rod.stability.stability` (``stable``, ``lowest_eigenvalue``...).
+    scaled_mesh, scaled_state : ndarray or None
+        The solver's dimensionless mesh (M,) in [0, 1] and states (13, M); None for a file.
+    scales : Scales or None
+        Their units.
+    result : BVPResult or None
+        The solver's result this solution was built on (its ``warm_start`` seeds the next solve of a nearby
+        problem); None for a file or a state built outside the solver.
+    load_parameters : dict or None
+        The record of an external load stored in a file (``parameters_json['electrostatics']``), kept as read
+        by :meth:`load_hdf5`: this room does not rebuild loads (``dnarod.electrostatics.read_solution`` does).
     """
 
     def __init__(self, problem: RodProblem | None, s_nm: NDArray, state: NDArray,
@@ -54,8 +72,10 @@ class RodSolution:
         self.scaled_mesh: NDArray | None = None
         self.scaled_state: NDArray | None = None
         self.scales: Scales | None = None
+        self.result: BVPResult | None = None
+        self.load_parameters: dict[str, Any] | None = None
         if temperature_K is None:
-            temperature_K = problem.model.temperature_K if problem is not None else 298.15
+            temperature_K = problem.model.temperature_K if problem is not None else DEFAULT_TEMPERATURE_K
         self.temperature_K = float(temperature_K)
         if energies_pN_nm is None:
             energies_pN_nm = self._trapezoid_energies()
@@ -63,7 +83,17 @@ class RodSolution:
 
     # --- construction from the solver --------------------------------------------------------------
     @classmethod
-    def from_scaled(cls, problem: RodProblem, disc: Any, Z: NDArray, diagnostics: dict[str, Any]) -> "RodSolution":
+    def from_bvp(cls, problem: RodProblem, result: BVPResult) -> "RodSolution":
+        """The solution of ``problem`` from the collocation result (keeps ``result`` and its warm start)."""
+        sol = cls.from_scaled(problem, result.discretisation, result.state, result.diagnostics)
+        sol.result = result
+        return sol
+
+    @classmethod
+    def from_scaled(cls, problem: RodProblem, disc: RodDiscretisation, Z: NDArray,
+                    diagnostics: dict[str, Any]) -> "RodSolution":
+        """The solution of a dimensionless state Z (13, M) on ``disc`` (energies by Simpson's rule with the
+        collocation midpoints); ``result`` holds Z without a warm start."""
         sc = disc.scales
         bn, tn, bm, tm = disc.energy_densities(Z)
         h = disc.h
@@ -79,7 +109,14 @@ class RodSolution:
         sol.scaled_mesh = disc.s.copy()
         sol.scaled_state = Z.copy()
         sol.scales = sc
+        sol.result = BVPResult(disc, Z, sol.diagnostics)
         return sol
+
+    def discretisation(self) -> RodDiscretisation:
+        """A fresh discretisation of the problem on the solver's mesh (for interpolation and stability)."""
+        if self.scaled_mesh is None or self.problem is None:
+            raise ValueError("this solution has no collocation mesh (loaded from a file)")
+        return RodDiscretisation(self.problem, self.scaled_mesh)
 
     def _trapezoid_energies(self) -> dict[str, float]:
         if self.problem is None:
@@ -129,14 +166,10 @@ class RodSolution:
         if np.any(s < -1e-12 * L) or np.any(s > L * (1 + 1e-12)):
             raise ValueError(f"s_nm must lie in [0, {L:g}] nm")
         if self.scaled_mesh is not None and self.problem is not None:
-            from dnarod.bvp.collocation import Discretisation
-
-            Z = Discretisation(self.problem, self.scaled_mesh).interpolant(self.scaled_state)(s / L)
+            Z = self.discretisation().interpolant(self.scaled_state)(s / L)
             Y = self.scales.to_physical(Z)
             r, q = Y[0:3].T, Y[3:7].T
         else:
-            from dnarod.geometry import slerp
-
             r = np.stack([np.interp(s, self.s_nm, self.r_nm[:, k]) for k in range(3)], axis=1)
             idx = np.clip(np.searchsorted(self.s_nm, s) - 1, 0, self.nodes - 2)
             t = (s - self.s_nm[idx]) / (self.s_nm[idx + 1] - self.s_nm[idx])
@@ -154,15 +187,13 @@ class RodSolution:
         b, t = energy_densities(self.state, m.rigidities(self.s_nm), m.intrinsic_strains(self.s_nm))
         return (b + t) / m.kT
 
-    def _model(self):
+    def _model(self) -> RodModel:
         if self.problem is None:
             raise ValueError("this solution has no model (loaded from a file with callable parameters)")
         return self.problem.model
 
     @property
     def kT(self) -> float:
-        from dnarod.units import kT_pN_nm
-
         return kT_pN_nm(self.temperature_K)
 
     @property
@@ -196,10 +227,8 @@ class RodSolution:
         """
         if self.scaled_mesh is None or self.problem is None:
             return writhe_turns(self.r_nm, closed=self.closed)
-        from dnarod.bvp.collocation import Discretisation
-
         n = int(points or max(2 * self.nodes, 300))
-        f = Discretisation(self.problem, self.scaled_mesh).interpolant(self.scaled_state)
+        f = self.discretisation().interpolant(self.scaled_state)
         L = self.problem.model.length_nm
         w = []
         for k in (n, 2 * n):
@@ -223,14 +252,12 @@ class RodSolution:
         return np.stack([M[0], -M[-1]])
 
     def check_stability(self) -> dict[str, Any] | None:
-        """Stability of this equilibrium (computed once, see :func:`dnarod.bvp.stability.stability`).
+        """Stability of this equilibrium (computed once, see :func:`dnarod.rod.stability.stability`).
 
         None for a solution without its collocation data (e.g. loaded from a file without a stored verdict).
         """
         if self.stability is None and self.scaled_mesh is not None and self.problem is not None:
-            from dnarod.bvp.stability import stability
-
-            stability(self)
+            rod_stability(self)
         return self.stability
 
     def summary(self) -> dict[str, Any]:
@@ -260,7 +287,8 @@ class RodSolution:
         return out
 
     # --- I/O ------------------------------------------------------------------------------------------
-    def _datasets(self) -> dict[str, Any]:
+    def datasets(self) -> dict[str, Any]:
+        """The per-node arrays of the file format (docs/rod_solution_format.md), by dataset name."""
         d1, d2, d3 = self.frames
         u = self.strains_per_nm()
         return {
@@ -273,10 +301,7 @@ class RodSolution:
 
     def save_hdf5(self, path: str | Path, command: str = "") -> Path:
         """Write the solution (schema in docs/rod_solution_format.md) atomically."""
-        from dnarod import __version__
-        from dnarod.io import write_hdf5
-
-        group: dict[str, Any] = dict(self._datasets())
+        group: dict[str, Any] = dict(self.datasets())
         params = self.problem.parameters() if self.problem is not None else {}
         ef0 = self.problem.model.external_force if self.problem is not None else None
         if getattr(ef0, "electrostatic", False) and hasattr(ef0, "record"):
@@ -307,12 +332,10 @@ class RodSolution:
     def load_hdf5(cls, path: str | Path) -> "RodSolution":
         """Read a file written by :meth:`save_hdf5`; the model is rebuilt when its parameters are plain.
 
-        An electrostatic load (``parameters_json['electrostatics']``) is rebuilt with it
-        (:func:`dnarod.rod.electrostatics.load_from_parameters`), so the loaded solution can be re-solved or
-        continued under the same load.
+        The record of an external load (``parameters_json['electrostatics']``) is kept as
+        :attr:`load_parameters` (and in ``problem.meta``); the load itself is not rebuilt here:
+        ``dnarod.electrostatics.read_solution`` reads a file and puts its electrostatic load back on the model.
         """
-        import h5py
-
         with h5py.File(path, "r") as f:
             g = f["solution"]
             s = g["s_nm"][()]
@@ -324,22 +347,19 @@ class RodSolution:
         params = json.loads(attrs["parameters_json"])
         problem = _problem_from_parameters(params)
         state = np.vstack([r.T, q.T, N.T, M.T])
-        T = float(attrs.get("temperature_K", 298.15))
-        from dnarod.units import kT_pN_nm
-
+        T = float(attrs.get("temperature_K", DEFAULT_TEMPERATURE_K))
         kT = kT_pN_nm(T)
         en = {"bend": float(attrs["energy_bend_kT"]) * kT, "twist": float(attrs["energy_twist_kT"]) * kT,
               "external": float(attrs.get("energy_external_kT", 0.0)) * kT, "total": float(attrs["energy_kT"]) * kT}
         sol = cls(problem, s, state, en, {"loaded_from": str(path)}, temperature_K=T)
+        sol.load_parameters = params.get("electrostatics") or None
         if "stable" in attrs:
             sol.stability = {"stable": bool(attrs["stable"]), "lowest_eigenvalue": float(attrs["lowest_eigenvalue"])}
         return sol
 
     def to_csv(self, path: str | Path) -> Path:
         """One row per node: s, r, quaternion, strains, force, moment, energy density."""
-        from dnarod.io import write_csv
-
-        d = self._datasets()
+        d = self.datasets()
         cols: dict[str, Any] = {"s_nm": d["s_nm"]}
         for name, arr, comps in (("r_nm", d["r_nm"], "xyz"), ("q", d["quaternion"], "wxyz"),
                                  ("force_pN", d["force_pN"], "xyz"), ("moment_pN_nm", d["moment_pN_nm"], "xyz")):
@@ -398,8 +418,7 @@ class RodSolution:
 
 
 def _problem_from_parameters(params: dict[str, Any]) -> RodProblem | None:
-    from dnarod.rod.model import RodModel
-
+    """The problem of a file's ``parameters_json`` (None when its model has callable profiles); without a load."""
     try:
         m = params["model"]
 
@@ -422,9 +441,4 @@ def _problem_from_parameters(params: dict[str, Any]) -> RodProblem | None:
                              meta=meta)
     except (KeyError, ValueError, TypeError):
         return None
-    if params.get("electrostatics"):
-        # outside the try: a load that cannot be rebuilt must not silently vanish from the problem
-        from dnarod.rod.electrostatics import load_from_parameters
-
-        problem = load_from_parameters(problem, params["electrostatics"])
     return problem
