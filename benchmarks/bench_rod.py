@@ -17,14 +17,17 @@ import statistics
 import time
 
 import numpy as np
+from scipy.integrate import solve_bvp
+
+from dnarod.geometry import quat_from_axis_angle
+from dnarod.rod import (BoundaryConditions, ClampedEnd, RodSolution, SolverOptions, dna_model, ring_problem,
+                        ring_state, solve)
+from dnarod.rod.continuation import continuation, move_end, twist_end
+from dnarod.rod.discretisation import RodDiscretisation
+from dnarod.rod.equations import rhs_local
 
 
 def _setup():
-    from dnarod.rod import solve
-    from dnarod.rod.continuation import continuation, move_end
-    from dnarod.geometry import quat_from_axis_angle
-    from dnarod.rod import BoundaryConditions, ClampedEnd, dna_model, ring_problem, ring_state
-
     m = dna_model(60.0)
     ring = ring_problem(m, 0.0)
     target = BoundaryConditions(ring.bc.start, ClampedEnd([8.0, 4.0, 3.0], quat_from_axis_angle([0.2, 0.3, 1.0], 2.0)))
@@ -34,17 +37,12 @@ def _setup():
 
 
 def _scipy_path(base, family, ps, tol):
-    from scipy.integrate import solve_bvp
-
-    from dnarod.rod.discretisation import RodDiscretisation as Discretisation
-    from dnarod.rod.equations import Scales, rhs_local
-
     x = base.scaled_mesh.copy()
     y = base.scaled_state.copy()
     times, energies, nodes = [], [], []
     for p in ps:
         prob = family(p)
-        d = Discretisation(prob, x)
+        d = RodDiscretisation(prob, x)
         model = prob.model
         L, A = model.length_nm, model.bending_scale()
 
@@ -61,17 +59,13 @@ def _scipy_path(base, family, ps, tol):
             raise RuntimeError(f"solve_bvp failed at p = {p}: {res.message}")
         x, y = res.x, res.y
         # energy by the same Simpson rule with the collocation midpoints
-        from dnarod.rod.solution import RodSolution
-
-        sol = RodSolution.from_scaled(prob, Discretisation(prob, x), y, {})
+        sol = RodSolution.from_scaled(prob, RodDiscretisation(prob, x), y, {})
         energies.append(sol.energy_kT)
         nodes.append(len(x))
     return times, energies, nodes
 
 
 def _dnarod_path(base, family, ps, tol, solve):
-    from dnarod.bvp import SolverOptions
-
     opts = SolverOptions(tol=tol)
     sol = base
     times, energies, nodes = [], [], []
@@ -103,8 +97,6 @@ def _first_accurate(path, ladder, ref, target, repeats=3):
 
 
 def run(quick: bool) -> list[dict]:
-    from dnarod.rod.continuation import twist_end
-
     base, solve = _setup()
     family = twist_end(base.problem)
     steps = 10 if quick else 40

@@ -15,7 +15,14 @@ from typing import Any
 import numpy as np
 import typer
 
+from dnarod import io
 from dnarod.cli._common import console, fail, user_errors
+from dnarod.electrostatics import DebyeHuckel
+from dnarod.io import atomic_path
+from dnarod.rod import ConvergenceError, dna_model, ring_energy_pN_nm, ring_problem, ring_state, solve, stability
+from dnarod.rod.config import LoadStage, build_model, run_config
+from dnarod.rod.continuation import continuation, ring_twist
+from dnarod.rod.electrostatics import ionic_strength_family
 
 app = typer.Typer(help="Kirchhoff rod equilibria: quaternion BVP, continuation, stability, topology.",
                   no_args_is_help=True)
@@ -26,8 +33,6 @@ def _write_outputs(sol: Any, out: Path, stem: str, command: str) -> dict[str, st
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from dnarod.io import atomic_path
 
     out.mkdir(parents=True, exist_ok=True)
     files = {"hdf5": str(sol.save_hdf5(out / f"{stem}.h5", command=command)),
@@ -54,10 +59,6 @@ def ring_cmd(
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/summary.json)."),
 ) -> None:
     """The closed, twisted isotropic ring: exact energy check, stability and the Michell-Zajac instability."""
-    from dnarod import io
-    from dnarod.rod import dna_model, ring_energy_pN_nm, ring_problem, ring_state, solve, stability
-    from dnarod.rod.continuation import continuation, ring_twist
-
     t0 = time.perf_counter()
     with user_errors():
         if steps < 1:
@@ -105,10 +106,8 @@ ELECTROSTATICS_KEYS = {"ionic_strength_mM", "charge_model", "charge_e_per_nm", "
                        "charge_spacing_nm", "steps", "method"}
 
 
-def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float) -> Any:
+def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float) -> DebyeHuckel | None:
     """DebyeHuckel from the [electrostatics] table (None without one or without ionic_strength_mM)."""
-    from dnarod.electrostatics import DebyeHuckel
-
     if not tab:
         return None
     bad = set(tab) - ELECTROSTATICS_KEYS
@@ -126,12 +125,9 @@ def build_electrostatics(tab: dict[str, Any] | None, temperature_K: float) -> An
     return DebyeHuckel(I, temperature_K=temperature_K, **kw)
 
 
-def electrostatic_stage(cfg: dict[str, Any]) -> tuple[Any, Any]:
+def electrostatic_stage(cfg: dict[str, Any]) -> tuple[LoadStage | None, DebyeHuckel | None]:
     """The Debye-Hueckel load of a config as a :class:`dnarod.rod.config.LoadStage`, and the DebyeHuckel
     (both None without electrostatics): switched on by continuation in lambda_D / lambda_D(target), 0 -> 1."""
-    from dnarod.rod.config import LoadStage, build_model
-    from dnarod.rod.electrostatics import ionic_strength_family
-
     etab = cfg.get("electrostatics") or {}
     dh = build_electrostatics(etab, build_model(cfg.get("model", {})).temperature_K)
     if dh is None:
@@ -160,10 +156,6 @@ def solve_cmd(
                                      "in [electrostatics])."),
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
-    from dnarod import io
-    from dnarod.bvp import ConvergenceError
-    from dnarod.rod.config import run_config
-
     t0 = time.perf_counter()
     try:
         cfg = tomllib.loads(config.read_text())
