@@ -74,3 +74,21 @@ def test_rod_solve_bad_config(tmp_path):
     cfg.write_text("[model]\nlength_nm = 10\nbogus = 1\n")
     res = runner.invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path)])
     assert res.exit_code == 2 and "bogus" in res.output
+
+
+def test_rod_config_anisotropy_keeps_the_chosen_mean():
+    """A [model] anisotropy reached by a continuation stage ends at the configured split of A."""
+    from dnarod.rod.config import build_model, run_config
+    from dnarod.rod.model import bending_mean
+
+    base = {"model": {"length_nm": 30.0, "anisotropy": 2.0}, "initial": {"type": "ring"},
+            "continuation": [{"parameter": "anisotropy", "to": 2.0, "steps": 2, "method": "natural"}]}
+    for mean in ("harmonic", "arithmetic"):
+        cfg = {**base, "model": {**base["model"], "mean": mean}}
+        target = build_model(cfg["model"])
+        sol, rep = run_config(cfg)
+        assert rep["bending_split"] == mean
+        m = sol.problem.model
+        assert np.isclose(float(m.A1) / float(m.A2), 2.0)
+        assert np.isclose(bending_mean(float(m.A1), float(m.A2), mean),
+                          bending_mean(float(target.A1), float(target.A2), mean), rtol=1e-12)

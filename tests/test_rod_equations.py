@@ -220,3 +220,13 @@ def test_split_bending_rigidity_keeps_the_chosen_mean():
         split_bending_rigidity(A, 2.0, "geometric")
     with pytest.raises(ValueError):
         split_bending_rigidity(A, -1.0)
+
+
+def test_bending_mean_inverts_the_split():
+    from dnarod.rod.model import bending_mean, split_bending_rigidity
+
+    for mean in ("harmonic", "arithmetic"):
+        A1, A2 = split_bending_rigidity(205.0, 3.0, mean)
+        assert np.isclose(bending_mean(A1, A2, mean), 205.0, rtol=1e-14)
+        assert bending_mean(205.0, 205.0, mean) == 205.0   # isotropic: exactly A
+        assert np.allclose(bending_mean(np.array([A1, 205.0]), np.array([A2, 205.0]), mean), 205.0, rtol=1e-14)

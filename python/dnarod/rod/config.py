@@ -18,7 +18,7 @@ from dnarod.bvp.options import SolverOptions
 from dnarod.geometry import quat_from_matrix
 from dnarod.rod.continuation import Family, continuation, model_parameter, move_end, twist_end
 from dnarod.rod.exact import ring_state
-from dnarod.rod.model import RodModel, split_bending_rigidity
+from dnarod.rod.model import RodModel, bending_mean, split_bending_rigidity
 from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem, ring_problem
 from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
@@ -123,16 +123,18 @@ def run_config(cfg: dict[str, Any], progress: Callable[[int, str], None] | None 
         folds, Newton iterations), ``newton_iterations`` (total) and ``bending_split`` (the [model] mean).
     """
     model = build_model(cfg.get("model", {}))
+    mean = cfg.get("model", {}).get("mean", "harmonic")
     opts = SolverOptions(**cfg.get("solver", {}))
     init = cfg.get("initial", {"type": "ring"})
     kind = init.get("type", "ring")
     if kind == "ring":
         tw = float(init.get("twist_turns", 0.0))
         # the exact ring needs a uniform isotropic rod without intrinsic curvature: start there and let the
-        # schedule bring in the anisotropy ("anisotropy") and the curvature ("intrinsic_curvature_scale", 0 -> 1)
+        # schedule bring in the anisotropy ("anisotropy") and the curvature ("intrinsic_curvature_scale", 0 -> 1);
+        # the ring's rigidity is the [model] mean of A1 and A2, which an anisotropy stage then keeps
         s_tab = np.linspace(0.0, model.length_nm, 65)
         Bt = model.rigidities(s_tab)
-        Abar = float(np.mean(0.5 * (Bt[0] + Bt[1])))
+        Abar = float(np.mean(bending_mean(Bt[0], Bt[1], mean)))
         iso = model.replace(A1=Abar, A2=Abar, C=float(np.mean(Bt[2])), kappa1_0=0.0, kappa2_0=0.0,
                             omega_0=float(np.mean(model.intrinsic_strains(s_tab)[2])))
         problem = ring_problem(iso, tw)
@@ -142,7 +144,7 @@ def run_config(cfg: dict[str, Any], progress: Callable[[int, str], None] | None 
         # approach of the ends buckles it): the exact ring is the only start offered
         raise ValueError(f"[initial] type must be 'ring', got {kind!r}")
     report: dict[str, Any] = {"stages": [], "newton_iterations": sol.diagnostics.get("newton_iterations", 0),
-                              "bending_split": cfg.get("model", {}).get("mean", "harmonic")}
+                              "bending_split": mean}
     schedule = list(cfg.get("continuation", []))
     if load is not None and not any(st.get("parameter") == LOAD_STAGE for st in schedule):
         schedule.append({"parameter": LOAD_STAGE})
@@ -169,7 +171,7 @@ def run_config(cfg: dict[str, Any], progress: Callable[[int, str], None] | None 
         elif par == "twist_end":
             fam, a, b = twist_end(prob), 0.0, float(stage.get("turns", 1.0))
         else:
-            fam = model_parameter(prob, par, mean=cfg.get("model", {}).get("mean", "harmonic"))
+            fam = model_parameter(prob, par, mean=mean)
             cur = {"A_over_C": lambda: 0.5 * (float(prob.model.A1) + float(prob.model.A2)) / float(prob.model.C),
                    "anisotropy": lambda: float(prob.model.A1) / float(prob.model.A2),
                    "intrinsic_curvature_scale": lambda: 0.0}.get(par, lambda: float(getattr(prob.model, par)))

@@ -29,7 +29,7 @@ from dnarod.bvp.options import SolverOptions
 from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_rotate, quat_to_matrix
 from dnarod.io import write_hdf5
 from dnarod.rod.discretisation import RodDiscretisation
-from dnarod.rod.model import BENDING_MEANS, split_bending_rigidity
+from dnarod.rod.model import bending_mean, split_bending_rigidity
 from dnarod.rod.problem import BoundaryConditions, RodProblem, ring_problem
 from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
@@ -100,9 +100,7 @@ def model_parameter(problem: RodProblem, name: str, mean: str = "arithmetic") ->
         if callable(m.A1) or callable(m.A2) or isinstance(m.A1, tuple) or isinstance(m.A2, tuple):
             raise ValueError(f"{name} continuation needs constant A1 and A2")
         Abar = 0.5 * (float(m.A1) + float(m.A2))
-        V.choice("mean", mean, list(BENDING_MEANS))
-        # the mean the anisotropy family holds fixed
-        Akeep = Abar if mean == "arithmetic" else 2 * float(m.A1) * float(m.A2) / (float(m.A1) + float(m.A2))
+        Akeep = bending_mean(float(m.A1), float(m.A2), mean)   # the mean the anisotropy family holds fixed
 
     def scaled(prof: Any, p: float) -> Any:
         if callable(prof):

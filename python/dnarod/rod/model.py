@@ -31,10 +31,25 @@ Profile = Union[float, Callable[[NDArray[np.float64]], Any], tuple]
 """A constant, a callable ``f(s_nm) -> values`` or a table ``(s_nm, values)``."""
 
 __all__ = ["RodModel", "ExternalForce", "DistributedForce", "Profile", "dna_model", "split_bending_rigidity",
-           "BENDING_MEANS"]
+           "bending_mean", "BENDING_MEANS"]
 
 BENDING_MEANS = ("harmonic", "arithmetic")
 """The means of (A1, A2) that :func:`split_bending_rigidity` can hold fixed; the first is the default."""
+
+
+def bending_mean(A1: Any, A2: Any, mean: str = "harmonic") -> Any:
+    """The ``mean`` ("harmonic" or "arithmetic") of bending rigidities A1, A2 (pN nm^2; floats or arrays).
+
+    The inverse of :func:`split_bending_rigidity`; where A1 == A2 it is A1 exactly (an isotropic rod).
+    """
+    V.choice("mean", mean, list(BENDING_MEANS))
+    a1, a2 = np.asarray(A1, dtype=float), np.asarray(A2, dtype=float)
+    if mean == "arithmetic":
+        out = 0.5 * (a1 + a2)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.where(a1 == a2, a1, 2 * a1 * a2 / (a1 + a2))
+    return float(out) if out.ndim == 0 else out
 
 
 def split_bending_rigidity(A_pN_nm2: float, anisotropy: float, mean: str = "harmonic") -> tuple[float, float]:
