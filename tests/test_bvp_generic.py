@@ -21,7 +21,7 @@ class Oscillator(Discretisation):
         self.s = np.asarray(s, dtype=float)
         self.h = np.diff(self.s)
         self.M = len(self.s)
-        self._init_storage()
+        self.init_collocation()
 
     @staticmethod
     def rhs(Y):

@@ -4,6 +4,6 @@ stability of the second variation. It knows a problem only through
 
 from dnarod.bvp.discretisation import Discretisation
 from dnarod.bvp.options import ConvergenceError, SolverOptions
-from dnarod.bvp.solve import BVPResult, BVProblem, WarmStart, solve
+from dnarod.bvp.solver import BVPResult, BVProblem, WarmStart, solve
 
 __all__ = ["ConvergenceError", "SolverOptions", "solve", "BVPResult", "BVProblem", "WarmStart", "Discretisation"]

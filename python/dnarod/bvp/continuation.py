@@ -43,6 +43,10 @@ class ContinuationProblem(ABC):
     ``parameter`` there and reads ``newton_iterations``).
     """
 
+    shape: slice = slice(None)
+    """Components of the state that describe the shape, compared by the jump test of natural continuation
+    (components that may legitimately outrun the secant, e.g. forces under a steeply growing load, left out)."""
+
     @abstractmethod
     def solve(self, p: float, guess: Any, options: SolverOptions) -> Any:
         """The solution at ``p`` from ``guess`` (with mesh adaptation); raises ConvergenceError."""
@@ -225,15 +229,12 @@ def continuation(prob: ContinuationProblem, start: float, stop: float, guess: An
 
 
 JUMP_RATIO = 2.0
-"""Natural continuation refuses a step whose corrector moved the shape (RMS of the first seven components:
-for the rod, positions / L and quaternions) more than this times the predicted change plus ``JUMP_FLOOR``:
+"""Natural continuation refuses a step whose corrector moved the shape (RMS of the components
+:attr:`ContinuationProblem.shape`: for the rod, positions / L and quaternions) more than this times the predicted change plus ``JUMP_FLOOR``:
 the sign of a jump to another branch. Measured: smooth steps of the Debye-length continuation correct the
 shape by <= 0.01 (predicted 1e-4 on the first, convex step); the jump of tests/test_rod_electrostatics.py
 by 0.56 against a predicted 0.035."""
 JUMP_FLOOR = 0.05
-SHAPE_COMPONENTS = 7
-"""Components of the state compared by the jump test (the rod's positions and quaternions; forces and
-moments may legitimately outrun the secant under a steeply growing load)."""
 
 
 def _continuation(prob: ContinuationProblem, start: float, stop: float, guess: Any, *, method: str,
@@ -251,7 +252,7 @@ def _continuation(prob: ContinuationProblem, start: float, stop: float, guess: A
     opts = options or SolverOptions()
     direction = 1.0 if stop > start else -1.0
     branch = prob.new_branch(parameter_name)
-    nshape = SHAPE_COMPONENTS
+    nshape = prob.shape
 
     sol0 = prob.solve(start, guess, opts)
     branch.points.append(_point(prob, start, sol0, stability))
@@ -326,8 +327,8 @@ def _continuation(prob: ContinuationProblem, start: float, stop: float, guess: A
                     # moved from the last point has jumped to another equilibrium (an overshooting secant):
                     # refuse it and halve the step, as for a failed solve
                     Zn = prob.on_mesh(new, s)
-                    pred = math.sqrt(float(np.mean((Zg[:nshape] - Z1[:nshape]) ** 2)))
-                    corr = math.sqrt(float(np.mean((Zn[:nshape] - Zg[:nshape]) ** 2)))
+                    pred = math.sqrt(float(np.mean((Zg[nshape] - Z1[nshape]) ** 2)))
+                    corr = math.sqrt(float(np.mean((Zn[nshape] - Zg[nshape]) ** 2)))
                     accepted = corr <= JUMP_RATIO * pred + JUMP_FLOOR
                     if not accepted:
                         jumps += 1

@@ -51,7 +51,7 @@ class Discretisation(ABC):
 
     Subclasses set ``s`` (mesh in [0, 1]), ``h``, ``M``, ``nstate``, ``n_left`` (conditions at s = 0),
     ``load_rows`` and ``load_cols`` (slices of the state: where a source enters, what it depends on) and
-    ``has_load``, then call :meth:`_init_storage`.
+    ``has_load``, then call :meth:`init_collocation`.
 
     Attributes
     ----------
@@ -72,7 +72,8 @@ class Discretisation(ABC):
     load_cols: slice
     has_load: bool
 
-    def _init_storage(self) -> None:
+    def init_collocation(self) -> None:
+        """Set ``n`` and the caches; subclasses call it at the end of their constructor."""
         self.n = self.nstate * self.M
         self._pattern: tuple[Array, Array, Array] | None = None
         self._stage_cache: tuple[Array, Stages] | None = None

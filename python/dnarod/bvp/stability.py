@@ -24,7 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dnarod.bvp.discretisation import Discretisation
-from dnarod.bvp.solve import BVPResult
+from dnarod.bvp.solver import BVPResult
 
 __all__ = ["stability", "stability_of", "second_variation_eigenvalues"]
 

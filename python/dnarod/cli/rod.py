@@ -19,10 +19,11 @@ from dnarod import io
 from dnarod.cli._common import console, fail, user_errors
 from dnarod.electrostatics import DebyeHuckel
 from dnarod.io import atomic_path
-from dnarod.rod import ConvergenceError, dna_model, ring_energy_pN_nm, ring_problem, ring_state, solve, stability
+from dnarod.rod import ConvergenceError, dna_model, ring_energy_pN_nm, ring_problem, ring_state, solve
 from dnarod.rod.config import LoadStage, build_model, run_config
 from dnarod.rod.continuation import continuation, ring_twist
 from dnarod.rod.electrostatics import ionic_strength_family
+from dnarod.rod.stability import stability
 
 app = typer.Typer(help="Kirchhoff rod equilibria: quaternion BVP, continuation, stability, topology.",
                   no_args_is_help=True)

@@ -9,10 +9,9 @@ from dnarod.rod.model import DistributedForce, ExternalForce, RodModel, dna_mode
 from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem, ring_problem
 from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
-from dnarod.rod.stability import stability
 
 __all__ = [
     "RodModel", "dna_model", "split_bending_rigidity", "ExternalForce", "DistributedForce", "ClampedEnd",
     "BoundaryConditions", "RodProblem", "ring_problem", "RodSolution", "ring_state", "ring_energy_pN_nm",
-    "helix_state", "straight_state", "solve", "stability", "SolverOptions", "ConvergenceError",
+    "helix_state", "straight_state", "solve", "SolverOptions", "ConvergenceError",
 ]

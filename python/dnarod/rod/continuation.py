@@ -192,6 +192,7 @@ class RodFamily(ContinuationProblem):
     """A family ``p -> RodProblem`` as a :class:`dnarod.bvp.continuation.ContinuationProblem`."""
 
     family: Family
+    shape = slice(0, 7)   # positions / L and quaternions: forces and moments may outrun the secant
 
     def solve(self, p: float, guess: Any, options: SolverOptions) -> RodSolution:
         return solve(self.family(p), guess, options)

@@ -114,7 +114,7 @@ class RodDiscretisation(Discretisation):
         self.kernel = rod_kernel()
         self._bc_cache: tuple[Array, Array] | None = None
         self._symmetric: bool | None = None
-        self._init_storage()
+        self.init_collocation()
 
     # --- load -------------------------------------------------------------------------------------
     def load_scaled(self, Y: Array) -> Array | None:

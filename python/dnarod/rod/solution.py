@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dnarod import __version__
-from dnarod.bvp.solve import BVPResult
+from dnarod.bvp.solver import BVPResult
 from dnarod.geometry import frames_from_quaternions, slerp, twist_turns, writhe_turns
 from dnarod.io import write_csv, write_hdf5
 from dnarod.rod.discretisation import RodDiscretisation

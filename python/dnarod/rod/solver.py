@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from dnarod._blas import single_threaded_blas
 from dnarod.bvp.options import SolverOptions
-from dnarod.bvp.solve import solve as bvp_solve
+from dnarod.bvp.solver import solve as bvp_solve
 from dnarod.rod.discretisation import RodDiscretisation, unit_quaternions
 from dnarod.rod.equations import NSTATE, Scales
 from dnarod.rod.exact import straight_state
@@ -29,7 +29,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class RodBVP:
-    """A RodProblem as a :class:`dnarod.bvp.solve.BVProblem`: its discretisation on a mesh."""
+    """A RodProblem as a :class:`dnarod.bvp.solver.BVProblem`: its discretisation on a mesh."""
 
     problem: RodProblem
 
