@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from dnarod.bvp import solve
-from dnarod.bvp.continuation import continuation
+from dnarod.rod import solve
+from dnarod.rod.continuation import continuation
 from dnarod.electrostatics import (DEFAULT_CHARGE_SPACING_NM, DebyeHuckel, electrostatic_energy_kT,
                                    ionic_strength_family, node_weights, phosphate_charges, read_solution,
                                    rod_electrostatic_force, with_electrostatics)
@@ -131,7 +131,7 @@ def test_newton_converges_quadratically_with_the_nonlocal_jacobian(loop):
     """
     import scipy.sparse.linalg as spla
 
-    from dnarod.bvp.collocation import Discretisation
+    from dnarod.rod.discretisation import RodDiscretisation as Discretisation
 
     fam = ionic_strength_family(loop.problem, DebyeHuckel(25.0))
     near = solve(fam(0.9), loop)
@@ -186,7 +186,7 @@ def test_salt_dependence_of_the_loop(loop):
     assert np.all(np.diff(en) > 0)
     # reversible, in the ionic strength itself: 100 -> 10 -> 100 mM on the fixed mesh of the 100 mM solution
     # comes back to it to the Newton tolerance (on one mesh, so no discretisation difference enters)
-    from dnarod.bvp import SolverOptions
+    from dnarod.rod import SolverOptions
 
     fixed = SolverOptions(adapt=False)
     fam = ionic_strength_family(loop.problem, DebyeHuckel(100.0), parameter="ionic_strength_mM")
@@ -455,7 +455,7 @@ def test_debye_fraction_continuation_from_zero_is_reversible(loop):
     p = 0.25, but the secant from p = 0.5 extrapolates the steep part), and Newton used to land on another
     equilibrium (47.8 kT instead of 35.9 kT); the driver now refuses a corrector that moves further than
     twice the predicted change, halves the step and comes back to the plain loop (checked for 0.25 and 0.125)."""
-    from dnarod.bvp import SolverOptions
+    from dnarod.rod import SolverOptions
 
     fam = ionic_strength_family(loop.problem, DebyeHuckel(10.0))
     fixed = SolverOptions(adapt=False)
@@ -500,7 +500,7 @@ def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
     rec = back.problem.meta["electrostatics"]
     assert rec["charge_model"] == "stigter" and rec["fixed_charges"] == 2
     # and it can be continued under the reloaded load: a 5 % stiffer twist keeps the load in the model
-    from dnarod.bvp.continuation import model_parameter
+    from dnarod.rod.continuation import model_parameter
 
     C = float(back.problem.model.C)
     br = continuation(model_parameter(back.problem, "C"), C, 1.05 * C, back, method="natural", step=0.05 * C,
@@ -513,25 +513,18 @@ def test_hdf5_round_trip_restores_the_load(loop, tmp_path):
         rel=1e-9)
 
 
-def test_read_solution_rebuilds_a_load_the_rod_reader_only_recorded(loop, tmp_path, monkeypatch):
-    """``read_solution`` rebuilds the load itself when the rod reader keeps only the record (``load_parameters``,
-    the rod room not knowing electrostatics): the same load as a direct rebuild."""
+def test_rod_reader_records_the_load_and_read_solution_rebuilds_it(loop, tmp_path):
+    """The rod room's reader keeps only the load's record (``load_parameters``; rod does not import
+    electrostatics); ``read_solution`` rebuilds the same load from it."""
     from dnarod.rod.solution import RodSolution
 
     dh = DebyeHuckel(25.0)
     sol = solve(with_electrostatics(loop.problem, dh, sources_nm=[[0.0, 0.0, -2.5]], source_charges_e=[-0.3]),
                 loop)
     path = sol.save_hdf5(tmp_path / "rec.h5")
-    name = "read" if hasattr(RodSolution, "read") else "load_hdf5"
-    original = getattr(RodSolution, name)
-
-    def record_only(p):
-        s = original(p)
-        s.load_parameters = s.problem.meta["electrostatics"]
-        s.problem = s.problem.with_model(external_force=None)
-        return s
-
-    monkeypatch.setattr(RodSolution, name, staticmethod(record_only))
+    plain = RodSolution.load_hdf5(path)
+    assert plain.problem.model.external_force is None
+    assert plain.load_parameters == plain.problem.meta["electrostatics"]
     back = read_solution(path)
     ef0, ef1 = sol.problem.model.external_force, back.problem.model.external_force
     assert ef1 is not None and ef1.dh == dh

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dnarod.bvp.collocation import Discretisation
+from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rod import BoundaryConditions, ClampedEnd, DistributedForce, RodModel, RodProblem, dna_model
 from dnarod.rod.equations import jacobian_local, jacobian_local_complex_step, lab_rotation_matrix, rhs_local
@@ -55,7 +55,7 @@ def test_lab_rotation_map():
 
 
 def _collocation_fd_check(problem, Y, s):
-    d = Discretisation(problem, s)
+    d = RodDiscretisation(problem, s)
     J = d.jacobian(Y).toarray()
     # the band LU used by Newton solves the same matrix
     if problem.model.external_force is None:
@@ -134,18 +134,18 @@ def test_rust_rhs_and_jacobian_equal_numpy():
 
 
 def _both_paths(monkeypatch, problem, Y, s):
-    from dnarod.bvp import collocation as C
+    from dnarod.rod import kernels
 
     out = {}
     for flag in (False, True):
-        monkeypatch.setattr(C, "RUST_KERNELS", flag)
-        d = Discretisation(problem, s)
+        monkeypatch.setattr(kernels, "RUST_KERNELS", flag)
+        d = RodDiscretisation(problem, s)
         F, Ym, Fm, _ = d.stages(Y)
         R = d.residual(Y.copy())
         A, B, J, Jm = d.interval_blocks(Y, Ym)
         b = np.cos(np.arange(d.n))
         out[flag] = dict(F=F, Ym=Ym, Fm=Fm, R=R, A=A, B=B, J=J, Jm=Jm, x=d.factorise(Y).solve(b),
-                         Jmat=d.jacobian(Y).toarray(), err=C.estimate_error(d, Y),
+                         Jmat=d.jacobian(Y).toarray(), err=d.estimate_error(Y),
                          energy=np.concatenate(d.energy_densities(Y)),
                          Jloc=np.concatenate(d.local_jacobians(Y)))
     return out
@@ -161,7 +161,8 @@ def test_rust_residual_blocks_and_lu_equal_numpy(monkeypatch, end):
             return -0.01 * (r - r.mean(axis=0))
 
         load = DistributedForce(force)
-    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0, external_force=load)
+    m = dna_model(30.0, kappa1_0=lambda s: 0.05 * np.sin(s / 5), omega_0=0.3, anisotropy=2.0, mean="arithmetic",
+                  external_force=load)
     start = ClampedEnd([0, 0, 0], [1, 0, 0, 0])
     bc = BoundaryConditions(start, None if end == "free" else ClampedEnd([1, 2, 20], [0.5, 0.5, 0.5, 0.5]))
     s = np.sort(np.concatenate([[0.0, 1.0], rng.random(9)]))
@@ -202,3 +203,30 @@ def test_rust_kernels_name_the_bad_parameter():
     lu = _core.rod_factor(Y, Ym, *args[1:], h, np.eye(7, 13), np.eye(6, 13, 7))[0]
     with pytest.raises(ValueError, match=r"b must have shape \(52,\)"):
         lu.solve(np.zeros(51))
+
+
+def test_split_bending_rigidity_keeps_the_chosen_mean():
+    from dnarod.rod.model import split_bending_rigidity
+
+    A = 205.0
+    for mu in (1.0, 2.0, 4.0, 0.5):
+        A1, A2 = split_bending_rigidity(A, mu)
+        assert np.isclose(A1 / A2, mu) and np.isclose(2 * A1 * A2 / (A1 + A2), A)
+        B1, B2 = split_bending_rigidity(A, mu, "arithmetic")
+        assert np.isclose(B1 / B2, mu) and np.isclose(0.5 * (B1 + B2), A)
+    # the arithmetic split is the one dna_model and the continuation families used before the choice existed
+    assert split_bending_rigidity(A, 4.0, "arithmetic") == (4.0 * (2 * A / 5.0), 2 * A / 5.0)
+    with pytest.raises(ValueError):
+        split_bending_rigidity(A, 2.0, "geometric")
+    with pytest.raises(ValueError):
+        split_bending_rigidity(A, -1.0)
+
+
+def test_bending_mean_inverts_the_split():
+    from dnarod.rod.model import bending_mean, split_bending_rigidity
+
+    for mean in ("harmonic", "arithmetic"):
+        A1, A2 = split_bending_rigidity(205.0, 3.0, mean)
+        assert np.isclose(bending_mean(A1, A2, mean), 205.0, rtol=1e-14)
+        assert bending_mean(205.0, 205.0, mean) == 205.0   # isotropic: exactly A
+        assert np.allclose(bending_mean(np.array([A1, 205.0]), np.array([A2, 205.0]), mean), 205.0, rtol=1e-14)

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from dnarod import io
-from dnarod.bvp import ConvergenceError
+from dnarod.rod import ConvergenceError
 from dnarod.cli._common import console, fail, user_errors
 from dnarod.lac import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, scan_length, solve_loop
 from dnarod.units import DEFAULT_TEMPERATURE_K, DNA_STERIC_DIAMETER_NM

@@ -6,7 +6,7 @@ elastic loop; one definition keeps the two on the same configuration.
 
 from __future__ import annotations
 
-from dnarod.bvp.continuation import continuation, move_end
+from dnarod.rod.continuation import continuation, move_end
 from dnarod.geometry import quat_from_axis_angle, quat_mul
 from dnarod.rod import BoundaryConditions, ClampedEnd, RodSolution, dna_model, ring_problem, ring_state
 

@@ -119,7 +119,7 @@ def _dh_with_debye_length(dh: DebyeHuckel, lam_nm: float) -> DebyeHuckel:
 
 def ionic_strength_family(problem: RodProblem, dh_template: DebyeHuckel, parameter: str = "debye_fraction",
                           **kw: Any) -> Callable[[float], RodProblem]:
-    """A continuation family (``p -> RodProblem``) in the salt, for :func:`dnarod.bvp.continuation.continuation`.
+    """A continuation family (``p -> RodProblem``) in the salt, for :func:`dnarod.rod.continuation.continuation`.
 
     Parameters
     ----------
@@ -165,11 +165,9 @@ def read_solution(path: str | Path) -> RodSolution:
     (:func:`load_from_parameters`), so the solution can be re-solved or continued under the same load.
     A solution saved without electrostatics is returned as read.
     """
-    # two stages of the rod room: load_hdf5 rebuilding the load itself (rod importing electrostatics), and
-    # read keeping only the record as load_parameters (rod below electrostatics), the load rebuilt here
-    reader = RodSolution.read if hasattr(RodSolution, "read") else RodSolution.load_hdf5
-    sol = reader(path)
-    rec = getattr(sol, "load_parameters", None)
+    # the rod room sits below electrostatics: its reader keeps the load's record, the load is rebuilt here
+    sol = RodSolution.load_hdf5(path)
+    rec = sol.load_parameters
     if rec and sol.problem is not None and sol.problem.model.external_force is None:
         sol.problem = load_from_parameters(sol.problem, rec)
     return sol

@@ -12,7 +12,7 @@ import time
 from typing import Any, Callable
 
 from dnarod import _validate as V
-from dnarod.bvp import ConvergenceError, solve
+from dnarod.rod import ConvergenceError, solve
 from dnarod.lac.cap import DEFAULT_STIFFENING, cap_energy_split_kT, cap_profiles, with_cap
 from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, lac_ends
 from dnarod.lac.frames import CITATION

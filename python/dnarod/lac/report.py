@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dnarod import _validate as V
-from dnarod.bvp import SolverOptions, solve
-from dnarod.bvp.stability import stability as bvp_stability
+from dnarod.rod import SolverOptions, solve
+from dnarod.rod.stability import stability as rod_stability
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.rod.solution import RodSolution
 from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
@@ -67,7 +67,7 @@ STABILITY_NODES_LOADED = 65
 
 
 def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES_LOADED) -> dict[str, Any]:
-    """Stability of a loop (``dnarod.bvp.stability``), with the loaded case on a coarser mesh.
+    """Stability of a loop (``dnarod.rod.stability``), with the loaded case on a coarser mesh.
 
     Without an external load this is ``solution.check_stability()``. With one (electrostatics), the dense load
     block makes the eigenvalue problem on the solution's adapted mesh (~280 nodes) cost 8-20 s per loop on 2
@@ -94,7 +94,7 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
         return np.array([np.interp(s, s_nm, Y[i]) for i in range(Y.shape[0])])
 
     coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
-    return {**bvp_stability(coarse), "mesh_nodes": n}
+    return {**rod_stability(coarse), "mesh_nodes": n}
 
 
 def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,

@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dnarod import _validate as V
-from dnarod.bvp import ConvergenceError, solve
-from dnarod.bvp.continuation import continuation, move_end, twist_end
+from dnarod.rod import ConvergenceError, solve
+from dnarod.rod.continuation import continuation, move_end, twist_end
 from dnarod.electrostatics import DebyeHuckel, electrostatic_energy_kT, ionic_strength_family, phosphate_charges
 from dnarod.geometry import quat_from_axis_angle, quat_mul, quat_to_matrix
 from dnarod.lac.ends import MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, LacEnds, lac_ends
@@ -132,7 +132,7 @@ def follow_family(family: Callable[[float], RodProblem], guess: Any, start: floa
     what : str
         Name of the step, for the error messages.
     method, max_steps, step
-        As for :func:`dnarod.bvp.continuation.continuation`.
+        As for :func:`dnarod.rod.continuation.continuation`.
 
     Returns
     -------

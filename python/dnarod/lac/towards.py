@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as V
-from dnarod.bvp import ConvergenceError, solve
+from dnarod.rod import ConvergenceError, solve
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.lac.report import loop_report
 from dnarod.lac.sterics import contact_report, envelope_clearance_nm
