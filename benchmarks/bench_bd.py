@@ -70,14 +70,12 @@ def _openmm_rate(model: BeadRodModel, steps: int) -> tuple[float, float]:
 
 
 def run(quick: bool) -> list[dict]:
-    from dnarod import _core
-
     model = BeadRodModel(DiscreteWLC(300.0))  # 31 beads, dt = 1 ns
     steps = 100_000 if quick else 1_000_000
     idx = np.array([0], dtype=np.uint64)
     x0 = initial_configurations(model.chain, idx, seed=1)
     t = time.perf_counter()
-    d = _core.bd_equilibrium(*model._kernel_args(), steps, 100, 1, idx, np.ascontiguousarray(x0), False, 1)
+    d = model.kernel.equilibrium(steps, 100, 1, idx, np.ascontiguousarray(x0), False, 1)
     ours = steps / (time.perf_counter() - t)
     our_cos = float(np.mean(d["mean_cos"]))
     try:

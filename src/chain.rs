@@ -170,6 +170,19 @@ impl JointSampler {
         (ck * cd - sk * sd, sk * cd + ck * sd)
     }
 
+    /// Grow `joints` joints of a chain from the frame `f`, the one chain-growth routine of the samplers:
+    /// per joint its angle (cos, sin) is drawn, then its azimuth, the frame is bent, and
+    /// `visit(j, cos theta, new tangent)` sees the joint's number j (from 0) and the new tangent.
+    #[inline]
+    pub fn grow(&self, rng: &mut crate::rng::Stream, f: &mut Frame, joints: usize, mut visit: impl FnMut(usize, f64, &[f64; 3])) {
+        for j in 0..joints {
+            let (c, s) = self.sample(rng);
+            let (cp, sp) = self.azimuth(rng);
+            f.bend(c, s, cp, sp);
+            visit(j, c, &f.t);
+        }
+    }
+
     /// Draw (cos theta, sin theta).
     #[inline]
     pub fn sample(&self, rng: &mut crate::rng::Stream) -> (f64, f64) {

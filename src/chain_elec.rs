@@ -155,17 +155,7 @@ mod tests {
         let mut f = vec![[0.0; 3]; 8];
         let e = el.add_forces(&x, &mut f);
         assert!((e - el.energy(&x)).abs() < 1e-12 * e.abs().max(1.0));
-        for k in 0..8 {
-            for a in 0..3 {
-                let h = 1e-6;
-                let mut xp = x.clone();
-                xp[k][a] += h;
-                let mut xm = x.clone();
-                xm[k][a] -= h;
-                let fd = -(el.energy(&xp) - el.energy(&xm)) / (2.0 * h);
-                assert!((fd - f[k][a]).abs() < 1e-6 * (1.0 + fd.abs()), "{fd} vs {}", f[k][a]);
-            }
-        }
+        crate::fd::assert_minus_gradient(&x, &f, |y| el.energy(y), 0..8, 1e-6, 1e-6);
     }
 
     #[test]

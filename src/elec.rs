@@ -13,6 +13,7 @@
 //! and independent of the thread count (every pair is evaluated twice, once for each partner: no races,
 //! no reduction).
 
+use crate::cells::CellList;
 use rayon::prelude::*;
 
 pub struct Pairs<'a> {
@@ -39,96 +40,6 @@ fn kernel(r: f64, kappa: f64) -> (f64, f64, f64) {
     (u, phi, dphi)
 }
 
-struct Grid {
-    h: f64,
-    lo: [f64; 3],
-    dims: [usize; 3],
-    start: Vec<usize>,
-    items: Vec<usize>,
-}
-
-impl Grid {
-    fn new(x: &[[f64; 3]], h: f64) -> Grid {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in x {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-        // cells of side >= the cutoff find every partner in the 27 around a point; a larger side is still
-        // correct (more candidates). A cutoff tiny against the extent (lambda_D -> 0 in a continuation) would
-        // ask for ~1e9 cells: the side grows until there are at most max(4096, 8 n) of them
-        let max_cells = (8 * x.len()).max(4096) as f64;
-        let mut h = h;
-        let count = |h: f64| (0..3).map(|k| ((hi[k] - lo[k]) / h).floor() + 1.0).product::<f64>();
-        while count(h) > max_cells {
-            h *= 1.5;
-        }
-        let mut dims = [1usize; 3];
-        for k in 0..3 {
-            dims[k] = ((hi[k] - lo[k]) / h).floor() as usize + 1;
-        }
-        let ncell = dims[0] * dims[1] * dims[2];
-        let mut g = Grid { h, lo, dims, start: vec![0; ncell + 1], items: vec![0; x.len()] };
-        for p in x {
-            let c = g.cell(p);
-            g.start[c + 1] += 1;
-        }
-        for i in 0..ncell {
-            g.start[i + 1] += g.start[i];
-        }
-        let mut fill = g.start.clone();
-        for (i, p) in x.iter().enumerate() {
-            let c = g.cell(p);
-            g.items[fill[c]] = i;
-            fill[c] += 1;
-        }
-        g
-    }
-    #[inline]
-    fn coords(&self, p: &[f64; 3]) -> [i64; 3] {
-        let mut c = [0i64; 3];
-        for k in 0..3 {
-            c[k] = (((p[k] - self.lo[k]) / self.h).floor() as i64).clamp(0, self.dims[k] as i64 - 1);
-        }
-        c
-    }
-    #[inline]
-    fn cell(&self, p: &[f64; 3]) -> usize {
-        let c = self.coords(p);
-        (c[0] as usize * self.dims[1] + c[1] as usize) * self.dims[2] + c[2] as usize
-    }
-    /// Calls f(j) for every point j in the cells around p (each candidate exactly once, in a fixed order).
-    #[inline]
-    fn around(&self, p: &[f64; 3], mut f: impl FnMut(usize)) {
-        let c = self.coords(p);
-        for dx in -1i64..=1 {
-            let x = c[0] + dx;
-            if x < 0 || x >= self.dims[0] as i64 {
-                continue;
-            }
-            for dy in -1i64..=1 {
-                let y = c[1] + dy;
-                if y < 0 || y >= self.dims[1] as i64 {
-                    continue;
-                }
-                for dz in -1i64..=1 {
-                    let z = c[2] + dz;
-                    if z < 0 || z >= self.dims[2] as i64 {
-                        continue;
-                    }
-                    let cell = (x as usize * self.dims[1] + y as usize) * self.dims[2] + z as usize;
-                    for &j in &self.items[self.start[cell]..self.start[cell + 1]] {
-                        f(j);
-                    }
-                }
-            }
-        }
-    }
-}
-
 /// Arclength distance of two points, periodic on a closed ring of contour length `period` (> 0).
 #[inline]
 pub fn arc_distance(a: f64, b: f64, period: f64) -> f64 {
@@ -142,7 +53,7 @@ pub fn arc_distance(a: f64, b: f64, period: f64) -> f64 {
 }
 
 /// Visit, for point i, all partners j within the cutoff (and outside the arclength exclusion).
-fn for_partners(p: &Pairs, grid: Option<&Grid>, i: usize, mut f: impl FnMut(usize, [f64; 3], f64)) {
+fn for_partners(p: &Pairs, grid: Option<&CellList>, i: usize, mut f: impl FnMut(usize, [f64; 3], f64)) {
     let xi = p.x[i];
     let rc2 = p.cutoff * p.cutoff;
     let mut visit = |j: usize| {
@@ -166,10 +77,10 @@ fn for_partners(p: &Pairs, grid: Option<&Grid>, i: usize, mut f: impl FnMut(usiz
     }
 }
 
-fn grid_for(p: &Pairs) -> Option<Grid> {
+fn grid_for(p: &Pairs) -> Option<CellList> {
     // a cell list pays off only when the cutoff is small against the extent of the points
     if p.cutoff.is_finite() && p.x.len() > 64 {
-        Some(Grid::new(p.x, p.cutoff))
+        Some(CellList::new(p.x, p.cutoff))
     } else {
         None
     }
@@ -202,7 +113,7 @@ pub fn self_energy_forces(p: &Pairs) -> (f64, Vec<[f64; 3]>) {
 pub fn external_energy_forces(x: &[[f64; 3]], q: &[f64], y: &[[f64; 3]], qy: &[f64], kappa: f64, cutoff: f64, c: f64)
                               -> (f64, Vec<[f64; 3]>) {
     let rc2 = cutoff * cutoff;
-    let grid = if cutoff.is_finite() && y.len() > 64 { Some(Grid::new(y, cutoff)) } else { None };
+    let grid = if cutoff.is_finite() && y.len() > 64 { Some(CellList::new(y, cutoff)) } else { None };
     let per: Vec<(f64, [f64; 3])> = (0..x.len())
         .into_par_iter()
         .map(|i| {
@@ -288,19 +199,8 @@ mod tests {
             }
             assert!((e - eref).abs() < 1e-10 * eref.abs().max(1.0));
             if cutoff.is_infinite() {
-                let h = 1e-6;
-                for &i in &[0usize, 17, 99] {
-                    for a in 0..3 {
-                        let mut xp = x.clone();
-                        xp[i][a] += h;
-                        let mut xm = x.clone();
-                        xm[i][a] -= h;
-                        let ep = self_energy_forces(&Pairs { x: &xp, ..p }).0;
-                        let em = self_energy_forces(&Pairs { x: &xm, ..p }).0;
-                        let fd = -(ep - em) / (2.0 * h);
-                        assert!((fd - f[i][a]).abs() < 1e-6 * (1.0 + fd.abs()), "{fd} vs {}", f[i][a]);
-                    }
-                }
+                let energy = |y: &[[f64; 3]]| self_energy_forces(&Pairs { x: y, ..p }).0;
+                crate::fd::assert_minus_gradient(&x, &f, energy, [0usize, 17, 99], 1e-6, 1e-6);
             }
         }
     }
@@ -314,10 +214,7 @@ mod tests {
         let h = 1e-6;
         for &j in &[0usize, 7] {
             for b in 0..3 {
-                let mut xp = x.clone();
-                xp[j][b] += h;
-                let mut xm = x.clone();
-                xm[j][b] -= h;
+                let (xp, xm) = crate::fd::displaced(&x, j, b, h);
                 let fp = self_energy_forces(&Pairs { x: &xp, ..p }).1;
                 let fm = self_energy_forces(&Pairs { x: &xm, ..p }).1;
                 for i in 0..m {
@@ -365,12 +262,10 @@ mod tests {
     }
 
     #[test]
-    fn tiny_cutoff_keeps_the_cell_list_small() {
-        // a cutoff 1e-9 of the extent: same (empty) result as all pairs, without 1e9 cells
+    fn tiny_cutoff_finds_no_pair() {
+        // a cutoff 1e-9 of the extent: same (empty) result as all pairs (the cell list stays small, see cells.rs)
         let (x, q) = cloud(200);
         let p = Pairs { x: &x, q: &q, s: None, s_exclude: 0.0, period: 0.0, kappa: 1e9, cutoff: 2e-8, c: 1.0 };
-        let g = Grid::new(&x, p.cutoff);
-        assert!(g.start.len() <= 4097 && g.h >= p.cutoff);
         let (e, _) = self_energy_forces(&p);
         assert_eq!(e, 0.0);
     }

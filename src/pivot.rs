@@ -7,15 +7,16 @@
 //!
 //! Optional excluded volume: segments are hard cylinders of diameter D (spherocylinder distance between
 //! non-adjacent segments must be >= D). Overlaps of the moved part with the fixed part are found with a
-//! hashed cell list of segment midpoints (cell side b + D), not by testing all pairs.
+//! cell list of segment midpoints (side b + D: two segments closer than D have midpoints closer than b + D),
+//! not by testing all pairs.
 
+use crate::cells::CellList;
 use crate::chain::{cross, dot, norm, Bending};
 use crate::chain_elec::ChainElec;
 use crate::rng::Stream;
 use rayon::prelude::*;
 
 const PURPOSE_PIVOT: u64 = 10;
-const HASH_BITS: u32 = 12;
 
 pub struct PivotJob {
     pub n_segments: usize,
@@ -67,35 +68,6 @@ pub fn segment_distance(p0: &[f64; 3], p1: &[f64; 3], q0: &[f64; 3], q1: &[f64; 
     norm(&d)
 }
 
-struct CellList {
-    h: f64,
-    head: Vec<i32>,
-    next: Vec<i32>,
-}
-
-impl CellList {
-    fn new(h: f64, nseg: usize) -> Self {
-        CellList { h, head: vec![-1; 1 << HASH_BITS], next: vec![-1; nseg] }
-    }
-    #[inline]
-    fn cell(&self, p: &[f64; 3]) -> [i64; 3] {
-        [(p[0] / self.h).floor() as i64, (p[1] / self.h).floor() as i64, (p[2] / self.h).floor() as i64]
-    }
-    #[inline]
-    fn hash(c: [i64; 3]) -> usize {
-        let h = (c[0].wrapping_mul(73_856_093) ^ c[1].wrapping_mul(19_349_663) ^ c[2].wrapping_mul(83_492_791)) as u64;
-        (h.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - HASH_BITS)) as usize
-    }
-    fn clear(&mut self) {
-        self.head.iter_mut().for_each(|x| *x = -1);
-    }
-    fn insert(&mut self, seg: usize, mid: &[f64; 3]) {
-        let hsh = Self::hash(self.cell(mid));
-        self.next[seg] = self.head[hsh];
-        self.head[hsh] = seg as i32;
-    }
-}
-
 fn rotation(axis: &[f64; 3], angle: f64) -> [[f64; 3]; 3] {
     let (s, c) = angle.sin_cos();
     let (x, y, z) = (axis[0], axis[1], axis[2]);
@@ -123,7 +95,8 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
     let mut x: Vec<[f64; 3]> = (0..=n).map(|i| [0.0, 0.0, i as f64 * b]).collect();
     let mut trial = x.clone();
     let ev = job.ev_diameter > 0.0;
-    let mut cells = CellList::new(b + job.ev_diameter, n);
+    let mut cells = CellList::default();
+    let mut mids: Vec<[f64; 3]> = Vec::with_capacity(n);
     let mut d = job.d0.clamp(1e-4, std::f64::consts::PI);
     let total_moves = job.equil_moves + job.records * job.moves_per_record;
     let mut out = PivotChain { r: Vec::with_capacity(job.records), mean_cos: Vec::with_capacity(job.records),
@@ -176,41 +149,31 @@ pub fn run_chain(job: &PivotJob, seed: u64, chain: u64) -> PivotChain {
         let mut accept = de <= 0.0 || rng.uniform() < (-de).exp();
         if accept && ev {
             // fixed part: segments wholly on the other side; moved part: those on this side of k
-            cells.clear();
             let (fixed, moved): (std::ops::Range<usize>, std::ops::Range<usize>) =
                 if forward { (0..k, k..n) } else { (k..n, 0..k) };
-            for s in fixed.clone() {
-                let m = [0.5 * (x[s][0] + x[s + 1][0]), 0.5 * (x[s][1] + x[s + 1][1]), 0.5 * (x[s][2] + x[s + 1][2])];
-                cells.insert(s, &m);
-            }
+            mids.clear();
+            mids.extend(fixed.clone().map(|s| [0.5 * (x[s][0] + x[s + 1][0]), 0.5 * (x[s][1] + x[s + 1][1]), 0.5 * (x[s][2] + x[s + 1][2])]));
+            cells.rebuild(&mids, b + job.ev_diameter);
             let seg_trial = |s: usize| -> ([f64; 3], [f64; 3]) {
                 let p0 = if range.contains(&s) { trial[s] } else { x[s] };
                 let p1 = if range.contains(&(s + 1)) { trial[s + 1] } else { x[s + 1] };
                 (p0, p1)
             };
-            'outer: for s in moved {
+            for s in moved {
                 let (p0, p1) = seg_trial(s);
                 let m = [0.5 * (p0[0] + p1[0]), 0.5 * (p0[1] + p1[1]), 0.5 * (p0[2] + p1[2])];
-                let c = cells.cell(&m);
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let mut j = cells.head[CellList::hash([c[0] + dx, c[1] + dy, c[2] + dz])];
-                            while j >= 0 {
-                                let q = j as usize;
-                                // segments sharing a vertex are bonded neighbours, not excluded
-                                if q + 1 != s && s + 1 != q && q != s {
-                                    let dist = segment_distance(&p0, &p1, &x[q], &x[q + 1]);
-                                    if dist < job.ev_diameter {
-                                        accept = false;
-                                        out.overlaps_seen += 1;
-                                        break 'outer;
-                                    }
-                                }
-                                j = cells.next[q];
-                            }
-                        }
+                let mut hit = false;
+                cells.around(&m, |j| {
+                    let q = fixed.start + j;
+                    // segments sharing a vertex are bonded neighbours, not excluded
+                    if !hit && q + 1 != s && s + 1 != q && q != s && segment_distance(&p0, &p1, &x[q], &x[q + 1]) < job.ev_diameter {
+                        hit = true;
                     }
+                });
+                if hit {
+                    accept = false;
+                    out.overlaps_seen += 1;
+                    break;
                 }
             }
         }

@@ -10,6 +10,7 @@
 //!   so n_head * n_tail pairs are counted from n_head + n_tail grown halves. It is exact and unbiased, and
 //!   its error comes from independent batches.
 
+use crate::cells::CellList;
 use crate::chain::{dot, Bending, Frame, JointSampler};
 use crate::rng::Stream;
 use rayon::prelude::*;
@@ -84,13 +85,12 @@ fn direct_block(job: &DirectJob, sampler: &JointSampler, seed: u64, block: u64, 
             t0 = f.t;
             st.s_corr[0] += 1.0;
         }
-        for j in 1..n {
-            let (c, s) = sampler.sample(&mut rng);
-            let (cp, sp) = sampler.azimuth(&mut rng);
-            f.bend(c, s, cp, sp);
+        let s_corr = &mut st.s_corr;
+        sampler.grow(&mut rng, &mut f, n.saturating_sub(1), |j0, c, t| {
+            let j = j0 + 1;
             s_cos += c;
             for k in 0..3 {
-                r[k] += f.t[k];
+                r[k] += t[k];
             }
             if job.gyration {
                 for k in 0..3 {
@@ -99,9 +99,9 @@ fn direct_block(job: &DirectJob, sampler: &JointSampler, seed: u64, block: u64, 
                 sxx += dot(&r, &r);
             }
             if j < job.ncorr {
-                st.s_corr[j] += dot(&t0, &f.t);
+                s_corr[j] += dot(&t0, t);
             }
-        }
+        });
         let r2 = dot(&r, &r) * job.b * job.b;
         st.s_r2 += r2;
         st.s_r4 += r2 * r2;
@@ -154,14 +154,11 @@ fn half_end(sampler: &JointSampler, rng: &mut Stream, len: usize, include_z: boo
     let mut f = Frame::z();
     let mut r = if include_z { f.t } else { [0.0; 3] };
     let extra = if include_z { len - 1 } else { len };
-    for _ in 0..extra {
-        let (c, s) = sampler.sample(rng);
-        let (cp, sp) = sampler.azimuth(rng);
-        f.bend(c, s, cp, sp);
+    sampler.grow(rng, &mut f, extra, |_, _, t| {
         for k in 0..3 {
-            r[k] += f.t[k];
+            r[k] += t[k];
         }
-    }
+    });
     r
 }
 
@@ -211,38 +208,9 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
     let sorted2: Vec<f64> = order.iter().map(|&i| job.radii[i] * job.radii[i]).collect();
     let a_max2 = a_max * a_max;
 
-    // dense cell grid of the tail ends, cell side a_max: a query then scans its 27 neighbour cells
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in &tails {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    let h = a_max;
-    let dims: Vec<usize> = (0..3).map(|k| ((hi[k] - lo[k]) / h).floor() as usize + 1).collect();
-    let ncell = dims[0] * dims[1] * dims[2];
-    let cell_of = |p: &[f64; 3]| -> usize {
-        let ix = ((p[0] - lo[0]) / h) as usize;
-        let iy = ((p[1] - lo[1]) / h) as usize;
-        let iz = ((p[2] - lo[2]) / h) as usize;
-        (ix.min(dims[0] - 1) * dims[1] + iy.min(dims[1] - 1)) * dims[2] + iz.min(dims[2] - 1)
-    };
-    let mut start = vec![0usize; ncell + 1];
-    for p in &tails {
-        start[cell_of(p) + 1] += 1;
-    }
-    for i in 0..ncell {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut sorted = vec![[0.0; 3]; tails.len()];
-    for p in &tails {
-        let c = cell_of(p);
-        sorted[fill[c]] = *p;
-        fill[c] += 1;
-    }
+    // cell list of the tail ends (side >= a_max): a query scans the cells around it
+    let cells = CellList::new(&tails, a_max);
+    let sorted: Vec<[f64; 3]> = cells.order().iter().map(|&i| tails[i]).collect();
 
     let counts: Vec<Vec<u64>> = heads
         .par_chunks(BLOCK)
@@ -251,45 +219,15 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
             for hp in chunk {
                 // the tail end must lie within a of -R_head
                 let q = [-hp[0], -hp[1], -hp[2]];
-                let mut ic = [0i64; 3];
-                let mut outside = false;
-                for k in 0..3 {
-                    let f = ((q[k] - lo[k]) / h).floor() as i64;
-                    if f < -1 || f > dims[k] as i64 {
-                        outside = true;
+                cells.around_slots(&q, |k| {
+                    let p = &sorted[k];
+                    let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                    let d2 = dot(&d, &d);
+                    if d2 < a_max2 {
+                        // first shell whose radius exceeds the distance
+                        cnt[sorted2.partition_point(|&a2| a2 <= d2)] += 1;
                     }
-                    ic[k] = f;
-                }
-                if outside {
-                    continue;
-                }
-                for dx in -1..=1i64 {
-                    let x = ic[0] + dx;
-                    if x < 0 || x >= dims[0] as i64 {
-                        continue;
-                    }
-                    for dy in -1..=1i64 {
-                        let y = ic[1] + dy;
-                        if y < 0 || y >= dims[1] as i64 {
-                            continue;
-                        }
-                        for dz in -1..=1i64 {
-                            let z = ic[2] + dz;
-                            if z < 0 || z >= dims[2] as i64 {
-                                continue;
-                            }
-                            let c = (x as usize * dims[1] + y as usize) * dims[2] + z as usize;
-                            for p in &sorted[start[c]..start[c + 1]] {
-                                let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                                let d2 = dot(&d, &d);
-                                if d2 < a_max2 {
-                                    // first shell whose radius exceeds the distance
-                                    cnt[sorted2.partition_point(|&a2| a2 <= d2)] += 1;
-                                }
-                            }
-                        }
-                    }
-                }
+                });
             }
             cnt
         })

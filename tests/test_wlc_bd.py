@@ -221,7 +221,7 @@ def test_fallback_rate_is_judged_on_enough_fallbacks():
     # one unlucky short trajectory (4 fallbacks in 37152 steps at dt = 2 ns, l = 5 l_p) is not a too-large step;
     # a sustained rate above 1e-4 is
     m = BeadRodModel(DiscreteWLC(250.0), dt_ns=2.0)
-    m._check_fallbacks(4, 37152)
-    m._check_fallbacks(25, 1_000_000)
+    m.check_fallbacks(4, 37152)
+    m.check_fallbacks(25, 1_000_000)
     with pytest.raises(IntegrationError, match="dt_ns=2 ns is too large"):
-        m._check_fallbacks(30, 100_000)
+        m.check_fallbacks(30, 100_000)

@@ -29,12 +29,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
 import numpy as np
 
+from dnarod import _core
 from dnarod import _validate as v
 from dnarod.stats import Estimate, integrated_autocorrelation_time
 from dnarod.units import (
@@ -84,7 +85,7 @@ class BeadRodModel:
     chain : DiscreteWLC
         Geometry and bending energy (eq. 4.2).
     temperature_K : float
-        Temperature (default 298.15 K); kT = k_B T.
+        Temperature in K (default ``dnarod.units.DEFAULT_TEMPERATURE_K``); kT = k_B T.
     viscosity_mPa_s : float
         Solvent viscosity in mPa s (= pN ns / nm^2), default 1.
     hydrodynamic_diameter_nm : float
@@ -97,6 +98,13 @@ class BeadRodModel:
         rigid-constraint ensemble (<cos theta> = 0.809 instead of 0.8187 at b = 10 nm, l_p = 50 nm).
     electrostatics : dnarod.electrostatics.DebyeHuckel, optional
         Screened segment-segment repulsion (forces from ``DebyeHuckel.chain_kernel_args``).
+
+    Notes
+    -----
+    The runs (:func:`simulate`, :func:`dnarod.wlc.looping.first_passage`,
+    :func:`dnarod.wlc.ffs.ffs_closure_time`) share what this class provides: :attr:`kernel` (the compiled
+    model, built once), :meth:`integrate` (a kernel call with its errors and its fallback rate judged),
+    :meth:`reaction_radius` and :meth:`max_steps`.
     """
 
     chain: DiscreteWLC
@@ -107,7 +115,6 @@ class BeadRodModel:
     scheme: str = "leimkuhler-matthews"
     metric: bool = True
     electrostatics: Any = None
-    _checked: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.chain, DiscreteWLC):
@@ -160,17 +167,48 @@ class BeadRodModel:
         """The time step in ns."""
         return float(self.dt_ns) if self.dt_ns is not None else DEFAULT_DT_NS * (self.chain.segment_nm / 10.0) ** 2
 
-    def _kernel_args(self) -> tuple:
+    @cached_property
+    def kernel(self) -> Any:
+        """The compiled model (``dnarod._core.BdModel``) with this chain and integrator, built once.
+
+        Its methods ``equilibrium``, ``first_passage``, ``ffs_flux`` and ``ffs_trials`` run independent
+        trajectories; call them through :meth:`integrate`.
+        """
         c = self.chain
-        return (c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt, self.metric,
-                _SCHEME_CODE[self.scheme])
+        elec = None if self.electrostatics is None else self.electrostatics.chain_kernel_args(c.segment_nm)
+        return _core.BdModel(c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt,
+                             self.metric, _SCHEME_CODE[self.scheme], elec)
 
-    def _elec_args(self) -> tuple | None:
-        if self.electrostatics is None:
-            return None
-        return self.electrostatics.chain_kernel_args(self.chain.segment_nm)
+    def __getstate__(self) -> dict[str, Any]:
+        # the compiled kernel does not pickle (Dask ships models to workers): it is rebuilt there on first use
+        state = dict(self.__dict__)
+        state.pop("kernel", None)
+        return state
 
-    def _check_fallbacks(self, fallbacks: int, steps: int) -> None:
+    def integrate(self, run: Callable[..., dict], *args: Any) -> dict:
+        """Call a run of :attr:`kernel` (e.g. ``model.integrate(model.kernel.first_passage, ...)``).
+
+        A failed step (constraints not satisfied, non-finite positions) becomes an :class:`IntegrationError`
+        that names dt and the stability limit, and the fallback rate of the call is judged by
+        :meth:`check_fallbacks` from the per-trajectory ``fallbacks`` and ``steps`` of the result.
+
+        Returns
+        -------
+        dict
+            The kernel's result.
+        """
+        try:
+            d = run(*args)
+        except RuntimeError as exc:
+            raise IntegrationError(f"{exc}; dt_ns={self.dt:g} ns, stability limit about "
+                                   f"{self.stability_limit_ns:.3g} ns (xi b^2 / (8 g kT)): reduce dt_ns") from None
+        self.check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))
+        return d
+
+    def check_fallbacks(self, fallbacks: int, steps: int) -> None:
+        """Raise :class:`IntegrationError` when more than ``MAX_FALLBACK_FRACTION`` of ``steps`` needed the
+        substep fallback (a time step too large for the chain); judged only from ``MIN_FALLBACKS_JUDGED``
+        fallbacks on."""
         # a handful of fallbacks in a short run is chance, not a too-large step (at the 2 ns of Figure 5b the
         # rate is ~1e-6 per step): judge the rate only on enough of them
         if steps > 0 and fallbacks >= MIN_FALLBACKS_JUDGED and fallbacks > MAX_FALLBACK_FRACTION * steps:
@@ -179,9 +217,17 @@ class BeadRodModel:
                 f"dt_ns={self.dt:g} ns is too large for this chain (stability limit about {self.stability_limit_ns:.3g} ns, "
                 "accurate steps are several times smaller): reduce dt_ns")
 
-    def _wrap(self, exc: RuntimeError) -> IntegrationError:
-        return IntegrationError(f"{exc}; dt_ns={self.dt:g} ns, stability limit about {self.stability_limit_ns:.3g} ns "
-                                f"(xi b^2 / (8 g kT)): reduce dt_ns")
+    def reaction_radius(self, a_reac_nm: float) -> float:
+        """The reaction radius a (nm) of loop closure, validated: positive and below the contour length."""
+        a = v.positive("a_reac_nm", a_reac_nm, "nm")
+        if a >= self.chain.length_nm:
+            raise ValueError(f"a_reac_nm must be < the contour length {self.chain.length_nm:g} nm, got {a:g}")
+        return a
+
+    def max_steps(self, time_ms: float, name: str = "max_time_ms") -> int:
+        """The number of steps (>= 1) that covers ``time_ms`` milliseconds (validated as ``name``)."""
+        t = v.positive(name, time_ms, "ms")
+        return max(1, math.ceil(t * 1e6 / self.dt))
 
     def describe(self) -> dict[str, Any]:
         return {**self.chain.describe(), "temperature_K": self.temperature_K, "viscosity_mPa_s": self.viscosity_mPa_s,
@@ -197,8 +243,6 @@ def initial_configurations(chain: DiscreteWLC, indices: np.ndarray, seed: int, m
 
     Configuration i comes from its own random stream (seed, i): the same index always gives the same chain.
     """
-    from dnarod import _core
-
     idx = np.ascontiguousarray(indices, dtype=np.uint64)
     flat = _core.wlc_configurations(chain.n_segments, chain.segment_nm, chain.law_code, chain.g, seed, idx,
                                     float(min_r_nm), threads)
@@ -319,8 +363,6 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     IntegrationError
         When the constraints fail or numbers become non-finite; the message names dt and the stability limit.
     """
-    from dnarod import _core
-
     dur = v.positive("duration_us", duration_us, "us")
     ntr = v.integer("n_trajectories", n_trajectories, 1)
     seed = v.seed("seed", seed)
@@ -346,12 +388,8 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     done, chunk = 0, 0
     while done < total_steps:
         steps = min(chunk_steps, total_steps - done)
-        try:
-            d = _core.bd_equilibrium(*model._kernel_args(), steps, rec_steps, seed, idx, np.ascontiguousarray(x),
-                                     keep_positions, threads, chunk, model._elec_args())
-        except RuntimeError as exc:
-            raise model._wrap(exc) from None
-        model._check_fallbacks(int(np.sum(d["fallbacks"])), steps * ntr)
+        d = model.integrate(model.kernel.equilibrium, steps, rec_steps, seed, idx, np.ascontiguousarray(x),
+                            keep_positions, threads, chunk)
         parts.append(d)
         x = np.asarray(d["last"])
         done += steps

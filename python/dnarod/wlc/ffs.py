@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from dnarod import _core
 from dnarod import _validate as v
 from dnarod.wlc.bd import BeadRodModel, initial_configurations
-from dnarod.wlc.looping import check_a_reac
+from dnarod.wlc.mc import closure_probability
 
 ProgressFn = Callable[[int, int], None]
 
@@ -73,8 +74,6 @@ def default_interfaces(model: BeadRodModel, a_reac_nm: float, *, first_fraction:
 
     P(R <= r) comes from the split-chain estimator (exact, accurate for rare closures).
     """
-    from dnarod.wlc.mc import closure_probability
-
     a = v.positive("a_reac_nm", a_reac_nm, "nm")
     ch = model.chain
     grid = np.linspace(a, ch.length_nm, 161)[:-1]
@@ -126,14 +125,12 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     -------
     FFSResult
     """
-    from dnarod import _core
-
-    a = check_a_reac(model, a_reac_nm)
+    a = model.reaction_radius(a_reac_nm)
     ntr = v.integer("flux_trajectories", flux_trajectories, 2)
     fl_us = v.positive("flux_time_us", flux_time_us, "us")
     trials = v.integer("trials", trials, 1)
     min_succ = v.integer("min_successes", min_successes, 1)
-    tmax = v.positive("max_trial_time_ms", max_trial_time_ms, "ms")
+    max_steps = model.max_steps(max_trial_time_ms, "max_trial_time_ms")
     seed = v.seed("seed", seed)
     threads = v.threads("threads", threads)
     t0 = time.perf_counter()
@@ -141,13 +138,11 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
            else default_interfaces(model, a, seed=seed, threads=threads))
     if lam.ndim != 1 or len(lam) < 2 or np.any(np.diff(lam) >= 0) or abs(lam[-1] - a) > 1e-9:
         raise ValueError(f"interfaces_nm must decrease strictly and end at a_reac_nm = {a:g}, got {lam.tolist()}")
-    args = model._kernel_args()
-    elec = model._elec_args()
     steps = max(1, round(fl_us * 1000.0 / model.dt))
     idx = np.arange(ntr, dtype=np.uint64)
     x0 = initial_configurations(model.chain, idx, seed, 0.0, threads)
     keep = max(trials, 64)
-    fl = _core.bd_ffs_flux(*args, float(lam[0]), steps, keep, seed, idx, np.ascontiguousarray(x0), threads, elec)
+    fl = model.integrate(model.kernel.ffs_flux, float(lam[0]), steps, keep, seed, idx, np.ascontiguousarray(x0), threads)
     crossings = np.asarray(fl["crossings"], dtype=float)
     rate = crossings / (steps * model.dt)
     flux = float(rate.mean())
@@ -160,19 +155,18 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     rng = np.random.default_rng([seed, 7])
     probs, ntrials, nsucc = [], [], []
     timeouts = 0
-    max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
     for i in range(len(lam) - 1):
         new_x, new_z = [], []
         n_run = n_ok = 0
         for batch in range(50):
             pick = rng.integers(0, len(confs), trials)
             ids = np.arange(n_run, n_run + trials, dtype=np.uint64)
-            tri = _core.bd_ffs_trials(*args, float(lam[i + 1]), float(lam[0]), max_steps, seed, i, ids,
-                                      np.ascontiguousarray(confs[pick]), np.ascontiguousarray(noise[pick]),
-                                      threads, elec, bridge and i == len(lam) - 2)
+            tri = model.integrate(model.kernel.ffs_trials, float(lam[i + 1]), float(lam[0]), max_steps, seed, i, ids,
+                                  np.ascontiguousarray(confs[pick]), np.ascontiguousarray(noise[pick]), threads,
+                                  bridge and i == len(lam) - 2)
             out = np.asarray(tri["outcome"])
-            ok = out == 1
-            timeouts += int(np.count_nonzero(out == 2))
+            ok = out == _core.TRIAL_SUCCEEDED
+            timeouts += int(np.count_nonzero(out == _core.TRIAL_TIMED_OUT))
             n_run += trials
             n_ok += int(ok.sum())
             new_x.append(np.asarray(tri["final"])[ok])

@@ -15,25 +15,26 @@ Estimators of tau_D (the mean first-passage time):
 Runs are resumable: each finished trajectory is appended (one line, flushed and fsync'ed) to a CSV file;
 ``resume=True`` reads it back and runs only the missing trajectory indices. Trajectory i always uses the
 random streams of index i, so the same seed gives the same times whether trajectories run in one process,
-several threads, or on a Dask cluster (``client=``).
+several threads, or on a Dask cluster (``client=``). The file handling and the scheduling are
+:mod:`dnarod.wlc.runner`; this module holds the estimator and what one batch of trajectories computes.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.io import write_json
 from dnarod.wlc.bd import BeadRodModel, initial_configurations
+from dnarod.wlc.mc import closure_probability, sample_direct
+from dnarod.wlc.runner import AppendLog, run_batches
+from dnarod.wlc.theory import sss_mfpt
 
 ProgressFn = Callable[[int, int], None]
 CSV_HEADER = "trajectory,time_ns,censored,max_bond_rel_error,fallback_steps\n"
@@ -100,62 +101,34 @@ class LoopingResult:
 
 
 Row = tuple[float, bool, float, int]
+"""One finished trajectory: (time_ns, censored, max_bond_rel_error, fallback_steps)."""
 
 
-def check_a_reac(model: BeadRodModel, a_reac_nm: float) -> float:
-    """The reaction radius in nm, validated: positive and below the contour length."""
-    a = v.positive("a_reac_nm", a_reac_nm, "nm")
-    if a >= model.chain.length_nm:
-        raise ValueError(f"a_reac_nm must be < the contour length {model.chain.length_nm:g} nm, got {a:g}")
-    return a
-
-
-def _read_done(path: Path) -> dict[int, Row]:
-    """Completed trajectories in an append file; an incomplete last line (interrupted write) is ignored."""
-    done: dict[int, Row] = {}
-    if not path.exists():
-        return done
-    text = path.read_text()
-    lines = text.split("\n")
-    if not text.endswith("\n"):
-        lines = lines[:-1]
-    for line in lines:
-        if not line or line.startswith("#") or line.startswith("trajectory"):
-            continue
-        parts = line.split(",")
-        if len(parts) != 5:
-            continue
-        try:
-            done[int(parts[0])] = (float(parts[1]), parts[2].strip() == "1", float(parts[3]), int(parts[4]))
-        except ValueError:
-            continue
-    return done
-
-
-def _append(path: Path, rows: Sequence[tuple[int, float, bool, float, int]]) -> None:
-    new = not path.exists()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+def _parse_row(fields: list[str]) -> tuple[int, Row] | None:
+    if len(fields) != 5:
+        return None
     try:
-        data = (CSV_HEADER if new else "") + "".join(f"{i},{t:.6f},{int(c)},{e:.3e},{f}\n" for i, t, c, e, f in rows)
-        os.write(fd, data.encode())
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+        return int(fields[0]), (float(fields[1]), fields[2].strip() == "1", float(fields[3]), int(fields[4]))
+    except ValueError:
+        return None
 
 
-def _run_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
-    """One batch of trajectories (module-level so that Dask can ship it to workers)."""
+def first_passage_batch(args: tuple) -> list[tuple[int, float, bool, float, int]]:
+    """First-passage times of one batch of trajectories (module-level so that Dask can ship it to workers).
+
+    Parameters
+    ----------
+    args : tuple
+        (model, a_reac_nm, max_steps, seed, indices, threads, bridge).
+
+    Returns
+    -------
+    list of (index, time_ns, censored, max_bond_rel_error, fallback_steps)
+    """
     model, a, max_steps, seed, indices, threads, bridge = args
-    from dnarod import _core
-
     idx = np.asarray(indices, dtype=np.uint64)
     x0 = initial_configurations(model.chain, idx, seed, a, threads)
-    try:
-        d = _core.bd_first_passage(*model._kernel_args(), a, max_steps, seed, idx, np.ascontiguousarray(x0), threads,
-                                   model._elec_args(), bridge)
-    except RuntimeError as exc:
-        raise model._wrap(exc) from None
-    model._check_fallbacks(int(np.sum(d["fallbacks"])), int(np.sum(d["steps"])))
+    d = model.integrate(model.kernel.first_passage, a, max_steps, seed, idx, np.ascontiguousarray(x0), threads, bridge)
     return [(int(i), float(s) * model.dt, bool(c), float(e), int(f))
             for i, s, c, e, f in zip(idx, d["steps"], d["censored"], d["max_bond_error"], d["fallbacks"])]
 
@@ -202,32 +175,21 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     -------
     LoopingResult
     """
-    a = check_a_reac(model, a_reac_nm)
+    a = model.reaction_radius(a_reac_nm)
     events = v.integer("events", events, 1)
     tmax = v.positive("max_time_ms", max_time_ms, "ms")
+    max_steps = model.max_steps(tmax)
     seed = v.seed("seed", seed)
     threads = v.threads("threads", threads)
-    max_steps = max(1, math.ceil(tmax * 1e6 / model.dt))
     workers = threads or os.cpu_count() or 1
     nb = v.integer("batch", batch, 1) if batch is not None else (4 if client is not None else 1)
     bridge = bool(bridge)
     meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax, "bridge": bridge,
             "format": "dnarod-first-passage-3"}
     done: dict[int, Row] = {}
-    out = Path(output) if output is not None else None
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        meta_path = out.with_suffix(out.suffix + ".meta.json")
-        if resume and out.exists():
-            if meta_path.exists():
-                old = json.loads(meta_path.read_text())
-                if old != json.loads(json.dumps(meta)):
-                    raise ValueError(f"cannot resume {out}: it was written for different parameters "
-                                     f"(see {meta_path}); start a new output file")
-            done = {i: r for i, r in _read_done(out).items() if i < events}
-        elif out.exists():
-            out.unlink()
-        write_json(meta_path, meta)
+    log = AppendLog(output, CSV_HEADER, meta, resume) if output is not None else None
+    if log is not None:
+        done = {i: r for i, r in filter(None, map(_parse_row, log.rows())) if i < events}
     todo = [i for i in range(events) if i not in done]
     t0 = time.perf_counter()
     batches = [todo[k:k + nb] for k in range(0, len(todo), nb)]
@@ -243,38 +205,15 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
             done[i] = (t, c, e, f)
             totals["fallbacks"] += f
             totals["time_ns"] += t
-        model._check_fallbacks(totals["fallbacks"], round(totals["time_ns"] / model.dt))
-        if out is not None:
-            _append(out, rows)
+        model.check_fallbacks(totals["fallbacks"], round(totals["time_ns"] / model.dt))
+        if log is not None:
+            log.append(f"{i},{t:.6f},{int(c)},{e:.3e},{f}" for i, t, c, e, f in rows)
         if progress is not None:
             progress(len(done), events)
 
-    if client is not None:
-        from dask.distributed import as_completed
-
-        futures = [client.submit(_run_batch, (model, a, max_steps, seed, b, 1, bridge), pure=False) for b in batches]
-        for fut in as_completed(futures):
-            record(fut.result())
-    else:
-        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-
-        # the kernel releases the GIL: one Python thread per core, each running one single-threaded batch
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            pending = {pool.submit(_run_batch, (model, a, max_steps, seed, b, 1, bridge)) for b in batches[:2 * workers]}
-            queued = iter(batches[2 * workers:])
-            try:
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        record(fut.result())
-                        nxt = next(queued, None)
-                        if nxt is not None:
-                            pending.add(pool.submit(_run_batch, (model, a, max_steps, seed, nxt, 1, bridge)))
-            except BaseException:
-                # on interrupt, let running trajectories finish into the file but start no new ones
-                for fut in pending:
-                    fut.cancel()
-                raise
+    # one single-threaded batch per worker thread (or per Dask task)
+    run_batches(first_passage_batch, [(model, a, max_steps, seed, b, 1, bridge) for b in batches], record,
+                workers=workers, client=client)
     elapsed = time.perf_counter() - t0
     ids = sorted(done)
     times = np.array([done[i][0] for i in ids])
@@ -295,11 +234,8 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
     direct sampling beyond. The relative diffusion coefficient of the end beads is their short-time value
     2 kT / xi, so this theory is a lower bound of the kind SSS give for polymers (labelled as theory).
     """
-    from dnarod.wlc.mc import closure_probability, sample_direct
-    from dnarod.wlc.theory import sss_mfpt
-
     ch = model.chain
-    a = check_a_reac(model, a_reac_nm)
+    a = model.reaction_radius(a_reac_nm)
     h = a / 5.0 if bin_nm is None else v.positive("bin_nm", bin_nm, "nm")
     edges = np.arange(a, ch.length_nm + 0.5 * h, h)
     if edges[-1] < ch.length_nm:
