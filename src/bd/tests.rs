@@ -113,3 +113,24 @@ fn steps_keep_bonds() {
         }
     }
 }
+
+#[test]
+fn trials_end_as_their_observer_says() {
+    use super::{ffs_trial, run_first_passage, State, TrialOutcome};
+    let x: Vec<[f64; 3]> = (0..=6).map(|i| [0.0, 0.0, i as f64 * 10.0]).collect();
+    let start = || State { positions: x.clone(), noise: vec![[0.0; 3]; 7] };
+    let r0 = 60.0;
+    // a success radius above R succeeds at the first step, a failure radius below R fails there, and with
+    // neither in reach the trial times out after max_steps
+    let t = ffs_trial(params(true), start(), r0 + 10.0, r0 + 20.0, 50, 1, 0, 0, false).unwrap();
+    assert_eq!((t.outcome, t.steps), (TrialOutcome::Succeeded, 1));
+    let t = ffs_trial(params(true), start(), 1.0, 1.0, 50, 1, 0, 0, false).unwrap();
+    assert_eq!((t.outcome, t.steps), (TrialOutcome::Failed, 1));
+    let t = ffs_trial(params(true), start(), 1.0, 1e3, 5, 1, 0, 0, false).unwrap();
+    assert_eq!((t.outcome, t.steps, t.end.positions.len()), (TrialOutcome::TimedOut, 5, 7));
+    assert_eq!([TrialOutcome::Failed.code(), TrialOutcome::Succeeded.code(), TrialOutcome::TimedOut.code()], [0, 1, 2]);
+    let f = run_first_passage(params(true), x.clone(), r0 + 1.0, 10, 1, 0, true).unwrap();
+    assert!(!f.censored && f.steps == 1);
+    let f = run_first_passage(params(true), x.clone(), 1.0, 10, 1, 0, true).unwrap();
+    assert!(f.censored && f.steps == 10 && f.max_bond_error < 1e-11);
+}
