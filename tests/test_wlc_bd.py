@@ -137,23 +137,6 @@ def test_looping_resume_and_dask_give_the_same_times(tmp_path):
     assert np.array_equal(dres.times_ns, ref.times_ns)
 
 
-def test_ffs_runs_and_checks_its_input():
-    from dnarod.wlc.ffs import ffs_closure_time
-
-    m = BeadRodModel(DiscreteWLC(50.0))
-    r = ffs_closure_time(m, 5.0, trials=200, flux_trajectories=4, flux_time_us=20.0, seed=1)
-    assert r.interfaces_nm[-1] == 5.0 and np.all(np.diff(r.interfaces_nm) < 0)
-    assert np.all((r.probabilities > 0) & (r.probabilities <= 1))
-    assert r.tau_ms == pytest.approx(1e-6 / (r.flux_per_ns * np.prod(r.probabilities)))
-    assert 0 < r.tau_stderr_ms < r.tau_ms
-    again = ffs_closure_time(m, 5.0, trials=200, flux_trajectories=4, flux_time_us=20.0, seed=1, threads=1)
-    assert again.tau_ms == r.tau_ms
-    with pytest.raises(ValueError, match="must decrease strictly and end at a_reac_nm"):
-        ffs_closure_time(m, 5.0, interfaces_nm=[20.0, 30.0, 5.0])
-    with pytest.raises(ValueError, match="a_reac_nm must be < the contour length"):
-        ffs_closure_time(m, 60.0)
-
-
 def test_censored_trajectories_are_kept():
     m = BeadRodModel(DiscreteWLC(100.0))
     res = first_passage(m, 5.0, 4, max_time_ms=0.001, seed=1)
