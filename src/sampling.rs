@@ -209,8 +209,8 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
     let a_max2 = a_max * a_max;
 
     // cell list of the tail ends (side >= a_max): a query scans the cells around it
-    let cells = CellList::new(&tails, a_max);
-    let sorted: Vec<[f64; 3]> = cells.order().iter().map(|&i| tails[i]).collect();
+    // (on a copy of the tails in cell order, so that a cell's scan runs through contiguous memory)
+    let (cells, sorted) = CellList::sorted(&tails, a_max);
 
     let counts: Vec<Vec<u64>> = heads
         .par_chunks(BLOCK)
@@ -219,13 +219,14 @@ pub fn split_batch(job: &SplitJob, seed: u64, batch: u64) -> Vec<u64> {
             for hp in chunk {
                 // the tail end must lie within a of -R_head
                 let q = [-hp[0], -hp[1], -hp[2]];
-                cells.around_slots(&q, |k| {
-                    let p = &sorted[k];
-                    let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                    let d2 = dot(&d, &d);
-                    if d2 < a_max2 {
-                        // first shell whose radius exceeds the distance
-                        cnt[sorted2.partition_point(|&a2| a2 <= d2)] += 1;
+                cells.around_runs(&q, |run| {
+                    for p in &sorted[run] {
+                        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                        let d2 = dot(&d, &d);
+                        if d2 < a_max2 {
+                            // first shell whose radius exceeds the distance
+                            cnt[sorted2.partition_point(|&a2| a2 <= d2)] += 1;
+                        }
                     }
                 });
             }
