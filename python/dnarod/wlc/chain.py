@@ -27,6 +27,7 @@ from functools import cached_property
 
 import numpy as np
 from scipy import integrate, optimize
+from scipy.special import eval_legendre
 
 from dnarod import _validate as v
 from dnarod.units import DNA_PERSISTENCE_LENGTH_NM
@@ -80,8 +81,6 @@ def _joint_average(f, g: float, law: str) -> float:
 
 def mean_legendre_bend(g: float, law: str, degree: int) -> float:
     """<P_l(cos theta)> of one joint: the eigenvalue of the joint's transfer kernel for harmonic ``degree``."""
-    from scipy.special import eval_legendre
-
     g = v.nonnegative("g", g)
     v.choice("law", law, LAWS)
     deg = v.integer("degree", degree, 0)

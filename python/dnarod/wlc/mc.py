@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod import _core as core
 from dnarod import _validate as v
 from dnarod.stats import Estimate, integrated_autocorrelation_time
 from dnarod.wlc.chain import DiscreteWLC
@@ -40,12 +41,6 @@ DEFAULT_BINS = 100
 
 ProgressFn = Callable[[int, int], None]
 """Progress callback ``f(done, total)``; called between chunks of work."""
-
-
-def _core():
-    from dnarod import _core as core
-
-    return core
 
 
 @dataclass
@@ -197,7 +192,6 @@ def sample_direct(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float]
     True
     """
     samples, radii, seed, threads, bins = _check_common(chain, samples, radii_nm, seed, threads, bins)
-    core = _core()
     n = chain.n_segments
     lags = n if correlation_lags is None else v.integer("correlation_lags", correlation_lags, 0, n)
     chunk = max(core.BLOCK, (v.integer("chunk", chunk, 1) // core.BLOCK) * core.BLOCK)
@@ -300,7 +294,6 @@ def sample_pivot(chain: DiscreteWLC, samples: int, *, radii_nm: Sequence[float] 
         raise ValueError(f"excluded_volume_nm must be < segment_nm = {chain.segment_nm:g} nm, got {ev:g} nm")
     records = max(1, math.ceil(samples / n_chains))
     elec = electrostatics.chain_kernel_args(chain.segment_nm) if electrostatics is not None else None
-    core = _core()
     t0 = time.perf_counter()
     parts = []
     # chains are run in groups so that progress can be shown; chain indices (streams) are global
@@ -388,7 +381,6 @@ def closure_probability(chain: DiscreteWLC, radii_nm: Sequence[float] | float = 
     threads = v.threads("threads", threads)
     n = chain.n_segments
     m = (n + 1) // 2 if head is None else v.integer("head", head, 1, n)
-    core = _core()
     radii_arr = np.asarray(radii, dtype=float)
     counts = []
     for bi in range(batches):

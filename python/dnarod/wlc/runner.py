@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -108,8 +109,6 @@ def run_batches(fn: Callable[[B], R], batches: Sequence[B], on_result: Callable[
         for fut in as_completed(futures):
             on_result(fut.result())
         return
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-
     with ThreadPoolExecutor(max_workers=workers) as pool:
         pending = {pool.submit(fn, b) for b in batches[:2 * workers]}
         queued = iter(batches[2 * workers:])

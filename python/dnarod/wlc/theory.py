@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from dnarod import _validate as v
+from dnarod.units import PER_NM3_TO_NANOMOLAR
 from dnarod.wlc.chain import DiscreteWLC
 
 
@@ -83,8 +84,6 @@ def three_segment_cdf(chain: DiscreteWLC, r_nm: np.ndarray, n_theta: int = 800) 
 
 def j_factor_nM(p_within: float, radius_nm: float) -> float:
     """J factor P(R < a) / (4 pi a^3 / 3) converted from nm^-3 to nM."""
-    from dnarod.units import PER_NM3_TO_NANOMOLAR
-
     a = v.positive("radius_nm", radius_nm, "nm")
     return p_within / (4.0 * math.pi * a**3 / 3.0) * PER_NM3_TO_NANOMOLAR
 
