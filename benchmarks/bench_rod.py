@@ -5,7 +5,7 @@ then twisted by a whole turn about its tangent in equal natural-continuation ste
 the same dimensionless 13-state system (``dnarod.rod.equations.rhs_local``, NumPy, vectorised over nodes)
 with the same boundary conditions, start from the same solution and warm-start every step from their own
 previous one. solve_bvp gets no Jacobian (it differences the right-hand side and boundary conditions);
-dnarod uses its compiled kernels (``src/rod.rs``: residual, analytic Jacobian, block LU) when the extension
+dnarod uses its compiled kernels (``src/rod/``: residual, analytic Jacobian, block LU) when the extension
 has them and its refine/coarsen mesh. Building each step's problem is left out of both timings. Equal
 accuracy is checked: the energies along the path must agree to the stated tolerance (the note gives the
 largest difference).

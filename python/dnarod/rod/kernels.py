@@ -1,4 +1,4 @@
-"""The rod's collocation kernels: compiled (``dnarod._core``, ``src/rod.rs``) and the NumPy reference.
+"""The rod's collocation kernels: compiled (``dnarod._core``, ``src/rod/``) and the NumPy reference.
 
 Both implement the same operations on a :class:`~dnarod.rod.discretisation.RodDiscretisation` (stages,
 residual, energy densities, Jacobians, the interval blocks, the LU of the local part, the error defect) and
@@ -31,7 +31,7 @@ RodDiscretisation = Any
 """A :class:`dnarod.rod.discretisation.RodDiscretisation` (not imported: that module imports this one)."""
 
 RUST_KERNELS = _rust is not None
-"""Use the compiled kernels of ``src/rod.rs`` for the residual, the Newton matrix, its LU and the error
+"""Use the compiled kernels of ``src/rod/`` for the residual, the Newton matrix, its LU and the error
 estimate. False runs the NumPy reference (``rhs_local``, ``jacobian_local``, LAPACK band LU), which the tests
 compare against; both give the same numbers to rounding. Read when a discretisation is built."""
 
@@ -85,7 +85,7 @@ class NumpyRodKernel:
 
 
 class RustRodKernel:
-    """The compiled kernels of ``src/rod.rs`` (same operations, fused where it saves passes)."""
+    """The compiled kernels of ``src/rod/`` (same operations, fused where it saves passes)."""
 
     name = "rust"
 
