@@ -127,7 +127,7 @@ def _lac_loop():
     target = BoundaryConditions(ring.bc.start, ClampedEnd([3.0, -2.0, 1.5], q_end))
     br = continuation(move_end(ring, target), 0.0, 1.0, lambda s: ring_state(m, 0.0, s), step=0.1, stability=False)
     br = continuation(twist_end(br.last.problem), 0.0, 1.0, br.last, step=0.1, stability=False)
-    br = continuation(model_parameter(br.last.problem, "anisotropy"), 1.0, 4.0, br.last, step=0.5, stability=False)
+    br = continuation(model_parameter(br.last.problem, "anisotropy", mean="arithmetic"), 1.0, 4.0, br.last, step=0.5, stability=False)
     assert br.completed, br.message
     return br.last
 

@@ -48,7 +48,7 @@ def _soft_in_plane_arch():
     from test_rod_solve import _elastica
 
     sol, _ = _elastica(0.3)
-    br = continuation(model_parameter(sol.problem, "anisotropy"), 1.0, 0.2, sol, method="natural", step=0.4,
+    br = continuation(model_parameter(sol.problem, "anisotropy", mean="arithmetic"), 1.0, 0.2, sol, method="natural", step=0.4,
                       stability=False)
     return br.last
 
@@ -111,7 +111,7 @@ def test_lac_like_pipeline_with_intrinsic_twist_and_anisotropy():
     assert br.completed and br.points[-1].stable
     br = continuation(twist_end(br.last.problem), 0.0, 1.0, br.last, step=0.1, stability=False)
     assert br.completed
-    br = continuation(model_parameter(br.last.problem, "anisotropy"), 1.0, 4.0, br.last, step=0.5)
+    br = continuation(model_parameter(br.last.problem, "anisotropy", mean="arithmetic"), 1.0, 4.0, br.last, step=0.5)
     assert br.completed
     sol = br.last
     assert np.allclose(sol.r_nm[-1], [3.0, -2.0, 1.5], atol=1e-8)

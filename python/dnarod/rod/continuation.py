@@ -83,13 +83,12 @@ def move_end(problem: RodProblem, target: BoundaryConditions, closed_at_start: b
     return fam
 
 
-def model_parameter(problem: RodProblem, name: str, mean: str = "arithmetic") -> Family:
+def model_parameter(problem: RodProblem, name: str, mean: str = "harmonic") -> Family:
     """Change one model parameter: a RodModel field (``C``, ``A1``, ``length_nm``...) or a derived one.
 
     Derived names: ``"A_over_C"`` (C = (A1 + A2) / 2 / p), ``"anisotropy"`` (A1/A2 = p at the fixed current
-    ``mean`` of A1 and A2, split by :func:`dnarod.rod.model.split_bending_rigidity`; "arithmetic" by default
-    here, the convention of the continuation families before the harmonic split existed, so that existing
-    paths keep their numbers; the rod solve config passes its own ``mean``), ``"intrinsic_curvature_scale"``
+    ``mean`` of A1 and A2, split by :func:`dnarod.rod.model.split_bending_rigidity` with the package's one
+    default, "harmonic"; pass ``mean="arithmetic"`` to hold (A1 + A2)/2 instead), ``"intrinsic_curvature_scale"``
     (kappa1_0 and kappa2_0 multiplied by p; callables and tables too).
     """
     m = problem.model
