@@ -315,20 +315,9 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
         (pseudo-arclength may travel through folds on the way).
     guess : RodSolution, callable or None
         Initial guess for the problem at ``start`` (e.g. the exact ring).
-    method : {"arclength", "natural"}
-        Pseudo-arclength (secant predictor, arclength condition solved with the parameter as an unknown)
-        or natural-parameter continuation (parameter stepped, secant predictor).
-    step, min_step, max_step : float, optional
-        Initial / smallest / largest step in the (weighted) arclength, or in p for natural continuation.
-        Defaults: |stop - start| / 20, / 1e4 and / 4.
-    stability : bool
-        Compute the lowest eigenvalue of the second variation at every point (needed for bifurcations).
-    locate : bool
-        Refine the location of detected bifurcations and folds.
-    options : SolverOptions, optional
-        Solver settings for every corrector.
-    callback : callable, optional
-        Called with each new :class:`BranchPoint` (progress reporting; kernels never print).
+    method, step, min_step, max_step, max_steps, stability, locate, options, parameter_name, callback
+        As for the generic :func:`dnarod.bvp.continuation.continuation` (pseudo-arclength or natural steps,
+        step bounds, stability and event location, solver options, progress callback).
 
     Returns
     -------
