@@ -37,7 +37,7 @@ def test_boundary_conditions_satisfied(loops):
 def test_U_and_O_differ_by_one_link_and_are_stable(loops):
     for st in loops.values():
         U, O = st["U"][-1].solution, st["O"][-1].solution
-        assert O.link_turns() - U.link_turns() == pytest.approx(1.0, abs=2e-3)
+        assert O.link_turns() - U.link_turns() == pytest.approx(1.0, abs=2e-5)
         assert U.excess_twist_turns() < 0 < O.excess_twist_turns()
         assert loop_report(U)["stable"] and loop_report(O)["stable"]
 

@@ -12,6 +12,21 @@ Writhe is the Gauss double integral, evaluated exactly for the polygon through t
 solid-angle formula of Klenin & Langowski (Biopolymers 54, 307, 2000). An open curve is closed by the
 straight chord from its last point back to its first (documented in docs/rod_equations.md); for a closed
 ring no segment is added.
+
+The polygon writhe of a smooth *closed* curve sampled uniformly converges as O(h^2). With the chord closure
+the closed curve has two corners (where the chord meets the rod ends), and near a corner the Gauss integrand
+of (chord, curve) falls off only as 1/rho: the first polygon segment next to the chord, which carries no
+writhe, misses O(h) of it, so uniform sampling converges at *first* order (measured: successive differences
+halve with h). :func:`writhe_of_curve_turns` therefore samples an open curve on Chebyshev-Lobatto nodes
+(spacing O(h^2) at the ends, O(h) inside), which restores O(h^2), and Richardson-extrapolates n and 2n points
+with the factor of second order (docs/sterics.md, measured orders in tests/test_sterics_topology.py).
+
+The linking number of an open, clamped rod needs a closure of its *frame* as well: :func:`chord_closure_twist_turns`
+carries d1 from the end s = L around the corner onto the chord by the minimal rotation, along the chord,
+around the second corner onto the tangent at s = 0, and adds the uniform twist along the chord that makes the
+carried d1 meet d1(0) (angle in (-pi, pi]). The closed ribbon then has the integer linking number
+Tw + Wr + Tw_closure (Calugareanu-White; the minimal rotation at a corner is the parallel transport of a
+vanishing planar fillet, which adds neither twist nor writhe).
 """
 
 from __future__ import annotations
@@ -34,6 +49,10 @@ __all__ = [
     "frames_from_quaternions",
     "twist_turns",
     "writhe_turns",
+    "writhe_of_curve_turns",
+    "graded_nodes",
+    "minimal_rotation",
+    "chord_closure_twist_turns",
     "linking_number",
 ]
 
@@ -303,3 +322,78 @@ def linking_number(r1: ArrayLike, r2: ArrayLike, chunk: int = 256) -> float:
         sl = slice(start, start + chunk)
         total += _solid_angles(a0[sl, None], a1[sl, None], b0[None], b1[None]).sum()
     return float(total)
+
+
+def graded_nodes(n: int) -> Array:
+    """Chebyshev-Lobatto nodes ``(1 - cos(pi k / (n - 1))) / 2`` on [0, 1]: end spacing O(1/n^2)."""
+    if int(n) != n or n < 3:
+        raise ValueError(f"n must be an integer >= 3, got {n!r}")
+    return 0.5 * (1.0 - np.cos(np.pi * np.linspace(0.0, 1.0, int(n))))
+
+
+def writhe_of_curve_turns(curve, closed: bool = False, points: int = 400) -> float:
+    """Writhe (turns) of a smooth curve given as a function, converged at second order and extrapolated.
+
+    Parameters
+    ----------
+    curve : callable
+        ``curve(t) -> (k, 3)`` points (nm) for parameters ``t`` in [0, 1] (any regular parametrisation).
+    closed : bool
+        A closed ring (uniform sampling, no chord) or an open curve closed by its chord (Chebyshev-Lobatto
+        sampling, see the module notes).
+    points : int
+        n: the polygon writhes at n and 2n points are combined as (4 W_2n - W_n) / 3.
+
+    Returns
+    -------
+    float
+        Writhe in turns; error O(n^-3) or better (measured 3e-7 turns at n = 400 on the lac loops).
+    """
+    if int(points) != points or points < 8:
+        raise ValueError(f"points must be an integer >= 8, got {points!r}")
+    w = []
+    for k in (int(points), 2 * int(points)):
+        t = np.linspace(0.0, 1.0, k) if closed else graded_nodes(k)
+        w.append(writhe_turns(np.asarray(curve(t), dtype=float), closed=closed))
+    return float((4.0 * w[1] - w[0]) / 3.0)
+
+
+def minimal_rotation(a: ArrayLike, b: ArrayLike) -> Array:
+    """The rotation matrix (3, 3) of least angle taking unit vector ``a`` to unit vector ``b``.
+
+    Raises ``ValueError`` when ``a`` and ``b`` are antiparallel (a cusp: the axis is undefined).
+    """
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if c < -1.0 + 1e-12:
+        raise ValueError("minimal rotation between antiparallel vectors is undefined (a cusp in the closure)")
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def chord_closure_twist_turns(r_start: ArrayLike, q_start: ArrayLike, r_end: ArrayLike, q_end: ArrayLike) -> float:
+    """Twist (turns) of the chord closure's frame from the end frame at s = L back to the frame at s = 0.
+
+    d1(L) is carried onto the chord ``c = (r_start - r_end) / |.|`` by the minimal rotation d3(L) -> c, along
+    the chord unchanged, and onto d3(0) by the minimal rotation c -> d3(0); the closure's twist is the angle
+    phi in (-pi, pi] about d3(0) from the carried vector to d1(0), spread uniformly along the chord.
+    Tw + Wr (chord closure) + this is the integer linking number of the closed ribbon (module notes).
+
+    Parameters
+    ----------
+    r_start, q_start : position (nm) and frame quaternion at s = 0.
+    r_end, q_end : the same at s = L.
+    """
+    Rs = quat_to_matrix(quat_normalize(q_start))
+    Re = quat_to_matrix(quat_normalize(q_end))
+    chord = np.asarray(r_start, dtype=float) - np.asarray(r_end, dtype=float)
+    n = np.linalg.norm(chord)
+    if n == 0:
+        raise ValueError("the chord closure needs distinct end points (a ring is closed already)")
+    c = chord / n
+    u = minimal_rotation(c, Rs[:, 2]) @ (minimal_rotation(Re[:, 2], c) @ Re[:, 0])
+    t0 = Rs[:, 2]
+    phi = np.arctan2(np.dot(np.cross(u, Rs[:, 0]), t0), np.dot(u, Rs[:, 0]))
+    return float(phi / (2 * np.pi))

@@ -176,7 +176,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
             # Newton jump to another linking-number class (the rod may pass through itself), measured
             sol = follow_family(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
                           n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp", step=0.25 * DNA_RISE_NM)
-        rep = loop_report(sol, writhe_points=200)
+        rep = loop_report(sol)
         if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
             # the equilibrium branch passes through itself (the rod model has no self-contact): beyond this
             # length the loop of this topology does not exist as a continuation of the 76-bp loop

@@ -97,13 +97,15 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
     return {**rod_stability(coarse), "mesh_nodes": n}
 
 
-def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = None,
                 stability: bool = True) -> dict[str, Any]:
     """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
 
-    ``writhe_points``: resampling of the centreline for the writhe (300 and 600 points, Richardson-extrapolated:
-    0.09 nm spacing on the 26 nm loop; the solver's default of twice the mesh costs ~1 s per solution and
-    agrees to 3e-4 turns on the O loop, measured). None: the solution's own choice.
+    ``writhe_points``: resampling of the centreline for the writhe (:meth:`RodSolution.writhe_turns`: n and 2n
+    Chebyshev-Lobatto points, second-order Richardson; converged to ~1e-6 turns at the default n = 400, so the
+    JSON and the HDF5 file carry the same value). ``link_turns`` is the linking number of the ribbon closed
+    through the chord closure (:meth:`RodSolution.link_turns`, integer-valued; ``closure_twist_turns`` its
+    closure's twist, ``open_link_turns`` = Tw + Wr of the open loop).
 
     ``bending_split`` is the mean of (A1, A2) kept at A when the rod was made anisotropic
     (:func:`dnarod.lac.stages.set_anisotropy`, recorded in the problem's ``meta``): "harmonic" or
@@ -124,7 +126,9 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "twist_turns": tw,
         "excess_twist_turns": solution.excess_twist_turns(),
         "writhe_turns": wr,
-        "link_turns": tw + wr,
+        "link_turns": tw + wr + solution.closure_twist_turns(),
+        "open_link_turns": tw + wr,
+        "closure_twist_turns": solution.closure_twist_turns(),
         "min_self_distance_nm": dmin,
         "self_overlap": self_overlap(dmin),
         "stable": None if st is None else bool(st["stable"]),

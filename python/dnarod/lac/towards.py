@@ -128,7 +128,7 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
                               "energy_increase_kT": rows[-1]["energy_elastic_kT"] - e0,
                               "offset_nm": rows[-1]["offset_nm"],
                               "envelope_clearance_nm": envelope_clearance_nm(pushed)}
-    rep = loop_report(pushed, stability=False, writhe_points=200)
+    rep = loop_report(pushed, stability=False)
     p_info["min_self_distance_nm"] = rep["min_self_distance_nm"]
     p_info["link_turns"] = rep["link_turns"]
     if structure_pdb is not None:
@@ -149,7 +149,7 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
         released_from = None
     s = np.linspace(0.0, L, 200)
     dr = float(np.max(np.linalg.norm(rel.at(s)[0] - solution.at(s)[0], axis=1)))
-    r_rep = loop_report(rel, writhe_points=200)
+    r_rep = loop_report(rel)
     released = {"energy_elastic_kT": r_rep["energy_elastic_kT"], "link_turns": r_rep["link_turns"],
                 "offset_nm": centroid_offset_nm(rel), "max_distance_to_start_nm": dr, "stable": r_rep["stable"],
                 "returns_to_start": dr < 0.01, "newton_from_force_pN": released_from}

@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from dnarod import __version__
 from dnarod.bvp.solver import BVPResult
-from dnarod.geometry import frames_from_quaternions, slerp, twist_turns, writhe_turns
+from dnarod.geometry import (chord_closure_twist_turns, frames_from_quaternions, slerp, twist_turns,
+                             writhe_of_curve_turns, writhe_turns)
 from dnarod.io import write_csv, write_hdf5
 from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.energy import energy_densities
@@ -218,27 +219,68 @@ class RodSolution:
         om0 = self._model().intrinsic_strains(self.s_nm)[2]
         return twist_turns(self.s_nm, self.strains_per_nm()[:, 2] - om0)
 
+    def centreline_curve(self):
+        """The centreline as a function of t = s / L in [0, 1] -> (k, 3) nm, for the writhe.
+
+        The cubic collocation interpolant when the solver's data are present; otherwise (a loaded file) the
+        cubic Hermite interpolant of the nodes with r' = d3 (inextensible rod), also fourth order, so a file
+        and the solution it was written from give the same writhe.
+        """
+        L = float(self.s_nm[-1])
+        if self.scaled_mesh is not None and self.problem is not None:
+            f = self.discretisation().interpolant(self.scaled_state)
+            return lambda t: f(np.asarray(t, dtype=float))[0:3].T * L
+        s, r, tan = self.s_nm, self.r_nm, self.frames[2]
+
+        def hermite(t: NDArray) -> NDArray:
+            x = np.asarray(t, dtype=float) * L
+            i = np.clip(np.searchsorted(s, x, side="right") - 1, 0, len(s) - 2)
+            h = (s[i + 1] - s[i])[:, None]
+            u = ((x - s[i]) / h[:, 0])[:, None]
+            h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+            h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+            return h00 * r[i] + h10 * h * tan[i] + h01 * r[i + 1] + h11 * h * tan[i + 1]
+
+        return hermite
+
     def writhe_turns(self, points: int | None = None) -> float:
         """Writhe (turns); an open rod is closed by the chord r(L) -> r(0).
 
-        The polygon writhe converges as O(h^2); the centreline is resampled uniformly from the cubic
-        collocation interpolant at n and 2n points (n = ``points``, default max(2 M, 300)) and the two values
-        are Richardson-extrapolated. Without the interpolant (a loaded file) the nodes are used directly.
+        :func:`dnarod.geometry.writhe_of_curve_turns` on :meth:`centreline_curve`: Chebyshev-Lobatto sampling
+        for an open rod (uniform for a ring), n and 2n points (n = ``points``, default 400), Richardson at
+        second order; converged to about 1e-6 turns (module notes of :mod:`dnarod.geometry`), so every
+        writer (JSON, HDF5, reports) reports the same value whatever ``points`` it asks for.
         """
-        if self.scaled_mesh is None or self.problem is None:
-            return writhe_turns(self.r_nm, closed=self.closed)
-        n = int(points or max(2 * self.nodes, 300))
-        f = self.discretisation().interpolant(self.scaled_state)
-        L = self.problem.model.length_nm
-        w = []
-        for k in (n, 2 * n):
-            r = f(np.linspace(0.0, 1.0, k))[0:3].T * L
-            w.append(writhe_turns(r, closed=self.closed))
-        return float((4 * w[1] - w[0]) / 3)
+        n = int(points or 400)
+        c = self.__dict__.setdefault("_writhe_cache", {}).get(n)
+        if c is not None and np.array_equal(c[0], self.state):
+            return c[1]
+        w = writhe_of_curve_turns(self.centreline_curve(), closed=self.closed, points=n)
+        self._writhe_cache[n] = (self.state.copy(), w)
+        return w
+
+    def closure_twist_turns(self) -> float:
+        """Twist (turns) of the documented chord closure of an open rod's frame (0 for a ring).
+
+        See :func:`dnarod.geometry.chord_closure_twist_turns`: d1 carried by minimal rotations around the two
+        corners and along the chord r(L) -> r(0), twisted uniformly to meet d1(0).
+        """
+        if self.closed:
+            return 0.0
+        q = self.quaternion
+        return chord_closure_twist_turns(self.r_nm[0], q[0], self.r_nm[-1], q[-1])
+
+    def open_link_turns(self) -> float:
+        """Tw + Wr of the open rod (chord-closed writhe, no frame closure): not integer-valued."""
+        return self.twist_turns() + self.writhe_turns()
 
     def link_turns(self) -> float:
-        """Lk = Tw + Wr (turns): an integer for a ring whose frame closes."""
-        return self.twist_turns() + self.writhe_turns()
+        """Linking number Lk (turns): Tw + Wr for a ring, Tw + Wr + :meth:`closure_twist_turns` for a clamped rod.
+
+        Both are integers (to the solver's accuracy) for a frame that closes: the ring's, or the ribbon closed
+        through the chord closure. Two clamped loops with the same ends differ by whole turns.
+        """
+        return self.open_link_turns() + self.closure_twist_turns()
 
     # --- end loads ------------------------------------------------------------------------------------
     def end_forces_pN(self) -> NDArray:
@@ -273,6 +315,7 @@ class RodSolution:
             "twist_turns": self.twist_turns(),
             "writhe_turns": self.writhe_turns(),
             "link_turns": self.link_turns(),
+            "closure_twist_turns": self.closure_twist_turns(),
             "end_force_pN": self.end_forces_pN().tolist(),
             "end_torque_pN_nm": self.end_torques_pN_nm().tolist(),
             "mesh_nodes": self.nodes,
@@ -321,6 +364,7 @@ class RodSolution:
         group["twist_turns"] = self.twist_turns()
         group["writhe_turns"] = self.writhe_turns()
         group["link_turns"] = self.link_turns()
+        group["closure_twist_turns"] = self.closure_twist_turns()
         group["closed"] = bool(self.closed)
         self.check_stability()
         if self.stability is not None:
