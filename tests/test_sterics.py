@@ -1,0 +1,154 @@
+"""Steric contact load (issue 15): derivatives, a rod pressed on a crossing rod (beam theory), no contact ->
+no change, a lac loop pushed by a sphere (balance of the whole rod), the stiffness sequence."""
+
+import numpy as np
+import pytest
+
+from dnarod.bvp.options import SolverOptions
+from dnarod.geometry import quat_from_axis_angle
+from dnarod.rod.model import dna_model
+from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+from dnarod.rod.solver import solve
+from dnarod.sterics import Obstacle, contact_report, solve_with_sterics, steric_force, with_sterics
+from dnarod.units import DNA_STERIC_DIAMETER_NM
+
+D = DNA_STERIC_DIAMETER_NM
+
+
+def _hairpin(s, rng):
+    a, R = 12.0, 0.9
+    out = np.zeros((len(s), 3))
+    for i, x in enumerate(s):
+        if x < a:
+            out[i] = [x, 0, 0]
+        elif x < a + np.pi * R:
+            t = (x - a) / R
+            out[i] = [a + R * np.sin(t), R - R * np.cos(t), 0.1 * np.sin(t)]
+        else:
+            out[i] = [a - (x - a - np.pi * R), 2 * R, 0]
+    return out + 0.01 * rng.standard_normal((len(s), 3))
+
+
+def test_force_is_minus_the_gradient_and_the_jacobian_its_derivative():
+    rng = np.random.default_rng(1)
+    s = np.sort(np.concatenate([[0, 30.0], rng.uniform(0, 30.0, 80)]))
+    r = _hairpin(s, rng)
+    ld = steric_force(stiffness=1e3, obstacles=[Obstacle.sphere([5, 0.5, 1.5], 1.0),
+                                                Obstacle((0, -1.5, 0), (10, -1.5, 0.5), 0.8, "rod")])
+    f, G = ld.force(s, r), ld.jacobian(s, r)
+    w = ld._geometry(s)["w"]
+    kinds = {c.get("obstacle") for c in ld.contacts(s, r)}
+    assert kinds == {None, "sphere", "rod"}                       # self, sphere and capsule contacts all active
+    eps = 1e-6
+    for i in rng.choice(len(s), 12, replace=False):
+        for a in range(3):
+            rp, rm = r.copy(), r.copy()
+            rp[i, a] += eps
+            rm[i, a] -= eps
+            dU = (ld.energy(s, rp) - ld.energy(s, rm)) / (2 * eps)
+            assert -dU == pytest.approx(f[i, a] * w[i], rel=1e-6, abs=1e-6)      # virtual work: f w = -dU/dr
+            Jd = (ld.force(s, rp) - ld.force(s, rm)) / (2 * eps)
+            assert np.abs(Jd - G[:, :, i, a]).max() < 1e-6 * (1 + np.abs(Jd).max())
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="stiffness"):
+        steric_force(stiffness=0.0)
+    with pytest.raises(ValueError, match="spacing_nm"):
+        steric_force(spacing_nm=1.0)
+    with pytest.raises(ValueError, match="exclude_nm"):
+        steric_force(exclude_nm=1.0)
+    with pytest.raises(ValueError, match="radius_nm"):
+        Obstacle.sphere([0, 0, 0], -1.0)
+    with pytest.raises(ValueError, match="stiffnesses"):
+        solve_with_sterics(_cantilever()[0], stiffnesses=(1e3, 1e2))
+
+
+def _cantilever(L=10.0):
+    m = dna_model(L)
+    q = quat_from_axis_angle([0, 1, 0], np.pi / 2)                  # d3 = +x, clamped at 0, free at L
+    return RodProblem(m, BoundaryConditions(ClampedEnd([0, 0, 0], q), None)), m
+
+
+@pytest.fixture(scope="module")
+def pressed():
+    """A cantilever (L = 10 nm) pressed down by a fixed crossing rod (a capsule along y of DNA radius)."""
+    p, m = _cantilever()
+    a, dip = 8.0, 0.1
+    obs = Obstacle((a, -10, D - dip), (a, 10, D - dip), D / 2, "crossing rod")
+    sols = solve_with_sterics(p, solve(p), stiffnesses=(1e2, 1e3, 1e4, 1e5, 1e6), obstacles=[obs],
+                              self_contact=False, options=SolverOptions(nodes=65, min_nodes=65))
+    return sols, float(m.A1)
+
+
+def test_contact_force_equals_the_support_load_and_beam_theory(pressed):
+    sols, A = pressed
+    s = sols[-1]
+    rep = contact_report(s)
+    (c,) = rep["contacts"]
+    F = np.array(c["force_vector_pN"])
+    # the whole rod: the contact force is carried by the clamp (the only support)
+    assert np.abs(F + (-s.force_pN[0])).max() < 1e-9 * np.linalg.norm(F)
+    # small-deflection beam theory at the contact centroid: P = 3 A w(x) / x^3 (geometric corrections ~ (w/x)^2)
+    r = s.at(np.array([c["s1_centroid_nm"]]))[0][0]
+    assert -F[2] == pytest.approx(3 * A * (-r[2]) / r[0] ** 3, rel=5e-4)
+    assert rep["protein_clearance_nm"] > -2e-3 and rep["d_min_nm"] is not None
+
+
+def test_stiffness_sequence_converges_to_the_hard_contact(pressed):
+    sols, _ = pressed
+    pen = np.array([-contact_report(s)["protein_clearance_nm"] for s in sols])
+    Fz = np.array([contact_report(s)["contacts"][0]["force_vector_pN"][2] for s in sols])
+    assert np.all(pen > 0) and np.all(np.diff(pen) < 0)
+    # penetration ~ k^(-p): line contact theory p = 2/5 (module notes); measured slope per decade
+    p = -np.diff(np.log10(pen))
+    assert np.all(np.abs(p[1:] - 0.4) < 0.1), p
+    # the force converges geometrically (differences shrink by ~10^0.4 per decade)
+    dF = np.abs(np.diff(Fz))
+    assert np.all(dF[1:] < 0.6 * dF[:-1]), dF
+
+
+def test_far_apart_the_solution_is_the_one_without_sterics():
+    p, _ = _cantilever()
+    plain = solve(p)
+    far = Obstacle.sphere([5.0, 10.0, 0.0], 2.0)
+    st = solve(with_sterics(p, obstacles=[far]), plain)
+    assert np.array_equal(st.s_nm, plain.s_nm)
+    assert np.abs(st.state - plain.state).max() < 1e-12
+    assert contact_report(st)["contacts"] == [] and contact_report(st)["protein_clearance_nm"] > 3.0
+
+
+@pytest.fixture(scope="module")
+def lac_sphere():
+    from dnarod.lac import solve_loop
+
+    sol, _ = solve_loop("U")
+    r = sol.r_nm
+    mid = 0.5 * (r[0] + r[-1])
+    i = np.argmax(np.linalg.norm(r - mid, axis=1))
+    n = (r[i] - mid) / np.linalg.norm(r[i] - mid)
+    R = 2.0
+    sphere = Obstacle.sphere(r[i] + n * (R + D / 2 - 0.5), R)        # 0.5 nm into the loop's apex
+    return sol, solve_with_sterics(sol.problem, sol, stiffnesses=(1e1, 1e2, 1e3), obstacles=[sphere])
+
+
+def test_loop_against_a_sphere_balances_forces_and_torques(lac_sphere):
+    plain, sols = lac_sphere
+    for s in sols:
+        st = s.problem.model.external_force
+        g, t = st._evaluate(s.s_nm, s.r_nm)
+        x, Fp = np.asarray(g["P"] @ s.r_nm), t["F"]
+        N, M, r = s.force_pN, s.moment_pN_nm, s.r_nm
+        Fsum = -N[0] + N[-1] + Fp.sum(0)
+        Tsum = -M[0] - np.cross(r[0], N[0]) + M[-1] + np.cross(r[-1], N[-1]) + np.cross(x, Fp).sum(0)
+        Fc, Tc = np.linalg.norm(Fp.sum(0)), np.linalg.norm(np.cross(x, Fp).sum(0))
+        assert Fc > 1.0                                              # a real push (pN)
+        assert np.linalg.norm(Fsum) < 1e-8 * Fc
+        assert np.linalg.norm(Tsum) < 2e-5 * Tc
+        # the reported contact is the same resultant
+        (c,) = contact_report(s)["contacts"]
+        assert np.allclose(c["force_vector_pN"], Fp.sum(0), atol=1e-12)
+    # the loop is pushed out of the sphere as the stiffness grows, and it costs elastic energy
+    cl = [contact_report(s)["protein_clearance_nm"] for s in sols]
+    assert cl[0] < cl[1] < cl[2] < 0
+    assert sols[-1].energy_kT > plain.energy_kT
