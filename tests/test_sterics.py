@@ -152,3 +152,30 @@ def test_loop_against_a_sphere_balances_forces_and_torques(lac_sphere):
     cl = [contact_report(s)["protein_clearance_nm"] for s in sols]
     assert cl[0] < cl[1] < cl[2] < 0
     assert sols[-1].energy_kT > plain.energy_kT
+
+
+def test_combined_load_sums_forces_jacobians_and_factors():
+    from dnarod.rod.model import DistributedForce
+    from dnarod.sterics import CombinedLoad
+
+    rng = np.random.default_rng(2)
+    s = np.sort(np.concatenate([[0, 30.0], rng.uniform(0, 30.0, 60)]))
+    r = _hairpin(s, rng)
+    st = steric_force(stiffness=1e3)
+    M = len(s)
+    lin = np.zeros((M, 3, M, 3))
+    lin[np.arange(M), 2, np.arange(M), 2] = -0.5                    # a spring pulling z back: f = -0.5 z
+    other = DistributedForce(lambda s_, r_: np.column_stack([0 * r_[:, 0], 0 * r_[:, 0], -0.5 * r_[:, 2]]),
+                             lambda s_, r_: lin, lambda s_, r_: float(np.sum(0.25 * r_[:, 2] ** 2)))
+    other.jacobian_factors = lambda s_, r_: (lin.reshape(M, 3, 3 * M), np.eye(3 * M).reshape(3 * M, M, 3))
+    c = CombinedLoad((other, st))
+    assert np.allclose(c(s, r), other(s, r) + st(s, r))
+    assert np.allclose(c.jacobian(s, r), lin + st.jacobian(s, r))
+    Lf, Rf = c.jacobian_factors(s, r)
+    assert np.allclose((Lf.reshape(3 * M, -1) @ Rf.reshape(-1, 3 * M)).reshape(M, 3, M, 3), lin + st.jacobian(s, r))
+    assert c.energy(s, r) == pytest.approx(other.energy(s, r) + st.energy(s, r))
+    # with_sterics keeps the other load beside a new steric one, and replaces an old steric one
+    p, _ = _cantilever()
+    p2 = with_sterics(with_sterics(p.with_model(external_force=other), stiffness=1.0), stiffness=2.0)
+    ef = p2.model.external_force
+    assert isinstance(ef, CombinedLoad) and ef.parts[0] is other and ef.parts[1].stiffness == 2.0 and len(ef.parts) == 2

@@ -48,6 +48,7 @@ def solve_cmd(
     mean: str = typer.Option("harmonic", "--mean", help=MEAN_HELP),
     phosphate_pdb: Path | None = typer.Option(None, "--phosphate-pdb", help="LacA model PDB (not shipped, GPL): "
                                               "adds the bound operators' phosphates to the electrostatics."),
+    sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact of the 2-nm duplex (docs/sterics.md)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
@@ -55,11 +56,13 @@ def solve_cmd(
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
                               cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,
-                              progress=lambda m: console.print(m))
+                              sterics=sterics, progress=lambda m: console.print(m))
     if ionic_strength_mM is not None and phosphate_pdb is None:
         console.print("note: without --phosphate-pdb only the loop's self-interaction is included (the LacA "
                       "model with the operators' phosphates is GPL-3.0 and not shipped)")
     data = {k: rep[k] for k in SOLVE_KEYS}
+    if sterics:
+        data.update({k: rep[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm")})
     data["details"] = rep["details"]
     console.print(f"{rep['loop']} loop, {rep['length_bp']} bp: E = {rep['energy_total_kT']:.3f} kT, "
                   f"Tw = {rep['twist_turns']:.3f}, Wr = {rep['writhe_turns']:.3f}, Lk = {rep['link_turns']:.3f}, "
@@ -86,13 +89,14 @@ def scan_cmd(
     stop: int = typer.Option(90, "--to", help="Last loop length (bp)."),
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2."),
     mean: str = typer.Option("harmonic", "--mean", help=MEAN_HELP),
+    sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact at every length (docs/sterics.md)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
 ) -> None:
     """Elastic energy versus loop length (Figure 4c) with fixed clamps; reports the optimal length."""
     with _lac_errors():
         res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
-                          progress=lambda m: console.print(m))
+                          sterics=sterics, progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
     if res["self_overlap_bp"]:
         fe = res["optimal_feasible_length_bp"]

@@ -19,6 +19,7 @@ from dnarod.lac.frames import CITATION
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops, follow_family
 from dnarod.rod.solution import RodSolution
+from dnarod.sterics import DEFAULT_STIFFNESS_SEQUENCE, contact_report, solve_with_sterics, sterics_of
 from dnarod.structure.rebuild import RodBasePairs, frames_on_rod, write_atomic_pdb
 from dnarod.units import DNA_RISE_NM
 
@@ -84,7 +85,7 @@ def add_cap(solution: RodSolution, *, stiffening: float = DEFAULT_STIFFENING, st
 def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
                ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
                convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-               phosphate_pdb: Any = None,
+               phosphate_pdb: Any = None, sterics: bool = False,
                progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
     """One lac loop through the whole pipeline; returns ``(solution, report)``.
 
@@ -106,6 +107,10 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     phosphate_pdb : path, optional
         The LacA model file (GPL-3.0, not shipped): with it the rod also feels the bound operators' phosphates.
         Without it only the rod's self-interaction is included (``details.phosphates`` says which).
+    sterics : bool
+        Last stage: the steric self-contact of the 2-nm duplex (:func:`add_sterics`), continued in its
+        stiffness to :data:`dnarod.sterics.DEFAULT_STIFFNESS_SEQUENCE`'s last value; the report gains
+        ``d_min_nm``, ``contacts`` and ``protein_clearance_nm`` (None: no protein volume yet).
 
     Returns
     -------
@@ -130,6 +135,11 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     if ionic_strength_mM is not None:
         chain = [float(ionic_strength_mM)] if ionic_strength_mM >= 100.0 else [100.0, float(ionic_strength_mM)]
         _, sol, e_el = add_electrostatics(sol, chain, phosphate_pdb=phosphate_pdb, progress=progress)[-1]
+    if sterics:
+        sol = add_sterics(sol, progress=progress)
+        if ionic_strength_mM is not None:
+            # the electrostatic energy of the loop as it is now (the contact moved it)
+            e_el = electrostatic_part_kT(sol)
     rep = loop_report(sol, electrostatic_kT=e_el)
     if ionic_strength_mM is not None:
         # the loaded solution's bend + twist is the elastic part; the load's energy is reported separately
@@ -142,6 +152,8 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     out.update({k: rep[k] for k in ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns",
                                     "writhe_turns", "link_turns", "min_self_distance_nm", "stable", "end_forces_pN",
                                     "end_torques_pN_nm")})
+    if sterics:
+        out.update({k: rep[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT")})
     out["elapsed_s"] = time.perf_counter() - t0
     out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "phosphates": phosphate_pdb is not None, "rod_length_nm": length_bp * DNA_RISE_NM,
                       "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
@@ -149,9 +161,34 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     return sol, out
 
 
+def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callable[[str], None] | None = None
+                ) -> RodSolution:
+    """Stage (f): the steric self-contact (:mod:`dnarod.sterics`) on a loop, continued in its stiffness.
+
+    Any load already on the loop (electrostatics) stays. The contact tolerance is the last stiffness's
+    penetration (docs/sterics.md: 0.011 nm for the U + CAP loop at 76 bp at 1e6 pN/nm^4).
+    """
+    if sterics_of(solution.problem) is not None:
+        return solution
+    ks = DEFAULT_STIFFNESS_SEQUENCE if stiffnesses is None else stiffnesses
+    sol = solve_with_sterics(solution.problem, solution, ks)[-1]
+    if progress:
+        c = contact_report(sol)
+        progress(f"(f) sterics: d_min {c['d_min_nm']:.3f} nm, {len(c['contacts'])} contact(s)")
+    return sol
+
+
+def electrostatic_part_kT(solution: RodSolution) -> float:
+    """The electrostatic load's energy (kT) on a loop whose load may be combined with the steric one."""
+    ef = solution.problem.model.external_force
+    parts = getattr(ef, "parts", (ef,))
+    return float(sum(p.energy(solution.s_nm, solution.r_nm) for p in parts if getattr(p, "electrostatic", False))
+                 / solution.kT)
+
+
 def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOOP_BP, stop_bp: int = 90, anisotropy: float = 4.0,
                 case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                sterics: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
 
     The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
@@ -160,13 +197,16 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
     ``self_overlap`` (:func:`dnarod.lac.report.self_overlap`: non-neighbouring parts closer than the 2-nm
     duplex); ``self_overlap_bp`` lists those lengths and ``optimal_feasible_*`` is the optimum without them
     (None if every length overlaps).
+
+    With ``sterics`` the loop carries the steric self-contact (:func:`add_sterics`) at every length: the branch
+    develops contact instead of passing through itself, and each row reports ``d_min_nm`` and ``contacts``.
     """
     loop = _check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     t0 = time.perf_counter()
     sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean,
-                        cap_side=cap_side)
+                        cap_side=cap_side, sterics=sterics)
     rows = []
     prev_lk = None
     stopped: dict[str, Any] | None = None
@@ -187,8 +227,10 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
             break
         prev_lk = rep["link_turns"]
         rows.append({"length_bp": n, **{k: rep[k] for k in ("energy_elastic_kT", "twist_turns", "excess_twist_turns",
-                                                             "writhe_turns", "link_turns", "min_self_distance_nm",
-                                                             "self_overlap", "stable")}})
+                                                             "writhe_turns", "link_turns", "open_link_turns",
+                                                             "min_self_distance_nm", "self_overlap", "stable")}})
+        if sterics:
+            rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT")})
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])
@@ -197,6 +239,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
     ok = [r for r in rows if not r["self_overlap"]]
     best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
     return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "bending_split": mean, "rows": rows,
+            "sterics": bool(sterics),
             "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
             "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],

@@ -18,6 +18,7 @@ from dnarod.rod import SolverOptions, solve
 from dnarod.rod.stability import stability as rod_stability
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.rod.solution import RodSolution
+from dnarod.sterics import CONTACT_TOLERANCE_NM, contact_report, sterics_of
 from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["min_self_distance_nm", "self_overlap", "points_away", "STABILITY_NODES_LOADED", "stability_verdict",
@@ -40,17 +41,20 @@ def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points
     return float(d[far].min()) if np.any(far) else float("nan")
 
 
-def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM) -> bool | None:
+def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM,
+                 tolerance_nm: float = 0.0) -> bool | None:
     """True if a loop with this minimal self-distance (nm, :func:`min_self_distance_nm`) passes through itself.
 
     The axes of two non-neighbouring parts closer than ``diameter_nm`` mean the duplexes interpenetrate: a
     sterically impossible loop, whatever its energy. None when the distance is undefined (NaN: no pair of
-    points far enough apart along the rod).
+    points far enough apart along the rod). ``tolerance_nm``: the penetration a loop solved with the steric
+    penalty is allowed (:data:`dnarod.sterics.CONTACT_TOLERANCE_NM`), 0 without sterics.
     """
+    V.nonnegative("tolerance_nm", tolerance_nm, "nm")
     d = V.positive("diameter_nm", diameter_nm, "nm")
     if isinstance(min_self_distance, (int, float)) and math.isnan(min_self_distance):
         return None
-    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d
+    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d - tolerance_nm
 
 
 def points_away(solution: RodSolution) -> bool:
@@ -130,7 +134,8 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "open_link_turns": tw + wr,
         "closure_twist_turns": solution.closure_twist_turns(),
         "min_self_distance_nm": dmin,
-        "self_overlap": self_overlap(dmin),
+        "self_overlap": self_overlap(dmin, tolerance_nm=0.0 if solution.problem is None or sterics_of(solution.problem)
+                                     is None else CONTACT_TOLERANCE_NM),
         "stable": None if st is None else bool(st["stable"]),
         "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
         "stability_mesh_nodes": None if st is None else st.get("mesh_nodes"),
@@ -138,4 +143,13 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "end_forces_pN": solution.end_forces_pN().tolist(),
         "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
         "bending_split": None if solution.problem is None else solution.problem.meta.get("bending_split"),
+        **_sterics_keys(solution),
     }
+
+
+def _sterics_keys(solution: RodSolution) -> dict[str, Any]:
+    """``d_min_nm``, ``contacts``, ``protein_clearance_nm``, ``contact_energy_kT`` of a loop with sterics (else {})."""
+    if solution.problem is None or sterics_of(solution.problem) is None:
+        return {}
+    c = contact_report(solution)
+    return {k: c[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT")}

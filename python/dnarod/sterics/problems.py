@@ -16,13 +16,18 @@ from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
 from dnarod.sterics.contact import StericForce, steric_force
 
-__all__ = ["CombinedLoad", "with_sterics", "sterics_of", "solve_with_sterics", "contact_report",
+__all__ = ["CONTACT_TOLERANCE_NM", "CombinedLoad", "with_sterics", "sterics_of", "solve_with_sterics", "contact_report",
            "DEFAULT_STIFFNESS_SEQUENCE"]
 
 Array = NDArray[np.float64]
 
-DEFAULT_STIFFNESS_SEQUENCE = (1e2, 1e3, 1e4, 1e5)
-"""Penalty stiffnesses (pN/nm^4) of the continuation towards the hard limit (docs/sterics.md)."""
+DEFAULT_STIFFNESS_SEQUENCE = tuple(float(10 ** (x / 2)) for x in range(2, 13))
+"""Penalty stiffnesses (pN/nm^4) of the continuation towards the hard limit: 1e1 to 1e6 in half decades (no
+step of the U + CAP loop fails at this ratio; penetration 0.011 nm at the end, docs/sterics.md)."""
+
+CONTACT_TOLERANCE_NM = 0.02
+"""Penetration (nm) allowed to a solution at the last stiffness of :data:`DEFAULT_STIFFNESS_SEQUENCE`: every reported
+solution with sterics on has d_min >= D - this (measured 0.011 nm for the U + CAP loop's 7-pN contact)."""
 
 
 @dataclass(eq=False)
