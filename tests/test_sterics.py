@@ -179,3 +179,42 @@ def test_combined_load_sums_forces_jacobians_and_factors():
     p2 = with_sterics(with_sterics(p.with_model(external_force=other), stiffness=1.0), stiffness=2.0)
     ef = p2.model.external_force
     assert isinstance(ef, CombinedLoad) and ef.parts[0] is other and ef.parts[1].stiffness == 2.0 and len(ef.parts) == 2
+
+
+def test_rod_solve_cli_with_sterics(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    cfg = tmp_path / "loop.toml"
+    cfg.write_text("""
+[model]
+length_nm = 40.0
+[initial]
+type = "ring"
+[bc]
+start_r_nm = [0.0, 0.0, 0.0]
+start_d1 = [0.0, 0.0, 1.0]
+start_d3 = [1.0, 0.0, 0.0]
+end_r_nm = [5.0, 3.0, 2.0]
+end_d1 = [0.0, 0.0, 1.0]
+end_d3 = [-1.0, 0.0, 0.0]
+[[continuation]]
+parameter = "move_end"
+steps = 6
+""")
+    out = {}
+    for flag in ([], ["--sterics"]):
+        js = tmp_path / f"s{len(flag)}.json"
+        res = CliRunner().invoke(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / str(len(flag))),
+                                       "--json", str(js), *flag])
+        assert res.exit_code == 0, res.output
+        out[len(flag)] = json.loads(js.read_text())
+    st = out[1]
+    assert {"d_min_nm", "contacts", "protein_clearance_nm"} <= set(st) and "d_min_nm" not in out[0]
+    assert st["d_min_nm"] > D and st["contacts"] == [] and st["protein_clearance_nm"] is None
+    # no contact: the same loop as without sterics
+    assert st["energy_kT"] == pytest.approx(out[0]["energy_kT"], rel=1e-9)
+    assert st["link_turns"] == pytest.approx(out[0]["link_turns"], abs=1e-8)

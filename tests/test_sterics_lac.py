@@ -33,6 +33,7 @@ def test_u_cap_76_with_sterics_keeps_the_duplexes_apart(u_cap):
     data, h5 = u_cap
     # without sterics this loop passes through itself (d_min 0.96 nm, issue 15); with them it touches
     assert data["d_min_nm"] >= D - CONTACT_TOLERANCE_NM
+    assert data["details"]["within_tolerance"] is True
     assert data["min_self_distance_nm"] >= D - CONTACT_TOLERANCE_NM          # independent resampling (lac.report)
     assert data["details"]["self_overlap"] is False
     (c,) = data["contacts"]

@@ -154,6 +154,7 @@ def solve_cmd(
         None, "--charge-model", help="DNA charge: manning (default, 1/xi of the bare charge), bare, stigter "
                                      "(Stigter 1977 effective charge, salt dependent) or user (charge_e_per_nm "
                                      "in [electrostatics])."),
+    sterics: bool = typer.Option(False, "--sterics", help="Last stage: steric self-contact (docs/sterics.md)."),
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
     t0 = time.perf_counter()
@@ -177,6 +178,13 @@ def solve_cmd(
             sol, report = run_config(cfg, progress=lambda k, p: console.print(f"stage {k}: {p} done"), load=load)
         except (ConvergenceError, RuntimeError) as exc:
             fail(str(exc))
+        if sterics:
+            from dnarod.sterics import contact_report, load_energies_kT, solve_with_sterics
+
+            try:
+                sol = solve_with_sterics(sol.problem, sol)[-1]
+            except (ConvergenceError, RuntimeError) as exc:
+                fail(str(exc))
     s = sol.summary()
     summary = {k: s[k] for k in ("energy_kT", "energy_bend_kT", "energy_twist_kT", "twist_turns", "writhe_turns",
                                  "link_turns", "stable", "end_force_pN", "end_torque_pN_nm")}
@@ -190,6 +198,10 @@ def solve_cmd(
                     "ionic_strength_mM": None if el is None else el["ionic_strength_mM"],
                     "charge_model": None if el is None else el["charge_model"],
                     "line_charge_e_per_nm": None if el is None else el["line_charge_e_per_nm"]})
+    if sterics:
+        c, le = contact_report(sol), load_energies_kT(sol)
+        summary.update({k: c[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT")})
+        summary["energy_electrostatic_kT"] = le["electrostatic"]
     summary["files"] = _write_outputs(sol, out, "solution", f"dnarod rod solve {config}")
     summary["elapsed_s"] = time.perf_counter() - t0
     io.write_json(json_path or out / "summary.json", summary)

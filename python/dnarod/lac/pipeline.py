@@ -19,7 +19,8 @@ from dnarod.lac.frames import CITATION
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops, follow_family
 from dnarod.rod.solution import RodSolution
-from dnarod.sterics import DEFAULT_STIFFNESS_SEQUENCE, contact_report, solve_with_sterics, sterics_of
+from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_energies_kT, solve_with_sterics,
+                            sterics_of)
 from dnarod.structure.rebuild import RodBasePairs, frames_on_rod, write_atomic_pdb
 from dnarod.units import DNA_RISE_NM
 
@@ -180,10 +181,7 @@ def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callab
 
 def electrostatic_part_kT(solution: RodSolution) -> float:
     """The electrostatic load's energy (kT) on a loop whose load may be combined with the steric one."""
-    ef = solution.problem.model.external_force
-    parts = getattr(ef, "parts", (ef,))
-    return float(sum(p.energy(solution.s_nm, solution.r_nm) for p in parts if getattr(p, "electrostatic", False))
-                 / solution.kT)
+    return load_energies_kT(solution)["electrostatic"]
 
 
 def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOOP_BP, stop_bp: int = 90, anisotropy: float = 4.0,
@@ -230,7 +228,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
                                                              "writhe_turns", "link_turns", "open_link_turns",
                                                              "min_self_distance_nm", "self_overlap", "stable")}})
         if sterics:
-            rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT")})
+            rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT", "within_tolerance")})
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])

@@ -152,4 +152,5 @@ def _sterics_keys(solution: RodSolution) -> dict[str, Any]:
     if solution.problem is None or sterics_of(solution.problem) is None:
         return {}
     c = contact_report(solution)
-    return {k: c[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT")}
+    return {k: c[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT", "penetration_nm",
+                              "within_tolerance")}

@@ -7,8 +7,8 @@ docs/sterics.md.
 """
 
 from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, DEFAULT_STIFFNESS, Obstacle, StericForce, steric_force
-from dnarod.sterics.problems import (CONTACT_TOLERANCE_NM, DEFAULT_STIFFNESS_SEQUENCE, CombinedLoad, contact_report, solve_with_sterics,
+from dnarod.sterics.problems import (CONTACT_TOLERANCE_NM, DEFAULT_STIFFNESS_SEQUENCE, CombinedLoad, contact_report, load_energies_kT, solve_with_sterics,
                                      sterics_of, with_sterics)
 
 __all__ = ["CONTACT_TOLERANCE_NM", "DEFAULT_CONTACT_SPACING_NM", "DEFAULT_STIFFNESS", "DEFAULT_STIFFNESS_SEQUENCE", "Obstacle", "StericForce",
-           "steric_force", "CombinedLoad", "contact_report", "solve_with_sterics", "sterics_of", "with_sterics"]
+           "steric_force", "CombinedLoad", "contact_report", "load_energies_kT", "solve_with_sterics", "sterics_of", "with_sterics"]

@@ -16,7 +16,7 @@ from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
 from dnarod.sterics.contact import StericForce, steric_force
 
-__all__ = ["CONTACT_TOLERANCE_NM", "CombinedLoad", "with_sterics", "sterics_of", "solve_with_sterics", "contact_report",
+__all__ = ["CONTACT_TOLERANCE_NM", "CombinedLoad", "load_energies_kT", "with_sterics", "sterics_of", "solve_with_sterics", "contact_report",
            "DEFAULT_STIFFNESS_SEQUENCE"]
 
 Array = NDArray[np.float64]
@@ -148,12 +148,29 @@ def solve_with_sterics(problem: RodProblem, guess: Any = None, stiffnesses: Sequ
 
 def contact_report(solution: RodSolution) -> dict[str, Any]:
     """``d_min_nm``, ``contacts`` (``s1_nm``, ``s2_nm``, ``force_pN``...), ``protein_clearance_nm`` (obstacles;
-    None without), ``contact_energy_kT`` and the ``sterics`` record; empty keys' values None without sterics."""
+    None without), ``contact_energy_kT``, ``penetration_nm`` (largest overlap with the rod itself or an
+    obstacle), ``within_tolerance`` (penetration <= :data:`CONTACT_TOLERANCE_NM`; at k = 1e6 pN/nm^4 it holds
+    for contact forces up to ~40 pN) and the ``sterics`` record; None/empty without sterics."""
     st = sterics_of(solution.problem) if solution.problem is not None else None
     if st is None:
         return {"d_min_nm": None, "contacts": [], "protein_clearance_nm": None, "contact_energy_kT": 0.0,
-                "sterics": None}
+                "penetration_nm": None, "within_tolerance": None, "sterics": None}
     s, r = solution.s_nm, solution.r_nm
-    return {"d_min_nm": st.min_distance_nm(s, r), "contacts": st.contacts(s, r),
-            "protein_clearance_nm": st.obstacle_clearance_nm(s, r),
-            "contact_energy_kT": st.energy(s, r) / solution.kT, "sterics": st.record()}
+    d, cl = st.min_distance_nm(s, r), st.obstacle_clearance_nm(s, r)
+    pen = max(0.0, st.diameter_nm - d if np.isfinite(d) else 0.0, -cl if cl is not None else 0.0)
+    return {"d_min_nm": d, "contacts": st.contacts(s, r), "protein_clearance_nm": cl,
+            "contact_energy_kT": st.energy(s, r) / solution.kT, "penetration_nm": pen,
+            "within_tolerance": bool(pen <= CONTACT_TOLERANCE_NM), "sterics": st.record()}
+
+
+def load_energies_kT(solution: RodSolution) -> dict[str, float]:
+    """The external load's energy split (kT): ``electrostatic`` (parts flagged ``electrostatic``), ``contact``
+    (the steric penalty) and ``other``, for a load alone or combined."""
+    ef = solution.problem.model.external_force if solution.problem is not None else None
+    out = {"electrostatic": 0.0, "contact": 0.0, "other": 0.0}
+    for p in (ef.parts if isinstance(ef, CombinedLoad) else (ef,)):
+        if p is None or getattr(p, "energy", None) is None:
+            continue
+        key = "contact" if isinstance(p, StericForce) else "electrostatic" if getattr(p, "electrostatic", False) else "other"
+        out[key] += float(p.energy(solution.s_nm, solution.r_nm)) / solution.kT
+    return out
