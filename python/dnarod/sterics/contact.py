@@ -259,6 +259,13 @@ class StericForce:
     def jacobian_factors(self):
         return self.factored_jacobian
 
+    @property
+    def rotation_invariant(self) -> bool:
+        """True without obstacles: the self-contact energy depends only on distances between rod points, so
+        it keeps a rigid-rotation symmetry of the elastic problem (the twisted ring's axial gauge). A hook for
+        the solver, which today drops the ring gauge whenever a load is present (docs/sterics.md, section 4)."""
+        return not self.obstacles
+
     def jacobian(self, s_nm: Array, r_nm: Array) -> Array:
         """d f_i / d r_j (pN/nm^2), (M, 3, M, 3), dense."""
         Lf, Rf = self.factored_jacobian(s_nm, r_nm)
