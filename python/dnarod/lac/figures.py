@@ -117,7 +117,8 @@ PHASING_SCANS_BP = {"O + CAP, Lk - 1": (64, 82), "O + CAP, Lk + 1": (84, 100)}
 """Length ranges of the O + CAP scans in the neighbouring linking-number classes (:func:`figure4_data` with
 ``phasing``). The pipeline's "O" (the end moved from the ring, no extra turn) lands in the class whose Lk is
 nearest the ring's intrinsic twist, so started at 64 bp it is the class one turn below the 76-bp O loop
-(Lk 6.64, the 76-bp U class) and at 84 bp one turn above (Lk 8.64); each row's ``link_turns`` identifies it."""
+(Lk 7, the 76-bp U class; open Tw + Wr 6.64) and at 84 bp one turn above (Lk 9; 8.64); each row's
+``link_turns`` (the closed-ribbon Lk, docs/sterics.md section 3) identifies it."""
 
 
 def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str = "harmonic", phasing: bool = False,
