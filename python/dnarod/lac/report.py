@@ -18,6 +18,7 @@ from dnarod.rod import SolverOptions, solve
 from dnarod.rod.stability import stability as rod_stability
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.rod.solution import RodSolution
+from dnarod.sterics import CONTACT_TOLERANCE_NM, contact_report, sterics_of
 from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["min_self_distance_nm", "self_overlap", "points_away", "STABILITY_NODES_LOADED", "stability_verdict",
@@ -40,17 +41,20 @@ def min_self_distance_nm(solution: RodSolution, exclude_nm: float = 10.0, points
     return float(d[far].min()) if np.any(far) else float("nan")
 
 
-def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM) -> bool | None:
+def self_overlap(min_self_distance: float, diameter_nm: float = DNA_STERIC_DIAMETER_NM,
+                 tolerance_nm: float = 0.0) -> bool | None:
     """True if a loop with this minimal self-distance (nm, :func:`min_self_distance_nm`) passes through itself.
 
     The axes of two non-neighbouring parts closer than ``diameter_nm`` mean the duplexes interpenetrate: a
     sterically impossible loop, whatever its energy. None when the distance is undefined (NaN: no pair of
-    points far enough apart along the rod).
+    points far enough apart along the rod). ``tolerance_nm``: the penetration a loop solved with the steric
+    penalty is allowed (:data:`dnarod.sterics.CONTACT_TOLERANCE_NM`), 0 without sterics.
     """
+    V.nonnegative("tolerance_nm", tolerance_nm, "nm")
     d = V.positive("diameter_nm", diameter_nm, "nm")
     if isinstance(min_self_distance, (int, float)) and math.isnan(min_self_distance):
         return None
-    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d
+    return V.nonnegative("min_self_distance", min_self_distance, "nm") < d - tolerance_nm
 
 
 def points_away(solution: RodSolution) -> bool:
@@ -97,13 +101,15 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
     return {**rod_stability(coarse), "mesh_nodes": n}
 
 
-def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = 300,
+def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = None,
                 stability: bool = True) -> dict[str, Any]:
     """The quantities reported for every loop (energies kT, topology turns, distances nm, loads pN, pN nm).
 
-    ``writhe_points``: resampling of the centreline for the writhe (300 and 600 points, Richardson-extrapolated:
-    0.09 nm spacing on the 26 nm loop; the solver's default of twice the mesh costs ~1 s per solution and
-    agrees to 3e-4 turns on the O loop, measured). None: the solution's own choice.
+    ``writhe_points``: resampling of the centreline for the writhe (:meth:`RodSolution.writhe_turns`: n and 2n
+    Chebyshev-Lobatto points, second-order Richardson; converged to ~1e-6 turns at the default n = 400, so the
+    JSON and the HDF5 file carry the same value). ``link_turns`` is the linking number of the ribbon closed
+    through the chord closure (:meth:`RodSolution.link_turns`, integer-valued; ``closure_twist_turns`` its
+    closure's twist, ``open_link_turns`` = Tw + Wr of the open loop).
 
     ``bending_split`` is the mean of (A1, A2) kept at A when the rod was made anisotropic
     (:func:`dnarod.lac.stages.set_anisotropy`, recorded in the problem's ``meta``): "harmonic" or
@@ -124,9 +130,12 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "twist_turns": tw,
         "excess_twist_turns": solution.excess_twist_turns(),
         "writhe_turns": wr,
-        "link_turns": tw + wr,
+        "link_turns": tw + wr + solution.closure_twist_turns(),
+        "open_link_turns": tw + wr,
+        "closure_twist_turns": solution.closure_twist_turns(),
         "min_self_distance_nm": dmin,
-        "self_overlap": self_overlap(dmin),
+        "self_overlap": self_overlap(dmin, tolerance_nm=0.0 if solution.problem is None or sterics_of(solution.problem)
+                                     is None else CONTACT_TOLERANCE_NM),
         "stable": None if st is None else bool(st["stable"]),
         "lowest_eigenvalue": None if st is None else st.get("lowest_eigenvalue"),
         "stability_mesh_nodes": None if st is None else st.get("mesh_nodes"),
@@ -134,4 +143,14 @@ def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_
         "end_forces_pN": solution.end_forces_pN().tolist(),
         "end_torques_pN_nm": solution.end_torques_pN_nm().tolist(),
         "bending_split": None if solution.problem is None else solution.problem.meta.get("bending_split"),
+        **_sterics_keys(solution),
     }
+
+
+def _sterics_keys(solution: RodSolution) -> dict[str, Any]:
+    """``d_min_nm``, ``contacts``, ``protein_clearance_nm``, ``contact_energy_kT`` of a loop with sterics (else {})."""
+    if solution.problem is None or sterics_of(solution.problem) is None:
+        return {}
+    c = contact_report(solution)
+    return {k: c[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT", "penetration_nm",
+                              "within_tolerance")}
