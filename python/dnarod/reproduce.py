@@ -372,8 +372,8 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
         for k, s in {"O + CAP, Lk": r4["scans"]["O + CAP"], **ph}.items():
             m = first_local_minimum(s["rows"])
             lines.append(f"- Lk {m['link_turns']:.2f} ({s['rows'][0]['length_bp']}..{s['rows'][-1]['length_bp']} bp): "
-                         f"{m['length_bp']} bp, {m['energy_elastic_kT']:.2f} kT (excess link Lk - Tw0 "
-                         f"{m['link_turns'] - m['length_bp'] / DNA_BP_PER_TURN:+.3f} turns, d_min "
+                         f"{m['length_bp']} bp, {m['energy_elastic_kT']:.2f} kT (excess link Tw + Wr - Tw0 of the open loop "
+                         f"{m['open_link_turns'] - m['length_bp'] / DNA_BP_PER_TURN:+.3f} turns, d_min "
                          f"{m['min_self_distance_nm']:.2f} nm)" + _overlap_note(s)
                          + (f"; {s['stopped']['reason']}" if s.get("stopped") else ""))
     sU, sUc, sO, sOc = (r4["scans"][k] for k in ("U", "U + CAP", "O", "O + CAP"))
@@ -508,8 +508,8 @@ def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], p
     after = [r for r in rows if r["length_bp"] > loc["length_bp"]]
     top = max(after, key=lambda r: r["energy_elastic_kT"]) if after else loc
     txt = (f"O + CAP (Lk {loc['link_turns']:.2f}): first local minimum {loc['length_bp']} bp ({loc['energy_elastic_kT']:.2f} kT "
-           f"vs {rows[0]['energy_elastic_kT']:.2f} at 76, excess link Lk - Tw0 "
-           f"{loc['link_turns'] - loc['length_bp'] / DNA_BP_PER_TURN:+.2f} turns); plain O optimum {sO['optimal_length_bp']} bp")
+           f"vs {rows[0]['energy_elastic_kT']:.2f} at 76, excess link Tw + Wr - Tw0 of the open loop "
+           f"{loc['open_link_turns'] - loc['length_bp'] / DNA_BP_PER_TURN:+.2f} turns); plain O optimum {sO['optimal_length_bp']} bp")
     paper = [r for r in rows if 82 <= r["length_bp"] <= 84]
     if paper:
         txt += (f"; at the paper's 82-84 bp: {min(r['energy_elastic_kT'] for r in paper):.2f}-"
