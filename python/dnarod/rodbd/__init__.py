@@ -1,0 +1,14 @@
+"""Brownian dynamics of the discrete Kirchhoff rod with a material frame (seed paper section 2(b), issue 12).
+
+``model`` holds the rod (parameters, strains, energy, analytic gradient: the NumPy reference of the Rust
+kernel), ``theory`` the exact equilibrium expectations the tests compare with, ``dynamics`` the runs.
+See docs/rod_bd.md.
+"""
+
+from dnarod.rodbd.model import RodModel, energy, energy_parts, gradient, intrinsic_configuration, positions_from_frames, strains
+from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
+
+__all__ = [
+    "RodModel", "energy", "energy_parts", "gradient", "intrinsic_configuration", "leading_mean_square",
+    "positions_from_frames", "strain_mean_square", "strains", "twist_variance_turns2",
+]

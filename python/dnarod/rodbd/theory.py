@@ -1,0 +1,74 @@
+"""Exact equilibrium expectations of the discrete rod with free ends (the references of the BD tests).
+
+With free ends the N - 1 relative rotations ``exp(theta_j) = q_j^* q_{j+1}`` are independent under the
+Boltzmann distribution on the product of Haar measures (the change of variables (q_0, .., q_{N-1}) ->
+(q_0, exp(theta_0), ..) preserves Haar measure). In rotation-vector coordinates the Haar density is
+``2 (1 - cos|theta|) / |theta|^2`` (= 1 - |theta|^2/12 + ...), so each joint has the density
+
+    p(theta) ~ exp(-ds/(2 kT) sum_a K_a (theta_a/ds - kappa0_a)^2) 2 (1 - cos|theta|) / |theta|^2,  |theta| < pi,
+
+and ``<(kappa_a - kappa0_a)^2> = kT / (K_a ds) (1 + O(kT ds / K))``. :func:`strain_mean_square` integrates
+it exactly (tensor Gauss-Hermite quadrature about the Gaussian; the cut at |theta| = pi is many standard
+deviations away for the stiffnesses of DNA at ds up to 10 bp, and is applied as an indicator).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dnarod.rodbd.model import RodModel
+
+__all__ = ["haar_density", "strain_mean_square", "twist_variance_turns2", "leading_mean_square"]
+
+
+def haar_density(t: np.ndarray) -> np.ndarray:
+    """Haar density of SO(3) in rotation-vector coordinates, 2 (1 - cos t) / t^2 (1 at t = 0)."""
+    t = np.asarray(t, dtype=float)
+    small = t < 1e-3
+    ts = np.where(small, 1.0, t)
+    return np.where(small, 1.0 - t**2 / 12.0, 2.0 * (1.0 - np.cos(ts)) / ts**2)
+
+
+def leading_mean_square(model: RodModel) -> np.ndarray:
+    """kT / (K_a ds) for (bend1, bend2, twist), nm^-2: the equipartition value without the Haar factor."""
+    return model.kT / (model.stiffness * model.ds_nm)
+
+
+def _joint_moments(model: RodModel, kappa0: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    ds = model.ds_nm
+    sig = np.sqrt(model.kT * ds / model.stiffness)  # rad, per component of theta
+    x, w = np.polynomial.hermite_e.hermegauss(order)
+    X = np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
+    W = (w[:, None, None] * w[None, :, None] * w[None, None, :]).reshape(-1)
+    theta = kappa0 * ds + sig * X
+    t = np.linalg.norm(theta, axis=1)
+    wt = W * haar_density(t) * (t < math.pi)
+    z = wt.sum()
+    m2 = (wt[:, None] * (sig * X / ds) ** 2).sum(0) / z
+    m4 = (wt[:, None] * (sig * X / ds) ** 4).sum(0) / z
+    return m2, m4
+
+
+def strain_mean_square(model: RodModel, order: int = 48) -> np.ndarray:
+    """Exact ``<(kappa_a - kappa0_a)^2>`` per joint, array (N - 1, 3) in nm^-2 (bend1, bend2, twist)."""
+    rows, inv = np.unique(model.kappa0, axis=0, return_inverse=True)
+    vals = np.array([_joint_moments(model, r, order)[0] for r in rows])
+    return vals[np.asarray(inv).reshape(-1)]
+
+
+def strain_fourth_moment(model: RodModel, order: int = 48) -> np.ndarray:
+    """Exact ``<(kappa_a - kappa0_a)^4>`` per joint (N - 1, 3), nm^-4 (gives the variance of the squares)."""
+    rows, inv = np.unique(model.kappa0, axis=0, return_inverse=True)
+    vals = np.array([_joint_moments(model, r, order)[1] for r in rows])
+    return vals[np.asarray(inv).reshape(-1)]
+
+
+def twist_variance_turns2(model: RodModel) -> tuple[float, float]:
+    """Variance of the total twist ``Tw = sum_j theta_j3 / (2 pi)`` of a free rod (turns^2): (exact for the
+    discrete measure, the continuum value L / (4 pi^2 l_tw) with l_tw = C / kT over the N - 1 joints)."""
+    ds = model.ds_nm
+    exact = float(strain_mean_square(model)[:, 2].sum() * ds**2 / (4 * math.pi**2))
+    lead = (model.n_segments - 1) * ds / (4 * math.pi**2 * model.C_pN_nm2 / model.kT)
+    return exact, lead
