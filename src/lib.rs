@@ -14,6 +14,7 @@ mod pivot;
 mod py;
 mod rng;
 mod rod;
+mod rodbd;
 mod sampling;
 
 use pyo3::prelude::*;

@@ -8,6 +8,7 @@
 mod bd;
 mod elec;
 mod rod;
+mod rodbd;
 mod sampling;
 
 use crate::chain::{Bending, Law};
@@ -21,6 +22,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     sampling::register(m)?;
     bd::register(m)?;
     elec::register(m)?;
+    rodbd::register(m)?;
     rod::register(m)
 }
 

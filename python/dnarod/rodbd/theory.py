@@ -18,9 +18,11 @@ import math
 
 import numpy as np
 
-from dnarod.rodbd.model import RodModel
+from dnarod.geometry import quat_exp, quat_mul, quat_normalize
+from dnarod.rodbd.model import RodModel, positions_from_frames
 
-__all__ = ["haar_density", "strain_mean_square", "twist_variance_turns2", "leading_mean_square"]
+__all__ = ["haar_density", "strain_mean_square", "twist_variance_turns2", "leading_mean_square",
+           "sample_joint_rotations", "equilibrium_states"]
 
 
 def haar_density(t: np.ndarray) -> np.ndarray:
@@ -72,3 +74,33 @@ def twist_variance_turns2(model: RodModel) -> tuple[float, float]:
     exact = float(strain_mean_square(model)[:, 2].sum() * ds**2 / (4 * math.pi**2))
     lead = (model.n_segments - 1) * ds / (4 * math.pi**2 * model.C_pN_nm2 / model.kT)
     return exact, lead
+
+
+def sample_joint_rotations(model: RodModel, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Exact draws of the joint rotation vectors theta (count, N - 1, 3) of a free rod at equilibrium:
+    Gaussian proposals about ``kappa0 ds`` accepted with probability ``haar_density(|theta|)`` (<= 1)."""
+    ds = model.ds_nm
+    sig = np.sqrt(model.kT * ds / model.stiffness)
+    mean = model.kappa0 * ds
+    out = np.empty((count, model.n_segments - 1, 3))
+    todo = np.ones(out.shape[:2], dtype=bool)
+    while todo.any():
+        idx = np.nonzero(todo)
+        th = mean[idx[1]] + sig * rng.normal(size=(len(idx[0]), 3))
+        t = np.linalg.norm(th, axis=1)
+        ok = (rng.random(len(t)) < haar_density(t)) & (t < math.pi)
+        out[idx[0][ok], idx[1][ok]] = th[ok]
+        todo[idx[0][ok], idx[1][ok]] = False
+    return out
+
+
+def equilibrium_states(model: RodModel, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` exact equilibrium states of the free rod: (positions (count, N + 1, 3), frames (count, N, 4)),
+    a Haar-random first frame and exact joint rotations (:func:`sample_joint_rotations`); first node at 0."""
+    rng = np.random.default_rng(seed)
+    steps = quat_exp(sample_joint_rotations(model, count, rng))
+    q = np.empty((count, model.n_segments, 4))
+    q[:, 0] = quat_normalize(rng.normal(size=(count, 4)))  # uniform on S^3: Haar on SO(3)
+    for j in range(model.n_segments - 1):
+        q[:, j + 1] = quat_mul(q[:, j], steps[:, j])
+    return positions_from_frames(model, q), q

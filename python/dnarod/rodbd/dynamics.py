@@ -1,0 +1,157 @@
+"""Brownian dynamics of the free discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
+
+Integrator (explicit; docs/rod_bd.md): nodes move by the constrained bead-rod step (Leimkuhler-Matthews
+noise averaging, projection onto the bond lengths, Fixman metric force) under the rod's node forces; frames
+follow their bonds by horizontal transport and spin about d3 under the spin torque with the rotational
+noise of eq. 2.10. The time step must stay below :meth:`RodModel.stability_limit_ns`.
+
+Drag (per node and per segment): node friction ``xi = zeta_iso ds`` (isotropic this session; the
+anisotropic zeta_par / zeta_perp of eq. 2.7 is left, see the docs), spin friction ``lambda_3 ds``.
+Noise: ``<R R> = 2 kT xi / dt`` per node component, ``<T T> = 2 kT lambda_3 ds / dt`` per segment
+(eqs. 2.9-2.10 discretised).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dnarod import _core
+from dnarod import _validate as v
+from dnarod.geometry import quat_to_matrix
+from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
+from dnarod.stats import Estimate, mean_with_tau
+
+__all__ = ["kernel", "simulate", "BdResult", "DEFAULT_DT_FRACTION"]
+
+DEFAULT_DT_FRACTION = 0.05
+"""Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
+
+
+def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = True) -> "_core.RodBdModel":
+    """The compiled parameter object of ``model`` at time step dt_ns (noise off: kT = 0, relaxation)."""
+    dt = v.positive("dt_ns", dt_ns, "ns")
+    lim = model.stability_limit_ns()
+    if dt > lim:
+        raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
+                         f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
+                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, model.bead_friction,
+                            model.spin_friction, dt, bool(metric))
+
+
+@dataclass(frozen=True)
+class BdResult:
+    """Time series of a free-rod run.
+
+    Attributes
+    ----------
+    model : RodModel
+    dt_ns : float
+        Time step.
+    times_ns : ndarray (nrec,)
+        Record times from the start.
+    positions : ndarray (m, nrec, N + 1, 3)
+        Nodes in nm.
+    frames : ndarray (m, nrec, N, 4)
+        Segment quaternions.
+    energy_pN_nm : ndarray (m, nrec)
+        Elastic energy.
+    last_positions, last_frames : ndarray
+        The final state of each trajectory (a start for a continuation).
+    """
+
+    model: RodModel
+    dt_ns: float
+    times_ns: np.ndarray
+    positions: np.ndarray
+    frames: np.ndarray
+    energy_pN_nm: np.ndarray
+    last_positions: np.ndarray
+    last_frames: np.ndarray
+
+    def strains(self) -> np.ndarray:
+        """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
+        return strains(self.model, self.frames) - self.model.kappa0
+
+    def energy_parts_kT(self) -> tuple[np.ndarray, np.ndarray]:
+        """(bending, twist) energies (m, nrec) in kT."""
+        b, t = energy_parts(self.model, self.frames)
+        return b / self.model.kT, t / self.model.kT
+
+    def equipartition(self) -> dict[str, Estimate]:
+        """Mean square strain deviation per joint, nm^-2, for bend1, bend2 and twist, with the
+        autocorrelation-corrected standard error of the joint-averaged series (``stats.mean_with_tau``)."""
+        d2 = (self.strains() ** 2).mean(axis=2)  # (m, nrec, 3)
+        return {name: mean_with_tau(d2[..., a])[0] for a, name in enumerate(("bend1", "bend2", "twist"))}
+
+    def total_twist_turns(self) -> np.ndarray:
+        """Tw - Tw0 = sum_j (kappa3 - kappa3_0) ds / (2 pi) (m, nrec), turns."""
+        return self.strains()[..., 2].sum(-1) * self.model.ds_nm / (2 * np.pi)
+
+    def tangent_correlation(self) -> np.ndarray:
+        """<d3(j) . d3(j + k)> for k = 0 .. N - 1, averaged over j, records and trajectories."""
+        d3 = quat_to_matrix(self.frames)[..., :, 2]
+        n = self.model.n_segments
+        return np.array([np.mean(np.sum(d3[..., : n - k, :] * d3[..., k:, :], -1)) for k in range(n)])
+
+
+def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None, record_every: int = 10,
+             trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
+             metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0) -> BdResult:
+    """Brownian dynamics of the free rod.
+
+    Parameters
+    ----------
+    model : RodModel
+        The rod, solvent and temperature.
+    duration_ns : float
+        Simulated time per trajectory (ns); rounded down to whole steps.
+    dt_ns : float, optional
+        Time step (ns); default ``DEFAULT_DT_FRACTION`` x the stability limit. Above the limit: ValueError.
+    record_every : int
+        Steps between records.
+    trajectories : int
+        Independent trajectories (streams ``first_index .. first_index + trajectories - 1`` of ``seed``).
+    seed, threads : int
+        Random seed; threads (0: all cores). The result does not depend on ``threads``.
+    start : (positions (N + 1, 3) or (m, N + 1, 3), frames (N, 4) or (m, N, 4)), optional
+        Start state with d3 along the bonds and |bond| = ds; default the intrinsic configuration.
+    metric : bool
+        Fixman pseudo-force (needed for the Boltzmann distribution; off only for tests).
+    noise : bool
+        False: kT = 0 in the dynamics (relaxation to the nearest minimum).
+    chunk : int
+        Number of a continuation piece (its own random streams).
+
+    Returns
+    -------
+    BdResult
+    """
+    dur = v.positive("duration_ns", duration_ns, "ns")
+    dt = model.stability_limit_ns() * DEFAULT_DT_FRACTION if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    k = kernel(model, dt, metric=metric, noise=noise)
+    rec = v.integer("record_every", record_every, minimum=1)
+    m = v.integer("trajectories", trajectories, minimum=1)
+    steps = int(dur / dt)
+    if steps < rec:
+        raise ValueError(f"duration_ns = {dur:g} is shorter than one record ({rec} steps of {dt:g} ns)")
+    n = model.n_segments
+    if start is None:
+        x0, q0 = intrinsic_configuration(model)
+    else:
+        x0, q0 = (np.asarray(a, dtype=float) for a in start)
+    x0 = np.ascontiguousarray(np.broadcast_to(x0, (m, n + 1, 3)))
+    q0 = np.ascontiguousarray(np.broadcast_to(q0, (m, n, 4)))
+    d3 = quat_to_matrix(q0)[..., :, 2]
+    b = np.diff(x0, axis=1)
+    err = np.abs(b - model.ds_nm * d3).max()
+    if err > 1e-8 * model.ds_nm:
+        raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
+    idx = np.arange(first_index, first_index + m, dtype=np.uint64)
+    out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
+    nrec = steps // rec
+    return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
+                    frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
+                    last_frames=out["last_frames"])

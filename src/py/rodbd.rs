@@ -1,0 +1,129 @@
+//! Bindings of the Brownian Kirchhoff rod (`crate::rodbd`): the parameter object `RodBdModel`, built once per
+//! `dnarod.rodbd.RodModel` (with the integrator settings) by `dnarod.rodbd.dynamics`, with the elastic
+//! gradient (for tests against the NumPy reference) and the free-end run.
+
+use super::pool;
+use crate::rodbd::{self, Quat, RodParams, StepError, V3};
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rayon::prelude::*;
+
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<RodBdModel>()
+}
+
+fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> PyResult<Vec<Vec<[f64; K]>>> {
+    let v = a.as_array();
+    let s = v.shape();
+    if s[1] != n || s[2] != K {
+        return Err(PyValueError::new_err(format!("{what} must have shape (m, {n}, {K}), got {s:?}")));
+    }
+    Ok((0..s[0]).map(|t| (0..n).map(|k| std::array::from_fn(|c| v[[t, k, c]])).collect()).collect())
+}
+
+/// The rod (nm, pN nm^2, kappa0 (N-1, 3) in nm^-1), kT (pN nm), node friction xi (pN ns/nm), segment spin
+/// friction (pN nm ns), dt (ns) and the Fixman switch. dt above the explicit stability limit is refused.
+#[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
+struct RodBdModel {
+    p: RodParams,
+}
+
+#[pymethods]
+impl RodBdModel {
+    #[new]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi, spin_friction, dt, metric=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi: f64,
+           spin_friction: f64, dt: f64, metric: bool) -> PyResult<Self> {
+        if n_segments < 2 || [ds, xi, spin_friction, dt, k[0], k[1], k[2]].iter().any(|v| !(v.is_finite() && *v > 0.0))
+            || !(kt.is_finite() && kt >= 0.0) {
+            return Err(PyValueError::new_err("n_segments >= 2, finite positive ds, k, xi, spin_friction, dt and kt >= 0 are required"));
+        }
+        let a = kappa0.as_array();
+        if a.shape() != [n_segments - 1, 3] {
+            return Err(PyValueError::new_err(format!("kappa0 must have shape ({}, 3)", n_segments - 1)));
+        }
+        let kappa0 = (0..n_segments - 1).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi, spin_friction, dt, metric };
+        let lim = p.stability_limit();
+        if dt > lim {
+            return Err(PyValueError::new_err(format!(
+                "dt_ns = {dt:.4e} exceeds the explicit stability limit {lim:.4e} ns (bending xi ds^3/(8 A), twist Lambda ds/(2 C))")));
+        }
+        Ok(RodBdModel { p })
+    }
+
+    #[getter]
+    fn stability_limit_ns(&self) -> f64 {
+        self.p.stability_limit()
+    }
+
+    /// (energy pN nm, torques (N, 3) pN nm, node forces (N + 1, 3) pN) of frames q (N, 4).
+    fn elastic<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
+        let n = self.p.n_segments;
+        let a = q.as_array();
+        if a.shape() != [n, 4] {
+            return Err(PyValueError::new_err(format!("q must have shape ({n}, 4)")));
+        }
+        let qs: Vec<Quat> = (0..n).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]], a[[j, 3]]]).collect();
+        let (mut tau, mut f, mut de) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n]);
+        let e = rodbd::elastic(&self.p, &qs, &mut tau, &mut f, &mut de);
+        let t = tau.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n, 3])?;
+        let ff = f.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n + 1, 3])?;
+        Ok((e, t, ff).into_pyobject(py)?.into_any())
+    }
+
+    /// Free-end runs of `steps` steps from (x0 (m, N+1, 3), q0 (m, N, 4)), one stream per index, recording
+    /// positions, frames and the elastic energy every `record_every` steps; in parallel over trajectories on
+    /// `threads` threads (0: all cores), identical for any thread count.
+    #[pyo3(signature = (steps, record_every, seed, indices, x0, q0, threads, chunk=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn run<'py>(&self, py: Python<'py>, steps: u64, record_every: u64, seed: u64, indices: PyReadonlyArray1<'py, u64>,
+                x0: PyReadonlyArray3<'py, f64>, q0: PyReadonlyArray3<'py, f64>, threads: usize, chunk: u64)
+                -> PyResult<Bound<'py, PyDict>> {
+        if record_every < 1 || steps < record_every {
+            return Err(PyValueError::new_err("need 1 <= record_every <= steps"));
+        }
+        let n = self.p.n_segments;
+        let idx = indices.as_slice()?.to_vec();
+        let xs: Vec<Vec<V3>> = rows::<3>(&x0, n + 1, "x0")?;
+        let qs: Vec<Vec<Quat>> = rows::<4>(&q0, n, "q0")?;
+        if xs.len() != idx.len() || qs.len() != idx.len() {
+            return Err(PyValueError::new_err("one start (x0, q0) per trajectory index is required"));
+        }
+        let pl = pool(threads)?;
+        let p = &self.p;
+        let res: Vec<Result<rodbd::Run, (StepError, u64)>> = py.detach(|| {
+            pl.install(|| {
+                idx.par_iter().zip(xs.into_par_iter().zip(qs.into_par_iter()))
+                    .map(|(&t, (x, q))| rodbd::run(p, x, q, steps, record_every, seed, t, chunk).map_err(|e| (e, t)))
+                    .collect()
+            })
+        });
+        let (m, nrec) = (idx.len(), (steps / record_every) as usize);
+        let (mut pos, mut fr, mut en, mut lx, mut lq) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for r in res {
+            let r = r.map_err(|(e, t)| match e {
+                StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
+                    "non-finite state at step {step} of trajectory {t} (dt_ns = {:.4e}, stability limit {:.4e} ns)", p.dt, p.stability_limit())),
+                StepError::Constraint { step, residual } => PyRuntimeError::new_err(format!(
+                    "constraints broken at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
+                    p.dt, p.stability_limit())),
+            })?;
+            pos.extend(r.positions.into_iter().flatten());
+            fr.extend(r.frames.into_iter().flatten());
+            en.extend(r.energy);
+            lx.extend(r.last_x.into_iter().flatten());
+            lq.extend(r.last_q.into_iter().flatten());
+        }
+        let d = PyDict::new(py);
+        d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
+        d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
+        d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
+        d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
+        d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
+        Ok(d)
+    }
+}

@@ -1,0 +1,177 @@
+//! Brownian dynamics of the discrete Kirchhoff rod with a material frame (seed paper section 2(b); the
+//! NumPy reference and its documentation are `python/dnarod/rodbd/model.py`, the design `docs/rod_bd.md`).
+//!
+//! State: nodes r_0..r_N (nm) and one unit quaternion per segment (w, x, y, z; the columns of R(q) are
+//! d1, d2, d3 in the lab), with d3_j = (r_{j+1} - r_j) / ds exactly. Strains: the rotation vector theta_j
+//! of q_j^* q_{j+1} over ds; energy sum_j ds/2 sum_a K_a (theta_ja / ds - kappa0_ja)^2.
+//!
+//! Layout: this file holds the parameters, the quaternion algebra and the elastic energy with its analytic
+//! gradient (torques on segments, forces on nodes); `integrator` the time step; `tests` the unit tests.
+
+mod integrator;
+#[cfg(test)]
+mod tests;
+
+pub use integrator::{run, Run, StepError};
+
+/// The rod and integrator settings (nm, pN, ns; kt in pN nm).
+#[derive(Clone, Debug)]
+pub struct RodParams {
+    pub n_segments: usize,
+    pub ds: f64,
+    /// (A1, A2, C) in pN nm^2.
+    pub k: [f64; 3],
+    /// Intrinsic strains per joint (N - 1), nm^-1.
+    pub kappa0: Vec<[f64; 3]>,
+    pub kt: f64,
+    /// Friction of one node (pN ns / nm) and of one segment spinning about d3 (pN nm ns).
+    pub xi: f64,
+    pub spin_friction: f64,
+    pub dt: f64,
+    /// Fixman metric pseudo-force on the bond directions (makes them uniform a priori, as Haar measure wants).
+    pub metric: bool,
+}
+
+impl RodParams {
+    /// Stability limit (ns) of the explicit step: min(xi ds^3 / (8 A_max), spin_friction ds / (2 C)).
+    pub fn stability_limit(&self) -> f64 {
+        let a = self.k[0].max(self.k[1]);
+        let bend = self.xi * self.ds.powi(3) / (8.0 * a);
+        let twist = self.spin_friction * self.ds / (2.0 * self.k[2]);
+        bend.min(twist)
+    }
+}
+
+pub type Quat = [f64; 4];
+pub type V3 = [f64; 3];
+
+#[inline]
+pub fn dot(a: &V3, b: &V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+pub fn cross(a: &V3, b: &V3) -> V3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[inline]
+pub fn qmul(p: &Quat, q: &Quat) -> Quat {
+    [
+        p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3],
+        p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2],
+        p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1],
+        p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0],
+    ]
+}
+
+#[inline]
+pub fn qconj(q: &Quat) -> Quat {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+#[inline]
+pub fn qnormalize(q: &Quat) -> Quat {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+}
+
+/// Columns d1, d2, d3 of R(q) (unit q).
+#[inline]
+pub fn frame(q: &Quat) -> [V3; 3] {
+    let [w, x, y, z] = *q;
+    [
+        [w * w + x * x - y * y - z * z, 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)],
+        [2.0 * (x * y - w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z + w * x)],
+        [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z],
+    ]
+}
+
+#[inline]
+pub fn d3(q: &Quat) -> V3 {
+    let [w, x, y, z] = *q;
+    [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z]
+}
+
+/// Rotation vector (angle in [0, pi]) of a unit quaternion, sign of q ignored.
+#[inline]
+pub fn qlog(q: &Quat) -> V3 {
+    let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let v = [s * q[1], s * q[2], s * q[3]];
+    let n = dot(&v, &v).sqrt();
+    let fac = if n > 1e-15 { 2.0 * n.atan2(s * q[0]) / n } else { 2.0 / (s * q[0]) };
+    [fac * v[0], fac * v[1], fac * v[2]]
+}
+
+/// Body rotation by `angle` about d3: q exp(angle e3 / 2).
+#[inline]
+pub fn spin(q: &Quat, angle: f64) -> Quat {
+    let (s, c) = (0.5 * angle).sin_cos();
+    qmul(q, &[c, 0.0, 0.0, s])
+}
+
+/// The frame q carried by the minimal rotation that takes its d3 to the unit vector t (horizontal transport).
+#[inline]
+pub fn transport(q: &Quat, t: &V3) -> Quat {
+    let a = d3(q);
+    let c = dot(&a, t);
+    let ax = cross(&a, t);
+    // (1 + c, a x t) / norm is the half-angle quaternion of the rotation a -> t (c > -1 for any step taken here)
+    let r = qnormalize(&[1.0 + c, ax[0], ax[1], ax[2]]);
+    qnormalize(&qmul(&r, q))
+}
+
+/// beta(t) = 1/t^2 - (1 + cos t) / (2 t sin t) of the inverse SO(3) Jacobians.
+#[inline]
+fn beta(t: f64) -> f64 {
+    if t < 1e-4 {
+        1.0 / 12.0 + t * t / 720.0
+    } else {
+        1.0 / (t * t) - (1.0 + t.cos()) / (2.0 * t * t.sin())
+    }
+}
+
+/// Elastic energy (pN nm), lab torques on the segments (pN nm) and forces on the nodes (pN) of frames q
+/// (see model.py for the derivation); `tau` has N entries, `f` N + 1, `de` is scratch (N).
+pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3]) -> f64 {
+    let n = p.n_segments;
+    let ds = p.ds;
+    for v in de.iter_mut() {
+        *v = [0.0; 3];
+    }
+    let mut e = 0.0;
+    for j in 0..n - 1 {
+        let th = qlog(&qmul(&qconj(&q[j]), &q[j + 1]));
+        let mut m = [0.0; 3];
+        for a in 0..3 {
+            let d = th[a] / ds - p.kappa0[j][a];
+            m[a] = p.k[a] * d;
+            e += 0.5 * ds * p.k[a] * d * d;
+        }
+        let b = beta(dot(&th, &th).sqrt());
+        let tm = cross(&th, &m);
+        let ttm = cross(&th, &tm);
+        for a in 0..3 {
+            // Jl^-1 m to the frame after the joint, -Jr^-1 m to the frame before it
+            de[j + 1][a] += m[a] - 0.5 * tm[a] + b * ttm[a];
+            de[j][a] -= m[a] + 0.5 * tm[a] + b * ttm[a];
+        }
+    }
+    for v in f.iter_mut() {
+        *v = [0.0; 3];
+    }
+    for j in 0..n {
+        let fr = frame(&q[j]);
+        let mut t = [0.0; 3];
+        for a in 0..3 {
+            t[a] = -(fr[0][a] * de[j][0] + fr[1][a] * de[j][1] + fr[2][a] * de[j][2]);
+        }
+        tau[j] = t;
+        let fb = cross(&t, &fr[2]);
+        for a in 0..3 {
+            f[j + 1][a] += fb[a] / ds;
+            f[j][a] -= fb[a] / ds;
+        }
+    }
+    e
+}

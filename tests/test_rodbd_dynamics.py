@@ -1,0 +1,110 @@
+"""Brownian dynamics of the free Kirchhoff rod (dnarod.rodbd.dynamics, Rust kernel src/rodbd): the kernel's
+gradient against the NumPy reference, determinism over threads, the stability limit, constraints,
+relaxation without noise, and (slow) equipartition against the exact Haar-weighted expectation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
+from dnarod.rodbd import RodModel, energy, gradient, strain_mean_square
+from dnarod.rodbd.dynamics import kernel, simulate
+from dnarod.rodbd.model import positions_from_frames
+from dnarod.rodbd.theory import equilibrium_states, leading_mean_square, twist_variance_turns2
+
+A = 205.8
+
+
+def _coarse(mu=1.0, **kw):
+    """A 68-nm rod of 10-bp segments (no intrinsic twist: a whole turn per segment is beyond the measure)."""
+    return RodModel(n_segments=20, ds_nm=3.4, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu),
+                    kappa0_per_nm=kw.pop("kappa0_per_nm", (0.0, 0.0, 0.0)), **kw)
+
+
+def test_kernel_gradient_matches_reference():
+    model = RodModel(n_segments=7, ds_nm=0.8, A1_pN_nm2=120.0, A2_pN_nm2=480.0, C_pN_nm2=300.0,
+                     kappa0_per_nm=(0.1, -0.2, 1.7))
+    rng = np.random.default_rng(2)
+    q = np.empty((7, 4))
+    q[0] = quat_normalize(rng.normal(size=4))
+    for j in range(1, 7):
+        q[j] = quat_mul(q[j - 1], quat_exp(rng.normal(scale=0.4, size=3)))
+    e, tau, f = kernel(model, 1e-6).elastic(q)
+    tau_ref, f_ref = gradient(model, q)
+    assert e == pytest.approx(energy(model, q), rel=1e-12)
+    assert np.allclose(tau, tau_ref, rtol=1e-10, atol=1e-10)
+    assert np.allclose(f, f_ref, rtol=1e-10, atol=1e-10)
+
+
+def test_same_result_on_one_and_two_threads_and_constraints_hold():
+    model = _coarse()
+    x0, q0 = equilibrium_states(model, 3, seed=1)
+    dt = 0.1 * model.stability_limit_ns()
+    a = simulate(model, 500 * dt, dt_ns=dt, record_every=50, trajectories=3, seed=4, start=(x0, q0), threads=1)
+    b = simulate(model, 500 * dt, dt_ns=dt, record_every=50, trajectories=3, seed=4, start=(x0, q0), threads=2)
+    assert np.array_equal(a.frames, b.frames) and np.array_equal(a.positions, b.positions)
+    c = simulate(model, 500 * dt, dt_ns=dt, record_every=50, trajectories=3, seed=5, start=(x0, q0), threads=2)
+    assert not np.array_equal(a.frames, c.frames)
+    bonds = np.diff(a.positions, axis=2)
+    d3 = quat_to_matrix(a.frames)[..., :, 2]
+    assert np.abs(bonds - model.ds_nm * d3).max() < 1e-8
+    assert np.abs(np.linalg.norm(a.frames, axis=-1) - 1).max() < 1e-12
+    assert len(a.times_ns) == 10 and a.times_ns[-1] == pytest.approx(500 * dt)
+
+
+def test_time_step_above_the_stability_limit_is_refused():
+    model = _coarse()
+    lim = model.stability_limit_ns()
+    # the design numbers at 10 bp: bending ~0.2 ns, twist ~0.3 ns
+    assert 0.1 < lim < 0.4
+    with pytest.raises(ValueError, match=r"dt_ns = .* exceeds the explicit stability limit"):
+        simulate(model, 100.0, dt_ns=1.01 * lim)
+    x0, q0 = equilibrium_states(model, 1, seed=1)
+    with pytest.raises(ValueError, match="bonds must equal"):
+        simulate(model, 1.0, dt_ns=0.01, start=(x0[0] * 1.01, q0[0]))
+
+
+def test_noise_off_relaxes_to_the_intrinsic_shape():
+    model = RodModel(n_segments=10, ds_nm=1.7, kappa0_per_nm=(0.05, 0.0, 1.0))
+    x0, q0 = equilibrium_states(model, 1, seed=3)
+    e0 = energy(model, q0[0])
+    lim = model.stability_limit_ns()
+    r = simulate(model, 3000 * lim, dt_ns=0.5 * lim, record_every=100, seed=1, start=(x0, q0), noise=False)
+    e = r.energy_pN_nm[0]
+    assert e0 > 5 * model.kT
+    assert np.all(np.diff(e) <= 1e-12 * e0)  # gradient flow: the energy never rises
+    assert e[-1] < 1e-6 * e0
+
+
+def _equipartition(model, dt_fraction, trajectories, duration_limits, seed):
+    x0, q0 = equilibrium_states(model, trajectories, seed=seed)
+    lim = model.stability_limit_ns()
+    rec = max(1, int(round(1 / dt_fraction)))
+    r = simulate(model, duration_limits * lim, dt_ns=dt_fraction * lim, record_every=rec, trajectories=trajectories,
+                 seed=seed, start=(x0, q0))
+    d2 = (r.strains() ** 2).mean(axis=2).mean(axis=1)  # per-trajectory means (independent batches)
+    mean = d2.mean(0)
+    se = d2.std(0, ddof=1) / math.sqrt(trajectories)
+    tw = r.total_twist_turns()
+    return mean, se, tw
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mu", [1.0, 4.0])
+def test_equipartition_free_rod(mu):
+    """<(kappa_a - kappa0_a)^2> per joint within 4 sigma (batch means over 16 independent trajectories from
+    exact equilibrium starts) of the exact Haar-weighted value, which differs from kT/(K ds) by ~1 % here."""
+    model = _coarse(mu)
+    mean, se, tw = _equipartition(model, 0.02, 16, 4000, seed=7)
+    exact = strain_mean_square(model)[0]
+    assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
+    assert np.all(se / exact < 0.01)
+    # the twist variance of the free ends, L/(4 pi^2 l_tw) to the measure's correction
+    tw2 = (tw**2).mean(axis=1)  # <Tw^2> per trajectory (<Tw> = 0)
+    ex, lead = twist_variance_turns2(model)
+    assert abs(tw2.mean() - ex) < 4 * tw2.std(ddof=1) / math.sqrt(len(tw2))
+    assert ex == pytest.approx(lead, rel=0.01)
+    assert leading_mean_square(model)[2] / exact[2] > 1.005
