@@ -103,13 +103,16 @@ impl RodBdModel {
             })
         });
         let (m, nrec) = (idx.len(), (steps / record_every) as usize);
-        let (mut pos, mut fr, mut en, mut lx, mut lq) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut pos, mut fr, mut en, mut lx, mut lq, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for r in res {
             let r = r.map_err(|(e, t)| match e {
                 StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
                     "non-finite state at step {step} of trajectory {t} (dt_ns = {:.4e}, stability limit {:.4e} ns)", p.dt, p.stability_limit())),
                 StepError::Constraint { step, residual } => PyRuntimeError::new_err(format!(
-                    "constraints broken at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
+                    "bond-length projection failed at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
+                    p.dt, p.stability_limit())),
+                StepError::Frame { step, segment, residual } => PyRuntimeError::new_err(format!(
+                    "frame {segment} left its bond at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
                     p.dt, p.stability_limit())),
             })?;
             pos.extend(r.positions.into_iter().flatten());
@@ -117,12 +120,14 @@ impl RodBdModel {
             en.extend(r.energy);
             lx.extend(r.last_x.into_iter().flatten());
             lq.extend(r.last_q.into_iter().flatten());
+            fb.push(r.fallbacks);
         }
         let d = PyDict::new(py);
         d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
         d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
         d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
         d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
+        d.set_item("fallbacks", fb.into_pyarray(py))?;
         d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
         Ok(d)
     }

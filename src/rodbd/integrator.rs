@@ -16,7 +16,10 @@ use crate::rng::Stream;
 #[derive(Debug)]
 pub enum StepError {
     NonFinite { step: u64 },
+    /// The Newton projection onto the bond lengths did not converge (relative residual of |b|^2).
     Constraint { step: u64, residual: f64 },
+    /// A frame's d3 left its bond after the transport (|d3 x t| or |d3.t - 1|).
+    Frame { step: u64, segment: usize, residual: f64 },
 }
 
 const PURPOSE_RODBD: u64 = 0x524F_4442;
@@ -39,6 +42,9 @@ struct Workspace {
     prev_x: Vec<V3>,
     prev_s: Vec<f64>,
     dphi: Vec<f64>,
+    r: Vec<V3>,
+    sn: Vec<f64>,
+    x0: Vec<V3>,
 }
 
 impl Workspace {
@@ -48,6 +54,7 @@ impl Workspace {
         Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), lam: s(n), lo: s(n), di: s(n), up: s(n),
             rhs: s(n), tmp: s(n), cosv: s(n), minor_r: s(n), minor_s: s(n + 1), prev_x: v3(n + 1), prev_s: s(n), dphi: s(n),
+            r: v3(n + 1), sn: s(n), x0: v3(n + 1),
         }
     }
 }
@@ -152,8 +159,8 @@ fn project(p: &RodParams, ws: &mut Workspace, x: &mut [V3], step: u64) -> Result
     Err(StepError::Constraint { step, residual: resid })
 }
 
-/// One step from (x, q); returns the elastic energy at the start of the step.
-fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64) -> Result<f64, StepError> {
+/// Forces (elastic + metric) and torques at (x, q) into ws; returns the elastic energy.
+fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
     let n = p.n_segments;
     let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de);
     for j in 0..n {
@@ -164,25 +171,26 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
     if p.metric && p.kt > 0.0 && n >= 2 {
         add_metric(p, ws);
     }
-    let h = p.dt / p.xi;
-    let sig = (2.0 * p.kt * p.xi / p.dt).sqrt();
+    e
+}
+
+/// A fraction `frac` of a step with the forces in ws and the step's Brownian force ws.r / spin noise ws.sn:
+/// nodes projected onto the bonds, frames transported and spun.
+fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let h = frac * p.dt / p.xi;
     for k in 0..=n {
         for a in 0..3 {
-            let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
-            ws.y[k][a] = x[k][a] + h * (ws.f[k][a] + 0.5 * sig * (ws.prev_x[k][a] + z));
-            ws.prev_x[k][a] = z;
+            ws.y[k][a] = x[k][a] + h * (ws.f[k][a] + ws.r[k][a]);
         }
     }
-    // spin increments with the torques at the start of the step
-    let hs = p.dt / p.spin_friction;
-    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    let hs = frac * p.dt / p.spin_friction;
     for j in 0..n {
-        let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
-        ws.dphi[j] = hs * dot(&ws.tau[j], &d3(&q[j])) + 0.5 * sig_s * (ws.prev_s[j] + z);
-        ws.prev_s[j] = z;
+        ws.dphi[j] = hs * dot(&ws.tau[j], &d3(&q[j])) + frac * ws.sn[j];
     }
     project(p, ws, x, s)?;
     let mut worst: f64 = 0.0;
+    let mut bad = 0;
     for j in 0..n {
         let mut t = [0.0; 3];
         for a in 0..3 {
@@ -191,15 +199,65 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
         q[j] = spin(&transport(&q[j], &t), ws.dphi[j]);
         let dd = d3(&q[j]);
         let c = cross(&dd, &t);
-        worst = worst.max(dot(&c, &c).sqrt()).max((dot(&dd, &t) - 1.0).abs());
+        let r = dot(&c, &c).sqrt().max((dot(&dd, &t) - 1.0).abs());
+        if !(r <= worst) {
+            worst = r;
+            bad = j;
+        }
     }
-    if !worst.is_finite() || !e.is_finite() {
+    if !worst.is_finite() {
         return Err(StepError::NonFinite { step: s });
     }
     if worst > 1e-9 {
-        return Err(StepError::Constraint { step: s, residual: worst });
+        return Err(StepError::Frame { step: s, segment: bad, residual: worst });
     }
-    Ok(e)
+    Ok(())
+}
+
+/// Substeps of the fallback (see `step`).
+const SUBSTEPS: usize = 8;
+
+/// One step from (x, q); returns the elastic energy at the start of the step and whether the fallback ran.
+///
+/// Fallback, as in `crate::bd`: a step whose projection has no nearby solution (a rare large Brownian kick)
+/// is redone from its start as `SUBSTEPS` substeps with the step's Brownian force and spin noise held
+/// constant and forces, torques and projection directions renewed at each substep; the random path is
+/// unchanged and the step stays a consistent discretisation. The runs count these steps.
+fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64) -> Result<(f64, bool), StepError> {
+    let n = p.n_segments;
+    let e = forces(p, ws, x, q);
+    if !e.is_finite() {
+        return Err(StepError::NonFinite { step: s });
+    }
+    // Leimkuhler-Matthews: the Brownian force and spin noise of this step are the means of two draws
+    let sig = (2.0 * p.kt * p.xi / p.dt).sqrt();
+    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    for k in 0..=n {
+        for a in 0..3 {
+            let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
+            ws.r[k][a] = 0.5 * sig * (ws.prev_x[k][a] + z);
+            ws.prev_x[k][a] = z;
+        }
+    }
+    for j in 0..n {
+        let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
+        ws.sn[j] = 0.5 * sig_s * (ws.prev_s[j] + z);
+        ws.prev_s[j] = z;
+    }
+    ws.x0.copy_from_slice(x);
+    match advance(p, ws, x, q, 1.0, s) {
+        Ok(()) => Ok((e, false)),
+        Err(StepError::Constraint { .. }) => {
+            // the projection leaves x and q untouched when it fails
+            x.copy_from_slice(&ws.x0);
+            for _ in 0..SUBSTEPS {
+                forces(p, ws, x, q);
+                advance(p, ws, x, q, 1.0 / SUBSTEPS as f64, s)?;
+            }
+            Ok((e, true))
+        }
+        Err(err) => Err(err),
+    }
 }
 
 /// What one trajectory returns: records every `record_every` steps (positions, frames, energy at the
@@ -210,6 +268,8 @@ pub struct Run {
     pub energy: Vec<f64>,
     pub last_x: Vec<V3>,
     pub last_q: Vec<Quat>,
+    /// Steps redone by substeps (see `step`).
+    pub fallbacks: u64,
 }
 
 /// `steps` steps of trajectory `traj` (its own stream of `seed`; `chunk` numbers the pieces of a
@@ -235,9 +295,12 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
         energy: Vec::with_capacity(nrec),
         last_x: Vec::new(),
         last_q: Vec::new(),
+        fallbacks: 0,
     };
     for s in 1..=steps {
-        step(p, &mut ws, &mut x, &mut q, &mut rng, s)?;
+        if step(p, &mut ws, &mut x, &mut q, &mut rng, s)?.1 {
+            out.fallbacks += 1;
+        }
         if s % record_every == 0 {
             out.positions.extend_from_slice(&x);
             out.frames.extend_from_slice(&q);

@@ -60,6 +60,8 @@ class BdResult:
         Elastic energy.
     last_positions, last_frames : ndarray
         The final state of each trajectory (a start for a continuation).
+    fallbacks : ndarray (m,)
+        Steps redone as substeps because the bond projection had no nearby solution (rare large kicks).
     """
 
     model: RodModel
@@ -70,6 +72,7 @@ class BdResult:
     energy_pN_nm: np.ndarray
     last_positions: np.ndarray
     last_frames: np.ndarray
+    fallbacks: np.ndarray
 
     def strains(self) -> np.ndarray:
         """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
@@ -154,4 +157,4 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     nrec = steps // rec
     return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
-                    last_frames=out["last_frames"])
+                    last_frames=out["last_frames"], fallbacks=out["fallbacks"])
