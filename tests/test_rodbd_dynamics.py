@@ -108,3 +108,36 @@ def test_equipartition_free_rod(mu):
     assert abs(tw2.mean() - ex) < 4 * tw2.std(ddof=1) / math.sqrt(len(tw2))
     assert ex == pytest.approx(lead, rel=0.01)
     assert leading_mean_square(model)[2] / exact[2] > 1.005
+
+
+def _msd_coefficient(series, lag, dim_sum_axis=None):
+    """Per-trajectory mean square displacement over `lag` records (non-overlapping windows)."""
+    d = series[:, lag::lag] - series[:, :-lag:lag]
+    if dim_sum_axis is not None:
+        d2 = (d**2).sum(axis=dim_sum_axis)
+    else:
+        d2 = d**2
+    return d2.mean(axis=1)
+
+
+def test_centre_of_mass_and_spin_diffusion():
+    """The free-draining node centre diffuses with kT / ((N + 1) xi) exactly (internal forces sum to zero);
+    the collective spin of a stiff straight-ish rod with kT / (lambda_3 ds N) = kT / (lambda_3 L): the
+    rotational noise and spin friction of eq. 2.10. 4 sigma of the scatter over 16 trajectories."""
+    model = RodModel(n_segments=5, ds_nm=3.4, A1_pN_nm2=8 * A, A2_pN_nm2=8 * A, C_pN_nm2=8 * A,
+                     kappa0_per_nm=(0.0, 0.0, 0.0))
+    m = 16
+    x0, q0 = equilibrium_states(model, m, seed=2)
+    lim = model.stability_limit_ns()
+    dt = 0.1 * lim
+    r = simulate(model, 20_000 * dt, dt_ns=dt, record_every=20, trajectories=m, seed=8, start=(x0, q0))
+    t_rec = 20 * dt
+    lag = 10
+    dc = _msd_coefficient(r.com_nm(), lag, dim_sum_axis=-1) / (6 * lag * t_rec)
+    d_com = model.kT / ((model.n_segments + 1) * model.bead_friction)
+    assert abs(dc.mean() - d_com) < 4 * dc.std(ddof=1) / math.sqrt(m), (dc.mean() / d_com)
+    ds_ = _msd_coefficient(r.spin_angle(), lag) / (2 * lag * t_rec)
+    d_spin = model.kT / (model.lambda3 * model.length_nm)
+    se = ds_.std(ddof=1) / math.sqrt(m)
+    assert abs(ds_.mean() - d_spin) < 4 * se, (ds_.mean() / d_spin, se / d_spin)
+    assert se / d_spin < 0.03

@@ -19,7 +19,7 @@ import numpy as np
 
 from dnarod import _core
 from dnarod import _validate as v
-from dnarod.geometry import quat_to_matrix
+from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
 from dnarod.stats import Estimate, mean_with_tau
 
@@ -92,6 +92,21 @@ class BdResult:
     def total_twist_turns(self) -> np.ndarray:
         """Tw - Tw0 = sum_j (kappa3 - kappa3_0) ds / (2 pi) (m, nrec), turns."""
         return self.strains()[..., 2].sum(-1) * self.model.ds_nm / (2 * np.pi)
+
+    def com_nm(self) -> np.ndarray:
+        """Centre of the nodes (m, nrec, 3), nm."""
+        return self.positions.mean(axis=2)
+
+    def spin_angle(self) -> np.ndarray:
+        """Collective spin angle (m, nrec) in rad, relative to the first record: the cumulative sum over
+        records of the mean over segments of the d3 component of the body rotation vector of
+        ``q_j(t)^* q_j(t + delta)`` (unwrapped; records must be close enough for these increments to be small).
+        For a straight rod it performs free rotational diffusion with D = kT / (lambda_3 L)."""
+        rel = quat_mul(quat_conj(self.frames[:, :-1]), self.frames[:, 1:])
+        inc = quat_log(rel)[..., 2].mean(axis=-1)
+        out = np.zeros(self.frames.shape[:2])
+        out[:, 1:] = np.cumsum(inc, axis=1)
+        return out
 
     def tangent_correlation(self) -> np.ndarray:
         """<d3(j) . d3(j + k)> for k = 0 .. N - 1, averaged over j, records and trajectories."""
