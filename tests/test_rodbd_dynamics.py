@@ -18,9 +18,9 @@ from dnarod.rodbd.theory import equilibrium_states, leading_mean_square, twist_v
 A = 205.8
 
 
-def _coarse(mu=1.0, **kw):
-    """A 68-nm rod of 10-bp segments (no intrinsic twist: a whole turn per segment is beyond the measure)."""
-    return RodModel(n_segments=20, ds_nm=3.4, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu),
+def _coarse(mu=1.0, n=20, **kw):
+    """A rod of 10-bp segments (no intrinsic twist: a whole turn per segment is beyond the measure)."""
+    return RodModel(n_segments=n, ds_nm=3.4, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu),
                     kappa0_per_nm=kw.pop("kappa0_per_nm", (0.0, 0.0, 0.0)), **kw)
 
 
@@ -96,12 +96,15 @@ def _equipartition(model, dt_fraction, trajectories, duration_limits, seed):
 @pytest.mark.parametrize("mu", [1.0, 4.0])
 def test_equipartition_free_rod(mu):
     """<(kappa_a - kappa0_a)^2> per joint within 4 sigma (batch means over 16 independent trajectories from
-    exact equilibrium starts) of the exact Haar-weighted value, which differs from kT/(K ds) by ~1 % here."""
-    model = _coarse(mu)
-    mean, se, tw = _equipartition(model, 0.02, 16, 4000, seed=7)
+    exact equilibrium starts) of the exact Haar-weighted value, which differs from kT/(K ds) by 0.7-2.9 %
+    here; 34-nm rod of 10-bp segments at dt = 0.05 x the stability limit (docs/rod_bd.md: time-step study)."""
+    model = _coarse(mu, n=10)
+    mean, se, tw = _equipartition(model, 0.05, 16, 20_000, seed=7)
     exact = strain_mean_square(model)[0]
     assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
-    assert np.all(se / exact < 0.01)
+    # resolution of this test: <= 1.5 % (the soft bend of mu = 4 has the largest error; the Haar correction
+    # itself is resolved by test_equipartition_short_rod_resolves_the_haar_factor)
+    assert np.all(se / exact < 0.015)
     # the twist variance of the free ends, L/(4 pi^2 l_tw) to the measure's correction
     tw2 = (tw**2).mean(axis=1)  # <Tw^2> per trajectory (<Tw> = 0)
     ex, lead = twist_variance_turns2(model)
@@ -141,3 +144,15 @@ def test_centre_of_mass_and_spin_diffusion():
     se = ds_.std(ddof=1) / math.sqrt(m)
     assert abs(ds_.mean() - d_spin) < 4 * se, (ds_.mean() / d_spin, se / d_spin)
     assert se / d_spin < 0.03
+
+
+@pytest.mark.slow
+def test_equipartition_short_rod_resolves_the_haar_factor():
+    """Three 10-bp segments: the measured strains match the exact Haar-weighted expectation within 4 sigma
+    and exclude the leading kT/(K ds) (1.1 % higher for bending, 0.76 % for twist) by more than 4 sigma."""
+    model = _coarse(1.0, n=3)
+    mean, se, _ = _equipartition(model, 0.1, 16, 100_000, seed=9)
+    exact = strain_mean_square(model)[0]
+    lead = leading_mean_square(model)
+    assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
+    assert np.all(lead - mean > 4 * se), (mean / lead, se / lead)
