@@ -136,3 +136,31 @@ def test_exact_equipartition_against_monte_carlo():
     assert np.all(np.abs(d2.mean(0) - ex) < 4 * se)
     tw, tw_lead = twist_variance_turns2(model)
     assert tw == pytest.approx(tw_lead * ex[2] / lead[2], rel=1e-12)
+
+
+def test_twisted_anisotropic_persistence_converges_to_the_harmonic_mean():
+    """Exact discrete tangent correlation (M^k)_33 of an A1/A2 = 4 rod with the B-DNA twist: the apparent
+    persistence length over 20 nm tends to 2 A1 A2 / ((A1 + A2) kT) with an O(ds^2) error
+    (3.2 % at 1 bp, 0.83 % at 0.5 bp, 0.23 % at 0.25 bp)."""
+    from dnarod.rodbd.theory import persistence_length_twisted_nm, tangent_correlation_exact
+
+    err = []
+    for ds in (0.34, 0.17, 0.085):
+        n = int(round(20 / ds))
+        m = RodModel(n_segments=n + 1, ds_nm=ds, A1_pN_nm2=0.4 * 205.8, A2_pN_nm2=1.6 * 205.8)
+        c = tangent_correlation_exact(m, n)
+        err.append(-n * ds / np.log(c[n]) / persistence_length_twisted_nm(m) - 1)
+    assert 0.02 < err[0] < 0.05
+    assert 3.3 < err[0] / err[1] < 4.7 and 3.3 < err[1] / err[2] < 4.7
+
+
+def test_exact_tangent_correlation_against_sampled_chains():
+    from dnarod.rodbd.theory import equilibrium_states, tangent_correlation_exact
+
+    m = RodModel(n_segments=12, ds_nm=1.7, A1_pN_nm2=82.3, A2_pN_nm2=329.3, kappa0_per_nm=(0.0, 0.0, 1.0))
+    ex = tangent_correlation_exact(m, 11)
+    _, q = equilibrium_states(m, 4000, seed=8)
+    d3 = quat_to_matrix(q)[..., :, 2]
+    for k in (1, 4, 8, 11):
+        c = np.sum(d3[:, : 12 - k] * d3[:, k:], -1).mean(1)
+        assert abs(c.mean() - ex[k]) < 4 * c.std() / math.sqrt(len(c))

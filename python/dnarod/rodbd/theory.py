@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from dnarod.geometry import quat_exp, quat_mul, quat_normalize
+from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rodbd.model import RodModel, positions_from_frames
 
 __all__ = ["haar_density", "strain_mean_square", "twist_variance_turns2", "leading_mean_square",
@@ -104,3 +104,39 @@ def equilibrium_states(model: RodModel, count: int, seed: int) -> tuple[np.ndarr
     for j in range(model.n_segments - 1):
         q[:, j + 1] = quat_mul(q[:, j], steps[:, j])
     return positions_from_frames(model, q), q
+
+
+def mean_joint_rotation(model: RodModel, joint: int = 0, order: int = 40) -> np.ndarray:
+    """Exact ``M = <exp([theta_j]x)>`` (3 x 3, body frame of segment j) of one joint of the free rod."""
+    ds = model.ds_nm
+    sig = np.sqrt(model.kT * ds / model.stiffness)
+    x, w = np.polynomial.hermite_e.hermegauss(order)
+    X = np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
+    W = (w[:, None, None] * w[None, :, None] * w[None, None, :]).reshape(-1)
+    theta = model.kappa0[joint] * ds + sig * X
+    t = np.linalg.norm(theta, axis=1)
+    wt = W * haar_density(t) * (t < math.pi)
+    wt /= wt.sum()
+    R = quat_to_matrix(quat_exp(theta))
+    return np.einsum("n,nab->ab", wt, R)
+
+
+def tangent_correlation_exact(model: RodModel, kmax: int) -> np.ndarray:
+    """Exact ``<d3_j . d3_{j+k}>`` for k = 0..kmax of a free rod with uniform intrinsic strains: the joints are
+    independent, so it is ``(M^k)_{33}`` with M the mean joint rotation (:func:`mean_joint_rotation`)."""
+    if not np.allclose(model.kappa0, model.kappa0[0]):
+        raise ValueError("tangent_correlation_exact needs uniform intrinsic strains")
+    M = mean_joint_rotation(model)
+    out = np.empty(kmax + 1)
+    P = np.eye(3)
+    for k in range(kmax + 1):
+        out[k] = P[2, 2]
+        P = P @ M
+    return out
+
+
+def persistence_length_twisted_nm(model: RodModel) -> float:
+    """Continuum tangent persistence length of an anisotropic rod with fast intrinsic twist,
+    2 A1 A2 / ((A1 + A2) kT) (the harmonic mean of the two bending persistence lengths)."""
+    a1, a2 = model.A1_pN_nm2, model.A2_pN_nm2
+    return 2 * a1 * a2 / ((a1 + a2) * model.kT)
