@@ -156,3 +156,24 @@ def test_equipartition_short_rod_resolves_the_haar_factor():
     lead = leading_mean_square(model)
     assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
     assert np.all(lead - mean > 4 * se), (mean / lead, se / lead)
+
+
+@pytest.mark.slow
+def test_tangent_correlation_of_twisted_anisotropic_rod():
+    """A1/A2 = 4 with intrinsic twist 1 rad/nm (1.7 rad per 5-bp segment), N = 30: <d3_j . d3_{j+k}> within
+    4 sigma (batch means over 32 trajectories from exact starts) of the exact discrete (M^k)_33; measured
+    z = 0.13, 0.07, 0.03, 0.22 at k = 1, 5, 10, 20 (docs/rod_bd.md)."""
+    from dnarod.rodbd.theory import tangent_correlation_exact
+
+    model = RodModel(n_segments=30, ds_nm=1.7, A1_pN_nm2=0.4 * A, A2_pN_nm2=1.6 * A, kappa0_per_nm=(0.0, 0.0, 1.0))
+    m = 32
+    x0, q0 = equilibrium_states(model, m, seed=3)
+    lim = model.stability_limit_ns()
+    r = simulate(model, 20_000 * lim, dt_ns=0.1 * lim, record_every=100, trajectories=m, seed=4, start=(x0, q0))
+    ex = tangent_correlation_exact(model, 29)
+    d3 = quat_to_matrix(r.frames)[..., :, 2]
+    for k in (1, 5, 10, 20):
+        c = np.sum(d3[..., : 30 - k, :] * d3[..., k:, :], -1).mean(axis=(1, 2))
+        se = c.std(ddof=1) / math.sqrt(m)
+        assert abs(c.mean() - ex[k]) < 4 * se, (k, c.mean(), ex[k], se)
+    assert se < 0.05

@@ -194,3 +194,9 @@ def solve_cmd(
     summary["elapsed_s"] = time.perf_counter() - t0
     io.write_json(json_path or out / "summary.json", summary)
     console.print(f"E = {summary['energy_kT']:.6g} kT, Lk = {summary['link_turns']:.4f}, stable = {summary['stable']}")
+
+
+# Brownian dynamics of the rod (issue 12) lives in its own module
+from dnarod.cli.rodbd import register_rod_bd  # noqa: E402
+
+register_rod_bd(app)

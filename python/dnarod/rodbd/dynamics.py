@@ -21,9 +21,11 @@ from dnarod import _core
 from dnarod import _validate as v
 from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
+from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
 from dnarod.stats import Estimate, mean_with_tau
+from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "simulate", "BdResult", "DEFAULT_DT_FRACTION"]
+__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION"]
 
 DEFAULT_DT_FRACTION = 0.05
 """Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
@@ -173,3 +175,55 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
                     last_frames=out["last_frames"], fallbacks=out["fallbacks"])
+
+
+def _estimate(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
+    """Batch means over trajectories (>= 4 of them), else the autocorrelation-corrected error of the series."""
+    if len(per_traj) >= 4:
+        return Estimate(float(per_traj.mean()), float(per_traj.std(ddof=1) / np.sqrt(len(per_traj))))
+    return mean_with_tau(series)[0]
+
+
+def summary(result: BdResult, lag_records: int = 10) -> dict:
+    """The JSON summary of a free-rod run (keys of issue 12's ``dnarod rod bd``).
+
+    Equipartition: mean square strain deviation per joint (nm^-2) with ``expected`` = kT/(K ds) and
+    ``expected_exact`` (Haar-weighted, :func:`dnarod.rodbd.theory.strain_mean_square`); twist variance of
+    the free ends (turns^2) against L/(4 pi^2 l_tw) over the N - 1 joints; centre-of-node diffusion per
+    component (nm^2/ns, expected kT/((N + 1) xi)) and collective spin diffusion (rad^2/ns, expected
+    kT/(lambda_3 L)) from mean square displacements over ``lag_records`` records. Errors: batch means over
+    trajectories when there are at least 4, else autocorrelation-corrected.
+    """
+    m = result.model
+    d2 = (result.strains() ** 2).mean(axis=2)
+    lead = leading_mean_square(m)
+    exact = strain_mean_square(m).mean(axis=0)
+    eq = {}
+    for a, name in enumerate(("bend1", "bend2", "twist")):
+        e = _estimate(d2[..., a].mean(axis=1), d2[..., a])
+        eq[name] = {"measured": e.value, "stderr": e.stderr, "expected": float(lead[a]), "expected_exact": float(exact[a])}
+    tw2 = result.total_twist_turns() ** 2
+    tw = _estimate(tw2.mean(axis=1), tw2)
+    tw_exact, tw_lead = twist_variance_turns2(m)
+    t_rec = float(result.times_ns[0])
+    lag = min(lag_records, max(1, len(result.times_ns) // 4))
+    com = result.com_nm()
+    dcom = ((com[:, lag::lag] - com[:, :-lag:lag]) ** 2).sum(-1) / (6 * lag * t_rec)
+    spin = result.spin_angle()
+    dspin = (spin[:, lag::lag] - spin[:, :-lag:lag]) ** 2 / (2 * lag * t_rec)
+    dc = _estimate(dcom.mean(axis=1), dcom)
+    dsp = _estimate(dspin.mean(axis=1), dspin)
+    steps = int(round(result.times_ns[-1] / result.dt_ns))
+    return {
+        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "n_segments": m.n_segments, "dt_ns": result.dt_ns,
+        "stability_limit_ns": m.stability_limit_ns(), "duration_us": steps * result.dt_ns / 1e3,
+        "trajectories": int(result.frames.shape[0]), "A1_pN_nm2": m.A1_pN_nm2, "A2_pN_nm2": m.A2_pN_nm2,
+        "C_pN_nm2": m.C_pN_nm2, "temperature_K": m.temperature_K, "equipartition": eq,
+        "twist_variance_turns2": tw.value, "twist_variance_stderr_turns2": tw.stderr,
+        "twist_variance_expected_turns2": tw_lead, "twist_variance_exact_turns2": tw_exact,
+        "com_diffusion_nm2_per_ns": dc.value, "com_diffusion_stderr_nm2_per_ns": dc.stderr,
+        "com_diffusion_expected_nm2_per_ns": m.kT / ((m.n_segments + 1) * m.bead_friction),
+        "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
+        "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
+        "fallback_steps": int(result.fallbacks.sum()),
+    }
