@@ -1,0 +1,229 @@
+"""Brownian dynamics of the free discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
+
+Integrator (explicit; docs/rod_bd.md): nodes move by the constrained bead-rod step (Leimkuhler-Matthews
+noise averaging, projection onto the bond lengths, Fixman metric force) under the rod's node forces; frames
+follow their bonds by horizontal transport and spin about d3 under the spin torque with the rotational
+noise of eq. 2.10. The time step must stay below :meth:`RodModel.stability_limit_ns`.
+
+Drag (per node and per segment): node friction ``xi = zeta_iso ds`` (isotropic this session; the
+anisotropic zeta_par / zeta_perp of eq. 2.7 is left, see the docs), spin friction ``lambda_3 ds``.
+Noise: ``<R R> = 2 kT xi / dt`` per node component, ``<T T> = 2 kT lambda_3 ds / dt`` per segment
+(eqs. 2.9-2.10 discretised).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dnarod import _core
+from dnarod import _validate as v
+from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
+from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
+from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
+from dnarod.stats import Estimate, mean_with_tau
+from dnarod.units import DNA_RISE_NM
+
+__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION"]
+
+DEFAULT_DT_FRACTION = 0.05
+"""Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
+
+
+def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = True) -> "_core.RodBdModel":
+    """The compiled parameter object of ``model`` at time step dt_ns (noise off: kT = 0, relaxation)."""
+    dt = v.positive("dt_ns", dt_ns, "ns")
+    lim = model.stability_limit_ns()
+    if dt > lim:
+        raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
+                         f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
+                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, model.bead_friction,
+                            model.spin_friction, dt, bool(metric))
+
+
+@dataclass(frozen=True)
+class BdResult:
+    """Time series of a free-rod run.
+
+    Attributes
+    ----------
+    model : RodModel
+    dt_ns : float
+        Time step.
+    times_ns : ndarray (nrec,)
+        Record times from the start.
+    positions : ndarray (m, nrec, N + 1, 3)
+        Nodes in nm.
+    frames : ndarray (m, nrec, N, 4)
+        Segment quaternions.
+    energy_pN_nm : ndarray (m, nrec)
+        Elastic energy.
+    last_positions, last_frames : ndarray
+        The final state of each trajectory (a start for a continuation).
+    fallbacks : ndarray (m,)
+        Steps redone as substeps because the bond projection had no nearby solution (rare large kicks).
+    """
+
+    model: RodModel
+    dt_ns: float
+    times_ns: np.ndarray
+    positions: np.ndarray
+    frames: np.ndarray
+    energy_pN_nm: np.ndarray
+    last_positions: np.ndarray
+    last_frames: np.ndarray
+    fallbacks: np.ndarray
+
+    def strains(self) -> np.ndarray:
+        """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
+        return strains(self.model, self.frames) - self.model.kappa0
+
+    def energy_parts_kT(self) -> tuple[np.ndarray, np.ndarray]:
+        """(bending, twist) energies (m, nrec) in kT."""
+        b, t = energy_parts(self.model, self.frames)
+        return b / self.model.kT, t / self.model.kT
+
+    def equipartition(self) -> dict[str, Estimate]:
+        """Mean square strain deviation per joint, nm^-2, for bend1, bend2 and twist, with the
+        autocorrelation-corrected standard error of the joint-averaged series (``stats.mean_with_tau``)."""
+        d2 = (self.strains() ** 2).mean(axis=2)  # (m, nrec, 3)
+        return {name: mean_with_tau(d2[..., a])[0] for a, name in enumerate(("bend1", "bend2", "twist"))}
+
+    def total_twist_turns(self) -> np.ndarray:
+        """Tw - Tw0 = sum_j (kappa3 - kappa3_0) ds / (2 pi) (m, nrec), turns."""
+        return self.strains()[..., 2].sum(-1) * self.model.ds_nm / (2 * np.pi)
+
+    def com_nm(self) -> np.ndarray:
+        """Centre of the nodes (m, nrec, 3), nm."""
+        return self.positions.mean(axis=2)
+
+    def spin_angle(self) -> np.ndarray:
+        """Collective spin angle (m, nrec) in rad, relative to the first record: the cumulative sum over
+        records of the mean over segments of the d3 component of the body rotation vector of
+        ``q_j(t)^* q_j(t + delta)`` (unwrapped; records must be close enough for these increments to be small).
+        For a straight rod it performs free rotational diffusion with D = kT / (lambda_3 L)."""
+        rel = quat_mul(quat_conj(self.frames[:, :-1]), self.frames[:, 1:])
+        inc = quat_log(rel)[..., 2].mean(axis=-1)
+        out = np.zeros(self.frames.shape[:2])
+        out[:, 1:] = np.cumsum(inc, axis=1)
+        return out
+
+    def tangent_correlation(self) -> np.ndarray:
+        """<d3(j) . d3(j + k)> for k = 0 .. N - 1, averaged over j, records and trajectories."""
+        d3 = quat_to_matrix(self.frames)[..., :, 2]
+        n = self.model.n_segments
+        return np.array([np.mean(np.sum(d3[..., : n - k, :] * d3[..., k:, :], -1)) for k in range(n)])
+
+
+def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None, record_every: int = 10,
+             trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
+             metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0) -> BdResult:
+    """Brownian dynamics of the free rod.
+
+    Parameters
+    ----------
+    model : RodModel
+        The rod, solvent and temperature.
+    duration_ns : float
+        Simulated time per trajectory (ns); rounded down to whole steps.
+    dt_ns : float, optional
+        Time step (ns); default ``DEFAULT_DT_FRACTION`` x the stability limit. Above the limit: ValueError.
+    record_every : int
+        Steps between records.
+    trajectories : int
+        Independent trajectories (streams ``first_index .. first_index + trajectories - 1`` of ``seed``).
+    seed, threads : int
+        Random seed; threads (0: all cores). The result does not depend on ``threads``.
+    start : (positions (N + 1, 3) or (m, N + 1, 3), frames (N, 4) or (m, N, 4)), optional
+        Start state with d3 along the bonds and |bond| = ds; default the intrinsic configuration.
+    metric : bool
+        Fixman pseudo-force (needed for the Boltzmann distribution; off only for tests).
+    noise : bool
+        False: kT = 0 in the dynamics (relaxation to the nearest minimum).
+    chunk : int
+        Number of a continuation piece (its own random streams).
+
+    Returns
+    -------
+    BdResult
+    """
+    dur = v.positive("duration_ns", duration_ns, "ns")
+    dt = model.stability_limit_ns() * DEFAULT_DT_FRACTION if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    k = kernel(model, dt, metric=metric, noise=noise)
+    rec = v.integer("record_every", record_every, minimum=1)
+    m = v.integer("trajectories", trajectories, minimum=1)
+    steps = int(dur / dt)
+    if steps < rec:
+        raise ValueError(f"duration_ns = {dur:g} is shorter than one record ({rec} steps of {dt:g} ns)")
+    n = model.n_segments
+    if start is None:
+        x0, q0 = intrinsic_configuration(model)
+    else:
+        x0, q0 = (np.asarray(a, dtype=float) for a in start)
+    x0 = np.ascontiguousarray(np.broadcast_to(x0, (m, n + 1, 3)))
+    q0 = np.ascontiguousarray(np.broadcast_to(q0, (m, n, 4)))
+    d3 = quat_to_matrix(q0)[..., :, 2]
+    b = np.diff(x0, axis=1)
+    err = np.abs(b - model.ds_nm * d3).max()
+    if err > 1e-8 * model.ds_nm:
+        raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
+    idx = np.arange(first_index, first_index + m, dtype=np.uint64)
+    out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
+    nrec = steps // rec
+    return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
+                    frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
+                    last_frames=out["last_frames"], fallbacks=out["fallbacks"])
+
+
+def _estimate(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
+    """Batch means over trajectories (>= 4 of them), else the autocorrelation-corrected error of the series."""
+    if len(per_traj) >= 4:
+        return Estimate(float(per_traj.mean()), float(per_traj.std(ddof=1) / np.sqrt(len(per_traj))))
+    return mean_with_tau(series)[0]
+
+
+def summary(result: BdResult, lag_records: int = 10) -> dict:
+    """The JSON summary of a free-rod run (keys of issue 12's ``dnarod rod bd``).
+
+    Equipartition: mean square strain deviation per joint (nm^-2) with ``expected`` = kT/(K ds) and
+    ``expected_exact`` (Haar-weighted, :func:`dnarod.rodbd.theory.strain_mean_square`); twist variance of
+    the free ends (turns^2) against L/(4 pi^2 l_tw) over the N - 1 joints; centre-of-node diffusion per
+    component (nm^2/ns, expected kT/((N + 1) xi)) and collective spin diffusion (rad^2/ns, expected
+    kT/(lambda_3 L)) from mean square displacements over ``lag_records`` records. Errors: batch means over
+    trajectories when there are at least 4, else autocorrelation-corrected.
+    """
+    m = result.model
+    d2 = (result.strains() ** 2).mean(axis=2)
+    lead = leading_mean_square(m)
+    exact = strain_mean_square(m).mean(axis=0)
+    eq = {}
+    for a, name in enumerate(("bend1", "bend2", "twist")):
+        e = _estimate(d2[..., a].mean(axis=1), d2[..., a])
+        eq[name] = {"measured": e.value, "stderr": e.stderr, "expected": float(lead[a]), "expected_exact": float(exact[a])}
+    tw2 = result.total_twist_turns() ** 2
+    tw = _estimate(tw2.mean(axis=1), tw2)
+    tw_exact, tw_lead = twist_variance_turns2(m)
+    t_rec = float(result.times_ns[0])
+    lag = min(lag_records, max(1, len(result.times_ns) // 4))
+    com = result.com_nm()
+    dcom = ((com[:, lag::lag] - com[:, :-lag:lag]) ** 2).sum(-1) / (6 * lag * t_rec)
+    spin = result.spin_angle()
+    dspin = (spin[:, lag::lag] - spin[:, :-lag:lag]) ** 2 / (2 * lag * t_rec)
+    dc = _estimate(dcom.mean(axis=1), dcom)
+    dsp = _estimate(dspin.mean(axis=1), dspin)
+    steps = int(round(result.times_ns[-1] / result.dt_ns))
+    return {
+        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "n_segments": m.n_segments, "dt_ns": result.dt_ns,
+        "stability_limit_ns": m.stability_limit_ns(), "duration_us": steps * result.dt_ns / 1e3,
+        "trajectories": int(result.frames.shape[0]), "A1_pN_nm2": m.A1_pN_nm2, "A2_pN_nm2": m.A2_pN_nm2,
+        "C_pN_nm2": m.C_pN_nm2, "temperature_K": m.temperature_K, "equipartition": eq,
+        "twist_variance_turns2": tw.value, "twist_variance_stderr_turns2": tw.stderr,
+        "twist_variance_expected_turns2": tw_lead, "twist_variance_exact_turns2": tw_exact,
+        "com_diffusion_nm2_per_ns": dc.value, "com_diffusion_stderr_nm2_per_ns": dc.stderr,
+        "com_diffusion_expected_nm2_per_ns": m.kT / ((m.n_segments + 1) * m.bead_friction),
+        "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
+        "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
+        "fallback_steps": int(result.fallbacks.sum()),
+    }
