@@ -1,0 +1,377 @@
+"""Harmonic (Laplace) J factors about the closed minima of the discrete twisted chain.
+
+p(g = e) = int delta(xi(theta)) exp(-F(theta)) d theta / Z, F = E - sum_j ln(sin|b_j| / |b_j|) (energy plus
+the Haar density of the strain coordinates), xi the closure coordinates (frame: vee(skew Q_n) and r_n;
+tangent: (Q_n e3)_{1,2} and r_n; position: r_n), which carry the measure d^3r dR (d^3r dOmega) at the closed
+state with Jacobian 1. By the coarea formula delta(xi) d theta = d sigma / sqrt(det B B^T) on the closed
+set, B = d xi / d theta; Laplace on that set (dimension m - c) with the Hessian of F restricted to it,
+N^T H N (H: the Lagrangian Hessian d^2 (F - lambda . xi), N: an orthonormal basis of ker B):
+
+    p = exp(-F*) (2 pi)^((m - c)/2) det(N^T H N)^(-1/2) det(B B^T)^(-1/2) / Z,
+
+Z the product of the steps' Laplace partition functions. The ring's rotation about its start tangent,
+theta_j -> (Rz(alpha) b_j, tw_j), keeps the closure for any rigidities and the energy when A1 = A2: that
+one coordinate is integrated exactly, int_0^2pi |z| exp(-(F(alpha) - F*)) d alpha with |z| the norm of the
+generator (e3 x theta_j)_j, and the Gaussian covers the other m - c - 1 directions. See docs/jfactor.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dnarod import _validate as V
+from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_derivatives, step_haar_density, step_matrix
+from dnarod.jfactor.mc import CONSTRAINTS, orientation_factor
+from dnarod.jfactor.rotations import hat
+
+__all__ = ["Closure", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
+           "constraint_hessian", "free_energy_terms", "closed_minimum", "harmonic_class", "ring_guess",
+           "UnstableMinimum", "HarmonicResult", "harmonic_j"]
+
+_ROT_FUNCTIONALS = {
+    "frame": [0.5 * hat(np.eye(3)[i]) for i in range(3)],           # tr(L^T R) = e_i . vee(skew R)
+    "tangent": [np.outer(np.eye(3)[i], np.eye(3)[2]) for i in range(2)],  # e_i . R e3
+    "position": [],
+}
+
+
+@dataclass(frozen=True)
+class Closure:
+    """Frames Q (n+1, 3, 3), positions r (n+1, 3) nm and space-frame step derivatives w (n, 3, 3)."""
+
+    Q: NDArray[np.float64]
+    r: NDArray[np.float64]
+    w: NDArray[np.float64]   # w[a, k] = Q_{a+1} omega_k(theta_a): dQ_n/dtheta_ak = hat(w[a, k]) Q_n
+
+
+def kinematics(chain: TwistedChain, theta: NDArray[np.float64]) -> Closure:
+    """Frames, positions and derivative vectors of the chain with strains theta (n, 3) from g_0 = e."""
+    S = step_matrix(theta)
+    n = chain.n_steps
+    Q = np.empty((n + 1, 3, 3))
+    r = np.zeros((n + 1, 3))
+    Q[0] = np.eye(3)
+    for j in range(n):
+        r[j + 1] = r[j] + chain.ds_nm * Q[j, :, 2]
+        Q[j + 1] = Q[j] @ S[j]
+    om = step_body_derivatives(theta)                        # (n, k, 3) body
+    w = np.einsum("aij,akj->aki", Q[1:], om)
+    return Closure(Q, r, w)
+
+
+def closure_residual(constraint: str, cl: Closure) -> NDArray[np.float64]:
+    """xi: the closure coordinates (rotation functionals of Q_n, then r_n in nm); zero when closed."""
+    Qn = cl.Q[-1]
+    rot = [float(np.sum(L * Qn)) for L in _ROT_FUNCTIONALS[constraint]]
+    return np.concatenate([rot, cl.r[-1]])
+
+
+def closure_jacobian(constraint: str, cl: Closure) -> NDArray[np.float64]:
+    """B = d xi / d theta, (c, 3n): rotation rows tr(L^T hat(w) Q_n), position rows w x (r_n - r_{a+1})."""
+    Qn = cl.Q[-1]
+    c = cl.r[-1] - cl.r[1:]                                   # (n, 3)
+    W = hat(cl.w) @ Qn                                        # (n, k, 3, 3)
+    rows = [np.einsum("ij,akij->ak", L, W).ravel() for L in _ROT_FUNCTIONALS[constraint]]
+    pos = np.cross(cl.w, c[:, None, :])                       # (n, k, 3)
+    rows += [pos[:, :, i].ravel() for i in range(3)]
+    return np.array(rows)
+
+
+def _second_step_derivatives(theta: NDArray[np.float64], h: float = 1e-5) -> NDArray[np.float64]:
+    """d^2 S / dtheta_k dtheta_l (n, 3, 3, 3, 3) by central differences of the analytic dS = S hat(omega)."""
+    def first(th: NDArray[np.float64]) -> NDArray[np.float64]:
+        return step_matrix(th)[:, None] @ hat(step_body_derivatives(th))   # (n, k, 3, 3)
+    out = np.empty(theta.shape[:1] + (3, 3, 3, 3))
+    for l in range(3):
+        e = np.zeros(3)
+        e[l] = h
+        out[:, :, l] = (first(theta + e) - first(theta - e)) / (2 * h)
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+
+def constraint_hessian(constraint: str, chain: TwistedChain, theta: NDArray[np.float64], cl: Closure,
+                       lam: NDArray[np.float64]) -> NDArray[np.float64]:
+    """d^2 (lambda . xi) / dtheta^2 (3n, 3n), analytic off the diagonal blocks.
+
+    For steps a < b: d^2 Q_n = hat(w_a) hat(w_b) Q_n and d^2 r_n = w_a x (w_b x c_b), c_b = r_n - r_{b+1}, so the
+    (a k, b l) entry is w_ak^T (M - tr(M) I + c_b lam_r^T - (lam_r . c_b) I) w_bl with M = Q_n L^T,
+    L = sum_i lam_i L_i. The diagonal blocks use d^2 S_a (finite differences of the analytic dS_a).
+    """
+    n = chain.n_steps
+    funcs = _ROT_FUNCTIONALS[constraint]
+    nr = len(funcs)
+    L = sum((lam[i] * funcs[i] for i in range(nr)), np.zeros((3, 3)))
+    lr = lam[nr:]
+    Qn = cl.Q[-1]
+    M = Qn @ L.T
+    Mp = M - np.trace(M) * np.eye(3)
+    c = cl.r[-1] - cl.r[1:]
+    K = c[:, :, None] * lr[None, None, :] - (c @ lr)[:, None, None] * np.eye(3)   # (n, 3, 3)
+    X = cl.w.reshape(3 * n, 3)
+    Y = np.einsum("bij,blj->bil", Mp + K, cl.w)               # (n, 3, l)
+    H = X @ np.transpose(Y, (1, 0, 2)).reshape(3, 3 * n)
+    blk = np.arange(3 * n) // 3
+    H = np.where(blk[:, None] < blk[None, :], H, 0.0)
+    H = H + H.T
+    d2S = _second_step_derivatives(theta)                     # (n, k, l, 3, 3)
+    T = np.einsum("aij,akljm,anm->aklin", cl.Q[:-1], d2S, cl.Q[1:])   # Q_a d2S Q_{a+1}^T
+    diag = np.einsum("ij,aklin,nj->akl", L, T, Qn) + np.einsum("i,aklin,an->akl", lr, T, c)
+    for a in range(n):
+        H[3 * a:3 * a + 3, 3 * a:3 * a + 3] = diag[a]
+    return H
+
+
+def free_energy_terms(chain: TwistedChain, theta: NDArray[np.float64]
+                      ) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """F = E - sum ln(sin|b|/|b|) (kT), its gradient (3n,) and block-diagonal Hessian (n, 3, 3)."""
+    d = theta - chain.theta0
+    g_mu, h_mu = log_haar_derivatives(theta)
+    F = float(0.5 * np.sum(chain.stiffness * d * d) - np.sum(np.log(step_haar_density(theta))))
+    grad = (chain.stiffness * d - g_mu).ravel()
+    hess = -h_mu + chain.stiffness[:, :, None] * np.eye(3)
+    return F, grad, hess
+
+
+def _full_hessian(blocks: NDArray[np.float64]) -> NDArray[np.float64]:
+    n = blocks.shape[0]
+    H = np.zeros((3 * n, 3 * n))
+    for a in range(n):
+        H[3 * a:3 * a + 3, 3 * a:3 * a + 3] = blocks[a]
+    return H
+
+
+def ring_guess(chain: TwistedChain, lk: float | None) -> NDArray[np.float64]:
+    """Planar regular n-gon with uniform twist: bend 2 pi / n per step in a fixed plane, twist 2 pi lk / n
+    (lk None: the intrinsic twist); the bend direction turns back by the twist in the mid-step frames."""
+    n = chain.n_steps
+    tw = np.full(n, 2 * np.pi * lk / n) if lk is not None else chain.theta0[:, 2].copy()
+    psi = np.pi / 2 - (np.cumsum(tw) - 0.5 * tw)
+    beta = 2 * np.pi / n
+    return np.stack([beta * np.cos(psi), beta * np.sin(psi), tw], axis=1)
+
+
+def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np.float64], *,
+                   tol: float = 1e-9, max_iter: int = 60) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """Newton on the KKT system of min F subject to xi = 0 from ``theta_start`` (n, 3).
+
+    Returns (theta*, lambda*, iterations). For the isotropic ring the Newton matrix gets a unit penalty along
+    the zero mode (a gauge choice for the step; the converged point still solves the KKT equations); a step
+    that raises the KKT residual is halved (up to 20 times).
+    """
+    V.choice("constraint", constraint, list(CONSTRAINTS))
+    th = np.array(theta_start, dtype=float)
+    n = chain.n_steps
+    nc = len(_ROT_FUNCTIONALS[constraint]) + 3
+    lam = np.zeros(nc)
+    iso = chain.isotropic()
+
+    def residual(th: NDArray[np.float64], lam: NDArray[np.float64]):
+        cl = kinematics(chain, th)
+        B = closure_jacobian(constraint, cl)
+        F, g, hb = free_energy_terms(chain, th)
+        return cl, B, g, hb, np.concatenate([g - B.T @ lam, closure_residual(constraint, cl)])
+
+    cl, B, g, hb, res = residual(th, lam)
+    lam = np.linalg.lstsq(B.T, g, rcond=None)[0]           # the best multipliers for the start
+    cl, B, g, hb, res = residual(th, lam)
+    for it in range(1, max_iter + 1):
+        norm = np.linalg.norm(res)
+        if norm < tol:
+            return th, lam, it - 1
+        H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam)
+        if iso:  # the orbit direction is a zero mode: a penalty on it fixes the gauge of the Newton step only
+            z = np.zeros_like(th)
+            z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]
+            z = z.ravel() / max(np.linalg.norm(z), 1e-300)
+            H = H + np.outer(z, z)
+        KKT = np.block([[H, -B.T], [B, np.zeros((nc, nc))]])
+        try:
+            step = np.linalg.solve(KKT, -res)
+        except np.linalg.LinAlgError:
+            step = np.linalg.lstsq(KKT, -res, rcond=None)[0]
+        t = 1.0
+        for _ in range(20):
+            th_new = th + t * step[:3 * n].reshape(n, 3)
+            lam_new = lam + t * step[3 * n:]
+            out = residual(th_new, lam_new)
+            if np.linalg.norm(out[-1]) < norm or t < 1e-5:
+                break
+            t *= 0.5
+        th, lam = th_new, lam_new
+        cl, B, g, hb, res = out
+    if np.linalg.norm(res) >= 1e-6:
+        raise RuntimeError(f"closed_minimum: Newton did not converge (KKT residual {np.linalg.norm(res):.3g})")
+    return th, lam, max_iter
+
+
+def _step_log_partition(chain: TwistedChain) -> NDArray[np.float64]:
+    """Laplace ln Z_j of each step, Z_j = int exp(-E_j) sin|b|/|b| d^3 theta (maximiser by Newton)."""
+    th = chain.theta0.copy()
+    for _ in range(30):
+        _, g, h = free_energy_terms(chain, th)
+        dth = np.linalg.solve(h, g.reshape(-1, 3)[..., None])[..., 0]
+        th -= dth
+        if np.max(np.abs(dth)) < 1e-14:
+            break
+    d = th - chain.theta0
+    Fj = 0.5 * np.sum(chain.stiffness * d * d, axis=1) - np.log(step_haar_density(th))
+    _, _, h = free_energy_terms(chain, th)
+    return 1.5 * np.log(2 * np.pi) - 0.5 * np.linalg.slogdet(h)[1] - Fj
+
+
+@dataclass
+class HarmonicClass:
+    """One closed minimum: its linking-number label, energies (kT) and ln p (p in nm^-3 per Haar unit)."""
+
+    lk: int | None
+    energy_kT: float          # elastic energy E* of the minimum
+    log_p: float              # ln of the closure density contributed by this class
+    zero_mode: bool
+    min_eigenvalue: float     # nan for a stable minimum (Cholesky succeeded); see UnstableMinimum
+    iterations: int
+    theta: NDArray[np.float64]
+
+
+def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_z: float | None = None,
+                   theta_start: NDArray[np.float64] | None = None, orbit_points: int = 64) -> HarmonicClass:
+    """Laplace estimate of one class (see the module docstring); log_z: sum_j ln Z_j (computed if None)."""
+    start = ring_guess(chain, lk) if theta_start is None else theta_start
+    th, lam, its = closed_minimum(chain, constraint, start)
+    cl = kinematics(chain, th)
+    B = closure_jacobian(constraint, cl)
+    F, _, hb = free_energy_terms(chain, th)
+    H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam)
+    nc, m = B.shape
+    z = np.zeros_like(th)
+    z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]                   # e3 x b_j: the ring's rotation about e3
+    z = z.ravel()
+    zn = np.linalg.norm(z)
+    # Householder QR of B^T applied to H and z: (Q^T H Q)[c:, c:] = N^T H N, prod R_ii^2 = det B B^T
+    A = B.T.copy()
+    Hq = H.copy()
+    zq = z / zn
+    logdet_bb = 0.0
+    for i in range(nc):
+        v = _householder(A[i:, i])
+        logdet_bb += 2 * np.log(abs(A[i, i] - 2 * v[0] * (v @ A[i:, i])))
+        A[i:, i:] -= 2 * np.outer(v, v @ A[i:, i:])
+        Hq[i:, i:] = _reflect(Hq[i:, i:], v)
+        zq[i:] -= 2 * v * (v @ zq[i:])
+    Hp = Hq[nc:, nc:]
+    zt = zq[nc:] / np.linalg.norm(zq[nc:])
+    Ht = _reflect(Hp, _householder(zt))[1:, 1:]             # the compression of N^T H N to z-perp
+    log_z = float(np.sum(_step_log_partition(chain))) if log_z is None else log_z
+    try:
+        logdet_t = 2 * float(np.sum(np.log(np.diag(np.linalg.cholesky(0.5 * (Ht + Ht.T))))))
+        min_ev = float("nan")
+    except np.linalg.LinAlgError:  # not positive definite: not a minimum on the closed set
+        raise UnstableMinimum(lk, float(chain.energy(th)), float("nan")) from None
+    alpha = np.linspace(0.0, 2 * np.pi, orbit_points, endpoint=False)
+    ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
+    Fa = np.empty(orbit_points)
+    for i in range(orbit_points):
+        t2 = th.copy()
+        t2[:, 0] = ca[i] * th[:, 0] - sa[i] * th[:, 1]
+        t2[:, 1] = sa[i] * th[:, 0] + ca[i] * th[:, 1]
+        Fa[i] = free_energy_terms(chain, t2)[0]
+    if Fa.min() < F - 1e-7:
+        raise RuntimeError(f"closed_minimum found a saddle: the orbit reaches F = {Fa.min():.6g} < F* = {F:.6g} kT")
+    log_orbit = np.log(zn * 2 * np.pi * np.mean(np.exp(-(Fa - F))))
+    log_p = (log_orbit - F + 0.5 * (m - nc - 1) * np.log(2 * np.pi) - 0.5 * logdet_t - 0.5 * logdet_bb - log_z)
+    E = float(chain.energy(th))
+    return HarmonicClass(lk, E, float(log_p), bool(chain.isotropic()), min_ev, its, th)
+
+
+class UnstableMinimum(RuntimeError):
+    """The closed state of a class is not a minimum on the closed set (e.g. a planar ring past the writhing
+    instability): the harmonic estimate does not apply to it."""
+
+    def __init__(self, lk: int | None, energy_kT: float, min_eigenvalue: float) -> None:
+        super().__init__(f"closed state of class lk={lk} (E = {energy_kT:.4g} kT) is unstable: its transverse "
+                         "Hessian is not positive definite")
+        self.lk, self.energy_kT, self.min_eigenvalue = lk, energy_kT, min_eigenvalue
+
+
+def _householder(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit v with (I - 2 v v^T) x = -sign(x_0) |x| e_0."""
+    v = x.astype(float).copy()
+    v[0] += np.copysign(np.linalg.norm(x), x[0] if x[0] != 0 else 1.0)
+    return v / np.linalg.norm(v)
+
+
+def _reflect(H: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """P H P for the reflection P = I - 2 v v^T (symmetric H), O(m^2)."""
+    Hv = H @ v
+    return H - 2 * np.outer(v, Hv) - 2 * np.outer(Hv, v) + 4 * float(v @ Hv) * np.outer(v, v)
+
+
+@dataclass
+class HarmonicResult:
+    """Topoisomer-summed harmonic J (nm^-3) and the classes that entered (or were skipped as unstable)."""
+
+    constraint: str
+    j_per_nm3: float
+    classes: list[HarmonicClass]
+    skipped: list[dict[str, Any]]
+
+    @property
+    def energy_min_kT(self) -> float:
+        return min(c.energy_kT for c in self.classes)
+
+    def class_rows(self) -> list[dict[str, Any]]:
+        """Per class: ``lk``, ``energy_kT`` and ``weight`` (its share of the summed J)."""
+        lp = np.array([c.log_p for c in self.classes])
+        w = np.exp(lp - lp.max())
+        w /= w.sum()
+        return [{"lk": c.lk, "energy_kT": c.energy_kT, "weight": float(wi)} for c, wi in zip(self.classes, w)]
+
+
+def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: list[int] | None = None,
+               lk_span: int = 2, energy_window_kT: float = 15.0) -> HarmonicResult:
+    """Harmonic J (nm^-3) of ring closure, summed over the linking-number classes of the frame constraint.
+
+    Parameters
+    ----------
+    chain : TwistedChain
+    constraint : {"position", "tangent", "frame"}
+        Only ``frame`` fixes the twist and so has topoisomers (lk = total turns of the closed ring); the
+        others have one class (label None).
+    lk_classes : list of int, optional
+        Classes to sum; default round(Lk0) +- lk_span with Lk0 = sum(intrinsic twist) / 2 pi.
+    energy_window_kT : float
+        A class whose planar ring is unstable (past the writhing threshold) is skipped if its energy is
+        this far above the lowest class (its weight < e^-15 of it); closer ones raise UnstableMinimum.
+    """
+    V.choice("constraint", constraint, list(CONSTRAINTS))
+    if constraint == "frame":
+        lk0 = float(np.sum(chain.theta0[:, 2]) / (2 * np.pi))
+        labels = lk_classes if lk_classes is not None else list(range(int(round(lk0)) - lk_span,
+                                                                         int(round(lk0)) + lk_span + 1))
+    else:
+        labels = [None]
+    log_z = float(np.sum(_step_log_partition(chain)))
+    classes, unstable, skipped = [], [], []
+    guess_e = {lk: float(chain.energy(ring_guess(chain, lk))) for lk in labels}
+    e_guess_min = min(guess_e.values())
+    for lk in labels:
+        if guess_e[lk] > e_guess_min + energy_window_kT:  # weight < e^-window of the best class: not solved
+            skipped.append({"lk": lk, "energy_kT": guess_e[lk], "reason": "planar-ring energy above the window"})
+            continue
+        try:
+            classes.append(harmonic_class(chain, constraint, lk, log_z=log_z))
+        except UnstableMinimum as e:
+            unstable.append(e)
+    if not classes:
+        raise RuntimeError(f"no stable closed minimum among the classes {labels}")
+    e_min = min(c.energy_kT for c in classes)
+    for e in unstable:
+        if e.energy_kT < e_min + energy_window_kT:
+            raise e
+        skipped.append({"lk": e.lk, "energy_kT": e.energy_kT, "reason": "unstable planar ring"})
+    lp = np.array([c.log_p for c in classes])
+    j = orientation_factor(constraint) * float(np.exp(lp.max()) * np.sum(np.exp(lp - lp.max())))
+    return HarmonicResult(constraint, j, classes, skipped)

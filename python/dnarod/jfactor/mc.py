@@ -1,0 +1,191 @@
+"""Monte Carlo J factors of the discrete twisted chain: tolerance windows extrapolated to zero width.
+
+Estimator
+---------
+For a closure constraint c and a window W_eps around the closed frame g = e (positions |r| < eps_r; the
+tangent within eps_t of e3; or the rotation angle of Q below eps_t),
+
+    J_c(eps) = f_c P(g_n in W_eps) / vol_c(W_eps),
+
+with vol_pos = 4/3 pi eps_r^3, vol_tan = vol_pos 2 pi (1 - cos eps_t) (solid angle), vol_frame = vol_pos
+8 pi (eps_t - sin eps_t) (Haar volume of rotations by less than eps_t; the whole group is 8 pi^2), and
+f_pos = 1, f_tan = 4 pi, f_frame = 8 pi^2. J_c(eps) = J_c + b eps^2 + O(eps^4) (the windows are symmetric,
+so the first-order terms of the density cancel): each batch fits a + b eps^2 over the windows (weights
+proportional to the window volume, i.e. to the expected counts) and the batches' intercepts give the mean and
+the batch-means standard error.
+
+Samplers
+--------
+* ``plain``: whole free chains; P = (closed chains in W) / chains.
+* ``split``: the first k and the last n - k steps sampled separately from g = e; every pair (a, b) is a
+  chain g_n = g_a g_b, and P = (pairs in W) / (N_a N_b). |r_a + Q_a r_b| = |r_b - y_a| with
+  y_a = -Q_a^T r_a, so a k-d tree on the points y_a and r_b finds the pairs whose positions close;
+  their orientations are then tested. N^2 pairs from 2N samples is the speed-up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from dnarod import _validate as V
+from dnarod.jfactor.chain import TwistedChain, sample_end_frames
+
+__all__ = ["CONSTRAINTS", "MCResult", "window_volume", "orientation_factor", "mc_j", "window_counts",
+           "split_window_counts"]
+
+CONSTRAINTS = ("position", "tangent", "frame")
+
+
+def orientation_factor(constraint: str) -> float:
+    """1, 4 pi or 8 pi^2: J is the density of the closed state over that of a randomly oriented end."""
+    V.choice("constraint", constraint, list(CONSTRAINTS))
+    return {"position": 1.0, "tangent": 4 * np.pi, "frame": 8 * np.pi**2}[constraint]
+
+
+def window_volume(constraint: str, eps_r_nm: NDArray[np.float64], eps_t_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Volume of the window in d^3r (x dOmega, x Haar dR): nm^3 (x sr, x the Haar unit of total 8 pi^2)."""
+    V.choice("constraint", constraint, list(CONSTRAINTS))
+    er, et = np.asarray(eps_r_nm, dtype=float), np.asarray(eps_t_rad, dtype=float)
+    vol = 4.0 / 3.0 * np.pi * er**3
+    if constraint == "tangent":
+        vol = vol * 2 * np.pi * (1 - np.cos(et))
+    elif constraint == "frame":
+        vol = vol * 8 * np.pi * (et - np.sin(et))
+    return vol
+
+
+@dataclass
+class MCResult:
+    """J (nm^-3) extrapolated to zero window, its batch-means standard error and the per-window values."""
+
+    constraint: str
+    method: str
+    j_per_nm3: float
+    stderr_per_nm3: float
+    eps_r_nm: NDArray[np.float64]
+    eps_t_rad: NDArray[np.float64]
+    j_window: NDArray[np.float64]          # (windows,) mean over batches of J(eps)
+    j_window_stderr: NDArray[np.float64]
+    batch_j: NDArray[np.float64]           # (batches,) intercepts
+    samples: int                           # chains (plain) or half chains of each kind (split) per batch
+    batches: int
+    counts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (windows,) summed
+
+    def summary(self) -> dict[str, Any]:
+        return {"constraint": self.constraint, "method": self.method, "j_per_nm3": self.j_per_nm3,
+                "stderr_per_nm3": self.stderr_per_nm3, "eps_r_nm": self.eps_r_nm.tolist(),
+                "eps_t_rad": self.eps_t_rad.tolist(), "j_window_per_nm3": self.j_window.tolist(),
+                "counts": self.counts.tolist(), "samples": self.samples, "batches": self.batches}
+
+
+def _orientation_ok(constraint: str, Q: NDArray[np.float64], eps_t: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """(pairs, windows) mask of closure orientations Q (pairs, 3, 3) inside each angular window."""
+    if constraint == "position":
+        return np.ones((Q.shape[0], eps_t.size), dtype=bool)
+    if constraint == "tangent":
+        ang = np.arccos(np.clip(Q[:, 2, 2], -1.0, 1.0))
+    else:
+        ang = np.arccos(np.clip(0.5 * (np.trace(Q, axis1=1, axis2=2) - 1.0), -1.0, 1.0))
+    return ang[:, None] < eps_t[None, :]
+
+
+def window_counts(constraint: str, Q: NDArray[np.float64], r: NDArray[np.float64], eps_r: NDArray[np.float64],
+                 eps_t: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Counts (windows,) of end frames (Q (N, 3, 3), r (N, 3) nm) inside each window around e."""
+    d = np.linalg.norm(r, axis=1)
+    near = d < eps_r.max()
+    ok = (d[near, None] < eps_r[None, :]) & _orientation_ok(constraint, Q[near], eps_t)
+    return ok.sum(axis=0)
+
+
+def split_window_counts(constraint: str, Qa: NDArray[np.float64], ra: NDArray[np.float64], Qb: NDArray[np.float64],
+                 rb: NDArray[np.float64], eps_r: NDArray[np.float64], eps_t: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Counts (windows,) of the pairs (a, b) whose joined frame g_a g_b lies inside each window around e."""
+    ya = -np.einsum("nji,nj->ni", Qa, ra)  # Q_a^T r_a
+    ta, tb = cKDTree(ya), cKDTree(rb)
+    if constraint == "position":
+        return np.asarray(ta.count_neighbors(tb, np.nextafter(eps_r, 0.0), cumulative=True), dtype=np.int64)
+    pairs = ta.sparse_distance_matrix(tb, float(eps_r.max()), output_type="ndarray")
+    i, j, d = pairs["i"], pairs["j"], pairs["v"]
+    if constraint == "tangent":
+        cz = np.einsum("pk,pk->p", Qa[i, 2, :], Qb[j, :, 2])  # e3 . Q_a Q_b e3
+        ang = np.arccos(np.clip(cz, -1.0, 1.0))
+    else:
+        tr = np.einsum("pkl,plk->p", Qa[i], Qb[j])
+        ang = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+    ok = (d[:, None] < eps_r[None, :]) & (ang[:, None] < eps_t[None, :])
+    return ok.sum(axis=0)
+
+
+def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np.float64]) -> float:
+    """Weighted least-squares intercept a of j = a + b eps^2 (a single window: j itself)."""
+    if eps.size == 1:
+        return float(j[0])
+    X = np.stack([np.ones_like(eps), eps**2], axis=1)
+    sw = np.sqrt(w / w.max())
+    coef, *_ = np.linalg.lstsq(X * sw[:, None], j * sw, rcond=None)
+    return float(coef[0])
+
+
+def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split", samples: int = 100_000,
+         batches: int = 8, eps_r_nm: Sequence[float] | None = None, eps_t_rad: Sequence[float] | None = None,
+         seed: int = 0) -> MCResult:
+    """Monte Carlo ring-closure J factor (nm^-3) of ``chain`` for ``constraint``.
+
+    Parameters
+    ----------
+    chain : TwistedChain
+        The chain (closure: g_n = g_0 = e).
+    constraint : {"position", "tangent", "frame"}
+    method : {"split", "plain"}
+    samples : int
+        Chains (plain) or half chains of each half (split) per batch.
+    batches : int
+        Independent batches (>= 2) for the batch-means error.
+    eps_r_nm, eps_t_rad : sequences of float
+        Position radii (nm) and angular tolerances (rad) of the windows, paired (same length); default
+        5 windows with eps_r from 0.03 to 0.08 L and eps_t from 0.15 to 0.4 rad.
+    seed : int
+        Seed of the ``numpy.random.Generator`` (PCG64); the batches use independent spawned streams.
+    """
+    V.choice("constraint", constraint, list(CONSTRAINTS))
+    V.choice("method", method, ["split", "plain"])
+    samples = V.integer("samples", samples, 1)
+    batches = V.integer("batches", batches, 2)
+    L = chain.length_nm
+    er = np.asarray(eps_r_nm if eps_r_nm is not None else np.linspace(0.03, 0.08, 5) * L, dtype=float)
+    et = np.asarray(eps_t_rad if eps_t_rad is not None else np.linspace(0.15, 0.4, er.size), dtype=float)
+    if er.shape != et.shape or er.ndim != 1 or np.any(er <= 0) or np.any(et <= 0) or np.any(et > np.pi):
+        raise ValueError(f"eps_r_nm (> 0 nm) and eps_t_rad (in (0, pi]) must be paired 1-d sequences, got "
+                         f"{er.tolist()} and {et.tolist()}")
+    if method == "split" and chain.n_steps < 2:
+        raise ValueError(f"the split method needs n_steps >= 2, got {chain.n_steps}")
+    vol = window_volume(constraint, er, et)
+    f = orientation_factor(constraint)
+    streams = np.random.SeedSequence(V.integer("seed", seed, 0)).spawn(batches)
+    jb = np.empty((batches, er.size))
+    counts = np.zeros(er.size, dtype=np.int64)
+    k = chain.n_steps // 2
+    for b, ss in enumerate(streams):
+        rng = np.random.default_rng(ss)
+        if method == "plain":
+            Q, r = sample_end_frames(chain, samples, rng)
+            c = window_counts(constraint, Q, r, er, et)
+            pairs = float(samples)
+        else:
+            Qa, ra = sample_end_frames(chain.subchain(0, k), samples, rng)
+            Qb, rb = sample_end_frames(chain.subchain(k, chain.n_steps), samples, rng)
+            c = split_window_counts(constraint, Qa, ra, Qb, rb, er, et)
+            pairs = float(samples) ** 2
+        counts += c
+        jb[b] = f * c / (pairs * vol)
+    scale = np.max(er)
+    intercepts = np.array([_extrapolate(jb[b], er / scale, vol) for b in range(batches)])
+    return MCResult(constraint, method, float(intercepts.mean()),
+                    float(intercepts.std(ddof=1) / np.sqrt(batches)), er, et, jb.mean(axis=0),
+                    jb.std(axis=0, ddof=1) / np.sqrt(batches), intercepts, samples, batches, counts)
