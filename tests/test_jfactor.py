@@ -138,3 +138,17 @@ def test_end_frame_sampler_matches_wlc_moments():
     assert abs(R2.mean() - r2) < 4 * R2.std() / math.sqrt(R2.size)
     t = Q[:, 2, 2]
     assert abs(t.mean() - a**n) < 4 * t.std() / math.sqrt(t.size)
+
+
+def test_twist_kernel_estimates_the_twist_density_at_zero():
+    """R = swing(t) Rz(phi), phi wrapped-normal(mu, s): mean D_M(phi) = 2 pi p(0) = 1 + 2 sum e^{-m^2 s^2/2} cos(m mu)."""
+    from dnarod.jfactor.mc import twist_kernel
+    n, mu, s = 200_000, 1.1, 0.9
+    phi = mu + s * RNG.standard_normal(n)
+    t = np.stack([0.2 * RNG.standard_normal(n), 0.2 * RNG.standard_normal(n)], axis=1)
+    swing = Rotation.from_rotvec(np.column_stack([t, np.zeros(n)]))        # axis in the xy-plane
+    R = (swing * Rotation.from_rotvec(np.column_stack([np.zeros((n, 2)), phi]))).as_matrix()
+    D = twist_kernel(R, 8)
+    m = np.arange(1, 9)
+    exact = 1 + 2 * np.sum(np.exp(-0.5 * m**2 * s**2) * np.cos(m * mu))
+    assert abs(D.mean() - exact) < 4 * D.std() / math.sqrt(n)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import typer
 
 from dnarod import __version__
-from dnarod.cli import lac, reproduce, rod, structure, wlc
+from dnarod.cli import jfactor, lac, reproduce, rod, structure, wlc
 
 app = typer.Typer(
     name="dnarod",
@@ -38,6 +38,7 @@ def _register() -> None:
     app.add_typer(rod.app, name="rod")
     app.add_typer(structure.app, name="structure")
     app.add_typer(lac.app, name="lac")
+    app.add_typer(jfactor.app, name="jfactor")
     app.command("reproduce")(reproduce.reproduce)
 
 

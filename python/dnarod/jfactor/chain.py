@@ -36,9 +36,11 @@ A ring of n bp closes when g_n = g_0 (frame n is frame 0 again: n junctions, n s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import erf, log, pi, sqrt
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from dnarod import _validate as V
 from dnarod.jfactor.rotations import expm, quat_mul, quat_to_matrix, right_jacobian
@@ -53,7 +55,8 @@ from dnarod.units import (
 )
 
 __all__ = ["TwistedChain", "dna_chain", "sample_steps", "sample_end_frames", "step_matrix", "step_quaternion",
-           "step_body_derivatives", "step_haar_density", "log_haar_derivatives"]
+           "step_body_derivatives", "step_haar_density", "log_haar_derivatives", "step_strains",
+           "step_log_normaliser"]
 
 
 @dataclass(frozen=True)
@@ -278,3 +281,39 @@ def sample_end_frames(chain: TwistedChain, size: int, rng: np.random.Generator
         q = quat_mul(q, _step_quaternion_t(_sample_steps_t(chain, j, size, rng)))
     q /= np.linalg.norm(q, axis=0)
     return quat_to_matrix(q), r.T.copy()
+
+
+def step_strains(R: NDArray[np.float64], theta0: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """The inverse of :func:`step_matrix`: strains (..., 3) with S(theta) = R, on the chart around theta0.
+
+    From the quaternion (cos(x/2) cos(tw/2), sin(x/2) b/x, cos(x/2) sin(tw/2)): tw = 2 atan2(q3, q0),
+    x = 2 atan2(|(q1, q2)|, |(q0, q3)|); the sign of q is chosen so that |tw - tw0| <= pi (q and -q give
+    (b, tw) and (-b, tw + 2 pi), the same rotation).
+    """
+    R = np.asarray(R, dtype=float)
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q = np.moveaxis(xyzw[:, [3, 0, 1, 2]], 0, -1).reshape((4,) + R.shape[:-2])
+    tw = 2 * np.arctan2(q[3], q[0])
+    x = 2 * np.arctan2(np.hypot(q[1], q[2]), np.hypot(q[0], q[3]))
+    u = np.hypot(q[1], q[2])
+    u = np.where(u > 0, u, 1.0)
+    b1, b2 = x * q[1] / u, x * q[2] / u
+    t0 = 0.0 if theta0 is None else np.asarray(theta0, dtype=float)[..., 2]
+    flip = np.abs(tw - t0) > np.pi
+    while np.any(flip):  # (b, tw) ~ (-b, tw +- 2 pi)
+        tw = np.where(flip, tw - np.sign(tw - t0) * 2 * np.pi, tw)
+        b1, b2 = np.where(flip, -b1, b1), np.where(flip, -b2, b2)
+        flip = np.abs(tw - t0) > np.pi
+    return np.stack([b1, b2, tw], axis=-1)
+
+
+def step_log_normaliser(chain: TwistedChain, step: int, n_beta: int = 3000, n_psi: int = 256) -> float:
+    """ln Z_j, Z_j = int exp(-E_j) sin|b|/|b| d^3 theta over the chart (quadrature; twist Gaussian exact)."""
+    k1, k2, k3 = chain.stiffness[step]
+    b01, b02, _ = chain.theta0[step]
+    beta = np.linspace(0.0, np.pi, n_beta + 1)[:, None]
+    psi = np.linspace(0.0, 2 * np.pi, n_psi, endpoint=False)[None, :]
+    e = 0.5 * (k1 * (beta * np.cos(psi) - b01) ** 2 + k2 * (beta * np.sin(psi) - b02) ** 2)
+    bend = np.trapezoid(np.mean(np.exp(-e), axis=1) * 2 * np.pi * np.sin(beta[:, 0]), beta[:, 0])
+    tw = sqrt(2 * pi / k3) * erf(pi * sqrt(k3 / 2))
+    return float(log(bend) + log(tw))

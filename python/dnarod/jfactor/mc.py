@@ -21,6 +21,9 @@ Samplers
   chain g_n = g_a g_b, and P = (pairs in W) / (N_a N_b). |r_a + Q_a r_b| = |r_b - y_a| with
   y_a = -Q_a^T r_a, so a k-d tree on the points y_a and r_b finds the pairs whose positions close;
   their orientations are then tested. N^2 pairs from 2N samples is the speed-up.
+* frame constraint, ``twist="fourier"``: Haar measure factorises as dOmega(t) dphi (tangent, swing-twist
+  angle), so J_frame = J_tan 2 pi p(phi = 0 | r = 0, t = e3); the conditional twist density at zero is
+  estimated from every chain in the (position, tangent) window by its Fourier series (no twist window).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from dnarod import _validate as V
 from dnarod.jfactor.chain import TwistedChain, sample_end_frames
 
 __all__ = ["CONSTRAINTS", "MCResult", "window_volume", "orientation_factor", "mc_j", "window_counts",
-           "split_window_counts"]
+           "split_window_counts", "twist_kernel"]
 
 CONSTRAINTS = ("position", "tangent", "frame")
 
@@ -95,16 +98,24 @@ def _orientation_ok(constraint: str, Q: NDArray[np.float64], eps_t: NDArray[np.f
 
 
 def window_counts(constraint: str, Q: NDArray[np.float64], r: NDArray[np.float64], eps_r: NDArray[np.float64],
-                 eps_t: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Counts (windows,) of end frames (Q (N, 3, 3), r (N, 3) nm) inside each window around e."""
+                  eps_t: NDArray[np.float64], twist_order: int = 0) -> NDArray[np.float64]:
+    """Counts (windows,) of end frames (Q (N, 3, 3), r (N, 3) nm) inside each window around e.
+
+    twist_order M > 0 (frame only): the window is the tangent one and each frame counts D_M(phi) (see
+    :func:`twist_kernel`) instead of 1.
+    """
     d = np.linalg.norm(r, axis=1)
     near = d < eps_r.max()
-    ok = (d[near, None] < eps_r[None, :]) & _orientation_ok(constraint, Q[near], eps_t)
+    cons = "tangent" if twist_order else constraint
+    ok = (d[near, None] < eps_r[None, :]) & _orientation_ok(cons, Q[near], eps_t)
+    if twist_order:
+        return (ok * twist_kernel(Q[near], twist_order)[:, None]).sum(axis=0)
     return ok.sum(axis=0)
 
 
 def split_window_counts(constraint: str, Qa: NDArray[np.float64], ra: NDArray[np.float64], Qb: NDArray[np.float64],
-                 rb: NDArray[np.float64], eps_r: NDArray[np.float64], eps_t: NDArray[np.float64]) -> NDArray[np.int64]:
+                        rb: NDArray[np.float64], eps_r: NDArray[np.float64], eps_t: NDArray[np.float64],
+                        twist_order: int = 0) -> NDArray[np.float64]:
     """Counts (windows,) of the pairs (a, b) whose joined frame g_a g_b lies inside each window around e."""
     ya = -np.einsum("nji,nj->ni", Qa, ra)  # Q_a^T r_a
     ta, tb = cKDTree(ya), cKDTree(rb)
@@ -112,14 +123,32 @@ def split_window_counts(constraint: str, Qa: NDArray[np.float64], ra: NDArray[np
         return np.asarray(ta.count_neighbors(tb, np.nextafter(eps_r, 0.0), cumulative=True), dtype=np.int64)
     pairs = ta.sparse_distance_matrix(tb, float(eps_r.max()), output_type="ndarray")
     i, j, d = pairs["i"], pairs["j"], pairs["v"]
-    if constraint == "tangent":
+    if constraint == "tangent" or twist_order:
         cz = np.einsum("pk,pk->p", Qa[i, 2, :], Qb[j, :, 2])  # e3 . Q_a Q_b e3
         ang = np.arccos(np.clip(cz, -1.0, 1.0))
     else:
         tr = np.einsum("pkl,plk->p", Qa[i], Qb[j])
         ang = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
     ok = (d[:, None] < eps_r[None, :]) & (ang[:, None] < eps_t[None, :])
+    if twist_order:
+        sel = ok.any(axis=1)
+        wgt = np.zeros(d.size)
+        wgt[sel] = twist_kernel(np.einsum("pkl,plm->pkm", Qa[i[sel]], Qb[j[sel]]), twist_order)
+        return (ok * wgt[:, None]).sum(axis=0)
     return ok.sum(axis=0)
+
+def twist_kernel(Q: NDArray[np.float64], order: int) -> NDArray[np.float64]:
+    """D_M(phi) = 1 + 2 sum_{m=1}^M cos(m phi) of the twist phi = 2 atan2(q_z, q_w) of rotations Q (p, 3, 3).
+
+    Swing-twist: Q = Q_swing Rz(phi) with Q_swing the least rotation taking e3 to Q e3, and Haar measure is
+    dOmega(t) dphi; so 2 pi p(phi = 0 | r, t) is the mean of D_M(phi) over the closed pairs, exact once the
+    conditional twist density has no Fourier modes above M (its modes fall like exp(-m^2 sigma_phi^2 / 2)).
+    """
+    w = 0.5 * np.sqrt(np.maximum(1 + Q[:, 0, 0] + Q[:, 1, 1] + Q[:, 2, 2], 0.0))
+    z4 = Q[:, 1, 0] - Q[:, 0, 1]                       # 4 w q_z
+    phi = 2 * np.arctan2(z4, 4 * w * w)                # atan2(q_z, q_w) with the common factor 4 w >= 0
+    m = np.arange(1, order + 1)
+    return 1 + 2 * np.cos(phi[:, None] * m[None, :]).sum(axis=1)
 
 
 def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np.float64]) -> float:
@@ -134,7 +163,7 @@ def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np
 
 def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split", samples: int = 100_000,
          batches: int = 8, eps_r_nm: Sequence[float] | None = None, eps_t_rad: Sequence[float] | None = None,
-         seed: int = 0) -> MCResult:
+         twist: str = "fourier", twist_order: int = 8, seed: int = 0) -> MCResult:
     """Monte Carlo ring-closure J factor (nm^-3) of ``chain`` for ``constraint``.
 
     Parameters
@@ -150,11 +179,18 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
     eps_r_nm, eps_t_rad : sequences of float
         Position radii (nm) and angular tolerances (rad) of the windows, paired (same length); default
         5 windows with eps_r from 0.03 to 0.08 L and eps_t from 0.15 to 0.4 rad.
+    twist : {"fourier", "window"}
+        Frame constraint only: ``fourier`` uses the tangent window and estimates the density of the end
+        twist at zero from all the tangent-closed chains by its Fourier series up to ``twist_order``
+        (:func:`twist_kernel`): J_frame = J_tan 2 pi p(phi = 0 | closed r, t); ``window`` uses the
+        rotation-angle window.
     seed : int
         Seed of the ``numpy.random.Generator`` (PCG64); the batches use independent spawned streams.
     """
     V.choice("constraint", constraint, list(CONSTRAINTS))
     V.choice("method", method, ["split", "plain"])
+    V.choice("twist", twist, ["fourier", "window"])
+    twist_order = V.integer("twist_order", twist_order, 1)
     samples = V.integer("samples", samples, 1)
     batches = V.integer("batches", batches, 2)
     L = chain.length_nm
@@ -163,27 +199,30 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
     if er.shape != et.shape or er.ndim != 1 or np.any(er <= 0) or np.any(et <= 0) or np.any(et > np.pi):
         raise ValueError(f"eps_r_nm (> 0 nm) and eps_t_rad (in (0, pi]) must be paired 1-d sequences, got "
                          f"{er.tolist()} and {et.tolist()}")
-    if method == "split" and chain.n_steps < 2:
-        raise ValueError(f"the split method needs n_steps >= 2, got {chain.n_steps}")
+    if method == "split" and chain.n_steps < 3:
+        raise ValueError(f"the split method needs n_steps >= 3, got {chain.n_steps}")
     vol = window_volume(constraint, er, et)
     f = orientation_factor(constraint)
     streams = np.random.SeedSequence(V.integer("seed", seed, 0)).spawn(batches)
     jb = np.empty((batches, er.size))
     counts = np.zeros(er.size, dtype=np.int64)
     k = chain.n_steps // 2
+    fourier = constraint == "frame" and twist == "fourier"
+    if fourier:
+        vol = window_volume("tangent", er, et)
     for b, ss in enumerate(streams):
         rng = np.random.default_rng(ss)
         if method == "plain":
             Q, r = sample_end_frames(chain, samples, rng)
-            c = window_counts(constraint, Q, r, er, et)
+            c = window_counts(constraint, Q, r, er, et, twist_order if fourier else 0)
             pairs = float(samples)
         else:
             Qa, ra = sample_end_frames(chain.subchain(0, k), samples, rng)
             Qb, rb = sample_end_frames(chain.subchain(k, chain.n_steps), samples, rng)
-            c = split_window_counts(constraint, Qa, ra, Qb, rb, er, et)
+            c = split_window_counts(constraint, Qa, ra, Qb, rb, er, et, twist_order if fourier else 0)
             pairs = float(samples) ** 2
-        counts += c
-        jb[b] = f * c / (pairs * vol)
+        counts += np.rint(c).astype(np.int64) if not fourier else 0
+        jb[b] = f * c / (pairs * vol) / (2 * np.pi if fourier else 1.0)
     scale = np.max(er)
     intercepts = np.array([_extrapolate(jb[b], er / scale, vol) for b in range(batches)])
     return MCResult(constraint, method, float(intercepts.mean()),
