@@ -152,3 +152,22 @@ def test_twist_kernel_estimates_the_twist_density_at_zero():
     m = np.arange(1, 9)
     exact = 1 + 2 * np.sum(np.exp(-0.5 * m**2 * s**2) * np.cos(m * mu))
     assert abs(D.mean() - exact) < 4 * D.std() / math.sqrt(n)
+
+
+def test_harmonic_j_is_continuous_as_the_anisotropy_goes_to_one():
+    """The exact orbit integral of the isotropic ring and the softened orbit of A1 != A2 join continuously."""
+    j = [harmonic_j(dna_chain(120, anisotropy=mu), "frame").j_per_nm3 for mu in (1.0, 1.0001, 1.01)]
+    assert j[1] == pytest.approx(j[0], rel=1e-6)
+    assert j[2] == pytest.approx(j[0], rel=1e-3)
+    assert j[2] != j[0]
+
+
+def test_step_strains_invert_the_step_and_the_normaliser_has_the_haar_factor():
+    from dnarod.jfactor.chain import step_log_normaliser, step_strains
+    th = RNG.normal(size=(500, 3)) * 0.5 + np.array([0.0, 0.0, 0.6])
+    assert np.allclose(step_strains(step_matrix(th), np.array([0.0, 0.0, 0.6])), th, atol=1e-10)
+    ch = dna_chain(3)
+    k = ch.stiffness[0]
+    gauss = 1.5 * math.log(2 * math.pi) - 0.5 * math.log(np.prod(k))
+    # <sin b / b> = 1 - <b^2>/6 = 1 - 2 / (6 k1) to O(1/k^2)
+    assert step_log_normaliser(ch, 0) - gauss == pytest.approx(math.log(1 - 1 / (3 * k[0])), abs=2e-5)

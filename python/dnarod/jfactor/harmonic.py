@@ -12,7 +12,10 @@ N^T H N (H: the Lagrangian Hessian d^2 (F - lambda . xi), N: an orthonormal basi
 Z the product of the steps' Laplace partition functions. The ring's rotation about its start tangent,
 theta_j -> (Rz(alpha) b_j, tw_j), keeps the closure for any rigidities and the energy when A1 = A2: that
 one coordinate is integrated exactly, int_0^2pi |z| exp(-(F(alpha) - F*)) d alpha with |z| the norm of the
-generator (e3 x theta_j)_j, and the Gaussian covers the other m - c - 1 directions. See docs/jfactor.md.
+generator (e3 x theta_j)_j, and the Gaussian covers the other m - c - 1 directions. With A1 != A2 the
+orbit profile is scaled by s / h_zz (the transverse-relaxed over the bare curvature along the orbit), which
+gives the full Laplace result when the profile is stiff and stays continuous as A1 / A2 -> 1 (an
+interpolation: exact in both limits). See docs/jfactor.md.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import solve_triangular
 
 from dnarod import _validate as V
 from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_derivatives, step_haar_density, step_matrix
@@ -263,13 +267,20 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
         zq[i:] -= 2 * v * (v @ zq[i:])
     Hp = Hq[nc:, nc:]
     zt = zq[nc:] / np.linalg.norm(zq[nc:])
-    Ht = _reflect(Hp, _householder(zt))[1:, 1:]             # the compression of N^T H N to z-perp
+    Hr = _reflect(Hp, _householder(zt))                      # zt -> first basis vector
+    Ht = Hr[1:, 1:]                                            # the compression of N^T H N to z-perp
     log_z = float(np.sum(_step_log_partition(chain))) if log_z is None else log_z
     try:
-        logdet_t = 2 * float(np.sum(np.log(np.diag(np.linalg.cholesky(0.5 * (Ht + Ht.T))))))
+        Lc = np.linalg.cholesky(0.5 * (Ht + Ht.T))
         min_ev = float("nan")
     except np.linalg.LinAlgError:  # not positive definite: not a minimum on the closed set
         raise UnstableMinimum(lk, float(chain.energy(th)), float("nan")) from None
+    logdet_t = 2 * float(np.sum(np.log(np.diag(Lc))))
+    # soft mode: the orbit profile is softened by the transverse relaxation, s / h_zz (Schur complement over
+    # the bare curvature; 1 when the orbit is a zero mode, and the full Laplace result when it is stiff)
+    h_zz = float(Hr[0, 0])
+    y = solve_triangular(Lc, Hr[1:, 0], lower=True)
+    relax = 1.0 if h_zz <= 1e-9 * np.trace(Ht) / Ht.shape[0] else max(min((h_zz - float(y @ y)) / h_zz, 1.0), 0.0)
     alpha = np.linspace(0.0, 2 * np.pi, orbit_points, endpoint=False)
     ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
     Fa = np.empty(orbit_points)
@@ -280,7 +291,7 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
         Fa[i] = free_energy_terms(chain, t2)[0]
     if Fa.min() < F - 1e-7:
         raise RuntimeError(f"closed_minimum found a saddle: the orbit reaches F = {Fa.min():.6g} < F* = {F:.6g} kT")
-    log_orbit = np.log(zn * 2 * np.pi * np.mean(np.exp(-(Fa - F))))
+    log_orbit = np.log(zn * 2 * np.pi * np.mean(np.exp(-relax * (Fa - F))))
     log_p = (log_orbit - F + 0.5 * (m - nc - 1) * np.log(2 * np.pi) - 0.5 * logdet_t - 0.5 * logdet_bb - log_z)
     E = float(chain.energy(th))
     return HarmonicClass(lk, E, float(log_p), bool(chain.isotropic()), min_ev, its, th)
