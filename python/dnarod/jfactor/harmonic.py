@@ -342,7 +342,7 @@ class HarmonicResult:
 
 
 def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: list[int] | None = None,
-               lk_span: int = 2, energy_window_kT: float = 15.0) -> HarmonicResult:
+               lk_span: int = 2, energy_window_kT: float = 15.0, unstable_window_kT: float = 10.0) -> HarmonicResult:
     """Harmonic J (nm^-3) of ring closure, summed over the linking-number classes of the frame constraint.
 
     Parameters
@@ -354,8 +354,11 @@ def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: li
     lk_classes : list of int, optional
         Classes to sum; default round(Lk0) +- lk_span with Lk0 = sum(intrinsic twist) / 2 pi.
     energy_window_kT : float
-        A class whose planar ring is unstable (past the writhing threshold) is skipped if its energy is
-        this far above the lowest class (its weight < e^-15 of it); closer ones raise UnstableMinimum.
+        Classes whose planar-ring energy is this far above the lowest one are not solved (weight < e^-15).
+    unstable_window_kT : float
+        A class whose planar ring is unstable (past the writhing threshold, dLk > ~sqrt(3) A / C) is skipped
+        if its energy is this far above the lowest class (its writhed minimum, not computed, lies slightly
+        lower near the threshold); closer ones raise UnstableMinimum.
     """
     V.choice("constraint", constraint, list(CONSTRAINTS))
     if constraint == "frame":
@@ -380,7 +383,7 @@ def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: li
         raise RuntimeError(f"no stable closed minimum among the classes {labels}")
     e_min = min(c.energy_kT for c in classes)
     for e in unstable:
-        if e.energy_kT < e_min + energy_window_kT:
+        if e.energy_kT < e_min + unstable_window_kT:
             raise e
         skipped.append({"lk": e.lk, "energy_kT": e.energy_kT, "reason": "unstable planar ring"})
     lp = np.array([c.log_p for c in classes])
