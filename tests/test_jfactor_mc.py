@@ -120,3 +120,27 @@ def test_cli_ring_writes_rows(tmp_path):
     assert [r["length_bp"] for r in rows] == [150, 160] and all(r["constraint"] == "tangent" for r in rows)
     bad = CliRunner().invoke(app, ["jfactor", "ring", "--length-bp", "600:150", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "length-bp" in bad.output
+
+
+@pytest.mark.slow
+def test_frame_j_modulation_shrinks_with_length():
+    """Over one helical repeat, max J / min J falls with length as the twist variance L / l_tw grows."""
+    def modulation(lo: int) -> float:
+        j = [harmonic_j(dna_chain(n), "frame").j_per_nm3 for n in range(lo, lo + 11)]
+        return max(j) / min(j)
+    m200, m300 = modulation(200), modulation(300)
+    assert m200 > 20 and m300 < m200 / 3, (m200, m300)
+
+
+@pytest.mark.slow
+def test_frame_mc_exceeds_the_laplace_term_by_the_anharmonic_factor_at_300_bp():
+    """300 bp, frame: the Fourier-twist split MC and the rotation-window split MC agree (4 sigma); both lie
+    above the harmonic (Laplace) J, by a factor within [1.2, 2.2] (the position analogue exp(0.246 L/l_p) is
+    1.65): the harmonic method is not valid here (docs/jfactor.md)."""
+    ch = dna_chain(300)
+    er, et = np.linspace(3, 9, 4), np.linspace(0.2, 0.6, 4)
+    f = mc_j(ch, "frame", samples=60_000, batches=8, eps_r_nm=er, eps_t_rad=et, seed=7)
+    w = mc_j(ch, "frame", samples=60_000, batches=8, eps_r_nm=er + 1, eps_t_rad=et + 0.1, twist="window", seed=8)
+    assert abs(f.j_per_nm3 - w.j_per_nm3) < 4 * math.hypot(f.stderr_per_nm3, w.stderr_per_nm3)
+    h = harmonic_j(ch, "frame").j_per_nm3
+    assert 1.2 < f.j_per_nm3 / h < 2.2, (f.j_per_nm3, h)

@@ -283,12 +283,11 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
     relax = 1.0 if h_zz <= 1e-9 * np.trace(Ht) / Ht.shape[0] else max(min((h_zz - float(y @ y)) / h_zz, 1.0), 0.0)
     alpha = np.linspace(0.0, 2 * np.pi, orbit_points, endpoint=False)
     ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
-    Fa = np.empty(orbit_points)
-    for i in range(orbit_points):
-        t2 = th.copy()
-        t2[:, 0] = ca[i] * th[:, 0] - sa[i] * th[:, 1]
-        t2[:, 1] = sa[i] * th[:, 0] + ca[i] * th[:, 1]
-        Fa[i] = free_energy_terms(chain, t2)[0]
+    orbit = np.empty((orbit_points,) + th.shape)             # all orbit points at once (energy only)
+    orbit[:, :, 0] = ca * th[None, :, 0] - sa * th[None, :, 1]
+    orbit[:, :, 1] = sa * th[None, :, 0] + ca * th[None, :, 1]
+    orbit[:, :, 2] = th[None, :, 2]
+    Fa = chain.energy(orbit) - np.sum(np.log(step_haar_density(orbit)), axis=1)
     if Fa.min() < F - 1e-7:
         raise RuntimeError(f"closed_minimum found a saddle: the orbit reaches F = {Fa.min():.6g} < F* = {F:.6g} kT")
     log_orbit = np.log(zn * 2 * np.pi * np.mean(np.exp(-relax * (Fa - F))))
