@@ -144,3 +144,23 @@ def test_frame_mc_exceeds_the_laplace_term_by_the_anharmonic_factor_at_300_bp():
     assert abs(f.j_per_nm3 - w.j_per_nm3) < 4 * math.hypot(f.stderr_per_nm3, w.stderr_per_nm3)
     h = harmonic_j(ch, "frame").j_per_nm3
     assert 1.2 < f.j_per_nm3 / h < 2.2, (f.j_per_nm3, h)
+
+
+@pytest.mark.parametrize("length_lp", [2.0, pytest.param(1.0, marks=pytest.mark.slow),
+                                       pytest.param(4.0, marks=pytest.mark.slow), pytest.param(6.0, marks=pytest.mark.slow)])
+def test_untwisted_chain_matches_the_wlc_split_estimator(length_lp):
+    """b = 10 nm: P(R < a) of this code's split MC and of dnarod.wlc's Rust split estimator (same joint law
+    exp(-g theta^2 / 2) on the sphere) agree within 4 sigma for a = 5 and 10 nm."""
+    pytest.importorskip("dnarod._core")
+    from dnarod.jfactor.chain import TwistedChain
+    from dnarod.jfactor.mc import window_volume
+    from dnarod.wlc import DiscreteWLC, closure_probability
+    w = DiscreteWLC(length_lp * 50, 10.0, 50.0)
+    ref = closure_probability(w, [5.0, 10.0], halves=1 << 15, batches=16, seed=1)
+    ch = TwistedChain(w.n_segments, 10.0, np.array([w.g, w.g, 10.0]), np.zeros(3))
+    a = np.array([5.0, 10.0])
+    r = mc_j(ch, "position", samples=30_000, batches=8, eps_r_nm=a, eps_t_rad=[0.1, 0.1], seed=1)
+    vol = window_volume("position", a, a)
+    for i, ai in enumerate(a):
+        p, sp = r.j_window[i] * vol[i], r.j_window_stderr[i] * vol[i]
+        assert abs(p - ref[ai].value) < 4 * math.hypot(sp, ref[ai].stderr), (ai, p, sp, ref[ai])
