@@ -77,7 +77,8 @@ class MCResult:
     batch_j: NDArray[np.float64]           # (batches,) intercepts
     samples: int                           # chains (plain) or half chains of each kind (split) per batch
     batches: int
-    counts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (windows,) summed
+    # (windows,) window hits summed over batches; zeros for the Fourier frame estimator (weighted, not counted)
+    counts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def summary(self) -> dict[str, Any]:
         return {"constraint": self.constraint, "method": self.method, "j_per_nm3": self.j_per_nm3,
