@@ -16,7 +16,9 @@ Joining (docs/md.md)
   on its sugar.
 * DNA is written with PDB v3 names (DA/DC/DG/DT, O3', OP1, C7); hydrogens and waters are left out (OpenMM's
   Modeller adds hydrogens); other hetero residues are dropped and listed. A protein chain's C-terminal residue
-  without OXT gets one (in the carboxylate plane, 1.25 A from C), so that the terminal templates match.
+  without OXT gets one (in the carboxylate plane, 1.25 A from C), so that the terminal templates match; a
+  residue with an incomplete side chain is truncated to ALA (CB present) or GLY and listed (``truncated``):
+  the force field needs whole residues, and missing atoms are not modelled here (PDBFixer does that).
 
 Everything here is geometry on arrays and gemmi; no OpenMM (that is :mod:`dnarod.md.system`).
 """
@@ -48,6 +50,14 @@ J01636.1 bp 1171-1248, one more bp on the O3 side than :data:`dnarod.lac.pipelin
 Record = tuple[str, str, int, str, np.ndarray, str]
 _SKIP = {"HOH", "WAT", "DOD"}
 _SUGAR_FIT = ("C1'", "C2'", "C3'", "C4'", "O4'", "C5'", "O5'")
+_SIDE_CHAIN = {
+    "ALA": "CB", "ARG": "CB CG CD NE CZ NH1 NH2", "ASN": "CB CG OD1 ND2", "ASP": "CB CG OD1 OD2", "CYS": "CB SG",
+    "GLN": "CB CG CD OE1 NE2", "GLU": "CB CG CD OE1 OE2", "GLY": "", "HIS": "CB CG ND1 CD2 CE1 NE2",
+    "ILE": "CB CG1 CG2 CD1", "LEU": "CB CG CD1 CD2", "LYS": "CB CG CD CE NZ", "MET": "CB CG SD CE",
+    "PHE": "CB CG CD1 CD2 CE1 CE2 CZ", "PRO": "CB CG CD", "SER": "CB OG", "THR": "CB OG1 CG2",
+    "TRP": "CB CG CD1 CD2 NE1 CE2 CE3 CZ2 CZ3 CH2", "TYR": "CB CG CD1 CD2 CE1 CE2 CZ OH", "VAL": "CB CG1 CG2",
+}
+"""Heavy side-chain atoms of the standard amino acids (PDB names)."""
 
 
 @dataclass
@@ -129,7 +139,22 @@ def _add_oxt(res: list[Record]) -> None:
     res.append((chain, resname, resnum, "OXT", c + 1.25 * u / np.linalg.norm(u), "O"))
 
 
-def _protein_records(structure: Any, dna_keys: set[tuple[str, int]], dropped: list[str]) -> list[Record]:
+def _truncate(recs: list[Record], truncated: list[str]) -> list[Record]:
+    """A residue with an incomplete side chain becomes ALA (CB present) or GLY: the force field needs whole
+    residues, and dnarod does not model missing atoms (use PDBFixer for that)."""
+    name = recs[0][1]
+    have = {r[3] for r in recs}
+    need = set(_SIDE_CHAIN.get(name, "").split())
+    if name not in _SIDE_CHAIN or need <= have:
+        return recs
+    new = "ALA" if "CB" in have else "GLY"
+    truncated.append(f"{recs[0][0]}{recs[0][2]}{name}->{new}")
+    keep = {"N", "CA", "C", "O", "OXT"} | ({"CB"} if new == "ALA" else set())
+    return [(r[0], new, r[2], r[3], r[4], r[5]) for r in recs if r[3] in keep]
+
+
+def _protein_records(structure: Any, dna_keys: set[tuple[str, int]], dropped: list[str],
+                     truncated: list[str]) -> list[Record]:
     import gemmi
 
     out: list[Record] = []
@@ -144,7 +169,7 @@ def _protein_records(structure: Any, dna_keys: set[tuple[str, int]], dropped: li
                 continue
             recs = [(ch.name, res.name, res.seqid.num, a.name, np.array([a.pos.x, a.pos.y, a.pos.z]),
                      a.element.name) for a in res if a.element.name not in ("H", "D") and a.altloc in ("\0", "A")]
-            chain_res.append(recs)
+            chain_res.append(_truncate(recs, truncated))
         if chain_res:
             _add_oxt(chain_res[-1])
             out.extend(r for res in chain_res for r in res)
@@ -321,7 +346,8 @@ def join_loop(structure_path: str | os.PathLike[str], solution: Any, sequence: s
                       "target_A": o_new[j].copy(), "part": "loop", "label": f"loop{j + 1}"})
     st = pdbio.read_structure(structure_path)
     dropped: list[str] = []
-    protein = _protein_records(st, {(n.chain, n.resnum) for n in nts}, dropped)
+    truncated: list[str] = []
+    protein = _protein_records(st, {(n.chain, n.resnum) for n in nts}, dropped, truncated)
     F, T = solution.end_forces_pN(), solution.end_torques_pN_nm()
     labels = [p["label"] for p in pairs]
     clamps = [{"pair": labels.index(p0.label), "point_nm": np.asarray(solution.r_nm[0], float), "force_pN": F[0],
@@ -331,6 +357,7 @@ def join_loop(structure_path: str | os.PathLike[str], solution: Any, sequence: s
     cx = Complex(protein + dna, pairs, clamps, [c1, c2] + [c for c in chain_nts if c not in used])
     cx.report = {"sequence": seq, "n_loop_bp": m, "n_steps_between_terminal_pairs": n_steps,
                  "extension_steps": [e0, e1], "residue_map": residue_map, "dropped": dropped,
+                 "truncated": truncated,
                  "end_mismatch": mismatch, "o3p": o3p_report(cx.records, cx.pairs)}
     return cx
 
@@ -408,7 +435,7 @@ def clamped_complex(structure_path: str | os.PathLike[str], solution: Any) -> Co
     clamps = [{**c, "pair": labels.index(full.pairs[c["pair"]]["label"])} for c in full.clamps]
     protein = [r for r in full.records if r[0] not in {n.chain for n in nts} and r[1] not in ("DA", "DC", "DG", "DT")]
     cx = Complex(protein + dna, pairs, clamps, sorted({n.chain for n in nts}))
-    cx.report = {"dropped": full.report["dropped"], "o3p": o3p_report(cx.records, cx.pairs)}
+    cx.report = {"dropped": full.report["dropped"], "truncated": full.report["truncated"], "o3p": o3p_report(cx.records, cx.pairs)}
     return cx
 
 
