@@ -109,3 +109,8 @@ def scan_cmd(
         lab = f"{res['loop']}" + (" + CAP" if cap else "")
         p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}.png")
         console.print(f"wrote {p}")
+
+
+from dnarod.cli.md import lac_build_cmd  # noqa: E402  (issue 17: the MD hand-off)
+
+app.command("build")(lac_build_cmd)

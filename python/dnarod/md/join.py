@@ -332,8 +332,8 @@ def join_loop(structure_path: str | os.PathLike[str], solution: Any, sequence: s
     used = {s0_3p.chain, s0_5p.chain, s1_3p.chain, s1_5p.chain}
     for ch, lst in chain_nts.items():  # DNA not taking part in the join is kept as it was
         if ch not in used:
-            for n in lst:
-                dna.extend(_nt_records(ch, n.resnum, n.base, n.atoms, drop_p=False))
+            for j, n in enumerate(lst):
+                dna.extend(_nt_records(ch, n.resnum, n.base, n.atoms, drop_p=j == 0))
                 new_id[(ch, n.resnum)] = (ch, n.resnum)
     pairs: list[dict[str, Any]] = []
     for k, d in enumerate(dup):
@@ -423,8 +423,11 @@ def clamped_complex(structure_path: str | os.PathLike[str], solution: Any) -> Co
     nts = pdbio.read_nucleotides(structure_path)
     dup = pdbio.find_duplexes(nts)
     dna: list[Record] = []
+    first: dict[str, int] = {}
     for n in nts:
-        dna.extend(_nt_records(n.chain, n.resnum, n.base, n.atoms, drop_p=False))
+        first.setdefault(n.chain, n.resnum)
+        # a 5'-terminal phosphate has no template in the force field: strands start at O5'
+        dna.extend(_nt_records(n.chain, n.resnum, n.base, n.atoms, drop_p=first[n.chain] == n.resnum))
     pairs = []
     for d in dup:
         for p in d.pairs:

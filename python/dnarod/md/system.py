@@ -248,7 +248,8 @@ def _state_report(cx: Complex, built: dict[str, Any], ctx: Any, groups: set[int]
 
 def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RESTRAINT_K,
           tolerance_kJ_mol_nm: float = 10.0, max_iterations: int = 0, cutoff_nm: float | None = None,
-          threads: int | None = None, built: dict[str, Any] | None = None) -> dict[str, Any]:
+          threads: int | None = None, built: dict[str, Any] | None = None, minimise: bool = True
+          ) -> dict[str, Any]:
     """Restrained energy minimisation on the CPU platform, with the before/after report.
 
     Parameters
@@ -263,6 +264,8 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
         CPU threads (default: OpenMM's choice).
     built : dict, optional
         A :func:`build_system` result to reuse.
+    minimise : bool
+        False: report the built model only (``after`` is then ``before``, no iterations).
 
     Returns
     -------
@@ -295,13 +298,14 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
             return False
 
     t0 = time.perf_counter()
-    openmm.LocalEnergyMinimizer.minimize(ctx, tolerance_kJ_mol_nm * unit.kilojoule_per_mole / unit.nanometer,
-                                         int(max_iterations), Counter())
+    if minimise:
+        openmm.LocalEnergyMinimizer.minimize(ctx, tolerance_kJ_mol_nm * unit.kilojoule_per_mole / unit.nanometer,
+                                             int(max_iterations), Counter())
     dt = time.perf_counter() - t0
-    after = _state_report(cx, built, ctx, groups)
+    after = _state_report(cx, built, ctx, groups) if minimise else before
     pos_nm = after["positions_A"] * ANGSTROM_NM
     for rep in (before, after):
-        rep.pop("positions_A")
+        rep.pop("positions_A", None)
     return {"before": before, "after": after, "atoms": system.getNumParticles(), "iterations": Counter.n,
             "minimise_s": dt, "solvent": solvent, "restraint_k_kJ_mol_nm2": float(restraint_k),
             "cutoff_nm": cutoff_nm, "topology": built["topology"], "positions_nm": pos_nm, "system": system}

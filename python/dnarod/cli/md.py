@@ -1,0 +1,41 @@
+"""``dnarod lac build``: the MD hand-off of a lac loop (issue 17; docs/md.md). Needs OpenMM (``dnarod[md]``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from dnarod.cli._common import console, fail, user_errors
+
+
+def lac_build_cmd(
+    loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
+    protein: Path = typer.Option(..., "--protein", help="Structure with the repressor and both bound operators "
+                                 "(the LacA model; GPL, not shipped), in the frame of the lac end frames."),
+    do_relax: bool = typer.Option(False, "--relax", help="Restrained energy minimisation (OpenMM, CPU)."),
+    solvent: str = typer.Option("vacuum", "--solvent", help="vacuum (reaction field beyond the cutoff; default, fast) or obc2 (generalised Born, ~25x slower on the CPU)."),
+    cutoff_nm: float = typer.Option(1.0, "--cutoff-nm", help="Nonbonded cutoff, nm."),
+    restraint_k: float = typer.Option(1000.0, "--restraint-k", help="Base-pair centre restraint, kJ/mol/nm^2."),
+    max_iterations: int = typer.Option(0, "--max-iterations", help="Minimiser iterations (0: to convergence)."),
+    threads: int | None = typer.Option(None, "--threads", help="OpenMM CPU threads."),
+    json_path: Path | None = typer.Option(None, "--json", help="JSON summary file."),
+    out: Path = typer.Option(Path("lac_complex"), "--out", help="Output directory."),
+) -> None:
+    """Join the all-atom loop to the repressor-bound operators, optionally relax it, and write the complex
+    (PDB, mmCIF), its OpenMM System and run script, and the clamped system carrying the rod's end loads."""
+    from dnarod.md.system import openmm_available
+
+    if not openmm_available():
+        fail("dnarod lac build needs OpenMM: pip install 'dnarod[md]'")
+    from dnarod.lac import solve_loop
+    from dnarod.md.build import build_complex
+
+    with user_errors():
+        sol, _ = solve_loop(loop, progress=lambda m: console.print(m))
+        rep = build_complex(sol, protein, out, do_relax=do_relax, solvent=solvent, restraint_k=restraint_k,
+                            cutoff_nm=cutoff_nm, max_iterations=max_iterations, threads=threads, json_path=json_path)
+    o3p = rep["o3p_bond_max_A"]
+    console.print(f"{rep['atoms']} atoms; O3'-P max {o3p}; clashes {rep['clashes']}; files in {out}")
+    if json_path is not None:
+        console.print(f"wrote {json_path}")

@@ -1,0 +1,104 @@
+"""The hand-off in one call: joined complex, optional restrained minimisation, the clamped system with the rod's
+loads, files and the JSON summary (``dnarod lac build``; keys in docs/md.md)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dnarod.md.export import write_openmm_files
+from dnarod.md.join import clamped_complex, join_loop
+from dnarod.md.loads import PN_TO_KJ_MOL_NM
+from dnarod.md.system import DEFAULT_RESTRAINT_K, build_system, relax, require_openmm
+
+__all__ = ["applied_loads", "build_complex"]
+
+
+def applied_loads(system: Any, positions_nm: Any, clamps: list[dict[str, Any]], loads: list[Any]
+                  ) -> list[dict[str, Any]]:
+    """Resultants read back from the System's ``CustomExternalForce`` (pN, pN nm about each clamp point)."""
+    openmm = require_openmm()
+    ext = next(f for f in system.getForces() if isinstance(f, openmm.CustomExternalForce))
+    f = {}
+    for k in range(ext.getNumParticles()):
+        i, p = ext.getParticleParameters(k)
+        f[i] = np.array(p) / PN_TO_KJ_MOL_NM
+    x = np.asarray(positions_nm, float)
+    out = []
+    for c, load in zip(clamps, loads):
+        ids = [int(i) for i in load.atoms]
+        F = sum(f[i] for i in ids)
+        T = sum(np.cross(x[i] - c["point_nm"], f[i]) for i in ids)
+        out.append({"force_pN": F.tolist(), "torque_pN_nm": T.tolist(), "n_atoms": len(ids),
+                    "rod_force_pN": np.asarray(c["force_pN"]).tolist(),
+                    "rod_torque_pN_nm": np.asarray(c["torque_pN_nm"]).tolist(),
+                    "force_rel_error": float(np.linalg.norm(F - c["force_pN"]) / np.linalg.norm(c["force_pN"])),
+                    "torque_rel_error": float(np.linalg.norm(T - c["torque_pN_nm"])
+                                              / np.linalg.norm(c["torque_pN_nm"]))})
+    return out
+
+
+def _summary(state: dict[str, Any]) -> dict[str, Any]:
+    o = state["o3p"]["all"]
+    return {"o3p_bond_mean_A": o["mean"], "o3p_bond_min_A": o["min"], "o3p_bond_max_A": o["max"],
+            "o3p_junction_A": state["o3p"]["junction_distances"], "o3p_loop": state["o3p"]["loop"],
+            "clashes": state["clashes"], "rmsd_to_rod_A": state["rmsd_to_rod_A"],
+            "energy_kJ_mol": state["energy_kJ_mol"]}
+
+
+def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str | os.PathLike[str], *,
+                  sequence: str | None = None, do_relax: bool = False, solvent: str = "vacuum",
+                  restraint_k: float = DEFAULT_RESTRAINT_K, cutoff_nm: float | None = 1.0,
+                  max_iterations: int = 0, tolerance_kJ_mol_nm: float = 10.0, threads: int | None = None,
+                  json_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Join, (relax), export, report.
+
+    Writes into ``out_dir``: ``complex/`` (the joined model with hydrogens as PDB and mmCIF, its System
+    with the base-pair restraints, ``run_md.py``) and ``clamped/`` (protein and bound DNA without the loop,
+    whose System carries the rod's end loads as constant forces on the clamped pairs). Returns the JSON
+    summary (also written to ``json_path``): ``atoms``, ``o3p_bond_{mean,min,max}_A``, ``clashes``,
+    ``rmsd_to_rod_A``, ``energy_kJ_mol`` (each a ``{"before", "after"}`` pair when relaxed, else the built
+    model's value), ``applied_force_pN`` / ``applied_torque_pN_nm`` (resultants per clamp, read back from the
+    exported System), and the details.
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    cx = join_loop(protein, solution, sequence)
+    built = build_system(cx, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm)
+    res = relax(cx, built=built, max_iterations=max_iterations, tolerance_kJ_mol_nm=tolerance_kJ_mol_nm,
+                threads=threads, minimise=do_relax)
+    files = {"complex": write_openmm_files(out / "complex", res["topology"], res["positions_nm"], res["system"])}
+    cl = clamped_complex(protein, solution)
+    cb = build_system(cl, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm, loads=True)
+    pos = np.array(cb["positions"].value_in_unit(_nm()))
+    files["clamped"] = write_openmm_files(out / "clamped", cb["topology"], pos, cb["system"], stem="clamped")
+    applied = applied_loads(cb["system"], pos, cl.clamps, cb["loads"])
+    b, a = _summary(res["before"]), _summary(res["after"])
+    keys = ("o3p_bond_mean_A", "o3p_bond_min_A", "o3p_bond_max_A", "clashes", "rmsd_to_rod_A", "energy_kJ_mol")
+    rep: dict[str, Any] = {"atoms": res["atoms"]}
+    for k in keys:
+        rep[k] = {"before": b[k], "after": a[k]} if do_relax else b[k]
+    rep.update({"applied_force_pN": [x["force_pN"] for x in applied],
+                "applied_torque_pN_nm": [x["torque_pN_nm"] for x in applied],
+                "relaxed": do_relax, "iterations": res["iterations"] if do_relax else 0,
+                "minimise_s": res["minimise_s"] if do_relax else 0.0, "solvent": solvent,
+                "restraint_k_kJ_mol_nm2": restraint_k, "cutoff_nm": cutoff_nm,
+                "o3p_junction_A": {"before": b["o3p_junction_A"], "after": a["o3p_junction_A"]} if do_relax
+                else b["o3p_junction_A"],
+                "loads": applied, "clamped_atoms": cb["system"].getNumParticles(),
+                "join": {k: v for k, v in cx.report.items() if k not in ("residue_map", "o3p")},
+                "files": files, "elapsed_s": time.perf_counter() - t0})
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(rep, indent=2))
+    return rep
+
+
+def _nm() -> Any:
+    from openmm import unit
+
+    return unit.nanometer
