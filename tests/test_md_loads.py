@@ -72,3 +72,14 @@ def test_bad_input():
         distribute_load(x, [0, 0, 1], [0, 0, 0], [0, 0, 0], weights=-np.ones(5))
     with pytest.raises(ValueError, match="force_pN"):
         distribute_load(x, [0, np.nan, 1], [0, 0, 0], [0, 0, 0])
+
+
+def test_clear_error_without_openmm(monkeypatch):
+    import sys
+
+    from dnarod.md import system
+
+    monkeypatch.setitem(sys.modules, "openmm", None)  # import openmm now raises ImportError
+    assert not system.openmm_available()
+    with pytest.raises(ImportError, match=r"dnarod\[md\]"):
+        system.require_openmm()

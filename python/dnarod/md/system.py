@@ -42,6 +42,7 @@ GROUP_NAMES = {0: "bond", 1: "angle", 2: "torsion", 3: "nonbonded", 4: "implicit
                6: "rod_load"}
 _GROUP_OF = {"HarmonicBondForce": 0, "HarmonicAngleForce": 1, "PeriodicTorsionForce": 2, "CMAPTorsionForce": 2,
              "NonbondedForce": 3, "GBSAOBCForce": 4, "CustomGBForce": 4}
+_BASE_HEAVY = set(fr.ring_atoms("A")) | {"O2", "O4", "O6", "N2", "N4", "N6", "C7"}
 CLASH_A = 2.2
 """Heavy atoms closer than this (Angstrom) and not bonded or 1-3 are a clash."""
 
@@ -149,12 +150,8 @@ def build_system(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEF
         index[(res.chain.id, int(res.id))] = {a.name: a.index for a in res.atoms()}
     pos_nm = np.array(mod.positions.value_in_unit(unit.nanometer))
     pair_atoms = []
-    for p in cx.pairs:
-        ids = []
-        for key, base in ((p["strand1"], p["base"]), (p["strand2"], None)):
-            atoms = index[key]
-            ids += [i for n, i in atoms.items() if n in fr.ring_atoms("A") or n in ("O2", "O4", "O6", "N2", "N4",
-                                                                                       "N6", "C7")]
+    for p in cx.pairs:  # heavy base atoms of both nucleotides
+        ids = [i for key in (p["strand1"], p["strand2"]) for n, i in index[key].items() if n in _BASE_HEAVY]
         pair_atoms.append(np.array(sorted(ids)))
     if restraint_k > 0:
         rest = openmm.CustomCentroidBondForce(1, "0.5*k_bp*((x1-x0)^2+(y1-y0)^2+(z1-z0)^2)")
