@@ -41,7 +41,6 @@ class StraightRod:
 def case(tmp_path_factory):
     d = tmp_path_factory.mktemp("md_build")
     s = np.linspace(0, (N - 1) * 0.34, 40)
-    rod = StraightRod(0, N - 1)
     whole = frames_on_rod(s, np.stack([0 * s, 0 * s, s], 1),
                           np.stack([np.cos(OMEGA * s), np.sin(OMEGA * s), 0 * s], 1),
                           np.stack([-np.sin(OMEGA * s), np.cos(OMEGA * s), 0 * s], 1),
@@ -52,7 +51,6 @@ def case(tmp_path_factory):
     struct = [(keep[(r[0], r[2])],) + r[1:] for r in recs if (r[0], r[2]) in keep]
     path = d / "bound.pdb"
     write_pdb(path, pdb_atom_lines(struct))
-    del rod
     return path, StraightRod(4, N - 5), d
 
 
@@ -85,3 +83,37 @@ def test_build_complex_relaxes_and_exports(case):
     for part in ("complex", "clamped"):
         for f in rep["files"][part].values():
             assert (d / "out" / part / f.split("/")[-1]).is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_lac_build_cli_on_laca(tmp_path):
+    """dnarod lac build on the LacA model (../shared, GPL, not shipped): JSON keys, loads, files reload."""
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+    from tests.conftest import REFERENCE
+
+    laca = REFERENCE / "structures" / "lacR_tetramer_model_LacA.pdb"
+    if not laca.is_file():
+        pytest.skip("../shared/reference LacA model is absent")
+    res = CliRunner().invoke(app, ["lac", "build", "--loop", "U", "--protein", str(laca), "--json",
+                                   str(tmp_path / "u.json"), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "u.json").read_text())
+    assert rep["atoms"] > 25000 and rep["clamped_atoms"] > 20000
+    assert 1.2 < rep["o3p_bond_min_A"] and rep["o3p_bond_max_A"] < 2.2  # as built, junctions included
+    for ld in rep["loads"]:
+        assert ld["force_rel_error"] < 1e-6 and ld["torque_rel_error"] < 1e-6
+    import openmm
+    from openmm import app as omm_app
+
+    import gemmi
+
+    for part, stem in (("complex", "complex"), ("clamped", "clamped")):
+        d = tmp_path / "out" / part
+        assert gemmi.read_structure(str(d / f"{stem}.cif"))[0].count_atom_sites() == \
+            (rep["atoms"] if part == "complex" else rep["clamped_atoms"])
+        pdb = omm_app.PDBFile(str(d / f"{stem}.pdb"))
+        system = openmm.XmlSerializer.deserialize((d / "system.xml").read_text())
+        assert system.getNumParticles() == pdb.topology.getNumAtoms()
