@@ -46,7 +46,8 @@ def test_loads_exported_as_constant_forces_with_the_rod_resultants(bent):
     cx.clamps = [{"pair": 0, "point_nm": o[0] - np.array([0.3, 0.0, 0.1]), "force_pN": F0, "torque_pN_nm": T0},
                  {"pair": len(cx.pairs) - 1, "point_nm": o[-1], "force_pN": F1, "torque_pN_nm": T1}]
     built = build_system(cx, solvent="vacuum", restraint_k=0.0, loads=True)
-    ctx = openmm.Context(built["system"], openmm.VerletIntegrator(0.001), openmm.Platform.getPlatformByName("Reference"))
+    ctx = openmm.Context(built["system"], openmm.VerletIntegrator(0.001),
+                         openmm.Platform.getPlatformByName("Reference"))
     ctx.setPositions(built["positions"])
     st = ctx.getState(getForces=True, getPositions=True, groups={6})
     f = np.array(st.getForces().value_in_unit(openmm.unit.kilojoule_per_mole / openmm.unit.nanometer)) / PN_TO_KJ_MOL_NM

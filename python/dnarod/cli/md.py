@@ -14,7 +14,8 @@ def lac_build_cmd(
     protein: Path = typer.Option(..., "--protein", help="Structure with the repressor and both bound operators "
                                  "(the LacA model; GPL, not shipped), in the frame of the lac end frames."),
     do_relax: bool = typer.Option(False, "--relax", help="Restrained energy minimisation (OpenMM, CPU)."),
-    solvent: str = typer.Option("vacuum", "--solvent", help="vacuum (reaction field beyond the cutoff; default, fast) or obc2 (generalised Born, ~25x slower on the CPU)."),
+    solvent: str = typer.Option("vacuum", "--solvent", help="vacuum (reaction field beyond the cutoff; default, "
+                                "fast) or obc2 (generalised Born, ~25x slower on the CPU)."),
     cutoff_nm: float = typer.Option(1.0, "--cutoff-nm", help="Nonbonded cutoff, nm."),
     restraint_k: float = typer.Option(1000.0, "--restraint-k", help="Base-pair centre restraint, kJ/mol/nm^2."),
     max_iterations: int = typer.Option(0, "--max-iterations", help="Minimiser iterations (0: to convergence)."),

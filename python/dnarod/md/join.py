@@ -438,7 +438,8 @@ def clamped_complex(structure_path: str | os.PathLike[str], solution: Any) -> Co
     clamps = [{**c, "pair": labels.index(full.pairs[c["pair"]]["label"])} for c in full.clamps]
     protein = [r for r in full.records if r[0] not in {n.chain for n in nts} and r[1] not in ("DA", "DC", "DG", "DT")]
     cx = Complex(protein + dna, pairs, clamps, sorted({n.chain for n in nts}))
-    cx.report = {"dropped": full.report["dropped"], "truncated": full.report["truncated"], "o3p": o3p_report(cx.records, cx.pairs)}
+    cx.report = {"dropped": full.report["dropped"], "truncated": full.report["truncated"],
+                 "o3p": o3p_report(cx.records, cx.pairs)}
     return cx
 
 

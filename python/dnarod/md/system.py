@@ -4,7 +4,8 @@ Choices (docs/md.md)
 --------------------
 * Force field: Amber ff14SB protein + OL15 DNA as shipped with OpenMM (``amber14/protein.ff14SB.xml``,
   ``amber14/DNA.OL15.xml``); solvent ``"obc2"`` (default: generalised Born OBC II, Amber igb=5, the model of
-  OpenMM's ``implicit/obc2.xml``, built as the native ``GBSAOBCForce``) or ``"vacuum"``. No cutoff below ``cutoff_nm=None``; a cutoff
+  OpenMM's ``implicit/obc2.xml``, built as the native ``GBSAOBCForce``) or ``"vacuum"``. No cutoff with
+  ``cutoff_nm=None``; a cutoff
   (``CutoffNonPeriodic``, reaction field) for large complexes. Bonds to hydrogen are constrained (the exported
   system runs with 2-fs steps).
 * Hydrogens: :meth:`openmm.app.Modeller.addHydrogens` (pH 7).
