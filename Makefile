@@ -18,12 +18,12 @@ $(BIN)/python:
 $(DEPS): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet "maturin>=1.7,<2" \
 	    numpy scipy matplotlib h5py gemmi typer rich threadpoolctl \
-	    pytest hypothesis pytest-xdist "dask[distributed]"
+	    pytest hypothesis pytest-xdist "dask[distributed]" "openmm>=8"
 	touch $@
 
 $(BUILT): $(DEPS) $(RUST_SOURCES) pyproject.toml
 	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(BIN)):$$PATH \
-	    $(BIN)/maturin develop --release --quiet --extras dev,distributed
+	    $(BIN)/maturin develop --release --quiet --extras dev,distributed,md
 	touch $@
 
 venv: $(DEPS)
