@@ -9,14 +9,18 @@ import typer
 
 from dnarod import io
 from dnarod.cli._common import console, fail, user_errors
-from dnarod.units import DEFAULT_TEMPERATURE_K, DNA_RISE_NM, intrinsic_twist_rad_per_nm, kT_pN_nm
+from dnarod.rod.model import split_bending_rigidity
+from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM, intrinsic_twist_rad_per_nm,
+                          kT_pN_nm)
 
 
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
     bc: str = typer.Option("free", "--bc", help="Boundary conditions (only 'free' is built)."),
-    anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A2/A1 at fixed mean bending stiffness (A1 + A2)/2 = kT x 50 nm."),
+    anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
+    mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
+                             "tangent persistence of a fast-twisting rod) or arithmetic."),
     duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit)."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts)."),
@@ -30,7 +34,7 @@ def rod_bd_cmd(
     """Free-rod Brownian dynamics: equipartition, twist variance and diffusion against the exact values.
 
     The B-DNA twist enters modulo one turn per segment (the strain measure holds |omega_0 ds| < pi), which
-    is the same rod for isotropic bending; A1 = 2 A/(1 + mu), A2 = mu A1 with A = kT x 50 nm.
+    is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
     from dnarod.rodbd import RodModel
     from dnarod.rodbd.dynamics import simulate, summary
@@ -47,17 +51,16 @@ def rod_bd_cmd(
         w0 = intrinsic_twist_rad_per_nm()
         turn = 2 * math.pi / ds
         w = w0 - turn * round(w0 / turn)
-        a = kT_pN_nm(temperature_K) * 50.0
-        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=2 * a / (1 + anisotropy),
-                         A2_pN_nm2=2 * a * anisotropy / (1 + anisotropy), kappa0_per_nm=(0.0, 0.0, w),
-                         temperature_K=temperature_K)
+        A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
+                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K)
         start = equilibrium_states(model, trajectories, seed=seed)
         try:
             res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
                            seed=seed, threads=threads, start=start)
         except RuntimeError as exc:
             fail(str(exc))
-        s = summary(res)
+        s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
     jpath = json_path or out / "rod_bd_summary.json"
     io.write_json(jpath, s)
     for k, e in s["equipartition"].items():
