@@ -125,7 +125,8 @@ class Discretisation(ABC):
 
     def load_jacobian_scaled(self, Y: Array) -> Array:
         """d g_i / d y_j[load_cols] (M, k, M, k) of the source (only called when ``has_load``)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} has a nonlocal load (has_load) but does not provide "
+                                  "load_jacobian_scaled: a problem with a load must implement it")
 
     def load_jacobian_factors(self, Y: Array) -> tuple[Array, Array] | None:
         """The source Jacobian as factors ``Lf (M, k, r)``, ``Rf (r, k M)`` when it has low rank, else None."""
