@@ -4,6 +4,7 @@
 //! `chain`, `cells` and `rng` shared); their Python bindings are in `py/`.
 
 mod bd;
+mod bonds;
 mod cells;
 mod chain;
 mod chain_elec;

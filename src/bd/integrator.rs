@@ -2,6 +2,7 @@
 //! bond constraints by Newton on the tensions, and the midpoint and Leimkuhler-Matthews steps.
 
 use super::{BdParams, Scheme, StepError};
+use crate::bonds::residual_rows;
 use crate::chain::{dot, Bending, Law};
 use crate::rng::Stream;
 
@@ -305,25 +306,7 @@ impl Integrator {
         let mut resid = f64::INFINITY;
         let umax2 = ws.u.iter().map(|u| dot(u, u)).fold(0.0, f64::max);
         for _ in 0..self.max_newton {
-            resid = 0.0;
-            for i in 0..n {
-                let mut d = sub(&ws.y[i + 1], &ws.y[i]);
-                for a in 0..3 {
-                    d[a] -= 2.0 * ws.lam[i] * ws.u[i][a];
-                    if i + 1 < n {
-                        d[a] += ws.lam[i + 1] * ws.u[i + 1][a];
-                    }
-                    if i > 0 {
-                        d[a] += ws.lam[i - 1] * ws.u[i - 1][a];
-                    }
-                }
-                let g = dot(&d, &d) - b2;
-                resid = resid.max(g.abs() / b2);
-                ws.rhs[i] = -g;
-                ws.di[i] = -4.0 * dot(&d, &ws.u[i]);
-                ws.lo[i] = if i > 0 { 2.0 * dot(&d, &ws.u[i - 1]) } else { 0.0 };
-                ws.up[i] = if i + 1 < n { 2.0 * dot(&d, &ws.u[i + 1]) } else { 0.0 };
-            }
+            resid = residual_rows(&ws.y, &ws.u[..n], &ws.lam, b2, &mut ws.rhs, &mut ws.di, &mut ws.lo, &mut ws.up);
             if !resid.is_finite() {
                 return Err(StepError::NonFinite { step: step_index });
             }

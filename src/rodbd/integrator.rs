@@ -10,6 +10,7 @@
 //! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested).
 
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
+use crate::bonds::residual_rows;
 use crate::rng::Stream;
 
 /// Why a run stopped (the step counts from 1).
@@ -114,25 +115,7 @@ fn project(p: &RodParams, ws: &mut Workspace, x: &mut [V3], step: u64) -> Result
     ws.lam.iter_mut().for_each(|l| *l = 0.0);
     let mut resid = f64::INFINITY;
     for _ in 0..50 {
-        resid = 0.0;
-        for i in 0..n {
-            let mut d = [0.0; 3];
-            for a in 0..3 {
-                d[a] = ws.y[i + 1][a] - ws.y[i][a] - 2.0 * ws.lam[i] * ws.u[i][a];
-                if i + 1 < n {
-                    d[a] += ws.lam[i + 1] * ws.u[i + 1][a];
-                }
-                if i > 0 {
-                    d[a] += ws.lam[i - 1] * ws.u[i - 1][a];
-                }
-            }
-            let g = dot(&d, &d) - b2;
-            resid = resid.max(g.abs() / b2);
-            ws.rhs[i] = -g;
-            ws.di[i] = -4.0 * dot(&d, &ws.u[i]);
-            ws.lo[i] = if i > 0 { 2.0 * dot(&d, &ws.u[i - 1]) } else { 0.0 };
-            ws.up[i] = if i + 1 < n { 2.0 * dot(&d, &ws.u[i + 1]) } else { 0.0 };
-        }
+        resid = residual_rows(&ws.y, &ws.u[..n], &ws.lam, b2, &mut ws.rhs, &mut ws.di, &mut ws.lo, &mut ws.up);
         if !resid.is_finite() {
             return Err(StepError::NonFinite { step });
         }

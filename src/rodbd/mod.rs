@@ -45,15 +45,8 @@ impl RodParams {
 pub type Quat = [f64; 4];
 pub type V3 = [f64; 3];
 
-#[inline]
-pub fn dot(a: &V3, b: &V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
+pub use crate::chain::{cross, dot};
 
-#[inline]
-pub fn cross(a: &V3, b: &V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
 
 #[inline]
 pub fn qmul(p: &Quat, q: &Quat) -> Quat {
