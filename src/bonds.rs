@@ -31,3 +31,18 @@ pub fn residual_rows(y: &[[f64; 3]], u: &[[f64; 3]], lam: &[f64], b2: f64, rhs: 
     }
     resid
 }
+
+/// Leading and trailing minor ratios of the bond metric G = tridiag(-c, 2, -c) (n x n, c the n - 1 cosines
+/// between neighbouring bonds), for the Fixman correction: r_0 = 2, r_i = 2 - c_{i-1}^2 / r_{i-1};
+/// s_{n-1} = 2, s_k = 2 - c_k^2 / s_{k+1}; then (G^-1)_{i,i+1} = c_i / (r_i s_{i+1} - c_i^2).
+pub fn metric_minors(c: &[f64], r: &mut [f64], s: &mut [f64]) {
+    let n = c.len() + 1;
+    r[0] = 2.0;
+    for i in 1..n {
+        r[i] = 2.0 - c[i - 1] * c[i - 1] / r[i - 1];
+    }
+    s[n - 1] = 2.0;
+    for k in (0..n - 1).rev() {
+        s[k] = 2.0 - c[k] * c[k] / s[k + 1];
+    }
+}

@@ -2,7 +2,7 @@
 //! bond constraints by Newton on the tensions, and the midpoint and Leimkuhler-Matthews steps.
 
 use super::{BdParams, Scheme, StepError};
-use crate::bonds::residual_rows;
+use crate::bonds::{metric_minors, residual_rows};
 use crate::chain::{dot, Bending, Law};
 use crate::rng::Stream;
 
@@ -149,16 +149,7 @@ pub(super) fn forces(p: &BdParams, x: &[[f64; 3]], ws: &mut Workspace) {
     if p.metric {
         // G = tridiag(-c, 2, -c) of size n; (G^-1)_{i,i+1} = c_i / (r_i s_{i+1} - c_i^2) with
         // r_i = 2 - c_{i-1}^2 / r_{i-1} (leading minors' ratios) and s_k = 2 - c_k^2 / s_{k+1} (trailing)
-        ws.minor_r[0] = 2.0;
-        for i in 1..n {
-            let c = ws.tmp[i - 1];
-            ws.minor_r[i] = 2.0 - c * c / ws.minor_r[i - 1];
-        }
-        ws.minor_s[n - 1] = 2.0;
-        for k in (0..n - 1).rev() {
-            let c = ws.tmp[k];
-            ws.minor_s[k] = 2.0 - c * c / ws.minor_s[k + 1];
-        }
+        metric_minors(&ws.tmp[..n - 1], &mut ws.minor_r, &mut ws.minor_s);
         for i in 0..n - 1 {
             let c = ws.tmp[i];
             let ginv = c / (ws.minor_r[i] * ws.minor_s[i + 1] - c * c);

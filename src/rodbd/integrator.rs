@@ -10,7 +10,7 @@
 //! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested).
 
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
-use crate::bonds::residual_rows;
+use crate::bonds::{metric_minors, residual_rows};
 use crate::rng::Stream;
 
 /// Why a run stopped (the step counts from 1).
@@ -83,16 +83,7 @@ fn add_metric(p: &RodParams, ws: &mut Workspace) {
     for i in 0..n - 1 {
         ws.cosv[i] = dot(&ws.u[i], &ws.u[i + 1]) * inv * inv;
     }
-    ws.minor_r[0] = 2.0;
-    for i in 1..n {
-        let c = ws.cosv[i - 1];
-        ws.minor_r[i] = 2.0 - c * c / ws.minor_r[i - 1];
-    }
-    ws.minor_s[n - 1] = 2.0;
-    for k in (0..n - 1).rev() {
-        let c = ws.cosv[k];
-        ws.minor_s[k] = 2.0 - c * c / ws.minor_s[k + 1];
-    }
+    metric_minors(&ws.cosv[..n - 1], &mut ws.minor_r, &mut ws.minor_s);
     for i in 0..n - 1 {
         let c = ws.cosv[i];
         let g = -p.kt * c / (ws.minor_r[i] * ws.minor_s[i + 1] - c * c); // dU_F/dc_i
