@@ -33,24 +33,9 @@ def test_rod_ring_bad_input(tmp_path):
     assert "a_over_c" in res.output
 
 
-def test_rod_solve_json(tmp_path):
+def test_rod_solve_json(tmp_path, rod_loop_toml):
     cfg = tmp_path / "loop.toml"
-    cfg.write_text("""
-[model]
-length_nm = 40.0
-[initial]
-type = "ring"
-[bc]
-start_r_nm = [0.0, 0.0, 0.0]
-start_d1 = [0.0, 0.0, 1.0]
-start_d3 = [1.0, 0.0, 0.0]
-end_r_nm = [5.0, 3.0, 2.0]
-end_d1 = [0.0, 0.0, 1.0]
-end_d3 = [-1.0, 0.0, 0.0]
-[[continuation]]
-parameter = "move_end"
-steps = 6
-[[continuation]]
+    cfg.write_text(rod_loop_toml + """[[continuation]]
 parameter = "A_over_C"
 to = 1.0
 steps = 3

@@ -181,7 +181,7 @@ def test_combined_load_sums_forces_jacobians_and_factors():
     assert isinstance(ef, CombinedLoad) and ef.parts[0] is other and ef.parts[1].stiffness == 2.0 and len(ef.parts) == 2
 
 
-def test_rod_solve_cli_with_sterics(tmp_path):
+def test_rod_solve_cli_with_sterics(tmp_path, rod_loop_toml):
     import json
 
     from typer.testing import CliRunner
@@ -189,22 +189,7 @@ def test_rod_solve_cli_with_sterics(tmp_path):
     from dnarod.cli import app
 
     cfg = tmp_path / "loop.toml"
-    cfg.write_text("""
-[model]
-length_nm = 40.0
-[initial]
-type = "ring"
-[bc]
-start_r_nm = [0.0, 0.0, 0.0]
-start_d1 = [0.0, 0.0, 1.0]
-start_d3 = [1.0, 0.0, 0.0]
-end_r_nm = [5.0, 3.0, 2.0]
-end_d1 = [0.0, 0.0, 1.0]
-end_d3 = [-1.0, 0.0, 0.0]
-[[continuation]]
-parameter = "move_end"
-steps = 6
-""")
+    cfg.write_text(rod_loop_toml)
     out = {}
     for flag in ([], ["--sterics"]):
         js = tmp_path / f"s{len(flag)}.json"
