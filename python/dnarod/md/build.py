@@ -86,7 +86,9 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     rep.update({"applied_force_pN": [x["force_pN"] for x in applied],
                 "applied_torque_pN_nm": [x["torque_pN_nm"] for x in applied],
                 "relaxed": do_relax, "iterations": res["iterations"] if do_relax else 0,
-                "minimise_s": res["minimise_s"] if do_relax else 0.0, "solvent": solvent,
+                "minimise_s": res["minimise_s"] if do_relax else 0.0,
+                "minimise_cpu_s": res["minimise_cpu_s"] if do_relax else 0.0, "threads": res["threads"],
+                "solvent": solvent,
                 "restraint_k_kJ_mol_nm2": restraint_k, "cutoff_nm": cutoff_nm,
                 "o3p_junction_A": {"before": b["o3p_junction_A"], "after": a["o3p_junction_A"]} if do_relax
                 else b["o3p_junction_A"],

@@ -97,8 +97,8 @@ def _add_obc2(system: Any, topology: Any, cutoff_nm: float | None) -> None:
 
 
 def build_system(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RESTRAINT_K,
-                 loads: bool = False, cutoff_nm: float | None = None, load_weights: str = "uniform"
-                 ) -> dict[str, Any]:
+                 loads: bool = False, cutoff_nm: float | None = None, load_weights: str = "uniform",
+                 hbond_constraints: bool = True) -> dict[str, Any]:
     """Topology, positions and OpenMM System of a complex.
 
     Parameters
@@ -135,7 +135,9 @@ def build_system(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEF
     ff = _forcefield()
     mod = app.Modeller(pdb.topology, pdb.positions)
     mod.addHydrogens(ff, pH=7.0)
-    kw: dict[str, Any] = {"constraints": app.HBonds}
+    # flexibleConstraints keeps the X-H bond terms, so that a copy without constraints (the minimiser's,
+    # :func:`relax`) has the whole force field; with the constraints on they are at their minimum (zero)
+    kw: dict[str, Any] = {"constraints": app.HBonds if hbond_constraints else None, "flexibleConstraints": True}
     if cutoff_nm is None:
         kw["nonbondedMethod"] = app.NoCutoff
     else:
@@ -280,10 +282,9 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
     system = built["system"]
     groups = {f.getForceGroup() for f in system.getForces()} - {0} | {0}
     groups = {g for g in groups if g in GROUP_NAMES}
-    integ = openmm.VerletIntegrator(0.001 * unit.picosecond)
     plat = openmm.Platform.getPlatformByName("CPU")
     props = {"Threads": str(int(threads))} if threads else {}
-    ctx = openmm.Context(system, integ, plat, props)
+    ctx = openmm.Context(system, openmm.VerletIntegrator(0.001 * unit.picosecond), plat, props)
     ctx.setPositions(built["positions"])
     ctx.applyConstraints(1e-6)
     before = _state_report(cx, built, ctx, groups)
@@ -292,18 +293,31 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
         n = 0
 
         def report(self, iteration: int, x: Any, grad: Any, args: Any) -> bool:
-            Counter.n += 1  # one call per L-BFGS iteration (the iteration index restarts in each round)
+            Counter.n += 1  # one call per L-BFGS iteration
             return False
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if minimise:
-        openmm.LocalEnergyMinimizer.minimize(ctx, tolerance_kJ_mol_nm * unit.kilojoule_per_mole / unit.nanometer,
+        # L-BFGS on a copy without the X-H constraints: OpenMM's minimiser replaces constraints by penalty
+        # terms that it stiffens round after round, each round a fresh L-BFGS run (measured on the lac complex:
+        # 3581 iterations with the constraints, 538 without, same end state); the X-H bond terms are kept
+        # (flexibleConstraints), so the copy has the whole force field
+        free = openmm.XmlSerializer.clone(system)
+        for i in reversed(range(free.getNumConstraints())):
+            free.removeConstraint(i)
+        mctx = openmm.Context(free, openmm.VerletIntegrator(0.001 * unit.picosecond), plat, props)
+        mctx.setPositions(ctx.getState(getPositions=True).getPositions())
+        openmm.LocalEnergyMinimizer.minimize(mctx, tolerance_kJ_mol_nm * unit.kilojoule_per_mole / unit.nanometer,
                                              int(max_iterations), Counter())
-    dt = time.perf_counter() - t0
+        ctx.setPositions(mctx.getState(getPositions=True).getPositions())
+        ctx.applyConstraints(1e-6)
+        del mctx
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     after = _state_report(cx, built, ctx, groups) if minimise else before
     pos_nm = after["positions_A"] * ANGSTROM_NM
     for rep in (before, after):
         rep.pop("positions_A", None)
     return {"before": before, "after": after, "atoms": system.getNumParticles(), "iterations": Counter.n,
-            "minimise_s": dt, "solvent": solvent, "restraint_k_kJ_mol_nm2": float(restraint_k),
+            "minimise_s": dt, "minimise_cpu_s": cpu, "threads": int(plat.getPropertyValue(ctx, "Threads")),
+            "solvent": solvent, "restraint_k_kJ_mol_nm2": float(restraint_k),
             "cutoff_nm": cutoff_nm, "topology": built["topology"], "positions_nm": pos_nm, "system": system}
