@@ -70,7 +70,7 @@ def test_build_complex_relaxes_and_exports(case):
     rep = build_complex(rod, path, d / "out", do_relax=True, json_path=d / "rep.json")
     saved = json.loads((d / "rep.json").read_text())
     for key in ("atoms", "o3p_bond_mean_A", "o3p_bond_max_A", "o3p_bond_min_A", "clashes", "rmsd_to_rod_A",
-                "energy_kJ_mol", "applied_force_pN", "applied_torque_pN_nm"):
+                "energy_kJ_mol", "applied_force_pN", "applied_torque_pN_nm", "backbone_torsion_outliers"):
         assert key in saved
     assert saved["clashes"]["after"] == 0
     assert 1.55 <= saved["o3p_bond_min_A"]["after"] and saved["o3p_bond_max_A"]["after"] <= 1.70

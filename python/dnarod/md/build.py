@@ -47,7 +47,8 @@ def _summary(state: dict[str, Any]) -> dict[str, Any]:
     o = state["o3p"]["all"]
     return {"o3p_bond_mean_A": o["mean"], "o3p_bond_min_A": o["min"], "o3p_bond_max_A": o["max"],
             "o3p_junction_A": state["o3p"]["junction_distances"], "o3p_loop": state["o3p"]["loop"],
-            "clashes": state["clashes"], "rmsd_to_rod_A": state["rmsd_to_rod_A"],
+            "clashes": state["clashes"], "backbone_torsion_outliers": state["torsion_outliers"],
+            "rmsd_to_rod_A": state["rmsd_to_rod_A"],
             "energy_kJ_mol": state["energy_kJ_mol"]}
 
 
@@ -79,7 +80,8 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     files["clamped"] = write_openmm_files(out / "clamped", cb["topology"], pos, cb["system"], stem="clamped")
     applied = applied_loads(cb["system"], pos, cl.clamps, cb["loads"])
     b, a = _summary(res["before"]), _summary(res["after"])
-    keys = ("o3p_bond_mean_A", "o3p_bond_min_A", "o3p_bond_max_A", "clashes", "rmsd_to_rod_A", "energy_kJ_mol")
+    keys = ("o3p_bond_mean_A", "o3p_bond_min_A", "o3p_bond_max_A", "clashes", "rmsd_to_rod_A", "energy_kJ_mol",
+            "backbone_torsion_outliers")
     rep: dict[str, Any] = {"atoms": res["atoms"]}
     for k in keys:
         rep[k] = {"before": b[k], "after": a[k]} if do_relax else b[k]

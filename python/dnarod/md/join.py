@@ -387,8 +387,10 @@ def o3p_report(records: list[Record], pairs: list[dict[str, Any]]) -> dict[str, 
             groups["loop" if a and b else "junction" if a or b else "bound"].append(float(np.linalg.norm(ph[nxt] - x)))
 
     def stats(v: list[float]) -> dict[str, Any]:
+        q = np.percentile(v, [5, 50, 95]).tolist() if v else [None] * 3
         return {"n": len(v), "min": min(v) if v else None, "mean": float(np.mean(v)) if v else None,
-                "max": max(v) if v else None}
+                "max": max(v) if v else None, "sd": float(np.std(v)) if v else None, "p5": q[0], "median": q[1],
+                "p95": q[2]}
 
     out = {k: stats(v) for k, v in groups.items()}
     out["all"] = stats(sum(groups.values(), []))

@@ -30,6 +30,7 @@ import numpy as np
 from dnarod.io import pdb_atom_lines
 from dnarod.md.join import Complex, o3p_report, pair_origins
 from dnarod.md.loads import PN_TO_KJ_MOL_NM, distribute_load
+from dnarod.md.quality import torsion_outliers
 from dnarod.structure import frames as fr
 from dnarod.units import ANGSTROM_NM
 
@@ -240,7 +241,11 @@ def _state_report(cx: Complex, built: dict[str, Any], ctx: Any, groups: set[int]
     dev = np.linalg.norm(pair_origins(recs, cx.pairs) - np.array([p["target_A"] for p in cx.pairs]), axis=1)
     loop = np.array([p["part"] == "loop" for p in cx.pairs])
     cl = clashes(built["topology"], pos_A)
-    return {"o3p": o3p, "clashes": len(cl), "closest_clash_A": min((c[2] for c in cl), default=None),
+    parts = {}
+    for p, is_loop in zip(cx.pairs, loop):
+        for key in (p["strand1"], p["strand2"]):
+            parts[key] = "loop" if is_loop else "bound"
+    return {"o3p": o3p, "torsion_outliers": torsion_outliers(recs, parts=parts), "clashes": len(cl), "closest_clash_A": min((c[2] for c in cl), default=None),
             "rmsd_to_rod_A": float(np.sqrt(np.mean(dev[loop] ** 2))) if loop.any() else None,
             "rmsd_pairs_A": float(np.sqrt(np.mean(dev ** 2))), "max_pair_deviation_A": float(dev.max()),
             "energy_kJ_mol": _energies(ctx, groups), "positions_A": pos_A}
