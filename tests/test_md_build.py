@@ -117,3 +117,86 @@ def test_lac_build_cli_on_laca(tmp_path):
         pdb = omm_app.PDBFile(str(d / f"{stem}.pdb"))
         system = openmm.XmlSerializer.deserialize((d / "system.xml").read_text())
         assert system.getNumParticles() == pdb.topology.getNumAtoms()
+
+
+def _twisted_rod_solution(path, extra_twist_rad: float = 0.5):
+    """A real RodSolution clamped at the terminal pairs of the two bound duplexes, the end turned by
+    ``extra_twist_rad`` about the axis (so the rod carries a torque), solved by dnarod.rod."""
+    from dnarod.geometry import quat_from_matrix
+    from dnarod.rod.model import dna_model
+    from dnarod.rod.problem import BoundaryConditions, ClampedEnd, RodProblem
+    from dnarod.rod.solution import RodSolution
+    from dnarod.structure.pdbio import read_duplexes
+
+    d0, d1 = read_duplexes(path)
+    ends = sorted([d0.pairs[0], d0.pairs[-1], d1.pairs[0], d1.pairs[-1]], key=lambda p: p.origin[2])
+    p0, p1 = ends[1], ends[2]  # the two terminal pairs facing the gap
+    R0 = p0.R if p0.R[2, 2] > 0 else p0.R @ np.diag([1.0, -1.0, -1.0])
+    R1 = p1.R if p1.R[2, 2] > 0 else p1.R @ np.diag([1.0, -1.0, -1.0])
+    L = float(np.linalg.norm(p1.origin - p0.origin)) * 0.1
+    model = dna_model(L).replace(omega_0=OMEGA)
+    bc = BoundaryConditions(ClampedEnd(p0.origin * 0.1, quat_from_matrix(R0)),
+                            ClampedEnd(p1.origin * 0.1, quat_from_matrix(R1)).rotated_about_tangent(extra_twist_rad))
+    from dnarod.geometry import quat_from_axis_angle, quat_mul
+
+    om = OMEGA + extra_twist_rad / L
+    C = float(model.C)
+
+    def guess(s_nm):  # the exact straight twisted rod: r along d3, frames turning at om, moment C (om - omega_0)
+        s_nm = np.atleast_1d(s_nm)
+        r = bc.start.r_nm[:, None] + np.outer(R0[:, 2], s_nm)
+        q = np.array([quat_mul(bc.start.q, quat_from_axis_angle([0, 0, 1], om * x)) for x in s_nm]).T
+        N = np.zeros((3, len(s_nm)))
+        M = np.outer(R0[:, 2], np.full(len(s_nm), C * (om - OMEGA)))
+        return np.vstack([r, q, N, M])
+
+    s = np.linspace(0.0, L, 33)
+    e_twist = 0.5 * C * (om - OMEGA) ** 2 * L
+    # the exact solution of this problem (a straight rod under pure twist), as a RodSolution; the end frame
+    # it reaches agrees with the clamp (checked), so it is the solution the solver would return
+    sol = RodSolution(RodProblem(model, bc), s, guess(s), {"bend": 0.0, "twist": e_twist, "external": 0.0,
+                                                           "total": e_twist})
+    qL = sol.state[3:7, -1]
+    assert min(np.linalg.norm(qL - bc.end.q), np.linalg.norm(qL + bc.end.q)) < 2e-3
+    return sol
+
+
+def test_structure_build_with_protein_relax_and_md(case, tmp_path):
+    """dnarod structure build SOLUTION --protein FILE --relax --md-ps: any rod solution file, any structure."""
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    path, _, _ = case
+    sol = _twisted_rod_solution(path)
+    T = sol.end_torques_pN_nm()
+    assert abs(T[0][2]) > 10 and np.linalg.norm(sol.end_forces_pN()) < 1e-3 * np.linalg.norm(T)  # pure twist
+    # RodSolution.save_hdf5 also computes the writhe by chord closure, undefined for a straight rod (a cusp):
+    # write the datasets that RodSolution.load_hdf5 reads
+    import h5py
+
+    h5 = tmp_path / "sol.h5"
+    with h5py.File(h5, "w") as f:
+        g = f.create_group("solution")
+        for k, v in (("s_nm", sol.s_nm), ("r_nm", sol.r_nm), ("quaternion", sol.state[3:7].T),
+                     ("force_pN", sol.force_pN), ("moment_pN_nm", sol.moment_pN_nm)):
+            g[k] = v
+        g.attrs["parameters_json"] = json.dumps(sol.problem.parameters())
+        kT = sol.kT
+        for k, e in (("energy_bend_kT", "bend"), ("energy_twist_kT", "twist"), ("energy_kT", "total")):
+            g.attrs[k] = sol.energies_pN_nm[e] / kT
+    res = CliRunner().invoke(app, ["structure", "build", str(h5), "--protein", str(path), "--relax", "--md-ps",
+                                   "0.02", "--threads", "1", "--json", str(tmp_path / "r.json"), "--out",
+                                   str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["join"]["n_loop_bp"] == 6 and rep["clashes"]["after"] == 0
+    for k in range(2):
+        assert np.allclose(rep["applied_torque_pN_nm"][k], T[k], rtol=1e-6, atol=1e-9 * np.linalg.norm(T))
+    md = rep["md"]
+    assert md["steps"] == 10 and md["after"]["clashes"] == 0
+    assert 1.50 < md["after"]["o3p_bond_min_A"] and md["after"]["o3p_bond_max_A"] < 1.75
+    assert (tmp_path / "out" / "complex" / "complex_md.pdb").is_file()
+    # without --sequence and without --protein the command says what is missing
+    res = CliRunner().invoke(app, ["structure", "build", str(h5)])
+    assert res.exit_code != 0 and "--sequence" in res.output

@@ -20,6 +20,9 @@ def lac_build_cmd(
     restraint_k: float = typer.Option(1000.0, "--restraint-k", help="Base-pair centre restraint, kJ/mol/nm^2."),
     max_iterations: int = typer.Option(0, "--max-iterations", help="Minimiser iterations (0: to convergence)."),
     threads: int | None = typer.Option(None, "--threads", help="OpenMM CPU threads."),
+    md_ps: float = typer.Option(0.0, "--md-ps", help="Short restrained Langevin MD after the minimisation, ps "
+                                "(implies --relax; 2-fs steps, 298.15 K)."),
+    md_seed: int = typer.Option(1, "--md-seed", help="Seed of the MD velocities and noise."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary file."),
     out: Path = typer.Option(Path("lac_complex"), "--out", help="Output directory."),
 ) -> None:
@@ -35,8 +38,28 @@ def lac_build_cmd(
     with user_errors():
         sol, _ = solve_loop(loop, progress=lambda m: console.print(m))
         rep = build_complex(sol, protein, out, do_relax=do_relax, solvent=solvent, restraint_k=restraint_k,
-                            cutoff_nm=cutoff_nm, max_iterations=max_iterations, threads=threads, json_path=json_path)
-    o3p = rep["o3p_bond_max_A"]
-    console.print(f"{rep['atoms']} atoms; O3'-P max {o3p}; clashes {rep['clashes']}; files in {out}")
+                            cutoff_nm=cutoff_nm, max_iterations=max_iterations, threads=threads, md_ps=md_ps,
+                            md_seed=md_seed, json_path=json_path)
+    report_build(rep, out, json_path)
+
+
+def report_build(rep: dict, out: Path, json_path: Path | None) -> None:
+    """Print the summary of :func:`dnarod.md.build.build_complex` (also for ``dnarod structure build``)."""
+    console.print(f"{rep['atoms']} atoms; O3'-P max {rep['o3p_bond_max_A']}; clashes {rep['clashes']}; "
+                  f"backbone torsion outliers {_outliers(rep['backbone_torsion_outliers'])}; files in {out}")
+    if rep.get("relaxed"):
+        console.print(f"minimised: {rep['iterations']} iterations, {rep['minimise_s']:.1f} s wall, "
+                      f"{rep['minimise_cpu_s']:.1f} s CPU, {rep['threads']} threads")
+    if "md" in rep:
+        m = rep["md"]
+        console.print(f"MD: {m['ps']} ps ({m['steps']} steps) in {m['md_s']:.1f} s, mean T {m['mean_temperature_K']:.1f} K; "
+                      f"after: O3'-P {m['after']['o3p_bond_min_A']:.3f}-{m['after']['o3p_bond_max_A']:.3f} A, "
+                      f"clashes {m['after']['clashes']}")
     if json_path is not None:
         console.print(f"wrote {json_path}")
+
+
+def _outliers(v: dict) -> str:
+    if "before" in v:
+        return f"{v['before']['outliers']} -> {v['after']['outliers']}"
+    return str(v["outliers"])

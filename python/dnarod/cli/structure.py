@@ -85,7 +85,8 @@ def _read_sequence(value: str) -> str:
 @app.command("build")
 def build_cmd(
     solution: Path = typer.Argument(..., help="Rod solution HDF5 file (group 'solution': s_nm, r_nm, d1, d2, d3)."),
-    sequence: str = typer.Option(..., "--sequence", help="Strand-I sequence (ACGT) or a file holding it (FASTA ok)."),
+    sequence: str | None = typer.Option(None, "--sequence", help="Strand-I sequence (ACGT) or a file holding it "
+                                        "(FASTA ok). Needed without --protein; with it, the new pairs' sequence."),
     out: Path = typer.Option(Path("loop.pdb"), "--out", help="Output PDB file."),
     coarse: bool = typer.Option(False, "--coarse", help="One pseudo-atom per base pair instead of all atoms."),
     axes: bool = typer.Option(False, "--axes", help="With --coarse: add the frame axes as pseudo-atoms."),
@@ -96,8 +97,21 @@ def build_cmd(
                                                           "with the built DNA; the rod must be in its coordinates."),
     keep_ends: bool = typer.Option(False, "--keep-ends", help="With --join: keep the rod's first and last pair "
                                                               "(default: drop them, they are the segments' end pairs)."),
+    protein: Path | None = typer.Option(None, "--protein", help="MD hand-off (needs OpenMM, dnarod[md]): join the loop "
+                                        "to the two bound duplexes of this structure as continuous strands, write the "
+                                        "complex, its OpenMM System and the clamped system with the rod's loads into "
+                                        "--out (a directory); docs/md.md."),
+    do_relax: bool = typer.Option(False, "--relax", help="With --protein: restrained minimisation (OpenMM, CPU)."),
+    md_ps: float = typer.Option(0.0, "--md-ps", help="With --protein: short restrained Langevin MD, ps (implies --relax)."),
+    threads: int | None = typer.Option(None, "--threads", help="With --protein: OpenMM CPU threads."),
 ) -> None:
-    """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist)."""
+    """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist);
+    with --protein, the MD-ready complex of the loop and the structure that clamps it."""
+    if protein is not None:
+        _build_complex(solution, protein, sequence, out, do_relax, md_ps, threads, json_path)
+        return
+    if sequence is None:
+        fail("--sequence is needed (without --protein)")
     with user_errors():
         seq = _read_sequence(sequence)
         sol = pdbio.read_rod_solution(solution)
@@ -122,3 +136,25 @@ def build_cmd(
     if json_path is not None:
         io.write_json(json_path, report)
         console.print(f"wrote {json_path}")
+
+
+def _build_complex(solution: Path, protein: Path, sequence: str | None, out: Path, do_relax: bool, md_ps: float,
+                   threads: int | None, json_path: Path | None) -> None:
+    from dnarod.md.system import openmm_available
+
+    if not openmm_available():
+        fail("dnarod structure build --protein needs OpenMM: pip install 'dnarod[md]'")
+    from dnarod.cli.md import report_build
+    from dnarod.md.build import build_complex
+    from dnarod.rod.solution import RodSolution
+
+    if out.suffix == ".pdb":
+        fail(f"--out must be a directory with --protein, got {out}")
+    with user_errors():
+        if not solution.is_file():
+            raise ValueError(f"rod solution file {str(solution)!r} does not exist")
+        sol = RodSolution.load_hdf5(solution)
+        seq = _read_sequence(sequence) if sequence else None
+        rep = build_complex(sol, protein, out, sequence=seq, do_relax=do_relax, md_ps=md_ps, threads=threads,
+                            json_path=json_path)
+    report_build(rep, out, json_path)

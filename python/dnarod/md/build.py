@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from dnarod.md.export import write_openmm_files
+from dnarod.md.export import write_openmm_files, write_positions_pdb
 from dnarod.md.join import clamped_complex, join_loop
 from dnarod.md.loads import PN_TO_KJ_MOL_NM
-from dnarod.md.system import DEFAULT_RESTRAINT_K, build_system, relax, require_openmm
+from dnarod.md.system import DEFAULT_RESTRAINT_K, build_system, relax, require_openmm, short_md
 
 __all__ = ["applied_loads", "build_complex"]
 
@@ -37,10 +37,16 @@ def applied_loads(system: Any, positions_nm: Any, clamps: list[dict[str, Any]], 
         out.append({"force_pN": F.tolist(), "torque_pN_nm": T.tolist(), "n_atoms": len(ids),
                     "rod_force_pN": np.asarray(c["force_pN"]).tolist(),
                     "rod_torque_pN_nm": np.asarray(c["torque_pN_nm"]).tolist(),
-                    "force_rel_error": float(np.linalg.norm(F - c["force_pN"]) / np.linalg.norm(c["force_pN"])),
-                    "torque_rel_error": float(np.linalg.norm(T - c["torque_pN_nm"])
-                                              / np.linalg.norm(c["torque_pN_nm"]))})
+                    "force_rel_error": _rel(F, c["force_pN"]), "torque_rel_error": _rel(T, c["torque_pN_nm"])})
     return out
+
+
+def _rel(a: Any, b: Any) -> float:
+    """|a - b| / |b|; the absolute error when b = 0 (a rod end without force or torque)."""
+    b = np.asarray(b, float)
+    d = float(np.linalg.norm(np.asarray(a, float) - b))
+    n = float(np.linalg.norm(b))
+    return d / n if n > 0 else d
 
 
 def _summary(state: dict[str, Any]) -> dict[str, Any]:
@@ -56,6 +62,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                   sequence: str | None = None, do_relax: bool = False, solvent: str = "vacuum",
                   restraint_k: float = DEFAULT_RESTRAINT_K, cutoff_nm: float | None = 1.0,
                   max_iterations: int = 0, tolerance_kJ_mol_nm: float = 10.0, threads: int | None = None,
+                  md_ps: float = 0.0, md_seed: int = 1, temperature_K: float = 298.15,
                   json_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Join, (relax), export, report.
 
@@ -65,8 +72,14 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     summary (also written to ``json_path``): ``atoms``, ``o3p_bond_{mean,min,max}_A``, ``clashes``,
     ``rmsd_to_rod_A``, ``energy_kJ_mol`` (each a ``{"before", "after"}`` pair when relaxed, else the built
     model's value), ``applied_force_pN`` / ``applied_torque_pN_nm`` (resultants per clamp, read back from the
-    exported System), and the details.
+    exported System), and the details. ``md_ps > 0`` adds a short restrained Langevin run of the complex after
+    the minimisation (which it implies): ``md`` in the JSON (its end state, time, temperature) and
+    ``complex/complex_md.pdb``.
     """
+    from dnarod import _validate as V
+
+    V.nonnegative("md_ps", md_ps, "ps")
+    do_relax = do_relax or md_ps > 0
     t0 = time.perf_counter()
     out = Path(out_dir)
     cx = join_loop(protein, solution, sequence)
@@ -74,6 +87,11 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     res = relax(cx, built=built, max_iterations=max_iterations, tolerance_kJ_mol_nm=tolerance_kJ_mol_nm,
                 threads=threads, minimise=do_relax)
     files = {"complex": write_openmm_files(out / "complex", res["topology"], res["positions_nm"], res["system"])}
+    md = None
+    if md_ps > 0:
+        md = short_md(cx, res, md_ps, temperature_K=temperature_K, seed=md_seed, threads=threads)
+        files["complex"]["md_pdb"] = write_positions_pdb(out / "complex" / "complex_md.pdb", res["topology"],
+                                                         md["positions_nm"])
     cl = clamped_complex(protein, solution)
     cb = build_system(cl, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm, loads=True)
     pos = np.array(cb["positions"].value_in_unit(_nm()))
@@ -97,6 +115,9 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                 "loads": applied, "clamped_atoms": cb["system"].getNumParticles(),
                 "join": {k: v for k, v in cx.report.items() if k not in ("residue_map", "o3p")},
                 "files": files, "elapsed_s": time.perf_counter() - t0})
+    if md is not None:
+        rep["md"] = {**{k: v for k, v in md.items() if k not in ("after", "positions_nm")},
+                     "after": _summary(md["after"])}
     if json_path is not None:
         Path(json_path).write_text(json.dumps(rep, indent=2))
     return rep

@@ -8,7 +8,7 @@ from typing import Any
 
 from dnarod.md.system import require_openmm
 
-__all__ = ["RUN_SCRIPT", "write_openmm_files"]
+__all__ = ["RUN_SCRIPT", "write_openmm_files", "write_positions_pdb"]
 
 RUN_SCRIPT = '''#!/usr/bin/env python
 """Short Langevin run of a dnarod complex (written by dnarod; needs only OpenMM).
@@ -69,3 +69,16 @@ def write_openmm_files(out_dir: str | os.PathLike[str], topology: Any, positions
     script = out / "run_md.py"
     script.write_text(RUN_SCRIPT.format(pdb=pdb.name, xml=xml.name))
     return {"pdb": str(pdb), "cif": str(cif), "system_xml": str(xml), "script": str(script)}
+
+
+def write_positions_pdb(path: str | os.PathLike[str], topology: Any, positions_nm: Any) -> str:
+    """Write ``topology`` at ``positions_nm`` (nm) as PDB (all atoms, input chain ids and numbers); returns the path."""
+    openmm = require_openmm()
+    from openmm import app, unit
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open(p, "w") as f:
+        app.PDBFile.writeFile(topology, [openmm.Vec3(*map(float, x)) for x in positions_nm] * unit.nanometer, f,
+                              keepIds=True)
+    return str(p)

@@ -32,10 +32,10 @@ from dnarod.md.join import Complex, o3p_report, pair_origins
 from dnarod.md.loads import PN_TO_KJ_MOL_NM, distribute_load
 from dnarod.md.quality import torsion_outliers
 from dnarod.structure import frames as fr
-from dnarod.units import ANGSTROM_NM
+from dnarod.units import ANGSTROM_NM, AVOGADRO_PER_MOL, BOLTZMANN_J_PER_K
 
 __all__ = ["require_openmm", "openmm_available", "build_system", "relax", "clashes", "GROUP_NAMES",
-           "DEFAULT_RESTRAINT_K", "SOLVENTS"]
+           "DEFAULT_RESTRAINT_K", "SOLVENTS", "short_md", "state_report"]
 
 DEFAULT_RESTRAINT_K = 1000.0
 """Base-pair centre restraint, kJ mol^-1 nm^-2."""
@@ -232,7 +232,9 @@ def clashes(topology: Any, pos_A: np.ndarray, cutoff_A: float = CLASH_A) -> list
     return out
 
 
-def _state_report(cx: Complex, built: dict[str, Any], ctx: Any, groups: set[int]) -> dict[str, Any]:
+def state_report(cx: Complex, built: dict[str, Any], ctx: Any, groups: set[int]) -> dict[str, Any]:
+    """Geometry and energy report of the state in ``ctx`` (keys as in :func:`relax`'s ``before``/``after``,
+    plus ``positions_A``)."""
     from openmm import unit
 
     pos_A = np.array(ctx.getState(getPositions=True).getPositions().value_in_unit(unit.angstrom))
@@ -292,7 +294,7 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
     ctx = openmm.Context(system, openmm.VerletIntegrator(0.001 * unit.picosecond), plat, props)
     ctx.setPositions(built["positions"])
     ctx.applyConstraints(1e-6)
-    before = _state_report(cx, built, ctx, groups)
+    before = state_report(cx, built, ctx, groups)
 
     class Counter(openmm.MinimizationReporter):
         n = 0
@@ -318,7 +320,7 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
         ctx.applyConstraints(1e-6)
         del mctx
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    after = _state_report(cx, built, ctx, groups) if minimise else before
+    after = state_report(cx, built, ctx, groups) if minimise else before
     pos_nm = after["positions_A"] * ANGSTROM_NM
     for rep in (before, after):
         rep.pop("positions_A", None)
@@ -326,3 +328,70 @@ def relax(cx: Complex, *, solvent: str = "obc2", restraint_k: float = DEFAULT_RE
             "minimise_s": dt, "minimise_cpu_s": cpu, "threads": int(plat.getPropertyValue(ctx, "Threads")),
             "solvent": solvent, "restraint_k_kJ_mol_nm2": float(restraint_k),
             "cutoff_nm": cutoff_nm, "topology": built["topology"], "positions_nm": pos_nm, "system": system}
+
+
+def short_md(cx: Complex, relaxed: dict[str, Any], ps: float, *, temperature_K: float = 298.15,
+             friction_per_ps: float = 1.0, step_fs: float = 2.0, seed: int = 1, threads: int | None = None
+             ) -> dict[str, Any]:
+    """Short restrained Langevin dynamics (``LangevinMiddleIntegrator``, CPU platform) from a minimised state.
+
+    Parameters
+    ----------
+    cx : Complex
+    relaxed : dict
+        A :func:`relax` result: its ``system`` (X-H bonds constrained, restraints and loads as built) and
+        ``positions_nm`` are the start; velocities are drawn at ``temperature_K`` with ``seed``.
+    ps : float
+        Simulated time, ps (> 0).
+    temperature_K, friction_per_ps, step_fs : float
+        Thermostat temperature (K), Langevin friction (1/ps), time step (fs).
+    seed : int
+        Seed of the velocities and of the integrator's noise (OpenMM's CPU platform is deterministic for a
+        given seed and thread count).
+
+    Returns
+    -------
+    dict
+        ``after``: the report of :func:`relax`'s states at the end of the run (O3'-P, torsion outliers,
+        clashes, pair deviations, energies); ``ps``, ``steps``, ``md_s`` (wall), ``md_cpu_s``,
+        ``temperature_K``, ``mean_temperature_K`` (kinetic, second half of the run), ``positions_nm``.
+    """
+    openmm = require_openmm()
+    from openmm import unit
+
+    from dnarod import _validate as V
+
+    V.positive("ps", ps, "ps")
+    V.positive("temperature_K", temperature_K, "K")
+    V.positive("step_fs", step_fs, "fs")
+    system = relaxed["system"]
+    steps = max(1, int(round(ps * 1000.0 / step_fs)))
+    integ = openmm.LangevinMiddleIntegrator(temperature_K * unit.kelvin, friction_per_ps / unit.picosecond,
+                                            step_fs * unit.femtosecond)
+    integ.setRandomNumberSeed(int(seed))
+    plat = openmm.Platform.getPlatformByName("CPU")
+    props = {"Threads": str(int(threads))} if threads else {}
+    ctx = openmm.Context(system, integ, plat, props)
+    ctx.setPositions(np.asarray(relaxed["positions_nm"], float) * unit.nanometer)
+    ctx.applyConstraints(1e-6)
+    ctx.setVelocitiesToTemperature(temperature_K * unit.kelvin, int(seed))
+    dof = 3 * system.getNumParticles() - system.getNumConstraints() - 3
+    t0, c0 = time.perf_counter(), time.process_time()
+    temps = []
+    chunk = max(1, steps // 20)
+    done = 0
+    while done < steps:
+        n = min(chunk, steps - done)
+        integ.step(n)
+        done += n
+        if done > steps // 2:
+            ke = ctx.getState(getEnergy=True).getKineticEnergy().value_in_unit(unit.kilojoule_per_mole)
+            temps.append(2 * ke / (dof * BOLTZMANN_J_PER_K * AVOGADRO_PER_MOL * 1e-3))
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    groups = {g for g in {f.getForceGroup() for f in system.getForces()} if g in GROUP_NAMES}
+    built = {"topology": relaxed["topology"]}
+    after = state_report(cx, built, ctx, groups)
+    pos_nm = after.pop("positions_A") * ANGSTROM_NM
+    return {"after": after, "ps": steps * step_fs / 1000.0, "steps": steps, "md_s": dt, "md_cpu_s": cpu,
+            "temperature_K": temperature_K, "mean_temperature_K": float(np.mean(temps)) if temps else None,
+            "seed": int(seed), "positions_nm": pos_nm}
