@@ -23,6 +23,9 @@ def lac_build_cmd(
     md_ps: float = typer.Option(0.0, "--md-ps", help="Short restrained Langevin MD after the minimisation, ps "
                                 "(implies --relax; 2-fs steps, 298.15 K)."),
     md_seed: int = typer.Option(1, "--md-seed", help="Seed of the MD velocities and noise."),
+    cap: bool = typer.Option(False, "--cap", help="Loop with the CAP mimic, and CAP (from --cap-pdb) placed on its "
+                             "site."),
+    cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help="With --cap: the 1CGP entry (protein + DNA)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary file."),
     out: Path = typer.Option(Path("lac_complex"), "--out", help="Output directory."),
 ) -> None:
@@ -35,11 +38,13 @@ def lac_build_cmd(
     from dnarod.lac import solve_loop
     from dnarod.md.build import build_complex
 
+    if cap and cap_pdb is None:
+        fail("--cap needs --cap-pdb FILE (the 1CGP entry, e.g. ../shared/reference/structures/1cgp.pdb)")
     with user_errors():
-        sol, _ = solve_loop(loop, progress=lambda m: console.print(m))
+        sol, _ = solve_loop(loop, cap=cap, progress=lambda m: console.print(m))
         rep = build_complex(sol, protein, out, do_relax=do_relax, solvent=solvent, restraint_k=restraint_k,
                             cutoff_nm=cutoff_nm, max_iterations=max_iterations, threads=threads, md_ps=md_ps,
-                            md_seed=md_seed, json_path=json_path)
+                            md_seed=md_seed, cap_pdb=cap_pdb if cap else None, json_path=json_path)
     report_build(rep, out, json_path)
 
 
@@ -50,6 +55,10 @@ def report_build(rep: dict, out: Path, json_path: Path | None) -> None:
     if rep.get("relaxed"):
         console.print(f"minimised: {rep['iterations']} iterations, {rep['minimise_s']:.1f} s wall, "
                       f"{rep['minimise_cpu_s']:.1f} s CPU, {rep['threads']} threads")
+    if "cap" in rep:
+        c = rep["cap"]
+        console.print(f"CAP placed: {c['pairs_fitted']} pairs fitted, rmsd {c['fit_rmsd_A']:.2f} A; loop atoms "
+                      f"within 2.2 A of CAP {c['clashes_with_loop']}, other atoms {c['clashes_with_rest']}")
     if "md" in rep:
         m = rep["md"]
         console.print(f"MD: {m['ps']} ps ({m['steps']} steps) in {m['md_s']:.1f} s, mean T {m['mean_temperature_K']:.1f} K; "

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod.md.cap import place_cap
 from dnarod.md.export import write_openmm_files, write_positions_pdb
 from dnarod.md.join import clamped_complex, join_loop
 from dnarod.md.loads import PN_TO_KJ_MOL_NM
@@ -63,6 +64,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                   restraint_k: float = DEFAULT_RESTRAINT_K, cutoff_nm: float | None = 1.0,
                   max_iterations: int = 0, tolerance_kJ_mol_nm: float = 10.0, threads: int | None = None,
                   md_ps: float = 0.0, md_seed: int = 1, temperature_K: float = 298.15,
+                  cap_pdb: str | os.PathLike[str] | None = None, cap_side: str | None = None,
                   json_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Join, (relax), export, report.
 
@@ -74,7 +76,9 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     model's value), ``applied_force_pN`` / ``applied_torque_pN_nm`` (resultants per clamp, read back from the
     exported System), and the details. ``md_ps > 0`` adds a short restrained Langevin run of the complex after
     the minimisation (which it implies): ``md`` in the JSON (its end state, time, temperature) and
-    ``complex/complex_md.pdb``.
+    ``complex/complex_md.pdb``. ``cap_pdb`` (1CGP) places CAP on the loop's CAP site
+    (:func:`dnarod.md.cap.place_cap`; ``cap_side`` default: the solution's ``problem.meta["cap_side"]``);
+    the JSON gains ``cap`` (fit and clashes as placed). The clamped system has no CAP (it has no loop).
     """
     from dnarod import _validate as V
 
@@ -83,6 +87,10 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     t0 = time.perf_counter()
     out = Path(out_dir)
     cx = join_loop(protein, solution, sequence)
+    cap_rep = None
+    if cap_pdb is not None:
+        side = cap_side or (getattr(solution, "problem", None) and solution.problem.meta.get("cap_side")) or "start"
+        cx, cap_rep = place_cap(cx, cap_pdb, side=side)
     built = build_system(cx, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm)
     res = relax(cx, built=built, max_iterations=max_iterations, tolerance_kJ_mol_nm=tolerance_kJ_mol_nm,
                 threads=threads, minimise=do_relax)
@@ -115,6 +123,8 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                 "loads": applied, "clamped_atoms": cb["system"].getNumParticles(),
                 "join": {k: v for k, v in cx.report.items() if k not in ("residue_map", "o3p")},
                 "files": files, "elapsed_s": time.perf_counter() - t0})
+    if cap_rep is not None:
+        rep["cap"] = cap_rep
     if md is not None:
         rep["md"] = {**{k: v for k, v in md.items() if k not in ("after", "positions_nm")},
                      "after": _summary(md["after"])}

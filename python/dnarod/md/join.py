@@ -41,7 +41,8 @@ from dnarod.structure import pdbio
 from dnarod.structure.rebuild import atomic_records, frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
-__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report"]
+__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report", "protein_records", "pair_origins",
+           "clamped_complex", "duplex_complex"]
 
 LAC_JOINED_SEQUENCE = "A" + LOOP_SEQUENCE_76
 """The 78 new base pairs between the LacA operators' terminal pairs with the ``extend`` convention (79 steps):
@@ -151,6 +152,16 @@ def _truncate(recs: list[Record], truncated: list[str]) -> list[Record]:
     truncated.append(f"{recs[0][0]}{recs[0][2]}{name}->{new}")
     keep = {"N", "CA", "C", "O", "OXT"} | ({"CB"} if new == "ALA" else set())
     return [(r[0], new, r[2], r[3], r[4], r[5]) for r in recs if r[3] in keep]
+
+
+def protein_records(path: str | os.PathLike[str]) -> tuple[list[Record], list[str], list[str]]:
+    """Amino-acid residues of a structure file, prepared for the force field as in :func:`join_loop` (OXT
+    added, incomplete side chains truncated); returns ``(records, dropped, truncated)``."""
+    nts = pdbio.read_nucleotides(path)
+    dropped: list[str] = []
+    truncated: list[str] = []
+    recs = _protein_records(pdbio.read_structure(path), {(n.chain, n.resnum) for n in nts}, dropped, truncated)
+    return recs, dropped, truncated
 
 
 def _protein_records(structure: Any, dna_keys: set[tuple[str, int]], dropped: list[str],
@@ -340,10 +351,12 @@ def join_loop(structure_path: str | os.PathLike[str], solution: Any, sequence: s
         part = "bound_start" if k == k0 else "bound_end" if k == k1 else "other"
         for p in d.pairs:
             pairs.append({"strand1": new_id[(p.n1.chain, p.n1.resnum)], "strand2": new_id[(p.n2.chain, p.n2.resnum)],
-                          "base": p.n1.base, "target_A": p.origin.copy(), "part": part, "label": p.label})
+                          "base": p.n1.base, "target_A": p.origin.copy(), "target_R": p.R.copy(), "part": part,
+                          "label": p.label})
     for j in range(m):
         pairs.append({"strand1": new_id[("loop1", j + 1)], "strand2": new_id[("loop2", m - j)], "base": seq[j],
-                      "target_A": o_new[j].copy(), "part": "loop", "label": f"loop{j + 1}"})
+                      "target_A": o_new[j].copy(), "target_R": R_new[j].copy(), "part": "loop",
+                      "label": f"loop{j + 1}"})
     st = pdbio.read_structure(structure_path)
     dropped: list[str] = []
     truncated: list[str] = []
