@@ -41,7 +41,7 @@ from dnarod.structure import pdbio
 from dnarod.structure.rebuild import atomic_records, frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
-__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report", "protein_records", "pair_origins",
+__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report", "protein_records", "pair_origins", "pair_frames",
            "clamped_complex", "duplex_complex"]
 
 LAC_JOINED_SEQUENCE = "A" + LOOP_SEQUENCE_76
@@ -106,7 +106,8 @@ def _match_end(point_A: np.ndarray, d3: np.ndarray, ends: list[tuple[int, int, p
         raise ValueError(f"the rod's {which} point is not on the axis of a bound duplex: nearest terminal pair "
                          f"{best[2].label} is {along:.2f} A along d3 and {perp:.2f} A off it (need < 1 A off, "
                          f"a whole or half number of 3.4-A rises along)")
-    return best[0], best[1], best[2], max(0.0, e)
+    # snap to the half-number checked above: a rounding-level e would put a duplicate node on the rod
+    return best[0], best[1], best[2], max(0.0, round(2 * e) / 2)
 
 
 def _last_in_chain(nts: list[pdbio.Nucleotide]) -> dict[str, int]:
@@ -411,21 +412,27 @@ def o3p_report(records: list[Record], pairs: list[dict[str, Any]]) -> dict[str, 
     return out
 
 
-def pair_origins(records: list[Record], pairs: list[dict[str, Any]]) -> np.ndarray:
-    """(P, 3) base-pair origins (Angstrom) fitted to the atoms of ``records`` (Olson 2001 frames, as in
-    :mod:`dnarod.structure.pdbio`), in the order of ``pairs``."""
+def pair_frames(records: list[Record], pairs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """Base-pair frames fitted to the atoms of ``records`` (Olson 2001, as in :mod:`dnarod.structure.pdbio`):
+    ``(R (P, 3, 3), origins (P, 3) Angstrom)`` in the order of ``pairs``."""
     from dnarod.data import standard_base
 
     atoms: dict[tuple[str, int], dict[str, np.ndarray]] = {}
     for ch, _, num, name, xyz, _ in records:
         atoms.setdefault((ch, num), {})[name] = np.asarray(xyz, float)
+    R = np.zeros((len(pairs), 3, 3))
     out = np.zeros((len(pairs), 3))
     for k, p in enumerate(pairs):
         b1, b2 = p["base"], COMPLEMENT[p["base"]]
         R1, o1, _ = fr.base_frame(standard_base(b1), atoms[p["strand1"]], fr.ring_atoms(b1))
         R2, o2, _ = fr.base_frame(standard_base(b2), atoms[p["strand2"]], fr.ring_atoms(b2))
-        out[k] = fr.pair_frame(R1, o1, R2, o2)[1]
-    return out
+        R[k], out[k] = fr.pair_frame(R1, o1, R2, o2)
+    return R, out
+
+
+def pair_origins(records: list[Record], pairs: list[dict[str, Any]]) -> np.ndarray:
+    """(P, 3) base-pair origins (Angstrom) fitted to the atoms of ``records`` (:func:`pair_frames`)."""
+    return pair_frames(records, pairs)[1]
 
 
 def clamped_complex(structure_path: str | os.PathLike[str], solution: Any) -> Complex:

@@ -1,0 +1,141 @@
+"""One iteration of the seed paper's outlook: the rod's loads on the protein, a short MD, re-fit, re-solve.
+
+Steps (docs/md.md)
+------------------
+1. The clamped complex (protein + bound DNA, no loop; :func:`dnarod.md.join.clamped_complex`) carries the rod's
+   end loads as constant forces on the terminal pairs (:mod:`dnarod.md.loads`); no base-pair restraints (the
+   operators must be free to move). It is minimised and then run for ``ps`` of Langevin dynamics.
+2. Rigid-body motion is removed: the final structure is superposed on the initial one by the protein's CA atoms
+   (all heavy atoms when there is no protein). The rod's loads sum to zero force and zero moment (the rod is in
+   equilibrium), so the drift is thermal only.
+3. The terminal pairs' frames are re-fitted (Olson 2001, :func:`dnarod.md.join.pair_frames`); each rod end moves
+   with the rigid motion of its terminal pair (``r -> dR (r - o) + o'``, frame ``-> dR frame``,
+   ``dR = R' R^T``), so the ideal B-DNA extension between a terminal pair and the clamp point (the lac ``extend``
+   convention) moves with it.
+4. The rod is re-solved (:func:`dnarod.rod.solver.solve`, the old solution as the guess) and the report says how
+   far the end frames (A, deg), the loop energy (kT) and the end loads (pN, pN nm) moved.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from dnarod.geometry import quat_from_matrix, quat_to_matrix
+from dnarod.md.join import clamped_complex, pair_frames
+from dnarod.md.system import build_system, relax, require_openmm, short_md
+from dnarod.rod.problem import BoundaryConditions, ClampedEnd
+from dnarod.rod.solver import solve
+from dnarod.units import ANGSTROM_NM
+
+__all__ = ["moved_ends", "outlook_iteration"]
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R, t minimising |R a + t - b| (rows are points)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cb - R @ ca
+
+
+def _records_at(topology: Any, pos_A: np.ndarray) -> list[tuple]:
+    return [(a.residue.chain.id, a.residue.name, int(a.residue.id), a.name, pos_A[a.index],
+             a.element.symbol if a.element is not None else a.name[0]) for a in topology.atoms()]
+
+
+def moved_ends(bc: BoundaryConditions, R_before: np.ndarray, o_before_A: np.ndarray, R_after: np.ndarray,
+               o_after_A: np.ndarray) -> tuple[BoundaryConditions, list[dict[str, Any]]]:
+    """Clamped ends moved with the rigid motions of their terminal base pairs.
+
+    Parameters
+    ----------
+    bc : BoundaryConditions
+        The rod's ends (nm), start then end.
+    R_before, R_after : (2, 3, 3) arrays
+        Frames of the start's and the end's terminal pairs before and after.
+    o_before_A, o_after_A : (2, 3) arrays
+        Their origins, Angstrom.
+
+    Returns
+    -------
+    (BoundaryConditions, list of dict)
+        The moved ends (``r -> dR (r - o) + o'``, frame ``-> dR frame``, ``dR = R' R^T``) and per end
+        ``shift_A`` (pair origin), ``rotation_deg`` (angle of dR), ``clamp_shift_A``.
+    """
+    out, rep = [], []
+    for k, end in enumerate((bc.start, bc.end)):
+        dR = R_after[k] @ R_before[k].T
+        r_new = (dR @ (end.r_nm / ANGSTROM_NM - o_before_A[k]) + o_after_A[k]) * ANGSTROM_NM
+        out.append(ClampedEnd(r_new, quat_from_matrix(dR @ quat_to_matrix(end.q))))
+        ang = math.degrees(math.acos(float(np.clip((np.trace(dR) - 1) / 2, -1, 1))))
+        rep.append({"shift_A": float(np.linalg.norm(o_after_A[k] - o_before_A[k])), "rotation_deg": ang,
+                    "clamp_shift_A": float(np.linalg.norm(r_new - end.r_nm) / ANGSTROM_NM)})
+    return BoundaryConditions(out[0], out[1]), rep
+
+
+def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: float = 1.0, seed: int = 1,
+                      threads: int | None = None, solvent: str = "vacuum", cutoff_nm: float | None = 1.0,
+                      temperature_K: float = 298.15, max_iterations: int = 0) -> dict[str, Any]:
+    """Loads on the protein -> short MD -> re-fitted end frames -> re-solved rod; how far everything moved.
+
+    Parameters
+    ----------
+    solution : RodSolution
+        The loop (nm, in the structure's frame), with its problem (re-solved with moved ends).
+    protein : path
+        Structure with the two bound duplexes the rod ends extend (as for :func:`dnarod.md.join.join_loop`).
+    ps : float
+        Length of the loaded Langevin run, ps.
+    seed, threads, solvent, cutoff_nm, temperature_K, max_iterations :
+        As :func:`dnarod.md.system.short_md` / :func:`dnarod.md.system.relax`.
+
+    Returns
+    -------
+    dict
+        ``ends``: per rod end the move of its terminal pair after the rigid-body fit (``shift_A``,
+        ``rotation_deg``) and of the clamp (``clamp_shift_A``); ``energy_kT`` (``before``, ``after``,
+        ``change``); ``end_forces_pN`` / ``end_torques_pN_nm`` (``before``, ``after``, and the norms of the
+        changes ``force_change_pN``, ``torque_change_pN_nm``); ``md`` (steps, time, temperature);
+        ``fit_rmsd_A`` (rigid-body fit); ``atoms``; ``solution`` (the re-solved RodSolution, not JSON).
+    """
+    require_openmm()
+    t0 = time.perf_counter()
+    cl = clamped_complex(protein, solution)
+    built = build_system(cl, solvent=solvent, restraint_k=0.0, loads=True, cutoff_nm=cutoff_nm)
+    relaxed = relax(cl, built=built, threads=threads, max_iterations=max_iterations)
+    md = short_md(cl, relaxed, ps, temperature_K=temperature_K, seed=seed, threads=threads)
+    top = built["topology"]
+    pos0 = relaxed["positions_nm"] / ANGSTROM_NM  # the minimised start, Angstrom
+    pos1 = md["positions_nm"] / ANGSTROM_NM
+    ca = [a.index for a in top.atoms() if a.name == "CA" and not a.residue.name.startswith("D")]
+    if len(ca) < 3:
+        ca = [a.index for a in top.atoms() if a.element is not None and a.element.symbol != "H"]
+    Rf, tf = _kabsch(pos1[ca], pos0[ca])
+    pos1 = pos1 @ Rf.T + tf
+    fit_rmsd = float(np.sqrt(np.mean(np.sum((pos1[ca] - pos0[ca]) ** 2, axis=1))))
+    pairs = [cl.pairs[c["pair"]] for c in cl.clamps]
+    Ra, oa = pair_frames(_records_at(top, pos0), pairs)
+    Rb, ob = pair_frames(_records_at(top, pos1), pairs)
+    new_bc, ends = moved_ends(solution.problem.bc, Ra, oa, Rb, ob)
+    for e, p in zip(ends, pairs):
+        e["pair"] = p["label"]
+    problem = solution.problem.replace(bc=new_bc)
+    new = solve(problem, solution)
+    F0, F1 = solution.end_forces_pN(), new.end_forces_pN()
+    T0, T1 = solution.end_torques_pN_nm(), new.end_torques_pN_nm()
+    return {"ends": ends, "fit_rmsd_A": fit_rmsd, "atoms": int(built["system"].getNumParticles()),
+            "energy_kT": {"before": float(solution.energy_kT), "after": float(new.energy_kT),
+                          "change": float(new.energy_kT - solution.energy_kT)},
+            "end_forces_pN": {"before": F0.tolist(), "after": F1.tolist(),
+                              "force_change_pN": np.linalg.norm(F1 - F0, axis=1).tolist()},
+            "end_torques_pN_nm": {"before": T0.tolist(), "after": T1.tolist(),
+                                  "torque_change_pN_nm": np.linalg.norm(T1 - T0, axis=1).tolist()},
+            "md": {k: v for k, v in md.items() if k not in ("after", "positions_nm")},
+            "minimise": {"iterations": relaxed["iterations"], "minimise_s": relaxed["minimise_s"]},
+            "elapsed_s": time.perf_counter() - t0, "solution": new}
