@@ -101,3 +101,17 @@ def test_outlook_iteration_tiny(arc_case):
     dF = np.linalg.norm(new.end_forces_pN() - sol.end_forces_pN(), axis=1)
     assert np.allclose(dF, rep["end_forces_pN"]["force_change_pN"])
     assert rep["energy_kT"]["change"] == pytest.approx(new.energy_kT - sol.energy_kT)
+
+
+def test_build_complex_runs_the_outlook_iteration(arc_case, tmp_path):
+    pytest.importorskip("openmm", reason="OpenMM is not installed (optional extra: pip install 'dnarod[md]')")
+    import json
+
+    from dnarod.md.build import build_complex
+
+    path, sol, _ = arc_case
+    build_complex(sol, path, tmp_path / "out", outlook_ps=0.02, threads=1, json_path=tmp_path / "r.json")
+    o = json.loads((tmp_path / "r.json").read_text())["outlook"]
+    assert o["md"]["steps"] == 10 and len(o["ends"]) == 2
+    assert o["energy_kT"]["before"] == pytest.approx(sol.energy_kT)
+    assert np.allclose(o["end_forces_pN"]["before"], sol.end_forces_pN())

@@ -23,6 +23,8 @@ def lac_build_cmd(
     md_ps: float = typer.Option(0.0, "--md-ps", help="Short restrained Langevin MD after the minimisation, ps "
                                 "(implies --relax; 2-fs steps, 298.15 K)."),
     md_seed: int = typer.Option(1, "--md-seed", help="Seed of the MD velocities and noise."),
+    outlook_ps: float = typer.Option(0.0, "--outlook-ps", help="One outlook iteration: the clamped complex with the "
+                                     "rod's loads run for this many ps, end frames re-fitted, rod re-solved."),
     cap: bool = typer.Option(False, "--cap", help="Loop with the CAP mimic, and CAP (from --cap-pdb) placed on its "
                              "site."),
     cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help="With --cap: the 1CGP entry (protein + DNA)."),
@@ -44,7 +46,8 @@ def lac_build_cmd(
         sol, _ = solve_loop(loop, cap=cap, progress=lambda m: console.print(m))
         rep = build_complex(sol, protein, out, do_relax=do_relax, solvent=solvent, restraint_k=restraint_k,
                             cutoff_nm=cutoff_nm, max_iterations=max_iterations, threads=threads, md_ps=md_ps,
-                            md_seed=md_seed, cap_pdb=cap_pdb if cap else None, json_path=json_path)
+                            md_seed=md_seed, cap_pdb=cap_pdb if cap else None, outlook_ps=outlook_ps,
+                            json_path=json_path)
     report_build(rep, out, json_path)
 
 
@@ -64,6 +67,12 @@ def report_build(rep: dict, out: Path, json_path: Path | None) -> None:
         console.print(f"MD: {m['ps']} ps ({m['steps']} steps) in {m['md_s']:.1f} s, mean T {m['mean_temperature_K']:.1f} K; "
                       f"after: O3'-P {m['after']['o3p_bond_min_A']:.3f}-{m['after']['o3p_bond_max_A']:.3f} A, "
                       f"clashes {m['after']['clashes']}")
+    if "outlook" in rep:
+        o = rep["outlook"]
+        moves = "; ".join(f"{e['pair']} {e['shift_A']:.2f} A {e['rotation_deg']:.2f} deg" for e in o["ends"])
+        console.print(f"outlook iteration ({o['md']['ps']} ps loaded): ends moved {moves}; loop energy "
+                      f"{o['energy_kT']['before']:.2f} -> {o['energy_kT']['after']:.2f} kT; force change "
+                      f"{', '.join(f'{x:.2f}' for x in o['end_forces_pN']['force_change_pN'])} pN")
     if json_path is not None:
         console.print(f"wrote {json_path}")
 

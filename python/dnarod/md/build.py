@@ -65,6 +65,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                   max_iterations: int = 0, tolerance_kJ_mol_nm: float = 10.0, threads: int | None = None,
                   md_ps: float = 0.0, md_seed: int = 1, temperature_K: float = 298.15,
                   cap_pdb: str | os.PathLike[str] | None = None, cap_side: str | None = None,
+                  outlook_ps: float = 0.0,
                   json_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Join, (relax), export, report.
 
@@ -79,10 +80,13 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     ``complex/complex_md.pdb``. ``cap_pdb`` (1CGP) places CAP on the loop's CAP site
     (:func:`dnarod.md.cap.place_cap`; ``cap_side`` default: the solution's ``problem.meta["cap_side"]``);
     the JSON gains ``cap`` (fit and clashes as placed). The clamped system has no CAP (it has no loop).
+    ``outlook_ps > 0`` adds one outlook iteration (:func:`dnarod.md.iterate.outlook_iteration`, a loaded run of
+    that length): ``outlook`` in the JSON.
     """
     from dnarod import _validate as V
 
     V.nonnegative("md_ps", md_ps, "ps")
+    V.nonnegative("outlook_ps", outlook_ps, "ps")
     do_relax = do_relax or md_ps > 0
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -125,6 +129,13 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                 "files": files, "elapsed_s": time.perf_counter() - t0})
     if cap_rep is not None:
         rep["cap"] = cap_rep
+    if outlook_ps > 0:
+        from dnarod.md.iterate import outlook_iteration
+
+        it = outlook_iteration(solution, protein, ps=outlook_ps, seed=md_seed, threads=threads, solvent=solvent,
+                               cutoff_nm=cutoff_nm, temperature_K=temperature_K)
+        it.pop("solution")
+        rep["outlook"] = it
     if md is not None:
         rep["md"] = {**{k: v for k, v in md.items() if k not in ("after", "positions_nm")},
                      "after": _summary(md["after"])}
