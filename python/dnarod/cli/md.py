@@ -64,7 +64,8 @@ def report_build(rep: dict, out: Path, json_path: Path | None) -> None:
                       f"within 2.2 A of CAP {c['clashes_with_loop']}, other atoms {c['clashes_with_rest']}")
     if "md" in rep:
         m = rep["md"]
-        console.print(f"MD: {m['ps']} ps ({m['steps']} steps) in {m['md_s']:.1f} s, mean T {m['mean_temperature_K']:.1f} K; "
+        console.print(f"MD: {m['ps']} ps ({m['steps']} steps) in {m['md_s']:.1f} s, "
+                      f"mean T {m['mean_temperature_K']:.1f} K; "
                       f"after: O3'-P {m['after']['o3p_bond_min_A']:.3f}-{m['after']['o3p_bond_max_A']:.3f} A, "
                       f"clashes {m['after']['clashes']}")
     if "outlook" in rep:

@@ -97,12 +97,13 @@ def build_cmd(
                                                           "with the built DNA; the rod must be in its coordinates."),
     keep_ends: bool = typer.Option(False, "--keep-ends", help="With --join: keep the rod's first and last pair "
                                                               "(default: drop them, they are the segments' end pairs)."),
-    protein: Path | None = typer.Option(None, "--protein", help="MD hand-off (needs OpenMM, dnarod[md]): join the loop "
-                                        "to the two bound duplexes of this structure as continuous strands, write the "
-                                        "complex, its OpenMM System and the clamped system with the rod's loads into "
-                                        "--out (a directory); docs/md.md."),
+    protein: Path | None = typer.Option(None, "--protein", help="MD hand-off (needs OpenMM, dnarod[md]): join the "
+                                        "loop to the two bound duplexes of this structure as continuous strands, "
+                                        "write the complex, its OpenMM System and the clamped system with the rod's "
+                                        "loads into --out (a directory); docs/md.md."),
     do_relax: bool = typer.Option(False, "--relax", help="With --protein: restrained minimisation (OpenMM, CPU)."),
-    md_ps: float = typer.Option(0.0, "--md-ps", help="With --protein: short restrained Langevin MD, ps (implies --relax)."),
+    md_ps: float = typer.Option(0.0, "--md-ps", help="With --protein: short restrained Langevin MD, ps "
+                                "(implies --relax)."),
     threads: int | None = typer.Option(None, "--threads", help="With --protein: OpenMM CPU threads."),
 ) -> None:
     """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist);

@@ -41,7 +41,8 @@ from dnarod.structure import pdbio
 from dnarod.structure.rebuild import atomic_records, frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
-__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report", "protein_records", "pair_origins", "pair_frames",
+__all__ = ["LAC_JOINED_SEQUENCE", "Complex", "join_loop", "o3p_report", "protein_records", "pair_origins",
+           "pair_frames",
            "clamped_complex", "duplex_complex"]
 
 LAC_JOINED_SEQUENCE = "A" + LOOP_SEQUENCE_76

@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TORSION_FAMILIES", "OUTLIER_SD", "TORSIONS", "backbone_torsions", "torsion_outliers", "dihedrals_deg", "sd_from_families"]
+__all__ = ["TORSION_FAMILIES", "OUTLIER_SD", "TORSIONS", "backbone_torsions", "torsion_outliers", "dihedrals_deg",
+           "sd_from_families"]
 
 TORSIONS = ("alpha", "beta", "gamma", "delta", "epsilon", "zeta", "chi")
 TORSION_FAMILIES: dict[str, dict[str, tuple[float, float]]] = {
@@ -140,5 +141,6 @@ def torsion_outliers(records: list[tuple], n_sd: float = OUTLIER_SD,
         worst.extend({"residue": d["residues"][i], "torsion": t, "value_deg": float(v[i]),
                       "sd_from_nearest": float(z[i])} for i in bad)
     worst.sort(key=lambda w: -w["sd_from_nearest"])
-    return {"n": n, "outliers": int(sum(per.values())), "per_torsion": per, "by_part": by_part, "worst": worst[:10], "n_sd": n_sd,
+    return {"n": n, "outliers": int(sum(per.values())), "per_torsion": per, "by_part": by_part,
+            "worst": worst[:10], "n_sd": n_sd,
             "reference": "Schneider, Neidle & Berman 1997 (A, BI, BII families)"}

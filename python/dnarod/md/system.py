@@ -247,7 +247,8 @@ def state_report(cx: Complex, built: dict[str, Any], ctx: Any, groups: set[int])
     for p, is_loop in zip(cx.pairs, loop):
         for key in (p["strand1"], p["strand2"]):
             parts[key] = "loop" if is_loop else "bound"
-    return {"o3p": o3p, "torsion_outliers": torsion_outliers(recs, parts=parts), "clashes": len(cl), "closest_clash_A": min((c[2] for c in cl), default=None),
+    return {"o3p": o3p, "torsion_outliers": torsion_outliers(recs, parts=parts), "clashes": len(cl),
+            "closest_clash_A": min((c[2] for c in cl), default=None),
             "rmsd_to_rod_A": float(np.sqrt(np.mean(dev[loop] ** 2))) if loop.any() else None,
             "rmsd_pairs_A": float(np.sqrt(np.mean(dev ** 2))), "max_pair_deviation_A": float(dev.max()),
             "energy_kJ_mol": _energies(ctx, groups), "positions_A": pos_A}
