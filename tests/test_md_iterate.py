@@ -94,8 +94,10 @@ def test_outlook_iteration_tiny(arc_case):
     rep = outlook_iteration(sol, path, ps=0.1, threads=1, seed=3)
     assert rep["md"]["steps"] == 50
     new = rep.pop("solution")
+    assert rep["frames"] == "segment"
     for e in rep["ends"]:
         assert 0 < e["shift_A"] < 3.0 and 0 < e["rotation_deg"] < 20.0
+        assert 0 < e["terminal_pair"]["shift_A"] < 3.0
     # the re-solved rod meets the moved clamps, and its loads are what the report says
     assert np.allclose(new.end_forces_pN(), rep["end_forces_pN"]["after"])
     dF = np.linalg.norm(new.end_forces_pN() - sol.end_forces_pN(), axis=1)
@@ -115,3 +117,11 @@ def test_build_complex_runs_the_outlook_iteration(arc_case, tmp_path):
     assert o["md"]["steps"] == 10 and len(o["ends"]) == 2
     assert o["energy_kT"]["before"] == pytest.approx(sol.energy_kT)
     assert np.allclose(o["end_forces_pN"]["before"], sol.end_forces_pN())
+
+
+def test_outlook_iteration_bad_frames(arc_case):
+    pytest.importorskip("openmm", reason="OpenMM is not installed (optional extra: pip install 'dnarod[md]')")
+    from dnarod.md.iterate import outlook_iteration
+
+    with pytest.raises(ValueError, match="frames"):
+        outlook_iteration(arc_case[1], arc_case[0], frames="middle")

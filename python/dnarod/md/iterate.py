@@ -8,10 +8,10 @@ Steps (docs/md.md)
 2. Rigid-body motion is removed: the final structure is superposed on the initial one by the protein's CA atoms
    (all heavy atoms when there is no protein). The rod's loads sum to zero force and zero moment (the rod is in
    equilibrium), so the drift is thermal only.
-3. The terminal pairs' frames are re-fitted (Olson 2001, :func:`dnarod.md.join.pair_frames`); each rod end moves
-   with the rigid motion of its terminal pair (``r -> dR (r - o) + o'``, frame ``-> dR frame``,
-   ``dR = R' R^T``), so the ideal B-DNA extension between a terminal pair and the clamp point (the lac ``extend``
-   convention) moves with it.
+3. The pairs' frames are re-fitted (Olson 2001, :func:`dnarod.md.join.pair_frames`); each rod end moves with
+   the rigid motion of its bound segment (least squares over its pairs; or of its terminal pair alone):
+   ``r -> dR (r - o) + o'``, frame ``-> dR frame``, so the ideal B-DNA extension between a terminal pair and
+   the clamp point (the lac ``extend`` convention) moves with it.
 4. The rod is re-solved (:func:`dnarod.rod.solver.solve`, the old solution as the guess) and the report says how
    far the end frames (A, deg), the loop energy (kT) and the end loads (pN, pN nm) moved.
 """
@@ -81,7 +81,8 @@ def moved_ends(bc: BoundaryConditions, R_before: np.ndarray, o_before_A: np.ndar
 
 def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: float = 1.0, seed: int = 1,
                       threads: int | None = None, solvent: str = "vacuum", cutoff_nm: float | None = 1.0,
-                      temperature_K: float = 298.15, max_iterations: int = 0) -> dict[str, Any]:
+                      temperature_K: float = 298.15, max_iterations: int = 0, frames: str = "segment"
+                      ) -> dict[str, Any]:
     """Loads on the protein -> short MD -> re-fitted end frames -> re-solved rod; how far everything moved.
 
     Parameters
@@ -94,6 +95,10 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
         Length of the loaded Langevin run, ps.
     seed, threads, solvent, cutoff_nm, temperature_K, max_iterations :
         As :func:`dnarod.md.system.short_md` / :func:`dnarod.md.system.relax`.
+    frames : {"segment", "terminal"}
+        How an end's motion is measured: the rigid motion of its whole bound segment (least squares on every
+        pair's origin and the points 5 A along d1 and d2; default, robust to the wobble of one pair) or of
+        the terminal pair alone.
 
     Returns
     -------
@@ -105,6 +110,9 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
         ``fit_rmsd_A`` (rigid-body fit); ``atoms``; ``solution`` (the re-solved RodSolution, not JSON).
     """
     require_openmm()
+    from dnarod import _validate as V
+
+    V.choice("frames", frames, ["segment", "terminal"])
     t0 = time.perf_counter()
     cl = clamped_complex(protein, solution)
     built = build_system(cl, solvent=solvent, restraint_k=0.0, loads=True, cutoff_nm=cutoff_nm)
@@ -120,16 +128,27 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
     pos1 = pos1 @ Rf.T + tf
     fit_rmsd = float(np.sqrt(np.mean(np.sum((pos1[ca] - pos0[ca]) ** 2, axis=1))))
     pairs = [cl.pairs[c["pair"]] for c in cl.clamps]
-    Ra, oa = pair_frames(_records_at(top, pos0), pairs)
-    Rb, ob = pair_frames(_records_at(top, pos1), pairs)
+    rec0, rec1 = _records_at(top, pos0), _records_at(top, pos1)
+    Ra, oa = pair_frames(rec0, pairs)
+    Rb, ob = pair_frames(rec1, pairs)
+    _, term = moved_ends(solution.problem.bc, Ra, oa, Rb, ob)
+    if frames == "segment":  # the rigid motion of each whole bound segment, applied to its terminal pair
+        for k, c in enumerate(cl.clamps):
+            seg = [p for p in cl.pairs if p["part"] == cl.pairs[c["pair"]]["part"]]
+            Sa, sa = pair_frames(rec0, seg)
+            Sb, sb = pair_frames(rec1, seg)
+            G, t = _kabsch(np.concatenate([sa, sa + 5.0 * Sa[:, :, 0], sa + 5.0 * Sa[:, :, 1]]),
+                           np.concatenate([sb, sb + 5.0 * Sb[:, :, 0], sb + 5.0 * Sb[:, :, 1]]))
+            Rb[k], ob[k] = G @ Ra[k], G @ oa[k] + t
     new_bc, ends = moved_ends(solution.problem.bc, Ra, oa, Rb, ob)
-    for e, p in zip(ends, pairs):
+    for e, p, tm in zip(ends, pairs, term):
         e["pair"] = p["label"]
+        e["terminal_pair"] = tm  # the terminal pair's own move (includes its thermal wobble)
     problem = solution.problem.replace(bc=new_bc)
     new = solve(problem, solution)
     F0, F1 = solution.end_forces_pN(), new.end_forces_pN()
     T0, T1 = solution.end_torques_pN_nm(), new.end_torques_pN_nm()
-    return {"ends": ends, "fit_rmsd_A": fit_rmsd, "atoms": int(built["system"].getNumParticles()),
+    return {"ends": ends, "frames": frames, "fit_rmsd_A": fit_rmsd, "atoms": int(built["system"].getNumParticles()),
             "energy_kT": {"before": float(solution.energy_kT), "after": float(new.energy_kT),
                           "change": float(new.energy_kT - solution.energy_kT)},
             "end_forces_pN": {"before": F0.tolist(), "after": F1.tolist(),
