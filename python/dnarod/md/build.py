@@ -3,7 +3,6 @@ loads, files and the JSON summary (``dnarod lac build``; keys in docs/md.md)."""
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod.io import write_json
 from dnarod.md.cap import place_cap
 from dnarod.md.export import write_openmm_files, write_positions_pdb
 from dnarod.md.join import clamped_complex, join_loop
@@ -93,7 +93,8 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     cx = join_loop(protein, solution, sequence)
     cap_rep = None
     if cap_pdb is not None:
-        side = cap_side or (getattr(solution, "problem", None) and solution.problem.meta.get("cap_side")) or "start"
+        problem = getattr(solution, "problem", None)
+        side = cap_side or (problem.meta.get("cap_side") if problem is not None else None) or "start"
         cx, cap_rep = place_cap(cx, cap_pdb, side=side)
     built = build_system(cx, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm)
     res = relax(cx, built=built, max_iterations=max_iterations, tolerance_kJ_mol_nm=tolerance_kJ_mol_nm,
@@ -140,7 +141,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
         rep["md"] = {**{k: v for k, v in md.items() if k not in ("after", "positions_nm")},
                      "after": _summary(md["after"])}
     if json_path is not None:
-        Path(json_path).write_text(json.dumps(rep, indent=2))
+        write_json(json_path, rep)
     return rep
 
 
