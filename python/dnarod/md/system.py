@@ -347,8 +347,8 @@ def short_md(cx: Complex, relaxed: dict[str, Any], ps: float, *, temperature_K: 
     temperature_K, friction_per_ps, step_fs : float
         Thermostat temperature (K), Langevin friction (1/ps), time step (fs).
     seed : int
-        Seed of the velocities and of the integrator's noise (OpenMM's CPU platform is deterministic for a
-        given seed and thread count).
+        Seed of the velocities and of the integrator's noise. Runs are not bit-reproducible: OpenMM's CPU
+        platform sums forces in thread order (the same inputs gave 588 and 627 minimiser iterations).
 
     Returns
     -------
