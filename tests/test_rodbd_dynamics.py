@@ -32,7 +32,7 @@ def test_kernel_gradient_matches_reference():
     q[0] = quat_normalize(rng.normal(size=4))
     for j in range(1, 7):
         q[j] = quat_mul(q[j - 1], quat_exp(rng.normal(scale=0.4, size=3)))
-    e, tau, f = kernel(model, 1e-6).elastic(q)
+    e, tau, f, _ = kernel(model, 1e-6).elastic(q)
     tau_ref, f_ref = gradient(model, q)
     assert e == pytest.approx(energy(model, q), rel=1e-12)
     assert np.allclose(tau, tau_ref, rtol=1e-10, atol=1e-10)
@@ -123,27 +123,67 @@ def _msd_coefficient(series, lag, dim_sum_axis=None):
     return d2.mean(axis=1)
 
 
-def test_centre_of_mass_and_spin_diffusion():
-    """The free-draining node centre diffuses with kT / ((N + 1) xi) exactly (internal forces sum to zero);
-    the collective spin of a stiff straight-ish rod with kT / (lambda_3 ds N) = kT / (lambda_3 L): the
-    rotational noise and spin friction of eq. 2.10. 4 sigma of the scatter over 16 trajectories."""
-    model = RodModel(n_segments=5, ds_nm=3.4, A1_pN_nm2=8 * A, A2_pN_nm2=8 * A, C_pN_nm2=8 * A,
+def _lag_pairs(a, lag):
+    return a[:, lag:], a[:, :-lag]
+
+
+def test_anisotropic_translation_spin_and_d1_rotation_of_a_stiff_rod():
+    """A nearly straight stiff rod (17 nm, A = C = 20 x DNA) with the anisotropic drag of RodModel: the node
+    centre moves along the rod axis with kT / ((N + 1) ds zeta_par) and across it with kT / ((N + 1) ds
+    zeta_perp) (exact for a straight rod: equal node mobilities); the collective spin diffuses with
+    kT / (lambda_3 L); and the body axis d1 decorrelates as a symmetric top, <d1(0).d1(t)> =
+    exp(-(D_r + D_spin) t), with D_r from <d3(0).d3(t)> = exp(-2 D_r t). Batch means over 16 trajectories,
+    4 sigma. A wrong rotational noise (e.g. missing the Leimkuhler-Matthews factor) fails the d1 check."""
+    model = RodModel(n_segments=5, ds_nm=3.4, A1_pN_nm2=20 * A, A2_pN_nm2=20 * A, C_pN_nm2=20 * A,
                      kappa0_per_nm=(0.0, 0.0, 0.0))
     m = 16
     x0, q0 = equilibrium_states(model, m, seed=2)
     lim = model.stability_limit_ns()
     dt = 0.1 * lim
-    r = simulate(model, 20_000 * dt, dt_ns=dt, record_every=20, trajectories=m, seed=8, start=(x0, q0))
-    t_rec = 20 * dt
-    lag = 10
-    dc = _msd_coefficient(r.com_nm(), lag, dim_sum_axis=-1) / (6 * lag * t_rec)
-    d_com = model.kT / ((model.n_segments + 1) * model.bead_friction)
-    assert abs(dc.mean() - d_com) < 4 * dc.std(ddof=1) / math.sqrt(m), (dc.mean() / d_com)
-    ds_ = _msd_coefficient(r.spin_angle(), lag) / (2 * lag * t_rec)
+    rec = 40
+    r = simulate(model, 150.0, dt_ns=dt, record_every=rec, trajectories=m, seed=8, start=(x0, q0))
+    t_rec = rec * dt
+    n1 = model.n_segments + 1
+    xi_par, xi_perp = model.bead_friction_par_perp
+    assert xi_perp / xi_par > 1.3  # the slender-body anisotropy of this 17-nm cylinder
+    # translation along and across the axis at the start of each window
+    lag = int(round(2.0 / t_rec))
+    com = r.com_nm()
+    axis = r.positions[:, :, -1] - r.positions[:, :, 0]
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    later, earlier = _lag_pairs(com, lag)
+    d = later - earlier
+    e0 = axis[:, :-lag]
+    dpar2 = np.sum(d * e0, -1) ** 2
+    dperp2 = np.sum(d * d, -1) - dpar2
+    t = lag * t_rec
+    for meas, expect in ((dpar2.mean(1) / (2 * t), model.kT / (n1 * xi_par)),
+                         (dperp2.mean(1) / (4 * t), model.kT / (n1 * xi_perp))):
+        se = meas.std(ddof=1) / math.sqrt(m)
+        assert abs(meas.mean() - expect) < 4 * se, (meas.mean() / expect, se / expect)
+        assert se / expect < 0.06
+    # the two are resolved apart
+    assert model.kT / (n1 * xi_par) - model.kT / (n1 * xi_perp) > 8 * se
+    # spin
+    lag_s = int(round(1.0 / t_rec))
+    ds_ = _msd_coefficient(r.spin_angle(), lag_s) / (2 * lag_s * t_rec)
     d_spin = model.kT / (model.lambda3 * model.length_nm)
     se = ds_.std(ddof=1) / math.sqrt(m)
     assert abs(ds_.mean() - d_spin) < 4 * se, (ds_.mean() / d_spin, se / d_spin)
-    assert se / d_spin < 0.03
+    # d1 about d3: symmetric-top correlation
+    R = quat_to_matrix(r.frames)
+    lag_r = int(round(25.0 / t_rec))
+    c = {}
+    for col in (0, 2):
+        u = R[..., :, col]
+        a, b = _lag_pairs(u, lag_r)
+        c[col] = np.sum(a * b, -1).mean(axis=(1, 2))  # per trajectory
+    tr = lag_r * t_rec
+    d_r = -np.log(c[2].mean()) / (2 * tr)
+    pred = math.exp(-(d_r + d_spin) * tr)
+    se = c[0].std(ddof=1) / math.sqrt(m)
+    assert abs(c[0].mean() - pred) < 4 * se, (c[0].mean(), pred, se)
+    assert d_spin * tr > 0.25 and se < 0.035
 
 
 @pytest.mark.slow
@@ -177,3 +217,28 @@ def test_tangent_correlation_of_twisted_anisotropic_rod():
         se = c.std(ddof=1) / math.sqrt(m)
         assert abs(c.mean() - ex[k]) < 4 * se, (k, c.mean(), ex[k], se)
     assert se < 0.05
+
+
+class _StronglyAnisotropic(RodModel):
+    """xi_par = xi_perp / 4: an exaggerated drag anisotropy, so that a wrong Ito drift or Fixman metric of the
+    configuration-dependent mobility would show."""
+
+    @property
+    def bead_friction_par_perp(self):
+        return 0.25 * self.bead_friction, self.bead_friction
+
+
+def test_equipartition_with_strongly_anisotropic_drag():
+    """Four 10-bp segments with xi_par = xi_perp / 4 (node mobility depends on the node tangents): the
+    stationary strains equal the exact Haar-weighted expectation within 4 sigma (batch means over 16
+    trajectories, resolution 0.3-0.5 %): the projection along M C^T and the Ito drift kT div M (only at the
+    free end nodes, src/rodbd/constraints.rs) keep the Boltzmann distribution. The Fixman term
+    (kT/2) ln det(C M C^T) is small for this short stiff rod (switching it off moves bend1 by -0.5 %, not
+    resolved); its formula is tested against finite differences in src/rodbd/tests.rs."""
+    base = _coarse(1.0, n=4)
+    model = _StronglyAnisotropic(n_segments=4, ds_nm=3.4, A1_pN_nm2=base.A1_pN_nm2, A2_pN_nm2=base.A2_pN_nm2,
+                                 kappa0_per_nm=(0.0, 0.0, 0.0))
+    mean, se, _ = _equipartition(model, 0.1, 16, 30_000, seed=11)
+    exact = strain_mean_square(model)[0]
+    assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
+    assert np.all(se / exact < 0.01)

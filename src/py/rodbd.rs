@@ -23,8 +23,10 @@ fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> 
     Ok((0..s[0]).map(|t| (0..n).map(|k| std::array::from_fn(|c| v[[t, k, c]])).collect()).collect())
 }
 
-/// The rod (nm, pN nm^2, kappa0 (N-1, 3) in nm^-1), kT (pN nm), node friction xi (pN ns/nm), segment spin
-/// friction (pN nm ns), dt (ns) and the Fixman switch. dt above the explicit stability limit is refused.
+/// The rod (nm, pN nm^2, kappa0 (N-1, 3) in nm^-1), kT (pN nm), node friction along and across the tangent
+/// (pN ns/nm), segment spin friction (pN nm ns), dt (ns), the Fixman switch and the clamp frames (unit
+/// quaternions or None; a clamped end node stays where the start puts it). dt above the explicit stability
+/// limit is refused.
 #[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
 struct RodBdModel {
     p: RodParams,
@@ -33,20 +35,26 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi, spin_friction, dt, metric=true))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None))]
     #[allow(clippy::too_many_arguments)]
-    fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi: f64,
-           spin_friction: f64, dt: f64, metric: bool) -> PyResult<Self> {
-        if n_segments < 2 || [ds, xi, spin_friction, dt, k[0], k[1], k[2]].iter().any(|v| !(v.is_finite() && *v > 0.0))
+    fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
+           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>) -> PyResult<Self> {
+        if n_segments < 2 || [ds, xi_par, xi_perp, spin_friction, dt, k[0], k[1], k[2]].iter().any(|v| !(v.is_finite() && *v > 0.0))
             || !(kt.is_finite() && kt >= 0.0) {
-            return Err(PyValueError::new_err("n_segments >= 2, finite positive ds, k, xi, spin_friction, dt and kt >= 0 are required"));
+            return Err(PyValueError::new_err("n_segments >= 2, finite positive ds, k, xi_par, xi_perp, spin_friction, dt and kt >= 0 are required"));
+        }
+        for c in [clamp_start, clamp_end].iter().flatten() {
+            let nq = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !((nq - 1.0).abs() < 1e-9) {
+                return Err(PyValueError::new_err(format!("clamp frames must be unit quaternions, got norm {nq}")));
+            }
         }
         let a = kappa0.as_array();
         if a.shape() != [n_segments - 1, 3] {
             return Err(PyValueError::new_err(format!("kappa0 must have shape ({}, 3)", n_segments - 1)));
         }
         let kappa0 = (0..n_segments - 1).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
-        let p = RodParams { n_segments, ds, k, kappa0, kt, xi, spin_friction, dt, metric };
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end] };
         let lim = p.stability_limit();
         if dt > lim {
             return Err(PyValueError::new_err(format!(
@@ -60,7 +68,7 @@ impl RodBdModel {
         self.p.stability_limit()
     }
 
-    /// (energy pN nm, torques (N, 3) pN nm, node forces (N + 1, 3) pN) of frames q (N, 4).
+    /// (energy pN nm, torques (N, 3) pN nm, node forces (N + 1, 3) pN, clamp torques (2, 3) pN nm) of frames q (N, 4).
     fn elastic<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
         let n = self.p.n_segments;
         let a = q.as_array();
@@ -69,10 +77,12 @@ impl RodBdModel {
         }
         let qs: Vec<Quat> = (0..n).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]], a[[j, 3]]]).collect();
         let (mut tau, mut f, mut de) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n]);
-        let e = rodbd::elastic(&self.p, &qs, &mut tau, &mut f, &mut de);
+        let mut ct = [[0.0; 3]; 2];
+        let e = rodbd::elastic(&self.p, &qs, &mut tau, &mut f, &mut de, &mut ct);
         let t = tau.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n, 3])?;
         let ff = f.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n + 1, 3])?;
-        Ok((e, t, ff).into_pyobject(py)?.into_any())
+        let c = ct.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([2, 3])?;
+        Ok((e, t, ff, c).into_pyobject(py)?.into_any())
     }
 
     /// Free-end runs of `steps` steps from (x0 (m, N+1, 3), q0 (m, N, 4)), one stream per index, recording
@@ -104,6 +114,7 @@ impl RodBdModel {
         });
         let (m, nrec) = (idx.len(), (steps / record_every) as usize);
         let (mut pos, mut fr, mut en, mut lx, mut lq, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut hf, mut ht) = (Vec::new(), Vec::new());
         for r in res {
             let r = r.map_err(|(e, t)| match e {
                 StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
@@ -121,6 +132,8 @@ impl RodBdModel {
             lx.extend(r.last_x.into_iter().flatten());
             lq.extend(r.last_q.into_iter().flatten());
             fb.push(r.fallbacks);
+            hf.extend(r.hand_force.into_iter().flatten().flatten());
+            ht.extend(r.hand_torque.into_iter().flatten().flatten());
         }
         let d = PyDict::new(py);
         d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
@@ -128,6 +141,8 @@ impl RodBdModel {
         d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
         d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
         d.set_item("fallbacks", fb.into_pyarray(py))?;
+        d.set_item("hand_force", hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
+        d.set_item("hand_torque", ht.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
         d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
         Ok(d)
     }

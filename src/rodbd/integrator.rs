@@ -1,16 +1,17 @@
-//! The explicit time step of the Brownian rod (free ends) and the run loop.
+//! The explicit time step of the Brownian rod and the run loop.
 //!
-//! Nodes: the constrained bead-rod step of `crate::bd` in its Leimkuhler-Matthews form (Brownian forces
-//! averaged over consecutive steps, one force evaluation per step, projection onto |b_j| = ds along the bond
-//! directions at the start of the step by Newton on the tensions), with the elastic node forces of the rod
-//! and the Fixman metric pseudo-force (kT/2) ln det G that makes the bond directions uniform a priori.
+//! Nodes: the constrained bead-rod step in its Leimkuhler-Matthews form (Brownian displacements averaged
+//! over consecutive steps, one force evaluation per step, projection onto |b_j| = ds along M C^T at the start
+//! of the step by Newton on the tensions; `constraints`), with the anisotropic node mobility M, its Ito
+//! drift kT div M, the elastic node forces of the rod and the Fixman pseudo-force (kT/2) ln det(C M C^T)
+//! that makes the bond directions uniform a priori. Clamped nodes have M = 0.
 //! Frames: carried by the minimal rotation of d3 onto the new bond (horizontal transport), then spun about
 //! d3 by dt / Lambda (tau . d3) + sqrt(2 kT dt / Lambda) (z_n + z_{n+1}) / 2 (Lambda = lambda_3 ds). With
 //! the a-priori measure uniform on bond directions x uniform on spins, which is Haar measure on the frames,
 //! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested).
 
+use super::constraints::{add_metric, project, Mobility, Scratch};
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
-use crate::bonds::{metric_minors, residual_rows};
 use crate::rng::Stream;
 
 /// Why a run stopped (the step counts from 1).
@@ -31,138 +32,88 @@ struct Workspace {
     tau: Vec<V3>,
     de: Vec<V3>,
     y: Vec<V3>,
-    lam: Vec<f64>,
-    lo: Vec<f64>,
-    di: Vec<f64>,
-    up: Vec<f64>,
-    rhs: Vec<f64>,
-    tmp: Vec<f64>,
-    cosv: Vec<f64>,
-    minor_r: Vec<f64>,
-    minor_s: Vec<f64>,
+    mob: Mobility,
+    sc: Scratch,
+    clamp_tau: [V3; 2],
     prev_x: Vec<V3>,
     prev_s: Vec<f64>,
     dphi: Vec<f64>,
-    r: Vec<V3>,
+    z: Vec<V3>,
     sn: Vec<f64>,
     x0: Vec<V3>,
+    /// Force the rod exerts on each clamp (elastic + constraint) and the clamp torques, summed over the
+    /// (sub)steps since the last record with their weights.
+    hand_f: [V3; 2],
+    hand_t: [V3; 2],
+    hand_w: f64,
 }
 
 impl Workspace {
-    fn new(n: usize) -> Self {
+    fn new(p: &RodParams) -> Self {
+        let n = p.n_segments;
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
         Workspace {
-            u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), lam: s(n), lo: s(n), di: s(n), up: s(n),
-            rhs: s(n), tmp: s(n), cosv: s(n), minor_r: s(n), minor_s: s(n + 1), prev_x: v3(n + 1), prev_s: s(n), dphi: s(n),
-            r: v3(n + 1), sn: s(n), x0: v3(n + 1),
+            u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
+            clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
+            hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0,
         }
     }
 }
 
-fn thomas(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64]) {
-    let n = di.len();
-    let mut piv = 1.0 / di[0];
-    tmp[0] = up[0] * piv;
-    rhs[0] *= piv;
-    for i in 1..n {
-        piv = 1.0 / (di[i] - lo[i] * tmp[i - 1]);
-        tmp[i] = up[i] * piv;
-        rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) * piv;
-    }
-    for i in (0..n - 1).rev() {
-        rhs[i] -= tmp[i] * rhs[i + 1];
-    }
-}
-
-/// Adds the Fixman force -d/dx (kT/2) ln det G, G = tridiag(-c_i, 2, -c_i) the bond-constraint metric of equal
-/// beads (c_i the cosine of joint i), to ws.f; ws.u must hold the bonds (|u| = ds). Same formulas as `crate::bd`.
-fn add_metric(p: &RodParams, ws: &mut Workspace) {
-    let n = p.n_segments;
-    let inv = 1.0 / p.ds;
-    for i in 0..n - 1 {
-        ws.cosv[i] = dot(&ws.u[i], &ws.u[i + 1]) * inv * inv;
-    }
-    metric_minors(&ws.cosv[..n - 1], &mut ws.minor_r, &mut ws.minor_s);
-    for i in 0..n - 1 {
-        let c = ws.cosv[i];
-        let g = -p.kt * c / (ws.minor_r[i] * ws.minor_s[i + 1] - c * c); // dU_F/dc_i
-        for a in 0..3 {
-            let e0 = ws.u[i][a] * inv;
-            let e1 = ws.u[i + 1][a] * inv;
-            let dc0 = (e1 - c * e0) * inv;
-            let dc1 = (e0 - c * e1) * inv;
-            ws.f[i][a] += g * dc0;
-            ws.f[i + 1][a] += -g * dc0 + g * dc1;
-            ws.f[i + 2][a] += -g * dc1;
-        }
-    }
-}
-
-/// Moves ws.y onto |b_j| = ds along the bonds ws.u (Newton on mu = lam dt / xi) and writes the result to x.
-fn project(p: &RodParams, ws: &mut Workspace, x: &mut [V3], step: u64) -> Result<(), StepError> {
-    let n = p.n_segments;
-    let b2 = p.ds * p.ds;
-    ws.lam.iter_mut().for_each(|l| *l = 0.0);
-    let mut resid = f64::INFINITY;
-    for _ in 0..50 {
-        resid = residual_rows(&ws.y, &ws.u[..n], &ws.lam, b2, &mut ws.rhs, &mut ws.di, &mut ws.lo, &mut ws.up);
-        if !resid.is_finite() {
-            return Err(StepError::NonFinite { step });
-        }
-        if resid < 1e-12 {
-            for k in 0..=n {
-                let mut v = ws.y[k];
-                for a in 0..3 {
-                    if k < n {
-                        v[a] += ws.lam[k] * ws.u[k][a];
-                    }
-                    if k > 0 {
-                        v[a] -= ws.lam[k - 1] * ws.u[k - 1][a];
-                    }
-                }
-                x[k] = v;
-            }
-            return Ok(());
-        }
-        thomas(&ws.lo, &ws.di, &ws.up, &mut ws.rhs, &mut ws.tmp);
-        for i in 0..n {
-            ws.lam[i] += ws.rhs[i];
-        }
-    }
-    Err(StepError::Constraint { step, residual: resid })
-}
-
-/// Forces (elastic + metric) and torques at (x, q) into ws; returns the elastic energy.
+/// Forces (elastic + metric) and torques at (x, q) into ws, node tangents updated; returns the elastic energy.
 fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
     let n = p.n_segments;
-    let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de);
+    let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau);
     for j in 0..n {
         for a in 0..3 {
             ws.u[j][a] = x[j + 1][a] - x[j][a];
         }
     }
-    if p.metric && p.kt > 0.0 && n >= 2 {
-        add_metric(p, ws);
+    ws.mob.update(&ws.u);
+    if p.metric && p.kt > 0.0 {
+        add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
     }
     e
 }
 
-/// A fraction `frac` of a step with the forces in ws and the step's Brownian force ws.r / spin noise ws.sn:
-/// nodes projected onto the bonds, frames transported and spun.
+/// A fraction `frac` of a step with the forces in ws and the step's noise ws.z (nodes) / ws.sn (spins):
+/// nodes moved by M (F dt + kT div M dt) + sqrt(2 kT dt) M^(1/2) z, projected onto the bonds, frames
+/// transported and spun; the clamp loads of the (sub)step are added to the hand sums.
 fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64) -> Result<(), StepError> {
     let n = p.n_segments;
-    let h = frac * p.dt / p.xi;
+    let h = frac * p.dt;
+    let sig = frac * (2.0 * p.kt * p.dt).sqrt(); // a fraction frac of the full step's noise displacement
     for k in 0..=n {
+        let m = ws.mob.apply(k, &ws.f[k]);
+        let w = ws.mob.apply_sqrt(k, &ws.z[k]);
+        let dv = ws.mob.ito_drift(k, &ws.u);
         for a in 0..3 {
-            ws.y[k][a] = x[k][a] + h * (ws.f[k][a] + ws.r[k][a]);
+            ws.y[k][a] = x[k][a] + h * (m[a] + p.kt * dv[a]) + sig * w[a];
         }
     }
-    let hs = frac * p.dt / p.spin_friction;
+    let hs = h / p.spin_friction;
     for j in 0..n {
         ws.dphi[j] = hs * dot(&ws.tau[j], &d3(&q[j])) + frac * ws.sn[j];
     }
-    project(p, ws, x, s)?;
+    project(&ws.mob, &mut ws.sc, &ws.u, &ws.y, p.ds, x).map_err(|r| {
+        if r.is_finite() { StepError::Constraint { step: s, residual: r } } else { StepError::NonFinite { step: s } }
+    })?;
+    // loads on the clamps: the rod's elastic force on the fixed node plus the bond tension (mu u / dt)
+    let mu = &ws.sc.mu;
+    if p.clamp[0].is_some() {
+        for a in 0..3 {
+            ws.hand_f[0][a] += frac * (ws.f[0][a] + mu[0] * ws.u[0][a] / h);
+            ws.hand_t[0][a] += frac * ws.clamp_tau[0][a];
+        }
+    }
+    if p.clamp[1].is_some() {
+        for a in 0..3 {
+            ws.hand_f[1][a] += frac * (ws.f[n][a] - mu[n - 1] * ws.u[n - 1][a] / h);
+            ws.hand_t[1][a] += frac * ws.clamp_tau[1][a];
+        }
+    }
+    ws.hand_w += frac;
     let mut worst: f64 = 0.0;
     let mut bad = 0;
     for j in 0..n {
@@ -203,13 +154,12 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
     if !e.is_finite() {
         return Err(StepError::NonFinite { step: s });
     }
-    // Leimkuhler-Matthews: the Brownian force and spin noise of this step are the means of two draws
-    let sig = (2.0 * p.kt * p.xi / p.dt).sqrt();
+    // Leimkuhler-Matthews: the Brownian displacement and spin noise of this step are the means of two draws
     let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
     for k in 0..=n {
         for a in 0..3 {
             let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
-            ws.r[k][a] = 0.5 * sig * (ws.prev_x[k][a] + z);
+            ws.z[k][a] = 0.5 * (ws.prev_x[k][a] + z);
             ws.prev_x[k][a] = z;
         }
     }
@@ -244,6 +194,10 @@ pub struct Run {
     pub last_q: Vec<Quat>,
     /// Steps redone by substeps (see `step`).
     pub fallbacks: u64,
+    /// Per record: the mean over the steps since the previous record of the force (pN) and torque (pN nm)
+    /// the rod exerts on each clamp [start, end] (zero for a free end).
+    pub hand_force: Vec<[V3; 2]>,
+    pub hand_torque: Vec<[V3; 2]>,
 }
 
 /// `steps` steps of trajectory `traj` (its own stream of `seed`; `chunk` numbers the pieces of a
@@ -253,7 +207,7 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
            -> Result<Run, StepError> {
     let n = p.n_segments;
     let mut rng = Stream::new(seed, PURPOSE_RODBD + (chunk << 32), traj);
-    let mut ws = Workspace::new(n);
+    let mut ws = Workspace::new(p);
     if p.kt > 0.0 {
         for k in 0..=n {
             ws.prev_x[k] = [rng.normal(), rng.normal(), rng.normal()];
@@ -270,6 +224,8 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
         last_x: Vec::new(),
         last_q: Vec::new(),
         fallbacks: 0,
+        hand_force: Vec::with_capacity(nrec),
+        hand_torque: Vec::with_capacity(nrec),
     };
     for s in 1..=steps {
         if step(p, &mut ws, &mut x, &mut q, &mut rng, s)?.1 {
@@ -278,7 +234,13 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
         if s % record_every == 0 {
             out.positions.extend_from_slice(&x);
             out.frames.extend_from_slice(&q);
-            out.energy.push(elastic(p, &q, &mut ws.tau, &mut ws.f, &mut ws.de));
+            out.energy.push(elastic(p, &q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau));
+            let w = 1.0 / ws.hand_w;
+            out.hand_force.push(ws.hand_f.map(|v| v.map(|c| c * w)));
+            out.hand_torque.push(ws.hand_t.map(|v| v.map(|c| c * w)));
+            ws.hand_f = [[0.0; 3]; 2];
+            ws.hand_t = [[0.0; 3]; 2];
+            ws.hand_w = 0.0;
         }
     }
     out.last_x = x;

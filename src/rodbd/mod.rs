@@ -8,6 +8,7 @@
 //! Layout: this file holds the parameters, the quaternion algebra and the elastic energy with its analytic
 //! gradient (torques on segments, forces on nodes); `integrator` the time step; `tests` the unit tests.
 
+mod constraints;
 mod integrator;
 #[cfg(test)]
 mod tests;
@@ -24,19 +25,25 @@ pub struct RodParams {
     /// Intrinsic strains per joint (N - 1), nm^-1.
     pub kappa0: Vec<[f64; 3]>,
     pub kt: f64,
-    /// Friction of one node (pN ns / nm) and of one segment spinning about d3 (pN nm ns).
-    pub xi: f64,
+    /// Friction of one node along and across its tangent (pN ns / nm), and of one segment spinning about d3
+    /// (pN nm ns).
+    pub xi_par: f64,
+    pub xi_perp: f64,
     pub spin_friction: f64,
+    /// Clamp frames at the start (node 0) and the end (node N): the node is fixed and the frame is joined to
+    /// segment 0 (N - 1) by a half joint of length ds/2 with the intrinsic strain of joint 0 (N - 2).
+    pub clamp: [Option<Quat>; 2],
     pub dt: f64,
     /// Fixman metric pseudo-force on the bond directions (makes them uniform a priori, as Haar measure wants).
     pub metric: bool,
 }
 
 impl RodParams {
-    /// Stability limit (ns) of the explicit step: min(xi ds^3 / (8 A_max), spin_friction ds / (2 C)).
+    /// Stability limit (ns) of the explicit step: min(xi ds^3 / (8 A_max), spin_friction ds / (2 C)), xi the
+    /// smaller node friction.
     pub fn stability_limit(&self) -> f64 {
         let a = self.k[0].max(self.k[1]);
-        let bend = self.xi * self.ds.powi(3) / (8.0 * a);
+        let bend = self.xi_par.min(self.xi_perp) * self.ds.powi(3) / (8.0 * a);
         let twist = self.spin_friction * self.ds / (2.0 * self.k[2]);
         bend.min(twist)
     }
@@ -124,9 +131,36 @@ fn beta(t: f64) -> f64 {
     }
 }
 
+/// Energy of the joint between frames qa (before) and qb (after) of length h (pN nm) with the body
+/// derivatives Jl^-1 m (to the frame after) and -Jr^-1 m (to the frame before) of a rotation of each frame.
+#[inline]
+fn joint(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3) -> (f64, V3, V3) {
+    let th = qlog(&qmul(&qconj(qa), qb));
+    let mut m = [0.0; 3];
+    let mut e = 0.0;
+    for a in 0..3 {
+        let d = th[a] / h - kappa0[a];
+        m[a] = p.k[a] * d;
+        e += 0.5 * h * p.k[a] * d * d;
+    }
+    let b = beta(dot(&th, &th).sqrt());
+    let tm = cross(&th, &m);
+    let ttm = cross(&th, &tm);
+    let after = std::array::from_fn(|a| m[a] - 0.5 * tm[a] + b * ttm[a]);
+    let before = std::array::from_fn(|a| -(m[a] + 0.5 * tm[a] + b * ttm[a]));
+    (e, before, after)
+}
+
+#[inline]
+fn lab_torque(q: &Quat, de: &V3) -> V3 {
+    let fr = frame(q);
+    std::array::from_fn(|a| -(fr[0][a] * de[0] + fr[1][a] * de[1] + fr[2][a] * de[2]))
+}
+
 /// Elastic energy (pN nm), lab torques on the segments (pN nm) and forces on the nodes (pN) of frames q
-/// (see model.py for the derivation); `tau` has N entries, `f` N + 1, `de` is scratch (N).
-pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3]) -> f64 {
+/// (see model.py for the derivation); `tau` has N entries, `f` N + 1, `de` is scratch (N). The torques
+/// on the clamp frames (the moment each clamp receives from the rod, lab) go to `clamp_tau`.
+pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3], clamp_tau: &mut [V3; 2]) -> f64 {
     let n = p.n_segments;
     let ds = p.ds;
     for v in de.iter_mut() {
@@ -134,21 +168,29 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
     }
     let mut e = 0.0;
     for j in 0..n - 1 {
-        let th = qlog(&qmul(&qconj(&q[j]), &q[j + 1]));
-        let mut m = [0.0; 3];
+        let (ej, before, after) = joint(p, &q[j], &q[j + 1], ds, &p.kappa0[j]);
+        e += ej;
         for a in 0..3 {
-            let d = th[a] / ds - p.kappa0[j][a];
-            m[a] = p.k[a] * d;
-            e += 0.5 * ds * p.k[a] * d * d;
+            de[j + 1][a] += after[a];
+            de[j][a] += before[a];
         }
-        let b = beta(dot(&th, &th).sqrt());
-        let tm = cross(&th, &m);
-        let ttm = cross(&th, &tm);
+    }
+    *clamp_tau = [[0.0; 3]; 2];
+    if let Some(qc) = &p.clamp[0] {
+        let (ej, before, after) = joint(p, qc, &q[0], 0.5 * ds, &p.kappa0[0]);
+        e += ej;
         for a in 0..3 {
-            // Jl^-1 m to the frame after the joint, -Jr^-1 m to the frame before it
-            de[j + 1][a] += m[a] - 0.5 * tm[a] + b * ttm[a];
-            de[j][a] -= m[a] + 0.5 * tm[a] + b * ttm[a];
+            de[0][a] += after[a];
         }
+        clamp_tau[0] = lab_torque(qc, &before);
+    }
+    if let Some(qc) = &p.clamp[1] {
+        let (ej, before, after) = joint(p, &q[n - 1], qc, 0.5 * ds, &p.kappa0[n - 2]);
+        e += ej;
+        for a in 0..3 {
+            de[n - 1][a] += before[a];
+        }
+        clamp_tau[1] = lab_torque(qc, &after);
     }
     for v in f.iter_mut() {
         *v = [0.0; 3];

@@ -4,8 +4,8 @@
 use super::*;
 
 fn params() -> RodParams {
-    RodParams { n_segments: 5, ds: 1.0, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; 4], kt: 4.1, xi: 3.0,
-                spin_friction: 18.0, dt: 1e-4, metric: true }
+    RodParams { n_segments: 5, ds: 1.0, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; 4], kt: 4.1, xi_par: 2.0,
+                xi_perp: 3.0, spin_friction: 18.0, dt: 1e-4, metric: true, clamp: [None, None] }
 }
 
 fn qexp(v: &V3) -> Quat {
@@ -43,7 +43,8 @@ fn torques_match_finite_differences() {
     let (_, q) = rod(&p);
     let n = p.n_segments;
     let (mut tau, mut f, mut de) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n]);
-    elastic(&p, &q, &mut tau, &mut f, &mut de);
+    let mut ct = [[0.0; 3]; 2];
+    elastic(&p, &q, &mut tau, &mut f, &mut de, &mut ct);
     let h = 1e-6;
     for j in 0..n {
         for a in 0..3 {
@@ -55,8 +56,8 @@ fn torques_match_finite_differences() {
             e[a] = -h;
             qm[j] = qmul(&qexp(&e), &q[j]);
             let (mut t2, mut f2, mut d2) = (tau.clone(), f.clone(), de.clone());
-            let ep = elastic(&p, &qp, &mut t2, &mut f2, &mut d2);
-            let em = elastic(&p, &qm, &mut t2, &mut f2, &mut d2);
+            let ep = elastic(&p, &qp, &mut t2, &mut f2, &mut d2, &mut ct);
+            let em = elastic(&p, &qm, &mut t2, &mut f2, &mut d2, &mut ct);
             let fd = -(ep - em) / (2.0 * h);
             assert!((fd - tau[j][a]).abs() < 1e-6 * (1.0 + fd.abs()), "segment {j} axis {a}: {fd} vs {}", tau[j][a]);
         }
@@ -76,4 +77,107 @@ fn run_keeps_constraints_and_repeats() {
             assert!(((a.last_x[j + 1][c] - a.last_x[j][c]) / p.ds - t[c]).abs() < 1e-9);
         }
     }
+}
+
+#[test]
+fn clamp_torques_match_finite_differences() {
+    let mut p = params();
+    let (_, q) = rod(&p);
+    let n = p.n_segments;
+    p.clamp = [Some(qnormalize(&[0.7, 0.2, 0.1, -0.3])), Some(qnormalize(&[0.1, 0.8, -0.2, 0.4]))];
+    let (mut tau, mut f, mut de) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n]);
+    let mut ct = [[0.0; 3]; 2];
+    elastic(&p, &q, &mut tau, &mut f, &mut de, &mut ct);
+    let h = 1e-6;
+    for c in 0..2 {
+        for a in 0..3 {
+            let mut e = [0.0; 3];
+            let mut pp = p.clone();
+            e[a] = h;
+            pp.clamp[c] = Some(qmul(&qexp(&e), &p.clamp[c].unwrap()));
+            let mut pm = p.clone();
+            e[a] = -h;
+            pm.clamp[c] = Some(qmul(&qexp(&e), &p.clamp[c].unwrap()));
+            let (mut t2, mut f2, mut d2, mut c2) = (tau.clone(), f.clone(), de.clone(), ct);
+            let ep = elastic(&pp, &q, &mut t2, &mut f2, &mut d2, &mut c2);
+            let em = elastic(&pm, &q, &mut t2, &mut f2, &mut d2, &mut c2);
+            let fd = -(ep - em) / (2.0 * h);
+            assert!((fd - ct[c][a]).abs() < 1e-6 * (1.0 + fd.abs()), "clamp {c} axis {a}: {fd} vs {}", ct[c][a]);
+        }
+    }
+    // segment torques with the half joints included
+    for j in [0, n - 1] {
+        for a in 0..3 {
+            let mut e = [0.0; 3];
+            e[a] = h;
+            let mut qp = q.clone();
+            qp[j] = qmul(&qexp(&e), &q[j]);
+            e[a] = -h;
+            let mut qm = q.clone();
+            qm[j] = qmul(&qexp(&e), &q[j]);
+            let (mut t2, mut f2, mut d2, mut c2) = (tau.clone(), f.clone(), de.clone(), ct);
+            let fd = -(elastic(&p, &qp, &mut t2, &mut f2, &mut d2, &mut c2) - elastic(&p, &qm, &mut t2, &mut f2, &mut d2, &mut c2)) / (2.0 * h);
+            assert!((fd - tau[j][a]).abs() < 1e-6 * (1.0 + fd.abs()));
+        }
+    }
+}
+
+#[test]
+fn fixman_force_is_minus_half_kt_grad_log_det() {
+    use super::constraints::{add_metric, log_det_metric, Mobility, Scratch};
+    for clamped in [false, true] {
+        let mut p = params();
+        if clamped {
+            p.clamp = [Some([1.0, 0.0, 0.0, 0.0]), None];
+        }
+        let (x, _) = rod(&p);
+        let n = p.n_segments;
+        let bonds = |x: &[V3]| -> Vec<V3> { (0..n).map(|j| std::array::from_fn(|a| x[j + 1][a] - x[j][a])).collect() };
+        let mut mob = Mobility::new(&p);
+        let mut sc = Scratch::new(n);
+        let u = bonds(&x);
+        mob.update(&u);
+        let mut f = vec![[0.0; 3]; n + 1];
+        add_metric(&mob, &mut sc, &u, p.kt, &mut f);
+        let h = 1e-6;
+        for k in 0..=n {
+            for a in 0..3 {
+                let mut xp = x.clone();
+                xp[k][a] += h;
+                let mut xm = x.clone();
+                xm[k][a] -= h;
+                let (up, um) = (bonds(&xp), bonds(&xm));
+                mob.update(&up);
+                let lp = log_det_metric(&mob, &mut sc, &up);
+                mob.update(&um);
+                let lm = log_det_metric(&mob, &mut sc, &um);
+                let fd = -0.5 * p.kt * (lp - lm) / (2.0 * h);
+                assert!((fd - f[k][a]).abs() < 1e-6 * (1.0 + fd.abs()), "clamped {clamped} node {k} axis {a}: {fd} vs {}", f[k][a]);
+            }
+        }
+    }
+}
+
+#[test]
+fn projection_keeps_bonds_with_anisotropic_mobility_and_clamps() {
+    use super::constraints::{project, Mobility, Scratch};
+    let mut p = params();
+    p.clamp = [Some([1.0, 0.0, 0.0, 0.0]), Some([1.0, 0.0, 0.0, 0.0])];
+    let (x, _) = rod(&p);
+    let n = p.n_segments;
+    let u: Vec<V3> = (0..n).map(|j| std::array::from_fn(|a| x[j + 1][a] - x[j][a])).collect();
+    let mut mob = Mobility::new(&p);
+    mob.update(&u);
+    let mut sc = Scratch::new(n);
+    let y: Vec<V3> = (0..=n).map(|k| {
+        if k == 0 || k == n { x[k] } else { std::array::from_fn(|a| x[k][a] + 0.05 * ((k * 3 + a) as f64).sin()) }
+    }).collect();
+    let mut out = vec![[0.0; 3]; n + 1];
+    project(&mob, &mut sc, &u, &y, p.ds, &mut out).unwrap();
+    for j in 0..n {
+        let d: V3 = std::array::from_fn(|a| out[j + 1][a] - out[j][a]);
+        assert!((dot(&d, &d).sqrt() - p.ds).abs() < 1e-10);
+    }
+    assert_eq!(out[0], x[0]);
+    assert_eq!(out[n], x[n]);
 }

@@ -5,10 +5,10 @@ kernel), ``theory`` the exact equilibrium expectations the tests compare with, `
 See docs/rod_bd.md.
 """
 
-from dnarod.rodbd.model import RodModel, energy, energy_parts, gradient, intrinsic_configuration, positions_from_frames, strains
+from dnarod.rodbd.model import Clamp, RodModel, energy, energy_parts, gradient, intrinsic_configuration, positions_from_frames, strains
 from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
 
 __all__ = [
-    "RodModel", "energy", "energy_parts", "gradient", "intrinsic_configuration", "leading_mean_square",
+    "Clamp", "RodModel", "energy", "energy_parts", "gradient", "intrinsic_configuration", "leading_mean_square",
     "positions_from_frames", "strain_mean_square", "strains", "twist_variance_turns2",
 ]

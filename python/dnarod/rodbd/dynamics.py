@@ -1,14 +1,15 @@
-"""Brownian dynamics of the free discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
+"""Brownian dynamics of the discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
 
 Integrator (explicit; docs/rod_bd.md): nodes move by the constrained bead-rod step (Leimkuhler-Matthews
 noise averaging, projection onto the bond lengths, Fixman metric force) under the rod's node forces; frames
 follow their bonds by horizontal transport and spin about d3 under the spin torque with the rotational
 noise of eq. 2.10. The time step must stay below :meth:`RodModel.stability_limit_ns`.
 
-Drag (per node and per segment): node friction ``xi = zeta_iso ds`` (isotropic this session; the
-anisotropic zeta_par / zeta_perp of eq. 2.7 is left, see the docs), spin friction ``lambda_3 ds``.
-Noise: ``<R R> = 2 kT xi / dt`` per node component, ``<T T> = 2 kT lambda_3 ds / dt`` per segment
-(eqs. 2.9-2.10 discretised).
+Drag (per node and per segment): node friction ``ds (zeta_par t t + zeta_perp (1 - t t))`` about the node
+tangent t (eq. 2.7; ``RodModel.drag``), spin friction ``lambda_3 ds``. Noise: ``<R R> = 2 kT xi / dt`` per
+node (xi the friction tensor), ``<T T> = 2 kT lambda_3 ds / dt`` per segment (eqs. 2.9-2.10 discretised).
+Clamped ends (``RodModel.clamp_start`` / ``clamp_end``) hold their node and frame; the loads on them are
+recorded (``BdResult.hand_force_pN``, ``hand_torque_pN_nm``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_v
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION"]
+__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION", "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
 """Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
@@ -38,9 +39,11 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     if dt > lim:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    xi_par, xi_perp = model.bead_friction_par_perp
+    cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
-                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, model.bead_friction,
-                            model.spin_friction, dt, bool(metric))
+                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
+                            model.spin_friction, dt, bool(metric), cs, ce)
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,10 @@ class BdResult:
         The final state of each trajectory (a start for a continuation).
     fallbacks : ndarray (m,)
         Steps redone as substeps because the bond projection had no nearby solution (rare large kicks).
+    hand_force_pN, hand_torque_pN_nm : ndarray (m, nrec, 2, 3)
+        Force and torque the rod exerts on the clamps [start, end] (lab), each the mean over the steps of
+        one record interval (zero at a free end): the force is the elastic force on the clamped node plus
+        the tension of its bond, the torque that of the half joint on the clamp frame.
     """
 
     model: RodModel
@@ -75,6 +82,8 @@ class BdResult:
     last_positions: np.ndarray
     last_frames: np.ndarray
     fallbacks: np.ndarray
+    hand_force_pN: np.ndarray | None = None
+    hand_torque_pN_nm: np.ndarray | None = None
 
     def strains(self) -> np.ndarray:
         """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
@@ -169,12 +178,26 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     err = np.abs(b - model.ds_nm * d3).max()
     if err > 1e-8 * model.ds_nm:
         raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
+    for name, c, node in (("clamp_start", model.clamp_start, 0), ("clamp_end", model.clamp_end, n)):
+        if c is not None:
+            off = np.abs(x0[:, node] - np.asarray(c.r_nm)).max()
+            if off > 1e-8 * model.ds_nm:
+                raise ValueError(f"start: node {node} must sit at {name}.r_nm (off by {off:.3g} nm)")
     idx = np.arange(first_index, first_index + m, dtype=np.uint64)
     out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
     nrec = steps // rec
     return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
-                    last_frames=out["last_frames"], fallbacks=out["fallbacks"])
+                    last_frames=out["last_frames"], fallbacks=out["fallbacks"], hand_force_pN=out["hand_force"],
+                    hand_torque_pN_nm=out["hand_torque"])
+
+
+def com_diffusion_straight(model: RodModel) -> float:
+    """Per-component centre-of-node diffusion of a straight rod, orientation averaged (nm^2/ns):
+    kT / (N + 1) (1/xi_par + 2/xi_perp) / 3 (exact for a straight rod: equal node mobilities, internal forces
+    summing to zero; for isotropic drag exact for any shape)."""
+    xp, xn = model.bead_friction_par_perp
+    return model.kT / (model.n_segments + 1) * (1.0 / xp + 2.0 / xn) / 3.0
 
 
 def _estimate(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
@@ -222,7 +245,7 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
         "twist_variance_turns2": tw.value, "twist_variance_stderr_turns2": tw.stderr,
         "twist_variance_expected_turns2": tw_lead, "twist_variance_exact_turns2": tw_exact,
         "com_diffusion_nm2_per_ns": dc.value, "com_diffusion_stderr_nm2_per_ns": dc.stderr,
-        "com_diffusion_expected_nm2_per_ns": m.kT / ((m.n_segments + 1) * m.bead_friction),
+        "com_diffusion_expected_nm2_per_ns": com_diffusion_straight(m),
         "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
         "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
         "fallback_steps": int(result.fallbacks.sum()),

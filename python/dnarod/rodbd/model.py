@@ -48,7 +48,28 @@ from dnarod.units import (
     kT_pN_nm,
 )
 
-__all__ = ["RodModel", "strains", "energy", "gradient", "intrinsic_configuration", "inv_jacobians"]
+__all__ = ["Clamp", "RodModel", "strains", "energy", "gradient", "intrinsic_configuration", "inv_jacobians"]
+
+
+@dataclass(frozen=True)
+class Clamp:
+    """A clamped end: the end node at ``r_nm`` (3,) held fixed and the clamp frame ``q`` (unit quaternion,
+    w first; d3 along the rod, pointing into it at the start, out of it at the end). The clamp frame sits at the
+    end node and is joined to the first (last) segment by a half joint of length ds/2, which makes the discrete
+    boundary condition second order in ds (the segment frames live at the segment midpoints)."""
+
+    r_nm: tuple
+    q: tuple
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.r_nm, dtype=float)
+        q = np.asarray(self.q, dtype=float)
+        if r.shape != (3,) or not np.all(np.isfinite(r)):
+            raise ValueError(f"Clamp.r_nm must be a finite 3-vector, got {self.r_nm!r}")
+        if q.shape != (4,) or not abs(np.linalg.norm(q) - 1.0) < 1e-9:
+            raise ValueError(f"Clamp.q must be a unit quaternion (w, x, y, z), got {self.q!r}")
+        object.__setattr__(self, "r_nm", tuple(map(float, r)))
+        object.__setattr__(self, "q", tuple(map(float, q)))
 
 
 @dataclass(frozen=True)
@@ -73,6 +94,11 @@ class RodModel:
         Solvent viscosity (1 mPa s = 1 pN ns / nm^2).
     hydrodynamic_diameter_nm : float
         Diameter d = 2 a of the cylinder whose drag the rod has (default 2.4 nm).
+    drag : {"anisotropic", "isotropic"}
+        Node friction ``ds (zeta_par t t + zeta_perp (1 - t t))`` about the node tangent t (default), or the
+        orientation average ``zeta_iso ds`` in every direction.
+    clamp_start, clamp_end : Clamp, optional
+        Clamped ends (position and frame); None: free end.
 
     Notes
     -----
@@ -81,7 +107,9 @@ class RodModel:
     ``zeta_perp = 4 pi eta / (ln p + 0.839 + 0.185/p + 0.233/p^2)``,
     ``zeta_par = 2 pi eta / (ln p - 0.207 + 0.980/p - 0.133/p^2)``; the orientation-averaged value
     ``3 / zeta_iso = 1 / zeta_par + 2 / zeta_perp``. Rotational drag about d3 per length (pN ns): the
-    paper's ``lambda_3 = 4 pi eta a^2`` (eq. 2.8, a cylinder spinning about its axis).
+    paper's ``lambda_3 = 4 pi eta a^2`` (eq. 2.8, a cylinder spinning about its axis). The drag per length
+    of the whole cylinder is given to each node (ds per node), so that a straight rod of N + 1 nodes
+    translates with D_par = kT / ((N + 1) ds zeta_par) and D_perp = kT / ((N + 1) ds zeta_perp).
     """
 
     n_segments: int
@@ -93,6 +121,9 @@ class RodModel:
     temperature_K: float = DEFAULT_TEMPERATURE_K
     viscosity_mPa_s: float = DEFAULT_VISCOSITY_MPA_S
     hydrodynamic_diameter_nm: float = DNA_HYDRODYNAMIC_DIAMETER_NM
+    drag: str = "anisotropic"
+    clamp_start: Clamp | None = None
+    clamp_end: Clamp | None = None
     kappa0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -102,6 +133,11 @@ class RodModel:
         v.positive("temperature_K", self.temperature_K, "K")
         v.positive("viscosity_mPa_s", self.viscosity_mPa_s, "mPa s")
         v.positive("hydrodynamic_diameter_nm", self.hydrodynamic_diameter_nm, "nm")
+        v.choice("drag", self.drag, ["anisotropic", "isotropic"])
+        for name in ("clamp_start", "clamp_end"):
+            c = getattr(self, name)
+            if c is not None and not isinstance(c, Clamp):
+                raise ValueError(f"{name} must be a dnarod.rodbd.model.Clamp or None, got {type(c).__name__}")
         kt = kT_pN_nm(self.temperature_K)
         for name, default in (("A1_pN_nm2", kt * DNA_PERSISTENCE_LENGTH_NM), ("A2_pN_nm2", kt * DNA_PERSISTENCE_LENGTH_NM),
                               ("C_pN_nm2", kt * DNA_TWIST_PERSISTENCE_LENGTH_NM)):
@@ -172,8 +208,16 @@ class RodModel:
 
     @property
     def bead_friction(self) -> float:
-        """Friction of one node, zeta_iso ds (pN ns / nm); the end nodes carry the same (see docs/rod_bd.md)."""
+        """Orientation-averaged friction of one node, zeta_iso ds (pN ns / nm)."""
         return self.zeta_iso * self.ds_nm
+
+    @property
+    def bead_friction_par_perp(self) -> tuple[float, float]:
+        """Friction of one node along and across its tangent (pN ns / nm): ds (zeta_par, zeta_perp), or
+        zeta_iso ds twice for ``drag="isotropic"``; the end nodes carry the same."""
+        if self.drag == "isotropic":
+            return self.bead_friction, self.bead_friction
+        return self.zeta_par * self.ds_nm, self.zeta_perp * self.ds_nm
 
     @property
     def spin_friction(self) -> float:
@@ -185,7 +229,7 @@ class RodModel:
         bead-rod's highest bending mode, xi the node friction) and the twist limit lambda3 ds^2 / (2 C)
         (the highest spin mode, 4 C / ds per segment)."""
         a = max(self.A1_pN_nm2, self.A2_pN_nm2)
-        bend = self.bead_friction * self.ds_nm**3 / (8.0 * a)
+        bend = min(self.bead_friction_par_perp) * self.ds_nm**3 / (8.0 * a)
         twist = self.lambda3 * self.ds_nm**2 / (2.0 * self.C_pN_nm2)
         return min(bend, twist)
 
@@ -205,18 +249,39 @@ def strains(model: RodModel, q: np.ndarray) -> np.ndarray:
     return quat_log(rel) / model.ds_nm
 
 
+def clamp_strains(model: RodModel, q: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Strain deviations (..., 3) of the half joints (length ds/2) between the clamp frames and the end
+    segments, nm^-1 (None for a free end); the intrinsic strain is that of the first (last) joint."""
+    q = _check_q(model, q)
+    h = 0.5 * model.ds_nm
+    out = []
+    for c, seg, k0, first in ((model.clamp_start, 0, 0, True), (model.clamp_end, -1, -1, False)):
+        if c is None:
+            out.append(None)
+            continue
+        qc = np.broadcast_to(np.asarray(c.q), q[..., seg, :].shape)
+        rel = quat_mul(quat_conj(qc), q[..., seg, :]) if first else quat_mul(quat_conj(q[..., seg, :]), qc)
+        out.append(quat_log(rel) / h - model.kappa0[k0])
+    return out[0], out[1]
+
+
 def energy(model: RodModel, q: np.ndarray) -> np.ndarray:
-    """Elastic energy (pN nm) of frames q (..., N, 4); also ``energy_parts`` for bend/twist."""
-    d = strains(model, q) - model.kappa0
-    return 0.5 * model.ds_nm * np.einsum("...ja,a->...", d * d, model.stiffness)
+    """Elastic energy (pN nm) of frames q (..., N, 4), the clamps' half joints included; also
+    ``energy_parts`` for bend/twist."""
+    b, t = energy_parts(model, q)
+    return b + t
 
 
 def energy_parts(model: RodModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(bending, twist) energies in pN nm."""
+    """(bending, twist) energies in pN nm (clamps' half joints included)."""
     d = strains(model, q) - model.kappa0
     k = model.stiffness
     bend = 0.5 * model.ds_nm * (k[0] * d[..., 0] ** 2 + k[1] * d[..., 1] ** 2).sum(-1)
     tw = 0.5 * model.ds_nm * (k[2] * d[..., 2] ** 2).sum(-1)
+    for dc in clamp_strains(model, q):
+        if dc is not None:
+            bend = bend + 0.25 * model.ds_nm * (k[0] * dc[..., 0] ** 2 + k[1] * dc[..., 1] ** 2)
+            tw = tw + 0.25 * model.ds_nm * k[2] * dc[..., 2] ** 2
     return bend, tw
 
 

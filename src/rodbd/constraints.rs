@@ -1,0 +1,287 @@
+//! Node mobilities, the bond-length projection and the Fixman metric force of the Brownian rod with
+//! anisotropic translational drag and clamped nodes.
+//!
+//! Mobility of node k: M_k = alpha I + beta t_k t_k^T (alpha = 1/xi_perp, beta = 1/xi_par - 1/xi_perp), t_k the
+//! node tangent: (b_{k-1} + b_k)/|b_{k-1} + b_k| inside, the end bond's direction at a free end; M_k = 0 at a
+//! clamped node. Inside, t_k = (x_{k+1} - x_{k-1})/|..| does not depend on x_k, so div M has no interior
+//! term; at a free end node it is -+ 2 beta t / |b| (returned by `ito_drift`).
+//!
+//! Constraints g_j = |b_j|^2 - ds^2 on every bond; the projection moves the nodes along M C^T (C the rows of
+//! dg/dx at the start of the step), so that constraint forces act through the same mobility as the others.
+//! Fixman: the a-priori density of the projected dynamics on the constraint manifold is
+//! sqrt(det(C M C^T)) x (uniform bond directions) (det M is the same at every configuration), so the
+//! pseudo-potential (kT/2) ln det(C M C^T) restores uniform bond directions (Haar measure on the frames).
+//! For equal isotropic beads C M C^T = (ds^2/xi) tridiag(-c, 2, -c), the metric of `crate::bonds`.
+
+use super::{dot, RodParams, V3};
+
+/// Per-node tangent and mobility coefficients (alpha, beta); `free[k]` false at clamped nodes.
+pub struct Mobility {
+    pub t: Vec<V3>,
+    pub free: Vec<bool>,
+    pub alpha: f64,
+    pub beta: f64,
+}
+
+impl Mobility {
+    pub fn new(p: &RodParams) -> Self {
+        let n = p.n_segments;
+        let mut free = vec![true; n + 1];
+        free[0] = p.clamp[0].is_none();
+        free[n] = p.clamp[1].is_none();
+        Mobility { t: vec![[0.0; 3]; n + 1], free, alpha: 1.0 / p.xi_perp, beta: 1.0 / p.xi_par - 1.0 / p.xi_perp }
+    }
+
+    /// Node tangents of the bonds u (N of them).
+    pub fn update(&mut self, u: &[V3]) {
+        let n = u.len();
+        for k in 0..=n {
+            let w = if k == 0 {
+                u[0]
+            } else if k == n {
+                u[n - 1]
+            } else {
+                [u[k - 1][0] + u[k][0], u[k - 1][1] + u[k][1], u[k - 1][2] + u[k][2]]
+            };
+            let l = dot(&w, &w).sqrt();
+            self.t[k] = [w[0] / l, w[1] / l, w[2] / l];
+        }
+    }
+
+    /// M_k v.
+    #[inline]
+    pub fn apply(&self, k: usize, v: &V3) -> V3 {
+        if !self.free[k] {
+            return [0.0; 3];
+        }
+        let t = &self.t[k];
+        let c = self.beta * dot(t, v);
+        [self.alpha * v[0] + c * t[0], self.alpha * v[1] + c * t[1], self.alpha * v[2] + c * t[2]]
+    }
+
+    /// M_k^(1/2) v.
+    #[inline]
+    pub fn apply_sqrt(&self, k: usize, v: &V3) -> V3 {
+        if !self.free[k] {
+            return [0.0; 3];
+        }
+        let t = &self.t[k];
+        let sa = self.alpha.sqrt();
+        let c = ((self.alpha + self.beta).sqrt() - sa) * dot(t, v);
+        [sa * v[0] + c * t[0], sa * v[1] + c * t[1], sa * v[2] + c * t[2]]
+    }
+
+    /// div M at node k (nm/(pN ns)): nonzero only at a free end node, where t = +-b/|b| depends on x_k.
+    pub fn ito_drift(&self, k: usize, u: &[V3]) -> V3 {
+        let n = u.len();
+        if !self.free[k] || self.beta == 0.0 || (k != 0 && k != n) {
+            return [0.0; 3];
+        }
+        let (b, sign) = if k == 0 { (&u[0], -1.0) } else { (&u[n - 1], 1.0) };
+        let c = sign * 2.0 * self.beta / dot(b, b).sqrt();
+        let t = &self.t[k];
+        [c * t[0], c * t[1], c * t[2]]
+    }
+}
+
+/// Scratch for the projection and the metric force.
+pub struct Scratch {
+    a: Vec<V3>,
+    b: Vec<V3>,
+    lo: Vec<f64>,
+    di: Vec<f64>,
+    up: Vec<f64>,
+    rhs: Vec<f64>,
+    tmp: Vec<f64>,
+    pub mu: Vec<f64>,
+    gu: Vec<V3>,
+    gt: Vec<V3>,
+    r: Vec<f64>,
+    s: Vec<f64>,
+}
+
+impl Scratch {
+    pub fn new(n: usize) -> Self {
+        let v3 = |m: usize| vec![[0.0; 3]; m];
+        let s = |m: usize| vec![0.0; m];
+        Scratch { a: v3(n), b: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), mu: s(n), gu: v3(n),
+                  gt: v3(n + 1), r: s(n), s: s(n) }
+    }
+}
+
+fn thomas(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64]) {
+    let n = di.len();
+    let mut piv = 1.0 / di[0];
+    tmp[0] = up[0] * piv;
+    rhs[0] *= piv;
+    for i in 1..n {
+        piv = 1.0 / (di[i] - lo[i] * tmp[i - 1]);
+        tmp[i] = up[i] * piv;
+        rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) * piv;
+    }
+    for i in (0..n - 1).rev() {
+        rhs[i] -= tmp[i] * rhs[i + 1];
+    }
+}
+
+/// Projects y onto |b_j| = ds: x_k = y_k + M_k (mu_k u_k - mu_{k-1} u_{k-1}) with u the bonds at the start of
+/// the step, by Newton on mu (tridiagonal). Writes x and leaves mu (pN ns/nm) in `sc.mu`; the constraint
+/// force on node k over the step is (mu_k u_k - mu_{k-1} u_{k-1}) / dt. Err(residual) without convergence.
+pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x: &mut [V3]) -> Result<(), f64> {
+    let n = u.len();
+    let b2 = ds * ds;
+    for j in 0..n {
+        sc.a[j] = mob.apply(j, &u[j]); // node j's response to bond j
+        sc.b[j] = mob.apply(j + 1, &u[j]); // node j+1's response to bond j
+    }
+    sc.mu.iter_mut().for_each(|m| *m = 0.0);
+    let mut resid = f64::INFINITY;
+    for _ in 0..50 {
+        resid = 0.0;
+        for j in 0..n {
+            let mut d = [0.0; 3];
+            for c in 0..3 {
+                d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * (sc.a[j][c] + sc.b[j][c]);
+                if j + 1 < n {
+                    d[c] += sc.mu[j + 1] * sc.a[j + 1][c];
+                }
+                if j > 0 {
+                    d[c] += sc.mu[j - 1] * sc.b[j - 1][c];
+                }
+            }
+            let g = dot(&d, &d) - b2;
+            resid = resid.max(g.abs() / b2);
+            sc.rhs[j] = -g;
+            let s = [sc.a[j][0] + sc.b[j][0], sc.a[j][1] + sc.b[j][1], sc.a[j][2] + sc.b[j][2]];
+            sc.di[j] = -2.0 * dot(&d, &s);
+            sc.up[j] = if j + 1 < n { 2.0 * dot(&d, &sc.a[j + 1]) } else { 0.0 };
+            sc.lo[j] = if j > 0 { 2.0 * dot(&d, &sc.b[j - 1]) } else { 0.0 };
+        }
+        if !resid.is_finite() {
+            return Err(resid);
+        }
+        if resid < 1e-12 {
+            for k in 0..=n {
+                let mut v = y[k];
+                for c in 0..3 {
+                    if k < n {
+                        v[c] += sc.mu[k] * sc.a[k][c];
+                    }
+                    if k > 0 {
+                        v[c] -= sc.mu[k - 1] * sc.b[k - 1][c];
+                    }
+                }
+                x[k] = v;
+            }
+            return Ok(());
+        }
+        thomas(&sc.lo, &sc.di, &sc.up, &mut sc.rhs, &mut sc.tmp);
+        for j in 0..n {
+            sc.mu[j] += sc.rhs[j];
+        }
+    }
+    Err(resid)
+}
+
+/// The Gram matrix G = C M C^T (diagonal `di`, upper `up`) of the bonds u.
+fn gram(mob: &Mobility, u: &[V3], di: &mut [f64], up: &mut [f64]) {
+    let n = u.len();
+    for j in 0..n {
+        di[j] = dot(&u[j], &mob.apply(j, &u[j])) + dot(&u[j], &mob.apply(j + 1, &u[j]));
+        up[j] = if j + 1 < n { -dot(&u[j], &mob.apply(j + 1, &u[j + 1])) } else { 0.0 };
+    }
+}
+
+/// ln det(C M C^T) (for tests of `add_metric`).
+#[cfg(test)]
+pub fn log_det_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3]) -> f64 {
+    let n = u.len();
+    gram(mob, u, &mut sc.di, &mut sc.up);
+    let mut piv = sc.di[0];
+    let mut ld = piv.ln();
+    for i in 1..n {
+        piv = sc.di[i] - sc.up[i - 1] * sc.up[i - 1] / piv;
+        ld += piv.ln();
+    }
+    ld
+}
+
+/// Adds the Fixman force -(kT/2) d/dx ln det(C M C^T) to f (N + 1 nodes); `mob` must hold the tangents of u.
+pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3]) {
+    let n = u.len();
+    gram(mob, u, &mut sc.di, &mut sc.up);
+    // forward and backward pivots: (G^-1)_ii = 1/(r_i + s_i - G_ii), (G^-1)_{i,i+1} = -G_{i,i+1}/(r_i s_{i+1} - G_{i,i+1}^2)
+    sc.r[0] = sc.di[0];
+    for i in 1..n {
+        sc.r[i] = sc.di[i] - sc.up[i - 1] * sc.up[i - 1] / sc.r[i - 1];
+    }
+    sc.s[n - 1] = sc.di[n - 1];
+    for i in (0..n - 1).rev() {
+        sc.s[i] = sc.di[i] - sc.up[i] * sc.up[i] / sc.s[i + 1];
+    }
+    let (al, be) = (mob.alpha, mob.beta);
+    sc.gu.iter_mut().for_each(|g| *g = [0.0; 3]);
+    sc.gt.iter_mut().for_each(|g| *g = [0.0; 3]);
+    for j in 0..n {
+        // d ln det / d G_jj = (G^-1)_jj; G_jj = Q_j(u_j, u_j) + Q_{j+1}(u_j, u_j), Q_k(v, w) = v.M_k w
+        let w = 1.0 / (sc.r[j] + sc.s[j] - sc.di[j]);
+        for k in [j, j + 1] {
+            if !mob.free[k] {
+                continue;
+            }
+            let t = &mob.t[k];
+            let tu = dot(t, &u[j]);
+            for c in 0..3 {
+                sc.gu[j][c] += 2.0 * w * (al * u[j][c] + be * t[c] * tu);
+                sc.gt[k][c] += 2.0 * w * be * u[j][c] * tu;
+            }
+        }
+        // G_{j,j+1} = -Q_{j+1}(u_j, u_{j+1}); d ln det / d G_{j,j+1} = 2 (G^-1)_{j,j+1} (symmetric pair)
+        if j + 1 < n && mob.free[j + 1] {
+            let g = sc.up[j];
+            let w = -2.0 * (-g / (sc.r[j] * sc.s[j + 1] - g * g));
+            let t = &mob.t[j + 1];
+            let (t0, t1) = (dot(t, &u[j]), dot(t, &u[j + 1]));
+            for c in 0..3 {
+                sc.gu[j][c] += w * (al * u[j + 1][c] + be * t[c] * t1);
+                sc.gu[j + 1][c] += w * (al * u[j][c] + be * t[c] * t0);
+                sc.gt[j + 1][c] += w * be * (u[j][c] * t1 + u[j + 1][c] * t0);
+            }
+        }
+    }
+    if be != 0.0 {
+        // tangents t_k = w_k/|w_k|: d/dw = (I - t t) d/dt / |w|; w_k = u_{k-1} + u_k inside, the end bond at the ends
+        for k in 0..=n {
+            if !mob.free[k] {
+                continue;
+            }
+            let wv = if k == 0 {
+                u[0]
+            } else if k == n {
+                u[n - 1]
+            } else {
+                [u[k - 1][0] + u[k][0], u[k - 1][1] + u[k][1], u[k - 1][2] + u[k][2]]
+            };
+            let l = dot(&wv, &wv).sqrt();
+            let t = &mob.t[k];
+            let gt = sc.gt[k];
+            let tg = dot(t, &gt);
+            let gw = [(gt[0] - t[0] * tg) / l, (gt[1] - t[1] * tg) / l, (gt[2] - t[2] * tg) / l];
+            for c in 0..3 {
+                if k > 0 {
+                    sc.gu[k - 1][c] += gw[c];
+                }
+                if k < n {
+                    sc.gu[k][c] += gw[c];
+                }
+            }
+        }
+    }
+    for j in 0..n {
+        for c in 0..3 {
+            // b_j = x_{j+1} - x_j
+            f[j + 1][c] -= 0.5 * kt * sc.gu[j][c];
+            f[j][c] += 0.5 * kt * sc.gu[j][c];
+        }
+    }
+}
