@@ -1,0 +1,79 @@
+"""Clamped Brownian rods at zero temperature (dnarod.rodbd.loops): the loads on the clamps of an exact arc,
+and the lac U and O loops relaxed from perturbed starts against the BVP solution of the same model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
+from dnarod.rodbd import Clamp, RodModel, energy
+from dnarod.rodbd.dynamics import simulate
+from dnarod.rodbd.loops import (lac_solution, model_of_solution, perturbed_state, state_of_solution,
+                                zero_temperature_reference)
+from dnarod.rodbd.model import positions_from_frames
+
+A = 205.8
+
+
+def _arc(n=12, ds=1.7, kappa=0.08):
+    """A planar arc bent about d1 (curvature kappa, no twist): the clamped equilibrium with zero force and the
+    constant moment A kappa d1 (exact for the discrete rod: every joint and half joint has strain kappa)."""
+    k = np.array([kappa, 0.0, 0.0])
+    q0 = quat_normalize(np.array([0.9, 0.2, -0.3, 0.1]))
+    q = np.stack([quat_mul(q0, quat_exp(k * ds * (j + 0.5))) for j in range(n)])
+    qe = quat_mul(q0, quat_exp(k * ds * n))
+    base = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
+    x = positions_from_frames(base, q, r0=(1.0, 2.0, 3.0))
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
+                     clamp_start=Clamp(tuple(x[0]), tuple(q0)), clamp_end=Clamp(tuple(x[-1]), tuple(qe)))
+    return model, x, q, q0, qe, kappa
+
+
+def test_clamped_arc_relaxes_to_its_exact_energy_and_loads():
+    model, x, q, q0, qe, kappa = _arc()
+    e_exact = 0.5 * A * kappa**2 * model.length_nm
+    assert energy(model, q) == pytest.approx(e_exact, rel=1e-12)
+    xp, qp = perturbed_state(model, x, q, 0.05, 0.05, 2.0, seed=3)
+    assert np.allclose(xp[[0, -1]], x[[0, -1]]) and energy(model, qp) > 1.5 * e_exact
+    lim = model.stability_limit_ns()
+    r = simulate(model, 40_000 * 0.5 * lim, dt_ns=0.5 * lim, record_every=4000, start=(xp, qp), noise=False)
+    assert r.energy_pN_nm[0, -1] == pytest.approx(e_exact, rel=1e-6)
+    f, tau = r.hand_force_pN[0, -1], r.hand_torque_pN_nm[0, -1]
+    # the BVP convention (RodSolution.end_forces_pN / end_torques_pN_nm): M(0) at the start, -M(L) at the end
+    m0 = A * kappa * quat_to_matrix(q0)[:, 0]
+    mL = A * kappa * quat_to_matrix(qe)[:, 0]
+    assert np.abs(f).max() < 1e-5
+    assert np.allclose(tau[0], m0, atol=1e-4) and np.allclose(tau[1], -mL, atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def lac_isotropic():
+    return {loop: lac_solution(loop, 1.0) for loop in ("U", "O")}
+
+
+@pytest.mark.parametrize("loop", ["U", "O"])
+def test_lac_loop_relaxes_to_the_bvp_energy_with_second_order_convergence(lac_isotropic, loop):
+    """Noise off, from a perturbed start (rms 0.1 nm at wavelengths 1.5-3 nm, spins rms 0.1 rad, tens of kT):
+    the relaxed discrete energy at 2 and 1 bp per segment approaches the BVP energy of the same model as
+    ds^2 (error ratio 4 within 10 %), and the Richardson extrapolation (4 E_1 - E_2)/3 agrees with the BVP to
+    0.05 kT (measured: U 34.64 kT, errors 2.81 / 0.685 kT, extrapolated -0.02 kT; docs/rod_bd.md)."""
+    sol = lac_isotropic[loop]
+    e_bvp = zero_temperature_reference(sol)["energy_kT"]
+    err = {}
+    for sb in (2, 1):
+        model = model_of_solution(sol, sb)
+        x, q = state_of_solution(model, sol)
+        xp, qp = perturbed_state(model, x, q, 0.1, 0.1, 3.0, seed=1)
+        e_start = energy(model, q) / model.kT
+        assert energy(model, qp) / model.kT > e_start + 10.0
+        lim = model.stability_limit_ns()
+        r = simulate(model, 40_000 * 0.5 * lim, dt_ns=0.5 * lim, record_every=10_000, start=(xp, qp), noise=False)
+        e = r.energy_pN_nm[0] / model.kT
+        assert np.all(np.diff(e) < 0)
+        # at or below the start's energy (the BVP sampled on the discrete rod): the perturbation has relaxed;
+        # below it by the slow relaxation of the O(ds^2) shape difference (0.05 kT at 2 bp in this time)
+        assert e[-1] < e_start + 0.01
+        err[sb] = e[-1] - e_bvp
+    assert 3.6 < err[2] / err[1] < 4.4, err
+    assert abs((4 * err[1] - err[2]) / 3) < 0.05, err
