@@ -29,3 +29,26 @@ def test_rod_bd_refuses_what_is_not_built(tmp_path):
     p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode != 0 and "only 'free'" in (p.stderr + p.stdout)
+
+
+def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
+    """`dnarod lac bd --no-noise` relaxes the discrete loop from the BVP solution and writes energy_final_kT
+    with the BVP energy and loads beside it; bad --segment-bp and --ionic-strength-mM are clear errors."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    j = tmp_path / "s.json"
+    r = CliRunner().invoke(app, ["lac", "bd", "--loop", "U", "--anisotropy", "1", "--segment-bp", "4", "--no-noise",
+                                 "--relax-ns", "10", "--json", str(j), "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    s = json.loads(j.read_text())
+    assert s["loop"] == "U" and s["temperature_K"] == 0.0
+    assert s["energy_final_kT"] == s["energy_zero_temperature_kT"] > s["energy_bvp_kT"] > 30
+    assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
+    r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "--segment-bp 3" in r.output
+    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "electrostatics" in r.output

@@ -77,3 +77,21 @@ def test_lac_loop_relaxes_to_the_bvp_energy_with_second_order_convergence(lac_is
         err[sb] = e[-1] - e_bvp
     assert 3.6 < err[2] / err[1] < 4.4, err
     assert abs((4 * err[1] - err[2]) / 3) < 0.05, err
+
+
+def test_thermal_lac_loop_energy_is_harmonic_and_loads_have_error_bars(lac_isotropic):
+    """The U loop at 4 bp per segment (N = 19, 3 N - 3 = 54 degrees of freedom), 4 trajectories of 100 ns at
+    298 K from the relaxed state: <E> - E_min within 4 sigma of 54/2 kT (batch means; measured 26.9(1) kT),
+    and the mean hand forces come with finite error bars beside the zero-temperature ones."""
+    from dnarod.rodbd.lacloop import thermal_loop
+
+    s, res = thermal_loop("U", solution=lac_isotropic["U"], anisotropy=1.0, segment_bp=4, duration_ns=100.0,
+                          relax_ns=300.0, trajectories=4, seed=3)
+    assert s["degrees_of_freedom"] == 54
+    de, se = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"]
+    assert abs(de - 27.0) < 4 * se and se < 0.5, (de, se)
+    f, fse, f0 = (np.array(s[k]) for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
+    assert f.shape == fse.shape == f0.shape == (2, 3) and np.all((fse > 0) & (fse < 3))
+    # zero temperature: the two hands' forces balance once relaxed (no external load on the rod)
+    assert np.abs(f0[0] + f0[1]).max() < 0.05
+    assert res.hand_force_pN.shape == (4, len(res.times_ns), 2, 3)

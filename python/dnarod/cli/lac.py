@@ -116,5 +116,7 @@ def scan_cmd(
 
 
 from dnarod.cli.md import lac_build_cmd  # noqa: E402  (issue 17: the MD hand-off)
+from dnarod.cli.rodbd import lac_bd_cmd  # noqa: E402  (issue 12: the thermal loop)
 
 app.command("build")(lac_build_cmd)
+app.command("bd")(lac_bd_cmd)

@@ -72,3 +72,48 @@ def rod_bd_cmd(
 def register_rod_bd(app: typer.Typer) -> None:
     """Adds ``bd`` to the ``dnarod rod`` group."""
     app.command("bd")(rod_bd_cmd)
+
+
+def lac_bd_cmd(
+    loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
+    anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (harmonic split at kT 50 nm)."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Not built yet for the Brownian rod."),
+    segment_bp: int = typer.Option(2, "--segment-bp", help="Base pairs per segment (1, 2 or 4; 76 must divide)."),
+    duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
+    burn_in_ns: float = typer.Option(5.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
+    relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.1 x the stability limit)."),
+    trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
+    temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
+    out: Path = typer.Option(Path("results/lac_bd"), "--out", help="Output directory."),
+    json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/lac_bd_summary.json)."),
+) -> None:
+    """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
+    on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
+    from dnarod.rodbd.lacloop import thermal_loop
+
+    with user_errors():
+        if ionic_strength_mM is not None:
+            fail("--ionic-strength-mM: electrostatics is not built into the Brownian rod yet (issue 12, open)")
+        if segment_bp < 1 or 76 % segment_bp:
+            fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
+        t = 0.0 if no_noise else temperature_K
+        if t < 0:
+            fail(f"--temperature-K must be >= 0, got {t}")
+        try:
+            s, _ = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
+                                burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
+                                temperature_K=t, seed=seed, threads=threads, progress=console.print)
+        except RuntimeError as exc:
+            fail(str(exc))
+    jpath = json_path or out / "lac_bd_summary.json"
+    io.write_json(jpath, s)
+    if "hand_force_mean_pN" in s:
+        for i, name in enumerate(("start", "end")):
+            f, e, z = s["hand_force_mean_pN"][i], s["hand_force_stderr_pN"][i], s["hand_force_zero_temperature_pN"][i]
+            console.print(f"hand {name}: F = " + ", ".join(f"{a:.2f}±{b:.2f}" for a, b in zip(f, e))
+                          + " pN (0 K: " + ", ".join(f"{a:.2f}" for a in z) + ")")
+    console.print(f"wrote {jpath}")

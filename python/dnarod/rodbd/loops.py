@@ -54,8 +54,9 @@ def model_of_solution(solution: Any, segment_bp: int = 1, **kw: Any) -> RodModel
     if abs(n * ds - m.length_nm) > 1e-9 * m.length_nm:
         raise ValueError(f"rod length {m.length_nm:g} nm is not a whole number of {segment_bp}-bp segments")
     k0 = (_const(m.kappa1_0, "kappa1_0"), _const(m.kappa2_0, "kappa2_0"), _const(m.omega_0, "omega_0"))
+    kw.setdefault("temperature_K", m.temperature_K)
     return RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=_const(m.A1, "A1"), A2_pN_nm2=_const(m.A2, "A2"),
-                    C_pN_nm2=_const(m.C, "C"), kappa0_per_nm=k0, temperature_K=m.temperature_K,
+                    C_pN_nm2=_const(m.C, "C"), kappa0_per_nm=k0,
                     clamp_start=Clamp(tuple(bc.start.r_nm), tuple(bc.start.q)),
                     clamp_end=Clamp(tuple(bc.end.r_nm), tuple(bc.end.q)), **kw)
 

@@ -1,0 +1,129 @@
+"""The thermal lac loop: Brownian dynamics of the 76-bp loop clamped at the LacA ends (issue 12's
+``dnarod lac bd``), with the time-averaged loads on the two repressor hands beside the zero-temperature ones.
+
+Procedure (:func:`thermal_loop`): the BVP solution of the loop (``dnarod.lac``, no electrostatics) mapped onto
+the discrete rod (:mod:`dnarod.rodbd.loops`); a noise-off relaxation from the sampled BVP solution gives the
+discrete zero-temperature state (its energy, the reference of the thermal energy, and its hand loads); the
+thermal trajectories start there, drop a burn-in, and report means with standard errors from the scatter
+of the per-trajectory means (independent batches) or, for fewer than 4 trajectories, the
+autocorrelation-corrected error of the series (``dnarod.stats.mean_with_tau``).
+
+Harmonic reference: the clamped discrete rod has 3 (N - 1) free node coordinates, N bond constraints and N
+spins, so 3 N - 3 degrees of freedom and a mean elastic energy above the minimum of (3 N - 3) kT / 2 in
+the harmonic regime (corrections of relative order kT ds / A from the Haar measure and anharmonicity).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from dnarod import _validate as v
+from dnarod.rodbd.dynamics import BdResult, simulate
+from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
+from dnarod.stats import Estimate, batch_mean, mean_with_tau
+
+__all__ = ["thermal_loop", "harmonic_dof"]
+
+
+def harmonic_dof(n_segments: int) -> int:
+    """Degrees of freedom of the rod clamped at both ends: 3 (N - 1) node coordinates - N bonds + N spins."""
+    return 3 * n_segments - 3
+
+
+def _est(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
+    if len(per_traj) >= 4:
+        return batch_mean(per_traj)
+    return mean_with_tau(series)[0]
+
+
+def _vec_est(x: np.ndarray) -> tuple[list, list]:
+    """Mean and stderr of x (m, nrec, ...) per trailing component."""
+    flat = x.reshape(x.shape[0], x.shape[1], -1)
+    est = [_est(flat[:, :, c].mean(axis=1), flat[:, :, c]) for c in range(flat.shape[2])]
+    shape = x.shape[2:]
+    return (np.array([e.value for e in est]).reshape(shape).tolist(),
+            np.array([e.stderr for e in est]).reshape(shape).tolist())
+
+
+def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 2, duration_ns: float = 100.0,
+                 burn_in_ns: float = 5.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
+                 temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
+                 progress: Callable[[str], None] | None = None, solution: Any = None) -> tuple[dict[str, Any], BdResult]:
+    """Brownian dynamics of the clamped lac loop.
+
+    Parameters
+    ----------
+    loop : {"U", "O"}
+    anisotropy : float
+        A1 / A2 (harmonic split at kT 50 nm, as ``dnarod lac solve``).
+    segment_bp : int
+        Base pairs per segment (76 must be a multiple). 1 and 2 keep the B-DNA twist per joint well inside the
+        strain measure's range; the discretisation error of the energy is 0.69 / 2.8 kT at 1 / 2 bp (U loop).
+    duration_ns, burn_in_ns : float
+        Thermal time per trajectory and the part of it dropped at the start (ns).
+    relax_ns : float
+        Noise-off relaxation from the sampled BVP solution (ns); the state reached is the thermal start.
+    dt_ns : float, optional
+        Thermal time step; default 0.1 x the explicit stability limit (docs/rod_bd.md: time-step study).
+    temperature_K : float, optional
+        Temperature of the noise (default the model's, 298.15 K); 0: no thermal run, the relaxation only.
+    trajectories, seed, threads, record_every : int
+        Independent trajectories (streams of ``seed``), threads (0: all cores), steps between records.
+    solution : RodSolution, optional
+        The BVP solution to use (default :func:`dnarod.rodbd.loops.lac_solution` of ``loop``, ``anisotropy``).
+
+    Returns
+    -------
+    (dict, BdResult or None)
+        The summary (keys of issue 12's ``dnarod lac bd``) and the thermal result (None at 0 K).
+    """
+    say = progress or (lambda _m: None)
+    sol = lac_solution(loop, anisotropy) if solution is None else solution
+    ref = zero_temperature_reference(sol)
+    kw = {} if temperature_K in (None, 0) else {"temperature_K": v.positive("temperature_K", temperature_K, "K")}
+    model = model_of_solution(sol, segment_bp, **kw)
+    x, q = state_of_solution(model, sol)
+    lim = model.stability_limit_ns()
+    say(f"BVP {loop}: {ref['energy_kT']:.3f} kT; discrete rod N = {model.n_segments}, stability limit {lim:.3g} ns")
+    relax = simulate(model, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * lim, record_every=1000, start=(x, q),
+                     noise=False)
+    e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
+    out: dict[str, Any] = {
+        "loop": loop, "length_bp": 76, "segment_bp": int(segment_bp), "n_segments": model.n_segments,
+        "anisotropy": float(anisotropy), "A1_pN_nm2": model.A1_pN_nm2, "A2_pN_nm2": model.A2_pN_nm2,
+        "C_pN_nm2": model.C_pN_nm2, "temperature_K": 0.0 if temperature_K == 0 else model.temperature_K,
+        "energy_zero_temperature_kT": e_min, "energy_bvp_kT": ref["energy_kT"], "relax_ns": float(relax.times_ns[-1]),
+        "hand_force_zero_temperature_pN": relax.hand_force_pN[0, -1].tolist(),
+        "hand_torque_zero_temperature_pN_nm": relax.hand_torque_pN_nm[0, -1].tolist(),
+        "hand_force_bvp_pN": ref["hand_force_pN"], "hand_torque_bvp_pN_nm": ref["hand_torque_pN_nm"],
+    }
+    say(f"relaxed ({relax.times_ns[-1]:.1f} ns, noise off): {e_min:.3f} kT")
+    if temperature_K == 0:
+        out["energy_final_kT"] = e_min
+        return out, None
+    dt = 0.1 * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    m = v.integer("trajectories", trajectories, minimum=1)
+    res = simulate(model, v.positive("duration_ns", duration_ns, "ns"), dt_ns=dt, record_every=record_every,
+                   trajectories=m, seed=seed, threads=threads, start=(relax.last_positions[0], relax.last_frames[0]))
+    keep = res.times_ns > burn_in_ns
+    if keep.sum() < 4:
+        raise ValueError(f"burn_in_ns = {burn_in_ns:g} leaves fewer than 4 records of duration_ns = {duration_ns:g}")
+    e = res.energy_pN_nm[:, keep] / model.kT - e_min
+    ee = _est(e.mean(axis=1), e)
+    dof = harmonic_dof(model.n_segments)
+    fmean, fse = _vec_est(res.hand_force_pN[:, keep])
+    tmean, tse = _vec_est(res.hand_torque_pN_nm[:, keep])
+    out.update({
+        "dt_ns": dt, "stability_limit_ns": lim, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
+        "trajectories": m, "energy_elastic_mean_kT": e_min + ee.value, "energy_elastic_stderr_kT": ee.stderr,
+        "energy_above_minimum_kT": ee.value, "energy_above_minimum_stderr_kT": ee.stderr,
+        "degrees_of_freedom": dof, "energy_above_minimum_harmonic_kT": dof / 2.0,
+        "hand_force_mean_pN": fmean, "hand_force_stderr_pN": fse,
+        "hand_torque_mean_pN_nm": tmean, "hand_torque_stderr_pN_nm": tse,
+        "fallback_steps": int(res.fallbacks.sum()),
+    })
+    say(f"thermal: <E> - E_min = {ee.value:.2f} ± {ee.stderr:.2f} kT (harmonic {dof / 2:.1f} kT)")
+    return out, res
