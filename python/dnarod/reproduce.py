@@ -533,6 +533,58 @@ def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], p
     return txt
 
 
+def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
+    """Issue 12: Brownian dynamics of the U loop clamped at the LacA ends (dnarod.rodbd.lacloop), mean hand
+    forces with error bars beside the zero-temperature ones, and a figure of the fluctuating loop."""
+    import matplotlib.pyplot as plt
+
+    from dnarod.rodbd.lacloop import thermal_loop
+
+    upd = task("Thermal lac loop (rod BD)", 1)
+    s, res = thermal_loop("U", anisotropy=4.0, segment_bp=4 if quick else 2, duration_ns=100.0 if quick else 200.0,
+                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads)
+    upd(1, 1)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
+    pos = res.positions[0]
+    mean = pos.mean(axis=0)
+    axes = np.linalg.svd(mean - mean.mean(axis=0))[2][:2]  # the plane of the mean loop
+    for k in range(0, len(pos), max(1, len(pos) // 12)):
+        p2 = (pos[k] - mean.mean(axis=0)) @ axes.T
+        ax.plot(p2[:, 0], p2[:, 1], color="0.6", lw=0.8)
+    m2 = (mean - mean.mean(axis=0)) @ axes.T
+    ax.plot(m2[:, 0], m2[:, 1], color="k", lw=2, label="time mean")
+    ax.legend(loc="best")
+    ax.set(xlabel="nm (loop plane)", ylabel="nm", title=f"U loop at {s['temperature_K']:.0f} K ({s['segment_bp']} bp/segment)")
+    ax.set_aspect("equal")
+    f, e, z = (np.array(s[k]) for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
+    xs = np.arange(6)
+    bx.errorbar(xs, f.ravel(), yerr=e.ravel(), fmt="o", label="thermal mean ± stderr")
+    bx.plot(xs, z.ravel(), "x", ms=9, label="0 K (relaxed discrete rod)")
+    bx.set_xticks(xs, [f"{h} F{c}" for h in ("start", "end") for c in "xyz"])
+    bx.set(ylabel="force on the hand (pN)", title="Hand forces")
+    bx.legend()
+    fig.tight_layout()
+    png = out / "rod_bd_lac_loop.png"
+    with io.atomic_path(png) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    io.write_json(out / "rod_bd_lac_loop.json", s)
+    return {**s, "files": [str(png)]}
+
+
+def _report_rod_bd(r: dict[str, Any]) -> str:
+    rows = [f"| {h} | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mean_pN"][i], r["hand_force_stderr_pN"][i]))
+            + " | " + ", ".join(f"{a:.2f}" for a in r["hand_force_zero_temperature_pN"][i]) + " |" for i, h in enumerate(("start", "end"))]
+    return "\n".join([
+        "## Thermal lac loop (Brownian Kirchhoff rod, issue 12)", "",
+        f"U loop, {r['segment_bp']} bp per segment, {r['trajectories']} trajectories of {r['duration_us'] * 1e3:.0f} ns at "
+        f"{r['temperature_K']:.1f} K: mean elastic energy above the discrete minimum {r['energy_above_minimum_kT']:.2f} ± "
+        f"{r['energy_above_minimum_stderr_kT']:.2f} kT against the harmonic {r['energy_above_minimum_harmonic_kT']:.1f} kT "
+        f"({r['degrees_of_freedom']} degrees of freedom). Discrete minimum {r['energy_zero_temperature_kT']:.2f} kT, BVP "
+        f"{r['energy_bvp_kT']:.2f} kT (the difference is the O(ds^2) discretisation error).", "",
+        "| hand | thermal force (pN) | 0 K force (pN) |", "|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
+
+
 def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int = 0,
             task: TaskFn = _noop_task) -> Path:
     """Run every available figure into ``out`` and write ``REPORT.md`` and ``summary.json``.
@@ -545,14 +597,15 @@ def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int
     results = {"5a": figure_5a(out, quick=quick, seed=seed, threads=threads, task=task),
                "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task),
                "3": figure_3(out, quick=quick, seed=seed, threads=threads, task=task),
-               "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task)}
+               "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task),
+               "rod_bd": thermal_lac_loop(out, quick=quick, seed=seed, threads=threads, task=task)}
     meta = {"dnarod_version": __version__, "quick": quick, "seed": seed, "python": platform.python_version(),
             "machine": platform.machine(), "elapsed_s": time.perf_counter() - t0}
     io.write_json(out / "summary.json", {"meta": meta, "figures": results})
     text = ["# dnarod reproduction report", "",
             f"dnarod {__version__}; {'QUICK run (small samples: error bars are wide)' if quick else 'full run'}; "
             f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"]),
-            _report_3(results["3"]), _report_4(results["3"], results["4"])]
+            _report_3(results["3"]), _report_4(results["3"], results["4"]), _report_rod_bd(results["rod_bd"])]
     report = out / "REPORT.md"
     with io.atomic_path(report) as tmp:
         tmp.write_text("\n".join(text) + "\n")

@@ -80,7 +80,7 @@ def lac_bd_cmd(
     ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Not built yet for the Brownian rod."),
     segment_bp: int = typer.Option(2, "--segment-bp", help="Base pairs per segment (1, 2 or 4; 76 must divide)."),
     duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
-    burn_in_ns: float = typer.Option(5.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
+    burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
     relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.1 x the stability limit)."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),

@@ -49,7 +49,7 @@ def _vec_est(x: np.ndarray) -> tuple[list, list]:
 
 
 def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 2, duration_ns: float = 100.0,
-                 burn_in_ns: float = 5.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
+                 burn_in_ns: float = 20.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
                  temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
                  progress: Callable[[str], None] | None = None, solution: Any = None) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
