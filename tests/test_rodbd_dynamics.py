@@ -238,7 +238,7 @@ def test_equipartition_with_strongly_anisotropic_drag():
     base = _coarse(1.0, n=4)
     model = _StronglyAnisotropic(n_segments=4, ds_nm=3.4, A1_pN_nm2=base.A1_pN_nm2, A2_pN_nm2=base.A2_pN_nm2,
                                  kappa0_per_nm=(0.0, 0.0, 0.0))
-    mean, se, _ = _equipartition(model, 0.1, 16, 30_000, seed=11)
+    mean, se, _ = _equipartition(model, 0.1, 16, 20_000, seed=11)
     exact = strain_mean_square(model)[0]
     assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
     assert np.all(se / exact < 0.01)

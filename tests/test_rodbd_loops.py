@@ -11,7 +11,7 @@ from dnarod.rodbd import Clamp, RodModel, energy
 from dnarod.rodbd.dynamics import simulate
 from dnarod.rodbd.loops import (lac_solution, model_of_solution, perturbed_state, state_of_solution,
                                 zero_temperature_reference)
-from dnarod.rodbd.model import positions_from_frames
+from dnarod.rodbd.model import positions_from_frames, strains
 
 A = 205.8
 
@@ -95,3 +95,42 @@ def test_thermal_lac_loop_energy_is_harmonic_and_loads_have_error_bars(lac_isotr
     # zero temperature: the two hands' forces balance once relaxed (no external load on the rod)
     assert np.abs(f0[0] + f0[1]).max() < 0.05
     assert res.hand_force_pN.shape == (4, len(res.times_ns), 2, 3)
+
+
+def _ring(excess_turns, n=30, ds=3.4):
+    """Isotropic ring (A/C = 2/3) of Lk = 1 turn with the intrinsic twist chosen so that the excess link is
+    ``excess_turns`` = 1 - N omega_0 ds / (2 pi)."""
+    w0 = 2 * np.pi * (1.0 - excess_turns) / (n * ds)
+    return RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, C_pN_nm2=1.5 * A, kappa0_per_nm=(0.0, 0.0, w0),
+                    ring=True)
+
+
+@pytest.mark.parametrize("excess, writhes", [(0.9, False), (1.4, True)])
+def test_twisted_ring_writhes_beyond_the_michell_zajac_threshold(excess, writhes):
+    """Noise off, from a slightly non-planar ring (rms 0.05 nm): below sqrt(3) A/C = 1.155 turns of excess link
+    (the threshold of `dnarod rod ring`, michell_twist_turns) the ring relaxes back to the flat circle (writhe
+    -> 0, twist energy only); beyond it the circle is unstable and the ring writhes (|Wr| > 0.3 turn, energy
+    below the circle's). Lk is kept: Tw + Wr stays the start's to 3e-3 turn (1.1e-3 measured)."""
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd.loops import ring_state
+
+    model = _ring(excess)
+    x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=2)
+    e_circle = (0.5 * A * (2 * np.pi / model.length_nm) ** 2 * model.length_nm
+                + 0.5 * 1.5 * A * (2 * np.pi * excess / model.length_nm) ** 2 * model.length_nm)
+    lim = model.stability_limit_ns()
+    r = simulate(model, 60_000 * 0.5 * lim, dt_ns=0.5 * lim, record_every=6000, start=(x, q), noise=False)
+    pos = r.positions[0, -1]
+    wr = writhe_turns(pos[:-1], closed=True)
+    tw = (r.strains()[0, -1, :, 2] * model.ds_nm).sum() / (2 * np.pi)
+    wr0 = writhe_turns(x[:-1], closed=True)
+    tw0 = (strains(model, q)[:, 2] - model.kappa0[:, 2]).sum() * model.ds_nm / (2 * np.pi)
+    # the rotation-vector twist plus the polygon writhe is Lk up to O(ds^2): measured 1.1e-3 turn off after writhing
+    assert abs((tw + wr) - (tw0 + wr0)) < 3e-3, (tw, wr, tw0, wr0)
+    e = r.energy_pN_nm[0, -1]
+    if writhes:
+        assert abs(wr) > 0.3 and e < 0.98 * e_circle, (wr, e / e_circle)
+    else:
+        # the discrete circle is 0.28 % below the continuum energy at 30 segments (O(ds^2))
+        assert abs(wr) < 1e-3 and e == pytest.approx(e_circle, rel=5e-3), (wr, e / e_circle)
+    assert np.sqrt(3) * (2 / 3) == pytest.approx(1.1547, abs=1e-4)

@@ -35,10 +35,10 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
-           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>) -> PyResult<Self> {
+           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool) -> PyResult<Self> {
         if n_segments < 2 || [ds, xi_par, xi_perp, spin_friction, dt, k[0], k[1], k[2]].iter().any(|v| !(v.is_finite() && *v > 0.0))
             || !(kt.is_finite() && kt >= 0.0) {
             return Err(PyValueError::new_err("n_segments >= 2, finite positive ds, k, xi_par, xi_perp, spin_friction, dt and kt >= 0 are required"));
@@ -49,12 +49,16 @@ impl RodBdModel {
                 return Err(PyValueError::new_err(format!("clamp frames must be unit quaternions, got norm {nq}")));
             }
         }
-        let a = kappa0.as_array();
-        if a.shape() != [n_segments - 1, 3] {
-            return Err(PyValueError::new_err(format!("kappa0 must have shape ({}, 3)", n_segments - 1)));
+        if ring && (clamp_start.is_some() || clamp_end.is_some() || (kt > 0.0 && metric) || n_segments < 3) {
+            return Err(PyValueError::new_err("a ring has no clamps, at least 3 segments, and runs at kT = 0 or without the metric"));
         }
-        let kappa0 = (0..n_segments - 1).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
-        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end] };
+        let nj = if ring { n_segments } else { n_segments - 1 };
+        let a = kappa0.as_array();
+        if a.shape() != [nj, 3] {
+            return Err(PyValueError::new_err(format!("kappa0 must have shape ({nj}, 3)")));
+        }
+        let kappa0 = (0..nj).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring };
         let lim = p.stability_limit();
         if dt > lim {
             return Err(PyValueError::new_err(format!(

@@ -21,6 +21,8 @@ pub struct Mobility {
     pub free: Vec<bool>,
     pub alpha: f64,
     pub beta: f64,
+    /// Closed ring: node N is node 0, whose tangent joins the last and the first bond.
+    pub ring: bool,
 }
 
 impl Mobility {
@@ -29,14 +31,17 @@ impl Mobility {
         let mut free = vec![true; n + 1];
         free[0] = p.clamp[0].is_none();
         free[n] = p.clamp[1].is_none();
-        Mobility { t: vec![[0.0; 3]; n + 1], free, alpha: 1.0 / p.xi_perp, beta: 1.0 / p.xi_par - 1.0 / p.xi_perp }
+        Mobility { t: vec![[0.0; 3]; n + 1], free, alpha: 1.0 / p.xi_perp, beta: 1.0 / p.xi_par - 1.0 / p.xi_perp,
+                   ring: p.ring }
     }
 
     /// Node tangents of the bonds u (N of them).
     pub fn update(&mut self, u: &[V3]) {
         let n = u.len();
         for k in 0..=n {
-            let w = if k == 0 {
+            let w = if self.ring && (k == 0 || k == n) {
+                [u[n - 1][0] + u[0][0], u[n - 1][1] + u[0][1], u[n - 1][2] + u[0][2]]
+            } else if k == 0 {
                 u[0]
             } else if k == n {
                 u[n - 1]
@@ -74,7 +79,7 @@ impl Mobility {
     /// div M at node k (nm/(pN ns)): nonzero only at a free end node, where t = +-b/|b| depends on x_k.
     pub fn ito_drift(&self, k: usize, u: &[V3]) -> V3 {
         let n = u.len();
-        if !self.free[k] || self.beta == 0.0 || (k != 0 && k != n) {
+        if !self.free[k] || self.beta == 0.0 || self.ring || (k != 0 && k != n) {
             return [0.0; 3];
         }
         let (b, sign) = if k == 0 { (&u[0], -1.0) } else { (&u[n - 1], 1.0) };
@@ -93,6 +98,7 @@ pub struct Scratch {
     up: Vec<f64>,
     rhs: Vec<f64>,
     tmp: Vec<f64>,
+    w: Vec<f64>,
     pub mu: Vec<f64>,
     gu: Vec<V3>,
     gt: Vec<V3>,
@@ -104,7 +110,7 @@ impl Scratch {
     pub fn new(n: usize) -> Self {
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
-        Scratch { a: v3(n), b: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), mu: s(n), gu: v3(n),
+        Scratch { a: v3(n), b: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
                   gt: v3(n + 1), r: s(n), s: s(n) }
     }
 }
@@ -124,11 +130,33 @@ fn thomas(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64]) 
     }
 }
 
+/// Solves the cyclic tridiagonal system (corners lo[0] at (0, n-1) and up[n-1] at (n-1, 0)) by
+/// Sherman-Morrison on `thomas`.
+fn cyclic_thomas(lo: &mut [f64], di: &mut [f64], up: &mut [f64], rhs: &mut [f64], tmp: &mut [f64], w: &mut [f64]) {
+    let n = di.len();
+    let (alpha, beta) = (up[n - 1], lo[0]); // A[n-1][0], A[0][n-1]
+    let gamma = -di[0];
+    di[0] -= gamma;
+    di[n - 1] -= alpha * beta / gamma;
+    lo[0] = 0.0;
+    up[n - 1] = 0.0;
+    thomas(lo, di, up, rhs, tmp);
+    w.iter_mut().for_each(|v| *v = 0.0);
+    w[0] = gamma;
+    w[n - 1] = alpha;
+    thomas(lo, di, up, w, tmp);
+    let fact = (rhs[0] + beta * rhs[n - 1] / gamma) / (1.0 + w[0] + beta * w[n - 1] / gamma);
+    for i in 0..n {
+        rhs[i] -= fact * w[i];
+    }
+}
+
 /// Projects y onto |b_j| = ds: x_k = y_k + M_k (mu_k u_k - mu_{k-1} u_{k-1}) with u the bonds at the start of
-/// the step, by Newton on mu (tridiagonal). Writes x and leaves mu (pN ns/nm) in `sc.mu`; the constraint
+/// the step, by Newton on mu (tridiagonal; cyclic for a ring, whose node N is node 0: y[N] must equal y[0]). Writes x and leaves mu (pN ns/nm) in `sc.mu`; the constraint
 /// force on node k over the step is (mu_k u_k - mu_{k-1} u_{k-1}) / dt. Err(residual) without convergence.
 pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x: &mut [V3]) -> Result<(), f64> {
     let n = u.len();
+    let ring = mob.ring;
     let b2 = ds * ds;
     for j in 0..n {
         sc.a[j] = mob.apply(j, &u[j]); // node j's response to bond j
@@ -140,13 +168,15 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
         resid = 0.0;
         for j in 0..n {
             let mut d = [0.0; 3];
+            let (jn, jp) = (if j + 1 < n { Some(j + 1) } else if ring { Some(0) } else { None },
+                            if j > 0 { Some(j - 1) } else if ring { Some(n - 1) } else { None });
             for c in 0..3 {
                 d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * (sc.a[j][c] + sc.b[j][c]);
-                if j + 1 < n {
-                    d[c] += sc.mu[j + 1] * sc.a[j + 1][c];
+                if let Some(i) = jn {
+                    d[c] += sc.mu[i] * sc.a[i][c];
                 }
-                if j > 0 {
-                    d[c] += sc.mu[j - 1] * sc.b[j - 1][c];
+                if let Some(i) = jp {
+                    d[c] += sc.mu[i] * sc.b[i][c];
                 }
             }
             let g = dot(&d, &d) - b2;
@@ -154,8 +184,8 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
             sc.rhs[j] = -g;
             let s = [sc.a[j][0] + sc.b[j][0], sc.a[j][1] + sc.b[j][1], sc.a[j][2] + sc.b[j][2]];
             sc.di[j] = -2.0 * dot(&d, &s);
-            sc.up[j] = if j + 1 < n { 2.0 * dot(&d, &sc.a[j + 1]) } else { 0.0 };
-            sc.lo[j] = if j > 0 { 2.0 * dot(&d, &sc.b[j - 1]) } else { 0.0 };
+            sc.up[j] = jn.map_or(0.0, |i| 2.0 * dot(&d, &sc.a[i]));
+            sc.lo[j] = jp.map_or(0.0, |i| 2.0 * dot(&d, &sc.b[i]));
         }
         if !resid.is_finite() {
             return Err(resid);
@@ -169,13 +199,22 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
                     }
                     if k > 0 {
                         v[c] -= sc.mu[k - 1] * sc.b[k - 1][c];
+                    } else if ring {
+                        v[c] -= sc.mu[n - 1] * sc.b[n - 1][c];
                     }
                 }
                 x[k] = v;
             }
+            if ring {
+                x[n] = x[0];
+            }
             return Ok(());
         }
-        thomas(&sc.lo, &sc.di, &sc.up, &mut sc.rhs, &mut sc.tmp);
+        if ring {
+            cyclic_thomas(&mut sc.lo, &mut sc.di, &mut sc.up, &mut sc.rhs, &mut sc.tmp, &mut sc.w);
+        } else {
+            thomas(&sc.lo, &sc.di, &sc.up, &mut sc.rhs, &mut sc.tmp);
+        }
         for j in 0..n {
             sc.mu[j] += sc.rhs[j];
         }

@@ -71,7 +71,14 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
         }
     }
     ws.mob.update(&ws.u);
-    if p.metric && p.kt > 0.0 {
+    if p.ring {
+        // node N is node 0
+        for a in 0..3 {
+            ws.f[0][a] += ws.f[n][a];
+        }
+        ws.f[n] = ws.f[0];
+    }
+    if p.metric && p.kt > 0.0 && !p.ring {
         add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
     }
     e
@@ -91,6 +98,9 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
         for a in 0..3 {
             ws.y[k][a] = x[k][a] + h * (m[a] + p.kt * dv[a]) + sig * w[a];
         }
+    }
+    if p.ring {
+        ws.y[n] = ws.y[0];
     }
     let hs = h / p.spin_friction;
     for j in 0..n {

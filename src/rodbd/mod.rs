@@ -33,6 +33,9 @@ pub struct RodParams {
     /// Clamp frames at the start (node 0) and the end (node N): the node is fixed and the frame is joined to
     /// segment 0 (N - 1) by a half joint of length ds/2 with the intrinsic strain of joint 0 (N - 2).
     pub clamp: [Option<Quat>; 2],
+    /// Closed ring: node N is node 0 (kept equal), a closing joint joins segment N - 1 to segment 0 with
+    /// kappa0[N - 1] (kappa0 then has N entries); no clamps, no Fixman term (zero temperature only).
+    pub ring: bool,
     pub dt: f64,
     /// Fixman metric pseudo-force on the bond directions (makes them uniform a priori, as Haar measure wants).
     pub metric: bool,
@@ -173,6 +176,14 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         for a in 0..3 {
             de[j + 1][a] += after[a];
             de[j][a] += before[a];
+        }
+    }
+    if p.ring {
+        let (ej, before, after) = joint(p, &q[n - 1], &q[0], ds, &p.kappa0[n - 1]);
+        e += ej;
+        for a in 0..3 {
+            de[0][a] += after[a];
+            de[n - 1][a] += before[a];
         }
     }
     *clamp_tau = [[0.0; 3]; 2];

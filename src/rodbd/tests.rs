@@ -5,7 +5,7 @@ use super::*;
 
 fn params() -> RodParams {
     RodParams { n_segments: 5, ds: 1.0, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; 4], kt: 4.1, xi_par: 2.0,
-                xi_perp: 3.0, spin_friction: 18.0, dt: 1e-4, metric: true, clamp: [None, None] }
+                xi_perp: 3.0, spin_friction: 18.0, dt: 1e-4, metric: true, clamp: [None, None], ring: false }
 }
 
 fn qexp(v: &V3) -> Quat {
@@ -180,4 +180,31 @@ fn projection_keeps_bonds_with_anisotropic_mobility_and_clamps() {
     }
     assert_eq!(out[0], x[0]);
     assert_eq!(out[n], x[n]);
+}
+
+#[test]
+fn ring_projection_closes_and_keeps_bonds() {
+    use super::constraints::{project, Mobility, Scratch};
+    let mut p = params();
+    p.n_segments = 7;
+    p.ring = true;
+    let n = p.n_segments;
+    let rad = p.ds / (2.0 * (std::f64::consts::PI / n as f64).sin());
+    let x: Vec<V3> = (0..=n).map(|k| {
+        let a = 2.0 * std::f64::consts::PI * (k % n) as f64 / n as f64;
+        [rad * a.cos(), rad * a.sin(), 0.0]
+    }).collect();
+    let u: Vec<V3> = (0..n).map(|j| std::array::from_fn(|a| x[j + 1][a] - x[j][a])).collect();
+    let mut mob = Mobility::new(&p);
+    mob.update(&u);
+    let mut sc = Scratch::new(n);
+    let mut y: Vec<V3> = (0..=n).map(|k| std::array::from_fn(|a| x[k][a] + 0.03 * ((k % n * 3 + a) as f64).cos())).collect();
+    y[n] = y[0];
+    let mut out = vec![[0.0; 3]; n + 1];
+    project(&mob, &mut sc, &u, &y, p.ds, &mut out).unwrap();
+    assert_eq!(out[0], out[n]);
+    for j in 0..n {
+        let d: V3 = std::array::from_fn(|a| out[j + 1][a] - out[j][a]);
+        assert!((dot(&d, &d).sqrt() - p.ds).abs() < 1e-10);
+    }
 }

@@ -39,11 +39,13 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     if dt > lim:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    if model.ring and noise and metric:
+        raise ValueError("thermal rings are not built (the cyclic Fixman metric is missing): use noise=False")
     xi_par, xi_perp = model.bead_friction_par_perp
     cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
                             np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
-                            model.spin_friction, dt, bool(metric), cs, ce)
+                            model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring))
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,10 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     err = np.abs(b - model.ds_nm * d3).max()
     if err > 1e-8 * model.ds_nm:
         raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
+    if model.ring:
+        gap = np.abs(x0[:, n] - x0[:, 0]).max()
+        if gap > 1e-8 * model.ds_nm:
+            raise ValueError(f"start: a ring's node N must equal node 0 (gap {gap:.3g} nm)")
     for name, c, node in (("clamp_start", model.clamp_start, 0), ("clamp_end", model.clamp_end, n)):
         if c is not None:
             off = np.abs(x0[:, node] - np.asarray(c.r_nm)).max()

@@ -22,7 +22,7 @@ from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rodbd.model import Clamp, RodModel
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["lac_solution", "model_of_solution", "state_of_solution", "project_nodes", "transport_frames",
+__all__ = ["ring_state", "lac_solution", "model_of_solution", "state_of_solution", "project_nodes", "transport_frames",
            "perturbed_state", "zero_temperature_reference"]
 
 
@@ -66,6 +66,8 @@ def project_nodes(model: RodModel, p: np.ndarray, iterations: int = 50) -> np.nd
     clamped, else moved like the others), by Newton on lambda. Raises if it does not converge."""
     n = model.n_segments
     p = np.asarray(p, dtype=float)
+    if model.ring:
+        return _project_ring(model, p, iterations)
     free = np.ones(n + 1)
     free[0] = model.clamp_start is None
     free[n] = model.clamp_end is None
@@ -89,6 +91,57 @@ def project_nodes(model: RodModel, p: np.ndarray, iterations: int = 50) -> np.nd
                 J[j, j - 1] = -2 * d[j] @ u[j - 1] * free[j]
         lam -= np.linalg.solve(J, g)
     raise RuntimeError(f"project_nodes: bond lengths not reached in {iterations} Newton steps (|g| = {np.abs(g).max():.3g})")
+
+
+def _project_ring(model: RodModel, p: np.ndarray, iterations: int) -> np.ndarray:
+    n = model.n_segments
+    u = np.roll(p[:n], -1, axis=0) - p[:n]
+    lam = np.zeros(n)
+    for _ in range(iterations):
+        disp = lam[:, None] * u - np.roll(lam[:, None] * u, 1, axis=0)  # node k: lam_k u_k - lam_{k-1} u_{k-1}
+        xs = p[:n] + disp
+        d = np.roll(xs, -1, axis=0) - xs
+        g = np.sum(d * d, 1) - model.ds_nm**2
+        if np.abs(g).max() < 1e-13 * model.ds_nm**2:
+            return np.concatenate([xs, xs[:1]])
+        J = np.zeros((n, n))
+        for j in range(n):
+            J[j, j] -= 4 * d[j] @ u[j]
+            J[j, (j + 1) % n] += 2 * d[j] @ u[(j + 1) % n]
+            J[j, (j - 1) % n] += 2 * d[j] @ u[(j - 1) % n]
+        lam -= np.linalg.solve(J, g)
+    raise RuntimeError(f"project_nodes (ring): bond lengths not reached in {iterations} Newton steps")
+
+
+def ring_state(model: RodModel, link_turns: int, out_of_plane_nm: float = 0.0, seed: int = 0
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A closed ring state (nodes (N + 1, 3) with node N = node 0, frames (N, 4)): the regular N-gon in the
+    xy plane with d1 normal to the plane, the frames spun by 2 pi link_turns (j + 1/2) / N about d3 (so
+    Lk = link_turns, Wr = 0), then the nodes displaced out of the plane by random modes 2..4 of rms
+    ``out_of_plane_nm``, re-projected onto the bond lengths and the frames transported onto the bonds."""
+    if not model.ring:
+        raise ValueError("ring_state needs a RodModel with ring=True")
+    lk = v.integer("link_turns", link_turns)
+    n = model.n_segments
+    rad = model.ds_nm / (2 * math.sin(math.pi / n))
+    a = 2 * math.pi * np.arange(n + 1) / n
+    x = np.stack([rad * np.cos(a), rad * np.sin(a), np.zeros(n + 1)], 1)
+    t = np.diff(x, axis=0) / model.ds_nm
+    d1 = np.tile([0.0, 0.0, 1.0], (n, 1))
+    R = np.stack([d1, np.cross(t, d1), t], axis=2)
+    from dnarod.geometry import quat_from_matrix
+
+    q = quat_normalize(np.array([quat_from_matrix(r) for r in R]))
+    phi = 2 * math.pi * lk * (np.arange(n) + 0.5) / n
+    q = quat_mul(q, quat_exp(np.stack([np.zeros(n), np.zeros(n), phi], 1)))
+    if out_of_plane_nm > 0:
+        rng = np.random.default_rng(seed)
+        z = sum(rng.normal() * np.cos(k * a + rng.uniform(0, 2 * math.pi)) for k in (2, 3, 4))
+        z *= out_of_plane_nm / math.sqrt(np.mean(z**2))
+        x2 = project_nodes(model, x + np.stack([np.zeros(n + 1), np.zeros(n + 1), z], 1))
+        q = transport_frames(x2, q)
+        x = x2
+    return x, q
 
 
 def transport_frames(x: np.ndarray, q: np.ndarray) -> np.ndarray:

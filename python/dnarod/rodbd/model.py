@@ -99,6 +99,10 @@ class RodModel:
         orientation average ``zeta_iso ds`` in every direction.
     clamp_start, clamp_end : Clamp, optional
         Clamped ends (position and frame); None: free end.
+    ring : bool
+        Closed ring: node N is node 0 and a closing joint joins segment N - 1 to segment 0 (``kappa0`` then
+        has N rows); the linking number is that of the start state and is kept by the dynamics (zero
+        temperature only so far: the cyclic Fixman metric is not built).
 
     Notes
     -----
@@ -124,6 +128,7 @@ class RodModel:
     drag: str = "anisotropic"
     clamp_start: Clamp | None = None
     clamp_end: Clamp | None = None
+    ring: bool = False
     kappa0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -146,11 +151,14 @@ class RodModel:
         k0 = self.kappa0_per_nm
         if k0 is None:
             k0 = (0.0, 0.0, intrinsic_twist_rad_per_nm())
+        if self.ring and (self.clamp_start is not None or self.clamp_end is not None or n < 3):
+            raise ValueError("a ring (ring=True) has no clamps and at least 3 segments")
+        nj = n if self.ring else n - 1
         k0 = np.array(k0, dtype=float)
         if k0.shape == (3,):
-            k0 = np.tile(k0, (n - 1, 1))
-        if k0.shape != (n - 1, 3) or not np.all(np.isfinite(k0)):
-            raise ValueError(f"kappa0_per_nm must be a finite 3-vector or an array ({n - 1}, 3), got shape {k0.shape}")
+            k0 = np.tile(k0, (nj, 1))
+        if k0.shape != (nj, 3) or not np.all(np.isfinite(k0)):
+            raise ValueError(f"kappa0_per_nm must be a finite 3-vector or an array ({nj}, 3), got shape {k0.shape}")
         if np.any(np.linalg.norm(k0, axis=1) * self.ds_nm >= math.pi):
             raise ValueError("kappa0_per_nm * ds_nm must stay below pi rad per joint (the strain measure's range)")
         k0.setflags(write=False)
@@ -243,9 +251,11 @@ def _check_q(model: RodModel, q: np.ndarray) -> np.ndarray:
 
 
 def strains(model: RodModel, q: np.ndarray) -> np.ndarray:
-    """Strain vectors kappa_j (..., N - 1, 3) in nm^-1: rotation vector of ``q_j^* q_{j+1}`` over ds."""
+    """Strain vectors kappa_j (..., N - 1, 3) in nm^-1: rotation vector of ``q_j^* q_{j+1}`` over ds (N of
+    them for a ring, the last one of ``q_{N-1}^* q_0``)."""
     q = _check_q(model, q)
-    rel = quat_mul(quat_conj(q[..., :-1, :]), q[..., 1:, :])
+    nxt = np.roll(q, -1, axis=-2) if model.ring else q[..., 1:, :]
+    rel = quat_mul(quat_conj(q if model.ring else q[..., :-1, :]), nxt)
     return quat_log(rel) / model.ds_nm
 
 
@@ -316,6 +326,8 @@ def gradient(model: RodModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q = _check_q(model, q)
     if q.ndim != 2:
         raise ValueError("gradient takes one configuration (N, 4)")
+    if model.ring or model.clamp_start is not None or model.clamp_end is not None:
+        raise ValueError("the NumPy gradient covers free ends only (rings and clamps: the Rust kernel)")
     ds = model.ds_nm
     th = strains(model, q) * ds
     m = model.stiffness * (th / ds - model.kappa0)
