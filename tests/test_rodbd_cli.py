@@ -25,10 +25,17 @@ def test_rod_bd_free_summary(tmp_path):
     assert abs(s["com_diffusion_nm2_per_ns"] / s["com_diffusion_expected_nm2_per_ns"] - 1) < 0.2
 
 
-def test_rod_bd_refuses_what_is_not_built(tmp_path):
+def test_rod_bd_ring_at_zero_temperature_and_what_is_not_built(tmp_path):
+    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring is refused."""
     p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and "only 'free'" in (p.stderr + p.stdout)
+    assert p.returncode != 0 and "thermal rings are not built" in (p.stderr + p.stdout)
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--delta-lk", "1.5", "--length-bp", "300",
+                        "--temperature-K", "0", "--duration-us", "3", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "rod_bd_summary.json").read_text())
+    assert s["writhed"] and s["michell_twist_turns"] < 1.5 and s["energy_final_kT"] < s["energy_start_kT"]
 
 
 def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):

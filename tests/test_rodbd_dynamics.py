@@ -242,3 +242,32 @@ def test_equipartition_with_strongly_anisotropic_drag():
     exact = strain_mean_square(model)[0]
     assert np.all(np.abs(mean - exact) < 4 * se), (mean / exact, se / exact)
     assert np.all(se / exact < 0.01)
+
+
+def test_one_end_clamped_rod_equipartition_and_zero_mean_clamp_load():
+    """Start clamped, end free (six 10-bp segments): the half joint and the joints are independent, so the
+    strains have the same exact Haar-weighted values as the free rod (4 sigma, batch means over 16
+    trajectories from exact clamped equilibrium states), and the mean force and torque on the clamp vanish
+    (nothing else loads the rod): the bond tension and the half-joint torque are accounted right."""
+    from dnarod.rodbd import Clamp
+    from dnarod.rodbd.theory import clamped_equilibrium_states
+
+    model = RodModel(n_segments=6, ds_nm=3.4, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
+                     clamp_start=Clamp((1.0, 0.0, 0.0), (0.5, 0.5, 0.5, 0.5)))
+    m = 16
+    start = clamped_equilibrium_states(model, m, seed=5)
+    lim = model.stability_limit_ns()
+    r = simulate(model, 10_000 * lim, dt_ns=0.1 * lim, record_every=10, trajectories=m, seed=5, start=start)
+    assert np.allclose(r.positions[:, :, 0], [1.0, 0.0, 0.0])
+    d2 = (r.strains() ** 2).mean(axis=2).mean(axis=1)
+    exact = strain_mean_square(model)[0]
+    se = d2.std(0, ddof=1) / math.sqrt(m)
+    assert np.all(np.abs(d2.mean(0) - exact) < 4 * se), (d2.mean(0) / exact, se / exact)
+    assert se[2] / exact[2] < 0.01
+    for load in (r.hand_force_pN[:, :, 0], r.hand_torque_pN_nm[:, :, 0]):
+        per = load.mean(axis=1)
+        se = per.std(0, ddof=1) / math.sqrt(m)
+        assert np.all(np.abs(per.mean(0)) < 4 * se), (per.mean(0), se)
+    # the instantaneous loads are large (thermal): the zero mean is a real cancellation
+    assert np.abs(r.hand_force_pN[:, :, 0]).mean() > 10 * np.abs(r.hand_force_pN[:, :, 0].mean(axis=(0, 1))).max()
+    assert np.all(r.hand_force_pN[:, :, 1] == 0)

@@ -17,7 +17,8 @@ from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
-    bc: str = typer.Option("free", "--bc", help="Boundary conditions (only 'free' is built)."),
+    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (zero temperature)."),
+    delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
@@ -36,13 +37,25 @@ def rod_bd_cmd(
     The B-DNA twist enters modulo one turn per segment (the strain measure holds |omega_0 ds| < pi), which
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
-    from dnarod.rodbd import RodModel
+    from dnarod.rodbd import Clamp, RodModel
     from dnarod.rodbd.dynamics import simulate, summary
-    from dnarod.rodbd.theory import equilibrium_states
+    from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 
     with user_errors():
-        if bc != "free":
-            fail(f"--bc {bc!r}: only 'free' is implemented so far (clamped and ring are issue 12's next steps)")
+        if bc not in ("free", "clamped", "ring"):
+            fail(f"--bc {bc!r}: must be free, clamped or ring")
+        if bc == "ring":
+            if temperature_K != 0:
+                fail("--bc ring: thermal rings are not built (the cyclic Fixman metric is missing); use --temperature-K 0")
+            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
+            jpath = json_path or out / "rod_bd_summary.json"
+            io.write_json(jpath, s)
+            console.print(f"ring dLk = {delta_lk:g}: E = {s['energy_final_kT']:.4g} kT, Wr = {s['writhe_turns']:.3f}, "
+                          f"Tw = {s['excess_twist_turns']:.3f} (Michell-Zajac sqrt(3) A/C = {s['michell_twist_turns']:.4g})")
+            console.print(f"wrote {jpath}")
+            return
+        if temperature_K <= 0:
+            fail(f"--temperature-K must be > 0 for --bc {bc}, got {temperature_K}")
         if segment_bp < 1 or length_bp < 2 * segment_bp:
             fail(f"--length-bp {length_bp} must hold at least two segments of --segment-bp {segment_bp}")
         if not anisotropy > 0:
@@ -52,9 +65,10 @@ def rod_bd_cmd(
         turn = 2 * math.pi / ds
         w = w0 - turn * round(w0 / turn)
         A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+        clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
         model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
-                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K)
-        start = equilibrium_states(model, trajectories, seed=seed)
+                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp)
+        start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
         try:
             res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
                            seed=seed, threads=threads, start=start)
@@ -67,6 +81,41 @@ def rod_bd_cmd(
         console.print(f"{k}: <d kappa^2> = {e['measured']:.5g} ± {e['stderr']:.2g} nm^-2 "
                       f"(exact {e['expected_exact']:.5g}, kT/(K ds) {e['expected']:.5g})")
     console.print(f"wrote {jpath}")
+
+
+def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
+                dt_ns: float | None, seed: int) -> dict:
+    """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy, strains
+
+    n = length_bp // segment_bp
+    if n < 3:
+        fail(f"--bc ring needs at least 3 segments, got {n}")
+    ds = segment_bp * DNA_RISE_NM
+    # Lk = 1 turn of frame rotation and the intrinsic twist that leaves delta_lk turns in excess
+    w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
+    A1, A2 = split_bending_rigidity(kT_pN_nm(DEFAULT_TEMPERATURE_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True)
+    x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
+    dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
+    try:
+        r = simulate(model, duration_us * 1e3, dt_ns=dt, record_every=max(1, int(duration_us * 1e3 / dt) // 10),
+                     start=(x, q), noise=False)
+    except RuntimeError as exc:
+        fail(str(exc))
+    qf = r.frames[0, -1]
+    wr = writhe_turns(r.positions[0, -1, :-1], closed=True)
+    tw = float((strains(model, qf)[:, 2] - model.kappa0[:, 2]).sum() * ds / (2 * math.pi))
+    return {"bc": "ring", "length_bp": n * segment_bp, "segment_nm": ds, "delta_lk_turns": delta_lk, "dt_ns": dt,
+            "duration_us": float(r.times_ns[-1]) / 1e3, "temperature_K": 0.0, "A1_pN_nm2": A1, "A2_pN_nm2": A2,
+            "C_pN_nm2": model.C_pN_nm2, "energy_start_kT": float(energy(model, q) / model.kT),
+            "energy_final_kT": float(r.energy_pN_nm[0, -1] / model.kT), "writhe_turns": float(wr),
+            "excess_twist_turns": tw, "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2),
+            "writhed": bool(abs(wr) > 0.1)}
 
 
 def register_rod_bd(app: typer.Typer) -> None:
@@ -82,7 +131,7 @@ def lac_bd_cmd(
     duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
     burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
     relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
-    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.1 x the stability limit)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit)."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),

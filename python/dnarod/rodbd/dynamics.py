@@ -243,8 +243,17 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
     dc = _estimate(dcom.mean(axis=1), dcom)
     dsp = _estimate(dspin.mean(axis=1), dspin)
     steps = int(round(result.times_ns[-1] / result.dt_ns))
-    return {
-        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "n_segments": m.n_segments, "dt_ns": result.dt_ns,
+    free = m.clamp_start is None and m.clamp_end is None and not m.ring
+    loads = {}
+    if m.clamp_start is not None and result.hand_force_pN is not None:
+        # the mean load on the clamp of a rod with a free other end is zero (nothing else acts on the rod)
+        for key, arr in (("hand_force_start_pN", result.hand_force_pN[:, :, 0]),
+                         ("hand_torque_start_pN_nm", result.hand_torque_pN_nm[:, :, 0])):
+            est = [_estimate(arr[:, :, c].mean(axis=1), arr[:, :, c]) for c in range(3)]
+            loads[key] = [e.value for e in est]
+            loads[key.replace("_start", "_start_stderr")] = [e.stderr for e in est]
+    out = {
+        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "bc": "free" if free else "clamped", "n_segments": m.n_segments, "dt_ns": result.dt_ns,
         "stability_limit_ns": m.stability_limit_ns(), "duration_us": steps * result.dt_ns / 1e3,
         "trajectories": int(result.frames.shape[0]), "A1_pN_nm2": m.A1_pN_nm2, "A2_pN_nm2": m.A2_pN_nm2,
         "C_pN_nm2": m.C_pN_nm2, "temperature_K": m.temperature_K, "equipartition": eq,
@@ -254,5 +263,10 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
         "com_diffusion_expected_nm2_per_ns": com_diffusion_straight(m),
         "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
         "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
-        "fallback_steps": int(result.fallbacks.sum()),
+        "fallback_steps": int(result.fallbacks.sum()), **loads,
     }
+    if not free:
+        # diffusion of a clamped rod is not that of a free one: no expected values
+        for k in ("com_diffusion_expected_nm2_per_ns", "spin_diffusion_expected_per_ns"):
+            out[k] = None
+    return out

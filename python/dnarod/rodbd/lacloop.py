@@ -25,7 +25,10 @@ from dnarod.rodbd.dynamics import BdResult, simulate
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
-__all__ = ["thermal_loop", "harmonic_dof"]
+__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION"]
+
+DEFAULT_LOOP_DT_FRACTION = 0.2
+"""Default thermal step of the clamped loop as a fraction of the explicit stability limit (time-step study)."""
 
 
 def harmonic_dof(n_segments: int) -> int:
@@ -67,7 +70,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     relax_ns : float
         Noise-off relaxation from the sampled BVP solution (ns); the state reached is the thermal start.
     dt_ns : float, optional
-        Thermal time step; default 0.1 x the explicit stability limit (docs/rod_bd.md: time-step study).
+        Thermal time step; default DEFAULT_LOOP_DT_FRACTION = 0.2 x the explicit stability limit (docs/rod_bd.md:
+        time-step study: <E> - E_min unchanged within 0.1 kT from 0.05 to 0.4 x the limit).
     temperature_K : float, optional
         Temperature of the noise (default the model's, 298.15 K); 0: no thermal run, the relaxation only.
     trajectories, seed, threads, record_every : int
@@ -104,7 +108,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
         return out, None
-    dt = 0.1 * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    dt = DEFAULT_LOOP_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
     res = simulate(model, v.positive("duration_ns", duration_ns, "ns"), dt_ns=dt, record_every=record_every,
                    trajectories=m, seed=seed, threads=threads, start=(relax.last_positions[0], relax.last_frames[0]))

@@ -22,7 +22,7 @@ from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rodbd.model import RodModel, positions_from_frames
 
 __all__ = ["haar_density", "strain_mean_square", "twist_variance_turns2", "leading_mean_square",
-           "sample_joint_rotations", "equilibrium_states"]
+           "sample_joint_rotations", "equilibrium_states", "clamped_equilibrium_states"]
 
 
 def haar_density(t: np.ndarray) -> np.ndarray:
@@ -140,3 +140,30 @@ def persistence_length_twisted_nm(model: RodModel) -> float:
     2 A1 A2 / ((A1 + A2) kT) (the harmonic mean of the two bending persistence lengths)."""
     a1, a2 = model.A1_pN_nm2, model.A2_pN_nm2
     return 2 * a1 * a2 / ((a1 + a2) * model.kT)
+
+
+def clamped_equilibrium_states(model: RodModel, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` exact equilibrium states of a rod clamped at the start only (``model.clamp_start`` set, the
+    other end free): the half joint (length ds/2, stiffness K) and the N - 1 joints are independent, each
+    drawn from its Haar-weighted Gaussian; first node at the clamp. Returns (positions, frames)."""
+    c = model.clamp_start
+    if c is None or model.clamp_end is not None or model.ring:
+        raise ValueError("clamped_equilibrium_states needs clamp_start set and a free end")
+    rng = np.random.default_rng(seed)
+    h = 0.5 * model.ds_nm
+    sig = np.sqrt(model.kT * h / model.stiffness)
+    half = np.empty((count, 3))
+    todo = np.ones(count, dtype=bool)
+    while todo.any():
+        th = model.kappa0[0] * h + sig * rng.normal(size=(int(todo.sum()), 3))
+        t = np.linalg.norm(th, axis=1)
+        ok = (rng.random(len(t)) < haar_density(t)) & (t < math.pi)
+        idx = np.nonzero(todo)[0][ok]
+        half[idx] = th[ok]
+        todo[idx] = False
+    steps = quat_exp(sample_joint_rotations(model, count, rng))
+    q = np.empty((count, model.n_segments, 4))
+    q[:, 0] = quat_mul(np.broadcast_to(np.asarray(c.q), (count, 4)), quat_exp(half))
+    for j in range(model.n_segments - 1):
+        q[:, j + 1] = quat_mul(q[:, j], steps[:, j])
+    return positions_from_frames(model, q, c.r_nm), q
