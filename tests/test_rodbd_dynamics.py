@@ -89,6 +89,7 @@ def _equipartition(model, dt_fraction, trajectories, duration_limits, seed):
     mean = d2.mean(0)
     se = d2.std(0, ddof=1) / math.sqrt(trajectories)
     tw = r.total_twist_turns()
+    _equipartition.last = r
     return mean, se, tw
 
 
@@ -111,6 +112,18 @@ def test_equipartition_free_rod(mu):
     assert abs(tw2.mean() - ex) < 4 * tw2.std(ddof=1) / math.sqrt(len(tw2))
     assert ex == pytest.approx(lead, rel=0.01)
     assert leading_mean_square(model)[2] / exact[2] > 1.005
+    if mu == 1.0:
+        # isotropic, untwisted: the centreline is the discrete WLC with <cos theta> = M_33 of the exact mean
+        # joint rotation, <R^2> = ds^2 sum_jk c^|j-k| (twist decouples)
+        from dnarod.rodbd.theory import mean_joint_rotation
+
+        r = _equipartition.last
+        c = mean_joint_rotation(model)[2, 2]
+        n = model.n_segments
+        r2_wlc = model.ds_nm**2 * sum(c ** abs(j - k) for j in range(n) for k in range(n))
+        e2e = r.positions[:, :, -1] - r.positions[:, :, 0]
+        r2 = (e2e**2).sum(-1).mean(axis=1)
+        assert abs(r2.mean() - r2_wlc) < 4 * r2.std(ddof=1) / math.sqrt(len(r2)), (r2.mean() / r2_wlc)
 
 
 def _msd_coefficient(series, lag, dim_sum_axis=None):

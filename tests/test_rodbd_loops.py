@@ -134,3 +134,32 @@ def test_twisted_ring_writhes_beyond_the_michell_zajac_threshold(excess, writhes
         # the discrete circle is 0.28 % below the continuum energy at 30 segments (O(ds^2))
         assert abs(wr) < 1e-3 and e == pytest.approx(e_circle, rel=5e-3), (wr, e / e_circle)
     assert np.sqrt(3) * (2 / 3) == pytest.approx(1.1547, abs=1e-4)
+
+
+def test_end_force_and_torque_on_a_clamped_cantilever():
+    """Start clamped (d3 = z), end free with a tweezers load, noise off. An end torque T about z twists the
+    straight rod uniformly: the last frame turns by T (L - ds/2) / C (exact: every joint and the half joint
+    carry the moment T), and the clamp receives T. A transverse end force F bends the cantilever: at
+    equilibrium the clamp receives F and the moment (r_N - r_0) x F (force and moment balance, exact), and
+    the tip deflection is the linear F L^3 / (3 A) to the discretisation and geometric-nonlinearity error."""
+    n, ds, T, F = 10, 3.4, 20.0, 0.01
+    L = n * ds
+    clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+    for torque, force in (((0.0, 0.0, T), (0.0, 0.0, 0.0)), ((0.0, 0.0, 0.0), (F, 0.0, 0.0))):
+        model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
+                         clamp_start=clamp, end_force_pN=force, end_torque_pN_nm=torque)
+        q0 = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        x0 = positions_from_frames(model, q0)
+        lim = model.stability_limit_ns()
+        r = simulate(model, 300_000 * 0.5 * lim, dt_ns=0.5 * lim, record_every=50_000, start=(x0, q0), noise=False)
+        x, q = r.positions[0, -1], r.frames[0, -1]
+        f, tau = r.hand_force_pN[0, -1, 0], r.hand_torque_pN_nm[0, -1, 0]
+        if torque[2]:
+            phi = 2 * np.arctan2(q[-1, 3], q[-1, 0])
+            assert phi == pytest.approx(T * (L - ds / 2) / model.C_pN_nm2, rel=1e-6)
+            assert np.allclose(tau, torque, atol=1e-6) and np.allclose(f, 0, atol=1e-6)
+            assert np.allclose(x[:, :2], 0, atol=1e-9)
+        else:
+            assert np.allclose(f, force, atol=1e-6)
+            assert np.allclose(tau, np.cross(x[-1] - x[0], force), atol=1e-4)
+            assert x[-1, 0] == pytest.approx(F * L**3 / (3 * A), rel=0.03)

@@ -35,10 +35,16 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3]))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
-           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool) -> PyResult<Self> {
+           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3]) -> PyResult<Self> {
+        if (end_force != [0.0; 3] || end_torque != [0.0; 3]) && (ring || clamp_end.is_some()) {
+            return Err(PyValueError::new_err("end_force / end_torque need a free end (no clamp_end, no ring)"));
+        }
+        if end_force.iter().chain(end_torque.iter()).any(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err("end_force and end_torque must be finite"));
+        }
         if n_segments < 2 || [ds, xi_par, xi_perp, spin_friction, dt, k[0], k[1], k[2]].iter().any(|v| !(v.is_finite() && *v > 0.0))
             || !(kt.is_finite() && kt >= 0.0) {
             return Err(PyValueError::new_err("n_segments >= 2, finite positive ds, k, xi_par, xi_perp, spin_friction, dt and kt >= 0 are required"));
@@ -58,7 +64,7 @@ impl RodBdModel {
             return Err(PyValueError::new_err(format!("kappa0 must have shape ({nj}, 3)")));
         }
         let kappa0 = (0..nj).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
-        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring };
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque };
         let lim = p.stability_limit();
         if dt > lim {
             return Err(PyValueError::new_err(format!(

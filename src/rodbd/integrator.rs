@@ -71,6 +71,17 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
         }
     }
     ws.mob.update(&ws.u);
+    if p.end_force != [0.0; 3] || p.end_torque != [0.0; 3] {
+        // the torque turns frame N - 1; moving the nodes of its bond turns it too (the transport coupling of
+        // `elastic`), hence the node-force pair
+        let d = d3(&q[n - 1]);
+        let fb = cross(&p.end_torque, &d);
+        for a in 0..3 {
+            ws.tau[n - 1][a] += p.end_torque[a];
+            ws.f[n][a] += p.end_force[a] + fb[a] / p.ds;
+            ws.f[n - 1][a] -= fb[a] / p.ds;
+        }
+    }
     if p.ring {
         // node N is node 0
         for a in 0..3 {

@@ -36,6 +36,10 @@ pub struct RodParams {
     /// Closed ring: node N is node 0 (kept equal), a closing joint joins segment N - 1 to segment 0 with
     /// kappa0[N - 1] (kappa0 then has N entries); no clamps, no Fixman term (zero temperature only).
     pub ring: bool,
+    /// External load on a free end (magnetic tweezers): a force on node N (pN) and a torque on frame N - 1
+    /// (pN nm), both in the lab frame and constant.
+    pub end_force: V3,
+    pub end_torque: V3,
     pub dt: f64,
     /// Fixman metric pseudo-force on the bond directions (makes them uniform a priori, as Haar measure wants).
     pub metric: bool,

@@ -45,7 +45,8 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
                             np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
-                            model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring))
+                            model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring),
+                            list(model.end_force_pN), list(model.end_torque_pN_nm))
 
 
 @dataclass(frozen=True)

@@ -99,6 +99,9 @@ class RodModel:
         orientation average ``zeta_iso ds`` in every direction.
     clamp_start, clamp_end : Clamp, optional
         Clamped ends (position and frame); None: free end.
+    end_force_pN, end_torque_pN_nm : 3-vectors
+        Constant external force on the last node and torque on the last frame (lab; magnetic tweezers), for a
+        free end only; default zero.
     ring : bool
         Closed ring: node N is node 0 and a closing joint joins segment N - 1 to segment 0 (``kappa0`` then
         has N rows); the linking number is that of the start state and is kept by the dynamics (zero
@@ -129,6 +132,8 @@ class RodModel:
     clamp_start: Clamp | None = None
     clamp_end: Clamp | None = None
     ring: bool = False
+    end_force_pN: tuple = (0.0, 0.0, 0.0)
+    end_torque_pN_nm: tuple = (0.0, 0.0, 0.0)
     kappa0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -153,6 +158,13 @@ class RodModel:
             k0 = (0.0, 0.0, intrinsic_twist_rad_per_nm())
         if self.ring and (self.clamp_start is not None or self.clamp_end is not None or n < 3):
             raise ValueError("a ring (ring=True) has no clamps and at least 3 segments")
+        for name in ("end_force_pN", "end_torque_pN_nm"):
+            val = np.asarray(getattr(self, name), dtype=float)
+            if val.shape != (3,) or not np.all(np.isfinite(val)):
+                raise ValueError(f"{name} must be a finite 3-vector, got {getattr(self, name)!r}")
+            if np.any(val != 0) and (self.ring or self.clamp_end is not None):
+                raise ValueError(f"{name} needs a free end (no clamp_end, ring=False)")
+            object.__setattr__(self, name, tuple(map(float, val)))
         nj = n if self.ring else n - 1
         k0 = np.array(k0, dtype=float)
         if k0.shape == (3,):
