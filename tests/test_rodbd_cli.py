@@ -59,3 +59,25 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert r.exit_code != 0 and "--segment-bp 3" in r.output
     r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path)])
     assert r.exit_code != 0 and "electrostatics" in r.output
+
+
+def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):
+    """write_trajectory (used by `dnarod lac bd`): H5MD 1.1 with the nodes, bonds and the segment quaternions
+    under /observables/rod_frames, and a PDB of the last nodes."""
+    import h5py
+    import numpy as np
+
+    from dnarod.cli.rodbd import write_trajectory
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+
+    model = RodModel(n_segments=5, ds_nm=3.4, kappa0_per_nm=(0.0, 0.0, 0.0))
+    res = simulate(model, 200 * 0.01, dt_ns=0.01, record_every=50, seed=1)
+    h5, pdb = write_trajectory(res, tmp_path / "t.h5", tmp_path / "t.pdb")
+    with h5py.File(h5) as f:
+        assert tuple(f["h5md"].attrs["version"]) == (1, 1)
+        assert np.allclose(f["particles/rod/position/value"][()], res.positions[0])
+        q = f["observables/rod_frames/value"][()]
+        assert q.shape == (4, 5, 4) and np.allclose(np.linalg.norm(q, axis=-1), 1)
+        assert f["connectivity/rod_bonds"].shape == (5, 2)
+    assert pdb.read_text().count("HETATM") + pdb.read_text().count("ATOM  ") == 6

@@ -118,6 +118,29 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
             "writhed": bool(abs(wr) > 0.1)}
 
 
+def write_trajectory(res, h5_path: Path, pdb_path: Path) -> tuple[Path, Path]:
+    """Trajectory 0 of a BdResult as H5MD 1.1 (the nodes as particles/rod, bonded in order; the segment
+    frames as unit quaternions (w, x, y, z; columns of R = d1, d2, d3) under /observables/rod_frames) and its
+    last node positions as a PDB snapshot; both written atomically."""
+    import h5py
+    import numpy as np
+
+    steps = np.round(res.times_ns / res.dt_ns).astype(np.int64)
+    n = res.model.n_segments
+    bonds = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
+    with io.atomic_path(h5_path) as tmp:
+        io.write_h5md(tmp, res.positions[0], res.times_ns, steps, group="rod", bonds=bonds)
+        with h5py.File(tmp, "a") as f:
+            g = f.create_group("observables/rod_frames")
+            g.create_dataset("value", data=res.frames[0])
+            g.create_dataset("step", data=steps)
+            t = g.create_dataset("time", data=res.times_ns)
+            t.attrs["unit"] = "ns"
+            g.attrs["convention"] = "unit quaternion (w, x, y, z) of each segment; columns of R(q) are d1, d2, d3"
+    io.write_chain_pdb(pdb_path, res.positions[0, -1], resname="ROD", remark="dnarod Brownian rod nodes, Angstrom")
+    return h5_path, pdb_path
+
+
 def register_rod_bd(app: typer.Typer) -> None:
     """Adds ``bd`` to the ``dnarod rod`` group."""
     app.command("bd")(rod_bd_cmd)
@@ -139,6 +162,8 @@ def lac_bd_cmd(
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/lac_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/lac_bd_summary.json)."),
+    trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
+                                    "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
@@ -153,12 +178,14 @@ def lac_bd_cmd(
         if t < 0:
             fail(f"--temperature-K must be >= 0, got {t}")
         try:
-            s, _ = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
+            s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
                                 burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                 temperature_K=t, seed=seed, threads=threads, progress=console.print)
         except RuntimeError as exc:
             fail(str(exc))
     jpath = json_path or out / "lac_bd_summary.json"
+    if res is not None and trajectory:
+        s["files"] = [str(p) for p in write_trajectory(res, out / "lac_bd_trajectory.h5", out / "lac_bd_last.pdb")]
     io.write_json(jpath, s)
     if "hand_force_mean_pN" in s:
         for i, name in enumerate(("start", "end")):
