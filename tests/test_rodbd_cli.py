@@ -23,6 +23,9 @@ def test_rod_bd_free_summary(tmp_path):
         assert abs(e["measured"] - e["expected_exact"]) < 4 * e["stderr"]
     assert abs(s["twist_variance_turns2"] - s["twist_variance_exact_turns2"]) < 4 * s["twist_variance_stderr_turns2"]
     assert abs(s["com_diffusion_nm2_per_ns"] / s["com_diffusion_expected_nm2_per_ns"] - 1) < 0.2
+    # tangent persistence (fit of <d3(0).d3(s)>) against the same fit of the exact discrete correlation
+    assert abs(s["tangent_persistence_nm"] - s["tangent_persistence_exact_nm"]) < 4 * s["tangent_persistence_stderr_nm"]
+    assert abs(s["tangent_persistence_exact_nm"] / s["tangent_persistence_expected_nm"] - 1) < 0.05
 
 
 def test_rod_bd_ring_at_zero_temperature_and_what_is_not_built(tmp_path):

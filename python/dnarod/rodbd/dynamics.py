@@ -22,7 +22,8 @@ from dnarod import _core
 from dnarod import _validate as v
 from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
-from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
+from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangent_correlation_exact,
+                                 twist_variance_turns2)
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
@@ -207,6 +208,20 @@ def com_diffusion_straight(model: RodModel) -> float:
     return model.kT / (model.n_segments + 1) * (1.0 / xp + 2.0 / xn) / 3.0
 
 
+def _persistence_fit(corr: np.ndarray, ds: float) -> np.ndarray:
+    """Persistence length (nm) per row of correlations corr (m, K + 1) at separations k ds: minus ds over
+    the least-squares slope (through the origin) of ln corr over k = 1 .. K with corr above 1/e."""
+    out = np.empty(len(corr))
+    for i, c in enumerate(corr):
+        k = np.arange(1, len(c))
+        ok = c[1:] > np.exp(-1.0)
+        if not ok.any():
+            ok[0] = True
+        kk, lc = k[ok], np.log(np.clip(c[1:][ok], 1e-300, None))
+        out[i] = -ds * float(kk @ kk) / float(kk @ lc)
+    return out
+
+
 def _estimate(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
     """Batch means over trajectories (>= 4 of them), else the autocorrelation-corrected error of the series."""
     if len(per_traj) >= 4:
@@ -245,6 +260,16 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
     dsp = _estimate(dspin.mean(axis=1), dspin)
     steps = int(round(result.times_ns[-1] / result.dt_ns))
     free = m.clamp_start is None and m.clamp_end is None and not m.ring
+    # tangent persistence: least-squares slope of ln <d3_j . d3_{j+k}> over k = 1 .. K (K: the correlation
+    # stays above 1/e, at most N - 1), per trajectory (batches); reference: the same fit of the exact discrete
+    # correlation (free ends with uniform intrinsic strains) and the continuum 2 A1 A2 / ((A1 + A2) kT)
+    d3 = quat_to_matrix(result.frames)[..., :, 2]
+    n = m.n_segments
+    corr = np.stack([np.sum(d3[..., : n - k, :] * d3[..., k:, :], -1).mean(axis=(1, 2)) for k in range(n)], 1)
+    lp_traj, lp_exact = _persistence_fit(corr, m.ds_nm), None
+    if free and np.allclose(m.kappa0, m.kappa0[0]):
+        lp_exact = float(_persistence_fit(tangent_correlation_exact(m, n - 1)[None, :], m.ds_nm)[0])
+    lp = _estimate(lp_traj, lp_traj[:, None])
     loads = {}
     if m.clamp_start is not None and result.hand_force_pN is not None:
         # the mean load on the clamp of a rod with a free other end is zero (nothing else acts on the rod)
@@ -265,6 +290,9 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
         "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
         "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
         "fallback_steps": int(result.fallbacks.sum()), **loads,
+        "tangent_persistence_nm": lp.value, "tangent_persistence_stderr_nm": lp.stderr,
+        "tangent_persistence_exact_nm": lp_exact,
+        "tangent_persistence_expected_nm": 2 * m.A1_pN_nm2 * m.A2_pN_nm2 / ((m.A1_pN_nm2 + m.A2_pN_nm2) * m.kT),
     }
     if not free:
         # diffusion of a clamped rod is not that of a free one: no expected values
