@@ -1,4 +1,4 @@
-"""``dnarod rod bd``: Brownian dynamics of the free Kirchhoff rod (issue 12; free ends only so far)."""
+"""``dnarod rod bd`` and ``dnarod lac bd``: Brownian dynamics of the Kirchhoff rod (issue 12)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,8 @@ def rod_bd_cmd(
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/rod_bd_summary.json)."),
 ) -> None:
-    """Free-rod Brownian dynamics: equipartition, twist variance and diffusion against the exact values.
+    """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
+    (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
 
     The B-DNA twist enters modulo one turn per segment (the strain measure holds |omega_0 ds| < pi), which
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
