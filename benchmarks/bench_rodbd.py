@@ -27,7 +27,7 @@ def _steps_per_s(model: RodModel, steps: int, dt_fraction: float = 0.1, noise: b
     x0, q0 = equilibrium_states(model, 1, seed=1)
     dt = dt_fraction * model.stability_limit_ns()
     t = time.perf_counter()
-    simulate(model, steps * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1, noise=noise)
+    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1, noise=noise)
     return steps / (time.perf_counter() - t)
 
 
@@ -46,21 +46,22 @@ def _cost_rows(quick: bool) -> list[dict]:
 
 
 def _lac_row(quick: bool) -> dict:
+    from dnarod.rodbd.lacloop import DEFAULT_LOOP_DT_FRACTION
     from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
 
     sol = lac_solution("U", 1.0)
     model = model_of_solution(sol, 1)
     x, q = state_of_solution(model, sol)
-    dt = 0.1 * model.stability_limit_ns()
+    dt = DEFAULT_LOOP_DT_FRACTION * model.stability_limit_ns()
     steps = 20_000 if quick else 200_000
     t = time.perf_counter()
-    simulate(model, steps * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1)
+    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1)
     w = time.perf_counter() - t
     ns_per_s = steps * dt / w
     goal = 1e4 / 60.0  # 10 us in one minute
     return {"name": "76-bp lac loop at 1 bp, 298 K", "unit": "simulated ns per wall s", "baseline": goal,
             "value": ns_per_s, "ratio": ns_per_s / goal, "goal": ">= 1 (10 us in < 1 min)",
-            "note": f"explicit step dt = {dt:.2e} ns (0.1 x limit), {1e6 * w / steps:.1f} us/step"}
+            "note": f"explicit step dt = {dt:.2e} ns ({DEFAULT_LOOP_DT_FRACTION} x limit), {1e6 * w / steps:.1f} us/step"}
 
 
 def _elastica_rows(quick: bool) -> list[dict]:
