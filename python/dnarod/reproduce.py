@@ -534,41 +534,30 @@ def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], p
 
 
 def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
-    """Issue 12: Brownian dynamics of the U loop clamped at the LacA ends (dnarod.rodbd.lacloop), mean hand
-    forces with error bars beside the zero-temperature ones, and a figure of the fluctuating loop."""
+    """Issue 12: the thermal U loop (dnarod.rodbd.lacloop): hand forces with error bars, 0 K beside, a figure."""
     import matplotlib.pyplot as plt
 
     from dnarod.rodbd.lacloop import thermal_loop
-
     upd = task("Thermal lac loop (rod BD)", 1)
     s, res = thermal_loop("U", anisotropy=4.0, segment_bp=4 if quick else 2, duration_ns=100.0 if quick else 200.0,
                           relax_ns=300.0, trajectories=4, seed=seed, threads=threads)
     upd(1, 1)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
-    pos = res.positions[0]
-    mean = pos.mean(axis=0)
-    axes = np.linalg.svd(mean - mean.mean(axis=0))[2][:2]  # the plane of the mean loop
-    for k in range(0, len(pos), max(1, len(pos) // 12)):
-        p2 = (pos[k] - mean.mean(axis=0)) @ axes.T
-        ax.plot(p2[:, 0], p2[:, 1], color="0.6", lw=0.8)
-    m2 = (mean - mean.mean(axis=0)) @ axes.T
-    ax.plot(m2[:, 0], m2[:, 1], color="k", lw=2, label="time mean")
-    ax.legend(loc="best")
-    ax.set(xlabel="nm (loop plane)", ylabel="nm", title=f"U loop at {s['temperature_K']:.0f} K ({s['segment_bp']} bp/segment)")
-    ax.set_aspect("equal")
-    f, e, z = (np.array(s[k]) for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
-    xs = np.arange(6)
-    bx.errorbar(xs, f.ravel(), yerr=e.ravel(), fmt="o", label="thermal mean ± stderr")
-    bx.plot(xs, z.ravel(), "x", ms=9, label="0 K (relaxed discrete rod)")
-    bx.set_xticks(xs, [f"{h} F{c}" for h in ("start", "end") for c in "xyz"])
-    bx.set(ylabel="force on the hand (pN)", title="Hand forces")
-    bx.legend()
-    fig.tight_layout()
+    pos, c = res.positions[0], res.positions[0].mean(axis=(0, 1))
+    axes = np.linalg.svd(pos.mean(axis=0) - c)[2][:2]  # the plane of the mean loop
+    for k in [*range(0, len(pos), max(1, len(pos) // 12)), None]:
+        p2 = ((pos.mean(axis=0) if k is None else pos[k]) - c) @ axes.T
+        ax.plot(p2[:, 0], p2[:, 1], color="k" if k is None else "0.6", lw=2 if k is None else 0.8)
+    ax.set(xlabel="nm (loop plane)", ylabel="nm", aspect="equal",
+           title=f"U loop at {s['temperature_K']:.0f} K ({s['segment_bp']} bp/segment; black: time mean)")
+    f, e, z = (np.array(s[k]).ravel() for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
+    bx.errorbar(range(6), f, yerr=e, fmt="o", label="thermal mean ± stderr"), bx.plot(range(6), z, "x", ms=9, label="0 K")
+    bx.set(xticks=range(6), xticklabels=[f"{h} F{c}" for h in ("start", "end") for c in "xyz"], ylabel="force on the hand (pN)", title="Hand forces")
+    bx.legend(), fig.tight_layout()
     png = out / "rod_bd_lac_loop.png"
     with io.atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    io.write_json(out / "rod_bd_lac_loop.json", s)
+    plt.close(fig), io.write_json(out / "rod_bd_lac_loop.json", s)
     return {**s, "files": [str(png)]}
 
 
@@ -577,11 +566,10 @@ def _report_rod_bd(r: dict[str, Any]) -> str:
             + " | " + ", ".join(f"{a:.2f}" for a in r["hand_force_zero_temperature_pN"][i]) + " |" for i, h in enumerate(("start", "end"))]
     return "\n".join([
         "## Thermal lac loop (Brownian Kirchhoff rod, issue 12)", "",
-        f"U loop, {r['segment_bp']} bp per segment, {r['trajectories']} trajectories of {r['duration_us'] * 1e3:.0f} ns at "
-        f"{r['temperature_K']:.1f} K: mean elastic energy above the discrete minimum {r['energy_above_minimum_kT']:.2f} ± "
-        f"{r['energy_above_minimum_stderr_kT']:.2f} kT against the harmonic {r['energy_above_minimum_harmonic_kT']:.1f} kT "
-        f"({r['degrees_of_freedom']} degrees of freedom). Discrete minimum {r['energy_zero_temperature_kT']:.2f} kT, BVP "
-        f"{r['energy_bvp_kT']:.2f} kT (the difference is the O(ds^2) discretisation error).", "",
+        f"U loop, {r['segment_bp']} bp per segment, {r['trajectories']} x {r['duration_us'] * 1e3:.0f} ns at {r['temperature_K']:.1f} K: "
+        f"<E> - E_min = {r['energy_above_minimum_kT']:.2f} ± {r['energy_above_minimum_stderr_kT']:.2f} kT against the harmonic "
+        f"{r['energy_above_minimum_harmonic_kT']:.1f} kT ({r['degrees_of_freedom']} degrees of freedom); discrete minimum "
+        f"{r['energy_zero_temperature_kT']:.2f} kT, BVP {r['energy_bvp_kT']:.2f} kT (the O(ds^2) discretisation error).", "",
         "| hand | thermal force (pN) | 0 K force (pN) |", "|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
 
 
