@@ -19,6 +19,8 @@ def rod_bd_cmd(
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
     bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (zero temperature)."),
     delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
+    force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
+    torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
@@ -67,8 +69,11 @@ def rod_bd_cmd(
         w = w0 - turn * round(w0 / turn)
         A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
         clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
+        if (force_pN or torque_pN_nm) and clamp is None:
+            fail("--force-pN / --torque-pN-nm need --bc clamped (the load sits on the free end)")
         model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
-                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp)
+                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
+                         end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
         try:
             res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
@@ -76,6 +81,11 @@ def rod_bd_cmd(
         except RuntimeError as exc:
             fail(str(exc))
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
+        if clamp is not None:
+            z = res.positions[:, :, -1, 2]
+            s.update({"end_force_pN": force_pN, "end_torque_pN_nm": torque_pN_nm,
+                      "end_z_mean_nm": float(z.mean()), "end_z_stderr_nm": float(z.mean(axis=1).std(ddof=1) / math.sqrt(len(z)))
+                      if len(z) > 1 else None})
     jpath = json_path or out / "rod_bd_summary.json"
     io.write_json(jpath, s)
     for k, e in s["equipartition"].items():
