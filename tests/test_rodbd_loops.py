@@ -163,3 +163,30 @@ def test_end_force_and_torque_on_a_clamped_cantilever():
             assert np.allclose(f, force, atol=1e-6)
             assert np.allclose(tau, np.cross(x[-1] - x[0], force), atol=1e-4)
             assert x[-1, 0] == pytest.approx(F * L**3 / (3 * A), rel=0.03)
+
+
+def test_thermal_loop_in_pieces_resumes_to_the_same_numbers(lac_isotropic, tmp_path):
+    """A thermal run in two pieces, interrupted after the first and resumed from a checkpoint written and read
+    by the CLI helpers, gives exactly the arrays of the uninterrupted run."""
+    from dnarod.cli.rodbd import _load_checkpoint, _save_checkpoint
+    from dnarod.rodbd.lacloop import thermal_loop
+
+    kw = dict(solution=lac_isotropic["U"], anisotropy=1.0, segment_bp=4, duration_ns=8.0, burn_in_ns=1.0,
+              relax_ns=5.0, trajectories=2, seed=4, record_every=100, chunk_ns=4.0)
+    _, full = thermal_loop("U", **kw)
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(k, total, res):
+        _save_checkpoint(tmp_path / "ck.npz", "key", res, k)
+        raise Stop
+
+    with pytest.raises(Stop):
+        thermal_loop("U", on_chunk=stop_after_first, **kw)
+    done = _load_checkpoint(tmp_path / "ck.npz", "key")
+    assert done[1] == 1 and 3.5 < done[0].times_ns[-1] <= 4.0  # whole records of the first piece
+    s, res = thermal_loop("U", resume=done, **kw)
+    for name in ("positions", "frames", "energy_pN_nm", "hand_force_pN", "times_ns"):
+        assert np.array_equal(getattr(res, name), getattr(full, name)), name
+    assert s["hand_force_stderr_pN"] is not None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -129,6 +130,35 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
             "writhed": bool(abs(wr) > 0.1)}
 
 
+_CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",
+              "hand_force_pN", "hand_torque_pN_nm")
+
+
+def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
+    """The thermal result so far and the number of pieces done, atomically (np.savez into the temp file)."""
+    import numpy as np
+
+    with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, key=np.array(key), chunks=np.int64(chunks), dt_ns=np.float64(res.dt_ns),
+                 **{k: getattr(res, k) for k in _CK_FIELDS})
+
+
+def _load_checkpoint(path: Path, key: str) -> Any:
+    """(BdResult so far, pieces done) from a checkpoint written with the same options, else a CLI error."""
+    import numpy as np
+
+    from dnarod.rodbd.dynamics import BdResult
+
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        if str(z["key"]) != key:
+            fail(f"--resume: {path} was written with other options ({z['key']}) than now ({key})")
+        fields = {k: z[k] for k in _CK_FIELDS}
+        chunks, dt = int(z["chunks"]), float(z["dt_ns"])
+    return BdResult(model=None, dt_ns=dt, **fields), chunks
+
+
 def write_trajectory(res, h5_path: Path, pdb_path: Path) -> tuple[Path, Path]:
     """Trajectory 0 of a BdResult as H5MD 1.1 (the nodes as particles/rod, bonded in order; the segment
     frames as unit quaternions (w, x, y, z; columns of R = d1, d2, d3) under /observables/rod_frames) and its
@@ -173,6 +203,9 @@ def lac_bd_cmd(
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/lac_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/lac_bd_summary.json)."),
+    checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Run in pieces of this many ns, "
+                                               "writing OUT/lac_bd_checkpoint.npz after each (progress, --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT/lac_bd_checkpoint.npz (same options)."),
     trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
 ) -> None:
@@ -188,10 +221,21 @@ def lac_bd_cmd(
         t = 0.0 if no_noise else temperature_K
         if t < 0:
             fail(f"--temperature-K must be >= 0, got {t}")
+        ck = out / "lac_bd_checkpoint.npz"
+        key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
+        done = _load_checkpoint(ck, key) if resume else None
+        if resume and done is None:
+            fail(f"--resume: no checkpoint at {ck}")
+
+        def save(k: int, total: int, r: Any) -> None:
+            _save_checkpoint(ck, key, r, k)
+            console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
+
         try:
             s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
-                                burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
-                                temperature_K=t, seed=seed, threads=threads, progress=console.print)
+                                  burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
+                                  temperature_K=t, seed=seed, threads=threads, progress=console.print,
+                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done)
         except RuntimeError as exc:
             fail(str(exc))
     jpath = json_path or out / "lac_bd_summary.json"

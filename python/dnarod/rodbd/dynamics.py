@@ -14,7 +14,7 @@ recorded (``BdResult.hand_force_pN``, ``hand_torque_pN_nm``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,7 +27,8 @@ from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangen
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION", "com_diffusion_straight"]
+__all__ = ["kernel", "simulate", "simulate_chunks", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
+           "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
 """Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
@@ -198,6 +199,44 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
                     last_frames=out["last_frames"], fallbacks=out["fallbacks"], hand_force_pN=out["hand_force"],
                     hand_torque_pN_nm=out["hand_torque"])
+
+
+def concatenate(pieces: list[BdResult]) -> BdResult:
+    """Consecutive pieces of the same trajectories (each started from the previous one's last state) as one
+    result: records joined, times continued, fallbacks summed."""
+    if not pieces:
+        raise ValueError("concatenate needs at least one piece")
+    t, off = [], 0.0
+    for p in pieces:
+        t.append(p.times_ns + off)
+        off += float(p.times_ns[-1])
+    cat = lambda name: np.concatenate([getattr(p, name) for p in pieces], axis=1)  # noqa: E731
+    last = pieces[-1]
+    return BdResult(model=last.model, dt_ns=last.dt_ns, times_ns=np.concatenate(t), positions=cat("positions"),
+                    frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=last.last_positions,
+                    last_frames=last.last_frames, fallbacks=sum(p.fallbacks for p in pieces),
+                    hand_force_pN=cat("hand_force_pN"), hand_torque_pN_nm=cat("hand_torque_pN_nm"))
+
+
+def simulate_chunks(model: RodModel, duration_ns: float, chunk_ns: float, *, start: tuple[np.ndarray, np.ndarray],
+                    done: tuple[BdResult, int] | None = None, on_chunk=None, **kw) -> BdResult:
+    """``simulate`` in pieces of ``chunk_ns`` (piece c uses the random streams of chunk c), for progress,
+    checkpoints and resumption: ``on_chunk(chunks_done, total, result_so_far)`` after each piece; ``done`` =
+    (result so far, chunks done) continues an interrupted run, giving the same numbers as an uninterrupted
+    one. ``kw`` go to :func:`simulate` (dt_ns, record_every, trajectories, seed, threads, ...)."""
+    dur = v.positive("duration_ns", duration_ns, "ns")
+    ch = v.positive("chunk_ns", chunk_ns, "ns")
+    total = max(1, int(np.ceil(dur / ch - 1e-9)))
+    res, k = done if done is not None else (None, 0)
+    if res is not None and res.model is None:  # a result read back from a checkpoint
+        res = replace(res, model=model)
+    for c in range(k, total):
+        state = start if res is None else (res.last_positions, res.last_frames)
+        piece = simulate(model, min(ch, dur - c * ch), start=state, chunk=c, **kw)
+        res = piece if res is None else concatenate([res, piece])
+        if on_chunk is not None:
+            on_chunk(c + 1, total, res)
+    return res
 
 
 def com_diffusion_straight(model: RodModel) -> float:

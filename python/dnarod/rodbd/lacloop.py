@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.rodbd.dynamics import BdResult, simulate
+from dnarod.rodbd.dynamics import BdResult, simulate, simulate_chunks
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
@@ -54,7 +54,9 @@ def _vec_est(x: np.ndarray) -> tuple[list, list]:
 def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 2, duration_ns: float = 100.0,
                  burn_in_ns: float = 20.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
                  temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
-                 progress: Callable[[str], None] | None = None, solution: Any = None) -> tuple[dict[str, Any], BdResult]:
+                 progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
+                 on_chunk: Callable[[int, int, BdResult], None] | None = None,
+                 resume: tuple[BdResult, int] | None = None) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -78,6 +80,10 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         Independent trajectories (streams of ``seed``), threads (0: all cores), steps between records.
     solution : RodSolution, optional
         The BVP solution to use (default :func:`dnarod.rodbd.loops.lac_solution` of ``loop``, ``anisotropy``).
+    chunk_ns, on_chunk, resume :
+        Thermal run in pieces (:func:`dnarod.rodbd.dynamics.simulate_chunks`): ``on_chunk(done, total, result)``
+        after each (progress, checkpoints), ``resume = (result so far, chunks done)`` continues one (the
+        deterministic relaxation is redone). Same numbers with or without interruption.
 
     Returns
     -------
@@ -85,6 +91,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         The summary (keys of issue 12's ``dnarod lac bd``) and the thermal result (None at 0 K).
     """
     say = progress or (lambda _m: None)
+    if temperature_K != 0 and not 0 <= burn_in_ns < v.positive("duration_ns", duration_ns, "ns"):
+        raise ValueError(f"burn_in_ns = {burn_in_ns:g} must lie in [0, duration_ns = {duration_ns:g})")
     sol = lac_solution(loop, anisotropy) if solution is None else solution
     ref = zero_temperature_reference(sol)
     kw = {} if temperature_K in (None, 0) else {"temperature_K": v.positive("temperature_K", temperature_K, "K")}
@@ -110,8 +118,12 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         return out, None
     dt = DEFAULT_LOOP_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
-    res = simulate(model, v.positive("duration_ns", duration_ns, "ns"), dt_ns=dt, record_every=record_every,
-                   trajectories=m, seed=seed, threads=threads, start=(relax.last_positions[0], relax.last_frames[0]))
+    kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads)
+    start = (relax.last_positions[0], relax.last_frames[0])
+    if chunk_ns is None and resume is None:
+        res = simulate(model, v.positive("duration_ns", duration_ns, "ns"), start=start, **kw)
+    else:
+        res = simulate_chunks(model, duration_ns, chunk_ns or duration_ns, start=start, done=resume, on_chunk=on_chunk, **kw)
     keep = res.times_ns > burn_in_ns
     if keep.sum() < 4:
         raise ValueError(f"burn_in_ns = {burn_in_ns:g} leaves fewer than 4 records of duration_ns = {duration_ns:g}")
