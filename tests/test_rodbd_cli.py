@@ -23,9 +23,64 @@ def test_rod_bd_free_summary(tmp_path):
         assert abs(e["measured"] - e["expected_exact"]) < 4 * e["stderr"]
     assert abs(s["twist_variance_turns2"] - s["twist_variance_exact_turns2"]) < 4 * s["twist_variance_stderr_turns2"]
     assert abs(s["com_diffusion_nm2_per_ns"] / s["com_diffusion_expected_nm2_per_ns"] - 1) < 0.2
+    # tangent persistence (fit of <d3(0).d3(s)>) against the same fit of the exact discrete correlation
+    assert abs(s["tangent_persistence_nm"] - s["tangent_persistence_exact_nm"]) < 4 * s["tangent_persistence_stderr_nm"]
+    assert abs(s["tangent_persistence_exact_nm"] / s["tangent_persistence_expected_nm"] - 1) < 0.05
 
 
-def test_rod_bd_refuses_what_is_not_built(tmp_path):
+def test_rod_bd_ring_at_zero_temperature_and_what_is_not_built(tmp_path):
+    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring is refused."""
     p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and "only 'free'" in (p.stderr + p.stdout)
+    assert p.returncode != 0 and "thermal rings are not built" in (p.stderr + p.stdout)
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--delta-lk", "1.5", "--length-bp", "300",
+                        "--temperature-K", "0", "--duration-us", "3", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "rod_bd_summary.json").read_text())
+    assert s["writhed"] and s["michell_twist_turns"] < 1.5 and s["energy_final_kT"] < s["energy_start_kT"]
+
+
+def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
+    """`dnarod lac bd --no-noise` relaxes the discrete loop from the BVP solution and writes energy_final_kT
+    with the BVP energy and loads beside it; bad --segment-bp and --ionic-strength-mM are clear errors."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    j = tmp_path / "s.json"
+    r = CliRunner().invoke(app, ["lac", "bd", "--loop", "U", "--anisotropy", "1", "--segment-bp", "4", "--no-noise",
+                                 "--relax-ns", "10", "--json", str(j), "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    s = json.loads(j.read_text())
+    assert s["loop"] == "U" and s["temperature_K"] == 0.0
+    assert s["energy_final_kT"] == s["energy_zero_temperature_kT"] > s["energy_bvp_kT"] > 30
+    assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
+    r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "--segment-bp 3" in r.output
+    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "electrostatics" in r.output
+
+
+def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):
+    """write_trajectory (used by `dnarod lac bd`): H5MD 1.1 with the nodes, bonds and the segment quaternions
+    under /observables/rod_frames, and a PDB of the last nodes."""
+    import h5py
+    import numpy as np
+
+    from dnarod.cli.rodbd import write_trajectory
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+
+    model = RodModel(n_segments=5, ds_nm=3.4, kappa0_per_nm=(0.0, 0.0, 0.0))
+    res = simulate(model, 200 * 0.01, dt_ns=0.01, record_every=50, seed=1)
+    h5, pdb = write_trajectory(res, tmp_path / "t.h5", tmp_path / "t.pdb")
+    with h5py.File(h5) as f:
+        assert tuple(f["h5md"].attrs["version"]) == (1, 1)
+        assert np.allclose(f["particles/rod/position/value"][()], res.positions[0])
+        q = f["observables/rod_frames/value"][()]
+        assert q.shape == (4, 5, 4) and np.allclose(np.linalg.norm(q, axis=-1), 1)
+        assert f["connectivity/rod_bonds"].shape == (5, 2)
+    assert pdb.read_text().count("HETATM") + pdb.read_text().count("ATOM  ") == 6

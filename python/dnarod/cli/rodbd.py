@@ -1,9 +1,10 @@
-"""``dnarod rod bd``: Brownian dynamics of the free Kirchhoff rod (issue 12; free ends only so far)."""
+"""``dnarod rod bd`` and ``dnarod lac bd``: Brownian dynamics of the Kirchhoff rod (issue 12)."""
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -17,7 +18,10 @@ from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
-    bc: str = typer.Option("free", "--bc", help="Boundary conditions (only 'free' is built)."),
+    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (zero temperature)."),
+    delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
+    force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
+    torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
@@ -31,18 +35,31 @@ def rod_bd_cmd(
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/rod_bd_summary.json)."),
 ) -> None:
-    """Free-rod Brownian dynamics: equipartition, twist variance and diffusion against the exact values.
+    """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
+    (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
 
     The B-DNA twist enters modulo one turn per segment (the strain measure holds |omega_0 ds| < pi), which
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
-    from dnarod.rodbd import RodModel
+    from dnarod.rodbd import Clamp, RodModel
     from dnarod.rodbd.dynamics import simulate, summary
-    from dnarod.rodbd.theory import equilibrium_states
+    from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 
     with user_errors():
-        if bc != "free":
-            fail(f"--bc {bc!r}: only 'free' is implemented so far (clamped and ring are issue 12's next steps)")
+        if bc not in ("free", "clamped", "ring"):
+            fail(f"--bc {bc!r}: must be free, clamped or ring")
+        if bc == "ring":
+            if temperature_K != 0:
+                fail("--bc ring: thermal rings are not built (the cyclic Fixman metric is missing); use --temperature-K 0")
+            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
+            jpath = json_path or out / "rod_bd_summary.json"
+            io.write_json(jpath, s)
+            console.print(f"ring dLk = {delta_lk:g}: E = {s['energy_final_kT']:.4g} kT, Wr = {s['writhe_turns']:.3f}, "
+                          f"Tw = {s['excess_twist_turns']:.3f} (Michell-Zajac sqrt(3) A/C = {s['michell_twist_turns']:.4g})")
+            console.print(f"wrote {jpath}")
+            return
+        if temperature_K <= 0:
+            fail(f"--temperature-K must be > 0 for --bc {bc}, got {temperature_K}")
         if segment_bp < 1 or length_bp < 2 * segment_bp:
             fail(f"--length-bp {length_bp} must hold at least two segments of --segment-bp {segment_bp}")
         if not anisotropy > 0:
@@ -52,15 +69,24 @@ def rod_bd_cmd(
         turn = 2 * math.pi / ds
         w = w0 - turn * round(w0 / turn)
         A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+        clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
+        if (force_pN or torque_pN_nm) and clamp is None:
+            fail("--force-pN / --torque-pN-nm need --bc clamped (the load sits on the free end)")
         model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
-                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K)
-        start = equilibrium_states(model, trajectories, seed=seed)
+                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
+                         end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
+        start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
         try:
             res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
                            seed=seed, threads=threads, start=start)
         except RuntimeError as exc:
             fail(str(exc))
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
+        if clamp is not None:
+            z = res.positions[:, :, -1, 2]
+            s.update({"end_force_pN": force_pN, "end_torque_pN_nm": torque_pN_nm,
+                      "end_z_mean_nm": float(z.mean()), "end_z_stderr_nm": float(z.mean(axis=1).std(ddof=1) / math.sqrt(len(z)))
+                      if len(z) > 1 else None})
     jpath = json_path or out / "rod_bd_summary.json"
     io.write_json(jpath, s)
     for k, e in s["equipartition"].items():
@@ -69,6 +95,156 @@ def rod_bd_cmd(
     console.print(f"wrote {jpath}")
 
 
+def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
+                dt_ns: float | None, seed: int) -> dict:
+    """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy, strains
+
+    n = length_bp // segment_bp
+    if n < 3:
+        fail(f"--bc ring needs at least 3 segments, got {n}")
+    ds = segment_bp * DNA_RISE_NM
+    # Lk = 1 turn of frame rotation and the intrinsic twist that leaves delta_lk turns in excess
+    w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
+    A1, A2 = split_bending_rigidity(kT_pN_nm(DEFAULT_TEMPERATURE_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True)
+    x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
+    dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
+    try:
+        r = simulate(model, duration_us * 1e3, dt_ns=dt, record_every=max(1, int(duration_us * 1e3 / dt) // 10),
+                     start=(x, q), noise=False)
+    except RuntimeError as exc:
+        fail(str(exc))
+    qf = r.frames[0, -1]
+    wr = writhe_turns(r.positions[0, -1, :-1], closed=True)
+    tw = float((strains(model, qf)[:, 2] - model.kappa0[:, 2]).sum() * ds / (2 * math.pi))
+    return {"bc": "ring", "length_bp": n * segment_bp, "segment_nm": ds, "delta_lk_turns": delta_lk, "dt_ns": dt,
+            "duration_us": float(r.times_ns[-1]) / 1e3, "temperature_K": 0.0, "A1_pN_nm2": A1, "A2_pN_nm2": A2,
+            "C_pN_nm2": model.C_pN_nm2, "energy_start_kT": float(energy(model, q) / model.kT),
+            "energy_final_kT": float(r.energy_pN_nm[0, -1] / model.kT), "writhe_turns": float(wr),
+            "excess_twist_turns": tw, "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2),
+            "writhed": bool(abs(wr) > 0.1)}
+
+
+_CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",
+              "hand_force_pN", "hand_torque_pN_nm")
+
+
+def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
+    """The thermal result so far and the number of pieces done, atomically (np.savez into the temp file)."""
+    import numpy as np
+
+    with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, key=np.array(key), chunks=np.int64(chunks), dt_ns=np.float64(res.dt_ns),
+                 **{k: getattr(res, k) for k in _CK_FIELDS})
+
+
+def _load_checkpoint(path: Path, key: str) -> Any:
+    """(BdResult so far, pieces done) from a checkpoint written with the same options, else a CLI error."""
+    import numpy as np
+
+    from dnarod.rodbd.dynamics import BdResult
+
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        if str(z["key"]) != key:
+            fail(f"--resume: {path} was written with other options ({z['key']}) than now ({key})")
+        fields = {k: z[k] for k in _CK_FIELDS}
+        chunks, dt = int(z["chunks"]), float(z["dt_ns"])
+    return BdResult(model=None, dt_ns=dt, **fields), chunks
+
+
+def write_trajectory(res, h5_path: Path, pdb_path: Path) -> tuple[Path, Path]:
+    """Trajectory 0 of a BdResult as H5MD 1.1 (the nodes as particles/rod, bonded in order; the segment
+    frames as unit quaternions (w, x, y, z; columns of R = d1, d2, d3) under /observables/rod_frames) and its
+    last node positions as a PDB snapshot; both written atomically."""
+    import h5py
+    import numpy as np
+
+    steps = np.round(res.times_ns / res.dt_ns).astype(np.int64)
+    n = res.model.n_segments
+    bonds = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
+    with io.atomic_path(h5_path) as tmp:
+        io.write_h5md(tmp, res.positions[0], res.times_ns, steps, group="rod", bonds=bonds)
+        with h5py.File(tmp, "a") as f:
+            g = f.create_group("observables/rod_frames")
+            g.create_dataset("value", data=res.frames[0])
+            g.create_dataset("step", data=steps)
+            t = g.create_dataset("time", data=res.times_ns)
+            t.attrs["unit"] = "ns"
+            g.attrs["convention"] = "unit quaternion (w, x, y, z) of each segment; columns of R(q) are d1, d2, d3"
+    io.write_chain_pdb(pdb_path, res.positions[0, -1], resname="ROD", remark="dnarod Brownian rod nodes, Angstrom")
+    return h5_path, pdb_path
+
+
 def register_rod_bd(app: typer.Typer) -> None:
     """Adds ``bd`` to the ``dnarod rod`` group."""
     app.command("bd")(rod_bd_cmd)
+
+
+def lac_bd_cmd(
+    loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
+    anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (harmonic split at kT 50 nm)."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Not built yet for the Brownian rod."),
+    segment_bp: int = typer.Option(2, "--segment-bp", help="Base pairs per segment (1, 2 or 4; 76 must divide)."),
+    duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
+    burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
+    relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit)."),
+    trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
+    temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
+    out: Path = typer.Option(Path("results/lac_bd"), "--out", help="Output directory."),
+    json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/lac_bd_summary.json)."),
+    checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Run in pieces of this many ns, "
+                                               "writing OUT/lac_bd_checkpoint.npz after each (progress, --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT/lac_bd_checkpoint.npz (same options)."),
+    trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
+                                    "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
+) -> None:
+    """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
+    on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
+    from dnarod.rodbd.lacloop import thermal_loop
+
+    with user_errors():
+        if ionic_strength_mM is not None:
+            fail("--ionic-strength-mM: electrostatics is not built into the Brownian rod yet (issue 12, open)")
+        if segment_bp < 1 or 76 % segment_bp:
+            fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
+        t = 0.0 if no_noise else temperature_K
+        if t < 0:
+            fail(f"--temperature-K must be >= 0, got {t}")
+        ck = out / "lac_bd_checkpoint.npz"
+        key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
+        done = _load_checkpoint(ck, key) if resume else None
+        if resume and done is None:
+            fail(f"--resume: no checkpoint at {ck}")
+
+        def save(k: int, total: int, r: Any) -> None:
+            _save_checkpoint(ck, key, r, k)
+            console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
+
+        try:
+            s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
+                                  burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
+                                  temperature_K=t, seed=seed, threads=threads, progress=console.print,
+                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done)
+        except RuntimeError as exc:
+            fail(str(exc))
+    jpath = json_path or out / "lac_bd_summary.json"
+    if res is not None and trajectory:
+        s["files"] = [str(p) for p in write_trajectory(res, out / "lac_bd_trajectory.h5", out / "lac_bd_last.pdb")]
+    io.write_json(jpath, s)
+    if "hand_force_mean_pN" in s:
+        for i, name in enumerate(("start", "end")):
+            f, e, z = s["hand_force_mean_pN"][i], s["hand_force_stderr_pN"][i], s["hand_force_zero_temperature_pN"][i]
+            console.print(f"hand {name}: F = " + ", ".join(f"{a:.2f}±{b:.2f}" for a, b in zip(f, e))
+                          + " pN (0 K: " + ", ".join(f"{a:.2f}" for a in z) + ")")
+    console.print(f"wrote {jpath}")

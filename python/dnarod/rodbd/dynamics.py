@@ -1,19 +1,20 @@
-"""Brownian dynamics of the free discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
+"""Brownian dynamics of the discrete Kirchhoff rod (seed paper eqs. 2.7-2.12; kernel ``src/rodbd``).
 
 Integrator (explicit; docs/rod_bd.md): nodes move by the constrained bead-rod step (Leimkuhler-Matthews
 noise averaging, projection onto the bond lengths, Fixman metric force) under the rod's node forces; frames
 follow their bonds by horizontal transport and spin about d3 under the spin torque with the rotational
 noise of eq. 2.10. The time step must stay below :meth:`RodModel.stability_limit_ns`.
 
-Drag (per node and per segment): node friction ``xi = zeta_iso ds`` (isotropic this session; the
-anisotropic zeta_par / zeta_perp of eq. 2.7 is left, see the docs), spin friction ``lambda_3 ds``.
-Noise: ``<R R> = 2 kT xi / dt`` per node component, ``<T T> = 2 kT lambda_3 ds / dt`` per segment
-(eqs. 2.9-2.10 discretised).
+Drag (per node and per segment): node friction ``ds (zeta_par t t + zeta_perp (1 - t t))`` about the node
+tangent t (eq. 2.7; ``RodModel.drag``), spin friction ``lambda_3 ds``. Noise: ``<R R> = 2 kT xi / dt`` per
+node (xi the friction tensor), ``<T T> = 2 kT lambda_3 ds / dt`` per segment (eqs. 2.9-2.10 discretised).
+Clamped ends (``RodModel.clamp_start`` / ``clamp_end``) hold their node and frame; the loads on them are
+recorded (``BdResult.hand_force_pN``, ``hand_torque_pN_nm``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,11 +22,13 @@ from dnarod import _core
 from dnarod import _validate as v
 from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
-from dnarod.rodbd.theory import leading_mean_square, strain_mean_square, twist_variance_turns2
+from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangent_correlation_exact,
+                                 twist_variance_turns2)
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "simulate", "summary", "BdResult", "DEFAULT_DT_FRACTION"]
+__all__ = ["kernel", "simulate", "simulate_chunks", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
+           "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
 """Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
@@ -38,9 +41,14 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     if dt > lim:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    if model.ring and noise and metric:
+        raise ValueError("thermal rings are not built (the cyclic Fixman metric is missing): use noise=False")
+    xi_par, xi_perp = model.bead_friction_par_perp
+    cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
-                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, model.bead_friction,
-                            model.spin_friction, dt, bool(metric))
+                            np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
+                            model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring),
+                            list(model.end_force_pN), list(model.end_torque_pN_nm))
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,10 @@ class BdResult:
         The final state of each trajectory (a start for a continuation).
     fallbacks : ndarray (m,)
         Steps redone as substeps because the bond projection had no nearby solution (rare large kicks).
+    hand_force_pN, hand_torque_pN_nm : ndarray (m, nrec, 2, 3)
+        Force and torque the rod exerts on the clamps [start, end] (lab), each the mean over the steps of
+        one record interval (zero at a free end): the force is the elastic force on the clamped node plus
+        the tension of its bond, the torque that of the half joint on the clamp frame.
     """
 
     model: RodModel
@@ -75,6 +87,8 @@ class BdResult:
     last_positions: np.ndarray
     last_frames: np.ndarray
     fallbacks: np.ndarray
+    hand_force_pN: np.ndarray | None = None
+    hand_torque_pN_nm: np.ndarray | None = None
 
     def strains(self) -> np.ndarray:
         """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
@@ -169,12 +183,82 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     err = np.abs(b - model.ds_nm * d3).max()
     if err > 1e-8 * model.ds_nm:
         raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
+    if model.ring:
+        gap = np.abs(x0[:, n] - x0[:, 0]).max()
+        if gap > 1e-8 * model.ds_nm:
+            raise ValueError(f"start: a ring's node N must equal node 0 (gap {gap:.3g} nm)")
+    for name, c, node in (("clamp_start", model.clamp_start, 0), ("clamp_end", model.clamp_end, n)):
+        if c is not None:
+            off = np.abs(x0[:, node] - np.asarray(c.r_nm)).max()
+            if off > 1e-8 * model.ds_nm:
+                raise ValueError(f"start: node {node} must sit at {name}.r_nm (off by {off:.3g} nm)")
     idx = np.arange(first_index, first_index + m, dtype=np.uint64)
     out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
     nrec = steps // rec
     return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
-                    last_frames=out["last_frames"], fallbacks=out["fallbacks"])
+                    last_frames=out["last_frames"], fallbacks=out["fallbacks"], hand_force_pN=out["hand_force"],
+                    hand_torque_pN_nm=out["hand_torque"])
+
+
+def concatenate(pieces: list[BdResult]) -> BdResult:
+    """Consecutive pieces of the same trajectories (each started from the previous one's last state) as one
+    result: records joined, times continued, fallbacks summed."""
+    if not pieces:
+        raise ValueError("concatenate needs at least one piece")
+    t, off = [], 0.0
+    for p in pieces:
+        t.append(p.times_ns + off)
+        off += float(p.times_ns[-1])
+    cat = lambda name: np.concatenate([getattr(p, name) for p in pieces], axis=1)  # noqa: E731
+    last = pieces[-1]
+    return BdResult(model=last.model, dt_ns=last.dt_ns, times_ns=np.concatenate(t), positions=cat("positions"),
+                    frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=last.last_positions,
+                    last_frames=last.last_frames, fallbacks=sum(p.fallbacks for p in pieces),
+                    hand_force_pN=cat("hand_force_pN"), hand_torque_pN_nm=cat("hand_torque_pN_nm"))
+
+
+def simulate_chunks(model: RodModel, duration_ns: float, chunk_ns: float, *, start: tuple[np.ndarray, np.ndarray],
+                    done: tuple[BdResult, int] | None = None, on_chunk=None, **kw) -> BdResult:
+    """``simulate`` in pieces of ``chunk_ns`` (piece c uses the random streams of chunk c), for progress,
+    checkpoints and resumption: ``on_chunk(chunks_done, total, result_so_far)`` after each piece; ``done`` =
+    (result so far, chunks done) continues an interrupted run, giving the same numbers as an uninterrupted
+    one. ``kw`` go to :func:`simulate` (dt_ns, record_every, trajectories, seed, threads, ...)."""
+    dur = v.positive("duration_ns", duration_ns, "ns")
+    ch = v.positive("chunk_ns", chunk_ns, "ns")
+    total = max(1, int(np.ceil(dur / ch - 1e-9)))
+    res, k = done if done is not None else (None, 0)
+    if res is not None and res.model is None:  # a result read back from a checkpoint
+        res = replace(res, model=model)
+    for c in range(k, total):
+        state = start if res is None else (res.last_positions, res.last_frames)
+        piece = simulate(model, min(ch, dur - c * ch), start=state, chunk=c, **kw)
+        res = piece if res is None else concatenate([res, piece])
+        if on_chunk is not None:
+            on_chunk(c + 1, total, res)
+    return res
+
+
+def com_diffusion_straight(model: RodModel) -> float:
+    """Per-component centre-of-node diffusion of a straight rod, orientation averaged (nm^2/ns):
+    kT / (N + 1) (1/xi_par + 2/xi_perp) / 3 (exact for a straight rod: equal node mobilities, internal forces
+    summing to zero; for isotropic drag exact for any shape)."""
+    xp, xn = model.bead_friction_par_perp
+    return model.kT / (model.n_segments + 1) * (1.0 / xp + 2.0 / xn) / 3.0
+
+
+def _persistence_fit(corr: np.ndarray, ds: float) -> np.ndarray:
+    """Persistence length (nm) per row of correlations corr (m, K + 1) at separations k ds: minus ds over
+    the least-squares slope (through the origin) of ln corr over k = 1 .. K with corr above 1/e."""
+    out = np.empty(len(corr))
+    for i, c in enumerate(corr):
+        k = np.arange(1, len(c))
+        ok = c[1:] > np.exp(-1.0)
+        if not ok.any():
+            ok[0] = True
+        kk, lc = k[ok], np.log(np.clip(c[1:][ok], 1e-300, None))
+        out[i] = -ds * float(kk @ kk) / float(kk @ lc)
+    return out
 
 
 def _estimate(per_traj: np.ndarray, series: np.ndarray) -> Estimate:
@@ -214,16 +298,43 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
     dc = _estimate(dcom.mean(axis=1), dcom)
     dsp = _estimate(dspin.mean(axis=1), dspin)
     steps = int(round(result.times_ns[-1] / result.dt_ns))
-    return {
-        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "n_segments": m.n_segments, "dt_ns": result.dt_ns,
+    free = m.clamp_start is None and m.clamp_end is None and not m.ring
+    # tangent persistence: least-squares slope of ln <d3_j . d3_{j+k}> over k = 1 .. K (K: the correlation
+    # stays above 1/e, at most N - 1), per trajectory (batches); reference: the same fit of the exact discrete
+    # correlation (free ends with uniform intrinsic strains) and the continuum 2 A1 A2 / ((A1 + A2) kT)
+    d3 = quat_to_matrix(result.frames)[..., :, 2]
+    n = m.n_segments
+    corr = np.stack([np.sum(d3[..., : n - k, :] * d3[..., k:, :], -1).mean(axis=(1, 2)) for k in range(n)], 1)
+    lp_traj, lp_exact = _persistence_fit(corr, m.ds_nm), None
+    if free and np.allclose(m.kappa0, m.kappa0[0]):
+        lp_exact = float(_persistence_fit(tangent_correlation_exact(m, n - 1)[None, :], m.ds_nm)[0])
+    lp = _estimate(lp_traj, lp_traj[:, None])
+    loads = {}
+    if m.clamp_start is not None and result.hand_force_pN is not None:
+        # the mean load on the clamp of a rod with a free other end is zero (nothing else acts on the rod)
+        for key, arr in (("hand_force_start_pN", result.hand_force_pN[:, :, 0]),
+                         ("hand_torque_start_pN_nm", result.hand_torque_pN_nm[:, :, 0])):
+            est = [_estimate(arr[:, :, c].mean(axis=1), arr[:, :, c]) for c in range(3)]
+            loads[key] = [e.value for e in est]
+            loads[key.replace("_start", "_start_stderr")] = [e.stderr for e in est]
+    out = {
+        "length_bp": m.length_nm / DNA_RISE_NM, "segment_nm": m.ds_nm, "bc": "free" if free else "clamped", "n_segments": m.n_segments, "dt_ns": result.dt_ns,
         "stability_limit_ns": m.stability_limit_ns(), "duration_us": steps * result.dt_ns / 1e3,
         "trajectories": int(result.frames.shape[0]), "A1_pN_nm2": m.A1_pN_nm2, "A2_pN_nm2": m.A2_pN_nm2,
         "C_pN_nm2": m.C_pN_nm2, "temperature_K": m.temperature_K, "equipartition": eq,
         "twist_variance_turns2": tw.value, "twist_variance_stderr_turns2": tw.stderr,
         "twist_variance_expected_turns2": tw_lead, "twist_variance_exact_turns2": tw_exact,
         "com_diffusion_nm2_per_ns": dc.value, "com_diffusion_stderr_nm2_per_ns": dc.stderr,
-        "com_diffusion_expected_nm2_per_ns": m.kT / ((m.n_segments + 1) * m.bead_friction),
+        "com_diffusion_expected_nm2_per_ns": com_diffusion_straight(m),
         "spin_diffusion_per_ns": dsp.value, "spin_diffusion_stderr_per_ns": dsp.stderr,
         "spin_diffusion_expected_per_ns": m.kT / (m.lambda3 * m.length_nm),
-        "fallback_steps": int(result.fallbacks.sum()),
+        "fallback_steps": int(result.fallbacks.sum()), **loads,
+        "tangent_persistence_nm": lp.value, "tangent_persistence_stderr_nm": lp.stderr,
+        "tangent_persistence_exact_nm": lp_exact,
+        "tangent_persistence_expected_nm": 2 * m.A1_pN_nm2 * m.A2_pN_nm2 / ((m.A1_pN_nm2 + m.A2_pN_nm2) * m.kT),
     }
+    if not free:
+        # diffusion of a clamped rod is not that of a free one: no expected values
+        for k in ("com_diffusion_expected_nm2_per_ns", "spin_diffusion_expected_per_ns"):
+            out[k] = None
+    return out
