@@ -7,6 +7,7 @@ Every public entry point validates its arguments with these helpers so that bad 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -14,9 +15,13 @@ import numpy as np
 
 
 def _num(name: str, value: Any) -> float:
+    # bool is an int subclass: True would silently become 1.0; strings are not numbers either ("60" is a
+    # typo in a config more often than a number)
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise TypeError(f"{name} must be a number, got {value!r}")
     try:
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{name} must be a number, got {value!r}") from None
     if math.isnan(x):
         raise ValueError(f"{name} must be a number, got NaN")
@@ -94,3 +99,72 @@ def seed(name: str, value: Any) -> int:
 def threads(name: str, value: Any) -> int:
     """Thread count: 0 means all cores."""
     return integer(name, value, 0, 4096)
+
+
+# --- sizes: bounded by what the machine holds and by what can run ------------------------------------------
+def available_memory_bytes() -> int:
+    """Memory the process may still allocate (bytes): the available physical memory (Linux
+    ``MemAvailable``; ``SC_AVPHYS_PAGES`` elsewhere), capped by an address-space limit (``ulimit -v``)."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except OSError:
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = 1 << 40
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft not in (resource.RLIM_INFINITY, -1) and soft > 0:
+            avail = min(avail, soft)
+    except (ImportError, OSError, ValueError):
+        pass
+    return int(avail)
+
+
+def _bytes(n: float) -> str:
+    for unit, f in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def memory(what: str, n_bytes: float, hint: str = "") -> None:
+    """Refuse an allocation of ``n_bytes`` (an estimate, made before allocating) that would not fit in
+    half the available memory: a clear ``ValueError`` instead of a ``MemoryError`` or an allocator abort.
+
+    Parameters
+    ----------
+    what : str
+        What is allocated, naming the options that size it (e.g. ``"the histogram of bins=10^12"``).
+    n_bytes : float
+        Estimated size in bytes.
+    hint : str
+        How to make it smaller.
+    """
+    avail = available_memory_bytes()
+    if not math.isfinite(n_bytes) or n_bytes > 0.5 * avail:
+        h = f"; {hint}" if hint else ""
+        raise ValueError(f"{what} needs about {_bytes(n_bytes)} of memory, more than half of the "
+                         f"{_bytes(avail)} available{h}")
+
+
+MAX_WORK_UNITS = 1e13
+"""The largest run dnarod starts (in elementary steps: one segment grown, one bead moved one step): about a
+day on one core at the kernels' ~1e8 per second; beyond it a run is a typo, not a plan."""
+
+
+def work(what: str, units: float, hint: str = "") -> None:
+    """Refuse a run of more than ``MAX_WORK_UNITS`` elementary steps (it would run for days)."""
+    if not math.isfinite(units) or units > MAX_WORK_UNITS:
+        h = f"; {hint}" if hint else ""
+        raise ValueError(f"{what} is about {units:.3g} elementary steps, more than the {MAX_WORK_UNITS:.0e} "
+                         f"(about a day on one core) that dnarod runs{h}")

@@ -25,9 +25,29 @@ _ANGSTROM_PER_NM = 1.0 / ANGSTROM_NM
 # exactly 10.0 in binary: x * _ANGSTROM_PER_NM is the correctly rounded 10 x, as x / ANGSTROM_NM (0.1 rounded) is not
 
 
+def _umask() -> int:
+    # os.umask can only be read by setting it; set it straight back
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+TMP_SUFFIX = ".tmp"
+
+
+def _tmp_prefix(target: Path) -> str:
+    # the writer's pid is in the name so that a later run can tell a stale temporary (its writer is gone)
+    # from one being written right now by a concurrent run
+    return f".{target.name}.{os.getpid()}."
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success it is renamed to ``path``.
+
+    The file gets the permissions of a newly created file (0666 less the user's umask), not mkstemp's 0600.
+    An interrupted write leaves at most a hidden ``.<name>.<pid>.<random>.tmp`` that
+    :func:`clean_stale_temporaries` removes on the next run.
 
     Examples
     --------
@@ -36,15 +56,51 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(target), suffix=TMP_SUFFIX, dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():
+            os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+def clean_stale_temporaries(directory: str | os.PathLike[str], recursive: bool = True) -> list[Path]:
+    """Remove the temporaries of :func:`atomic_path` left in ``directory`` by writers that no longer run
+    (a killed run). Returns the removed paths. Temporaries of running processes are kept."""
+    d = Path(directory)
+    if not d.is_dir():
+        return []
+    removed = []
+    pattern = f"**/.*{TMP_SUFFIX}" if recursive else f".*{TMP_SUFFIX}"
+    for f in d.glob(pattern):
+        parts = f.name.split(".")
+        # .<name>.<pid>.<random>.tmp: the pid is the third field from the end
+        try:
+            pid = int(parts[-3])
+        except (IndexError, ValueError):
+            pid = None
+        if pid is not None and pid != os.getpid() and _pid_alive(pid):
+            continue
+        if pid is None or pid != os.getpid():
+            with contextlib.suppress(OSError):
+                f.unlink()
+                removed.append(f)
+    return removed
 
 
 def _jsonable(obj: Any) -> Any:
@@ -112,7 +168,14 @@ def write_hdf5(path: str | os.PathLike[str], groups: Mapping[str, Mapping[str, A
 
 
 def read_json(path: str | os.PathLike[str]) -> Any:
-    return json.loads(Path(path).read_text())
+    """Parse a JSON file; a ``ValueError`` naming the file when it is not valid UTF-8 JSON."""
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{p}: not a UTF-8 text file (byte {exc.start}): not JSON") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
 
 
 def save_equilibrium(results, out_dir: str | os.PathLike[str], stem: str = "wlc_equilibrium") -> dict[str, Path]:
@@ -178,8 +241,9 @@ def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: 
 
     Parameters
     ----------
-    positions_nm : ndarray, shape (frames, particles, 3)
-        Positions in nm (no periodic box: boundary "none").
+    positions_nm : ndarray, shape (frames, particles, 3) or (trajectories, frames, particles, 3)
+        Positions in nm (no periodic box: boundary "none"). Several trajectories become the particle groups
+        ``group`` (trajectory 0), ``group_1``, ``group_2``, ... with the same times.
     time_ns, step : ndarray, shape (frames,)
         Time in ns and integration step of each frame.
     group : str
@@ -188,8 +252,10 @@ def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: 
         Bonded pairs (particle indices), stored in /connectivity.
     """
     pos = np.asarray(positions_nm, dtype=float)
-    if pos.ndim != 3 or pos.shape[2] != 3:
-        raise ValueError(f"positions_nm must have shape (frames, particles, 3), got {pos.shape}")
+    if pos.ndim == 3:
+        pos = pos[None]
+    if pos.ndim != 4 or pos.shape[3] != 3:
+        raise ValueError(f"positions_nm must have shape ([trajectories,] frames, particles, 3), got {pos.shape}")
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             h = f.create_group("h5md")
@@ -198,24 +264,53 @@ def write_h5md(path: str | os.PathLike[str], positions_nm: np.ndarray, time_ns: 
             c = h.create_group("creator")
             c.attrs["name"] = "dnarod"
             c.attrs["version"] = creator_version or __version__
-            g = f.create_group(f"particles/{group}")
-            box = g.create_group("box")
-            box.attrs["dimension"] = np.int32(3)
-            box.attrs["boundary"] = np.array([b"none"] * 3)
-            p = g.create_group("position")
-            ds = p.create_dataset("value", data=pos)
-            ds.attrs["unit"] = "nm"
-            p.create_dataset("step", data=np.asarray(step, dtype=np.int64))
-            t = p.create_dataset("time", data=np.asarray(time_ns, dtype=float))
-            t.attrs["unit"] = "ns"
-            if bonds is not None:
-                f.create_dataset(f"connectivity/{group}_bonds", data=np.asarray(bonds, dtype=np.int64))
+            for k, traj in enumerate(pos):
+                name = group if k == 0 else f"{group}_{k}"
+                g = f.create_group(f"particles/{name}")
+                box = g.create_group("box")
+                box.attrs["dimension"] = np.int32(3)
+                box.attrs["boundary"] = np.array([b"none"] * 3)
+                p = g.create_group("position")
+                ds = p.create_dataset("value", data=traj)
+                ds.attrs["unit"] = "nm"
+                p.create_dataset("step", data=np.asarray(step, dtype=np.int64))
+                t = p.create_dataset("time", data=np.asarray(time_ns, dtype=float))
+                t.attrs["unit"] = "ns"
+                if bonds is not None:
+                    f.create_dataset(f"connectivity/{name}_bonds", data=np.asarray(bonds, dtype=np.int64))
     return Path(path)
 
 
 # --- PDB -------------------------------------------------------------------------------------------
 PdbRecord = tuple[str, str, int, str, Any, str]
 """One atom: (chain, residue name, residue number, atom name, xyz in Angstrom, element)."""
+
+
+PDB_MAX_COORDINATE_A = 9999.9994
+"""Largest |coordinate| (Angstrom) that the PDB format's 8.3f columns hold (-999.999 .. 9999.999; the sign
+takes a column, so negative values stop at -999.999)."""
+PDB_MIN_COORDINATE_A = -999.9994
+
+
+class PdbRangeError(ValueError):
+    """Coordinates that a PDB file cannot hold (non-finite, or outside the fixed 8.3f columns)."""
+
+
+def _check_pdb_coordinates(serial: int, name: str, xyz: tuple[float, float, float]) -> None:
+    for axis, c in zip("xyz", xyz):
+        if not math.isfinite(c):
+            raise PdbRangeError(f"atom {serial} ({name}) has a non-finite coordinate {axis} = {c}: "
+                                "nothing written")
+        if not PDB_MIN_COORDINATE_A <= c <= PDB_MAX_COORDINATE_A:
+            raise PdbRangeError(f"atom {serial} ({name}) has {axis} = {c:.1f} A, outside what the PDB format's "
+                                f"fixed columns hold ({PDB_MIN_COORDINATE_A:.3f} .. {PDB_MAX_COORDINATE_A:.3f} A): "
+                                "write mmCIF or XYZ instead")
+
+
+def pdb_extent_ok(points_A: np.ndarray) -> bool:
+    """True when every coordinate (Angstrom) fits the PDB columns (finite, -999.999 .. 9999.999)."""
+    x = np.asarray(points_A, dtype=float)
+    return bool(np.all(np.isfinite(x)) and np.all(x >= PDB_MIN_COORDINATE_A) and np.all(x <= PDB_MAX_COORDINATE_A))
 
 
 def _atom_field(name: str) -> str:
@@ -252,6 +347,7 @@ def pdb_atom_lines(records: Iterable[PdbRecord], start_serial: int = 1, hetatm: 
             lines.append(f"TER   {serial:5d}      {last[1]:>3s} {last[0]}{last[2]:4d}")
             serial += 1
         x, y, z = (float(v) for v in xyz)
+        _check_pdb_coordinates(serial, name, (x, y, z))
         lines.append(f"{kind}{serial:5d} {_atom_field(name)} {resname:>3s} {chain}{resnum:4d}    "
                      f"{x:8.3f}{y:8.3f}{z:8.3f}{1.0:6.2f}{0.0:6.2f}          {element:>2s}")
         serial += 1

@@ -11,6 +11,7 @@ import typer
 
 from dnarod import __version__
 from dnarod.cli import jfactor, lac, reproduce, rod, structure, wlc
+from dnarod.cli._common import guard_app
 
 app = typer.Typer(
     name="dnarod",
@@ -40,6 +41,9 @@ def _register() -> None:
     app.add_typer(lac.app, name="lac")
     app.add_typer(jfactor.app, name="jfactor")
     app.command("reproduce")(reproduce.reproduce)
+    # every command: its paths checked before it computes, errors as one plain line, a results manifest
+    # (cli/_common.guard; docs/errors.md)
+    guard_app(app)
 
 
 _register()

@@ -98,3 +98,12 @@ def electrostatics(ionic_strength_mM: float | None, charge_model: str = "manning
     from dnarod.electrostatics import DebyeHuckel
 
     return DebyeHuckel(ionic_strength_mM, temperature_K, charge_model, charge_e_per_nm)
+
+
+def check_chain(chain: Any, flag: str = "--length-lp") -> Any:
+    """Refuse a chain of one segment (no joint: <cos theta> and the bending statistics are undefined)."""
+    if chain.n_segments < 2:
+        raise ValueError(f"{flag} {chain.length_lp:g} ({chain.length_nm:g} nm) is {chain.n_segments} segment of "
+                         f"--segment-nm {chain.segment_nm:g} nm: a chain needs at least 2 segments (one joint); "
+                         "use a longer chain or shorter segments")
+    return chain

@@ -59,12 +59,10 @@ def equilibrium_cmd(
     from dnarod.wlc.energies import reweighted_energies
 
     lengths = float_list("--length-lp", length_lp)
-    radii = float_list("--a-reac-nm", a_reac_nm)
-    if not lengths:
-        fail("--length-lp needs at least one value")
+    radii = float_list("--a-reac-nm", a_reac_nm, unit="nm")
     results = []
     with user_errors(), progress_bar(progress) as task:
-        chains = [DiscreteWLC(L * lp_nm, segment_nm, lp_nm, law, stiffness) for L in lengths]
+        chains = [opt.check_chain(DiscreteWLC(L * lp_nm, segment_nm, lp_nm, law, stiffness)) for L in lengths]
         dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, DEFAULT_TEMPERATURE_K)
         for ch in chains:
             cb = task(f"l/l_p = {ch.length_lp:g} ({method})", 1)
@@ -102,7 +100,7 @@ def _bead_rod_model(length_lp: float, lp_nm: float, segment_nm: float, law: str,
     from dnarod.wlc import DiscreteWLC
     from dnarod.wlc.bd import BeadRodModel
 
-    chain = DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness)
+    chain = opt.check_chain(DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness))
     return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric, electrostatics=dh)
 
 
@@ -129,7 +127,8 @@ def bd_cmd(
     charge_e_per_nm: opt.ChargeEPerNm = None,
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: opt.Threads = 0,
-    trajectory: Path | None = typer.Option(None, "--trajectory", help="Write trajectory 0 as H5MD (HDF5) here."),
+    trajectory: Path | None = typer.Option(None, "--trajectory", help="Write every trajectory as H5MD (HDF5) here "
+                                           "(particle groups chain, chain_1, ...)."),
     snapshot: Path | None = typer.Option(None, "--snapshot", help="Write the last frame of trajectory 0 (.pdb or .xyz)."),
     out: opt.OutDir = Path("results/wlc_bd"),
     json_path: _BdJson = None,
@@ -167,7 +166,7 @@ def bd_cmd(
         t = res.record_ns * np.arange(1, len(frames) + 1)
         if trajectory is not None:
             n = model.chain.n_segments
-            io.write_h5md(trajectory, frames, t, np.round(t / model.dt).astype(np.int64),
+            io.write_h5md(trajectory, res.positions_nm, t, np.round(t / model.dt).astype(np.int64),
                           bonds=np.stack([np.arange(n), np.arange(1, n + 1)], axis=1))
         if snapshot is not None:
             if snapshot.suffix.lower() == ".xyz":
@@ -212,6 +211,7 @@ def looping_cmd(
     threads: opt.Threads = 0,
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread trajectories over."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in OUT without repeating trajectories."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
     out: opt.OutDir = Path("results/wlc_looping"),
     json_path: _LoopingJson = None,
     progress: opt.Progress = True,
@@ -225,21 +225,30 @@ def looping_cmd(
     if method not in LOOPING_METHODS:
         fail(f"method must be one of {', '.join(map(repr, LOOPING_METHODS))}; got {method!r}")
     lengths = float_list("--length-lp", length_lp)
-    radii = float_list("--a-reac-nm", a_reac_nm)
+    radii = float_list("--a-reac-nm", a_reac_nm, unit="nm")
+    with user_errors():  # every length and radius checked before the first trajectory runs
+        dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
+        models = [_bead_rod_model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True, dh)
+                  for L in lengths]
+        for model in models:
+            model.check_step()
+            for a in radii:
+                model.reaction_radius(a)
     client = None
     if scheduler:
         try:
             from dask.distributed import Client
         except ImportError:
             fail("--scheduler needs dask.distributed: pip install 'dnarod[distributed]'")
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            fail(f"--scheduler {scheduler}: no Dask scheduler answered within 10 s ({type(exc).__name__}: "
+                 f"{str(exc)[:120]})")
     rows, results = [], []
     try:
         with user_errors(), progress_bar(progress) as task:
-            dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
-            for L in lengths:
-                model = _bead_rod_model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True,
-                                        dh)
+            for L, model in zip(lengths, models):
                 for a in radii:
                     f = out / f"first_passage_l{L:g}_a{a:g}.csv"
                     th = (sss_theory(model, a, seed=seed, threads=threads)
@@ -262,7 +271,7 @@ def looping_cmd(
                         fail(str(exc))
                     io.write_json(json_path or out / "looping_summary.json", rows)
     except KeyboardInterrupt:
-        console.print("[yellow]interrupted[/]: finished trajectories are saved; rerun with --resume to continue")
+        console.print("interrupted: finished trajectories are saved; rerun with --resume to continue")
         raise typer.Exit(130) from None
     finally:
         if client is not None:

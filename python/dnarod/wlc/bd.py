@@ -51,8 +51,15 @@ SCHEMES = ("leimkuhler-matthews", "midpoint")
 _SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1}
 MAX_FALLBACK_FRACTION = 1e-4
 MIN_FALLBACKS_JUDGED = 20
+MIN_RECORDS = 10
+"""Fewest records per trajectory of :func:`simulate` (its error bars come from the recorded series)."""
 """The fallback rate is judged only once at least this many fallbacks have been seen (Poisson noise)."""
 """Largest tolerated fraction of steps that needed the substep fallback before dt is declared too large."""
+ACCURATE_STEP_FRACTION = 0.3
+"""Largest dt as a fraction of the explicit stability limit xi b^2 / (8 g kT). Measured (b = 10 nm, l_p = 50 nm,
+N = 15 and 30, 4 x 20000 steps): both schemes have no fallback at dt <= 0.18 of the limit (2 ns), and more
+than 1e-4 of steps fall back at 0.4 (5 ns: 6e-4 to 5e-2; <cos theta> biased by up to +0.03). The bound is
+checked before a run, so that a short run cannot pass where a long one would fail."""
 DEFAULT_DT_NS = 1.0
 """Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
 
@@ -185,6 +192,21 @@ class BeadRodModel:
         state.pop("kernel", None)
         return state
 
+    @property
+    def accurate_step_limit_ns(self) -> float:
+        """Largest accepted time step (ns): ``ACCURATE_STEP_FRACTION`` of :attr:`stability_limit_ns`."""
+        return ACCURATE_STEP_FRACTION * self.stability_limit_ns
+
+    def check_step(self) -> None:
+        """Raise :class:`IntegrationError` when dt is above :attr:`accurate_step_limit_ns`: judged from the
+        chain and the step alone, the same for a run of any length."""
+        if self.dt > self.accurate_step_limit_ns * (1 + 1e-12):
+            raise IntegrationError(
+                f"dt_ns={self.dt:g} ns is too large for this chain: the stability limit about "
+                f"{self.stability_limit_ns:.3g} ns (xi b^2 / (8 g kT)), accurate steps at most "
+                f"{self.accurate_step_limit_ns:.3g} ns ({ACCURATE_STEP_FRACTION:g} of it; beyond, the bond projection "
+                f"fails in more than {MAX_FALLBACK_FRACTION:g} of steps and <cos theta> is biased): reduce dt_ns")
+
     def integrate(self, run: Callable[..., dict], *args: Any) -> dict:
         """Call a run of :attr:`kernel` (e.g. ``model.integrate(model.kernel.first_passage, ...)``).
 
@@ -197,6 +219,7 @@ class BeadRodModel:
         dict
             The kernel's result.
         """
+        self.check_step()
         try:
             d = run(*args)
         except RuntimeError as exc:
@@ -371,13 +394,24 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     dt = model.dt
     rec = max(dt, 10.0) if record_ns is None else v.positive("record_ns", record_ns, "ns")
     rec_steps = max(1, round(rec / dt))
-    total_steps = max(rec_steps, round(dur * 1000.0 / dt / rec_steps) * rec_steps)
+    n_rec = round(dur * 1000.0 / dt / rec_steps)
+    if n_rec < MIN_RECORDS:
+        raise ValueError(f"duration_us={dur:g} us holds {n_rec} record(s) of record_ns={rec_steps * dt:g} ns (dt_ns="
+                         f"{dt:g}); at least {MIN_RECORDS} are needed for averages with error bars: lengthen "
+                         "duration_us or shorten record_ns")
+    total_steps = n_rec * rec_steps
+    n = model.chain.n_segments
+    v.work(f"{ntr} trajectories of {total_steps} steps of {n + 1} beads", 10.0 * ntr * total_steps * (n + 1),
+           "shorten duration_us or the chain")
+    per_record = 8.0 * ntr * (5 + (3 * (n + 1) if keep_positions else 0))
+    v.memory(f"the records of {ntr} trajectories x {n_rec} records" + (" with positions" if keep_positions else ""),
+             per_record * n_rec * 2 + 8.0 * bins + 48.0 * ntr * (n + 1),
+             "record less often (record_ns), run shorter or keep no positions")
     if chunk_us is None:
         chunk_steps = total_steps
     else:
         chunk_steps = max(rec_steps, round(v.positive("chunk_us", chunk_us, "us") * 1000.0 / dt / rec_steps) * rec_steps)
     idx = np.arange(ntr, dtype=np.uint64)
-    n = model.chain.n_segments
     if equilibrated_start:
         x = initial_configurations(model.chain, idx, seed, 0.0, threads)
     else:

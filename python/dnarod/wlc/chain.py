@@ -33,6 +33,13 @@ from dnarod import _validate as v
 from dnarod.units import DNA_PERSISTENCE_LENGTH_NM
 
 LAWS = ("quadratic", "kratky-porod")
+MAX_SEGMENTS = 10_000_000
+"""Most segments of a chain: one configuration is then 240 MB, and every sampler keeps one per thread."""
+MIN_SEGMENT_OVER_LP = 1e-7
+MAX_SEGMENT_OVER_LP = 30.0
+"""Range of b / l_p: outside it exp(-b / l_p) is 1 (or 0) to double precision and g has no root."""
+MAX_STIFFNESS_KT = 1e9
+"""Largest joint stiffness g (kT): theta ~ 1/sqrt(g) is then 3e-5 rad, the end of double-precision cos."""
 _LAW_CODE = {"quadratic": 0, "kratky-porod": 1}
 
 
@@ -144,17 +151,27 @@ class DiscreteWLC:
     def __post_init__(self) -> None:
         length = v.positive("length_nm", self.length_nm, "nm")
         b = v.positive("segment_nm", self.segment_nm, "nm")
-        v.positive("lp_nm", self.lp_nm, "nm")
+        lp = v.positive("lp_nm", self.lp_nm, "nm")
         v.choice("law", self.law, LAWS)
         if b > length * (1 + 1e-12):
             raise ValueError(f"segment_nm must be <= length_nm; got segment_nm={b:g} nm > length_nm={length:g} nm")
-        n = round(length / b)
+        ratio = length / b
+        if ratio > MAX_SEGMENTS + 0.5:
+            raise ValueError(f"length_nm / segment_nm = {ratio:.4g} segments is more than the {MAX_SEGMENTS:.0e} "
+                             f"a chain may have (length_nm={length:g} nm, segment_nm={b:g} nm): use longer segments "
+                             "or a shorter chain")
+        n = round(ratio)
         if abs(n * b - length) > 1e-9 * length:
+            lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)
             raise ValueError(
-                f"segment_nm must divide length_nm; got length_nm={length:g} nm, segment_nm={b:g} nm "
-                f"(ratio {length / b:.6g} is not an integer)")
+                f"segment_nm must divide length_nm; got length_nm={length!r} nm, segment_nm={b!r} nm: "
+                f"{ratio!r} segments, not a whole number (nearest lengths {lo * b:.12g} or {hi * b:.12g} nm)")
+        if not MIN_SEGMENT_OVER_LP <= b / lp <= MAX_SEGMENT_OVER_LP:
+            raise ValueError(f"segment_nm / lp_nm must lie in [{MIN_SEGMENT_OVER_LP:g}, {MAX_SEGMENT_OVER_LP:g}], got "
+                             f"{b / lp:.3g} (segment_nm={b:g} nm, lp_nm={lp:g} nm): beyond it a joint's <cos theta> "
+                             "is 1 or 0 to double precision")
         if self.stiffness is not None:
-            v.nonnegative("stiffness", self.stiffness, "kT")
+            v.in_range("stiffness", self.stiffness, 0.0, MAX_STIFFNESS_KT)
         object.__setattr__(self, "_n", int(n))
 
     @property

@@ -175,6 +175,10 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     -------
     LoopingResult
     """
+    if not isinstance(model, BeadRodModel):
+        raise TypeError(f"model must be a BeadRodModel, got {type(model).__name__}")
+    if client is not None and not callable(getattr(client, "submit", None)):
+        raise TypeError(f"client must be a dask.distributed.Client (or None for local threads), got {client!r}")
     a = model.reaction_radius(a_reac_nm)
     events = v.integer("events", events, 1)
     tmax = v.positive("max_time_ms", max_time_ms, "ms")
@@ -185,11 +189,17 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     nb = v.integer("batch", batch, 1) if batch is not None else (4 if client is not None else 1)
     bridge = bool(bridge)
     meta = {"model": model.describe(), "a_reac_nm": a, "seed": seed, "max_time_ms": tmax, "bridge": bridge,
-            "format": "dnarod-first-passage-3"}
+            "format": "dnarod-first-passage-4"}
     done: dict[int, Row] = {}
     log = AppendLog(output, CSV_HEADER, meta, resume) if output is not None else None
     if log is not None:
-        done = {i: r for i, r in filter(None, map(_parse_row, log.rows())) if i < events}
+        for line, fields in log.rows():
+            parsed = _parse_row(fields)
+            if parsed is None:
+                raise ValueError(f"cannot resume {log.path}: line {line} is not a trajectory row "
+                                 f"({','.join(fields)[:60]!r}); the file is damaged: start a new output file")
+            if parsed[0] < events:
+                done[parsed[0]] = parsed[1]
     todo = [i for i in range(events) if i not in done]
     t0 = time.perf_counter()
     batches = [todo[k:k + nb] for k in range(0, len(todo), nb)]
@@ -223,6 +233,7 @@ def first_passage(model: BeadRodModel, a_reac_nm: float, events: int, *, max_tim
     return LoopingResult(model=model, a_reac_nm=a, times_ns=times, censored=cens, max_bond_rel_error=err,
                          elapsed_s=elapsed, seed=seed,
                          extra={"resumed": len(ids) - len(todo), "steps": steps,
+                                "repaired_bytes": log.repaired_bytes if log is not None else 0,
                                 "fallback_steps": int(sum(done[i][3] for i in ids))})
 
 

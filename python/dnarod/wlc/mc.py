@@ -22,6 +22,7 @@ Three methods, all exact in distribution:
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -142,8 +143,16 @@ def _check_common(chain: DiscreteWLC, samples: int, radii_nm: Sequence[float] | 
                   threads: int, bins: int) -> tuple[int, list[float], int, int, int]:
     if not isinstance(chain, DiscreteWLC):
         raise TypeError(f"chain must be a DiscreteWLC, got {type(chain).__name__}")
-    return (v.integer("samples", samples, 1), v.positive_list("a_reac_nm", radii_nm, "nm"),
-            v.seed("seed", seed), v.threads("threads", threads), v.integer("bins", bins, 1))
+    out = (v.integer("samples", samples, 1), v.positive_list("a_reac_nm", radii_nm, "nm"),
+           v.seed("seed", seed), v.threads("threads", threads), v.integer("bins", bins, 1))
+    n, nbins = chain.n_segments, out[4]
+    v.work(f"samples={out[0]} chains of {n} segments", float(out[0]) * n, "use fewer samples")
+    cores = out[3] or os.cpu_count() or 1
+    # per-thread histograms and configurations, the density arrays, and the per-block sums (6 + N lags)
+    v.memory(f"bins={nbins} histograms and {n}-segment chains",
+             8.0 * nbins * (cores + 6) + 96.0 * cores * (n + 1) + 8.0 * (out[0] / core.BLOCK + 1) * (6 + n),
+             "use fewer bins or a shorter chain")
+    return out
 
 
 def _density(hist: np.ndarray, n: int, edges: np.ndarray, tau: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
@@ -381,6 +390,11 @@ def closure_probability(chain: DiscreteWLC, radii_nm: Sequence[float] | float = 
     threads = v.threads("threads", threads)
     n = chain.n_segments
     m = (n + 1) // 2 if head is None else v.integer("head", head, 1, n)
+    v.work(f"{batches} batches of 2 x halves={halves} half chains of {n} segments", 2.0 * batches * halves * n,
+           "use fewer samples")
+    # the kernel holds the ends of both sets of halves and a cell grid over them
+    v.memory(f"the split-chain estimator with halves={halves}", 64.0 * halves + 96.0 * (n + 1),
+             "use fewer samples")
     radii_arr = np.asarray(radii, dtype=float)
     counts = []
     for bi in range(batches):
