@@ -386,15 +386,49 @@ def write_chain_pdb(path: str | os.PathLike[str], positions_nm: np.ndarray, *, r
         Residue and atom names (element C); residue numbers run 1, 2, ... (modulo 10000), chain A.
     remark : str
         The REMARK 1 line.
+
+    Returns
+    -------
+    Path
+        ``path``; or, when a coordinate does not fit the PDB columns (-999.999 .. 9999.999 A), the mmCIF file
+        ``path`` with suffix ``.cif`` written instead (:func:`write_atoms_cif`). Non-finite coordinates raise
+        :class:`PdbRangeError` and nothing is written.
     """
     x = np.asarray(positions_nm, dtype=float) * _ANGSTROM_PER_NM
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"positions_nm must have shape (particles, 3), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        bad = int(np.argmax(~np.all(np.isfinite(x), axis=1))) + 1
+        raise PdbRangeError(f"{path}: pseudo-atom {bad} has a non-finite coordinate: nothing written")
     if x.shape[0] > 99999:
         raise ValueError("PDB output holds at most 99999 pseudo-atoms")
     records = [("A", resname, i % 10000, atom_name, xyz, "C") for i, xyz in enumerate(x, start=1)]
+    if not pdb_extent_ok(x):
+        # the fixed PDB columns cannot hold it: the same atoms as mmCIF (no column limits), next to it
+        return write_atoms_cif(Path(path).with_suffix(".cif"), records, title=remark)
     return write_pdb(path, pdb_atom_lines(records, ter=False), remarks=[remark],
                      conect=[(i, i + 1) for i in range(1, len(x))])
+
+
+def write_atoms_cif(path: str | os.PathLike[str], records: Sequence[PdbRecord], title: str = "dnarod") -> Path:
+    """Atom records (as for :func:`pdb_atom_lines`, xyz in Angstrom) as a minimal mmCIF ``atom_site`` table:
+    no column limits, so it holds what PDB cannot (coordinates beyond -999.999 .. 9999.999 A)."""
+    cols = ["group_PDB", "id", "type_symbol", "label_atom_id", "label_alt_id", "label_comp_id", "label_asym_id",
+            "label_entity_id", "label_seq_id", "Cartn_x", "Cartn_y", "Cartn_z", "occupancy", "B_iso_or_equiv",
+            "auth_seq_id", "auth_comp_id", "auth_asym_id", "auth_atom_id", "pdbx_PDB_model_num"]
+    out = [f"data_{''.join(c if c.isalnum() else '_' for c in Path(path).stem) or 'dnarod'}",
+           f"_struct.title '{title.replace(chr(39), ' ')}'", "#", "loop_"]
+    out += [f"_atom_site.{c}" for c in cols]
+    for k, (chain, resname, resnum, name, xyz, element) in enumerate(records, start=1):
+        x, y, z = (float(v) for v in xyz)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise PdbRangeError(f"{path}: atom {k} ({name}) has a non-finite coordinate: nothing written")
+        out.append(f"ATOM {k} {element} {name} . {resname} {chain} 1 {resnum} {x:.3f} {y:.3f} {z:.3f} 1.00 0.00 "
+                   f"{resnum} {resname} {chain} {name} 1")
+    out.append("#")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(out) + "\n")
+    return Path(path)
 
 
 def write_xyz(path: str | os.PathLike[str], positions_nm: np.ndarray, comment: str = "") -> Path:

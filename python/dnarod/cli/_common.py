@@ -76,7 +76,14 @@ def progress_bar(enabled: bool = True) -> Iterator[Callable[[str, int], Callable
 
             return update
 
-        yield task
+        try:
+            yield task
+        except BaseException:
+            # a run refused before it started leaves no empty bar above its one-line error
+            for t in prog.tasks:
+                if not t.completed:
+                    prog.update(t.id, visible=False)
+            raise
 
 
 def _one_line(message: str) -> str:

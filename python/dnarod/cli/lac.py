@@ -53,6 +53,9 @@ def solve_cmd(
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
     """Solve one lac loop through the Figure 3 pipeline and report energies, topology, contacts and loads."""
+    if phosphate_pdb is not None and ionic_strength_mM is None:
+        fail("--phosphate-pdb adds the bound operators' phosphates to the electrostatics: it needs "
+             "--ionic-strength-mM (mM)")
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
                               cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,

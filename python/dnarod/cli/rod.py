@@ -8,20 +8,21 @@ as a :class:`dnarod.rod.config.LoadStage` (the rod room does not import electros
 from __future__ import annotations
 
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from dnarod import io
-from dnarod.cli._common import console, fail, user_errors
+from dnarod.cli._common import console, fail, note, user_errors
 from dnarod.electrostatics import DebyeHuckel, ionic_strength_family
 from dnarod.io import atomic_path
 from dnarod.rod import ConvergenceError, dna_model, ring_energy_pN_nm, ring_problem, ring_state, solve
 from dnarod.rod.config import LoadStage, build_model, run_config
-from dnarod.rod.continuation import continuation, ring_twist
+from dnarod.rod.config_schema import read_config, validate_config
+from dnarod.rod.continuation import MAX_RING_TWIST_STEP_TURNS, ring_twist_scan
 from dnarod.rod.stability import stability
 
 app = typer.Typer(help="Kirchhoff rod equilibria: quaternion BVP, continuation, stability, topology.",
@@ -47,6 +48,22 @@ def _write_outputs(sol: Any, out: Path, stem: str, command: str) -> dict[str, st
     return files
 
 
+MAX_RING_TWIST_TURNS = 50.0
+A_OVER_C_RANGE = (1e-3, 1e3)
+RING_LENGTH_RANGE_NM = (1.0, 1e6)
+
+
+def check_ring_options(twist_turns: float, a_over_c: float, length_nm: float, scan_to: float | None) -> None:
+    """Physical ranges of the ring's options (checked before solving; docs/errors.md)."""
+    from dnarod import _validate as v
+
+    v.in_range("twist_turns (--twist-turns)", twist_turns, -MAX_RING_TWIST_TURNS, MAX_RING_TWIST_TURNS)
+    if scan_to is not None:
+        v.in_range("scan_to (--scan-to)", scan_to, -MAX_RING_TWIST_TURNS, MAX_RING_TWIST_TURNS)
+    v.in_range("a_over_c (--a-over-c)", a_over_c, *A_OVER_C_RANGE)
+    v.in_range("length_nm (--length-nm)", length_nm, *RING_LENGTH_RANGE_NM)
+
+
 @app.command("ring")
 def ring_cmd(
     twist_turns: float = typer.Option(0.0, "--twist-turns", help="Imposed excess twist Tw of the ring (turns)."),
@@ -63,6 +80,7 @@ def ring_cmd(
     with user_errors():
         if steps < 1:
             raise ValueError(f"--steps must be >= 1, got {steps}")
+        check_ring_options(twist_turns, a_over_c, length_nm, scan_to)
         model = dna_model(length_nm, a_over_c=a_over_c)
         sol = solve(ring_problem(model, twist_turns), lambda s: ring_state(model, twist_turns, s))
         st = stability(sol)
@@ -83,9 +101,13 @@ def ring_cmd(
         if scan_to is not None:
             if scan_to == twist_turns:
                 raise ValueError("--scan-to must differ from --twist-turns")
-            # an odd number of steps keeps the nodes off sqrt(3) A/C for the usual symmetric ranges
-            br = continuation(ring_twist(model), twist_turns, scan_to, sol, method="natural",
-                              step=abs(scan_to - twist_turns) / steps)
+            # steps refined to follow the branch (the ring sees the twist modulo whole turns); each point's
+            # link is checked against the imposed twist
+            br, used = ring_twist_scan(model, twist_turns, scan_to, sol, steps)
+            if used != steps:
+                note(f"--steps {steps} gives twist steps of {abs(scan_to - twist_turns) / steps:.3g} turns, too coarse "
+                     f"to follow the branch (at most {MAX_RING_TWIST_STEP_TURNS:g}): the scan used {used} steps")
+            summary["scan_steps"] = used
             bif = br.events_of("bifurcation")
             summary["bifurcation_twist_turns"] = bif[0].parameter if bif else None
             summary["scan"] = br.summary()
@@ -143,8 +165,8 @@ def electrostatic_stage(cfg: dict[str, Any]) -> tuple[LoadStage | None, DebyeHuc
 
 @app.command("solve")
 def solve_cmd(
-    config: Path = typer.Argument(..., help="TOML file: [model], [initial], [bc], [[continuation]], [solver], "
-                                            "[electrostatics]."),
+    config: Path = typer.Argument(..., help=escape("TOML file: [model], [initial], [bc], [[continuation]], [solver], "
+                                                   "[electrostatics].")),
     out: Path = typer.Option(Path("results/rod"), "--out", help="Output directory (HDF5, CSV, PDB, PNG)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/summary.json)."),
     ionic_strength_mM: float | None = typer.Option(
@@ -158,11 +180,8 @@ def solve_cmd(
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
     t0 = time.perf_counter()
-    try:
-        cfg = tomllib.loads(config.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        fail(f"cannot read {config}: {exc}")
     with user_errors():
+        cfg = validate_config(read_config(config), str(config))
         if ionic_strength_mM is not None or charge_model is not None:
             etab = dict(cfg.get("electrostatics") or {})
             if ionic_strength_mM is not None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from dnarod.bvp.options import SolverOptions
 from dnarod.geometry import quat_from_matrix
+from dnarod.rod.config_schema import validate_config
 from dnarod.rod.continuation import Family, continuation, model_parameter, move_end, twist_end
 from dnarod.rod.exact import ring_state
 from dnarod.rod.model import RodModel, bending_mean, split_bending_rigidity
@@ -122,6 +123,7 @@ def run_config(cfg: dict[str, Any], progress: Callable[[int, str], None] | None 
         The last solution (its stability computed) and the report: ``stages`` (parameter, range, points,
         folds, Newton iterations), ``newton_iterations`` (total) and ``bending_split`` (the [model] mean).
     """
+    validate_config(cfg)
     model = build_model(cfg.get("model", {}))
     mean = cfg.get("model", {}).get("mean", "harmonic")
     opts = SolverOptions(**cfg.get("solver", {}))
@@ -181,9 +183,16 @@ def run_config(cfg: dict[str, Any], progress: Callable[[int, str], None] | None 
                 fam = model_parameter(prob.with_model(kappa1_0=model.kappa1_0, kappa2_0=model.kappa2_0), par)
         if a == b:
             continue
-        br = continuation(fam, a, b, sol, method=method, step=abs(b - a) / steps, stability=False, options=opts)
+        try:
+            br = continuation(fam, a, b, sol, method=method, step=abs(b - a) / steps, stability=False, options=opts)
+        except ValueError as exc:
+            # the family refused a parameter value the continuation stepped to (e.g. a pseudo-arclength
+            # predictor past a fold into anisotropy < 0): say which stage and what it was asked to do
+            raise ValueError(f"continuation stage {k} ({par} from {a:g} to {b:g}, {method}, {steps} steps) left the "
+                             f"valid range of {par}: {exc}; the branch turns back before {b:g} (a fold): try "
+                             "method = \"natural\", more steps or a nearer target") from None
         if not br.completed:
-            raise RuntimeError(f"continuation stage {k} ({par}) stopped: {br.message}")
+            raise RuntimeError(f"continuation stage {k} ({par} from {a:g} to {b:g}) stopped: {br.message}")
         sol = br.last
         its = sum(int(pt.solution.diagnostics.get("newton_iterations") or 0) for pt in br.points[1:])
         report["newton_iterations"] += its

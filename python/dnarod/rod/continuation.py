@@ -36,7 +36,8 @@ from dnarod.rod.solver import solve
 from dnarod.rod.stability import stability as rod_stability
 
 __all__ = ["switch_branch", "RodBranch", "RodFamily", "Branch", "BranchPoint", "BranchEvent", "continuation",
-           "twist_end", "rotate_end", "move_end", "model_parameter", "family_from_setter", "ring_twist"]
+           "twist_end", "rotate_end", "move_end", "model_parameter", "family_from_setter", "ring_twist",
+           "ring_twist_scan", "MAX_RING_TWIST_STEP_TURNS"]
 
 Family = Callable[[float], RodProblem]
 
@@ -324,6 +325,60 @@ def continuation(family: Family, start: float, stop: float, guess: Any = None, *
     RodBranch
         Points (parameter, solution, stability), events (folds, bifurcations), ``completed`` and ``message``.
     """
-    return follow(RodFamily(family), start, stop, guess, method=method, step=step, min_step=min_step,
-                  max_step=max_step, max_steps=max_steps, stability=stability, locate=locate, options=options,
-                  parameter_name=parameter_name, callback=callback)
+    br = follow(RodFamily(family), start, stop, guess, method=method, step=step, min_step=min_step,
+                max_step=max_step, max_steps=max_steps, stability=stability, locate=locate, options=options,
+                parameter_name=parameter_name, callback=callback)
+    if not br.completed and br.points:
+        p_last = float(br.points[-1].parameter)
+        lo, hi = min(start, stop), max(start, stop)
+        if not lo - 1e-12 * (1 + abs(lo)) <= p_last <= hi + 1e-12 * (1 + abs(hi)):
+            # pseudo-arclength went round a fold and away: say that, not only where it stopped
+            br.message = (f"the branch turned away from the target {stop:g}: it reached {parameter_name} = "
+                          f"{p_last:.4g}, outside {start:g} .. {stop:g} (a fold: no equilibrium on this branch "
+                          f"reaches {stop:g}); {br.message}")
+    return br
+
+
+MAX_RING_TWIST_STEP_TURNS = 0.25
+"""Largest twist step (turns) of :func:`ring_twist_scan`. The closed ring's boundary conditions see the twist
+only modulo whole turns, so a natural step of a turn lands back on the untwisted ring (another linking
+number): steps of at most a quarter turn keep the corrector on the branch it starts from."""
+RING_LINK_TOLERANCE_TURNS = 1e-3
+
+
+def ring_twist_scan(model: Any, start: float, stop: float, solution: RodSolution, steps: int,
+                    options: SolverOptions | None = None) -> tuple[RodBranch, int]:
+    """The closed twisted ring continued in its excess twist from ``start`` to ``stop`` (turns).
+
+    The step is |stop - start| / ``steps``, refined to at most :data:`MAX_RING_TWIST_STEP_TURNS` (an odd
+    number of steps, which keeps the grid off sqrt(3) A/C for symmetric ranges); stability is computed at
+    every point and the bifurcation where it changes is located by the driver. Every point is checked to lie
+    on the branch of the start: its link Tw + Wr equals the imposed twist p (another linking number is
+    another branch).
+
+    Returns
+    -------
+    (RodBranch, int)
+        The branch and the number of steps used.
+
+    Raises
+    ------
+    RuntimeError
+        When a point left the branch (its link differs from p) even at the refined step.
+    """
+    steps = V.integer("steps", steps, 1)
+    width = abs(float(stop) - float(start))
+    if width == 0:
+        raise ValueError("the scan needs stop != start")
+    used = max(steps, math.ceil(width / MAX_RING_TWIST_STEP_TURNS - 1e-9))
+    if used != steps and used % 2 == 0:
+        used += 1
+    br = continuation(ring_twist(model), start, stop, solution, method="natural", step=width / used,
+                      options=options)
+    for pt in br.points:
+        lk = pt.solution.excess_twist_turns() + pt.solution.writhe_turns()
+        if abs(lk - pt.parameter) > RING_LINK_TOLERANCE_TURNS * max(1.0, abs(pt.parameter)):
+            raise RuntimeError(f"the twist scan left its branch at Tw = {pt.parameter:g} turns: the solution there "
+                               f"has link {lk:.4g} turns, another linking number; with {used} steps of "
+                               f"{width / used:.3g} turns; use more steps")
+    return br, used

@@ -390,15 +390,64 @@ def read_structure(path: str | os.PathLike[str]):  # noqa: ANN201 - gemmi.Struct
     import gemmi
 
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"structure file {str(p)!r} is a directory, not a PDB or mmCIF file")
     if not p.is_file():
         raise ValueError(f"structure file {str(p)!r} does not exist (give a PDB or mmCIF file)")
+    check_structure_text(p)
     try:
-        return gemmi.read_structure(str(p))
+        st = gemmi.read_structure(str(p))
     except Exception as exc:
         try:
-            return gemmi.read_pdb(str(p), max_line_length=72)
+            st = gemmi.read_pdb(str(p), max_line_length=72)
         except Exception:
             raise ValueError(f"structure file {str(p)!r} could not be read as PDB/mmCIF: {exc}") from None
+    n_atoms = sum(1 for m in st for ch in m for r in ch for _ in r)
+    if n_atoms == 0:
+        raise ValueError(f"structure file {str(p)!r} holds no atoms (is it a PDB or mmCIF file?)")
+    for m in st:
+        for ch in m:
+            for r in ch:
+                for a in r:
+                    if not (np.isfinite(a.pos.x) and np.isfinite(a.pos.y) and np.isfinite(a.pos.z)):
+                        raise ValueError(f"structure file {str(p)!r}: atom {a.name} of {ch.name}{r.seqid.num} "
+                                         f"{r.name} has non-finite coordinates ({a.pos.x}, {a.pos.y}, {a.pos.z})")
+    return st
+
+
+_COORD_COLUMNS = ((30, 38, "x"), (38, 46, "y"), (46, 54, "z"))
+
+
+def check_structure_text(path: str | os.PathLike[str]) -> None:
+    """Refuse what gemmi would read leniently: a binary file, or a PDB ATOM/HETATM record whose coordinate
+    columns (31-54) are not numbers (gemmi reads 'abc' as 0, which silently moves the atom).
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the line and the field.
+    """
+    p = Path(path)
+    data = p.read_bytes()
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise ValueError(f"structure file {str(p)!r} is a binary file (NUL byte at {nul}), not a PDB or mmCIF file")
+    # old PDB entries carry latin-1 bytes in their remarks: only the coordinate records are checked
+    text = data.decode("utf-8", errors="replace")
+    lines = text.splitlines()
+    if any(ln.startswith("data_") for ln in lines[:50]):
+        return  # mmCIF: gemmi's CIF parser is strict
+    for k, ln in enumerate(lines, start=1):
+        if ln.startswith(("ATOM  ", "HETATM")):
+            for lo, hi, axis in _COORD_COLUMNS:
+                field = ln[lo:hi]
+                try:
+                    x = float(field)
+                except ValueError:
+                    raise ValueError(f"structure file {str(p)!r} line {k}: coordinate {axis} (columns {lo + 1}-{hi}) "
+                                     f"is {field.strip()!r}, not a number") from None
+                if not np.isfinite(x):
+                    raise ValueError(f"structure file {str(p)!r} line {k}: coordinate {axis} is {field.strip()!r}")
 
 
 def write_joined_pdb(path: str | os.PathLike[str], structure: str | os.PathLike[str],

@@ -21,6 +21,7 @@ l_p / b = 5) and g = 5.5157 for Kratky-Porod. ``g`` may also be given directly.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -67,6 +68,15 @@ def mean_cos_bend(g: float, law: str = "quadratic") -> float:
     return _joint_average(np.cos, g, law)
 
 
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    # an eigenvalue problem of size n: computed once, not at every root-finding step of the stiffness
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def _joint_average(f, g: float, law: str) -> float:
     """<f(theta)> over p(theta) ~ sin(theta) exp(-E(theta)) by Gauss-Legendre quadrature.
 
@@ -74,7 +84,7 @@ def _joint_average(f, g: float, law: str) -> float:
     2 x 256 nodes give round-off-level accuracy for every g used in practice.
     """
     split = min(math.pi, 8.0 / math.sqrt(max(g, 1e-12)))
-    x, w = np.polynomial.legendre.leggauss(256)
+    x, w = _gauss_legendre(256)
     th, wt = [], []
     for lo, hi in ((0.0, split), (split, math.pi)):
         if hi > lo:
@@ -165,7 +175,7 @@ class DiscreteWLC:
             lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)
             raise ValueError(
                 f"segment_nm must divide length_nm; got length_nm={length!r} nm, segment_nm={b!r} nm: "
-                f"{ratio!r} segments, not a whole number (nearest lengths {lo * b:.12g} or {hi * b:.12g} nm)")
+                f"{ratio:.12g} segments, not a whole number (nearest lengths {lo * b:.12g} or {hi * b:.12g} nm)")
         if not MIN_SEGMENT_OVER_LP <= b / lp <= MAX_SEGMENT_OVER_LP:
             raise ValueError(f"segment_nm / lp_nm must lie in [{MIN_SEGMENT_OVER_LP:g}, {MAX_SEGMENT_OVER_LP:g}], got "
                              f"{b / lp:.3g} (segment_nm={b:g} nm, lp_nm={lp:g} nm): beyond it a joint's <cos theta> "
