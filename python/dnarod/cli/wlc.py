@@ -283,7 +283,16 @@ def looping_cmd(
                    for r in results}, attrs={"format": "dnarod-first-passage-1"})
     png = plot.figure_5b(rows, out / "figure5b.png")
     for r in rows:
-        extra = (f"sd {r['tau_std_ms']:.3g}, median {r['tau_median_ms']:.3g}, " if r["tau_std_ms"] is not None else "FFS, ")
-        console.print(f"l/l_p={r['length_lp']:g} a={r['a_reac_nm']:g} nm: tau_D = {r['tau_mean_ms']:.4g} ± "
-                      f"{r['tau_stderr_ms']:.2g} ms ({extra}{r['events']} events, {r['censored']} censored)")
+        if r["events"] == 0 and r["tau_std_ms"] is not None:
+            console.print(f"l/l_p={r['length_lp']:g} a={r['a_reac_nm']:g} nm: no closure in {r['censored']} "
+                          f"trajectories within --max-time-ms {max_time_ms:g}: tau_D is unknown (null in the JSON), "
+                          "longer than the censoring time")
+            continue
+        def num(x: float | None, f: str) -> str:  # one closure has no spread: say so, not "nan"
+            return "n/a" if x is None or x != x else format(x, f)
+
+        extra = (f"sd {num(r['tau_std_ms'], '.3g')}, median {num(r['tau_median_ms'], '.3g')}, "
+                 if r["tau_std_ms"] is not None else "FFS, ")
+        console.print(f"l/l_p={r['length_lp']:g} a={r['a_reac_nm']:g} nm: tau_D = {num(r['tau_mean_ms'], '.4g')} ± "
+                      f"{num(r['tau_stderr_ms'], '.2g')} ms ({extra}{r['events']} events, {r['censored']} censored)")
     console.print(f"wrote {jpath}, {png}")

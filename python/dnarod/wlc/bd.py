@@ -400,6 +400,11 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
                          f"{dt:g}); at least {MIN_RECORDS} are needed for averages with error bars: lengthen "
                          "duration_us or shorten record_ns")
     total_steps = n_rec * rec_steps
+    per = max(1, math.ceil(100 / rec_steps))   # records per window of the centre-of-mass diffusion
+    if ntr * ((n_rec - 1) // per) < 2:
+        raise ValueError(f"duration_us={dur:g} us is too short for the centre-of-mass diffusion estimate: it needs at "
+                         f"least 2 windows of {per * rec_steps} steps ({per * rec_steps * dt:g} ns) over the {ntr} "
+                         "trajectories: lengthen duration_us or run more trajectories")
     n = model.chain.n_segments
     v.work(f"{ntr} trajectories of {total_steps} steps of {n + 1} beads", 10.0 * ntr * total_steps * (n + 1),
            "shorten duration_us or the chain")
