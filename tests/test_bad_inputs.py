@@ -284,3 +284,34 @@ def test_stale_temporaries_are_cleaned(tmp_path: Path):
     mine.write_text("{")
     assert io.clean_stale_temporaries(tmp_path) == [dead]
     assert mine.exists() and not dead.exists()
+
+
+def test_coarse_ring_scan_follows_its_branch(tmp_path: Path):
+    """`--scan-to 1 --steps 1` once landed on the untwisted ring (E = 9.87 kT at Tw = 1, another linking
+    number): the scan now refines its step and every point carries the imposed link."""
+    import json
+
+    import numpy as np
+
+    js = tmp_path / "s.json"
+    res = runner.invoke(app, ["rod", "ring", "--scan-to", "1", "--steps", "1", "--out", str(tmp_path),
+                              "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    assert "the scan used 5 steps" in res.stderr
+    d = json.loads(js.read_text())
+    # exact twisted-circle energy, 2 pi^2 A / L + 2 pi^2 C Tw^2 / L, in kT (A = kT 50 nm, C = A / (2/3), L = 100)
+    exact = [2 * np.pi**2 * 50.0 / 100 * (1 + p["parameter"] ** 2 / (2 / 3)) for p in d["scan"]]
+    assert np.allclose([p["energy_kT"] for p in d["scan"]], exact, rtol=1e-6)
+    assert d["scan_steps"] == 5 and d["scan"][-1]["parameter"] == 1.0
+
+
+def test_bd_trajectory_writes_every_trajectory_it_keeps(tmp_path: Path):
+    import h5py
+
+    t = tmp_path / "t.h5"
+    res = runner.invoke(app, ["wlc", "bd", "--length-lp", "1", "--duration-us", "0.3", "--trajectories", "3",
+                              "--trajectory", str(t), "--out", str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    with h5py.File(t) as h:
+        assert sorted(h["particles"]) == ["chain", "chain_1", "chain_2"]
+        assert h["particles/chain_2/position/value"].shape == h["particles/chain/position/value"].shape

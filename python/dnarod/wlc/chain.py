@@ -181,7 +181,9 @@ class DiscreteWLC:
                              f"{b / lp:.3g} (segment_nm={b:g} nm, lp_nm={lp:g} nm): beyond it a joint's <cos theta> "
                              "is 1 or 0 to double precision")
         if self.stiffness is not None:
-            v.in_range("stiffness", self.stiffness, 0.0, MAX_STIFFNESS_KT)
+            g = v.nonnegative("stiffness", self.stiffness, "kT")
+            if g > MAX_STIFFNESS_KT:
+                raise ValueError(f"stiffness must be <= {MAX_STIFFNESS_KT:g} kT, got {g:g} kT")
         object.__setattr__(self, "_n", int(n))
 
     @property
