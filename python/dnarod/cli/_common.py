@@ -150,6 +150,10 @@ IN_FILE_PARAMS = {"config": "CONFIG", "structure": "STRUCTURE", "solution": "SOL
                   "protein": "--protein", "phosphate_pdb": "--phosphate-pdb"}
 OUT_IS_FILE = {"structure build"}
 """Commands whose ``--out`` is a file, not a directory."""
+FILE_SUFFIXES = {".pdb", ".cif", ".mmcif", ".json", ".h5", ".hdf5", ".h5md", ".csv", ".png", ".xyz", ".toml",
+                 ".txt", ".gro", ".dcd", ".xml", ".npz"}
+"""An ``--out`` with one of these suffixes (and not an existing directory) is taken as a file: a command of
+another room may write a single file there, and the guard must not create a directory of that name."""
 SUFFIXES = {"snapshot": (".pdb", ".xyz"), "trajectory": (".h5", ".h5md", ".hdf5")}
 
 
@@ -254,7 +258,8 @@ class RunGuard:
             if p.get(key) is not None:
                 check_output_file(flag, Path(p[key]), SUFFIXES.get(key, ()))
         if p.get("out") is not None:
-            if self.name in OUT_IS_FILE:
+            o = Path(p["out"])
+            if self.name in OUT_IS_FILE or (not o.is_dir() and o.suffix.lower() in FILE_SUFFIXES):
                 check_output_file("--out", Path(p["out"]))
             else:
                 check_output_dir("--out", Path(p["out"]))
