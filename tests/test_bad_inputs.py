@@ -114,6 +114,10 @@ CASES = [
      "config {w}/bad_toml.toml is not valid TOML"),
     ("ratio message", ["wlc", "looping", "--length-lp", "1,1.0000001", "--out", "{o}"],
      "5.0000005 segments, not a whole number (nearest lengths 50 or 60 nm)"),
+    ("not an integer", ["wlc", "equilibrium", "--samples", "x", "--out", "{o}"], "Invalid value for '--samples'"),
+    ("unknown option", ["wlc", "bd", "--bogus", "--out", "{o}"], "No such option: --bogus"),
+    ("list not numbers", ["wlc", "equilibrium", "--length-lp", "1,abc", "--out", "{o}"],
+     "--length-lp must be numbers, got 'abc'"),
     # 3. silently wrong answers, now refused
     ("bd record longer than run", ["wlc", "bd", "--duration-us", "2", "--record-ns", "1e6", "--out", "{o}"],
      "duration_us=2 us holds 0 record(s) of record_ns=1e+06 ns"),

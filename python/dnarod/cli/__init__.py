@@ -11,7 +11,7 @@ import typer
 
 from dnarod import __version__
 from dnarod.cli import jfactor, lac, reproduce, rod, structure, wlc
-from dnarod.cli._common import guard_app
+from dnarod.cli._common import guard_app, install_plain_usage_errors
 
 app = typer.Typer(
     name="dnarod",
@@ -44,6 +44,7 @@ def _register() -> None:
     # every command: its paths checked before it computes, errors as one plain line, a results manifest
     # (cli/_common.guard; docs/errors.md)
     guard_app(app)
+    install_plain_usage_errors()
 
 
 _register()

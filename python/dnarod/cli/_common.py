@@ -52,7 +52,7 @@ def float_list(name: str, values: Sequence[str] | None, *, positive: bool = Fals
             try:
                 x = float(part)
             except ValueError:
-                raise typer.BadParameter(f"{name} must be numbers, got {part!r}") from None
+                fail(f"{name} must be numbers, got {part!r}")
             if positive and not (x > 0 and x != float("inf")):
                 fail(f"{name} values must be finite numbers > 0{u}, got {part}")
             out.append(x)
@@ -99,6 +99,25 @@ def fail(message: str) -> None:
     """Print a one-line plain-text error (no traceback, no markup) and exit with status 2."""
     typer.echo(f"error: {_one_line(message)}", err=True)
     raise typer.Exit(2)
+
+
+def _plain_usage_error(exc: click.ClickException) -> None:
+    """Click's usage errors (a bad option value, an unknown option) as the same one plain line."""
+    if exc.__class__.__name__ == "NoArgsIsHelpError":   # `dnarod wlc` alone: the help was shown
+        return
+    ctx = getattr(exc, "ctx", None)
+    hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    typer.echo(f"error: {_one_line(exc.format_message())}{hint}", err=True)
+
+
+def install_plain_usage_errors() -> None:
+    """Print Click/Typer usage errors as one plain line instead of Rich's framed panel (which also runs
+    them through markup). Typer looks the formatter up in ``typer.rich_utils`` when an error happens."""
+    try:
+        from typer import rich_utils
+    except ImportError:  # Typer without Rich prints plain errors already
+        return
+    rich_utils.rich_format_error = _plain_usage_error
 
 
 def _solver_errors() -> tuple[type[BaseException], ...]:

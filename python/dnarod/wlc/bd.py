@@ -391,6 +391,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     seed = v.seed("seed", seed)
     threads = v.threads("threads", threads)
     bins = v.integer("bins", bins, 1)
+    model.check_step()
     dt = model.dt
     rec = max(dt, 10.0) if record_ns is None else v.positive("record_ns", record_ns, "ns")
     rec_steps = max(1, round(rec / dt))
