@@ -268,6 +268,15 @@ def test_pdb_writer_refuses_nan_and_writes_mmcif_beyond_the_columns(tmp_path: Pa
         io.pdb_atom_lines([("A", "ROD", 1, "CA", (-1000.5, 0.0, 0.0), "C")])
 
 
+def test_existing_output_files_are_replaced(tmp_path: Path):
+    """A rerun writing the same --json and --out is not an error (only resumable runs ask for --resume)."""
+    args = ["wlc", "equilibrium", "--length-lp", "1", "--samples", "200", "--method", "direct", "--bins", "10",
+            "--no-progress", "--out", str(tmp_path / "o"), "--json", str(tmp_path / "s.json")]
+    for _ in range(2):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, res.output
+
+
 def test_output_files_follow_the_umask(tmp_path: Path):
     from dnarod import io
 

@@ -185,7 +185,7 @@ def _nearest_existing(p: Path) -> Path:
 
 def _writable_place(flag: str, p: Path) -> None:
     """``p`` can be created: its nearest existing ancestor is a directory we may write into."""
-    anc = _nearest_existing(p.parent if not p.exists() else p)
+    anc = _nearest_existing(p.parent)
     if not anc.is_dir():
         fail(f"{flag} {p}: {anc} is a file, so {p} cannot be created under it")
     if not os.access(anc, os.W_OK | os.X_OK):
