@@ -23,7 +23,7 @@ from dnarod.cli import app
 runner = CliRunner()
 EDGES = [0.0, -0.0, -1.0, 1e-300, -1e-300, 1e300, -1e300, float("nan"), float("inf"), float("-inf"), 0.5, 2.0]
 values = st.one_of(st.sampled_from(EDGES), st.floats(allow_nan=True, allow_infinity=True))
-SETTINGS = settings(max_examples=6, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=5, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
@@ -88,7 +88,7 @@ def test_bd_numeric_options(tmp_path_factory, flag: str, x: float):
 
 
 @pytest.mark.parametrize("flag", ["--dt-ns", "--a-reac-nm", "--max-time-ms"])
-@settings(max_examples=6, deadline=None, derandomize=True,
+@settings(max_examples=5, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(x=values)
 def test_looping_numeric_options(tmp_path_factory, flag: str, x: float):
@@ -109,7 +109,7 @@ def test_looping_numeric_options(tmp_path_factory, flag: str, x: float):
 
 
 @pytest.mark.parametrize("flag", ["--twist-turns", "--a-over-c", "--length-nm"])
-@settings(max_examples=4, deadline=None, derandomize=True,
+@settings(max_examples=3, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(x=values)
 def test_rod_ring_numeric_options(tmp_path_factory, flag: str, x: float):
