@@ -86,8 +86,13 @@ def progress_bar(enabled: bool = True) -> Iterator[Callable[[str, int], Callable
             raise
 
 
+_EMPTY_DIAGNOSTICS = re.compile(r"\s*\[mesh nodes 0; residual history \(last \d+\): ; last step nan; damping \[\]\]")
+
+
 def _one_line(message: str) -> str:
-    return " ".join(str(message).split()) or "(no message)"
+    # a ConvergenceError raised by a continuation driver (not a Newton solve) carries an empty diagnostics
+    # block: it says nothing, so it is dropped
+    return " ".join(_EMPTY_DIAGNOSTICS.sub("", str(message)).split()) or "(no message)"
 
 
 def note(message: str) -> None:
