@@ -328,3 +328,10 @@ def test_bd_trajectory_writes_every_trajectory_it_keeps(tmp_path: Path):
     with h5py.File(t) as h:
         assert sorted(h["particles"]) == ["chain", "chain_1", "chain_2"]
         assert h["particles/chain_2/position/value"].shape == h["particles/chain/position/value"].shape
+
+
+def test_bd_says_when_it_rounds_the_request(tmp_path: Path):
+    res = runner.invoke(app, ["wlc", "bd", "--length-lp", "1", "--duration-us", "1.001", "--dt-ns", "2",
+                              "--record-ns", "15", "--trajectories", "1", "--no-progress", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "records every 16 ns" in res.stderr and "the run is 1.008 us" in res.stderr

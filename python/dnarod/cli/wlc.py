@@ -14,7 +14,7 @@ import numpy as np
 import typer
 
 from dnarod.cli import options as opt
-from dnarod.cli._common import console, fail, float_list, progress_bar, user_errors
+from dnarod.cli._common import console, fail, float_list, note, progress_bar, user_errors
 from dnarod.units import DEFAULT_TEMPERATURE_K, DEFAULT_VISCOSITY_MPA_S, DNA_PERSISTENCE_LENGTH_NM
 
 if TYPE_CHECKING:
@@ -153,6 +153,12 @@ def bd_cmd(
         except IntegrationError as exc:
             fail(str(exc))
     summary = res.summary()
+    # the run is made of whole steps and whole records: say when that changed what was asked for
+    if record_ns is not None and abs(res.record_ns - record_ns) > 1e-9 * record_ns:
+        note(f"--record-ns {record_ns:g} is not a whole number of --dt-ns {model.dt:g} steps: records every "
+             f"{res.record_ns:g} ns")
+    if abs(res.duration_us - duration_us) > 1e-9 * duration_us:
+        note(f"--duration-us {duration_us:g} is not a whole number of records: the run is {res.duration_us:g} us")
     if dh is not None:
         summary.update(trajectory_energies(model.chain, dh, res.positions_nm, threads).summary())
     jpath = json_path or out / "bd_summary.json"
