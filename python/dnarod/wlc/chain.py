@@ -21,6 +21,7 @@ l_p / b = 5) and g = 5.5157 for Kratky-Porod. ``g`` may also be given directly.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -33,6 +34,13 @@ from dnarod import _validate as v
 from dnarod.units import DNA_PERSISTENCE_LENGTH_NM
 
 LAWS = ("quadratic", "kratky-porod")
+MAX_SEGMENTS = 10_000_000
+"""Most segments of a chain: one configuration is then 240 MB, and every sampler keeps one per thread."""
+MIN_SEGMENT_OVER_LP = 1e-7
+MAX_SEGMENT_OVER_LP = 30.0
+"""Range of b / l_p: outside it exp(-b / l_p) is 1 (or 0) to double precision and g has no root."""
+MAX_STIFFNESS_KT = 1e9
+"""Largest joint stiffness g (kT): theta ~ 1/sqrt(g) is then 3e-5 rad, the end of double-precision cos."""
 _LAW_CODE = {"quadratic": 0, "kratky-porod": 1}
 
 
@@ -60,6 +68,15 @@ def mean_cos_bend(g: float, law: str = "quadratic") -> float:
     return _joint_average(np.cos, g, law)
 
 
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    # an eigenvalue problem of size n: computed once, not at every root-finding step of the stiffness
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def _joint_average(f, g: float, law: str) -> float:
     """<f(theta)> over p(theta) ~ sin(theta) exp(-E(theta)) by Gauss-Legendre quadrature.
 
@@ -67,7 +84,7 @@ def _joint_average(f, g: float, law: str) -> float:
     2 x 256 nodes give round-off-level accuracy for every g used in practice.
     """
     split = min(math.pi, 8.0 / math.sqrt(max(g, 1e-12)))
-    x, w = np.polynomial.legendre.leggauss(256)
+    x, w = _gauss_legendre(256)
     th, wt = [], []
     for lo, hi in ((0.0, split), (split, math.pi)):
         if hi > lo:
@@ -144,17 +161,29 @@ class DiscreteWLC:
     def __post_init__(self) -> None:
         length = v.positive("length_nm", self.length_nm, "nm")
         b = v.positive("segment_nm", self.segment_nm, "nm")
-        v.positive("lp_nm", self.lp_nm, "nm")
+        lp = v.positive("lp_nm", self.lp_nm, "nm")
         v.choice("law", self.law, LAWS)
         if b > length * (1 + 1e-12):
             raise ValueError(f"segment_nm must be <= length_nm; got segment_nm={b:g} nm > length_nm={length:g} nm")
-        n = round(length / b)
+        ratio = length / b
+        if ratio > MAX_SEGMENTS + 0.5:
+            raise ValueError(f"length_nm / segment_nm = {ratio:.4g} segments is more than the {MAX_SEGMENTS:.0e} "
+                             f"a chain may have (length_nm={length:g} nm, segment_nm={b:g} nm): use longer segments "
+                             "or a shorter chain")
+        n = round(ratio)
         if abs(n * b - length) > 1e-9 * length:
+            lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)
             raise ValueError(
-                f"segment_nm must divide length_nm; got length_nm={length:g} nm, segment_nm={b:g} nm "
-                f"(ratio {length / b:.6g} is not an integer)")
+                f"segment_nm must divide length_nm; got length_nm={length!r} nm, segment_nm={b!r} nm: "
+                f"{ratio:.12g} segments, not a whole number (nearest lengths {lo * b:.12g} or {hi * b:.12g} nm)")
+        if not MIN_SEGMENT_OVER_LP <= b / lp <= MAX_SEGMENT_OVER_LP:
+            raise ValueError(f"segment_nm / lp_nm must lie in [{MIN_SEGMENT_OVER_LP:g}, {MAX_SEGMENT_OVER_LP:g}], got "
+                             f"{b / lp:.3g} (segment_nm={b:g} nm, lp_nm={lp:g} nm): beyond it a joint's <cos theta> "
+                             "is 1 or 0 to double precision")
         if self.stiffness is not None:
-            v.nonnegative("stiffness", self.stiffness, "kT")
+            g = v.nonnegative("stiffness", self.stiffness, "kT")
+            if g > MAX_STIFFNESS_KT:
+                raise ValueError(f"stiffness must be <= {MAX_STIFFNESS_KT:g} kT, got {g:g} kT")
         object.__setattr__(self, "_n", int(n))
 
     @property
