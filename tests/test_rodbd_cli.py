@@ -58,9 +58,9 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert s["loop"] == "U" and s["temperature_K"] == 0.0
     assert s["energy_final_kT"] == s["energy_zero_temperature_kT"] > s["energy_bvp_kT"] > 30
     assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
-    r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path)])
+    r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path / "bad1")])
     assert r.exit_code != 0 and "--segment-bp 3" in r.output
-    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path)])
+    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path / "bad2")])
     assert r.exit_code != 0 and "electrostatics" in r.output
 
 

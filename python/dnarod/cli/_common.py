@@ -279,7 +279,8 @@ class RunGuard:
             if p.get(key) is not None and isinstance(p[key], (str, Path)):
                 check_input_file(flag, Path(p[key]))
         for key, flag in OUT_FILE_PARAMS.items():
-            if p.get(key) is not None:
+            # a flag of the same name may be a switch in another command (`lac bd --trajectory/--no-trajectory`)
+            if isinstance(p.get(key), (str, os.PathLike)):
                 check_output_file(flag, Path(p[key]), SUFFIXES.get(key, ()))
         if p.get("out") is not None:
             o = Path(p["out"])
