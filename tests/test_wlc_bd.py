@@ -76,6 +76,18 @@ def test_centre_of_mass_diffusion_is_exact(scheme):
     assert res.com_diffusion_nm2_per_ns.stderr < 0.05 * m.com_diffusion_expected_nm2_per_ns
 
 
+def test_bd_stderr_matches_the_scatter_of_independent_repeats():
+    # the reported stderr (batch means over trajectories) against the scatter of 16 independent repeats:
+    # sd / rms(stderr) must be 1 within 4 x its uncertainty 1 / sqrt(2 * 15) = 0.18 (the windowed
+    # autocorrelation estimator used before gave 1.57 for <cos> at this length in benchmarks/bd_errorbar_study.py)
+    m = BeadRodModel(CH10)
+    runs = [simulate(m, 10.0, n_trajectories=8, seed=100 + k) for k in range(16)]
+    for get in (lambda r: r.mean_cos_bend, lambda r: r.r2_nm2, lambda r: r.com_diffusion_nm2_per_ns):
+        vals = np.array([get(r).value for r in runs])
+        se = math.sqrt(np.mean([get(r).stderr ** 2 for r in runs]))
+        assert abs(vals.std(ddof=1) / se - 1) < Z / math.sqrt(30), (vals.std(ddof=1), se)
+
+
 def test_same_seed_same_trajectories_with_one_or_two_threads():
     m = BeadRodModel(DiscreteWLC(80.0))
     a = simulate(m, 5.0, n_trajectories=3, seed=7, threads=1)

@@ -1,5 +1,8 @@
 """Estimators with honest error bars: integrated autocorrelation times and batch means.
 
+Time averages of Brownian dynamics use batch means over independent trajectories
+(:func:`batch_means_estimate`), which see slow autocorrelation tails that the automatic window cuts off.
+
 Markov-chain samples are correlated; their standard error is sigma * sqrt(2 tau_int / n), with tau_int the
 integrated autocorrelation time (in units of the sampling interval). tau_int is estimated with Sokal's
 automatic windowing (Madras & Sokal 1988): the sum of the normalised autocorrelation function is cut at the
@@ -79,3 +82,50 @@ def batch_mean(values: np.ndarray) -> Estimate:
     if len(v) < 2:
         return Estimate(float(v.mean()), float("nan"))
     return Estimate(float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v))))
+
+
+MIN_BATCHES = 8
+"""Fewest batches from which a batch-means standard error is formed (its relative uncertainty is then
+1 / sqrt(2 (batches - 1)), about 27 %)."""
+
+
+def batch_counts(n_chains: int, n_time: int, min_batches: int = MIN_BATCHES) -> int:
+    """Batches per chain of :func:`trajectory_batch_means`: 1 when there are at least ``min_batches``
+    independent chains, else enough contiguous blocks per chain to reach ``min_batches`` batches."""
+    per = 1 if n_chains >= min_batches else -(-min_batches // max(n_chains, 1))
+    return max(1, min(per, n_time))
+
+
+def trajectory_batch_means(series: np.ndarray, min_batches: int = MIN_BATCHES) -> np.ndarray:
+    """Batch means of series (chains, time[, ...]): one batch per independent chain (its whole time
+    average), or, with fewer than ``min_batches`` chains, each chain cut into equal contiguous blocks.
+
+    The mean of independent trajectories that start in equilibrium is an exact independent estimate, whatever
+    the shape of the autocorrelation function, so its scatter sees slow tails that an automatic window cuts
+    off (Sokal's window stops where the sum is c tau_int, which for the bead-rod chain misses a tail still at
+    ~0.06 after 10 us). Blocks within one chain are independent only when they are much longer than the
+    slowest relaxation time; the whole-trajectory batches are the default for that reason.
+
+    Returns
+    -------
+    ndarray
+        (batches, ...) the batch averages.
+    """
+    s = np.asarray(series, dtype=float)
+    if s.ndim < 2:
+        s = s[None]
+    nc, nt = s.shape[:2]
+    per = batch_counts(nc, nt, min_batches)
+    L = nt // per
+    s = s[:, :per * L]
+    return s.reshape(nc, per, L, *s.shape[2:]).mean(axis=2).reshape(nc * per, *s.shape[2:])
+
+
+def batch_means_estimate(series: np.ndarray, min_batches: int = MIN_BATCHES) -> Estimate:
+    """Mean of series (chains, time) with the standard error from :func:`trajectory_batch_means`:
+    std(batch means) / sqrt(batches). The value is the plain mean over everything."""
+    s = np.asarray(series, dtype=float)
+    bm = trajectory_batch_means(s, min_batches)
+    if len(bm) < 2:
+        return Estimate(float(s.mean()), float("nan"))
+    return Estimate(float(s.mean()), float(bm.std(ddof=1) / np.sqrt(len(bm))))

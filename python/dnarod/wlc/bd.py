@@ -37,7 +37,7 @@ import numpy as np
 
 from dnarod import _core
 from dnarod import _validate as v
-from dnarod.stats import Estimate, integrated_autocorrelation_time
+from dnarod.stats import Estimate, batch_counts, batch_means_estimate, integrated_autocorrelation_time, trajectory_batch_means
 from dnarod.units import (
     DEFAULT_TEMPERATURE_K,
     DEFAULT_VISCOSITY_MPA_S,
@@ -262,7 +262,9 @@ class BDEquilibriumResult:
     record_ns : float
         Time between records.
     mean_cos_bend, r2_nm2, com_diffusion_nm2_per_ns : Estimate
-        Errors from the integrated autocorrelation time (time series) or from independent increments (D).
+        Standard errors from batch means over the independent trajectories (``dnarod.stats.trajectory_batch_means``:
+        one batch per trajectory from 8 trajectories on, else equal blocks of each trajectory); they see the
+        slow tail of the autocorrelation that a windowed autocorrelation time cuts off.
     max_bond_rel_error : float
         Largest |bond length - b| / b seen at any record.
     bin_edges, density, density_stderr : ndarray
@@ -321,12 +323,23 @@ def _com_diffusion(com: np.ndarray, record_steps: int, dt: float, scheme: str) -
     disp = com[:, per::per] - com[:, :-per:per] if com.shape[1] > per else np.empty((0, 0, 3))
     m = per * record_steps
     eff = m - 0.5 if scheme == "leimkuhler-matthews" else m
-    sq = np.sum(disp**2, axis=-1).ravel()
+    sq = np.sum(disp**2, axis=-1)
     if sq.size < 2:
         return Estimate(float("nan"), float("nan"))
-    d = float(sq.mean()) / (6.0 * dt * eff)
-    # |dX|^2 / (2 D t) is chi-square with 3 degrees of freedom: relative variance 2/3 per window
-    return Estimate(d, d * math.sqrt(2.0 / 3.0 / sq.size))
+    # error from the scatter of the per-trajectory (batch) values, like every other BD time average: with
+    # hydrodynamic interactions the COM mobility depends on the configuration and windows are not independent
+    est = batch_means_estimate(sq)
+    scale = 1.0 / (6.0 * dt * eff)
+    return Estimate(est.value * scale, est.stderr * scale)
+
+
+def _batch_histograms(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Fractions of the records of each batch (as ``trajectory_batch_means`` cuts them) in each bin."""
+    nc, nt = x.shape
+    per = batch_counts(nc, nt)
+    L = nt // per
+    blocks = x[:, :per * L].reshape(nc * per, L)
+    return np.stack([np.histogram(row, bins=edges)[0] / L for row in blocks])
 
 
 def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4, record_ns: float | None = None,
@@ -406,20 +419,19 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
         raise IntegrationError(f"non-finite positions recorded; dt_ns={dt:g}, stability limit about "
                                f"{model.stability_limit_ns:.3g} ns")
 
-    def est(series: np.ndarray) -> tuple[Estimate, float]:
-        tau = integrated_autocorrelation_time(series)
-        return Estimate(float(series.mean()), float(math.sqrt(2 * tau * series.var(ddof=1) / series.size))), tau
-
-    mcos, _ = est(mc) if n > 1 else (Estimate(float("nan"), float("nan")), 0.5)
-    r2, tau_r2 = est(r * r)
+    mcos = batch_means_estimate(mc) if n > 1 else Estimate(float("nan"), float("nan"))
+    r2 = batch_means_estimate(r * r)
+    tau_r2 = integrated_autocorrelation_time(r * r)
     edges = np.linspace(0.0, 1.0, bins + 1)
-    hist = np.histogram(r.ravel() / model.chain.length_nm, bins=edges)[0].astype(float)
     w = np.diff(edges)
-    p = hist / r.size
+    # the histogram of each batch: P(R/l) and its error from their scatter
+    dens_b = _batch_histograms(r / model.chain.length_nm, edges)
+    p = np.histogram(r.ravel() / model.chain.length_nm, bins=edges)[0].astype(float) / r.size
+    p_se = dens_b.std(axis=0, ddof=1) / math.sqrt(len(dens_b)) if len(dens_b) > 1 else np.full(bins, np.nan)
     return BDEquilibriumResult(
         model=model, duration_us=total_steps * dt / 1000.0, n_trajectories=ntr, record_ns=rec_steps * dt,
         mean_cos_bend=mcos, r2_nm2=r2,
         com_diffusion_nm2_per_ns=_com_diffusion(com, rec_steps, dt, model.scheme),
         max_bond_rel_error=err, bin_edges=edges, density=p / w,
-        density_stderr=np.sqrt(2 * tau_r2 * p * (1 - p) / r.size) / w, r_nm=r, mean_cos=mc, com_nm=com,
+        density_stderr=p_se / w, r_nm=r, mean_cos=mc, com_nm=com,
         positions_nm=pos, elapsed_s=elapsed, tau_int_records=tau_r2)
