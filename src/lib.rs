@@ -11,6 +11,7 @@ mod chain_elec;
 mod elec;
 #[cfg(test)]
 mod fd;
+mod hydro;
 mod pivot;
 mod py;
 mod rng;

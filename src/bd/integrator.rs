@@ -1,6 +1,7 @@
 //! The bead-rod time step: deterministic forces (bending, metric, electrostatics), the projection onto the
 //! bond constraints by Newton on the tensions, and the midpoint and Leimkuhler-Matthews steps.
 
+use super::hi::HiStep;
 use super::{BdParams, Scheme, StepError};
 use crate::bonds::{metric_minors, residual_rows};
 use crate::chain::{dot, Bending, Law};
@@ -56,6 +57,11 @@ impl Workspace {
     /// The forces of the last `forces` call.
     #[cfg(test)]
     pub fn forces(&self) -> &[[f64; 3]] {
+        &self.f
+    }
+
+    /// The forces of the last `forces` call (pN).
+    pub(super) fn forces_slice(&self) -> &[[f64; 3]] {
         &self.f
     }
 }
@@ -204,12 +210,19 @@ pub struct Integrator {
     prev: Vec<[f64; 3]>,
     have_prev: bool,
     pub fallbacks: u64,
+    hi: Option<Box<HiStep>>,
 }
 
 impl Integrator {
     pub fn new(p: BdParams) -> Self {
         let n = p.n_segments;
-        Integrator { p, ws: Workspace::new(n), max_newton: 50, prev: vec![[0.0; 3]; n + 1], have_prev: false, fallbacks: 0 }
+        let hi = (p.scheme == Scheme::ErmakMcCammon).then(|| Box::new(HiStep::new(&p)));
+        Integrator { p, ws: Workspace::new(n), max_newton: 50, prev: vec![[0.0; 3]; n + 1], have_prev: false, fallbacks: 0, hi }
+    }
+
+    /// Steps whose Lanczos noise fell back to the Cholesky factor, and the Lanczos iterations used.
+    pub fn noise_diagnostics(&self) -> (u64, u64) {
+        self.hi.as_ref().map_or((0, 0), |h| (h.noise_fallbacks, h.lanczos_iterations))
     }
 
     /// The Brownian draw carried to the next step by the Leimkuhler-Matthews scheme (zeros before the
@@ -230,6 +243,10 @@ impl Integrator {
         match self.p.scheme {
             Scheme::Midpoint => self.step_midpoint(x, rng, step_index),
             Scheme::LeimkuhlerMatthews => self.step_lm(x, rng, step_index),
+            Scheme::ErmakMcCammon => {
+                let hi = self.hi.as_mut().expect("the Ermak-McCammon scheme has its workspace");
+                hi.step(&self.p, &mut self.ws, x, rng, step_index)
+            }
         }
     }
 

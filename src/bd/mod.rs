@@ -19,10 +19,14 @@
 //! depends on the joint cosines only: dU_F/dc_i = -kT (G^-1)_{i,i+1}, computed in O(N) from the ratios of
 //! leading and trailing principal minors.
 //!
+//! With hydrodynamic interactions (`Scheme::ErmakMcCammon`, module `hi`) the friction xi is replaced by a
+//! dense configuration-dependent mobility M(x) (Rotne-Prager-Yamakawa, `crate::hydro`).
+//!
 //! Layout: `integrator` (forces, constraint projection and the two time steps), `observe` (what a run
 //! measures along the way, the Brownian-bridge closure test, and the observer that drives the step loops),
 //! `runs` (the four runs: equilibrium, first passage and the two forward-flux stages, with typed outcomes).
 
+mod hi;
 mod integrator;
 mod observe;
 mod runs;
@@ -31,6 +35,7 @@ mod tests;
 
 use crate::chain::Bending;
 use crate::chain_elec::ChainElec;
+use crate::hydro::Mobility;
 
 pub use runs::{equilibrium_configuration, ffs_flux, ffs_trial, run_equilibrium, run_first_passage, State, TrialOutcome};
 
@@ -46,6 +51,33 @@ pub struct BdParams {
     pub metric: bool,
     pub scheme: Scheme,
     pub elec: Option<ChainElec>,
+    /// The mobility and noise method of the Ermak-McCammon scheme (the other schemes use xi).
+    pub hydro: Hydro,
+}
+
+/// How the correlated Brownian displacement B z (B B^T = M) is drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Noise {
+    /// Cholesky factor of M every step (O(N^3)).
+    Cholesky,
+    /// Lanczos (Krylov) square root M^{1/2} z to a relative tolerance, Cholesky when it fails to converge.
+    Lanczos,
+}
+
+/// Settings of the configuration-dependent-mobility step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hydro {
+    pub mobility: Mobility,
+    pub noise: Noise,
+    pub lanczos_tol: f64,
+    pub lanczos_max: usize,
+}
+
+impl Hydro {
+    /// The freely draining chain of bead friction xi with Cholesky noise.
+    pub fn free_draining(xi: f64) -> Self {
+        Hydro { mobility: Mobility::FreeDraining { xi }, noise: Noise::Cholesky, lanczos_tol: 1e-6, lanczos_max: 100 }
+    }
 }
 
 /// Time-stepping scheme.
@@ -58,6 +90,10 @@ pub struct BdParams {
 pub enum Scheme {
     Midpoint,
     LeimkuhlerMatthews,
+    /// Euler (Ermak-McCammon) step with the dense mobility of `BdParams::hydro` (RPY hydrodynamic
+    /// interactions), projection along M C^T and the metric drift of a configuration-dependent mobility
+    /// (`hi`). Weak order 1.
+    ErmakMcCammon,
 }
 
 /// Why a step failed (the step index counts from 1 within the run).

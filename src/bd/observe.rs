@@ -5,7 +5,7 @@
 use std::ops::ControlFlow;
 
 use super::integrator::{sub, thomas, Integrator};
-use super::{BdParams, StepError};
+use super::{BdParams, Scheme, StepError};
 use crate::chain::dot;
 use crate::rng::Stream;
 
@@ -159,11 +159,17 @@ pub struct BridgeTest {
     var_max: f64,
     rng: Stream,
     var: EndToEndVariance,
+    // with a configuration-dependent mobility the variance is the dense one of `hi`
+    dense: Option<BdParams>,
 }
 
 impl BridgeTest {
     pub fn new(p: &BdParams, a: f64, rng: Stream) -> Self {
-        BridgeTest { a, kt: p.kt, xi: p.xi, dt: p.dt, var_max: 4.0 * p.kt * p.dt / p.xi, rng, var: EndToEndVariance::default() }
+        let hydro = p.scheme == Scheme::ErmakMcCammon;
+        // v^T M_S v <= v^T M v <= 2 (M_self + |M_pair|) <= 4 M_self for RPY
+        let var_max = if hydro { 8.0 * p.kt * p.dt * p.hydro.mobility.self_mobility() } else { 4.0 * p.kt * p.dt / p.xi };
+        BridgeTest { a, kt: p.kt, xi: p.xi, dt: p.dt, var_max, rng, var: EndToEndVariance::default(),
+                     dense: hydro.then_some(*p) }
     }
 
     /// Whether the path from |R| = r_prev to |R| = r (both above a; x the configuration after the step)
@@ -175,7 +181,10 @@ impl BridgeTest {
         }
         let e = sub(&x[x.len() - 1], &x[0]);
         let nh = [e[0] / r, e[1] / r, e[2] / r];
-        let var = self.var.of(x, &nh, self.kt, self.xi, self.dt);
+        let var = match &self.dense {
+            Some(p) => super::hi::end_to_end_variance(p, x, &nh),
+            None => self.var.of(x, &nh, self.kt, self.xi, self.dt),
+        };
         self.rng.uniform() < bridge_hit_probability(r_prev, r, a, var)
     }
 }

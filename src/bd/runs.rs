@@ -60,6 +60,9 @@ pub struct EquilibriumTrace {
     pub max_bond_error: f64,
     pub last: Vec<[f64; 3]>,
     pub fallbacks: u64,
+    /// Lanczos noise: steps that fell back to Cholesky, and the iterations used (Ermak-McCammon only)
+    pub noise_fallbacks: u64,
+    pub lanczos_iterations: u64,
 }
 
 struct Recorder {
@@ -96,12 +99,14 @@ pub fn run_equilibrium(p: BdParams, x0: Vec<[f64; 3]>, steps: u64, record_every:
     let mut x = x0;
     let nrec = (steps / record_every) as usize;
     let trace = EquilibriumTrace { r: Vec::with_capacity(nrec), mean_cos: Vec::with_capacity(nrec),
-        com: Vec::with_capacity(nrec), positions: Vec::new(), max_bond_error: 0.0, last: Vec::new(), fallbacks: 0 };
+        com: Vec::with_capacity(nrec), positions: Vec::new(), max_bond_error: 0.0, last: Vec::new(), fallbacks: 0,
+        noise_fallbacks: 0, lanczos_iterations: 0 };
     let mut rec = Recorder { every: record_every, b, keep_positions, trace };
     drive(&mut it, &mut x, &mut rng, steps, &mut rec)?;
     let mut out = rec.trace;
     out.max_bond_error = out.max_bond_error.max(max_bond_error(&x, b));
     out.fallbacks = it.fallbacks;
+    (out.noise_fallbacks, out.lanczos_iterations) = it.noise_diagnostics();
     out.last = x;
     Ok(out)
 }

@@ -15,6 +15,7 @@ use rayon::prelude::*;
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wlc_configurations, m)?)?;
+    m.add_function(wrap_pyfunction!(bead_mobility, m)?)?;
     m.add_class::<BdModel>()?;
     m.add("TRIAL_FAILED", bd::TrialOutcome::Failed.code())?;
     m.add("TRIAL_SUCCEEDED", bd::TrialOutcome::Succeeded.code())?;
@@ -42,10 +43,49 @@ fn wlc_configurations<'py>(
     Ok(flat.into_pyarray(py))
 }
 
+/// (mobility kind 0 = freely draining / 1 = RPY, bead radius nm, viscosity pN ns/nm^2, noise 0 = Cholesky /
+/// 1 = Lanczos, Lanczos tolerance, Lanczos iteration limit)
+type HydroArgs = Option<(u32, f64, f64, u32, f64, usize)>;
+
+fn hydro_of(h: HydroArgs, xi: f64) -> PyResult<bd::Hydro> {
+    let Some((kind, a, eta, noise, tol, max_iter)) = h else { return Ok(bd::Hydro::free_draining(xi)) };
+    let mobility = match kind {
+        0 => crate::hydro::Mobility::FreeDraining { xi },
+        1 if a > 0.0 && eta > 0.0 && a.is_finite() && eta.is_finite() => crate::hydro::Mobility::Rpy { a, eta },
+        _ => return Err(PyValueError::new_err("hydro: kind 0 or 1 with finite positive radius and viscosity")),
+    };
+    let noise = match noise {
+        0 => bd::Noise::Cholesky,
+        1 => bd::Noise::Lanczos,
+        _ => return Err(PyValueError::new_err(format!("unknown noise code {noise}"))),
+    };
+    if !(tol > 0.0 && tol < 1.0) || max_iter < 1 {
+        return Err(PyValueError::new_err("hydro: 0 < lanczos tolerance < 1 and an iteration limit >= 1 are required"));
+    }
+    Ok(bd::Hydro { mobility, noise, lanczos_tol: tol, lanczos_max: max_iter })
+}
+
+/// The dense mobility matrix (3n x 3n, nm / (pN ns)) of the beads x (n, 3): RPY of radius a (nm) in
+/// viscosity eta (pN ns / nm^2).
+#[pyfunction]
+#[pyo3(signature = (x, a, eta))]
+fn bead_mobility<'py>(py: Python<'py>, x: numpy::PyReadonlyArray2<'py, f64>, a: f64, eta: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let arr = x.as_array();
+    if arr.ncols() != 3 || !(a > 0.0 && eta > 0.0) {
+        return Err(PyValueError::new_err("x must be (n, 3) and a, eta positive"));
+    }
+    let pts: Vec<[f64; 3]> = arr.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let d = 3 * pts.len();
+    let mut m = vec![0.0; d * d];
+    crate::hydro::Mobility::Rpy { a, eta }.dense(&pts, &mut m);
+    Ok(m.into_pyarray(py))
+}
+
 fn scheme_of(code: u32) -> PyResult<bd::Scheme> {
     match code {
         0 => Ok(bd::Scheme::Midpoint),
         1 => Ok(bd::Scheme::LeimkuhlerMatthews),
+        2 => Ok(bd::Scheme::ErmakMcCammon),
         _ => Err(PyValueError::new_err(format!("unknown scheme code {code}"))),
     }
 }
@@ -114,15 +154,15 @@ struct BdModel {
 #[pymethods]
 impl BdModel {
     #[new]
-    #[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, elec=None))]
+    #[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, elec=None, hydro=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool, scheme: u32,
-           elec: ElecArgs) -> PyResult<Self> {
+           elec: ElecArgs, hydro: HydroArgs) -> PyResult<Self> {
         if n_segments < 1 || [b, kt, xi, dt].iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(PyValueError::new_err("n_segments >= 1 and finite positive b, kt, xi and dt are required"));
         }
         let p = bd::BdParams { n_segments, b, bending: bending(law, g)?, kt, xi, dt, metric, scheme: scheme_of(scheme)?,
-                               elec: chain_elec(elec)? };
+                               elec: chain_elec(elec)?, hydro: hydro_of(hydro, xi)? };
         Ok(BdModel { p })
     }
 
@@ -152,7 +192,10 @@ impl BdModel {
         let (nt, nrec) = (idx.len(), (steps / record_every) as usize);
         let (mut r, mut mc, mut cm, mut pos, mut err, mut last, mut fb) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut nfb, mut lit) = (Vec::new(), Vec::new());
         for tr in runs {
+            nfb.push(tr.noise_fallbacks);
+            lit.push(tr.lanczos_iterations);
             r.extend(tr.r);
             mc.extend(tr.mean_cos);
             cm.extend(tr.com.into_iter().flatten());
@@ -169,6 +212,8 @@ impl BdModel {
             d.set("positions", pos.into_pyarray(py).reshape([nt, nrec, n + 1, 3])?)?;
         }
         d.set("max_bond_error", err.into_pyarray(py))?;
+        d.set("noise_fallbacks", nfb.into_pyarray(py))?;
+        d.set("lanczos_iterations", lit.into_pyarray(py))?;
         d.configurations("last", last, nt)?;
         Ok(d.d)
     }

@@ -45,16 +45,21 @@ from dnarod.units import (
     MPA_S_TO_PN_NS_PER_NM2,
     kT_pN_nm,
 )
+from dnarod.wlc import hydro as hi
 from dnarod.wlc.chain import DiscreteWLC
 
-SCHEMES = ("leimkuhler-matthews", "midpoint")
-_SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1}
+SCHEMES = ("leimkuhler-matthews", "midpoint", "ermak-mccammon")
+_SCHEME_CODE = {"midpoint": 0, "leimkuhler-matthews": 1, "ermak-mccammon": 2}
 MAX_FALLBACK_FRACTION = 1e-4
 MIN_FALLBACKS_JUDGED = 20
 """The fallback rate is judged only once at least this many fallbacks have been seen (Poisson noise)."""
 """Largest tolerated fraction of steps that needed the substep fallback before dt is declared too large."""
 DEFAULT_DT_NS = 1.0
 """Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
+DEFAULT_DT_EM_NS = 0.25
+"""Default time step of the (first-order) Ermak-McCammon scheme for b = 10 nm; see the time-step study."""
+KIRKWOOD_SAMPLES = 4000
+"""Exact-sampler configurations behind ``com_diffusion_kirkwood_nm2_per_ns`` with hydrodynamic interactions."""
 
 ProgressFn = Callable[[int, int], None]
 
@@ -91,13 +96,25 @@ class BeadRodModel:
     hydrodynamic_diameter_nm : float
         Diameter of the cylinder whose drag the beads reproduce (default 2.4 nm).
     dt_ns : float, optional
-        Time step in ns; default 1 ns x (b / 10 nm)^2.
-    scheme : {"leimkuhler-matthews", "midpoint"}
+        Time step in ns; default 1 ns x (b / 10 nm)^2 (0.25 ns x (b / 10 nm)^2 for Ermak-McCammon).
+    scheme : {"leimkuhler-matthews", "midpoint", "ermak-mccammon"}, optional
+        Default "leimkuhler-matthews"; with ``hydrodynamics="rpy"`` only "ermak-mccammon" (the default there)
+        handles a configuration-dependent mobility.
     metric : bool
         Include the Fixman metric pseudo-force (default True). Without it the chain samples the
         rigid-constraint ensemble (<cos theta> = 0.809 instead of 0.8187 at b = 10 nm, l_p = 50 nm).
     electrostatics : dnarod.electrostatics.DebyeHuckel, optional
         Screened segment-segment repulsion (forces from ``DebyeHuckel.chain_kernel_args``).
+    hydrodynamics : {"none", "rpy"}
+        "none" (default): freely draining beads of friction xi. "rpy": Rotne-Prager-Yamakawa hydrodynamic
+        interactions between beads of radius ``hydro_radius_nm`` (:mod:`dnarod.wlc.hydro`).
+    hydro_radius_nm : float, optional
+        RPY bead radius; default :func:`dnarod.wlc.hydro.matched_bead_radius` (the straight chain then has the
+        cylinder's diffusion coefficient, as the freely draining chain has).
+    noise_method : {"auto", "cholesky", "lanczos"}
+        Correlated noise with RPY: Cholesky factor each step, or the Lanczos square root (relative tolerance
+        ``lanczos_tol``, Cholesky fallback when it does not converge in 100 iterations); "auto" picks Lanczos
+        from ``hydro.LANCZOS_FROM_BEADS`` beads on.
 
     Notes
     -----
@@ -112,13 +129,29 @@ class BeadRodModel:
     viscosity_mPa_s: float = DEFAULT_VISCOSITY_MPA_S
     hydrodynamic_diameter_nm: float = DNA_HYDRODYNAMIC_DIAMETER_NM
     dt_ns: float | None = None
-    scheme: str = "leimkuhler-matthews"
+    scheme: str | None = None
     metric: bool = True
     electrostatics: Any = None
+    hydrodynamics: str = "none"
+    hydro_radius_nm: float | None = None
+    noise_method: str = "auto"
+    lanczos_tol: float = 1e-6
 
     def __post_init__(self) -> None:
         if not isinstance(self.chain, DiscreteWLC):
             raise TypeError(f"chain must be a DiscreteWLC, got {type(self.chain).__name__}")
+        v.choice("hydrodynamics", self.hydrodynamics, hi.HYDRODYNAMICS)
+        v.choice("noise_method", self.noise_method, hi.NOISE_METHODS)
+        v.in_range("lanczos_tol", self.lanczos_tol, 0.0, 0.1, lo_open=True)
+        if self.scheme is None:
+            object.__setattr__(self, "scheme", "ermak-mccammon" if self.hydrodynamics == "rpy" else "leimkuhler-matthews")
+        if self.hydrodynamics == "rpy" and self.scheme != "ermak-mccammon":
+            raise ValueError(f"scheme must be 'ermak-mccammon' with hydrodynamics='rpy' (the only scheme for a "
+                             f"configuration-dependent mobility), got {self.scheme!r}")
+        if self.hydro_radius_nm is not None:
+            r = v.positive("hydro_radius_nm", self.hydro_radius_nm, "nm")
+            if r > 0.5 * self.chain.segment_nm:
+                raise ValueError(f"hydro_radius_nm must be <= b/2 = {0.5 * self.chain.segment_nm:g} nm, got {r:g}")
         v.positive("temperature_K", self.temperature_K, "K")
         v.positive("viscosity_mPa_s", self.viscosity_mPa_s, "mPa s")
         v.positive("hydrodynamic_diameter_nm", self.hydrodynamic_diameter_nm, "nm")
@@ -135,16 +168,30 @@ class BeadRodModel:
         """Thermal energy in pN nm."""
         return kT_pN_nm(self.temperature_K)
 
+    @property
+    def eta(self) -> float:
+        """Viscosity in pN ns / nm^2."""
+        return self.viscosity_mPa_s * MPA_S_TO_PN_NS_PER_NM2
+
     @cached_property
-    def friction(self) -> float:
-        """Bead friction xi in pN ns / nm."""
-        return cylinder_friction(self.chain.length_nm, self.hydrodynamic_diameter_nm,
-                                 self.viscosity_mPa_s) / (self.chain.n_segments + 1)
+    def stokes_radius_nm(self) -> float:
+        """The freely draining bead's Stokes radius r_fric (the cylinder drag shared by the N + 1 beads)."""
+        zeta = cylinder_friction(self.chain.length_nm, self.hydrodynamic_diameter_nm, self.viscosity_mPa_s)
+        return zeta / (self.chain.n_segments + 1) / (6.0 * math.pi * self.eta)
+
+    @cached_property
+    def bead_radius_nm(self) -> float:
+        """Hydrodynamic bead radius: r_fric freely draining, the RPY radius with hydrodynamic interactions."""
+        if self.hydrodynamics != "rpy":
+            return self.stokes_radius_nm
+        if self.hydro_radius_nm is not None:
+            return float(self.hydro_radius_nm)
+        return hi.matched_bead_radius(self.chain.n_segments, self.chain.segment_nm, self.stokes_radius_nm)
 
     @property
-    def bead_radius_nm(self) -> float:
-        """Stokes radius r_fric of a bead, xi / (6 pi eta)."""
-        return self.friction / (6.0 * math.pi * self.viscosity_mPa_s * MPA_S_TO_PN_NS_PER_NM2)
+    def friction(self) -> float:
+        """Bead (self) friction xi = 6 pi eta a in pN ns / nm."""
+        return 6.0 * math.pi * self.eta * self.bead_radius_nm
 
     @property
     def bead_diffusion_nm2_per_ns(self) -> float:
@@ -152,8 +199,39 @@ class BeadRodModel:
 
     @property
     def com_diffusion_expected_nm2_per_ns(self) -> float:
-        """Exact centre-of-mass diffusion coefficient of the freely draining chain, kT / ((N + 1) xi)."""
+        """Expected (short-time) centre-of-mass diffusion coefficient: exactly kT / ((N + 1) xi) freely
+        draining; with RPY the equilibrium average of the constrained chain's value
+        (:attr:`com_diffusion_constrained`), slightly below the Kirkwood one (:attr:`com_diffusion_kirkwood`)."""
+        if self.hydrodynamics == "rpy":
+            return self.com_diffusion_constrained.value
         return self.kT / ((self.chain.n_segments + 1) * self.friction)
+
+    @cached_property
+    def com_diffusion_constrained(self) -> Estimate:
+        """:func:`dnarod.wlc.hydro.constrained_kirkwood` over the exact-sampler configurations of
+        :attr:`com_diffusion_kirkwood` (RPY; freely draining: exact)."""
+        if self.hydrodynamics != "rpy":
+            return self.com_diffusion_kirkwood
+        return hi.constrained_kirkwood(self._kirkwood_configurations, self.bead_radius_nm, self.eta, self.kT)
+
+    @cached_property
+    def _kirkwood_configurations(self) -> np.ndarray:
+        return initial_configurations(self.chain, np.arange(KIRKWOOD_SAMPLES, dtype=np.uint64), seed=0)
+
+    @cached_property
+    def com_diffusion_kirkwood(self) -> Estimate:
+        """Kirkwood D_com (nm^2/ns) for this mobility averaged over ``KIRKWOOD_SAMPLES`` exact-sampler
+        configurations (seed 0), with its standard error (zero freely draining, where it is exact)."""
+        if self.hydrodynamics != "rpy":
+            return Estimate(self.kT / ((self.chain.n_segments + 1) * self.friction), 0.0)
+        return hi.kirkwood_average(self._kirkwood_configurations, self.bead_radius_nm, self.eta, self.kT)
+
+    @property
+    def noise_code(self) -> int:
+        """0: Cholesky, 1: Lanczos (``noise_method="auto"``: Lanczos from ``LANCZOS_FROM_BEADS`` beads on)."""
+        if self.noise_method == "auto":
+            return int(self.chain.n_segments + 1 >= hi.LANCZOS_FROM_BEADS)
+        return int(self.noise_method == "lanczos")
 
     @property
     def stability_limit_ns(self) -> float:
@@ -165,7 +243,8 @@ class BeadRodModel:
     @property
     def dt(self) -> float:
         """The time step in ns."""
-        return float(self.dt_ns) if self.dt_ns is not None else DEFAULT_DT_NS * (self.chain.segment_nm / 10.0) ** 2
+        base = DEFAULT_DT_EM_NS if self.scheme == "ermak-mccammon" else DEFAULT_DT_NS
+        return float(self.dt_ns) if self.dt_ns is not None else base * (self.chain.segment_nm / 10.0) ** 2
 
     @cached_property
     def kernel(self) -> Any:
@@ -176,13 +255,18 @@ class BeadRodModel:
         """
         c = self.chain
         elec = None if self.electrostatics is None else self.electrostatics.chain_kernel_args(c.segment_nm)
+        hydro = None
+        if self.scheme == "ermak-mccammon":
+            hydro = (int(self.hydrodynamics == "rpy"), self.bead_radius_nm, self.eta, self.noise_code,
+                     float(self.lanczos_tol), 100)
         return _core.BdModel(c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt,
-                             self.metric, _SCHEME_CODE[self.scheme], elec)
+                             self.metric, _SCHEME_CODE[str(self.scheme)], elec, hydro)
 
     def __getstate__(self) -> dict[str, Any]:
         # the compiled kernel does not pickle (Dask ships models to workers): it is rebuilt there on first use
         state = dict(self.__dict__)
         state.pop("kernel", None)
+        state.pop("_kirkwood_configurations", None)
         return state
 
     def integrate(self, run: Callable[..., dict], *args: Any) -> dict:
@@ -232,7 +316,10 @@ class BeadRodModel:
     def describe(self) -> dict[str, Any]:
         return {**self.chain.describe(), "temperature_K": self.temperature_K, "viscosity_mPa_s": self.viscosity_mPa_s,
                 "hydrodynamic_diameter_nm": self.hydrodynamic_diameter_nm, "dt_ns": self.dt, "scheme": self.scheme,
-                "metric": self.metric, "bead_radius_nm": self.bead_radius_nm, "friction_pN_ns_per_nm": self.friction,
+                "metric": self.metric, "hydrodynamics": self.hydrodynamics, "bead_radius_nm": self.bead_radius_nm,
+                "friction_pN_ns_per_nm": self.friction,
+                **({"noise_method": self.noise_method, "lanczos_tol": self.lanczos_tol}
+                   if self.hydrodynamics == "rpy" else {}),
                 "kT_pN_nm": self.kT, "stability_limit_ns": self.stability_limit_ns,
                 "electrostatics": None if self.electrostatics is None else self.electrostatics.describe()}
 
@@ -303,7 +390,12 @@ class BDEquilibriumResult:
             "mean_cos_bend": self.mean_cos_bend.value, "mean_cos_bend_stderr": self.mean_cos_bend.stderr,
             "r2_mean_nm2": self.r2_nm2.value, "r2_stderr_nm2": self.r2_nm2.stderr,
             "com_diffusion_nm2_per_ns": self.com_diffusion_nm2_per_ns.value,
+            "com_diffusion_stderr_nm2_per_ns": self.com_diffusion_nm2_per_ns.stderr,
             "com_diffusion_expected_nm2_per_ns": self.model.com_diffusion_expected_nm2_per_ns,
+            "com_diffusion_kirkwood_nm2_per_ns": self.model.com_diffusion_kirkwood.value,
+            "hydrodynamics": self.model.hydrodynamics, "bead_radius_nm": self.model.bead_radius_nm,
+            "viscosity_mPa_s": self.model.viscosity_mPa_s, "temperature_K": self.model.temperature_K,
+            "scheme": self.model.scheme,
             "max_bond_rel_error": self.max_bond_rel_error, "elapsed_s": self.elapsed_s,
         }
         if self.model.electrostatics is not None:
@@ -312,14 +404,14 @@ class BDEquilibriumResult:
         return out
 
 
-def _com_diffusion(com: np.ndarray, record_steps: int, dt: float, scheme: str) -> Estimate:
+def _com_diffusion(com: np.ndarray, record_steps: int, dt: float, scheme: str, window_steps: int = 100) -> Estimate:
     """D from centre-of-mass displacements over windows of records.
 
     With the Leimkuhler-Matthews scheme the Brownian increments of consecutive steps overlap, so a window
     of m steps has variance 2 D dt (m - 1/2) per component instead of 2 D dt m; windows of >= 100 steps
     keep the correlation of neighbouring windows (1 / (4 m)) negligible.
     """
-    per = max(1, math.ceil(100 / record_steps))
+    per = max(1, math.ceil(window_steps / record_steps))
     disp = com[:, per::per] - com[:, :-per:per] if com.shape[1] > per else np.empty((0, 0, 3))
     m = per * record_steps
     eff = m - 0.5 if scheme == "leimkuhler-matthews" else m
@@ -344,7 +436,7 @@ def _batch_histograms(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4, record_ns: float | None = None,
              equilibrated_start: bool = True, seed: int = 0, threads: int = 0, bins: int = 100,
-             keep_positions: bool = False, chunk_us: float | None = None,
+             keep_positions: bool = False, chunk_us: float | None = None, com_window_ns: float | None = None,
              progress: ProgressFn | None = None) -> BDEquilibriumResult:
     """Equilibrium Brownian dynamics: time averages over ``n_trajectories`` independent runs.
 
@@ -365,6 +457,9 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     chunk_us : float, optional
         Simulated time per kernel call (progress granularity; fixed by the run, so results depend on it
         only through the random streams, never on the thread count). Default: the whole duration.
+    com_window_ns : float, optional
+        Time window of the centre-of-mass displacements behind D_com (default 100 steps; rounded up to whole
+        records).
     progress : callable, optional
 
     Returns
@@ -384,6 +479,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     dt = model.dt
     rec = max(dt, 10.0) if record_ns is None else v.positive("record_ns", record_ns, "ns")
     rec_steps = max(1, round(rec / dt))
+    com_win = 100 if com_window_ns is None else max(1, round(v.positive("com_window_ns", com_window_ns, "ns") / dt))
     total_steps = max(rec_steps, round(dur * 1000.0 / dt / rec_steps) * rec_steps)
     if chunk_us is None:
         chunk_steps = total_steps
@@ -431,7 +527,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     return BDEquilibriumResult(
         model=model, duration_us=total_steps * dt / 1000.0, n_trajectories=ntr, record_ns=rec_steps * dt,
         mean_cos_bend=mcos, r2_nm2=r2,
-        com_diffusion_nm2_per_ns=_com_diffusion(com, rec_steps, dt, model.scheme),
+        com_diffusion_nm2_per_ns=_com_diffusion(com, rec_steps, dt, str(model.scheme), com_win),
         max_bond_rel_error=err, bin_edges=edges, density=p / w,
         density_stderr=p_se / w, r_nm=r, mean_cos=mc, com_nm=com,
         positions_nm=pos, elapsed_s=elapsed, tau_int_records=tau_r2)

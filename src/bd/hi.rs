@@ -1,0 +1,393 @@
+//! The Ermak-McCammon step of the bead-rod chain with a configuration-dependent mobility M(x) (RPY
+//! hydrodynamic interactions, or the freely draining M = I / xi through the same dense code).
+//!
+//!     y = x + dt (M F + c) + sqrt(2 kT dt) B z,   B B^T = M  (Cholesky factor, or M^{1/2} z by Lanczos)
+//!     x' = y + M C^T lambda,                      |x'_{i+1} - x'_i| = b for every bond
+//!
+//! with F the bending (and electrostatic) force, C the bond-constraint gradient at x (rows -u_i at bead i,
+//! +u_i at bead i+1) and lambda from a chord iteration whose fixed matrix is 2 K, K = C M C^T (exact
+//! Jacobian at lambda = 0 on the manifold; converges linearly with a rate of the order of the step's
+//! displacement over b).
+//!
+//! Metric drift c. The projected Euler step with mobility M has drift M_S F - kT M C^T K^-1 t,
+//! t_i = tr(d^2 q_i M_S), and covariance 2 kT M_S dt, M_S = M - M C^T K^-1 C M. The diffusion on the
+//! constraint manifold that is reversible with respect to the flexible-chain (Boltzmann) distribution
+//! exp(-U/kT) with this covariance has drift M_S F + kT div M_S (the stiff-spring limit; div taken in the
+//! full space). Their difference is
+//!
+//!     c = kT [ -(1/2) M_S grad_C ln det K  -  P sum_j (d_j M) (C^T K^-1 C M)_{., j} ]   (div M = 0 for RPY)
+//!
+//! with grad_C the gradient through C at fixed M and P = I - M C^T K^-1 C. For M = I / xi the second
+//! term vanishes and the first is the Fixman force of the freely draining chain; with RPY the second term is
+//! not a gradient (the metric correction is a drift, not a pseudo-potential). Both checked against finite
+//! differences of M_S in a NumPy study (agreement to 1e-12) and by the equilibrium tests.
+
+use super::integrator::{forces, Workspace};
+use super::{BdParams, Noise, StepError};
+use crate::chain::dot;
+use crate::hydro::{chol_solve, chol_solve_rows, cholesky, lower_mul, matvec, Lanczos};
+use crate::rng::Stream;
+
+/// Buffers of the dense step (d = 3 (N + 1) coordinates, N constraints).
+pub struct HiStep {
+    d: usize,
+    nc: usize,
+    m: Vec<f64>,
+    l: Vec<f64>,
+    cm: Vec<f64>,
+    k: Vec<f64>,
+    xk: Vec<f64>,
+    f: Vec<f64>,
+    drift: Vec<f64>,
+    z: Vec<f64>,
+    noise: Vec<f64>,
+    tmp: Vec<f64>,
+    g: Vec<f64>,
+    v: Vec<f64>,
+    lam: Vec<f64>,
+    res: Vec<f64>,
+    u: Vec<[f64; 3]>,
+    y: Vec<f64>,
+    lanczos: Lanczos,
+    /// steps whose Lanczos square root missed its tolerance and used the Cholesky factor instead
+    pub noise_fallbacks: u64,
+    /// Lanczos iterations summed over the steps (cost diagnostics)
+    pub lanczos_iterations: u64,
+}
+
+impl HiStep {
+    pub fn new(p: &BdParams) -> Self {
+        let nc = p.n_segments;
+        let d = 3 * (nc + 1);
+        HiStep { d, nc, m: vec![0.0; d * d], l: Vec::new(), cm: vec![0.0; nc * d], k: vec![0.0; nc * nc],
+                 xk: vec![0.0; nc * d], f: vec![0.0; d], drift: vec![0.0; d], z: vec![0.0; d], noise: vec![0.0; d],
+                 tmp: vec![0.0; d], g: vec![0.0; d], v: vec![0.0; d], lam: vec![0.0; nc], res: vec![0.0; nc],
+                 u: vec![[0.0; 3]; nc], y: vec![0.0; d], lanczos: Lanczos::new(p.hydro.lanczos_tol, p.hydro.lanczos_max),
+                 noise_fallbacks: 0, lanczos_iterations: 0 }
+    }
+
+    /// Mobility, C M and the Cholesky factor of K = C M C^T at x.
+    fn assemble(&mut self, p: &BdParams, x: &[[f64; 3]], step: u64) -> Result<(), StepError> {
+        let (d, nc) = (self.d, self.nc);
+        p.hydro.mobility.dense(x, &mut self.m);
+        for i in 0..nc {
+            for a in 0..3 {
+                self.u[i][a] = x[i + 1][a] - x[i][a];
+            }
+        }
+        for i in 0..nc {
+            let row = &mut self.cm[i * d..i * d + d];
+            row.fill(0.0);
+            for a in 0..3 {
+                let w = self.u[i][a];
+                let (hi, lo) = (&self.m[(3 * (i + 1) + a) * d..(3 * (i + 1) + a + 1) * d], &self.m[(3 * i + a) * d..(3 * i + a + 1) * d]);
+                for c in 0..d {
+                    row[c] += w * (hi[c] - lo[c]);
+                }
+            }
+        }
+        for i in 0..nc {
+            for j in 0..nc {
+                let row = &self.cm[i * d..i * d + d];
+                let mut s = 0.0;
+                for a in 0..3 {
+                    s += self.u[j][a] * (row[3 * (j + 1) + a] - row[3 * j + a]);
+                }
+                self.k[i * nc + j] = s;
+            }
+        }
+        cholesky(&mut self.k, nc).map_err(|_| StepError::NonFinite { step })
+    }
+
+    /// out = X^T w = sum_i w_i (K^-1 C M)_{i, .}, i.e. M C^T K^-1 w.
+    fn w_apply(&self, w: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        for i in 0..self.nc {
+            let row = &self.xk[i * self.d..(i + 1) * self.d];
+            for (o, r) in out.iter_mut().zip(row) {
+                *o += w[i] * r;
+            }
+        }
+    }
+
+    /// (C v)_i = u_i . (v_{i+1} - v_i).
+    fn c_apply(&self, v: &[f64], out: &mut [f64]) {
+        for i in 0..self.nc {
+            out[i] = (0..3).map(|a| self.u[i][a] * (v[3 * (i + 1) + a] - v[3 * i + a])).sum();
+        }
+    }
+
+    /// The metric drift c (nm/ns) into self.drift (added), see the module doc.
+    fn metric_drift(&mut self, p: &BdParams, x: &[[f64; 3]]) {
+        let (d, nc) = (self.d, self.nc);
+        self.xk.copy_from_slice(&self.cm);
+        chol_solve_rows(&self.k, nc, &mut self.xk, d);
+        let xk = &self.xk;
+        self.g.fill(0.0);
+        for i in 0..nc {
+            for b in 0..3 {
+                let t = xk[i * d + 3 * (i + 1) + b] - xk[i * d + 3 * i + b];
+                self.g[3 * (i + 1) + b] += 2.0 * t;
+                self.g[3 * i + b] -= 2.0 * t;
+            }
+        }
+        // Z(q b, col) = (C^T X)_{(q, b), col}
+        let u = &self.u;
+        let zq = |q: usize, b: usize, col: usize| -> f64 {
+            let mut s = 0.0;
+            if q >= 1 {
+                s += u[q - 1][b] * xk[(q - 1) * d + col];
+            }
+            if q < nc {
+                s -= u[q][b] * xk[q * d + col];
+            }
+            s
+        };
+        self.v.fill(0.0);
+        let mob = p.hydro.mobility;
+        if !mob.is_free_draining() {
+            let nb = nc + 1;
+            for pp in 0..nb {
+                for q in 0..nb {
+                    if q == pp {
+                        continue;
+                    }
+                    let r = [x[pp][0] - x[q][0], x[pp][1] - x[q][1], x[pp][2] - x[q][2]];
+                    let gr = mob.pair_grad(&r);
+                    for be in 0..3 {
+                        for ga in 0..3 {
+                            let zz = zq(q, be, 3 * pp + ga) - zq(q, be, 3 * q + ga);
+                            for al in 0..3 {
+                                self.v[3 * pp + al] += gr[ga][al][be] * zz;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // M_S g = M g - W (C M g); P v = v - W (C v)
+        let mut mg = vec![0.0; d];
+        matvec(&self.m, d, &self.g, &mut mg);
+        let mut cmg = vec![0.0; nc];
+        self.c_apply(&mg, &mut cmg);
+        let mut wc = vec![0.0; d];
+        self.w_apply(&cmg, &mut wc);
+        let mut cv = vec![0.0; nc];
+        self.c_apply(&self.v, &mut cv);
+        let mut wv = vec![0.0; d];
+        self.w_apply(&cv, &mut wv);
+        for c in 0..d {
+            let msg = mg[c] - wc[c];
+            let pv = self.v[c] - wv[c];
+            self.drift[c] += p.kt * (-0.5 * msg - pv);
+        }
+    }
+
+    /// B z with B B^T = M: the Cholesky factor, or the Lanczos square root with the Cholesky fallback.
+    fn correlated_noise(&mut self, method: Noise) -> Result<(), ()> {
+        let d = self.d;
+        if method == Noise::Lanczos {
+            if let Some(it) = self.lanczos.sqrt_apply(&self.m, d, &self.z, &mut self.noise) {
+                self.lanczos_iterations += it as u64;
+                return Ok(());
+            }
+            self.noise_fallbacks += 1;
+        }
+        self.l.resize(d * d, 0.0);
+        self.l.copy_from_slice(&self.m);
+        cholesky(&mut self.l, d).map_err(|_| ())?;
+        lower_mul(&self.l, d, &self.z, &mut self.noise);
+        Ok(())
+    }
+
+    /// One Ermak-McCammon step from x (in place). `ws` provides the force buffers of the chain.
+    pub fn step(&mut self, p: &BdParams, ws: &mut Workspace, x: &mut [[f64; 3]], rng: &mut Stream, step: u64)
+                -> Result<(), StepError> {
+        let (d, nc) = (self.d, self.nc);
+        let nb = nc + 1;
+        let fp = BdParams { metric: false, ..*p };
+        forces(&fp, x, ws);
+        let fx = ws.forces_slice();
+        for k in 0..nb {
+            for a in 0..3 {
+                self.f[3 * k + a] = fx[k][a];
+            }
+        }
+        self.assemble(p, x, step)?;
+        matvec(&self.m, d, &self.f, &mut self.drift);
+        if p.metric {
+            self.metric_drift(p, x);
+        }
+        for zi in self.z.iter_mut() {
+            *zi = rng.normal();
+        }
+        self.correlated_noise(p.hydro.noise).map_err(|_| StepError::NonFinite { step })?;
+        let sig = (2.0 * p.kt * p.dt).sqrt();
+        for c in 0..d {
+            let k = c / 3;
+            self.y[c] = x[k][c % 3] + p.dt * self.drift[c] + sig * self.noise[c];
+        }
+        self.project(p, x, step)
+    }
+
+    /// Chord iteration on lambda: x' = y + M C^T lambda with |x'_{i+1} - x'_i|^2 = b^2.
+    fn project(&mut self, p: &BdParams, x: &mut [[f64; 3]], step: u64) -> Result<(), StepError> {
+        let (d, nc) = (self.d, self.nc);
+        let b2 = p.b * p.b;
+        self.lam.fill(0.0);
+        self.tmp.copy_from_slice(&self.y);
+        for _ in 0..200 {
+            let mut resid: f64 = 0.0;
+            for i in 0..nc {
+                let dv = [self.tmp[3 * i + 3] - self.tmp[3 * i], self.tmp[3 * i + 4] - self.tmp[3 * i + 1],
+                          self.tmp[3 * i + 5] - self.tmp[3 * i + 2]];
+                let gi = dot(&dv, &dv) - b2;
+                resid = resid.max(gi.abs() / b2);
+                self.res[i] = -0.5 * gi;
+            }
+            if !resid.is_finite() {
+                return Err(StepError::NonFinite { step });
+            }
+            if resid < 1e-11 {
+                for k in 0..=nc {
+                    for a in 0..3 {
+                        x[k][a] = self.tmp[3 * k + a];
+                    }
+                }
+                return Ok(());
+            }
+            chol_solve(&self.k, nc, &mut self.res);
+            for i in 0..nc {
+                self.lam[i] += self.res[i];
+            }
+            // tmp = y + (C M)^T lambda
+            self.tmp.copy_from_slice(&self.y);
+            for i in 0..nc {
+                let li = self.lam[i];
+                for (t, c) in self.tmp.iter_mut().zip(&self.cm[i * d..(i + 1) * d]) {
+                    *t += li * c;
+                }
+            }
+        }
+        Err(StepError::Constraint { step, residual: f64::NAN })
+    }
+}
+
+/// Variance (nm^2) of the end-to-end vector's component along the unit vector `n` accumulated in one step
+/// of the constrained dynamics with mobility M at x: 2 kT dt (v^T M v - (C M v)^T K^-1 (C M v)), v = +n at
+/// the last bead and -n at the first (the Brownian-bridge closure test with hydrodynamic interactions).
+pub fn end_to_end_variance(p: &BdParams, x: &[[f64; 3]], n: &[f64; 3]) -> f64 {
+    let mut h = HiStep::new(p);
+    if h.assemble(p, x, 0).is_err() {
+        return 0.0;
+    }
+    let d = h.d;
+    let last = d - 3;
+    let mut v = vec![0.0; d];
+    for a in 0..3 {
+        v[a] = -n[a];
+        v[last + a] = n[a];
+    }
+    let mut mv = vec![0.0; d];
+    matvec(&h.m, d, &v, &mut mv);
+    let vmv: f64 = v.iter().zip(&mv).map(|(a, b)| a * b).sum();
+    let mut cmv = vec![0.0; h.nc];
+    h.c_apply(&mv, &mut cmv);
+    let mut sol = cmv.clone();
+    chol_solve(&h.k, h.nc, &mut sol);
+    let q: f64 = cmv.iter().zip(&sol).map(|(a, b)| a * b).sum();
+    2.0 * p.kt * p.dt * (vmv - q).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bd::observe::end_to_end_variance as tridiagonal_variance;
+    use crate::bd::{Hydro, Scheme};
+    use crate::chain::{Bending, Law};
+    use crate::hydro::Mobility;
+
+    fn params(mobility: Mobility, noise: Noise, lanczos_max: usize) -> BdParams {
+        BdParams { n_segments: 7, b: 10.0, bending: Bending { law: Law::Quadratic, g: 4.82 }, kt: 4.1, xi: 20.0, dt: 0.5,
+                   metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
+                   hydro: Hydro { mobility, noise, lanczos_tol: 1e-8, lanczos_max } }
+    }
+
+    fn zigzag(n: usize) -> Vec<[f64; 3]> {
+        (0..=n).map(|k| [10.0 * k as f64 * 0.8, if k % 2 == 0 { 0.0 } else { 6.0 }, 0.3 * (k * k) as f64 % 1.0]).collect()
+    }
+
+    #[test]
+    fn dense_variance_with_free_draining_mobility_is_the_tridiagonal_one() {
+        let mut x = zigzag(7);
+        // exact bond lengths
+        for k in 1..x.len() {
+            let u = [x[k][0] - x[k - 1][0], x[k][1] - x[k - 1][1], x[k][2] - x[k - 1][2]];
+            let l = dot(&u, &u).sqrt();
+            for a in 0..3 {
+                x[k][a] = x[k - 1][a] + 10.0 * u[a] / l;
+            }
+        }
+        let p = params(Mobility::FreeDraining { xi: 20.0 }, Noise::Cholesky, 100);
+        let n = [0.6, 0.0, 0.8];
+        let dense = end_to_end_variance(&p, &x, &n);
+        let tri = tridiagonal_variance(&x, &n, p.kt, p.xi, p.dt);
+        assert!((dense - tri).abs() < 1e-12 * tri, "{dense} {tri}");
+    }
+
+    #[test]
+    fn free_draining_metric_drift_is_the_fixman_force() {
+        let x = crate::bd::equilibrium_configuration(7, 10.0, Bending { law: Law::Quadratic, g: 4.82 }, 3, 0, 0.0);
+        let p = params(Mobility::FreeDraining { xi: 20.0 }, Noise::Cholesky, 100);
+        let mut h = HiStep::new(&p);
+        h.assemble(&p, &x, 0).unwrap();
+        h.drift.fill(0.0);
+        h.metric_drift(&p, &x);
+        // Fixman force of the tridiagonal code, projected by M_S = (I - C^T (C C^T)^-1 C) / xi
+        let mut ws = Workspace::new(7);
+        forces(&p, &x, &mut ws);
+        let with: Vec<f64> = ws.forces_slice().iter().flatten().cloned().collect();
+        forces(&BdParams { metric: false, ..p }, &x, &mut ws);
+        let without: Vec<f64> = ws.forces_slice().iter().flatten().cloned().collect();
+        let fm: Vec<f64> = with.iter().zip(&without).map(|(a, b)| (a - b) / p.xi).collect();
+        let mut cf = vec![0.0; 7];
+        h.c_apply(&fm, &mut cf);
+        chol_solve(&h.k, 7, &mut cf);
+        let mut wf = vec![0.0; h.d];
+        // W = M C^T K^-1 with M = I / xi
+        h.xk.copy_from_slice(&h.cm);
+        chol_solve_rows(&h.k, 7, &mut h.xk, h.d);
+        for i in 0..7 {
+            for a in 0..3 {
+                let (k0, k1) = (3 * i + a, 3 * (i + 1) + a);
+                wf[k1] += h.u[i][a] * cf[i] / p.xi;
+                wf[k0] -= h.u[i][a] * cf[i] / p.xi;
+            }
+        }
+        let scale = fm.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        for c in 0..h.d {
+            let expect = fm[c] - wf[c];
+            assert!((h.drift[c] - expect).abs() < 1e-9 * scale, "{c}: {} vs {}", h.drift[c], expect);
+        }
+    }
+
+    #[test]
+    fn steps_keep_the_bonds_and_lanczos_falls_back_when_it_cannot_converge() {
+        let rpy = Mobility::Rpy { a: 3.0, eta: 1.0 };
+        for (noise, max, expect_fallback) in [(Noise::Cholesky, 100, false), (Noise::Lanczos, 100, false), (Noise::Lanczos, 1, true)] {
+            let p = params(rpy, noise, max);
+            let mut it = crate::bd::integrator::Integrator::new(p);
+            let mut x = crate::bd::equilibrium_configuration(7, 10.0, p.bending, 1, 0, 0.0);
+            let mut rng = Stream::new(1, 2, 3);
+            for s in 1..=200 {
+                it.step(&mut x, &mut rng, s).unwrap();
+            }
+            assert!(crate::bd::observe::max_bond_error(&x, 10.0) < 1e-11);
+            let (fb, iters) = it.noise_diagnostics();
+            assert_eq!(fb > 0, expect_fallback, "{noise:?} {max}: {fb} fallbacks");
+            if noise == Noise::Lanczos && !expect_fallback {
+                assert!(iters > 0 && iters < 200 * 24, "{iters}");
+            }
+        }
+    }
+}
