@@ -25,7 +25,6 @@ from dnarod.units import (ANGSTROM_NM, DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_N
                           DNA_STERIC_DIAMETER_NM)
 from dnarod.wlc import DiscreteWLC, r2_exact, sample_direct, sample_pivot
 from dnarod.wlc.bd import BeadRodModel, simulate
-from dnarod.wlc.ffs import ffs_closure_time
 from dnarod.wlc.looping import first_passage, sss_theory
 from dnarod.wlc.mc import closure_scan
 
@@ -99,11 +98,14 @@ FIGURE_5B_DT_NS = 2.0
 def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task,
               events: int | None = None, dt_ns: float = FIGURE_5B_DT_NS) -> dict[str, Any]:
     """Figure 5b: tau_D against l/l_p = 1..6 for a = 5 and 10 nm (bead-rod BD, Leimkuhler-Matthews at
-    ``dt_ns`` with the bridge closure test), with the SSS theory and FFS. Resumable: per-trajectory times
-    are appended under ``out/figure5b_runs``."""
+    ``dt_ns`` with the bridge closure test), with the SSS theory. Resumable: per-trajectory times are
+    appended under ``out/figure5b_runs``.
+
+    Forward flux sampling is not on this figure: it disagreed with brute force (up to 4 standard errors at
+    l = l_p, a = 5 nm) at most lengths (docs/wlc_bd.md); it stays available as ``dnarod wlc looping --method
+    ffs`` with error bars from independent replicas."""
     n_events = events if events is not None else (6 if quick else 200)
-    n_trials = 300 if quick else 2000
-    rows, ffs_rows = [], []
+    rows = []
     t0 = time.perf_counter()
     runs = out / "figure5b_runs"
     wall: dict[float, float] = {}
@@ -119,17 +121,13 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
             wall[a] = wall.get(a, 0.0) + res.elapsed_s
-            ffs = ffs_closure_time(model, a, trials=n_trials, seed=seed, threads=threads,
-                                   progress=task(f"Fig 5b FFS l/l_p={L} a={a:g} nm", 1))
-            ffs_rows.append(ffs.summary())
-    png = plot.figure_5b(rows, out / "figure5b.png", ffs_rows=ffs_rows,
+    png = plot.figure_5b(rows, out / "figure5b.png",
                          title="Figure 5b: loop-closure time, l_p = 50 nm, b = 10 nm"
                          + (f" (QUICK: {n_events} events per point)" if quick else ""))
-    io.write_json(out / "figure5b.json", {"brute_force": rows, "ffs": ffs_rows})
+    io.write_json(out / "figure5b.json", {"brute_force": rows})
     five = [r for r in rows if r["a_reac_nm"] == 5.0]
     best = min(five, key=lambda r: r["tau_mean_ms"])
-    return {"figure": "5b", "png": str(png), "rows": rows, "ffs_rows": ffs_rows, "events": n_events,
-            "ffs_trials": n_trials, "dt_ns": dt_ns,
+    return {"figure": "5b", "png": str(png), "rows": rows, "events": n_events, "dt_ns": dt_ns,
             "brute_force_wall_s": {f"{a:g}": w for a, w in wall.items()},
             "brute_force_cpu_s": {f"{a:g}": c for a, c in cpu.items()},
             "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
@@ -152,18 +150,16 @@ def _report_5b(r: dict[str, Any]) -> str:
         "bars: dispersion (standard deviation); thick bars: standard error. Dotted: Szabo-Schulten-Schulten theory "
         "from the exact P(R) with D_rel = 2 kT/xi (theory, not simulation).",
         "",
-        f"Open symbols: forward flux sampling of the same dynamics ({r['ffs_trials']} trials per interface), an "
-        "experimental rare-event estimate of the mean: it agrees with brute force at l = 2 l_p but its binomial "
-        "error bars are too small elsewhere (docs/wlc_bd.md); brute force is the reference.",
+        "Forward flux sampling is not shown: it disagreed with brute force by more than its error bars at most "
+        "lengths (docs/wlc_bd.md); brute force with the bridge test is the estimate of this figure.",
         "",
-        "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | FFS (ms) | SSS theory (ms) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| a (nm) | l/l_p | events | censored | tau_D (ms) | stderr | sd | median | SSS theory (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for row, f in zip(r["rows"], r["ffs_rows"]):
+    for row in r["rows"]:
         lines.append(f"| {row['a_reac_nm']:g} | {row['length_lp']:g} | {row['events']} | {row['censored']} | "
                      f"{row['tau_mean_ms']:.3g} | {row['tau_stderr_ms']:.2g} | {row['tau_std_ms']:.3g} | "
-                     f"{row['tau_median_ms']:.3g} | {f['tau_mean_ms']:.3g} ± {f['tau_stderr_ms']:.2g} | "
-                     f"{row['theory_sss_ms']:.3g} |")
+                     f"{row['tau_median_ms']:.3g} | {row['theory_sss_ms']:.3g} |")
     lines += [
         "",
         "| claim (seed paper, section 4(c)) | dnarod |",

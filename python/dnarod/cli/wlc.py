@@ -192,8 +192,10 @@ def looping_cmd(
     a_reac_nm: list[str] = typer.Option(["5"], "--a-reac-nm", help="Reaction radius/radii in nm."),
     events: int = typer.Option(200, "--events", help="Trajectories (first passages) per length and radius; "
                                "with --method ffs, trials per interface."),
-    method: str = typer.Option("brute", "--method", help="brute (first passages) | ffs (forward flux sampling, "
-                               "for rare closures; mean only)."),
+    method: str = typer.Option("brute", "--method", help="Estimator of the JSON and the figure: brute (first "
+                               "passages) | ffs (forward flux sampling, for rare closures; mean only)."),
+    replicas: int = typer.Option(4, "--replicas", help="--method ffs: independent FFS replicas; the error bar is "
+                                 "their scatter (1: the binomial error of one run, too small)."),
     dt_ns: opt.DtNs = None,
     max_time_ms: float = typer.Option(1000.0, "--max-time-ms", help="Censoring time per trajectory in ms."),
     bridge: bool = typer.Option(True, "--bridge/--no-bridge", help="Count closures between steps by the "
@@ -247,6 +249,7 @@ def looping_cmd(
                     try:
                         if method == "ffs":
                             ffs = ffs_closure_time(model, a, trials=events, seed=seed, threads=threads, bridge=bridge,
+                                                   replicas=replicas,
                                                    progress=task(f"FFS l/l_p={L:g} a={a:g} nm", 1))
                             ffs.extra["theory_sss_ms"] = th
                             io.write_json(out / f"ffs_l{L:g}_a{a:g}.json", ffs.details())

@@ -11,8 +11,10 @@ equilibrium probability P(R <= lambda) drops by a fixed factor from one interfac
    P_i = successes / trials.
 3. **Rate.** k = Phi_0 prod_i P_i; for rare closures the mean first-passage time from equilibrium is 1 / k.
 
-Errors: the flux from the spread of the per-trajectory crossing rates, each P_i as a binomial proportion,
-combined in the relative variance of the product. The state handed from one stage to the next is the
+Errors: one estimate gives the flux from the spread of the per-trajectory crossing rates and each P_i as a
+binomial proportion, combined in the relative variance of the product; this ignores the correlation of trials
+launched from the same stored configurations and was found too small by up to 1.5-2x. ``replicas >= 2``
+repeats the whole estimate with independent streams and takes the error from the replicas' scatter. The state handed from one stage to the next is the
 positions *and* the integrator's noise memory (the Leimkuhler-Matthews scheme shares a Brownian draw
 between consecutive steps): restarting trials with fresh noise was measured to bias tau_D by a factor 1.7.
 Validated against brute-force first passage (tests/test_wlc_ffs.py).
@@ -91,8 +93,15 @@ def default_interfaces(model: BeadRodModel, a_reac_nm: float, *, first_fraction:
 def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Sequence[float] | None = None,
                      flux_trajectories: int = 16, flux_time_us: float = 50.0, trials: int = 400,
                      min_successes: int = 100, max_trial_time_ms: float = 100.0, bridge: bool = True,
-                     seed: int = 0, threads: int = 0, progress: ProgressFn | None = None) -> FFSResult:
+                     replicas: int = 1, seed: int = 0, threads: int = 0,
+                     progress: ProgressFn | None = None) -> FFSResult:
     """Mean loop-closure time by forward flux sampling.
+
+    With ``replicas >= 2`` the whole calculation (flux runs, every stage) is repeated with independent
+    random streams; the rate is the mean of the replicas' rates and its standard error their scatter,
+    std / sqrt(replicas), which includes the correlations between trials launched from the same stored
+    configurations that the binomial error of a single replica ignores (``tau_stderr_ms`` then comes from
+    the replicas, the per-replica values are in ``extra["replica_tau_ms"]``).
 
     Parameters
     ----------
@@ -118,6 +127,8 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
         Count a crossing of the last interface (the reaction radius) between two steps by the Brownian-bridge
         test, as :func:`dnarod.wlc.looping.first_passage` does, so that both estimate the continuous-time
         closure time (see docs/wlc_bd.md).
+    replicas : int
+        Independent repetitions of the whole estimate (error bars from their scatter when >= 2).
     seed, threads, progress
         As elsewhere; results do not depend on ``threads``.
 
@@ -125,6 +136,42 @@ def ffs_closure_time(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Se
     -------
     FFSResult
     """
+    nrep = v.integer("replicas", replicas, 1)
+    kw = dict(interfaces_nm=interfaces_nm, flux_trajectories=flux_trajectories, flux_time_us=flux_time_us,
+              trials=trials, min_successes=min_successes, max_trial_time_ms=max_trial_time_ms, bridge=bridge,
+              threads=threads)
+    if nrep == 1:
+        return _ffs_once(model, a_reac_nm, seed=seed, progress=progress, **kw)
+    seed = v.seed("seed", seed)
+    t0 = time.perf_counter()
+    reps = []
+    for r in range(nrep):
+        # replica r: its own streams (seed offset above any seed a user passes in practice), same interfaces
+        reps.append(_ffs_once(model, a_reac_nm, seed=(seed + (r << 40)) % 2**64, progress=None, **kw))
+        kw["interfaces_nm"] = reps[0].interfaces_nm
+        if progress is not None:
+            progress(r + 1, nrep)
+    rates = np.array([1.0 / (x.tau_ms * 1e6) for x in reps])
+    k, k_se = float(rates.mean()), float(rates.std(ddof=1) / math.sqrt(nrep))
+    tau_ns = 1.0 / k
+    first = reps[0]
+    return FFSResult(model=model, a_reac_nm=first.a_reac_nm, interfaces_nm=first.interfaces_nm,
+                     flux_per_ns=float(np.mean([x.flux_per_ns for x in reps])),
+                     flux_rel_err=float(np.std([x.flux_per_ns for x in reps], ddof=1) / math.sqrt(nrep)
+                                        / np.mean([x.flux_per_ns for x in reps])),
+                     probabilities=np.mean([x.probabilities for x in reps], axis=0),
+                     trials=np.sum([x.trials for x in reps], axis=0), successes=np.sum([x.successes for x in reps], axis=0),
+                     tau_ms=tau_ns * 1e-6, tau_stderr_ms=tau_ns * 1e-6 * k_se / k, elapsed_s=time.perf_counter() - t0,
+                     extra={"timeouts": sum(int(x.extra["timeouts"]) for x in reps), "replicas": nrep,
+                            "replica_tau_ms": [x.tau_ms for x in reps],
+                            "replica_binomial_stderr_ms": [x.tau_stderr_ms for x in reps],
+                            "flux_crossings": sum(int(x.extra["flux_crossings"]) for x in reps)})
+
+
+def _ffs_once(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Sequence[float] | None, flux_trajectories: int,
+              flux_time_us: float, trials: int, min_successes: int, max_trial_time_ms: float, bridge: bool, seed: int,
+              threads: int, progress: ProgressFn | None) -> FFSResult:
+    """One forward-flux estimate (binomial and flux errors); see :func:`ffs_closure_time`."""
     a = model.reaction_radius(a_reac_nm)
     ntr = v.integer("flux_trajectories", flux_trajectories, 2)
     fl_us = v.positive("flux_time_us", flux_time_us, "us")
