@@ -53,6 +53,8 @@ pub struct HiStep {
     pub noise_fallbacks: u64,
     /// Lanczos iterations summed over the steps (cost diagnostics)
     pub lanczos_iterations: u64,
+    /// steps redone as substeps
+    pub fallbacks: u64,
 }
 
 impl HiStep {
@@ -63,7 +65,7 @@ impl HiStep {
                  xk: vec![0.0; nc * d], f: vec![0.0; d], drift: vec![0.0; d], z: vec![0.0; d], noise: vec![0.0; d],
                  tmp: vec![0.0; d], g: vec![0.0; d], v: vec![0.0; d], lam: vec![0.0; nc], res: vec![0.0; nc],
                  u: vec![[0.0; 3]; nc], y: vec![0.0; d], lanczos: Lanczos::new(p.hydro.lanczos_tol, p.hydro.lanczos_max),
-                 noise_fallbacks: 0, lanczos_iterations: 0 }
+                 noise_fallbacks: 0, lanczos_iterations: 0, fallbacks: 0 }
     }
 
     /// Mobility, C M and the Cholesky factor of K = C M C^T at x.
@@ -227,7 +229,52 @@ impl HiStep {
             let k = c / 3;
             self.y[c] = x[k][c % 3] + p.dt * self.drift[c] + sig * self.noise[c];
         }
-        self.project(p, x, step)
+        if self.project(p, x, step).is_ok() {
+            return Ok(());
+        }
+        self.substeps(p, ws, x, step)
+    }
+
+    /// Fallback for the rare step whose projection does not converge (a large kick at a large dt): the step
+    /// is redone as `SUBSTEPS` Ermak-McCammon substeps of dt / SUBSTEPS from the same start, each with the
+    /// same Brownian displacement spread evenly over the substeps (B re-evaluated at each) so that the Brownian path is unchanged,
+    /// and mobility, forces and projection renewed at every substep. Counted by the caller as a fallback.
+    fn substeps(&mut self, p: &BdParams, ws: &mut Workspace, x: &mut [[f64; 3]], step: u64) -> Result<(), StepError> {
+        const SUBSTEPS: usize = 8;
+        let (d, nb) = (self.d, self.nc + 1);
+        let sub = BdParams { dt: p.dt / SUBSTEPS as f64, ..*p };
+        let z0 = self.z.clone();
+        self.fallbacks += 1;
+        let x0 = x.to_vec();
+        for _ in 0..SUBSTEPS {
+            forces(&BdParams { metric: false, ..*p }, x, ws);
+            let fx = ws.forces_slice();
+            for k in 0..nb {
+                for a in 0..3 {
+                    self.f[3 * k + a] = fx[k][a];
+                }
+            }
+            self.assemble(&sub, x, step)?;
+            matvec(&self.m, d, &self.f, &mut self.drift);
+            if p.metric {
+                self.metric_drift(&sub, x);
+            }
+            // SUBSTEPS increments sqrt(2 kT dt) B (z / SUBSTEPS) sum to the step's Brownian displacement
+            let w = 1.0 / SUBSTEPS as f64;
+            for (zi, z) in self.z.iter_mut().zip(&z0) {
+                *zi = z * w;
+            }
+            self.correlated_noise(p.hydro.noise).map_err(|_| StepError::NonFinite { step })?;
+            let sig = (2.0 * p.kt * p.dt).sqrt();
+            for c in 0..d {
+                self.y[c] = x[c / 3][c % 3] + sub.dt * self.drift[c] + sig * self.noise[c];
+            }
+            if let Err(e) = self.project(&sub, x, step) {
+                x.copy_from_slice(&x0);
+                return Err(e);
+            }
+        }
+        Ok(())
     }
 
     /// Chord iteration on lambda: x' = y + M C^T lambda with |x'_{i+1} - x'_i|^2 = b^2.
@@ -236,7 +283,7 @@ impl HiStep {
         let b2 = p.b * p.b;
         self.lam.fill(0.0);
         self.tmp.copy_from_slice(&self.y);
-        for _ in 0..200 {
+        for _ in 0..60 {
             let mut resid: f64 = 0.0;
             for i in 0..nc {
                 let dv = [self.tmp[3 * i + 3] - self.tmp[3 * i], self.tmp[3 * i + 4] - self.tmp[3 * i + 1],
@@ -245,8 +292,8 @@ impl HiStep {
                 resid = resid.max(gi.abs() / b2);
                 self.res[i] = -0.5 * gi;
             }
-            if !resid.is_finite() {
-                return Err(StepError::NonFinite { step });
+            if !resid.is_finite() || resid > 1.0 {
+                return Err(StepError::Constraint { step, residual: resid });
             }
             if resid < 1e-11 {
                 for k in 0..=nc {
@@ -310,7 +357,7 @@ mod tests {
     fn params(mobility: Mobility, noise: Noise, lanczos_max: usize) -> BdParams {
         BdParams { n_segments: 7, b: 10.0, bending: Bending { law: Law::Quadratic, g: 4.82 }, kt: 4.1, xi: 20.0, dt: 0.5,
                    metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
-                   hydro: Hydro { mobility, noise, lanczos_tol: 1e-8, lanczos_max } }
+                   hydro: Hydro { mobility, noise, lanczos_tol: 1e-8, lanczos_max }, ev: None }
     }
 
     fn zigzag(n: usize) -> Vec<[f64; 3]> {

@@ -132,6 +132,9 @@ pub(super) fn forces(p: &BdParams, x: &[[f64; 3]], ws: &mut Workspace) {
             }
         }
     }
+    if let Some(ev) = &p.ev {
+        ev.add_forces(x, p.kt, &mut ws.f);
+    }
     if n < 2 {
         return;
     }
@@ -245,7 +248,9 @@ impl Integrator {
             Scheme::LeimkuhlerMatthews => self.step_lm(x, rng, step_index),
             Scheme::ErmakMcCammon => {
                 let hi = self.hi.as_mut().expect("the Ermak-McCammon scheme has its workspace");
-                hi.step(&self.p, &mut self.ws, x, rng, step_index)
+                let r = hi.step(&self.p, &mut self.ws, x, rng, step_index);
+                self.fallbacks = hi.fallbacks;
+                r
             }
         }
     }

@@ -26,6 +26,7 @@
 //! measures along the way, the Brownian-bridge closure test, and the observer that drives the step loops),
 //! `runs` (the four runs: equilibrium, first passage and the two forward-flux stages, with typed outcomes).
 
+mod ev;
 mod hi;
 mod integrator;
 mod observe;
@@ -37,6 +38,7 @@ use crate::chain::Bending;
 use crate::chain_elec::ChainElec;
 use crate::hydro::Mobility;
 
+pub use ev::ExcludedVolume;
 pub use runs::{equilibrium_configuration, ffs_flux, ffs_trial, run_equilibrium, run_first_passage, State, TrialOutcome};
 
 /// The chain and integrator settings of one run (lengths in nm, energies in pN nm, time in ns).
@@ -53,6 +55,8 @@ pub struct BdParams {
     pub elec: Option<ChainElec>,
     /// The mobility and noise method of the Ermak-McCammon scheme (the other schemes use xi).
     pub hydro: Hydro,
+    /// Steep repulsion between non-adjacent segments (excluded volume), if any.
+    pub ev: Option<ev::ExcludedVolume>,
 }
 
 /// How the correlated Brownian displacement B z (B B^T = M) is drawn.

@@ -8,7 +8,7 @@ use crate::rng::Stream;
 
 fn params(metric: bool) -> BdParams {
     BdParams { n_segments: 6, b: 10.0, bending: Bending { law: Law::Quadratic, g: 4.82 }, kt: 4.1, xi: 20.0, dt: 1.0, metric, scheme: Scheme::Midpoint, elec: None,
-              hydro: super::Hydro::free_draining(20.0) }
+              hydro: super::Hydro::free_draining(20.0), ev: None }
 }
 
 fn metric_energy(x: &[[f64; 3]], kt: f64) -> f64 {

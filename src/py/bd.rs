@@ -154,15 +154,21 @@ struct BdModel {
 #[pymethods]
 impl BdModel {
     #[new]
-    #[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, elec=None, hydro=None))]
+    #[pyo3(signature = (n_segments, b, law, g, kt, xi, dt, metric, scheme, elec=None, hydro=None, ev=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, b: f64, law: u32, g: f64, kt: f64, xi: f64, dt: f64, metric: bool, scheme: u32,
-           elec: ElecArgs, hydro: HydroArgs) -> PyResult<Self> {
+           elec: ElecArgs, hydro: HydroArgs, ev: Option<(f64, f64)>) -> PyResult<Self> {
+        if let Some((sigma, eps)) = ev {
+            if !(sigma > 0.0 && sigma < b && eps > 0.0 && eps.is_finite()) {
+                return Err(PyValueError::new_err("ev: 0 < sigma < b and a finite positive eps are required"));
+            }
+        }
         if n_segments < 1 || [b, kt, xi, dt].iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(PyValueError::new_err("n_segments >= 1 and finite positive b, kt, xi and dt are required"));
         }
         let p = bd::BdParams { n_segments, b, bending: bending(law, g)?, kt, xi, dt, metric, scheme: scheme_of(scheme)?,
-                               elec: chain_elec(elec)?, hydro: hydro_of(hydro, xi)? };
+                               elec: chain_elec(elec)?, hydro: hydro_of(hydro, xi)?,
+                               ev: ev.map(|(sigma, eps)| bd::ExcludedVolume { sigma, eps }) };
         Ok(BdModel { p })
     }
 

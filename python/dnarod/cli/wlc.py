@@ -95,15 +95,26 @@ def equilibrium_cmd(
     console.print(f"wrote {jpath}, {files['csv']}, {files['hdf5']}, {png}")
 
 
+_Hydrodynamics = typer.Option("none", "--hydrodynamics", help="none (freely draining, default) | rpy "
+                              "(Rotne-Prager-Yamakawa hydrodynamic interactions; Ermak-McCammon scheme).")
+_HydroRadius = typer.Option(None, "--hydro-radius-nm", help="RPY bead radius in nm (default: the straight chain "
+                            "has the cylinder's diffusion coefficient).")
+_Noise = typer.Option("auto", "--noise", help="RPY correlated noise: auto | cholesky | lanczos.")
+
+
 def _bead_rod_model(length_lp: float, lp_nm: float, segment_nm: float, law: str, stiffness: float | None,
                     temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool,
-                    dh: DebyeHuckel | None):
+                    dh: DebyeHuckel | None, hydrodynamics: str = "none", hydro_radius_nm: float | None = None,
+                    noise: str = "auto"):
     """The bead-rod BD model of a chain of ``length_lp`` persistence lengths, from the command's options."""
     from dnarod.wlc import DiscreteWLC
     from dnarod.wlc.bd import BeadRodModel
 
     chain = DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness)
-    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric, electrostatics=dh)
+    # --scheme's default names the freely draining scheme; with RPY the model picks Ermak-McCammon
+    sch = None if hydrodynamics == "rpy" and scheme == "leimkuhler-matthews" else scheme
+    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=sch, metric=metric, electrostatics=dh,
+                        hydrodynamics=hydrodynamics, hydro_radius_nm=hydro_radius_nm, noise_method=noise)
 
 
 _BdJson = opt.json_option("bd_summary.json")
@@ -127,6 +138,9 @@ def bd_cmd(
     ionic_strength_mM: opt.IonicStrengthMM = None,
     charge_model: opt.ChargeModel = "manning",
     charge_e_per_nm: opt.ChargeEPerNm = None,
+    hydrodynamics: str = _Hydrodynamics,
+    hydro_radius_nm: float | None = _HydroRadius,
+    noise: str = _Noise,
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: opt.Threads = 0,
     trajectory: Path | None = typer.Option(None, "--trajectory", help="Write trajectory 0 as H5MD (HDF5) here."),
@@ -144,7 +158,7 @@ def bd_cmd(
     with user_errors(), progress_bar(progress) as task:
         dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
         model = _bead_rod_model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme,
-                                metric, dh)
+                                metric, dh, hydrodynamics, hydro_radius_nm, noise)
         # the frames give the time-averaged energies of an electrostatic run
         keep = keep or dh is not None
         try:
@@ -177,7 +191,7 @@ def bd_cmd(
     mc = model.chain.mean_cos_bend
     console.print(f"<cos theta> = {res.mean_cos_bend.value:.5f} ± {res.mean_cos_bend.stderr:.5f} (exact {mc:.5f}); "
                   f"D_com = {res.com_diffusion_nm2_per_ns.value:.5g} ± {res.com_diffusion_nm2_per_ns.stderr:.2g} "
-                  f"(exact {model.com_diffusion_expected_nm2_per_ns:.5g}) nm^2/ns; max bond error "
+                  f"(expected {model.com_diffusion_expected_nm2_per_ns:.5g}) nm^2/ns; max bond error "
                   f"{res.max_bond_rel_error:.1e}")
     console.print(f"wrote {jpath}")
 
@@ -210,6 +224,9 @@ def looping_cmd(
     charge_model: opt.ChargeModel = "manning",
     charge_e_per_nm: opt.ChargeEPerNm = None,
     theory: bool = typer.Option(True, "--theory/--no-theory", help="Also compute the SSS theory."),
+    hydrodynamics: str = _Hydrodynamics,
+    hydro_radius_nm: float | None = _HydroRadius,
+    noise: str = _Noise,
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same times on any machine)."),
     threads: opt.Threads = 0,
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread trajectories over."),
@@ -241,7 +258,7 @@ def looping_cmd(
             dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
             for L in lengths:
                 model = _bead_rod_model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True,
-                                        dh)
+                                        dh, hydrodynamics, hydro_radius_nm, noise)
                 for a in radii:
                     f = out / f"first_passage_l{L:g}_a{a:g}.csv"
                     th = (sss_theory(model, a, seed=seed, threads=threads)

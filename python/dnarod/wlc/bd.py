@@ -58,6 +58,9 @@ DEFAULT_DT_NS = 1.0
 """Default time step for b = 10 nm (scaled as b^2 for other segment lengths); see docs/wlc_bd.md."""
 DEFAULT_DT_EM_NS = 0.25
 """Default time step of the (first-order) Ermak-McCammon scheme for b = 10 nm; see the time-step study."""
+WCA_BH_RATIO = 1.015605420225217
+"""Barker-Henderson diameter of the segment repulsion U = 4 kT [(sigma/d)^12 - (sigma/d)^6] + kT (d < 2^(1/6)
+sigma) in units of sigma: integral_0^(2^(1/6)) (1 - exp(-U)) dx (scipy quad)."""
 KIRKWOOD_SAMPLES = 4000
 """Exact-sampler configurations behind ``com_diffusion_kirkwood_nm2_per_ns`` with hydrodynamic interactions."""
 
@@ -111,6 +114,11 @@ class BeadRodModel:
     hydro_radius_nm : float, optional
         RPY bead radius; default :func:`dnarod.wlc.hydro.matched_bead_radius` (the straight chain then has the
         cylinder's diffusion coefficient, as the freely draining chain has).
+    excluded_volume_nm : float
+        Excluded volume between non-adjacent segments (0 = phantom chain, default): a steep smooth repulsion
+        of the closest segment-segment distance (WCA form, eps = kT) whose Barker-Henderson diameter is this
+        hard-core diameter, so that it stands for the hard segments of the pivot Monte Carlo
+        (``sample_pivot(..., excluded_volume_nm=...)``); must be < b.
     noise_method : {"auto", "cholesky", "lanczos"}
         Correlated noise with RPY: Cholesky factor each step, or the Lanczos square root (relative tolerance
         ``lanczos_tol``, Cholesky fallback when it does not converge in 100 iterations); "auto" picks Lanczos
@@ -136,6 +144,7 @@ class BeadRodModel:
     hydro_radius_nm: float | None = None
     noise_method: str = "auto"
     lanczos_tol: float = 1e-6
+    excluded_volume_nm: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.chain, DiscreteWLC):
@@ -143,6 +152,9 @@ class BeadRodModel:
         v.choice("hydrodynamics", self.hydrodynamics, hi.HYDRODYNAMICS)
         v.choice("noise_method", self.noise_method, hi.NOISE_METHODS)
         v.in_range("lanczos_tol", self.lanczos_tol, 0.0, 0.1, lo_open=True)
+        ev = v.nonnegative("excluded_volume_nm", self.excluded_volume_nm, "nm")
+        if ev >= self.chain.segment_nm:
+            raise ValueError(f"excluded_volume_nm must be < segment_nm = {self.chain.segment_nm:g} nm, got {ev:g}")
         if self.scheme is None:
             object.__setattr__(self, "scheme", "ermak-mccammon" if self.hydrodynamics == "rpy" else "leimkuhler-matthews")
         if self.hydrodynamics == "rpy" and self.scheme != "ermak-mccammon":
@@ -259,8 +271,9 @@ class BeadRodModel:
         if self.scheme == "ermak-mccammon":
             hydro = (int(self.hydrodynamics == "rpy"), self.bead_radius_nm, self.eta, self.noise_code,
                      float(self.lanczos_tol), 100)
+        ev = (self.excluded_volume_nm / WCA_BH_RATIO, 1.0) if self.excluded_volume_nm > 0 else None
         return _core.BdModel(c.n_segments, c.segment_nm, c.law_code, c.g, self.kT, self.friction, self.dt,
-                             self.metric, _SCHEME_CODE[str(self.scheme)], elec, hydro)
+                             self.metric, _SCHEME_CODE[str(self.scheme)], elec, hydro, ev)
 
     def __getstate__(self) -> dict[str, Any]:
         # the compiled kernel does not pickle (Dask ships models to workers): it is rebuilt there on first use
@@ -316,7 +329,7 @@ class BeadRodModel:
     def describe(self) -> dict[str, Any]:
         return {**self.chain.describe(), "temperature_K": self.temperature_K, "viscosity_mPa_s": self.viscosity_mPa_s,
                 "hydrodynamic_diameter_nm": self.hydrodynamic_diameter_nm, "dt_ns": self.dt, "scheme": self.scheme,
-                "metric": self.metric, "hydrodynamics": self.hydrodynamics, "bead_radius_nm": self.bead_radius_nm,
+                "metric": self.metric, "hydrodynamics": self.hydrodynamics, "excluded_volume_nm": self.excluded_volume_nm, "bead_radius_nm": self.bead_radius_nm,
                 "friction_pN_ns_per_nm": self.friction,
                 **({"noise_method": self.noise_method, "lanczos_tol": self.lanczos_tol}
                    if self.hydrodynamics == "rpy" else {}),
@@ -334,6 +347,28 @@ def initial_configurations(chain: DiscreteWLC, indices: np.ndarray, seed: int, m
     flat = _core.wlc_configurations(chain.n_segments, chain.segment_nm, chain.law_code, chain.g, seed, idx,
                                     float(min_r_nm), threads)
     return np.asarray(flat).reshape(len(idx), chain.n_segments + 1, 3)
+
+
+def start_configurations(model: BeadRodModel, indices: np.ndarray, seed: int, min_r_nm: float = 0.0,
+                         threads: int = 0) -> np.ndarray:
+    """Equilibrium start configurations of the runs: :func:`initial_configurations`, and with excluded volume
+    the exact phantom chains conditioned on no two non-adjacent segments closer than the hard-core diameter
+    (the equilibrium of hard segments, which the steep repulsion stands for): start i takes the first
+    overlap-free candidate among the indices i, i + 2^40, i + 2 * 2^40, ... (reproducible per index)."""
+    idx = np.ascontiguousarray(indices, dtype=np.uint64)
+    x = initial_configurations(model.chain, idx, seed, min_r_nm, threads)
+    D = model.excluded_volume_nm
+    if D <= 0:
+        return x
+    for k, i in enumerate(idx):
+        for attempt in range(1, 100_001):
+            if not _core.polyline_overlaps(np.ascontiguousarray(x[k]).ravel(), D):
+                break
+            cand = np.array([int(i) + (attempt << 40)], dtype=np.uint64)
+            x[k] = initial_configurations(model.chain, cand, seed, min_r_nm, 1)[0]
+        else:
+            raise ValueError(f"no overlap-free start among 1e5 phantom chains for excluded_volume_nm={D:g}")
+    return x
 
 
 @dataclass
@@ -488,7 +523,7 @@ def simulate(model: BeadRodModel, duration_us: float, *, n_trajectories: int = 4
     idx = np.arange(ntr, dtype=np.uint64)
     n = model.chain.n_segments
     if equilibrated_start:
-        x = initial_configurations(model.chain, idx, seed, 0.0, threads)
+        x = start_configurations(model, idx, seed, 0.0, threads)
     else:
         x = np.zeros((ntr, n + 1, 3))
         x[:, :, 2] = np.arange(n + 1) * model.chain.segment_nm

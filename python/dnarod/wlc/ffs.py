@@ -32,7 +32,7 @@ import numpy as np
 
 from dnarod import _core
 from dnarod import _validate as v
-from dnarod.wlc.bd import BeadRodModel, initial_configurations
+from dnarod.wlc.bd import BeadRodModel, start_configurations
 from dnarod.wlc.mc import closure_probability
 
 ProgressFn = Callable[[int, int], None]
@@ -187,7 +187,7 @@ def _ffs_once(model: BeadRodModel, a_reac_nm: float, *, interfaces_nm: Sequence[
         raise ValueError(f"interfaces_nm must decrease strictly and end at a_reac_nm = {a:g}, got {lam.tolist()}")
     steps = max(1, round(fl_us * 1000.0 / model.dt))
     idx = np.arange(ntr, dtype=np.uint64)
-    x0 = initial_configurations(model.chain, idx, seed, 0.0, threads)
+    x0 = start_configurations(model, idx, seed, 0.0, threads)
     keep = max(trials, 64)
     fl = model.integrate(model.kernel.ffs_flux, float(lam[0]), steps, keep, seed, idx, np.ascontiguousarray(x0), threads)
     crossings = np.asarray(fl["crossings"], dtype=float)

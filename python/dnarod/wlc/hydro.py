@@ -139,3 +139,15 @@ def constrained_kirkwood(configurations_nm: np.ndarray, radius_nm: float, viscos
         out.append(kT_pN_nm * (np.einsum("ia,mia->m", e, Me) - q) / (3 * n * n))
     d = np.concatenate(out)
     return Estimate(float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan"))
+
+
+def relative_diffusion(r_nm: np.ndarray, radius_nm: float, viscosity_pN_ns_per_nm2: float, kT_pN_nm: float) -> np.ndarray:
+    """Relative diffusion coefficient (nm^2/ns) along the line of centres of two RPY beads at distance r:
+    2 kT (1/(6 pi eta a) - M_par(r)), M_par = (1 - 2a^2/(3 r^2)) / (4 pi eta r) for r >= 2a and
+    (1 - 3r/(16a)) / (6 pi eta a) for r < 2a."""
+    r = np.asarray(r_nm, dtype=float)
+    a, eta = radius_nm, viscosity_pN_ns_per_nm2
+    s = 1.0 / (6.0 * math.pi * eta * a)
+    rs = np.maximum(r, 1e-300)
+    par = np.where(r >= 2 * a, (1 - 2 * a * a / (3 * rs * rs)) / (4 * math.pi * eta * rs), s * (1 - 3 * r / (16 * a)))
+    return 2.0 * kT_pN_nm * (s - par)

@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.wlc.bd import BeadRodModel, initial_configurations
+from dnarod.wlc.bd import BeadRodModel, start_configurations
+from dnarod.wlc.hydro import relative_diffusion
 from dnarod.wlc.mc import closure_probability, sample_direct
 from dnarod.wlc.runner import AppendLog, run_batches
 from dnarod.wlc.theory import sss_mfpt
@@ -97,6 +98,9 @@ class LoopingResult:
         if self.model.electrostatics is not None:
             out["ionic_strength_mM"] = self.model.electrostatics.ionic_strength_mM
             out["debye_length_nm"] = self.model.electrostatics.debye_length_nm
+        if self.model.hydrodynamics != "none":
+            out["hydrodynamics"] = self.model.hydrodynamics
+            out["bead_radius_nm"] = self.model.bead_radius_nm
         return out
 
 
@@ -127,7 +131,7 @@ def first_passage_batch(args: tuple) -> list[tuple[int, float, bool, float, int]
     """
     model, a, max_steps, seed, indices, threads, bridge = args
     idx = np.asarray(indices, dtype=np.uint64)
-    x0 = initial_configurations(model.chain, idx, seed, a, threads)
+    x0 = start_configurations(model, idx, seed, a, threads)
     d = model.integrate(model.kernel.first_passage, a, max_steps, seed, idx, np.ascontiguousarray(x0), threads, bridge)
     return [(int(i), float(s) * model.dt, bool(c), float(e), int(f))
             for i, s, c, e, f in zip(idx, d["steps"], d["censored"], d["max_bond_error"], d["fallbacks"])]
@@ -233,6 +237,8 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
     P(R < r) comes from the split-chain estimator up to R = a + 30 bins (where closures are rare) and from
     direct sampling beyond. The relative diffusion coefficient of the end beads is their short-time value
     2 kT / xi, so this theory is a lower bound of the kind SSS give for polymers (labelled as theory).
+    With RPY hydrodynamic interactions D_rel(R) = 2 kT (M_self - M_par(R)), M_par the component along R of
+    the end beads' pair mobility (:func:`dnarod.wlc.hydro.relative_diffusion`).
     """
     ch = model.chain
     a = model.reaction_radius(a_reac_nm)
@@ -264,4 +270,8 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
         edges, cdf = np.delete(edges, -2), np.delete(cdf, -2)
     cdf = cdf / cdf[-1]
     d_rel = 2.0 * model.bead_diffusion_nm2_per_ns
-    return sss_mfpt(edges, cdf, a, d_rel) * 1e-6
+    profile = None
+    if model.hydrodynamics == "rpy":
+        def profile(r: np.ndarray) -> np.ndarray:
+            return relative_diffusion(r, model.bead_radius_nm, model.eta, model.kT)
+    return sss_mfpt(edges, cdf, a, d_rel, profile) * 1e-6

@@ -7,6 +7,7 @@ about the previous tangent: <t_i . t_j> = a^|i-j| with a = <cos theta>.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -88,7 +89,8 @@ def j_factor_nM(p_within: float, radius_nm: float) -> float:
     return p_within / (4.0 * math.pi * a**3 / 3.0) * PER_NM3_TO_NANOMOLAR
 
 
-def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm2_per_ns: float) -> float:
+def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm2_per_ns: float,
+             d_rel_profile: Callable[[np.ndarray], np.ndarray] | None = None) -> float:
     """Szabo-Schulten-Schulten mean first-passage time (ns) to R = a from an equilibrium start with R > a.
 
     One-dimensional diffusion in R with the equilibrium radial density p(R), reflecting at the largest R
@@ -106,6 +108,10 @@ def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm
         Reaction radius; must equal the first edge.
     d_rel_nm2_per_ns : float
         Relative diffusion coefficient of the chain ends.
+    d_rel_profile : callable, optional
+        D_rel(R) in nm^2/ns (replaces the constant; evaluated at the interval midpoints), e.g. with
+        hydrodynamic interactions between the end beads. The formula becomes
+        tau = 1 / S(a) integral S^2 / (p D) dx.
 
     Returns
     -------
@@ -115,7 +121,7 @@ def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm
     r = np.asarray(r_edges_nm, dtype=float)
     F = np.asarray(cdf, dtype=float)
     a = v.positive("a_reac_nm", a_reac_nm, "nm")
-    D = v.positive("d_rel_nm2_per_ns", d_rel_nm2_per_ns, "nm^2/ns")
+    D0 = v.positive("d_rel_nm2_per_ns", d_rel_nm2_per_ns, "nm^2/ns")
     if r.ndim != 1 or r.shape != F.shape or len(r) < 2:
         raise ValueError("r_edges_nm and cdf must be 1D arrays of equal length >= 2")
     if abs(r[0] - a) > 1e-9 * max(a, 1.0):
@@ -131,5 +137,8 @@ def sss_mfpt(r_edges_nm: np.ndarray, cdf: np.ndarray, a_reac_nm: float, d_rel_nm
     s_right = total - F[1:]               # S at the right edge of each interval
     # S is linear inside an interval with constant density: integral of S^2 exactly
     s_left = s_right + mass
-    integral = np.sum(width * (s_left**2 + s_left * s_right + s_right**2) / 3.0 / p)
-    return float(integral / (D * (total - F[0])))
+    D = D0 if d_rel_profile is None else np.asarray(d_rel_profile(0.5 * (r[1:] + r[:-1])), dtype=float)
+    if np.any(~np.isfinite(D)) or np.any(D <= 0):
+        raise ValueError("d_rel_profile must be finite and positive on [a, Rmax]")
+    integral = np.sum(width * (s_left**2 + s_left * s_right + s_right**2) / 3.0 / (p * D))
+    return float(integral / (total - F[0]))

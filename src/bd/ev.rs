@@ -1,0 +1,121 @@
+//! Excluded volume between non-adjacent segments of the bead-rod chain: a steep smooth repulsion of the
+//! closest distance d between two segments (Weeks-Chandler-Andersen form),
+//!
+//!     U(d) = 4 eps [(sigma/d)^12 - (sigma/d)^6] + eps   for d < 2^(1/6) sigma,   0 beyond,
+//!
+//! with eps = kT. Its Barker-Henderson diameter d_BH = integral_0^rc (1 - exp(-U/kT)) dd is the hard-core
+//! diameter it stands for; `dnarod.wlc.bd` chooses sigma so that d_BH is the requested DNA diameter, and
+//! the pivot Monte Carlo with hard segments of that diameter is the reference. The force acts along the
+//! line of closest approach and is shared between a segment's beads with the weights (1 - s, s) of the
+//! closest point (the exact gradient of U(d(x)) wherever the closest points are unique).
+
+use crate::chain::dot;
+
+/// Steep repulsion between segments i, j with |i - j| >= 2 (energies in units of eps_kt kT).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExcludedVolume {
+    pub sigma: f64,
+    pub eps: f64,
+}
+
+/// Closest points of segments [p0, p1] and [q0, q1]: (s, t, p(s) - q(t)).
+pub fn closest_points(p0: &[f64; 3], p1: &[f64; 3], q0: &[f64; 3], q1: &[f64; 3]) -> (f64, f64, [f64; 3]) {
+    let d1 = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
+    let d2 = [q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]];
+    let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
+    let (a, e, f, c, bb) = (dot(&d1, &d1), dot(&d2, &d2), dot(&d2, &r), dot(&d1, &r), dot(&d1, &d2));
+    let denom = a * e - bb * bb;
+    let mut s = if denom > 1e-12 * a * e { ((bb * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+    let mut t = (bb * s + f) / e;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / a).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((bb - c) / a).clamp(0.0, 1.0);
+    }
+    (s, t, [r[0] + s * d1[0] - t * d2[0], r[1] + s * d1[1] - t * d2[1], r[2] + s * d1[2] - t * d2[2]])
+}
+
+impl ExcludedVolume {
+    fn cutoff(&self) -> f64 {
+        self.sigma * 2f64.powf(1.0 / 6.0)
+    }
+
+    /// U(d) / eps and -dU/dd / eps.
+    #[inline]
+    fn energy_force(&self, d: f64) -> (f64, f64) {
+        let x6 = (self.sigma / d).powi(6);
+        (4.0 * (x6 * x6 - x6) + 1.0, 24.0 * (2.0 * x6 * x6 - x6) / d)
+    }
+
+    /// Total energy (pN nm) and forces (pN, added to f) of the chain x at thermal energy kt.
+    pub fn add_forces(&self, x: &[[f64; 3]], kt: f64, f: &mut [[f64; 3]]) -> f64 {
+        let n = x.len() - 1;
+        let rc = self.cutoff();
+        let rc2 = rc * rc;
+        let mut e = 0.0;
+        for i in 0..n {
+            let mi = [(x[i][0] + x[i + 1][0]) * 0.5, (x[i][1] + x[i + 1][1]) * 0.5, (x[i][2] + x[i + 1][2]) * 0.5];
+            let li = dot(&sub(&x[i + 1], &x[i]), &sub(&x[i + 1], &x[i])).sqrt();
+            for j in i + 2..n {
+                // two points of the segments are at least |m_i - m_j| - (l_i + l_j)/2 apart
+                let mj = [(x[j][0] + x[j + 1][0]) * 0.5, (x[j][1] + x[j + 1][1]) * 0.5, (x[j][2] + x[j + 1][2]) * 0.5];
+                let lj = dot(&sub(&x[j + 1], &x[j]), &sub(&x[j + 1], &x[j])).sqrt();
+                let reach = rc + 0.5 * (li + lj);
+                let dm = sub(&mi, &mj);
+                if dot(&dm, &dm) > reach * reach {
+                    continue;
+                }
+                let (s, t, r) = closest_points(&x[i], &x[i + 1], &x[j], &x[j + 1]);
+                let d2 = dot(&r, &r);
+                if d2 >= rc2 {
+                    continue;
+                }
+                let d = d2.sqrt().max(1e-9);
+                let (u, fm) = self.energy_force(d);
+                e += u * self.eps * kt;
+                let scale = fm * self.eps * kt / d;
+                for a in 0..3 {
+                    let g = scale * r[a];
+                    f[i][a] += (1.0 - s) * g;
+                    f[i + 1][a] += s * g;
+                    f[j][a] -= (1.0 - t) * g;
+                    f[j + 1][a] -= t * g;
+                }
+            }
+        }
+        e
+    }
+}
+
+#[inline]
+fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forces_are_minus_the_gradient_of_the_energy() {
+        let ev = ExcludedVolume { sigma: 4.0, eps: 1.0 };
+        // a folded chain whose segments 0 and 3, 0 and 2 come close (crossing and end-point cases)
+        let x = vec![[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 9.0, 1.0], [2.0, 3.5, 2.0], [3.0, -2.0, 2.5]];
+        let mut f = vec![[0.0; 3]; 5];
+        let e0 = ev.add_forces(&x, 4.1, &mut f);
+        assert!(e0 > 0.0);
+        let fmax = f.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..5 {
+            for a in 0..3 {
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[k][a] += 1e-6;
+                xm[k][a] -= 1e-6;
+                let mut g = vec![[0.0; 3]; 5];
+                let fd = -(ev.add_forces(&xp, 4.1, &mut g) - ev.add_forces(&xm, 4.1, &mut g)) / 2e-6;
+                assert!((fd - f[k][a]).abs() < 1e-6 * fmax, "{k} {a}: {fd} vs {}", f[k][a]);
+            }
+        }
+    }
+}
