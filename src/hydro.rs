@@ -351,19 +351,24 @@ impl Lanczos {
                 }
             }
             let beta = self.w.iter().map(|v| v * v).sum::<f64>().sqrt();
-            self.estimate(k, d, znorm, y);
-            let ynorm = y[..d].iter().map(|v| v * v).sum::<f64>().sqrt();
-            if k > 1 {
-                let diff = y[..d].iter().zip(&self.y_prev).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt();
-                if diff <= self.tol * ynorm {
-                    return Some(k);
-                }
-            }
             // an invariant subspace: the estimate is exact
-            if beta <= 1e-14 * a.abs().max(1e-300) || k == d {
-                return Some(k);
+            let exact = beta <= 1e-14 * a.abs().max(1e-300) || k == d;
+            // the estimate (an eigen-decomposition of T_k) is formed every CHECK_EVERY iterations only: it
+            // costs O(k^3), more than the matrix-vector products for k ~ 30 at N ~ 100; the error control
+            // compares it with the previous estimate (CHECK_EVERY iterations earlier), which bounds the
+            // error of the earlier one for a geometrically converging sequence
+            const CHECK_EVERY: usize = 3;
+            if k % CHECK_EVERY == 0 || exact || k == kmax {
+                self.estimate(k, d, znorm, y);
+                let ynorm = y[..d].iter().map(|v| v * v).sum::<f64>().sqrt();
+                if k > CHECK_EVERY || exact {
+                    let diff = y[..d].iter().zip(&self.y_prev).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt();
+                    if diff <= self.tol * ynorm || exact {
+                        return Some(k);
+                    }
+                }
+                self.y_prev.copy_from_slice(&y[..d]);
             }
-            self.y_prev.copy_from_slice(&y[..d]);
             self.beta.push(beta);
             let inv = 1.0 / beta;
             let nw: Vec<f64> = self.w.iter().map(|v| v * inv).collect();

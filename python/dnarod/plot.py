@@ -109,7 +109,7 @@ def figure_5a(densities: Sequence[Mapping], inset: Mapping[float, Mapping[str, n
 
 
 def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: str | None = None,
-              ffs_rows: Sequence[Mapping] | None = None) -> Path:
+              ffs_rows: Sequence[Mapping] | None = None, hi_rows: Sequence[Mapping] | None = None) -> Path:
     """Figure 5b: tau_D against l / l_p with dispersion bars, and the SSS theory beside it.
 
     Parameters
@@ -120,6 +120,9 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
     ffs_rows : sequence of mappings, optional
         Forward-flux-sampling estimates (``length_lp``, ``a_reac_nm``, ``tau_mean_ms``, ``tau_stderr_ms``),
         drawn as open symbols with their standard errors.
+    hi_rows : sequence of mappings, optional
+        Brute-force estimates with hydrodynamic interactions (same keys), drawn as open symbols on dashed
+        lines with their standard errors, and their SSS theory dash-dotted.
     """
     fig, ax = plt.subplots(figsize=(6.5, 4.6))
     radii = sorted({float(r["a_reac_nm"]) for r in rows})
@@ -140,6 +143,15 @@ def figure_5b(rows: Sequence[Mapping], path: str | os.PathLike[str], *, title: s
             ax.errorbar([r["length_lp"] + 0.06 for r in fr], [r["tau_mean_ms"] for r in fr],
                         yerr=[r["tau_stderr_ms"] for r in fr], fmt=mk, mfc="white", ms=6, capsize=3, lw=1,
                         color=line[0].get_color(), label=f"FFS, a = {a:g} nm (bars: stderr)")
+        hr = sorted((r for r in (hi_rows or ()) if float(r["a_reac_nm"]) == a), key=lambda r: r["length_lp"])
+        if hr:
+            hx = [r["length_lp"] - 0.06 for r in hr]
+            ax.errorbar(hx, [r["tau_mean_ms"] for r in hr], yerr=[r["tau_stderr_ms"] for r in hr], fmt=mk + "--",
+                        mfc="white", ms=6, capsize=3, lw=1, color=line[0].get_color(),
+                        label=f"BD with RPY HI, a = {a:g} nm (bars: stderr)")
+            hth = [r.get("theory_sss_ms") for r in hr]
+            if all(t is not None and np.isfinite(t) for t in hth):
+                ax.plot(hx, hth, "-.x", color=line[0].get_color(), lw=1, ms=5, label=f"SSS theory with HI, a = {a:g} nm")
         th = [r.get("theory_sss_ms") for r in rs]
         if all(t is not None and np.isfinite(t) for t in th):
             ax.plot(x, th, ":", color=line[0].get_color(), lw=1.5, label=f"SSS theory, a = {a:g} nm")

@@ -7,6 +7,7 @@ report says so); the full run uses the sizes quoted in the report.
 
 from __future__ import annotations
 
+import math
 import platform
 import time
 from collections.abc import Callable
@@ -25,7 +26,7 @@ from dnarod.units import (ANGSTROM_NM, DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_N
                           DNA_STERIC_DIAMETER_NM)
 from dnarod.wlc import DiscreteWLC, r2_exact, sample_direct, sample_pivot
 from dnarod.wlc.bd import BeadRodModel, simulate
-from dnarod.wlc.looping import first_passage, sss_theory
+from dnarod.wlc.looping import closure_curve, first_passage, sss_theory
 from dnarod.wlc.mc import closure_scan
 
 TaskFn = Callable[[str, int], Callable[[int, int], None]]
@@ -121,13 +122,18 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
             wall[a] = wall.get(a, 0.0) + res.elapsed_s
-    png = plot.figure_5b(rows, out / "figure5b.png",
+    # with RPY hydrodynamic interactions: in the demo only l = 2 l_p at a = 10 nm with a few events at 1 ns
+    # (the full curve costs about 100x the freely draining one; docs/wlc_bd.md)
+    hi_rows = closure_curve([2.0] if quick else [1, 2, 3, 4, 5, 6], 10.0, 3 if quick else n_events,
+                            hydrodynamics="rpy", dt_ns=1.0 if quick else 0.5, seed=seed, threads=threads,
+                            output_dir=runs, task=task)
+    png = plot.figure_5b(rows, out / "figure5b.png", hi_rows=hi_rows,
                          title="Figure 5b: loop-closure time, l_p = 50 nm, b = 10 nm"
                          + (f" (QUICK: {n_events} events per point)" if quick else ""))
-    io.write_json(out / "figure5b.json", {"brute_force": rows})
+    io.write_json(out / "figure5b.json", {"brute_force": rows, "brute_force_rpy": hi_rows})
     five = [r for r in rows if r["a_reac_nm"] == 5.0]
     best = min(five, key=lambda r: r["tau_mean_ms"])
-    return {"figure": "5b", "png": str(png), "rows": rows, "events": n_events, "dt_ns": dt_ns,
+    return {"figure": "5b", "png": str(png), "rows": rows, "hi_rows": hi_rows, "events": n_events, "dt_ns": dt_ns,
             "brute_force_wall_s": {f"{a:g}": w for a, w in wall.items()},
             "brute_force_cpu_s": {f"{a:g}": c for a, c in cpu.items()},
             "elapsed_s": time.perf_counter() - t0, "fastest_length_lp_5nm": best["length_lp"],
@@ -161,6 +167,16 @@ def _report_5b(r: dict[str, Any]) -> str:
                      f"{row['tau_mean_ms']:.3g} | {row['tau_stderr_ms']:.2g} | {row['tau_std_ms']:.3g} | "
                      f"{row['tau_median_ms']:.3g} | {row['theory_sss_ms']:.3g} |")
     lines += [
+        "",
+        "With RPY hydrodynamic interactions (Ermak-McCammon, open symbols; SSS with D_rel(R) of the end beads):",
+        "",
+        "| a (nm) | l/l_p | events | tau_D HI (ms) | stderr | HI / freely draining | SSS HI (ms) |",
+        "|---|---|---|---|---|---|---|",
+        *[f"| {h['a_reac_nm']:g} | {h['length_lp']:g} | {h['events']} | {h['tau_mean_ms']:.3g} | {h['tau_stderr_ms']:.2g} | "
+          + (lambda fd: f"{h['tau_mean_ms'] / fd['tau_mean_ms']:.2f} ± "
+             f"{h['tau_mean_ms'] / fd['tau_mean_ms'] * math.hypot(h['tau_stderr_ms'] / h['tau_mean_ms'], fd['tau_stderr_ms'] / fd['tau_mean_ms']):.2f}")(
+              next(x for x in r["rows"] if x["a_reac_nm"] == h["a_reac_nm"] and x["length_lp"] == h["length_lp"]))
+          + f" | {h['theory_sss_ms']:.3g} |" for h in r.get("hi_rows", [])],
         "",
         "| claim (seed paper, section 4(c)) | dnarod |",
         "|---|---|",
@@ -199,6 +215,16 @@ def _report_5a(r: dict[str, Any]) -> str:
     lines += [
         "",
         "Paper's claims beside dnarod's numbers:",
+        "",
+        "With RPY hydrodynamic interactions (Ermak-McCammon, open symbols; SSS with D_rel(R) of the end beads):",
+        "",
+        "| a (nm) | l/l_p | events | tau_D HI (ms) | stderr | HI / freely draining | SSS HI (ms) |",
+        "|---|---|---|---|---|---|---|",
+        *[f"| {h['a_reac_nm']:g} | {h['length_lp']:g} | {h['events']} | {h['tau_mean_ms']:.3g} | {h['tau_stderr_ms']:.2g} | "
+          + (lambda fd: f"{h['tau_mean_ms'] / fd['tau_mean_ms']:.2f} ± "
+             f"{h['tau_mean_ms'] / fd['tau_mean_ms'] * math.hypot(h['tau_stderr_ms'] / h['tau_mean_ms'], fd['tau_stderr_ms'] / fd['tau_mean_ms']):.2f}")(
+              next(x for x in r["rows"] if x["a_reac_nm"] == h["a_reac_nm"] and x["length_lp"] == h["length_lp"]))
+          + f" | {h['theory_sss_ms']:.3g} |" for h in r.get("hi_rows", [])],
         "",
         "| claim (seed paper, section 4(c)) | dnarod |",
         "|---|---|",

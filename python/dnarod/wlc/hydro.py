@@ -28,7 +28,7 @@ from dnarod.stats import Estimate
 
 HYDRODYNAMICS = ("none", "rpy")
 NOISE_METHODS = ("auto", "cholesky", "lanczos")
-LANCZOS_FROM_BEADS = 120
+LANCZOS_FROM_BEADS = 50
 """``noise_method="auto"`` uses the Lanczos square root from this many beads on (the measured crossover with
 the Cholesky factor, benchmarks/bench_bd.py)."""
 

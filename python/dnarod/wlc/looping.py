@@ -275,3 +275,27 @@ def sss_theory(model: BeadRodModel, a_reac_nm: float, *, bin_nm: float | None = 
         def profile(r: np.ndarray) -> np.ndarray:
             return relative_diffusion(r, model.bead_radius_nm, model.eta, model.kT)
     return sss_mfpt(edges, cdf, a, d_rel, profile) * 1e-6
+
+
+def closure_curve(lengths_lp: list[float], a_reac_nm: float, events: int, *, hydrodynamics: str = "none",
+                  dt_ns: float | None = None, lp_nm: float = 50.0, segment_nm: float = 10.0,
+                  max_time_ms: float = 2000.0, theory: bool = True, seed: int = 0, threads: int = 0,
+                  output_dir: str | os.PathLike[str] | None = None,
+                  task: Callable[[str, int], ProgressFn] | None = None) -> list[dict[str, Any]]:
+    """tau_D against l/l_p at one reaction radius (Figure 5b rows): brute-force first passages (resumable
+    CSV per point under ``output_dir``) and, with ``theory``, the SSS estimate for the same mobility
+    (with RPY the relative diffusion D_rel(R) of the end beads). Each row is :meth:`LoopingResult.summary`
+    plus ``hydrodynamics``."""
+    from dnarod.wlc.chain import DiscreteWLC
+
+    rows = []
+    for L in lengths_lp:
+        model = BeadRodModel(DiscreteWLC(L * lp_nm, segment_nm, lp_nm), hydrodynamics=hydrodynamics, dt_ns=dt_ns)
+        out = None if output_dir is None else os.path.join(os.fspath(output_dir), f"{hydrodynamics}_l{L:g}_a{a_reac_nm:g}.csv")
+        prog = None if task is None else task(f"tau_D {hydrodynamics} l/l_p={L:g} a={a_reac_nm:g} nm", events)
+        res = first_passage(model, a_reac_nm, events, max_time_ms=max_time_ms, seed=seed, threads=threads, output=out,
+                            resume=out is not None, progress=prog)
+        if theory:
+            res.theory_sss_ms = sss_theory(model, a_reac_nm, seed=seed, threads=threads)
+        rows.append({**res.summary(), "hydrodynamics": hydrodynamics})
+    return rows
