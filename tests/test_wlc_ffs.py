@@ -56,3 +56,14 @@ def test_ffs_runs_and_checks_its_input():
         ffs_closure_time(m, 5.0, interfaces_nm=[20.0, 30.0, 5.0])
     with pytest.raises(ValueError, match="a_reac_nm must be < the contour length"):
         ffs_closure_time(m, 60.0)
+
+
+def test_ffs_replicas_take_the_error_bar_from_their_scatter():
+    r = ffs_closure_time(FLEXIBLE, A_NM, interfaces_nm=[15.0, 8.0], trials=200, min_successes=100,
+                         flux_trajectories=4, flux_time_us=5.0, replicas=4, seed=5)
+    k = 1.0 / np.array(r.extra["replica_tau_ms"])
+    assert r.extra["replicas"] == 4 and len(set(r.extra["replica_tau_ms"])) == 4  # independent streams
+    assert r.tau_ms == pytest.approx(1.0 / k.mean())
+    assert r.tau_stderr_ms == pytest.approx(r.tau_ms * k.std(ddof=1) / 2.0 / k.mean())
+    with pytest.raises(ValueError, match="replicas must be"):
+        ffs_closure_time(FLEXIBLE, A_NM, replicas=0)
