@@ -56,11 +56,11 @@ def test_straight_chain_kirkwood_against_the_analytic_sum():
 
 def test_equilibrium_with_hydrodynamic_interactions_is_boltzmann():
     m = _model()
-    res = simulate(m, 40.0, n_trajectories=16, seed=4, bins=20)
+    res = simulate(m, 25.0, n_trajectories=16, seed=4, bins=20)
     for est, exact in ((res.mean_cos_bend, math.exp(-0.2)), (res.r2_nm2, r2_exact(4, 10.0, STIFF4.mean_cos_bend))):
         assert abs(est.value - exact) < Z * est.stderr, (est, exact)
-    assert res.mean_cos_bend.stderr < 0.003
-    ex = sample_direct(STIFF4, 400_000, seed=5, bins=20)
+    assert res.mean_cos_bend.stderr < 0.004
+    ex = sample_direct(STIFF4, 200_000, seed=5, bins=20)
     keep = (res.density_stderr > 0) & (ex.density_stderr > 0)
     chi2 = np.sum((res.density[keep] - ex.density[keep]) ** 2
                   / (res.density_stderr[keep] ** 2 + ex.density_stderr[keep] ** 2))

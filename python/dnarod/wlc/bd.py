@@ -255,7 +255,8 @@ class BeadRodModel:
     @property
     def dt(self) -> float:
         """The time step in ns."""
-        base = DEFAULT_DT_EM_NS if self.scheme == "ermak-mccammon" else DEFAULT_DT_NS
+        # the steep excluded-volume repulsion needs the short step too (0.5 ns failed in the projection)
+        base = DEFAULT_DT_EM_NS if self.scheme == "ermak-mccammon" or self.excluded_volume_nm > 0 else DEFAULT_DT_NS
         return float(self.dt_ns) if self.dt_ns is not None else base * (self.chain.segment_nm / 10.0) ** 2
 
     @cached_property
