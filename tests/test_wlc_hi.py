@@ -101,3 +101,16 @@ def test_hydrodynamic_options_are_checked():
         BeadRodModel(STIFF4, hydrodynamics="oseen")
     assert BeadRodModel(STIFF4).scheme == "leimkuhler-matthews"
     assert BeadRodModel(STIFF4, hydrodynamics="rpy").scheme == "ermak-mccammon"
+
+
+def test_looping_with_hydrodynamics_is_reproducible_across_threads_and_pickling():
+    # what a Dask worker gets: the pickled model (kernel rebuilt there) must give the same first passages
+    import pickle
+
+    from dnarod.wlc.looping import first_passage
+
+    m = BeadRodModel(DiscreteWLC(50.0), hydrodynamics="rpy", dt_ns=0.5)
+    a = first_passage(m, 44.0, 4, seed=3, threads=1, max_time_ms=0.05)
+    b = first_passage(pickle.loads(pickle.dumps(m)), 44.0, 4, seed=3, threads=2, max_time_ms=0.05)
+    assert np.array_equal(a.times_ns, b.times_ns) and a.events >= 1
+    assert a.summary()["hydrodynamics"] == "rpy"
