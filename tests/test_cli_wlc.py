@@ -94,7 +94,10 @@ def test_wlc_equilibrium_bad_input_is_a_clear_error(tmp_path: Path, args, needle
 
 BD_KEYS = {"length_lp", "n_segments", "dt_ns", "duration_us", "mean_cos_bend", "mean_cos_bend_stderr", "r2_mean_nm2",
            "r2_stderr_nm2", "com_diffusion_nm2_per_ns", "com_diffusion_expected_nm2_per_ns", "max_bond_rel_error",
-           "elapsed_s"}
+           "elapsed_s",
+           # issue 14: the mobility and its expected COM diffusion, and the error of the measured one
+           "hydrodynamics", "bead_radius_nm", "viscosity_mPa_s", "temperature_K", "com_diffusion_kirkwood_nm2_per_ns",
+           "com_diffusion_stderr_nm2_per_ns", "scheme"}
 LOOP_KEYS = {"length_lp", "a_reac_nm", "events", "censored", "tau_mean_ms", "tau_stderr_ms", "tau_std_ms",
              "tau_median_ms", "dt_ns", "theory_sss_ms", "elapsed_s"}
 
