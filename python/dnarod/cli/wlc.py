@@ -93,15 +93,26 @@ def equilibrium_cmd(
     console.print(f"wrote {jpath}, {files['csv']}, {files['hdf5']}, {png}")
 
 
+_Hydrodynamics = typer.Option("none", "--hydrodynamics", help="none (freely draining, default) | rpy "
+                              "(Rotne-Prager-Yamakawa hydrodynamic interactions; Ermak-McCammon scheme).")
+_HydroRadius = typer.Option(None, "--hydro-radius-nm", help="RPY bead radius in nm (default: the straight chain "
+                            "has the cylinder's diffusion coefficient).")
+_Noise = typer.Option("auto", "--noise", help="RPY correlated noise: auto | cholesky | lanczos.")
+
+
 def _bead_rod_model(length_lp: float, lp_nm: float, segment_nm: float, law: str, stiffness: float | None,
                     temperature_K: float, viscosity: float, dt_ns: float | None, scheme: str, metric: bool,
-                    dh: DebyeHuckel | None):
+                    dh: DebyeHuckel | None, hydrodynamics: str = "none", hydro_radius_nm: float | None = None,
+                    noise: str = "auto"):
     """The bead-rod BD model of a chain of ``length_lp`` persistence lengths, from the command's options."""
     from dnarod.wlc import DiscreteWLC
     from dnarod.wlc.bd import BeadRodModel
 
     chain = opt.check_chain(DiscreteWLC(length_lp * lp_nm, segment_nm, lp_nm, law, stiffness))
-    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=scheme, metric=metric, electrostatics=dh)
+    # --scheme's default names the freely draining scheme; with RPY the model picks Ermak-McCammon
+    sch = None if hydrodynamics == "rpy" and scheme == "leimkuhler-matthews" else scheme
+    return BeadRodModel(chain, temperature_K, viscosity, dt_ns=dt_ns, scheme=sch, metric=metric, electrostatics=dh,
+                        hydrodynamics=hydrodynamics, hydro_radius_nm=hydro_radius_nm, noise_method=noise)
 
 
 _BdJson = opt.json_option("bd_summary.json")
@@ -125,6 +136,9 @@ def bd_cmd(
     ionic_strength_mM: opt.IonicStrengthMM = None,
     charge_model: opt.ChargeModel = "manning",
     charge_e_per_nm: opt.ChargeEPerNm = None,
+    hydrodynamics: str = _Hydrodynamics,
+    hydro_radius_nm: float | None = _HydroRadius,
+    noise: str = _Noise,
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: opt.Threads = 0,
     trajectory: Path | None = typer.Option(None, "--trajectory", help="Write every trajectory as H5MD (HDF5) here "
@@ -143,7 +157,7 @@ def bd_cmd(
     with user_errors(), progress_bar(progress) as task:
         dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
         model = _bead_rod_model(length_lp, lp_nm, segment_nm, law, stiffness, temperature_K, viscosity, dt_ns, scheme,
-                                metric, dh)
+                                metric, dh, hydrodynamics, hydro_radius_nm, noise)
         # the frames give the time-averaged energies of an electrostatic run
         keep = keep or dh is not None
         try:
@@ -182,7 +196,7 @@ def bd_cmd(
     mc = model.chain.mean_cos_bend
     console.print(f"<cos theta> = {res.mean_cos_bend.value:.5f} ± {res.mean_cos_bend.stderr:.5f} (exact {mc:.5f}); "
                   f"D_com = {res.com_diffusion_nm2_per_ns.value:.5g} ± {res.com_diffusion_nm2_per_ns.stderr:.2g} "
-                  f"(exact {model.com_diffusion_expected_nm2_per_ns:.5g}) nm^2/ns; max bond error "
+                  f"(expected {model.com_diffusion_expected_nm2_per_ns:.5g}) nm^2/ns; max bond error "
                   f"{res.max_bond_rel_error:.1e}")
     console.print(f"wrote {jpath}")
 
@@ -197,8 +211,10 @@ def looping_cmd(
     a_reac_nm: list[str] = typer.Option(["5"], "--a-reac-nm", help="Reaction radius/radii in nm."),
     events: int = typer.Option(200, "--events", help="Trajectories (first passages) per length and radius; "
                                "with --method ffs, trials per interface."),
-    method: str = typer.Option("brute", "--method", help="brute (first passages) | ffs (forward flux sampling, "
-                               "for rare closures; mean only)."),
+    method: str = typer.Option("brute", "--method", help="Estimator of the JSON and the figure: brute (first "
+                               "passages) | ffs (forward flux sampling, for rare closures; mean only)."),
+    replicas: int = typer.Option(4, "--replicas", help="--method ffs: independent FFS replicas; the error bar is "
+                                 "their scatter (1: the binomial error of one run, too small)."),
     dt_ns: opt.DtNs = None,
     max_time_ms: float = typer.Option(1000.0, "--max-time-ms", help="Censoring time per trajectory in ms."),
     bridge: bool = typer.Option(True, "--bridge/--no-bridge", help="Count closures between steps by the "
@@ -213,6 +229,9 @@ def looping_cmd(
     charge_model: opt.ChargeModel = "manning",
     charge_e_per_nm: opt.ChargeEPerNm = None,
     theory: bool = typer.Option(True, "--theory/--no-theory", help="Also compute the SSS theory."),
+    hydrodynamics: str = _Hydrodynamics,
+    hydro_radius_nm: float | None = _HydroRadius,
+    noise: str = _Noise,
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same times on any machine)."),
     threads: opt.Threads = 0,
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread trajectories over."),
@@ -234,8 +253,8 @@ def looping_cmd(
     radii = float_list("--a-reac-nm", a_reac_nm, unit="nm")
     with user_errors():  # every length and radius checked before the first trajectory runs
         dh = opt.electrostatics(ionic_strength_mM, charge_model, charge_e_per_nm, temperature_K)
-        models = [_bead_rod_model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True, dh)
-                  for L in lengths]
+        models = [_bead_rod_model(L, lp_nm, segment_nm, law, None, temperature_K, viscosity, dt_ns, scheme, True, dh,
+                                  hydrodynamics, hydro_radius_nm, noise) for L in lengths]
         for model in models:
             model.check_step()
             for a in radii:
@@ -262,6 +281,7 @@ def looping_cmd(
                     try:
                         if method == "ffs":
                             ffs = ffs_closure_time(model, a, trials=events, seed=seed, threads=threads, bridge=bridge,
+                                                   replicas=replicas,
                                                    progress=task(f"FFS l/l_p={L:g} a={a:g} nm", 1))
                             ffs.extra["theory_sss_ms"] = th
                             io.write_json(out / f"ffs_l{L:g}_a{a:g}.json", ffs.details())
