@@ -203,3 +203,68 @@ def test_rod_solve_cli_with_sterics(tmp_path, rod_loop_toml):
     # no contact: the same loop as without sterics
     assert st["energy_kT"] == pytest.approx(out[0]["energy_kT"], rel=1e-9)
     assert st["link_turns"] == pytest.approx(out[0]["link_turns"], abs=1e-8)
+
+
+def test_rod_solve_sterics_table_with_a_sphere(tmp_path, rod_loop_toml):
+    """The [sterics] table of a rod config: a sphere pressed 0.3 nm into the loop's far point is pushed out
+    (a contact, clearance -> 0 from below) and bad keys are named."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    cfg = tmp_path / "loop.toml"
+    cfg.write_text(rod_loop_toml)
+    run = CliRunner().invoke
+    assert run(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "p")]).exit_code == 0
+    xyz = np.loadtxt(tmp_path / "p" / "solution.csv", delimiter=",", skiprows=2)[:, 1:4]
+    mid = 0.5 * (xyz[0] + xyz[-1])
+    i = np.argmax(np.linalg.norm(xyz - mid, axis=1))
+    n = (xyz[i] - mid) / np.linalg.norm(xyz[i] - mid)
+    c = xyz[i] + n * (1.0 + D / 2 - 0.3)
+    cfg.write_text(rod_loop_toml + f"[sterics]\nstiffnesses = [1e2, 1e3, 1e4]\nspheres = [{{centre_nm = "
+                   f"[{c[0]}, {c[1]}, {c[2]}], radius_nm = 1.0, label = \"ball\"}}]\n")
+    js = tmp_path / "s.json"
+    res = run(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "s"), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    st = json.loads(js.read_text())
+    (ct,) = st["contacts"]
+    assert ct["obstacle"] == "ball" and ct["force_pN"] > 0.5 and ct["s2_nm"] is None
+    assert -0.1 < st["protein_clearance_nm"] < 0                     # pushed out to a soft-contact penetration
+    cfg.write_text(rod_loop_toml + "[sterics]\nstifness = 1.0\n")
+    res = run(app, ["rod", "solve", str(cfg), "--out", str(tmp_path / "b")])
+    assert res.exit_code != 0 and "keys ['stifness']" in res.output and "stage 0" not in res.output
+
+
+def test_two_straight_rods_pressed_by_an_end_force():
+    """A straight cantilever pressed by a force near its tip onto a crossing DNA rod right under it: the contact
+    carries the applied load (the rod stays straight in the hard limit, so the clamp carries nothing)."""
+    from dnarod.rod.model import DistributedForce
+
+    p, _ = _cantilever()
+    L, P, w = 10.0, 1.0, 0.15
+    s0 = L - 0.9
+
+    def f(s, r):
+        g = np.exp(-0.5 * ((s - s0) / w) ** 2) / (np.sqrt(2 * np.pi) * w)
+        return np.column_stack([0 * s, 0 * s, -P * g])
+
+    push = DistributedForce(f, lambda s, r: np.zeros((len(s), 3, len(s), 3)), name="end force")
+    push.jacobian_factors = lambda s, r: (np.zeros((len(s), 3, 3)), np.zeros((3, len(s), 3)))
+    other = Obstacle((s0, -10, -D), (s0, 10, -D), D / 2, "lower rod")
+    opts = SolverOptions(nodes=129, min_nodes=129, adapt=False)
+    start = solve(with_sterics(p.with_model(external_force=push), obstacles=[other], stiffness=1e3), None, opts)
+    sols = solve_with_sterics(start.problem, start, (1e3, 1e4, 1e5, 1e6), options=opts)
+    err = []
+    for s in sols:
+        (c,) = contact_report(s)["contacts"]
+        F = np.array(c["force_vector_pN"])
+        applied = np.trapezoid(f(s.s_nm, s.r_nm)[:, 2], s.s_nm)
+        assert applied == pytest.approx(-P, rel=1e-6)
+        err.append(abs(F[2] + applied) / P)
+        # the whole rod: contact + applied + clamp reaction = 0 (force balance of the collocation)
+        assert np.abs(F + [0, 0, applied] - s.force_pN[0]).max() < 1e-6 * P
+    err = np.array(err)
+    # the clamp's share falls with the penetration, ~ k^(-2/5): 0.030, 0.012, 0.0049, 0.0018 (measured)
+    assert err[-1] < 2.5e-3 and np.all(err[1:] / err[:-1] < 0.5), err

@@ -144,7 +144,7 @@ def electrostatic_stage(cfg: dict[str, Any]) -> tuple[LoadStage | None, DebyeHuc
 @app.command("solve")
 def solve_cmd(
     config: Path = typer.Argument(..., help="TOML file: [model], [initial], [bc], [[continuation]], [solver], "
-                                            "[electrostatics]."),
+                                            "[electrostatics], [sterics]."),
     out: Path = typer.Option(Path("results/rod"), "--out", help="Output directory (HDF5, CSV, PDB, PNG)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/summary.json)."),
     ionic_strength_mM: float | None = typer.Option(
@@ -154,7 +154,8 @@ def solve_cmd(
         None, "--charge-model", help="DNA charge: manning (default, 1/xi of the bare charge), bare, stigter "
                                      "(Stigter 1977 effective charge, salt dependent) or user (charge_e_per_nm "
                                      "in [electrostatics])."),
-    sterics: bool = typer.Option(False, "--sterics", help="Last stage: steric self-contact (docs/sterics.md)."),
+    sterics: bool = typer.Option(False, "--sterics", help="Last stage: steric self-contact (docs/sterics.md); "
+                                                           "the [sterics] table sets obstacles and stiffnesses."),
 ) -> None:
     """A general rod problem with a continuation schedule (see docs/rod_cli.md for the file format)."""
     t0 = time.perf_counter()
@@ -174,15 +175,25 @@ def solve_cmd(
                                      "ionic_strength_mM)")
             cfg = {**cfg, "electrostatics": etab}
         load, dh = electrostatic_stage(cfg)
+        if cfg.get("sterics") is not None:
+            from dnarod.sterics.config import sterics_from_table
+
+            sterics_from_table(cfg["sterics"], config.parent)      # bad keys fail before the solve
         try:
             sol, report = run_config(cfg, progress=lambda k, p: console.print(f"stage {k}: {p} done"), load=load)
         except (ConvergenceError, RuntimeError) as exc:
             fail(str(exc))
+        # --sterics, or a [sterics] table (enabled = false turns it off): a last stage after the schedule
+        stab = cfg.get("sterics")
+        sterics = sterics or (stab is not None and bool(stab.get("enabled", True)))
         if sterics:
-            from dnarod.sterics import contact_report, load_energies_kT, solve_with_sterics
+            from dnarod.sterics import contact_report, load_energies_kT, solve_with_sterics, with_sterics
+            from dnarod.sterics.config import sterics_from_table
 
+            load, ks = sterics_from_table({**(stab or {}), "enabled": True}, config.parent,
+                                          sol.problem.model.length_nm if sol.problem.closed else None)
             try:
-                sol = solve_with_sterics(sol.problem, sol)[-1]
+                sol = solve_with_sterics(with_sterics(sol.problem, load), sol, ks)[-1]
             except (ConvergenceError, RuntimeError) as exc:
                 fail(str(exc))
     s = sol.summary()

@@ -19,7 +19,7 @@ from dnarod.lac.frames import CITATION
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops, follow_family
 from dnarod.rod.solution import RodSolution
-from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_energies_kT, solve_with_sterics,
+from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_energies_kT, solve_with_sterics, with_sterics,
                             sterics_of)
 from dnarod.structure.rebuild import RodBasePairs, frames_on_rod, write_atomic_pdb
 from dnarod.units import DNA_RISE_NM
@@ -179,6 +179,42 @@ def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callab
     return sol
 
 
+SOFT_CONTACT_STIFFNESS = 1.0e2
+"""Stiffness (pN/nm^4) of the soft contact a length step falls back to when the stiff one fails (see :func:`_grow`)."""
+
+
+def _grow(sol: RodSolution, n: int, sterics: bool) -> RodSolution:
+    """The loop one bp longer (``n`` bp), by continuation in the rod length from ``sol``.
+
+    Quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets Newton jump
+    to another linking-number class (the rod may pass through itself), measured. With sterics, a contact
+    event (a new contact, or one sliding at 1e6 pN/nm^4) can stall the natural steps: the step is then taken
+    with a soft contact (:data:`SOFT_CONTACT_STIFFNESS`, whose force grows smoothly as the rod approaches) and
+    the stiffness is continued back to the hard limit at the new length (:func:`solve_with_sterics`).
+    """
+    what = f"loop length {n - 1} -> {n} bp"
+
+    def fam(q):
+        return lambda p: q.with_model(length_nm=p)
+
+    L0, L1 = sol.problem.model.length_nm, n * DNA_RISE_NM
+    try:
+        return follow_family(fam(sol.problem), sol, L0, L1, what, step=0.25 * DNA_RISE_NM)
+    except ConvergenceError:
+        st = sterics_of(sol.problem) if sterics else None
+        if st is None or st.stiffness <= SOFT_CONTACT_STIFFNESS:
+            raise
+    soft_pr = with_sterics(sol.problem, st.with_stiffness(SOFT_CONTACT_STIFFNESS))
+    soft = solve(soft_pr, sol)
+    soft = follow_family(fam(soft_pr), soft, L0, L1, what + " (soft contact)", step=0.25 * DNA_RISE_NM)
+    ks = [k for k in DEFAULT_STIFFNESS_SEQUENCE if k > SOFT_CONTACT_STIFFNESS]
+    if st.stiffness not in ks:
+        ks = [k for k in ks if k < st.stiffness] + [st.stiffness]
+    out = solve_with_sterics(soft.problem, soft, ks)[-1]
+    out.diagnostics["soft_contact_step"] = True
+    return out
+
+
 def electrostatic_part_kT(solution: RodSolution) -> float:
     """The electrostatic load's energy (kT) on a loop whose load may be combined with the steric one."""
     return load_energies_kT(solution)["electrostatic"]
@@ -212,9 +248,10 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
         if n > a:
             # quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets
             # Newton jump to another linking-number class (the rod may pass through itself), measured
-            sol = follow_family(lambda p, q=sol.problem: q.with_model(length_nm=p), sol, sol.problem.model.length_nm,
-                          n * DNA_RISE_NM, f"loop length {n - 1} -> {n} bp", step=0.25 * DNA_RISE_NM)
+            sol = _grow(sol, n, sterics)
         rep = loop_report(sol)
+        if sterics:
+            rows_extra = {"soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False))}
         if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
             # the equilibrium branch passes through itself (the rod model has no self-contact): beyond this
             # length the loop of this topology does not exist as a continuation of the 76-bp loop
@@ -228,7 +265,8 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
                                                              "writhe_turns", "link_turns", "open_link_turns",
                                                              "min_self_distance_nm", "self_overlap", "stable")}})
         if sterics:
-            rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT", "within_tolerance")})
+            rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT", "within_tolerance",
+                                                 "protein_clearance_nm")}, **rows_extra)
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])

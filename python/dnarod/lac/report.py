@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dnarod import _validate as V
-from dnarod.rod import SolverOptions, solve
+from dnarod.rod import ConvergenceError, SolverOptions, solve
 from dnarod.rod.stability import stability as rod_stability
 from dnarod.lac.frames import OPERATOR_CENTROIDS_A, TETRAMER_CENTROID_A
 from dnarod.rod.solution import RodSolution
@@ -85,7 +85,10 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
     dict
         The stability result, with ``mesh_nodes`` (the mesh it was computed on).
     """
-    if solution.problem is None or solution.problem.model.external_force is None:
+    ef = None if solution.problem is None else solution.problem.model.external_force
+    if ef is None or ef is sterics_of(solution.problem):
+        # no load, or the steric load alone: its Jacobian is sparse (the contact points only), so the adapted
+        # mesh costs no more than without it, and a coarse uniform mesh would not resolve a stiff contact
         st = solution.check_stability()
         return {**st, "mesh_nodes": solution.nodes} if st is not None else st
     n = V.integer("nodes_loaded", nodes_loaded, 17, 4000)
@@ -97,7 +100,11 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
         # linear interpolation of the adapted solution: Newton on the coarse mesh removes the O(h^2) error
         return np.array([np.interp(s, s_nm, Y[i]) for i in range(Y.shape[0])])
 
-    coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
+    try:
+        coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
+    except ConvergenceError:
+        # a stiff steric contact beside the electrostatics is not resolved on the coarse mesh: the adapted one
+        return {**solution.check_stability(), "mesh_nodes": solution.nodes}
     return {**rod_stability(coarse), "mesh_nodes": n}
 
 

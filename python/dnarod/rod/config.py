@@ -3,7 +3,9 @@
 :func:`build_model` turns the [model] table into a :class:`~dnarod.rod.model.RodModel`; :func:`run_config`
 solves the exact ring, then runs the [[continuation]] schedule (move the end to the [bc] clamps, twist it,
 change model parameters) and returns the last solution with its report. A distributed load that needs
-more than this room (the electrostatics) is passed in as a :class:`LoadStage` by the caller.
+more than this room (the electrostatics) is passed in as a :class:`LoadStage` by the caller. The
+``[sterics]`` table is read by the caller too (:func:`dnarod.sterics.config.sterics_from_table`), as a last
+stage after the schedule.
 """
 
 from __future__ import annotations

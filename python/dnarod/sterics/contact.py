@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
 from dnarod.electrostatics.quadrature import charge_grid, hat_overlaps, node_weights, unsmoothing_matrix
+from dnarod.sterics.protein import SphereCloud
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 __all__ = ["Obstacle", "StericForce", "steric_force", "DEFAULT_CONTACT_SPACING_NM", "DEFAULT_STIFFNESS"]
@@ -179,6 +180,15 @@ class StericForce:
                 blocks += [(I, I, B), (I, J, -B), (J, I, -B), (J, J, B)]
         obst = []
         for n, o in enumerate(self.obstacles):
+            if isinstance(o, SphereCloud):
+                term = self._cloud_terms(o, g, x, jacobian)
+                if term is not None:
+                    U += term[0]
+                    np.add.at(F, term[1], term[2])
+                    obst.append((n, term[1], term[2], term[3]))
+                    if jacobian:
+                        blocks.append((term[1], term[1], term[4]))
+                continue
             a = o.radius_nm + D / 2
             d, Pi = o.closest(x)
             r = np.linalg.norm(d, axis=1)
@@ -192,13 +202,36 @@ class StericForce:
             U += float(np.sum(cc * u))
             fo = (cc * gg)[:, None] * d[on]
             np.add.at(F, on, fo)
-            obst.append((n, on, fo))
+            obst.append((n, on, fo, r[on] - o.radius_nm))
             if jacobian:
                 dd = d[on]
                 B = ((cc * gg)[:, None, None] * Pi[on]
                      + (cc * dg / r[on])[:, None, None] * dd[:, :, None] * dd[:, None, :])
                 blocks.append((on, on, B))
         return {"U": U, "F": F, "I": I, "J": J, "pair_f": pair_f, "obstacle": obst, "blocks": blocks, "K": K}
+
+    def _cloud_terms(self, o: SphereCloud, g: dict, x: Array, jacobian: bool) -> tuple | None:
+        """Energy, touching points, their forces (summed over spheres), axis-to-surface distances and 3x3
+        Jacobian blocks of a sphere cloud (None without overlap)."""
+        D, k = self.diameter_nm, self.stiffness
+        i, j, d = o.overlaps(x, g["sigma"], D / 2)
+        if not len(i):
+            return None
+        r = np.linalg.norm(d, axis=1)
+        if np.any(r == 0):
+            raise ValueError(f"rod point at a sphere centre of {o.label!r}: the contact normal is undefined")
+        u, gg, dg = _kernel(r, o.radii_nm[j] + D / 2, k)
+        cc = g["c"][i] * D
+        on, inv = np.unique(i, return_inverse=True)
+        fo = np.zeros((len(on), 3))
+        np.add.at(fo, inv, (cc * gg)[:, None] * d)
+        gap = np.full(len(on), np.inf)
+        np.minimum.at(gap, inv, r - o.radii_nm[j])
+        B = None
+        if jacobian:
+            B = np.zeros((len(on), 3, 3))
+            np.add.at(B, inv, (cc * gg)[:, None, None] * np.eye(3) + (cc * dg / r)[:, None, None] * d[:, :, None] * d[:, None, :])
+        return float(np.sum(cc * u)), on, fo, gap, B
 
     def _evaluate(self, s_nm: Array, r_nm: Array, jacobian: bool = False) -> tuple[dict, dict]:
         s = np.asarray(s_nm, dtype=float)
@@ -294,12 +327,14 @@ class StericForce:
             return None
         g = self._geometry(np.asarray(s_nm, dtype=float))
         x = np.asarray(g["P"] @ np.asarray(r_nm, dtype=float))
-        return float(min(np.linalg.norm(o.closest(x)[0], axis=1).min() - o.radius_nm - self.diameter_nm / 2
+        return float(min(o.clearance_nm(x, g["sigma"], self.diameter_nm / 2) if isinstance(o, SphereCloud) else
+                         np.linalg.norm(o.closest(x)[0], axis=1).min() - o.radius_nm - self.diameter_nm / 2
                          for o in self.obstacles))
 
     def contacts(self, s_nm: Array, r_nm: Array) -> list[dict[str, Any]]:
         """Contacts as clusters of touching pairs: ``s1_nm``, ``s2_nm`` (closest pair; ``obstacle`` label for
-        an obstacle contact), ``s1_centroid_nm`` / ``s2_centroid_nm`` (force-weighted), ``distance_nm``,
+        an obstacle contact), ``s1_centroid_nm`` / ``s2_centroid_nm`` (force-weighted), ``distance_nm`` (axis to axis for
+        the rod itself, axis to the obstacle's surface for an obstacle),
         ``force_pN`` (|resultant| on the s1 side) and ``force_vector_pN`` (pN, lab frame)."""
         g, t = self._evaluate(s_nm, r_nm)
         sig = g["sigma"]
@@ -326,16 +361,19 @@ class StericForce:
                             "s2_centroid_nm": float(fn @ sig[J[sel]] / fn.sum()),
                             "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
                             "force_vector_pN": F.tolist()})
-        for n, on, fo in t["obstacle"]:
+        for n, on_all, fo_all, d_all in t["obstacle"]:
             o = self.obstacles[n]
-            d = np.linalg.norm(o.closest(x[on])[0], axis=1)
-            b = np.argmin(d)
-            F = fo.sum(axis=0)
-            fn = np.linalg.norm(fo, axis=1)
-            out.append({"s1_nm": float(sig[on[b]]), "s2_nm": None, "obstacle": o.label,
-                        "s1_centroid_nm": float(fn @ sig[on] / fn.sum()),
-                        "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
-                        "force_vector_pN": F.tolist()})
+            # one contact per run of touching points along the rod (gaps of more than two grid steps split)
+            cuts = np.nonzero(np.diff(on_all) > 2)[0] + 1
+            for part in np.split(np.arange(len(on_all)), cuts):
+                on, fo, d = on_all[part], fo_all[part], d_all[part]
+                b = np.argmin(d)
+                F = fo.sum(axis=0)
+                fn = np.linalg.norm(fo, axis=1)
+                out.append({"s1_nm": float(sig[on[b]]), "s2_nm": None, "obstacle": o.label,
+                            "s1_centroid_nm": float(fn @ sig[on] / fn.sum()),
+                            "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
+                            "force_vector_pN": F.tolist()})
         return out
 
 
@@ -354,8 +392,9 @@ def steric_force(*, diameter_nm: float = DNA_STERIC_DIAMETER_NM, stiffness: floa
         Arclength exclusion b (nm): points closer along the rod are never in contact; default 3 D.
     spacing_nm : float
         Contact-grid spacing (nm), at most D / 4.
-    obstacles : sequence of Obstacle
-        Fixed capsules and spheres (rod points stay D/2 outside them).
+    obstacles : sequence of Obstacle or SphereCloud
+        Fixed capsules and spheres, and sphere clouds (a protein's residues,
+        :func:`dnarod.sterics.protein.residue_spheres`): rod points stay D/2 outside them.
     self_contact : bool
         Include the self-contact (False: obstacles only).
     period_nm : float, optional
@@ -378,8 +417,8 @@ def steric_force(*, diameter_nm: float = DNA_STERIC_DIAMETER_NM, stiffness: floa
                          f"contacts), got {exclude_nm!r}")
     obs = tuple(obstacles)
     for o in obs:
-        if not isinstance(o, Obstacle):
-            raise TypeError(f"obstacles must be Obstacle instances, got {type(o).__name__}")
+        if not isinstance(o, (Obstacle, SphereCloud)):
+            raise TypeError(f"obstacles must be Obstacle or SphereCloud instances, got {type(o).__name__}")
     if period_nm is not None:
         V.positive("period_nm", period_nm, "nm")
     return StericForce(diameter_nm=D, stiffness=float(stiffness), exclude_nm=b, spacing_nm=h, obstacles=obs,
