@@ -28,6 +28,9 @@ def _lac_errors() -> Iterator[None]:
 app = typer.Typer(help="The 76-bp lac repressor DNA loop: U and O solutions, anisotropy, CAP, loop length "
                        f"(energies in kT at {DEFAULT_TEMPERATURE_K:g} K, lengths in nm).", no_args_is_help=True)
 
+PROTEIN_HELP = ("LacA model PDB (not shipped, GPL): with --sterics the repressor's and operators' volumes are "
+                "obstacles (residue spheres); with --cap-pdb also CAP's gap to the repressor.")
+CAP_HELP = "1CGP PDB: with --cap, CAP's volume placed on the loop and its clearances checked (cap_volume in the JSON)."
 MEAN_HELP = "Bending split (mean of A1, A2 kept at kT 50 nm): harmonic or arithmetic."
 
 SOLVE_KEYS = ("loop", "length_bp", "anisotropy", "bending_split", "ionic_strength_mM", "cap", "energy_total_kT",
@@ -49,6 +52,8 @@ def solve_cmd(
     phosphate_pdb: Path | None = typer.Option(None, "--phosphate-pdb", help="LacA model PDB (not shipped, GPL): "
                                               "adds the bound operators' phosphates to the electrostatics."),
     sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact of the 2-nm duplex (docs/sterics.md)."),
+    protein_pdb: Path | None = typer.Option(None, "--protein-pdb", help=PROTEIN_HELP),
+    cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help=CAP_HELP),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
@@ -56,13 +61,20 @@ def solve_cmd(
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
                               cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,
-                              sterics=sterics, progress=lambda m: console.print(m))
+                              sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,
+                              progress=lambda m: console.print(m))
     if ionic_strength_mM is not None and phosphate_pdb is None:
         console.print("note: without --phosphate-pdb only the loop's self-interaction is included (the LacA "
                       "model with the operators' phosphates is GPL-3.0 and not shipped)")
     data = {k: rep[k] for k in SOLVE_KEYS}
     if sterics:
         data.update({k: rep[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm")})
+    if "cap_volume" in rep:
+        data["cap_volume"] = rep["cap_volume"]
+        cv = rep["cap_volume"]
+        console.print(f"CAP volume: gap to the loop {cv['cap_to_loop_nm']:.2f} nm, to the repressor "
+                      + ("-" if cv["cap_to_repressor_nm"] is None else f"{cv['cap_to_repressor_nm']:.2f} nm")
+                      + f": {'fits' if cv['cap_sterically_possible'] else 'does NOT fit (sterically impossible)'}")
     data["details"] = rep["details"]
     console.print(f"{rep['loop']} loop, {rep['length_bp']} bp: E = {rep['energy_total_kT']:.3f} kT, "
                   f"Tw = {rep['twist_turns']:.3f}, Wr = {rep['writhe_turns']:.3f}, Lk = {rep['link_turns']:.3f}, "
@@ -90,14 +102,19 @@ def scan_cmd(
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2."),
     mean: str = typer.Option("harmonic", "--mean", help=MEAN_HELP),
     sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact at every length (docs/sterics.md)."),
+    protein_pdb: Path | None = typer.Option(None, "--protein-pdb", help=PROTEIN_HELP),
+    cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help=CAP_HELP),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
 ) -> None:
     """Elastic energy versus loop length (Figure 4c) with fixed clamps; reports the optimal length."""
     with _lac_errors():
         res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
-                          sterics=sterics, progress=lambda m: console.print(m))
+                          sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,
+                          progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
+    if res.get("cap_possible_bp") is not None:
+        console.print(f"CAP's volume fits at {res['cap_possible_bp'] or 'no length'} bp")
     if res["self_overlap_bp"]:
         fe = res["optimal_feasible_length_bp"]
         console.print(f"the loop passes through itself (d_min < {DNA_STERIC_DIAMETER_NM:g} nm, sterically impossible) at "

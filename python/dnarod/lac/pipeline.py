@@ -18,6 +18,7 @@ from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_B
 from dnarod.lac.frames import CITATION
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops, follow_family
+from dnarod.lac.volume import cap_clearance, repressor_volume
 from dnarod.rod.solution import RodSolution
 from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_energies_kT, solve_with_sterics, with_sterics,
                             sterics_of)
@@ -86,7 +87,7 @@ def add_cap(solution: RodSolution, *, stiffening: float = DEFAULT_STIFFENING, st
 def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: float = 4.0,
                ionic_strength_mM: float | None = None, cap: bool = False, case: int = DEFAULT_CASE,
                convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-               phosphate_pdb: Any = None, sterics: bool = False,
+               phosphate_pdb: Any = None, sterics: bool = False, protein_pdb: Any = None, cap_pdb: Any = None,
                progress: Callable[[str], None] | None = None) -> tuple[RodSolution, dict[str, Any]]:
     """One lac loop through the whole pipeline; returns ``(solution, report)``.
 
@@ -111,7 +112,14 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     sterics : bool
         Last stage: the steric self-contact of the 2-nm duplex (:func:`add_sterics`), continued in its
         stiffness to :data:`dnarod.sterics.DEFAULT_STIFFNESS_SEQUENCE`'s last value; the report gains
-        ``d_min_nm``, ``contacts`` and ``protein_clearance_nm`` (None: no protein volume yet).
+        ``d_min_nm``, ``contacts`` and ``protein_clearance_nm`` (None without ``protein_pdb``).
+    protein_pdb : path, optional
+        The LacA model (not shipped): with ``sterics``, the repressor's and the bound operators' volumes are
+        obstacles of the loop (:func:`dnarod.lac.volume.repressor_volume`); with ``cap_pdb`` also the gap
+        between CAP and the repressor is reported.
+    cap_pdb : path, optional
+        1CGP: with ``cap``, CAP's volume is placed on the solved loop and its clearances reported
+        (``cap_volume``: :func:`dnarod.lac.volume.cap_clearance`, a check, not a load).
 
     Returns
     -------
@@ -136,8 +144,11 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     if ionic_strength_mM is not None:
         chain = [float(ionic_strength_mM)] if ionic_strength_mM >= 100.0 else [100.0, float(ionic_strength_mM)]
         _, sol, e_el = add_electrostatics(sol, chain, phosphate_pdb=phosphate_pdb, progress=progress)[-1]
+    if cap_pdb is not None and not cap:
+        raise ValueError("cap_pdb needs cap=True (CAP's volume sits on the CAP site)")
     if sterics:
-        sol = add_sterics(sol, progress=progress)
+        sol = add_sterics(sol, progress=progress,
+                          obstacles=() if protein_pdb is None else repressor_volume(protein_pdb))
         if ionic_strength_mM is not None:
             # the electrostatic energy of the loop as it is now (the contact moved it)
             e_el = electrostatic_part_kT(sol)
@@ -155,6 +166,8 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
                                     "end_torques_pN_nm")})
     if sterics:
         out.update({k: rep[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm", "contact_energy_kT")})
+    if cap_pdb is not None:
+        out["cap_volume"] = cap_clearance(sol, cap_pdb, protein_pdb)
     out["elapsed_s"] = time.perf_counter() - t0
     out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "phosphates": phosphate_pdb is not None, "rod_length_nm": length_bp * DNA_RISE_NM,
                       "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
@@ -162,17 +175,18 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
     return sol, out
 
 
-def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callable[[str], None] | None = None
-                ) -> RodSolution:
+def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callable[[str], None] | None = None,
+                obstacles: Any = ()) -> RodSolution:
     """Stage (f): the steric self-contact (:mod:`dnarod.sterics`) on a loop, continued in its stiffness.
 
     Any load already on the loop (electrostatics) stays. The contact tolerance is the last stiffness's
-    penetration (docs/sterics.md: 0.011 nm for the U + CAP loop at 76 bp at 1e6 pN/nm^4).
+    penetration (docs/sterics.md: 0.011 nm for the U + CAP loop at 76 bp at 1e6 pN/nm^4). ``obstacles``: fixed
+    volumes (the repressor's, :func:`dnarod.lac.volume.repressor_volume`).
     """
     if sterics_of(solution.problem) is not None:
         return solution
     ks = DEFAULT_STIFFNESS_SEQUENCE if stiffnesses is None else stiffnesses
-    sol = solve_with_sterics(solution.problem, solution, ks)[-1]
+    sol = solve_with_sterics(solution.problem, solution, ks, obstacles=list(obstacles))[-1]
     if progress:
         c = contact_report(sol)
         progress(f"(f) sterics: d_min {c['d_min_nm']:.3f} nm, {len(c['contacts'])} contact(s)")
@@ -188,9 +202,10 @@ def _grow(sol: RodSolution, n: int, sterics: bool) -> RodSolution:
 
     Quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets Newton jump
     to another linking-number class (the rod may pass through itself), measured. With sterics, a contact
-    event (a new contact, or one sliding at 1e6 pN/nm^4) can stall the natural steps: the step is then taken
-    with a soft contact (:data:`SOFT_CONTACT_STIFFNESS`, whose force grows smoothly as the rod approaches) and
-    the stiffness is continued back to the hard limit at the new length (:func:`solve_with_sterics`).
+    event (a new contact, or one sliding at 1e6 pN/nm^4) can stall the natural steps: the stiffness is then
+    continued down to a soft contact (:data:`SOFT_CONTACT_STIFFNESS`, whose force grows smoothly as the rod
+    approaches) at the old length, the step taken there, and the stiffness continued back to the hard limit at
+    the new length (:func:`solve_with_sterics`); the row says ``soft_contact_step``.
     """
     what = f"loop length {n - 1} -> {n} bp"
 
@@ -204,8 +219,13 @@ def _grow(sol: RodSolution, n: int, sterics: bool) -> RodSolution:
         st = sterics_of(sol.problem) if sterics else None
         if st is None or st.stiffness <= SOFT_CONTACT_STIFFNESS:
             raise
-    soft_pr = with_sterics(sol.problem, st.with_stiffness(SOFT_CONTACT_STIFFNESS))
-    soft = solve(soft_pr, sol)
+    # down the stiffness sequence at the old length (half-decade steps from a converged state), so that the
+    # penetration grows gradually, then the length step with the soft contact, then back up at the new length
+    soft = sol
+    for k in sorted({SOFT_CONTACT_STIFFNESS, *(k for k in DEFAULT_STIFFNESS_SEQUENCE
+                                               if SOFT_CONTACT_STIFFNESS < k < st.stiffness)}, reverse=True):
+        soft_pr = with_sterics(sol.problem, st.with_stiffness(k))
+        soft = solve(soft_pr, soft)
     soft = follow_family(fam(soft_pr), soft, L0, L1, what + " (soft contact)", step=0.25 * DNA_RISE_NM)
     ks = [k for k in DEFAULT_STIFFNESS_SEQUENCE if k > SOFT_CONTACT_STIFFNESS]
     if st.stiffness not in ks:
@@ -222,7 +242,8 @@ def electrostatic_part_kT(solution: RodSolution) -> float:
 
 def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOOP_BP, stop_bp: int = 90, anisotropy: float = 4.0,
                 case: int = DEFAULT_CASE, convention: str = "extend", mean: str = "harmonic", cap_side: str = "start",
-                sterics: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                sterics: bool = False, protein_pdb: Any = None, cap_pdb: Any = None,
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Elastic energy versus loop length (Figure 4c): the clamps stay fixed and the rod grows by whole steps.
 
     The loop at ``start_bp`` comes from the pipeline (with the CAP added there if ``cap``); each next length is
@@ -233,14 +254,16 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
     (None if every length overlaps).
 
     With ``sterics`` the loop carries the steric self-contact (:func:`add_sterics`) at every length: the branch
-    develops contact instead of passing through itself, and each row reports ``d_min_nm`` and ``contacts``.
+    develops contact instead of passing through itself, and each row reports ``d_min_nm`` and ``contacts``;
+    ``protein_pdb`` adds the repressor's volume, ``cap_pdb`` the CAP-volume check of every row (``cap_volume``,
+    and ``cap_possible_bp``: the lengths where CAP fits), as in :func:`solve_loop`.
     """
     loop = _check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     t0 = time.perf_counter()
     sol, _ = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=cap, case=case, convention=convention, mean=mean,
-                        cap_side=cap_side, sterics=sterics)
+                        cap_side=cap_side, sterics=sterics, protein_pdb=protein_pdb)
     rows = []
     prev_lk = None
     stopped: dict[str, Any] | None = None
@@ -267,6 +290,8 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
         if sterics:
             rows[-1].update({k: rep[k] for k in ("d_min_nm", "contacts", "contact_energy_kT", "within_tolerance",
                                                  "protein_clearance_nm")}, **rows_extra)
+        if cap_pdb is not None:
+            rows[-1]["cap_volume"] = cap_clearance(sol, cap_pdb, protein_pdb)
         if progress:
             progress(f"{loop} {n} bp: {rep['energy_elastic_kT']:.2f} kT")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])
@@ -275,7 +300,9 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
     ok = [r for r in rows if not r["self_overlap"]]
     best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
     return {"loop": loop, "cap": bool(cap), "anisotropy": float(anisotropy), "bending_split": mean, "rows": rows,
-            "sterics": bool(sterics),
+            "sterics": bool(sterics), "protein_volume": protein_pdb is not None,
+            "cap_possible_bp": None if cap_pdb is None else [r["length_bp"] for r in rows
+                                                              if r["cap_volume"]["cap_sterically_possible"]],
             "stopped": stopped,
             "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
             "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],

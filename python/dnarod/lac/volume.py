@@ -1,0 +1,117 @@
+"""The proteins' volumes around the lac loop: the repressor (LacA model) and CAP (1CGP) as residue spheres.
+
+* :func:`repressor_volume`: the tetramer's residues (chains A-D) and the bound operators' nucleotides (chains
+  E-H) of the LacA model as two fixed :class:`dnarod.sterics.protein.SphereCloud` obstacles, in the model frame
+  the loop is solved in. The rod points within :data:`LAC_FOOTPRINT_NM` of either clamp do not feel them: the
+  loop leaves the operator duplex there (measured on the 76-bp U and O loops, with and without CAP: the
+  operator nucleotides' spheres reach 1.2 nm, the protein's 0.7 nm into the loop from each end, and every gap
+  beyond 1.5 nm is positive).
+* :func:`cap_volume`: CAP's residues (1CGP chains A, B) placed on a loop: 1CGP's base-pair origins are
+  superposed on the loop's pairs they stand for (1CGP bp k = loop bp k - 2, CAP counted from the start clamp,
+  :mod:`dnarod.lac.cap`). CAP moves with the loop, so it is not a fixed obstacle of the solve:
+  :func:`cap_clearance` checks, on a solved loop, the gap between CAP and the rest of the loop (outside CAP's own
+  footprint, 1CGP bp 1-30) and between CAP and the repressor.
+
+Neither structure is shipped (LacA is GPL-3.0; 1CGP is used from the reference folder): the functions take paths.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dnarod import _validate as V
+from dnarod.sterics.protein import SphereCloud, residue_spheres
+from dnarod.structure.rebuild import frames_on_rod
+from dnarod.units import DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
+
+__all__ = ["LAC_FOOTPRINT_NM", "CAP_FOOTPRINT_BP", "repressor_volume", "cap_placement", "cap_volume", "cap_clearance",
+           "cloud_gap_nm"]
+
+LAC_FOOTPRINT_NM = 1.5
+"""Rod arclength (nm, ~4.4 bp) at each clamp that does not feel the repressor's volume (module notes)."""
+CAP_FOOTPRINT_BP = 30
+"""Base pairs of 1CGP's DNA: the loop pairs CAP binds (loop bp -1..28 from the start clamp) are its footprint."""
+_CGP_PROTEIN = ("A", "B")
+
+
+def repressor_volume(structure_pdb: Any, *, footprint_nm: float = LAC_FOOTPRINT_NM) -> list[SphereCloud]:
+    """The repressor tetramer (chains A-D) and the bound operators (E-H) of the LacA model as residue spheres.
+
+    Parameters
+    ----------
+    structure_pdb : path
+        The LacA model (not shipped).
+    footprint_nm : float
+        Rod arclength at each end that does not feel these volumes (nm, >= 0).
+    """
+    e = V.nonnegative("footprint_nm", footprint_nm, "nm")
+    return [residue_spheres(structure_pdb, ("A", "B", "C", "D"), label="repressor", exclude_ends_nm=(e, e)),
+            residue_spheres(structure_pdb, ("E", "F", "G", "H"), label="operator DNA", exclude_ends_nm=(e, e))]
+
+
+def cap_placement(solution: Any, cgp_pdb: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    """The rigid motion x -> G x + t (Angstrom) putting 1CGP onto a loop: the least-squares superposition
+    (Kabsch) of 1CGP's base-pair origins 3..30 on the loop's pairs 1..28 (CAP counted from the start clamp;
+    1CGP bp k is loop bp k - 2). Returns ``(G, t_A, rms_A)``: the mimic imposes the kinks only, so the loop's
+    flanks deviate from the crystal's (rms 3-6 A measured on the 76-bp U and O loops)."""
+    from dnarod.structure.pdbio import read_duplexes
+
+    dup = read_duplexes(cgp_pdb)[0]
+    n = round(solution.s_nm[-1] / DNA_RISE_NM) + 1
+    d1, d2, d3 = solution.frames
+    bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, "A" * n)
+    k = np.arange(3, min(len(dup.pairs), n + 2) + 1)
+    X, Y = dup.origins[k - 1], bp.origin_A[k - 3]
+    cx, cy = X.mean(axis=0), Y.mean(axis=0)
+    U_, _, Vt = np.linalg.svd((X - cx).T @ (Y - cy))
+    dfix = np.sign(np.linalg.det(Vt.T @ U_.T))
+    G = Vt.T @ np.diag([1.0, 1.0, dfix]) @ U_.T
+    t = cy - G @ cx
+    rms = float(np.sqrt(np.mean(np.sum((X @ G.T + t - Y) ** 2, axis=1))))
+    return G, t, rms
+
+
+def cap_volume(solution: Any, cgp_pdb: Any) -> SphereCloud:
+    """CAP's residues (1CGP chains A, B) placed on a loop at its CAP site (:func:`cap_placement`), as residue
+    spheres. The cloud's ``exclude_ends_nm`` leaves out the loop points of CAP's own footprint (the first
+    :data:`CAP_FOOTPRINT_BP` - 2 pairs from the start clamp), so its clearance is that of the rest of the loop.
+    """
+    G, t, _ = cap_placement(solution, cgp_pdb)
+    foot = (CAP_FOOTPRINT_BP - 2) * DNA_RISE_NM
+    return residue_spheres(cgp_pdb, _CGP_PROTEIN, label="CAP", rotation=G, origin_A=t, exclude_ends_nm=(foot, 0.0))
+
+
+def cloud_gap_nm(a: SphereCloud, b: SphereCloud) -> float:
+    """Smallest surface gap (nm) between two sphere clouds (negative: they overlap)."""
+    dist, j = cKDTree(b.centres_nm).query(a.centres_nm, k=min(32, len(b)))
+    dist, j = dist.reshape(len(a), -1), j.reshape(len(a), -1)
+    gap = dist - a.radii_nm[:, None] - b.radii_nm[j]
+    return float(gap.min())
+
+
+def cap_clearance(solution: Any, cgp_pdb: Any, structure_pdb: Any = None) -> dict[str, Any]:
+    """CAP's volume on a solved loop: ``cap_to_loop_nm`` (gap between the rest of the loop's 2-nm tube and
+    CAP's residue spheres), ``cap_to_loop_s_nm`` (where), ``cap_to_repressor_nm`` / ``cap_to_operator_dna_nm``
+    (gaps to the LacA model's volumes; None without ``structure_pdb``) and ``cap_sterically_possible`` (all
+    gaps >= -0.1 nm: the residue spheres' margin, :data:`dnarod.sterics.protein.ATOM_RADIUS_NM`, is larger)."""
+    cap = cap_volume(solution, cgp_pdb)
+    rms = cap_placement(solution, cgp_pdb)[2]
+    s = np.arange(cap.exclude_ends_nm[0], solution.s_nm[-1], 0.1)
+    r, _ = solution.at(s)
+    dist, j = cap._tree.query(r, k=16)
+    g = (dist - cap.radii_nm[j]).min(axis=1) - DNA_STERIC_DIAMETER_NM / 2
+    out: dict[str, Any] = {"cap_to_loop_nm": float(g.min()), "cap_to_loop_s_nm": float(s[np.argmin(g)]),
+                           "cap_centroid_nm": cap.centres_nm.mean(axis=0).tolist(), "cap_placement_rms_A": rms,
+                           "cap_to_repressor_nm": None, "cap_to_operator_dna_nm": None}
+    if structure_pdb is not None:
+        prot, dna = repressor_volume(structure_pdb)
+        out["cap_to_repressor_nm"] = cloud_gap_nm(cap, prot)
+        out["cap_to_operator_dna_nm"] = cloud_gap_nm(cap, dna)
+    gaps = [v for k, v in out.items() if k in ("cap_to_loop_nm", "cap_to_repressor_nm", "cap_to_operator_dna_nm")
+            and v is not None]
+    out["cap_sterically_possible"] = bool(min(gaps) >= -0.1)
+    return out
+
