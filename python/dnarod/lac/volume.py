@@ -101,8 +101,7 @@ def cap_clearance(solution: Any, cgp_pdb: Any, structure_pdb: Any = None) -> dic
     rms = cap_placement(solution, cgp_pdb)[2]
     s = np.arange(cap.exclude_ends_nm[0], solution.s_nm[-1], 0.1)
     r, _ = solution.at(s)
-    dist, j = cap._tree.query(r, k=16)
-    g = (dist - cap.radii_nm[j]).min(axis=1) - DNA_STERIC_DIAMETER_NM / 2
+    g = cap.surface_distance_nm(r) - DNA_STERIC_DIAMETER_NM / 2
     out: dict[str, Any] = {"cap_to_loop_nm": float(g.min()), "cap_to_loop_s_nm": float(s[np.argmin(g)]),
                            "cap_centroid_nm": cap.centres_nm.mean(axis=0).tolist(), "cap_placement_rms_A": rms,
                            "cap_to_repressor_nm": None, "cap_to_operator_dna_nm": None}

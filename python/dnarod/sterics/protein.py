@@ -86,10 +86,16 @@ class SphereCloud:
         idx = self._window(sigma)
         if not len(idx):
             return float("inf")
-        k = min(32, len(self))
-        dist, j = self._tree.query(x[idx], k=k)
-        dist, j = dist.reshape(len(idx), k), j.reshape(len(idx), k)
-        return float(np.min(dist - self.radii_nm[j]) - half_width_nm)
+        return float(self.surface_distance_nm(x[idx]).min() - half_width_nm)
+
+    def surface_distance_nm(self, x: Array, k: int = 32) -> Array:
+        """Distance (nm) of each point to the nearest sphere surface (negative inside), from its ``k`` nearest
+        centres (radii vary far less than that reach)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 3)
+        k = min(int(k), len(self))
+        dist, j = self._tree.query(x, k=k)
+        dist, j = dist.reshape(len(x), k), j.reshape(len(x), k)
+        return np.min(dist - self.radii_nm[j], axis=1)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (not the coordinates)."""
