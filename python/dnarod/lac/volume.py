@@ -17,6 +17,8 @@ Neither structure is shipped (LacA is GPL-3.0; 1CGP is used from the reference f
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,7 +27,7 @@ from scipy.spatial import cKDTree
 from dnarod import _validate as V
 from dnarod.sterics.protein import SphereCloud, residue_spheres
 from dnarod.structure.rebuild import frames_on_rod
-from dnarod.units import DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
+from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["LAC_FOOTPRINT_NM", "CAP_FOOTPRINT_BP", "repressor_volume", "cap_placement", "cap_volume", "cap_clearance",
            "cloud_gap_nm"]
@@ -35,6 +37,19 @@ LAC_FOOTPRINT_NM = 1.5
 CAP_FOOTPRINT_BP = 30
 """Base pairs of 1CGP's DNA: the loop pairs CAP binds (loop bp -1..28 from the start clamp) are its footprint."""
 _CGP_PROTEIN = ("A", "B")
+
+
+@functools.lru_cache(maxsize=8)
+def _spheres(path: str, mtime: float, chains: tuple[str, ...], label: str, ends: tuple[float, float]) -> SphereCloud:
+    return residue_spheres(path, chains, label=label, exclude_ends_nm=ends)
+
+
+def _cloud(path: Any, chains: tuple[str, ...], label: str, ends: tuple[float, float]) -> SphereCloud:
+    """Residue spheres of a file, read once per file version (a scan checks every row)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"structure file {str(p)!r} does not exist (give a PDB or mmCIF file)")
+    return _spheres(str(p.resolve()), p.stat().st_mtime, chains, label, ends)
 
 
 def repressor_volume(structure_pdb: Any, *, footprint_nm: float = LAC_FOOTPRINT_NM) -> list[SphereCloud]:
@@ -48,8 +63,15 @@ def repressor_volume(structure_pdb: Any, *, footprint_nm: float = LAC_FOOTPRINT_
         Rod arclength at each end that does not feel these volumes (nm, >= 0).
     """
     e = V.nonnegative("footprint_nm", footprint_nm, "nm")
-    return [residue_spheres(structure_pdb, ("A", "B", "C", "D"), label="repressor", exclude_ends_nm=(e, e)),
-            residue_spheres(structure_pdb, ("E", "F", "G", "H"), label="operator DNA", exclude_ends_nm=(e, e))]
+    return [_cloud(structure_pdb, ("A", "B", "C", "D"), "repressor", (e, e)),
+            _cloud(structure_pdb, ("E", "F", "G", "H"), "operator DNA", (e, e))]
+
+
+@functools.lru_cache(maxsize=4)
+def _duplex(path: str) -> Any:
+    from dnarod.structure.pdbio import read_duplexes
+
+    return read_duplexes(path)[0]
 
 
 def cap_placement(solution: Any, cgp_pdb: Any) -> tuple[np.ndarray, np.ndarray, float]:
@@ -57,9 +79,7 @@ def cap_placement(solution: Any, cgp_pdb: Any) -> tuple[np.ndarray, np.ndarray, 
     (Kabsch) of 1CGP's base-pair origins 3..30 on the loop's pairs 1..28 (CAP counted from the start clamp;
     1CGP bp k is loop bp k - 2). Returns ``(G, t_A, rms_A)``: the mimic imposes the kinks only, so the loop's
     flanks deviate from the crystal's (rms 3-6 A measured on the 76-bp U and O loops)."""
-    from dnarod.structure.pdbio import read_duplexes
-
-    dup = read_duplexes(cgp_pdb)[0]
+    dup = _duplex(str(Path(cgp_pdb).resolve()))
     n = round(solution.s_nm[-1] / DNA_RISE_NM) + 1
     d1, d2, d3 = solution.frames
     bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, "A" * n)
@@ -81,7 +101,8 @@ def cap_volume(solution: Any, cgp_pdb: Any) -> SphereCloud:
     """
     G, t, _ = cap_placement(solution, cgp_pdb)
     foot = (CAP_FOOTPRINT_BP - 2) * DNA_RISE_NM
-    return residue_spheres(cgp_pdb, _CGP_PROTEIN, label="CAP", rotation=G, origin_A=t, exclude_ends_nm=(foot, 0.0))
+    c = _cloud(cgp_pdb, _CGP_PROTEIN, "CAP", (foot, 0.0))
+    return SphereCloud((c.centres_nm / ANGSTROM_NM @ G.T + t) * ANGSTROM_NM, c.radii_nm, "CAP", (foot, 0.0))
 
 
 def cloud_gap_nm(a: SphereCloud, b: SphereCloud) -> float:
@@ -98,7 +119,7 @@ def cap_clearance(solution: Any, cgp_pdb: Any, structure_pdb: Any = None) -> dic
     (gaps to the LacA model's volumes; None without ``structure_pdb``) and ``cap_sterically_possible`` (all
     gaps >= -0.1 nm: the residue spheres' margin, :data:`dnarod.sterics.protein.ATOM_RADIUS_NM`, is larger)."""
     cap = cap_volume(solution, cgp_pdb)
-    rms = cap_placement(solution, cgp_pdb)[2]
+    rms = cap_placement(solution, cgp_pdb)[2]            # cached file reads: two placements cost ~10 ms
     s = np.arange(cap.exclude_ends_nm[0], solution.s_nm[-1], 0.1)
     r, _ = solution.at(s)
     g = cap.surface_distance_nm(r) - DNA_STERIC_DIAMETER_NM / 2
