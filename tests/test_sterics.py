@@ -129,7 +129,9 @@ def lac_sphere():
     n = (r[i] - mid) / np.linalg.norm(r[i] - mid)
     R = 2.0
     sphere = Obstacle.sphere(r[i] + n * (R + D / 2 - 0.5), R)        # 0.5 nm into the loop's apex
-    return sol, solve_with_sterics(sol.problem, sol, stiffnesses=(1e1, 1e2, 1e3), obstacles=[sphere])
+    # every member of the sequence solved to the full Newton tolerance (the balance is checked on each)
+    return sol, solve_with_sterics(sol.problem, sol, stiffnesses=(1e1, 1e2, 1e3), obstacles=[sphere],
+                                   intermediate_newton_tol=0.0)
 
 
 def test_loop_against_a_sphere_balances_forces_and_torques(lac_sphere):

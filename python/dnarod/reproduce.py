@@ -260,8 +260,13 @@ def figure_3(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
 def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
     """Figure 4: CAP in the U and O loops (strength 0 -> 1), steric check, and E(loop length) (Figure 4c)."""
     upd = task("Fig 4 CAP and loop length", 1)
-    # the neighbouring linking-number classes (the helical-phasing check of the O + CAP curve): full run only
-    r = figure4_data(quick=quick, phasing=not quick)
+    # the neighbouring linking-number classes (the helical-phasing check of the O + CAP curve): full run only;
+    # sterics (issue 15): the 76-bp loops with steric exclusion, the repressor's and CAP's volumes when the
+    # reference structures are found (not shipped), the scans with sterics in the full run only
+    ref = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures"
+    laca, cgp = ref / "lacR_tetramer_model_LacA.pdb", ref / "1cgp.pdb"
+    r = figure4_data(quick=quick, phasing=not quick, sterics_scans=not quick,
+                     protein_pdb=laca if laca.is_file() else None, cap_pdb=cgp if cgp.is_file() else None)
     upd(1, 1)
     curves = {k: v["rows"] for k, v in r["scans"].items()}
     files = [plot.lac_length_scan(curves, out / "figure4c_length.png", title="Figure 4c: elastic energy vs loop length")]
@@ -359,6 +364,7 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
         lines.append(f"| {k}, CAP from the end clamp | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | "
                      f"{c['outside_cap_kT']:.2f} | {c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | "
                      f"{_steric_word(c)} | - |")
+    lines += _report_sterics(r4)
     lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed; x in figure4c_length.png: the loop passes "
               "through itself):", ""]
     for k, s in r4["scans"].items():
@@ -461,14 +467,49 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
                                   "penetrating rod)")
               + (_other_side_note(r4["cap_side_end"]) if r4.get("cap_side_end") else
                  "; docs/lac.md gives the other operator assignment") + " |",
-              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | {_o_cap_claim(sO, sOc, loc, ph)} | "
-              f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')}"
+              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | {_o_cap_claim(sO, sOc, loc, ph)}{_cap_fit_note(sOc)} | "
+              + (f"the CAP volume check agrees: CAP fits only at {sOc['cap_possible_bp']} bp; the energy: " if
+                 sOc.get("cap_possible_bp") and min(sOc["cap_possible_bp"]) >= 81 and max(sOc["cap_possible_bp"]) <= 87 else "")
+              + f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')}"
               f"{'; the second descent of the O + CAP curve is not a second accommodation length but the loop folding onto itself (helical phasing puts the next minimum in the next linking-number class)' if ph else ''} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
               f"{sUc['optimal_length_bp']} bp{_overlap_note(sUc)} | "
               f"{'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'}"
               f"{'' if not sUc['self_overlap_bp'] else ' for plain U; U + CAP passes through itself from ' + str(min(sUc['self_overlap_bp'])) + ' bp, so its optimum is not a DNA loop'} |", ""]
     return "\n".join(lines) + "\n"
+
+
+def _report_sterics(r4: dict[str, Any]) -> list[str]:
+    """The 76-bp loops with and without steric exclusion, and (full run) the length scans with it (issue 15)."""
+    st = r4.get("sterics") or {}
+    lines = ["", "With steric exclusion (docs/sterics.md: 2-nm duplex, penalty to 1e6 pN/nm^4; repressor volume "
+             f"{'on' if st and next(iter(st.values()))['protein_volume'] else 'off (LacA model not found)'}; CAP's "
+             "volume = 1CGP superposed on the CAP site, checked, not a load):", "", "| loop | E plain (kT) | d_min plain "
+             "(nm) | E with sterics | d_min | contact force (pN) | protein clearance (nm) | CAP gap loop / repressor "
+             "(nm) | Lk |", "|---|---|---|---|---|---|---|---|---|"] if st else []
+    f2 = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    for k, x in st.items():
+        cv = x.get("cap_volume") or {}
+        lines.append(f"| {k} | {x['energy_plain_kT']:.2f} | {x['min_self_distance_plain_nm']:.2f} | {x['energy_elastic_kT']:.2f} | "
+                     f"{x['d_min_nm']:.3f} | {x['contact_force_pN']:.1f} | {f2(x['protein_clearance_nm'])} | "
+                     f"{f2(cv.get('cap_to_loop_nm'))} / {f2(cv.get('cap_to_repressor_nm'))} | {x['link_turns']:.4f} |")
+    for k, sc in (r4.get("sterics_scans") or {}).items():
+        rows = sc["rows"]
+        lines.append(f"- scan {k} with sterics ({rows[0]['length_bp']}..{rows[-1]['length_bp']} bp): optimum "
+                     f"{sc['optimal_length_bp']} bp ({sc['optimal_energy_kT']:.2f} kT); in contact at "
+                     f"{[r['length_bp'] for r in rows if r['contacts']] or 'no length'} bp" + _cap_fit_note(sc)
+                     + (f"; stopped: {sc['stopped']['reason']}" if sc.get("stopped") else ""))
+    return lines
+
+
+def _cap_fit_note(scan: dict[str, Any]) -> str:
+    ok, rows = scan.get("cap_possible_bp"), scan["rows"]
+    if ok is None:
+        return ""
+    g = rows[0]["cap_volume"]["cap_to_repressor_nm"]
+    return (f"; CAP's volume (1CGP superposed on the loop's CAP site) fits at {ok or 'no length'} bp of "
+            f"{rows[0]['length_bp']}..{rows[-1]['length_bp']}"
+            + (f" (at {rows[0]['length_bp']} bp it overlaps the repressor by {-g:.2f} nm)" if g is not None and g < 0 else ""))
 
 
 def _other_side_note(ce: dict[str, Any]) -> str:

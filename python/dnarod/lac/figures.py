@@ -14,7 +14,8 @@ import numpy as np
 from dnarod.lac.cap import CAP_DYAD_AFTER_LOOP_BP, cap_energy_split_kT, cap_segment_nm
 from dnarod.lac.ends import PAPER_LOOP_BP, lac_ends
 from dnarod.lac.frames import CITATION, OPERATOR_CENTROIDS_A, PROTEIN_CHAIN_CENTROIDS_A
-from dnarod.lac.pipeline import add_cap, scan_length
+from dnarod.lac.pipeline import add_cap, add_sterics, scan_length
+from dnarod.lac.volume import cap_clearance, repressor_volume
 from dnarod.lac.report import loop_report
 from dnarod.lac.stages import add_electrostatics, elastic_loops
 from dnarod.lac.sterics import DNA_RADIUS_NM
@@ -22,7 +23,7 @@ from dnarod.lac.towards import push_towards_repressor
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM
 
 __all__ = ["figure3_data", "figure4_data", "first_local_minimum", "PHASING_SCANS_BP", "cap_site_clearance_nm",
-           "CAP_ENVELOPE_RADIUS_NM", "convention_data", "towards_data"]
+           "CAP_ENVELOPE_RADIUS_NM", "convention_data", "towards_data", "steric_comparison"]
 
 CAP_ENVELOPE_RADIUS_NM = 3.0
 """Radius of the sphere standing for the CAP dimer (about 45 kDa, 1CGP protein ~ 6 nm across), centred
@@ -122,12 +123,19 @@ nearest the ring's intrinsic twist, so started at 64 bp it is the class one turn
 
 
 def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str = "harmonic", phasing: bool = False,
+                 sterics: bool = True, sterics_scans: bool = False, protein_pdb: Any = None, cap_pdb: Any = None,
                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """CAP for U and O at 76 bp (strength 0 -> 1), steric check, and E(length) 76..90 with and without CAP.
 
     ``phasing``: also scan O + CAP in the linking-number classes one turn below and above
     (:data:`PHASING_SCANS_BP`, about 100 s of CPU): the test of the helical-phasing reading of Figure 4c
-    (first minima of successive classes one helical repeat apart), in ``out["phasing"]``."""
+    (first minima of successive classes one helical repeat apart), in ``out["phasing"]``.
+
+    ``sterics`` (issue 15): the four 76-bp loops again with steric exclusion (:func:`dnarod.lac.pipeline.add_sterics`,
+    with the repressor's volume when ``protein_pdb``, the LacA model, is given), side by side with the plain
+    ones in ``out["sterics"]`` (~25 s of CPU, most of it the U + CAP contact); ``cap_pdb`` (1CGP) adds CAP's
+    volume check (:func:`dnarod.lac.volume.cap_clearance`) to those loops and to every row of the CAP scans;
+    ``sterics_scans``: the four length scans with sterics too (``out["sterics_scans"]``, minutes of CPU)."""
     say = progress or (lambda _m: None)
     t0 = time.perf_counter()
     ends = lac_ends(convention=convention)
@@ -145,6 +153,11 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
         out["cap"][k] = rep
         out.setdefault("cap_shapes", {})[k] = [("no CAP", plain.r_nm), ("CAP", c.r_nm)]
         say(f"{k} + CAP: {plain.energy_kT:.2f} -> {c.energy_kT:.2f} kT")
+        if sterics:
+            for lab, sol in ((k, plain), (f"{k} + CAP", c)):
+                out.setdefault("sterics", {})[lab] = steric_comparison(sol, protein_pdb=protein_pdb,
+                                                                       cap_pdb=cap_pdb if sol is c else None)
+                say(f"{lab} with sterics: {out['sterics'][lab]['energy_elastic_kT']:.2f} kT")
         # the other operator assignment (CAP counted from the end clamp): which LacA operator is O3 is
         # arbitrary (docs/lac.md), and the claim table weighs both; a few s of CPU per loop
         t = time.perf_counter()
@@ -160,10 +173,18 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
     t = time.perf_counter()
     for k in ("U", "O"):
         for cap in (False, True):
-            r = scan_length(k, cap=cap, start_bp=PAPER_LOOP_BP, stop_bp=stop, convention=convention, mean=mean)
+            r = scan_length(k, cap=cap, start_bp=PAPER_LOOP_BP, stop_bp=stop, convention=convention, mean=mean,
+                            cap_pdb=cap_pdb if cap else None, protein_pdb=protein_pdb if cap else None)
             out["scans"][f"{k}{' + CAP' if cap else ''}"] = r
             say(f"scan {k} cap={cap}: optimum {r['optimal_length_bp']} bp ({r['optimal_energy_kT']:.2f} kT)")
     out["scan_elapsed_s"] = time.perf_counter() - t
+    if sterics_scans:
+        for k in ("U", "O"):
+            for cap in (False, True):
+                r = scan_length(k, cap=cap, start_bp=PAPER_LOOP_BP, stop_bp=stop, convention=convention, mean=mean,
+                                sterics=True, protein_pdb=protein_pdb, cap_pdb=cap_pdb if cap else None)
+                out.setdefault("sterics_scans", {})[f"{k}{' + CAP' if cap else ''}"] = r
+                say(f"sterics scan {k} cap={cap}: optimum {r['optimal_length_bp']} bp")
     out["scan_range"] = step_note
     if phasing:
         for lab, (a, b) in PHASING_SCANS_BP.items():
@@ -171,6 +192,27 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
             out.setdefault("phasing", {})[lab] = r
             say(f"phasing scan {lab} ({a}..{b} bp): first minimum {first_local_minimum(r['rows'])['length_bp']} bp")
     out["elapsed_s"] = time.perf_counter() - t0
+    return out
+
+
+def steric_comparison(solution: Any, *, protein_pdb: Any = None, cap_pdb: Any = None) -> dict[str, Any]:
+    """One loop without and with steric exclusion (issue 15): elastic energy (kT), Lk, the minimal
+    self-distance (nm) before, and after ``d_min_nm``, contacts (pN), ``protein_clearance_nm`` (the repressor's
+    volume when ``protein_pdb`` is given) and, with ``cap_pdb``, CAP's volume check before and after."""
+    t = time.perf_counter()
+    before = loop_report(solution, stability=False)
+    st = add_sterics(solution, obstacles=() if protein_pdb is None else repressor_volume(protein_pdb))
+    after = loop_report(st)
+    out = {"energy_plain_kT": before["energy_elastic_kT"], "min_self_distance_plain_nm": before["min_self_distance_nm"],
+           "link_plain_turns": before["link_turns"], "self_overlap_plain": before["self_overlap"],
+           **{k: after[k] for k in ("energy_elastic_kT", "link_turns", "d_min_nm", "contacts", "protein_clearance_nm",
+                                    "penetration_nm", "within_tolerance", "stable", "self_overlap")},
+           "protein_volume": protein_pdb is not None}
+    out["contact_force_pN"] = float(sum(c["force_pN"] for c in after["contacts"]))
+    if cap_pdb is not None:
+        out["cap_volume_plain"] = cap_clearance(solution, cap_pdb, protein_pdb)
+        out["cap_volume"] = cap_clearance(st, cap_pdb, protein_pdb)
+    out["elapsed_s"] = time.perf_counter() - t
     return out
 
 

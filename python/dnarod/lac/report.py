@@ -21,7 +21,8 @@ from dnarod.rod.solution import RodSolution
 from dnarod.sterics import CONTACT_TOLERANCE_NM, contact_report, sterics_of
 from dnarod.units import ANGSTROM_NM, DNA_STERIC_DIAMETER_NM
 
-__all__ = ["min_self_distance_nm", "self_overlap", "points_away", "STABILITY_NODES_LOADED", "stability_verdict",
+__all__ = ["min_self_distance_nm", "self_overlap", "points_away", "STABILITY_NODES_LOADED", "STABILITY_NODES_STERIC",
+           "stability_verdict",
            "loop_report"]
 
 
@@ -70,6 +71,12 @@ STABILITY_NODES_LOADED = 65
 """Uniform mesh on which the stability of a loaded (electrostatic) loop is computed, see :func:`stability_verdict`."""
 
 
+STABILITY_NODES_STERIC = 129
+"""Uniform mesh of the stability of a loop with steric contact (a stiff contact needs more nodes than the
+electrostatic load alone; doubled where Newton fails on it). The U + CAP loop at 76 bp (7-pN contact): lowest
+eigenvalue 1.640 on 129 nodes, 1.649 on 193, 1.655 on the adapted 427 (1.5 s against 15.5 s, measured)."""
+
+
 def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES_LOADED) -> dict[str, Any]:
     """Stability of a loop (``dnarod.rod.stability``), with the loaded case on a coarser mesh.
 
@@ -85,27 +92,26 @@ def stability_verdict(solution: RodSolution, nodes_loaded: int = STABILITY_NODES
     dict
         The stability result, with ``mesh_nodes`` (the mesh it was computed on).
     """
-    ef = None if solution.problem is None else solution.problem.model.external_force
-    if ef is None or ef is sterics_of(solution.problem):
-        # no load, or the steric load alone: its Jacobian is sparse (the contact points only), so the adapted
-        # mesh costs no more than without it, and a coarse uniform mesh would not resolve a stiff contact
+    if solution.problem is None or solution.problem.model.external_force is None:
         st = solution.check_stability()
         return {**st, "mesh_nodes": solution.nodes} if st is not None else st
     n = V.integer("nodes_loaded", nodes_loaded, 17, 4000)
-    if solution.nodes <= n:
-        return {**solution.check_stability(), "mesh_nodes": solution.nodes}
+    if sterics_of(solution.problem) is not None:
+        n = max(n, STABILITY_NODES_STERIC)
     s_nm, Y = solution.s_nm, solution.state
 
     def guess(s: NDArray) -> NDArray:
         # linear interpolation of the adapted solution: Newton on the coarse mesh removes the O(h^2) error
         return np.array([np.interp(s, s_nm, Y[i]) for i in range(Y.shape[0])])
 
-    try:
-        coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
-    except ConvergenceError:
-        # a stiff steric contact beside the electrostatics is not resolved on the coarse mesh: the adapted one
-        return {**solution.check_stability(), "mesh_nodes": solution.nodes}
-    return {**rod_stability(coarse), "mesh_nodes": n}
+    while n < solution.nodes:
+        try:
+            coarse = solve(solution.problem, guess, SolverOptions(adapt=False, nodes=n))
+            return {**rod_stability(coarse), "mesh_nodes": n}
+        except ConvergenceError:
+            # a stiff steric contact not resolved on this mesh: twice the nodes, at most the adapted mesh
+            n = 2 * n - 1
+    return {**solution.check_stability(), "mesh_nodes": solution.nodes}
 
 
 def loop_report(solution: RodSolution, electrostatic_kT: float = 0.0, *, writhe_points: int | None = None,

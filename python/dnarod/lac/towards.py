@@ -63,7 +63,8 @@ def _elastic_kT(sol: Any) -> float:
 
 
 def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, force_step_pN: float = 4.0,
-                           max_force_pN: float = 200.0, structure_pdb: Any = None) -> dict[str, Any]:
+                           max_force_pN: float = 200.0, structure_pdb: Any = None, volume_pdb: Any = None,
+                           contact_stiffness: float = 1.0e4) -> dict[str, Any]:
     """Push a loop towards the repressor until its centroid passes to the protein side, then release it.
 
     Parameters
@@ -80,6 +81,11 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
     structure_pdb : path, optional
         The LacA model file: with it the pushed loop's all-atom contacts with the protein are reported
         (:func:`dnarod.lac.sterics.contact_report`), else the envelope clearance only.
+    volume_pdb : path, optional
+        The LacA model as a steric obstacle (issue 15): the loop feels its own 2-nm duplex and the repressor's
+        and operators' volumes (:func:`dnarod.lac.volume.repressor_volume`) at ``contact_stiffness``
+        (pN/nm^4) while it is pushed and released, so the push meets the protein instead of passing through it;
+        rows gain ``protein_clearance_nm`` and ``contact_force_pN`` (the obstacles' total force on the loop).
 
     Returns
     -------
@@ -100,8 +106,33 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
     pr = solution.problem
     L = pr.model.length_nm
     _, n = repressor_direction()
+    steric = None
+    if volume_pdb is not None:
+        from dnarod.lac.volume import repressor_volume
+        from dnarod.sterics import contact_report as steric_report, steric_force, with_sterics
+
+        steric = steric_force(stiffness=V.positive("contact_stiffness", contact_stiffness, "pN/nm^4"),
+                              obstacles=repressor_volume(volume_pdb))
+        pr = with_sterics(pr, steric)
+
+    def loaded(F: float) -> Any:
+        """The loop's problem with the push F (pN) beside the steric load, if any."""
+        if F <= 0:
+            return pr
+        push = _push_load(L, F, n)
+        return pr.with_model(external_force=push) if steric is None else with_sterics(
+            solution.problem.with_model(external_force=push), steric)
+
+    if steric is not None:
+        solution = solve(pr, solution)
+
     def row(F: float, s: Any) -> dict[str, Any]:
         r = {"force_pN": F, "energy_elastic_kT": _elastic_kT(s), "offset_nm": centroid_offset_nm(s)}
+        if steric is not None:
+            c = steric_report(s)
+            r["protein_clearance_nm"] = c["protein_clearance_nm"]
+            r["contact_force_pN"] = float(np.linalg.norm(np.sum([x["force_vector_pN"] for x in c["contacts"]
+                                                                 if x.get("obstacle")] or [np.zeros(3)], axis=0)))
         if structure_pdb is not None:
             r["body_to_protein_A"] = contact_report(s, structure_pdb)["body_min_atom_distance_to_protein_A"]
         return r
@@ -111,7 +142,7 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
     F, sol = 0.0, solution
     while rows[-1]["offset_nm"] < tgt and F < fmax:
         try:
-            nxt = solve(pr.with_model(external_force=_push_load(L, min(F + h, fmax), n)), sol)
+            nxt = solve(loaded(min(F + h, fmax)), sol)
         except ConvergenceError:
             h *= 0.5
             if h < 1e-3 * force_step_pN:
@@ -131,6 +162,9 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
     rep = loop_report(pushed, stability=False)
     p_info["min_self_distance_nm"] = rep["min_self_distance_nm"]
     p_info["link_turns"] = rep["link_turns"]
+    if steric is not None:
+        p_info.update({k: rows[-1][k] for k in ("protein_clearance_nm", "contact_force_pN")})
+        p_info["steric_contacts"] = rep.get("contacts", [])
     if structure_pdb is not None:
         p_info["contacts"] = contact_report(pushed, structure_pdb)
     # release: the same problem without the load, by Newton from the first pushed loop whose centroid is on the
@@ -144,8 +178,7 @@ def push_towards_repressor(solution: Any, *, target_offset_nm: float = 2.0, forc
     except ConvergenceError:
         rel = pushed
         for r in reversed(rows[:-1]):
-            rel = solve(pr.with_model(external_force=_push_load(L, r["force_pN"], n)) if r["force_pN"] > 0 else pr,
-                        rel)
+            rel = solve(loaded(r["force_pN"]), rel)
         released_from = None
     s = np.linspace(0.0, L, 200)
     dr = float(np.max(np.linalg.norm(rel.at(s)[0] - solution.at(s)[0], axis=1)))

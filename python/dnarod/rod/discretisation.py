@@ -230,14 +230,15 @@ class RodDiscretisation(Discretisation):
     def is_symmetric_ring(self) -> bool:
         """True if the problem has the axial symmetry described in :meth:`symmetry_generator`.
 
-        That is the case for an isotropic rod without intrinsic curvature (and without load) whose clamped
-        ends have the same tangent t0 and lie on one line along t0: a closed ring, or a straight or
-        buckled strut between coaxial clamps.
+        That is the case for an isotropic rod without intrinsic curvature whose clamped ends have the same
+        tangent t0 and lie on one line along t0 (a closed ring, or a straight or buckled strut between coaxial
+        clamps), without load or with a load that flags ``rotation_invariant`` (a force density that turns
+        with the rod under any rigid rotation, such as the steric self-contact: pair distances only).
         """
         if self._symmetric is not None:
             return self._symmetric
         self._symmetric = False
-        if self.free_end or self.load is not None:
+        if self.free_end or (self.load is not None and not getattr(self.load, "rotation_invariant", False)):
             return False
         # called once per Newton solve: scalar arithmetic, not array helpers
         t0, t1 = _tangent(self.q0), _tangent(self.q1)

@@ -305,6 +305,11 @@ class StericForce:
         M = Lf.shape[0]
         return (Lf.reshape(3 * M, -1) @ Rf.reshape(-1, 3 * M)).reshape(M, 3, M, 3)
 
+    def touching(self, s_nm: Array, r_nm: Array) -> bool:
+        """True if any contact-grid point lies within the penalty's range (of the rod itself or an obstacle)."""
+        t = self._evaluate(s_nm, r_nm)[1]
+        return bool(len(t["I"]) or t["obstacle"])
+
     # --- reports --------------------------------------------------------------------------------------
     def min_distance_nm(self, s_nm: Array, r_nm: Array) -> float:
         """Smallest distance (nm) between contact-grid points at least b apart along the rod (NaN if none)."""

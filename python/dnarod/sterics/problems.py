@@ -3,6 +3,7 @@ towards the hard limit, and the contact report of a solution."""
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -99,7 +100,8 @@ def with_sterics(problem: RodProblem, load: StericForce | None = None, **kw: Any
 
 
 def solve_with_sterics(problem: RodProblem, guess: Any = None, stiffnesses: Sequence[float] = DEFAULT_STIFFNESS_SEQUENCE,
-                       options: SolverOptions | None = None, *, max_substeps: int = 24, **kw: Any) -> list[RodSolution]:
+                       options: SolverOptions | None = None, *, max_substeps: int = 24,
+                       intermediate_newton_tol: float | None = None, **kw: Any) -> list[RodSolution]:
     """Solve with the steric load continued in its stiffness towards the hard limit.
 
     ``problem`` carries a steric load (:func:`with_sterics`) or gets one from ``kw``. Each stiffness (pN/nm^4,
@@ -108,6 +110,14 @@ def solve_with_sterics(problem: RodProblem, guess: Any = None, stiffnesses: Sequ
     times in all. The first stiffness is reached the same way from k_1 / 100 when it fails from ``guess``.
     Returns the solutions at the requested stiffnesses (the last is the reported one; the sequence shows the
     convergence); each solution's ``diagnostics['stiffness_substeps']`` lists the intermediate stiffnesses.
+
+    Cost: a guess that touches nothing is first solved at the last stiffness alone; if that solution touches
+    nothing either, it is the solution at every stiffness (the penalty is exactly zero) and is returned for
+    each (``diagnostics['stiffness_shortcut']``). With contact, each step starts from the last solution
+    extrapolated along the stiffness path (:data:`CONTACT_EXPONENT`), and the steps before the last are solved
+    to ``intermediate_newton_tol`` (default :data:`INTERMEDIATE_NEWTON_TOL`; 0: the caller's options for every
+    step) on a fixed mesh: they only carry the path, and the returned sequence's intermediate members are
+    accurate to that tolerance.
 
     Raises
     ------
@@ -125,11 +135,31 @@ def solve_with_sterics(problem: RodProblem, guess: Any = None, stiffnesses: Sequ
         raise ValueError(f"stiffnesses must be positive and increasing (pN/nm^4), got {list(stiffnesses)!r}")
     out: list[RodSolution] = []
     k_done, budget = ks[0] / 100.0, int(max_substeps)
+    if isinstance(guess, RodSolution) and len(ks) > 1 and not st.touching(guess.s_nm, guess.r_nm):
+        # no contact at the guess: try the last stiffness directly; where the rod stays apart the penalty is
+        # exactly zero, so every stiffness of the sequence has this same solution
+        try:
+            sol = solve(with_sterics(problem, st.with_stiffness(ks[-1])), guess, options)
+        except ConvergenceError:
+            sol = None
+        if sol is not None and not sterics_of(sol.problem).touching(sol.s_nm, sol.r_nm):
+            sol.diagnostics["stiffness_substeps"] = []
+            sol.diagnostics["stiffness_shortcut"] = True
+            return [sol] * len(ks)
+    hist: list[tuple[float, RodSolution]] = []      # converged (stiffness, solution) pairs: the predictor's data
+    base = options or SolverOptions()
+    # the steps on the way only carry the path: Newton to INTERMEDIATE_NEWTON_TOL on the mesh they start from
+    # (the last stiffness is solved with the caller's tolerances and mesh adaptation)
+    tol_i = INTERMEDIATE_NEWTON_TOL if intermediate_newton_tol is None else float(intermediate_newton_tol)
+    inter = base.updated(newton_tol=max(base.newton_tol, tol_i), adapt=False) if tol_i > 0 else base
     for k in ks:
         target, steps = k, []
         while True:
             try:
-                guess = solve(with_sterics(problem, st.with_stiffness(target)), guess, options)
+                start = _predicted(hist[-2], hist[-1], target) if len(hist) >= 2 else guess
+                last = target == ks[-1] or not isinstance(start, RodSolution)
+                guess = solve(with_sterics(problem, st.with_stiffness(target)), start, base if last else inter)
+                hist.append((target, guess))
             except ConvergenceError:
                 if budget <= 0:
                     raise
@@ -143,6 +173,32 @@ def solve_with_sterics(problem: RodProblem, guess: Any = None, stiffnesses: Sequ
             target = k
         guess.diagnostics["stiffness_substeps"] = steps
         out.append(guess)
+    return out
+
+
+INTERMEDIATE_NEWTON_TOL = 1e-7
+"""Newton tolerance (scaled residual) of the stiffness steps before the last (:func:`solve_with_sterics`)."""
+
+CONTACT_EXPONENT = 0.4
+"""Penetration ~ k^(-p) of a contact (measured 0.40 +- 0.1, docs/sterics.md): the predictor's exponent."""
+
+
+def _predicted(prev: tuple[float, RodSolution], cur: tuple[float, RodSolution], k: float) -> RodSolution:
+    """The guess at stiffness k: the last solution, extrapolated along the stiffness path when the last two
+    share a mesh. The contact's shape changes like its penetration, ~ k^(-p), so the step from k_1 to k is the
+    last step scaled by (k^-p - k_1^-p) / (k_1^-p - k_0^-p); Newton then needs fewer iterations."""
+    k1, s1 = cur
+    if s1.scaled_mesh is None or prev[1].scaled_mesh is None or \
+            prev[1].scaled_mesh.shape != s1.scaled_mesh.shape or not np.array_equal(prev[1].scaled_mesh, s1.scaled_mesh) \
+            or prev[1].problem.model.length_nm != s1.problem.model.length_nm:
+        return s1
+    k0, s0 = prev
+    p = CONTACT_EXPONENT
+    a = (k ** -p - k1 ** -p) / (k1 ** -p - k0 ** -p)
+    if not np.isfinite(a) or not 0 < a < 2:
+        return s1
+    out = copy.copy(s1)
+    out.scaled_state = s1.scaled_state + a * (s1.scaled_state - s0.scaled_state)
     return out
 
 
