@@ -53,7 +53,7 @@ def test_cloud_contacts_and_clearance_against_brute_force():
 
 @needs_laca
 @needs_cgp
-def test_lac_loop_with_the_repressor_and_cap_volumes():
+def test_lac_loop_with_the_repressor_and_cap_volumes(tmp_path):
     from dnarod.lac import solve_loop
     from dnarod.lac.pipeline import add_sterics
     from dnarod.lac.volume import cap_clearance, repressor_volume
@@ -74,3 +74,19 @@ def test_lac_loop_with_the_repressor_and_cap_volumes():
     c = contact_report(st)
     assert c["contacts"] == [] and c["protein_clearance_nm"] == pytest.approx(0.384, abs=0.01)
     assert np.abs(st.r_nm - sol.r_nm).max() < 1e-7
+    # Figures 4a/4b: the PyMOL script and PNG beside the loop's and CAP's PDBs; the model is referenced, not copied
+    from dnarod.lac.view import write_complex_views
+    from dnarod.structure.pdbio import read_structure
+
+    files = write_complex_views(sol, tmp_path, "oc", repressor_pdb=LACA, cgp_pdb=CGP)
+    assert [f.name for f in files] == ["oc_loop_atomic.pdb", "oc_cap.pdb", "oc.pml", "oc_3d.png"]
+    pml = (tmp_path / "oc.pml").read_text()
+    assert str(LACA.resolve()) in pml and "oc_cap.pdb" in pml and not (tmp_path / LACA.name).exists()
+    cap_atoms = np.array([(a.pos.x, a.pos.y, a.pos.z) for ch in read_structure(tmp_path / "oc_cap.pdb")[0]
+                          for res in ch for a in res if a.element.name != "H"]) * ANGSTROM_NM
+    # the written atoms are the cloud's: every one inside a residue sphere of CAP's volume on this loop
+    from dnarod.lac.volume import cap_volume
+
+    cv_cloud = cap_volume(sol, CGP)
+    # (to the PDB format's 0.001-A coordinates: 1e-4 nm)
+    assert cv_cloud.surface_distance_nm(cap_atoms).max() <= -ATOM_RADIUS_NM + 1e-4

@@ -18,6 +18,7 @@ import numpy as np
 from dnarod import __version__, io, plot
 from dnarod.geometry import quat_to_matrix
 from dnarod.lac import lac_ends, write_all_atom_pdb
+from dnarod.lac.view import write_complex_views
 from dnarod.lac.figures import convention_data, figure3_data, figure4_data, first_local_minimum, towards_data
 from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
 from dnarod.lac.sterics import contact_report
@@ -264,9 +265,8 @@ def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
     # sterics (issue 15): the 76-bp loops with steric exclusion, the repressor's and CAP's volumes when the
     # reference structures are found (not shipped), the scans with sterics in the full run only
     ref = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures"
-    laca, cgp = ref / "lacR_tetramer_model_LacA.pdb", ref / "1cgp.pdb"
-    r = figure4_data(quick=quick, phasing=not quick, sterics_scans=not quick,
-                     protein_pdb=laca if laca.is_file() else None, cap_pdb=cgp if cgp.is_file() else None)
+    laca, cgp = (p if p.is_file() else None for p in (ref / "lacR_tetramer_model_LacA.pdb", ref / "1cgp.pdb"))
+    r = figure4_data(quick=quick, phasing=not quick, sterics_scans=not quick, protein_pdb=laca, cap_pdb=cgp)
     upd(1, 1)
     curves = {k: v["rows"] for k, v in r["scans"].items()}
     files = [plot.lac_length_scan(curves, out / "figure4c_length.png", title="Figure 4c: elastic energy vs loop length")]
@@ -276,7 +276,9 @@ def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
               [r["scans"]["O + CAP"]["rows"], *(x["rows"] for x in r["phasing"].values())]}
         files.append(plot.lac_length_scan(ph, out / "figure4c_phasing.png",
                                           title="O + CAP in three linking-number classes (helical phasing)"))
-    r.pop("cap_shapes", None)
+    sols, _ = r.pop("cap_solutions"), r.pop("cap_shapes", None)
+    for k, sol in sols.items() if cgp else ():    # Figures 4a/4b: the complex in 3D (PNG) and a PyMOL script
+        files += write_complex_views(sol, out, f"figure4ab_{k}_cap", repressor_pdb=laca, cgp_pdb=cgp, title=f"{k} + CAP, 76 bp")
     io.write_json(out / "figure4.json", r)
     r["files"] = [str(f) for f in files]
     return r
@@ -504,10 +506,8 @@ def _report_sterics(r4: dict[str, Any]) -> list[str]:
 
 def _cap_fit_note(scan: dict[str, Any]) -> str:
     ok, rows = scan.get("cap_possible_bp"), scan["rows"]
-    if ok is None:
-        return ""
-    g = rows[0]["cap_volume"]["cap_to_repressor_nm"]
-    return (f"; CAP's volume (1CGP superposed on the loop's CAP site) fits at {ok or 'no length'} bp of "
+    g = None if ok is None else rows[0]["cap_volume"]["cap_to_repressor_nm"]
+    return "" if ok is None else (f"; CAP's volume (1CGP superposed on the loop's CAP site) fits at {ok or 'no length'} bp of "
             f"{rows[0]['length_bp']}..{rows[-1]['length_bp']}"
             + (f" (at {rows[0]['length_bp']} bp it overlaps the repressor by {-g:.2f} nm)" if g is not None and g < 0 else ""))
 

@@ -152,6 +152,7 @@ def figure4_data(*, quick: bool = False, convention: str = "extend", mean: str =
         rep["elapsed_s"] = time.perf_counter() - t
         out["cap"][k] = rep
         out.setdefault("cap_shapes", {})[k] = [("no CAP", plain.r_nm), ("CAP", c.r_nm)]
+        out.setdefault("cap_solutions", {})[k] = c      # for the 3D views of the complex (not JSON: popped)
         say(f"{k} + CAP: {plain.energy_kT:.2f} -> {c.energy_kT:.2f} kT")
         if sterics:
             for lab, sol in ((k, plain), (f"{k} + CAP", c)):
