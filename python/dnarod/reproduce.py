@@ -408,9 +408,13 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
                    f"({'returns' if tu['released']['returns_to_start'] and to['released']['returns_to_start'] else 'NOT all return'}); "
                    f"the pushed bodies stay {tu['rows'][-1].get('body_to_protein_A', float('nan')):.1f} / "
                    f"{to['rows'][-1].get('body_to_protein_A', float('nan')):.1f} A from the protein atoms")
+        wv = [x.get("with_volume") for x in (tu, to)]
         towards_v = ("partly: higher in energy (as pushed shapes; no separate equilibrium pointing towards the repressor "
                      "was found: with the LacA ends both clamp tangents point away from the tetramer, and the loop "
-                     "pushed to the protein side springs back); not sterically excluded at these offsets")
+                     "pushed to the protein side springs back); " + ("not sterically excluded at these offsets" if None in wv else
+                     "sterically excluded: with the repressor's volume, pushes of 400 pN towards 6 nm stop at " + " / ".join(
+                         f"{w['pushed']['offset_nm']:.1f} nm (+{w['pushed']['energy_increase_kT']:.0f} kT, protein contact "
+                         f"{w['pushed']['contact_force_pN']:.0f} pN)" for w in wv) + " (U / O)"))
     else:
         towards, towards_v = "searched in the full run only", "-"
     pa = all(x.get("points_away") for x in (ua, oa))
@@ -490,13 +494,11 @@ def _report_sterics(r4: dict[str, Any]) -> list[str]:
              "(nm) | E with sterics | d_min | contact force (pN) | protein clearance (nm) | CAP gap loop / repressor "
              "(nm) | Lk |", "|---|---|---|---|---|---|---|---|---|"] if st else []
     f2 = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-    for k, x in st.items():
-        cv = x.get("cap_volume") or {}
+    for k, x, cv in ((k, x, x.get("cap_volume") or {}) for k, x in st.items()):
         lines.append(f"| {k} | {x['energy_plain_kT']:.2f} | {x['min_self_distance_plain_nm']:.2f} | {x['energy_elastic_kT']:.2f} | "
                      f"{x['d_min_nm']:.3f} | {x['contact_force_pN']:.1f} | {f2(x['protein_clearance_nm'])} | "
                      f"{f2(cv.get('cap_to_loop_nm'))} / {f2(cv.get('cap_to_repressor_nm'))} | {x['link_turns']:.4f} |")
-    for k, sc in (r4.get("sterics_scans") or {}).items():
-        rows = sc["rows"]
+    for k, sc, rows in ((k, sc, sc["rows"]) for k, sc in (r4.get("sterics_scans") or {}).items()):
         lines.append(f"- scan {k} with sterics ({rows[0]['length_bp']}..{rows[-1]['length_bp']} bp): optimum "
                      f"{sc['optimal_length_bp']} bp ({sc['optimal_energy_kT']:.2f} kT); in contact at "
                      f"{[r['length_bp'] for r in rows if r['contacts']] or 'no length'} bp" + _cap_fit_note(sc)
@@ -505,11 +507,9 @@ def _report_sterics(r4: dict[str, Any]) -> list[str]:
 
 
 def _cap_fit_note(scan: dict[str, Any]) -> str:
-    ok, rows = scan.get("cap_possible_bp"), scan["rows"]
-    g = None if ok is None else rows[0]["cap_volume"]["cap_to_repressor_nm"]
+    ok, rows, g = scan.get("cap_possible_bp"), scan["rows"], scan["rows"][0].get("cap_volume", {}).get("cap_to_repressor_nm")
     return "" if ok is None else (f"; CAP's volume (1CGP superposed on the loop's CAP site) fits at {ok or 'no length'} bp of "
-            f"{rows[0]['length_bp']}..{rows[-1]['length_bp']}"
-            + (f" (at {rows[0]['length_bp']} bp it overlaps the repressor by {-g:.2f} nm)" if g is not None and g < 0 else ""))
+            f"{rows[0]['length_bp']}..{rows[-1]['length_bp']}" + (f" (at {rows[0]['length_bp']} bp it overlaps the repressor by {-g:.2f} nm)" if g is not None and g < 0 else ""))
 
 
 def _other_side_note(ce: dict[str, Any]) -> str:

@@ -241,9 +241,12 @@ def convention_data(mean: str = "harmonic") -> dict[str, Any]:
     return out
 
 
-def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0) -> dict[str, Any]:
+def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0, volume_offset_nm: float | None = 6.0
+                 ) -> dict[str, Any]:
     """Targeted search for loops pointing towards the repressor (:func:`dnarod.lac.towards.push_towards_repressor`)
-    from the default U and O loops; solutions are dropped, the rows and verdicts kept."""
+    from the default U and O loops; solutions are dropped, the rows and verdicts kept. With ``structure_pdb`` and
+    ``volume_offset_nm``, each loop is also pushed towards ``volume_offset_nm`` with the repressor's volume as a
+    steric obstacle (``out[k]["with_volume"]``: where the protein stops it, the contact force, the energy)."""
     st = elastic_loops(PAPER_LOOP_BP, anisotropy=4.0)
     out: dict[str, Any] = {}
     for k in ("U", "O"):
@@ -253,4 +256,11 @@ def towards_data(structure_pdb: Any = None, target_offset_nm: float = 2.0) -> di
         r.pop("released_solution")
         r["elapsed_s"] = time.perf_counter() - t
         out[k] = r
+        if structure_pdb is not None and volume_offset_nm is not None:
+            v = push_towards_repressor(st[k][-1].solution, target_offset_nm=volume_offset_nm, max_force_pN=400.0,
+                                       volume_pdb=structure_pdb)
+            r["with_volume"] = {"target_offset_nm": volume_offset_nm, "reached": v["reached"], "pushed": {
+                key: v["pushed"][key] for key in ("force_pN", "energy_elastic_kT", "energy_increase_kT", "offset_nm",
+                                                  "protein_clearance_nm", "contact_force_pN")},
+                "returns_to_start": v["released"]["returns_to_start"]}
     return out

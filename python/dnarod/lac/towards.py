@@ -54,7 +54,10 @@ def _push_load(L: float, force_pN: float, n: np.ndarray) -> DistributedForce:
         m = len(s)
         return np.zeros((m, 3, m, 3))
 
-    return DistributedForce(f, jac, name="push_towards_repressor")
+    load = DistributedForce(f, jac, name="push_towards_repressor")
+    # zero low-rank factors: beside the steric load the solver keeps the Woodbury form instead of dense blocks
+    load.jacobian_factors = lambda s, r: (np.zeros((len(s), 3, 3)), np.zeros((3, len(s), 3)))
+    return load
 
 
 def _elastic_kT(sol: Any) -> float:
