@@ -90,3 +90,26 @@ def test_lac_loop_with_the_repressor_and_cap_volumes(tmp_path):
     cv_cloud = cap_volume(sol, CGP)
     # (to the PDB format's 0.001-A coordinates: 1e-4 nm)
     assert cv_cloud.surface_distance_nm(cap_atoms).max() <= -ATOM_RADIUS_NM + 1e-4
+
+
+@needs_laca
+@needs_cgp
+def test_lac_scan_length_cli_with_the_volumes(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    js = tmp_path / "scan.json"
+    res = CliRunner().invoke(app, ["lac", "scan-length", "--loop", "O", "--cap", "--from", "76", "--to", "77",
+                                   "--sterics", "--protein-pdb", str(LACA), "--cap-pdb", str(CGP), "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    r = json.loads(js.read_text())
+    assert r["sterics"] and r["protein_volume"] and [x["length_bp"] for x in r["rows"]] == [76, 77]
+    for x in r["rows"]:
+        assert {"d_min_nm", "contacts", "protein_clearance_nm", "cap_volume"} <= set(x)
+        assert x["contacts"] == [] and x["protein_clearance_nm"] > 0.3
+    # CAP's volume overlaps the repressor at 76 and 77 bp (-0.53, -0.46 nm measured): it fits at neither
+    assert r["cap_possible_bp"] == [] and "fits at no length" in res.output
+    assert r["rows"][1]["cap_volume"]["cap_to_repressor_nm"] > r["rows"][0]["cap_volume"]["cap_to_repressor_nm"]

@@ -114,7 +114,8 @@ def scan_cmd(
                           progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
     if res.get("cap_possible_bp") is not None:
-        console.print(f"CAP's volume fits at {res['cap_possible_bp'] or 'no length'} bp")
+        ok = res["cap_possible_bp"]
+        console.print(f"CAP's volume fits at {ok} bp" if ok else "CAP's volume fits at no length of the scan")
     if res["self_overlap_bp"]:
         fe = res["optimal_feasible_length_bp"]
         console.print(f"the loop passes through itself (d_min < {DNA_STERIC_DIAMETER_NM:g} nm, sterically impossible) at "

@@ -52,6 +52,11 @@ class CombinedLoad:
         return lambda s, r: sum(np.asarray(p.jacobian(s, r), dtype=float) for p in self.parts)
 
     @property
+    def rotation_invariant(self) -> bool:
+        """True when every part is (the ring's axial gauge is kept, :mod:`dnarod.rod.discretisation`)."""
+        return all(getattr(p, "rotation_invariant", False) for p in self.parts)
+
+    @property
     def jacobian_factors(self):
         fs = [getattr(p, "jacobian_factors", None) for p in self.parts]
         if any(f is None for f in fs):
