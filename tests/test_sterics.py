@@ -270,3 +270,21 @@ def test_two_straight_rods_pressed_by_an_end_force():
     err = np.array(err)
     # the clamp's share falls with the penetration, ~ k^(-2/5): 0.030, 0.012, 0.0049, 0.0018 (measured)
     assert err[-1] < 2.5e-3 and np.all(err[1:] / err[:-1] < 0.5), err
+
+
+def test_ring_keeps_its_gauge_with_the_rotation_invariant_self_contact():
+    """A twisted ring with the self-contact load (no contact): the axial gauge is kept (the load flags
+    rotation_invariant), so Newton converges to the exact ring; with an obstacle the flag is off."""
+    from dnarod.rod import ring_energy_pN_nm, ring_problem, ring_state
+    from dnarod.rod.discretisation import RodDiscretisation
+
+    m = dna_model(100.0, a_over_c=2 / 3)
+    p = with_sterics(ring_problem(m, 0.5), stiffness=1e3)
+    assert p.model.external_force.rotation_invariant and p.model.external_force.period_nm == 100.0
+    assert RodDiscretisation(p, np.linspace(0, 1, 33)).is_symmetric_ring()
+    sol = solve(p, lambda s: ring_state(m, 0.5, s))
+    assert sol.energy_kT == pytest.approx(ring_energy_pN_nm(m, 0.5) / m.kT, rel=1e-8)
+    assert contact_report(sol)["contacts"] == []
+    q = with_sterics(ring_problem(m, 0.5), obstacles=[Obstacle.sphere([0, 0, 100.0], 1.0)])
+    assert not q.model.external_force.rotation_invariant
+    assert not RodDiscretisation(q, np.linspace(0, 1, 33)).is_symmetric_ring()
