@@ -59,3 +59,33 @@ def test_add_sterics_without_contact_and_idempotent():
     # the U loop without CAP does not touch itself: the steric solution is the plain one (to the Newton
     # tolerance: the solver takes one more step from the converged state)
     assert np.abs(st.r_nm - sol.r_nm).max() < 1e-7
+
+
+def test_length_step_through_a_contact_event_by_the_soft_contact(monkeypatch):
+    """The fallback of a length step that stalls at the stiff contact (down the stiffness sequence, the step
+    with a soft contact, back up) lands on the same loop as the direct step (U + CAP, 76 -> 77 bp, 15-pN contact)."""
+    from dnarod.lac import pipeline, solve_loop
+    from dnarod.rod import ConvergenceError
+    from dnarod.sterics import contact_report
+
+    sol, _ = solve_loop("U", cap=True, sterics=True)
+    direct = pipeline._grow(sol, 77, True)
+    real = pipeline.follow_family
+    calls = []
+
+    def stalls_once(*a, **kw):
+        calls.append(a[4])
+        if len(calls) == 1:
+            raise ConvergenceError("stalled (test)")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(pipeline, "follow_family", stalls_once)
+    soft = pipeline._grow(sol, 77, True)
+    assert soft.diagnostics["soft_contact_step"] and "soft contact" in calls[1]
+    assert sterics_of(soft.problem).stiffness == sterics_of(direct.problem).stiffness == 1e6
+    s = np.linspace(0.0, soft.s_nm[-1], 200)
+    # the two paths end on different adapted meshes: the same loop to the collocation's error (tol 1e-6 of a
+    # 26-nm rod ~ 3e-5 nm; measured 3.7e-5 nm), far below the 0.011-nm penetration
+    assert np.abs(soft.at(s)[0] - direct.at(s)[0]).max() < 1e-4
+    (c,) = contact_report(soft)["contacts"]
+    assert c["force_pN"] == pytest.approx(contact_report(direct)["contacts"][0]["force_pN"], rel=1e-3)
