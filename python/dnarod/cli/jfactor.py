@@ -7,6 +7,7 @@ figure of J vs length). Package modules are imported inside the command so that 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -66,3 +67,69 @@ def ring_cmd(
         fig.tight_layout()
         fig.savefig(out / "ring_j.png", dpi=150)
         plt.close(fig)
+
+
+_LacOut = opt.out_option("Output directory (lac_j.json, lac_j.png).")
+_LacJson = opt.json_option("lac_j.json")
+
+
+def lac_jfactor_cmd(
+    spacing: str = typer.Option("60:120", "--spacing", help="Operator centre-to-centre spacings (bp): "
+                                "start:stop[:step] or a comma list."),
+    case: int | None = typer.Option(None, "--case", help="LacA end case 0..3 (default: all four summed)."),
+    anisotropy: float = typer.Option(1.0, "--anisotropy", help="A1 / A2 (harmonic mean kept at kT l_p)."),
+    cap: bool = typer.Option(False, "--cap/--no-cap", help="CAP bound in the loop (1CGP kinks, stiffened)."),
+    sequence: Path | None = typer.Option(None, "--sequence", help="File with the loop sequence (ACGT) from the "
+                                         "first operator's terminal base pair."),
+    out: _LacOut = Path("results/lac_jfactor"),
+    json_path: _LacJson = None,
+    plot: bool = typer.Option(True, "--plot/--no-plot", help="Write the figure of J and -ln J vs spacing."),
+) -> None:
+    """Harmonic J (mol/L) of the lac repressor loop vs operator spacing, summed over end cases and U/O classes;
+    rows with spacing_bp, j_M, free_energy_kT, energy_min_kT and per-class energies and weights."""
+    from dnarod import io
+    from dnarod.jfactor.api import parse_int_range
+    from dnarod.jfactor.lacloop import lac_j
+
+    with user_errors():
+        spacings = parse_int_range("--spacing", spacing)
+        seq = None if sequence is None else "".join(sequence.read_text().split()).upper()
+        rows = lac_j(spacings, case=case, anisotropy=anisotropy, cap=cap, sequence=seq,
+                     progress=lambda m: console.print(m))
+    out.mkdir(parents=True, exist_ok=True)
+    path = io.write_json(json_path or out / "lac_j.json", rows)
+    console.print(f"wrote {path}")
+    if plot:
+        console.print(f"wrote {lac_j_figure(rows, out / 'lac_j.png')}")
+
+
+def lac_j_figure(rows: list[dict[str, Any]], path: Path) -> Path:
+    """J (log scale) and -ln(J / 1 M) vs operator spacing; each class's own -ln(J_class / 1 M) marked U (down
+    triangles) or O (up triangles), coloured by end case."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = [r["spacing_bp"] for r in rows]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.5, 6), sharex=True)
+    a1.plot(s, [r["j_M"] for r in rows], "k-", lw=1.5, label="J, all classes")
+    a1.set_yscale("log")
+    a1.set_ylabel("J (M)")
+    a2.plot(s, [r["free_energy_kT"] for r in rows], "k-", lw=1.5, label="-ln(J / 1 M), summed")
+    a2.plot(s, [r["energy_min_kT"] for r in rows], "k--", lw=0.8, label="lowest elastic energy")
+    cases = sorted({c["case"] for r in rows for c in r["classes"]}, key=str)
+    for i, case in enumerate(cases):
+        for lab, mk in (("U", "v"), ("O", "^")):
+            pts = [(r["spacing_bp"], c["free_energy_kT"]) for r in rows for c in r["classes"]
+                   if c["case"] == case and c["class"] == lab]
+            if pts:
+                x, y = zip(*pts)
+                a2.plot(x, y, mk, ms=3.5, color=f"C{i}", ls="none", label=f"{lab}, case {case}")
+    a2.set_xlabel("operator spacing, centre to centre (bp)")
+    a2.set_ylabel("looping free energy (kT)")
+    a1.legend(fontsize=7)
+    a2.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return Path(path)

@@ -118,3 +118,7 @@ def scan_cmd(
 from dnarod.cli.md import lac_build_cmd  # noqa: E402  (issue 17: the MD hand-off)
 
 app.command("build")(lac_build_cmd)
+
+from dnarod.cli.jfactor import lac_jfactor_cmd  # noqa: E402  (issue 13: J factor vs operator spacing)
+
+app.command("jfactor")(lac_jfactor_cmd)

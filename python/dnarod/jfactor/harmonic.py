@@ -28,19 +28,67 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
 from dnarod import _validate as V
+from dnarod._blas import single_threaded_blas
 from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_derivatives, step_haar_density, step_matrix
 from dnarod.jfactor.mc import CONSTRAINTS, orientation_factor
 from dnarod.jfactor.rotations import hat
 
-__all__ = ["Closure", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
+__all__ = ["Closure", "Target", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
            "constraint_hessian", "free_energy_terms", "closed_minimum", "harmonic_class", "ring_guess",
-           "UnstableMinimum", "HarmonicResult", "harmonic_j"]
+           "UnstableMinimum", "HarmonicResult", "harmonic_j", "free_chain_log_partition"]
 
 _ROT_FUNCTIONALS = {
     "frame": [0.5 * hat(np.eye(3)[i]) for i in range(3)],           # tr(L^T R) = e_i . vee(skew R)
     "tangent": [np.outer(np.eye(3)[i], np.eye(3)[2]) for i in range(2)],  # e_i . R e3
     "position": [],
 }
+
+
+@dataclass(frozen=True)
+class Target:
+    """The closure frame g_c = (Q, r): the chain closes when g_n = g_c (the ring: Q = I, r = 0).
+
+    The closure coordinates are then vee(skew(Q^T Q_n)) (or (Q^T Q_n e3)_{1,2}) and r_n - r, which carry the
+    measure d^3r dR (d^3r dOmega) at g_n = g_c with Jacobian 1, as at the identity.
+    """
+
+    Q: NDArray[np.float64]
+    r_nm: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        Q = np.asarray(self.Q, dtype=float)
+        r = np.asarray(self.r_nm, dtype=float)
+        if Q.shape != (3, 3) or r.shape != (3,) or not np.all(np.isfinite(Q)) or not np.all(np.isfinite(r)):
+            raise ValueError(f"Target needs a finite 3x3 rotation Q and a 3-vector r_nm, got shapes {Q.shape}, "
+                             f"{r.shape}")
+        if np.abs(Q.T @ Q - np.eye(3)).max() > 1e-8 or np.linalg.det(Q) < 0:
+            raise ValueError("Target.Q must be a proper rotation matrix (Q^T Q = I to 1e-8, det Q = +1)")
+        object.__setattr__(self, "Q", Q)
+        object.__setattr__(self, "r_nm", r)
+
+    @classmethod
+    def identity(cls) -> "Target":
+        return cls(np.eye(3), np.zeros(3))
+
+    def axial(self, constraint: str) -> bool:
+        """True when the closure is kept by the rotation g -> Rz(a) g Rz(-a) of the chain about e3 (the
+        ring's zero mode): r on the e3 axis and (frame) Q = Rz(phi), (tangent) Q e3 = e3."""
+        on_axis = bool(np.hypot(self.r_nm[0], self.r_nm[1]) < 1e-12 * max(1.0, float(np.linalg.norm(self.r_nm))))
+        if constraint == "position":
+            return on_axis
+        if constraint == "tangent":
+            return on_axis and bool(np.allclose(self.Q[:, 2], [0.0, 0.0, 1.0], atol=1e-12))
+        return on_axis and bool(np.allclose(self.Q[2], [0.0, 0.0, 1.0], atol=1e-12)
+                                and np.allclose(self.Q[:, 2], [0.0, 0.0, 1.0], atol=1e-12))
+
+
+def _functionals(constraint: str, target: "Target | None") -> list[NDArray[np.float64]]:
+    """The matrices L_i of the rotation closure coordinates tr(L_i^T Q_n) for the target's rotation Q_c:
+    e_i . vee(skew(Q_c^T Q_n)) and e_i . Q_c^T Q_n e3 are tr((Q_c L0_i)^T Q_n)."""
+    base = _ROT_FUNCTIONALS[constraint]
+    if target is None:
+        return base
+    return [target.Q @ L for L in base]
 
 
 @dataclass(frozen=True)
@@ -67,19 +115,19 @@ def kinematics(chain: TwistedChain, theta: NDArray[np.float64]) -> Closure:
     return Closure(Q, r, w)
 
 
-def closure_residual(constraint: str, cl: Closure) -> NDArray[np.float64]:
-    """xi: the closure coordinates (rotation functionals of Q_n, then r_n in nm); zero when closed."""
+def closure_residual(constraint: str, cl: Closure, target: Target | None = None) -> NDArray[np.float64]:
+    """xi: the closure coordinates (rotation functionals of Q_n, then r_n - r_c in nm); zero when closed."""
     Qn = cl.Q[-1]
-    rot = [float(np.sum(L * Qn)) for L in _ROT_FUNCTIONALS[constraint]]
-    return np.concatenate([rot, cl.r[-1]])
+    rot = [float(np.sum(L * Qn)) for L in _functionals(constraint, target)]
+    return np.concatenate([rot, cl.r[-1] - (0.0 if target is None else target.r_nm)])
 
 
-def closure_jacobian(constraint: str, cl: Closure) -> NDArray[np.float64]:
+def closure_jacobian(constraint: str, cl: Closure, target: Target | None = None) -> NDArray[np.float64]:
     """B = d xi / d theta, (c, 3n): rotation rows tr(L^T hat(w) Q_n), position rows w x (r_n - r_{a+1})."""
     Qn = cl.Q[-1]
     c = cl.r[-1] - cl.r[1:]                                   # (n, 3)
     W = hat(cl.w) @ Qn                                        # (n, k, 3, 3)
-    rows = [np.einsum("ij,akij->ak", L, W).ravel() for L in _ROT_FUNCTIONALS[constraint]]
+    rows = [np.einsum("ij,akij->ak", L, W).ravel() for L in _functionals(constraint, target)]
     pos = np.cross(cl.w, c[:, None, :])                       # (n, k, 3)
     rows += [pos[:, :, i].ravel() for i in range(3)]
     return np.array(rows)
@@ -98,7 +146,7 @@ def _second_step_derivatives(theta: NDArray[np.float64], h: float = 1e-5) -> NDA
 
 
 def constraint_hessian(constraint: str, chain: TwistedChain, theta: NDArray[np.float64], cl: Closure,
-                       lam: NDArray[np.float64]) -> NDArray[np.float64]:
+                       lam: NDArray[np.float64], target: Target | None = None) -> NDArray[np.float64]:
     """d^2 (lambda . xi) / dtheta^2 (3n, 3n), analytic off the diagonal blocks.
 
     For steps a < b: d^2 Q_n = hat(w_a) hat(w_b) Q_n and d^2 r_n = w_a x (w_b x c_b), c_b = r_n - r_{b+1}, so the
@@ -106,7 +154,7 @@ def constraint_hessian(constraint: str, chain: TwistedChain, theta: NDArray[np.f
     L = sum_i lam_i L_i. The diagonal blocks use d^2 S_a (finite differences of the analytic dS_a).
     """
     n = chain.n_steps
-    funcs = _ROT_FUNCTIONALS[constraint]
+    funcs = _functionals(constraint, target)
     nr = len(funcs)
     L = sum((lam[i] * funcs[i] for i in range(nr)), np.zeros((3, 3)))
     lr = lam[nr:]
@@ -159,7 +207,8 @@ def ring_guess(chain: TwistedChain, lk: float | None) -> NDArray[np.float64]:
 
 
 def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np.float64], *,
-                   tol: float = 1e-9, max_iter: int = 60) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+                   tol: float = 1e-9, max_iter: int = 60, target: Target | None = None,
+                   lam_start: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """Newton on the KKT system of min F subject to xi = 0 from ``theta_start`` (n, 3).
 
     Returns (theta*, lambda*, iterations). For the isotropic ring the Newton matrix gets a unit penalty along
@@ -171,22 +220,26 @@ def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np
     n = chain.n_steps
     nc = len(_ROT_FUNCTIONALS[constraint]) + 3
     lam = np.zeros(nc)
-    iso = chain.isotropic()
+    iso = chain.isotropic() and (target is None or target.axial(constraint))
 
     def residual(th: NDArray[np.float64], lam: NDArray[np.float64]):
         cl = kinematics(chain, th)
-        B = closure_jacobian(constraint, cl)
-        F, g, hb = free_energy_terms(chain, th)
-        return cl, B, g, hb, np.concatenate([g - B.T @ lam, closure_residual(constraint, cl)])
+        B = closure_jacobian(constraint, cl, target)
+        with np.errstate(invalid="ignore"):  # a trial step past |b| = pi gives NaN: the step is then halved
+            F, g, hb = free_energy_terms(chain, th)
+        return cl, B, g, hb, np.concatenate([g - B.T @ lam, closure_residual(constraint, cl, target)])
 
     cl, B, g, hb, res = residual(th, lam)
-    lam = np.linalg.lstsq(B.T, g, rcond=None)[0]           # the best multipliers for the start
+    if lam_start is None:
+        lam = np.linalg.lstsq(B.T, g, rcond=None)[0]       # the best multipliers for the start
+    else:
+        lam = np.array(lam_start, dtype=float)
     cl, B, g, hb, res = residual(th, lam)
     for it in range(1, max_iter + 1):
         norm = np.linalg.norm(res)
         if norm < tol:
             return th, lam, it - 1
-        H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam)
+        H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
         if iso:  # the orbit direction is a zero mode: a penalty on it fixes the gauge of the Newton step only
             z = np.zeros_like(th)
             z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]
@@ -227,6 +280,11 @@ def _step_log_partition(chain: TwistedChain) -> NDArray[np.float64]:
     return 1.5 * np.log(2 * np.pi) - 0.5 * np.linalg.slogdet(h)[1] - Fj
 
 
+def free_chain_log_partition(chain: TwistedChain) -> float:
+    """sum_j ln Z_j of the free chain (Laplace per step, as in the closed-state estimate)."""
+    return float(np.sum(_step_log_partition(chain)))
+
+
 @dataclass
 class HarmonicClass:
     """One closed minimum: its linking-number label, energies (kT) and ln p (p in nm^-3 per Haar unit)."""
@@ -241,19 +299,25 @@ class HarmonicClass:
 
 
 def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_z: float | None = None,
-                   theta_start: NDArray[np.float64] | None = None, orbit_points: int = 64) -> HarmonicClass:
-    """Laplace estimate of one class (see the module docstring); log_z: sum_j ln Z_j (computed if None)."""
+                   theta_start: NDArray[np.float64] | None = None, orbit_points: int = 64,
+                   target: Target | None = None) -> HarmonicClass:
+    """Laplace estimate of one class (see the module docstring); log_z: sum_j ln Z_j (computed if None).
+
+    ``target``: the closure frame (default the ring's identity). When it is not kept by the rotation about e3
+    (:meth:`Target.axial`) there is no zero mode and the Gaussian covers all m - c directions of the closed set.
+    """
     start = ring_guess(chain, lk) if theta_start is None else theta_start
-    th, lam, its = closed_minimum(chain, constraint, start)
+    th, lam, its = closed_minimum(chain, constraint, start, target=target)
     cl = kinematics(chain, th)
-    B = closure_jacobian(constraint, cl)
+    B = closure_jacobian(constraint, cl, target)
     F, _, hb = free_energy_terms(chain, th)
-    H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam)
+    H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
     nc, m = B.shape
+    axial = target is None or target.axial(constraint)
     z = np.zeros_like(th)
     z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]                   # e3 x b_j: the ring's rotation about e3
     z = z.ravel()
-    zn = np.linalg.norm(z)
+    zn = np.linalg.norm(z) if axial else 1.0
     # Householder QR of B^T applied to H and z: (Q^T H Q)[c:, c:] = N^T H N, prod R_ii^2 = det B B^T
     A = B.T.copy()
     Hq = H.copy()
@@ -265,6 +329,16 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
         A[i:, i:] -= 2 * np.outer(v, v @ A[i:, i:])
         Hq[i:, i:] = _reflect(Hq[i:, i:], v)
         zq[i:] -= 2 * v * (v @ zq[i:])
+    log_z = float(np.sum(_step_log_partition(chain))) if log_z is None else log_z
+    if not axial:
+        Hp = Hq[nc:, nc:]
+        try:
+            Lc = np.linalg.cholesky(0.5 * (Hp + Hp.T))
+        except np.linalg.LinAlgError:
+            raise UnstableMinimum(lk, float(chain.energy(th)), float("nan")) from None
+        logdet = 2 * float(np.sum(np.log(np.diag(Lc))))
+        log_p = -F + 0.5 * (m - nc) * np.log(2 * np.pi) - 0.5 * logdet - 0.5 * logdet_bb - log_z
+        return HarmonicClass(lk, float(chain.energy(th)), float(log_p), False, float("nan"), its, th)
     Hp = Hq[nc:, nc:]
     zt = zq[nc:] / np.linalg.norm(zq[nc:])
     Hr = _reflect(Hp, _householder(zt))                      # zt -> first basis vector
@@ -340,6 +414,7 @@ class HarmonicResult:
         return [{"lk": c.lk, "energy_kT": c.energy_kT, "weight": float(wi)} for c, wi in zip(self.classes, w)]
 
 
+@single_threaded_blas()
 def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: list[int] | None = None,
                lk_span: int = 2, energy_window_kT: float = 15.0, unstable_window_kT: float = 10.0) -> HarmonicResult:
     """Harmonic J (nm^-3) of ring closure, summed over the linking-number classes of the frame constraint.

@@ -1,0 +1,127 @@
+"""J factors of protein-mediated loops: end-exchange and rigid-motion symmetry, the lac J vs spacing, the CLI;
+and the harmonic vs MC comparison where the next-order Laplace term is known (position closure)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from dnarod.jfactor.chain import dna_chain
+from dnarod.jfactor.harmonic import Target, harmonic_j
+from dnarod.jfactor.lacloop import lac_j, lac_target
+from dnarod.jfactor.loops import (clamp_target, continue_length, loop_chain, loop_j, reverse_chain, reverse_target,
+                                  rigid_motion)
+from dnarod.jfactor.mc import mc_j
+from dnarod.lac.ends import lac_ends
+from dnarod.geometry import quat_to_matrix
+
+
+def _lac_frames(case: int = 2):
+    e = lac_ends(case, convention="ends")
+    return quat_to_matrix(e.start.q), e.start.r_nm, quat_to_matrix(e.end.q), e.end.r_nm
+
+
+def test_loop_j_is_the_same_whichever_end_is_the_start():
+    """An anisotropic chain with a random intrinsic bend, closed on the LacA clamps: read from the other end
+    (frames flipped, steps reversed, bend about d1 negated, target F G^-1 F) every class has the same energy
+    and J. The two homotopies differ (different start arcs and paths); only the minima must agree."""
+    rng = np.random.default_rng(5)
+    n = 64
+    t0 = dna_chain(n).theta0.copy()
+    t0[:, :2] = rng.normal(0.0, 0.03, (n, 2))
+    ch = loop_chain(n, anisotropy=2.0, intrinsic=t0)
+    fw, _ = loop_j(ch, clamp_target(*_lac_frames()))
+    bw, _ = loop_j(reverse_chain(ch), reverse_target(*_lac_frames()))
+    ef = sorted(c.energy_kT for c in fw.classes)
+    eb = sorted(c.energy_kT for c in bw.classes)
+    assert len(ef) >= 1 and np.allclose(ef[:1], eb[:1], rtol=1e-8)
+    assert fw.j_per_nm3 == pytest.approx(bw.j_per_nm3, rel=1e-6)
+
+
+def test_loop_j_is_invariant_under_a_rigid_motion_of_the_clamps_and_continues_in_length():
+    """Both clamp frames moved by one rigid motion: the same J (the target is relative). Continuation from
+    n to n + 1 steps reaches the minimum the full homotopy finds at n + 1."""
+    Qs, rs, Qe, re = _lac_frames()
+    R = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
+    t = np.array([3.0, -7.0, 12.0])
+    ch = loop_chain(79)
+    res, sols = loop_j(ch, clamp_target(Qs, rs, Qe, re))
+    moved = clamp_target(*rigid_motion(Qs, rs, R, t), *rigid_motion(Qe, re, R, t))
+    res2, _ = loop_j(ch, moved, start=sols)
+    assert res2.j_per_nm3 == pytest.approx(res.j_per_nm3, rel=1e-7)
+    ch80 = loop_chain(80)
+    cont, _ = loop_j(ch80, moved, start={k: continue_length(th, 80) for k, th in sols.items()})
+    fresh, _ = loop_j(ch80, moved)
+    assert min(c.energy_kT for c in cont.classes) == pytest.approx(min(c.energy_kT for c in fresh.classes), rel=1e-7)
+    assert cont.j_per_nm3 == pytest.approx(fresh.j_per_nm3, rel=1e-5)
+
+
+def test_identity_target_is_the_ring_and_axial_targets_are_detected():
+    """Target.identity() goes through the ring's zero-mode path and gives harmonic_j's J; an off-axis target
+    has no zero mode (the plain Laplace path)."""
+    from dnarod.jfactor.harmonic import harmonic_class
+    ch = dna_chain(200)
+    ring = harmonic_j(ch, "tangent")
+    hc = harmonic_class(ch, "tangent", None, theta_start=ring.classes[0].theta, target=Target.identity())
+    assert 4 * math.pi * math.exp(hc.log_p) == pytest.approx(ring.j_per_nm3, rel=1e-9) and hc.zero_mode
+    assert not Target(np.eye(3), np.array([1e-3, 0.0, 0.0])).axial("tangent") and Target.identity().axial("frame")
+    with pytest.raises(ValueError, match="rotation"):
+        Target(2 * np.eye(3), np.zeros(3))
+
+
+def test_harmonic_times_the_shimada_yamakawa_correction_matches_mc_position_200bp():
+    """Where the next-order Laplace term is known: position closure, 200 bp (1.36 l_p). The harmonic (leading
+    Laplace) term times SY's anharmonic factor exp(0.246 L / l_p) agrees with the split MC within 4 sigma
+    (measured: 8.69e-9 vs 8.76(26)e-9 nm^-3); the bare harmonic is 29 % low (not within errors)."""
+    ch = dna_chain(200)
+    h = harmonic_j(ch, "position").j_per_nm3
+    corrected = h * math.exp(0.246 * ch.length_nm / 50.0)
+    r = mc_j(ch, "position", samples=40_000, batches=6, seed=3)
+    assert abs(r.j_per_nm3 - corrected) < 4 * r.stderr_per_nm3
+    assert r.j_per_nm3 - h > 4 * r.stderr_per_nm3
+
+
+def test_lac_j_rows_and_input_errors():
+    rows = lac_j([86, 87], case=2)
+    assert [r["spacing_bp"] for r in rows] == [86, 87] and rows[0]["n_steps"] == 73
+    for r in rows:
+        assert r["j_M"] > 0 and r["free_energy_kT"] == pytest.approx(-math.log(r["j_M"]))
+        assert sum(c["weight"] for c in r["classes"]) == pytest.approx(1.0)
+        assert {c["class"] for c in r["classes"]} <= {"U", "O"}
+        assert r["fluctuation_kT"] == pytest.approx(r["free_energy_kT"] - r["energy_min_kT"])
+        assert sum(c["j_M"] for c in r["classes"]) == pytest.approx(r["j_M"], rel=1e-9)
+    with pytest.raises(ValueError, match="spacing_bp"):
+        lac_j([20])
+    with pytest.raises(ValueError, match="case"):
+        lac_j([86], case=7)
+    with pytest.raises(ValueError, match="sequence"):
+        lac_j([86], case=2, sequence="ACGT")
+    assert isinstance(lac_target(1), Target)
+
+
+def test_cli_lac_jfactor_writes_rows(tmp_path):
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+    from dnarod.io import read_json
+    res = CliRunner().invoke(app, ["lac", "jfactor", "--spacing", "88", "--case", "2", "--out", str(tmp_path),
+                                   "--no-plot"])
+    assert res.exit_code == 0, res.output
+    rows = read_json(tmp_path / "lac_j.json")
+    assert rows[0]["spacing_bp"] == 88 and rows[0]["classes"][0]["case"] == 2
+    bad = CliRunner().invoke(app, ["lac", "jfactor", "--spacing", "90:80", "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "spacing" in bad.output
+
+
+@pytest.mark.slow
+def test_lac_j_oscillates_with_the_helical_repeat():
+    """LacA case 2, 80-103 bp at 1 bp: the looping free energy has minima ~10.5 bp apart (measured 86 and 96-97:
+    the model's repeat), maxima > 7 kT above them, U below and O above each minimum's spacing."""
+    rows = lac_j(range(80, 104), case=2)
+    g = np.array([r["free_energy_kT"] for r in rows])
+    s = np.array([r["spacing_bp"] for r in rows])
+    mins = [s[i] for i in range(1, len(g) - 1) if g[i] < g[i - 1] and g[i] < g[i + 1]]
+    assert len(mins) == 2 and 9.5 <= mins[1] - mins[0] <= 11.5
+    assert g.max() - g.min() > 7.0
