@@ -533,6 +533,43 @@ def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], p
     return txt
 
 
+def jfactor_demo(out: Path, *, quick: bool, task: TaskFn = _noop_task) -> dict[str, Any]:
+    """Issue 13: harmonic frame J of DNA rings (150-600 bp) and of the lac loop vs operator spacing (LacA case 2)."""
+    from dnarod.jfactor import lac_j, ring_j
+    upd = task("J factors (ring, lac loop)", 2)
+    lengths = range(150, 601, 50 if quick else 5)
+    ring, ring_tan = ring_j(lengths, "frame", "harmonic"), ring_j(lengths, "tangent", "harmonic")
+    upd(1, 2)
+    lac = lac_j(range(78, 99, 2) if quick else range(60, 121), case=2 if quick else None)
+    upd(2, 2)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    a.semilogy([r["length_bp"] for r in ring_tan], [r["j_M"] for r in ring_tan], "-", label="position + tangent")
+    a.semilogy([r["length_bp"] for r in ring], [r["j_M"] for r in ring], "o", ms=3,
+               label=f"frame, Lk summed (every {lengths.step} bp: the 10.5-bp oscillation is undersampled)")
+    a.set(xlabel="ring length (bp)", ylabel="J (M)", title="harmonic ring J")
+    a.legend(fontsize=7)
+    b.plot([r["spacing_bp"] for r in lac], [r["free_energy_kT"] for r in lac], "k.-")
+    for lab, mk in (("U", "v"), ("O", "^")):
+        pts = [(r["spacing_bp"], c["free_energy_kT"]) for r in lac for c in r["classes"] if c["class"] == lab]
+        if pts:
+            b.plot(*zip(*pts), mk, ms=4, ls="none", label=lab)
+    b.set(xlabel="operator spacing (bp)", ylabel="-ln(J / 1 M) (kT)", title="lac loop (harmonic)")
+    b.legend()
+    fig.tight_layout()
+    fig.savefig(out / "jfactor.png", dpi=130)
+    plt.close(fig)
+    g = [r["free_energy_kT"] for r in lac]
+    r = {"ring": ring, "ring_tangent": ring_tan, "lac": lac, "files": [str(out / "jfactor.png")],
+         "report": f"J factors (issue 13, harmonic): ring 150 bp {ring[0]['j_M']:.3g} M, 600 bp "
+                   f"{ring[-1]['j_M']:.3g} M; lac loop -ln(J/1M) {min(g):.1f}-{max(g):.1f} kT over {lac[0]['spacing_bp']}-{lac[-1]['spacing_bp']} "
+                   "bp (docs/jfactor.md)."}
+    io.write_json(out / "jfactor.json", {k: v for k, v in r.items() if k != "files"})
+    return r
+
+
 def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int = 0,
             task: TaskFn = _noop_task) -> Path:
     """Run every available figure into ``out`` and write ``REPORT.md`` and ``summary.json``.
@@ -545,14 +582,15 @@ def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int
     results = {"5a": figure_5a(out, quick=quick, seed=seed, threads=threads, task=task),
                "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task),
                "3": figure_3(out, quick=quick, seed=seed, threads=threads, task=task),
-               "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task)}
+               "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task),
+               "jfactor": jfactor_demo(out, quick=quick, task=task)}
     meta = {"dnarod_version": __version__, "quick": quick, "seed": seed, "python": platform.python_version(),
             "machine": platform.machine(), "elapsed_s": time.perf_counter() - t0}
     io.write_json(out / "summary.json", {"meta": meta, "figures": results})
     text = ["# dnarod reproduction report", "",
             f"dnarod {__version__}; {'QUICK run (small samples: error bars are wide)' if quick else 'full run'}; "
             f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"]),
-            _report_3(results["3"]), _report_4(results["3"], results["4"])]
+            _report_3(results["3"]), _report_4(results["3"], results["4"]), results["jfactor"]["report"]]
     report = out / "REPORT.md"
     with io.atomic_path(report) as tmp:
         tmp.write_text("\n".join(text) + "\n")
