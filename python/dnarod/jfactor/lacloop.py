@@ -75,7 +75,7 @@ def lac_loop_chain(n_steps: int, *, anisotropy: float = 1.0, cap: bool = False, 
 
 def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotropy: float = 1.0, cap: bool = False,
           sequence: str | None = None, frames: tuple[Any, Any, Any, Any] | None = None,
-          progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+          bp_per_turn: float = DNA_BP_PER_TURN, progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Harmonic J (mol/L) of the lac loop for each operator spacing (bp, centre to centre).
 
     Parameters
@@ -92,6 +92,8 @@ def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotrop
         Loop sequence from the start clamp's terminal base pair (>= max spacing - 12 bp).
     frames : tuple, optional
         (Q_start, r_start_nm, Q_end, r_end_nm) clamp frames instead of the LacA cases (``case`` ignored).
+    bp_per_turn : float
+        Helical repeat of the model (bp): intrinsic twist 2 pi / bp_per_turn per step (without a sequence).
 
     Returns
     -------
@@ -115,7 +117,7 @@ def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotrop
     for s in spacings:
         t0 = time.perf_counter()
         n = s - SPACING_OFFSET_BP
-        chain = lac_loop_chain(n, anisotropy=anisotropy, cap=cap, sequence=sequence)
+        chain = lac_loop_chain(n, anisotropy=anisotropy, cap=cap, sequence=sequence, bp_per_turn=bp_per_turn)
         cls, log_ps, skipped = [], [], []
         for c in cases:
             prev = state[c]
