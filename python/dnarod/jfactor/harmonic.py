@@ -318,20 +318,28 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
     z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]                   # e3 x b_j: the ring's rotation about e3
     z = z.ravel()
     zn = np.linalg.norm(z) if axial else 1.0
-    # Householder QR of B^T applied to H and z: (Q^T H Q)[c:, c:] = N^T H N, prod R_ii^2 = det B B^T
+    # Householder QR of B^T, Q = I - V T V^T (compact WY): Q^T H Q's trailing block is N^T H N and
+    # prod R_ii^2 = det B B^T; Q^T H Q = H - U V^T - V (U - V S)^T, U = H V T, S = T^T V^T H V T (one
+    # rank-2c update instead of c two-sided reflections)
     A = B.T.copy()
-    Hq = H.copy()
-    zq = z / zn
+    Vh = np.zeros((m, nc))
+    T = np.zeros((nc, nc))
     logdet_bb = 0.0
     for i in range(nc):
         v = _householder(A[i:, i])
         logdet_bb += 2 * np.log(abs(A[i, i] - 2 * v[0] * (v @ A[i:, i])))
         A[i:, i:] -= 2 * np.outer(v, v @ A[i:, i:])
-        Hq[i:, i:] = _reflect(Hq[i:, i:], v)
-        zq[i:] -= 2 * v * (v @ zq[i:])
+        Vh[i:, i] = v
+        T[:i, i] = -2 * T[:i, :i] @ (Vh[:, :i].T @ Vh[:, i])
+        T[i, i] = 2.0
+    U = (H @ Vh) @ T
+    S = T.T @ (Vh.T @ U)
+    W = U - Vh @ S
+    Hp = H[nc:, nc:] - U[nc:] @ Vh[nc:].T - Vh[nc:] @ W[nc:].T
+    zq = z / zn
+    zq = zq - Vh @ (T.T @ (Vh.T @ zq))
     log_z = float(np.sum(_step_log_partition(chain))) if log_z is None else log_z
     if not axial:
-        Hp = Hq[nc:, nc:]
         try:
             Lc = np.linalg.cholesky(0.5 * (Hp + Hp.T))
         except np.linalg.LinAlgError:
@@ -339,7 +347,6 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
         logdet = 2 * float(np.sum(np.log(np.diag(Lc))))
         log_p = -F + 0.5 * (m - nc) * np.log(2 * np.pi) - 0.5 * logdet - 0.5 * logdet_bb - log_z
         return HarmonicClass(lk, float(chain.energy(th)), float(log_p), False, float("nan"), its, th)
-    Hp = Hq[nc:, nc:]
     zt = zq[nc:] / np.linalg.norm(zq[nc:])
     Hr = _reflect(Hp, _householder(zt))                      # zt -> first basis vector
     Ht = Hr[1:, 1:]                                            # the compression of N^T H N to z-perp
