@@ -16,6 +16,7 @@ from dnarod.jfactor.loops import (clamp_target, continue_length, loop_chain, loo
 from dnarod.jfactor.mc import mc_j
 from dnarod.lac.ends import lac_ends
 from dnarod.geometry import quat_to_matrix
+from dnarod.units import PER_NM3_TO_MOLAR
 
 
 def _lac_frames(case: int = 2):
@@ -125,3 +126,12 @@ def test_lac_j_oscillates_with_the_helical_repeat():
     mins = [s[i] for i in range(1, len(g) - 1) if g[i] < g[i - 1] and g[i] < g[i + 1]]
     assert len(mins) == 2 and 9.5 <= mins[1] - mins[0] <= 11.5
     assert g.max() - g.min() > 7.0
+
+
+def test_ring_curve_continuation_in_length_reaches_the_fresh_minima():
+    """Anisotropic ring (mu = 2): ring_j starts each length from the previous one's minima; the J equals the
+    one solved from the planar ring."""
+    from dnarod.jfactor.api import ring_j
+    rows = ring_j([200, 201], "frame", anisotropy=2.0)
+    fresh = harmonic_j(dna_chain(201, anisotropy=2.0), "frame").j_per_nm3 * PER_NM3_TO_MOLAR
+    assert rows[1]["j_M"] == pytest.approx(fresh, rel=1e-8)

@@ -423,7 +423,8 @@ class HarmonicResult:
 
 @single_threaded_blas()
 def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: list[int] | None = None,
-               lk_span: int = 2, energy_window_kT: float = 15.0, unstable_window_kT: float = 10.0) -> HarmonicResult:
+               lk_span: int = 2, energy_window_kT: float = 15.0, unstable_window_kT: float = 10.0,
+               starts: dict[int | None, NDArray[np.float64]] | None = None) -> HarmonicResult:
     """Harmonic J (nm^-3) of ring closure, summed over the linking-number classes of the frame constraint.
 
     Parameters
@@ -440,6 +441,9 @@ def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: li
         A class whose planar ring is unstable (past the writhing threshold, dLk > ~sqrt(3) A / C) is skipped
         if its energy is this far above the lowest class (its writhed minimum, not computed, lies slightly
         lower near the threshold); closer ones raise UnstableMinimum.
+    starts : dict, optional
+        Newton starts per class label (e.g. the previous length's minima resampled by
+        :func:`dnarod.jfactor.loops.continue_length`); the others start from the planar ring.
     """
     V.choice("constraint", constraint, list(CONSTRAINTS))
     if constraint == "frame":
@@ -457,7 +461,8 @@ def harmonic_j(chain: TwistedChain, constraint: str = "frame", *, lk_classes: li
             skipped.append({"lk": lk, "energy_kT": guess_e[lk], "reason": "planar-ring energy above the window"})
             continue
         try:
-            classes.append(harmonic_class(chain, constraint, lk, log_z=log_z))
+            th0 = None if starts is None else starts.get(lk)
+            classes.append(harmonic_class(chain, constraint, lk, log_z=log_z, theta_start=th0))
         except UnstableMinimum as e:
             unstable.append(e)
     if not classes:
