@@ -9,6 +9,7 @@ mod cells;
 mod chain;
 mod chain_elec;
 mod elec;
+mod jfactor;
 #[cfg(test)]
 mod fd;
 mod pivot;

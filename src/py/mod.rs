@@ -7,6 +7,7 @@
 
 mod bd;
 mod elec;
+mod jfactor;
 mod rod;
 mod rodbd;
 mod sampling;
@@ -23,6 +24,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     bd::register(m)?;
     elec::register(m)?;
     rodbd::register(m)?;
+    jfactor::register(m)?;
     rod::register(m)
 }
 

@@ -37,11 +37,45 @@ from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
 from dnarod.jfactor.chain import TwistedChain, sample_end_frames
+from dnarod.jfactor.rotations import quat_to_matrix
 
-__all__ = ["CONSTRAINTS", "MCResult", "window_volume", "orientation_factor", "mc_j", "window_counts",
-           "split_window_counts", "twist_kernel"]
+try:  # the compiled sampler (src/jfactor); NumPy is the fallback and the reference
+    from dnarod._core import jfactor_end_frames as _rust_end_frames
+except ImportError:  # pragma: no cover - an extension built before the sampler existed
+    _rust_end_frames = None
+
+__all__ = ["CONSTRAINTS", "SAMPLERS", "MCResult", "window_volume", "orientation_factor", "mc_j", "window_counts",
+           "split_window_counts", "twist_kernel", "end_frames", "rust_sampler_available"]
 
 CONSTRAINTS = ("position", "tangent", "frame")
+SAMPLERS = ("auto", "numpy", "rust")
+
+
+def rust_sampler_available() -> bool:
+    """True when the extension has the compiled end-frame sampler."""
+    return _rust_end_frames is not None
+
+
+def _use_rust(sampler: str) -> bool:
+    V.choice("sampler", sampler, list(SAMPLERS))
+    if sampler == "rust" and _rust_end_frames is None:
+        raise RuntimeError("sampler='rust' needs dnarod._core built with the J-factor sampler (src/jfactor)")
+    return sampler == "rust" or (sampler == "auto" and _rust_end_frames is not None)
+
+
+def end_frames(chain: TwistedChain, size: int, seed: int, stream: int, threads: int = 0
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """End frames (Q (size, 3, 3), r (size, 3) nm) of ``size`` free chains from the compiled sampler: rayon
+    over blocks of 1024 chains, each with its own xoshiro stream from (seed, stream, block), so the frames are
+    the same for any ``threads`` (0: all cores). Same distribution as
+    :func:`dnarod.jfactor.chain.sample_end_frames`.
+    """
+    if _rust_end_frames is None:
+        raise RuntimeError("the compiled J-factor sampler is not built (dnarod._core, src/jfactor)")
+    q, r = _rust_end_frames(np.ascontiguousarray(chain.stiffness), np.ascontiguousarray(chain.theta0),
+                            float(chain.ds_nm), V.integer("size", size, 1), int(seed) % 2**64, int(stream),
+                            V.integer("threads", threads, 0))
+    return quat_to_matrix(np.ascontiguousarray(q.T)), r
 
 
 def orientation_factor(constraint: str) -> float:
@@ -164,7 +198,8 @@ def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np
 
 def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split", samples: int = 100_000,
          batches: int = 8, eps_r_nm: Sequence[float] | None = None, eps_t_rad: Sequence[float] | None = None,
-         twist: str = "fourier", twist_order: int = 8, seed: int = 0) -> MCResult:
+         twist: str = "fourier", twist_order: int = 8, seed: int = 0, sampler: str = "auto",
+         threads: int = 0) -> MCResult:
     """Monte Carlo ring-closure J factor (nm^-3) of ``chain`` for ``constraint``.
 
     Parameters
@@ -186,8 +221,14 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         (:func:`twist_kernel`): J_frame = J_tan 2 pi p(phi = 0 | closed r, t); ``window`` uses the
         rotation-angle window.
     seed : int
-        Seed of the ``numpy.random.Generator`` (PCG64); the batches use independent spawned streams.
+        Seed; the batches use independent streams spawned from it (``numpy.random.SeedSequence``).
+    sampler : {"auto", "numpy", "rust"}
+        Free-chain sampler: NumPy (PCG64 per batch) or the compiled one (:func:`end_frames`; the same frames
+        for any ``threads``); ``auto`` takes rust when it is built.
+    threads : int
+        Threads of the compiled sampler (0: all cores).
     """
+    rust = _use_rust(sampler)
     V.choice("constraint", constraint, list(CONSTRAINTS))
     V.choice("method", method, ["split", "plain"])
     V.choice("twist", twist, ["fourier", "window"])
@@ -213,13 +254,17 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         vol = window_volume("tangent", er, et)
     for b, ss in enumerate(streams):
         rng = np.random.default_rng(ss)
+        key = int(ss.generate_state(1, dtype=np.uint64)[0])
+
+        def frames(ch: TwistedChain, stream: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+            return end_frames(ch, samples, key, stream, threads) if rust else sample_end_frames(ch, samples, rng)
         if method == "plain":
-            Q, r = sample_end_frames(chain, samples, rng)
+            Q, r = frames(chain, 0)
             c = window_counts(constraint, Q, r, er, et, twist_order if fourier else 0)
             pairs = float(samples)
         else:
-            Qa, ra = sample_end_frames(chain.subchain(0, k), samples, rng)
-            Qb, rb = sample_end_frames(chain.subchain(k, chain.n_steps), samples, rng)
+            Qa, ra = frames(chain.subchain(0, k), 0)
+            Qb, rb = frames(chain.subchain(k, chain.n_steps), 1)
             c = split_window_counts(constraint, Qa, ra, Qb, rb, er, et, twist_order if fourier else 0)
             pairs = float(samples) ** 2
         counts += np.rint(c).astype(np.int64) if not fourier else 0
