@@ -135,3 +135,18 @@ def test_ring_curve_continuation_in_length_reaches_the_fresh_minima():
     rows = ring_j([200, 201], "frame", anisotropy=2.0)
     fresh = harmonic_j(dna_chain(201, anisotropy=2.0), "frame").j_per_nm3 * PER_NM3_TO_MOLAR
     assert rows[1]["j_M"] == pytest.approx(fresh, rel=1e-8)
+
+
+def test_ring_sequence_of_identical_steps_is_the_uniform_chain(tmp_path):
+    """A poly-A ring (every step AA): ring_j(sequence=...) equals the uniform chain with AA's tilt, roll and
+    twist; the CLI reads --sequence from a file."""
+    from dnarod.jfactor.api import ring_intrinsic_strains, ring_j
+    from dnarod.sequence import step_parameters
+    tilt, roll, tw = np.radians(step_parameters("AA")[0, 3:6])
+    th = ring_intrinsic_strains("A" * 160, 150)
+    assert th.shape == (150, 3) and np.allclose(th, [tilt, roll, tw])
+    rows = ring_j([150], "tangent", sequence="A" * 160)
+    ch = dna_chain(150, bp_per_turn=2 * math.pi / tw, intrinsic_bend=np.array([tilt, roll]))
+    assert rows[0]["j_M"] == pytest.approx(harmonic_j(ch, "tangent").j_per_nm3 * PER_NM3_TO_MOLAR, rel=1e-9)
+    with pytest.raises(ValueError, match="sequence"):
+        ring_j([150], sequence="ACGT")

@@ -30,6 +30,8 @@ def ring_cmd(
     samples: int = typer.Option(50_000, "--samples", help="MC: half chains per batch."),
     batches: int = typer.Option(8, "--batches", help="MC: independent batches (batch-means error)."),
     seed: int = typer.Option(0, "--seed", help="MC: random seed."),
+    sequence: Path | None = typer.Option(None, "--sequence", help="File with the ring sequence (ACGT; a ring of "
+                                         "n bp takes the first n bases, Olson 1998 step geometry)."),
     out: _RingOut = Path("results/jfactor"),
     json_path: _RingJson = None,
     plot: bool = typer.Option(True, "--plot/--no-plot", help="Write the figure of J vs length."),
@@ -42,9 +44,10 @@ def ring_cmd(
     rows = []
     with user_errors():
         lengths = parse_int_range("--length-bp", length_bp)
+        seq = None if sequence is None else "".join(sequence.read_text().split()).upper()
         for m in method:
             rows += ring_j(lengths, constraint, m, anisotropy=anisotropy, samples=samples, batches=batches,
-                           seed=seed)
+                           seed=seed, sequence=seq)
     for r in rows:
         console.print(f"{r['length_bp']:5d} bp  {r['method']:8s} {r['constraint']:8s} J = {r['j_M']:.4g} "
                       f"+- {r['j_stderr_M']:.2g} M  ({r['seconds']:.2f} s)")

@@ -8,6 +8,7 @@ harmonic method), ``energy_min_kT`` (elastic energy of the lowest closed minimum
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from collections.abc import Iterable
 from typing import Any
 
@@ -18,7 +19,7 @@ from dnarod.jfactor.loops import continue_length
 from dnarod.jfactor.mc import CONSTRAINTS, mc_j
 from dnarod.units import DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_TWIST_PERSISTENCE_LENGTH_NM, PER_NM3_TO_MOLAR
 
-__all__ = ["METHODS", "ring_j", "parse_int_range"]
+__all__ = ["METHODS", "ring_j", "parse_int_range", "ring_intrinsic_strains"]
 
 METHODS = ("harmonic", "mc")
 
@@ -42,10 +43,23 @@ def parse_int_range(name: str, text: str) -> list[int]:
                          f"integers, got {text!r}") from None
 
 
+def ring_intrinsic_strains(sequence: str, n: int) -> Any:
+    """Intrinsic strains (n, 3) rad (tilt, roll, twist) of the ring made of the first n bases of ``sequence``."""
+    import numpy as np
+
+    from dnarod.sequence import step_parameters, validate_sequence
+    seq = validate_sequence(sequence)
+    if len(seq) < n:
+        raise ValueError(f"sequence must have at least length_bp = {n} bases, got {len(seq)}")
+    ring = seq[:n] + seq[0]
+    return np.radians(step_parameters(ring)[:, 3:6])
+
+
 def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: str = "harmonic", *,
            anisotropy: float = 1.0, lp_nm: float = DNA_PERSISTENCE_LENGTH_NM,
            ltw_nm: float = DNA_TWIST_PERSISTENCE_LENGTH_NM, bp_per_turn: float = DNA_BP_PER_TURN,
-           samples: int = 50_000, batches: int = 8, seed: int = 0) -> list[dict[str, Any]]:
+           samples: int = 50_000, batches: int = 8, seed: int = 0,
+           sequence: str | None = None) -> list[dict[str, Any]]:
     """J factors of ring closure (mol/L) for each length (bp; one step of 0.34 nm per bp).
 
     Parameters
@@ -58,6 +72,10 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
         Monte Carlo with windows extrapolated to zero width (``samples`` half chains per batch).
     anisotropy, lp_nm, ltw_nm, bp_per_turn
         The chain (:func:`dnarod.jfactor.chain.dna_chain`).
+    sequence : str, optional
+        Ring sequence (ACGT, >= the longest length): a ring of n bp takes its first n bases, closed on
+        itself (step n - 1 joins base n - 1 to base 0); each step's intrinsic tilt, roll and twist are the
+        Olson 1998 values (:func:`dnarod.sequence.step_parameters`), replacing ``bp_per_turn``.
     """
     V.choice("constraint", constraint, list(CONSTRAINTS))
     V.choice("method", method, list(METHODS))
@@ -67,6 +85,8 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
     for n in lengths:
         n = V.integer("length_bp", n, 10)
         chain = dna_chain(n, anisotropy=anisotropy, lp_nm=lp_nm, ltw_nm=ltw_nm, bp_per_turn=bp_per_turn)
+        if sequence is not None:
+            chain = replace(chain, theta0=ring_intrinsic_strains(sequence, n))
         t0 = time.perf_counter()
         if method == "harmonic":
             # continuation in length: the last length's minima, resampled, start Newton (the planar ring is
