@@ -1,8 +1,11 @@
-"""Ring J factors (issue 13): harmonic time per length, MC time to 5 % at 300 bp, split vs plain sampler.
+"""J factors (issue 13): harmonic time per length, the ring curve, MC time to 5 % at 300 bp, the lac loop.
 
 * harmonic frame J of a 300-bp ring (1-bp resolution, Lk classes summed): seconds per length (goal < 0.5 s);
-* MC frame J at 300 bp: the time to 5 % relative error extrapolated from a short run (error ~ t^-1/2),
-  split-chain joining against the plain tolerance-window sampler in the same run (the speed-up).
+* the ring curve 150-600 bp at 1-bp steps: the harmonic time of every 25th length, times 25 (goal < 2 min);
+* MC frame J at 300 bp: the time to 5 % relative error extrapolated from a short run (error ~ t^-1/2) of
+  the split-chain estimator with the compiled sampler, against (same run, same windows) the plain
+  tolerance-window sampler and the split estimator with the NumPy sampler: the speed-ups;
+* the lac loop (LacA case 2): seconds per spacing with continuation.
 
 Run: .venv/bin/python benchmarks/run.py bench_jfactor [--quick]
 """
@@ -15,7 +18,8 @@ import numpy as np
 
 from dnarod.jfactor.chain import dna_chain
 from dnarod.jfactor.harmonic import harmonic_j
-from dnarod.jfactor.mc import mc_j
+from dnarod.jfactor.lacloop import lac_j
+from dnarod.jfactor.mc import mc_j, rust_sampler_available
 
 
 def _time_to(res, seconds: float, rel: float = 0.05) -> float:
@@ -23,6 +27,14 @@ def _time_to(res, seconds: float, rel: float = 0.05) -> float:
     if res.j_per_nm3 <= 0 or res.stderr_per_nm3 <= 0:
         return float("inf")
     return seconds * (res.stderr_per_nm3 / (rel * res.j_per_nm3)) ** 2
+
+
+def _mc(ch, sampler: str, method: str, n: int, batches: int) -> tuple[object, float]:
+    er, et = np.linspace(3, 9, 4), np.linspace(0.2, 0.6, 4)
+    t = time.perf_counter()
+    r = mc_j(ch, "frame", method=method, samples=n, batches=batches, eps_r_nm=er, eps_t_rad=et, seed=1,
+             sampler=sampler, threads=2)
+    return r, time.perf_counter() - t
 
 
 def run(quick: bool) -> list[dict]:
@@ -34,17 +46,37 @@ def run(quick: bool) -> list[dict]:
     th = time.perf_counter() - t
     rows.append({"name": "harmonic frame J, 300 bp", "unit": "s/length", "baseline": 0.5, "value": th,
                  "ratio": 0.5 / th, "goal": "< 0.5 s per length", "note": f"{th:.3g} s (baseline: the goal)"})
-    n = 10_000 if quick else 50_000
-    er, et = np.linspace(3, 9, 4), np.linspace(0.2, 0.6, 4)
+    step = 75 if quick else 25
     t = time.perf_counter()
-    split = mc_j(ch, "frame", samples=n, batches=4, eps_r_nm=er, eps_t_rad=et, seed=1)
-    ts = _time_to(split, time.perf_counter() - t)
+    for n in range(150, 601, step):
+        harmonic_j(dna_chain(n), "frame")
+    curve = (time.perf_counter() - t) * step
+    rows.append({"name": "harmonic ring curve 150-600 bp at 1 bp (every %d-th length x %d)" % (step, step),
+                 "unit": "s", "baseline": 120.0, "value": curve, "ratio": 120.0 / curve, "goal": "< 120 s"})
+    n = 20_000 if quick else 100_000
+    sampler = "rust" if rust_sampler_available() else "numpy"
+    split, ts = _mc(ch, sampler, "split", n, 4)
+    t_split = _time_to(split, ts)
+    plain, tp = _mc(ch, sampler, "plain", 4 * n, 4)
+    t_plain = _time_to(plain, tp)
+    rows.append({"name": f"MC frame J to 5 %, 300 bp: split ({sampler}) vs plain window ({sampler})", "unit": "s",
+                 "baseline": t_plain, "value": t_split, "ratio": t_plain / t_split if np.isfinite(t_plain) else
+                 float("inf"), "goal": "< 120 s", "note": f"split {t_split:.3g} s ({n} half chains x 4 batches, "
+                 f"J = {split.j_per_nm3:.3g} +- {split.stderr_per_nm3:.2g} nm^-3 in {ts:.3g} s); plain "
+                 f"{t_plain:.3g} s ({plain.counts.tolist() if plain.counts.size else ''})"})
+    if sampler == "rust":
+        ns = n // 5
+        num, tn = _mc(ch, "numpy", "split", ns, 4)
+        t_num = _time_to(num, tn)
+        rows.append({"name": "MC frame J to 5 %, 300 bp: split, rust vs numpy sampler", "unit": "s",
+                     "baseline": t_num, "value": t_split, "ratio": t_num / t_split, "goal": "",
+                     "note": f"numpy {t_num:.3g} s ({ns} half chains x 4 batches in {tn:.3g} s)"})
+    lac_j(86, case=2)  # the homotopy at the first spacing
     t = time.perf_counter()
-    plain = mc_j(ch, "frame", method="plain", samples=4 * n, batches=4, eps_r_nm=er, eps_t_rad=et, seed=1)
-    tp = _time_to(plain, time.perf_counter() - t)
-    rows.append({"name": "MC frame J to 5 %, 300 bp (split vs plain window)", "unit": "s", "baseline": tp,
-                 "value": ts, "ratio": tp / ts if np.isfinite(tp) else float("inf"), "goal": "< 120 s",
-                 "note": f"split {ts:.3g} s, plain {tp:.3g} s (extrapolated from {n} half chains x 4 batches)"})
+    lac_j(range(86, 96 if quick else 106), case=2)
+    tl = (time.perf_counter() - t) / (10 if quick else 20)
+    rows.append({"name": "lac loop J, case 2, per spacing (continuation)", "unit": "s/spacing", "baseline": 1.0,
+                 "value": tl, "ratio": 1.0 / tl, "goal": "", "note": "baseline: 1 s"})
     return rows
 
 
