@@ -150,3 +150,22 @@ def test_ring_sequence_of_identical_steps_is_the_uniform_chain(tmp_path):
     assert rows[0]["j_M"] == pytest.approx(harmonic_j(ch, "tangent").j_per_nm3 * PER_NM3_TO_MOLAR, rel=1e-9)
     with pytest.raises(ValueError, match="sequence"):
         ring_j([150], sequence="ACGT")
+
+
+def test_harmonic_and_mc_agree_on_a_stiff_off_axis_closure():
+    """Where both are valid: a stiff chain (l_p = 200 nm, l_tw = 300 nm, 150 steps: L / l_p = 0.25) closing on
+    the end frame of its planar arc of total bend pi/2 (an off-axis target: no zero mode, the plain Laplace
+    path; E = 4.8 kT, so the MC closes often). Split MC with small windows (0.3-1 nm, 0.05-0.15 rad; larger
+    ones are biased by the narrow longitudinal fluctuations near full extension) agrees with the harmonic J
+    within 4 sigma (measured 1.014(26); at l_p = 50 nm, L / l_p = 1: 1.08(5))."""
+    from dnarod.jfactor.harmonic import kinematics, ring_guess
+    ch = dna_chain(150, lp_nm=200.0, ltw_nm=300.0)
+    th = ring_guess(ch, None)
+    th[:, :2] *= 0.25
+    cl = kinematics(ch, th)
+    tg = Target(cl.Q[-1], cl.r[-1])
+    h, _ = loop_j(ch, tg)
+    r = mc_j(ch, "frame", samples=60_000, batches=6, eps_r_nm=np.linspace(0.3, 1.0, 4),
+             eps_t_rad=np.linspace(0.05, 0.15, 4), seed=2, threads=2, target=tg)
+    assert r.stderr_per_nm3 < 0.08 * r.j_per_nm3
+    assert abs(r.j_per_nm3 - h.j_per_nm3) < 4 * r.stderr_per_nm3

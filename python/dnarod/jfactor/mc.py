@@ -196,10 +196,19 @@ def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np
     return float(coef[0])
 
 
+def _to_target(Q: NDArray[np.float64], r: NDArray[np.float64], target: Any
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Frames g moved by G^-1 (G = target), so that windows around e are windows around G."""
+    if target is None:
+        return Q, r
+    Qc, rc = np.asarray(target.Q, float), np.asarray(target.r_nm, float)
+    return np.einsum("ji,njk->nik", Qc, Q), (r - rc) @ Qc
+
+
 def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split", samples: int = 100_000,
          batches: int = 8, eps_r_nm: Sequence[float] | None = None, eps_t_rad: Sequence[float] | None = None,
          twist: str = "fourier", twist_order: int = 8, seed: int = 0, sampler: str = "auto",
-         threads: int = 0) -> MCResult:
+         threads: int = 0, target: Any = None) -> MCResult:
     """Monte Carlo ring-closure J factor (nm^-3) of ``chain`` for ``constraint``.
 
     Parameters
@@ -227,6 +236,9 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         for any ``threads``); ``auto`` takes rust when it is built.
     threads : int
         Threads of the compiled sampler (0: all cores).
+    target : dnarod.jfactor.harmonic.Target, optional
+        Closure frame G = (Q_c, r_c) (default the ring's identity): the windows are taken around G, i.e. the
+        first half (or the whole chain) is moved by G^-1: G^-1 g_a = (Q_c^T Q_a, Q_c^T (r_a - r_c)).
     """
     rust = _use_rust(sampler)
     V.choice("constraint", constraint, list(CONSTRAINTS))
@@ -259,11 +271,11 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         def frames(ch: TwistedChain, stream: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
             return end_frames(ch, samples, key, stream, threads) if rust else sample_end_frames(ch, samples, rng)
         if method == "plain":
-            Q, r = frames(chain, 0)
+            Q, r = _to_target(*frames(chain, 0), target)
             c = window_counts(constraint, Q, r, er, et, twist_order if fourier else 0)
             pairs = float(samples)
         else:
-            Qa, ra = frames(chain.subchain(0, k), 0)
+            Qa, ra = _to_target(*frames(chain.subchain(0, k), 0), target)
             Qb, rb = frames(chain.subchain(k, chain.n_steps), 1)
             c = split_window_counts(constraint, Qa, ra, Qb, rb, er, et, twist_order if fourier else 0)
             pairs = float(samples) ** 2
