@@ -25,7 +25,7 @@ def _lac_frames(case: int = 2):
 
 
 def test_loop_j_is_the_same_whichever_end_is_the_start():
-    """An anisotropic chain with a random intrinsic bend, closed on the LacA clamps: read from the other end
+    """An anisotropic 64-step chain with a random intrinsic bend, closed on the LacA clamps: read from the other end
     (frames flipped, steps reversed, bend about d1 negated, target F G^-1 F) every class has the same energy
     and J. The two homotopies differ (different start arcs and paths); only the minima must agree."""
     rng = np.random.default_rng(5)
@@ -43,17 +43,17 @@ def test_loop_j_is_the_same_whichever_end_is_the_start():
 
 def test_loop_j_is_invariant_under_a_rigid_motion_of_the_clamps_and_continues_in_length():
     """Both clamp frames moved by one rigid motion: the same J (the target is relative). Continuation from
-    n to n + 1 steps reaches the minimum the full homotopy finds at n + 1."""
+    60 to 61 steps reaches the minimum the full homotopy finds at 61."""
     Qs, rs, Qe, re = _lac_frames()
     R = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
     t = np.array([3.0, -7.0, 12.0])
-    ch = loop_chain(79)
+    ch = loop_chain(60)
     res, sols = loop_j(ch, clamp_target(Qs, rs, Qe, re))
     moved = clamp_target(*rigid_motion(Qs, rs, R, t), *rigid_motion(Qe, re, R, t))
     res2, _ = loop_j(ch, moved, start=sols)
     assert res2.j_per_nm3 == pytest.approx(res.j_per_nm3, rel=1e-7)
-    ch80 = loop_chain(80)
-    cont, _ = loop_j(ch80, moved, start={k: continue_length(th, 80) for k, th in sols.items()})
+    ch80 = loop_chain(61)
+    cont, _ = loop_j(ch80, moved, start={k: continue_length(th, 61) for k, th in sols.items()})
     fresh, _ = loop_j(ch80, moved)
     assert min(c.energy_kT for c in cont.classes) == pytest.approx(min(c.energy_kT for c in fresh.classes), rel=1e-7)
     assert cont.j_per_nm3 == pytest.approx(fresh.j_per_nm3, rel=1e-5)
