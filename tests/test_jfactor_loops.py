@@ -169,3 +169,44 @@ def test_harmonic_and_mc_agree_on_a_stiff_off_axis_closure():
              eps_t_rad=np.linspace(0.05, 0.15, 4), seed=2, threads=2, target=tg)
     assert r.stderr_per_nm3 < 0.08 * r.j_per_nm3
     assert abs(r.j_per_nm3 - h.j_per_nm3) < 4 * r.stderr_per_nm3
+
+
+@pytest.mark.parametrize("n, constraint, mu, lk", [(120, "frame", 1.0, 11),
+                                                   pytest.param(120, "tangent", 3.0, None, marks=pytest.mark.slow),
+                                                   (100, "position", 1.0, None), (150, "frame", 2.0, 14)])
+def test_semiseparable_laplace_equals_the_dense_path(n, constraint, mu, lk):
+    """The O(n) LDL^T + bordered-determinant estimate (default) equals the dense Householder/Cholesky one:
+    rings with the zero mode (isotropic), the soft orbit (anisotropic, clipped relaxation) and position."""
+    from dnarod.jfactor.harmonic import harmonic_class
+    ch = dna_chain(n, anisotropy=mu)
+    a = harmonic_class(ch, constraint, lk)
+    b = harmonic_class(ch, constraint, lk, dense=True)
+    assert a.log_p == pytest.approx(b.log_p, abs=1e-9)
+
+
+def test_semiseparable_laplace_on_the_lac_clamps_and_its_pieces():
+    """Off-axis target (the lac clamps, no zero mode): O(n) = dense; the LDL^T solve and matvec against dense
+    linear algebra."""
+    from dnarod.jfactor.fastlaplace import semiseparable_ldl, semiseparable_matvec
+    from dnarod.jfactor.harmonic import (closure_jacobian, constraint_hessian, constraint_hessian_blocks,
+                                         free_energy_terms, harmonic_class, kinematics)
+    ch = loop_chain(60)
+    res, sols = loop_j(ch, lac_target(2))
+    th = sols[res.classes[0].lk_offset]
+    a = harmonic_class(ch, "frame", None, theta_start=th, target=lac_target(2))
+    b = harmonic_class(ch, "frame", None, theta_start=th, target=lac_target(2), dense=True)
+    assert a.log_p == pytest.approx(b.log_p, abs=1e-9)
+    from dnarod.jfactor.harmonic import closed_minimum
+    th, lam, _ = closed_minimum(ch, "frame", th, target=lac_target(2))
+    cl = kinematics(ch, th)
+    _, _, hb = free_energy_terms(ch, th)
+    diag, X, Y = constraint_hessian_blocks("frame", ch, th, cl, lam, lac_target(2))
+    H = -constraint_hessian("frame", ch, th, cl, lam, lac_target(2))
+    for i in range(ch.n_steps):
+        H[3 * i:3 * i + 3, 3 * i:3 * i + 3] += hb[i]
+    rhs = np.random.default_rng(1).normal(size=(3 * ch.n_steps, 3))
+    fact = semiseparable_ldl(hb - diag, -X, Y)
+    assert np.allclose(fact.solve(rhs), np.linalg.solve(H, rhs), rtol=1e-9, atol=1e-12)
+    assert np.allclose(semiseparable_matvec(hb - diag, -X, Y, rhs[:, 0]), H @ rhs[:, 0], rtol=1e-10, atol=1e-10)
+    assert fact.negative == int(np.sum(np.linalg.eigvalsh(H) < 0))
+    assert closure_jacobian("frame", cl, lac_target(2)).shape == (6, 3 * ch.n_steps)

@@ -29,12 +29,13 @@ from scipy.linalg import solve_triangular
 
 from dnarod import _validate as V
 from dnarod._blas import single_threaded_blas
+from dnarod.jfactor.fastlaplace import restricted_logdet, semiseparable_matvec
 from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_derivatives, step_haar_density, step_matrix
 from dnarod.jfactor.mc import CONSTRAINTS, orientation_factor
 from dnarod.jfactor.rotations import hat
 
 __all__ = ["Closure", "Target", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
-           "constraint_hessian", "free_energy_terms", "closed_minimum", "harmonic_class", "ring_guess",
+           "constraint_hessian", "constraint_hessian_blocks", "free_energy_terms", "closed_minimum", "harmonic_class", "ring_guess",
            "UnstableMinimum", "HarmonicResult", "harmonic_j", "free_chain_log_partition"]
 
 _ROT_FUNCTIONALS = {
@@ -145,6 +146,31 @@ def _second_step_derivatives(theta: NDArray[np.float64], h: float = 1e-5) -> NDA
     return 0.5 * (out + np.swapaxes(out, 1, 2))
 
 
+def constraint_hessian_blocks(constraint: str, chain: TwistedChain, theta: NDArray[np.float64], cl: Closure,
+                              lam: NDArray[np.float64], target: Target | None = None
+                              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The structure of d^2 (lambda . xi) / dtheta^2: diagonal blocks (n, 3, 3) and generators X, Y (n, 3, 12)
+    with block (a, b) = X_a Y_b^T for a < b (its transpose below): X_a = W_a [P, G_1, G_2, G_3],
+    Y_b = [W_b, c_b1 W_b, c_b2 W_b, c_b3 W_b], W_a the rows w_ak, P = M - tr(M) I, G_p = e_p lam_r^T - lam_rp I
+    (the (a, b) block W_a (P + c_b lam_r^T - (lam_r . c_b) I) W_b^T of :func:`constraint_hessian`)."""
+    funcs = _functionals(constraint, target)
+    nr = len(funcs)
+    L = sum((lam[i] * funcs[i] for i in range(nr)), np.zeros((3, 3)))
+    lr = lam[nr:]
+    Qn = cl.Q[-1]
+    M = Qn @ L.T
+    Mp = M - np.trace(M) * np.eye(3)
+    c = cl.r[-1] - cl.r[1:]
+    G = [Mp] + [np.outer(np.eye(3)[p], lr) - lr[p] * np.eye(3) for p in range(3)]
+    W = cl.w                                                   # (n, k, 3)
+    X = np.concatenate([W @ g for g in G], axis=2)             # (n, 3, 12)
+    Y = np.concatenate([W] + [c[:, p, None, None] * W for p in range(3)], axis=2)
+    d2S = _second_step_derivatives(theta)                     # (n, k, l, 3, 3)
+    T = np.einsum("aij,akljm,anm->aklin", cl.Q[:-1], d2S, cl.Q[1:])   # Q_a d2S Q_{a+1}^T
+    diag = np.einsum("ij,aklin,nj->akl", L, T, Qn) + np.einsum("i,aklin,an->akl", lr, T, c)
+    return diag, X, Y
+
+
 def constraint_hessian(constraint: str, chain: TwistedChain, theta: NDArray[np.float64], cl: Closure,
                        lam: NDArray[np.float64], target: Target | None = None) -> NDArray[np.float64]:
     """d^2 (lambda . xi) / dtheta^2 (3n, 3n), analytic off the diagonal blocks.
@@ -154,24 +180,11 @@ def constraint_hessian(constraint: str, chain: TwistedChain, theta: NDArray[np.f
     L = sum_i lam_i L_i. The diagonal blocks use d^2 S_a (finite differences of the analytic dS_a).
     """
     n = chain.n_steps
-    funcs = _functionals(constraint, target)
-    nr = len(funcs)
-    L = sum((lam[i] * funcs[i] for i in range(nr)), np.zeros((3, 3)))
-    lr = lam[nr:]
-    Qn = cl.Q[-1]
-    M = Qn @ L.T
-    Mp = M - np.trace(M) * np.eye(3)
-    c = cl.r[-1] - cl.r[1:]
-    K = c[:, :, None] * lr[None, None, :] - (c @ lr)[:, None, None] * np.eye(3)   # (n, 3, 3)
-    X = cl.w.reshape(3 * n, 3)
-    Y = np.einsum("bij,blj->bil", Mp + K, cl.w)               # (n, 3, l)
-    H = X @ np.transpose(Y, (1, 0, 2)).reshape(3, 3 * n)
+    diag, X, Y = constraint_hessian_blocks(constraint, chain, theta, cl, lam, target)
+    H = X.reshape(3 * n, 12) @ Y.reshape(3 * n, 12).T
     blk = np.arange(3 * n) // 3
     H = np.where(blk[:, None] < blk[None, :], H, 0.0)
     H = H + H.T
-    d2S = _second_step_derivatives(theta)                     # (n, k, l, 3, 3)
-    T = np.einsum("aij,akljm,anm->aklin", cl.Q[:-1], d2S, cl.Q[1:])   # Q_a d2S Q_{a+1}^T
-    diag = np.einsum("ij,aklin,nj->akl", L, T, Qn) + np.einsum("i,aklin,an->akl", lr, T, c)
     for a in range(n):
         H[3 * a:3 * a + 3, 3 * a:3 * a + 3] = diag[a]
     return H
@@ -300,24 +313,48 @@ class HarmonicClass:
 
 def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_z: float | None = None,
                    theta_start: NDArray[np.float64] | None = None, orbit_points: int = 64,
-                   target: Target | None = None) -> HarmonicClass:
+                   target: Target | None = None, dense: bool = False) -> HarmonicClass:
     """Laplace estimate of one class (see the module docstring); log_z: sum_j ln Z_j (computed if None).
 
     ``target``: the closure frame (default the ring's identity). When it is not kept by the rotation about e3
     (:meth:`Target.axial`) there is no zero mode and the Gaussian covers all m - c directions of the closed set.
+    ``dense``: the O(n^3) Householder/Cholesky path on the dense Hessian (the reference) instead of the O(n)
+    semiseparable LDL^T with the bordered-determinant identity (:mod:`dnarod.jfactor.fastlaplace`).
     """
     start = ring_guess(chain, lk) if theta_start is None else theta_start
     th, lam, its = closed_minimum(chain, constraint, start, target=target)
     cl = kinematics(chain, th)
     B = closure_jacobian(constraint, cl, target)
     F, _, hb = free_energy_terms(chain, th)
-    H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
     nc, m = B.shape
     axial = target is None or target.axial(constraint)
     z = np.zeros_like(th)
     z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]                   # e3 x b_j: the ring's rotation about e3
     z = z.ravel()
     zn = np.linalg.norm(z) if axial else 1.0
+    log_z = float(np.sum(_step_log_partition(chain))) if log_z is None else log_z
+    if not dense:
+        diag, X, Y = constraint_hessian_blocks(constraint, chain, th, cl, lam, target)
+        D = hb - diag
+        logdet_bb = float(np.linalg.slogdet(B @ B.T)[1])
+        if not axial:
+            logdet, neg = restricted_logdet(D, -X, Y, B)
+            if neg:
+                raise UnstableMinimum(lk, float(chain.energy(th)), float("nan"))
+            log_p = -F + 0.5 * (m - nc) * np.log(2 * np.pi) - 0.5 * logdet - 0.5 * logdet_bb - log_z
+            return HarmonicClass(lk, float(chain.energy(th)), float(log_p), False, float("nan"), its, th)
+        zu = z / zn
+        logdet_t, neg = restricted_logdet(D, -X, Y, np.vstack([B, zu]))
+        if neg:
+            raise UnstableMinimum(lk, float(chain.energy(th)), float("nan"))
+        h_zz = float(zu @ semiseparable_matvec(D, -X, Y, zu))
+        if h_zz <= 1e-9 * float(np.trace(D.sum(axis=0))) / m:
+            relax = 1.0
+        else:  # s = det(N^T H N) / det(N'^T H N'): the Schur complement of the orbit direction
+            logdet_b, neg_b = restricted_logdet(D, -X, Y, B)  # neg_b > 0: s < 0, clipped to 0 as in dense
+            relax = 0.0 if neg_b else max(min(float(np.exp(logdet_b - logdet_t)) / h_zz, 1.0), 0.0)
+        return _orbit_class(chain, lk, th, F, zn, relax, logdet_t, logdet_bb, log_z, m, nc, orbit_points, its)
+    H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
     # Householder QR of B^T, Q = I - V T V^T (compact WY): Q^T H Q's trailing block is N^T H N and
     # prod R_ii^2 = det B B^T; Q^T H Q = H - U V^T - V (U - V S)^T, U = H V T, S = T^T V^T H V T (one
     # rank-2c update instead of c two-sided reflections)
@@ -362,6 +399,13 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
     h_zz = float(Hr[0, 0])
     y = solve_triangular(Lc, Hr[1:, 0], lower=True)
     relax = 1.0 if h_zz <= 1e-9 * np.trace(Ht) / Ht.shape[0] else max(min((h_zz - float(y @ y)) / h_zz, 1.0), 0.0)
+    return _orbit_class(chain, lk, th, F, zn, relax, logdet_t, logdet_bb, log_z, m, nc, orbit_points, its)
+
+
+def _orbit_class(chain: TwistedChain, lk: int | None, th: NDArray[np.float64], F: float, zn: float, relax: float,
+                 logdet_t: float, logdet_bb: float, log_z: float, m: int, nc: int, orbit_points: int,
+                 its: int) -> HarmonicClass:
+    """The class's ln p with the orbit about e3 integrated exactly and the Gaussian over the other directions."""
     alpha = np.linspace(0.0, 2 * np.pi, orbit_points, endpoint=False)
     ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
     orbit = np.empty((orbit_points,) + th.shape)             # all orbit points at once (energy only)
@@ -374,7 +418,7 @@ def harmonic_class(chain: TwistedChain, constraint: str, lk: int | None, *, log_
     log_orbit = np.log(zn * 2 * np.pi * np.mean(np.exp(-relax * (Fa - F))))
     log_p = (log_orbit - F + 0.5 * (m - nc - 1) * np.log(2 * np.pi) - 0.5 * logdet_t - 0.5 * logdet_bb - log_z)
     E = float(chain.energy(th))
-    return HarmonicClass(lk, E, float(log_p), bool(chain.isotropic()), min_ev, its, th)
+    return HarmonicClass(lk, E, float(log_p), bool(chain.isotropic()), float("nan"), its, th)
 
 
 class UnstableMinimum(RuntimeError):
