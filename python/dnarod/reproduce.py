@@ -537,18 +537,18 @@ def jfactor_demo(out: Path, *, quick: bool, task: TaskFn = _noop_task) -> dict[s
     """Issue 13: harmonic frame J of DNA rings (150-600 bp) and of the lac loop vs operator spacing (LacA case 2)."""
     from dnarod.jfactor import lac_j, ring_j
     upd = task("J factors (ring, lac loop)", 2)
-    lengths = range(150, 601, 50 if quick else 5)
-    ring, ring_tan = ring_j(lengths, "frame", "harmonic"), ring_j(lengths, "tangent", "harmonic")
+    lengths = range(150, 601, 3 if quick else 1)
+    ring, ring_tan = ring_j(lengths, "frame", "harmonic"), ring_j(range(150, 601, 25), "tangent", "harmonic")
     upd(1, 2)
-    lac = lac_j(range(78, 99, 2) if quick else range(60, 121), case=2 if quick else None)
+    lac = lac_j(range(80, 97, 2) if quick else range(60, 121), case=2 if quick else None)
     upd(2, 2)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
     a.semilogy([r["length_bp"] for r in ring_tan], [r["j_M"] for r in ring_tan], "-", label="position + tangent")
-    a.semilogy([r["length_bp"] for r in ring], [r["j_M"] for r in ring], "o", ms=3,
-               label=f"frame, Lk summed (every {lengths.step} bp: the 10.5-bp oscillation is undersampled)")
+    a.semilogy([r["length_bp"] for r in ring], [r["j_M"] for r in ring], ".-", ms=2, lw=0.6,
+               label=f"frame, Lk summed (every {lengths.step} bp)")
     a.set(xlabel="ring length (bp)", ylabel="J (M)", title="harmonic ring J")
     a.legend(fontsize=7)
     b.plot([r["spacing_bp"] for r in lac], [r["free_energy_kT"] for r in lac], "k.-")
