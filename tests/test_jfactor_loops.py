@@ -128,13 +128,13 @@ def test_lac_j_oscillates_with_the_helical_repeat():
     assert g.max() - g.min() > 7.0
 
 
-def test_ring_curve_continuation_in_length_reaches_the_fresh_minima():
-    """Anisotropic ring (mu = 2): ring_j starts each length from the previous one's minima; the J equals the
-    one solved from the planar ring."""
-    from dnarod.jfactor.api import ring_j
-    rows = ring_j([200, 201], "frame", anisotropy=2.0)
-    fresh = harmonic_j(dna_chain(201, anisotropy=2.0), "frame").j_per_nm3 * PER_NM3_TO_MOLAR
-    assert rows[1]["j_M"] == pytest.approx(fresh, rel=1e-8)
+def test_harmonic_j_from_continued_starts_reaches_the_fresh_minima():
+    """Anisotropic ring (mu = 2): harmonic_j(starts=...) from the 200-bp minima resampled to 201 steps gives the
+    J solved from the planar ring."""
+    r = harmonic_j(dna_chain(200, anisotropy=2.0), "frame")
+    starts = {c.lk: continue_length(c.theta, 201) for c in r.classes}
+    cont = harmonic_j(dna_chain(201, anisotropy=2.0), "frame", starts=starts).j_per_nm3
+    assert cont == pytest.approx(harmonic_j(dna_chain(201, anisotropy=2.0), "frame").j_per_nm3, rel=1e-8)
 
 
 def test_ring_sequence_of_identical_steps_is_the_uniform_chain(tmp_path):

@@ -15,7 +15,6 @@ from typing import Any
 from dnarod import _validate as V
 from dnarod.jfactor.chain import dna_chain
 from dnarod.jfactor.harmonic import harmonic_j
-from dnarod.jfactor.loops import continue_length
 from dnarod.jfactor.mc import CONSTRAINTS, mc_j
 from dnarod.units import DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_TWIST_PERSISTENCE_LENGTH_NM, PER_NM3_TO_MOLAR
 
@@ -81,7 +80,6 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
     V.choice("method", method, list(METHODS))
     lengths = [length_bp] if isinstance(length_bp, int) else list(length_bp)
     rows = []
-    prev: dict[Any, Any] = {}
     for n in lengths:
         n = V.integer("length_bp", n, 10)
         chain = dna_chain(n, anisotropy=anisotropy, lp_nm=lp_nm, ltw_nm=ltw_nm, bp_per_turn=bp_per_turn)
@@ -89,11 +87,9 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
             chain = replace(chain, theta0=ring_intrinsic_strains(sequence, n))
         t0 = time.perf_counter()
         if method == "harmonic":
-            # continuation in length: the last length's minima, resampled, start Newton (the planar ring is
-            # exact for the isotropic chain, so only the anisotropic one gains)
-            starts = None if chain.isotropic() else {k: continue_length(th, n) for k, th in prev.items()}
-            res = harmonic_j(chain, constraint, starts=starts)
-            prev = {c.lk: c.theta for c in res.classes}
+            # every length starts from the planar ring: exact for the isotropic chain, and for mu = 2 it needs
+            # 3 Newton iterations where the previous length's minima, resampled, need 4 (measured)
+            res = harmonic_j(chain, constraint)
             row = {"j_M": res.j_per_nm3 * PER_NM3_TO_MOLAR, "j_stderr_M": 0.0,
                    "energy_min_kT": res.energy_min_kT, "lk_classes": res.class_rows(), "skipped": res.skipped}
         else:
