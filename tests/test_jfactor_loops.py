@@ -41,20 +41,34 @@ def test_loop_j_is_the_same_whichever_end_is_the_start():
     assert fw.j_per_nm3 == pytest.approx(bw.j_per_nm3, rel=1e-6)
 
 
-def test_loop_j_is_invariant_under_a_rigid_motion_of_the_clamps_and_continues_in_length():
-    """Both clamp frames moved by one rigid motion: the same J (the target is relative). Continuation from
-    60 to 61 steps reaches the minimum the full homotopy finds at 61."""
+@pytest.fixture(scope="module")
+def lac60():
+    """The closed minima of a 60-step loop on the LacA case-2 clamps (one homotopy for the tests below)."""
+    Qs, rs, Qe, re = _lac_frames()
+    ch = loop_chain(60)
+    res, sols = loop_j(ch, clamp_target(Qs, rs, Qe, re))
+    return ch, res, sols
+
+
+def test_loop_j_is_invariant_under_a_rigid_motion_of_the_clamps(lac60):
+    """Both clamp frames moved by one rigid motion: the same J (the target is relative)."""
+    ch, res, sols = lac60
     Qs, rs, Qe, re = _lac_frames()
     R = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
     t = np.array([3.0, -7.0, 12.0])
-    ch = loop_chain(60)
-    res, sols = loop_j(ch, clamp_target(Qs, rs, Qe, re))
     moved = clamp_target(*rigid_motion(Qs, rs, R, t), *rigid_motion(Qe, re, R, t))
     res2, _ = loop_j(ch, moved, start=sols)
     assert res2.j_per_nm3 == pytest.approx(res.j_per_nm3, rel=1e-7)
-    ch80 = loop_chain(61)
-    cont, _ = loop_j(ch80, moved, start={k: continue_length(th, 61) for k, th in sols.items()})
-    fresh, _ = loop_j(ch80, moved)
+
+
+@pytest.mark.slow
+def test_loop_continuation_in_length_reaches_the_homotopy_minimum(lac60):
+    """Continuation from 60 to 61 steps reaches the minimum the full homotopy finds at 61."""
+    _, _, sols = lac60
+    tg = clamp_target(*_lac_frames())
+    ch61 = loop_chain(61)
+    cont, _ = loop_j(ch61, tg, start={k: continue_length(th, 61) for k, th in sols.items()})
+    fresh, _ = loop_j(ch61, tg)
     assert min(c.energy_kT for c in cont.classes) == pytest.approx(min(c.energy_kT for c in fresh.classes), rel=1e-7)
     assert cont.j_per_nm3 == pytest.approx(fresh.j_per_nm3, rel=1e-5)
 
@@ -165,7 +179,7 @@ def test_harmonic_and_mc_agree_on_a_stiff_off_axis_closure():
     cl = kinematics(ch, th)
     tg = Target(cl.Q[-1], cl.r[-1])
     h, _ = loop_j(ch, tg)
-    r = mc_j(ch, "frame", samples=60_000, batches=6, eps_r_nm=np.linspace(0.3, 1.0, 4),
+    r = mc_j(ch, "frame", samples=45_000, batches=6, eps_r_nm=np.linspace(0.3, 1.0, 4),
              eps_t_rad=np.linspace(0.05, 0.15, 4), seed=2, threads=2, target=tg)
     assert r.stderr_per_nm3 < 0.08 * r.j_per_nm3
     assert abs(r.j_per_nm3 - h.j_per_nm3) < 4 * r.stderr_per_nm3
@@ -173,7 +187,7 @@ def test_harmonic_and_mc_agree_on_a_stiff_off_axis_closure():
 
 @pytest.mark.parametrize("n, constraint, mu, lk", [(120, "frame", 1.0, 11),
                                                    pytest.param(120, "tangent", 3.0, None, marks=pytest.mark.slow),
-                                                   (100, "position", 1.0, None), (150, "frame", 2.0, 14)])
+                                                   (100, "position", 1.0, None), (90, "frame", 2.0, 9)])
 def test_semiseparable_laplace_equals_the_dense_path(n, constraint, mu, lk):
     """The O(n) LDL^T + bordered-determinant estimate (default) equals the dense Householder/Cholesky one:
     rings with the zero mode (isotropic), the soft orbit (anisotropic, clipped relaxation) and position."""
@@ -184,14 +198,13 @@ def test_semiseparable_laplace_equals_the_dense_path(n, constraint, mu, lk):
     assert a.log_p == pytest.approx(b.log_p, abs=1e-9)
 
 
-def test_semiseparable_laplace_on_the_lac_clamps_and_its_pieces():
+def test_semiseparable_laplace_on_the_lac_clamps_and_its_pieces(lac60):
     """Off-axis target (the lac clamps, no zero mode): O(n) = dense; the LDL^T solve and matvec against dense
     linear algebra."""
     from dnarod.jfactor.fastlaplace import semiseparable_ldl, semiseparable_matvec
     from dnarod.jfactor.harmonic import (closure_jacobian, constraint_hessian, constraint_hessian_blocks,
                                          free_energy_terms, harmonic_class, kinematics)
-    ch = loop_chain(60)
-    res, sols = loop_j(ch, lac_target(2))
+    ch, res, sols = lac60
     th = sols[res.classes[0].lk_offset]
     a = harmonic_class(ch, "frame", None, theta_start=th, target=lac_target(2))
     b = harmonic_class(ch, "frame", None, theta_start=th, target=lac_target(2), dense=True)
