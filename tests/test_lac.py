@@ -307,7 +307,7 @@ def test_first_local_minimum_of_a_scan():
 
 def test_report_marks_self_overlapping_lengths():
     """The Figure 4 report names the lengths whose loop passes through itself and the optimum without them."""
-    from dnarod.reproduce import _overlap_note, _steric_word
+    from dnarod.lac.claims import overlap_note as _overlap_note, steric_word as _steric_word
 
     scan = {"self_overlap_bp": [88, 89, 90], "optimal_feasible_length_bp": 79, "optimal_feasible_energy_kT": 52.49}
     note = _overlap_note(scan)
@@ -315,7 +315,7 @@ def test_report_marks_self_overlapping_lengths():
     assert _overlap_note({"self_overlap_bp": []}) == ""
     assert "no sterically possible length" in _overlap_note({"self_overlap_bp": [77], "optimal_feasible_length_bp": None})
     assert _steric_word({"self_overlap": True}).startswith("NO") and _steric_word({"self_overlap": False}) == "yes"
-    from dnarod.reproduce import _other_side_note
+    from dnarod.lac.claims import other_side_note as _other_side_note
 
     side = {"U": {"energy_plain_kT": 35.21, "energy_elastic_kT": 43.49, "min_self_distance_nm": 5.34, "self_overlap": False},
             "O": {"energy_plain_kT": 25.21, "energy_elastic_kT": 37.21, "min_self_distance_nm": 5.64, "self_overlap": False}}

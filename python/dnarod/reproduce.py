@@ -22,7 +22,9 @@ from dnarod.lac import lac_ends, write_all_atom_pdb
 from dnarod.lac.view import write_complex_views
 from dnarod.lac.figures import convention_data, figure3_data, figure4_data, first_local_minimum, towards_data
 from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
+from dnarod.lac.claims import cap_fit_note, o_cap_claim, other_side_note, overlap_note, report_sterics, steric_word
 from dnarod.lac.sterics import contact_report
+from dnarod.outlook import jfactor_demo, report_rod_bd, thermal_lac_loop
 from dnarod.units import (ANGSTROM_NM, DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM,
                           DNA_STERIC_DIAMETER_NM)
 from dnarod.wlc import DiscreteWLC, r2_exact, sample_direct, sample_pivot
@@ -382,18 +384,18 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for k, c in r4["cap"].items():
         lines.append(f"| {k} | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | {c['outside_cap_kT']:.2f} | "
-                     f"{c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | {_steric_word(c)} | "
+                     f"{c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | {steric_word(c)} | "
                      f"{c['gap_to_hand_EF_nm']:.1f} / {c['gap_to_hand_GH_nm']:.1f} |")
     for k, c in (r4.get("cap_side_end") or {}).items():
         lines.append(f"| {k}, CAP from the end clamp | {c['energy_plain_kT']:.2f} | {c['energy_elastic_kT']:.2f} | "
                      f"{c['outside_cap_kT']:.2f} | {c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | "
-                     f"{_steric_word(c)} | - |")
-    lines += _report_sterics(r4)
+                     f"{steric_word(c)} | - |")
+    lines += report_sterics(r4)
     lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed; x in figure4c_length.png: the loop passes "
               "through itself):", ""]
     for k, s in r4["scans"].items():
         lines.append(f"- {k}: optimum {s['optimal_length_bp']} bp, {s['optimal_energy_kT']:.2f} kT "
-                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)" + _overlap_note(s)
+                     f"(76 bp: {s['rows'][0]['energy_elastic_kT']:.2f} kT)" + overlap_note(s)
                      + (f"; scan stopped: {s['stopped']['reason']}" if s.get("stopped") else ""))
     ph = r4.get("phasing") or {}
     if ph:
@@ -404,7 +406,7 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
             lines.append(f"- Lk {m['link_turns']:.2f} ({s['rows'][0]['length_bp']}..{s['rows'][-1]['length_bp']} bp): "
                          f"{m['length_bp']} bp, {m['energy_elastic_kT']:.2f} kT (excess link Tw + Wr - Tw0 of the open loop "
                          f"{m['open_link_turns'] - m['length_bp'] / DNA_BP_PER_TURN:+.3f} turns, d_min "
-                         f"{m['min_self_distance_nm']:.2f} nm)" + _overlap_note(s)
+                         f"{m['min_self_distance_nm']:.2f} nm)" + overlap_note(s)
                          + (f"; {s['stopped']['reason']}" if s.get("stopped") else ""))
     sU, sUc, sO, sOc = (r4["scans"][k] for k in ("U", "U + CAP", "O", "O + CAP"))
     elec = {k: {x["stage"]: x for x in rows if x["stage"].startswith("e_")} for k, rows in r3["loops"].items()}
@@ -493,147 +495,18 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
               f"the CAP bend direction relative to the clamps is not the paper's"
               + ("" if u_ok else "; U + CAP at 76 bp does not exist as a DNA loop (its energy is that of a self-"
                                   "penetrating rod)")
-              + (_other_side_note(r4["cap_side_end"]) if r4.get("cap_side_end") else
+              + (other_side_note(r4["cap_side_end"]) if r4.get("cap_side_end") else
                  "; docs/lac.md gives the other operator assignment") + " |",
-              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | {_o_cap_claim(sO, sOc, loc, ph)}{_cap_fit_note(sOc)} | "
+              f"| O accommodates CAP only at 82-84 bp (hand relocated ~6 bp) | {o_cap_claim(sO, sOc, loc, ph)}{cap_fit_note(sOc)} | "
               + (f"the CAP volume check agrees: CAP fits only at {sOc['cap_possible_bp']} bp; the energy: " if
                  sOc.get("cap_possible_bp") and min(sOc["cap_possible_bp"]) >= 81 and max(sOc["cap_possible_bp"]) <= 87 else "")
               + f"{'agrees' if 81 <= loc['length_bp'] <= 85 else ('partly: CAP makes O prefer a longer loop, but the first minimum is ' + str(loc['length_bp'] - 76) + ' bp longer, not 6-8, and plain O already prefers ' + str(sO['optimal_length_bp']) + ' bp with these ends' if loc['length_bp'] > 76 else 'disagrees')}"
               f"{'; the second descent of the O + CAP curve is not a second accommodation length but the loop folding onto itself (helical phasing puts the next minimum in the next linking-number class)' if ph else ''} |",
               f"| U does not benefit from lengthening | U optimum {sU['optimal_length_bp']} bp, U + CAP "
-              f"{sUc['optimal_length_bp']} bp{_overlap_note(sUc)} | "
+              f"{sUc['optimal_length_bp']} bp{overlap_note(sUc)} | "
               f"{'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'}"
               f"{'' if not sUc['self_overlap_bp'] else ' for plain U; U + CAP passes through itself from ' + str(min(sUc['self_overlap_bp'])) + ' bp, so its optimum is not a DNA loop'} |", ""]
     return "\n".join(lines) + "\n"
-
-
-def _report_sterics(r4: dict[str, Any]) -> list[str]:
-    """The 76-bp loops with and without steric exclusion, and (full run) the length scans with it (issue 15)."""
-    st = r4.get("sterics") or {}
-    lines = ["", "With steric exclusion (docs/sterics.md: 2-nm duplex, penalty to 1e6 pN/nm^4; repressor volume "
-             f"{'on' if st and next(iter(st.values()))['protein_volume'] else 'off (LacA model not found)'}; CAP's "
-             "volume = 1CGP superposed on the CAP site, checked, not a load):", "", "| loop | E plain (kT) | d_min plain "
-             "(nm) | E with sterics | d_min | contact force (pN) | protein clearance (nm) | CAP gap loop / repressor "
-             "(nm) | Lk |", "|---|---|---|---|---|---|---|---|---|"] if st else []
-    f2 = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-    for k, x, cv in ((k, x, x.get("cap_volume") or {}) for k, x in st.items()):
-        lines.append(f"| {k} | {x['energy_plain_kT']:.2f} | {x['min_self_distance_plain_nm']:.2f} | {x['energy_elastic_kT']:.2f} | "
-                     f"{x['d_min_nm']:.3f} | {x['contact_force_pN']:.1f} | {f2(x['protein_clearance_nm'])} | "
-                     f"{f2(cv.get('cap_to_loop_nm'))} / {f2(cv.get('cap_to_repressor_nm'))} | {x['link_turns']:.4f} |")
-    for k, sc, rows in ((k, sc, sc["rows"]) for k, sc in (r4.get("sterics_scans") or {}).items()):
-        lines.append(f"- scan {k} with sterics ({rows[0]['length_bp']}..{rows[-1]['length_bp']} bp): optimum "
-                     f"{sc['optimal_length_bp']} bp ({sc['optimal_energy_kT']:.2f} kT); in contact at "
-                     f"{[r['length_bp'] for r in rows if r['contacts']] or 'no length'} bp" + _cap_fit_note(sc)
-                     + (f"; stopped: {sc['stopped']['reason']}" if sc.get("stopped") else ""))
-    return lines
-
-
-def _cap_fit_note(scan: dict[str, Any]) -> str:
-    ok, rows, g = scan.get("cap_possible_bp"), scan["rows"], scan["rows"][0].get("cap_volume", {}).get("cap_to_repressor_nm")
-    return "" if ok is None else (f"; CAP's volume (1CGP superposed on the loop's CAP site) fits at {ok or 'no length'} bp of "
-            f"{rows[0]['length_bp']}..{rows[-1]['length_bp']}" + (f" (at {rows[0]['length_bp']} bp it overlaps the repressor by {-g:.2f} nm)" if g is not None and g < 0 else ""))
-
-
-def _other_side_note(ce: dict[str, Any]) -> str:
-    """The CAP costs with the other operator assignment (CAP counted from the end clamp)."""
-    u, o = ce["U"], ce["O"]
-    du, do = u["energy_elastic_kT"] - u["energy_plain_kT"], o["energy_elastic_kT"] - o["energy_plain_kT"]
-    ok = not (u.get("self_overlap") or o.get("self_overlap"))
-    return (f"; with the other operator assignment (CAP counted from the end clamp) U {u['energy_plain_kT']:.2f} -> "
-            f"{u['energy_elastic_kT']:.2f} kT ({du:+.1f}), O {o['energy_plain_kT']:.2f} -> {o['energy_elastic_kT']:.2f} kT "
-            f"({do:+.1f}), d_min {u['min_self_distance_nm']:.2f} / {o['min_self_distance_nm']:.2f} nm"
-            + (" (both sterically possible)" if ok else "")
-            + (": U takes CAP more cheaply than O, as in the paper, but not at almost unchanged energy" if du < do else
-               ": U does not take CAP more cheaply than O"))
-
-
-def _steric_word(rep: dict[str, Any]) -> str:
-    ov = rep.get("self_overlap")
-    return "unknown" if ov is None else ("NO: passes through itself" if ov else "yes")
-
-
-def _overlap_note(scan: dict[str, Any]) -> str:
-    """'; passes through itself at ...' for a length scan with self-overlapping rows (empty if none)."""
-    bad = scan.get("self_overlap_bp") or []
-    if not bad:
-        return ""
-    fe = scan.get("optimal_feasible_length_bp")
-    best = ("no sterically possible length" if fe is None else
-            f"sterically possible optimum {fe} bp ({scan['optimal_feasible_energy_kT']:.2f} kT)")
-    span = f"{bad[0]}" if len(bad) == 1 else f"{bad[0]}-{bad[-1]}"
-    return f"; passes through itself (d_min < {DNA_STERIC_DIAMETER_NM:g} nm, sterically impossible) at {span} bp, {best}"
-
-
-def _o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], ph: dict[str, Any]) -> str:
-    """The dnarod cell of the "O accommodates CAP at 82-84 bp" row: the first minimum of the O + CAP curve, its
-    rise and second descent, and (full run) the helical-phasing check in the neighbouring Lk classes."""
-    rows = sOc["rows"]
-    after = [r for r in rows if r["length_bp"] > loc["length_bp"]]
-    top = max(after, key=lambda r: r["energy_elastic_kT"]) if after else loc
-    txt = (f"O + CAP (Lk {loc['link_turns']:.2f}): first local minimum {loc['length_bp']} bp ({loc['energy_elastic_kT']:.2f} kT "
-           f"vs {rows[0]['energy_elastic_kT']:.2f} at 76, excess link Tw + Wr - Tw0 of the open loop "
-           f"{loc['open_link_turns'] - loc['length_bp'] / DNA_BP_PER_TURN:+.2f} turns); plain O optimum {sO['optimal_length_bp']} bp")
-    paper = [r for r in rows if 82 <= r["length_bp"] <= 84]
-    if paper:
-        txt += (f"; at the paper's 82-84 bp: {min(r['energy_elastic_kT'] for r in paper):.2f}-"
-                f"{max(r['energy_elastic_kT'] for r in paper):.2f} kT")
-    if top is not loc and rows[-1]["length_bp"] > top["length_bp"]:
-        last = rows[-1]
-        # where the loop's writhe changes sign after the first minimum: the branch reshapes there
-        flip = next((b["length_bp"] for a, b in zip(after, after[1:])
-                     if a["writhe_turns"] * b["writhe_turns"] < 0), None)
-        txt += (f"; rises to {top['energy_elastic_kT']:.2f} kT at {top['length_bp']} bp"
-                + (f" (the writhe changes sign between {flip - 1} and {flip} bp)" if flip else "")
-                + f", then falls to {last['energy_elastic_kT']:.2f} kT at {last['length_bp']} bp while d_min falls to "
-                f"{last['min_self_distance_nm']:.2f} nm" + _overlap_note(sOc)
-                + (f"; {sOc['stopped']['reason']}" if sOc.get("stopped") else ""))
-    if ph:
-        mins = sorted([first_local_minimum(s["rows"]) for s in ph.values()] + [loc], key=lambda r: r["link_turns"])
-        gaps = [b["length_bp"] - a["length_bp"] for a, b in zip(mins, mins[1:])]
-        txt += ("; first minima of the classes Lk " + " / ".join(f"{m['link_turns']:.2f}" for m in mins) + ": "
-                + " / ".join(f"{m['length_bp']} bp ({m['energy_elastic_kT']:.2f} kT)" for m in mins)
-                + f", {' and '.join(str(g) for g in gaps)} bp apart (helical repeat {DNA_BP_PER_TURN:g} bp)")
-    return txt
-
-
-def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = _noop_task) -> dict[str, Any]:
-    """Issue 12: the thermal U loop (dnarod.rodbd.lacloop): hand forces with error bars, 0 K beside, a figure."""
-    import matplotlib.pyplot as plt
-
-    from dnarod.rodbd.lacloop import thermal_loop
-    upd = task("Thermal lac loop (rod BD)", 1)
-    s, res = thermal_loop("U", anisotropy=4.0, segment_bp=4 if quick else 2, duration_ns=100.0 if quick else 200.0,
-                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads)
-    upd(1, 1)
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
-    pos, c = res.positions[0], res.positions[0].mean(axis=(0, 1))
-    axes = np.linalg.svd(pos.mean(axis=0) - c)[2][:2]  # the plane of the mean loop
-    for k in [*range(0, len(pos), max(1, len(pos) // 12)), None]:
-        p2 = ((pos.mean(axis=0) if k is None else pos[k]) - c) @ axes.T
-        ax.plot(p2[:, 0], p2[:, 1], color="k" if k is None else "0.6", lw=2 if k is None else 0.8)
-    ax.set(xlabel="nm (loop plane)", ylabel="nm", aspect="equal",
-           title=f"U loop at {s['temperature_K']:.0f} K ({s['segment_bp']} bp/segment; black: time mean)")
-    f, e, z = (np.array(s[k]).ravel() for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
-    bx.errorbar(range(6), f, yerr=e, fmt="o", label="thermal mean ± stderr"), bx.plot(range(6), z, "x", ms=9, label="0 K")
-    bx.set(xticks=range(6), xticklabels=[f"{h} F{c}" for h in ("start", "end") for c in "xyz"], ylabel="force on the hand (pN)", title="Hand forces")
-    bx.legend(), fig.tight_layout()
-    png = out / "rod_bd_lac_loop.png"
-    with io.atomic_path(png) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig), io.write_json(out / "rod_bd_lac_loop.json", s)
-    return {**s, "files": [str(png)]}
-
-
-def _report_rod_bd(r: dict[str, Any]) -> str:
-    rows = [f"| {h} | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mean_pN"][i], r["hand_force_stderr_pN"][i]))
-            + " | " + ", ".join(f"{a:.2f}" for a in r["hand_force_zero_temperature_pN"][i]) + " |" for i, h in enumerate(("start", "end"))]
-    return "\n".join([
-        "## Thermal lac loop (Brownian Kirchhoff rod, issue 12)", "",
-        f"U loop, {r['segment_bp']} bp per segment, {r['trajectories']} x {r['duration_us'] * 1e3:.0f} ns at {r['temperature_K']:.1f} K: "
-        f"<E> - E_min = {r['energy_above_minimum_kT']:.2f} ± {r['energy_above_minimum_stderr_kT']:.2f} kT against the harmonic "
-        f"{r['energy_above_minimum_harmonic_kT']:.1f} kT ({r['degrees_of_freedom']} degrees of freedom); discrete minimum "
-        f"{r['energy_zero_temperature_kT']:.2f} kT, BVP {r['energy_bvp_kT']:.2f} kT (the O(ds^2) discretisation error).", "",
-        "| hand | thermal force (pN) | 0 K force (pN) |", "|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
 
 
 def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int = 0,
@@ -649,14 +522,16 @@ def run_all(out: str | Path, *, quick: bool = False, seed: int = 0, threads: int
                "5b": figure_5b(out, quick=quick, seed=seed, threads=threads, task=task),
                "3": figure_3(out, quick=quick, seed=seed, threads=threads, task=task),
                "4": figure_4(out, quick=quick, seed=seed, threads=threads, task=task),
-               "rod_bd": thermal_lac_loop(out, quick=quick, seed=seed, threads=threads, task=task)}
+               "rod_bd": thermal_lac_loop(out, quick=quick, seed=seed, threads=threads, task=task),
+               "jfactor": jfactor_demo(out, quick=quick, task=task)}
     meta = {"dnarod_version": __version__, "quick": quick, "seed": seed, "python": platform.python_version(),
             "machine": platform.machine(), "elapsed_s": time.perf_counter() - t0}
     io.write_json(out / "summary.json", {"meta": meta, "figures": results})
     text = ["# dnarod reproduction report", "",
             f"dnarod {__version__}; {'QUICK run (small samples: error bars are wide)' if quick else 'full run'}; "
             f"seed {seed}; {meta['elapsed_s']:.1f} s.", "", _report_5a(results["5a"]), _report_5b(results["5b"]),
-            _report_3(results["3"]), _report_4(results["3"], results["4"]), _report_rod_bd(results["rod_bd"])]
+            _report_3(results["3"]), _report_4(results["3"], results["4"]), report_rod_bd(results["rod_bd"]),
+            results["jfactor"]["report"]]
     report = out / "REPORT.md"
     with io.atomic_path(report) as tmp:
         tmp.write_text("\n".join(text) + "\n")

@@ -141,3 +141,7 @@ from dnarod.cli.rodbd import lac_bd_cmd  # noqa: E402  (issue 12: the thermal lo
 
 app.command("build")(lac_build_cmd)
 app.command("bd")(lac_bd_cmd)
+
+from dnarod.cli.jfactor import lac_jfactor_cmd  # noqa: E402  (issue 13: J factor vs operator spacing)
+
+app.command("jfactor")(lac_jfactor_cmd)
