@@ -105,12 +105,26 @@ def build_cmd(
     md_ps: float = typer.Option(0.0, "--md-ps", help="With --protein: short restrained Langevin MD, ps "
                                 "(implies --relax)."),
     threads: int | None = typer.Option(None, "--threads", help="With --protein: OpenMM CPU threads."),
+    loads: str | None = typer.Option(None, "--loads", help="With --protein: end loads on the protein, bvp (default) "
+                                     "or thermal (Brownian-rod means: --loads-json, else a run here); docs/md.md."),
+    loads_json: Path | None = typer.Option(None, "--loads-json", help="With --protein: a `lac bd` summary of this rod."),
+    bd_duration_us: float = typer.Option(0.1, "--bd-duration-us", help="--loads thermal: us per trajectory."),
+    segment_bp: int = typer.Option(2, "--segment-bp", help="--loads thermal: base pairs per Brownian-rod segment."),
+    bd_trajectories: int = typer.Option(4, "--bd-trajectories", help="--loads thermal: trajectories."),
+    bd_burn_in_ns: float = typer.Option(20.0, "--bd-burn-in-ns", help="--loads thermal: dropped start (ns)."),
+    bd_relax_ns: float = typer.Option(100.0, "--bd-relax-ns", help="--loads thermal: noise-off relaxation (ns)."),
+    bd_seed: int = typer.Option(0, "--bd-seed", help="--loads thermal: seed."),
 ) -> None:
     """Build a coarse or all-atom B-DNA model on a rod solution (base pairs every rise with the rod's twist);
     with --protein, the MD-ready complex of the loop and the structure that clamps it."""
     if protein is not None:
-        _build_complex(solution, protein, sequence, out, do_relax, md_ps, threads, json_path)
+        from dnarod.cli.md import BdOptions
+
+        bd = BdOptions(bd_duration_us, segment_bp, bd_trajectories, bd_burn_in_ns, bd_relax_ns, bd_seed, threads)
+        _build_complex(solution, protein, sequence, out, do_relax, md_ps, threads, json_path, (loads, loads_json, bd))
         return
+    if loads is not None or loads_json is not None:
+        fail("--loads / --loads-json go with --protein (the MD hand-off)")
     if sequence is None:
         fail("--sequence is needed (without --protein)")
     with user_errors():
@@ -140,22 +154,24 @@ def build_cmd(
 
 
 def _build_complex(solution: Path, protein: Path, sequence: str | None, out: Path, do_relax: bool, md_ps: float,
-                   threads: int | None, json_path: Path | None) -> None:
+                   threads: int | None, json_path: Path | None, load_opts: tuple) -> None:
     from dnarod.md.system import openmm_available
 
     if not openmm_available():
         fail("dnarod structure build --protein needs OpenMM: pip install 'dnarod[md]'")
-    from dnarod.cli.md import report_build
+    from dnarod.cli.md import loads_choice, report_build, resolve_loads
     from dnarod.md.build import build_complex
     from dnarod.rod.solution import RodSolution
 
     if out.suffix == ".pdb":
         fail(f"--out must be a directory with --protein, got {out}")
     with user_errors():
+        source = loads_choice(load_opts[0], load_opts[1])
         if not solution.is_file():
             raise ValueError(f"rod solution file {str(solution)!r} does not exist")
         sol = RodSolution.load_hdf5(solution)
         seq = _read_sequence(sequence) if sequence else None
+        end_loads = resolve_loads(sol, source, load_opts[1], load_opts[2])
         rep = build_complex(sol, protein, out, sequence=seq, do_relax=do_relax, md_ps=md_ps, threads=threads,
-                            json_path=json_path)
+                            loads=end_loads, json_path=json_path)
     report_build(rep, out, json_path)

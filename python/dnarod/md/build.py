@@ -16,6 +16,7 @@ from dnarod.md.export import write_openmm_files, write_positions_pdb
 from dnarod.md.join import clamped_complex, join_loop
 from dnarod.md.loads import PN_TO_KJ_MOL_NM
 from dnarod.md.system import DEFAULT_RESTRAINT_K, build_system, relax, require_openmm, short_md
+from dnarod.md.thermal import EndLoads, bvp_loads, with_loads
 
 __all__ = ["applied_loads", "build_complex"]
 
@@ -65,7 +66,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
                   max_iterations: int = 0, tolerance_kJ_mol_nm: float = 10.0, threads: int | None = None,
                   md_ps: float = 0.0, md_seed: int = 1, temperature_K: float = 298.15,
                   cap_pdb: str | os.PathLike[str] | None = None, cap_side: str | None = None,
-                  outlook_ps: float = 0.0,
+                  outlook_ps: float = 0.0, loads: EndLoads | None = None,
                   json_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Join, (relax), export, report.
 
@@ -82,12 +83,25 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     the JSON gains ``cap`` (fit and clashes as placed). The clamped system has no CAP (it has no loop).
     ``outlook_ps > 0`` adds one outlook iteration (:func:`dnarod.md.iterate.outlook_iteration`, a loaded run of
     that length): ``outlook`` in the JSON.
+
+    ``loads`` (:mod:`dnarod.md.thermal`): the end loads the clamped system carries, default the solution's
+    zero-temperature ones (:func:`~dnarod.md.thermal.bvp_loads`); :func:`~dnarod.md.thermal.thermal_loads`
+    or :func:`~dnarod.md.thermal.thermal_loads_from_json` give the Brownian rod's thermal means. Same atoms,
+    points and distribution either way; the JSON gains ``loads_source``, ``applied_force_stderr_pN``,
+    ``applied_torque_stderr_pN_nm`` (None for the BVP's), ``zero_temperature_force_pN`` /
+    ``zero_temperature_torque_pN_nm`` (the BVP's, beside) and, for thermal loads, ``thermal`` (the run, the
+    discrete zero-temperature loads and the thermal shift, the net force of the two means).
     """
     from dnarod import _validate as V
 
     V.nonnegative("md_ps", md_ps, "ps")
     V.nonnegative("outlook_ps", outlook_ps, "ps")
     do_relax = do_relax or md_ps > 0
+    ld = bvp_loads(solution) if loads is None else loads
+    if loads is not None and not (np.allclose(loads.bvp_force_pN, solution.end_forces_pN(), rtol=1e-9, atol=1e-12)
+                                  and np.allclose(loads.bvp_torque_pN_nm, solution.end_torques_pN_nm(), rtol=1e-9,
+                                                  atol=1e-12)):
+        raise ValueError("loads were made for another rod solution (their zero-temperature loads differ from its)")
     t0 = time.perf_counter()
     out = Path(out_dir)
     cx = join_loop(protein, solution, sequence)
@@ -99,16 +113,18 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     built = build_system(cx, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm)
     res = relax(cx, built=built, max_iterations=max_iterations, tolerance_kJ_mol_nm=tolerance_kJ_mol_nm,
                 threads=threads, minimise=do_relax)
-    files = {"complex": write_openmm_files(out / "complex", res["topology"], res["positions_nm"], res["system"])}
+    files = {"complex": write_openmm_files(out / "complex", res["topology"], res["positions_nm"], res["system"],
+                                           loads_note="none (the loop's own atoms exert them)")}
     md = None
     if md_ps > 0:
         md = short_md(cx, res, md_ps, temperature_K=temperature_K, seed=md_seed, threads=threads)
         files["complex"]["md_pdb"] = write_positions_pdb(out / "complex" / "complex_md.pdb", res["topology"],
                                                          md["positions_nm"])
-    cl = clamped_complex(protein, solution)
+    cl = with_loads(clamped_complex(protein, solution), ld)
     cb = build_system(cl, solvent=solvent, restraint_k=restraint_k, cutoff_nm=cutoff_nm, loads=True)
     pos = np.array(cb["positions"].value_in_unit(_nm()))
-    files["clamped"] = write_openmm_files(out / "clamped", cb["topology"], pos, cb["system"], stem="clamped")
+    files["clamped"] = write_openmm_files(out / "clamped", cb["topology"], pos, cb["system"], stem="clamped",
+                                          loads_note=ld.summary_line())
     applied = applied_loads(cb["system"], pos, cl.clamps, cb["loads"])
     b, a = _summary(res["before"]), _summary(res["after"])
     keys = ("o3p_bond_mean_A", "o3p_bond_min_A", "o3p_bond_max_A", "clashes", "rmsd_to_rod_A", "energy_kJ_mol",
@@ -117,7 +133,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
     for k in keys:
         rep[k] = {"before": b[k], "after": a[k]} if do_relax else b[k]
     rep.update({"applied_force_pN": [x["force_pN"] for x in applied],
-                "applied_torque_pN_nm": [x["torque_pN_nm"] for x in applied],
+                "applied_torque_pN_nm": [x["torque_pN_nm"] for x in applied], **ld.describe(),
                 "relaxed": do_relax, "iterations": res["iterations"] if do_relax else 0,
                 "minimise_s": res["minimise_s"] if do_relax else 0.0,
                 "minimise_cpu_s": res["minimise_cpu_s"] if do_relax else 0.0, "threads": res["threads"],
@@ -134,7 +150,7 @@ def build_complex(solution: Any, protein: str | os.PathLike[str], out_dir: str |
         from dnarod.md.iterate import outlook_iteration
 
         it = outlook_iteration(solution, protein, ps=outlook_ps, seed=md_seed, threads=threads, solvent=solvent,
-                               cutoff_nm=cutoff_nm, temperature_K=temperature_K)
+                               cutoff_nm=cutoff_nm, temperature_K=temperature_K, loads=ld)
         it.pop("solution")
         rep["outlook"] = it
     if md is not None:

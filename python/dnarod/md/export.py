@@ -15,6 +15,7 @@ RUN_SCRIPT = '''#!/usr/bin/env python
 
 The System in system.xml holds the force field, the base-pair restraints (force group 5) and, when the rod's
 loads were exported, their constant forces on the clamped base pairs (group 6). Bonds to H are constrained.
+Rod loads in this System: {loads}.
 Usage: python run_md.py [--ps 10] [--platform CPU] [--temperature 298.15]
 """
 import argparse
@@ -46,9 +47,10 @@ print(f"ran {{steps}} steps ({{a.ps}} ps); potential energy {{e}}")
 
 
 def write_openmm_files(out_dir: str | os.PathLike[str], topology: Any, positions_nm: Any, system: Any,
-                       stem: str = "complex") -> dict[str, str]:
+                       stem: str = "complex", loads_note: str | None = None) -> dict[str, str]:
     """Write ``<stem>.pdb`` (all atoms, hydrogens included), ``<stem>.cif`` (gemmi), ``system.xml`` and
-    ``run_md.py`` into ``out_dir``; returns their paths."""
+    ``run_md.py`` into ``out_dir``; returns their paths. ``loads_note`` says in the script which rod loads the
+    System carries (default: none)."""
     openmm = require_openmm()
     from openmm import app, unit
 
@@ -67,7 +69,7 @@ def write_openmm_files(out_dir: str | os.PathLike[str], topology: Any, positions
     xml = out / "system.xml"
     xml.write_text(openmm.XmlSerializer.serialize(system))
     script = out / "run_md.py"
-    script.write_text(RUN_SCRIPT.format(pdb=pdb.name, xml=xml.name))
+    script.write_text(RUN_SCRIPT.format(pdb=pdb.name, xml=xml.name, loads=loads_note or "none"))
     return {"pdb": str(pdb), "cif": str(cif), "system_xml": str(xml), "script": str(script)}
 
 

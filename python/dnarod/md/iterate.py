@@ -81,8 +81,8 @@ def moved_ends(bc: BoundaryConditions, R_before: np.ndarray, o_before_A: np.ndar
 
 def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: float = 1.0, seed: int = 1,
                       threads: int | None = None, solvent: str = "vacuum", cutoff_nm: float | None = 1.0,
-                      temperature_K: float = 298.15, max_iterations: int = 0, frames: str = "segment"
-                      ) -> dict[str, Any]:
+                      temperature_K: float = 298.15, max_iterations: int = 0, frames: str = "segment",
+                      loads: Any = None) -> dict[str, Any]:
     """Loads on the protein -> short MD -> re-fitted end frames -> re-solved rod; how far everything moved.
 
     Parameters
@@ -99,6 +99,9 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
         How an end's motion is measured: the rigid motion of its whole bound segment (least squares on every
         pair's origin and the points 5 A along d1 and d2; default, robust to the wobble of one pair) or of
         the terminal pair alone.
+    loads : dnarod.md.thermal.EndLoads, optional
+        The loads of the loaded run (default the solution's zero-temperature ones); thermal means sum to zero
+        force and moment only within their errors. The re-solved rod is the BVP's either way.
 
     Returns
     -------
@@ -115,6 +118,10 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
     V.choice("frames", frames, ["segment", "terminal"])
     t0 = time.perf_counter()
     cl = clamped_complex(protein, solution)
+    if loads is not None:
+        from dnarod.md.thermal import with_loads
+
+        cl = with_loads(cl, loads)
     built = build_system(cl, solvent=solvent, restraint_k=0.0, loads=True, cutoff_nm=cutoff_nm)
     relaxed = relax(cl, built=built, threads=threads, max_iterations=max_iterations)
     md = short_md(cl, relaxed, ps, temperature_K=temperature_K, seed=seed, threads=threads)
@@ -148,7 +155,7 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
     new = solve(problem, solution)
     F0, F1 = solution.end_forces_pN(), new.end_forces_pN()
     T0, T1 = solution.end_torques_pN_nm(), new.end_torques_pN_nm()
-    return {"ends": ends, "frames": frames, "fit_rmsd_A": fit_rmsd, "atoms": int(built["system"].getNumParticles()),
+    return {"ends": ends, "frames": frames, "loads_source": "bvp" if loads is None else loads.source, "fit_rmsd_A": fit_rmsd, "atoms": int(built["system"].getNumParticles()),
             "energy_kT": {"before": float(solution.energy_kT), "after": float(new.energy_kT),
                           "change": float(new.energy_kT - solution.energy_kT)},
             "end_forces_pN": {"before": F0.tolist(), "after": F1.tolist(),
