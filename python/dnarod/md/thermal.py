@@ -78,8 +78,8 @@ class EndLoads:
         if self.source == "bvp":
             return "zero-temperature end loads of the BVP solution (dnarod.rod)"
         t = self.thermal
-        return (f"thermal means of the Brownian rod (dnarod.rodbd: {t['trajectories']} x {t['duration_us']:g} us, "
-                f"{t['segment_bp']}-bp segments, {t['temperature_K']:g} K; {t['origin']})")
+        return (f"thermal means of the Brownian rod (dnarod.rodbd: {t.get('trajectories')} x {t.get('duration_us')} "
+                f"us, {t.get('segment_bp')}-bp segments, {t.get('temperature_K')} K; {t.get('origin')})")
 
 
 def _solution_loads(solution: Any) -> tuple[NDArray, NDArray]:
