@@ -225,3 +225,30 @@ def test_lac_build_refuses_a_lac_bd_json_of_the_other_loop(tmp_path):
                          "thermal"])
     assert res.exit_code != 0 and "CAP" in res.output
     assert not (tmp_path / "u").exists()
+
+
+@needs_openmm
+def test_outlook_iteration_runs_with_thermal_loads(case, monkeypatch):
+    """The outlook iteration's loaded run carries the loads given (read back from the System it builds)."""
+    import dnarod.md.iterate as it
+
+    path, sol, _, bd_json, _ = case
+    ld = thermal_loads_from_json(bd_json, sol)
+    seen = {}
+    build = it.build_system
+
+    def spy(cx, **kw):
+        seen["clamps"] = cx.clamps
+        return build(cx, **kw)
+
+    monkeypatch.setattr(it, "build_system", spy)
+    rep = it.outlook_iteration(sol, path, ps=0.004, threads=1, solvent="vacuum", cutoff_nm=None, max_iterations=20)
+    assert rep["loads_source"] == "bvp"
+    np.testing.assert_array_equal(seen["clamps"][0]["force_pN"], sol.end_forces_pN()[0])
+    rep = it.outlook_iteration(sol, path, ps=0.004, threads=1, solvent="vacuum", cutoff_nm=None, max_iterations=20,
+                               loads=ld)
+    assert rep["loads_source"] == "thermal" and rep["md"]["steps"] == 2
+    for k in range(2):
+        np.testing.assert_array_equal(seen["clamps"][k]["force_pN"], ld.force_pN[k])
+        np.testing.assert_array_equal(seen["clamps"][k]["torque_pN_nm"], ld.torque_pN_nm[k])
+    np.testing.assert_allclose(rep["end_forces_pN"]["before"], sol.end_forces_pN())  # the re-solve is the BVP's

@@ -77,7 +77,7 @@ class EndLoads:
         """One line for the run script and the console."""
         if self.source == "bvp":
             return "zero-temperature end loads of the BVP solution (dnarod.rod)"
-        t = self.thermal
+        t = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in self.thermal.items()}
         return (f"thermal means of the Brownian rod (dnarod.rodbd: {t.get('trajectories')} x {t.get('duration_us')} "
                 f"us, {t.get('segment_bp')}-bp segments, {t.get('temperature_K')} K; {t.get('origin')})")
 
