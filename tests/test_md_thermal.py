@@ -215,13 +215,15 @@ def test_lac_build_refuses_a_lac_bd_json_of_the_other_loop(tmp_path):
                          "--relax-ns", "5", "--trajectories", "2", "--no-trajectory", "--json", str(tmp_path / "o.json"),
                          "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", str(tmp_path / "absent.pdb"), "--loads-json",
+    protein = tmp_path / "p.pdb"  # exists (the input-file preflight comes first) but is never read: refused before
+    protein.write_text("END\n")
+    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", str(protein), "--loads-json",
                          str(tmp_path / "o.json"), "--out", str(tmp_path / "u")])
     assert res.exit_code != 0 and "'O' loop, this build is for the 'U' loop" in res.output
-    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", "x.pdb", "--loads", "bvp", "--loads-json",
+    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", str(protein), "--loads", "bvp", "--loads-json",
                          str(tmp_path / "o.json")])
     assert res.exit_code != 0 and "--loads-json" in res.output
-    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", "x.pdb", "--cap", "--cap-pdb", "c.pdb", "--loads",
+    res = r.invoke(app, ["lac", "build", "--loop", "U", "--protein", str(protein), "--cap", "--cap-pdb", str(protein), "--loads",
                          "thermal"])
     assert res.exit_code != 0 and "CAP" in res.output
     assert not (tmp_path / "u").exists()

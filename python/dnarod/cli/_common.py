@@ -171,7 +171,8 @@ def user_errors() -> Iterator[None]:
 OUT_DIR_PARAMS = {"out": "--out"}
 OUT_FILE_PARAMS = {"json_path": "--json", "trajectory": "--trajectory", "snapshot": "--snapshot"}
 IN_FILE_PARAMS = {"config": "CONFIG", "structure": "STRUCTURE", "solution": "SOLUTION", "join": "--join",
-                  "protein": "--protein", "phosphate_pdb": "--phosphate-pdb"}
+                  "protein": "--protein", "phosphate_pdb": "--phosphate-pdb",
+                  "protein_pdb": "--protein-pdb", "cap_pdb": "--cap-pdb", "loads_json": "--loads-json"}
 OUT_IS_FILE = {"structure build"}
 """Commands whose ``--out`` is a file, not a directory."""
 FILE_SUFFIXES = {".pdb", ".cif", ".mmcif", ".json", ".h5", ".hdf5", ".h5md", ".csv", ".png", ".xyz", ".toml",
