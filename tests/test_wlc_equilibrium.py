@@ -194,6 +194,19 @@ def test_rare_closure_at_one_persistence_length():
     assert est.stderr / est.value < 0.05
 
 
+def test_split_method_streams_in_batches_of_bounded_size(monkeypatch):
+    """Beyond 16 x SPLIT_HALVES_CAP samples the split method takes more batches of at most the cap (memory flat in
+    the sample count) and still agrees with the exact three-segment CDF (4 sigma)."""
+    from dnarod.wlc import mc
+
+    ch = DiscreteWLC(30.0, 10.0, 50.0)
+    exact = float(three_segment_cdf(ch, [12.0])[0])
+    monkeypatch.setattr(mc, "SPLIT_HALVES_CAP", 2048)
+    res = equilibrium(ch, "split", 80_000, radii_nm=[12.0], seed=5)
+    assert res.extra["split_batches"] == 40 and res.extra["split_halves_per_batch"] == 2000
+    assert within(res.p_within[12.0], exact)
+
+
 # --- reproducibility ------------------------------------------------------------------------------
 
 def test_same_seed_same_result_with_one_or_two_threads():

@@ -37,6 +37,9 @@ from dnarod.wlc.chain import DiscreteWLC
 from dnarod.wlc.theory import j_factor_nM
 
 METHODS = ("direct", "pivot", "split")
+SPLIT_HALVES_CAP = 1 << 18
+"""Most half chains per side in one batch of the ``"split"`` method (~25 MB of kernel memory): beyond
+16 x this many samples the estimator streams over more batches, so its memory stays flat."""
 DEFAULT_RADII_NM = (5.0, 10.0)
 DEFAULT_BINS = 100
 
@@ -415,7 +418,8 @@ def equilibrium(chain: DiscreteWLC, method: str = "split", samples: int = 1_000_
     """Equilibrium statistics of one chain by ``method`` ("direct", "pivot" or "split").
 
     ``"split"`` returns the direct sampler's density and moments (``samples`` chains) with P(R < a)
-    replaced by the split-chain estimate (``samples`` half chains per side, in 16 batches), which stays
+    replaced by the split-chain estimate (``samples`` half chains per side, in 16 batches, or in more batches of
+    at most ``SPLIT_HALVES_CAP`` half chains each so that memory does not grow with ``samples``), which stays
     accurate where direct sampling sees few or no closures. Excluded volume requires ``"pivot"``.
     """
     method = v.choice("method", method, METHODS)
@@ -433,7 +437,9 @@ def equilibrium(chain: DiscreteWLC, method: str = "split", samples: int = 1_000_
                         progress=None if method == "split" else progress, **kwargs)
     if method == "split":
         t0 = time.perf_counter()
-        batches = 16
+        # halves per batch are capped so that memory stays flat in ``samples`` (the kernel holds every half
+        # chain end of a batch): a larger run takes more batches of at most SPLIT_HALVES_CAP halves instead
+        batches = max(16, -(-samples // SPLIT_HALVES_CAP))
         halves = max(1024, samples // batches)
         res.p_within = closure_probability(chain, radii_nm, halves=halves, batches=batches, seed=seed,
                                            threads=threads, progress=progress)
