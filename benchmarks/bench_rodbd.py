@@ -45,6 +45,26 @@ def _cost_rows(quick: bool) -> list[dict]:
     return rows
 
 
+def _elec_rows(quick: bool) -> list[dict]:
+    """Cost per step with the Debye-Hueckel self-interaction (10 mM, Manning charge, 3.4-nm segments): the
+    chain kernel visits all O(N^2) segment pairs (a bounding-sphere test each) and evaluates the point-charge
+    kernels of the pairs within the cutoff (6 Debye lengths: O(N) of them once the rod is longer than that),
+    so the cost grows as N^2 with a small prefactor; the ratio is to the quadratic extrapolation."""
+    from dnarod.electrostatics import DebyeHuckel
+
+    rows, per = [], {}
+    for n in (30, 100) if quick else (30, 100, 300, 1000):
+        model = RodModel(n_segments=n, ds_nm=3.4, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
+                         electrostatics=DebyeHuckel(10.0))
+        steps = max(50, int(1e5 / n)) if quick else max(100, int(1e6 / n))
+        per[n] = 1e6 / _steps_per_s(model, steps)
+        n0 = min(per)
+        rows.append({"name": f"rod BD + DH (10 mM) cost per step, N = {n}", "unit": "us/step",
+                     "baseline": per[n0] * (n / n0) ** 2, "value": per[n], "ratio": per[n0] * (n / n0) ** 2 / per[n],
+                     "note": "baseline: quadratic extrapolation from the smallest N (ratio > 1: below O(N^2))"})
+    return rows
+
+
 def _lac_row(quick: bool) -> dict:
     from dnarod.rodbd.lacloop import DEFAULT_LOOP_DT_FRACTION
     from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
@@ -112,4 +132,4 @@ def _elastica_rows(quick: bool) -> list[dict]:
 
 
 def run(quick: bool) -> list[dict]:
-    return [*_cost_rows(quick), _lac_row(quick), *_elastica_rows(quick)]
+    return [*_cost_rows(quick), *_elec_rows(quick), _lac_row(quick), *_elastica_rows(quick)]

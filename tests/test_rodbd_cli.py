@@ -60,8 +60,17 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
     r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path)])
     assert r.exit_code != 0 and "--segment-bp 3" in r.output
-    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path)])
-    assert r.exit_code != 0 and "electrostatics" in r.output
+    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "-1", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "--ionic-strength-mM must be >= 0" in r.output
+    # with the Debye-Hueckel self-interaction: its zero-temperature energy beside the elastic one
+    r = CliRunner().invoke(app, ["lac", "bd", "--loop", "U", "--anisotropy", "1", "--segment-bp", "4", "--no-noise",
+                                 "--relax-ns", "5", "--ionic-strength-mM", "100", "--json", str(j), "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    s = json.loads(j.read_text())
+    assert s["ionic_strength_mM"] == 100.0 and 0 < s["energy_electrostatic_zero_temperature_kT"] < 5
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "ring", "--temperature-K", "0", "--ionic-strength-mM", "10",
+                                 "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "open rods only" in r.output
 
 
 def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):

@@ -2,7 +2,8 @@
 //! `dnarod.rodbd.RodModel` (with the integrator settings) by `dnarod.rodbd.dynamics`, with the elastic
 //! gradient (for tests against the NumPy reference) and the free-end run.
 
-use super::pool;
+use super::{chain_elec, pool, ElecArgs};
+use crate::rodbd::elec::{External, RodElec};
 use crate::rodbd::{self, Quat, RodParams, StepError, V3};
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -26,7 +27,9 @@ fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> 
 /// The rod (nm, pN nm^2, kappa0 (N-1, 3) in nm^-1), kT (pN nm), node friction along and across the tangent
 /// (pN ns/nm), segment spin friction (pN nm ns), dt (ns), the Fixman switch and the clamp frames (unit
 /// quaternions or None; a clamped end node stays where the start puts it). dt above the explicit stability
-/// limit is refused.
+/// limit is refused. Electrostatics (open rods): `elec` as `DebyeHuckel.chain_kernel_args` gives it, `elec_scale`
+/// the model's k_B T (pN nm; kept when kt = 0), `self_interaction`, and fixed external charges `ext_y` (M, 3) nm
+/// with `ext_q` (M,) e.
 #[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
 struct RodBdModel {
     p: RodParams,
@@ -35,10 +38,36 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3]))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
-           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3]) -> PyResult<Self> {
+           spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3],
+           elec: ElecArgs, elec_scale: f64, self_interaction: bool, ext_y: Option<PyReadonlyArray2<'_, f64>>,
+           ext_q: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Self> {
+        let chain = chain_elec(elec)?;
+        let external = match (ext_y, ext_q) {
+            (None, None) => None,
+            (Some(y), Some(qy)) => {
+                let (y, qy) = (y.as_array(), qy.as_slice()?.to_vec());
+                if y.shape()[1] != 3 || y.shape()[0] != qy.len() || y.iter().chain(qy.iter()).any(|v| !v.is_finite()) {
+                    return Err(PyValueError::new_err("ext_y (M, 3) and ext_q (M,) must be finite with the same M"));
+                }
+                Some(External { y: (0..qy.len()).map(|k| [y[[k, 0]], y[[k, 1]], y[[k, 2]]]).collect(), qy })
+            }
+            _ => return Err(PyValueError::new_err("ext_y and ext_q go together")),
+        };
+        let elec = match chain {
+            None => None,
+            Some(chain) => {
+                if ring {
+                    return Err(PyValueError::new_err("electrostatics is built for open rods only (no ring)"));
+                }
+                if !(elec_scale.is_finite() && elec_scale > 0.0) {
+                    return Err(PyValueError::new_err(format!("elec_scale (kT in pN nm) must be > 0, got {elec_scale}")));
+                }
+                Some(RodElec { chain, self_interaction, external, scale: elec_scale })
+            }
+        };
         if (end_force != [0.0; 3] || end_torque != [0.0; 3]) && (ring || clamp_end.is_some()) {
             return Err(PyValueError::new_err("end_force / end_torque need a free end (no clamp_end, no ring)"));
         }
@@ -64,7 +93,7 @@ impl RodBdModel {
             return Err(PyValueError::new_err(format!("kappa0 must have shape ({nj}, 3)")));
         }
         let kappa0 = (0..nj).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
-        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque };
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque, elec };
         let lim = p.stability_limit();
         if dt > lim {
             return Err(PyValueError::new_err(format!(
@@ -93,6 +122,20 @@ impl RodBdModel {
         let ff = f.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n + 1, 3])?;
         let c = ct.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([2, 3])?;
         Ok((e, t, ff, c).into_pyobject(py)?.into_any())
+    }
+
+    /// (electrostatic energy pN nm, node forces (N + 1, 3) pN) of nodes x (N + 1, 3); (0, zeros) without.
+    fn electrostatic<'py>(&self, py: Python<'py>, x: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
+        let n = self.p.n_segments;
+        let a = x.as_array();
+        if a.shape() != [n + 1, 3] {
+            return Err(PyValueError::new_err(format!("x must have shape ({}, 3)", n + 1)));
+        }
+        let xs: Vec<V3> = (0..=n).map(|k| [a[[k, 0]], a[[k, 1]], a[[k, 2]]]).collect();
+        let (mut f, mut tmp) = (vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n + 1]);
+        let e = self.p.elec.as_ref().map_or(0.0, |el| el.add_forces(&xs, &mut f, &mut tmp));
+        let ff = f.into_iter().flatten().collect::<Vec<f64>>().into_pyarray(py).reshape([n + 1, 3])?;
+        Ok((e, ff).into_pyobject(py)?.into_any())
     }
 
     /// Free-end runs of `steps` steps from (x0 (m, N+1, 3), q0 (m, N, 4)), one stream per index, recording
@@ -124,7 +167,7 @@ impl RodBdModel {
         });
         let (m, nrec) = (idx.len(), (steps / record_every) as usize);
         let (mut pos, mut fr, mut en, mut lx, mut lq, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let (mut hf, mut ht) = (Vec::new(), Vec::new());
+        let (mut hf, mut ht, mut ee) = (Vec::new(), Vec::new(), Vec::new());
         for r in res {
             let r = r.map_err(|(e, t)| match e {
                 StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
@@ -139,6 +182,7 @@ impl RodBdModel {
             pos.extend(r.positions.into_iter().flatten());
             fr.extend(r.frames.into_iter().flatten());
             en.extend(r.energy);
+            ee.extend(r.elec_energy);
             lx.extend(r.last_x.into_iter().flatten());
             lq.extend(r.last_q.into_iter().flatten());
             fb.push(r.fallbacks);
@@ -149,6 +193,9 @@ impl RodBdModel {
         d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
         d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
         d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
+        if self.p.elec.is_some() {
+            d.set_item("elec_energy", ee.into_pyarray(py).reshape([m, nrec])?)?;
+        }
         d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
         d.set_item("fallbacks", fb.into_pyarray(py))?;
         d.set_item("hand_force", hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;

@@ -8,7 +8,8 @@
 //! Frames: carried by the minimal rotation of d3 onto the new bond (horizontal transport), then spun about
 //! d3 by dt / Lambda (tau . d3) + sqrt(2 kT dt / Lambda) (z_n + z_{n+1}) / 2 (Lambda = lambda_3 ds). With
 //! the a-priori measure uniform on bond directions x uniform on spins, which is Haar measure on the frames,
-//! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested).
+//! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested). The
+//! Debye-Hueckel node forces (`elec`), when on, are added to the elastic ones; E then includes their energy.
 
 use super::constraints::{add_metric, project, Mobility, Scratch};
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
@@ -46,6 +47,8 @@ struct Workspace {
     hand_f: [V3; 2],
     hand_t: [V3; 2],
     hand_w: f64,
+    /// Scratch of the electrostatic forces (kT/nm, N + 1).
+    etmp: Vec<V3>,
 }
 
 impl Workspace {
@@ -56,7 +59,7 @@ impl Workspace {
         Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
             clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
-            hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0,
+            hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1),
         }
     }
 }
@@ -81,6 +84,9 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
             ws.f[n][a] += p.end_force[a] + fb[a] / p.ds;
             ws.f[n - 1][a] -= fb[a] / p.ds;
         }
+    }
+    if let Some(el) = &p.elec {
+        el.add_forces(x, &mut ws.f, &mut ws.etmp);
     }
     if p.ring {
         // node N is node 0
@@ -211,6 +217,8 @@ pub struct Run {
     pub positions: Vec<V3>,
     pub frames: Vec<Quat>,
     pub energy: Vec<f64>,
+    /// Electrostatic energy (pN nm) at each record (empty without electrostatics).
+    pub elec_energy: Vec<f64>,
     pub last_x: Vec<V3>,
     pub last_q: Vec<Quat>,
     /// Steps redone by substeps (see `step`).
@@ -242,6 +250,7 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
         positions: Vec::with_capacity(nrec * (n + 1)),
         frames: Vec::with_capacity(nrec * n),
         energy: Vec::with_capacity(nrec),
+        elec_energy: Vec::with_capacity(if p.elec.is_some() { nrec } else { 0 }),
         last_x: Vec::new(),
         last_q: Vec::new(),
         fallbacks: 0,
@@ -256,6 +265,10 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
             out.positions.extend_from_slice(&x);
             out.frames.extend_from_slice(&q);
             out.energy.push(elastic(p, &q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau));
+            if let Some(el) = &p.elec {
+                // ws.y is free between steps
+                out.elec_energy.push(el.add_forces(&x, &mut ws.y, &mut ws.etmp));
+            }
             let w = 1.0 / ws.hand_w;
             out.hand_force.push(ws.hand_f.map(|v| v.map(|c| c * w)));
             out.hand_torque.push(ws.hand_t.map(|v| v.map(|c| c * w)));

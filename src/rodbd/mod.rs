@@ -9,6 +9,7 @@
 //! gradient (torques on segments, forces on nodes); `integrator` the time step; `tests` the unit tests.
 
 mod constraints;
+pub mod elec;
 mod integrator;
 #[cfg(test)]
 mod tests;
@@ -43,6 +44,8 @@ pub struct RodParams {
     pub dt: f64,
     /// Fixman metric pseudo-force on the bond directions (makes them uniform a priori, as Haar measure wants).
     pub metric: bool,
+    /// Debye-Hueckel self-interaction and external charges (open rods only).
+    pub elec: Option<elec::RodElec>,
 }
 
 impl RodParams {

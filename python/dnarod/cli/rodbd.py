@@ -23,6 +23,8 @@ def rod_bd_cmd(
     force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
     torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Debye-Hueckel self-interaction at "
+                                                   "this ionic strength (mM; Manning charge; free and clamped). Default: none."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
     duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us."),
@@ -49,6 +51,8 @@ def rod_bd_cmd(
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
         if bc == "ring":
+            if ionic_strength_mM is not None:
+                fail("--ionic-strength-mM: electrostatics is built for open rods only (--bc free or clamped)")
             if temperature_K != 0:
                 fail("--bc ring: thermal rings are not built (the cyclic Fixman metric is missing); use --temperature-K 0")
             s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
@@ -72,7 +76,14 @@ def rod_bd_cmd(
         clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
         if (force_pN or torque_pN_nm) and clamp is None:
             fail("--force-pN / --torque-pN-nm need --bc clamped (the load sits on the free end)")
-        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
+        dh = None
+        if ionic_strength_mM is not None:
+            from dnarod.electrostatics import DebyeHuckel
+
+            if not ionic_strength_mM >= 0:
+                fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
+            dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
+        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, electrostatics=dh,
                          kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
                          end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
@@ -190,7 +201,8 @@ def register_rod_bd(app: typer.Typer) -> None:
 def lac_bd_cmd(
     loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (harmonic split at kT 50 nm)."),
-    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Not built yet for the Brownian rod."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Debye-Hueckel self-interaction "
+                                                   "of the loop at this ionic strength (mM; Manning charge). Default: none."),
     segment_bp: int = typer.Option(2, "--segment-bp", help="Base pairs per segment (1, 2 or 4; 76 must divide)."),
     duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
     burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
@@ -214,8 +226,8 @@ def lac_bd_cmd(
     from dnarod.rodbd.lacloop import thermal_loop
 
     with user_errors():
-        if ionic_strength_mM is not None:
-            fail("--ionic-strength-mM: electrostatics is not built into the Brownian rod yet (issue 12, open)")
+        if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
+            fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
         if segment_bp < 1 or 76 % segment_bp:
             fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
         t = 0.0 if no_noise else temperature_K
@@ -223,6 +235,8 @@ def lac_bd_cmd(
             fail(f"--temperature-K must be >= 0, got {t}")
         ck = out / "lac_bd_checkpoint.npz"
         key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
+        if ionic_strength_mM is not None:
+            key += f" I={ionic_strength_mM}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -235,7 +249,8 @@ def lac_bd_cmd(
             s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
                                   burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
-                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done)
+                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
+                                  ionic_strength_mM=ionic_strength_mM)
         except RuntimeError as exc:
             fail(str(exc))
     jpath = json_path or out / "lac_bd_summary.json"

@@ -27,7 +27,7 @@ from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangen
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "simulate", "simulate_chunks", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
+__all__ = ["kernel", "electrostatic", "simulate", "simulate_chunks", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
            "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
@@ -48,7 +48,27 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
                             np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
                             model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring),
-                            list(model.end_force_pN), list(model.end_torque_pN_nm))
+                            list(model.end_force_pN), list(model.end_torque_pN_nm), **_elec_kwargs(model))
+
+
+def _elec_kwargs(model: RodModel) -> dict:
+    args = model.elec_kernel_args()
+    if args is None:
+        return {}
+    kw = {"elec": args, "elec_scale": model.kT, "self_interaction": bool(model.self_interaction)}
+    if model.external_charges is not None:
+        y, qy = model.external_charges
+        kw.update(ext_y=np.ascontiguousarray(y), ext_q=np.ascontiguousarray(qy))
+    return kw
+
+
+def electrostatic(model: RodModel, positions: np.ndarray) -> tuple[float, np.ndarray]:
+    """Debye-Hueckel energy (pN nm) of the rod's nodes ``positions`` (N + 1, 3; nm) and the node forces
+    (N + 1, 3; pN), minus its gradient; (0, zeros) without electrostatics."""
+    x = np.ascontiguousarray(positions, dtype=float)
+    k = kernel(model, model.stability_limit_ns())
+    e, f = k.electrostatic(x)
+    return float(e), f
 
 
 @dataclass(frozen=True)
@@ -76,6 +96,9 @@ class BdResult:
         Force and torque the rod exerts on the clamps [start, end] (lab), each the mean over the steps of
         one record interval (zero at a free end): the force is the elastic force on the clamped node plus
         the tension of its bond, the torque that of the half joint on the clamp frame.
+    electrostatic_energy_pN_nm : ndarray (m, nrec) or None
+        Debye-Hueckel energy at the records (None without electrostatics); the Boltzmann weight is
+        exp(-(energy_pN_nm + electrostatic_energy_pN_nm) / kT).
     """
 
     model: RodModel
@@ -89,6 +112,7 @@ class BdResult:
     fallbacks: np.ndarray
     hand_force_pN: np.ndarray | None = None
     hand_torque_pN_nm: np.ndarray | None = None
+    electrostatic_energy_pN_nm: np.ndarray | None = None
 
     def strains(self) -> np.ndarray:
         """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
@@ -198,7 +222,7 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
                     last_frames=out["last_frames"], fallbacks=out["fallbacks"], hand_force_pN=out["hand_force"],
-                    hand_torque_pN_nm=out["hand_torque"])
+                    hand_torque_pN_nm=out["hand_torque"], electrostatic_energy_pN_nm=out.get("elec_energy"))
 
 
 def concatenate(pieces: list[BdResult]) -> BdResult:
@@ -215,7 +239,9 @@ def concatenate(pieces: list[BdResult]) -> BdResult:
     return BdResult(model=last.model, dt_ns=last.dt_ns, times_ns=np.concatenate(t), positions=cat("positions"),
                     frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=last.last_positions,
                     last_frames=last.last_frames, fallbacks=sum(p.fallbacks for p in pieces),
-                    hand_force_pN=cat("hand_force_pN"), hand_torque_pN_nm=cat("hand_torque_pN_nm"))
+                    hand_force_pN=cat("hand_force_pN"), hand_torque_pN_nm=cat("hand_torque_pN_nm"),
+                    electrostatic_energy_pN_nm=None if last.electrostatic_energy_pN_nm is None
+                    else cat("electrostatic_energy_pN_nm"))
 
 
 def simulate_chunks(model: RodModel, duration_ns: float, chunk_ns: float, *, start: tuple[np.ndarray, np.ndarray],
@@ -333,6 +359,14 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
         "tangent_persistence_exact_nm": lp_exact,
         "tangent_persistence_expected_nm": 2 * m.A1_pN_nm2 * m.A2_pN_nm2 / ((m.A1_pN_nm2 + m.A2_pN_nm2) * m.kT),
     }
+    if m.electrostatics is not None:
+        # the expected values above are those of the elastic rod; the DH energy is reported beside them
+        edh = result.electrostatic_energy_pN_nm / m.kT
+        ee = _estimate(edh.mean(axis=1), edh)
+        out.update({"ionic_strength_mM": m.electrostatics.ionic_strength_mM,
+                    "debye_length_nm": m.electrostatics.debye_length_nm, "exclude_neighbors": m.exclude_neighbors,
+                    "electrostatic_energy_mean_kT": ee.value, "electrostatic_energy_stderr_kT": ee.stderr,
+                    "expected_values_exclude_electrostatics": True})
     if not free:
         # diffusion of a clamped rod is not that of a free one: no expected values
         for k in ("com_diffusion_expected_nm2_per_ns", "spin_diffusion_expected_per_ns"):

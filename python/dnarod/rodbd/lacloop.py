@@ -56,7 +56,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
-                 resume: tuple[BdResult, int] | None = None) -> tuple[dict[str, Any], BdResult]:
+                 resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None
+                 ) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -84,6 +85,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         Thermal run in pieces (:func:`dnarod.rodbd.dynamics.simulate_chunks`): ``on_chunk(done, total, result)``
         after each (progress, checkpoints), ``resume = (result so far, chunks done)`` continues one (the
         deterministic relaxation is redone). Same numbers with or without interruption.
+    ionic_strength_mM : float, optional
+        Debye-Hueckel self-interaction of the loop at this ionic strength (Manning charge, ``RodModel``'s
+        ``electrostatics``): part of the relaxation and of the thermal dynamics. The BVP reference keys
+        (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
+        them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
 
     Returns
     -------
@@ -96,6 +102,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     sol = lac_solution(loop, anisotropy) if solution is None else solution
     ref = zero_temperature_reference(sol)
     kw = {} if temperature_K in (None, 0) else {"temperature_K": v.positive("temperature_K", temperature_K, "K")}
+    if ionic_strength_mM is not None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        t_dh = kw.get("temperature_K", sol.problem.model.temperature_K)
+        kw["electrostatics"] = DebyeHuckel(v.nonnegative("ionic_strength_mM", ionic_strength_mM, "mM"), temperature_K=t_dh)
     model = model_of_solution(sol, segment_bp, **kw)
     x, q = state_of_solution(model, sol)
     lim = model.stability_limit_ns()
@@ -103,6 +114,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     relax = simulate(model, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * lim, record_every=1000, start=(x, q),
                      noise=False)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
+    dh = relax.electrostatic_energy_pN_nm
+    e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
     out: dict[str, Any] = {
         "loop": loop, "length_bp": 76, "segment_bp": int(segment_bp), "n_segments": model.n_segments,
         "anisotropy": float(anisotropy), "A1_pN_nm2": model.A1_pN_nm2, "A2_pN_nm2": model.A2_pN_nm2,
@@ -111,6 +124,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         "hand_force_zero_temperature_pN": relax.hand_force_pN[0, -1].tolist(),
         "hand_torque_zero_temperature_pN_nm": relax.hand_torque_pN_nm[0, -1].tolist(),
         "hand_force_bvp_pN": ref["hand_force_pN"], "hand_torque_bvp_pN_nm": ref["hand_torque_pN_nm"],
+        "ionic_strength_mM": ionic_strength_mM, "energy_electrostatic_zero_temperature_kT": e_dh_min,
     }
     say(f"relaxed ({relax.times_ns[-1]:.1f} ns, noise off): {e_min:.3f} kT")
     if temperature_K == 0:
@@ -132,6 +146,13 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     dof = harmonic_dof(model.n_segments)
     fmean, fse = _vec_est(res.hand_force_pN[:, keep])
     tmean, tse = _vec_est(res.hand_torque_pN_nm[:, keep])
+    if e_dh_min is not None:
+        edh = res.electrostatic_energy_pN_nm[:, keep] / model.kT
+        edh_e = _est(edh.mean(axis=1), edh)
+        tot = e + edh - e_dh_min
+        tot_e = _est(tot.mean(axis=1), tot)
+        out.update({"energy_electrostatic_mean_kT": edh_e.value, "energy_electrostatic_stderr_kT": edh_e.stderr,
+                    "energy_total_above_minimum_kT": tot_e.value, "energy_total_above_minimum_stderr_kT": tot_e.stderr})
     out.update({
         "dt_ns": dt, "stability_limit_ns": lim, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
         "trajectories": m, "energy_elastic_mean_kT": e_min + ee.value, "energy_elastic_stderr_kT": ee.stderr,

@@ -106,6 +106,18 @@ class RodModel:
         Closed ring: node N is node 0 and a closing joint joins segment N - 1 to segment 0 (``kappa0`` then
         has N rows); the linking number is that of the start state and is kept by the dynamics (zero
         temperature only so far: the cyclic Fixman metric is not built).
+    electrostatics : dnarod.electrostatics.DebyeHuckel, optional
+        Screened self-interaction of the rod (open rods): the bead-rod chain's kernel
+        (``DebyeHuckel.chain_kernel_args``: each segment a row of equal point charges carrying the line
+        charge), with segments whose indices differ by at most ``exclude_neighbors`` excluded; the energy is
+        part of the Boltzmann weight and its node forces enter the dynamics. Its temperature must be the
+        model's. None (default): no electrostatics.
+    external_charges : (positions (M, 3) nm, charges (M,) e), optional
+        Fixed point charges interacting with the rod's point charges under the same screening (needs
+        ``electrostatics``).
+    self_interaction : bool
+        With ``electrostatics``: include the rod's self-interaction (default True; False leaves only the
+        external charges).
 
     Notes
     -----
@@ -134,6 +146,9 @@ class RodModel:
     ring: bool = False
     end_force_pN: tuple = (0.0, 0.0, 0.0)
     end_torque_pN_nm: tuple = (0.0, 0.0, 0.0)
+    electrostatics: object = None
+    external_charges: object = None
+    self_interaction: bool = True
     kappa0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -175,6 +190,50 @@ class RodModel:
             raise ValueError("kappa0_per_nm * ds_nm must stay below pi rad per joint (the strain measure's range)")
         k0.setflags(write=False)
         object.__setattr__(self, "kappa0", k0)
+        self._check_electrostatics()
+
+    def _check_electrostatics(self) -> None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        dh = self.electrostatics
+        if dh is None:
+            if self.external_charges is not None:
+                raise ValueError("external_charges need electrostatics (a DebyeHuckel for the screening)")
+            return
+        if not isinstance(dh, DebyeHuckel):
+            raise ValueError(f"electrostatics must be a dnarod.electrostatics.DebyeHuckel or None, got {type(dh).__name__}")
+        if self.ring:
+            raise ValueError("electrostatics is built for open rods only (ring=True given)")
+        if abs(dh.temperature_K - self.temperature_K) > 1e-9:
+            raise ValueError(f"electrostatics.temperature_K = {dh.temperature_K:g} K must equal the rod's "
+                             f"temperature_K = {self.temperature_K:g} K")
+        if self.external_charges is not None:
+            try:
+                y, qy = (np.array(a, dtype=float) for a in self.external_charges)
+            except (TypeError, ValueError) as exc:
+                raise ValueError("external_charges must be (positions (M, 3) nm, charges (M,) e)") from exc
+            if y.ndim != 2 or y.shape[1] != 3 or qy.shape != (len(y),) or not (np.all(np.isfinite(y)) and np.all(np.isfinite(qy))):
+                raise ValueError(f"external_charges must be finite (positions (M, 3) nm, charges (M,) e), got shapes "
+                                 f"{y.shape} and {qy.shape}")
+            y.setflags(write=False)
+            qy.setflags(write=False)
+            object.__setattr__(self, "external_charges", (y, qy))
+
+    @property
+    def exclude_neighbors(self) -> int:
+        """Segments i, j with |i - j| <= this do not interact electrostatically: ceil(exclude_nm / ds), at least 1
+        (bonded neighbours; their interaction belongs to the bending stiffness), with ``exclude_nm`` of the
+        DebyeHuckel (default 2 nm, the DNA diameter), so that charges closer than ~exclude_nm along the rod are
+        left out at any resolution."""
+        if self.electrostatics is None:
+            return 0
+        return max(1, math.ceil(self.electrostatics.exclude_nm / self.ds_nm - 1e-9))
+
+    def elec_kernel_args(self) -> tuple | None:
+        """The chain kernel's parameters (``DebyeHuckel.chain_kernel_args``) for this rod, or None."""
+        if self.electrostatics is None:
+            return None
+        return self.electrostatics.chain_kernel_args(self.ds_nm, self.exclude_neighbors)
 
     # --- derived quantities ------------------------------------------------------------------------------
     @property
