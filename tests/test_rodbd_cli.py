@@ -28,11 +28,17 @@ def test_rod_bd_free_summary(tmp_path):
     assert abs(s["tangent_persistence_exact_nm"] / s["tangent_persistence_expected_nm"] - 1) < 0.05
 
 
-def test_rod_bd_ring_at_zero_temperature_and_what_is_not_built(tmp_path):
-    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring is refused."""
-    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--out", str(tmp_path)],
+def test_rod_bd_ring_thermal_and_at_zero_temperature(tmp_path):
+    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring (cyclic Fixman
+    metric) reports its energy above the circle beside the harmonic count and the drift of Tw + Wr."""
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--length-bp", "120",
+                        "--duration-us", "0.2", "--trajectories", "4", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and "thermal rings are not built" in (p.stderr + p.stdout)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "rod_bd_summary.json").read_text())
+    assert s["energy_above_circle_harmonic_kT"] == 14.5 and s["link_drift_max_turns"] < 0.05
+    # a smoke test of the keys: the statistical test of the thermal ring is tests/test_rodbd_ring.py
+    assert 0 < s["energy_above_circle_mean_kT"] < 2 * 14.5 and s["energy_above_circle_stderr_kT"] > 0
     p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--delta-lk", "1.5", "--length-bp", "300",
                         "--temperature-K", "0", "--duration-us", "3", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)

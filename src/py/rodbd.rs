@@ -84,8 +84,8 @@ impl RodBdModel {
                 return Err(PyValueError::new_err(format!("clamp frames must be unit quaternions, got norm {nq}")));
             }
         }
-        if ring && (clamp_start.is_some() || clamp_end.is_some() || (kt > 0.0 && metric) || n_segments < 3) {
-            return Err(PyValueError::new_err("a ring has no clamps, at least 3 segments, and runs at kT = 0 or without the metric"));
+        if ring && (clamp_start.is_some() || clamp_end.is_some() || n_segments < 3) {
+            return Err(PyValueError::new_err("a ring has no clamps and at least 3 segments"));
         }
         let nj = if ring { n_segments } else { n_segments - 1 };
         let a = kappa0.as_array();

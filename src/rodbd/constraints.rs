@@ -104,6 +104,11 @@ pub struct Scratch {
     gt: Vec<V3>,
     r: Vec<f64>,
     s: Vec<f64>,
+    /// d ln det G / d G_jj and -2 d ln det G / d G_{j,j+1} (the pair (N-1, 0) last for a ring).
+    wd: Vec<f64>,
+    wo: Vec<f64>,
+    z0: Vec<f64>,
+    z1: Vec<f64>,
 }
 
 impl Scratch {
@@ -111,7 +116,8 @@ impl Scratch {
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
         Scratch { a: v3(n), b: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
-                  gt: v3(n + 1), r: s(n), s: s(n) }
+                  gt: v3(n + 1), r: s(n), s: s(n),
+                  wd: s(n), wo: s(n), z0: s(n), z1: s(n) }
     }
 }
 
@@ -227,7 +233,14 @@ fn gram(mob: &Mobility, u: &[V3], di: &mut [f64], up: &mut [f64]) {
     let n = u.len();
     for j in 0..n {
         di[j] = dot(&u[j], &mob.apply(j, &u[j])) + dot(&u[j], &mob.apply(j + 1, &u[j]));
-        up[j] = if j + 1 < n { -dot(&u[j], &mob.apply(j + 1, &u[j + 1])) } else { 0.0 };
+        up[j] = if j + 1 < n {
+            -dot(&u[j], &mob.apply(j + 1, &u[j + 1]))
+        } else if mob.ring {
+            // the corner G_{N-1,0}: bonds N-1 and 0 share node N = node 0
+            -dot(&u[n - 1], &mob.apply(n, &u[0]))
+        } else {
+            0.0
+        };
     }
 }
 
@@ -242,28 +255,99 @@ pub fn log_det_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3]) -> f64 {
         piv = sc.di[i] - sc.up[i - 1] * sc.up[i - 1] / piv;
         ld += piv.ln();
     }
+    if mob.ring {
+        // det G = det T det(I + A W) (see `ring_weights`)
+        let (_, m2) = ring_corner(sc, n);
+        ld += (m2[0][0] * m2[1][1] - m2[0][1] * m2[1][0]).ln();
+    }
     ld
 }
 
-/// Adds the Fixman force -(kT/2) d/dx ln det(C M C^T) to f (N + 1 nodes); `mob` must hold the tangents of u.
-pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3]) {
-    let n = u.len();
-    gram(mob, u, &mut sc.di, &mut sc.up);
-    // forward and backward pivots: (G^-1)_ii = 1/(r_i + s_i - G_ii), (G^-1)_{i,i+1} = -G_{i,i+1}/(r_i s_{i+1} - G_{i,i+1}^2)
+/// For the cyclic Gram matrix G = T + U W U^T (T: G without its corners, U = [e_0, e_{N-1}],
+/// W = [[0, c], [c, 0]], c = G_{N-1,0} in `sc.up[N-1]`): Z = T^-1 U into `sc.z0`, `sc.z1` and A = U^T Z;
+/// returns (c, I + A W). Needs `sc.di`, `sc.up` from `gram`.
+fn ring_corner(sc: &mut Scratch, n: usize) -> (f64, [[f64; 2]; 2]) {
+    let c = sc.up[n - 1];
+    sc.lo[0] = 0.0;
+    for i in 1..n {
+        sc.lo[i] = sc.up[i - 1];
+    }
+    let mut upt = std::mem::take(&mut sc.w);
+    upt.copy_from_slice(&sc.up);
+    upt[n - 1] = 0.0;
+    for (v, z) in [(0usize, &mut sc.z0), (n - 1, &mut sc.z1)] {
+        z.iter_mut().for_each(|x| *x = 0.0);
+        z[v] = 1.0;
+        thomas(&sc.lo, &sc.di, &upt, z, &mut sc.tmp);
+    }
+    sc.w = upt;
+    let a = [[sc.z0[0], sc.z1[0]], [sc.z0[n - 1], sc.z1[n - 1]]];
+    (c, [[1.0 + a[0][1] * c, a[0][0] * c], [a[1][1] * c, 1.0 + a[1][0] * c]])
+}
+
+/// The derivatives of ln det G by its entries into `sc.wd`, `sc.wo` (see `Scratch`); G from `gram`.
+fn metric_weights(mob: &Mobility, sc: &mut Scratch, n: usize) {
+    // forward and backward pivots of T: (T^-1)_ii = 1/(r_i + s_i - T_ii), (T^-1)_{i,i+1} = -T_{i,i+1}/(r_i s_{i+1} - T_{i,i+1}^2)
+    let tup = |sc: &Scratch, i: usize| if i + 1 < n { sc.up[i] } else { 0.0 };
     sc.r[0] = sc.di[0];
     for i in 1..n {
-        sc.r[i] = sc.di[i] - sc.up[i - 1] * sc.up[i - 1] / sc.r[i - 1];
+        sc.r[i] = sc.di[i] - tup(sc, i - 1).powi(2) / sc.r[i - 1];
     }
     sc.s[n - 1] = sc.di[n - 1];
     for i in (0..n - 1).rev() {
-        sc.s[i] = sc.di[i] - sc.up[i] * sc.up[i] / sc.s[i + 1];
+        sc.s[i] = sc.di[i] - tup(sc, i).powi(2) / sc.s[i + 1];
     }
+    for j in 0..n {
+        sc.wd[j] = 1.0 / (sc.r[j] + sc.s[j] - sc.di[j]);
+        sc.wo[j] = if j + 1 < n {
+            let g = sc.up[j];
+            -2.0 * (-g / (sc.r[j] * sc.s[j + 1] - g * g))
+        } else {
+            0.0
+        };
+    }
+    if !mob.ring {
+        return;
+    }
+    // Woodbury: G^-1 = T^-1 - Z K Z^T with K = W (I + A W)^-1 (no inverse of W: c may vanish)
+    let (c, m2) = ring_corner(sc, n);
+    let det = m2[0][0] * m2[1][1] - m2[0][1] * m2[1][0];
+    let inv = [[m2[1][1] / det, -m2[0][1] / det], [-m2[1][0] / det, m2[0][0] / det]];
+    let k = [[c * inv[1][0], c * inv[1][1]], [c * inv[0][0], c * inv[0][1]]];
+    let zkz = |sc: &Scratch, i: usize, j: usize| {
+        let (zi, zj) = ([sc.z0[i], sc.z1[i]], [sc.z0[j], sc.z1[j]]);
+        let mut v = 0.0;
+        for a in 0..2 {
+            for b in 0..2 {
+                v += zi[a] * k[a][b] * zj[b];
+            }
+        }
+        v
+    };
+    for j in 0..n {
+        sc.wd[j] -= zkz(sc, j, j);
+        if j + 1 < n {
+            sc.wo[j] += 2.0 * zkz(sc, j, j + 1);
+        }
+    }
+    // the corner pair (N-1, 0): (T^-1)_{N-1,0} = z0[N-1]
+    sc.wo[n - 1] = -2.0 * (sc.z0[n - 1] - zkz(sc, n - 1, 0));
+}
+
+/// Adds the Fixman force -(kT/2) d/dx ln det(C M C^T) to f (N + 1 nodes); `mob` must hold the tangents of u.
+/// Ring: G is cyclic (its corner joins bonds N - 1 and 0 at node N = node 0), the force on node 0 is kept in
+/// f[0] and f[N] = f[0] on return.
+pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3]) {
+    let n = u.len();
+    let ring = mob.ring;
+    gram(mob, u, &mut sc.di, &mut sc.up);
+    metric_weights(mob, sc, n);
     let (al, be) = (mob.alpha, mob.beta);
     sc.gu.iter_mut().for_each(|g| *g = [0.0; 3]);
     sc.gt.iter_mut().for_each(|g| *g = [0.0; 3]);
     for j in 0..n {
         // d ln det / d G_jj = (G^-1)_jj; G_jj = Q_j(u_j, u_j) + Q_{j+1}(u_j, u_j), Q_k(v, w) = v.M_k w
-        let w = 1.0 / (sc.r[j] + sc.s[j] - sc.di[j]);
+        let w = sc.wd[j];
         for k in [j, j + 1] {
             if !mob.free[k] {
                 continue;
@@ -275,52 +359,66 @@ pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [
                 sc.gt[k][c] += 2.0 * w * be * u[j][c] * tu;
             }
         }
-        // G_{j,j+1} = -Q_{j+1}(u_j, u_{j+1}); d ln det / d G_{j,j+1} = 2 (G^-1)_{j,j+1} (symmetric pair)
-        if j + 1 < n && mob.free[j + 1] {
-            let g = sc.up[j];
-            let w = -2.0 * (-g / (sc.r[j] * sc.s[j + 1] - g * g));
+        // G_{j,j+1} = -Q_{j+1}(u_j, u_{j+1}) (ring: j = N - 1 pairs with bond 0 at node N);
+        // d ln det / d G_{j,j+1} = 2 (G^-1)_{j,j+1} (symmetric pair)
+        let jn = if j + 1 < n { j + 1 } else if ring { 0 } else { continue };
+        if mob.free[j + 1] {
+            let w = sc.wo[j];
             let t = &mob.t[j + 1];
-            let (t0, t1) = (dot(t, &u[j]), dot(t, &u[j + 1]));
+            let (t0, t1) = (dot(t, &u[j]), dot(t, &u[jn]));
             for c in 0..3 {
-                sc.gu[j][c] += w * (al * u[j + 1][c] + be * t[c] * t1);
-                sc.gu[j + 1][c] += w * (al * u[j][c] + be * t[c] * t0);
-                sc.gt[j + 1][c] += w * be * (u[j][c] * t1 + u[j + 1][c] * t0);
+                sc.gu[j][c] += w * (al * u[jn][c] + be * t[c] * t1);
+                sc.gu[jn][c] += w * (al * u[j][c] + be * t[c] * t0);
+                sc.gt[j + 1][c] += w * be * (u[j][c] * t1 + u[jn][c] * t0);
             }
         }
     }
     if be != 0.0 {
-        // tangents t_k = w_k/|w_k|: d/dw = (I - t t) d/dt / |w|; w_k = u_{k-1} + u_k inside, the end bond at the ends
-        for k in 0..=n {
+        if ring {
+            // node N is node 0: one tangent
+            let g = sc.gt[n];
+            for c in 0..3 {
+                sc.gt[0][c] += g[c];
+            }
+        }
+        // tangents t_k = w_k/|w_k|: d/dw = (I - t t) d/dt / |w|; w_k = u_{k-1} + u_k inside (and at a ring's node
+        // 0, u_{N-1} + u_0), the end bond at the ends
+        for k in 0..(if ring { n } else { n + 1 }) {
             if !mob.free[k] {
                 continue;
             }
-            let wv = if k == 0 {
-                u[0]
-            } else if k == n {
-                u[n - 1]
+            let (prev, next) = if ring {
+                (Some(if k == 0 { n - 1 } else { k - 1 }), Some(k))
             } else {
-                [u[k - 1][0] + u[k][0], u[k - 1][1] + u[k][1], u[k - 1][2] + u[k][2]]
+                (k.checked_sub(1), if k < n { Some(k) } else { None })
             };
+            let mut wv = [0.0; 3];
+            for b in [prev, next].into_iter().flatten() {
+                for c in 0..3 {
+                    wv[c] += u[b][c];
+                }
+            }
             let l = dot(&wv, &wv).sqrt();
             let t = &mob.t[k];
             let gt = sc.gt[k];
             let tg = dot(t, &gt);
             let gw = [(gt[0] - t[0] * tg) / l, (gt[1] - t[1] * tg) / l, (gt[2] - t[2] * tg) / l];
-            for c in 0..3 {
-                if k > 0 {
-                    sc.gu[k - 1][c] += gw[c];
-                }
-                if k < n {
-                    sc.gu[k][c] += gw[c];
+            for b in [prev, next].into_iter().flatten() {
+                for c in 0..3 {
+                    sc.gu[b][c] += gw[c];
                 }
             }
         }
     }
     for j in 0..n {
+        let jn = if ring && j + 1 == n { 0 } else { j + 1 };
         for c in 0..3 {
             // b_j = x_{j+1} - x_j
-            f[j + 1][c] -= 0.5 * kt * sc.gu[j][c];
+            f[jn][c] -= 0.5 * kt * sc.gu[j][c];
             f[j][c] += 0.5 * kt * sc.gu[j][c];
         }
+    }
+    if ring {
+        f[n] = f[0];
     }
 }

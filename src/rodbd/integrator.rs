@@ -95,7 +95,7 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
         }
         ws.f[n] = ws.f[0];
     }
-    if p.metric && p.kt > 0.0 && !p.ring {
+    if p.metric && p.kt > 0.0 {
         add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
     }
     e

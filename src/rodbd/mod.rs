@@ -35,7 +35,7 @@ pub struct RodParams {
     /// segment 0 (N - 1) by a half joint of length ds/2 with the intrinsic strain of joint 0 (N - 2).
     pub clamp: [Option<Quat>; 2],
     /// Closed ring: node N is node 0 (kept equal), a closing joint joins segment N - 1 to segment 0 with
-    /// kappa0[N - 1] (kappa0 then has N entries); no clamps, no Fixman term (zero temperature only).
+    /// kappa0[N - 1] (kappa0 then has N entries); no clamps; the Fixman metric is the cyclic one (`constraints`).
     pub ring: bool,
     /// External load on a free end (magnetic tweezers): a force on node N (pN) and a torque on frame N - 1
     /// (pN nm), both in the lab frame and constant.

@@ -126,13 +126,24 @@ fn clamp_torques_match_finite_differences() {
 #[test]
 fn fixman_force_is_minus_half_kt_grad_log_det() {
     use super::constraints::{add_metric, log_det_metric, Mobility, Scratch};
-    for clamped in [false, true] {
+    for (clamped, ring, iso) in [(false, false, false), (true, false, false), (false, true, false), (false, true, true)] {
         let mut p = params();
         if clamped {
             p.clamp = [Some([1.0, 0.0, 0.0, 0.0]), None];
         }
-        let (x, _) = rod(&p);
+        if iso {
+            p.xi_par = p.xi_perp;
+        }
+        let (mut x, _) = rod(&p);
         let n = p.n_segments;
+        if ring {
+            // a closed non-planar hexagon-like loop: node N = node 0 (bond lengths do not matter for ln det G)
+            p.ring = true;
+            for k in 0..=n {
+                let a = 2.0 * std::f64::consts::PI * (k % n) as f64 / n as f64;
+                x[k] = [1.3 * a.cos(), a.sin(), 0.4 * (2.0 * a).sin() + 0.1 * (3.0 * a).cos()];
+            }
+        }
         let bonds = |x: &[V3]| -> Vec<V3> { (0..n).map(|j| std::array::from_fn(|a| x[j + 1][a] - x[j][a])).collect() };
         let mut mob = Mobility::new(&p);
         let mut sc = Scratch::new(n);
@@ -140,20 +151,55 @@ fn fixman_force_is_minus_half_kt_grad_log_det() {
         mob.update(&u);
         let mut f = vec![[0.0; 3]; n + 1];
         add_metric(&mob, &mut sc, &u, p.kt, &mut f);
+        // ln det against a dense C M C^T (Gaussian elimination)
+        let mut g = vec![vec![0.0; n]; n];
+        for j in 0..n {
+            for i in 0..n {
+                // (C M C^T)_ij = sum_k (dg_i/dx_k) M_k (dg_j/dx_k) / 4 with dg_j/dx = 2 u_j at node j+1, -2 u_j at node j
+                let nodes = |b: usize| [(b, -1.0), (if ring && b + 1 == n { 0 } else { b + 1 }, 1.0)];
+                for (ki, si) in nodes(i) {
+                    for (kj, sj) in nodes(j) {
+                        if ki == kj {
+                            g[i][j] += si * sj * dot(&u[i], &mob.apply(ki, &u[j]));
+                        }
+                    }
+                }
+            }
+        }
+        let mut ld = 0.0;
+        for c in 0..n {
+            ld += g[c][c].ln();
+            for r in c + 1..n {
+                let m = g[r][c] / g[c][c];
+                for k in c..n {
+                    g[r][k] -= m * g[c][k];
+                }
+            }
+        }
+        let l0 = log_det_metric(&mob, &mut sc, &u);
+        assert!((l0 - ld).abs() < 1e-10 * (1.0 + ld.abs()), "ring {ring}: ln det {l0} vs dense {ld}");
         let h = 1e-6;
-        for k in 0..=n {
+        if ring {
+            assert_eq!(f[0], f[n]);
+        }
+        for k in 0..(if ring { n } else { n + 1 }) {
             for a in 0..3 {
                 let mut xp = x.clone();
                 xp[k][a] += h;
                 let mut xm = x.clone();
                 xm[k][a] -= h;
+                if ring && k == 0 {
+                    xp[n] = xp[0];
+                    xm[n] = xm[0];
+                }
                 let (up, um) = (bonds(&xp), bonds(&xm));
                 mob.update(&up);
                 let lp = log_det_metric(&mob, &mut sc, &up);
                 mob.update(&um);
                 let lm = log_det_metric(&mob, &mut sc, &um);
                 let fd = -0.5 * p.kt * (lp - lm) / (2.0 * h);
-                assert!((fd - f[k][a]).abs() < 1e-6 * (1.0 + fd.abs()), "clamped {clamped} node {k} axis {a}: {fd} vs {}", f[k][a]);
+                assert!((fd - f[k][a]).abs() < 1e-6 * (1.0 + fd.abs()), "clamped {clamped} ring {ring} node {k} axis {a}: {fd} vs {}", f[k][a]);
+                assert!(f[k][a].abs() > 1e-9 || fd.abs() < 1e-9);
             }
         }
     }

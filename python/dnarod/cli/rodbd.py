@@ -18,7 +18,8 @@ from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
-    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (zero temperature)."),
+    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (fixed Lk; "
+                           "--temperature-K 0: relaxation)."),
     delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
     force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
     torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
@@ -53,8 +54,18 @@ def rod_bd_cmd(
         if bc == "ring":
             if ionic_strength_mM is not None:
                 fail("--ionic-strength-mM: electrostatics is built for open rods only (--bc free or clamped)")
-            if temperature_K != 0:
-                fail("--bc ring: thermal rings are not built (the cyclic Fixman metric is missing); use --temperature-K 0")
+            if temperature_K < 0:
+                fail(f"--temperature-K must be >= 0, got {temperature_K}")
+            if temperature_K > 0:
+                s = _ring_thermal(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed,
+                                  temperature_K, trajectories, record_every, threads)
+                jpath = json_path or out / "rod_bd_summary.json"
+                io.write_json(jpath, s)
+                console.print(f"thermal ring dLk = {delta_lk:g}: <E> - E_circle = {s['energy_above_circle_mean_kT']:.3f} ± "
+                              f"{s['energy_above_circle_stderr_kT']:.3f} kT (harmonic {s['energy_above_circle_harmonic_kT']:g}), "
+                              f"Lk drift {s['link_drift_max_turns']:.2g} turn")
+                console.print(f"wrote {jpath}")
+                return
             s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
             jpath = json_path or out / "rod_bd_summary.json"
             io.write_json(jpath, s)
@@ -139,6 +150,55 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
             "energy_final_kT": float(r.energy_pN_nm[0, -1] / model.kT), "writhe_turns": float(wr),
             "excess_twist_turns": tw, "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2),
             "writhed": bool(abs(wr) > 0.1)}
+
+
+def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
+                  dt_ns: float | None, seed: int, temperature_K: float, trajectories: int, record_every: int,
+                  threads: int) -> dict:
+    """Thermal ring (cyclic Fixman metric) of Lk = 1 turn with delta_lk turns of excess link, from the flat
+    circle: mean energy above the circle (against the harmonic count (3N - 7)/2 kT of an isotropic ring, or
+    (3N - 6)/2 kT anisotropic, valid below the writhing threshold) and the drift of Tw + Wr (Lk)."""
+    import numpy as np
+
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.stats import batch_mean, mean_with_tau
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy, strains
+
+    n = length_bp // segment_bp
+    if n < 3:
+        fail(f"--bc ring needs at least 3 segments, got {n}")
+    ds = segment_bp * DNA_RISE_NM
+    w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
+    A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
+                     temperature_K=temperature_K)
+    x, q = ring_state(model, 1)
+    dt = 0.05 * model.stability_limit_ns() if dt_ns is None else dt_ns
+    try:
+        r = simulate(model, duration_us * 1e3, dt_ns=dt, record_every=record_every, trajectories=trajectories,
+                     seed=seed, threads=threads, start=(x, q))
+    except RuntimeError as exc:
+        fail(str(exc))
+    e_circle = float(energy(model, q) / model.kT)
+    keep = slice(r.energy_pN_nm.shape[1] // 10, None)
+    e = r.energy_pN_nm[:, keep] / model.kT - e_circle
+    est = batch_mean(e.mean(axis=1)) if len(e) >= 4 else mean_with_tau(e)[0]
+    stride = max(1, r.frames.shape[1] // 50)
+    tw = (strains(model, r.frames[:, ::stride])[..., 2] - model.kappa0[:, 2]).sum(-1) * ds / (2 * math.pi)
+    wr = np.array([[writhe_turns(p[:-1], closed=True) for p in tr[::stride]] for tr in r.positions])
+    lk0 = float((strains(model, q)[:, 2] - model.kappa0[:, 2]).sum() * ds / (2 * math.pi) + writhe_turns(x[:-1], closed=True))
+    zero_modes = 7 if anisotropy == 1.0 else 6
+    return {"bc": "ring", "length_bp": n * segment_bp, "segment_nm": ds, "delta_lk_turns": delta_lk, "dt_ns": dt,
+            "duration_us": float(r.times_ns[-1]) / 1e3, "trajectories": trajectories, "temperature_K": temperature_K,
+            "A1_pN_nm2": A1, "A2_pN_nm2": A2, "C_pN_nm2": model.C_pN_nm2,
+            "energy_above_circle_mean_kT": est.value, "energy_above_circle_stderr_kT": est.stderr,
+            "energy_above_circle_harmonic_kT": (3 * n - zero_modes) / 2,
+            "excess_twist_mean_turns": float(tw.mean()), "writhe_mean_turns": float(wr.mean()),
+            "link_start_turns": lk0, "link_drift_max_turns": float(np.abs(tw + wr - lk0).max()),
+            "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum())}
 
 
 _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",

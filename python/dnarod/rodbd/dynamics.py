@@ -41,8 +41,6 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     if dt > lim:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
-    if model.ring and noise and metric:
-        raise ValueError("thermal rings are not built (the cyclic Fixman metric is missing): use noise=False")
     xi_par, xi_perp = model.bead_friction_par_perp
     cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),

@@ -104,8 +104,8 @@ class RodModel:
         free end only; default zero.
     ring : bool
         Closed ring: node N is node 0 and a closing joint joins segment N - 1 to segment 0 (``kappa0`` then
-        has N rows); the linking number is that of the start state and is kept by the dynamics (zero
-        temperature only so far: the cyclic Fixman metric is not built).
+        has N rows); the linking number is that of the start state and is kept by the dynamics (thermal
+        rings use the cyclic Fixman metric of ``src/rodbd/constraints.rs``).
     electrostatics : dnarod.electrostatics.DebyeHuckel, optional
         Screened self-interaction of the rod (open rods): the bead-rod chain's kernel
         (``DebyeHuckel.chain_kernel_args``: each segment a row of equal point charges carrying the line
