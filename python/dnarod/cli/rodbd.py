@@ -37,6 +37,11 @@ def rod_bd_cmd(
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/rod_bd_summary.json)."),
+    trajectory: bool = typer.Option(False, "--trajectory/--no-trajectory", help="Free/clamped: write trajectory 0 as "
+                                    "H5MD (OUT/rod_bd_trajectory.h5, segment quaternions under /observables) and "
+                                    "a PDB of its last nodes."),
+    rebuild_frame: int | None = typer.Option(None, "--rebuild-frame", help="Free/clamped: all-atom PDB of record K "
+                                             "of trajectory 0 (OUT/rod_bd_frame_K.pdb; negative counts from the end)."),
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -104,6 +109,7 @@ def rod_bd_cmd(
         except RuntimeError as exc:
             fail(str(exc))
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
+        s["files"] = _outputs(res, out, "rod_bd", trajectory, rebuild_frame)
         if clamp is not None:
             z = res.positions[:, :, -1, 2]
             s.update({"end_force_pN": force_pN, "end_torque_pN_nm": torque_pN_nm,
@@ -253,6 +259,22 @@ def write_trajectory(res, h5_path: Path, pdb_path: Path) -> tuple[Path, Path]:
     return h5_path, pdb_path
 
 
+def _outputs(res: Any, out: Path, stem: str, trajectory: bool, rebuild_frame: int | None) -> list[str]:
+    """The optional files of a thermal run: H5MD + last-node PDB, and the all-atom rebuild of one record."""
+    from dnarod.rodbd.rebuild import rebuild_frame as rebuild
+
+    files = []
+    if trajectory:
+        files += [str(p) for p in write_trajectory(res, out / f"{stem}_trajectory.h5", out / f"{stem}_last.pdb")]
+    if rebuild_frame is not None:
+        path = out / f"{stem}_frame_{rebuild_frame}.pdb"
+        rep = rebuild(res, rebuild_frame, path)
+        console.print(f"all-atom rebuild of record {rep['record']} (t = {rep['time_ns']:.4g} ns): {rep['n_bp']} bp, "
+                      f"O3'-P {rep['o3p_distance']['min']:.2f}-{rep['o3p_distance']['max']:.2f} A -> {path}")
+        files.append(str(path))
+    return files
+
+
 def register_rod_bd(app: typer.Typer) -> None:
     """Adds ``bd`` to the ``dnarod rod`` group."""
     app.command("bd")(rod_bd_cmd)
@@ -278,6 +300,8 @@ def lac_bd_cmd(
     checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Run in pieces of this many ns, "
                                                "writing OUT/lac_bd_checkpoint.npz after each (progress, --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/lac_bd_checkpoint.npz (same options)."),
+    rebuild_frame: int | None = typer.Option(None, "--rebuild-frame", help="All-atom PDB of record K of trajectory 0 "
+                                             "(OUT/lac_bd_frame_K.pdb; negative counts from the end)."),
     trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
 ) -> None:
@@ -314,8 +338,10 @@ def lac_bd_cmd(
         except RuntimeError as exc:
             fail(str(exc))
     jpath = json_path or out / "lac_bd_summary.json"
-    if res is not None and trajectory:
-        s["files"] = [str(p) for p in write_trajectory(res, out / "lac_bd_trajectory.h5", out / "lac_bd_last.pdb")]
+    if res is not None:
+        s["files"] = _outputs(res, out, "lac_bd", trajectory, rebuild_frame)
+    elif rebuild_frame is not None:
+        fail("--rebuild-frame needs a thermal run (--temperature-K > 0)")
     io.write_json(jpath, s)
     if "hand_force_mean_pN" in s:
         for i, name in enumerate(("start", "end")):
