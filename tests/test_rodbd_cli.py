@@ -99,3 +99,38 @@ def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):
         assert q.shape == (4, 5, 4) and np.allclose(np.linalg.norm(q, axis=-1), 1)
         assert f["connectivity/rod_bonds"].shape == (5, 2)
     assert pdb.read_text().count("HETATM") + pdb.read_text().count("ATOM  ") == 6
+
+
+def test_rod_bd_checkpoint_resume_gives_the_uninterrupted_summary(tmp_path, monkeypatch):
+    """`rod bd --checkpoint-ns` interrupted after its first piece and continued with `--resume` writes the same
+    summary as an uninterrupted run in pieces (electrostatic energies included in the checkpoint)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    import dnarod.cli.rodbd as cli
+    from dnarod.cli import app
+
+    args = ["rod", "bd", "--length-bp", "60", "--segment-bp", "10", "--duration-us", "0.06", "--trajectories", "2",
+            "--ionic-strength-mM", "10", "--checkpoint-ns", "30", "--seed", "3"]
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "full")])
+    assert r.exit_code == 0, r.output
+    full = json.loads((tmp_path / "full" / "rod_bd_summary.json").read_text())
+    save = cli._save_checkpoint
+
+    def save_then_stop(*a, **k):
+        save(*a, **k)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_save_checkpoint", save_then_stop)
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "cut")])
+    assert r.exit_code != 0 and (tmp_path / "cut" / "rod_bd_checkpoint.npz").exists()
+    assert not (tmp_path / "cut" / "rod_bd_summary.json").exists()
+    monkeypatch.setattr(cli, "_save_checkpoint", save)
+    r = CliRunner().invoke(app, [*args, "--resume", "--out", str(tmp_path / "cut")])
+    assert r.exit_code == 0, r.output
+    resumed = json.loads((tmp_path / "cut" / "rod_bd_summary.json").read_text())
+    full.pop("files"), resumed.pop("files")
+    assert resumed == full and full["electrostatic_energy_mean_kT"] > 0
+    r = CliRunner().invoke(app, [*args[:-2], "--seed", "4", "--resume", "--out", str(tmp_path / "cut")])
+    assert r.exit_code != 0 and "other options" in r.output

@@ -42,6 +42,9 @@ def rod_bd_cmd(
                                     "a PDB of its last nodes."),
     rebuild_frame: int | None = typer.Option(None, "--rebuild-frame", help="Free/clamped: all-atom PDB of record K "
                                              "of trajectory 0 (OUT/rod_bd_frame_K.pdb; negative counts from the end)."),
+    checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Free/clamped: run in pieces of this "
+                                               "many ns, writing OUT/rod_bd_checkpoint.npz after each (progress, --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT/rod_bd_checkpoint.npz (same options)."),
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -50,7 +53,7 @@ def rod_bd_cmd(
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
     from dnarod.rodbd import Clamp, RodModel
-    from dnarod.rodbd.dynamics import simulate, summary
+    from dnarod.rodbd.dynamics import simulate, simulate_chunks, summary
     from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 
     with user_errors():
@@ -103,9 +106,26 @@ def rod_bd_cmd(
                          kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
                          end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
+        ck = out / "rod_bd_checkpoint.npz"
+        key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
+               f"{duration_us} {dt_ns} {trajectories} {record_every} {temperature_K} {seed} {checkpoint_ns}")
+        done = _load_checkpoint(ck, key) if resume else None
+        if resume and done is None:
+            fail(f"--resume: no checkpoint at {ck}")
+        if checkpoint_ns is not None and not checkpoint_ns > 0:
+            fail(f"--checkpoint-ns must be > 0 ns, got {checkpoint_ns}")
+
+        def save(k: int, total: int, r: Any) -> None:
+            _save_checkpoint(ck, key, r, k)
+            console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
+
+        kw = dict(dt_ns=dt_ns, record_every=record_every, trajectories=trajectories, seed=seed, threads=threads)
         try:
-            res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
-                           seed=seed, threads=threads, start=start)
+            if checkpoint_ns is None and done is None:
+                res = simulate(model, duration_us * 1e3, start=start, **kw)
+            else:
+                res = simulate_chunks(model, duration_us * 1e3, checkpoint_ns or duration_us * 1e3, start=start,
+                                      done=done, on_chunk=save, **kw)
         except RuntimeError as exc:
             fail(str(exc))
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
@@ -216,8 +236,9 @@ def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
     import numpy as np
 
     with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        extra = {} if res.electrostatic_energy_pN_nm is None else {"electrostatic_energy_pN_nm": res.electrostatic_energy_pN_nm}
         np.savez(fh, key=np.array(key), chunks=np.int64(chunks), dt_ns=np.float64(res.dt_ns),
-                 **{k: getattr(res, k) for k in _CK_FIELDS})
+                 **{k: getattr(res, k) for k in _CK_FIELDS}, **extra)
 
 
 def _load_checkpoint(path: Path, key: str) -> Any:
@@ -232,6 +253,8 @@ def _load_checkpoint(path: Path, key: str) -> Any:
         if str(z["key"]) != key:
             fail(f"--resume: {path} was written with other options ({z['key']}) than now ({key})")
         fields = {k: z[k] for k in _CK_FIELDS}
+        if "electrostatic_energy_pN_nm" in z:
+            fields["electrostatic_energy_pN_nm"] = z["electrostatic_energy_pN_nm"]
         chunks, dt = int(z["chunks"]), float(z["dt_ns"])
     return BdResult(model=None, dt_ns=dt, **fields), chunks
 
