@@ -120,3 +120,18 @@ def test_thermal_rod_samples_the_boltzmann_weight_with_electrostatics():
         assert abs(mean - rm) < 4 * math.hypot(se, rse), (name, mean, se, rm, rse)
     r20, se0 = ref["r2_0"]
     assert ref["r2"][0] - r20 > 10 * math.hypot(ref["r2"][1], se0)
+
+
+def test_same_result_on_one_and_two_threads_with_external_charges():
+    """Seeded runs with the self-interaction and external charges are identical on 1 and 2 threads."""
+    rng = np.random.default_rng(1)
+    ext = (rng.normal(scale=3.0, size=(80, 3)), rng.choice([-1.0, 1.0], size=80))
+    model = RodModel(n_segments=8, ds_nm=3.4, kappa0_per_nm=(0, 0, 0), electrostatics=DebyeHuckel(10.0),
+                     external_charges=ext)
+    x0, q0 = equilibrium_states(model, 3, seed=2)
+    dt = 0.05 * model.stability_limit_ns()
+    a, b = (simulate(model, 400 * dt, dt_ns=dt, record_every=100, trajectories=3, seed=4, start=(x0, q0), threads=t)
+            for t in (1, 2))
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.electrostatic_energy_pN_nm,
+                                                                       b.electrostatic_energy_pN_nm)
+    assert np.all(np.isfinite(a.electrostatic_energy_pN_nm))
