@@ -47,9 +47,9 @@ def _cost_rows(quick: bool) -> list[dict]:
 
 def _elec_rows(quick: bool) -> list[dict]:
     """Cost per step with the Debye-Hueckel self-interaction (10 mM, Manning charge, 3.4-nm segments): the
-    chain kernel visits all O(N^2) segment pairs (a bounding-sphere test each) and evaluates the point-charge
-    kernels of the pairs within the cutoff (6 Debye lengths: O(N) of them once the rod is longer than that),
-    so the cost grows as N^2 with a small prefactor; the ratio is to the quadratic extrapolation."""
+    point-charge kernel of ``src/elec.rs`` (all pairs below 64 points, a cell list of the cutoff, 6 Debye
+    lengths, above), so O(N) once the rod is longer than the cutoff; the ratio is to the linear
+    extrapolation from the smallest N (1 = O(N))."""
     from dnarod.electrostatics import DebyeHuckel
 
     rows, per = [], {}
@@ -60,8 +60,8 @@ def _elec_rows(quick: bool) -> list[dict]:
         per[n] = 1e6 / _steps_per_s(model, steps)
         n0 = min(per)
         rows.append({"name": f"rod BD + DH (10 mM) cost per step, N = {n}", "unit": "us/step",
-                     "baseline": per[n0] * (n / n0) ** 2, "value": per[n], "ratio": per[n0] * (n / n0) ** 2 / per[n],
-                     "note": "baseline: quadratic extrapolation from the smallest N (ratio > 1: below O(N^2))"})
+                     "baseline": per[n0] * n / n0, "value": per[n], "ratio": per[n0] * n / n0 / per[n],
+                     "note": "baseline: linear extrapolation from the smallest N (ratio 1 = O(N))"})
     return rows
 
 

@@ -74,9 +74,9 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads(j.read_text())
     assert s["ionic_strength_mM"] == 100.0 and 0 < s["energy_electrostatic_zero_temperature_kT"] < 5
-    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "ring", "--temperature-K", "0", "--ionic-strength-mM", "10",
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "ring", "--temperature-K", "0", "--ionic-strength-mM", "-10",
                                  "--out", str(tmp_path)])
-    assert r.exit_code != 0 and "open rods only" in r.output
+    assert r.exit_code != 0 and "--ionic-strength-mM must be >= 0" in r.output
 
 
 def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):

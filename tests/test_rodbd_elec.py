@@ -19,8 +19,8 @@ KT = 4.1164
 
 def _dh_energy_numpy(model: RodModel, x: np.ndarray, external=None) -> np.ndarray:
     """Independent DH energy (pN nm) of node sets x (..., N + 1, 3): each segment nq = clamp(ceil(2 ds /
-    lambda_D), 2, 32) point charges of line_charge ds / nq at the midpoints of equal sub-segments, pairs of
-    segments more than exclude_neighbors apart, l_B q q exp(-r / lambda_D) / r below the cutoff."""
+    lambda_D), 2, 32) point charges of line_charge ds / nq at the midpoints of equal sub-segments, pairs at
+    least exclude_nm apart in arclength (periodic on a ring), l_B q q exp(-r / lambda_D) / r below the cutoff."""
     dh = model.electrostatics
     ds, lam, lb = model.ds_nm, dh.debye_length_nm, dh.bjerrum_length_nm
     nq = int(min(32, max(2, math.ceil(2 * ds / lam))))
@@ -29,9 +29,12 @@ def _dh_energy_numpy(model: RodModel, x: np.ndarray, external=None) -> np.ndarra
     x = np.asarray(x, float)
     pts = x[..., :-1, None, :] + t[:, None] * (x[..., 1:, None, :] - x[..., :-1, None, :])  # (..., N, nq, 3)
     n = model.n_segments
-    seg = np.repeat(np.arange(n), nq)
+    arc = ((np.arange(n)[:, None] + t) * ds).ravel()
     pts = pts.reshape(x.shape[:-2] + (n * nq, 3))
-    i, j = np.nonzero((seg[:, None] - seg[None, :]) > model.exclude_neighbors)
+    sep = np.abs(arc[:, None] - arc[None, :])
+    if model.ring:
+        sep = np.minimum(sep, n * ds - sep)
+    i, j = np.nonzero((sep >= dh.exclude_nm) & (np.arange(n * nq)[:, None] > np.arange(n * nq)[None, :]))
     diff = pts[..., i, :] - pts[..., j, :]
     d = np.sqrt(np.einsum("...k,...k->...", diff, diff))
     cut = dh.cutoff_nm
@@ -52,7 +55,6 @@ def test_energy_matches_numpy_and_forces_are_minus_gradient():
     ext = (x[[1, 3, 5, 7, 8]] + 1.5 * off / np.linalg.norm(off, axis=1, keepdims=True), np.array([2.0, -1, 1, 3, -2]))
     for kw in ({}, {"external_charges": ext}, {"external_charges": ext, "self_interaction": False}):
         model = RodModel(n_segments=9, ds_nm=1.7, kappa0_per_nm=(0, 0, 0), electrostatics=DebyeHuckel(20.0), **kw)
-        assert model.exclude_neighbors == 2  # ceil(2 nm / 1.7 nm)
         e, f = electrostatic(model, x)
         ref = _dh_energy_numpy(model, x, ext if "external_charges" in kw else None)
         if kw.get("self_interaction", True) is False:
@@ -70,10 +72,36 @@ def test_energy_matches_numpy_and_forces_are_minus_gradient():
         assert np.abs(f - fd).max() < 1e-6 * np.abs(fd).max()
 
 
+def test_ring_energy_matches_numpy_and_forces_are_minus_gradient():
+    """On a closed ring the exclusion is periodic in arclength (the pairs across the closure are excluded like
+    any other neighbours); node N is node 0, so its force is the sum of the two node entries."""
+    from dnarod.rodbd.loops import ring_state
+
+    model = RodModel(n_segments=14, ds_nm=1.7, kappa0_per_nm=(0, 0, 0), ring=True, electrostatics=DebyeHuckel(20.0))
+    x, _ = ring_state(model, 0, out_of_plane_nm=0.8, seed=3)
+    e, f = electrostatic(model, x)
+    assert e == pytest.approx(_dh_energy_numpy(model, x), rel=1e-11)
+    assert e > 1.0 * KT
+    open_e = _dh_energy_numpy(RodModel(n_segments=14, ds_nm=1.7, kappa0_per_nm=(0, 0, 0),
+                                       electrostatics=DebyeHuckel(20.0)), x)
+    assert open_e > e  # the open-rod rule would count the pairs across the closure
+    fr = f[:-1].copy()
+    fr[0] += f[-1]
+    h = 1e-5
+    fd = np.zeros_like(fr)
+    for k in range(len(fr)):
+        for a in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[k, a] += h
+            xm[k, a] -= h
+            if k == 0:
+                xp[-1], xm[-1] = xp[0], xm[0]
+            fd[k, a] = -(electrostatic(model, xp)[0] - electrostatic(model, xm)[0]) / (2 * h)
+    assert np.abs(fr - fd).max() < 1e-6 * np.abs(fd).max()
+
+
 def test_bad_electrostatics_input_is_refused():
     dh = DebyeHuckel(20.0)
-    with pytest.raises(ValueError, match="open rods"):
-        RodModel(n_segments=12, ds_nm=3.4, ring=True, kappa0_per_nm=(0, 0, 0), electrostatics=dh)
     with pytest.raises(ValueError, match="temperature_K"):
         RodModel(n_segments=12, electrostatics=DebyeHuckel(20.0, temperature_K=310.0))
     with pytest.raises(ValueError, match="external_charges need"):

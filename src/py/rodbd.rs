@@ -28,7 +28,7 @@ fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> 
 /// (pN ns/nm), segment spin friction (pN nm ns), dt (ns), the Fixman switch and the clamp frames (unit
 /// quaternions or None; a clamped end node stays where the start puts it). dt above the explicit stability
 /// limit is refused. Electrostatics (open rods): `elec` as `DebyeHuckel.chain_kernel_args` gives it, `elec_scale`
-/// the model's k_B T (pN nm; kept when kt = 0), `self_interaction`, and fixed external charges `ext_y` (M, 3) nm
+/// the model's k_B T (pN nm; kept when kt = 0), `self_interaction` (arclength exclusion `elec_exclude_nm`), external charges `ext_y` (M, 3) nm
 /// with `ext_q` (M,) e.
 #[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
 struct RodBdModel {
@@ -38,12 +38,12 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None, elec_exclude_nm=0.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
            spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3],
            elec: ElecArgs, elec_scale: f64, self_interaction: bool, ext_y: Option<PyReadonlyArray2<'_, f64>>,
-           ext_q: Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Self> {
+           ext_q: Option<PyReadonlyArray1<'_, f64>>, elec_exclude_nm: f64) -> PyResult<Self> {
         let chain = chain_elec(elec)?;
         let external = match (ext_y, ext_q) {
             (None, None) => None,
@@ -59,13 +59,14 @@ impl RodBdModel {
         let elec = match chain {
             None => None,
             Some(chain) => {
-                if ring {
-                    return Err(PyValueError::new_err("electrostatics is built for open rods only (no ring)"));
+                if !(elec_exclude_nm.is_finite() && elec_exclude_nm >= 0.0) {
+                    return Err(PyValueError::new_err(format!("elec_exclude_nm must be finite and >= 0, got {elec_exclude_nm}")));
                 }
                 if !(elec_scale.is_finite() && elec_scale > 0.0) {
                     return Err(PyValueError::new_err(format!("elec_scale (kT in pN nm) must be > 0, got {elec_scale}")));
                 }
-                Some(RodElec { chain, self_interaction, external, scale: elec_scale })
+                let period_nm = if ring { n_segments as f64 * ds } else { 0.0 };
+                Some(RodElec { chain, self_interaction, external, scale: elec_scale, exclude_nm: elec_exclude_nm, period_nm, ds })
             }
         };
         if (end_force != [0.0; 3] || end_torque != [0.0; 3]) && (ring || clamp_end.is_some()) {

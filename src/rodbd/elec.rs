@@ -1,10 +1,12 @@
-//! Debye-Hueckel electrostatics of the Brownian rod: the screened self-interaction of the segments
-//! (`crate::chain_elec::ChainElec`, the bead-rod chain's kernel: each segment a row of `nq` equal point
-//! charges, segments closer than `exclude + 1` in index excluded) and the interaction of the same point
-//! charges with fixed external charges (`crate::elec::external_energy_forces`). Both depend on the node
-//! positions only (not on the spins), so they enter the dynamics as node forces; the energies of those
-//! kernels are in kT and are converted with `scale` = k_B T (pN nm) of the model's temperature, which is
-//! kept also when the noise is off (kT = 0 in the dynamics).
+//! Debye-Hueckel electrostatics of the Brownian rod. Each segment carries its line charge as `nq` equal point
+//! charges at the midpoints of nq equal sub-segments (the parameters of `crate::chain_elec::ChainElec`, as
+//! `DebyeHuckel.chain_kernel_args` gives them). The self-interaction is `crate::elec::self_energy_forces` (the
+//! BVP's kernel): point pairs closer than `exclude_nm` in arclength (periodic on a ring) do not interact, the
+//! others within the cutoff do (a cell list makes it O(N) for long rods); fixed external charges interact with
+//! the same points through `crate::elec::external_energy_forces`. Both depend on the node positions only (not on
+//! the spins), so they enter the dynamics as node forces (each point's force shared (1 - t, t) between the nodes
+//! of its segment); the kernels' energies are in kT and are converted with `scale` = k_B T (pN nm) of the
+//! model's temperature, which is kept also when the noise is off (kT = 0 in the dynamics).
 
 use super::V3;
 use crate::chain_elec::ChainElec;
@@ -25,6 +27,11 @@ pub struct RodElec {
     pub external: Option<External>,
     /// pN nm per kT.
     pub scale: f64,
+    /// Arclength exclusion of the self-interaction (nm) and the ring's contour length (0: open rod).
+    pub exclude_nm: f64,
+    pub period_nm: f64,
+    /// Segment length (nm).
+    pub ds: f64,
 }
 
 impl RodElec {
@@ -34,28 +41,43 @@ impl RodElec {
         for v in tmp.iter_mut() {
             *v = [0.0; 3];
         }
-        let mut e = if self.self_interaction { self.chain.add_forces(x, tmp) } else { 0.0 };
+        let c = &self.chain;
+        let n = x.len() - 1;
+        let mut pts: Vec<V3> = Vec::with_capacity(n * c.nq);
+        let mut arc = Vec::with_capacity(n * c.nq);
+        for j in 0..n {
+            for k in 0..c.nq {
+                let t = (k as f64 + 0.5) / c.nq as f64;
+                pts.push(std::array::from_fn(|a| x[j][a] + t * (x[j + 1][a] - x[j][a])));
+                arc.push((j as f64 + t) * self.ds);
+            }
+        }
+        let q = vec![c.q_point; pts.len()];
+        let mut e = 0.0;
+        let mut fp = vec![[0.0; 3]; pts.len()];
+        if self.self_interaction {
+            let pairs = crate::elec::Pairs { x: &pts, q: &q, s: Some(&arc), s_exclude: self.exclude_nm,
+                                             period: self.period_nm, kappa: c.kappa, cutoff: c.cutoff, c: c.lb };
+            let (es, fs) = crate::elec::self_energy_forces(&pairs);
+            e += es;
+            fp = fs;
+        }
         if let Some(ext) = &self.external {
-            let c = &self.chain;
-            let n = x.len() - 1;
-            let mut pts = Vec::with_capacity(n * c.nq);
-            for j in 0..n {
-                for k in 0..c.nq {
-                    let t = (k as f64 + 0.5) / c.nq as f64;
-                    pts.push(std::array::from_fn(|a| x[j][a] + t * (x[j + 1][a] - x[j][a])));
+            let (ee, fe) = crate::elec::external_energy_forces(&pts, &q, &ext.y, &ext.qy, c.kappa, c.cutoff, c.lb);
+            e += ee;
+            for (a, b) in fp.iter_mut().zip(fe.iter()) {
+                for i in 0..3 {
+                    a[i] += b[i];
                 }
             }
-            let q = vec![c.q_point; pts.len()];
-            let (ee, fp) = crate::elec::external_energy_forces(&pts, &q, &ext.y, &ext.qy, c.kappa, c.cutoff, c.lb);
-            e += ee;
-            for j in 0..n {
-                for k in 0..c.nq {
-                    let t = (k as f64 + 0.5) / c.nq as f64;
-                    let g = &fp[j * c.nq + k];
-                    for a in 0..3 {
-                        tmp[j][a] += (1.0 - t) * g[a];
-                        tmp[j + 1][a] += t * g[a];
-                    }
+        }
+        for j in 0..n {
+            for k in 0..c.nq {
+                let t = (k as f64 + 0.5) / c.nq as f64;
+                let g = &fp[j * c.nq + k];
+                for a in 0..3 {
+                    tmp[j][a] += (1.0 - t) * g[a];
+                    tmp[j + 1][a] += t * g[a];
                 }
             }
         }

@@ -60,13 +60,13 @@ def rod_bd_cmd(
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
         if bc == "ring":
-            if ionic_strength_mM is not None:
-                fail("--ionic-strength-mM: electrostatics is built for open rods only (--bc free or clamped)")
+            if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
+                fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
             if temperature_K < 0:
                 fail(f"--temperature-K must be >= 0, got {temperature_K}")
             if temperature_K > 0:
                 s = _ring_thermal(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed,
-                                  temperature_K, trajectories, record_every, threads)
+                                  temperature_K, trajectories, record_every, threads, ionic_strength_mM)
                 jpath = json_path or out / "rod_bd_summary.json"
                 io.write_json(jpath, s)
                 console.print(f"thermal ring dLk = {delta_lk:g}: <E> - E_circle = {s['energy_above_circle_mean_kT']:.3f} ± "
@@ -74,7 +74,7 @@ def rod_bd_cmd(
                               f"Lk drift {s['link_drift_max_turns']:.2g} turn")
                 console.print(f"wrote {jpath}")
                 return
-            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
+            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed, ionic_strength_mM)
             jpath = json_path or out / "rod_bd_summary.json"
             io.write_json(jpath, s)
             console.print(f"ring dLk = {delta_lk:g}: E = {s['energy_final_kT']:.4g} kT, Wr = {s['writhe_turns']:.3f}, "
@@ -144,7 +144,7 @@ def rod_bd_cmd(
 
 
 def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
-                dt_ns: float | None, seed: int) -> dict:
+                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None) -> dict:
     """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
     from dnarod.geometry import writhe_turns
     from dnarod.rodbd import RodModel
@@ -159,7 +159,13 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
     # Lk = 1 turn of frame rotation and the intrinsic twist that leaves delta_lk turns in excess
     w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
     A1, A2 = split_bending_rigidity(kT_pN_nm(DEFAULT_TEMPERATURE_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True)
+    dh = None
+    if ionic_strength_mM is not None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        dh = DebyeHuckel(ionic_strength_mM)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
+                     electrostatics=dh)
     x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
     dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
     try:
@@ -180,7 +186,7 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
 
 def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
                   dt_ns: float | None, seed: int, temperature_K: float, trajectories: int, record_every: int,
-                  threads: int) -> dict:
+                  threads: int, ionic_strength_mM: float | None = None) -> dict:
     """Thermal ring (cyclic Fixman metric) of Lk = 1 turn with delta_lk turns of excess link, from the flat
     circle: mean energy above the circle (against the harmonic count (3N - 7)/2 kT of an isotropic ring, or
     (3N - 6)/2 kT anisotropic, valid below the writhing threshold) and the drift of Tw + Wr (Lk)."""
@@ -199,8 +205,13 @@ def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: 
     ds = segment_bp * DNA_RISE_NM
     w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
     A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    dh = None
+    if ionic_strength_mM is not None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
     model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
-                     temperature_K=temperature_K)
+                     temperature_K=temperature_K, electrostatics=dh)
     x, q = ring_state(model, 1)
     dt = 0.05 * model.stability_limit_ns() if dt_ns is None else dt_ns
     try:
@@ -224,7 +235,9 @@ def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: 
             "energy_above_circle_harmonic_kT": (3 * n - zero_modes) / 2,
             "excess_twist_mean_turns": float(tw.mean()), "writhe_mean_turns": float(wr.mean()),
             "link_start_turns": lk0, "link_drift_max_turns": float(np.abs(tw + wr - lk0).max()),
-            "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum())}
+            "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum()),
+            "ionic_strength_mM": ionic_strength_mM,
+            "electrostatic_energy_mean_kT": None if dh is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT)}
 
 
 _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",

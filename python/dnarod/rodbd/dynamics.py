@@ -53,7 +53,8 @@ def _elec_kwargs(model: RodModel) -> dict:
     args = model.elec_kernel_args()
     if args is None:
         return {}
-    kw = {"elec": args, "elec_scale": model.kT, "self_interaction": bool(model.self_interaction)}
+    kw = {"elec": args, "elec_scale": model.kT, "self_interaction": bool(model.self_interaction),
+          "elec_exclude_nm": float(model.electrostatics.exclude_nm)}
     if model.external_charges is not None:
         y, qy = model.external_charges
         kw.update(ext_y=np.ascontiguousarray(y), ext_q=np.ascontiguousarray(qy))
@@ -362,7 +363,7 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
         edh = result.electrostatic_energy_pN_nm / m.kT
         ee = _estimate(edh.mean(axis=1), edh)
         out.update({"ionic_strength_mM": m.electrostatics.ionic_strength_mM,
-                    "debye_length_nm": m.electrostatics.debye_length_nm, "exclude_neighbors": m.exclude_neighbors,
+                    "debye_length_nm": m.electrostatics.debye_length_nm, "exclude_nm": m.electrostatics.exclude_nm,
                     "electrostatic_energy_mean_kT": ee.value, "electrostatic_energy_stderr_kT": ee.stderr,
                     "expected_values_exclude_electrostatics": True})
     if not free:

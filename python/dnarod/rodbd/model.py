@@ -107,11 +107,11 @@ class RodModel:
         has N rows); the linking number is that of the start state and is kept by the dynamics (thermal
         rings use the cyclic Fixman metric of ``src/rodbd/constraints.rs``).
     electrostatics : dnarod.electrostatics.DebyeHuckel, optional
-        Screened self-interaction of the rod (open rods): the bead-rod chain's kernel
-        (``DebyeHuckel.chain_kernel_args``: each segment a row of equal point charges carrying the line
-        charge), with segments whose indices differ by at most ``exclude_neighbors`` excluded; the energy is
-        part of the Boltzmann weight and its node forces enter the dynamics. Its temperature must be the
-        model's. None (default): no electrostatics.
+        Screened self-interaction of the rod: each segment a row of equal point charges carrying the line
+        charge (``DebyeHuckel.chain_kernel_args``), pairs of points closer than ``exclude_nm`` in arclength
+        (periodic on a ring) excluded, as in the BVP's kernel (``src/elec.rs``); the energy is part of the
+        Boltzmann weight and its node forces enter the dynamics. Its temperature must be the model's. None
+        (default): no electrostatics.
     external_charges : (positions (M, 3) nm, charges (M,) e), optional
         Fixed point charges interacting with the rod's point charges under the same screening (needs
         ``electrostatics``).
@@ -202,8 +202,6 @@ class RodModel:
             return
         if not isinstance(dh, DebyeHuckel):
             raise ValueError(f"electrostatics must be a dnarod.electrostatics.DebyeHuckel or None, got {type(dh).__name__}")
-        if self.ring:
-            raise ValueError("electrostatics is built for open rods only (ring=True given)")
         if abs(dh.temperature_K - self.temperature_K) > 1e-9:
             raise ValueError(f"electrostatics.temperature_K = {dh.temperature_K:g} K must equal the rod's "
                              f"temperature_K = {self.temperature_K:g} K")
@@ -219,21 +217,11 @@ class RodModel:
             qy.setflags(write=False)
             object.__setattr__(self, "external_charges", (y, qy))
 
-    @property
-    def exclude_neighbors(self) -> int:
-        """Segments i, j with |i - j| <= this do not interact electrostatically: ceil(exclude_nm / ds), at least 1
-        (bonded neighbours; their interaction belongs to the bending stiffness), with ``exclude_nm`` of the
-        DebyeHuckel (default 2 nm, the DNA diameter), so that charges closer than ~exclude_nm along the rod are
-        left out at any resolution."""
-        if self.electrostatics is None:
-            return 0
-        return max(1, math.ceil(self.electrostatics.exclude_nm / self.ds_nm - 1e-9))
-
     def elec_kernel_args(self) -> tuple | None:
         """The chain kernel's parameters (``DebyeHuckel.chain_kernel_args``) for this rod, or None."""
         if self.electrostatics is None:
             return None
-        return self.electrostatics.chain_kernel_args(self.ds_nm, self.exclude_neighbors)
+        return self.electrostatics.chain_kernel_args(self.ds_nm, 0)
 
     # --- derived quantities ------------------------------------------------------------------------------
     @property
