@@ -1,7 +1,9 @@
 """Brownian dynamics of the discrete Kirchhoff rod with a material frame (seed paper section 2(b), issue 12).
 
 ``model`` holds the rod (parameters, strains, energy, analytic gradient: the NumPy reference of the Rust
-kernel), ``theory`` the exact equilibrium expectations the tests compare with, ``dynamics`` the runs.
+kernel; Debye-Hueckel via ``RodModel(electrostatics=...)``), ``theory`` the exact equilibrium expectations the
+tests compare with, ``dynamics`` the runs, ``loops`` clamped loops and rings, ``lacloop`` the thermal lac loop,
+``rebuild`` the all-atom rebuild of a recorded frame.
 See docs/rod_bd.md.
 """
 
