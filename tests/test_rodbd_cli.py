@@ -28,16 +28,22 @@ def test_rod_bd_free_summary(tmp_path):
     assert abs(s["tangent_persistence_exact_nm"] / s["tangent_persistence_expected_nm"] - 1) < 0.05
 
 
-def test_rod_bd_ring_at_zero_temperature_and_what_is_not_built(tmp_path):
-    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring is refused."""
-    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and "thermal rings are not built" in (p.stderr + p.stdout)
-    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--delta-lk", "1.5", "--length-bp", "300",
-                        "--temperature-K", "0", "--duration-us", "3", "--out", str(tmp_path)],
+def test_rod_bd_ring_thermal_and_at_zero_temperature(tmp_path):
+    """`--bc ring` relaxes a twisted ring at 0 K (beyond sqrt(3) A/C it writhes); a thermal ring (cyclic Fixman
+    metric) reports its energy above the circle beside the harmonic count and the drift of Tw + Wr."""
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--length-bp", "120",
+                        "--duration-us", "0.2", "--trajectories", "4", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     s = json.loads((tmp_path / "rod_bd_summary.json").read_text())
+    assert s["energy_above_circle_harmonic_kT"] == 14.5 and s["link_drift_max_turns"] < 0.05
+    # a smoke test of the keys: the statistical test of the thermal ring is tests/test_rodbd_ring.py
+    assert 0 < s["energy_above_circle_mean_kT"] < 2 * 14.5 and s["energy_above_circle_stderr_kT"] > 0
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--bc", "ring", "--delta-lk", "1.5", "--length-bp", "300",
+                        "--temperature-K", "0", "--duration-us", "3", "--out", str(tmp_path / "writhe")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "writhe" / "rod_bd_summary.json").read_text())
     assert s["writhed"] and s["michell_twist_turns"] < 1.5 and s["energy_final_kT"] < s["energy_start_kT"]
 
 
@@ -60,8 +66,18 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
     r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path / "bad1")])
     assert r.exit_code != 0 and "--segment-bp 3" in r.output
-    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "100", "--out", str(tmp_path / "bad2")])
-    assert r.exit_code != 0 and "electrostatics" in r.output
+    r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "-1", "--out", str(tmp_path / "bad2")])
+    assert r.exit_code != 0 and "--ionic-strength-mM must be >= 0" in r.output
+    # with the Debye-Hueckel self-interaction: its zero-temperature energy beside the elastic one
+    r = CliRunner().invoke(app, ["lac", "bd", "--loop", "U", "--anisotropy", "1", "--segment-bp", "4", "--no-noise",
+                                 "--relax-ns", "5", "--ionic-strength-mM", "100", "--json", str(tmp_path / "e" / "s.json"),
+                                 "--out", str(tmp_path / "e")])
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "e" / "s.json").read_text())
+    assert s["ionic_strength_mM"] == 100.0 and 0 < s["energy_electrostatic_zero_temperature_kT"] < 5
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "ring", "--temperature-K", "0", "--ionic-strength-mM", "-10",
+                                 "--out", str(tmp_path / "bad3")])
+    assert r.exit_code != 0 and "--ionic-strength-mM must be >= 0" in r.output
 
 
 def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):
@@ -84,3 +100,38 @@ def test_trajectory_h5md_with_quaternions_and_pdb(tmp_path):
         assert q.shape == (4, 5, 4) and np.allclose(np.linalg.norm(q, axis=-1), 1)
         assert f["connectivity/rod_bonds"].shape == (5, 2)
     assert pdb.read_text().count("HETATM") + pdb.read_text().count("ATOM  ") == 6
+
+
+def test_rod_bd_checkpoint_resume_gives_the_uninterrupted_summary(tmp_path, monkeypatch):
+    """`rod bd --checkpoint-ns` interrupted after its first piece and continued with `--resume` writes the same
+    summary as an uninterrupted run in pieces (electrostatic energies included in the checkpoint)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    import dnarod.cli.rodbd as cli
+    from dnarod.cli import app
+
+    args = ["rod", "bd", "--length-bp", "60", "--segment-bp", "10", "--duration-us", "0.06", "--trajectories", "2",
+            "--ionic-strength-mM", "10", "--checkpoint-ns", "30", "--seed", "3"]
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "full")])
+    assert r.exit_code == 0, r.output
+    full = json.loads((tmp_path / "full" / "rod_bd_summary.json").read_text())
+    save = cli._save_checkpoint
+
+    def save_then_stop(*a, **k):
+        save(*a, **k)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_save_checkpoint", save_then_stop)
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "cut")])
+    assert r.exit_code != 0 and (tmp_path / "cut" / "rod_bd_checkpoint.npz").exists()
+    assert not (tmp_path / "cut" / "rod_bd_summary.json").exists()
+    monkeypatch.setattr(cli, "_save_checkpoint", save)
+    r = CliRunner().invoke(app, [*args, "--resume", "--out", str(tmp_path / "cut")])
+    assert r.exit_code == 0, r.output
+    resumed = json.loads((tmp_path / "cut" / "rod_bd_summary.json").read_text())
+    full.pop("files"), resumed.pop("files")
+    assert resumed == full and full["electrostatic_energy_mean_kT"] > 0
+    r = CliRunner().invoke(app, [*args[:-2], "--seed", "4", "--resume", "--out", str(tmp_path / "cut")])
+    assert r.exit_code != 0 and "other options" in r.output

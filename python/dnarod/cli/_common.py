@@ -310,8 +310,9 @@ class RunGuard:
             present = _results_present(out)
             if present:
                 shown = ", ".join(present[:3]) + (", ..." if len(present) > 3 else "")
+                how = "--overwrite to replace it" if "overwrite" in self.params else "another --out for a new run"
                 fail(f"--out {out} already holds results of an earlier run ({shown}): pass --resume to continue "
-                     "it or --overwrite to replace it")
+                     f"it or {how}")
         from dnarod.io import clean_stale_temporaries
 
         removed = clean_stale_temporaries(out) if out.is_dir() else []

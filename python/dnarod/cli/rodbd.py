@@ -18,11 +18,14 @@ from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
-    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (zero temperature)."),
+    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (fixed Lk; "
+                           "--temperature-K 0: relaxation)."),
     delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
     force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
     torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="mu = A1/A2 (A1 about d1)."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Debye-Hueckel self-interaction at "
+                                                   "this ionic strength (mM; Manning charge; free and clamped). Default: none."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
     duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us."),
@@ -34,6 +37,15 @@ def rod_bd_cmd(
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
     json_path: Path | None = typer.Option(None, "--json", help="Summary JSON (default OUT/rod_bd_summary.json)."),
+    trajectory: bool = typer.Option(False, "--trajectory/--no-trajectory", help="Free/clamped: write trajectory 0 as "
+                                    "H5MD (OUT/rod_bd_trajectory.h5, segment quaternions under /observables) and "
+                                    "a PDB of its last nodes."),
+    rebuild_frame: int | None = typer.Option(None, "--rebuild-frame", help="Free/clamped: all-atom PDB of record K "
+                                             "of trajectory 0 (OUT/rod_bd_frame_K.pdb; negative counts from the end)."),
+    checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Free/clamped: run in pieces of this "
+                                               "many ns, writing OUT/rod_bd_checkpoint.npz after each (progress, --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT/rod_bd_checkpoint.npz (same options)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -42,16 +54,28 @@ def rod_bd_cmd(
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
     from dnarod.rodbd import Clamp, RodModel
-    from dnarod.rodbd.dynamics import simulate, summary
+    from dnarod.rodbd.dynamics import simulate, simulate_chunks, summary
     from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 
     with user_errors():
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
         if bc == "ring":
-            if temperature_K != 0:
-                fail("--bc ring: thermal rings are not built (the cyclic Fixman metric is missing); use --temperature-K 0")
-            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed)
+            if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
+                fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
+            if temperature_K < 0:
+                fail(f"--temperature-K must be >= 0, got {temperature_K}")
+            if temperature_K > 0:
+                s = _ring_thermal(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed,
+                                  temperature_K, trajectories, record_every, threads, ionic_strength_mM)
+                jpath = json_path or out / "rod_bd_summary.json"
+                io.write_json(jpath, s)
+                console.print(f"thermal ring dLk = {delta_lk:g}: <E> - E_circle = {s['energy_above_circle_mean_kT']:.3f} ± "
+                              f"{s['energy_above_circle_stderr_kT']:.3f} kT (harmonic {s['energy_above_circle_harmonic_kT']:g}), "
+                              f"Lk drift {s['link_drift_max_turns']:.2g} turn")
+                console.print(f"wrote {jpath}")
+                return
+            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed, ionic_strength_mM)
             jpath = json_path or out / "rod_bd_summary.json"
             io.write_json(jpath, s)
             console.print(f"ring dLk = {delta_lk:g}: E = {s['energy_final_kT']:.4g} kT, Wr = {s['writhe_turns']:.3f}, "
@@ -72,16 +96,41 @@ def rod_bd_cmd(
         clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
         if (force_pN or torque_pN_nm) and clamp is None:
             fail("--force-pN / --torque-pN-nm need --bc clamped (the load sits on the free end)")
-        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2,
+        dh = None
+        if ionic_strength_mM is not None:
+            from dnarod.electrostatics import DebyeHuckel
+
+            if not ionic_strength_mM >= 0:
+                fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
+            dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
+        model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, electrostatics=dh,
                          kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
                          end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
+        ck = out / "rod_bd_checkpoint.npz"
+        key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
+               f"{duration_us} {dt_ns} {trajectories} {record_every} {temperature_K} {seed} {checkpoint_ns}")
+        done = _load_checkpoint(ck, key) if resume else None
+        if resume and done is None:
+            fail(f"--resume: no checkpoint at {ck}")
+        if checkpoint_ns is not None and not checkpoint_ns > 0:
+            fail(f"--checkpoint-ns must be > 0 ns, got {checkpoint_ns}")
+
+        def save(k: int, total: int, r: Any) -> None:
+            _save_checkpoint(ck, key, r, k)
+            console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
+
+        kw = dict(dt_ns=dt_ns, record_every=record_every, trajectories=trajectories, seed=seed, threads=threads)
         try:
-            res = simulate(model, duration_us * 1e3, dt_ns=dt_ns, record_every=record_every, trajectories=trajectories,
-                           seed=seed, threads=threads, start=start)
+            if checkpoint_ns is None and done is None:
+                res = simulate(model, duration_us * 1e3, start=start, **kw)
+            else:
+                res = simulate_chunks(model, duration_us * 1e3, checkpoint_ns or duration_us * 1e3, start=start,
+                                      done=done, on_chunk=save, **kw)
         except RuntimeError as exc:
             fail(str(exc))
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
+        s["files"] = _outputs(res, out, "rod_bd", trajectory, rebuild_frame)
         if clamp is not None:
             z = res.positions[:, :, -1, 2]
             s.update({"end_force_pN": force_pN, "end_torque_pN_nm": torque_pN_nm,
@@ -96,7 +145,7 @@ def rod_bd_cmd(
 
 
 def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
-                dt_ns: float | None, seed: int) -> dict:
+                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None) -> dict:
     """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
     from dnarod.geometry import writhe_turns
     from dnarod.rodbd import RodModel
@@ -111,7 +160,13 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
     # Lk = 1 turn of frame rotation and the intrinsic twist that leaves delta_lk turns in excess
     w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
     A1, A2 = split_bending_rigidity(kT_pN_nm(DEFAULT_TEMPERATURE_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True)
+    dh = None
+    if ionic_strength_mM is not None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        dh = DebyeHuckel(ionic_strength_mM)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
+                     electrostatics=dh)
     x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
     dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
     try:
@@ -130,6 +185,62 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
             "writhed": bool(abs(wr) > 0.1)}
 
 
+def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
+                  dt_ns: float | None, seed: int, temperature_K: float, trajectories: int, record_every: int,
+                  threads: int, ionic_strength_mM: float | None = None) -> dict:
+    """Thermal ring (cyclic Fixman metric) of Lk = 1 turn with delta_lk turns of excess link, from the flat
+    circle: mean energy above the circle (against the harmonic count (3N - 7)/2 kT of an isotropic ring, or
+    (3N - 6)/2 kT anisotropic, valid below the writhing threshold) and the drift of Tw + Wr (Lk)."""
+    import numpy as np
+
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd import RodModel
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.stats import batch_mean, mean_with_tau
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy, strains
+
+    n = length_bp // segment_bp
+    if n < 3:
+        fail(f"--bc ring needs at least 3 segments, got {n}")
+    ds = segment_bp * DNA_RISE_NM
+    w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
+    A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    dh = None
+    if ionic_strength_mM is not None:
+        from dnarod.electrostatics import DebyeHuckel
+
+        dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
+    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
+                     temperature_K=temperature_K, electrostatics=dh)
+    x, q = ring_state(model, 1)
+    dt = 0.05 * model.stability_limit_ns() if dt_ns is None else dt_ns
+    try:
+        r = simulate(model, duration_us * 1e3, dt_ns=dt, record_every=record_every, trajectories=trajectories,
+                     seed=seed, threads=threads, start=(x, q))
+    except RuntimeError as exc:
+        fail(str(exc))
+    e_circle = float(energy(model, q) / model.kT)
+    keep = slice(r.energy_pN_nm.shape[1] // 10, None)
+    e = r.energy_pN_nm[:, keep] / model.kT - e_circle
+    est = batch_mean(e.mean(axis=1)) if len(e) >= 4 else mean_with_tau(e)[0]
+    stride = max(1, r.frames.shape[1] // 50)
+    tw = (strains(model, r.frames[:, ::stride])[..., 2] - model.kappa0[:, 2]).sum(-1) * ds / (2 * math.pi)
+    wr = np.array([[writhe_turns(p[:-1], closed=True) for p in tr[::stride]] for tr in r.positions])
+    lk0 = float((strains(model, q)[:, 2] - model.kappa0[:, 2]).sum() * ds / (2 * math.pi) + writhe_turns(x[:-1], closed=True))
+    zero_modes = 7 if anisotropy == 1.0 else 6
+    return {"bc": "ring", "length_bp": n * segment_bp, "segment_nm": ds, "delta_lk_turns": delta_lk, "dt_ns": dt,
+            "duration_us": float(r.times_ns[-1]) / 1e3, "trajectories": trajectories, "temperature_K": temperature_K,
+            "A1_pN_nm2": A1, "A2_pN_nm2": A2, "C_pN_nm2": model.C_pN_nm2,
+            "energy_above_circle_mean_kT": est.value, "energy_above_circle_stderr_kT": est.stderr,
+            "energy_above_circle_harmonic_kT": (3 * n - zero_modes) / 2,
+            "excess_twist_mean_turns": float(tw.mean()), "writhe_mean_turns": float(wr.mean()),
+            "link_start_turns": lk0, "link_drift_max_turns": float(np.abs(tw + wr - lk0).max()),
+            "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum()),
+            "ionic_strength_mM": ionic_strength_mM,
+            "electrostatic_energy_mean_kT": None if dh is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT)}
+
+
 _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",
               "hand_force_pN", "hand_torque_pN_nm")
 
@@ -139,8 +250,9 @@ def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
     import numpy as np
 
     with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        extra = {} if res.electrostatic_energy_pN_nm is None else {"electrostatic_energy_pN_nm": res.electrostatic_energy_pN_nm}
         np.savez(fh, key=np.array(key), chunks=np.int64(chunks), dt_ns=np.float64(res.dt_ns),
-                 **{k: getattr(res, k) for k in _CK_FIELDS})
+                 **{k: getattr(res, k) for k in _CK_FIELDS}, **extra)
 
 
 def _load_checkpoint(path: Path, key: str) -> Any:
@@ -155,6 +267,8 @@ def _load_checkpoint(path: Path, key: str) -> Any:
         if str(z["key"]) != key:
             fail(f"--resume: {path} was written with other options ({z['key']}) than now ({key})")
         fields = {k: z[k] for k in _CK_FIELDS}
+        if "electrostatic_energy_pN_nm" in z:
+            fields["electrostatic_energy_pN_nm"] = z["electrostatic_energy_pN_nm"]
         chunks, dt = int(z["chunks"]), float(z["dt_ns"])
     return BdResult(model=None, dt_ns=dt, **fields), chunks
 
@@ -182,6 +296,22 @@ def write_trajectory(res, h5_path: Path, pdb_path: Path) -> tuple[Path, Path]:
     return h5_path, pdb_path
 
 
+def _outputs(res: Any, out: Path, stem: str, trajectory: bool, rebuild_frame: int | None) -> list[str]:
+    """The optional files of a thermal run: H5MD + last-node PDB, and the all-atom rebuild of one record."""
+    from dnarod.rodbd.rebuild import rebuild_frame as rebuild
+
+    files = []
+    if trajectory:
+        files += [str(p) for p in write_trajectory(res, out / f"{stem}_trajectory.h5", out / f"{stem}_last.pdb")]
+    if rebuild_frame is not None:
+        path = out / f"{stem}_frame_{rebuild_frame}.pdb"
+        rep = rebuild(res, rebuild_frame, path)
+        console.print(f"all-atom rebuild of record {rep['record']} (t = {rep['time_ns']:.4g} ns): {rep['n_bp']} bp, "
+                      f"O3'-P {rep['o3p_distance']['min']:.2f}-{rep['o3p_distance']['max']:.2f} A -> {path}")
+        files.append(str(path))
+    return files
+
+
 def register_rod_bd(app: typer.Typer) -> None:
     """Adds ``bd`` to the ``dnarod rod`` group."""
     app.command("bd")(rod_bd_cmd)
@@ -190,7 +320,8 @@ def register_rod_bd(app: typer.Typer) -> None:
 def lac_bd_cmd(
     loop: str = typer.Option("U", "--loop", help="U (underwound) or O (overwound)."),
     anisotropy: float = typer.Option(4.0, "--anisotropy", help="A1/A2 (harmonic split at kT 50 nm)."),
-    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Not built yet for the Brownian rod."),
+    ionic_strength_mM: float | None = typer.Option(None, "--ionic-strength-mM", help="Debye-Hueckel self-interaction "
+                                                   "of the loop at this ionic strength (mM; Manning charge). Default: none."),
     segment_bp: int = typer.Option(2, "--segment-bp", help="Base pairs per segment (1, 2 or 4; 76 must divide)."),
     duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
     burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
@@ -206,6 +337,9 @@ def lac_bd_cmd(
     checkpoint_ns: float | None = typer.Option(None, "--checkpoint-ns", help="Run in pieces of this many ns, "
                                                "writing OUT/lac_bd_checkpoint.npz after each (progress, --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/lac_bd_checkpoint.npz (same options)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
+    rebuild_frame: int | None = typer.Option(None, "--rebuild-frame", help="All-atom PDB of record K of trajectory 0 "
+                                             "(OUT/lac_bd_frame_K.pdb; negative counts from the end)."),
     trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
 ) -> None:
@@ -214,8 +348,8 @@ def lac_bd_cmd(
     from dnarod.rodbd.lacloop import thermal_loop
 
     with user_errors():
-        if ionic_strength_mM is not None:
-            fail("--ionic-strength-mM: electrostatics is not built into the Brownian rod yet (issue 12, open)")
+        if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
+            fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
         if segment_bp < 1 or 76 % segment_bp:
             fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
         t = 0.0 if no_noise else temperature_K
@@ -223,6 +357,8 @@ def lac_bd_cmd(
             fail(f"--temperature-K must be >= 0, got {t}")
         ck = out / "lac_bd_checkpoint.npz"
         key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
+        if ionic_strength_mM is not None:
+            key += f" I={ionic_strength_mM}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -235,12 +371,15 @@ def lac_bd_cmd(
             s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
                                   burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
-                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done)
+                                  chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
+                                  ionic_strength_mM=ionic_strength_mM)
         except RuntimeError as exc:
             fail(str(exc))
     jpath = json_path or out / "lac_bd_summary.json"
-    if res is not None and trajectory:
-        s["files"] = [str(p) for p in write_trajectory(res, out / "lac_bd_trajectory.h5", out / "lac_bd_last.pdb")]
+    if res is not None:
+        s["files"] = _outputs(res, out, "lac_bd", trajectory, rebuild_frame)
+    elif rebuild_frame is not None:
+        fail("--rebuild-frame needs a thermal run (--temperature-K > 0)")
     io.write_json(jpath, s)
     if "hand_force_mean_pN" in s:
         for i, name in enumerate(("start", "end")):
