@@ -11,7 +11,7 @@
 //! not by testing all pairs.
 
 use crate::cells::CellList;
-use crate::chain::{cross, dot, norm, Bending};
+use crate::chain::{closest_points, cross, dot, norm, Bending};
 use crate::chain_elec::ChainElec;
 use crate::rng::Stream;
 use rayon::prelude::*;
@@ -42,30 +42,7 @@ pub struct PivotChain {
 
 /// Minimal distance between segments [p0, p1] and [q0, q1].
 pub fn segment_distance(p0: &[f64; 3], p1: &[f64; 3], q0: &[f64; 3], q1: &[f64; 3]) -> f64 {
-    let d1 = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
-    let d2 = [q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]];
-    let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
-    let a = dot(&d1, &d1);
-    let e = dot(&d2, &d2);
-    let f = dot(&d2, &r);
-    let c = dot(&d1, &r);
-    let bb = dot(&d1, &d2);
-    let denom = a * e - bb * bb;
-    // parameters of the closest points, clamped to the segments; the parallel case falls back to s = 0
-    let mut s = if denom > 1e-12 * a * e { ((bb * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
-    let mut t = (bb * s + f) / e;
-    if t < 0.0 {
-        t = 0.0;
-        s = (-c / a).clamp(0.0, 1.0);
-    } else if t > 1.0 {
-        t = 1.0;
-        s = ((bb - c) / a).clamp(0.0, 1.0);
-    }
-    let mut d = [0.0; 3];
-    for k in 0..3 {
-        d[k] = r[k] + s * d1[k] - t * d2[k];
-    }
-    norm(&d)
+    norm(&closest_points(p0, p1, q0, q1).2)
 }
 
 fn rotation(axis: &[f64; 3], angle: f64) -> [[f64; 3]; 3] {

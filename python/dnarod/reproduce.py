@@ -219,16 +219,6 @@ def _report_5a(r: dict[str, Any]) -> str:
         "",
         "Paper's claims beside dnarod's numbers:",
         "",
-        "With RPY hydrodynamic interactions (Ermak-McCammon, open symbols; SSS with D_rel(R) of the end beads):",
-        "",
-        "| a (nm) | l/l_p | events | tau_D HI (ms) | stderr | HI / freely draining | SSS HI (ms) |",
-        "|---|---|---|---|---|---|---|",
-        *[f"| {h['a_reac_nm']:g} | {h['length_lp']:g} | {h['events']} | {h['tau_mean_ms']:.3g} | {h['tau_stderr_ms']:.2g} | "
-          + (lambda fd: f"{h['tau_mean_ms'] / fd['tau_mean_ms']:.2f} ± "
-             f"{h['tau_mean_ms'] / fd['tau_mean_ms'] * math.hypot(h['tau_stderr_ms'] / h['tau_mean_ms'], fd['tau_stderr_ms'] / fd['tau_mean_ms']):.2f}")(
-              next(x for x in r["rows"] if x["a_reac_nm"] == h["a_reac_nm"] and x["length_lp"] == h["length_lp"]))
-          + f" | {h['theory_sss_ms']:.3g} |" for h in r.get("hi_rows", [])],
-        "",
         "| claim (seed paper, section 4(c)) | dnarod |",
         "|---|---|",
         f"| P(R < a) is largest near l = 3 l_p | peak at l/l_p = {r['inset_peak_length_lp']['5']:g} (a = 5 nm), "

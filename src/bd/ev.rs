@@ -9,32 +9,13 @@
 //! line of closest approach and is shared between a segment's beads with the weights (1 - s, s) of the
 //! closest point (the exact gradient of U(d(x)) wherever the closest points are unique).
 
-use crate::chain::dot;
+use crate::chain::{closest_points, dot};
 
 /// Steep repulsion between segments i, j with |i - j| >= 2 (energies in units of eps_kt kT).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ExcludedVolume {
     pub sigma: f64,
     pub eps: f64,
-}
-
-/// Closest points of segments [p0, p1] and [q0, q1]: (s, t, p(s) - q(t)).
-pub fn closest_points(p0: &[f64; 3], p1: &[f64; 3], q0: &[f64; 3], q1: &[f64; 3]) -> (f64, f64, [f64; 3]) {
-    let d1 = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
-    let d2 = [q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]];
-    let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
-    let (a, e, f, c, bb) = (dot(&d1, &d1), dot(&d2, &d2), dot(&d2, &r), dot(&d1, &r), dot(&d1, &d2));
-    let denom = a * e - bb * bb;
-    let mut s = if denom > 1e-12 * a * e { ((bb * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
-    let mut t = (bb * s + f) / e;
-    if t < 0.0 {
-        t = 0.0;
-        s = (-c / a).clamp(0.0, 1.0);
-    } else if t > 1.0 {
-        t = 1.0;
-        s = ((bb - c) / a).clamp(0.0, 1.0);
-    }
-    (s, t, [r[0] + s * d1[0] - t * d2[0], r[1] + s * d1[1] - t * d2[1], r[2] + s * d1[2] - t * d2[2]])
 }
 
 impl ExcludedVolume {
