@@ -49,6 +49,8 @@ struct Workspace {
     hand_w: f64,
     /// Scratch of the electrostatic forces (kT/nm, N + 1).
     etmp: Vec<V3>,
+    /// Both ends clamped at the distance N ds (see `taut`): the nodes are frozen and the metric is off.
+    taut: bool,
 }
 
 impl Workspace {
@@ -59,7 +61,7 @@ impl Workspace {
         Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
             clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
-            hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1),
+            hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1), taut: false,
         }
     }
 }
@@ -95,7 +97,7 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
         }
         ws.f[n] = ws.f[0];
     }
-    if p.metric && p.kt > 0.0 {
+    if p.metric && p.kt > 0.0 && !ws.taut {
         add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
     }
     e
@@ -211,6 +213,26 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
     }
 }
 
+/// Relative slack below which a rod clamped at both ends counts as taut (fully stretched).
+const TAUT_TOL: f64 = 1e-12;
+
+/// Whether the clamped ends of x lie at the contour length N ds (to `TAUT_TOL`). Then every bond is parallel
+/// to the end-to-end vector and the nodes have no freedom left: the constraint manifold is the single straight
+/// configuration (in positions). There the Gram matrix C M C^T is singular (uniform tension moves no node:
+/// its rows sum to zero), so the projection's Newton matrix and ln det of the Fixman metric are singular
+/// (the run used to stop with a non-finite state at step 1). The exact dynamics of that state keeps the nodes
+/// where they are and lets the frames spin about their common d3: `run` freezes every node (M = 0) and drops
+/// the metric, whose configuration-dependence is void when nothing moves. The bond tension is then
+/// undetermined (any uniform tension balances), and the clamp forces report the elastic part only.
+fn taut(p: &RodParams, x: &[V3]) -> bool {
+    let n = p.n_segments;
+    if p.ring || p.clamp[0].is_none() || p.clamp[1].is_none() {
+        return false;
+    }
+    let r = [x[n][0] - x[0][0], x[n][1] - x[0][1], x[n][2] - x[0][2]];
+    dot(&r, &r).sqrt() >= n as f64 * p.ds * (1.0 - TAUT_TOL)
+}
+
 /// What one trajectory returns: records every `record_every` steps (positions, frames, energy at the
 /// record), and the final state with the Leimkuhler-Matthews noise memory (for a continuation).
 pub struct Run {
@@ -237,6 +259,10 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
     let n = p.n_segments;
     let mut rng = Stream::new(seed, PURPOSE_RODBD + (chunk << 32), traj);
     let mut ws = Workspace::new(p);
+    if taut(p, &x) {
+        ws.taut = true;
+        ws.mob.free.iter_mut().for_each(|f| *f = false);
+    }
     if p.kt > 0.0 {
         for k in 0..=n {
             ws.prev_x[k] = [rng.normal(), rng.normal(), rng.normal()];
