@@ -46,6 +46,8 @@ def rod_bd_cmd(
                                                "many ns, writing OUT/rod_bd_checkpoint.npz after each (progress, --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/rod_bd_checkpoint.npz (same options)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Free/clamped: Dask scheduler address to spread "
+                                         "the trajectories over (same numbers as the local run)."),
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -54,13 +56,15 @@ def rod_bd_cmd(
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
     """
     from dnarod.rodbd import Clamp, RodModel
-    from dnarod.rodbd.dynamics import simulate, simulate_chunks, summary
+    from dnarod.rodbd.dynamics import simulate_chunks, simulate_ensemble, summary
     from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 
     with user_errors():
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
         if bc == "ring":
+            if scheduler:
+                fail("--scheduler: the ring runs here only (--bc free or clamped spread over Dask)")
             if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
                 fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
             if temperature_K < 0:
@@ -121,14 +125,18 @@ def rod_bd_cmd(
             console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
 
         kw = dict(dt_ns=dt_ns, record_every=record_every, trajectories=trajectories, seed=seed, threads=threads)
+        client = _client(scheduler)
         try:
             if checkpoint_ns is None and done is None:
-                res = simulate(model, duration_us * 1e3, start=start, **kw)
+                res = simulate_ensemble(model, duration_us * 1e3, start=start, client=client, **kw)
             else:
                 res = simulate_chunks(model, duration_us * 1e3, checkpoint_ns or duration_us * 1e3, start=start,
-                                      done=done, on_chunk=save, **kw)
+                                      done=done, on_chunk=save, client=client, **kw)
         except RuntimeError as exc:
             fail(str(exc))
+        finally:
+            if client is not None:
+                client.close()
         s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
         s["files"] = _outputs(res, out, "rod_bd", trajectory, rebuild_frame)
         if clamp is not None:
@@ -245,6 +253,20 @@ _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions
               "hand_force_pN", "hand_torque_pN_nm")
 
 
+def _client(scheduler: str | None) -> Any:
+    """A Dask client of the scheduler at ``scheduler`` (as ``wlc looping --scheduler``), or None."""
+    if not scheduler:
+        return None
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        fail("--scheduler needs dask.distributed: pip install 'dnarod[distributed]'")
+    try:
+        return Client(scheduler, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        fail(f"--scheduler {scheduler}: no Dask scheduler answered within 10 s ({type(exc).__name__}: {str(exc)[:120]})")
+
+
 def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
     """The thermal result so far and the number of pieces done, atomically (np.savez into the temp file)."""
     import numpy as np
@@ -342,6 +364,8 @@ def lac_bd_cmd(
                                              "(OUT/lac_bd_frame_K.pdb; negative counts from the end)."),
     trajectory: bool = typer.Option(True, "--trajectory/--no-trajectory", help="Write trajectory 0 as H5MD "
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread the thermal "
+                                         "trajectories over (the relaxation runs here; same numbers as the local run)."),
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
@@ -367,14 +391,18 @@ def lac_bd_cmd(
             _save_checkpoint(ck, key, r, k)
             console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
 
+        client = _client(scheduler)
         try:
             s, res = thermal_loop(loop, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_us * 1e3,
                                   burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
                                   chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
-                                  ionic_strength_mM=ionic_strength_mM)
+                                  ionic_strength_mM=ionic_strength_mM, client=client)
         except RuntimeError as exc:
             fail(str(exc))
+        finally:
+            if client is not None:
+                client.close()
     jpath = json_path or out / "lac_bd_summary.json"
     if res is not None:
         s["files"] = _outputs(res, out, "lac_bd", trajectory, rebuild_frame)

@@ -15,6 +15,7 @@ recorded (``BdResult.hand_force_pN``, ``hand_torque_pN_nm``).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangen
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "electrostatic", "simulate", "simulate_chunks", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
+__all__ = ["kernel", "electrostatic", "simulate", "simulate_ensemble", "simulate_chunks", "stack", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
            "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
@@ -157,7 +158,7 @@ class BdResult:
 def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None, record_every: int = 10,
              trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
              metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0) -> BdResult:
-    """Brownian dynamics of the free rod.
+    """Brownian dynamics of the rod (free, clamped or ring), run here on ``threads`` threads.
 
     Parameters
     ----------
@@ -243,12 +244,69 @@ def concatenate(pieces: list[BdResult]) -> BdResult:
                     else cat("electrostatic_energy_pN_nm"))
 
 
+def stack(groups: list[BdResult]) -> BdResult:
+    """Results of disjoint groups of trajectories (same model, step and records) as one, trajectories in the
+    order given."""
+    if not groups:
+        raise ValueError("stack needs at least one group")
+    cat = lambda name: None if getattr(groups[0], name) is None else np.concatenate(  # noqa: E731
+        [getattr(g, name) for g in groups], axis=0)
+    g0 = groups[0]
+    return BdResult(model=g0.model, dt_ns=g0.dt_ns, times_ns=g0.times_ns, positions=cat("positions"),
+                    frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=cat("last_positions"),
+                    last_frames=cat("last_frames"), fallbacks=cat("fallbacks"), hand_force_pN=cat("hand_force_pN"),
+                    hand_torque_pN_nm=cat("hand_torque_pN_nm"),
+                    electrostatic_energy_pN_nm=cat("electrostatic_energy_pN_nm"))
+
+
+def _run_group(args: tuple) -> BdResult:
+    """One group of an ensemble (module level, so that Dask can ship it): trajectories first .. first + m - 1."""
+    model, duration_ns, x, q, first, kw = args
+    return simulate(model, duration_ns, start=(x, q), trajectories=len(x), first_index=first, **kw)
+
+
+def simulate_ensemble(model: RodModel, duration_ns: float, *, trajectories: int = 1, client: Any = None,
+                      batch: int = 1, start: tuple[np.ndarray, np.ndarray] | None = None, first_index: int = 0,
+                      **kw: Any) -> BdResult:
+    """:func:`simulate` of ``trajectories`` trajectories spread over a Dask cluster in groups of ``batch``.
+
+    Each trajectory keeps its own random stream (its index from ``first_index``), so the result is the same
+    as ``simulate(model, duration_ns, trajectories=..., ...)`` run here, whatever ``batch`` and the cluster.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client, optional
+        The cluster; None runs here (one call of :func:`simulate`).
+    batch : int
+        Trajectories per Dask task.
+    start : (positions, frames), optional
+        Per trajectory ((m, N + 1, 3), (m, N, 4)) or one state for all; default the intrinsic configuration.
+    kw :
+        Passed to :func:`simulate` (``dt_ns``, ``record_every``, ``seed``, ``threads``, ``noise``, ``chunk``, ...).
+    """
+    m = v.integer("trajectories", trajectories, minimum=1)
+    if client is None:
+        return simulate(model, duration_ns, trajectories=m, start=start, first_index=first_index, **kw)
+    b = v.integer("batch", batch, minimum=1)
+    n = model.n_segments
+    x0, q0 = intrinsic_configuration(model) if start is None else (np.asarray(a, dtype=float) for a in start)
+    x0 = np.broadcast_to(x0, (m, n + 1, 3))
+    q0 = np.broadcast_to(q0, (m, n, 4))
+    kw.setdefault("threads", 1)
+    tasks = [(model, duration_ns, np.array(x0[i:i + b]), np.array(q0[i:i + b]), first_index + i, kw)
+             for i in range(0, m, b)]
+    futures = [client.submit(_run_group, t, pure=False) for t in tasks]
+    return stack(client.gather(futures))
+
+
 def simulate_chunks(model: RodModel, duration_ns: float, chunk_ns: float, *, start: tuple[np.ndarray, np.ndarray],
-                    done: tuple[BdResult, int] | None = None, on_chunk=None, **kw) -> BdResult:
+                    done: tuple[BdResult, int] | None = None, on_chunk=None, client: Any = None, batch: int = 1,
+                    **kw) -> BdResult:
     """``simulate`` in pieces of ``chunk_ns`` (piece c uses the random streams of chunk c), for progress,
     checkpoints and resumption: ``on_chunk(chunks_done, total, result_so_far)`` after each piece; ``done`` =
     (result so far, chunks done) continues an interrupted run, giving the same numbers as an uninterrupted
-    one. ``kw`` go to :func:`simulate` (dt_ns, record_every, trajectories, seed, threads, ...)."""
+    one. ``kw`` go to :func:`simulate` (dt_ns, record_every, trajectories, seed, threads, ...); with a Dask
+    ``client`` each piece is spread over it (:func:`simulate_ensemble`, same numbers)."""
     dur = v.positive("duration_ns", duration_ns, "ns")
     ch = v.positive("chunk_ns", chunk_ns, "ns")
     total = max(1, int(np.ceil(dur / ch - 1e-9)))
@@ -257,7 +315,7 @@ def simulate_chunks(model: RodModel, duration_ns: float, chunk_ns: float, *, sta
         res = replace(res, model=model)
     for c in range(k, total):
         state = start if res is None else (res.last_positions, res.last_frames)
-        piece = simulate(model, min(ch, dur - c * ch), start=state, chunk=c, **kw)
+        piece = simulate_ensemble(model, min(ch, dur - c * ch), start=state, chunk=c, client=client, batch=batch, **kw)
         res = piece if res is None else concatenate([res, piece])
         if on_chunk is not None:
             on_chunk(c + 1, total, res)

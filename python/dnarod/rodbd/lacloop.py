@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.rodbd.dynamics import BdResult, simulate, simulate_chunks
+from dnarod.rodbd.dynamics import BdResult, simulate, simulate_chunks, simulate_ensemble
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
@@ -56,8 +56,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
-                 resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None
-                 ) -> tuple[dict[str, Any], BdResult]:
+                 resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
+                 client: Any = None, batch: int = 1) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -90,6 +90,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         ``electrostatics``): part of the relaxation and of the thermal dynamics. The BVP reference keys
         (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
         them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
+    client, batch :
+        A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
+        the same numbers as without (per-trajectory streams).
 
     Returns
     -------
@@ -135,9 +138,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads)
     start = (relax.last_positions[0], relax.last_frames[0])
     if chunk_ns is None and resume is None:
-        res = simulate(model, v.positive("duration_ns", duration_ns, "ns"), start=start, **kw)
+        res = simulate_ensemble(model, v.positive("duration_ns", duration_ns, "ns"), start=start, client=client,
+                                batch=batch, **kw)
     else:
-        res = simulate_chunks(model, duration_ns, chunk_ns or duration_ns, start=start, done=resume, on_chunk=on_chunk, **kw)
+        res = simulate_chunks(model, duration_ns, chunk_ns or duration_ns, start=start, done=resume, on_chunk=on_chunk,
+                              client=client, batch=batch, **kw)
     keep = res.times_ns > burn_in_ns
     if keep.sum() < 4:
         raise ValueError(f"burn_in_ns = {burn_in_ns:g} leaves fewer than 4 records of duration_ns = {duration_ns:g}")
