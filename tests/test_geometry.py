@@ -100,3 +100,18 @@ def test_hopf_link_and_calugareanu_white():
     wr = G.writhe_turns(r, closed=True)
     assert np.isclose(round(lk), lk, atol=1e-6)
     assert abs(lk - (tw + wr)) < 2e-3
+
+
+def test_superpose_recovers_a_rigid_motion_and_never_reflects():
+    """Kabsch: a point set moved by a known proper rotation and translation is mapped back exactly; a mirrored
+    set gets the best proper rotation (det +1), not the reflection."""
+    from dnarod.geometry import quat_from_axis_angle, quat_to_matrix, superpose
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(12, 3))
+    R0 = quat_to_matrix(quat_from_axis_angle([1.0, 2.0, -0.5] / np.linalg.norm([1.0, 2.0, -0.5]), 2.1))
+    t0 = np.array([3.0, -1.0, 0.5])
+    R, t = superpose(a, a @ R0.T + t0)
+    assert np.allclose(R, R0, atol=1e-12) and np.allclose(t, t0, atol=1e-12)
+    R, _ = superpose(a, a * [1.0, 1.0, -1.0])
+    assert abs(np.linalg.det(R) - 1.0) < 1e-12

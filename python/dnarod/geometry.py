@@ -358,6 +358,29 @@ def writhe_of_curve_turns(curve, closed: bool = False, points: int = 400) -> flo
     return float((4.0 * w[1] - w[0]) / 3.0)
 
 
+def superpose(a: ArrayLike, b: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Least-squares rigid motion of point set ``a`` onto ``b`` (Kabsch): rotation R and translation t
+    minimising sum |R a_i + t - b_i|^2 over proper rotations (det R = +1; a reflection is never returned).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n, 3)
+        Corresponding points (rows), any one length unit.
+
+    Returns
+    -------
+    R : ndarray, shape (3, 3)
+    t : ndarray, shape (3,)
+        In the unit of the points.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cb - R @ ca
+
+
 def minimal_rotation(a: ArrayLike, b: ArrayLike) -> Array:
     """The rotation matrix (3, 3) of least angle taking unit vector ``a`` to unit vector ``b``.
 

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
+from dnarod.geometry import superpose
 from dnarod.sterics.protein import SphereCloud, residue_spheres
 from dnarod.structure.rebuild import frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
@@ -85,11 +86,7 @@ def cap_placement(solution: Any, cgp_pdb: Any) -> tuple[np.ndarray, np.ndarray, 
     bp = frames_on_rod(solution.s_nm, solution.r_nm, d1, d2, d3, "A" * n)
     k = np.arange(3, min(len(dup.pairs), n + 2) + 1)
     X, Y = dup.origins[k - 1], bp.origin_A[k - 3]
-    cx, cy = X.mean(axis=0), Y.mean(axis=0)
-    U_, _, Vt = np.linalg.svd((X - cx).T @ (Y - cy))
-    dfix = np.sign(np.linalg.det(Vt.T @ U_.T))
-    G = Vt.T @ np.diag([1.0, 1.0, dfix]) @ U_.T
-    t = cy - G @ cx
+    G, t = superpose(X, Y)
     rms = float(np.sqrt(np.mean(np.sum((X @ G.T + t - Y) ** 2, axis=1))))
     return G, t, rms
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from dnarod.geometry import superpose
 from dnarod.lac.cap import CAP_DYAD_AFTER_LOOP_BP, CAP_STEPS
 from dnarod.md.join import Complex, protein_records
 from dnarod.structure import frames as fr
@@ -37,15 +38,6 @@ CAP_CLASH_A = 2.2
 """Heavy atoms of CAP and of the rest closer than this (Angstrom) clash (as :data:`dnarod.md.system.CLASH_A`)."""
 _CGP_DYAD_AFTER_BP = 15
 _ARM_A = 5.0
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation R and translation t minimising |R a + t - b|."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, cb - R @ ca
 
 
 def _points(o: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -114,7 +106,7 @@ def place_cap(cx: Complex, cap_pdb: str | os.PathLike[str], *, side: str = "star
             dst_R.append(R if side == "start" else R @ fr.FLIP)
     so, sR = np.array([o for _, o in src_o]), np.array(src_R)
     do, dR = np.array(dst_o), np.array(dst_R)
-    Rot, t = _kabsch(_points(so, sR), _points(do, dR))
+    Rot, t = superpose(_points(so, sR), _points(do, dR))
     dev = np.linalg.norm(so @ Rot.T + t - do, axis=1)
     recs, dropped, truncated = protein_records(cap_pdb)
     chains_in = sorted({r[0] for r in recs})

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from dnarod.geometry import quat_from_matrix, quat_to_matrix
+from dnarod.geometry import quat_from_matrix, quat_to_matrix, superpose
 from dnarod.md.join import clamped_complex, pair_frames
 from dnarod.md.system import build_system, relax, require_openmm, short_md
 from dnarod.rod.problem import BoundaryConditions, ClampedEnd
@@ -33,15 +33,6 @@ from dnarod.rod.solver import solve
 from dnarod.units import ANGSTROM_NM
 
 __all__ = ["moved_ends", "outlook_iteration"]
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R, t minimising |R a + t - b| (rows are points)."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, cb - R @ ca
 
 
 def _records_at(topology: Any, pos_A: np.ndarray) -> list[tuple]:
@@ -131,7 +122,7 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
     ca = [a.index for a in top.atoms() if a.name == "CA" and not a.residue.name.startswith("D")]
     if len(ca) < 3:
         ca = [a.index for a in top.atoms() if a.element is not None and a.element.symbol != "H"]
-    Rf, tf = _kabsch(pos1[ca], pos0[ca])
+    Rf, tf = superpose(pos1[ca], pos0[ca])
     pos1 = pos1 @ Rf.T + tf
     fit_rmsd = float(np.sqrt(np.mean(np.sum((pos1[ca] - pos0[ca]) ** 2, axis=1))))
     pairs = [cl.pairs[c["pair"]] for c in cl.clamps]
@@ -144,7 +135,7 @@ def outlook_iteration(solution: Any, protein: str | os.PathLike[str], *, ps: flo
             seg = [p for p in cl.pairs if p["part"] == cl.pairs[c["pair"]]["part"]]
             Sa, sa = pair_frames(rec0, seg)
             Sb, sb = pair_frames(rec1, seg)
-            G, t = _kabsch(np.concatenate([sa, sa + 5.0 * Sa[:, :, 0], sa + 5.0 * Sa[:, :, 1]]),
+            G, t = superpose(np.concatenate([sa, sa + 5.0 * Sa[:, :, 0], sa + 5.0 * Sa[:, :, 1]]),
                            np.concatenate([sb, sb + 5.0 * Sb[:, :, 0], sb + 5.0 * Sb[:, :, 1]]))
             Rb[k], ob[k] = G @ Ra[k], G @ oa[k] + t
     new_bc, ends = moved_ends(solution.problem.bc, Ra, oa, Rb, ob)
