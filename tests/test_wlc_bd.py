@@ -13,7 +13,8 @@ from scipy import stats
 
 from dnarod.units import kT_pN_nm
 from dnarod.wlc import DiscreteWLC, r2_exact, sample_direct
-from dnarod.wlc.bd import BeadRodModel, IntegrationError, cylinder_friction, initial_configurations, simulate
+from dnarod.wlc.bd import BeadRodModel, IntegrationError, initial_configurations, simulate
+from dnarod.wlc.hydro import cylinder_friction
 from dnarod.wlc.looping import first_passage, sss_theory
 from dnarod.wlc.theory import sss_mfpt
 

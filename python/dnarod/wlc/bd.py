@@ -78,19 +78,6 @@ class IntegrationError(RuntimeError):
     """The integrator failed (constraints could not be satisfied or numbers became non-finite)."""
 
 
-def cylinder_friction(length_nm: float, diameter_nm: float, viscosity_mPa_s: float) -> float:
-    """Orientation-averaged translational friction (pN ns/nm) of a cylinder (Tirado & Garcia de la Torre 1979)."""
-    L = v.positive("length_nm", length_nm, "nm")
-    d = v.positive("hydrodynamic_diameter_nm", diameter_nm, "nm")
-    eta = v.positive("viscosity_mPa_s", viscosity_mPa_s, "mPa s") * MPA_S_TO_PN_NS_PER_NM2
-    p = L / d
-    if p < 2.0:
-        raise ValueError(f"the cylinder drag formula needs length/diameter >= 2, got {p:.3g} "
-                         f"(length_nm={L:g}, hydrodynamic_diameter_nm={d:g})")
-    nu = 0.312 + 0.565 / p - 0.100 / p**2
-    return 3.0 * math.pi * eta * L / (math.log(p) + nu)
-
-
 @dataclass(frozen=True)
 class BeadRodModel:
     """The freely draining bead-rod chain and its integrator settings.
@@ -195,7 +182,7 @@ class BeadRodModel:
     @cached_property
     def stokes_radius_nm(self) -> float:
         """The freely draining bead's Stokes radius r_fric (the cylinder drag shared by the N + 1 beads)."""
-        zeta = cylinder_friction(self.chain.length_nm, self.hydrodynamic_diameter_nm, self.viscosity_mPa_s)
+        zeta = hi.cylinder_friction(self.chain.length_nm, self.hydrodynamic_diameter_nm, self.viscosity_mPa_s)
         return zeta / (self.chain.n_segments + 1) / (6.0 * math.pi * self.eta)
 
     @cached_property

@@ -24,7 +24,23 @@ import math
 
 import numpy as np
 
+from dnarod import _validate as v
 from dnarod.stats import Estimate
+from dnarod.units import MPA_S_TO_PN_NS_PER_NM2
+
+
+def cylinder_friction(length_nm: float, diameter_nm: float, viscosity_mPa_s: float) -> float:
+    """Orientation-averaged translational friction (pN ns/nm) of a cylinder (Tirado & Garcia de la Torre 1979)."""
+    L = v.positive("length_nm", length_nm, "nm")
+    d = v.positive("hydrodynamic_diameter_nm", diameter_nm, "nm")
+    eta = v.positive("viscosity_mPa_s", viscosity_mPa_s, "mPa s") * MPA_S_TO_PN_NS_PER_NM2
+    p = L / d
+    if p < 2.0:
+        raise ValueError(f"the cylinder drag formula needs length/diameter >= 2, got {p:.3g} "
+                         f"(length_nm={L:g}, hydrodynamic_diameter_nm={d:g})")
+    nu = 0.312 + 0.565 / p - 0.100 / p**2
+    return 3.0 * math.pi * eta * L / (math.log(p) + nu)
+
 
 HYDRODYNAMICS = ("none", "rpy")
 NOISE_METHODS = ("auto", "cholesky", "lanczos")
