@@ -152,29 +152,37 @@ def rod_bd_cmd(
     console.print(f"wrote {jpath}")
 
 
-def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
-                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None) -> dict:
-    """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
-    from dnarod.geometry import writhe_turns
+def _ring_model(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str,
+                temperature_K: float, ionic_strength_mM: float | None):
+    """The ring of ``--bc ring``: Lk = 1 turn of frame rotation and the intrinsic twist that leaves ``delta_lk``
+    turns in excess, bending rigidities split about kT l_p, optional Debye-Hueckel self-interaction."""
     from dnarod.rodbd import RodModel
-    from dnarod.rodbd.dynamics import simulate
-    from dnarod.rodbd.loops import ring_state
-    from dnarod.rodbd.model import energy, strains
 
     n = length_bp // segment_bp
     if n < 3:
         fail(f"--bc ring needs at least 3 segments, got {n}")
     ds = segment_bp * DNA_RISE_NM
-    # Lk = 1 turn of frame rotation and the intrinsic twist that leaves delta_lk turns in excess
     w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
-    A1, A2 = split_bending_rigidity(kT_pN_nm(DEFAULT_TEMPERATURE_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+    A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
     dh = None
     if ionic_strength_mM is not None:
         from dnarod.electrostatics import DebyeHuckel
 
-        dh = DebyeHuckel(ionic_strength_mM)
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
-                     electrostatics=dh)
+        dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
+    return RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
+                    temperature_K=temperature_K, electrostatics=dh)
+
+
+def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
+                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None) -> dict:
+    """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
+    from dnarod.geometry import writhe_turns
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy, strains
+
+    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, DEFAULT_TEMPERATURE_K, ionic_strength_mM)
+    n, ds, A1, A2 = model.n_segments, model.ds_nm, model.A1_pN_nm2, model.A2_pN_nm2
     x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
     dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
     try:
@@ -202,25 +210,13 @@ def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: 
     import numpy as np
 
     from dnarod.geometry import writhe_turns
-    from dnarod.rodbd import RodModel
     from dnarod.rodbd.dynamics import simulate
     from dnarod.stats import batch_mean, mean_with_tau
     from dnarod.rodbd.loops import ring_state
     from dnarod.rodbd.model import energy, strains
 
-    n = length_bp // segment_bp
-    if n < 3:
-        fail(f"--bc ring needs at least 3 segments, got {n}")
-    ds = segment_bp * DNA_RISE_NM
-    w0 = 2 * math.pi * (1.0 - delta_lk) / (n * ds)
-    A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
-    dh = None
-    if ionic_strength_mM is not None:
-        from dnarod.electrostatics import DebyeHuckel
-
-        dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
-                     temperature_K=temperature_K, electrostatics=dh)
+    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, temperature_K, ionic_strength_mM)
+    n, ds, A1, A2 = model.n_segments, model.ds_nm, model.A1_pN_nm2, model.A2_pN_nm2
     x, q = ring_state(model, 1)
     dt = 0.05 * model.stability_limit_ns() if dt_ns is None else dt_ns
     try:
@@ -246,7 +242,7 @@ def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: 
             "link_start_turns": lk0, "link_drift_max_turns": float(np.abs(tw + wr - lk0).max()),
             "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum()),
             "ionic_strength_mM": ionic_strength_mM,
-            "electrostatic_energy_mean_kT": None if dh is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT)}
+            "electrostatic_energy_mean_kT": None if model.electrostatics is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT)}
 
 
 _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",
