@@ -4,6 +4,7 @@
 
 use super::{chain_elec, pool, ElecArgs};
 use crate::rodbd::elec::{External, RodElec};
+use crate::rodbd::hydro::RodHydro;
 use crate::rodbd::{self, Quat, RodParams, StepError, V3};
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -24,12 +25,31 @@ fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> 
     Ok((0..s[0]).map(|t| (0..n).map(|k| std::array::from_fn(|c| v[[t, k, c]])).collect()).collect())
 }
 
+/// RPY nodes: (bead radius nm, viscosity pN ns/nm^2, noise 0 Cholesky / 1 Lanczos, Lanczos tolerance, iteration limit).
+type RodHydroArgs = Option<(f64, f64, u32, f64, usize)>;
+
+fn rod_hydro(h: RodHydroArgs) -> PyResult<Option<RodHydro>> {
+    let Some((a, eta, noise, tol, max)) = h else { return Ok(None) };
+    if !(a.is_finite() && a > 0.0 && eta.is_finite() && eta > 0.0) {
+        return Err(PyValueError::new_err(format!("hydro: bead radius and viscosity must be finite and > 0, got {a} nm and {eta}")));
+    }
+    let noise = match noise {
+        0 => crate::bd::Noise::Cholesky,
+        1 => crate::bd::Noise::Lanczos,
+        _ => return Err(PyValueError::new_err("hydro: noise 0 (Cholesky) or 1 (Lanczos)")),
+    };
+    if !(tol > 0.0 && tol < 1.0) || max < 1 {
+        return Err(PyValueError::new_err("hydro: 0 < lanczos tolerance < 1 and an iteration limit >= 1 are required"));
+    }
+    Ok(Some(RodHydro { a, eta, noise, lanczos_tol: tol, lanczos_max: max }))
+}
+
 /// The rod (nm, pN nm^2, kappa0 (N-1, 3) in nm^-1), kT (pN nm), node friction along and across the tangent
 /// (pN ns/nm), segment spin friction (pN nm ns), dt (ns), the Fixman switch and the clamp frames (unit
 /// quaternions or None; a clamped end node stays where the start puts it). dt above the explicit stability
 /// limit is refused. Electrostatics (open rods): `elec` as `DebyeHuckel.chain_kernel_args` gives it, `elec_scale`
 /// the model's k_B T (pN nm; kept when kt = 0), `self_interaction` (arclength exclusion `elec_exclude_nm`), external charges `ext_y` (M, 3) nm
-/// with `ext_q` (M,) e.
+/// with `ext_q` (M,) e. `hydro`: RPY hydrodynamic interactions between the nodes (`crate::rodbd::hydro`).
 #[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
 struct RodBdModel {
     p: RodParams,
@@ -38,12 +58,13 @@ struct RodBdModel {
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None, elec_exclude_nm=0.0))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None, elec_exclude_nm=0.0, hydro=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
            spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3],
            elec: ElecArgs, elec_scale: f64, self_interaction: bool, ext_y: Option<PyReadonlyArray2<'_, f64>>,
-           ext_q: Option<PyReadonlyArray1<'_, f64>>, elec_exclude_nm: f64) -> PyResult<Self> {
+           ext_q: Option<PyReadonlyArray1<'_, f64>>, elec_exclude_nm: f64, hydro: RodHydroArgs) -> PyResult<Self> {
+        let hydro = rod_hydro(hydro)?;
         let chain = chain_elec(elec)?;
         let external = match (ext_y, ext_q) {
             (None, None) => None,
@@ -94,7 +115,7 @@ impl RodBdModel {
             return Err(PyValueError::new_err(format!("kappa0 must have shape ({nj}, 3)")));
         }
         let kappa0 = (0..nj).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
-        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque, elec };
+        let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque, elec, hydro };
         let lim = p.stability_limit();
         if dt > lim {
             return Err(PyValueError::new_err(format!(

@@ -10,8 +10,11 @@
 //! the a-priori measure uniform on bond directions x uniform on spins, which is Haar measure on the frames,
 //! the stationary distribution is exp(-E/kT) on SO(3)^N to the scheme's O(dt^2) bias (tested). The
 //! Debye-Hueckel node forces (`elec`), when on, are added to the elastic ones; E then includes their energy.
+//! With RPY hydrodynamics (`RodParams::hydro`) the nodes move by the dense Ermak-McCammon step of `hydro`
+//! (its own noise pairing and metric drift) instead of the local mobility; the frames and spins are as above.
 
 use super::constraints::{add_metric, project, Mobility, Scratch};
+use super::hydro::HiRod;
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
 use crate::rng::Stream;
 
@@ -51,6 +54,8 @@ struct Workspace {
     etmp: Vec<V3>,
     /// Both ends clamped at the distance N ds (see `taut`): the nodes are frozen and the metric is off.
     taut: bool,
+    /// RPY hydrodynamics of the nodes (`hydro`): the dense translational step replaces the local one.
+    hi: Option<HiRod>,
 }
 
 impl Workspace {
@@ -62,6 +67,7 @@ impl Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
             clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
             hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1), taut: false,
+            hi: p.hydro.map(|h| HiRod::new(p, h)),
         }
     }
 }
@@ -97,7 +103,8 @@ fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
         }
         ws.f[n] = ws.f[0];
     }
-    if p.metric && p.kt > 0.0 && !ws.taut {
+    if p.metric && p.kt > 0.0 && !ws.taut && ws.hi.is_none() {
+        // with RPY the metric is a drift of the dense step (`hydro`)
         add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
     }
     e
@@ -110,7 +117,8 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
     let n = p.n_segments;
     let h = frac * p.dt;
     let sig = frac * (2.0 * p.kt * p.dt).sqrt(); // a fraction frac of the full step's noise displacement
-    for k in 0..=n {
+    // with RPY the nodes move in `hydro` (below); here the local mobility
+    for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
         let m = ws.mob.apply(k, &ws.f[k]);
         let w = ws.mob.apply_sqrt(k, &ws.z[k]);
         let dv = ws.mob.ito_drift(k, &ws.u);
@@ -125,9 +133,16 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
     for j in 0..n {
         ws.dphi[j] = hs * dot(&ws.tau[j], &d3(&q[j])) + frac * ws.sn[j];
     }
-    project(&ws.mob, &mut ws.sc, &ws.u, &ws.y, p.ds, x).map_err(|r| {
-        if r.is_finite() { StepError::Constraint { step: s, residual: r } } else { StepError::NonFinite { step: s } }
-    })?;
+    if let Some(hi) = ws.hi.as_mut() {
+        hi.advance(p, &ws.f, x, frac, &mut ws.sc.mu).map_err(|r| match r {
+            Some(residual) => StepError::Constraint { step: s, residual },
+            None => StepError::NonFinite { step: s },
+        })?;
+    } else {
+        project(&ws.mob, &mut ws.sc, &ws.u, &ws.y, p.ds, x).map_err(|r| {
+            if r.is_finite() { StepError::Constraint { step: s, residual: r } } else { StepError::NonFinite { step: s } }
+        })?;
+    }
     // loads on the clamps: the rod's elastic force on the fixed node plus the bond tension (mu u / dt)
     let mu = &ws.sc.mu;
     if p.clamp[0].is_some() {
@@ -185,7 +200,13 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
     }
     // Leimkuhler-Matthews: the Brownian displacement and spin noise of this step are the means of two draws
     let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
-    for k in 0..=n {
+    if let Some(hi) = ws.hi.as_mut() {
+        // this step's node draws; `hydro` pairs them with the factor B of this step (module doc)
+        if p.kt > 0.0 {
+            hi.z.iter_mut().for_each(|z| *z = rng.normal());
+        }
+    }
+    for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
         for a in 0..3 {
             let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
             ws.z[k][a] = 0.5 * (ws.prev_x[k][a] + z);
@@ -198,7 +219,7 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
         ws.prev_s[j] = z;
     }
     ws.x0.copy_from_slice(x);
-    match advance(p, ws, x, q, 1.0, s) {
+    let r = match advance(p, ws, x, q, 1.0, s) {
         Ok(()) => Ok((e, false)),
         Err(StepError::Constraint { .. }) => {
             // the projection leaves x and q untouched when it fails
@@ -210,7 +231,11 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
             Ok((e, true))
         }
         Err(err) => Err(err),
+    };
+    if let Some(hi) = ws.hi.as_mut() {
+        hi.commit();
     }
+    r
 }
 
 /// Relative slack below which a rod clamped at both ends counts as taut (fully stretched).
@@ -261,10 +286,14 @@ pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_e
     let mut ws = Workspace::new(p);
     if taut(p, &x) {
         ws.taut = true;
+        ws.hi = None;
         ws.mob.free.iter_mut().for_each(|f| *f = false);
     }
     if p.kt > 0.0 {
-        for k in 0..=n {
+        if let Some(hi) = ws.hi.as_mut() {
+            hi.z0.iter_mut().for_each(|z| *z = rng.normal());
+        }
+        for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
             ws.prev_x[k] = [rng.normal(), rng.normal(), rng.normal()];
         }
         for j in 0..n {

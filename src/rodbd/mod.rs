@@ -10,6 +10,7 @@
 
 mod constraints;
 pub mod elec;
+pub mod hydro;
 mod integrator;
 #[cfg(test)]
 mod tests;
@@ -46,14 +47,19 @@ pub struct RodParams {
     pub metric: bool,
     /// Debye-Hueckel self-interaction and external charges (open rods only).
     pub elec: Option<elec::RodElec>,
+    /// RPY hydrodynamic interactions between the nodes (None: the local anisotropic drag xi_par, xi_perp).
+    pub hydro: Option<hydro::RodHydro>,
 }
 
 impl RodParams {
     /// Stability limit (ns) of the explicit step: min(xi ds^3 / (8 A_max), spin_friction ds / (2 C)), xi the
-    /// smaller node friction.
+    /// smaller node friction; with RPY the bending part is `hydro::bending_limit`.
     pub fn stability_limit(&self) -> f64 {
         let a = self.k[0].max(self.k[1]);
-        let bend = self.xi_par.min(self.xi_perp) * self.ds.powi(3) / (8.0 * a);
+        let bend = match &self.hydro {
+            Some(h) => hydro::bending_limit(h, self.n_segments, self.ds, a),
+            None => self.xi_par.min(self.xi_perp) * self.ds.powi(3) / (8.0 * a),
+        };
         let twist = self.spin_friction * self.ds / (2.0 * self.k[2]);
         bend.min(twist)
     }

@@ -6,7 +6,7 @@ use super::*;
 fn params() -> RodParams {
     RodParams { n_segments: 5, ds: 1.0, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; 4], kt: 4.1, xi_par: 2.0,
                 xi_perp: 3.0, spin_friction: 18.0, dt: 1e-4, metric: true, clamp: [None, None], ring: false,
-                end_force: [0.0; 3], end_torque: [0.0; 3], elec: None }
+                end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None }
 }
 
 fn qexp(v: &V3) -> Quat {

@@ -48,6 +48,10 @@ def rod_bd_cmd(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Free/clamped: Dask scheduler address to spread "
                                          "the trajectories over (same numbers as the local run)."),
+    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="Free/clamped: none (local drag, default) or rpy "
+                                      "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md)."),
+    bead_radius_nm: float | None = typer.Option(None, "--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
+                                                "hydrodynamic radius 1.2 nm)."),
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -63,6 +67,8 @@ def rod_bd_cmd(
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
         if bc == "ring":
+            if hydrodynamics != "none":
+                fail("--hydrodynamics rpy: --bc free or clamped (the ring keeps the local drag on the command line)")
             if scheduler:
                 fail("--scheduler: the ring runs here only (--bc free or clamped spread over Dask)")
             if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
@@ -109,11 +115,14 @@ def rod_bd_cmd(
             dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
         model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, electrostatics=dh,
                          kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
-                         end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm))
+                         end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm),
+                         hydrodynamics=hydrodynamics, bead_radius_nm=bead_radius_nm)
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
         ck = out / "rod_bd_checkpoint.npz"
         key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
                f"{duration_us} {dt_ns} {trajectories} {record_every} {temperature_K} {seed} {checkpoint_ns}")
+        if hydrodynamics != "none":
+            key += f" hydro={hydrodynamics} a={bead_radius_nm}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -362,6 +371,10 @@ def lac_bd_cmd(
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread the thermal "
                                          "trajectories over (the relaxation runs here; same numbers as the local run)."),
+    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="none (local drag, default) or rpy "
+                                      "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md)."),
+    bead_radius_nm: float | None = typer.Option(None, "--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
+                                                "hydrodynamic radius 1.2 nm)."),
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
@@ -379,6 +392,8 @@ def lac_bd_cmd(
         key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
         if ionic_strength_mM is not None:
             key += f" I={ionic_strength_mM}"
+        if hydrodynamics != "none":
+            key += f" hydro={hydrodynamics} a={bead_radius_nm}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -393,7 +408,8 @@ def lac_bd_cmd(
                                   burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
                                   chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
-                                  ionic_strength_mM=ionic_strength_mM, client=client)
+                                  ionic_strength_mM=ionic_strength_mM, client=client, hydrodynamics=hydrodynamics,
+                                  bead_radius_nm=bead_radius_nm)
         except RuntimeError as exc:
             fail(str(exc))
         finally:

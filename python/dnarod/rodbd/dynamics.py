@@ -22,6 +22,7 @@ import numpy as np
 from dnarod import _core
 from dnarod import _validate as v
 from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
+from dnarod.rodbd import hydro
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
 from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangent_correlation_exact,
                                  twist_variance_turns2)
@@ -47,7 +48,8 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
                             np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
                             model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring),
-                            list(model.end_force_pN), list(model.end_torque_pN_nm), **_elec_kwargs(model))
+                            list(model.end_force_pN), list(model.end_torque_pN_nm), hydro=hydro.kernel_args(model),
+                            **_elec_kwargs(model))
 
 
 def _elec_kwargs(model: RodModel) -> dict:
@@ -357,7 +359,7 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
     Equipartition: mean square strain deviation per joint (nm^-2) with ``expected`` = kT/(K ds) and
     ``expected_exact`` (Haar-weighted, :func:`dnarod.rodbd.theory.strain_mean_square`); twist variance of
     the free ends (turns^2) against L/(4 pi^2 l_tw) over the N - 1 joints; centre-of-node diffusion per
-    component (nm^2/ns, expected kT/((N + 1) xi)) and collective spin diffusion (rad^2/ns, expected
+    component (nm^2/ns, expected kT/((N + 1) xi); with RPY the Kirkwood value, ``hydro.summary_keys``) and collective spin diffusion (rad^2/ns, expected
     kT/(lambda_3 L)) from mean square displacements over ``lag_records`` records. Errors: batch means over
     trajectories when there are at least 4, else autocorrelation-corrected.
     """
@@ -424,6 +426,7 @@ def summary(result: BdResult, lag_records: int = 10) -> dict:
                     "debye_length_nm": m.electrostatics.debye_length_nm, "exclude_nm": m.electrostatics.exclude_nm,
                     "electrostatic_energy_mean_kT": ee.value, "electrostatic_energy_stderr_kT": ee.stderr,
                     "expected_values_exclude_electrostatics": True})
+    out.update(hydro.summary_keys(result, free))
     if not free:
         # diffusion of a clamped rod is not that of a free one: no expected values
         for k in ("com_diffusion_expected_nm2_per_ns", "spin_diffusion_expected_per_ns"):

@@ -16,6 +16,7 @@ the harmonic regime (corrections of relative order kT ds / A from the Haar measu
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -57,7 +58,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
-                 client: Any = None, batch: int = 1) -> tuple[dict[str, Any], BdResult]:
+                 client: Any = None, batch: int = 1, hydrodynamics: str = "none",
+                 bead_radius_nm: float | None = None) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -93,6 +95,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     client, batch :
         A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
         the same numbers as without (per-trajectory streams).
+    hydrodynamics, bead_radius_nm :
+        "rpy": RPY interactions between the nodes in the thermal run (``RodModel``; ``dnarod.rodbd.hydro``). The
+        noise-off relaxation is freely draining: the minimum it finds does not depend on the mobility.
 
     Returns
     -------
@@ -110,12 +115,13 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
 
         t_dh = kw.get("temperature_K", sol.problem.model.temperature_K)
         kw["electrostatics"] = DebyeHuckel(v.nonnegative("ionic_strength_mM", ionic_strength_mM, "mM"), temperature_K=t_dh)
-    model = model_of_solution(sol, segment_bp, **kw)
+    model = model_of_solution(sol, segment_bp, hydrodynamics=hydrodynamics, bead_radius_nm=bead_radius_nm, **kw)
     x, q = state_of_solution(model, sol)
     lim = model.stability_limit_ns()
     say(f"BVP {loop}: {ref['energy_kT']:.3f} kT; discrete rod N = {model.n_segments}, stability limit {lim:.3g} ns")
-    relax = simulate(model, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * lim, record_every=1000, start=(x, q),
-                     noise=False)
+    fd = replace(model, hydrodynamics="none")
+    relax = simulate(fd, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * fd.stability_limit_ns(), record_every=1000,
+                     start=(x, q), noise=False)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
     dh = relax.electrostatic_energy_pN_nm
     e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
@@ -128,6 +134,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         "hand_torque_zero_temperature_pN_nm": relax.hand_torque_pN_nm[0, -1].tolist(),
         "hand_force_bvp_pN": ref["hand_force_pN"], "hand_torque_bvp_pN_nm": ref["hand_torque_pN_nm"],
         "ionic_strength_mM": ionic_strength_mM, "energy_electrostatic_zero_temperature_kT": e_dh_min,
+        "hydrodynamics": model.hydrodynamics, "bead_radius_nm": model.bead_radius_nm if hydrodynamics != "none" else None,
+        "viscosity_mPa_s": model.viscosity_mPa_s,
     }
     say(f"relaxed ({relax.times_ns[-1]:.1f} ns, noise off): {e_min:.3f} kT")
     if temperature_K == 0:

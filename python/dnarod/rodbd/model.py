@@ -118,6 +118,14 @@ class RodModel:
     self_interaction : bool
         With ``electrostatics``: include the rod's self-interaction (default True; False leaves only the
         external charges).
+    hydrodynamics : {"none", "rpy"}
+        "none" (default): the local drag above. "rpy": Rotne-Prager-Yamakawa interactions between the nodes,
+        beads of radius ``bead_radius_nm`` (``dnarod.rodbd.hydro``); the spin drag stays local.
+    bead_radius_nm : float, optional
+        RPY bead radius (nm), 0 < a <= 5 ds; default the DNA hydrodynamic radius hydrodynamic_diameter_nm / 2.
+    noise_method : {"auto", "cholesky", "lanczos"}
+        Correlated noise with RPY: Cholesky factor, Lanczos square root (Cholesky fallback), or "auto"
+        (Lanczos from ``dnarod.rodbd.hydro.LANCZOS_FROM_BEADS`` free nodes).
 
     Notes
     -----
@@ -149,6 +157,9 @@ class RodModel:
     electrostatics: object = None
     external_charges: object = None
     self_interaction: bool = True
+    hydrodynamics: str = "none"
+    bead_radius_nm: float | None = None
+    noise_method: str = "auto"
     kappa0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -191,6 +202,24 @@ class RodModel:
         k0.setflags(write=False)
         object.__setattr__(self, "kappa0", k0)
         self._check_electrostatics()
+        self._check_hydrodynamics()
+
+    def _check_hydrodynamics(self) -> None:
+        from dnarod.rodbd.hydro import HYDRODYNAMICS, MAX_RADIUS_PER_SEGMENT, NOISE_METHODS
+
+        v.choice("hydrodynamics", self.hydrodynamics, list(HYDRODYNAMICS))
+        v.choice("noise_method", self.noise_method, list(NOISE_METHODS))
+        a = 0.5 * self.hydrodynamic_diameter_nm if self.bead_radius_nm is None else v.positive("bead_radius_nm", self.bead_radius_nm, "nm")
+        if self.hydrodynamics == "none":
+            # no beads: the radius is kept only when given (and then unused)
+            if self.bead_radius_nm is not None:
+                object.__setattr__(self, "bead_radius_nm", float(a))
+            return
+        if a > MAX_RADIUS_PER_SEGMENT * self.ds_nm:
+            raise ValueError(f"bead_radius_nm = {a:g} nm is more than {MAX_RADIUS_PER_SEGMENT:g} x ds_nm = "
+                             f"{MAX_RADIUS_PER_SEGMENT * self.ds_nm:g} nm: the beads would overlap far beyond the RPY "
+                             "overlap branch (valid range 0 < bead_radius_nm <= 5 ds_nm)")
+        object.__setattr__(self, "bead_radius_nm", float(a))
 
     def _check_electrostatics(self) -> None:
         from dnarod.electrostatics import DebyeHuckel
@@ -294,9 +323,14 @@ class RodModel:
     def stability_limit_ns(self) -> float:
         """The explicit step's stability limit (ns): min of the bending limit xi ds^2 / (8 A / ds) (the
         bead-rod's highest bending mode, xi the node friction) and the twist limit lambda3 ds^2 / (2 C)
-        (the highest spin mode, 4 C / ds per segment)."""
+        (the highest spin mode, 4 C / ds per segment). With RPY the bending part is
+        ``dnarod.rodbd.hydro.bending_limit_ns`` (the straight rod's transverse modes under the RPY mobility)."""
         a = max(self.A1_pN_nm2, self.A2_pN_nm2)
         bend = min(self.bead_friction_par_perp) * self.ds_nm**3 / (8.0 * a)
+        if self.hydrodynamics == "rpy":
+            from dnarod.rodbd.hydro import bending_limit_ns
+
+            bend = bending_limit_ns(self.n_segments, self.ds_nm, self.bead_radius_nm, self.eta, a)
         twist = self.lambda3 * self.ds_nm**2 / (2.0 * self.C_pN_nm2)
         return min(bend, twist)
 
