@@ -3,7 +3,9 @@
 equipartition: free rod of 10-bp segments (kappa0 = 0), exact equilibrium starts, RPY with and without the
 metric drift, two time steps: ratio of the measured mean-square strains to the exact Haar-weighted values.
 cost: microseconds per step against N with and without RPY (one thread).
-Run: PYTHONPATH=python python benchmarks/rodbd_hydro_study.py [equipartition|cost] (nice it on a shared machine).
+metric: the metric drift resolved (128 trajectories, with/without it, Lanczos noise).
+lac_speed: the 76-bp lac loop at 1 bp, simulated time per wall second with and without RPY.
+Run: PYTHONPATH=python python benchmarks/rodbd_hydro_study.py [equipartition|cost|metric|lac_speed] (nice it).
 """
 
 from __future__ import annotations
@@ -46,6 +48,38 @@ def cost(ns=(10, 30, 100, 300)) -> None:
         print("  ".join(line), flush=True)
 
 
+
+def metric(n: int = 6, traj: int = 128, steps: int = 40000) -> None:
+    """The metric drift resolved: RPY at 0.2 x the limit with and without it, and with the Lanczos noise."""
+    for metric_on, noise in ((True, "cholesky"), (False, "cholesky"), (True, "lanczos")):
+        m = RodModel(n, ds_nm=3.4, hydrodynamics="rpy", noise_method=noise, kappa0_per_nm=(0, 0, 0))
+        dt = 0.2 * m.stability_limit_ns()
+        t = time.time()
+        r = dynamics.simulate(m, steps * dt, dt_ns=dt, record_every=20, trajectories=traj, seed=21,
+                              start=theory.equilibrium_states(m, traj, 22), metric=metric_on)
+        s = dynamics.summary(r)
+        row = "  ".join(f"{k} {e['measured'] / e['expected_exact']:.4f}({1e4 * e['stderr'] / e['expected_exact']:.0f})"
+                        for k, e in s["equipartition"].items())
+        print(f"N={n} rpy/{noise} metric={metric_on} dt/limit=0.2 {traj}x{steps}: {row}  wall {time.time() - t:.0f} s", flush=True)
+
+
+def lac_speed(steps: int = 200) -> None:
+    """Simulated ns per wall second of the 76-bp lac loop at 1 bp, free draining and RPY (0.2 x their limits)."""
+    from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
+
+    sol = lac_solution("U", 1.0)
+    for hyd in ("none", "rpy"):
+        m = model_of_solution(sol, 1, hydrodynamics=hyd)
+        x, q = state_of_solution(m, sol)
+        dt = 0.2 * m.stability_limit_ns()
+        n = steps * (1 if hyd == "rpy" else 20)
+        t = time.time()
+        dynamics.simulate(m, n * dt * (1 + 1e-9), dt_ns=dt, record_every=n, start=(x, q), threads=1, seed=1)
+        w = time.time() - t
+        print(f"lac U 1 bp {hyd}: limit {m.stability_limit_ns():.3g} ns, {1e6 * w / n:.0f} us/step, "
+              f"{n * dt / w:.3g} ns per wall second", flush=True)
+
+
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "equipartition"
-    equipartition() if what == "equipartition" else cost()
+    {"equipartition": equipartition, "cost": cost, "metric": metric, "lac_speed": lac_speed}[what]()

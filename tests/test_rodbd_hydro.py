@@ -159,7 +159,7 @@ def test_rod_bd_cli_with_rpy_writes_the_hydrodynamics_keys_and_refuses_bad_radii
 
     def cli(*args):
         return subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--length-bp", "60", "--segment-bp", "10",
-                               "--duration-us", "0.2", "--trajectories", "4", "--seed", "3", "--out", str(tmp_path),
+                               "--duration-us", "0.1", "--trajectories", "4", "--seed", "3", "--out", str(tmp_path),
                                "--overwrite", *args], capture_output=True, text=True, timeout=300)
 
     p = cli("--hydrodynamics", "rpy")
@@ -180,3 +180,38 @@ def test_rod_bd_cli_with_rpy_writes_the_hydrodynamics_keys_and_refuses_bad_radii
     assert p.returncode != 0 and "bead_radius_nm" in p.stderr + p.stdout and "Traceback" not in p.stderr
     p = cli("--hydrodynamics", "oseen")
     assert p.returncode != 0 and "hydrodynamics" in p.stderr + p.stdout and "Traceback" not in p.stderr
+
+
+def test_taut_rod_with_rpy_is_the_free_draining_one():
+    """Both ends clamped at the contour length: no node can move, so the nodes are frozen (src/rodbd/integrator.rs,
+    `taut`) whatever the mobility, and with the same step and seed the RPY run is the free-draining one exactly."""
+    from dnarod.rodbd.model import Clamp
+
+    n, ds = 6, 3.4
+    x = np.zeros((n + 1, 3))
+    x[:, 2] = ds * np.arange(n + 1)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    runs = []
+    for hyd in ("none", "rpy"):
+        m = _rod(n, ds, hydrodynamics=hyd, clamp_start=Clamp((0, 0, 0), (1, 0, 0, 0)),
+                 clamp_end=Clamp(tuple(x[-1]), (1, 0, 0, 0)))
+        runs.append(simulate(m, 500 * 0.01, dt_ns=0.01, record_every=100, trajectories=2, seed=4, start=(x, q)))
+    assert np.array_equal(runs[0].frames, runs[1].frames) and np.array_equal(runs[1].positions[:, -1], np.broadcast_to(x, (2, n + 1, 3)))
+
+
+def test_thermal_ring_with_rpy_keeps_the_harmonic_energy():
+    """12-segment isotropic ring (as tests/test_rodbd_ring.py), RPY with the cyclic bonds: <E - E_circle> equals
+    the harmonic (3N - 7)/2 = 14.5 kT within 4 sigma (16 x 10 000 steps at 0.2 x the limit; the study's 32 x 20 000
+    steps gave 14.492(28) kT, this run 14.49(9) kT), closure and bonds kept."""
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy
+
+    a = 50 * KT
+    m = _rod(12, A1_pN_nm2=a, A2_pN_nm2=a, C_pN_nm2=1.5 * a, ring=True, hydrodynamics="rpy")
+    x, q = ring_state(m, 0)
+    dt = 0.2 * m.stability_limit_ns()
+    r = simulate(m, 10_000 * dt, dt_ns=dt, record_every=20, trajectories=16, seed=5, start=(x, q))
+    e = (r.energy_pN_nm[:, 50:] / m.kT - float(energy(m, q)) / m.kT).mean(1)
+    assert abs(e.mean() - 14.5) < 4 * e.std(ddof=1) / 4, (e.mean(), e.std(ddof=1) / 4)
+    assert np.abs(r.positions[:, :, -1] - r.positions[:, :, 0]).max() < 1e-12
+    assert np.abs(np.linalg.norm(np.diff(r.positions[:, -1], axis=1), axis=-1) - m.ds_nm).max() < 1e-9

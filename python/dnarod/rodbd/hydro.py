@@ -29,8 +29,9 @@ __all__ = ["HYDRODYNAMICS", "NOISE_METHODS", "LANCZOS_FROM_BEADS", "MAX_RADIUS_P
 HYDRODYNAMICS = ("none", "rpy")
 NOISE_METHODS = ("auto", "cholesky", "lanczos")
 LANCZOS_FROM_BEADS = 50
-"""``noise_method="auto"`` uses the Lanczos square root from this many free nodes on (the bead chain's crossover,
-benchmarks/bench_bd.py)."""
+"""``noise_method="auto"`` uses the Lanczos square root from this many free nodes on when the beads overlap little
+(bead_radius_nm <= ds_nm): the bead chain's crossover (benchmarks/bench_bd.py); the rod's at 10-bp segments lies
+between 30 and 100 nodes (docs/rod_bd.md)."""
 MAX_RADIUS_PER_SEGMENT = 5.0
 """Largest accepted bead_radius_nm / ds_nm: beyond it a bead overlaps more than 10 neighbours on each side and the
 RPY overlap branch (exact for a pair of spheres) no longer describes the flow around one segment."""
@@ -44,7 +45,10 @@ def kernel_args(model) -> tuple | None:
     if model.hydrodynamics == "none":
         return None
     free = model.n_segments + (0 if model.ring else 1) - (model.clamp_start is not None) - (model.clamp_end is not None)
-    lanczos = model.noise_method == "lanczos" or (model.noise_method == "auto" and free >= LANCZOS_FROM_BEADS)
+    # auto: Lanczos for long rods of beads that overlap little; overlapping beads (a > ds) make M ill-conditioned
+    # (condition ~ 1000 at a = 3.5 ds) and the Krylov square root slow (lac loop at 1 bp: 29 ms against 8 ms per step)
+    lanczos = model.noise_method == "lanczos" or (model.noise_method == "auto" and free >= LANCZOS_FROM_BEADS
+                                                  and model.bead_radius_nm <= model.ds_nm)
     return (float(model.bead_radius_nm), float(model.eta), 1 if lanczos else 0, LANCZOS_TOL, LANCZOS_MAX_ITER)
 
 

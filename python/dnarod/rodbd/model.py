@@ -125,7 +125,7 @@ class RodModel:
         RPY bead radius (nm), 0 < a <= 5 ds; default the DNA hydrodynamic radius hydrodynamic_diameter_nm / 2.
     noise_method : {"auto", "cholesky", "lanczos"}
         Correlated noise with RPY: Cholesky factor, Lanczos square root (Cholesky fallback), or "auto"
-        (Lanczos from ``dnarod.rodbd.hydro.LANCZOS_FROM_BEADS`` free nodes).
+        (Lanczos from ``dnarod.rodbd.hydro.LANCZOS_FROM_BEADS`` free nodes if bead_radius_nm <= ds_nm).
 
     Notes
     -----
