@@ -436,6 +436,95 @@ mod tests {
         }
     }
 
+    /// M_S = M - (C M)^T K^-1 (C M) of the assembled configuration (df x df).
+    fn m_s(h: &HiRod) -> Vec<f64> {
+        let (df, nc) = (h.df, h.nc);
+        let mut out = h.m.clone();
+        for j in 0..nc {
+            for a in 0..df {
+                for b in 0..df {
+                    out[a * df + b] -= h.cm[j * df + a] * h.xk[j * df + b];
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn metric_drift_is_kt_div_m_s_plus_the_projection_correction() {
+        // hi.rs: the projected step has drift P(M F + c) - kT M C^T K^-1 t, t_i = tr(E_i M_S) (E_i = [[I, -I],
+        // [-I, I]] on bond i's nodes); the target is M_S F + kT div M_S, so c = kT div M_S + kT M C^T K^-1 t.
+        // div M_S by central differences of M_S(x) in the free coordinates; free, clamped and ring rods.
+        for case in 0..3 {
+            let mut p = params(case == 1, Noise::Cholesky);
+            p.ring = case == 2;
+            let n = p.n_segments;
+            let mut x: Vec<V3> = (0..=n).map(|k| {
+                let t = k as f64;
+                [3.0 * (0.7 * t).sin() + 0.3 * t, 2.5 * (0.5 * t).cos(), 1.7 * t]
+            }).collect();
+            if p.ring {
+                x = (0..=n).map(|k| {
+                    let t = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                    [6.0 * t.cos(), 6.0 * t.sin(), 0.8 * (2.0 * t).sin()]
+                }).collect();
+            }
+            let mut h = HiRod::new(&p, p.hydro.unwrap());
+            h.assemble(&x).unwrap();
+            h.drift.fill(0.0);
+            h.metric_drift(p.kt);
+            let c = h.drift.clone();
+            let (df, nc) = (h.df, h.nc);
+            let ms = m_s(&h);
+            let mut t = vec![0.0; nc];
+            for j in 0..nc {
+                let (e, s) = (h.at(j + 1), h.at(j));
+                for a in 0..3 {
+                    for (u, v, w) in [(e, e, 1.0), (s, s, 1.0), (e, s, -2.0)] {
+                        if let (Some(u), Some(v)) = (u, v) {
+                            t[j] += w * ms[(3 * u + a) * df + 3 * v + a];
+                        }
+                    }
+                }
+            }
+            let mut sol = t.clone();
+            chol_solve(&h.k, nc, &mut sol);
+            let mut corr = vec![0.0; df];
+            for j in 0..nc {
+                for a in 0..df {
+                    corr[a] += h.cm[j * df + a] * sol[j]; // (C M)^T = M C^T
+                }
+            }
+            let mut div = vec![0.0; df];
+            let eps = 1e-5;
+            let node = h.node.clone();
+            for (i, &k) in node.iter().enumerate() {
+                for b in 0..3 {
+                    let mut mm = [vec![], vec![]];
+                    for (side, sg) in [(0, 1.0), (1, -1.0)] {
+                        let mut xp = x.clone();
+                        xp[k][b] += sg * eps;
+                        if p.ring && k == 0 {
+                            xp[n][b] += sg * eps;
+                        }
+                        h.assemble(&xp).unwrap();
+                        mm[side] = m_s(&h);
+                    }
+                    let col = 3 * i + b;
+                    for a in 0..df {
+                        div[a] += (mm[0][a * df + col] - mm[1][a * df + col]) / (2.0 * eps);
+                    }
+                }
+            }
+            let scale = c.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            assert!(scale > 0.0);
+            for a in 0..df {
+                let expect = p.kt * (div[a] + corr[a]);
+                assert!((c[a] - expect).abs() < 1e-5 * scale, "case {case} coordinate {a}: {} vs {}", c[a], expect);
+            }
+        }
+    }
+
     #[test]
     fn bending_limit_has_the_free_draining_form_for_a_lone_bead_mobility() {
         // beads much smaller than their spacing: the pair mobilities are ~ 6a/(8 ds) = 0.2 % of mu0, and the
