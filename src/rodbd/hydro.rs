@@ -526,6 +526,36 @@ mod tests {
     }
 
     #[test]
+    fn lanczos_noise_is_a_square_root_of_m_and_falls_back_to_cholesky() {
+        // y = M^(1/2) z satisfies y . M^-1 y = |z|^2; with one iteration allowed Lanczos cannot meet its tolerance,
+        // the fallback is counted and gives the Cholesky factor's L z
+        let p = params(true, Noise::Lanczos);
+        let (x, _) = start(&p);
+        let x: Vec<V3> = x.iter().enumerate().map(|(k, v)| [v[0] + 0.8 * (k as f64).sin(), v[1], v[2]]).collect();
+        for (max, fallback) in [(60, false), (1, true)] {
+            let mut h = HiRod::new(&p, RodHydro { lanczos_max: max, ..p.hydro.unwrap() });
+            h.assemble(&x).unwrap();
+            let d = h.df;
+            let z: Vec<f64> = (0..d).map(|i| ((i * 7 + 3) % 11) as f64 / 5.0 - 1.0).collect();
+            let mut y = vec![0.0; d];
+            h.sqrt_apply(&z, &mut y, true).unwrap();
+            assert_eq!(h.noise_fallbacks > 0, fallback);
+            let mut l = h.m.clone();
+            cholesky(&mut l, d).unwrap();
+            let mut sol = y.clone();
+            chol_solve(&l, d, &mut sol);
+            let q: f64 = y.iter().zip(&sol).map(|(a, b)| a * b).sum();
+            let z2: f64 = z.iter().map(|v| v * v).sum();
+            assert!((q / z2 - 1.0).abs() < 1e-6, "{max}: {q} vs {z2}");
+            if fallback {
+                let mut lz = vec![0.0; d];
+                lower_mul(&l, d, &z, &mut lz);
+                assert_eq!(y, lz);
+            }
+        }
+    }
+
+    #[test]
     fn bending_limit_has_the_free_draining_form_for_a_lone_bead_mobility() {
         // beads much smaller than their spacing: the pair mobilities are ~ 6a/(8 ds) = 0.2 % of mu0, and the
         // limit is the free-draining xi ds^3 / (8 A) with xi = 1 / mu0
