@@ -5,7 +5,8 @@ metric drift, two time steps: ratio of the measured mean-square strains to the e
 cost: microseconds per step against N with and without RPY (one thread).
 metric: the metric drift resolved (128 trajectories, with/without it, Lanczos noise).
 lac_speed: the 76-bp lac loop at 1 bp, simulated time per wall second with and without RPY.
-Run: PYTHONPATH=python python benchmarks/rodbd_hydro_study.py [equipartition|cost|metric|lac_speed] (nice it).
+relaxation: the end-to-end relaxation time of a free rod with and without RPY.
+Run: PYTHONPATH=python python benchmarks/rodbd_hydro_study.py [equipartition|cost|metric|lac_speed|relaxation] (nice it).
 """
 
 from __future__ import annotations
@@ -80,6 +81,29 @@ def lac_speed(steps: int = 200) -> None:
               f"{n * dt / w:.3g} ns per wall second", flush=True)
 
 
+def relaxation(n: int = 10, traj: int = 16, duration_ns: float = 2000.0) -> None:
+    """Relaxation with and without HI: the autocorrelation of the squared end-to-end distance of a free rod of
+    10-bp segments (integrated over lags while the correlation is above 0.05), against the slowest bending mode
+    of the continuum free-free beam, tau_1 = zeta_perp L^4 / (A beta_1^4) (beta_1 = 4.730, Tirado zeta_perp;
+    |R|^2 relaxes at about tau_1 / 2, the square of the mode amplitude)."""
+    for hyd in ("none", "rpy"):
+        m = RodModel(n, ds_nm=3.4, hydrodynamics=hyd, kappa0_per_nm=(0, 0, 0))
+        dt = 0.2 * m.stability_limit_ns()
+        rec = max(1, int(0.5 / dt))
+        t = time.time()
+        r = dynamics.simulate(m, duration_ns, dt_ns=dt, record_every=rec, trajectories=traj, seed=31,
+                              start=theory.equilibrium_states(m, traj, 32))
+        r2 = ((r.positions[:, :, -1] - r.positions[:, :, 0]) ** 2).sum(-1)
+        d = r2 - r2.mean()
+        nlag = d.shape[1] // 10
+        acf = np.array([(d[:, : d.shape[1] - k] * d[:, k:]).mean() for k in range(nlag)]) / (d * d).mean()
+        cut = int(np.argmax(acf < 0.05)) or nlag
+        tau = float(acf[:cut].sum() * rec * dt)
+        tau1 = m.zeta_perp * m.length_nm**4 / (m.A1_pN_nm2 * 4.730**4)
+        print(f"N={n} {hyd}: integrated tau(|R|^2) {tau:.1f} ns, continuum free-draining tau_1/2 {tau1 / 2:.1f} ns, "
+              f"wall {time.time() - t:.0f} s", flush=True)
+
+
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "equipartition"
-    {"equipartition": equipartition, "cost": cost, "metric": metric, "lac_speed": lac_speed}[what]()
+    {"equipartition": equipartition, "cost": cost, "metric": metric, "lac_speed": lac_speed, "relaxation": relaxation}[what]()
