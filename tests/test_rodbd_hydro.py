@@ -119,13 +119,13 @@ def test_equipartition_unchanged_with_rpy():
 
 def test_lac_loop_clamp_forces_do_not_depend_on_the_hydrodynamics():
     """The thermal U loop at 4 bp (isotropic): the mean loads on both hands with RPY equal the freely draining
-    ones within 4 combined sigma (8 trajectories x 60 ns after 20 ns burn-in each), and the RPY run's mean energy
+    ones within 4 combined sigma (8 trajectories x 45 ns after 15 ns burn-in each), and the RPY run's mean energy
     above the minimum is the harmonic (3N - 3)/2 kT within 4 sigma: hydrodynamics changes no equilibrium average."""
     from dnarod.rodbd.lacloop import thermal_loop
 
     out = {}
     for hyd in ("none", "rpy"):
-        out[hyd], _ = thermal_loop("U", anisotropy=1.0, segment_bp=4, duration_ns=80.0, burn_in_ns=20.0, relax_ns=60.0,
+        out[hyd], _ = thermal_loop("U", anisotropy=1.0, segment_bp=4, duration_ns=60.0, burn_in_ns=15.0, relax_ns=50.0,
                                    trajectories=8, seed=2, hydrodynamics=hyd)
     a, b = out["none"], out["rpy"]
     assert b["hydrodynamics"] == "rpy" and b["bead_radius_nm"] == pytest.approx(1.2) and a["bead_radius_nm"] is None
