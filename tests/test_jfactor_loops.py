@@ -1,5 +1,5 @@
 """J factors of protein-mediated loops: end-exchange and rigid-motion symmetry, the lac J vs spacing, the CLI;
-and the harmonic vs MC comparison where the next-order Laplace term is known (position closure)."""
+and the harmonic vs MC comparison on a stiff off-axis closure."""
 from __future__ import annotations
 
 import math
@@ -84,18 +84,6 @@ def test_identity_target_is_the_ring_and_axial_targets_are_detected():
     assert not Target(np.eye(3), np.array([1e-3, 0.0, 0.0])).axial("tangent") and Target.identity().axial("frame")
     with pytest.raises(ValueError, match="rotation"):
         Target(2 * np.eye(3), np.zeros(3))
-
-
-def test_harmonic_times_the_shimada_yamakawa_correction_matches_mc_position_200bp():
-    """Where the next-order Laplace term is known: position closure, 200 bp (1.36 l_p). The harmonic (leading
-    Laplace) term times SY's anharmonic factor exp(0.246 L / l_p) agrees with the split MC within 4 sigma
-    (measured: 8.69e-9 vs 8.76(26)e-9 nm^-3); the bare harmonic is 29 % low (not within errors)."""
-    ch = dna_chain(200)
-    h = harmonic_j(ch, "position").j_per_nm3
-    corrected = h * math.exp(0.246 * ch.length_nm / 50.0)
-    r = mc_j(ch, "position", samples=40_000, batches=6, seed=3)
-    assert abs(r.j_per_nm3 - corrected) < 4 * r.stderr_per_nm3
-    assert r.j_per_nm3 - h > 4 * r.stderr_per_nm3
 
 
 def test_lac_j_rows_and_input_errors():

@@ -25,11 +25,13 @@ _RingJson = opt.json_option("ring_j.json")
 def ring_cmd(
     length_bp: str = typer.Option("150:600:50", "--length-bp", help="Lengths (bp): start:stop[:step] or a comma list."),
     constraint: str = typer.Option("frame", "--constraint", help="position | tangent | frame"),
-    method: list[str] = typer.Option(["harmonic"], "--method", help="harmonic | mc (repeat for both)."),
+    method: list[str] = typer.Option(["harmonic"], "--method", help="harmonic | mc | anharmonic (harmonic x "
+                              "the importance-sampled anharmonic factor); repeat for several."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="A1 / A2 (harmonic mean kept at kT l_p)."),
     samples: int = typer.Option(50_000, "--samples", help="MC: half chains per batch."),
     batches: int = typer.Option(8, "--batches", help="MC: independent batches (batch-means error)."),
-    seed: int = typer.Option(0, "--seed", help="MC: random seed."),
+    seed: int = typer.Option(0, "--seed", help="MC and anharmonic: random seed."),
+    is_samples: int = typer.Option(1000, "--is-samples", help="anharmonic: Gaussian draws per Lk class."),
     sequence: Path | None = typer.Option(None, "--sequence", help="File with the ring sequence (ACGT; a ring of "
                                          "n bp takes the first n bases, Olson 1998 step geometry)."),
     out: _RingOut = Path("results/jfactor"),
@@ -47,7 +49,7 @@ def ring_cmd(
         seq = None if sequence is None else "".join(sequence.read_text().split()).upper()
         for m in method:
             rows += ring_j(lengths, constraint, m, anisotropy=anisotropy, samples=samples, batches=batches,
-                           seed=seed, sequence=seq)
+                           seed=seed, sequence=seq, is_samples=is_samples)
     for r in rows:
         console.print(f"{r['length_bp']:5d} bp  {r['method']:8s} {r['constraint']:8s} J = {r['j_M']:.4g} "
                       f"+- {r['j_stderr_M']:.2g} M  ({r['seconds']:.2f} s)")

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from dnarod import _validate as V
+from dnarod.jfactor.anharmonic import anharmonic_j
 from dnarod.jfactor.chain import dna_chain
 from dnarod.jfactor.harmonic import harmonic_j
 from dnarod.jfactor.mc import CONSTRAINTS, mc_j
@@ -20,7 +21,7 @@ from dnarod.units import DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_TWIST_P
 
 __all__ = ["METHODS", "ring_j", "parse_int_range", "ring_intrinsic_strains"]
 
-METHODS = ("harmonic", "mc")
+METHODS = ("harmonic", "mc", "anharmonic")
 
 
 def parse_int_range(name: str, text: str) -> list[int]:
@@ -58,7 +59,7 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
            anisotropy: float = 1.0, lp_nm: float = DNA_PERSISTENCE_LENGTH_NM,
            ltw_nm: float = DNA_TWIST_PERSISTENCE_LENGTH_NM, bp_per_turn: float = DNA_BP_PER_TURN,
            samples: int = 50_000, batches: int = 8, seed: int = 0,
-           sequence: str | None = None) -> list[dict[str, Any]]:
+           sequence: str | None = None, is_samples: int = 1000) -> list[dict[str, Any]]:
     """J factors of ring closure (mol/L) for each length (bp; one step of 0.34 nm per bp).
 
     Parameters
@@ -66,9 +67,11 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
     length_bp : int or iterable of int
         Ring lengths in bp (>= 10).
     constraint : {"position", "tangent", "frame"}
-    method : {"harmonic", "mc"}
-        Laplace estimate about the closed minima (summed over Lk classes for ``frame``) or the split-chain
-        Monte Carlo with windows extrapolated to zero width (``samples`` half chains per batch).
+    method : {"harmonic", "mc", "anharmonic"}
+        Laplace estimate about the closed minima (summed over Lk classes for ``frame``), the split-chain
+        Monte Carlo with windows extrapolated to zero width (``samples`` half chains per batch), or the
+        harmonic J times each class's anharmonic factor from ``is_samples`` Gaussian draws on the closed set
+        (:func:`dnarod.jfactor.anharmonic.anharmonic_j`; isotropic chains).
     anisotropy, lp_nm, ltw_nm, bp_per_turn
         The chain (:func:`dnarod.jfactor.chain.dna_chain`).
     sequence : str, optional
@@ -92,6 +95,13 @@ def ring_j(length_bp: int | Iterable[int], constraint: str = "frame", method: st
             res = harmonic_j(chain, constraint)
             row = {"j_M": res.j_per_nm3 * PER_NM3_TO_MOLAR, "j_stderr_M": 0.0,
                    "energy_min_kT": res.energy_min_kT, "lk_classes": res.class_rows(), "skipped": res.skipped}
+        elif method == "anharmonic":
+            res = harmonic_j(chain, constraint)
+            a = anharmonic_j(chain, constraint, samples=is_samples, seed=seed, harmonic=res)
+            row = {"j_M": a.j_per_nm3 * PER_NM3_TO_MOLAR, "j_stderr_M": a.stderr_per_nm3 * PER_NM3_TO_MOLAR,
+                   "energy_min_kT": res.energy_min_kT, "lk_classes": res.class_rows(), "skipped": res.skipped,
+                   "harmonic_j_M": a.harmonic_j_per_nm3 * PER_NM3_TO_MOLAR, "anharmonic": a.classes,
+                   "uncorrected_weight": a.uncorrected_weight}
         else:
             r = mc_j(chain, constraint, samples=samples, batches=batches, seed=seed)
             row = {"j_M": r.j_per_nm3 * PER_NM3_TO_MOLAR, "j_stderr_M": r.stderr_per_nm3 * PER_NM3_TO_MOLAR,

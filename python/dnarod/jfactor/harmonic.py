@@ -34,7 +34,7 @@ from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_d
 from dnarod.jfactor.mc import CONSTRAINTS, orientation_factor
 from dnarod.jfactor.rotations import hat
 
-__all__ = ["Closure", "Target", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
+__all__ = ["Closure", "Target", "closure_functionals", "HarmonicClass", "kinematics", "closure_residual", "closure_jacobian",
            "constraint_hessian", "constraint_hessian_blocks", "free_energy_terms", "closed_minimum", "harmonic_class", "ring_guess",
            "UnstableMinimum", "HarmonicResult", "harmonic_j", "free_chain_log_partition"]
 
@@ -83,7 +83,7 @@ class Target:
                                 and np.allclose(self.Q[:, 2], [0.0, 0.0, 1.0], atol=1e-12))
 
 
-def _functionals(constraint: str, target: "Target | None") -> list[NDArray[np.float64]]:
+def closure_functionals(constraint: str, target: "Target | None") -> list[NDArray[np.float64]]:
     """The matrices L_i of the rotation closure coordinates tr(L_i^T Q_n) for the target's rotation Q_c:
     e_i . vee(skew(Q_c^T Q_n)) and e_i . Q_c^T Q_n e3 are tr((Q_c L0_i)^T Q_n)."""
     base = _ROT_FUNCTIONALS[constraint]
@@ -119,7 +119,7 @@ def kinematics(chain: TwistedChain, theta: NDArray[np.float64]) -> Closure:
 def closure_residual(constraint: str, cl: Closure, target: Target | None = None) -> NDArray[np.float64]:
     """xi: the closure coordinates (rotation functionals of Q_n, then r_n - r_c in nm); zero when closed."""
     Qn = cl.Q[-1]
-    rot = [float(np.sum(L * Qn)) for L in _functionals(constraint, target)]
+    rot = [float(np.sum(L * Qn)) for L in closure_functionals(constraint, target)]
     return np.concatenate([rot, cl.r[-1] - (0.0 if target is None else target.r_nm)])
 
 
@@ -128,7 +128,7 @@ def closure_jacobian(constraint: str, cl: Closure, target: Target | None = None)
     Qn = cl.Q[-1]
     c = cl.r[-1] - cl.r[1:]                                   # (n, 3)
     W = hat(cl.w) @ Qn                                        # (n, k, 3, 3)
-    rows = [np.einsum("ij,akij->ak", L, W).ravel() for L in _functionals(constraint, target)]
+    rows = [np.einsum("ij,akij->ak", L, W).ravel() for L in closure_functionals(constraint, target)]
     pos = np.cross(cl.w, c[:, None, :])                       # (n, k, 3)
     rows += [pos[:, :, i].ravel() for i in range(3)]
     return np.array(rows)
@@ -153,7 +153,7 @@ def constraint_hessian_blocks(constraint: str, chain: TwistedChain, theta: NDArr
     with block (a, b) = X_a Y_b^T for a < b (its transpose below): X_a = W_a [P, G_1, G_2, G_3],
     Y_b = [W_b, c_b1 W_b, c_b2 W_b, c_b3 W_b], W_a the rows w_ak, P = M - tr(M) I, G_p = e_p lam_r^T - lam_rp I
     (the (a, b) block W_a (P + c_b lam_r^T - (lam_r . c_b) I) W_b^T of :func:`constraint_hessian`)."""
-    funcs = _functionals(constraint, target)
+    funcs = closure_functionals(constraint, target)
     nr = len(funcs)
     L = sum((lam[i] * funcs[i] for i in range(nr)), np.zeros((3, 3)))
     lr = lam[nr:]
