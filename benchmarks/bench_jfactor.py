@@ -80,6 +80,31 @@ def run(quick: bool) -> list[dict]:
     return rows
 
 
+def study_anharmonic(samples: int = 1000, path: str = "results/jfactor/anharmonic_study.json") -> list[dict]:
+    """The harmonic J and its importance-sampled anharmonic correction on rings of 150-500 bp (the table of
+    docs/jfactor.md, section 3): per length and constraint, harmonic and corrected J (M), the factors per Lk
+    class, failed projections, effective sample fractions and seconds. Writes ``path`` (atomic) as it goes."""
+    from dnarod import io
+    from dnarod.jfactor.anharmonic import anharmonic_j
+    from dnarod.units import PER_NM3_TO_MOLAR
+    rows = []
+    for n, cons in [(150, "position"), (200, "position"), (200, "tangent"), (300, "tangent"), (150, "frame"),
+                    (200, "frame"), (300, "frame"), (400, "frame"), (500, "frame")]:
+        t = time.perf_counter()
+        a = anharmonic_j(dna_chain(n), cons, samples=samples, seed=11)
+        rows.append({"length_bp": n, "constraint": cons, "harmonic_j_M": a.harmonic_j_per_nm3 * PER_NM3_TO_MOLAR,
+                     "j_M": a.j_per_nm3 * PER_NM3_TO_MOLAR, "j_stderr_M": a.stderr_per_nm3 * PER_NM3_TO_MOLAR,
+                     "classes": a.classes, "uncorrected_weight": a.uncorrected_weight,
+                     "seconds": time.perf_counter() - t})
+        print(rows[-1], flush=True)
+        io.write_json(path, rows)
+    return rows
+
+
 if __name__ == "__main__":
-    for r in run(True):
-        print(r)
+    import sys
+    if "--study" in sys.argv:
+        study_anharmonic()
+    else:
+        for r in run(True):
+            print(r)

@@ -112,20 +112,80 @@ def _orbit_generator(theta: NDArray[np.float64]) -> NDArray[np.float64]:
     return z.reshape(theta.shape[:-2] + (-1,))
 
 
+class _Coordinates:
+    """Strain coordinates x of the sampler: the model's theta = (b, tw) (``transported=False``) or the
+    transported bends x = (c, tw), c_j = Rz(psi_j) b_j with psi_j = sum_{i<j} tw_i + tw_j / 2.
+
+    Moving the twist halves of every step to the end, prod_j S_j = [prod_j exp(hat(c_j))] Rz(sum tw): the
+    tangents and positions depend on c only and the end rotation on c and the total twist. |c_j| = |b_j|, so
+    the isotropic energy and the Haar term keep their form, and the map is block triangular with rotation
+    blocks (det 1 everywhere): the integral is the same in either coordinates, but in x the twist enters the
+    closure only through its sum, so the twist fluctuations (Gaussian) no longer swing the downstream chain
+    about its tangents, which the linear (Gaussian) parametrisation of the closed set represents poorly.
+    The orbit about the ring's axis is c_j -> Rz(a) c_j (its generator has the same form in x).
+    """
+
+    def __init__(self, transported: bool) -> None:
+        self.transported = transported
+
+    @staticmethod
+    def _psi(tw: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.cumsum(tw, axis=-1) - 0.5 * tw
+
+    @staticmethod
+    def _rot(b1: NDArray[np.float64], b2: NDArray[np.float64], a: NDArray[np.float64]):
+        c, s = np.cos(a), np.sin(a)
+        return c * b1 - s * b2, s * b1 + c * b2
+
+    def to_theta(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not self.transported:
+            return x
+        th = x.copy()
+        th[..., 0], th[..., 1] = self._rot(x[..., 0], x[..., 1], -self._psi(x[..., 2]))
+        return th
+
+    def from_theta(self, th: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not self.transported:
+            return th
+        x = th.copy()
+        x[..., 0], x[..., 1] = self._rot(th[..., 0], th[..., 1], self._psi(th[..., 2]))
+        return x
+
+    def right_jacobian(self, M: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """M J for M (..., rows, 3n) of derivatives w.r.t. theta at x (..., n, 3): derivatives w.r.t. x.
+
+        d b_j / d c_j = Rz(-psi_j); d b_j / d psi_j = (b2, -b1)_j; d psi_j / d tw_i = 1 (i < j), 1/2 (i = j)."""
+        if not self.transported:
+            return M
+        th = self.to_theta(x)
+        psi = self._psi(x[..., 2])[..., None, :]
+        Mb = M.reshape(M.shape[:-1] + (-1, 3))
+        out = np.empty_like(Mb)
+        c, s = np.cos(psi), np.sin(psi)                     # row . Rz(-psi): (m1 c - m2 s, m1 s + m2 c)
+        out[..., 0] = Mb[..., 0] * c - Mb[..., 1] * s
+        out[..., 1] = Mb[..., 0] * s + Mb[..., 1] * c
+        d = Mb[..., 0] * th[..., None, :, 1] - Mb[..., 1] * th[..., None, :, 0]
+        after = np.cumsum(d[..., ::-1], axis=-1)[..., ::-1] - d
+        out[..., 2] = Mb[..., 2] + 0.5 * d + after
+        return out.reshape(M.shape)
+
+
 def _project(chain: TwistedChain, constraint: str, target: Target | None, base: NDArray[np.float64],
-             R: NDArray[np.float64], tol: float, max_iter: int):
+             R: NDArray[np.float64], tol: float, max_iter: int, coords: _Coordinates,
+             w0: NDArray[np.float64] | None = None):
     """Solve xi(base + R w) = 0 for w (S, c) by damped Newton per sample (a step that does not lower the
-    residual is halved, up to 20 times), from w = 0. Returns w, theta (S, n, 3), xi, B R and the converged mask."""
+    residual is halved, up to 20 times), from w = w0 (default 0); base and R in the sampler's coordinates. Returns the
+    points x (S, n, 3), xi, B R (derivatives w.r.t. x) and the converged mask."""
     s, nc = base.shape[0], R.shape[1]
 
     def at(w, idx):
-        th = (base[idx] + w @ R.T).reshape(idx.size, chain.n_steps, 3)
-        xi, B, cos = batched_closure(chain, th, constraint, target)
+        x = (base[idx] + w @ R.T).reshape(idx.size, chain.n_steps, 3)
+        xi, B, cos = batched_closure(chain, coords.to_theta(x), constraint, target)
         with np.errstate(invalid="ignore"):
-            return th, xi, B @ R, np.where(cos > 0, np.linalg.norm(xi, axis=1), np.inf)
+            return x, xi, coords.right_jacobian(B, x) @ R, np.where(cos > 0, np.linalg.norm(xi, axis=1), np.inf)
 
-    wv = np.zeros((s, nc))
-    theta, xi, BR, res = at(wv, np.arange(s))
+    wv = np.zeros((s, nc)) if w0 is None else w0.copy()
+    x, xi, BR, res = at(wv, np.arange(s))
     for _ in range(max_iter):
         act = np.flatnonzero(~(res < tol) & np.isfinite(res))
         if act.size == 0:
@@ -138,10 +198,10 @@ def _project(chain: TwistedChain, constraint: str, target: Target | None, base: 
             if act.size == 0:
                 break
             cand = wv[act] - t * step
-            th_c, xi_c, BR_c, res_c = at(cand, act)
+            x_c, xi_c, BR_c, res_c = at(cand, act)
             better = res_c < res[act]
             idx = act[better]
-            wv[idx], theta[idx], xi[idx], BR[idx], res[idx] = cand[better], th_c[better], xi_c[better], \
+            wv[idx], x[idx], xi[idx], BR[idx], res[idx] = cand[better], x_c[better], xi_c[better], \
                 BR_c[better], res_c[better]
             improved[idx] = True
             keep = ~better
@@ -149,12 +209,33 @@ def _project(chain: TwistedChain, constraint: str, target: Target | None, base: 
             t *= 0.5
         if not improved.any():
             break
-    return wv, theta, xi, BR, res < tol
+    return x, xi, BR, res < tol, wv
+
+
+def _project_along_ray(chain: TwistedChain, constraint: str, target: Target | None, x0: NDArray[np.float64],
+                       v: NDArray[np.float64], R: NDArray[np.float64], tol: float, max_iter: int,
+                       coords: _Coordinates, pieces: int = 8):
+    """The root w of xi(x0 + v + R w) = 0 continued from w = 0 at v = 0: direct Newton first, then, for the
+    draws where it fails (far from theta*, the closed set bends away from its tangent plane), Newton along
+    x0 + t v, t = 1/pieces, 2/pieces, .., 1, each from the previous root."""
+    x, xi, BR, ok, wv = _project(chain, constraint, target, x0 + v, R, tol, max_iter, coords)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        w = np.zeros((bad.size, R.shape[1]))
+        alive = np.ones(bad.size, dtype=bool)
+        for k in range(1, pieces + 1):
+            xb, xib, BRb, okb, w = _project(chain, constraint, target, x0 + (k / pieces) * v[bad], R, tol,
+                                            max_iter, coords, w)
+            alive &= okb
+        x[bad], xi[bad], BR[bad] = xb, xib, BRb
+        ok[bad] = alive & okb
+    return x, xi, BR, ok
 
 
 def anharmonic_factor(chain: TwistedChain, constraint: str, theta_star: NDArray[np.float64], *,
                       target: Target | None = None, samples: int = 2000, seed: int = 0, batch: int = 250,
-                      newton_tol: float = 1e-11, max_newton: int = 30) -> AnharmonicFactor:
+                      newton_tol: float = 1e-11, max_newton: int = 30, transported: bool | None = None
+                      ) -> AnharmonicFactor:
     """E[W] for the closed minimum ``theta_star`` (n, 3) of ``chain`` (see the module docstring).
 
     Parameters
@@ -172,6 +253,11 @@ def anharmonic_factor(chain: TwistedChain, constraint: str, theta_star: NDArray[
         Seed of the draws (numpy PCG64).
     newton_tol : float
         Closure residual (rad, nm) at which the projection onto the closed set stops.
+    transported : bool, optional
+        Sample in the transported bends (c, tw) (:class:`_Coordinates`) or in the model's strains (theta).
+        The expectation is the same, the variance is not: default (None) is (c, tw) for the position and
+        tangent closures (measured at 300 bp, tangent: effective sample fraction 0.80 vs 0.11 in theta) and
+        theta for the frame (500 bp: 0.66 and no failed projection vs 0.65 and 8 % failed in (c, tw)).
 
     Returns
     -------
@@ -187,15 +273,19 @@ def anharmonic_factor(chain: TwistedChain, constraint: str, theta_star: NDArray[
                          "intrinsic bend has a soft orbit that is not a symmetry; the importance-sampling "
                          "correction handles isotropic rings and off-axis closures only")
     th, lam, _ = closed_minimum(chain, constraint, theta_star, target=target)
+    coords = _Coordinates(constraint != "frame" if transported is None else bool(transported))
+    x0 = coords.from_theta(th)
     cl = kinematics(chain, th)
-    Bs = closure_jacobian(constraint, cl, target)
+    Bs = coords.right_jacobian(closure_jacobian(constraint, cl, target), x0)
     F0, _, hb = free_energy_terms(chain, th)
     nc, m = Bs.shape
     H = -constraint_hessian(constraint, chain, th, cl, lam, target)
     for a in range(chain.n_steps):
         H[3 * a:3 * a + 3, 3 * a:3 * a + 3] += hb[a]
+    # the Lagrangian Hessian in x: J^T H J (its gradient term vanishes at the KKT point)
+    H = coords.right_jacobian(coords.right_jacobian(H, x0).T.copy(), x0)
     cols = [Bs.T]
-    z0 = _orbit_generator(th)
+    z0 = _orbit_generator(x0)
     zn = float(np.linalg.norm(z0))
     if axial:
         cols.append(z0[:, None] / zn)
@@ -220,17 +310,19 @@ def anharmonic_factor(chain: TwistedChain, constraint: str, theta_star: NDArray[
         s = min(batch, samples - done)
         g = rng.standard_normal((s, N.shape[1]))
         u = solve_triangular(Lk.T, g.T, lower=False).T              # u ~ N(0, K^-1); u K u = |g|^2
-        base = th.ravel() + u @ N.T
-        wv, theta, xi, BR, ok = _project(chain, constraint, target, base, R, newton_tol, max_newton)
+        x, xi, BR, ok = _project_along_ray(chain, constraint, target, x0.ravel(), u @ N.T, R, newton_tol,
+                                           max_newton, coords)
+        theta = coords.to_theta(x)
         finite = np.isfinite(xi).all(axis=1) & ok
         failed += int(np.sum(~finite))
         with np.errstate(all="ignore"):
             bend = np.hypot(theta[..., 0], theta[..., 1])
-            in_chart = np.all(bend < np.pi, axis=1)
+            in_chart = np.all(bend < np.pi, axis=1) & np.all(np.abs(theta[..., 2] - chain.theta0[:, 2]) < np.pi,
+                                                               axis=1)
             Fth = chain.energy(theta) - np.sum(np.log(step_haar_density(theta)), axis=1)
             lw = -(Fth - F0 - 0.5 * np.sum(g * g, axis=1)) + log_det0 - np.linalg.slogdet(BR)[1]
             if axial:
-                lw += np.log(np.abs(_orbit_generator(theta) @ zh) / zn)
+                lw += np.log(np.abs(_orbit_generator(x) @ zh) / zn)
         logw[done:done + s] = np.where(finite & in_chart, lw, -np.inf)
         done += s
     wmax = float(np.max(logw[np.isfinite(logw)])) if np.isfinite(logw).any() else 0.0

@@ -41,6 +41,7 @@ from math import erf, log, pi, sqrt
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
+from scipy.special import i0e
 
 from dnarod import _validate as V
 from dnarod.jfactor.rotations import expm, quat_mul, quat_to_matrix, right_jacobian
@@ -262,25 +263,36 @@ def _sample_steps_t(chain: TwistedChain, step: int, size: int, rng: np.random.Ge
         out[:, todo] = th
 
 
-def sample_end_frames(chain: TwistedChain, size: int, rng: np.random.Generator
-                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def sample_end_frames(chain: TwistedChain, size: int, rng: np.random.Generator,
+                      linear: NDArray[np.float64] | None = None):
     """End frames (Q_n (size, 3, 3), r_n (size, 3) nm) of ``size`` independent free chains from g_0 = e.
 
     Vectorised over the chains (quaternion products), sequential over the steps (memory O(size)).
+    ``linear`` (n, p, 3): also return the p linear statistics sum_j linear[j, i] . theta_j of each chain's
+    strains (size, p) (e.g. the log likelihood ratio of an exponentially tilted law, the total twist).
     """
     size = V.integer("size", size, 1)
     q = np.zeros((4, size))
     q[0] = 1.0
     r = np.zeros((3, size))
     ds = chain.ds_nm
+    lin = None if linear is None else np.asarray(linear, dtype=float)
+    if lin is not None and (lin.ndim != 3 or lin.shape[0] != chain.n_steps or lin.shape[2] != 3):
+        raise ValueError(f"linear must have the shape (n_steps, p, 3) = ({chain.n_steps}, p, 3), got {lin.shape}")
+    stats = None if lin is None else np.zeros((lin.shape[1], size))
     for j in range(chain.n_steps):
         w, x, y, z = q
         r[0] += 2 * ds * (x * z + w * y)  # the tangent d3 = Q e3 of frame j
         r[1] += 2 * ds * (y * z - w * x)
         r[2] += ds * (1 - 2 * (x * x + y * y))
-        q = quat_mul(q, _step_quaternion_t(_sample_steps_t(chain, j, size, rng)))
+        th = _sample_steps_t(chain, j, size, rng)
+        if stats is not None:
+            stats += lin[j] @ th
+        q = quat_mul(q, _step_quaternion_t(th))
     q /= np.linalg.norm(q, axis=0)
-    return quat_to_matrix(q), r.T.copy()
+    if stats is None:
+        return quat_to_matrix(q), r.T.copy()
+    return quat_to_matrix(q), r.T.copy(), stats.T.copy()
 
 
 def step_strains(R: NDArray[np.float64], theta0: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
@@ -308,12 +320,22 @@ def step_strains(R: NDArray[np.float64], theta0: NDArray[np.float64] | None = No
 
 
 def step_log_normaliser(chain: TwistedChain, step: int, n_beta: int = 3000, n_psi: int = 256) -> float:
-    """ln Z_j, Z_j = int exp(-E_j) sin|b|/|b| d^3 theta over the chart (quadrature; twist Gaussian exact)."""
+    """ln Z_j, Z_j = int exp(-E_j) sin|b|/|b| d^3 theta over the chart (quadrature; twist Gaussian exact).
+
+    With A1 = A2 the bend direction integral is exact, int exp(k beta b0 cos psi) dpsi = 2 pi I0(k beta b0)
+    (b0 = |intrinsic bend|), leaving a 1-d quadrature in beta; otherwise beta x psi on a grid.
+    """
     k1, k2, k3 = chain.stiffness[step]
     b01, b02, _ = chain.theta0[step]
+    tw = sqrt(2 * pi / k3) * erf(pi * sqrt(k3 / 2))
+    if k1 == k2:
+        b0 = float(np.hypot(b01, b02))
+        beta = np.linspace(0.0, np.pi, n_beta + 1)
+        # exp(-k (beta^2 + b0^2) / 2) I0(k beta b0) = exp(-k (beta - b0)^2 / 2) i0e(k beta b0)
+        f = np.exp(-0.5 * k1 * (beta - b0) ** 2) * i0e(k1 * beta * b0) * 2 * np.pi * np.sin(beta)
+        return float(log(np.trapezoid(f, beta)) + log(tw))
     beta = np.linspace(0.0, np.pi, n_beta + 1)[:, None]
     psi = np.linspace(0.0, 2 * np.pi, n_psi, endpoint=False)[None, :]
     e = 0.5 * (k1 * (beta * np.cos(psi) - b01) ** 2 + k2 * (beta * np.sin(psi) - b02) ** 2)
     bend = np.trapezoid(np.mean(np.exp(-e), axis=1) * 2 * np.pi * np.sin(beta[:, 0]), beta[:, 0])
-    tw = sqrt(2 * pi / k3) * erf(pi * sqrt(k3 / 2))
     return float(log(bend) + log(tw))
