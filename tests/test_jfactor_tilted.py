@@ -85,3 +85,16 @@ def test_isotropic_step_normaliser_equals_the_two_dimensional_quadrature():
             c = TwistedChain(2, ds, ch.stiffness, ch.theta0 + np.array([b[0], b[1], 0.0]))
             c2 = TwistedChain(2, ds, ch.stiffness * np.array([1.0, 1 + 1e-12, 1.0]), c.theta0)
             assert step_log_normaliser(c, 0) == pytest.approx(step_log_normaliser(c2, 0), abs=1e-9)
+
+
+def test_tilted_mc_on_the_lac_clamps_matches_the_corrected_harmonic():
+    """LacA case 2 at 86 bp (73 steps, U loop, E* = 18.2 kT: the plain split estimator sees no closure): the
+    tilted split MC (no harmonic assumption) and harmonic x E[W] agree within 4 combined sigma (measured
+    2.74(27)e-9 M with 2e4 half chains x 6 batches vs 2.59(2)e-9 M; the bare harmonic 2.30e-9 M)."""
+    from dnarod.jfactor.lacloop import lac_j
+    mc = lac_j(86, case=2, method="mc", samples=10_000, batches=6, seed=1)[0]
+    an = lac_j(86, case=2, method="anharmonic", samples=300, seed=1)[0]
+    assert [c["class"] for c in mc["classes"]] == [c["class"] for c in an["classes"]]
+    assert abs(mc["j_M"] - an["j_M"]) < 4 * math.hypot(mc["j_stderr_M"], an["j_stderr_M"])
+    assert mc["j_stderr_M"] < 0.25 * mc["j_M"] and an["j_M"] > an["harmonic_j_M"] + 4 * an["j_stderr_M"]
+    assert mc["classes"][0]["mc_pairs"] > 1000

@@ -84,14 +84,21 @@ def lac_jfactor_cmd(
     case: int | None = typer.Option(None, "--case", help="LacA end case 0..3 (default: all four summed)."),
     anisotropy: float = typer.Option(1.0, "--anisotropy", help="A1 / A2 (harmonic mean kept at kT l_p)."),
     cap: bool = typer.Option(False, "--cap/--no-cap", help="CAP bound in the loop (1CGP kinks, stiffened)."),
+    method: str = typer.Option("harmonic", "--method", help="harmonic | anharmonic (x the importance-sampled "
+                               "anharmonic factor) | mc (tilted split-chain MC)."),
+    samples: int | None = typer.Option(None, "--samples", help="anharmonic: Gaussian draws per class (500); mc: "
+                                       "half chains per batch (20000)."),
+    batches: int = typer.Option(6, "--batches", help="mc: independent batches (batch-means error)."),
+    seed: int = typer.Option(0, "--seed", help="anharmonic and mc: random seed."),
     sequence: Path | None = typer.Option(None, "--sequence", help="File with the loop sequence (ACGT) from the "
                                          "first operator's terminal base pair."),
     out: _LacOut = Path("results/lac_jfactor"),
     json_path: _LacJson = None,
     plot: bool = typer.Option(True, "--plot/--no-plot", help="Write the figure of J and -ln J vs spacing."),
 ) -> None:
-    """Harmonic J (mol/L) of the lac repressor loop vs operator spacing, summed over end cases and U/O classes;
-    rows with spacing_bp, j_M, free_energy_kT, energy_min_kT and per-class energies and weights."""
+    """J (mol/L) of the lac repressor loop vs operator spacing, summed over end cases and U/O classes (harmonic,
+    anharmonic-corrected or tilted MC); rows with spacing_bp, j_M, j_stderr_M, free_energy_kT, energy_min_kT and
+    per-class energies and weights."""
     from dnarod import io
     from dnarod.jfactor.api import parse_int_range
     from dnarod.jfactor.lacloop import lac_j
@@ -100,7 +107,8 @@ def lac_jfactor_cmd(
         spacings = parse_int_range("--spacing", spacing)
         seq = None if sequence is None else "".join(sequence.read_text().split()).upper()
         rows = lac_j(spacings, case=case, anisotropy=anisotropy, cap=cap, sequence=seq,
-                     progress=lambda m: console.print(m))
+                     progress=lambda m: console.print(m), method=method, samples=samples, batches=batches,
+                     seed=seed)
     out.mkdir(parents=True, exist_ok=True)
     path = io.write_json(json_path or out / "lac_j.json", rows)
     console.print(f"wrote {path}")

@@ -20,8 +20,10 @@ import numpy as np
 
 from dnarod import _validate as V
 from dnarod.geometry import quat_to_matrix
+from dnarod.jfactor.anharmonic import anharmonic_factor
 from dnarod.jfactor.harmonic import Target
 from dnarod.jfactor.loops import clamp_target, continue_length, loop_chain, loop_j
+from dnarod.jfactor.tilted import tilted_mc_j
 from dnarod.lac.cap import DEFAULT_STIFFENING, cap_profiles
 from dnarod.lac.ends import lac_ends
 from dnarod.lac.frames import END_FRAME_CASES, OPERATOR_SEGMENT_BP
@@ -75,8 +77,10 @@ def lac_loop_chain(n_steps: int, *, anisotropy: float = 1.0, cap: bool = False, 
 
 def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotropy: float = 1.0, cap: bool = False,
           sequence: str | None = None, frames: tuple[Any, Any, Any, Any] | None = None,
-          bp_per_turn: float = DNA_BP_PER_TURN, progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """Harmonic J (mol/L) of the lac loop for each operator spacing (bp, centre to centre).
+          bp_per_turn: float = DNA_BP_PER_TURN, progress: Callable[[str], None] | None = None,
+          method: str = "harmonic", samples: int | None = None, batches: int = 6, seed: int = 0
+          ) -> list[dict[str, Any]]:
+    """J (mol/L) of the lac loop for each operator spacing (bp, centre to centre).
 
     Parameters
     ----------
@@ -94,6 +98,14 @@ def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotrop
         (Q_start, r_start_nm, Q_end, r_end_nm) clamp frames instead of the LacA cases (``case`` ignored).
     bp_per_turn : float
         Helical repeat of the model (bp): intrinsic twist 2 pi / bp_per_turn per step (without a sequence).
+    method : {"harmonic", "anharmonic", "mc"}
+        The Laplace estimate about each closed class; that times the class's importance-sampled anharmonic
+        factor (:func:`dnarod.jfactor.anharmonic.anharmonic_factor`, ``samples`` Gaussian draws, default 500);
+        or the tilted split-chain MC (:func:`dnarod.jfactor.tilted.tilted_mc_j`: ``samples`` half chains per
+        batch, default 20000, ``batches``), no harmonic assumption. The classes come from the harmonic
+        homotopy in every case.
+    seed : int
+        Seed of the sampling methods.
 
     Returns
     -------
@@ -102,8 +114,11 @@ def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotrop
         ``energy_min_kT`` (lowest elastic energy), ``fluctuation_kT`` (free energy minus it: the entropy of
         the fluctuations and the orientational/concentration terms), ``classes`` (per class: ``case``,
         ``class`` U/O, ``lk_offset``, ``energy_kT``, ``excess_twist_turns``, ``free_energy_kT``, ``weight``),
-        ``skipped`` (classes not summed, with the reason), ``seconds``.
+        ``skipped`` (classes not summed, with the reason), ``seconds``; ``method``, ``j_stderr_M`` (0 for
+        harmonic) and ``harmonic_j_M``; per class also ``harmonic_j_M`` and ``j_stderr_M``.
     """
+    V.choice("method", method, ["harmonic", "anharmonic", "mc"])
+    samples = V.integer("samples", samples if samples is not None else (500 if method == "anharmonic" else 20_000), 2)
     spacings = sorted({V.integer("spacing_bp", s, SPACING_OFFSET_BP + 30) for s in
                        ([spacing_bp] if isinstance(spacing_bp, (int, np.integer)) else spacing_bp)})
     if not spacings:
@@ -118,29 +133,45 @@ def lac_j(spacing_bp: int | Iterable[int], *, case: int | None = None, anisotrop
         t0 = time.perf_counter()
         n = s - SPACING_OFFSET_BP
         chain = lac_loop_chain(n, anisotropy=anisotropy, cap=cap, sequence=sequence, bp_per_turn=bp_per_turn)
-        cls, log_ps, skipped = [], [], []
+        cls, skipped = [], []
         for c in cases:
             prev = state[c]
             start = None if prev is None else {k: continue_length(th, n) for k, th in prev[1].items()}
             res, sols = loop_j(chain, targets[c], start=start)
             state[c] = (n, sols)
             skipped += [{"case": c, **k} for k in res.skipped]
+            found = []
             for lc in res.classes:
-                jc = 8 * math.pi**2 * math.exp(lc.log_p) * PER_NM3_TO_MOLAR
-                log_ps.append(lc.log_p)
-                cls.append({"case": c, "class": lc.label, "lk_offset": lc.lk_offset, "energy_kT": lc.energy_kT,
-                            "excess_twist_turns": lc.excess_twist_turns, "j_M": jc,
-                            "free_energy_kT": -math.log(jc)})
-        lp = np.array(log_ps)
-        w = np.exp(lp - lp.max())
-        j_m = 8 * math.pi**2 * float(np.exp(lp.max()) * w.sum()) * PER_NM3_TO_MOLAR
-        for ci, wi in zip(cls, w / w.sum()):
-            ci["weight"] = float(wi)
+                jh = 8 * math.pi**2 * math.exp(lc.log_p) * PER_NM3_TO_MOLAR
+                found.append({"case": c, "class": lc.label, "lk_offset": lc.lk_offset, "energy_kT": lc.energy_kT,
+                              "excess_twist_turns": lc.excess_twist_turns, "harmonic_j_M": jh, "j_M": jh,
+                              "j_stderr_M": 0.0})
+                if method == "anharmonic":
+                    a = anharmonic_factor(chain, "frame", lc.theta, target=targets[c], samples=samples,
+                                          seed=seed + 7919 * len(cls) + s)
+                    found[-1].update(j_M=jh * a.factor, j_stderr_M=jh * a.stderr, anharmonic=a.summary())
+            if method == "mc":
+                labels = [f"{lc.label}{lc.lk_offset:+d}" for lc in res.classes]
+                t = tilted_mc_j(chain, "frame", {lb: lc.theta for lb, lc in zip(labels, res.classes)},
+                                target=targets[c], samples=samples, batches=batches, seed=seed + s)
+                for fc, tc in zip(found, t.classes):
+                    fc.update(j_M=tc["j_per_nm3"] * PER_NM3_TO_MOLAR, j_stderr_M=tc["stderr_per_nm3"] * PER_NM3_TO_MOLAR,
+                              mc_pairs=tc["pairs"])
+            cls += found
+        for ci in cls:
+            ci["free_energy_kT"] = -math.log(ci["j_M"]) if ci["j_M"] > 0 else math.inf
+        j_m = float(sum(ci["j_M"] for ci in cls))
+        for ci in cls:
+            ci["weight"] = ci["j_M"] / j_m if j_m > 0 else 0.0
         e_min = min(ci["energy_kT"] for ci in cls)
-        rows.append({"spacing_bp": s, "n_steps": n, "j_M": j_m, "free_energy_kT": -math.log(j_m),
-                     "energy_min_kT": e_min, "fluctuation_kT": -math.log(j_m) - e_min, "classes": cls,
+        g = -math.log(j_m) if j_m > 0 else math.inf
+        rows.append({"spacing_bp": s, "n_steps": n, "method": method, "j_M": j_m,
+                     "j_stderr_M": math.sqrt(sum(ci["j_stderr_M"] ** 2 for ci in cls)),
+                     "harmonic_j_M": float(sum(ci["harmonic_j_M"] for ci in cls)), "free_energy_kT": g,
+                     "energy_min_kT": e_min, "fluctuation_kT": g - e_min, "classes": cls,
                      "skipped": skipped, "cases": cases if frames is None else "frames", "anisotropy": anisotropy,
                      "cap": cap,
                      "seconds": time.perf_counter() - t0})
-        say(f"spacing {s} bp: J = {j_m:.3g} M ({rows[-1]['seconds']:.1f} s)")
+        say(f"spacing {s} bp: J = {j_m:.3g} +- {rows[-1]['j_stderr_M']:.2g} M ({method}, "
+            f"{rows[-1]['seconds']:.1f} s)")
     return rows
