@@ -5,7 +5,11 @@
 * MC frame J at 300 bp: the time to 5 % relative error extrapolated from a short run (error ~ t^-1/2) of
   the split-chain estimator with the compiled sampler, against (same run, same windows) the plain
   tolerance-window sampler and the split estimator with the NumPy sampler: the speed-ups;
+* the anharmonic (importance-sampled) correction of the 300-bp frame J: seconds and relative error;
+* the tilted split MC on the lac clamps (case 2, 86 bp): seconds and relative error;
 * the lac loop (LacA case 2): seconds per spacing with continuation.
+
+``--study``: the corrected ring table of docs/jfactor.md (section 3), written to results/jfactor/.
 
 Run: .venv/bin/python benchmarks/run.py bench_jfactor [--quick]
 """
@@ -71,6 +75,28 @@ def run(quick: bool) -> list[dict]:
         rows.append({"name": "MC frame J to 5 %, 300 bp: split, rust vs numpy sampler", "unit": "s",
                      "baseline": t_num, "value": t_split, "ratio": t_num / t_split, "goal": "",
                      "note": f"numpy {t_num:.3g} s ({ns} half chains x 4 batches in {tn:.3g} s)"})
+    from dnarod.jfactor.anharmonic import anharmonic_j
+    t = time.perf_counter()
+    a = anharmonic_j(ch, "frame", samples=200 if quick else 1000, seed=1)
+    ta = time.perf_counter() - t
+    rows.append({"name": "anharmonic frame J, 300 bp (harmonic x importance-sampled factor, Lk classes)",
+                 "unit": "s", "baseline": t_split, "value": ta, "ratio": t_split / ta,
+                 "note": f"J = {a.j_per_nm3:.4g} +- {a.stderr_per_nm3:.2g} nm^-3 "
+                         f"({100 * a.stderr_per_nm3 / a.j_per_nm3:.1f} %); baseline: the split MC's time to 5 %"})
+    from dnarod.jfactor.lacloop import lac_target, lac_loop_chain
+    from dnarod.jfactor.loops import loop_j
+    from dnarod.jfactor.tilted import tilted_mc_j
+    lch, ltg = lac_loop_chain(73), lac_target(2)
+    lres, _ = loop_j(lch, ltg)
+    t = time.perf_counter()
+    tm = tilted_mc_j(lch, "frame", {c.label: c.theta for c in lres.classes}, target=ltg,
+                     samples=5_000 if quick else 20_000, batches=6, seed=1)
+    tt = time.perf_counter() - t
+    rows.append({"name": "tilted split MC, lac case 2, 86 bp (E* = 18 kT)", "unit": "s", "baseline": float("nan"),
+                 "value": tt, "ratio": float("nan"),
+                 "note": f"J = {tm.j_per_nm3:.4g} +- {tm.stderr_per_nm3:.2g} nm^-3 "
+                         f"({100 * tm.stderr_per_nm3 / tm.j_per_nm3:.0f} %), {tm.classes[0]['pairs']} closing pairs; "
+                         "the plain split sees none"})
     lac_j(86, case=2)  # the homotopy at the first spacing
     t = time.perf_counter()
     lac_j(range(86, 96 if quick else 106), case=2)

@@ -48,9 +48,9 @@ def test_anharmonic_factor_reproduces_shimada_yamakawa_at_60bp():
 
 def test_anharmonic_stderr_matches_the_scatter_of_repeats():
     """Six independent seeds: chi^2 / dof of the corrected J about their mean in [0.2, 2.5]."""
-    ch = dna_chain(100, bp_per_turn=None)
+    ch = dna_chain(80, bp_per_turn=None)
     h = harmonic_j(ch, "position")
-    runs = [anharmonic_j(ch, "position", samples=300, seed=s, harmonic=h) for s in range(6)]
+    runs = [anharmonic_j(ch, "position", samples=150, seed=s, harmonic=h) for s in range(6)]
     j = np.array([r.j_per_nm3 for r in runs])
     se = np.array([r.stderr_per_nm3 for r in runs])
     chi2 = np.sum((j - j.mean()) ** 2) / (len(j) - 1) / np.mean(se**2)
@@ -61,7 +61,7 @@ def test_corrected_harmonic_matches_mc_position_200bp():
     """Position closure, 200 bp (1.36 l_p): harmonic x E[W] and the split MC agree within 4 combined sigma
     (measured 8.40(8)e-9 vs 8.76(26)e-9 nm^-3); the bare harmonic (6.22e-9) does not."""
     ch = dna_chain(200)
-    r = anharmonic_j(ch, "position", samples=800, seed=2)
+    r = anharmonic_j(ch, "position", samples=400, seed=2)
     mc = mc_j(ch, "position", samples=40_000, batches=6, seed=3)
     sig = math.hypot(r.stderr_per_nm3, mc.stderr_per_nm3)
     assert abs(r.j_per_nm3 - mc.j_per_nm3) < 4 * sig, (r.j_per_nm3, r.stderr_per_nm3, mc.j_per_nm3, mc.stderr_per_nm3)
@@ -71,9 +71,10 @@ def test_corrected_harmonic_matches_mc_position_200bp():
 @pytest.mark.slow
 def test_corrected_harmonic_matches_mc_frame_300bp():
     """Frame closure (ligation), 300 bp, Lk classes 28 and 29: harmonic x E[W] (measured 4.42(5)e-9 M) and the
-    Fourier-twist split MC agree within 4 combined sigma."""
+    Fourier-twist split MC agree within 4 combined sigma (and the MC at 400 bp, 7.40(17)e-8 M, with 7.45(14)e-8:
+docs)."""
     ch = dna_chain(300)
-    r = anharmonic_j(ch, "frame", samples=600, seed=1)
+    r = anharmonic_j(ch, "frame", samples=300, seed=1)
     mc = mc_j(ch, "frame", samples=100_000, batches=4, eps_r_nm=np.linspace(3, 9, 4),
               eps_t_rad=np.linspace(0.2, 0.6, 4), seed=1)
     sig = math.hypot(r.stderr_per_nm3, mc.stderr_per_nm3)

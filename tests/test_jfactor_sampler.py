@@ -2,6 +2,8 @@
 distribution as the NumPy reference, and the MC J it feeds."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -38,11 +40,12 @@ def test_rust_and_numpy_samplers_give_the_same_end_frame_moments():
 
 def test_frame_mc_with_the_compiled_sampler_at_300bp():
     """Frame J at 300 bp, split estimator with the compiled sampler (4 x 1e5 half chains, ~5 % in ~10 s on 2
-    idle cores): within 4 sigma of harmonic x exp(0.246 L/l_p) = 4.49e-9 M (docs/jfactor.md, Regime), and
-    above the bare harmonic 2.72e-9 M."""
+    idle cores): within 4 sigma of harmonic x E[W] = 4.46(6)e-9 M (the importance-sampled anharmonic factor,
+    docs/jfactor.md section 3; computed in the slow test_corrected_harmonic_matches_mc_frame_300bp), and above
+    the bare harmonic 2.72e-9 M."""
     ch = dna_chain(300)
     r = mc_j(ch, "frame", samples=100_000, batches=4, eps_r_nm=np.linspace(3, 9, 4),
              eps_t_rad=np.linspace(0.2, 0.6, 4), seed=1, sampler="rust", threads=2)
     j_m, se_m = r.j_per_nm3 * PER_NM3_TO_MOLAR, r.stderr_per_nm3 * PER_NM3_TO_MOLAR
     assert se_m < 0.1 * j_m
-    assert abs(j_m - 4.49e-9) < 4 * se_m and j_m - 2.72e-9 > 4 * se_m
+    assert abs(j_m - 4.46e-9) < 4 * math.hypot(se_m, 0.06e-9) and j_m - 2.72e-9 > 4 * se_m
