@@ -211,3 +211,26 @@ def test_semiseparable_laplace_on_the_lac_clamps_and_its_pieces(lac60):
     assert np.allclose(semiseparable_matvec(hb - diag, -X, Y, rhs[:, 0]), H @ rhs[:, 0], rtol=1e-10, atol=1e-10)
     assert fact.negative == int(np.sum(np.linalg.eigvalsh(H) < 0))
     assert closure_jacobian("frame", cl, lac_target(2)).shape == (6, 3 * ch.n_steps)
+
+
+def test_kkt_newton_in_o_n_reaches_the_dense_newton_minimum(lac60):
+    """closed_minimum(fast=True) (semiseparable LDL^T + Schur complement) takes the dense Newton's steps: the same
+    iterations and minimum for an anisotropic ring (mu = 2, no zero mode), an isotropic one (gauge penalty) and
+    the lac clamps; the harmonic J from either minimum agrees to 1e-8."""
+    from dnarod.jfactor.harmonic import closed_minimum, harmonic_class, ring_guess
+    for n, mu, lk in ((60, 2.0, 6), (30, 1.0, 3)):
+        ch = dna_chain(n, anisotropy=mu)
+        st = ring_guess(ch, lk)
+        if mu == 1.0:
+            st[:, 0] += 0.02 * np.sin(np.arange(n))   # off the planar ring: Newton has work to do
+        a = closed_minimum(ch, "frame", st, fast=False)
+        b = closed_minimum(ch, "frame", st, fast=True)
+        assert a[2] == b[2] and a[2] > 2 and np.abs(a[0] - b[0]).max() < 1e-7
+        ja = harmonic_class(ch, "frame", lk, theta_start=a[0]).log_p
+        assert harmonic_class(ch, "frame", lk, theta_start=b[0]).log_p == pytest.approx(ja, abs=1e-8)
+    ch, res, sols = lac60
+    for th in sols.values():
+        st = th + 0.01 * np.random.default_rng(0).normal(size=th.shape)
+        a = closed_minimum(ch, "frame", st, target=lac_target(2), fast=False)
+        b = closed_minimum(ch, "frame", st, target=lac_target(2), fast=True)
+        assert a[2] == b[2] and np.abs(a[0] - b[0]).max() < 1e-9

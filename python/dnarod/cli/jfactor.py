@@ -64,7 +64,7 @@ def ring_cmd(
         for m in sorted({r["method"] for r in rows}):
             sel = [r for r in rows if r["method"] == m]
             ax.errorbar([r["length_bp"] for r in sel], [r["j_M"] for r in sel],
-                        yerr=[r["j_stderr_M"] for r in sel], marker="o" if m == "mc" else None, ms=3, label=m)
+                        yerr=[r["j_stderr_M"] for r in sel], marker=None if m == "harmonic" else "o", ms=3, label=m)
         ax.set_yscale("log")
         ax.set_xlabel("length (bp)")
         ax.set_ylabel(f"J ({constraint}) (M)")

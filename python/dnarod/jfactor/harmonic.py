@@ -29,7 +29,7 @@ from scipy.linalg import solve_triangular
 
 from dnarod import _validate as V
 from dnarod._blas import single_threaded_blas
-from dnarod.jfactor.fastlaplace import restricted_logdet, semiseparable_matvec
+from dnarod.jfactor.fastlaplace import restricted_logdet, semiseparable_ldl, semiseparable_matvec
 from dnarod.jfactor.chain import TwistedChain, log_haar_derivatives, step_body_derivatives, step_haar_density, step_matrix
 from dnarod.jfactor.mc import CONSTRAINTS, orientation_factor
 from dnarod.jfactor.rotations import hat
@@ -219,14 +219,46 @@ def ring_guess(chain: TwistedChain, lk: float | None) -> NDArray[np.float64]:
     return np.stack([beta * np.cos(psi), beta * np.sin(psi), tw], axis=1)
 
 
+def _kkt_step_semiseparable(hb: NDArray[np.float64], blocks: tuple, B: NDArray[np.float64],
+                            z: NDArray[np.float64] | None, res: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Newton step of the KKT system [H, -B^T; B, 0] step = -res in O(n).
+
+    H = blocks' block-diagonal-plus-semiseparable Lagrangian Hessian (+ z z^T, the gauge penalty of the zero
+    mode); it is augmented to H + rho B^T B (separable: r + c generators), which changes the first block row by
+    rho B^T times the second (so the right-hand side gets -rho B^T r2), and the multipliers' step comes from
+    the c x c Schur complement B H_aug^-1 B^T."""
+    diag, X, Y = blocks
+    n, nc = hb.shape[0], B.shape[0]
+    C = B.T.reshape(n, 3, nc)
+    D = hb - diag
+    rho = float(np.trace(D.sum(axis=0))) / max(float(np.sum(B * B)), 1e-300)
+    gens_u, gens_v = [-X, rho * C], [Y, C]
+    Da = D + rho * np.einsum("aic,ajc->aij", C, C)
+    if z is not None:
+        zb = z.reshape(n, 3, 1)
+        Da = Da + np.einsum("aic,ajc->aij", zb, zb)
+        gens_u.append(zb)
+        gens_v.append(zb)
+    fact = semiseparable_ldl(Da, np.concatenate(gens_u, axis=2), np.concatenate(gens_v, axis=2))
+    r1, r2 = res[:3 * n], res[3 * n:]
+    sol = fact.solve(np.concatenate([(-r1 - rho * (B.T @ r2))[:, None], B.T], axis=1))
+    x0, X1 = sol[:, 0], sol[:, 1:]
+    dlam = np.linalg.solve(B @ X1, -r2 - B @ x0)
+    return np.concatenate([x0 + X1 @ dlam, dlam])
+
+
 def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np.float64], *,
                    tol: float = 1e-9, max_iter: int = 60, target: Target | None = None,
-                   lam_start: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+                   lam_start: NDArray[np.float64] | None = None, fast: bool | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """Newton on the KKT system of min F subject to xi = 0 from ``theta_start`` (n, 3).
 
     Returns (theta*, lambda*, iterations). For the isotropic ring the Newton matrix gets a unit penalty along
     the zero mode (a gauge choice for the step; the converged point still solves the KKT equations); a step
-    that raises the KKT residual is halved (up to 20 times).
+    that raises the KKT residual is halved (up to 20 times). ``fast``: the Newton step in O(n) (the
+    semiseparable LDL^T of the Lagrangian Hessian and a c x c Schur complement, :func:`_kkt_step_semiseparable`)
+    instead of the dense (3n + c)^2 solve; default (None) from 150 steps on. A failed O(n) step falls back to
+    the dense one.
     """
     V.choice("constraint", constraint, list(CONSTRAINTS))
     th = np.array(theta_start, dtype=float)
@@ -234,6 +266,7 @@ def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np
     nc = len(_ROT_FUNCTIONALS[constraint]) + 3
     lam = np.zeros(nc)
     iso = chain.isotropic() and (target is None or target.axial(constraint))
+    use_fast = n >= 150 if fast is None else bool(fast)
 
     def residual(th: NDArray[np.float64], lam: NDArray[np.float64]):
         cl = kinematics(chain, th)
@@ -252,17 +285,29 @@ def closed_minimum(chain: TwistedChain, constraint: str, theta_start: NDArray[np
         norm = np.linalg.norm(res)
         if norm < tol:
             return th, lam, it - 1
-        H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
+        z = None
         if iso:  # the orbit direction is a zero mode: a penalty on it fixes the gauge of the Newton step only
             z = np.zeros_like(th)
             z[:, 0], z[:, 1] = -th[:, 1], th[:, 0]
             z = z.ravel() / max(np.linalg.norm(z), 1e-300)
-            H = H + np.outer(z, z)
-        KKT = np.block([[H, -B.T], [B, np.zeros((nc, nc))]])
-        try:
-            step = np.linalg.solve(KKT, -res)
-        except np.linalg.LinAlgError:
-            step = np.linalg.lstsq(KKT, -res, rcond=None)[0]
+        step = None
+        if use_fast:
+            try:
+                step = _kkt_step_semiseparable(hb, constraint_hessian_blocks(constraint, chain, th, cl, lam, target),
+                                               B, z, res)
+                if not np.all(np.isfinite(step)):
+                    step = None
+            except np.linalg.LinAlgError:
+                step = None
+        if step is None:
+            H = _full_hessian(hb) - constraint_hessian(constraint, chain, th, cl, lam, target)
+            if z is not None:
+                H = H + np.outer(z, z)
+            KKT = np.block([[H, -B.T], [B, np.zeros((nc, nc))]])
+            try:
+                step = np.linalg.solve(KKT, -res)
+            except np.linalg.LinAlgError:
+                step = np.linalg.lstsq(KKT, -res, rcond=None)[0]
         t = 1.0
         for _ in range(20):
             th_new = th + t * step[:3 * n].reshape(n, 3)
