@@ -125,10 +125,12 @@ def lac_j_figure(rows: list[dict[str, Any]], path: Path) -> Path:
 
     s = [r["spacing_bp"] for r in rows]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.5, 6), sharex=True)
-    a1.plot(s, [r["j_M"] for r in rows], "k-", lw=1.5, label="J, all classes")
+    method = rows[0].get("method", "harmonic") if rows else "harmonic"
+    a1.errorbar(s, [r["j_M"] for r in rows], yerr=[r.get("j_stderr_M", 0.0) for r in rows], fmt="k.-", lw=1.5,
+                ms=4, label=f"J, all classes ({method})")
     a1.set_yscale("log")
     a1.set_ylabel("J (M)")
-    a2.plot(s, [r["free_energy_kT"] for r in rows], "k-", lw=1.5, label="-ln(J / 1 M), summed")
+    a2.plot(s, [r["free_energy_kT"] for r in rows], "k.-", lw=1.5, ms=4, label="-ln(J / 1 M), summed")
     a2.plot(s, [r["energy_min_kT"] for r in rows], "k--", lw=0.8, label="lowest elastic energy")
     cases = sorted({c["case"] for r in rows for c in r["classes"]}, key=str)
     for i, case in enumerate(cases):
