@@ -54,6 +54,9 @@ def test_tilted_and_plain_split_agree_where_both_close_often():
     assert abs(t.j_per_nm3 - h.j_per_nm3) < 4 * t.stderr_per_nm3 + 0.014 * h.j_per_nm3
     assert t.classes[0]["pairs"] > 30 * p.classes[0]["pairs"]
     assert t.stderr_per_nm3 < 0.1 * t.j_per_nm3
+    # a mixture of tilts about the start tangent (the ring's orbit option) is exact for any number of them
+    m = tilted_mc_j(ch, "frame", mins, target=tg, samples=10_000, batches=6, seed=3, orbit_points=3)
+    assert abs(m.j_per_nm3 - t.j_per_nm3) < 4 * math.hypot(t.stderr_per_nm3, m.stderr_per_nm3)
 
 
 def test_tilted_stderr_matches_the_scatter_of_repeats():

@@ -65,13 +65,49 @@ def _log_normalisers(chain: TwistedChain) -> NDArray[np.float64]:
     return out
 
 
+def _step_constants(chain: TwistedChain, mean: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per step: k_j (|mean_j|^2 - |theta0_j|^2) / 2 + ln Z_q,j - ln Z_p,j (the theta-independent part of
+    ln(p / q) of the step; q the law with the Gaussian centred on ``mean``)."""
+    tilted = TwistedChain(chain.n_steps, chain.ds_nm, chain.stiffness, mean)
+    quad = 0.5 * np.sum(chain.stiffness * (mean**2 - chain.theta0**2), axis=1)
+    return quad + _log_normalisers(tilted) - _log_normalisers(chain)
+
+
 def log_likelihood_constant(chain: TwistedChain, theta_star: NDArray[np.float64]) -> float:
     """The theta-independent part of ln(p / q) of the whole chain: sum_j k_j (|theta*_j|^2 - |theta0_j|^2) / 2
     + sum_j (ln Z_q,j - ln Z_p,j) (see the module docstring)."""
-    tilted = TwistedChain(chain.n_steps, chain.ds_nm, chain.stiffness, theta_star)
-    k = chain.stiffness
-    quad = 0.5 * float(np.sum(k * (theta_star**2 - chain.theta0**2)))
-    return quad + float(np.sum(_log_normalisers(tilted) - _log_normalisers(chain)))
+    return float(np.sum(_step_constants(chain, np.asarray(theta_star, dtype=float))))
+
+
+def _orbit(theta: NDArray[np.float64], alpha: float) -> NDArray[np.float64]:
+    """Strains of the chain turned about its start tangent by alpha (bends rotated, twist kept)."""
+    out = theta.copy()
+    c, s = np.cos(alpha), np.sin(alpha)
+    out[:, 0], out[:, 1] = c * theta[:, 0] - s * theta[:, 1], s * theta[:, 0] + c * theta[:, 1]
+    return out
+
+
+def _half_samples(chain: TwistedChain, means: list[NDArray[np.float64]], consts: NDArray[np.float64], size: int,
+                  rng: np.random.Generator):
+    """End frames, log(p / q_mix) and total twist of ``size`` half chains from the equal mixture of the laws
+    centred on ``means`` (size split between the components); consts (K,) the halves' constants."""
+    lam = np.stack([chain.stiffness * (chain.theta0 - m) for m in means], axis=1)          # (n, K, 3)
+    e_tw = np.zeros((chain.n_steps, 1, 3))
+    e_tw[:, 0, 2] = 1.0
+    lin = np.concatenate([lam, e_tw], axis=1)
+    Qs, rs, ss = [], [], []
+    for m, part in zip(means, np.array_split(np.arange(size), len(means))):
+        if part.size:
+            Q, r, st = sample_end_frames(TwistedChain(chain.n_steps, chain.ds_nm, chain.stiffness, m), part.size,
+                                         rng, lin)
+            Qs.append(Q), rs.append(r), ss.append(st)
+    st = np.concatenate(ss)
+    K = len(means)
+    # ln(p / q_mix) = -ln((1/K) sum_k q_k / p), q_k / p = exp(-(lam_k . theta + c_k))
+    e = -(st[:, :K] + consts[None, :])
+    mx = e.max(axis=1, keepdims=True)
+    logw = -(mx[:, 0] + np.log(np.mean(np.exp(e - mx), axis=1)))
+    return np.concatenate(Qs), np.concatenate(rs), logw, st[:, K]
 
 
 def _class_bounds(totals: list[float]) -> list[tuple[float, float]]:
@@ -89,7 +125,8 @@ def _class_bounds(totals: list[float]) -> list[tuple[float, float]]:
 
 def tilted_mc_j(chain: TwistedChain, constraint: str, minima: dict[str, NDArray[np.float64]], *,
                 target: Target | None = None, samples: int = 20_000, batches: int = 8,
-                eps_r_nm: Any = None, eps_t_rad: Any = None, seed: int = 0, tilt: bool = True) -> TiltedResult:
+                eps_r_nm: Any = None, eps_t_rad: Any = None, seed: int = 0, tilt: bool = True,
+                orbit_points: int = 1) -> TiltedResult:
     """Split-chain MC J (nm^-3) of ``chain`` closing on ``target`` with the half chains tilted to each minimum.
 
     Parameters
@@ -108,7 +145,12 @@ def tilted_mc_j(chain: TwistedChain, constraint: str, minima: dict[str, NDArray[
     seed : int
     tilt : bool
         False: the free law (the plain split estimator with the class partition; for validation).
+    orbit_points : int
+        K > 1: each half is drawn from the equal mixture of K tilts towards the minimum turned about the start
+        tangent by 2 pi i / K (the ring's zero-mode orbit: a single tilt covers one point of it), weighted by
+        p / q_mix (exact for any K).
     """
+    orbit_points = V.integer("orbit_points", orbit_points, 1)
     V.choice("constraint", constraint, list(CONSTRAINTS))
     samples = V.integer("samples", samples, 2)
     batches = V.integer("batches", batches, 2)
@@ -133,29 +175,28 @@ def tilted_mc_j(chain: TwistedChain, constraint: str, minima: dict[str, NDArray[
     Qc = np.eye(3) if target is None else target.Q
     rc = np.zeros(3) if target is None else target.r_nm
     kh = n // 2
-    e_tw = np.zeros((n, 1, 3))
-    e_tw[:, 0, 2] = 1.0
     streams = np.random.SeedSequence(V.integer("seed", seed, 0)).spawn(len(labels))
     rows, total, var = [], 0.0, 0.0
     for c, th, (lo, hi), ss in zip(labels, stars, bounds, streams):
-        mean = th if tilt else chain.theta0
-        q = TwistedChain(n, chain.ds_nm, chain.stiffness, mean)
-        lam = chain.stiffness * (chain.theta0 - mean)
-        lin = np.concatenate([lam[:, None, :], e_tw], axis=1)                     # (n, 2, 3)
-        const = log_likelihood_constant(chain, mean) if tilt else 0.0
-        shift = const + float(np.sum(lam * th))       # ln(p/q) at theta*: keeps the weights near 1
+        if tilt:
+            means = [_orbit(th, 2 * np.pi * i / orbit_points) for i in range(orbit_points)]
+        else:
+            means = [chain.theta0]
+        cst = [(_step_constants(chain, m) if tilt else np.zeros(n)) for m in means]
+        ca = np.array([x[:kh].sum() for x in cst])
+        cb = np.array([x[kh:].sum() for x in cst])
         jb = np.empty((batches, er.size))
         pairs_max = 0
         for b, sb in enumerate(ss.spawn(batches)):
             rng = np.random.default_rng(sb)
-            Qa, ra, sa = sample_end_frames(q.subchain(0, kh), samples, rng, lin[:kh])
-            Qb, rb, sbt = sample_end_frames(q.subchain(kh, n), samples, rng, lin[kh:])
+            Qa, ra, la, ta = _half_samples(chain.subchain(0, kh), [m[:kh] for m in means], ca, samples, rng)
+            Qb, rb, lb, tb = _half_samples(chain.subchain(kh, n), [m[kh:] for m in means], cb, samples, rng)
             Qa = np.einsum("ji,njk->nik", Qc, Qa)                                  # G^-1 g_a
             ra = (ra - rc) @ Qc
             ya = -np.einsum("nji,nj->ni", Qa, ra)
             prs = cKDTree(ya).sparse_distance_matrix(cKDTree(rb), float(er.max()), output_type="ndarray")
             i, j, d = prs["i"], prs["j"], prs["v"]
-            tw = sa[i, 1] + sbt[j, 1]
+            tw = ta[i] + tb[j]
             keep = (tw >= lo) & (tw < hi)
             i, j, d = i[keep], j[keep], d[keep]
             if constraint == "position":
@@ -166,7 +207,8 @@ def tilted_mc_j(chain: TwistedChain, constraint: str, minima: dict[str, NDArray[
                 tr = np.einsum("pkl,plk->p", Qa[i], Qb[j])
                 ang = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
             ok = (d[:, None] < er[None, :]) & (ang[:, None] < et[None, :])
-            wgt = np.exp(sa[i, 0] + sbt[j, 0] + (const - shift)) if tilt else np.ones(d.size)
+            shift = float(np.median(la) + np.median(lb))
+            wgt = np.exp(la[i] + lb[j] - shift)
             pairs_max += int(ok[:, -1].sum())
             cnt = (ok * wgt[:, None]).sum(axis=0)
             jb[b] = f * cnt * np.exp(shift) / (float(samples) ** 2 * vol)
