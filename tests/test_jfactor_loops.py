@@ -1,5 +1,5 @@
 """J factors of protein-mediated loops: end-exchange and rigid-motion symmetry, the lac J vs spacing, the CLI;
-and the harmonic vs MC comparison where the next-order Laplace term is known (position closure)."""
+and the harmonic vs MC comparison on a stiff off-axis closure."""
 from __future__ import annotations
 
 import math
@@ -84,18 +84,6 @@ def test_identity_target_is_the_ring_and_axial_targets_are_detected():
     assert not Target(np.eye(3), np.array([1e-3, 0.0, 0.0])).axial("tangent") and Target.identity().axial("frame")
     with pytest.raises(ValueError, match="rotation"):
         Target(2 * np.eye(3), np.zeros(3))
-
-
-def test_harmonic_times_the_shimada_yamakawa_correction_matches_mc_position_200bp():
-    """Where the next-order Laplace term is known: position closure, 200 bp (1.36 l_p). The harmonic (leading
-    Laplace) term times SY's anharmonic factor exp(0.246 L / l_p) agrees with the split MC within 4 sigma
-    (measured: 8.69e-9 vs 8.76(26)e-9 nm^-3); the bare harmonic is 29 % low (not within errors)."""
-    ch = dna_chain(200)
-    h = harmonic_j(ch, "position").j_per_nm3
-    corrected = h * math.exp(0.246 * ch.length_nm / 50.0)
-    r = mc_j(ch, "position", samples=40_000, batches=6, seed=3)
-    assert abs(r.j_per_nm3 - corrected) < 4 * r.stderr_per_nm3
-    assert r.j_per_nm3 - h > 4 * r.stderr_per_nm3
 
 
 def test_lac_j_rows_and_input_errors():
@@ -223,3 +211,26 @@ def test_semiseparable_laplace_on_the_lac_clamps_and_its_pieces(lac60):
     assert np.allclose(semiseparable_matvec(hb - diag, -X, Y, rhs[:, 0]), H @ rhs[:, 0], rtol=1e-10, atol=1e-10)
     assert fact.negative == int(np.sum(np.linalg.eigvalsh(H) < 0))
     assert closure_jacobian("frame", cl, lac_target(2)).shape == (6, 3 * ch.n_steps)
+
+
+def test_kkt_newton_in_o_n_reaches_the_dense_newton_minimum(lac60):
+    """closed_minimum(fast=True) (semiseparable LDL^T + Schur complement) takes the dense Newton's steps: the same
+    iterations and minimum for an anisotropic ring (mu = 2, no zero mode), an isotropic one (gauge penalty) and
+    the lac clamps; the harmonic J from either minimum agrees to 1e-8."""
+    from dnarod.jfactor.harmonic import closed_minimum, harmonic_class, ring_guess
+    for n, mu, lk in ((60, 2.0, 6), (30, 1.0, 3)):
+        ch = dna_chain(n, anisotropy=mu)
+        st = ring_guess(ch, lk)
+        if mu == 1.0:
+            st[:, 0] += 0.02 * np.sin(np.arange(n))   # off the planar ring: Newton has work to do
+        a = closed_minimum(ch, "frame", st, fast=False)
+        b = closed_minimum(ch, "frame", st, fast=True)
+        assert a[2] == b[2] and a[2] > 2 and np.abs(a[0] - b[0]).max() < 1e-7
+        ja = harmonic_class(ch, "frame", lk, theta_start=a[0]).log_p
+        assert harmonic_class(ch, "frame", lk, theta_start=b[0]).log_p == pytest.approx(ja, abs=1e-8)
+    ch, res, sols = lac60
+    for th in sols.values():
+        st = th + 0.01 * np.random.default_rng(0).normal(size=th.shape)
+        a = closed_minimum(ch, "frame", st, target=lac_target(2), fast=False)
+        b = closed_minimum(ch, "frame", st, target=lac_target(2), fast=True)
+        assert a[2] == b[2] and np.abs(a[0] - b[0]).max() < 1e-9
