@@ -33,17 +33,19 @@ fn rows<const K: usize>(a: &PyReadonlyArray3<'_, f64>, n: usize, what: &str) -> 
 #[pyclass(name = "RodBdModel", module = "dnarod._core", frozen)]
 struct RodBdModel {
     p: RodParams,
+    /// The large-step integrator (`crate::rodbd::run_implicit`) instead of the explicit one.
+    implicit: bool,
 }
 
 #[pymethods]
 impl RodBdModel {
     #[new]
-    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None, elec_exclude_nm=0.0))]
+    #[pyo3(signature = (n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric=true, clamp_start=None, clamp_end=None, ring=false, end_force=[0.0; 3], end_torque=[0.0; 3], elec=None, elec_scale=0.0, self_interaction=true, ext_y=None, ext_q=None, elec_exclude_nm=0.0, implicit=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(n_segments: usize, ds: f64, k: [f64; 3], kappa0: PyReadonlyArray2<'_, f64>, kt: f64, xi_par: f64, xi_perp: f64,
            spin_friction: f64, dt: f64, metric: bool, clamp_start: Option<[f64; 4]>, clamp_end: Option<[f64; 4]>, ring: bool, end_force: [f64; 3], end_torque: [f64; 3],
            elec: ElecArgs, elec_scale: f64, self_interaction: bool, ext_y: Option<PyReadonlyArray2<'_, f64>>,
-           ext_q: Option<PyReadonlyArray1<'_, f64>>, elec_exclude_nm: f64) -> PyResult<Self> {
+           ext_q: Option<PyReadonlyArray1<'_, f64>>, elec_exclude_nm: f64, implicit: bool) -> PyResult<Self> {
         let chain = chain_elec(elec)?;
         let external = match (ext_y, ext_q) {
             (None, None) => None,
@@ -96,11 +98,14 @@ impl RodBdModel {
         let kappa0 = (0..nj).map(|j| [a[[j, 0]], a[[j, 1]], a[[j, 2]]]).collect();
         let p = RodParams { n_segments, ds, k, kappa0, kt, xi_par, xi_perp, spin_friction, dt, metric, clamp: [clamp_start, clamp_end], ring, end_force, end_torque, elec };
         let lim = p.stability_limit();
-        if dt > lim {
+        if implicit && ring {
+            return Err(PyValueError::new_err("the implicit integrator handles open rods (free or clamped ends), not rings"));
+        }
+        if !implicit && dt > lim {
             return Err(PyValueError::new_err(format!(
                 "dt_ns = {dt:.4e} exceeds the explicit stability limit {lim:.4e} ns (bending xi ds^3/(8 A), twist Lambda ds/(2 C))")));
         }
-        Ok(RodBdModel { p })
+        Ok(RodBdModel { p, implicit })
     }
 
     #[getter]
@@ -159,10 +164,15 @@ impl RodBdModel {
         }
         let pl = pool(threads)?;
         let p = &self.p;
+        let implicit = self.implicit;
         let res: Vec<Result<rodbd::Run, (StepError, u64)>> = py.detach(|| {
             pl.install(|| {
                 idx.par_iter().zip(xs.into_par_iter().zip(qs.into_par_iter()))
-                    .map(|(&t, (x, q))| rodbd::run(p, x, q, steps, record_every, seed, t, chunk).map_err(|e| (e, t)))
+                    .map(|(&t, (x, q))| {
+                        let r = if implicit { rodbd::run_implicit(p, x, q, steps, record_every, seed, t, chunk) }
+                                else { rodbd::run(p, x, q, steps, record_every, seed, t, chunk) };
+                        r.map_err(|e| (e, t))
+                    })
                     .collect()
             })
         });

@@ -25,36 +25,36 @@ pub enum StepError {
     Frame { step: u64, segment: usize, residual: f64 },
 }
 
-const PURPOSE_RODBD: u64 = 0x524F_4442;
+pub(super) const PURPOSE_RODBD: u64 = 0x524F_4442;
 
-struct Workspace {
-    u: Vec<V3>,
-    f: Vec<V3>,
-    tau: Vec<V3>,
-    de: Vec<V3>,
-    y: Vec<V3>,
-    mob: Mobility,
-    sc: Scratch,
-    clamp_tau: [V3; 2],
-    prev_x: Vec<V3>,
-    prev_s: Vec<f64>,
-    dphi: Vec<f64>,
-    z: Vec<V3>,
-    sn: Vec<f64>,
-    x0: Vec<V3>,
+pub(super) struct Workspace {
+    pub(super) u: Vec<V3>,
+    pub(super) f: Vec<V3>,
+    pub(super) tau: Vec<V3>,
+    pub(super) de: Vec<V3>,
+    pub(super) y: Vec<V3>,
+    pub(super) mob: Mobility,
+    pub(super) sc: Scratch,
+    pub(super) clamp_tau: [V3; 2],
+    pub(super) prev_x: Vec<V3>,
+    pub(super) prev_s: Vec<f64>,
+    pub(super) dphi: Vec<f64>,
+    pub(super) z: Vec<V3>,
+    pub(super) sn: Vec<f64>,
+    pub(super) x0: Vec<V3>,
     /// Force the rod exerts on each clamp (elastic + constraint) and the clamp torques, summed over the
     /// (sub)steps since the last record with their weights.
-    hand_f: [V3; 2],
-    hand_t: [V3; 2],
-    hand_w: f64,
+    pub(super) hand_f: [V3; 2],
+    pub(super) hand_t: [V3; 2],
+    pub(super) hand_w: f64,
     /// Scratch of the electrostatic forces (kT/nm, N + 1).
-    etmp: Vec<V3>,
+    pub(super) etmp: Vec<V3>,
     /// Both ends clamped at the distance N ds (see `taut`): the nodes are frozen and the metric is off.
-    taut: bool,
+    pub(super) taut: bool,
 }
 
 impl Workspace {
-    fn new(p: &RodParams) -> Self {
+    pub(super) fn new(p: &RodParams) -> Self {
         let n = p.n_segments;
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
@@ -67,7 +67,7 @@ impl Workspace {
 }
 
 /// Forces (elastic + metric) and torques at (x, q) into ws, node tangents updated; returns the elastic energy.
-fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
+pub(super) fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
     let n = p.n_segments;
     let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau);
     for j in 0..n {
@@ -169,7 +169,7 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
 }
 
 /// Substeps of the fallback (see `step`).
-const SUBSTEPS: usize = 8;
+pub(super) const SUBSTEPS: usize = 8;
 
 /// One step from (x, q); returns the elastic energy at the start of the step and whether the fallback ran.
 ///
@@ -254,8 +254,18 @@ pub struct Run {
 /// `steps` steps of trajectory `traj` (its own stream of `seed`; `chunk` numbers the pieces of a
 /// trajectory run in several calls) from (x, q), recording every `record_every` steps.
 #[allow(clippy::too_many_arguments)]
-pub fn run(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64)
+pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64)
            -> Result<Run, StepError> {
+    run_with(p, x, q, steps, record_every, seed, traj, chunk, step)
+}
+
+/// The run loop of `run` with another step function (the implicit integrator, `super::implicit`).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_with<S>(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64,
+                          chunk: u64, mut step: S) -> Result<Run, StepError>
+where
+    S: FnMut(&RodParams, &mut Workspace, &mut [V3], &mut [Quat], &mut Stream, u64) -> Result<(f64, bool), StepError>,
+{
     let n = p.n_segments;
     let mut rng = Stream::new(seed, PURPOSE_RODBD + (chunk << 32), traj);
     let mut ws = Workspace::new(p);

@@ -10,10 +10,12 @@
 
 mod constraints;
 pub mod elec;
+mod implicit;
 mod integrator;
 #[cfg(test)]
 mod tests;
 
+pub use implicit::run as run_implicit;
 pub use integrator::{run, Run, StepError};
 
 /// The rod and integrator settings (nm, pN, ns; kt in pN nm).

@@ -29,7 +29,10 @@ def rod_bd_cmd(
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
     duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us."),
-    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit; "
+                                       "implicit: 30 x)."),
+    integrator: str = typer.Option("explicit", "--integrator", help="explicit or implicit (large steps; free and "
+                                   "clamped, docs/rod_bd.md)."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts)."),
     record_every: int = typer.Option(20, "--record-every", help="Steps between records."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature in K."),
@@ -62,7 +65,11 @@ def rod_bd_cmd(
     with user_errors():
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
+        if integrator not in ("explicit", "implicit"):
+            fail(f"--integrator {integrator!r}: must be explicit or implicit")
         if bc == "ring":
+            if integrator != "explicit":
+                fail("--integrator implicit: open rods only (--bc free or clamped); the ring runs explicit")
             if scheduler:
                 fail("--scheduler: the ring runs here only (--bc free or clamped spread over Dask)")
             if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
@@ -114,6 +121,8 @@ def rod_bd_cmd(
         ck = out / "rod_bd_checkpoint.npz"
         key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
                f"{duration_us} {dt_ns} {trajectories} {record_every} {temperature_K} {seed} {checkpoint_ns}")
+        if integrator != "explicit":
+            key += f" {integrator}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -124,7 +133,8 @@ def rod_bd_cmd(
             _save_checkpoint(ck, key, r, k)
             console.print(f"  piece {k}/{total}: {r.times_ns[-1]:.1f} ns per trajectory (checkpoint {ck})")
 
-        kw = dict(dt_ns=dt_ns, record_every=record_every, trajectories=trajectories, seed=seed, threads=threads)
+        kw = dict(dt_ns=dt_ns, record_every=record_every, trajectories=trajectories, seed=seed, threads=threads,
+                  integrator=integrator)
         client = _client(scheduler)
         try:
             if checkpoint_ns is None and done is None:
@@ -344,7 +354,10 @@ def lac_bd_cmd(
     duration_us: float = typer.Option(0.1, "--duration-us", help="Thermal time per trajectory in us."),
     burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
     relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
-    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit)."),
+    dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit; "
+                                       "implicit: 30 x)."),
+    integrator: str = typer.Option("explicit", "--integrator", help="explicit or implicit (large steps, also for the "
+                                   "relaxation; docs/rod_bd.md)."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
@@ -370,6 +383,8 @@ def lac_bd_cmd(
     with user_errors():
         if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
             fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
+        if integrator not in ("explicit", "implicit"):
+            fail(f"--integrator {integrator!r}: must be explicit or implicit")
         if segment_bp < 1 or 76 % segment_bp:
             fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
         t = 0.0 if no_noise else temperature_K
@@ -379,6 +394,8 @@ def lac_bd_cmd(
         key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
         if ionic_strength_mM is not None:
             key += f" I={ionic_strength_mM}"
+        if integrator != "explicit":
+            key += f" {integrator}"
         done = _load_checkpoint(ck, key) if resume else None
         if resume and done is None:
             fail(f"--resume: no checkpoint at {ck}")
@@ -393,7 +410,7 @@ def lac_bd_cmd(
                                   burn_in_ns=burn_in_ns, relax_ns=relax_ns, dt_ns=dt_ns, trajectories=trajectories,
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
                                   chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
-                                  ionic_strength_mM=ionic_strength_mM, client=client)
+                                  ionic_strength_mM=ionic_strength_mM, client=client, integrator=integrator)
         except RuntimeError as exc:
             fail(str(exc))
         finally:

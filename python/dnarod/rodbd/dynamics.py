@@ -28,18 +28,30 @@ from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangen
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["kernel", "electrostatic", "simulate", "simulate_ensemble", "simulate_chunks", "stack", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION",
+__all__ = ["INTEGRATORS", "kernel", "electrostatic", "simulate", "simulate_ensemble", "simulate_chunks", "stack", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION", "DEFAULT_IMPLICIT_DT_FRACTION",
            "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
 """Default time step as a fraction of the explicit stability limit (the time-step study in docs/rod_bd.md)."""
 
 
-def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = True) -> "_core.RodBdModel":
-    """The compiled parameter object of ``model`` at time step dt_ns (noise off: kT = 0, relaxation)."""
+DEFAULT_IMPLICIT_DT_FRACTION = 30.0
+"""Default time step of the implicit integrator as a multiple of the explicit stability limit (the implicit
+time-step study in docs/rod_bd.md: equipartition within 1 % at 1 bp up to ~50 x)."""
+
+INTEGRATORS = ("explicit", "implicit")
+"""``explicit``: the step below the explicit stability limit; ``implicit``: the large-step scheme
+(``dnarod.rodbd.implicit``; open rods)."""
+
+
+def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = True,
+           integrator: str = "explicit") -> "_core.RodBdModel":
+    """The compiled parameter object of ``model`` at time step dt_ns (noise off: kT = 0, relaxation) for the
+    ``integrator`` (one of ``INTEGRATORS``)."""
     dt = v.positive("dt_ns", dt_ns, "ns")
+    implicit = _integrator(integrator, model)
     lim = model.stability_limit_ns()
-    if dt > lim:
+    if dt > lim and not implicit:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
     xi_par, xi_perp = model.bead_friction_par_perp
@@ -47,7 +59,17 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
                             np.ascontiguousarray(model.kappa0), model.kT if noise else 0.0, xi_par, xi_perp,
                             model.spin_friction, dt, bool(metric), cs, ce, bool(model.ring),
-                            list(model.end_force_pN), list(model.end_torque_pN_nm), **_elec_kwargs(model))
+                            list(model.end_force_pN), list(model.end_torque_pN_nm), implicit=implicit,
+                            **_elec_kwargs(model))
+
+
+def _integrator(integrator: str, model: RodModel) -> bool:
+    """Whether ``integrator`` is the implicit one (ValueError naming the choices or the ring)."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if integrator == "implicit" and model.ring:
+        raise ValueError("integrator = 'implicit' handles open rods (free or clamped ends); use 'explicit' for a ring")
+    return integrator == "implicit"
 
 
 def _elec_kwargs(model: RodModel) -> dict:
@@ -157,7 +179,8 @@ class BdResult:
 
 def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None, record_every: int = 10,
              trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
-             metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0) -> BdResult:
+             metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0,
+             integrator: str = "explicit") -> BdResult:
     """Brownian dynamics of the rod (free, clamped or ring), run here on ``threads`` threads.
 
     Parameters
@@ -167,7 +190,8 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     duration_ns : float
         Simulated time per trajectory (ns); rounded down to whole steps.
     dt_ns : float, optional
-        Time step (ns); default ``DEFAULT_DT_FRACTION`` x the stability limit. Above the limit: ValueError.
+        Time step (ns); default ``DEFAULT_DT_FRACTION`` (explicit) or ``DEFAULT_IMPLICIT_DT_FRACTION``
+        (implicit) x the explicit stability limit. Explicit above the limit: ValueError.
     record_every : int
         Steps between records.
     trajectories : int
@@ -182,14 +206,18 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
         False: kT = 0 in the dynamics (relaxation to the nearest minimum).
     chunk : int
         Number of a continuation piece (its own random streams).
+    integrator : str
+        ``"explicit"`` (dt below the stability limit) or ``"implicit"`` (the large-step scheme of
+        ``src/rodbd/implicit.rs``, open rods; dt may exceed the explicit limit, docs/rod_bd.md time-step study).
 
     Returns
     -------
     BdResult
     """
     dur = v.positive("duration_ns", duration_ns, "ns")
-    dt = model.stability_limit_ns() * DEFAULT_DT_FRACTION if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
-    k = kernel(model, dt, metric=metric, noise=noise)
+    frac = DEFAULT_IMPLICIT_DT_FRACTION if integrator == "implicit" else DEFAULT_DT_FRACTION
+    dt = model.stability_limit_ns() * frac if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    k = kernel(model, dt, metric=metric, noise=noise, integrator=integrator)
     rec = v.integer("record_every", record_every, minimum=1)
     m = v.integer("trajectories", trajectories, minimum=1)
     steps = int(dur / dt)

@@ -21,14 +21,19 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.rodbd.dynamics import BdResult, simulate, simulate_chunks, simulate_ensemble
+from dnarod.rodbd.dynamics import (DEFAULT_IMPLICIT_DT_FRACTION, BdResult, simulate, simulate_chunks,
+                                   simulate_ensemble)
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
-__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION"]
+__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_IMPLICIT_DT_FRACTION"]
 
 DEFAULT_LOOP_DT_FRACTION = 0.2
 """Default thermal step of the clamped loop as a fraction of the explicit stability limit (time-step study)."""
+
+RELAX_IMPLICIT_DT_FRACTION = 100.0
+"""Noise-off relaxation step of the implicit integrator (multiple of the explicit limit; gradient flow has no
+noise to resolve, only the slow modes' decay)."""
 
 
 def harmonic_dof(n_segments: int) -> int:
@@ -57,7 +62,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
-                 client: Any = None, batch: int = 1) -> tuple[dict[str, Any], BdResult]:
+                 client: Any = None, batch: int = 1, integrator: str = "explicit") -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -90,6 +95,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         ``electrostatics``): part of the relaxation and of the thermal dynamics. The BVP reference keys
         (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
         them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
+    integrator : {"explicit", "implicit"}
+        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit runs the relaxation at
+        ``RELAX_IMPLICIT_DT_FRACTION`` and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` x the limit.
     client, batch :
         A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
         the same numbers as without (per-trajectory streams).
@@ -114,8 +122,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     x, q = state_of_solution(model, sol)
     lim = model.stability_limit_ns()
     say(f"BVP {loop}: {ref['energy_kT']:.3f} kT; discrete rod N = {model.n_segments}, stability limit {lim:.3g} ns")
-    relax = simulate(model, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * lim, record_every=1000, start=(x, q),
-                     noise=False)
+    implicit = integrator == "implicit"
+    relax_dt = (RELAX_IMPLICIT_DT_FRACTION if implicit else 0.5) * lim
+    relax_ns = v.positive("relax_ns", relax_ns, "ns")
+    relax = simulate(model, relax_ns, dt_ns=relax_dt, record_every=max(1, min(1000, int(relax_ns / relax_dt) // 10)),
+                     start=(x, q), noise=False, integrator=integrator)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
     dh = relax.electrostatic_energy_pN_nm
     e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
@@ -133,9 +144,10 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
         return out, None
-    dt = DEFAULT_LOOP_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    frac = DEFAULT_IMPLICIT_DT_FRACTION if implicit else DEFAULT_LOOP_DT_FRACTION
+    dt = frac * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
-    kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads)
+    kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads, integrator=integrator)
     start = (relax.last_positions[0], relax.last_frames[0])
     if chunk_ns is None and resume is None:
         res = simulate_ensemble(model, v.positive("duration_ns", duration_ns, "ns"), start=start, client=client,
@@ -159,7 +171,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         out.update({"energy_electrostatic_mean_kT": edh_e.value, "energy_electrostatic_stderr_kT": edh_e.stderr,
                     "energy_total_above_minimum_kT": tot_e.value, "energy_total_above_minimum_stderr_kT": tot_e.stderr})
     out.update({
-        "dt_ns": dt, "stability_limit_ns": lim, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
+        "dt_ns": dt, "stability_limit_ns": lim, "integrator": integrator, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
         "trajectories": m, "energy_elastic_mean_kT": e_min + ee.value, "energy_elastic_stderr_kT": ee.stderr,
         "energy_above_minimum_kT": ee.value, "energy_above_minimum_stderr_kT": ee.stderr,
         "degrees_of_freedom": dof, "energy_above_minimum_harmonic_kT": dof / 2.0,

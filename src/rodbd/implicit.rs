@@ -1,0 +1,666 @@
+//! The large-time-step integrator of the Brownian rod: the constrained implicit midpoint (theta = 1/2) in the
+//! elastic and Fixman forces, solved by a fixed-point iteration preconditioned with a banded quadratic
+//! surrogate of the stiff modes; noise, electrostatics, end loads and the Ito drift explicit.
+//!
+//! The step (h = dt, Xi the node friction tensors at the start, C the bond rows u_j (e_{j+1} - e_j) at the
+//! start, g_j = |b_j|^2 - ds^2, "mid" the state half-way: nodes x + dx/2, frames transported onto the
+//! midpoint bonds and spun by dphi/2):
+//!     Xi dx = h F(mid) + h F_expl + sqrt(2 kT h) Xi^(1/2) z - C^T mu,   g(x + dx) = 0,
+//!     Lambda dphi = h tau(mid).d3(mid) + sqrt(2 kT h Lambda) z',
+//! F the elastic + Fixman node forces, tau the elastic spin torque. For a quadratic energy theta = 1/2 keeps
+//! the exact stationary variance kT/k for every dt, so the stiff bending and twist modes keep equipartition
+//! far above their explicit limit; the constraint force acts through the bare friction as in the explicit
+//! scheme (whose Fixman metric then applies). Held at the start of the step, the Fixman force biased bending by
+//! +35 % at 30 x the limit (its stiffness k enters the stiff modes' variance as 1/(1 - h k / (2 xi))): hence it
+//! is iterated with the elastic force.
+//!
+//! Solver: the surrogate E_S = sum_k (x_{k+1} - 2 x_k + x_{k-1})^T S_k (...) / (2 ds^3), S_k = A2 e1 e1 +
+//! A1 e2 e2 + (A1 + A2)/2 t t in the joint's mid frame (for A1 = A2, A (1 - cos theta)/ds exactly), a clamp's
+//! half joint 2 S / ds^3 on its neighbour node, and the twist C/ds per joint (2 C/ds to a clamp) give the
+//! matrices Xi + h/2 K and Lambda + h/2 K_s, factored once per step. Each iteration puts (h/2) K times the last
+//! increment on the right-hand side with the midpoint forces, so a converged iterate solves the midpoint
+//! equations above exactly (the surrogate only sets the rate, ~its relative error in the stiff modes);
+//! Anderson mixing accelerates it. Node unknowns and bond multipliers are interleaved (node k at 4k..4k+2,
+//! bond j at 4j + 7, after both its nodes): the KKT matrix [[Xi + h/2 K, C^T], [C, 0]] is symmetric with
+//! bandwidth 10, and in that order its leading minors are nonsingular (positive definite node blocks, the
+//! bond rows of the eliminated nodes independent), so a banded LDL^T without pivoting factors it in O(N).
+//! The bond lengths are met exactly (|g|/ds^2 < 1e-12) by the |delta b|^2 term of the constraint, iterated
+//! with the rest and finished by sweeps with the one factorisation. A step whose iteration diverges or does
+//! not converge is redone as substeps (the explicit step's fallback). Fresh noise each step (no
+//! Leimkuhler-Matthews averaging: the Gaussian argument needs independent increments).
+
+use super::constraints::{add_metric, Mobility};
+use super::integrator::{forces, run_with, Run, StepError, Workspace, SUBSTEPS};
+use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
+use crate::rng::Stream;
+
+/// Half bandwidth of the interleaved KKT matrix.
+const BW: usize = 10;
+
+/// Scratch of the implicit step: the banded matrix (row i holds A[i][i - d] at i * (BW + 1) + d), the
+/// right-hand sides, the iterates, the surrogate's joint stiffnesses and the midpoint state.
+pub(super) struct Implicit {
+    band: Vec<f64>,
+    rhs: Vec<f64>,
+    sol: Vec<f64>,
+    /// Node part of the right-hand side that stays fixed over the iterations (h F_other + noise).
+    fixed: Vec<V3>,
+    /// Elastic node forces and torques at the start of the step and at the current midpoint.
+    f0: Vec<V3>,
+    t0: Vec<V3>,
+    fm: Vec<V3>,
+    tm: Vec<V3>,
+    de: Vec<V3>,
+    qm: Vec<Quat>,
+    dx: Vec<V3>,
+    dphi: Vec<f64>,
+    /// Surrogate bending stiffness per joint (1..N-1) and of the two half joints.
+    sj: Vec<[[f64; 3]; 3]>,
+    sc: [[[f64; 3]; 3]; 2],
+    sd: Vec<f64>,
+    so: Vec<f64>,
+    sr: Vec<f64>,
+    st: Vec<f64>,
+    /// Midpoint bonds and their mobility (the Fixman force at the midpoint).
+    um: Vec<V3>,
+    mm: Mobility,
+    aa: Anderson,
+    /// Iterations of the last (sub)step (diagnostics).
+    pub iterations: usize,
+}
+
+/// Memory of the Anderson acceleration of the fixed-point iteration.
+const AA_M: usize = 4;
+
+/// Anderson mixing (type II, memory `AA_M`): from the values g = G(v) and residuals f = G(v) - v of the
+/// iterates, the next iterate g - dG gamma with gamma the least-squares fit of f by the residual differences
+/// dF. Cuts the iterations of the midpoint solve about twofold (the map is nearly linear, contraction ~0.3).
+struct Anderson {
+    g: Vec<f64>,
+    f: Vec<f64>,
+    out: Vec<f64>,
+    gp: Vec<f64>,
+    fp: Vec<f64>,
+    dg: Vec<Vec<f64>>,
+    df: Vec<Vec<f64>>,
+    count: usize,
+}
+
+impl Anderson {
+    fn new(nv: usize) -> Self {
+        let z = || vec![0.0; nv];
+        Anderson { g: z(), f: z(), out: z(), gp: z(), fp: z(), dg: (0..AA_M).map(|_| z()).collect(),
+                   df: (0..AA_M).map(|_| z()).collect(), count: 0 }
+    }
+
+    fn reset(&mut self) {
+        self.count = 0;
+    }
+
+    fn mix(&mut self) {
+        let nv = self.g.len();
+        if self.count > 0 {
+            let slot = (self.count - 1) % AA_M;
+            for i in 0..nv {
+                self.df[slot][i] = self.f[i] - self.fp[i];
+                self.dg[slot][i] = self.g[i] - self.gp[i];
+            }
+        }
+        self.fp.copy_from_slice(&self.f);
+        self.gp.copy_from_slice(&self.g);
+        let mk = self.count.min(AA_M);
+        self.count += 1;
+        self.out.copy_from_slice(&self.g);
+        if mk == 0 {
+            return;
+        }
+        // normal equations (dF^T dF + eps) gamma = dF^T f, solved by Gaussian elimination (mk <= AA_M)
+        let mut a = [[0.0; AA_M + 1]; AA_M];
+        for r in 0..mk {
+            for c in 0..mk {
+                a[r][c] = self.df[r].iter().zip(&self.df[c]).map(|(x, y)| x * y).sum();
+            }
+            a[r][mk] = self.df[r].iter().zip(&self.f).map(|(x, y)| x * y).sum();
+        }
+        let tr: f64 = (0..mk).map(|r| a[r][r]).sum();
+        if !(tr > 0.0) {
+            return;
+        }
+        for r in 0..mk {
+            a[r][r] += 1e-12 * tr;
+        }
+        for c in 0..mk {
+            let piv = a[c][c];
+            for r in c + 1..mk {
+                let l = a[r][c] / piv;
+                for k in c..=mk {
+                    a[r][k] -= l * a[c][k];
+                }
+            }
+        }
+        let mut gam = [0.0; AA_M];
+        for r in (0..mk).rev() {
+            let s: f64 = (r + 1..mk).map(|k| a[r][k] * gam[k]).sum();
+            gam[r] = (a[r][mk] - s) / a[r][r];
+        }
+        if gam.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        for (slot, g) in gam.iter().enumerate().take(mk) {
+            for i in 0..nv {
+                self.out[i] -= g * self.dg[slot][i];
+            }
+        }
+    }
+}
+
+impl Implicit {
+    pub(super) fn new(p: &RodParams) -> Self {
+        let n = p.n_segments;
+        let m = 4 * (n + 1);
+        let v3 = |k: usize| vec![[0.0; 3]; k];
+        Implicit { band: vec![0.0; m * (BW + 1)], rhs: vec![0.0; m], sol: vec![0.0; m], fixed: v3(n + 1), f0: v3(n + 1),
+                   t0: v3(n), fm: v3(n + 1), tm: v3(n), de: v3(n), qm: vec![[1.0, 0.0, 0.0, 0.0]; n], dx: v3(n + 1),
+                   dphi: vec![0.0; n], sj: vec![[[0.0; 3]; 3]; n], sc: [[[0.0; 3]; 3]; 2], sd: vec![0.0; n],
+                   so: vec![0.0; n], sr: vec![0.0; n], st: vec![0.0; n], um: v3(n), mm: Mobility::new(p), aa: Anderson::new(4 * n + 3), iterations: 0 }
+    }
+
+    #[inline]
+    fn add(&mut self, i: usize, j: usize, v: f64) {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        debug_assert!(i - j <= BW);
+        self.band[i * (BW + 1) + (i - j)] += v;
+    }
+}
+
+/// In-place LDL^T of the symmetric band matrix (unit L below the diagonal, D on it); Err(row) on a pivot of the
+/// wrong sign or non-finite (positive expected at node rows, negative at multiplier rows).
+fn ldl(a: &mut [f64], m: usize) -> Result<(), usize> {
+    let w = BW + 1;
+    let mut tmp = [0.0; BW];
+    for i in 0..m {
+        let lo = i.saturating_sub(BW);
+        for j in lo..i {
+            let mut s = a[i * w + (i - j)];
+            for k in lo.max(j.saturating_sub(BW))..j {
+                s -= tmp[k - lo] * a[j * w + (j - k)];
+            }
+            // tmp holds L[i][k] D[k] for k < j; L[i][j] = s / D[j]
+            tmp[j - lo] = s;
+            a[i * w + (i - j)] = s / a[j * w];
+        }
+        let mut d = a[i * w];
+        for k in lo..i {
+            d -= tmp[k - lo] * a[i * w + (i - k)];
+        }
+        let want_neg = i % 4 == 3 && i >= 7;
+        if !d.is_finite() || d == 0.0 || (d < 0.0) != want_neg {
+            return Err(i);
+        }
+        a[i * w] = d;
+    }
+    Ok(())
+}
+
+/// Solves L D L^T x = b in place.
+fn ldl_solve(a: &[f64], m: usize, b: &mut [f64]) {
+    let w = BW + 1;
+    for i in 0..m {
+        let lo = i.saturating_sub(BW);
+        let mut s = b[i];
+        for k in lo..i {
+            s -= a[i * w + (i - k)] * b[k];
+        }
+        b[i] = s;
+    }
+    for i in 0..m {
+        b[i] /= a[i * w];
+    }
+    for i in (0..m).rev() {
+        let hi = (i + BW).min(m - 1);
+        let mut s = b[i];
+        for r in i + 1..=hi {
+            s -= a[r * w + (r - i)] * b[r];
+        }
+        b[i] = s;
+    }
+}
+
+/// Mid frame of two frames (the half-way rotation: the normalised sum of sign-aligned quaternions).
+fn mid(qa: &Quat, qb: &Quat) -> [V3; 3] {
+    let s = if dot4(qa, qb) < 0.0 { -1.0 } else { 1.0 };
+    frame(&qnormalize(&std::array::from_fn(|c| qa[c] + s * qb[c])))
+}
+
+#[inline]
+fn dot4(a: &Quat, b: &Quat) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+}
+
+/// Bending surrogate stiffness S (pN nm^2) of a joint with mid frame fr.
+fn stiffness(p: &RodParams, fr: &[V3; 3]) -> [[f64; 3]; 3] {
+    let (a1, a2) = (p.k[0], p.k[1]);
+    let at = 0.5 * (a1 + a2);
+    std::array::from_fn(|r| std::array::from_fn(|c| a2 * fr[0][r] * fr[0][c] + a1 * fr[1][r] * fr[1][c] + at * fr[2][r] * fr[2][c]))
+}
+
+/// Adds w_a w_b c S to the node blocks (a, b) of the nodes `nodes` (free ones only).
+fn add_joint(im: &mut Implicit, free: &[bool], nodes: &[usize], w: &[f64], c: f64, s: &[[f64; 3]; 3]) {
+    for (ia, &ka) in nodes.iter().enumerate() {
+        for (ib, &kb) in nodes.iter().enumerate() {
+            if kb > ka || !free[ka] || !free[kb] {
+                continue;
+            }
+            let f = c * w[ia] * w[ib];
+            for r in 0..3 {
+                for cc in 0..3 {
+                    if ka == kb && cc > r {
+                        continue;
+                    }
+                    im.add(4 * ka + r, 4 * kb + cc, f * s[r][cc]);
+                }
+            }
+        }
+    }
+}
+
+/// Maximum fixed-point iterations of one (sub)step and their tolerances: the change of the node (spin)
+/// increments relative to ds (1 rad), then the relative bond-length residual (the explicit projection's).
+const MAX_ITER: usize = 60;
+const TOL_DX: f64 = 1e-7;
+const TOL_BOND: f64 = 1e-12;
+
+#[inline]
+fn matvec(s: &[[f64; 3]; 3], v: &V3) -> V3 {
+    std::array::from_fn(|r| s[r][0] * v[0] + s[r][1] * v[1] + s[r][2] * v[2])
+}
+
+/// Adds (h/2) K dx (the surrogate's Hessian times the node increments; `c3` = h / (2 ds^3)) to the node
+/// right-hand sides.
+fn add_kdx(im: &mut Implicit, free: &[bool], n: usize, c3: f64, clamp: [bool; 2]) {
+    for k in 1..n {
+        let v: V3 = std::array::from_fn(|c| im.dx[k - 1][c] - 2.0 * im.dx[k][c] + im.dx[k + 1][c]);
+        let w = matvec(&im.sj[k], &v);
+        for (node, wt) in [(k - 1, 1.0), (k, -2.0), (k + 1, 1.0)] {
+            if free[node] {
+                for c in 0..3 {
+                    im.rhs[4 * node + c] += c3 * wt * w[c];
+                }
+            }
+        }
+    }
+    for (end, node) in [(0usize, 1usize), (1, n - 1)] {
+        if clamp[end] && free[node] {
+            let w = matvec(&im.sc[end], &im.dx[node]);
+            for c in 0..3 {
+                im.rhs[4 * node + c] += 2.0 * c3 * w[c];
+            }
+        }
+    }
+}
+
+/// A fraction `frac` of a step with the forces in ws (at the start) and the noise ws.z (standard normal,
+/// nodes) and ws.sn (spin displacements of the full step): the constrained implicit midpoint
+///     Xi dx = h F_el(mid) + h F_other + noise - C^T mu,  g(x + dx) = 0,
+///     Lambda dphi = h tau_el(mid).d3(mid) + h tau_other.d3 + Lambda noise,
+/// solved by fixed-point iteration preconditioned with the factored surrogate (Xi + h/2 K, Lambda + h/2 K_s):
+/// each iteration adds (h/2) K times the previous increment to the right-hand side, so a converged iterate
+/// solves the midpoint equations with the bare friction (the surrogate only sets the convergence rate, about
+/// its relative error in the stiff modes). mid: nodes x + dx/2, frames transported onto the midpoint bonds and
+/// spun by dphi/2. Electrostatics, Fixman metric, end loads and the Ito drift stay at the start (explicit).
+fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+           -> Result<(), StepError> {
+    let n = p.n_segments;
+    let m = 4 * (n + 1);
+    let h = frac * p.dt;
+    let sig = frac * (2.0 * p.kt * p.dt).sqrt();
+    let (xpar, xperp) = (p.xi_par, p.xi_perp);
+    let (spar, sperp) = (xpar.sqrt(), xperp.sqrt());
+    let clamp = [p.clamp[0].is_some(), p.clamp[1].is_some()];
+    im.band.iter_mut().for_each(|v| *v = 0.0);
+    let free = ws.mob.free.clone();
+    // elastic parts at the start (the rest of ws.f / ws.tau is held over the step)
+    let mut ct = [[0.0; 3]; 2];
+    super::elastic(p, q, &mut im.t0, &mut im.f0, &mut im.de, &mut ct);
+    let metric = p.metric && p.kt > 0.0 && !ws.taut;
+    if metric {
+        // the Fixman force is iterated with the elastic one (held explicit, its stiffness biases the stiff
+        // modes' variance by 1/(1 - h k/(2 xi)), measured: +35 % at 30 x the explicit limit, 1 bp)
+        add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut im.f0);
+    }
+    // node blocks: Xi_k (identity at fixed nodes, whose dx is 0), the dummy row 3
+    for k in 0..=n {
+        if !free[k] {
+            for r in 0..3 {
+                im.add(4 * k + r, 4 * k + r, 1.0);
+            }
+            im.fixed[k] = [0.0; 3];
+            continue;
+        }
+        let t = ws.mob.t[k];
+        let dv = ws.mob.ito_drift(k, &ws.u);
+        let tz = dot(&t, &ws.z[k]);
+        let td = dot(&t, &dv);
+        for r in 0..3 {
+            let fz = sperp * ws.z[k][r] + (spar - sperp) * tz * t[r];
+            // the Ito drift kT div M of the explicit step as a force Xi kT div M
+            let fi = p.kt * (xperp * dv[r] + (xpar - xperp) * td * t[r]);
+            im.fixed[k][r] = h * (ws.f[k][r] - im.f0[k][r] + fi) + sig * fz;
+            for c in 0..=r {
+                im.add(4 * k + r, 4 * k + c, (xpar - xperp) * t[r] * t[c] + if r == c { xperp } else { 0.0 });
+            }
+        }
+    }
+    im.add(3, 3, 1.0);
+    // bending surrogate
+    let c3 = 0.5 * h / p.ds.powi(3);
+    for k in 1..n {
+        im.sj[k] = stiffness(p, &mid(&q[k - 1], &q[k]));
+        let sk = im.sj[k];
+        add_joint(im, &free, &[k - 1, k, k + 1], &[1.0, -2.0, 1.0], c3, &sk);
+    }
+    if let Some(qc) = &p.clamp[0] {
+        im.sc[0] = stiffness(p, &mid(qc, &q[0]));
+        let sk = im.sc[0];
+        add_joint(im, &free, &[1], &[1.0], 2.0 * c3, &sk);
+    }
+    if let Some(qc) = &p.clamp[1] {
+        im.sc[1] = stiffness(p, &mid(&q[n - 1], qc));
+        let sk = im.sc[1];
+        add_joint(im, &free, &[n - 1], &[1.0], 2.0 * c3, &sk);
+    }
+    // bond rows (the multiplier of bond j after node j + 1); a bond with both nodes fixed gets mu = 0
+    for j in 0..n {
+        let r = 4 * j + 7;
+        if !free[j] && !free[j + 1] {
+            im.add(r, r, -1.0);
+            continue;
+        }
+        for c in 0..3 {
+            if free[j + 1] {
+                im.add(r, 4 * (j + 1) + c, ws.u[j][c]);
+            }
+            if free[j] {
+                im.add(r, 4 * j + c, -ws.u[j][c]);
+            }
+        }
+    }
+    ldl(&mut im.band, m).map_err(|_| StepError::NonFinite { step: s })?;
+    // spin surrogate (Lambda + h/2 K_s): twist C/ds per joint, 2 C/ds to a clamp
+    let lam = p.spin_friction;
+    let cs = 0.5 * h * p.k[2] / p.ds;
+    for j in 0..n {
+        im.sd[j] = lam + if j + 1 < n { cs } else { 0.0 } + if j > 0 { cs } else { 0.0 };
+        im.so[j] = if j + 1 < n { -cs } else { 0.0 };
+    }
+    if clamp[0] {
+        im.sd[0] += 2.0 * cs;
+    }
+    if clamp[1] {
+        im.sd[n - 1] += 2.0 * cs;
+    }
+    let b2 = p.ds * p.ds;
+    im.dx.iter_mut().for_each(|v| *v = [0.0; 3]);
+    im.dphi.iter_mut().for_each(|v| *v = 0.0);
+    im.fm.copy_from_slice(&im.f0);
+    im.tm.copy_from_slice(&im.t0);
+    im.qm.copy_from_slice(q);
+    im.aa.reset();
+    let (mut resid, mut change) = (f64::INFINITY, f64::INFINITY);
+    let mut converged = false;
+    for it in 0..MAX_ITER {
+        for k in 0..=n {
+            for c in 0..3 {
+                im.rhs[4 * k + c] = if free[k] { im.fixed[k][c] + h * im.fm[k][c] } else { 0.0 };
+            }
+        }
+        im.rhs[3] = 0.0;
+        add_kdx(im, &free, n, c3, clamp);
+        for j in 0..n {
+            let d: V3 = std::array::from_fn(|c| im.dx[j + 1][c] - im.dx[j][c]);
+            im.rhs[4 * j + 7] = 0.5 * (b2 - dot(&ws.u[j], &ws.u[j]) - dot(&d, &d));
+        }
+        im.sol.copy_from_slice(&im.rhs);
+        ldl_solve(&im.band, m, &mut im.sol);
+        // spins: rhs h tau.d3 (elastic at mid, the rest at the start) + noise + (h/2) K_s dphi
+        for j in 0..n {
+            let ks = |i: usize| im.dphi[i];
+            let mut kd = 0.0;
+            if j + 1 < n {
+                kd += cs * (ks(j) - ks(j + 1));
+            }
+            if j > 0 {
+                kd += cs * (ks(j) - ks(j - 1));
+            }
+            if (j == 0 && clamp[0]) || (j == n - 1 && clamp[1]) {
+                kd += 2.0 * cs * ks(j);
+            }
+            let other: V3 = std::array::from_fn(|c| ws.tau[j][c] - im.t0[j][c]);
+            im.sr[j] = h * (dot(&im.tm[j], &d3(&im.qm[j])) + dot(&other, &d3(&q[j]))) + lam * frac * ws.sn[j] + kd;
+        }
+        tridiag(&im.sd, &im.so, &mut im.sr, &mut im.st);
+        // the map's value G (nodes in units of ds, spins in rad) and Anderson mixing of the last iterates
+        let off = 3 * (n + 1);
+        for k in 0..=n {
+            for c in 0..3 {
+                im.aa.g[3 * k + c] = im.sol[4 * k + c] / p.ds;
+                im.aa.f[3 * k + c] = (im.sol[4 * k + c] - im.dx[k][c]) / p.ds;
+            }
+        }
+        for j in 0..n {
+            im.aa.g[off + j] = im.sr[j];
+            im.aa.f[off + j] = im.sr[j] - im.dphi[j];
+        }
+        change = im.aa.f.iter().fold(0.0, |a: f64, v| a.max(v.abs()));
+        im.aa.mix();
+        for k in 0..=n {
+            im.dx[k] = std::array::from_fn(|c| im.aa.out[3 * k + c] * p.ds);
+        }
+        im.dphi.copy_from_slice(&im.aa.out[off..]);
+        resid = 0.0;
+        for j in 0..n {
+            let b: V3 = std::array::from_fn(|c| ws.u[j][c] + im.dx[j + 1][c] - im.dx[j][c]);
+            resid = resid.max((dot(&b, &b) - b2).abs() / b2);
+        }
+        im.iterations = it + 1;
+        if !(resid.is_finite() && change.is_finite()) || change > 1.0 {
+            // diverging (a kick too large for the surrogate's preconditioning): the caller's substeps
+            return Err(StepError::Constraint { step: s, residual: f64::INFINITY });
+        }
+        if change < TOL_DX {
+            // the midpoint forces have converged; finish the bond lengths by sweeps with the node right-hand
+            // side held (each a banded solve, contraction ~ |delta b| / ds)
+            for _ in 0..50 {
+                if resid < TOL_BOND {
+                    converged = true;
+                    break;
+                }
+                for j in 0..n {
+                    let d: V3 = std::array::from_fn(|c| im.dx[j + 1][c] - im.dx[j][c]);
+                    im.rhs[4 * j + 7] = 0.5 * (b2 - dot(&ws.u[j], &ws.u[j]) - dot(&d, &d));
+                }
+                im.sol.copy_from_slice(&im.rhs);
+                ldl_solve(&im.band, m, &mut im.sol);
+                resid = 0.0;
+                for k in 0..=n {
+                    im.dx[k] = std::array::from_fn(|c| im.sol[4 * k + c]);
+                }
+                for j in 0..n {
+                    let b: V3 = std::array::from_fn(|c| ws.u[j][c] + im.dx[j + 1][c] - im.dx[j][c]);
+                    resid = resid.max((dot(&b, &b) - b2).abs() / b2);
+                }
+            }
+            break;
+        }
+        // the midpoint state of the new iterate and its elastic forces
+        for j in 0..n {
+            let mut t: V3 = std::array::from_fn(|c| ws.u[j][c] + 0.5 * (im.dx[j + 1][c] - im.dx[j][c]));
+            let l = dot(&t, &t).sqrt();
+            t.iter_mut().for_each(|v| *v /= l);
+            im.qm[j] = spin(&transport(&q[j], &t), 0.5 * im.dphi[j]);
+        }
+        let qm = std::mem::take(&mut im.qm);
+        super::elastic(p, &qm, &mut im.tm, &mut im.fm, &mut im.de, &mut ct);
+        im.qm = qm;
+        if metric {
+            for j in 0..n {
+                let d = d3(&im.qm[j]);
+                im.um[j] = std::array::from_fn(|c| p.ds * d[c]);
+            }
+            im.mm.update(&im.um);
+            add_metric(&im.mm, &mut ws.sc, &im.um, p.kt, &mut im.fm);
+        }
+    }
+    if !converged {
+        return Err(StepError::Constraint { step: s, residual: resid.max(change) });
+    }
+    // loads on the clamps as in the explicit step: the force on the fixed node (elastic at the midpoint) plus
+    // the bond tension
+    let mu = |j: usize| im.sol[4 * j + 7];
+    for (end, node, bond, sign) in [(0usize, 0usize, 0usize, 1.0), (1, n, n - 1, -1.0)] {
+        if clamp[end] {
+            for a in 0..3 {
+                let fel = ws.f[node][a] - im.f0[node][a] + im.fm[node][a];
+                ws.hand_f[end][a] += frac * (fel + sign * mu(bond) * ws.u[bond][a] / h);
+                ws.hand_t[end][a] += frac * ct[end][a];
+            }
+        }
+    }
+    ws.hand_w += frac;
+    for k in 0..=n {
+        if free[k] {
+            for c in 0..3 {
+                x[k][c] += im.dx[k][c];
+            }
+        }
+    }
+    let mut worst: f64 = 0.0;
+    let mut bad = 0;
+    for j in 0..n {
+        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) / p.ds);
+        q[j] = spin(&transport(&q[j], &t), im.dphi[j]);
+        let dd = d3(&q[j]);
+        let c = super::cross(&dd, &t);
+        let r = dot(&c, &c).sqrt().max((dot(&dd, &t) - 1.0).abs());
+        if !(r <= worst) {
+            worst = r;
+            bad = j;
+        }
+    }
+    if !worst.is_finite() {
+        return Err(StepError::NonFinite { step: s });
+    }
+    if worst > 1e-9 {
+        return Err(StepError::Frame { step: s, segment: bad, residual: worst });
+    }
+    Ok(())
+}
+
+/// Symmetric tridiagonal solve (diagonal d, off-diagonal o[j] = A[j][j+1]) of r in place; tmp scratch.
+fn tridiag(d: &[f64], o: &[f64], r: &mut [f64], tmp: &mut [f64]) {
+    let n = d.len();
+    let mut piv = d[0];
+    r[0] /= piv;
+    for i in 1..n {
+        tmp[i - 1] = o[i - 1] / piv;
+        piv = d[i] - o[i - 1] * tmp[i - 1];
+        r[i] = (r[i] - o[i - 1] * r[i - 1]) / piv;
+    }
+    for i in (0..n - 1).rev() {
+        r[i] -= tmp[i] * r[i + 1];
+    }
+}
+
+/// One implicit step (see the module notes); the fallback of `integrator::step` (substeps with the step's
+/// noise held) when the constraint sweeps do not converge.
+fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64)
+        -> Result<(f64, bool), StepError> {
+    let n = p.n_segments;
+    let e = forces(p, ws, x, q);
+    if !e.is_finite() {
+        return Err(StepError::NonFinite { step: s });
+    }
+    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    for k in 0..=n {
+        for a in 0..3 {
+            ws.z[k][a] = if p.kt > 0.0 { rng.normal() } else { 0.0 };
+        }
+    }
+    for j in 0..n {
+        ws.sn[j] = if p.kt > 0.0 { sig_s * rng.normal() } else { 0.0 };
+    }
+    ws.x0.copy_from_slice(x);
+    let q0 = q.to_vec();
+    match advance(p, ws, im, x, q, 1.0, s) {
+        Ok(()) => Ok((e, false)),
+        Err(StepError::Constraint { .. }) => {
+            x.copy_from_slice(&ws.x0);
+            q.copy_from_slice(&q0);
+            for _ in 0..SUBSTEPS {
+                forces(p, ws, x, q);
+                advance(p, ws, im, x, q, 1.0 / SUBSTEPS as f64, s)?;
+            }
+            Ok((e, true))
+        }
+        Err(err) => Err(err),
+    }
+}
+
+/// `integrator::run` with the implicit step (open rods: free or clamped ends; no ring).
+#[allow(clippy::too_many_arguments)]
+pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64)
+           -> Result<Run, StepError> {
+    assert!(!p.ring, "the implicit integrator has no ring");
+    let mut im = Implicit::new(p);
+    run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, x, q, rng, s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The banded LDL^T of a symmetric KKT-patterned matrix (positive node blocks, zero multiplier diagonals
+    /// coupled to their neighbouring nodes, couplings up to BW apart) solves like a dense elimination.
+    #[test]
+    fn band_ldl_solves_a_kkt_patterned_system() {
+        let nn = 6; // nodes
+        let m = 4 * nn;
+        let mut dense = vec![vec![0.0; m]; m];
+        let p = RodParams { n_segments: nn - 1, ds: 1.0, k: [1.0; 3], kappa0: vec![[0.0; 3]; nn - 2], kt: 1.0, xi_par: 1.0,
+                            xi_perp: 1.0, spin_friction: 1.0, dt: 1.0, metric: true, clamp: [None, None], ring: false,
+                            end_force: [0.0; 3], end_torque: [0.0; 3], elec: None };
+        let mut im = Implicit::new(&p);
+        let mut rng = Stream::new(3, 1, 0);
+        let put = |im: &mut Implicit, d: &mut Vec<Vec<f64>>, i: usize, j: usize, v: f64| {
+            im.add(i, j, v);
+            d[i][j] += v;
+            if i != j {
+                d[j][i] += v;
+            }
+        };
+        put(&mut im, &mut dense, 3, 3, 1.0);
+        for k in 0..nn {
+            for r in 0..3 {
+                put(&mut im, &mut dense, 4 * k + r, 4 * k + r, 2.0 + rng.uniform());
+                if k + 2 < nn {
+                    put(&mut im, &mut dense, 4 * (k + 2) + r, 4 * k + r, 0.2 * (rng.uniform() - 0.5));
+                }
+                if k + 1 < nn {
+                    put(&mut im, &mut dense, 4 * (k + 1) + r, 4 * k + r, 0.3 * (rng.uniform() - 0.5));
+                    // bond k: rows 4k + 7 coupled to nodes k and k + 1
+                    let u = rng.uniform() - 0.3;
+                    put(&mut im, &mut dense, 4 * k + 7, 4 * (k + 1) + r, u);
+                    put(&mut im, &mut dense, 4 * k + 7, 4 * k + r, -u);
+                }
+            }
+        }
+        let b: Vec<f64> = (0..m).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut x = b.clone();
+        ldl(&mut im.band, m).expect("factorisable");
+        ldl_solve(&im.band, m, &mut x);
+        for i in 0..m {
+            let r: f64 = (0..m).map(|j| dense[i][j] * x[j]).sum::<f64>() - b[i];
+            assert!(r.abs() < 1e-12, "row {i}: residual {r}");
+        }
+    }
+}
