@@ -6,7 +6,9 @@ Every number is measured on one thread in this run. PyElastica integrates a diff
 extensible and shearable Cosserat rod with a linear damper); each program runs at the largest time step it
 is stable at for the same rod (DNA stiffness, 30 elements of 3.4 nm): dnarod at its explicit Brownian limit
 x 0.5 (noise off, the relaxation that is comparable), PyElastica at the step found by halving from 0.1 ns
-until a damped run of 200 steps from a small random velocity stays finite and bounded.
+until a damped run of 200 steps from a small random velocity stays finite and bounded. The implicit
+integrator is for fine segments (1-2 bp; at 10 bp its iteration does not converge): its rows are the lac loop
+at 1 bp beside the explicit one of the same run, and its cost per step vs N at 1 bp.
 """
 
 from __future__ import annotations
@@ -84,6 +86,51 @@ def _lac_row(quick: bool) -> dict:
             "note": f"explicit step dt = {dt:.2e} ns ({DEFAULT_LOOP_DT_FRACTION} x limit), {1e6 * w / steps:.1f} us/step"}
 
 
+def _lac_implicit_rows(quick: bool, explicit: dict) -> list[dict]:
+    """The lac loop at 1 bp with the implicit integrator at its default step (thermal, 298 K, from the BVP
+    state), beside the explicit row of the same run."""
+    from dnarod.rodbd.dynamics import DEFAULT_IMPLICIT_DT_FRACTION
+    from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
+
+    sol = lac_solution("U", 1.0)
+    model = model_of_solution(sol, 1)
+    x, q = state_of_solution(model, sol)
+    dt = DEFAULT_IMPLICIT_DT_FRACTION * model.stability_limit_ns()
+    steps = 500 if quick else 5000
+    t = time.perf_counter()
+    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1, integrator="implicit")
+    w = time.perf_counter() - t
+    ns_per_s = steps * dt / w
+    goal = 1e4 / 60.0
+    return [{"name": "76-bp lac loop at 1 bp, 298 K, implicit", "unit": "simulated ns per wall s", "baseline": goal,
+             "value": ns_per_s, "ratio": ns_per_s / goal, "goal": ">= 1 (10 us in < 1 min)",
+             "note": f"implicit dt = {dt:.2e} ns ({DEFAULT_IMPLICIT_DT_FRACTION:g} x limit), {1e6 * w / steps:.0f} us/step"},
+            {"name": "lac loop at 1 bp: implicit / explicit simulated time per wall s", "unit": "ratio",
+             "baseline": explicit["value"], "value": ns_per_s, "ratio": ns_per_s / explicit["value"],
+             "note": "same run, each at its default step"}]
+
+
+def _implicit_cost_rows(quick: bool) -> list[dict]:
+    """Cost per implicit step vs N (1-bp segments, thermal, default step): O(N) expected (banded solve)."""
+    from dnarod.rodbd.dynamics import DEFAULT_IMPLICIT_DT_FRACTION
+
+    rows, per = [], {}
+    for n in (30, 300) if quick else (30, 100, 300, 1000, 3000):
+        model = RodModel(n_segments=n, ds_nm=0.34)
+        x0, q0 = equilibrium_states(model, 1, seed=1)
+        dt = DEFAULT_IMPLICIT_DT_FRACTION * model.stability_limit_ns()
+        steps = max(20, int((2e4 if quick else 1e5) / n))
+        t = time.perf_counter()
+        simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1,
+                 integrator="implicit")
+        per[n] = 1e6 * (time.perf_counter() - t) / steps
+        n0 = min(per)
+        rows.append({"name": f"rod BD implicit cost per step, 1 bp, N = {n}", "unit": "us/step",
+                     "baseline": per[n0] * n / n0, "value": per[n], "ratio": per[n0] * n / n0 / per[n],
+                     "note": "baseline: linear extrapolation from the smallest N (ratio 1 = O(N))"})
+    return rows
+
+
 def _elastica_rows(quick: bool) -> list[dict]:
     try:
         import elastica as ea
@@ -132,4 +179,6 @@ def _elastica_rows(quick: bool) -> list[dict]:
 
 
 def run(quick: bool) -> list[dict]:
-    return [*_cost_rows(quick), *_elec_rows(quick), _lac_row(quick), *_elastica_rows(quick)]
+    lac = _lac_row(quick)
+    return [*_cost_rows(quick), *_elec_rows(quick), lac, *_lac_implicit_rows(quick, lac), *_implicit_cost_rows(quick),
+            *_elastica_rows(quick)]

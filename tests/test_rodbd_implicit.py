@@ -6,7 +6,10 @@ relaxed energy and thermal energy against the explicit integrator and the harmon
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -101,3 +104,72 @@ def test_implicit_equipartition_far_above_the_explicit_limit(mu):
     mean, se = d2.mean(0), d2.std(0, ddof=1) / math.sqrt(m)
     assert np.all(se / exact < 0.016), se / exact
     assert np.all(np.abs(mean - exact) < 4 * se), ((mean / exact).round(4), (se / exact).round(4))
+
+
+def test_implicit_stiff_rod_diffusion_spin_and_d1_rotation_at_a_large_step():
+    """The dynamics of the slow modes at a step far above the explicit limit: a nearly straight stiff rod
+    (20 segments of 1 bp, 6.8 nm, A = C = 20 x DNA, anisotropic drag) at dt = 5 ps (~3000 x its explicit limit,
+    all internal modes in the implicit regime): the node centre moves along the axis with kT / ((N + 1)
+    xi_par) and across it with kT / ((N + 1) xi_perp), the collective spin diffuses with kT / (lambda_3 L), and
+    d1 decorrelates as a symmetric top, <d1(0).d1(t)> = exp(-(D_r + D_spin) t) with D_r from <d3(0).d3(t)> =
+    exp(-2 D_r t). Batch means over 16 trajectories of 60 ns, 4 sigma (the explicit test's checks; measured
+    D_par, D_perp, D_spin within 1-2 sigma)."""
+    model = RodModel(n_segments=20, ds_nm=0.34, A1_pN_nm2=20 * A, A2_pN_nm2=20 * A, C_pN_nm2=20 * A,
+                     kappa0_per_nm=(0.0, 0.0, 0.0))
+    m = 16
+    x0, q0 = equilibrium_states(model, m, seed=2)
+    dt, rec = 5e-3, 10
+    assert dt > 1000 * model.stability_limit_ns()
+    r = simulate(model, 60.0, dt_ns=dt, record_every=rec, trajectories=m, seed=8, start=(x0, q0), integrator="implicit")
+    t_rec = rec * dt
+    n1 = model.n_segments + 1
+    xi_par, xi_perp = model.bead_friction_par_perp
+    lag = int(round(2.0 / t_rec))
+    com = r.com_nm()
+    axis = r.positions[:, :, -1] - r.positions[:, :, 0]
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    d = com[:, lag:] - com[:, :-lag]
+    e0 = axis[:, :-lag]
+    dpar2 = np.sum(d * e0, -1) ** 2
+    dperp2 = np.sum(d * d, -1) - dpar2
+    t = lag * t_rec
+    for meas, expect in ((dpar2.mean(1) / (2 * t), model.kT / (n1 * xi_par)),
+                         (dperp2.mean(1) / (4 * t), model.kT / (n1 * xi_perp))):
+        se = meas.std(ddof=1) / math.sqrt(m)
+        assert abs(meas.mean() - expect) < 4 * se and se / expect < 0.06, (meas.mean() / expect, se / expect)
+    lag_s = int(round(1.0 / t_rec))
+    sp = r.spin_angle()
+    ds_ = ((sp[:, lag_s::lag_s] - sp[:, :-lag_s:lag_s]) ** 2).mean(axis=1) / (2 * lag_s * t_rec)
+    d_spin = model.kT / (model.lambda3 * model.length_nm)
+    se = ds_.std(ddof=1) / math.sqrt(m)
+    assert abs(ds_.mean() - d_spin) < 4 * se and se / d_spin < 0.08, (ds_.mean() / d_spin, se / d_spin)
+    R = quat_to_matrix(r.frames)
+    lag_r = int(round(10.0 / t_rec))
+    c = {}
+    for col in (0, 2):
+        u = R[..., :, col]
+        c[col] = np.sum(u[:, lag_r:] * u[:, :-lag_r], -1).mean(axis=(1, 2))
+    tr = lag_r * t_rec
+    d_r = -np.log(c[2].mean()) / (2 * tr)
+    pred = math.exp(-(d_r + d_spin) * tr)
+    se = c[0].std(ddof=1) / math.sqrt(m)
+    # measured 0.530(41) against 0.572: the 60-ns runs resolve a doubled spin noise (0.41) by ~3 sigma only
+    assert abs(c[0].mean() - pred) < 4 * se and d_spin * tr > 0.25 and se < 0.05, (c[0].mean(), pred, se)
+
+
+def test_rod_bd_cli_implicit_and_its_refusals(tmp_path):
+    """`dnarod rod bd --integrator implicit` at 1 bp runs at 30 x the explicit limit and its equipartition agrees
+    with the exact values; a ring or an unknown integrator is refused with a message."""
+    p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--length-bp", "16", "--segment-bp", "1",
+                        "--integrator", "implicit", "--duration-us", "0.002", "--trajectories", "8", "--seed", "3",
+                        "--record-every", "10", "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "o" / "rod_bd_summary.json").read_text())
+    assert s["integrator"] == "implicit" and s["dt_ns"] == pytest.approx(30 * s["stability_limit_ns"])
+    for e in s["equipartition"].values():
+        assert abs(e["measured"] - e["expected_exact"]) < 4 * e["stderr"]
+    for extra, msg in ((["--integrator", "rk4"], "must be explicit or implicit"),
+                       (["--bc", "ring", "--integrator", "implicit"], "open rods only")):
+        p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--length-bp", "120", "--duration-us", "0.01",
+                            "--out", str(tmp_path / "x"), *extra], capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2 and msg in p.stderr + p.stdout, (p.stdout, p.stderr)

@@ -147,7 +147,7 @@ def rod_bd_cmd(
         finally:
             if client is not None:
                 client.close()
-        s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean}
+        s = {**summary(res), "anisotropy": float(anisotropy), "bending_split": mean, "integrator": integrator}
         s["files"] = _outputs(res, out, "rod_bd", trajectory, rebuild_frame)
         if clamp is not None:
             z = res.positions[:, :, -1, 2]

@@ -1,0 +1,69 @@
+"""Time-step study of the implicit rod integrator (docs/rod_bd.md, "Implicit integrator"): bias of the
+per-joint equipartition (free rod, 1-bp segments, B-DNA twist, anisotropic drag, mu = 1 and 4) and of the
+clamped lac loop's mean elastic energy above its minimum against the harmonic (3 N - 3)/2 kT, as functions of
+dt / (explicit stability limit). Not part of the suite (minutes); prints one line per case.
+
+    PYTHONPATH=python python benchmarks/rodbd_implicit_dt_study.py free|lac [fractions...]
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from dnarod.rodbd import RodModel, strain_mean_square
+from dnarod.rodbd.dynamics import simulate
+from dnarod.rodbd.theory import equilibrium_states
+
+A = 205.8
+
+
+def free(fracs: list[float], n: int = 40, m: int = 8, duration_ns: float = 3.0) -> None:
+    for mu in (1.0, 4.0):
+        model = RodModel(n_segments=n, ds_nm=0.34, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu))
+        lim, exact = model.stability_limit_ns(), strain_mean_square(model)[0]
+        x0, q0 = equilibrium_states(model, m, seed=7)
+        for f in fracs:
+            dt = f * lim
+            t = time.perf_counter()
+            try:
+                r = simulate(model, duration_ns, dt_ns=dt, record_every=max(1, round(0.01 / dt)), trajectories=m,
+                             seed=7, start=(x0, q0), integrator="implicit", threads=1)
+            except RuntimeError as exc:
+                print(f"free mu={mu} dt/limit={f:g}: stopped: {exc}", flush=True)
+                continue
+            d2 = (r.strains() ** 2).mean(axis=2).mean(axis=1)
+            ratio, se = d2.mean(0) / exact, d2.std(0, ddof=1) / math.sqrt(m) / exact
+            print(f"free mu={mu} N={n} dt/limit={f:g} dt={dt:.2e} ns: bend1 bend2 twist / exact = "
+                  + " ".join(f"{a:.4f}({1e4 * b:.0f})" for a, b in zip(ratio, se))
+                  + f"  fallbacks {int(r.fallbacks.sum())}  wall {time.perf_counter() - t:.0f} s", flush=True)
+
+
+def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0) -> None:
+    from dnarod.rodbd.lacloop import thermal_loop
+    from dnarod.rodbd.loops import lac_solution
+
+    sol = lac_solution("U", 1.0)
+    for f in fracs:
+        t = time.perf_counter()
+        integ = "explicit" if f < 1 else "implicit"
+        from dnarod.rodbd.loops import model_of_solution
+
+        lim = model_of_solution(sol, segment_bp).stability_limit_ns()
+        s, _ = thermal_loop("U", solution=sol, anisotropy=1.0, segment_bp=segment_bp, duration_ns=duration_ns,
+                            burn_in_ns=20.0, relax_ns=300.0, trajectories=m, seed=3, threads=1, integrator=integ,
+                            dt_ns=f * lim)
+        fm, fs = np.array(s["hand_force_mean_pN"][0]), np.array(s["hand_force_stderr_pN"][0])
+        print(f"lac U {segment_bp} bp {integ} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
+              f"({100 * s['energy_above_minimum_stderr_kT']:.0f}) kT vs {s['energy_above_minimum_harmonic_kT']:.1f};"
+              f" E_min {s['energy_zero_temperature_kT']:.4f} kT; start hand force "
+              + ", ".join(f"{a:.2f}({100 * b:.0f})" for a, b in zip(fm, fs))
+              + f" pN; fallbacks {s['fallback_steps']}; wall {time.perf_counter() - t:.0f} s", flush=True)
+
+
+if __name__ == "__main__":
+    which, fr = sys.argv[1], [float(a) for a in sys.argv[2:]]
+    (free if which == "free" else lac)(fr or ([10, 30, 100, 300] if which == "free" else [0.2, 10, 30, 100]))
