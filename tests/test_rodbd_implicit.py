@@ -173,3 +173,19 @@ def test_rod_bd_cli_implicit_and_its_refusals(tmp_path):
         p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--length-bp", "120", "--duration-us", "0.01",
                             "--out", str(tmp_path / "x"), *extra], capture_output=True, text=True, timeout=120)
         assert p.returncode == 2 and msg in p.stderr + p.stdout, (p.stdout, p.stderr)
+
+
+def test_implicit_thermal_lac_loop_energy_is_harmonic():
+    """The U loop at 2 bp per segment (N = 38, 3 N - 3 = 111 degrees of freedom), implicit relaxation at 100 x and
+    4 trajectories of 60 ns at 30 x the explicit limit: <E> - E_min within 4 sigma of 111/2 kT (batch means;
+    docs/rod_bd.md: 56.24(66) kT at 4 x 100 ns), and the loads come with error bars."""
+    from dnarod.rodbd.lacloop import thermal_loop
+    from dnarod.rodbd.loops import lac_solution
+
+    s, res = thermal_loop("U", solution=lac_solution("U", 1.0), anisotropy=1.0, segment_bp=2, duration_ns=60.0,
+                          burn_in_ns=10.0, relax_ns=200.0, trajectories=4, seed=5, integrator="implicit")
+    assert s["integrator"] == "implicit" and s["dt_ns"] == pytest.approx(30 * s["stability_limit_ns"])
+    de, se = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"]
+    assert s["degrees_of_freedom"] == 111 and abs(de - 55.5) < 4 * se and se < 1.2, (de, se)
+    fse = np.array(s["hand_force_stderr_pN"])
+    assert fse.shape == (2, 3) and np.all((fse > 0) & (fse < 4))

@@ -267,7 +267,7 @@ fn add_joint(im: &mut Implicit, free: &[bool], nodes: &[usize], w: &[f64], c: f6
 /// Maximum fixed-point iterations of one (sub)step and their tolerances: the change of the node (spin)
 /// increments relative to ds (1 rad), then the relative bond-length residual (the explicit projection's).
 const MAX_ITER: usize = 60;
-const TOL_DX: f64 = 1e-7;
+const TOL_DX: f64 = 1e-6;
 const TOL_BOND: f64 = 1e-12;
 
 #[inline]

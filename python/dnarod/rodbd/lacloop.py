@@ -125,8 +125,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     implicit = integrator == "implicit"
     relax_dt = (RELAX_IMPLICIT_DT_FRACTION if implicit else 0.5) * lim
     relax_ns = v.positive("relax_ns", relax_ns, "ns")
-    relax = simulate(model, relax_ns, dt_ns=relax_dt, record_every=max(1, min(1000, int(relax_ns / relax_dt) // 10)),
-                     start=(x, q), noise=False, integrator=integrator)
+    # the implicit relaxation takes ~1/200 of the explicit steps: record every 1000 steps only when there are many
+    rec = max(1, min(1000, int(relax_ns / relax_dt) // 10)) if implicit else 1000
+    relax = simulate(model, relax_ns, dt_ns=relax_dt, record_every=rec, start=(x, q), noise=False, integrator=integrator)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
     dh = relax.electrostatic_energy_pN_nm
     e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
