@@ -58,7 +58,7 @@ def _vec_est(x: np.ndarray) -> tuple[list, list]:
 
 def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 2, duration_ns: float = 100.0,
                  burn_in_ns: float = 20.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
-                 temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
+                 temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int | None = None,
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
@@ -82,8 +82,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         time-step study: <E> - E_min unchanged within 0.1 kT from 0.05 to 0.4 x the limit).
     temperature_K : float, optional
         Temperature of the noise (default the model's, 298.15 K); 0: no thermal run, the relaxation only.
-    trajectories, seed, threads, record_every : int
-        Independent trajectories (streams of ``seed``), threads (0: all cores), steps between records.
+    trajectories, seed, threads : int
+        Independent trajectories (streams of ``seed``), threads (0: all cores).
+    record_every : int, optional
+        Steps between records; default 200 explicit steps, and for the implicit step the same interval in time
+        (at most 20 000 records per trajectory).
     solution : RodSolution, optional
         The BVP solution to use (default :func:`dnarod.rodbd.loops.lac_solution` of ``loop``, ``anisotropy``).
     chunk_ns, on_chunk, resume :
@@ -148,7 +151,14 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     frac = DEFAULT_IMPLICIT_DT_FRACTION if implicit else DEFAULT_LOOP_DT_FRACTION
     dt = frac * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
-    kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads, integrator=integrator)
+    if record_every is None:
+        # 200 explicit steps; the implicit step records at the same interval in time (its steps are ~150 x
+        # longer), at most 20 000 records per trajectory
+        rec = 200 if not implicit else max(1, round(200 * DEFAULT_LOOP_DT_FRACTION * lim / dt),
+                                           int(duration_ns / dt) // 20_000)
+    else:
+        rec = v.integer("record_every", record_every, minimum=1)
+    kw = dict(dt_ns=dt, record_every=rec, trajectories=m, seed=seed, threads=threads, integrator=integrator)
     start = (relax.last_positions[0], relax.last_frames[0])
     if chunk_ns is None and resume is None:
         res = simulate_ensemble(model, v.positive("duration_ns", duration_ns, "ns"), start=start, client=client,
