@@ -189,3 +189,20 @@ def test_implicit_thermal_lac_loop_energy_is_harmonic():
     assert s["degrees_of_freedom"] == 111 and abs(de - 55.5) < 4 * se and se < 1.2, (de, se)
     fse = np.array(s["hand_force_stderr_pN"])
     assert fse.shape == (2, 3) and np.all((fse > 0) & (fse < 4))
+
+
+def test_implicit_step_that_does_not_converge_says_so():
+    """A clamped rod 1e-8 short of taut (a zigzag of 2-bp segments): the implicit iteration cannot converge
+    (the tension of the bond rows diverges); the run stops with a message naming dt and the way out."""
+    n, ds = 10, 0.68
+    a = ds * math.sqrt(2e-8)
+    x = np.zeros((n + 1, 3))
+    x[1::2, 0] = a
+    x[:, 2] = math.sqrt(ds**2 - a**2) * np.arange(n + 1)
+    b = np.diff(x, axis=0) / ds
+    q = np.array([[1.0 + t[2], -t[1], t[0], 0.0] / np.linalg.norm([1.0 + t[2], -t[1], t[0], 0.0]) for t in b])
+    model = RodModel(n_segments=n, ds_nm=ds, kappa0_per_nm=(0.0, 0.0, 0.0), clamp_start=Clamp(tuple(x[0]), (1.0, 0, 0, 0)),
+                     clamp_end=Clamp(tuple(x[-1]), (1.0, 0, 0, 0)))
+    lim = model.stability_limit_ns()
+    with pytest.raises(RuntimeError, match=r"implicit step's iteration did not converge at step 1 .*dt_ns = "):
+        simulate(model, 100 * 30 * lim, dt_ns=30 * lim, record_every=10, start=(x, q), integrator="implicit")

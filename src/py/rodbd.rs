@@ -183,6 +183,11 @@ impl RodBdModel {
             let r = r.map_err(|(e, t)| match e {
                 StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
                     "non-finite state at step {step} of trajectory {t} (dt_ns = {:.4e}, stability limit {:.4e} ns)", p.dt, p.stability_limit())),
+                StepError::Constraint { step, residual } if implicit => PyRuntimeError::new_err(format!(
+                    "the implicit step's iteration did not converge at step {step} of trajectory {t}, also in {} substeps \
+                     (largest change / bond residual {residual:.3e}; dt_ns = {:.4e}, explicit stability limit {:.4e} ns): \
+                     use a smaller dt_ns or integrator='explicit' (nearly taut clamped rods and segments of ~10 bp need it)",
+                    8, p.dt, p.stability_limit())),
                 StepError::Constraint { step, residual } => PyRuntimeError::new_err(format!(
                     "bond-length projection failed at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
                     p.dt, p.stability_limit())),
