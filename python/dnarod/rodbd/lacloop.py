@@ -22,14 +22,19 @@ from typing import Any
 import numpy as np
 
 from dnarod import _validate as v
-from dnarod.rodbd.dynamics import BdResult, simulate, simulate_chunks, simulate_ensemble
+from dnarod.rodbd.dynamics import (DEFAULT_IMPLICIT_DT_FRACTION, BdResult, simulate, simulate_chunks,
+                                   simulate_ensemble)
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
-__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION"]
+__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_IMPLICIT_DT_FRACTION"]
 
 DEFAULT_LOOP_DT_FRACTION = 0.2
 """Default thermal step of the clamped loop as a fraction of the explicit stability limit (time-step study)."""
+
+RELAX_IMPLICIT_DT_FRACTION = 100.0
+"""Noise-off relaxation step of the implicit integrator (multiple of the explicit limit; gradient flow has no
+noise to resolve, only the slow modes' decay)."""
 
 
 def harmonic_dof(n_segments: int) -> int:
@@ -54,12 +59,12 @@ def _vec_est(x: np.ndarray) -> tuple[list, list]:
 
 def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 2, duration_ns: float = 100.0,
                  burn_in_ns: float = 20.0, relax_ns: float = 100.0, dt_ns: float | None = None, trajectories: int = 4,
-                 temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int = 200,
+                 temperature_K: float | None = None, seed: int = 0, threads: int = 0, record_every: int | None = None,
                  progress: Callable[[str], None] | None = None, solution: Any = None, chunk_ns: float | None = None,
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
                  client: Any = None, batch: int = 1, hydrodynamics: str = "none",
-                 bead_radius_nm: float | None = None) -> tuple[dict[str, Any], BdResult]:
+                 bead_radius_nm: float | None = None, integrator: str = "explicit") -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -79,8 +84,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         time-step study: <E> - E_min unchanged within 0.1 kT from 0.05 to 0.4 x the limit).
     temperature_K : float, optional
         Temperature of the noise (default the model's, 298.15 K); 0: no thermal run, the relaxation only.
-    trajectories, seed, threads, record_every : int
-        Independent trajectories (streams of ``seed``), threads (0: all cores), steps between records.
+    trajectories, seed, threads : int
+        Independent trajectories (streams of ``seed``), threads (0: all cores).
+    record_every : int, optional
+        Steps between records; default 200 explicit steps, and for the implicit step the same interval in time
+        (at most 20 000 records per trajectory).
     solution : RodSolution, optional
         The BVP solution to use (default :func:`dnarod.rodbd.loops.lac_solution` of ``loop``, ``anisotropy``).
     chunk_ns, on_chunk, resume :
@@ -92,6 +100,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         ``electrostatics``): part of the relaxation and of the thermal dynamics. The BVP reference keys
         (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
         them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
+    integrator : {"explicit", "implicit"}
+        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit runs the relaxation at
+        ``RELAX_IMPLICIT_DT_FRACTION`` and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` x the limit.
     client, batch :
         A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
         the same numbers as without (per-trajectory streams).
@@ -119,9 +130,14 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     x, q = state_of_solution(model, sol)
     lim = model.stability_limit_ns()
     say(f"BVP {loop}: {ref['energy_kT']:.3f} kT; discrete rod N = {model.n_segments}, stability limit {lim:.3g} ns")
+    # the relaxation runs free draining: the minimum does not depend on the mobility
     fd = replace(model, hydrodynamics="none")
-    relax = simulate(fd, v.positive("relax_ns", relax_ns, "ns"), dt_ns=0.5 * fd.stability_limit_ns(), record_every=1000,
-                     start=(x, q), noise=False)
+    implicit = integrator == "implicit"
+    relax_dt = (RELAX_IMPLICIT_DT_FRACTION if implicit else 0.5) * fd.stability_limit_ns()
+    relax_ns = v.positive("relax_ns", relax_ns, "ns")
+    # the implicit relaxation takes ~1/200 of the explicit steps: record every 1000 steps only when there are many
+    rec = max(1, min(1000, int(relax_ns / relax_dt) // 10)) if implicit else 1000
+    relax = simulate(fd, relax_ns, dt_ns=relax_dt, record_every=rec, start=(x, q), noise=False, integrator=integrator)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
     dh = relax.electrostatic_energy_pN_nm
     e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
@@ -141,9 +157,17 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
         return out, None
-    dt = DEFAULT_LOOP_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+    frac = DEFAULT_IMPLICIT_DT_FRACTION if implicit else DEFAULT_LOOP_DT_FRACTION
+    dt = frac * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
-    kw = dict(dt_ns=dt, record_every=record_every, trajectories=m, seed=seed, threads=threads)
+    if record_every is None:
+        # 200 explicit steps; the implicit step records at the same interval in time (its steps are ~150 x
+        # longer), at most 20 000 records per trajectory
+        rec = 200 if not implicit else max(1, round(200 * DEFAULT_LOOP_DT_FRACTION * lim / dt),
+                                           int(duration_ns / dt) // 20_000)
+    else:
+        rec = v.integer("record_every", record_every, minimum=1)
+    kw = dict(dt_ns=dt, record_every=rec, trajectories=m, seed=seed, threads=threads, integrator=integrator)
     start = (relax.last_positions[0], relax.last_frames[0])
     if chunk_ns is None and resume is None:
         res = simulate_ensemble(model, v.positive("duration_ns", duration_ns, "ns"), start=start, client=client,
@@ -167,7 +191,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         out.update({"energy_electrostatic_mean_kT": edh_e.value, "energy_electrostatic_stderr_kT": edh_e.stderr,
                     "energy_total_above_minimum_kT": tot_e.value, "energy_total_above_minimum_stderr_kT": tot_e.stderr})
     out.update({
-        "dt_ns": dt, "stability_limit_ns": lim, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
+        "dt_ns": dt, "stability_limit_ns": lim, "integrator": integrator, "duration_us": float(res.times_ns[-1]) / 1e3, "burn_in_ns": burn_in_ns,
         "trajectories": m, "energy_elastic_mean_kT": e_min + ee.value, "energy_elastic_stderr_kT": ee.stderr,
         "energy_above_minimum_kT": ee.value, "energy_above_minimum_stderr_kT": ee.stderr,
         "degrees_of_freedom": dof, "energy_above_minimum_harmonic_kT": dof / 2.0,
