@@ -353,7 +353,9 @@ def writhe_of_curve_turns(curve, closed: bool = False, points: int = 400) -> flo
         raise ValueError(f"points must be an integer >= 8, got {points!r}")
     w = []
     for k in (int(points), 2 * int(points)):
-        t = np.linspace(0.0, 1.0, k) if closed else graded_nodes(k)
+        # a ring: k distinct points (t = 1 repeats t = 0 only to the solver's tolerance, and the near-zero
+        # segment it would leave makes its neighbours' solid angle ill-conditioned: errors of 1e-2 turns)
+        t = np.linspace(0.0, 1.0, k, endpoint=False) if closed else graded_nodes(k)
         w.append(writhe_turns(np.asarray(curve(t), dtype=float), closed=closed))
     return float((4.0 * w[1] - w[0]) / 3.0)
 

@@ -1,0 +1,426 @@
+"""The twisted ring past the Michell-Zajac threshold with self-contact (issue 15 s. 5).
+
+The closed isotropic ring of imposed link Lk = p (:func:`dnarod.rod.ring_problem`) stays a circle up to
+p_c = sqrt(3) A / C turns; there the circle's second variation has a pair of zero modes (the figure-eight,
+wave number 2 out of the plane, in two phases). This module leaves the circle there and follows the writhed
+branch in Lk with the steric self-contact on (:mod:`dnarod.sterics.contact`), through the first contact of
+the two lobes of the figure eight into the interwound shape with a contact line.
+
+Why a Newton of its own. A writhed solution of the clamped ring has two continuous symmetries: the axial turn
+about the clamp tangent (exact in the discrete problem; :meth:`RodDiscretisation.symmetry_generator`) and the
+shift of the material label along the ring (s -> s + s0 followed by the rigid motion that brings the new
+s = 0 back to the clamp). On the circle the two coincide; on the writhed branch the second is broken only by
+the mesh, which leaves a nearly singular Newton matrix (the generic Newton stalls there at a residual of 1e-7
+with steps of order one along that direction). :func:`bordered_newton` borders both: phase conditions
+<v_axial, Y - Y_pred> = 0 and <Y'_pred, Y - Y_pred> = 0 (Y' the state's derivative along s, the shift's
+generator up to a rigid motion), with two multipliers on the two left (near-)null vectors, and the
+pseudo-arclength condition in (Y, Lk). The multiplier of the shift (the mesh's pinning force) is reported
+(``shift_multiplier``): it is of the order of the discretisation error.
+
+Branch switching: at p_c the lowest mode of the circle is the tangent of the writhed branch; the first
+points solve the amplitude condition <mode, Y - Y_c> = a |mode|^2 with Lk free (a = ``amplitude``, 2 a), and
+pseudo-arclength with a secant predictor continues from them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from dnarod import _validate as V
+from dnarod._blas import single_threaded_blas
+from dnarod.bvp.options import ConvergenceError, SolverOptions
+from dnarod.rod.discretisation import RodDiscretisation
+from dnarod.rod.exact import ring_state
+from dnarod.rod.problem import ring_problem
+from dnarod.rod.solution import RodSolution
+from dnarod.rod.solver import solve
+from dnarod.rod.stability import stability
+from dnarod.sterics.contact import StericForce, steric_force
+from dnarod.sterics.problems import contact_report, with_sterics
+
+__all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
+           "ring_stiffness_sequence", "ring_point_at", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
+
+Array = NDArray[np.float64]
+
+RING_STIFFNESS = 1.0e3
+"""Contact stiffness (pN/nm^4) of the branch continuation; the hard limit is approached at fixed Lk by
+:func:`ring_stiffness_sequence`."""
+RING_CONTACT_SPACING_NM = 0.25
+"""Contact-grid spacing of the ring (nm; at most D / 4): the ring's contacts carry a few pN, and the bead
+ripple (h/2)^2 / D = 0.008 nm stays below the contact tolerance."""
+
+
+def michell_link_turns(model: Any) -> float:
+    """Michell-Zajac threshold sqrt(3) A / C (turns) of a uniform isotropic ring (A, C at s = 0)."""
+    B = np.asarray(model.rigidities(np.array([0.0])), dtype=float).reshape(3, -1)[:, 0]
+    return float(np.sqrt(3.0) * B[0] / B[2])
+
+
+def _left_null_space(J: sp.spmatrix, k: int) -> Array:
+    """k orthonormal vectors spanning the (near-)null space of J^T: subspace inverse iteration, shifted J."""
+    n = J.shape[0]
+    lu = spla.splu((J + 1e-11 * float(abs(J).max()) * sp.eye(n, format="csc")).tocsc())
+    W = np.cos(np.outer(np.arange(n), 0.7 + 0.31 * np.arange(k)))
+    for _ in range(3):
+        W = np.column_stack([lu.solve(W[:, j], trans="T") for j in range(k)])
+        W, _ = np.linalg.qr(W)
+    return W
+
+
+def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0: float, *,
+                    tangent: tuple[Array, float] | None = None, amplitude_row: Array | None = None,
+                    options: SolverOptions | None = None) -> tuple[Array, float, dict[str, Any]]:
+    """Newton for a writhed ring with both symmetries bordered (module notes).
+
+    Parameters
+    ----------
+    disc_at : callable
+        ``p -> RodDiscretisation`` of the problem at link p (turns), all on one mesh.
+    Y0, p0 : predictor (dimensionless state (13, M), link in turns).
+    tangent : (tY, tp), optional
+        Pseudo-arclength: the condition mean(tY (Y - Y0)) + tp (p - p0) = 0 with p unknown.
+    amplitude_row : ndarray (13, M), optional
+        With Lk free: the condition mean(row (Y - Y0)) = 0 instead (branch switching from the circle).
+        Neither given: p is fixed at p0.
+    options : SolverOptions
+        ``newton_tol`` (max-norm of the residual) and ``max_newton``.
+
+    Returns
+    -------
+    (Y, p, info)
+        ``info``: ``iterations``, ``residual``, ``axial_multiplier``, ``shift_multiplier``.
+
+    Raises
+    ------
+    ConvergenceError
+        When the damped iteration stalls or runs out of iterations.
+    """
+    opts = options or SolverOptions()
+    free = tangent is not None or amplitude_row is not None
+    d0 = disc_at(p0)
+    n, M = d0.n, d0.M
+    rows = [d0.symmetry_generator(Y0), d0.stages(Y0)[0]]
+    if rows[0] is None:
+        raise ValueError("bordered_newton needs the symmetric ring (isotropic, rotation-invariant load)")
+    W = np.stack([r.T.ravel() / np.linalg.norm(r) for r in rows], axis=1)      # phase rows (n, 2)
+    crow = None
+    if tangent is not None:
+        crow = np.concatenate([tangent[0].T.ravel() / n, [tangent[1]]])
+    elif amplitude_row is not None:
+        crow = np.concatenate([amplitude_row.T.ravel() / n, [0.0]])
+    y0 = Y0.T.ravel()
+    C = _left_null_space(d0.jacobian(Y0), 2)
+
+    def F(x: Array) -> tuple[Array, RodDiscretisation]:
+        Y, p, mu = x[:n].reshape(M, -1).T, x[n] if free else p0, x[-2:]
+        d = disc_at(p) if free else d0
+        out = [d.residual(Y) + C @ mu, W.T @ (x[:n] - y0)]
+        if free:
+            out.append([crow @ (x[:n + 1] - np.concatenate([y0, [p0]]))])
+        return np.concatenate(out), d
+
+    x = np.concatenate([y0, [p0] if free else [], [0.0, 0.0]])
+    R, d = F(x)
+    hist = [float(np.abs(R).max())]
+    for it in range(opts.max_newton):
+        if hist[-1] < opts.newton_tol:
+            break
+        Y, p = x[:n].reshape(M, -1).T, x[n] if free else p0
+        blocks = [[d.jacobian(Y)], [sp.csr_matrix(W.T)]]
+        if free:
+            dp = 1e-7 * max(1.0, abs(p))
+            Rp = (disc_at(p + dp).residual(Y) - d.residual(Y)) / dp
+            blocks[0].append(sp.csc_matrix(Rp[:, None]))
+            blocks[1].append(None)
+            blocks.append([sp.csr_matrix(crow[None, :n]), sp.csr_matrix([[crow[n]]])])
+        blocks[0].append(sp.csc_matrix(C))
+        for b in blocks[1:]:
+            b.append(None)
+        try:
+            lu = spla.splu(sp.bmat(blocks, format="csc"))
+        except RuntimeError as exc:
+            raise ConvergenceError(f"singular bordered Newton matrix ({exc})", residual_history=hist,
+                                   mesh_nodes=M) from None
+        dx = -lu.solve(R)
+        alpha = 1.0
+        while True:
+            xt = x + alpha * dx
+            Rt, dt = F(xt)
+            if np.isfinite(Rt).all() and np.abs(Rt).max() < (1 - alpha / 4) * hist[-1]:
+                break
+            alpha /= 2
+            if alpha < 1e-3:
+                raise ConvergenceError("bordered Newton stalled (no descent step)", residual_history=hist,
+                                       mesh_nodes=M, last_step=float(np.abs(dx).max()))
+        x, R, d = xt, Rt, dt
+        hist.append(float(np.abs(R).max()))
+    else:
+        if hist[-1] >= opts.newton_tol:
+            raise ConvergenceError(f"bordered Newton did not converge in {opts.max_newton} iterations",
+                                   residual_history=hist, mesh_nodes=M)
+    return x[:n].reshape(M, -1).T.copy(), float(x[n]) if free else p0, {
+        "iterations": len(hist) - 1, "residual": hist[-1], "axial_multiplier": float(x[-2]),
+        "shift_multiplier": float(x[-1])}
+
+
+@dataclass
+class RingBranchPoint:
+    """One equilibrium of the writhed branch: link p (turns), the solution and its report."""
+
+    link_turns: float
+    solution: RodSolution
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        """JSON-ready: energies (kT), Tw, Wr, Lk - (Tw + Wr), twist torque, d_min and the contacts."""
+        sol = self.solution
+        rep = contact_report(sol)
+        m3 = np.einsum("ij,ij->i", sol.moment_pN_nm, sol.frames[2])
+        tw, wr = sol.excess_twist_turns(), sol.writhe_turns()
+        return {"link_turns": self.link_turns, "energy_kT": sol.energy_kT,
+                "contact_energy_kT": rep["contact_energy_kT"],
+                "total_energy_kT": sol.energy_kT + rep["contact_energy_kT"],
+                "twist_turns": tw, "writhe_turns": wr, "link_error_turns": self.link_turns - tw - wr,
+                "twist_torque_pN_nm": float(np.mean(m3)), "twist_torque_spread_pN_nm": float(np.ptp(m3)),
+                "d_min_nm": rep["d_min_nm"], "penetration_nm": rep["penetration_nm"],
+                "contacts": rep["contacts"], "stiffness_pN_per_nm4": (rep["sterics"] or {}).get("stiffness_pN_per_nm4"),
+                **{k: v for k, v in self.info.items() if k in ("iterations", "shift_multiplier")}}
+
+
+@dataclass
+class RingBranch:
+    """The writhed branch: points in order of arclength, the circle's threshold, and why it ended."""
+
+    points: list[RingBranchPoint]
+    michell_link_turns: float
+    completed: bool
+    message: str = ""
+
+    def rows(self) -> list[dict[str, Any]]:
+        return [pt.row() for pt in self.points]
+
+    def first_contact(self) -> RingBranchPoint | None:
+        """The first point with a self-contact, or None."""
+        return next((pt for pt in self.points if contact_report(pt.solution)["contacts"]), None)
+
+
+CONTACT_STEP = 0.005
+"""Largest pseudo-arclength step (scaled units) across a contact event of :func:`writhed_ring_branch`."""
+
+
+def _contacts(load: StericForce | None, d: RodDiscretisation, Y: Array) -> int:
+    """Number of contact clusters of the state (0 without a load)."""
+    L = d.scales.length_nm
+    if load is None or not load.touching(d.s * L, (Y[0:3] * L).T):
+        return 0
+    return len(load.contacts(d.s * L, (Y[0:3] * L).T))
+
+
+def _ring_disc(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
+    def disc_at(p: float) -> RodDiscretisation:
+        prob = ring_problem(model, float(p))
+        return RodDiscretisation(prob if load is None else with_sterics(prob, load), mesh)
+    return disc_at
+
+
+def _solution(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float, info: dict) -> RingBranchPoint:
+    d = disc_at(p)
+    return RingBranchPoint(p, RodSolution.from_scaled(d.problem, d, Y, dict(info)), info)
+
+
+def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | None = RING_STIFFNESS,
+                        nodes: int = 129, spacing_nm: float = RING_CONTACT_SPACING_NM, amplitude: float = 0.04,
+                        max_steps: int = 200, max_step: float = 0.15, options: SolverOptions | None = None,
+                        callback: Callable[[RingBranchPoint], None] | None = None) -> RingBranch:
+    """The ring's writhed branch from the Michell-Zajac point to link ``link_stop`` (turns), contact on.
+
+    Parameters
+    ----------
+    model : RodModel
+        Uniform isotropic rod without intrinsic curvature (``dna_model(L, a_over_c=...)``).
+    link_stop : float
+        The continuation stops at the first point with Lk >= ``link_stop`` past the branch's first fold (Lk
+        first rises from the threshold to a fold, then falls until the lobes touch; the contact branch rises
+        again), so ``link_stop`` may lie below the threshold.
+    stiffness : float or None
+        Contact stiffness (pN/nm^4) of the self-contact along the branch; None: no sterics (the branch then
+        passes through itself).
+    nodes : int
+        Uniform mesh (fixed along the branch; 129 resolves the energy to ~1e-4 kT on a 100-nm ring).
+    spacing_nm, amplitude, max_steps, max_step
+        Contact-grid spacing (nm); the first point's amplitude along the critical mode (fraction of L in
+        positions); the step count and largest pseudo-arclength step (scaled units).
+
+    Returns
+    -------
+    RingBranch
+    """
+    pc = michell_link_turns(model)
+    V.in_range("link_stop", link_stop, 0.0, 50.0)
+    nodes = V.integer("nodes", nodes, 17)
+    opts = (options or SolverOptions()).updated(nodes=nodes, min_nodes=nodes, max_nodes=nodes, adapt=False,
+                                                max_newton=30)
+    load = None if stiffness is None else steric_force(stiffness=stiffness, spacing_nm=spacing_nm,
+                                                       period_nm=model.length_nm)
+    # the circle just above the threshold: its lowest mode is the figure eight
+    p_eps = pc + 1e-3
+    circ = solve(ring_problem(model, p_eps), lambda s: ring_state(model, p_eps, s), opts)
+    mode = stability(circ)["lowest_mode"]
+    mode = mode / np.max(np.abs(mode[0:3]))
+    mesh, Yc = circ.scaled_mesh, circ.scaled_state
+    disc_at = _ring_disc(model, load, mesh)
+    pts: list[tuple[float, Array]] = []
+    out: list[RingBranchPoint] = []
+    for a in (amplitude, 2 * amplitude):
+        Y, p, info = bordered_newton(disc_at, Yc + a * mode, pc, amplitude_row=mode, options=opts)
+        pts.append((p, Y))
+        out.append(_solution(disc_at, Y, p, info))
+    if callback:
+        for pt in out:
+            callback(pt)
+
+    def norm(dY: Array, dp: float) -> float:
+        return float(np.sqrt(np.mean(dY * dY) + dp * dp))
+
+    h = norm(pts[1][1] - pts[0][1], pts[1][0] - pts[0][0])
+    message, folded, n_seen = f"reached {max_steps} steps", False, 0
+    for _ in range(max_steps):
+        (pa, Ya), (pb, Yb) = pts[-2], pts[-1]
+        ds = norm(Yb - Ya, pb - pa)
+        tY, tp = (Yb - Ya) / ds, (pb - pa) / ds
+        while True:
+            try:
+                Y, p, info = bordered_newton(disc_at, Yb + h * tY, pb + h * tp, tangent=(tY, tp), options=opts)
+                # a new contact (or one released) is a corner of the branch (the first: Lk falls before it,
+                # rises after): a step across it is shortened to CONTACT_STEP, so the corner is resolved, not
+                # jumped; a long step whose corrector lands far off the tangent (more than 60 degrees: another
+                # sheet of the branch) is refused (a short one stays near the branch)
+                n_new = _contacts(load, disc_at(p), Y)
+                if h > CONTACT_STEP and n_new > n_seen:
+                    raise ConvergenceError("contact event inside the step")
+                if h > 2 * CONTACT_STEP and norm(Y - Yb, p - pb) > 2.0 * h:
+                    raise ConvergenceError("the corrector left the tangent's neighbourhood")
+                break
+            except ConvergenceError:
+                h /= 2
+                if h < 1e-5:
+                    return RingBranch(out, pc, False, f"the corrector failed at Lk = {pb:.5g} turns (step < 1e-5)")
+        n_seen = max(n_seen, n_new)
+        pts.append((p, Y))
+        out.append(_solution(disc_at, Y, p, info))
+        if callback:
+            callback(out[-1])
+        if info["iterations"] <= 4:
+            h = min(2.0 * h, max_step)
+        folded = folded or p < pb
+        if folded and pb < p >= link_stop:
+            return RingBranch(out, pc, True, f"reached Lk = {p:.5g} >= {link_stop:g} turns")
+        if p < pc - 1.0:
+            message = f"the branch turned back below Lk = {p:.4g} turns"
+            break
+    return RingBranch(out, pc, False, message)
+
+
+def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float] = (1e3, 1e4, 1e5, 1e6),
+                            options: SolverOptions | None = None) -> list[dict[str, Any]]:
+    """A branch point re-solved at increasing contact stiffness at its link (the hard-limit convergence).
+
+    Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
+    on the point's mesh; the step in log k is halved where Newton fails). Returns one row per stiffness:
+    :meth:`RingBranchPoint.row` plus ``shape_change_nm`` (largest nodal displacement from the previous
+    stiffness; the first from the point itself) and ``energy_change_kT``.
+    """
+    ks = [float(k) for k in stiffnesses]
+    if not ks or any(not k > 0 for k in ks) or any(b <= a for a, b in zip(ks, ks[1:])):
+        raise ValueError(f"stiffnesses must be positive and increasing (pN/nm^4), got {list(stiffnesses)!r}")
+    sol = point.solution
+    load0 = next(iter([point.solution.problem.model.external_force]), None)
+    if not isinstance(load0, StericForce):
+        raise ValueError("the point carries no steric load (writhed_ring_branch with stiffness=None)")
+    model = sol.problem.model.replace(external_force=None)
+    n = sol.nodes
+    opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
+    Y, k_done, rows = sol.scaled_state, load0.stiffness, []
+    prev = RingBranchPoint(point.link_turns, sol, point.info)
+    for k in ks:
+        target = k
+        for _ in range(16):
+            disc_at = _ring_disc(model, load0.with_stiffness(target), sol.scaled_mesh)
+            try:
+                Yn, _, info = bordered_newton(disc_at, Y, point.link_turns, options=opts)
+                # a step that loses the contact has jumped to another branch at this Lk (the contact force
+                # of a stiffer penalty overshoots): refused, the step in log k is halved
+                if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
+                    raise ConvergenceError("the contact was lost")
+                Y = Yn
+            except ConvergenceError:
+                target = float(np.sqrt(k_done * target))
+                continue
+            k_done = target
+            if target == k:
+                break
+            target = k
+        else:
+            raise ConvergenceError(f"the stiffness step to {k:g} pN/nm^4 failed at Lk = {point.link_turns:g} turns")
+        cur = _solution(disc_at, Y, point.link_turns, info)
+        row = cur.row()
+        row["shape_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
+        row["energy_change_kT"] = row["energy_kT"] - prev.solution.energy_kT
+        rows.append(row)
+        prev = cur
+    return rows
+
+
+def writhed_ring_branch(model: Any, link_stop: float, **kw: Any) -> RingBranch:
+    """The ring's writhed branch from the Michell-Zajac point to link ``link_stop`` (turns), contact on.
+
+    Keywords: ``stiffness`` (pN/nm^4, default :data:`RING_STIFFNESS`; None: no sterics), ``nodes`` (uniform
+    mesh, default 129), ``spacing_nm`` (contact grid), ``amplitude`` (first step along the critical mode),
+    ``max_steps``, ``max_step``, ``options``, ``callback`` (each :class:`RingBranchPoint`). The continuation
+    stops at the first point with Lk >= ``link_stop`` past the branch's first fold (Lk first rises from the
+    threshold to a fold, falls until the lobes touch, and the contact branch rises again), so ``link_stop``
+    may lie below the threshold. Single-threaded BLAS: the same branch on every run (the steps' acceptance
+    would amplify rounding). Module notes for the method.
+
+    Returns
+    -------
+    RingBranch
+    """
+    with single_threaded_blas():
+        return _writhed_ring_branch(model, link_stop, **kw)
+
+
+def ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float] = (1e3, 1e4, 1e5, 1e6),
+                            options: SolverOptions | None = None) -> list[dict[str, Any]]:
+    """A branch point re-solved at increasing contact stiffness at its link (the hard-limit convergence).
+
+    Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
+    on the point's mesh); where Newton fails or the contact is lost (a jump to another branch), the step in
+    log k is halved. Returns one row per stiffness: :meth:`RingBranchPoint.row` plus ``shape_change_nm``
+    (largest nodal displacement from the previous stiffness; the first from the point itself) and
+    ``energy_change_kT``.
+    """
+    with single_threaded_blas():
+        return _ring_stiffness_sequence(point, stiffnesses, options)
+
+
+def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOptions | None = None) -> RingBranchPoint:
+    """The branch point re-solved at another link (turns; Lk fixed, same mesh and load): a neighbour for
+    derivatives in Lk (e.g. dE/dLk = 2 pi m3)."""
+    sol = point.solution
+    ef = sol.problem.model.external_force
+    model = sol.problem.model.replace(external_force=None)
+    n = sol.nodes
+    opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
+    disc_at = _ring_disc(model, ef if isinstance(ef, StericForce) else None, sol.scaled_mesh)
+    with single_threaded_blas():
+        Y, p, info = bordered_newton(disc_at, sol.scaled_state, float(link_turns), options=opts)
+    return _solution(disc_at, Y, p, info)

@@ -1,0 +1,137 @@
+"""The twisted ring past the Michell-Zajac threshold with self-contact (issue 15 s. 5; docs/sterics.md s. 7).
+
+A 100-nm DNA ring (A/C = 2/3) on a coarse uniform mesh (49 nodes), contact stiffness 1e3 pN/nm^4 along the
+branch: the figure-eight branch leaves the circle at sqrt(3) A/C, folds, falls in Lk until the two lobes touch
+at the crossing, and the contact branch rises again. Checks: Lk = Tw + Wr (Calugareanu-White-Fuller), the
+energy's derivative in Lk equals 2 pi times the twist torque (the virtual work of the imposed link), the twist
+torque is uniform along the ring (isotropic rod, forces only), the first contact joins the points s and s + L/2
+(the figure eight's symmetry), and the hard-limit sequence converges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dnarod.rod import dna_model, ring_problem
+from dnarod.rod.discretisation import RodDiscretisation
+from dnarod.rod.stability import stability
+from dnarod.sterics.ring import michell_link_turns, ring_point_at, ring_stiffness_sequence, writhed_ring_branch
+from dnarod.units import DNA_STERIC_DIAMETER_NM
+
+L_NM, NODES = 100.0, 49
+
+
+@pytest.fixture(scope="module")
+def model():
+    return dna_model(L_NM, a_over_c=2 / 3)
+
+
+@pytest.fixture(scope="module")
+def branch(model):
+    return writhed_ring_branch(model, 1.08, stiffness=1e3, nodes=NODES, max_steps=80, max_step=0.6)
+
+
+def _total_energy_pN_nm(pt) -> float:
+    sol = pt.solution
+    load = sol.problem.model.external_force
+    e = sol.energy_kT * sol.kT
+    return e + (load.energy(sol.s_nm, sol.r_nm) if load is not None else 0.0)
+
+
+def _torque(pt) -> np.ndarray:
+    return np.einsum("ij,ij->i", pt.solution.moment_pN_nm, pt.solution.frames[2])
+
+
+def test_michell_threshold_value(model):
+    assert michell_link_turns(model) == pytest.approx(np.sqrt(3) * 2 / 3, rel=1e-12)
+
+
+def test_branch_shape_fold_and_first_contact(branch, model):
+    assert branch.completed, branch.message
+    pc = branch.michell_link_turns
+    p = np.array([pt.link_turns for pt in branch.points])
+    assert p[0] > pc and p[1] > p[0]                       # leaves the circle towards larger Lk
+    i_fold = int(np.argmax(p))
+    assert 0.004 < p[i_fold] - pc < 0.012                  # a fold 0.8 % above the threshold (97 nodes: +0.0081)
+    first = branch.first_contact()
+    assert first is not None
+    i_c = branch.points.index(first)
+    assert i_fold < i_c and np.all(np.diff(p[i_fold:i_c]) < 1e-4)   # Lk falls from the fold to the contact
+    # the first contact is the corner where Lk stops falling: Lk 1.0299 on 65 and 97 nodes
+    assert 1.027 < p[i_c - 1] < 1.033 and p.min() == pytest.approx(1.0299, abs=2e-3)
+    row = first.row()
+    c = row["contacts"][0]
+    assert abs(abs(c["s2_nm"] - c["s1_nm"]) - L_NM / 2) < 1.0        # the crossing of the figure eight
+    assert row["d_min_nm"] == pytest.approx(DNA_STERIC_DIAMETER_NM, abs=0.05)
+    assert 0.89 < row["writhe_turns"] < 0.93
+    last = branch.points[-1].row()
+    assert last["link_turns"] >= 1.08 and last["contacts"] and last["contacts"][0]["force_pN"] > 0.1
+
+
+def test_link_equals_twist_plus_writhe(branch):
+    pts = branch.points
+    for pt in (pts[0], pts[len(pts) // 3], branch.first_contact(), pts[-1]):
+        row = pt.row()
+        assert abs(row["link_error_turns"]) < 2e-6, row
+        # isotropic rod, loads are forces: the twist torque is the same at every section (to the
+        # discretisation of a contact force on 49 nodes: measured 3.5e-5 relative)
+        tol = 2e-4 if row["contacts"] else 1e-5
+        assert row["twist_torque_spread_pN_nm"] < tol * abs(row["twist_torque_pN_nm"])
+
+
+def test_energy_derivative_is_twist_torque(branch):
+    """dE/dLk = 2 pi m3: central differences at fixed Lk on both sides of the fold and on the contact branch,
+    and the energy along the whole branch equals the torque's work (trapezoid, step by step)."""
+    p = np.array([pt.link_turns for pt in branch.points])
+    i_fold = int(np.argmax(p))
+    # relative differences measured on 49 / 97 nodes: 4e-4 / 1.8e-4 before the fold, 1.1e-4 / 6e-6 after it
+    # (discretisation); 3.5e-3 / 3.9e-3 on the contact branch (not falling with the mesh: docs/sterics.md s. 7)
+    for j, rel in ((i_fold - 1, 1e-3), (i_fold + 3, 5e-4), (-1, 1e-2)):
+        pt, d = branch.points[j], 1e-4
+        ep, em = (_total_energy_pN_nm(ring_point_at(pt, pt.link_turns + x)) for x in (d, -d))
+        assert (ep - em) / (2 * d) == pytest.approx(2 * np.pi * np.mean(_torque(pt)), rel=rel)
+    e = np.array([_total_energy_pN_nm(pt) for pt in branch.points])
+    m3 = np.array([np.mean(_torque(pt)) for pt in branch.points])
+    work = 2 * np.pi * 0.5 * (m3[1:] + m3[:-1]) * np.diff(p)
+    # continuous in Lk, no jump at the fold or the contact: the steps' energy changes are the torque's work up
+    # to the trapezoid's error (steps of up to 1.3 pN nm: at most 5e-3 pN nm each, 0.3 % in all)
+    err = np.abs(np.diff(e) - work)
+    assert err.sum() < 1e-2 * np.abs(np.diff(e)).sum() and err.max() < 1e-2 * np.abs(np.diff(e)).max()
+
+
+def test_stability_along_the_branch(branch):
+    """Stable before the fold, unstable after it (a negative eigenvalue beside the near-zero shift mode)."""
+    pts = branch.points
+    p = np.array([pt.link_turns for pt in pts])
+    i_fold = int(np.argmax(p))
+    before = stability(pts[max(0, i_fold - 1)].solution)["eigenvalues"]
+    after = stability(pts[i_fold + 2].solution)["eigenvalues"]
+    assert min(before) > -1e-5 and sorted(before)[1] > 0.05
+    assert min(after) < -0.3
+
+
+def test_without_contact_identical_to_plain(branch):
+    """Apart, the steric load is exactly zero: the branch's points solve the plain ring problem to Newton
+    tolerance (scaled residual 1e-10), and a no-sterics branch starts on the same points."""
+    for pt in branch.points:
+        sol = pt.solution
+        if sol.problem.model.external_force.touching(sol.s_nm, sol.r_nm):
+            break
+        plain = RodDiscretisation(ring_problem(sol.problem.model.replace(external_force=None), pt.link_turns),
+                                  sol.scaled_mesh)
+        assert np.abs(plain.residual(sol.scaled_state)).max() < 1e-9
+    b = writhed_ring_branch(branch.points[0].solution.problem.model.replace(external_force=None), 2.0,
+                            stiffness=None, nodes=NODES, max_steps=2)
+    assert b.points[0].link_turns == pytest.approx(branch.points[0].link_turns, abs=1e-6)
+
+
+def test_hard_limit_sequence_converges(branch):
+    rows = ring_stiffness_sequence(branch.points[-1], (1e3, 1e4, 1e5))
+    pen = [r["penetration_nm"] for r in rows]
+    assert pen[0] > 2.0 * pen[1] > 4.0 * pen[2] > 0          # penetration ~ k^-0.45
+    # on 49 nodes (2 nm) the contact zone (~0.1 nm) is not resolved: the energy moves by < 0.01 kT per decade
+    # but does not settle (the converged sequence on 193 nodes: docs/sterics.md s. 7)
+    assert all(abs(r["energy_change_kT"]) < 0.01 for r in rows[1:])
+    assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows)    # the writhe of the kink on 49 nodes
+    assert all(r["contacts"] and r["contacts"][0]["force_pN"] > 0 for r in rows)
