@@ -135,3 +135,26 @@ def test_hard_limit_sequence_converges(branch):
     assert all(abs(r["energy_change_kT"]) < 0.01 for r in rows[1:])
     assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows)    # the writhe of the kink on 49 nodes
     assert all(r["contacts"] and r["contacts"][0]["force_pN"] > 0 for r in rows)
+
+
+def test_cli_rod_ring_sterics(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["rod", "ring", "--sterics", "--out", str(tmp_path)])
+    assert res.exit_code != 0 and "--scan-to" in res.output
+    res = runner.invoke(app, ["rod", "ring", "--sterics", "--scan-to", "1.035", "--nodes", "49",
+                              "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    w = json.loads((tmp_path / "summary.json").read_text())["writhed"]
+    assert w["completed"] and w["first_contact_link_turns"] == pytest.approx(1.0299, abs=2e-3)
+    last = w["rows"][-1]
+    assert last["link_turns"] >= 1.035 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN"} <= set(last["contacts"][0])
+    seq = w["stiffness_sequence"]
+    assert [r["stiffness_pN_per_nm4"] for r in seq] == [1e3, 1e4, 1e5, 1e6]
+    assert seq[-1]["penetration_nm"] < 0.02 < seq[0]["penetration_nm"]   # within CONTACT_TOLERANCE_NM at 1e6
+    assert (tmp_path / "ring_writhed_branch.png").exists() and (tmp_path / "ring_writhed.h5").exists()

@@ -74,6 +74,10 @@ def ring_cmd(
     steps: int = typer.Option(8, "--steps", help="Continuation steps of the scan."),
     out: Path = typer.Option(Path("results/rod_ring"), "--out", help="Output directory (HDF5, CSV, PDB, PNG)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON summary (default OUT/summary.json)."),
+    sterics: bool = typer.Option(False, "--sterics", help="With --scan-to: follow the writhed branch from the "
+                                 "Michell-Zajac point with self-contact on, to Lk = --scan-to on the contact "
+                                 "branch (docs/sterics.md s. 7), and its hard-limit sequence at the last point."),
+    nodes: int = typer.Option(97, "--nodes", help="Uniform mesh of the writhed branch (--sterics)."),
 ) -> None:
     """The closed, twisted isotropic ring: exact energy check, stability and the Michell-Zajac instability."""
     t0 = time.perf_counter()
@@ -98,7 +102,11 @@ def ring_cmd(
             "michell_twist_turns": float(np.sqrt(3.0) * a_over_c),
             "mesh_nodes": sol.nodes, "newton_iterations": sol.diagnostics["newton_iterations"],
         }
-        if scan_to is not None:
+        if sterics:
+            if scan_to is None:
+                raise ValueError("--sterics needs --scan-to (the link, turns, to reach on the contact branch)")
+            summary["writhed"] = _writhed_ring(model, scan_to, nodes, out)
+        elif scan_to is not None:
             if scan_to == twist_turns:
                 raise ValueError("--scan-to must differ from --twist-turns")
             # steps refined to follow the branch (the ring sees the twist modulo whole turns); each point's
@@ -118,9 +126,65 @@ def ring_cmd(
     io.write_json(json_path or out / "summary.json", summary)
     console.print(f"ring Tw = {twist_turns:g}: E = {summary['energy_kT']:.6g} kT "
                   f"(exact {summary['energy_exact_kT']:.6g}), stable = {summary['stable']}")
-    if scan_to is not None:
+    if sterics:
+        w = summary["writhed"]
+        console.print(f"writhed branch: fold at Lk = {w['fold_link_turns']:.5g}, lobes touch at Lk = "
+                      f"{w['first_contact_link_turns']}, last Lk = {w['rows'][-1]['link_turns']:.5g} "
+                      f"(Wr = {w['rows'][-1]['writhe_turns']:.4g}); {w['message']}")
+    elif scan_to is not None:
         console.print(f"bifurcation at Tw = {summary['bifurcation_twist_turns']} "
                       f"(sqrt(3) A/C = {summary['michell_twist_turns']:.6g})")
+
+
+_WRITHED_KEYS = ("link_turns", "energy_kT", "total_energy_kT", "twist_turns", "writhe_turns", "link_error_turns",
+                 "twist_torque_pN_nm", "d_min_nm", "penetration_nm", "contacts", "shape_change_nm",
+                 "energy_change_kT", "stiffness_pN_per_nm4")
+
+
+def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path) -> dict[str, Any]:
+    """``rod ring --sterics``: the writhed branch with contact, its hard-limit sequence, files and figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dnarod.sterics.ring import ring_stiffness_sequence, writhed_ring_branch
+
+    br = writhed_ring_branch(model, link_stop, nodes=nodes, max_steps=400, max_step=0.6)
+    rows = [{k: r[k] for k in _WRITHED_KEYS if k in r} for r in br.rows()]
+    first = br.first_contact()
+    res: dict[str, Any] = {"michell_link_turns": br.michell_link_turns, "completed": br.completed,
+                           "message": br.message, "nodes": nodes,
+                           "fold_link_turns": max(r["link_turns"] for r in rows),
+                           "first_contact_link_turns": min(r["link_turns"] for r in rows) if first else None,
+                           "rows": rows}
+    if rows[-1]["contacts"]:
+        res["stiffness_sequence"] = [{k: r[k] for k in _WRITHED_KEYS if k in r}
+                                     for r in ring_stiffness_sequence(br.points[-1])]
+    res["files"] = _write_outputs(br.points[-1].solution, out, "ring_writhed",
+                                  f"dnarod rod ring --sterics --scan-to {link_stop}")
+    lk = np.array([r["link_turns"] for r in rows])
+    kT = model.kT
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    lc = np.linspace(min(lk.min(), br.michell_link_turns) - 0.02, max(lk.max(), br.michell_link_turns) + 0.02, 50)
+    ax[0].plot(lc, [ring_energy_pN_nm(model, x) / kT for x in lc], "k--", lw=1, label="circle")
+    ax[0].plot(lk, [r["total_energy_kT"] for r in rows], "C0.-", label="writhed branch")
+    ax[0].axvline(br.michell_link_turns, color="grey", lw=0.8)
+    ax[0].set(xlabel="Lk (turns)", ylabel="energy (kT)", title="energy")
+    ax[0].legend()
+    ax[1].plot(lk, [r["writhe_turns"] for r in rows], "C1.-", label="Wr")
+    ax[1].plot(lk, [r["twist_turns"] for r in rows], "C2.-", label="Tw")
+    ax[1].set(xlabel="Lk (turns)", ylabel="turns", title="Lk = Tw + Wr")
+    ax[1].legend()
+    ax[2].plot(lk, [sum(c["force_pN"] for c in r["contacts"]) for r in rows], "C3.-")
+    ax[2].set(xlabel="Lk (turns)", ylabel="contact force (pN)", title=f"self-contact ({nodes} nodes, k = 1e3)")
+    fig.tight_layout()
+    png = out / "ring_writhed_branch.png"
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    res["files"]["branch_png"] = str(png)
+    return res
 
 
 # --- solve ------------------------------------------------------------------------------------------

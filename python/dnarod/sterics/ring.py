@@ -412,15 +412,22 @@ def ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float]
         return _ring_stiffness_sequence(point, stiffnesses, options)
 
 
-def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOptions | None = None) -> RingBranchPoint:
-    """The branch point re-solved at another link (turns; Lk fixed, same mesh and load): a neighbour for
-    derivatives in Lk (e.g. dE/dLk = 2 pi m3)."""
+def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOptions | None = None, *,
+                  nodes: int | None = None) -> RingBranchPoint:
+    """The branch point re-solved at another link (turns; Lk fixed, same load): a neighbour for derivatives
+    in Lk (dE/dLk = 2 pi m3), or, with ``nodes``, the same point on a finer uniform mesh (the state
+    interpolated by the collocation interpolant) for the mesh convergence."""
     sol = point.solution
     ef = sol.problem.model.external_force
     model = sol.problem.model.replace(external_force=None)
-    n = sol.nodes
+    mesh, Y0 = sol.scaled_mesh, sol.scaled_state
+    if nodes is not None:
+        mesh = np.linspace(0.0, 1.0, V.integer("nodes", nodes, 17))
+        Y0 = np.asarray(sol.discretisation().interpolant(sol.scaled_state)(mesh), dtype=float)
+        Y0[3:7] /= np.linalg.norm(Y0[3:7], axis=0)
+    n = len(mesh)
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
-    disc_at = _ring_disc(model, ef if isinstance(ef, StericForce) else None, sol.scaled_mesh)
+    disc_at = _ring_disc(model, ef if isinstance(ef, StericForce) else None, mesh)
     with single_threaded_blas():
-        Y, p, info = bordered_newton(disc_at, sol.scaled_state, float(link_turns), options=opts)
+        Y, p, info = bordered_newton(disc_at, Y0, float(link_turns), options=opts)
     return _solution(disc_at, Y, p, info)
