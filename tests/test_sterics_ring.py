@@ -156,5 +156,6 @@ def test_cli_rod_ring_sterics(tmp_path):
     assert last["link_turns"] >= 1.035 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN"} <= set(last["contacts"][0])
     seq = w["stiffness_sequence"]
     assert [r["stiffness_pN_per_nm4"] for r in seq] == [1e3, 1e4, 1e5, 1e6]
-    assert seq[-1]["penetration_nm"] < 0.02 < seq[0]["penetration_nm"]   # within CONTACT_TOLERANCE_NM at 1e6
+    pen = [r["penetration_nm"] for r in seq]
+    assert all(a > b for a, b in zip(pen, pen[1:])) and pen[-1] < 0.02      # within CONTACT_TOLERANCE_NM
     assert (tmp_path / "ring_writhed_branch.png").exists() and (tmp_path / "ring_writhed.h5").exists()

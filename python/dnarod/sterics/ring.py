@@ -42,7 +42,7 @@ from dnarod.rod.problem import ring_problem
 from dnarod.rod.solution import RodSolution
 from dnarod.rod.solver import solve
 from dnarod.rod.stability import stability
-from dnarod.sterics.contact import StericForce, steric_force
+from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, StericForce, steric_force
 from dnarod.sterics.problems import contact_report, with_sterics
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
@@ -237,32 +237,10 @@ def _solution(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float,
 
 
 def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | None = RING_STIFFNESS,
-                        nodes: int = 129, spacing_nm: float = RING_CONTACT_SPACING_NM, amplitude: float = 0.04,
-                        max_steps: int = 200, max_step: float = 0.15, options: SolverOptions | None = None,
-                        callback: Callable[[RingBranchPoint], None] | None = None) -> RingBranch:
-    """The ring's writhed branch from the Michell-Zajac point to link ``link_stop`` (turns), contact on.
-
-    Parameters
-    ----------
-    model : RodModel
-        Uniform isotropic rod without intrinsic curvature (``dna_model(L, a_over_c=...)``).
-    link_stop : float
-        The continuation stops at the first point with Lk >= ``link_stop`` past the branch's first fold (Lk
-        first rises from the threshold to a fold, then falls until the lobes touch; the contact branch rises
-        again), so ``link_stop`` may lie below the threshold.
-    stiffness : float or None
-        Contact stiffness (pN/nm^4) of the self-contact along the branch; None: no sterics (the branch then
-        passes through itself).
-    nodes : int
-        Uniform mesh (fixed along the branch; 129 resolves the energy to ~1e-4 kT on a 100-nm ring).
-    spacing_nm, amplitude, max_steps, max_step
-        Contact-grid spacing (nm); the first point's amplitude along the critical mode (fraction of L in
-        positions); the step count and largest pseudo-arclength step (scaled units).
-
-    Returns
-    -------
-    RingBranch
-    """
+                         nodes: int = 97, spacing_nm: float = RING_CONTACT_SPACING_NM, amplitude: float = 0.04,
+                         max_steps: int = 400, max_step: float = 0.6, options: SolverOptions | None = None,
+                         callback: Callable[[RingBranchPoint], None] | None = None) -> RingBranch:
+    """:func:`writhed_ring_branch` without the BLAS setting."""
     pc = michell_link_turns(model)
     V.in_range("link_stop", link_stop, 0.0, 50.0)
     nodes = V.integer("nodes", nodes, 17)
@@ -329,15 +307,9 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
     return RingBranch(out, pc, False, message)
 
 
-def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float] = (1e3, 1e4, 1e5, 1e6),
-                            options: SolverOptions | None = None) -> list[dict[str, Any]]:
-    """A branch point re-solved at increasing contact stiffness at its link (the hard-limit convergence).
-
-    Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
-    on the point's mesh; the step in log k is halved where Newton fails). Returns one row per stiffness:
-    :meth:`RingBranchPoint.row` plus ``shape_change_nm`` (largest nodal displacement from the previous
-    stiffness; the first from the point itself) and ``energy_change_kT``.
-    """
+def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float], options: SolverOptions | None,
+                             spacing_nm: float | None) -> list[dict[str, Any]]:
+    """:func:`ring_stiffness_sequence` without the BLAS setting."""
     ks = [float(k) for k in stiffnesses]
     if not ks or any(not k > 0 for k in ks) or any(b <= a for a, b in zip(ks, ks[1:])):
         raise ValueError(f"stiffnesses must be positive and increasing (pN/nm^4), got {list(stiffnesses)!r}")
@@ -346,6 +318,9 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
     if not isinstance(load0, StericForce):
         raise ValueError("the point carries no steric load (writhed_ring_branch with stiffness=None)")
     model = sol.problem.model.replace(external_force=None)
+    if spacing_nm is not None:
+        load0 = steric_force(diameter_nm=load0.diameter_nm, stiffness=load0.stiffness, exclude_nm=load0.exclude_nm,
+                             spacing_nm=spacing_nm, period_nm=load0.period_nm)
     n = sol.nodes
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
     Y, k_done, rows = sol.scaled_state, load0.stiffness, []
@@ -383,8 +358,10 @@ def writhed_ring_branch(model: Any, link_stop: float, **kw: Any) -> RingBranch:
     """The ring's writhed branch from the Michell-Zajac point to link ``link_stop`` (turns), contact on.
 
     Keywords: ``stiffness`` (pN/nm^4, default :data:`RING_STIFFNESS`; None: no sterics), ``nodes`` (uniform
-    mesh, default 129), ``spacing_nm`` (contact grid), ``amplitude`` (first step along the critical mode),
-    ``max_steps``, ``max_step``, ``options``, ``callback`` (each :class:`RingBranchPoint`). The continuation
+    mesh, fixed along the branch, default 97), ``spacing_nm`` (contact grid, default
+    :data:`RING_CONTACT_SPACING_NM`), ``amplitude`` (the first point's amplitude along the critical mode,
+    fraction of L, default 0.04), ``max_steps`` (400), ``max_step`` (largest pseudo-arclength step, scaled,
+    0.6), ``options``, ``callback`` (called with each :class:`RingBranchPoint`). The continuation
     stops at the first point with Lk >= ``link_stop`` past the branch's first fold (Lk first rises from the
     threshold to a fold, falls until the lobes touch, and the contact branch rises again), so ``link_stop``
     may lie below the threshold. Single-threaded BLAS: the same branch on every run (the steps' acceptance
@@ -399,17 +376,20 @@ def writhed_ring_branch(model: Any, link_stop: float, **kw: Any) -> RingBranch:
 
 
 def ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float] = (1e3, 1e4, 1e5, 1e6),
-                            options: SolverOptions | None = None) -> list[dict[str, Any]]:
+                            options: SolverOptions | None = None,
+                            spacing_nm: float | None = DEFAULT_CONTACT_SPACING_NM) -> list[dict[str, Any]]:
     """A branch point re-solved at increasing contact stiffness at its link (the hard-limit convergence).
 
     Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
     on the point's mesh); where Newton fails or the contact is lost (a jump to another branch), the step in
     log k is halved. Returns one row per stiffness: :meth:`RingBranchPoint.row` plus ``shape_change_nm``
     (largest nodal displacement from the previous stiffness; the first from the point itself) and
-    ``energy_change_kT``.
+    ``energy_change_kT``. ``spacing_nm``: the contact grid of the sequence (default 0.1 nm; None: the point's).
+    A point contact narrows as k^-0.2: on the branch's 0.25-nm grid the contact slides by a grid cell at
+    1e6 pN/nm^4 (energy +-0.01 kT, shape 0.19 nm); on 0.1 nm the sequence converges (docs/sterics.md s. 7).
     """
     with single_threaded_blas():
-        return _ring_stiffness_sequence(point, stiffnesses, options)
+        return _ring_stiffness_sequence(point, stiffnesses, options, spacing_nm)
 
 
 def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOptions | None = None, *,
