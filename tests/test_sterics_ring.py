@@ -159,3 +159,20 @@ def test_cli_rod_ring_sterics(tmp_path):
     pen = [r["penetration_nm"] for r in seq]
     assert all(a > b for a, b in zip(pen, pen[1:])) and pen[-1] < 0.02      # within CONTACT_TOLERANCE_NM
     assert (tmp_path / "ring_writhed_branch.png").exists() and (tmp_path / "ring_writhed.h5").exists()
+
+
+def test_ring_writhe_when_the_curve_closes_only_to_tolerance():
+    """A ring's curve(t = 1) repeats curve(0) only to the solver's tolerance: the writhe must not see the tiny
+    closing segment (it used to: errors of 1e-2 turns on the writhed ring, Lk != Tw + Wr)."""
+    from dnarod.geometry import writhe_of_curve_turns
+
+    def curve(t, eps=0.0):
+        t = np.asarray(t, dtype=float)[:, None]
+        a = 2 * np.pi * t
+        r = np.hstack([np.cos(a) + 0.6 * np.cos(2 * a), np.sin(a) - 0.6 * np.sin(2 * a), 0.5 * np.sin(3 * a)])
+        return r + eps * t * np.array([1.0, -2.0, 0.5])
+
+    exact = writhe_of_curve_turns(curve, closed=True)      # 4000-point polygon: -1.6544662 (1e-6 apart)
+    assert exact == pytest.approx(-1.65446623, abs=3e-6)
+    for eps in (1e-9, 1e-7):                                # the old sampling: -1.6521245 for both
+        assert writhe_of_curve_turns(lambda t: curve(t, eps), closed=True) == pytest.approx(exact, abs=1e-7)
