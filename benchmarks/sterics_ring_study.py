@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from dnarod import io
+from dnarod.bvp.options import ConvergenceError
 from dnarod.rod import dna_model
 from dnarod.sterics.ring import ring_point_at, ring_stiffness_sequence, writhed_ring_branch
 
@@ -43,18 +44,24 @@ def main() -> None:
     br = writhed_ring_branch(model, a.link_stop, nodes=a.nodes, max_steps=400, max_step=0.6, callback=progress)
     rows = [brief(pt.row()) for pt in br.points]
     p = np.array([r["link_turns"] for r in rows])
+    i_c = next((i for i, r in enumerate(rows) if r["contacts"]), len(rows))
     res = {"message": br.message, "michell_link_turns": br.michell_link_turns, "nodes": a.nodes,
-           "fold_link_turns": float(p.max()), "min_link_turns": float(p.min()), "branch": rows,
+           "fold_link_turns": float(p[:i_c].max()), "min_link_turns": float(p.min()), "branch": rows,
            "branch_s": time.perf_counter() - t0}
+    io.write_json(a.out, res)
     last = br.points[-1]
-    res["sequence"] = [brief(r) for r in ring_stiffness_sequence(last)]
-    fine = ring_point_at(last, last.link_turns, nodes=a.fine_nodes)
-    res["fine_point"] = brief(fine.row())
-    res["sequence_fine"] = [brief(r) for r in ring_stiffness_sequence(fine)]
+    try:
+        res["sequence"] = [brief(r) for r in ring_stiffness_sequence(last)]
+        io.write_json(a.out, res)
+        fine = ring_point_at(last, last.link_turns, nodes=a.fine_nodes)
+        res["fine_point"] = brief(fine.row())
+        res["sequence_fine"] = [brief(r) for r in ring_stiffness_sequence(fine)]
+    except ConvergenceError as exc:          # reported, the branch is kept
+        res["sequence_error"] = str(exc)
     res["elapsed_s"] = time.perf_counter() - t0
     io.write_json(a.out, res)
     for key in ("sequence", "sequence_fine"):
-        for r in res[key]:
+        for r in res.get(key, []):
             print(key, {k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()})
     print(f"fold {res['fold_link_turns']:.5f}, Lk min {res['min_link_turns']:.5f}; {res['elapsed_s']:.0f} s")
 

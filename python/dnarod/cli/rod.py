@@ -153,9 +153,10 @@ def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path) -> dict[s
     br = writhed_ring_branch(model, link_stop, nodes=nodes, max_steps=400, max_step=0.6)
     rows = [{k: r[k] for k in _WRITHED_KEYS if k in r} for r in br.rows()]
     first = br.first_contact()
+    i_c = br.points.index(first) if first else len(rows)
     res: dict[str, Any] = {"michell_link_turns": br.michell_link_turns, "completed": br.completed,
                            "message": br.message, "nodes": nodes,
-                           "fold_link_turns": max(r["link_turns"] for r in rows),
+                           "fold_link_turns": max(r["link_turns"] for r in rows[:i_c]),
                            "first_contact_link_turns": min(r["link_turns"] for r in rows) if first else None,
                            "rows": rows}
     if rows[-1]["contacts"]:
