@@ -16,7 +16,8 @@ import pytest
 from dnarod.rod import dna_model, ring_problem
 from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.stability import stability
-from dnarod.sterics.ring import michell_link_turns, ring_point_at, ring_stiffness_sequence, writhed_ring_branch
+from dnarod.sterics.ring import (michell_link_turns, ring_point_at, ring_stability, ring_stiffness_sequence,
+                                 writhed_ring_branch)
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 L_NM, NODES = 100.0, 49
@@ -101,14 +102,18 @@ def test_energy_derivative_is_twist_torque(branch):
 
 
 def test_stability_along_the_branch(branch):
-    """Stable before the fold, unstable after it (a negative eigenvalue beside the near-zero shift mode)."""
+    """Stable before the fold, unstable after it, stable again on the contact branch."""
     pts = branch.points
     p = np.array([pt.link_turns for pt in pts])
     i_fold = int(np.argmax(p))
     before = stability(pts[max(0, i_fold - 1)].solution)["eigenvalues"]
-    after = stability(pts[i_fold + 2].solution)["eigenvalues"]
+    after = ring_stability(pts[i_fold + 2])
     assert min(before) > -1e-5 and sorted(before)[1] > 0.05
-    assert min(after) < -0.3
+    assert after["physical_lowest_eigenvalue"] < -0.3 and after["shift_mode_residual"] > 0.3
+    # the contact branch is stable: its lowest computed mode is the shift pinned by the grids (97 nodes: the
+    # physical lowest is 8.2-8.4 A/L^2 from Lk 1.03 to 1.68)
+    last = ring_stability(pts[-1])
+    assert last["physically_stable"] and last["physical_lowest_eigenvalue"] > 5.0
 
 
 def test_without_contact_identical_to_plain(branch):

@@ -46,7 +46,7 @@ from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, StericForce, ster
 from dnarod.sterics.problems import contact_report, with_sterics
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
-           "ring_stiffness_sequence", "ring_point_at", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
+           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
 
 Array = NDArray[np.float64]
 
@@ -411,3 +411,32 @@ def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOpti
     with single_threaded_blas():
         Y, p, info = bordered_newton(disc_at, Y0, float(link_turns), options=opts)
     return _solution(disc_at, Y, p, info)
+
+
+SHIFT_MODE_RESIDUAL = 0.1
+"""A mode whose position part lies in the span of the shift (d3) and the rigid motions to this relative residual
+is the shift's zero mode, pinned by the mesh and the contact grid (:func:`ring_stability`)."""
+
+
+def ring_stability(point: RingBranchPoint) -> dict[str, Any]:
+    """Stability of a writhed ring, the shift's zero mode set aside.
+
+    :func:`dnarod.rod.stability.stability` removes the axial zero mode only; on the writhed branch the shift
+    along the ring is a second one, pinned by the mesh and, with contact, by the contact grid, so that its
+    computed eigenvalue may be of either sign (down to -8.6 A/L^2 at a 4-pN contact on 97 nodes). When the
+    lowest mode is that shift (its position part lies in the span of d3 and the rigid motions to
+    :data:`SHIFT_MODE_RESIDUAL`), the next eigenvalue is the physical lowest. Returns the stability dict
+    plus ``shift_mode_residual``, ``physical_lowest_eigenvalue`` (A/L^2) and ``physically_stable``.
+    """
+    st = dict(stability(point.solution))
+    r = point.solution.r_nm
+    mode = st["lowest_mode"][0:3].T.ravel()
+    basis = [point.solution.frames[2]] + [np.tile(e, (len(r), 1)) for e in np.eye(3)] + \
+            [np.cross(e, r - r[0]) for e in np.eye(3)]
+    B = np.stack([b.ravel() for b in basis], axis=1)
+    c, *_ = np.linalg.lstsq(B, mode, rcond=None)
+    res = float(np.linalg.norm(mode - B @ c) / max(np.linalg.norm(mode), 1e-300))
+    ev = sorted(st["eigenvalues"])
+    low = ev[1] if res < SHIFT_MODE_RESIDUAL and len(ev) > 1 else ev[0]
+    st.update(shift_mode_residual=res, physical_lowest_eigenvalue=float(low), physically_stable=bool(low > 0))
+    return st
