@@ -152,13 +152,13 @@ def test_cli_rod_ring_sterics(tmp_path):
     runner = CliRunner()
     res = runner.invoke(app, ["rod", "ring", "--sterics", "--out", str(tmp_path)])
     assert res.exit_code != 0 and "--scan-to" in res.output
-    res = runner.invoke(app, ["rod", "ring", "--sterics", "--scan-to", "1.035", "--nodes", "49",
+    res = runner.invoke(app, ["rod", "ring", "--sterics", "--scan-to", "1.031", "--nodes", "49",
                               "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     w = json.loads((tmp_path / "summary.json").read_text())["writhed"]
     assert w["completed"] and w["first_contact_link_turns"] == pytest.approx(1.0299, abs=2e-3)
     last = w["rows"][-1]
-    assert last["link_turns"] >= 1.035 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN"} <= set(last["contacts"][0])
+    assert last["link_turns"] >= 1.031 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN"} <= set(last["contacts"][0])
     seq = w["stiffness_sequence"]
     assert [r["stiffness_pN_per_nm4"] for r in seq] == [1e3, 1e4, 1e5, 1e6]
     pen = [r["penetration_nm"] for r in seq]

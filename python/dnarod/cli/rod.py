@@ -160,8 +160,12 @@ def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path) -> dict[s
                            "first_contact_link_turns": min(r["link_turns"] for r in rows) if first else None,
                            "rows": rows}
     if rows[-1]["contacts"]:
-        res["stiffness_sequence"] = [{k: r[k] for k in _WRITHED_KEYS if k in r}
-                                     for r in ring_stiffness_sequence(br.points[-1])]
+        try:
+            res["stiffness_sequence"] = [{k: r[k] for k in _WRITHED_KEYS if k in r}
+                                         for r in ring_stiffness_sequence(br.points[-1])]
+        except ConvergenceError as exc:     # the branch stands; the hard limit of this contact is reported open
+            res["stiffness_sequence_error"] = str(exc)
+            note(f"the hard-limit sequence at the last point failed: {exc}")
     res["files"] = _write_outputs(br.points[-1].solution, out, "ring_writhed",
                                   f"dnarod rod ring --sterics --scan-to {link_stop}")
     lk = np.array([r["link_turns"] for r in rows])

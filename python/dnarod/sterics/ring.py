@@ -77,7 +77,7 @@ def _left_null_space(J: sp.spmatrix, k: int) -> Array:
 
 def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0: float, *,
                     tangent: tuple[Array, float] | None = None, amplitude_row: Array | None = None,
-                    options: SolverOptions | None = None) -> tuple[Array, float, dict[str, Any]]:
+                    options: SolverOptions | None = None, phases: int = 2) -> tuple[Array, float, dict[str, Any]]:
     """Newton for a writhed ring with both symmetries bordered (module notes).
 
     Parameters
@@ -92,6 +92,9 @@ def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0
         Neither given: p is fixed at p0.
     options : SolverOptions
         ``newton_tol`` (max-norm of the residual) and ``max_newton``.
+    phases : int
+        2: the axial turn and the shift bordered; 1: the axial turn only (where a contact pins the shift so
+        strongly that it is no longer a near-symmetry, the second bordering can make the matrix singular).
 
     Returns
     -------
@@ -107,7 +110,7 @@ def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0
     free = tangent is not None or amplitude_row is not None
     d0 = disc_at(p0)
     n, M = d0.n, d0.M
-    rows = [d0.symmetry_generator(Y0), d0.stages(Y0)[0]]
+    rows = [d0.symmetry_generator(Y0), d0.stages(Y0)[0]][:phases]
     if rows[0] is None:
         raise ValueError("bordered_newton needs the symmetric ring (isotropic, rotation-invariant load)")
     W = np.stack([r.T.ravel() / np.linalg.norm(r) for r in rows], axis=1)      # phase rows (n, 2)
@@ -117,17 +120,17 @@ def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0
     elif amplitude_row is not None:
         crow = np.concatenate([amplitude_row.T.ravel() / n, [0.0]])
     y0 = Y0.T.ravel()
-    C = _left_null_space(d0.jacobian(Y0), 2)
+    C = _left_null_space(d0.jacobian(Y0), len(rows))
 
     def F(x: Array) -> tuple[Array, RodDiscretisation]:
-        Y, p, mu = x[:n].reshape(M, -1).T, x[n] if free else p0, x[-2:]
+        Y, p, mu = x[:n].reshape(M, -1).T, x[n] if free else p0, x[n + free:]
         d = disc_at(p) if free else d0
         out = [d.residual(Y) + C @ mu, W.T @ (x[:n] - y0)]
         if free:
             out.append([crow @ (x[:n + 1] - np.concatenate([y0, [p0]]))])
         return np.concatenate(out), d
 
-    x = np.concatenate([y0, [p0] if free else [], [0.0, 0.0]])
+    x = np.concatenate([y0, [p0] if free else [], np.zeros(len(rows))])
     R, d = F(x)
     hist = [float(np.abs(R).max())]
     for it in range(opts.max_newton):
@@ -167,8 +170,8 @@ def bordered_newton(disc_at: Callable[[float], RodDiscretisation], Y0: Array, p0
             raise ConvergenceError(f"bordered Newton did not converge in {opts.max_newton} iterations",
                                    residual_history=hist, mesh_nodes=M)
     return x[:n].reshape(M, -1).T.copy(), float(x[n]) if free else p0, {
-        "iterations": len(hist) - 1, "residual": hist[-1], "axial_multiplier": float(x[-2]),
-        "shift_multiplier": float(x[-1])}
+        "iterations": len(hist) - 1, "residual": hist[-1], "axial_multiplier": float(x[n + free]),
+        "shift_multiplier": float(x[-1]) if len(rows) == 2 else 0.0, "phases": len(rows)}
 
 
 @dataclass
@@ -252,7 +255,11 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
     p_eps = pc + 1e-3
     circ = solve(ring_problem(model, p_eps), lambda s: ring_state(model, p_eps, s), opts)
     mode = stability(circ)["lowest_mode"]
-    mode = mode / np.max(np.abs(mode[0:3]))
+    # ARPACK's random start leaves the sign free: the largest position component is made -1, so that every run
+    # follows the same one of the two (symmetry-equivalent) directions; this one continues through Lk 1.64 on
+    # 97 nodes, where the other stalls (a singular bordered matrix at a 3.7-pN contact; docs/sterics.md s. 8)
+    pos = mode[0:3].ravel()
+    mode = -mode / pos[np.argmax(np.abs(pos))]
     mesh, Yc = circ.scaled_mesh, circ.scaled_state
     disc_at = _ring_disc(model, load, mesh)
     pts: list[tuple[float, Array]] = []
@@ -276,7 +283,12 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
         tY, tp = (Yb - Ya) / ds, (pb - pa) / ds
         while True:
             try:
-                Y, p, info = bordered_newton(disc_at, Yb + h * tY, pb + h * tp, tangent=(tY, tp), options=opts)
+                try:
+                    Y, p, info = bordered_newton(disc_at, Yb + h * tY, pb + h * tp, tangent=(tY, tp), options=opts)
+                except ConvergenceError:
+                    # a strongly pinned shift (multi-pN contact): border the axial turn alone
+                    Y, p, info = bordered_newton(disc_at, Yb + h * tY, pb + h * tp, tangent=(tY, tp), options=opts,
+                                                 phases=1)
                 # a new contact (or one released) is a corner of the branch (the first: Lk falls before it,
                 # rises after): a step across it is shortened to CONTACT_STEP, so the corner is resolved, not
                 # jumped; a long step whose corrector lands far off the tangent (more than 60 degrees: another
@@ -287,10 +299,11 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
                 if h > 2 * CONTACT_STEP and norm(Y - Yb, p - pb) > 2.0 * h:
                     raise ConvergenceError("the corrector left the tangent's neighbourhood")
                 break
-            except ConvergenceError:
+            except ConvergenceError as exc:
                 h /= 2
                 if h < 1e-5:
-                    return RingBranch(out, pc, False, f"the corrector failed at Lk = {pb:.5g} turns (step < 1e-5)")
+                    return RingBranch(out, pc, False, f"the corrector failed at Lk = {pb:.5g} turns (step < 1e-5): "
+                                                      f"{exc}")
         n_seen = max(n_seen, n_new)
         pts.append((p, Y))
         out.append(_solution(disc_at, Y, p, info))
