@@ -227,6 +227,21 @@ def _contacts(load: StericForce | None, d: RodDiscretisation, Y: Array) -> int:
     return len(load.contacts(d.s * L, (Y[0:3] * L).T))
 
 
+def _natural_step(disc_at: Callable[[float], RodDiscretisation], pts: list[tuple[float, Array]],
+                  opts: SolverOptions) -> tuple[Array, float, dict[str, Any]] | None:
+    """A step at fixed Lk (the last Lk step again, then halves), from the secant's prediction; None if none
+    converges."""
+    (pa, Ya), (pb, Yb) = pts[-2], pts[-1]
+    for f in (1.0, 0.5, 0.25):
+        dp = f * (pb - pa)
+        for phases in (2, 1):
+            try:
+                return bordered_newton(disc_at, Yb + (Yb - Ya) * f, pb + dp, options=opts, phases=phases)
+            except ConvergenceError:
+                continue
+    return None
+
+
 def _ring_disc(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
     def disc_at(p: float) -> RodDiscretisation:
         prob = ring_problem(model, float(p))
@@ -302,8 +317,15 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
             except ConvergenceError as exc:
                 h /= 2
                 if h < 1e-5:
-                    return RingBranch(out, pc, False, f"the corrector failed at Lk = {pb:.5g} turns (step < 1e-5): "
-                                                      f"{exc}")
+                    # where the bordered arclength system turns singular on a branch rising in Lk (the contact
+                    # branch), a natural step at fixed Lk from the secant's prediction may pass the point
+                    nat = _natural_step(disc_at, pts, opts) if pb > pa else None
+                    if nat is None:
+                        return RingBranch(out, pc, False, f"the corrector failed at Lk = {pb:.5g} turns (step "
+                                                          f"< 1e-5): {exc}")
+                    (Y, p, info), h = nat, CONTACT_STEP
+                    n_new = _contacts(load, disc_at(p), Y)
+                    break
         n_seen = max(n_seen, n_new)
         pts.append((p, Y))
         out.append(_solution(disc_at, Y, p, info))
