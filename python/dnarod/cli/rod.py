@@ -182,7 +182,7 @@ def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path) -> dict[s
     ax[1].set(xlabel="Lk (turns)", ylabel="turns", title="Lk = Tw + Wr")
     ax[1].legend()
     ax[2].plot(lk, [sum(c["force_pN"] for c in r["contacts"]) for r in rows], "C3.-")
-    ax[2].set(xlabel="Lk (turns)", ylabel="contact force (pN)", title=f"self-contact ({nodes} nodes, k = 1e3)")
+    ax[2].set(xlabel="Lk (turns)", ylabel="total contact force (pN)", title=f"self-contact ({nodes} nodes, k = 1e3)")
     fig.tight_layout()
     png = out / "ring_writhed_branch.png"
     with atomic_path(png) as tmp:
