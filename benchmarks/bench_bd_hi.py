@@ -8,7 +8,7 @@ iteration with the Cholesky factor of K = C M C^T). The metric drift of a config
 (O(N^3), needed for the exact Boltzmann equilibrium) is timed separately for dnarod; the baseline has none.
 Memory: the dense mobility and its factor, 2 (3N)^2 doubles.
 
-    python benchmarks/bench_bd_hi.py [--beads 30,100,300,1000]
+    python benchmarks/bench_bd_hi.py [--beads 30,100,300,1000] [--repeats 3] [--work 3]
 """
 
 from __future__ import annotations
@@ -73,25 +73,32 @@ def dnarod_rate(m: BeadRodModel, x0: np.ndarray, steps: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--beads", default="30,100,300,1000")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating measurements per contender (best kept)")
+    ap.add_argument("--work", type=float, default=3.0, help="steps per measurement = work x 1e7 / beads^3")
     args = ap.parse_args()
     for nb in map(int, args.beads.split(",")):
         chain = DiscreteWLC(10.0 * (nb - 1))
         x0 = initial_configurations(chain, np.array([0]), seed=1)[0]
-        steps = max(2, int(3e7 / nb**3))
+        steps = max(2, int(args.work * 1e7 / nb**3))
         row: dict = {"beads": nb, "steps": steps, "memory_MB": 2 * (3 * nb) ** 2 * 8 / 1e6}
-        rng = np.random.default_rng(0)
         base = BeadRodModel(chain, hydrodynamics="rpy", metric=False, noise_method="cholesky")
-        x = x0.copy()
-        t = time.perf_counter()
-        for _ in range(steps):
-            x = numpy_step(x, base, rng)
-        row["numpy_cholesky_s_per_step"] = (time.perf_counter() - t) / steps
-        for noise in ("cholesky", "lanczos"):
-            for metric in (False, True):
-                if metric and nb > 300:
-                    continue  # the O(N^3) metric drift at N = 1000 takes seconds per step
+        variants = [(noise, metric) for noise in ("cholesky", "lanczos") for metric in (False, True)
+                    if not (metric and nb > 300)]  # the O(N^3) metric drift at N = 1000 takes seconds per step
+        times: dict[str, list[float]] = {}
+        # alternate the contenders `repeats` times and keep each one's best: on a shared machine the load
+        # changes between measurements, and the minimum is the least disturbed one
+        for _ in range(args.repeats):
+            rng = np.random.default_rng(0)
+            x = x0.copy()
+            t = time.perf_counter()
+            for _ in range(steps):
+                x = numpy_step(x, base, rng)
+            times.setdefault("numpy_cholesky_s_per_step", []).append((time.perf_counter() - t) / steps)
+            for noise, metric in variants:
                 mm = BeadRodModel(chain, hydrodynamics="rpy", metric=metric, noise_method=noise)
-                row[f"dnarod_{noise}{'_metric' if metric else ''}_s_per_step"] = dnarod_rate(mm, x0, steps)
+                key = f"dnarod_{noise}{'_metric' if metric else ''}_s_per_step"
+                times.setdefault(key, []).append(dnarod_rate(mm, x0, steps))
+        row.update({k: min(v) for k, v in times.items()})
         row["speedup_cholesky"] = row["numpy_cholesky_s_per_step"] / row["dnarod_cholesky_s_per_step"]
         row["speedup_lanczos"] = row["numpy_cholesky_s_per_step"] / row["dnarod_lanczos_s_per_step"]
         print(json.dumps(row), flush=True)

@@ -13,6 +13,8 @@
 //! The tensor is positive definite for every configuration and divergence-free (div M = 0), so the
 //! Ermak-McCammon step needs no kT div M drift. Both branches are written as M = A(r) I + B(r) r r^T.
 
+use crate::dense;
+
 /// The mobility of the beads (nm / (pN ns)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Mobility {
@@ -50,7 +52,9 @@ impl Mobility {
         matches!(self, Mobility::FreeDraining { .. })
     }
 
-    /// Pair block M_ij for r = x_i - x_j (i != j).
+    /// Pair block M_ij for r = x_i - x_j (i != j); the reference form of the tests (`dense` computes the
+    /// same blocks row by row).
+    #[allow(dead_code)]
     pub fn pair(&self, r: &[f64; 3]) -> [[f64; 3]; 3] {
         match *self {
             Mobility::FreeDraining { .. } => [[0.0; 3]; 3],
@@ -68,7 +72,9 @@ impl Mobility {
         }
     }
 
-    /// Derivative of the pair block with respect to r: out[g][al][be] = dM_{al be} / dr_g.
+    /// Derivative of the pair block with respect to r: out[g][al][be] = dM_{al be} / dr_g (the reference of
+    /// `grad_contract_pair` in the tests).
+    #[allow(dead_code)]
     pub fn pair_grad(&self, r: &[f64; 3]) -> [[[f64; 3]; 3]; 3] {
         let mut out = [[[0.0; 3]; 3]; 3];
         if let Mobility::Rpy { a, eta } = *self {
@@ -96,26 +102,76 @@ impl Mobility {
         out
     }
 
+    /// Contractions of the pair-block derivative with two 3 x 3 matrices, for the pair at r and at -r:
+    /// out_al = sum_{g, be} (dM_{al be} / dr_g) y[be][g], i.e. A' (y e)_al + B' r_al (r . y e)
+    /// + B (y^T r)_al + B r_al tr y (e = r / |r|, M = A I + B r r^T); the block's derivative is odd in r, so
+    /// the second contraction (with y_rev at -r) is minus the first form applied to y_rev.
+    /// Equal to contracting `pair_grad` (tested), with one square root and division per pair.
+    pub fn grad_contract_pair(&self, r: &[f64; 3], y: &[[f64; 3]; 3], y_rev: &[[f64; 3]; 3]) -> ([f64; 3], [f64; 3]) {
+        let Mobility::Rpy { a, eta } = *self else {
+            return ([0.0; 3], [0.0; 3]);
+        };
+        let d = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+        let (_, cb, da, db) = pair_coefficients(a, eta, d);
+        let e = [r[0] / d, r[1] / d, r[2] / d];
+        let one = |y: &[[f64; 3]; 3]| -> [f64; 3] {
+            let ye = [y[0][0] * e[0] + y[0][1] * e[1] + y[0][2] * e[2], y[1][0] * e[0] + y[1][1] * e[1] + y[1][2] * e[2],
+                      y[2][0] * e[0] + y[2][1] * e[1] + y[2][2] * e[2]];
+            let rye = r[0] * ye[0] + r[1] * ye[1] + r[2] * ye[2];
+            let tr = y[0][0] + y[1][1] + y[2][2];
+            let mut out = [0.0; 3];
+            for al in 0..3 {
+                let ytr = y[0][al] * r[0] + y[1][al] * r[1] + y[2][al] * r[2];
+                out[al] = da * ye[al] + db * r[al] * rye + cb * (ytr + r[al] * tr);
+            }
+            out
+        };
+        let (f, b) = (one(y), one(y_rev));
+        (f, [-b[0], -b[1], -b[2]])
+    }
+
     /// The dense 3n x 3n mobility matrix (row-major, bead-major: index 3 i + alpha) of the beads x.
     pub fn dense(&self, x: &[[f64; 3]], m: &mut [f64]) {
         let n = x.len();
         let d = 3 * n;
         let s = self.self_mobility();
-        m[..d * d].fill(0.0);
+        let (a, eta) = match *self {
+            Mobility::FreeDraining { .. } => {
+                m[..d * d].fill(0.0);
+                for k in 0..d {
+                    m[k * d + k] = s;
+                }
+                return;
+            }
+            Mobility::Rpy { a, eta } => (a, eta),
+        };
+        let mut row = PairRow::new(n);
         for i in 0..n {
+            let cnt = row.fill(a, eta, x, i);
             for al in 0..3 {
-                m[(3 * i + al) * d + 3 * i + al] = s;
+                let r = &mut m[(3 * i + al) * d..(3 * i + al + 1) * d];
+                r[3 * i..3 * i + 3].fill(0.0);
+                r[3 * i + al] = s;
+                for q in 0..cnt {
+                    let (ca, cb) = (row.ca[q], row.cb[q]);
+                    let rv = [row.rx[q], row.ry[q], row.rz[q]];
+                    let o = 3 * (i + 1 + q);
+                    let t = cb * rv[al];
+                    r[o] = t * rv[0];
+                    r[o + 1] = t * rv[1];
+                    r[o + 2] = t * rv[2];
+                    r[o + al] += ca;
+                }
             }
-            if self.is_free_draining() {
-                continue;
-            }
-            for j in i + 1..n {
-                let r = [x[i][0] - x[j][0], x[i][1] - x[j][1], x[i][2] - x[j][2]];
-                let b = self.pair(&r);
-                for al in 0..3 {
-                    for be in 0..3 {
-                        m[(3 * i + al) * d + 3 * j + be] = b[al][be];
-                        m[(3 * j + be) * d + 3 * i + al] = b[al][be];
+        }
+        // strict lower triangle (left of the rows written above): M_ji = M_ij (each block is symmetric and
+        // even in r), copied in tiles so that the column reads stay in cache
+        const T: usize = 16;
+        for bi in (0..d).step_by(T) {
+            for bj in (0..=bi).step_by(T) {
+                for i in bi..(bi + T).min(d) {
+                    for j in bj..(bj + T).min(i) {
+                        m[i * d + j] = m[j * d + i];
                     }
                 }
             }
@@ -123,95 +179,75 @@ impl Mobility {
     }
 }
 
+/// RPY coefficients A, B of the pair blocks of bead i with the beads j > i (index q = j - i - 1), and
+/// the separations r = x_i - x_j: one square root and one division per pair, in loops the compiler can
+/// vectorise (the blocks are then written row by row).
+struct PairRow {
+    rx: Vec<f64>,
+    ry: Vec<f64>,
+    rz: Vec<f64>,
+    ca: Vec<f64>,
+    cb: Vec<f64>,
+}
+
+impl PairRow {
+    fn new(n: usize) -> Self {
+        PairRow { rx: vec![0.0; n], ry: vec![0.0; n], rz: vec![0.0; n], ca: vec![0.0; n], cb: vec![0.0; n] }
+    }
+
+    /// Coefficients of the pairs (i, j > i); returns their number.
+    fn fill(&mut self, a: f64, eta: f64, x: &[[f64; 3]], i: usize) -> usize {
+        let cnt = x.len() - i - 1;
+        let xi = x[i];
+        for (q, xj) in x[i + 1..].iter().enumerate() {
+            self.rx[q] = xi[0] - xj[0];
+            self.ry[q] = xi[1] - xj[1];
+            self.rz[q] = xi[2] - xj[2];
+        }
+        let c = 1.0 / (8.0 * std::f64::consts::PI * eta);
+        let s = 1.0 / (6.0 * std::f64::consts::PI * eta * a);
+        let (k1, k2) = (2.0 * a * a / 3.0, 2.0 * a * a);
+        let (n1, n2) = (9.0 / (32.0 * a), 3.0 / (32.0 * a));
+        for q in 0..cnt {
+            let r2 = self.rx[q] * self.rx[q] + self.ry[q] * self.ry[q] + self.rz[q] * self.rz[q];
+            let r = r2.sqrt();
+            let inv = 1.0 / r;
+            let inv2 = inv * inv;
+            let inv3 = inv2 * inv;
+            let (far_a, far_b) = (c * (inv + k1 * inv3), c * (inv3 - k2 * inv3 * inv2));
+            let (near_a, near_b) = (s * (1.0 - n1 * r), s * n2 * inv);
+            let far = r >= 2.0 * a;
+            self.ca[q] = if far { far_a } else { near_a };
+            self.cb[q] = if far { far_b } else { near_b };
+        }
+        cnt
+    }
+}
+
 /// In-place Cholesky factorisation A = L L^T of the n x n row-major SPD matrix a (lower triangle
 /// overwritten by L; the upper triangle is left as it was). Err(row) if a pivot is not positive.
 pub fn cholesky(a: &mut [f64], n: usize) -> Result<(), usize> {
-    for j in 0..n {
-        let mut s = a[j * n + j];
-        for k in 0..j {
-            s -= a[j * n + k] * a[j * n + k];
-        }
-        if !(s > 0.0) {
-            return Err(j);
-        }
-        let ljj = s.sqrt();
-        a[j * n + j] = ljj;
-        let inv = 1.0 / ljj;
-        for i in j + 1..n {
-            let (ri, rj) = (i * n, j * n);
-            let mut t = a[ri + j];
-            for k in 0..j {
-                t -= a[ri + k] * a[rj + k];
-            }
-            a[ri + j] = t * inv;
-        }
-    }
-    Ok(())
+    crate::dense::cholesky(a, n)
 }
 
 /// out = L z for the lower Cholesky factor L (n x n row-major).
 pub fn lower_mul(l: &[f64], n: usize, z: &[f64], out: &mut [f64]) {
-    for i in 0..n {
-        let row = &l[i * n..i * n + i + 1];
-        out[i] = row.iter().zip(&z[..=i]).map(|(a, b)| a * b).sum();
-    }
+    crate::dense::lower_mul(l, n, z, out)
 }
 
 /// Solve L L^T y = b in place (b overwritten by y).
 pub fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
+    crate::dense::chol_solve(l, n, b)
 }
 
-/// Solve L L^T Y = B for the n x m row-major matrix B in place (all m columns at once, row operations).
+/// Solve L L^T Y = B for the n x m row-major matrix B in place (all m columns at once).
 pub fn chol_solve_rows(l: &[f64], n: usize, b: &mut [f64], m: usize) {
-    for i in 0..n {
-        for k in 0..i {
-            let f = l[i * n + k];
-            if f != 0.0 {
-                let (head, tail) = b.split_at_mut(i * m);
-                let src = &head[k * m..k * m + m];
-                for (t, s) in tail[..m].iter_mut().zip(src) {
-                    *t -= f * s;
-                }
-            }
-        }
-        let inv = 1.0 / l[i * n + i];
-        b[i * m..i * m + m].iter_mut().for_each(|v| *v *= inv);
-    }
-    for i in (0..n).rev() {
-        for k in i + 1..n {
-            let f = l[k * n + i];
-            if f != 0.0 {
-                let (head, tail) = b.split_at_mut(k * m);
-                let src = &tail[..m];
-                for (t, s) in head[i * m..i * m + m].iter_mut().zip(src) {
-                    *t -= f * s;
-                }
-            }
-        }
-        let inv = 1.0 / l[i * n + i];
-        b[i * m..i * m + m].iter_mut().for_each(|v| *v *= inv);
-    }
+    crate::dense::chol_solve_rows(l, n, b, m)
 }
 
 /// out = A z for the dense symmetric n x n matrix A.
 pub fn matvec(a: &[f64], n: usize, z: &[f64], out: &mut [f64]) {
-    for i in 0..n {
-        out[i] = a[i * n..i * n + n].iter().zip(z).map(|(p, q)| p * q).sum();
-    }
+    crate::dense::matvec(a, n, z, out)
 }
 
 /// Eigen-decomposition of a small symmetric matrix (k x k row-major, destroyed) by cyclic Jacobi rotations:
@@ -289,18 +325,22 @@ impl Lanczos {
 
     /// y = |z| V_k T_k^{1/2} e_1 from the current basis (k vectors).
     fn estimate(&mut self, k: usize, d: usize, znorm: f64, y: &mut [f64]) {
-        self.t.clear();
-        self.t.resize(k * k, 0.0);
-        for i in 0..k {
-            self.t[i * k + i] = self.alpha[i];
-            if i + 1 < k {
-                self.t[i * k + i + 1] = self.beta[i];
-                self.t[(i + 1) * k + i] = self.beta[i];
-            }
-        }
         self.ev.resize(k, 0.0);
         self.evec.resize(k * k, 0.0);
-        jacobi_eigen(&mut self.t, k, &mut self.ev, &mut self.evec);
+        // T_k is tridiagonal: implicit QL, O(k^2) rotations (cyclic Jacobi on the dense T_k, the fallback,
+        // cost more than the matrix-vector products at N ~ 100)
+        if !dense::tridiagonal_eigen(&self.alpha[..k], &self.beta[..k - 1], &mut self.ev, &mut self.t, &mut self.evec) {
+            self.t.clear();
+            self.t.resize(k * k, 0.0);
+            for i in 0..k {
+                self.t[i * k + i] = self.alpha[i];
+                if i + 1 < k {
+                    self.t[i * k + i + 1] = self.beta[i];
+                    self.t[(i + 1) * k + i] = self.beta[i];
+                }
+            }
+            jacobi_eigen(&mut self.t, k, &mut self.ev, &mut self.evec);
+        }
         // c = T^{1/2} e_1 = sum_j sqrt(lambda_j) q_j q_j[0]
         let mut c = vec![0.0; k];
         for j in 0..k {
@@ -311,10 +351,7 @@ impl Lanczos {
         }
         y[..d].fill(0.0);
         for i in 0..k {
-            let f = znorm * c[i];
-            for (yy, b) in y[..d].iter_mut().zip(&self.basis[i * d..i * d + d]) {
-                *yy += f * b;
-            }
+            dense::axpy(&mut y[..d], znorm * c[i], &self.basis[i * d..i * d + d]);
         }
     }
 
@@ -336,21 +373,19 @@ impl Lanczos {
         self.w.resize(d, 0.0);
         self.y_prev.resize(d, 0.0);
         for k in 1..=kmax {
-            let vk = self.basis[(k - 1) * d..k * d].to_vec();
-            matvec(m, d, &vk, &mut self.w);
-            let a: f64 = self.w.iter().zip(&vk).map(|(p, q)| p * q).sum();
+            let vk = &self.basis[(k - 1) * d..k * d];
+            matvec(m, d, vk, &mut self.w);
+            let a = dense::dot(&self.w, vk);
             self.alpha.push(a);
             // full reorthogonalisation against the basis (twice is enough, Parlett)
             for _ in 0..2 {
                 for j in 0..k {
                     let bj = &self.basis[j * d..j * d + d];
-                    let h: f64 = self.w.iter().zip(bj).map(|(p, q)| p * q).sum();
-                    for (wi, b) in self.w.iter_mut().zip(bj) {
-                        *wi -= h * b;
-                    }
+                    let h = dense::dot(&self.w, bj);
+                    dense::axpy(&mut self.w, -h, bj);
                 }
             }
-            let beta = self.w.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let beta = dense::dot(&self.w, &self.w).sqrt();
             // an invariant subspace: the estimate is exact
             let exact = beta <= 1e-14 * a.abs().max(1e-300) || k == d;
             // the estimate (an eigen-decomposition of T_k) is formed every CHECK_EVERY iterations only: it
@@ -371,8 +406,7 @@ impl Lanczos {
             }
             self.beta.push(beta);
             let inv = 1.0 / beta;
-            let nw: Vec<f64> = self.w.iter().map(|v| v * inv).collect();
-            self.basis.extend_from_slice(&nw);
+            self.basis.extend(self.w.iter().map(|v| v * inv));
         }
         None
     }
@@ -417,6 +451,48 @@ mod tests {
         // continuous at r = 2a
         let (a, b) = (m.pair(&[4.0 - 1e-9, 0.0, 0.0]), m.pair(&[4.0 + 1e-9, 0.0, 0.0]));
         assert!((a[0][0] - b[0][0]).abs() < 1e-9 && (a[1][1] - b[1][1]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn gradient_contraction_matches_the_full_derivative() {
+        let m = Mobility::Rpy { a: 2.0, eta: 1.0 };
+        let y = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
+        let yr = [[1.0, 0.2, -0.3], [0.0, -2.0, 0.6], [0.8, 0.5, 0.4]];
+        for r in [[3.0, -1.0, 2.5], [1.1, 0.7, -0.9]] {
+            let (f, b) = m.grad_contract_pair(&r, &y, &yr);
+            let (g, gm) = (m.pair_grad(&r), m.pair_grad(&[-r[0], -r[1], -r[2]]));
+            for al in 0..3 {
+                let (mut ef, mut eb) = (0.0, 0.0);
+                for ga in 0..3 {
+                    for be in 0..3 {
+                        ef += g[ga][al][be] * y[be][ga];
+                        eb += gm[ga][al][be] * yr[be][ga];
+                    }
+                }
+                assert!((ef - f[al]).abs() < 1e-13 && (eb - b[al]).abs() < 1e-13, "{r:?} {al}");
+            }
+        }
+    }
+
+    #[test]
+    fn jacobi_fallback_and_implicit_ql_give_the_same_spectrum() {
+        let k = 12;
+        let diag: Vec<f64> = (0..k).map(|i| 1.0 + 0.2 * i as f64).collect();
+        let off: Vec<f64> = (0..k - 1).map(|i| 0.3 + 0.05 * i as f64).collect();
+        let mut t = vec![0.0; k * k];
+        for i in 0..k {
+            t[i * k + i] = diag[i];
+            if i + 1 < k {
+                t[i * k + i + 1] = off[i];
+                t[(i + 1) * k + i] = off[i];
+            }
+        }
+        let (mut w1, mut v1, mut w2, mut v2, mut e) = (vec![0.0; k], vec![0.0; k * k], vec![0.0; k], vec![0.0; k * k], Vec::new());
+        jacobi_eigen(&mut t, k, &mut w1, &mut v1);
+        assert!(dense::tridiagonal_eigen(&diag, &off, &mut w2, &mut e, &mut v2));
+        w1.sort_by(f64::total_cmp);
+        w2.sort_by(f64::total_cmp);
+        assert!(w1.iter().zip(&w2).all(|(a, b)| (a - b).abs() < 1e-12), "{w1:?} {w2:?}");
     }
 
     #[test]

@@ -6,6 +6,7 @@
 mod bd;
 mod bonds;
 mod cells;
+mod dense;
 mod chain;
 mod chain_elec;
 mod elec;

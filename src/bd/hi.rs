@@ -55,6 +55,8 @@ pub struct HiStep {
     pub lanczos_iterations: u64,
     /// steps redone as substeps
     pub fallbacks: u64,
+    /// chord iterations of the projection summed over the steps (cost diagnostics)
+    pub projection_iterations: u64,
 }
 
 impl HiStep {
@@ -65,7 +67,7 @@ impl HiStep {
                  xk: vec![0.0; nc * d], f: vec![0.0; d], drift: vec![0.0; d], z: vec![0.0; d], noise: vec![0.0; d],
                  tmp: vec![0.0; d], g: vec![0.0; d], v: vec![0.0; d], lam: vec![0.0; nc], res: vec![0.0; nc],
                  u: vec![[0.0; 3]; nc], y: vec![0.0; d], lanczos: Lanczos::new(p.hydro.lanczos_tol, p.hydro.lanczos_max),
-                 noise_fallbacks: 0, lanczos_iterations: 0, fallbacks: 0 }
+                 noise_fallbacks: 0, lanczos_iterations: 0, fallbacks: 0, projection_iterations: 0 }
     }
 
     /// Mobility, C M and the Cholesky factor of K = C M C^T at x.
@@ -78,18 +80,12 @@ impl HiStep {
             }
         }
         for i in 0..nc {
-            let row = &mut self.cm[i * d..i * d + d];
-            row.fill(0.0);
-            for a in 0..3 {
-                let w = self.u[i][a];
-                let (hi, lo) = (&self.m[(3 * (i + 1) + a) * d..(3 * (i + 1) + a + 1) * d], &self.m[(3 * i + a) * d..(3 * i + a + 1) * d]);
-                for c in 0..d {
-                    row[c] += w * (hi[c] - lo[c]);
-                }
-            }
+            // rows 3i .. 3i + 5 of M are contiguous: bead i's three rows, then bead i + 1's
+            crate::dense::bond_row(&mut self.cm[i * d..i * d + d], &self.u[i], &self.m[3 * i * d..(3 * i + 6) * d]);
         }
+        // the lower triangle only: the factorisation reads no more
         for i in 0..nc {
-            for j in 0..nc {
+            for j in 0..=i {
                 let row = &self.cm[i * d..i * d + d];
                 let mut s = 0.0;
                 for a in 0..3 {
@@ -105,10 +101,7 @@ impl HiStep {
     fn w_apply(&self, w: &[f64], out: &mut [f64]) {
         out.fill(0.0);
         for i in 0..self.nc {
-            let row = &self.xk[i * self.d..(i + 1) * self.d];
-            for (o, r) in out.iter_mut().zip(row) {
-                *o += w[i] * r;
-            }
+            crate::dense::axpy(out, w[i], &self.xk[i * self.d..(i + 1) * self.d]);
         }
     }
 
@@ -149,20 +142,31 @@ impl HiStep {
         let mob = p.hydro.mobility;
         if !mob.is_free_draining() {
             let nb = nc + 1;
-            for pp in 0..nb {
-                for q in 0..nb {
-                    if q == pp {
-                        continue;
+            // v_p = sum_{q != p} sum_{g, be} (dM_pq / dr_g)_{., be} (Z(q be, p g) - Z(q be, q g)), both orders
+            // of a pair at once (the derivative is odd in r); the diagonal part Z(q be, q g) once per bead
+            let zd: Vec<[[f64; 3]; 3]> = (0..nb).map(|q| {
+                let mut y = [[0.0; 3]; 3];
+                for be in 0..3 {
+                    for ga in 0..3 {
+                        y[be][ga] = zq(q, be, 3 * q + ga);
                     }
-                    let r = [x[pp][0] - x[q][0], x[pp][1] - x[q][1], x[pp][2] - x[q][2]];
-                    let gr = mob.pair_grad(&r);
+                }
+                y
+            }).collect();
+            for pp in 0..nb {
+                for q in pp + 1..nb {
+                    let (mut y, mut y_rev) = ([[0.0; 3]; 3], [[0.0; 3]; 3]);
                     for be in 0..3 {
                         for ga in 0..3 {
-                            let zz = zq(q, be, 3 * pp + ga) - zq(q, be, 3 * q + ga);
-                            for al in 0..3 {
-                                self.v[3 * pp + al] += gr[ga][al][be] * zz;
-                            }
+                            y[be][ga] = zq(q, be, 3 * pp + ga) - zd[q][be][ga];
+                            y_rev[be][ga] = zq(pp, be, 3 * q + ga) - zd[pp][be][ga];
                         }
+                    }
+                    let r = [x[pp][0] - x[q][0], x[pp][1] - x[q][1], x[pp][2] - x[q][2]];
+                    let (f, b) = mob.grad_contract_pair(&r, &y, &y_rev);
+                    for al in 0..3 {
+                        self.v[3 * pp + al] += f[al];
+                        self.v[3 * q + al] += b[al];
                     }
                 }
             }
@@ -304,16 +308,14 @@ impl HiStep {
                 return Ok(());
             }
             chol_solve(&self.k, nc, &mut self.res);
+            self.projection_iterations += 1;
             for i in 0..nc {
                 self.lam[i] += self.res[i];
             }
             // tmp = y + (C M)^T lambda
             self.tmp.copy_from_slice(&self.y);
             for i in 0..nc {
-                let li = self.lam[i];
-                for (t, c) in self.tmp.iter_mut().zip(&self.cm[i * d..(i + 1) * d]) {
-                    *t += li * c;
-                }
+                crate::dense::axpy(&mut self.tmp, self.lam[i], &self.cm[i * d..(i + 1) * d]);
             }
         }
         Err(StepError::Constraint { step, residual: f64::NAN })
@@ -435,6 +437,70 @@ mod tests {
             if noise == Noise::Lanczos && !expect_fallback {
                 assert!(iters > 0 && iters < 200 * 24, "{iters}");
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod profile {
+    use super::*;
+    use crate::bd::{Hydro, Scheme};
+    use crate::chain::{Bending, Law};
+    use crate::hydro::Mobility;
+    use std::time::Instant;
+
+    #[test]
+    #[ignore]
+    fn profile_parts() {
+        for &(nb, noise) in &[(100usize, Noise::Lanczos), (100, Noise::Cholesky), (300, Noise::Lanczos)] {
+            let n = nb - 1;
+            let p = BdParams { n_segments: n, b: 10.0, bending: Bending { law: Law::Quadratic, g: 5.0 }, kt: 4.114, xi: 20.0, dt: 0.25,
+                               metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
+                               hydro: Hydro { mobility: Mobility::Rpy { a: 2.1, eta: 1.0 }, noise, lanczos_tol: 1e-6, lanczos_max: 100 }, ev: None };
+            let mut x = crate::bd::equilibrium_configuration(n, 10.0, p.bending, 1, 0, 0.0);
+            let mut h = HiStep::new(&p);
+            let mut ws = Workspace::new(n);
+            let mut rng = Stream::new(1, 2, 3);
+            let mut t = [0.0f64; 8];
+            let steps = if nb > 200 { 10 } else { 200 };
+            for s in 0..steps {
+                let t0 = Instant::now();
+                let fp = BdParams { metric: false, ..p };
+                forces(&fp, &x, &mut ws);
+                let fx = ws.forces_slice();
+                for k in 0..nb { for a in 0..3 { h.f[3 * k + a] = fx[k][a]; } }
+                let t1 = Instant::now();
+                p.hydro.mobility.dense(&x, &mut h.m);
+                let t2 = Instant::now();
+                h.assemble(&p, &x, s).unwrap();
+                let t3 = Instant::now();
+                matvec(&h.m, h.d, &h.f, &mut h.drift);
+                let t4 = Instant::now();
+                h.metric_drift(&p, &x);
+                let t5 = Instant::now();
+                for zi in h.z.iter_mut() { *zi = rng.normal(); }
+                h.correlated_noise(p.hydro.noise).unwrap();
+                let t6 = Instant::now();
+                let sig = (2.0 * p.kt * p.dt).sqrt();
+                for c in 0..h.d { h.y[c] = x[c / 3][c % 3] + p.dt * h.drift[c] + sig * h.noise[c]; }
+                h.project(&p, &mut x, s).unwrap();
+                let t7 = Instant::now();
+                for (i, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5), (t5, t6), (t6, t7)].iter().enumerate() {
+                    t[i] += (*b - *a).as_secs_f64() / steps as f64;
+                }
+            }
+            let reps = 50;
+            let t0 = Instant::now();
+            for _ in 0..reps { p.hydro.mobility.dense(&x, &mut h.m); }
+            let t1 = Instant::now();
+            for _ in 0..reps { h.xk.copy_from_slice(&h.cm); chol_solve_rows(&h.k, h.nc, &mut h.xk, h.d); }
+            let t2 = Instant::now();
+            for _ in 0..reps { h.lanczos.sqrt_apply(&h.m, h.d, &h.z, &mut h.noise); }
+            let t3 = Instant::now();
+            println!("  dense alone {:.1}us, solve_rows {:.1}us, lanczos {:.1}us", (t1 - t0).as_secs_f64() / reps as f64 * 1e6,
+                     (t2 - t1).as_secs_f64() / reps as f64 * 1e6, (t3 - t2).as_secs_f64() / reps as f64 * 1e6);
+            println!("N={nb} {noise:?}: forces {:.1}us dense {:.1}us assemble(incl dense) {:.1}us matvec {:.1}us metric {:.1}us noise {:.1}us project {:.1}us; lanczos it/step {:.1} proj it/step {:.2}",
+                     t[0] * 1e6, t[1] * 1e6, t[2] * 1e6, t[3] * 1e6, t[4] * 1e6, t[5] * 1e6, t[6] * 1e6, h.lanczos_iterations as f64 / steps as f64, h.projection_iterations as f64 / steps as f64);
         }
     }
 }
