@@ -29,7 +29,7 @@ macro_rules! multiversion {
                 unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
                     body($($arg),*)
                 }
-                if !baseline_only() && std::arch::is_x86_feature_detected!("avx2") {
+                if !$crate::dense::baseline_only() && std::arch::is_x86_feature_detected!("avx2") {
                     // SAFETY: the processor supports AVX2 (checked just above)
                     return unsafe { avx2($($arg),*) };
                 }
@@ -39,20 +39,22 @@ macro_rules! multiversion {
     };
 }
 
+pub(crate) use multiversion;
+
 #[cfg(not(test))]
 #[inline(always)]
-fn baseline_only() -> bool {
+pub(crate) fn baseline_only() -> bool {
     false
 }
 
 #[cfg(test)]
 thread_local! {
-    static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    pub(crate) static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// Tests switch the AVX2 path off to compare it with the baseline one bit for bit.
 #[cfg(test)]
-fn baseline_only() -> bool {
+pub(crate) fn baseline_only() -> bool {
     BASELINE_ONLY.with(|c| c.get())
 }
 
@@ -120,19 +122,6 @@ multiversion! {
     pub fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
         for (t, s) in y.iter_mut().zip(x) {
             *t += alpha * s;
-        }
-    }
-}
-
-multiversion! {
-    /// One row of C M for a bond u between beads i and i + 1: out = sum_a u_a (M_{3(i+1)+a} - M_{3i+a}),
-    /// `rows` the six contiguous rows 3i .. 3i + 5 of M (each out.len() long).
-    pub fn bond_row(out: &mut [f64], u: &[f64; 3], rows: &[f64]) {
-        let d = out.len();
-        let (l0, l1, l2) = (&rows[..d], &rows[d..2 * d], &rows[2 * d..3 * d]);
-        let (h0, h1, h2) = (&rows[3 * d..4 * d], &rows[4 * d..5 * d], &rows[5 * d..6 * d]);
-        for c in 0..d {
-            out[c] = u[0] * (h0[c] - l0[c]) + u[1] * (h1[c] - l1[c]) + u[2] * (h2[c] - l2[c]);
         }
     }
 }

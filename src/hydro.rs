@@ -182,21 +182,21 @@ impl Mobility {
 /// RPY coefficients A, B of the pair blocks of bead i with the beads j > i (index q = j - i - 1), and
 /// the separations r = x_i - x_j: one square root and one division per pair, in loops the compiler can
 /// vectorise (the blocks are then written row by row).
-struct PairRow {
-    rx: Vec<f64>,
-    ry: Vec<f64>,
-    rz: Vec<f64>,
-    ca: Vec<f64>,
-    cb: Vec<f64>,
+pub(crate) struct PairRow {
+    pub rx: Vec<f64>,
+    pub ry: Vec<f64>,
+    pub rz: Vec<f64>,
+    pub ca: Vec<f64>,
+    pub cb: Vec<f64>,
 }
 
 impl PairRow {
-    fn new(n: usize) -> Self {
+    pub fn new(n: usize) -> Self {
         PairRow { rx: vec![0.0; n], ry: vec![0.0; n], rz: vec![0.0; n], ca: vec![0.0; n], cb: vec![0.0; n] }
     }
 
     /// Coefficients of the pairs (i, j > i); returns their number.
-    fn fill(&mut self, a: f64, eta: f64, x: &[[f64; 3]], i: usize) -> usize {
+    pub fn fill(&mut self, a: f64, eta: f64, x: &[[f64; 3]], i: usize) -> usize {
         let cnt = x.len() - i - 1;
         let xi = x[i];
         for (q, xj) in x[i + 1..].iter().enumerate() {
@@ -246,6 +246,7 @@ pub fn chol_solve_rows(l: &[f64], n: usize, b: &mut [f64], m: usize) {
 }
 
 /// out = A z for the dense symmetric n x n matrix A.
+#[allow(dead_code)] // public kernel (the bead chain uses the matrix-free product of crate::rpy_pairs)
 pub fn matvec(a: &[f64], n: usize, z: &[f64], out: &mut [f64]) {
     crate::dense::matvec(a, n, z, out)
 }
@@ -359,7 +360,13 @@ impl Lanczos {
     /// stopped when two successive estimates differ by less than tol |y| (Ando, Chow & Skolnick 2012).
     /// Returns the number of iterations, or None when `max_iter` was reached without meeting the tolerance
     /// (the caller then falls back to the Cholesky factor).
+    #[allow(dead_code)] // the dense form; the bead chain calls sqrt_apply_with
     pub fn sqrt_apply(&mut self, m: &[f64], d: usize, z: &[f64], y: &mut [f64]) -> Option<usize> {
+        self.sqrt_apply_with(|v, out| matvec(m, d, v, out), d, z, y)
+    }
+
+    /// `sqrt_apply` with the matrix given as its product: `op(v, out)` sets out = M v (matrix-free).
+    pub fn sqrt_apply_with(&mut self, mut op: impl FnMut(&[f64], &mut [f64]), d: usize, z: &[f64], y: &mut [f64]) -> Option<usize> {
         let znorm = z[..d].iter().map(|v| v * v).sum::<f64>().sqrt();
         if znorm == 0.0 {
             y[..d].fill(0.0);
@@ -374,7 +381,7 @@ impl Lanczos {
         self.y_prev.resize(d, 0.0);
         for k in 1..=kmax {
             let vk = &self.basis[(k - 1) * d..k * d];
-            matvec(m, d, vk, &mut self.w);
+            op(vk, &mut self.w);
             let a = dense::dot(&self.w, vk);
             self.alpha.push(a);
             // full reorthogonalisation against the basis (twice is enough, Parlett)

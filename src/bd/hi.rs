@@ -25,14 +25,18 @@
 use super::integrator::{forces, Workspace};
 use super::{BdParams, Noise, StepError};
 use crate::chain::dot;
-use crate::hydro::{chol_solve, chol_solve_rows, cholesky, lower_mul, matvec, Lanczos};
+use crate::hydro::{chol_solve, chol_solve_rows, cholesky, lower_mul, Lanczos};
+use crate::rpy_pairs::RpyPairs;
 use crate::rng::Stream;
 
 /// Buffers of the dense step (d = 3 (N + 1) coordinates, N constraints).
 pub struct HiStep {
     d: usize,
     nc: usize,
+    /// the mobility's pair tables (products M v, rows of C M); the dense M only for a Cholesky factor
+    pairs: RpyPairs,
     m: Vec<f64>,
+    m_ready: bool,
     l: Vec<f64>,
     cm: Vec<f64>,
     k: Vec<f64>,
@@ -63,7 +67,7 @@ impl HiStep {
     pub fn new(p: &BdParams) -> Self {
         let nc = p.n_segments;
         let d = 3 * (nc + 1);
-        HiStep { d, nc, m: vec![0.0; d * d], l: Vec::new(), cm: vec![0.0; nc * d], k: vec![0.0; nc * nc],
+        HiStep { d, nc, pairs: RpyPairs::new(nc + 1), m: Vec::new(), m_ready: false, l: Vec::new(), cm: vec![0.0; nc * d], k: vec![0.0; nc * nc],
                  xk: vec![0.0; nc * d], f: vec![0.0; d], drift: vec![0.0; d], z: vec![0.0; d], noise: vec![0.0; d],
                  tmp: vec![0.0; d], g: vec![0.0; d], v: vec![0.0; d], lam: vec![0.0; nc], res: vec![0.0; nc],
                  u: vec![[0.0; 3]; nc], y: vec![0.0; d], lanczos: Lanczos::new(p.hydro.lanczos_tol, p.hydro.lanczos_max),
@@ -73,15 +77,15 @@ impl HiStep {
     /// Mobility, C M and the Cholesky factor of K = C M C^T at x.
     fn assemble(&mut self, p: &BdParams, x: &[[f64; 3]], step: u64) -> Result<(), StepError> {
         let (d, nc) = (self.d, self.nc);
-        p.hydro.mobility.dense(x, &mut self.m);
+        self.pairs.build(&p.hydro.mobility, x);
+        self.m_ready = false;
         for i in 0..nc {
             for a in 0..3 {
                 self.u[i][a] = x[i + 1][a] - x[i][a];
             }
         }
         for i in 0..nc {
-            // rows 3i .. 3i + 5 of M are contiguous: bead i's three rows, then bead i + 1's
-            crate::dense::bond_row(&mut self.cm[i * d..i * d + d], &self.u[i], &self.m[3 * i * d..(3 * i + 6) * d]);
+            self.pairs.bond_row(i, &self.u[i], &mut self.cm[i * d..i * d + d]);
         }
         // the lower triangle only: the factorisation reads no more
         for i in 0..nc {
@@ -173,7 +177,7 @@ impl HiStep {
         }
         // M_S g = M g - W (C M g); P v = v - W (C v)
         let mut mg = vec![0.0; d];
-        matvec(&self.m, d, &self.g, &mut mg);
+        self.pairs.apply(&self.g, &mut mg);
         let mut cmg = vec![0.0; nc];
         self.c_apply(&mg, &mut cmg);
         let mut wc = vec![0.0; d];
@@ -193,11 +197,17 @@ impl HiStep {
     fn correlated_noise(&mut self, method: Noise) -> Result<(), ()> {
         let d = self.d;
         if method == Noise::Lanczos {
-            if let Some(it) = self.lanczos.sqrt_apply(&self.m, d, &self.z, &mut self.noise) {
+            let pairs = &mut self.pairs;
+            if let Some(it) = self.lanczos.sqrt_apply_with(|v, out| pairs.apply(v, out), d, &self.z, &mut self.noise) {
                 self.lanczos_iterations += it as u64;
                 return Ok(());
             }
             self.noise_fallbacks += 1;
+        }
+        if !self.m_ready {
+            self.m.resize(d * d, 0.0);
+            self.pairs.dense(&mut self.m);
+            self.m_ready = true;
         }
         self.l.resize(d * d, 0.0);
         self.l.copy_from_slice(&self.m);
@@ -220,7 +230,7 @@ impl HiStep {
             }
         }
         self.assemble(p, x, step)?;
-        matvec(&self.m, d, &self.f, &mut self.drift);
+        self.pairs.apply(&self.f, &mut self.drift);
         if p.metric {
             self.metric_drift(p, x);
         }
@@ -259,7 +269,7 @@ impl HiStep {
                 }
             }
             self.assemble(&sub, x, step)?;
-            matvec(&self.m, d, &self.f, &mut self.drift);
+            self.pairs.apply(&self.f, &mut self.drift);
             if p.metric {
                 self.metric_drift(&sub, x);
             }
@@ -338,7 +348,7 @@ pub fn end_to_end_variance(p: &BdParams, x: &[[f64; 3]], n: &[f64; 3]) -> f64 {
         v[last + a] = n[a];
     }
     let mut mv = vec![0.0; d];
-    matvec(&h.m, d, &v, &mut mv);
+    h.pairs.apply(&v, &mut mv);
     let vmv: f64 = v.iter().zip(&mv).map(|(a, b)| a * b).sum();
     let mut cmv = vec![0.0; h.nc];
     h.c_apply(&mv, &mut cmv);
@@ -449,6 +459,7 @@ mod profile {
     use crate::hydro::Mobility;
     use std::time::Instant;
 
+    /// Time the parts of the step (`cargo test --release profile_parts -- --ignored --nocapture --test-threads=1`).
     #[test]
     #[ignore]
     fn profile_parts() {
@@ -458,49 +469,46 @@ mod profile {
                                metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
                                hydro: Hydro { mobility: Mobility::Rpy { a: 2.1, eta: 1.0 }, noise, lanczos_tol: 1e-6, lanczos_max: 100 }, ev: None };
             let mut x = crate::bd::equilibrium_configuration(n, 10.0, p.bending, 1, 0, 0.0);
-            let mut h = HiStep::new(&p);
-            let mut ws = Workspace::new(n);
-            let mut rng = Stream::new(1, 2, 3);
-            let mut t = [0.0f64; 8];
+            let (mut h, mut ws, mut rng) = (HiStep::new(&p), Workspace::new(n), Stream::new(1, 2, 3));
+            let mut t = [0.0f64; 6];
             let steps = if nb > 200 { 10 } else { 200 };
             for s in 0..steps {
-                let t0 = Instant::now();
-                let fp = BdParams { metric: false, ..p };
-                forces(&fp, &x, &mut ws);
+                let mut tic = Instant::now();
+                let mut lap = |k: usize| {
+                    let now = Instant::now();
+                    t[k] += (now - tic).as_secs_f64() / steps as f64;
+                    tic = now;
+                };
+                forces(&BdParams { metric: false, ..p }, &x, &mut ws);
                 let fx = ws.forces_slice();
-                for k in 0..nb { for a in 0..3 { h.f[3 * k + a] = fx[k][a]; } }
-                let t1 = Instant::now();
-                p.hydro.mobility.dense(&x, &mut h.m);
-                let t2 = Instant::now();
-                h.assemble(&p, &x, s).unwrap();
-                let t3 = Instant::now();
-                matvec(&h.m, h.d, &h.f, &mut h.drift);
-                let t4 = Instant::now();
-                h.metric_drift(&p, &x);
-                let t5 = Instant::now();
-                for zi in h.z.iter_mut() { *zi = rng.normal(); }
-                h.correlated_noise(p.hydro.noise).unwrap();
-                let t6 = Instant::now();
-                let sig = (2.0 * p.kt * p.dt).sqrt();
-                for c in 0..h.d { h.y[c] = x[c / 3][c % 3] + p.dt * h.drift[c] + sig * h.noise[c]; }
-                h.project(&p, &mut x, s).unwrap();
-                let t7 = Instant::now();
-                for (i, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5), (t5, t6), (t6, t7)].iter().enumerate() {
-                    t[i] += (*b - *a).as_secs_f64() / steps as f64;
+                for k in 0..nb {
+                    for a in 0..3 {
+                        h.f[3 * k + a] = fx[k][a];
+                    }
                 }
+                lap(0);
+                h.assemble(&p, &x, s).unwrap();
+                lap(1);
+                h.pairs.apply(&h.f, &mut h.drift);
+                lap(2);
+                h.metric_drift(&p, &x);
+                lap(3);
+                for zi in h.z.iter_mut() {
+                    *zi = rng.normal();
+                }
+                h.correlated_noise(p.hydro.noise).unwrap();
+                lap(4);
+                let sig = (2.0 * p.kt * p.dt).sqrt();
+                for c in 0..h.d {
+                    h.y[c] = x[c / 3][c % 3] + p.dt * h.drift[c] + sig * h.noise[c];
+                }
+                h.project(&p, &mut x, s).unwrap();
+                lap(5);
             }
-            let reps = 50;
-            let t0 = Instant::now();
-            for _ in 0..reps { p.hydro.mobility.dense(&x, &mut h.m); }
-            let t1 = Instant::now();
-            for _ in 0..reps { h.xk.copy_from_slice(&h.cm); chol_solve_rows(&h.k, h.nc, &mut h.xk, h.d); }
-            let t2 = Instant::now();
-            for _ in 0..reps { h.lanczos.sqrt_apply(&h.m, h.d, &h.z, &mut h.noise); }
-            let t3 = Instant::now();
-            println!("  dense alone {:.1}us, solve_rows {:.1}us, lanczos {:.1}us", (t1 - t0).as_secs_f64() / reps as f64 * 1e6,
-                     (t2 - t1).as_secs_f64() / reps as f64 * 1e6, (t3 - t2).as_secs_f64() / reps as f64 * 1e6);
-            println!("N={nb} {noise:?}: forces {:.1}us dense {:.1}us assemble(incl dense) {:.1}us matvec {:.1}us metric {:.1}us noise {:.1}us project {:.1}us; lanczos it/step {:.1} proj it/step {:.2}",
-                     t[0] * 1e6, t[1] * 1e6, t[2] * 1e6, t[3] * 1e6, t[4] * 1e6, t[5] * 1e6, t[6] * 1e6, h.lanczos_iterations as f64 / steps as f64, h.projection_iterations as f64 / steps as f64);
+            let us = |v: f64| v * 1e6;
+            println!("N={nb} {noise:?} (us): forces {:.1} assemble {:.1} M F {:.1} metric {:.1} noise {:.1} projection {:.1}; \
+                      Lanczos iterations/step {:.1}, projection iterations/step {:.2}", us(t[0]), us(t[1]), us(t[2]), us(t[3]),
+                     us(t[4]), us(t[5]), h.lanczos_iterations as f64 / steps as f64, h.projection_iterations as f64 / steps as f64);
         }
     }
 }
