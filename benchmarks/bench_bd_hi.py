@@ -1,7 +1,8 @@
 """Brownian dynamics with RPY hydrodynamic interactions: dnarod's step time against a NumPy/SciPy dense
 Ermak-McCammon baseline (Cholesky each step), in the same run, at N = 30, 100, 300, 1000 beads.
 
-Both do the same work per step, one trajectory on one core (set OPENBLAS_NUM_THREADS=1 / OMP_NUM_THREADS=1 for
+Times are CPU seconds of this process per step (time.process_time: on a shared machine the wall time also
+counts the waits for the core). Both do the same work per step, one trajectory on one core (set OPENBLAS_NUM_THREADS=1 / OMP_NUM_THREADS=1 for
 a one-core NumPy): the dense RPY matrix, the correlated noise (Cholesky factor; dnarod also the Lanczos square
 root), the drift M F of the bending force and the projection on the bond constraints along M C^T (chord
 iteration with the Cholesky factor of K = C M C^T). The metric drift of a configuration-dependent mobility
@@ -65,9 +66,9 @@ def numpy_step(x: np.ndarray, m: BeadRodModel, rng: np.random.Generator) -> np.n
 
 def dnarod_rate(m: BeadRodModel, x0: np.ndarray, steps: int) -> float:
     k = m.kernel
-    t = time.perf_counter()
+    t = time.process_time()
     m.integrate(k.equilibrium, steps, steps, 0, np.array([0], dtype=np.uint64), np.ascontiguousarray(x0[None]), False, 1)
-    return (time.perf_counter() - t) / steps
+    return (time.process_time() - t) / steps
 
 
 def main() -> None:
@@ -90,10 +91,10 @@ def main() -> None:
         for _ in range(args.repeats):
             rng = np.random.default_rng(0)
             x = x0.copy()
-            t = time.perf_counter()
+            t = time.process_time()
             for _ in range(steps):
                 x = numpy_step(x, base, rng)
-            times.setdefault("numpy_cholesky_s_per_step", []).append((time.perf_counter() - t) / steps)
+            times.setdefault("numpy_cholesky_s_per_step", []).append((time.process_time() - t) / steps)
             for noise, metric in variants:
                 mm = BeadRodModel(chain, hydrodynamics="rpy", metric=metric, noise_method=noise)
                 key = f"dnarod_{noise}{'_metric' if metric else ''}_s_per_step"

@@ -8,9 +8,11 @@
 //! that each load feeds several products.
 //!
 //! Reproducibility. The order of every floating-point operation is fixed by this code, not by the
-//! instruction set: each kernel is compiled twice, for the baseline x86-64 target (SSE2) and with AVX2 (chosen
-//! at run time when the processor has it), and both give the same bits (no fused multiply-add is enabled,
-//! and the lanes are explicit; tested). Seeded results therefore agree across machines and thread counts.
+//! instruction set: each kernel is compiled twice, for the baseline x86-64 target (SSE2) and with AVX2 + FMA
+//! (chosen at run time when the processor has them), and both give the same bits: the lanes are explicit,
+//! and every product-sum is an explicit `mul_add`, exactly rounded on every machine (a fused instruction
+//! here, the C library's fma in the baseline build; tested). Seeded results therefore agree across machines
+//! and thread counts.
 
 /// Independent partial sums of every long dot product.
 const LANES: usize = 8;
@@ -25,12 +27,13 @@ macro_rules! multiversion {
             fn body($($arg: $ty),*) $(-> $ret)? $body
             #[cfg(target_arch = "x86_64")]
             {
-                #[target_feature(enable = "avx2")]
+                #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
                     body($($arg),*)
                 }
-                if !$crate::dense::baseline_only() && std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the processor supports AVX2 (checked just above)
+                if !$crate::dense::baseline_only() && std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma") {
+                    // SAFETY: the processor supports AVX2 and FMA (checked just above)
                     return unsafe { avx2($($arg),*) };
                 }
             }
@@ -72,12 +75,12 @@ fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
         for l in 0..LANES {
-            acc[l] += x[l] * y[l];
+            acc[l] = x[l].mul_add(y[l], acc[l]);
         }
     }
     let mut s = reduce(&acc);
     for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
+        s = x.mul_add(*y, s);
     }
     s
 }
@@ -96,7 +99,7 @@ fn dot4_lanes(a: &[f64], r: [&[f64]; 4]) -> [f64; 4] {
         for k in 0..4 {
             let y = &r[k][i..i + LANES];
             for l in 0..LANES {
-                acc[k][l] += x[l] * y[l];
+                acc[k][l] = x[l].mul_add(y[l], acc[k][l]);
             }
         }
         i += LANES;
@@ -104,7 +107,7 @@ fn dot4_lanes(a: &[f64], r: [&[f64]; 4]) -> [f64; 4] {
     let mut s = [reduce(&acc[0]), reduce(&acc[1]), reduce(&acc[2]), reduce(&acc[3])];
     for j in full..n {
         for k in 0..4 {
-            s[k] += a[j] * r[k][j];
+            s[k] = a[j].mul_add(r[k][j], s[k]);
         }
     }
     s
@@ -121,7 +124,7 @@ multiversion! {
     /// y += alpha x (y and x of equal length).
     pub fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
         for (t, s) in y.iter_mut().zip(x) {
-            *t += alpha * s;
+            *t = alpha.mul_add(*s, *t);
         }
     }
 }
@@ -192,7 +195,7 @@ multiversion! {
             let yi = b[i] / l[i * n + i];
             b[i] = yi;
             for (t, s) in b[..i].iter_mut().zip(&l[i * n..i * n + i]) {
-                *t -= s * yi;
+                *t = (-yi).mul_add(*s, *t);
             }
         }
     }
@@ -212,11 +215,11 @@ fn tile_update(b: &mut [f64], m: usize, i: usize, c0: usize, w: usize, ks: std::
         let src = &b[k * m + c0..k * m + c0 + w];
         if w == TILE {
             for c in 0..TILE {
-                acc[c] -= f * src[c];
+                acc[c] = (-f).mul_add(src[c], acc[c]);
             }
         } else {
             for c in 0..w {
-                acc[c] -= f * src[c];
+                acc[c] = (-f).mul_add(src[c], acc[c]);
             }
         }
     }

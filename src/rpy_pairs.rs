@@ -87,9 +87,16 @@ impl RpyPairs {
     }
 
     /// Row i of C M (3n entries) for the bond u = x_{i+1} - x_i.
-    pub fn bond_row(&self, i: usize, u: &[f64; 3], out: &mut [f64]) {
+    pub fn bond_row(&mut self, i: usize, u: &[f64; 3], out: &mut [f64]) {
         let n = self.n;
-        bond_row_kernel(n, i, u, [&self.px, &self.py, &self.pz], &self.ca[i * n..(i + 2) * n], &self.cb[i * n..(i + 2) * n], out);
+        let [ox, oy, oz] = &mut self.o;
+        bond_row_kernel(n, i, u, [&self.px, &self.py, &self.pz], &self.ca[i * n..(i + 2) * n], &self.cb[i * n..(i + 2) * n],
+                        [ox, oy, oz]);
+        for j in 0..n {
+            out[3 * j] = self.o[0][j];
+            out[3 * j + 1] = self.o[1][j];
+            out[3 * j + 2] = self.o[2][j];
+        }
     }
 
     /// The dense 3n x 3n matrix (row-major, bead-major).
@@ -135,10 +142,10 @@ multiversion! {
                 for q in 0..cnt {
                     let (rx, ry, rz) = (xi - pxj[q], yi - pyj[q], zi - pzj[q]);
                     let (a, b) = (ra[q], rb[q]);
-                    let ti = b * (rx * vxi + ry * vyi + rz * vzi);
-                    oxj[q] += a * vxi + ti * rx;
-                    oyj[q] += a * vyi + ti * ry;
-                    ozj[q] += a * vzi + ti * rz;
+                    let ti = b * rz.mul_add(vzi, ry.mul_add(vyi, rx * vxi));
+                    oxj[q] = ti.mul_add(rx, a.mul_add(vxi, oxj[q]));
+                    oyj[q] = ti.mul_add(ry, a.mul_add(vyi, oyj[q]));
+                    ozj[q] = ti.mul_add(rz, a.mul_add(vzi, ozj[q]));
                 }
             }
             let mut acc = [[0.0; LANES]; 3];
@@ -151,10 +158,10 @@ multiversion! {
                 let (cx, cy, cz, ca8, cb8, wx, wy, wz) = (c(pxj, q), c(pyj, q), c(pzj, q), c(ra, q), c(rb, q), c(vxj, q), c(vyj, q), c(vzj, q));
                 for l in 0..LANES {
                     let (rx, ry, rz) = (xi - cx[l], yi - cy[l], zi - cz[l]);
-                    let tj = cb8[l] * (rx * wx[l] + ry * wy[l] + rz * wz[l]);
-                    acc[0][l] += ca8[l] * wx[l] + tj * rx;
-                    acc[1][l] += ca8[l] * wy[l] + tj * ry;
-                    acc[2][l] += ca8[l] * wz[l] + tj * rz;
+                    let tj = cb8[l] * rz.mul_add(wz[l], ry.mul_add(wy[l], rx * wx[l]));
+                    acc[0][l] = tj.mul_add(rx, ca8[l].mul_add(wx[l], acc[0][l]));
+                    acc[1][l] = tj.mul_add(ry, ca8[l].mul_add(wy[l], acc[1][l]));
+                    acc[2][l] = tj.mul_add(rz, ca8[l].mul_add(wz[l], acc[2][l]));
                 }
                 q += LANES;
             }
@@ -162,10 +169,10 @@ multiversion! {
             let (mut sx, mut sy, mut sz) = (red(&acc[0]), red(&acc[1]), red(&acc[2]));
             while q < cnt {
                 let (rx, ry, rz) = (xi - pxj[q], yi - pyj[q], zi - pzj[q]);
-                let tj = rb[q] * (rx * vxj[q] + ry * vyj[q] + rz * vzj[q]);
-                sx += ra[q] * vxj[q] + tj * rx;
-                sy += ra[q] * vyj[q] + tj * ry;
-                sz += ra[q] * vzj[q] + tj * rz;
+                let tj = rb[q] * rz.mul_add(vzj[q], ry.mul_add(vyj[q], rx * vxj[q]));
+                sx = tj.mul_add(rx, ra[q].mul_add(vxj[q], sx));
+                sy = tj.mul_add(ry, ra[q].mul_add(vyj[q], sy));
+                sz = tj.mul_add(rz, ra[q].mul_add(vzj[q], sz));
                 q += 1;
             }
             let s = ca[i * n + i];
@@ -177,18 +184,24 @@ multiversion! {
 }
 
 multiversion! {
-    /// Row i of C M: for every bead j, u^T M_{i+1, j} - u^T M_{i, j} with u^T M_kj = A_kj u + B_kj (u . r) r,
-    /// r = x_k - x_j; `ca`, `cb` hold the table rows i and i + 1.
-    pub fn bond_row_kernel(n: usize, i: usize, u: &[f64; 3], p: [&[f64]; 3], ca: &[f64], cb: &[f64], out: &mut [f64]) {
+    /// Row i of C M in components: for every bead j, u^T M_{i+1, j} - u^T M_{i, j} with
+    /// u^T M_kj = A_kj u + B_kj (u . r) r, r = x_k - x_j; `ca`, `cb` hold the table rows i and i + 1.
+    pub fn bond_row_kernel(n: usize, i: usize, u: &[f64; 3], p: [&[f64]; 3], ca: &[f64], cb: &[f64], o: [&mut [f64]; 3]) {
         let (k0, k1) = (i, i + 1);
+        let [ox, oy, oz] = o;
+        let (px, py, pz) = (&p[0][..n], &p[1][..n], &p[2][..n]);
+        let (a0, a1, b0, b1) = (&ca[..n], &ca[n..2 * n], &cb[..n], &cb[n..2 * n]);
+        let (ox, oy, oz) = (&mut ox[..n], &mut oy[..n], &mut oz[..n]);
+        let (x0, y0, z0, x1, y1, z1) = (px[k0], py[k0], pz[k0], px[k1], py[k1], pz[k1]);
         for j in 0..n {
-            let r0 = [p[0][k0] - p[0][j], p[1][k0] - p[1][j], p[2][k0] - p[2][j]];
-            let r1 = [p[0][k1] - p[0][j], p[1][k1] - p[1][j], p[2][k1] - p[2][j]];
-            let t0 = cb[j] * (u[0] * r0[0] + u[1] * r0[1] + u[2] * r0[2]);
-            let t1 = cb[n + j] * (u[0] * r1[0] + u[1] * r1[1] + u[2] * r1[2]);
-            for a in 0..3 {
-                out[3 * j + a] = (ca[n + j] * u[a] + t1 * r1[a]) - (ca[j] * u[a] + t0 * r0[a]);
-            }
+            let (r0x, r0y, r0z) = (x0 - px[j], y0 - py[j], z0 - pz[j]);
+            let (r1x, r1y, r1z) = (x1 - px[j], y1 - py[j], z1 - pz[j]);
+            let t0 = b0[j] * u[2].mul_add(r0z, u[1].mul_add(r0y, u[0] * r0x));
+            let t1 = b1[j] * u[2].mul_add(r1z, u[1].mul_add(r1y, u[0] * r1x));
+            let da = a1[j] - a0[j];
+            ox[j] = t1.mul_add(r1x, (-t0).mul_add(r0x, da * u[0]));
+            oy[j] = t1.mul_add(r1y, (-t0).mul_add(r0y, da * u[1]));
+            oz[j] = t1.mul_add(r1z, (-t0).mul_add(r0z, da * u[2]));
         }
     }
 }

@@ -505,6 +505,19 @@ mod profile {
                 h.project(&p, &mut x, s).unwrap();
                 lap(5);
             }
+            let reps = 30;
+            let t0 = Instant::now();
+            for _ in 0..reps {
+                let pairs = &mut h.pairs;
+                h.lanczos.sqrt_apply_with(|v, out| pairs.apply(v, out), h.d, &h.z, &mut h.noise);
+            }
+            let t1 = Instant::now();
+            for _ in 0..reps * 15 {
+                h.pairs.apply(&h.z, &mut h.noise);
+            }
+            let t2 = Instant::now();
+            println!("  Lanczos alone {:.1} us, 15 products {:.1} us", (t1 - t0).as_secs_f64() / reps as f64 * 1e6,
+                     (t2 - t1).as_secs_f64() / reps as f64 * 1e6);
             let us = |v: f64| v * 1e6;
             println!("N={nb} {noise:?} (us): forces {:.1} assemble {:.1} M F {:.1} metric {:.1} noise {:.1} projection {:.1}; \
                       Lanczos iterations/step {:.1}, projection iterations/step {:.2}", us(t[0]), us(t[1]), us(t[2]), us(t[3]),
