@@ -75,12 +75,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--beads", default="30,100,300,1000")
     ap.add_argument("--repeats", type=int, default=3, help="alternating measurements per contender (best kept)")
-    ap.add_argument("--work", type=float, default=3.0, help="steps per measurement = work x 1e7 / beads^3")
+    ap.add_argument("--work", type=float, default=10.0, help="steps per measurement = work x 1e7 / beads^3 (2 to 2000)")
     args = ap.parse_args()
     for nb in map(int, args.beads.split(",")):
         chain = DiscreteWLC(10.0 * (nb - 1))
         x0 = initial_configurations(chain, np.array([0]), seed=1)[0]
-        steps = max(2, int(args.work * 1e7 / nb**3))
+        steps = max(2, min(2000, int(args.work * 1e7 / nb**3)))
         row: dict = {"beads": nb, "steps": steps, "memory_MB": 2 * (3 * nb) ** 2 * 8 / 1e6}
         base = BeadRodModel(chain, hydrodynamics="rpy", metric=False, noise_method="cholesky")
         variants = [(noise, metric) for noise in ("cholesky", "lanczos") for metric in (False, True)

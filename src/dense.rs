@@ -295,8 +295,9 @@ pub fn tridiagonal_eigen(diag: &[f64], off: &[f64], w: &mut [f64], e: &mut Vec<f
             if iter > 60 {
                 return false;
             }
+            // sqrt(f^2 + g^2) rather than hypot (several times slower): the entries here are far from overflow
             let mut g = (w[l + 1] - w[l]) / (2.0 * e[l]);
-            let mut r = g.hypot(1.0);
+            let mut r = g.mul_add(g, 1.0).sqrt();
             g = w[m] - w[l] + e[l] / (g + r.copysign(g));
             let (mut s, mut c, mut p) = (1.0f64, 1.0f64, 0.0f64);
             let mut i = m;
@@ -305,7 +306,7 @@ pub fn tridiagonal_eigen(diag: &[f64], off: &[f64], w: &mut [f64], e: &mut Vec<f
                 i -= 1;
                 let f = s * e[i];
                 let b = c * e[i];
-                r = f.hypot(g);
+                r = f.mul_add(f, g * g).sqrt();
                 e[i + 1] = r;
                 if r == 0.0 {
                     w[i + 1] -= p;

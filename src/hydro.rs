@@ -384,13 +384,18 @@ impl Lanczos {
             op(vk, &mut self.w);
             let a = dense::dot(&self.w, vk);
             self.alpha.push(a);
-            // full reorthogonalisation against the basis (twice is enough, Parlett)
-            for _ in 0..2 {
-                for j in 0..k {
-                    let bj = &self.basis[j * d..j * d + d];
-                    let h = dense::dot(&self.w, bj);
-                    dense::axpy(&mut self.w, -h, bj);
-                }
+            // the three-term recurrence, then one full reorthogonalisation against the whole basis (it removes
+            // the components that rounding leaves along the older vectors, so the basis stays orthogonal to
+            // rounding)
+            dense::axpy(&mut self.w, -a, vk);
+            if k >= 2 {
+                let b = self.beta[k - 2];
+                dense::axpy(&mut self.w, -b, &self.basis[(k - 2) * d..(k - 1) * d]);
+            }
+            for j in 0..k {
+                let bj = &self.basis[j * d..j * d + d];
+                let h = dense::dot(&self.w, bj);
+                dense::axpy(&mut self.w, -h, bj);
             }
             let beta = dense::dot(&self.w, &self.w).sqrt();
             // an invariant subspace: the estimate is exact
