@@ -130,6 +130,32 @@ multiversion! {
 }
 
 multiversion! {
+    /// out += sum_i w_i rows_i (the rows of a row-major matrix, each out.len() long), four rows per pass over
+    /// out; the same bits as the axpys one row after the other.
+    pub fn add_rows(out: &mut [f64], w: &[f64], rows: &[f64]) {
+        let m = out.len();
+        let n = w.len();
+        let mut i = 0;
+        while i + 4 <= n {
+            let (r0, r1, r2, r3) = (&rows[i * m..(i + 1) * m], &rows[(i + 1) * m..(i + 2) * m], &rows[(i + 2) * m..(i + 3) * m],
+                                    &rows[(i + 3) * m..(i + 4) * m]);
+            let (w0, w1, w2, w3) = (w[i], w[i + 1], w[i + 2], w[i + 3]);
+            for c in 0..m {
+                out[c] = w3.mul_add(r3[c], w2.mul_add(r2[c], w1.mul_add(r1[c], w0.mul_add(r0[c], out[c]))));
+            }
+            i += 4;
+        }
+        while i < n {
+            let r = &rows[i * m..(i + 1) * m];
+            for c in 0..m {
+                out[c] = w[i].mul_add(r[c], out[c]);
+            }
+            i += 1;
+        }
+    }
+}
+
+multiversion! {
     /// out = A z for the dense n x n matrix A (row-major).
     pub fn matvec(a: &[f64], n: usize, z: &[f64], out: &mut [f64]) {
         let z = &z[..n];
@@ -379,6 +405,9 @@ mod tests {
         let mut w = z.clone();
         axpy(&mut w, 0.3, &mz);
         out.extend(&w);
+        let mut acc = z.clone();
+        add_rows(&mut acc, &z[..n.min(7)], &a[..n.min(7) * n]);
+        out.extend(&acc);
         out
     }
 
@@ -418,6 +447,15 @@ mod tests {
                 }
             }
         }
+        // add_rows equals the row-by-row axpys bit for bit
+        let a = spd(13, 2);
+        let w: Vec<f64> = (0..11).map(|i| 0.2 * i as f64 - 1.0).collect();
+        let (mut p, mut q) = (vec![0.5; 13], vec![0.5; 13]);
+        add_rows(&mut p, &w, &a[..11 * 13]);
+        for i in 0..11 {
+            axpy(&mut q, w[i], &a[i * 13..(i + 1) * 13]);
+        }
+        assert!(p.iter().zip(&q).all(|(x, y)| x.to_bits() == y.to_bits()));
         let mut bad = vec![1.0, 2.0, 2.0, 1.0];
         assert_eq!(cholesky(&mut bad, 2), Err(1));
     }

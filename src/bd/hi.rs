@@ -104,9 +104,7 @@ impl HiStep {
     /// out = X^T w = sum_i w_i (K^-1 C M)_{i, .}, i.e. M C^T K^-1 w.
     fn w_apply(&self, w: &[f64], out: &mut [f64]) {
         out.fill(0.0);
-        for i in 0..self.nc {
-            crate::dense::axpy(out, w[i], &self.xk[i * self.d..(i + 1) * self.d]);
-        }
+        crate::dense::add_rows(out, &w[..self.nc], &self.xk[..self.nc * self.d]);
     }
 
     /// (C v)_i = u_i . (v_{i+1} - v_i).
@@ -324,9 +322,7 @@ impl HiStep {
             }
             // tmp = y + (C M)^T lambda
             self.tmp.copy_from_slice(&self.y);
-            for i in 0..nc {
-                crate::dense::axpy(&mut self.tmp, self.lam[i], &self.cm[i * d..(i + 1) * d]);
-            }
+            crate::dense::add_rows(&mut self.tmp, &self.lam, &self.cm[..nc * d]);
         }
         Err(StepError::Constraint { step, residual: f64::NAN })
     }
