@@ -7,7 +7,8 @@ a one-core NumPy): the dense RPY matrix, the correlated noise (Cholesky factor; 
 root), the drift M F of the bending force and the projection on the bond constraints along M C^T (chord
 iteration with the Cholesky factor of K = C M C^T). The metric drift of a configuration-dependent mobility
 (O(N^3), needed for the exact Boltzmann equilibrium) is timed separately for dnarod; the baseline has none.
-Memory: the dense mobility and its factor, 2 (3N)^2 doubles.
+Memory: the dense mobility and its factor, 2 (3N)^2 doubles (Cholesky noise, and the NumPy baseline); with the
+Lanczos noise dnarod keeps no dense M: RPY pair tables 2 N^2, C M and K^-1 C M 3 N^2 each and K N^2 doubles.
 
     python benchmarks/bench_bd_hi.py [--beads 30,100,300,1000] [--repeats 3] [--work 3]
 """
@@ -64,11 +65,13 @@ def numpy_step(x: np.ndarray, m: BeadRodModel, rng: np.random.Generator) -> np.n
     return z.reshape(n, 3)
 
 
-def dnarod_rate(m: BeadRodModel, x0: np.ndarray, steps: int) -> float:
+def dnarod_rate(m: BeadRodModel, x0: np.ndarray, steps: int) -> tuple[float, float]:
+    """CPU seconds per step and Lanczos iterations per step."""
     k = m.kernel
     t = time.process_time()
-    m.integrate(k.equilibrium, steps, steps, 0, np.array([0], dtype=np.uint64), np.ascontiguousarray(x0[None]), False, 1)
-    return (time.process_time() - t) / steps
+    out = m.integrate(k.equilibrium, steps, steps, 0, np.array([0], dtype=np.uint64), np.ascontiguousarray(x0[None]),
+                      False, 1)
+    return (time.process_time() - t) / steps, float(np.sum(out["lanczos_iterations"])) / steps
 
 
 def main() -> None:
@@ -81,7 +84,10 @@ def main() -> None:
         chain = DiscreteWLC(10.0 * (nb - 1))
         x0 = initial_configurations(chain, np.array([0]), seed=1)[0]
         steps = max(2, min(2000, int(args.work * 1e7 / nb**3)))
-        row: dict = {"beads": nb, "steps": steps, "memory_MB": 2 * (3 * nb) ** 2 * 8 / 1e6}
+        # dense path: M and its Cholesky factor (3N)^2 each; Lanczos path: the RPY pair tables 2 N^2, C M and
+        # K^-1 C M 3 N^2 each, K N^2 (doubles)
+        row: dict = {"beads": nb, "steps": steps, "memory_dense_MB": 2 * (3 * nb) ** 2 * 8 / 1e6,
+                     "memory_lanczos_MB": 9 * nb**2 * 8 / 1e6}
         base = BeadRodModel(chain, hydrodynamics="rpy", metric=False, noise_method="cholesky")
         variants = [(noise, metric) for noise in ("cholesky", "lanczos") for metric in (False, True)
                     if not (metric and nb > 300)]  # the O(N^3) metric drift at N = 1000 takes seconds per step
@@ -98,7 +104,10 @@ def main() -> None:
             for noise, metric in variants:
                 mm = BeadRodModel(chain, hydrodynamics="rpy", metric=metric, noise_method=noise)
                 key = f"dnarod_{noise}{'_metric' if metric else ''}_s_per_step"
-                times.setdefault(key, []).append(dnarod_rate(mm, x0, steps))
+                dt, iters = dnarod_rate(mm, x0, steps)
+                times.setdefault(key, []).append(dt)
+                if noise == "lanczos" and not metric:
+                    row["lanczos_iterations_per_step"] = iters
         row.update({k: min(v) for k, v in times.items()})
         row["speedup_cholesky"] = row["numpy_cholesky_s_per_step"] / row["dnarod_cholesky_s_per_step"]
         row["speedup_lanczos"] = row["numpy_cholesky_s_per_step"] / row["dnarod_lanczos_s_per_step"]

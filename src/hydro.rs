@@ -508,6 +508,39 @@ mod tests {
     }
 
     #[test]
+    fn lanczos_error_control_bounds_the_error_against_the_exact_square_root() {
+        // exact M^{1/2} z from a full eigen-decomposition (Jacobi) of a 36 x 36 RPY matrix
+        let x = chain(12, 4.5, 7);
+        let d = 36;
+        let mob = Mobility::Rpy { a: 2.0, eta: 1.0 };
+        let mut m = vec![0.0; d * d];
+        mob.dense(&x, &mut m);
+        let (mut a, mut w, mut v) = (m.clone(), vec![0.0; d], vec![0.0; d * d]);
+        jacobi_eigen(&mut a, d, &mut w, &mut v);
+        let mut rng = Stream::new(5, 2, 0);
+        let z: Vec<f64> = (0..d).map(|_| rng.normal()).collect();
+        let mut exact = vec![0.0; d];
+        for j in 0..d {
+            let c: f64 = (0..d).map(|i| v[i * d + j] * z[i]).sum::<f64>() * w[j].sqrt();
+            for i in 0..d {
+                exact[i] += c * v[i * d + j];
+            }
+        }
+        let norm = exact.iter().map(|e| e * e).sum::<f64>().sqrt();
+        let mut last_it = 0;
+        for tol in [1e-3, 1e-5, 1e-7, 1e-9] {
+            let mut lz = Lanczos::new(tol, 100);
+            let mut y = vec![0.0; d];
+            let it = lz.sqrt_apply(&m, d, &z, &mut y).expect("converges");
+            let err = y.iter().zip(&exact).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt() / norm;
+            // the stopping test compares estimates 3 iterations apart: the error of the returned one is below it
+            assert!(err < tol, "tol {tol}: error {err:.2e} after {it} iterations");
+            assert!(it >= last_it);
+            last_it = it;
+        }
+    }
+
+    #[test]
     fn lanczos_square_root_matches_the_cholesky_covariance() {
         let x = chain(40, 5.0, 3);
         let d = 120;
