@@ -9,6 +9,7 @@
 //! line of closest approach and is shared between a segment's beads with the weights (1 - s, s) of the
 //! closest point (the exact gradient of U(d(x)) wherever the closest points are unique).
 
+use crate::cells::CellList;
 use crate::chain::{closest_points, dot};
 
 /// Steep repulsion between segments i, j with |i - j| >= 2 (energies in units of eps_kt kT).
@@ -30,45 +31,96 @@ impl ExcludedVolume {
         (4.0 * (x6 * x6 - x6) + 1.0, 24.0 * (2.0 * x6 * x6 - x6) / d)
     }
 
-    /// Total energy (pN nm) and forces (pN, added to f) of the chain x at thermal energy kt.
+    /// Total energy (pN nm) and forces (pN, added to f) of the chain x at thermal energy kt. From
+    /// `CELLS_FROM` segments on, the candidate pairs come from a cell list of the segment midpoints
+    /// (O(N) instead of the O(N^2) pair loop, which cost 77 % of a freely draining step at 300 beads);
+    /// each segment's candidates are sorted, so the pairs, and the order in which their forces are added,
+    /// are those of the pair loop: the same bits.
     pub fn add_forces(&self, x: &[[f64; 3]], kt: f64, f: &mut [[f64; 3]]) -> f64 {
+        if x.len() - 1 >= CELLS_FROM {
+            self.add_forces_cells(x, kt, f)
+        } else {
+            self.add_forces_pairs(x, kt, f)
+        }
+    }
+
+    /// Midpoints and lengths of the segments.
+    fn segments(x: &[[f64; 3]]) -> (Vec<[f64; 3]>, Vec<f64>) {
         let n = x.len() - 1;
-        let rc = self.cutoff();
-        let rc2 = rc * rc;
+        let m = (0..n).map(|i| [(x[i][0] + x[i + 1][0]) * 0.5, (x[i][1] + x[i + 1][1]) * 0.5, (x[i][2] + x[i + 1][2]) * 0.5]).collect();
+        let l = (0..n).map(|i| dot(&sub(&x[i + 1], &x[i]), &sub(&x[i + 1], &x[i])).sqrt()).collect();
+        (m, l)
+    }
+
+    /// The O(N^2) loop over all pairs i < j - 1.
+    fn add_forces_pairs(&self, x: &[[f64; 3]], kt: f64, f: &mut [[f64; 3]]) -> f64 {
+        let n = x.len() - 1;
+        let (m, l) = Self::segments(x);
         let mut e = 0.0;
         for i in 0..n {
-            let mi = [(x[i][0] + x[i + 1][0]) * 0.5, (x[i][1] + x[i + 1][1]) * 0.5, (x[i][2] + x[i + 1][2]) * 0.5];
-            let li = dot(&sub(&x[i + 1], &x[i]), &sub(&x[i + 1], &x[i])).sqrt();
             for j in i + 2..n {
-                // two points of the segments are at least |m_i - m_j| - (l_i + l_j)/2 apart
-                let mj = [(x[j][0] + x[j + 1][0]) * 0.5, (x[j][1] + x[j + 1][1]) * 0.5, (x[j][2] + x[j + 1][2]) * 0.5];
-                let lj = dot(&sub(&x[j + 1], &x[j]), &sub(&x[j + 1], &x[j])).sqrt();
-                let reach = rc + 0.5 * (li + lj);
-                let dm = sub(&mi, &mj);
-                if dot(&dm, &dm) > reach * reach {
-                    continue;
-                }
-                let (s, t, r) = closest_points(&x[i], &x[i + 1], &x[j], &x[j + 1]);
-                let d2 = dot(&r, &r);
-                if d2 >= rc2 {
-                    continue;
-                }
-                let d = d2.sqrt().max(1e-9);
-                let (u, fm) = self.energy_force(d);
-                e += u * self.eps * kt;
-                let scale = fm * self.eps * kt / d;
-                for a in 0..3 {
-                    let g = scale * r[a];
-                    f[i][a] += (1.0 - s) * g;
-                    f[i + 1][a] += s * g;
-                    f[j][a] -= (1.0 - t) * g;
-                    f[j + 1][a] -= t * g;
-                }
+                e += self.pair(x, i, j, &m, &l, kt, f);
             }
         }
         e
     }
+
+    /// The same pairs from a cell list of the midpoints (radius: cutoff + the longest segment, beyond which
+    /// the midpoint bound of `pair` rejects a pair anyway).
+    fn add_forces_cells(&self, x: &[[f64; 3]], kt: f64, f: &mut [[f64; 3]]) -> f64 {
+        let n = x.len() - 1;
+        let (m, l) = Self::segments(x);
+        let lmax = l.iter().cloned().fold(0.0, f64::max);
+        let cells = CellList::new(&m, self.cutoff() + lmax);
+        let mut cand = Vec::new();
+        let mut e = 0.0;
+        for i in 0..n {
+            cand.clear();
+            cells.around(&m[i], |j| {
+                if j >= i + 2 {
+                    cand.push(j)
+                }
+            });
+            cand.sort_unstable();
+            for &j in &cand {
+                e += self.pair(x, i, j, &m, &l, kt, f);
+            }
+        }
+        e
+    }
+
+    /// Energy (pN nm) of the pair of segments i, j and its forces added to f.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn pair(&self, x: &[[f64; 3]], i: usize, j: usize, m: &[[f64; 3]], l: &[f64], kt: f64, f: &mut [[f64; 3]]) -> f64 {
+        let rc = self.cutoff();
+        // two points of the segments are at least |m_i - m_j| - (l_i + l_j)/2 apart
+        let reach = rc + 0.5 * (l[i] + l[j]);
+        let dm = sub(&m[i], &m[j]);
+        if dot(&dm, &dm) > reach * reach {
+            return 0.0;
+        }
+        let (s, t, r) = closest_points(&x[i], &x[i + 1], &x[j], &x[j + 1]);
+        let d2 = dot(&r, &r);
+        if d2 >= rc * rc {
+            return 0.0;
+        }
+        let d = d2.sqrt().max(1e-9);
+        let (u, fm) = self.energy_force(d);
+        let scale = fm * self.eps * kt / d;
+        for a in 0..3 {
+            let g = scale * r[a];
+            f[i][a] += (1.0 - s) * g;
+            f[i + 1][a] += s * g;
+            f[j][a] -= (1.0 - t) * g;
+            f[j + 1][a] -= t * g;
+        }
+        u * self.eps * kt
+    }
 }
+
+/// Segments from which the cell list replaces the pair loop (below, building it costs more than it saves).
+const CELLS_FROM: usize = 48;
 
 #[inline]
 fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
@@ -78,6 +130,28 @@ fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_list_gives_the_pair_loop_bit_for_bit() {
+        // a compact random chain of 150 segments (many contacts), bonds of 10 nm, cutoff ~ 4.5 nm
+        let ev = ExcludedVolume { sigma: 4.0, eps: 1.0 };
+        let mut rng = crate::rng::Stream::new(3, 1, 0);
+        let mut x = vec![[0.0f64; 3]; 151];
+        for k in 1..x.len() {
+            let v = [rng.normal(), rng.normal(), rng.normal()];
+            let n = dot(&v, &v).sqrt();
+            // pulled back towards the origin: a globule
+            for a in 0..3 {
+                x[k][a] = x[k - 1][a] + 10.0 * v[a] / n - 0.05 * x[k - 1][a];
+            }
+        }
+        let (mut f1, mut f2) = (vec![[0.0; 3]; 151], vec![[0.0; 3]; 151]);
+        let e1 = ev.add_forces_pairs(&x, 4.1, &mut f1);
+        let e2 = ev.add_forces_cells(&x, 4.1, &mut f2);
+        assert!(e1 > 0.0 && e1.to_bits() == e2.to_bits(), "{e1} {e2}");
+        assert!(f1.iter().flatten().zip(f2.iter().flatten()).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(150 >= CELLS_FROM);
+    }
 
     #[test]
     fn forces_are_minus_the_gradient_of_the_energy() {
