@@ -459,7 +459,7 @@ mod profile {
     #[test]
     #[ignore]
     fn profile_parts() {
-        for &(nb, noise) in &[(100usize, Noise::Lanczos), (100, Noise::Cholesky), (300, Noise::Lanczos)] {
+        for &(nb, noise) in &[(31usize, Noise::Cholesky), (100, Noise::Lanczos), (100, Noise::Cholesky), (300, Noise::Lanczos)] {
             let n = nb - 1;
             let p = BdParams { n_segments: n, b: 10.0, bending: Bending { law: Law::Quadratic, g: 5.0 }, kt: 4.114, xi: 20.0, dt: 0.25,
                                metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
@@ -467,7 +467,7 @@ mod profile {
             let mut x = crate::bd::equilibrium_configuration(n, 10.0, p.bending, 1, 0, 0.0);
             let (mut h, mut ws, mut rng) = (HiStep::new(&p), Workspace::new(n), Stream::new(1, 2, 3));
             let mut t = [0.0f64; 6];
-            let steps = if nb > 200 { 10 } else { 200 };
+            let steps = if nb > 200 { 10 } else if nb < 50 { 2000 } else { 200 };
             for s in 0..steps {
                 let mut tic = Instant::now();
                 let mut lap = |k: usize| {
