@@ -6,6 +6,8 @@
 mod bd;
 mod bonds;
 mod cells;
+mod dense;
+mod rpy_pairs;
 mod chain;
 mod chain_elec;
 mod elec;

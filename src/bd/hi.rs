@@ -25,14 +25,18 @@
 use super::integrator::{forces, Workspace};
 use super::{BdParams, Noise, StepError};
 use crate::chain::dot;
-use crate::hydro::{chol_solve, chol_solve_rows, cholesky, lower_mul, matvec, Lanczos};
+use crate::hydro::{chol_solve, chol_solve_rows, cholesky, lower_mul, Lanczos};
+use crate::rpy_pairs::RpyPairs;
 use crate::rng::Stream;
 
 /// Buffers of the dense step (d = 3 (N + 1) coordinates, N constraints).
 pub struct HiStep {
     d: usize,
     nc: usize,
+    /// the mobility's pair tables (products M v, rows of C M); the dense M only for a Cholesky factor
+    pairs: RpyPairs,
     m: Vec<f64>,
+    m_ready: bool,
     l: Vec<f64>,
     cm: Vec<f64>,
     k: Vec<f64>,
@@ -55,41 +59,37 @@ pub struct HiStep {
     pub lanczos_iterations: u64,
     /// steps redone as substeps
     pub fallbacks: u64,
+    /// chord iterations of the projection summed over the steps (cost diagnostics)
+    pub projection_iterations: u64,
 }
 
 impl HiStep {
     pub fn new(p: &BdParams) -> Self {
         let nc = p.n_segments;
         let d = 3 * (nc + 1);
-        HiStep { d, nc, m: vec![0.0; d * d], l: Vec::new(), cm: vec![0.0; nc * d], k: vec![0.0; nc * nc],
+        HiStep { d, nc, pairs: RpyPairs::new(nc + 1), m: Vec::new(), m_ready: false, l: Vec::new(), cm: vec![0.0; nc * d], k: vec![0.0; nc * nc],
                  xk: vec![0.0; nc * d], f: vec![0.0; d], drift: vec![0.0; d], z: vec![0.0; d], noise: vec![0.0; d],
                  tmp: vec![0.0; d], g: vec![0.0; d], v: vec![0.0; d], lam: vec![0.0; nc], res: vec![0.0; nc],
                  u: vec![[0.0; 3]; nc], y: vec![0.0; d], lanczos: Lanczos::new(p.hydro.lanczos_tol, p.hydro.lanczos_max),
-                 noise_fallbacks: 0, lanczos_iterations: 0, fallbacks: 0 }
+                 noise_fallbacks: 0, lanczos_iterations: 0, fallbacks: 0, projection_iterations: 0 }
     }
 
     /// Mobility, C M and the Cholesky factor of K = C M C^T at x.
     fn assemble(&mut self, p: &BdParams, x: &[[f64; 3]], step: u64) -> Result<(), StepError> {
         let (d, nc) = (self.d, self.nc);
-        p.hydro.mobility.dense(x, &mut self.m);
+        self.pairs.build(&p.hydro.mobility, x);
+        self.m_ready = false;
         for i in 0..nc {
             for a in 0..3 {
                 self.u[i][a] = x[i + 1][a] - x[i][a];
             }
         }
         for i in 0..nc {
-            let row = &mut self.cm[i * d..i * d + d];
-            row.fill(0.0);
-            for a in 0..3 {
-                let w = self.u[i][a];
-                let (hi, lo) = (&self.m[(3 * (i + 1) + a) * d..(3 * (i + 1) + a + 1) * d], &self.m[(3 * i + a) * d..(3 * i + a + 1) * d]);
-                for c in 0..d {
-                    row[c] += w * (hi[c] - lo[c]);
-                }
-            }
+            self.pairs.bond_row(i, &self.u[i], &mut self.cm[i * d..i * d + d]);
         }
+        // the lower triangle only: the factorisation reads no more
         for i in 0..nc {
-            for j in 0..nc {
+            for j in 0..=i {
                 let row = &self.cm[i * d..i * d + d];
                 let mut s = 0.0;
                 for a in 0..3 {
@@ -104,12 +104,7 @@ impl HiStep {
     /// out = X^T w = sum_i w_i (K^-1 C M)_{i, .}, i.e. M C^T K^-1 w.
     fn w_apply(&self, w: &[f64], out: &mut [f64]) {
         out.fill(0.0);
-        for i in 0..self.nc {
-            let row = &self.xk[i * self.d..(i + 1) * self.d];
-            for (o, r) in out.iter_mut().zip(row) {
-                *o += w[i] * r;
-            }
-        }
+        crate::dense::add_rows(out, &w[..self.nc], &self.xk[..self.nc * self.d]);
     }
 
     /// (C v)_i = u_i . (v_{i+1} - v_i).
@@ -149,27 +144,38 @@ impl HiStep {
         let mob = p.hydro.mobility;
         if !mob.is_free_draining() {
             let nb = nc + 1;
-            for pp in 0..nb {
-                for q in 0..nb {
-                    if q == pp {
-                        continue;
+            // v_p = sum_{q != p} sum_{g, be} (dM_pq / dr_g)_{., be} (Z(q be, p g) - Z(q be, q g)), both orders
+            // of a pair at once (the derivative is odd in r); the diagonal part Z(q be, q g) once per bead
+            let zd: Vec<[[f64; 3]; 3]> = (0..nb).map(|q| {
+                let mut y = [[0.0; 3]; 3];
+                for be in 0..3 {
+                    for ga in 0..3 {
+                        y[be][ga] = zq(q, be, 3 * q + ga);
                     }
-                    let r = [x[pp][0] - x[q][0], x[pp][1] - x[q][1], x[pp][2] - x[q][2]];
-                    let gr = mob.pair_grad(&r);
+                }
+                y
+            }).collect();
+            for pp in 0..nb {
+                for q in pp + 1..nb {
+                    let (mut y, mut y_rev) = ([[0.0; 3]; 3], [[0.0; 3]; 3]);
                     for be in 0..3 {
                         for ga in 0..3 {
-                            let zz = zq(q, be, 3 * pp + ga) - zq(q, be, 3 * q + ga);
-                            for al in 0..3 {
-                                self.v[3 * pp + al] += gr[ga][al][be] * zz;
-                            }
+                            y[be][ga] = zq(q, be, 3 * pp + ga) - zd[q][be][ga];
+                            y_rev[be][ga] = zq(pp, be, 3 * q + ga) - zd[pp][be][ga];
                         }
+                    }
+                    let r = [x[pp][0] - x[q][0], x[pp][1] - x[q][1], x[pp][2] - x[q][2]];
+                    let (f, b) = mob.grad_contract_pair(&r, &y, &y_rev);
+                    for al in 0..3 {
+                        self.v[3 * pp + al] += f[al];
+                        self.v[3 * q + al] += b[al];
                     }
                 }
             }
         }
         // M_S g = M g - W (C M g); P v = v - W (C v)
         let mut mg = vec![0.0; d];
-        matvec(&self.m, d, &self.g, &mut mg);
+        self.pairs.apply(&self.g, &mut mg);
         let mut cmg = vec![0.0; nc];
         self.c_apply(&mg, &mut cmg);
         let mut wc = vec![0.0; d];
@@ -189,11 +195,17 @@ impl HiStep {
     fn correlated_noise(&mut self, method: Noise) -> Result<(), ()> {
         let d = self.d;
         if method == Noise::Lanczos {
-            if let Some(it) = self.lanczos.sqrt_apply(&self.m, d, &self.z, &mut self.noise) {
+            let pairs = &mut self.pairs;
+            if let Some(it) = self.lanczos.sqrt_apply_with(|v, out| pairs.apply(v, out), d, &self.z, &mut self.noise) {
                 self.lanczos_iterations += it as u64;
                 return Ok(());
             }
             self.noise_fallbacks += 1;
+        }
+        if !self.m_ready {
+            self.m.resize(d * d, 0.0);
+            self.pairs.dense(&mut self.m);
+            self.m_ready = true;
         }
         self.l.resize(d * d, 0.0);
         self.l.copy_from_slice(&self.m);
@@ -216,7 +228,7 @@ impl HiStep {
             }
         }
         self.assemble(p, x, step)?;
-        matvec(&self.m, d, &self.f, &mut self.drift);
+        self.pairs.apply(&self.f, &mut self.drift);
         if p.metric {
             self.metric_drift(p, x);
         }
@@ -255,7 +267,7 @@ impl HiStep {
                 }
             }
             self.assemble(&sub, x, step)?;
-            matvec(&self.m, d, &self.f, &mut self.drift);
+            self.pairs.apply(&self.f, &mut self.drift);
             if p.metric {
                 self.metric_drift(&sub, x);
             }
@@ -304,17 +316,13 @@ impl HiStep {
                 return Ok(());
             }
             chol_solve(&self.k, nc, &mut self.res);
+            self.projection_iterations += 1;
             for i in 0..nc {
                 self.lam[i] += self.res[i];
             }
             // tmp = y + (C M)^T lambda
             self.tmp.copy_from_slice(&self.y);
-            for i in 0..nc {
-                let li = self.lam[i];
-                for (t, c) in self.tmp.iter_mut().zip(&self.cm[i * d..(i + 1) * d]) {
-                    *t += li * c;
-                }
-            }
+            crate::dense::add_rows(&mut self.tmp, &self.lam, &self.cm[..nc * d]);
         }
         Err(StepError::Constraint { step, residual: f64::NAN })
     }
@@ -336,7 +344,7 @@ pub fn end_to_end_variance(p: &BdParams, x: &[[f64; 3]], n: &[f64; 3]) -> f64 {
         v[last + a] = n[a];
     }
     let mut mv = vec![0.0; d];
-    matvec(&h.m, d, &v, &mut mv);
+    h.pairs.apply(&v, &mut mv);
     let vmv: f64 = v.iter().zip(&mv).map(|(a, b)| a * b).sum();
     let mut cmv = vec![0.0; h.nc];
     h.c_apply(&mv, &mut cmv);
@@ -435,6 +443,81 @@ mod tests {
             if noise == Noise::Lanczos && !expect_fallback {
                 assert!(iters > 0 && iters < 200 * 24, "{iters}");
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod profile {
+    use super::*;
+    use crate::bd::{Hydro, Scheme};
+    use crate::chain::{Bending, Law};
+    use crate::hydro::Mobility;
+    use std::time::Instant;
+
+    /// Time the parts of the step (`cargo test --release profile_parts -- --ignored --nocapture --test-threads=1`).
+    #[test]
+    #[ignore]
+    fn profile_parts() {
+        for &(nb, noise) in &[(31usize, Noise::Cholesky), (100, Noise::Lanczos), (100, Noise::Cholesky), (300, Noise::Lanczos)] {
+            let n = nb - 1;
+            let p = BdParams { n_segments: n, b: 10.0, bending: Bending { law: Law::Quadratic, g: 5.0 }, kt: 4.114, xi: 20.0, dt: 0.25,
+                               metric: true, scheme: Scheme::ErmakMcCammon, elec: None,
+                               hydro: Hydro { mobility: Mobility::Rpy { a: 2.1, eta: 1.0 }, noise, lanczos_tol: 1e-6, lanczos_max: 100 }, ev: None };
+            let mut x = crate::bd::equilibrium_configuration(n, 10.0, p.bending, 1, 0, 0.0);
+            let (mut h, mut ws, mut rng) = (HiStep::new(&p), Workspace::new(n), Stream::new(1, 2, 3));
+            let mut t = [0.0f64; 6];
+            let steps = if nb > 200 { 10 } else if nb < 50 { 2000 } else { 200 };
+            for s in 0..steps {
+                let mut tic = Instant::now();
+                let mut lap = |k: usize| {
+                    let now = Instant::now();
+                    t[k] += (now - tic).as_secs_f64() / steps as f64;
+                    tic = now;
+                };
+                forces(&BdParams { metric: false, ..p }, &x, &mut ws);
+                let fx = ws.forces_slice();
+                for k in 0..nb {
+                    for a in 0..3 {
+                        h.f[3 * k + a] = fx[k][a];
+                    }
+                }
+                lap(0);
+                h.assemble(&p, &x, s).unwrap();
+                lap(1);
+                h.pairs.apply(&h.f, &mut h.drift);
+                lap(2);
+                h.metric_drift(&p, &x);
+                lap(3);
+                for zi in h.z.iter_mut() {
+                    *zi = rng.normal();
+                }
+                h.correlated_noise(p.hydro.noise).unwrap();
+                lap(4);
+                let sig = (2.0 * p.kt * p.dt).sqrt();
+                for c in 0..h.d {
+                    h.y[c] = x[c / 3][c % 3] + p.dt * h.drift[c] + sig * h.noise[c];
+                }
+                h.project(&p, &mut x, s).unwrap();
+                lap(5);
+            }
+            let reps = 30;
+            let t0 = Instant::now();
+            for _ in 0..reps {
+                let pairs = &mut h.pairs;
+                h.lanczos.sqrt_apply_with(|v, out| pairs.apply(v, out), h.d, &h.z, &mut h.noise);
+            }
+            let t1 = Instant::now();
+            for _ in 0..reps * 15 {
+                h.pairs.apply(&h.z, &mut h.noise);
+            }
+            let t2 = Instant::now();
+            println!("  Lanczos alone {:.1} us, 15 products {:.1} us", (t1 - t0).as_secs_f64() / reps as f64 * 1e6,
+                     (t2 - t1).as_secs_f64() / reps as f64 * 1e6);
+            let us = |v: f64| v * 1e6;
+            println!("N={nb} {noise:?} (us): forces {:.1} assemble {:.1} M F {:.1} metric {:.1} noise {:.1} projection {:.1}; \
+                      Lanczos iterations/step {:.1}, projection iterations/step {:.2}", us(t[0]), us(t[1]), us(t[2]), us(t[3]),
+                     us(t[4]), us(t[5]), h.lanczos_iterations as f64 / steps as f64, h.projection_iterations as f64 / steps as f64);
         }
     }
 }
