@@ -10,9 +10,18 @@ tangent within eps_t of e3; or the rotation angle of Q below eps_t),
 with vol_pos = 4/3 pi eps_r^3, vol_tan = vol_pos 2 pi (1 - cos eps_t) (solid angle), vol_frame = vol_pos
 8 pi (eps_t - sin eps_t) (Haar volume of rotations by less than eps_t; the whole group is 8 pi^2), and
 f_pos = 1, f_tan = 4 pi, f_frame = 8 pi^2. J_c(eps) = J_c + b eps^2 + O(eps^4) (the windows are symmetric,
-so the first-order terms of the density cancel): each batch fits a + b eps^2 over the windows (weights
-proportional to the window volume, i.e. to the expected counts) and the batches' intercepts give the mean and
-the batch-means standard error.
+so the first-order terms of the density cancel): each batch fits a + b eps^2 (or + c eps^4) over the windows
+(weights proportional to the window volume, i.e. to the expected counts) and the batches' intercepts give the
+mean and the batch-means standard error.
+
+Default windows (:func:`default_windows`): the closed ring carries the bending moment
+lambda = 2 pi l_p / L (kT/rad), so near closure the end-tangent density goes like exp(lambda . omega), averaged
+over the ring's orbit I0(lambda |omega|): J(eps) is convex on the angular scale 1 / lambda. The largest
+angular window is eps_t = min(1.85 / lambda, 0.6 rad) (0.6 rad from 300 bp up, 0.40 rad at 200 bp, 0.30 rad
+at 150 bp), where the eps^4 term moves the quadratic intercept by < 1-2 % (measured, docs/jfactor.md);
+the position radii are 0.03-0.08 L. ``MCResult.curvature`` is 1 - J(0) / J(eps_max) of the fit; when it
+exceeds :data:`MAX_CURVATURE` by 2 of its standard errors mc_j warns that the windows are too wide for the
+curvature seen.
 
 Samplers
 --------
@@ -31,6 +40,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+import warnings
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -44,11 +55,20 @@ try:  # the compiled sampler (src/jfactor); NumPy is the fallback and the refere
 except ImportError:  # pragma: no cover - an extension built before the sampler existed
     _rust_end_frames = None
 
-__all__ = ["CONSTRAINTS", "SAMPLERS", "MCResult", "window_volume", "orientation_factor", "mc_j", "window_counts",
+__all__ = ["CONSTRAINTS", "SAMPLERS", "FITS", "MAX_CURVATURE", "MCResult", "default_windows", "window_intercepts",
+           "window_volume", "orientation_factor", "mc_j", "window_counts",
            "split_window_counts", "twist_kernel", "end_frames", "rust_sampler_available"]
 
 CONSTRAINTS = ("position", "tangent", "frame")
 SAMPLERS = ("auto", "numpy", "rust")
+FITS = ("quadratic", "quartic")
+# 1 - J(0) / J(eps_max) above which the quadratic fit's neglected eps^4 term is no longer small: at 200 bp
+# (tangent) a window set with 0.46 gave an intercept 5.6(30) % low, sets with <= 0.40 agreed with
+# harmonic x E[W] to < 1 sigma (docs/jfactor.md, section 4)
+MAX_CURVATURE = 0.4
+# largest angular window x the ring's bending moment 2 pi l_p / L (kT/rad): see default_windows
+WINDOW_MOMENT_PRODUCT = 1.85
+MAX_DEFAULT_EPS_T_RAD = 0.6
 
 
 def rust_sampler_available() -> bool:
@@ -84,6 +104,22 @@ def orientation_factor(constraint: str) -> float:
     return {"position": 1.0, "tangent": 4 * np.pi, "frame": 8 * np.pi**2}[constraint]
 
 
+def default_windows(chain: TwistedChain, count: int = 5) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Default paired windows (eps_r nm, eps_t rad) for ``chain``: ``count`` windows scaled by
+    linspace(0.375, 1) of the largest, eps_r,max = 0.08 L and eps_t,max = min(1.85 / lambda, 0.6 rad) with
+    lambda = 2 pi l_p / L the closed ring's bending moment (kT/rad; l_p = ds x the harmonic mean of the bending
+    stiffnesses): J(eps) is convex on the scale 1 / lambda, so the angular windows shrink with the length
+    where the closure is stiff (0.30 rad at 150 bp, 0.40 at 200 bp, 0.6 from 300 bp up for DNA).
+    """
+    count = V.integer("count", count, 1)
+    L = chain.length_nm
+    k = chain.stiffness
+    lp_nm = float(np.mean(2 * k[:, 0] * k[:, 1] / (k[:, 0] + k[:, 1]))) * chain.ds_nm
+    moment = 2 * np.pi * lp_nm / L
+    s = np.linspace(0.375, 1.0, count) if count > 1 else np.ones(1)
+    return s * 0.08 * L, s * min(WINDOW_MOMENT_PRODUCT / moment, MAX_DEFAULT_EPS_T_RAD)
+
+
 def window_volume(constraint: str, eps_r_nm: NDArray[np.float64], eps_t_rad: NDArray[np.float64]) -> NDArray[np.float64]:
     """Volume of the window in d^3r (x dOmega, x Haar dR): nm^3 (x sr, x the Haar unit of total 8 pi^2)."""
     V.choice("constraint", constraint, list(CONSTRAINTS))
@@ -113,12 +149,19 @@ class MCResult:
     batches: int
     # (windows,) window hits summed over batches; zeros for the Fourier frame estimator (weighted, not counted)
     counts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    fit: str = "quadratic"
+    batch_j_window: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))  # (batches, windows)
+    curvature: float = 0.0                 # 1 - J(0) / J(eps_max) of the fit to the batch means
+    curvature_stderr: float = 0.0
+    fit_weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))  # (windows,) window volumes
 
     def summary(self) -> dict[str, Any]:
         return {"constraint": self.constraint, "method": self.method, "j_per_nm3": self.j_per_nm3,
                 "stderr_per_nm3": self.stderr_per_nm3, "eps_r_nm": self.eps_r_nm.tolist(),
                 "eps_t_rad": self.eps_t_rad.tolist(), "j_window_per_nm3": self.j_window.tolist(),
-                "counts": self.counts.tolist(), "samples": self.samples, "batches": self.batches}
+                "counts": self.counts.tolist(), "samples": self.samples, "batches": self.batches,
+                "fit": self.fit, "curvature": self.curvature,
+                "curvature_stderr": self.curvature_stderr}
 
 
 def _orientation_ok(constraint: str, Q: NDArray[np.float64], eps_t: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -186,14 +229,34 @@ def twist_kernel(Q: NDArray[np.float64], order: int) -> NDArray[np.float64]:
     return 1 + 2 * np.cos(phi[:, None] * m[None, :]).sum(axis=1)
 
 
-def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np.float64]) -> float:
-    """Weighted least-squares intercept a of j = a + b eps^2 (a single window: j itself)."""
-    if eps.size == 1:
-        return float(j[0])
-    X = np.stack([np.ones_like(eps), eps**2], axis=1)
+def _fit(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np.float64], fit: str = "quadratic"
+         ) -> NDArray[np.float64]:
+    """Weighted least-squares coefficients of j = a + b eps^2 (+ c eps^4 for ``quartic``); fewer windows than
+    coefficients lower the order (a single window: j itself)."""
+    order = min(3 if fit == "quartic" else 2, eps.size)
+    X = np.stack([eps ** (2 * p) for p in range(order)], axis=1)
     sw = np.sqrt(w / w.max())
     coef, *_ = np.linalg.lstsq(X * sw[:, None], j * sw, rcond=None)
-    return float(coef[0])
+    return coef
+
+
+def _extrapolate(j: NDArray[np.float64], eps: NDArray[np.float64], w: NDArray[np.float64],
+                 fit: str = "quadratic") -> float:
+    """Weighted least-squares intercept a of j = a + b eps^2 (+ c eps^4)."""
+    return float(_fit(j, eps, w, fit)[0])
+
+
+def window_intercepts(res: MCResult, select: Sequence[int] | None = None, fit: str | None = None
+                      ) -> NDArray[np.float64]:
+    """Per-batch intercepts (batches,) nm^-3 of ``res`` refitted on the windows ``select`` (indices; default
+    all) with ``fit`` (default the run's): e.g. the extrapolation from the inner half of the window set, paired
+    batch by batch with the full set's (the same pairs), to check that J converges as the windows shrink."""
+    idx = np.arange(res.eps_r_nm.size) if select is None else np.asarray(select, dtype=int)
+    if idx.size == 0 or idx.min() < 0 or idx.max() >= res.eps_r_nm.size:
+        raise ValueError(f"select must index the {res.eps_r_nm.size} windows, got {list(idx)}")
+    V.choice("fit", fit or res.fit, list(FITS))
+    er, vol = res.eps_r_nm[idx], res.fit_weights[idx]
+    return np.array([_extrapolate(jw[idx], er / er.max(), vol, fit or res.fit) for jw in res.batch_j_window])
 
 
 def _to_target(Q: NDArray[np.float64], r: NDArray[np.float64], target: Any
@@ -208,7 +271,7 @@ def _to_target(Q: NDArray[np.float64], r: NDArray[np.float64], target: Any
 def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split", samples: int = 100_000,
          batches: int = 8, eps_r_nm: Sequence[float] | None = None, eps_t_rad: Sequence[float] | None = None,
          twist: str = "fourier", twist_order: int = 8, seed: int = 0, sampler: str = "auto",
-         threads: int = 0, target: Any = None) -> MCResult:
+         threads: int = 0, target: Any = None, fit: str = "quadratic") -> MCResult:
     """Monte Carlo ring-closure J factor (nm^-3) of ``chain`` for ``constraint``.
 
     Parameters
@@ -223,7 +286,7 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         Independent batches (>= 2) for the batch-means error.
     eps_r_nm, eps_t_rad : sequences of float
         Position radii (nm) and angular tolerances (rad) of the windows, paired (same length); default
-        5 windows with eps_r from 0.03 to 0.08 L and eps_t from 0.15 to 0.4 rad.
+        :func:`default_windows` (5 windows, eps_r 0.03-0.08 L, eps_t up to min(1.85 L / (2 pi l_p), 0.6 rad)).
     twist : {"fourier", "window"}
         Frame constraint only: ``fourier`` uses the tangent window and estimates the density of the end
         twist at zero from all the tangent-closed chains by its Fourier series up to ``twist_order``
@@ -236,6 +299,10 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         for any ``threads``); ``auto`` takes rust when it is built.
     threads : int
         Threads of the compiled sampler (0: all cores).
+    fit : {"quadratic", "quartic"}
+        Each batch's extrapolation: a + b eps^2, or a + b eps^2 + c eps^4 (less biased for wide windows,
+        noisier). A RuntimeWarning is issued when 1 - J(0) / J(eps_max) exceeds :data:`MAX_CURVATURE` by two
+        standard errors (windows too wide for the curvature of J(eps)).
     target : dnarod.jfactor.harmonic.Target, optional
         Closure frame G = (Q_c, r_c) (default the ring's identity): the windows are taken around G, i.e. the
         first half (or the whole chain) is moved by G^-1: G^-1 g_a = (Q_c^T Q_a, Q_c^T (r_a - r_c)).
@@ -247,9 +314,10 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
     twist_order = V.integer("twist_order", twist_order, 1)
     samples = V.integer("samples", samples, 1)
     batches = V.integer("batches", batches, 2)
-    L = chain.length_nm
-    er = np.asarray(eps_r_nm if eps_r_nm is not None else np.linspace(0.03, 0.08, 5) * L, dtype=float)
-    et = np.asarray(eps_t_rad if eps_t_rad is not None else np.linspace(0.15, 0.4, er.size), dtype=float)
+    V.choice("fit", fit, list(FITS))
+    dr, dt = default_windows(chain, 5 if eps_r_nm is None else len(eps_r_nm))
+    er = np.asarray(eps_r_nm if eps_r_nm is not None else dr, dtype=float)
+    et = np.asarray(eps_t_rad if eps_t_rad is not None else dt, dtype=float)
     if er.shape != et.shape or er.ndim != 1 or np.any(er <= 0) or np.any(et <= 0) or np.any(et > np.pi):
         raise ValueError(f"eps_r_nm (> 0 nm) and eps_t_rad (in (0, pi]) must be paired 1-d sequences, got "
                          f"{er.tolist()} and {et.tolist()}")
@@ -282,7 +350,19 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
         counts += np.rint(c).astype(np.int64) if not fourier else 0
         jb[b] = f * c / (pairs * vol) / (2 * np.pi if fourier else 1.0)
     scale = np.max(er)
-    intercepts = np.array([_extrapolate(jb[b], er / scale, vol) for b in range(batches)])
+    intercepts = np.array([_extrapolate(jb[b], er / scale, vol, fit) for b in range(batches)])
+    # curvature: the share of J at the widest window that the eps^2 (+ eps^4) terms make, 1 - a / J_fit(eps_max);
+    # from the batch means, its error from the batches' own values (warn only when it is clearly too large)
+    coef = _fit(jb.mean(axis=0), er / scale, vol, fit)
+    curv_b = np.array([1 - c[0] / np.sum(c) for c in (_fit(jb[b], er / scale, vol, fit) for b in range(batches))])
+    curvature = float(1 - coef[0] / np.sum(coef)) if np.sum(coef) > 0 else float("nan")
+    curv_se = float(np.std(curv_b, ddof=1) / np.sqrt(batches))
+    if er.size > 1 and np.isfinite(curvature) and curvature - 2 * curv_se > MAX_CURVATURE:
+        warnings.warn(f"mc_j: the eps^2 term makes {curvature:.0%} (+- {curv_se:.0%}) of J at the widest window "
+                      f"(eps_r_nm = {er.max():.3g}, eps_t_rad = {et.max():.3g}), more than {MAX_CURVATURE:.0%}: the "
+                      "windows are too wide for the curvature of J(eps) and the intercept may be biased low; pass "
+                      "smaller windows (default_windows) or fit='quartic'", RuntimeWarning, stacklevel=2)
     return MCResult(constraint, method, float(intercepts.mean()),
                     float(intercepts.std(ddof=1) / np.sqrt(batches)), er, et, jb.mean(axis=0),
-                    jb.std(axis=0, ddof=1) / np.sqrt(batches), intercepts, samples, batches, counts)
+                    jb.std(axis=0, ddof=1) / np.sqrt(batches), intercepts, samples, batches, counts, fit, jb,
+                    curvature, curv_se, vol)
