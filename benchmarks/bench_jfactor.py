@@ -23,7 +23,7 @@ import numpy as np
 from dnarod.jfactor.chain import dna_chain
 from dnarod.jfactor.harmonic import harmonic_j
 from dnarod.jfactor.lacloop import lac_j
-from dnarod.jfactor.mc import mc_j, rust_sampler_available
+from dnarod.jfactor.mc import default_windows, mc_j, rust_sampler_available
 
 
 def _time_to(res, seconds: float, rel: float = 0.05) -> float:
@@ -34,7 +34,9 @@ def _time_to(res, seconds: float, rel: float = 0.05) -> float:
 
 
 def _mc(ch, sampler: str, method: str, n: int, batches: int) -> tuple[object, float]:
-    er, et = np.linspace(3, 9, 4), np.linspace(0.2, 0.6, 4)
+    # the default windows (at 300 bp: 3.1-8.2 nm, 0.225-0.6 rad); the session-4 bench used 3-9 nm, 0.2-0.6 rad
+    # (4 windows): same run, 12 x 1e5 half chains, 6.2 % in 29 s vs 7.0 % in 33 s (docs/jfactor.md section 7)
+    er, et = default_windows(ch)
     t = time.perf_counter()
     r = mc_j(ch, "frame", method=method, samples=n, batches=batches, eps_r_nm=er, eps_t_rad=et, seed=1,
              sampler=sampler, threads=2)
