@@ -64,11 +64,14 @@ def report_rod_bd(r: dict[str, Any]) -> str:
 
 
 def jfactor_demo(out: Path, *, quick: bool, task: TaskFn | None = None) -> dict[str, Any]:
-    """Issue 13: harmonic frame J of DNA rings (150-600 bp) and of the lac loop vs operator spacing (LacA case 2)."""
+    """Issue 13: harmonic frame J of DNA rings (150-600 bp) with harmonic x E[W] (the exact anharmonic factor,
+    importance-sampled) at 150, 200 and 300 bp, and the lac loop vs operator spacing (LacA case 2)."""
     from dnarod.jfactor import lac_j, ring_j
     upd = (task or noop_task)("J factors (ring, lac loop)", 2)
     lengths = range(150, 601, 3 if quick else 1)
     ring, ring_tan = ring_j(lengths, "frame", "harmonic"), ring_j(range(150, 601, 25), "tangent", "harmonic")
+    # ~5 s with 100 draws per Lk class (3-4 % errors); the points sit above the harmonic curve by E[W] = 1.3-1.7
+    anh = ring_j([150, 200, 300], "frame", "anharmonic", is_samples=100 if quick else 300, seed=1)
     upd(1, 2)
     lac = lac_j(range(80, 97, 2) if quick else range(60, 121), case=2 if quick else None)
     upd(2, 2)
@@ -79,7 +82,12 @@ def jfactor_demo(out: Path, *, quick: bool, task: TaskFn | None = None) -> dict[
     a.semilogy([r["length_bp"] for r in ring_tan], [r["j_M"] for r in ring_tan], "-", label="position + tangent")
     a.semilogy([r["length_bp"] for r in ring], [r["j_M"] for r in ring], ".-", ms=2, lw=0.6,
                label=f"frame, Lk summed (every {lengths.step} bp)")
-    a.set(xlabel="ring length (bp)", ylabel="J (M)", title="harmonic ring J")
+    a.errorbar([r["length_bp"] for r in anh], [r["j_M"] for r in anh], yerr=[r["j_stderr_M"] for r in anh], fmt="o",
+               ms=5, mfc="none", color="C3", capsize=3, label="frame, harmonic x E[W] (anharmonic)")
+    # the harmonic J at the same lengths (200 bp is off the quick curve's 3-bp grid, where J oscillates steeply)
+    a.semilogy([r["length_bp"] for r in anh], [r["harmonic_j_M"] for r in anh], "x", ms=6, color="C3",
+               label="frame, harmonic at those lengths")
+    a.set(xlabel="ring length (bp)", ylabel="J (M)", title="ring J (harmonic; anharmonic points)")
     a.legend(fontsize=7)
     b.plot([r["spacing_bp"] for r in lac], [r["free_energy_kT"] for r in lac], "k.-")
     for lab, mk in (("U", "v"), ("O", "^")):
@@ -92,9 +100,11 @@ def jfactor_demo(out: Path, *, quick: bool, task: TaskFn | None = None) -> dict[
     fig.savefig(out / "jfactor.png", dpi=130)
     plt.close(fig)
     g = [r["free_energy_kT"] for r in lac]
-    r = {"ring": ring, "ring_tangent": ring_tan, "lac": lac, "files": [str(out / "jfactor.png")],
+    pts = "; ".join(f"{r['length_bp']} bp {r['j_M']:.3g} ± {r['j_stderr_M']:.2g} M (harmonic {r['harmonic_j_M']:.3g})"
+                    for r in anh)
+    r = {"ring": ring, "ring_tangent": ring_tan, "ring_anharmonic": anh, "lac": lac, "files": [str(out / "jfactor.png")],
          "report": f"J factors (issue 13, harmonic): ring 150 bp {ring[0]['j_M']:.3g} M, 600 bp "
-                   f"{ring[-1]['j_M']:.3g} M; lac loop -ln(J/1M) {min(g):.1f}-{max(g):.1f} kT over {lac[0]['spacing_bp']}-{lac[-1]['spacing_bp']} "
-                   "bp (docs/jfactor.md)."}
+                   f"{ring[-1]['j_M']:.3g} M; harmonic x E[W] (frame): {pts}; lac loop -ln(J/1M) "
+                   f"{min(g):.1f}-{max(g):.1f} kT over {lac[0]['spacing_bp']}-{lac[-1]['spacing_bp']} bp (docs/jfactor.md)."}
     io.write_json(out / "jfactor.json", {k: v for k, v in r.items() if k != "files"})
     return r
