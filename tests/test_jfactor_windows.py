@@ -26,6 +26,10 @@ def test_default_windows_scale_with_the_bending_moment():
         assert et.min() / et.max() == pytest.approx(0.375) and er.min() / er.max() == pytest.approx(0.375)
     with pytest.raises(ValueError, match="fit"):
         mc_j(dna_chain(20), "tangent", samples=10, fit="cubic")
+    r = mc_j(dna_chain(40), "position", samples=500, batches=2, seed=1, sampler="numpy")
+    assert window_intercepts(r) == pytest.approx(r.batch_j)
+    with pytest.raises(ValueError, match="select"):
+        window_intercepts(r, [0, 7])
 
 
 def _mc(ch, cons, samples, batches, seed, **kw):
@@ -74,6 +78,8 @@ def test_mc_j_converges_as_the_windows_shrink():
     d = full - half
     assert abs(d.mean()) < 4 * d.std(ddof=1) / math.sqrt(d.size), (full.mean(), half.mean(), d.std(ddof=1))
     assert half.std(ddof=1) / math.sqrt(half.size) < 0.2 * half.mean()  # the halved set still resolves J
+    q = window_intercepts(r, range(5, 10), fit="quartic") - full  # the eps^4 term is not needed on the default set
+    assert abs(q.mean()) < 4 * q.std(ddof=1) / math.sqrt(q.size), (q.mean(), full.mean())
     # measured: default 1.929(49)e-8, halved 1.927(270)e-8 M; doubled 2.01(7)e-8 M (harmonic x E[W] 1.995(34)e-8:
     # the check is conservative) with curvature 0.47(1)
     with pytest.warns(RuntimeWarning, match="too wide"):

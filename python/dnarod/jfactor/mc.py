@@ -354,7 +354,8 @@ def mc_j(chain: TwistedChain, constraint: str = "frame", *, method: str = "split
     # curvature: the share of J at the widest window that the eps^2 (+ eps^4) terms make, 1 - a / J_fit(eps_max);
     # from the batch means, its error from the batches' own values (warn only when it is clearly too large)
     coef = _fit(jb.mean(axis=0), er / scale, vol, fit)
-    curv_b = np.array([1 - c[0] / np.sum(c) for c in (_fit(jb[b], er / scale, vol, fit) for b in range(batches))])
+    with np.errstate(divide="ignore", invalid="ignore"):  # a batch with no pair in any window: nan, no warning
+        curv_b = np.array([1 - c[0] / np.sum(c) for c in (_fit(jb[b], er / scale, vol, fit) for b in range(batches))])
     curvature = float(1 - coef[0] / np.sum(coef)) if np.sum(coef) > 0 else float("nan")
     curv_se = float(np.std(curv_b, ddof=1) / np.sqrt(batches))
     if er.size > 1 and np.isfinite(curvature) and curvature - 2 * curv_se > MAX_CURVATURE:
