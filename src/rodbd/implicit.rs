@@ -628,7 +628,7 @@ mod tests {
         let mut dense = vec![vec![0.0; m]; m];
         let p = RodParams { n_segments: nn - 1, ds: 1.0, k: [1.0; 3], kappa0: vec![[0.0; 3]; nn - 2], kt: 1.0, xi_par: 1.0,
                             xi_perp: 1.0, spin_friction: 1.0, dt: 1.0, metric: true, clamp: [None, None], ring: false,
-                            end_force: [0.0; 3], end_torque: [0.0; 3], elec: None };
+                            end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None };
         let mut im = Implicit::new(&p);
         let mut rng = Stream::new(3, 1, 0);
         let put = |im: &mut Implicit, d: &mut Vec<Vec<f64>>, i: usize, j: usize, v: f64| {
