@@ -11,6 +11,9 @@
   :mod:`dnarod.lac.cap`). CAP moves with the loop, so it is not a fixed obstacle of the solve:
   :func:`cap_clearance` checks, on a solved loop, the gap between CAP and the rest of the loop (outside CAP's own
   footprint, 1CGP bp 1-30) and between CAP and the repressor.
+* :func:`cap_attached` / :func:`solve_with_cap_volume`: CAP's volume as a load of the solve, carried by the loop
+  (:class:`dnarod.sterics.attached.AttachedCloud`: the same superposition on the loop's centreline at the pairs
+  1..28), repelling the rest of the loop and the repressor's volumes.
 
 Neither structure is shipped (LacA is GPL-3.0; 1CGP is used from the reference folder): the functions take paths.
 """
@@ -26,12 +29,13 @@ from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
 from dnarod.geometry import superpose
+from dnarod.sterics.attached import AttachedCloud
 from dnarod.sterics.protein import SphereCloud, residue_spheres
 from dnarod.structure.rebuild import frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["LAC_FOOTPRINT_NM", "CAP_FOOTPRINT_BP", "repressor_volume", "cap_placement", "cap_volume", "cap_clearance",
-           "cloud_gap_nm"]
+           "cloud_gap_nm", "cap_attached", "solve_with_cap_volume"]
 
 LAC_FOOTPRINT_NM = 1.5
 """Rod arclength (nm, ~4.4 bp) at each clamp that does not feel the repressor's volume (module notes)."""
@@ -132,3 +136,37 @@ def cap_clearance(solution: Any, cgp_pdb: Any, structure_pdb: Any = None) -> dic
     out["cap_sterically_possible"] = bool(min(gaps) >= -0.1)
     return out
 
+
+
+def cap_attached(length_nm: float, cgp_pdb: Any, partners: Any = ()) -> AttachedCloud:
+    """CAP's residue spheres (1CGP chains A, B) as a body carried by a loop of ``length_nm`` (nm): 1CGP's base-pair
+    origins 3..30 are superposed on the loop's centreline at the pairs 1..28 (spacing L / (n - 1), n the loop's
+    pairs, as :func:`cap_placement`); the loop's first (:data:`CAP_FOOTPRINT_BP` - 2) pairs (its footprint) do not
+    feel it; ``partners`` (the repressor's clouds, :func:`repressor_volume`) are repelled by it."""
+    L = V.positive("length_nm", length_nm, "nm")
+    dup = _duplex(str(Path(cgp_pdb).resolve()))
+    n = round(L / DNA_RISE_NM) + 1
+    k = np.arange(3, min(len(dup.pairs), n + 2) + 1)
+    h = L / (n - 1)
+    body = _cloud(cgp_pdb, _CGP_PROTEIN, "CAP", (0.0, 0.0))
+    foot = (CAP_FOOTPRINT_BP - 2) * DNA_RISE_NM
+    return AttachedCloud(body.centres_nm, body.radii_nm, dup.origins[k - 1] * ANGSTROM_NM, (k - 3) * h,
+                         (0.0, foot), partners=partners, label="CAP")
+
+
+def solve_with_cap_volume(solution: Any, cgp_pdb: Any, structure_pdb: Any = None, stiffnesses: Any = None,
+                          options: Any = None) -> Any:
+    """A CAP loop re-solved with sterics where CAP's volume is a load (:func:`cap_attached`): self-contact, the
+    repressor's and operators' volumes (with ``structure_pdb``) as fixed obstacles, and CAP carried by the loop
+    repelling the rest of the loop and the repressor, continued in the stiffness to the hard limit
+    (:func:`dnarod.sterics.solve_with_sterics`). ``solution``: the loop without sterics (``solve_loop(..., cap=True)``).
+    ``options``: the :class:`dnarod.bvp.SolverOptions` of the last stiffness (default the solver's).
+    Returns the solution at the last stiffness; :func:`dnarod.sterics.contact_report` gives ``cap_clearance_nm``."""
+    from dnarod.sterics import DEFAULT_STIFFNESS_SEQUENCE, solve_with_sterics, sterics_of
+
+    if sterics_of(solution.problem) is not None:
+        raise ValueError("solution must be the loop without sterics (its problem already carries a steric load)")
+    rep = [] if structure_pdb is None else repressor_volume(structure_pdb)
+    cap = cap_attached(float(solution.s_nm[-1]), cgp_pdb, partners=rep)
+    ks = DEFAULT_STIFFNESS_SEQUENCE if stiffnesses is None else stiffnesses
+    return solve_with_sterics(solution.problem, solution, ks, options, obstacles=rep + [cap])[-1]

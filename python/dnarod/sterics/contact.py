@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from dnarod import _validate as V
 from dnarod.electrostatics.quadrature import charge_grid, hat_overlaps, node_weights, unsmoothing_matrix
+from dnarod.sterics.attached import AttachedCloud
 from dnarod.sterics.protein import SphereCloud
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
@@ -178,8 +179,29 @@ class StericForce:
             if jacobian:
                 B = (cc * gg)[:, None, None] * np.eye(3) + (cc * dg / r)[:, None, None] * d[:, :, None] * d[:, None, :]
                 blocks += [(I, I, B), (I, J, -B), (J, I, -B), (J, J, B)]
-        obst = []
+        obst, attached = [], []
         for n, o in enumerate(self.obstacles):
+            if isinstance(o, AttachedCloud):
+                # a body carried by the rod (CAP): forces on its touching points and, through the placement,
+                # on its site points (dnarod.sterics.attached)
+                cand = o.candidates(x, g["sigma"], D)
+                term = o.terms(x, cand, c, D, k)
+                ri, fr, gap_r = term["rod"]
+                if not (len(ri) or term["partners"]):
+                    continue
+                U += term["U"]
+                F -= term["grad"]
+                attached.append((n, term))
+                if len(ri):
+                    on, inv = np.unique(ri, return_inverse=True)
+                    fo, gap = np.zeros((len(on), 3)), np.full(len(on), np.inf)
+                    np.add.at(fo, inv, fr)
+                    np.minimum.at(gap, inv, gap_r)
+                    obst.append((n, on, fo, gap))
+                if jacobian:
+                    S, H = o.hessian_blocks(x, cand, c, D, k)
+                    blocks.append((np.repeat(S, len(S)), np.tile(S, len(S)), -H.transpose(0, 2, 1, 3).reshape(-1, 3, 3)))
+                continue
             if isinstance(o, SphereCloud):
                 term = self._cloud_terms(o, g, x, jacobian)
                 if term is not None:
@@ -208,7 +230,8 @@ class StericForce:
                 B = ((cc * gg)[:, None, None] * Pi[on]
                      + (cc * dg / r[on])[:, None, None] * dd[:, :, None] * dd[:, None, :])
                 blocks.append((on, on, B))
-        return {"U": U, "F": F, "I": I, "J": J, "pair_f": pair_f, "obstacle": obst, "blocks": blocks, "K": K}
+        return {"U": U, "F": F, "I": I, "J": J, "pair_f": pair_f, "obstacle": obst, "attached": attached,
+                "blocks": blocks, "K": K}
 
     def _cloud_terms(self, o: SphereCloud, g: dict, x: Array, jacobian: bool) -> tuple | None:
         """Energy, touching points, their forces (summed over spheres), axis-to-surface distances and 3x3
@@ -308,7 +331,7 @@ class StericForce:
     def touching(self, s_nm: Array, r_nm: Array) -> bool:
         """True if any contact-grid point lies within the penalty's range (of the rod itself or an obstacle)."""
         t = self._evaluate(s_nm, r_nm)[1]
-        return bool(len(t["I"]) or t["obstacle"])
+        return bool(len(t["I"]) or t["obstacle"] or t["attached"])
 
     # --- reports --------------------------------------------------------------------------------------
     def min_distance_nm(self, s_nm: Array, r_nm: Array) -> float:
@@ -332,9 +355,29 @@ class StericForce:
             return None
         g = self._geometry(np.asarray(s_nm, dtype=float))
         x = np.asarray(g["P"] @ np.asarray(r_nm, dtype=float))
-        return float(min(o.clearance_nm(x, g["sigma"], self.diameter_nm / 2) if isinstance(o, SphereCloud) else
-                         np.linalg.norm(o.closest(x)[0], axis=1).min() - o.radius_nm - self.diameter_nm / 2
-                         for o in self.obstacles))
+        att = self.attached_clearances_nm(s_nm, r_nm)
+        return float(min([o.clearance_nm(x, g["sigma"], self.diameter_nm / 2) if isinstance(o, SphereCloud) else
+                          np.linalg.norm(o.closest(x)[0], axis=1).min() - o.radius_nm - self.diameter_nm / 2
+                          for o in self.obstacles if not isinstance(o, AttachedCloud)]
+                         + [v for a in att.values() for v in a.values()]))
+
+    def attached_clearances_nm(self, s_nm: Array, r_nm: Array) -> dict[str, dict[str, float]]:
+        """Gaps (nm) of each attached body (:class:`AttachedCloud`, by label): ``rod`` (the rod's surface outside
+        the body's footprint to its spheres) and one per partner cloud (sphere surfaces); {} without bodies."""
+        g = self._geometry(np.asarray(s_nm, dtype=float))
+        x = np.asarray(g["P"] @ np.asarray(r_nm, dtype=float))
+        out = {}
+        for o in self.obstacles:
+            if not isinstance(o, AttachedCloud):
+                continue
+            cl, idx = o.cloud(x, g["sigma"]), o.window(g["sigma"])
+            gaps = {"rod": float(cl.surface_distance_nm(x[idx]).min() - self.diameter_nm / 2) if len(idx) else np.inf}
+            for p in o.partners:
+                dist, j = p.tree.query(cl.centres_nm, k=min(32, len(p)))
+                dist, j = dist.reshape(len(cl), -1), j.reshape(len(cl), -1)
+                gaps[p.label] = float((dist - cl.radii_nm[:, None] - p.radii_nm[j]).min())
+            out[o.label] = gaps
+        return out
 
     def contacts(self, s_nm: Array, r_nm: Array) -> list[dict[str, Any]]:
         """Contacts as clusters of touching pairs: ``s1_nm``, ``s2_nm`` (closest pair; ``obstacle`` label for
@@ -365,7 +408,7 @@ class StericForce:
                             "s1_centroid_nm": float(fn @ sig[I[sel]] / fn.sum()),
                             "s2_centroid_nm": float(fn @ sig[J[sel]] / fn.sum()),
                             "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
-                            "force_vector_pN": F.tolist()})
+                            "force_vector_pN": F.tolist(), "source": "self"})
         for n, on_all, fo_all, d_all in t["obstacle"]:
             o = self.obstacles[n]
             # one contact per run of touching points along the rod (gaps of more than two grid steps split)
@@ -378,7 +421,16 @@ class StericForce:
                 out.append({"s1_nm": float(sig[on[b]]), "s2_nm": None, "obstacle": o.label,
                             "s1_centroid_nm": float(fn @ sig[on] / fn.sum()),
                             "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
-                            "force_vector_pN": F.tolist()})
+                            "force_vector_pN": F.tolist(),
+                            "source": "attached" if isinstance(o, AttachedCloud) else "obstacle"})
+        for n, term in t["attached"]:
+            o = self.obstacles[n]
+            for m, i, f, gap in term["partners"]:
+                # the body (CAP) pressed on a fixed cloud: the resultant on the body (pN); no rod point
+                F = f.sum(axis=0)
+                out.append({"s1_nm": None, "s2_nm": None, "obstacle": f"{o.label}/{o.partners[m].label}",
+                            "distance_nm": float(gap.min()), "force_pN": float(np.linalg.norm(F)),
+                            "force_vector_pN": F.tolist(), "source": "attached-partner"})
         return out
 
 
@@ -422,8 +474,8 @@ def steric_force(*, diameter_nm: float = DNA_STERIC_DIAMETER_NM, stiffness: floa
                          f"contacts), got {exclude_nm!r}")
     obs = tuple(obstacles)
     for o in obs:
-        if not isinstance(o, (Obstacle, SphereCloud)):
-            raise TypeError(f"obstacles must be Obstacle or SphereCloud instances, got {type(o).__name__}")
+        if not isinstance(o, (Obstacle, SphereCloud, AttachedCloud)):
+            raise TypeError(f"obstacles must be Obstacle, SphereCloud or AttachedCloud instances, got {type(o).__name__}")
     if period_nm is not None:
         V.positive("period_nm", period_nm, "nm")
     return StericForce(diameter_nm=D, stiffness=float(stiffness), exclude_nm=b, spacing_nm=h, obstacles=obs,

@@ -210,16 +210,21 @@ def _predicted(prev: tuple[float, RodSolution], cur: tuple[float, RodSolution], 
 def contact_report(solution: RodSolution) -> dict[str, Any]:
     """``d_min_nm``, ``contacts`` (``s1_nm``, ``s2_nm``, ``force_pN``...), ``protein_clearance_nm`` (obstacles;
     None without), ``contact_energy_kT``, ``penetration_nm`` (largest overlap with the rod itself or an
-    obstacle), ``within_tolerance`` (penetration <= :data:`CONTACT_TOLERANCE_NM`; at k = 1e6 pN/nm^4 it holds
+    obstacle), ``attached_clearance_nm`` (gaps of bodies carried by the rod, by label: ``rod`` and one per
+    partner cloud; None without), ``cap_clearance_nm`` (the smallest of the body labelled CAP), ``within_tolerance`` (penetration <= :data:`CONTACT_TOLERANCE_NM`; at k = 1e6 pN/nm^4 it holds
     for contact forces up to ~40 pN) and the ``sterics`` record; None/empty without sterics."""
     st = sterics_of(solution.problem) if solution.problem is not None else None
     if st is None:
-        return {"d_min_nm": None, "contacts": [], "protein_clearance_nm": None, "contact_energy_kT": 0.0,
+        return {"d_min_nm": None, "contacts": [], "protein_clearance_nm": None, "attached_clearance_nm": None,
+                "cap_clearance_nm": None, "contact_energy_kT": 0.0,
                 "penetration_nm": None, "within_tolerance": None, "sterics": None}
     s, r = solution.s_nm, solution.r_nm
     d, cl = st.min_distance_nm(s, r), st.obstacle_clearance_nm(s, r)
     pen = max(0.0, st.diameter_nm - d if np.isfinite(d) else 0.0, -cl if cl is not None else 0.0)
+    att = st.attached_clearances_nm(s, r)
     return {"d_min_nm": d, "contacts": st.contacts(s, r), "protein_clearance_nm": cl,
+            "attached_clearance_nm": att or None,
+            "cap_clearance_nm": min(att["CAP"].values()) if "CAP" in att else None,
             "contact_energy_kT": st.energy(s, r) / solution.kT, "penetration_nm": pen,
             "within_tolerance": bool(pen <= CONTACT_TOLERANCE_NM), "sterics": st.record()}
 

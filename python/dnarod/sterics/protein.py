@@ -64,6 +64,11 @@ class SphereCloud:
     def __len__(self) -> int:
         return len(self.radii_nm)
 
+    @property
+    def tree(self) -> cKDTree:
+        """The k-d tree of the sphere centres."""
+        return self._tree
+
     def _window(self, sigma: Array) -> Array:
         L = float(sigma[-1])
         return np.nonzero((sigma >= self.exclude_ends_nm[0]) & (sigma <= L - self.exclude_ends_nm[1]))[0]
