@@ -147,3 +147,27 @@ def test_o_cap_76_with_cap_volume_clears_the_repressor_and_balances():
     # the pushed loop costs elastic energy and keeps its linking-number class
     assert sol.energy_kT > plain.energy_kT + 1.0
     assert sol.link_turns() == pytest.approx(plain.link_turns(), abs=1e-3)
+
+
+@needs_files
+def test_lac_solve_cli_with_the_cap_load(tmp_path):
+    """U + CAP at 76 bp: the checked loop passes through CAP (0.87 nm); with the load CAP pushes the loop away."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    js = tmp_path / "u.json"
+    res = CliRunner().invoke(app, ["lac", "solve", "--loop", "U", "--cap", "--sterics", "--protein-pdb", str(LACA),
+                                   "--cap-pdb", str(CGP), "--cap-load", "--json", str(js)])
+    assert res.exit_code == 0, res.output
+    d = json.loads(js.read_text())
+    assert d["cap_load"] is True and d["cap_clearance_nm"] >= -CONTACT_TOLERANCE_NM
+    assert d["cap_volume"]["cap_sterically_possible"] and d["cap_volume"]["cap_to_loop_nm"] > -0.03
+    cap = [c for c in d["contacts"] if c["source"] == "attached"]
+    assert cap and cap[0]["obstacle"] == "CAP" and cap[0]["s1_nm"] > (30 - 2) * 0.34 and cap[0]["force_pN"] > 1.0
+    assert d["link_turns"] == pytest.approx(7.0, abs=1e-3)
+    assert d["details"]["within_tolerance"] is True
+    bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "U", "--cap", "--cap-load"])
+    assert bad.exit_code != 0 and "--cap-load needs" in bad.output

@@ -54,6 +54,8 @@ def solve_cmd(
     sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact of the 2-nm duplex (docs/sterics.md)."),
     protein_pdb: Path | None = typer.Option(None, "--protein-pdb", help=PROTEIN_HELP),
     cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help=CAP_HELP),
+    cap_load: bool = typer.Option(False, "--cap-load", help="With --sterics --cap --cap-pdb: CAP's volume as a load "
+                                  "carried by the loop (repels the loop and the repressor), not only a check."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the HDF5 solution, PDB and PNG."),
 ) -> None:
@@ -61,17 +63,26 @@ def solve_cmd(
     if phosphate_pdb is not None and ionic_strength_mM is None:
         fail("--phosphate-pdb adds the bound operators' phosphates to the electrostatics: it needs "
              "--ionic-strength-mM (mM)")
+    if cap_load and not (sterics and cap and cap_pdb is not None):
+        fail("--cap-load needs --sterics, --cap and --cap-pdb (1CGP)")
     with _lac_errors():
         sol, rep = solve_loop(loop, length_bp=length_bp, anisotropy=anisotropy, ionic_strength_mM=ionic_strength_mM,
                               cap=cap, case=case, convention=convention, mean=mean, phosphate_pdb=phosphate_pdb,
                               sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,
                               progress=lambda m: console.print(m))
+        if cap_load:
+            from dnarod.lac.volume import with_cap_load
+
+            sol, rep = with_cap_load(sol, rep, cap_pdb, protein_pdb)
+            console.print(f"(g) CAP's volume as a load: CAP clearance {rep['cap_clearance_nm']:.3f} nm, "
+                          f"{len(rep['contacts'])} contact(s)")
     if ionic_strength_mM is not None and phosphate_pdb is None:
         console.print("note: without --phosphate-pdb only the loop's self-interaction is included (the LacA "
                       "model with the operators' phosphates is GPL-3.0 and not shipped)")
     data = {k: rep[k] for k in SOLVE_KEYS}
     if sterics:
         data.update({k: rep[k] for k in ("d_min_nm", "contacts", "protein_clearance_nm")})
+        data.update({k: rep[k] for k in ("cap_load", "cap_clearance_nm") if k in rep})
     if "cap_volume" in rep:
         data["cap_volume"] = rep["cap_volume"]
         cv = rep["cap_volume"]

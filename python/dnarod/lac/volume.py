@@ -35,7 +35,7 @@ from dnarod.structure.rebuild import frames_on_rod
 from dnarod.units import ANGSTROM_NM, DNA_RISE_NM, DNA_STERIC_DIAMETER_NM
 
 __all__ = ["LAC_FOOTPRINT_NM", "CAP_FOOTPRINT_BP", "repressor_volume", "cap_placement", "cap_volume", "cap_clearance",
-           "cloud_gap_nm", "cap_attached", "solve_with_cap_volume"]
+           "cloud_gap_nm", "cap_attached", "solve_with_cap_volume", "with_cap_load", "LOAD_REPORT_KEYS"]
 
 LAC_FOOTPRINT_NM = 1.5
 """Rod arclength (nm, ~4.4 bp) at each clamp that does not feel the repressor's volume (module notes)."""
@@ -159,14 +159,50 @@ def solve_with_cap_volume(solution: Any, cgp_pdb: Any, structure_pdb: Any = None
     """A CAP loop re-solved with sterics where CAP's volume is a load (:func:`cap_attached`): self-contact, the
     repressor's and operators' volumes (with ``structure_pdb``) as fixed obstacles, and CAP carried by the loop
     repelling the rest of the loop and the repressor, continued in the stiffness to the hard limit
-    (:func:`dnarod.sterics.solve_with_sterics`). ``solution``: the loop without sterics (``solve_loop(..., cap=True)``).
+    (:func:`dnarod.sterics.solve_with_sterics`). ``solution``: a CAP loop (``solve_loop(..., cap=True)``), with or
+    without sterics (with: its steric load's parameters and obstacles are kept, CAP is added).
     ``options``: the :class:`dnarod.bvp.SolverOptions` of the last stiffness (default the solver's).
     Returns the solution at the last stiffness; :func:`dnarod.sterics.contact_report` gives ``cap_clearance_nm``."""
-    from dnarod.sterics import DEFAULT_STIFFNESS_SEQUENCE, solve_with_sterics, sterics_of
+    from dnarod.sterics import DEFAULT_STIFFNESS_SEQUENCE, solve_with_sterics, steric_force, sterics_of, with_sterics
 
-    if sterics_of(solution.problem) is not None:
-        raise ValueError("solution must be the loop without sterics (its problem already carries a steric load)")
     rep = [] if structure_pdb is None else repressor_volume(structure_pdb)
     cap = cap_attached(float(solution.s_nm[-1]), cgp_pdb, partners=rep)
     ks = DEFAULT_STIFFNESS_SEQUENCE if stiffnesses is None else stiffnesses
-    return solve_with_sterics(solution.problem, solution, ks, options, obstacles=rep + [cap])[-1]
+    st = sterics_of(solution.problem)
+    if st is None:
+        return solve_with_sterics(solution.problem, solution, ks, options, obstacles=rep + [cap])[-1]
+    # a loop already solved with sterics: the same load (its fixed obstacles, the repressor's if not yet there)
+    # with CAP added, continued again from the softest stiffness
+    obs = [o for o in st.obstacles if not isinstance(o, AttachedCloud)]
+    obs += [c for c in rep if all(c is not o for o in obs)]
+    load = steric_force(diameter_nm=st.diameter_nm, stiffness=float(ks[-1]), exclude_nm=st.exclude_nm,
+                        spacing_nm=st.spacing_nm, obstacles=obs + [cap], self_contact=st.self_contact)
+    return solve_with_sterics(with_sterics(solution.problem, load), solution, ks, options)[-1]
+
+
+LOAD_REPORT_KEYS = ("energy_total_kT", "energy_elastic_kT", "twist_turns", "writhe_turns", "link_turns",
+                    "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm", "d_min_nm", "contacts",
+                    "protein_clearance_nm", "contact_energy_kT", "cap_clearance_nm")
+"""The loop-report keys :func:`with_cap_load` replaces (those of the loop re-solved with CAP's volume as a load)."""
+
+
+def with_cap_load(solution: Any, report: dict[str, Any], cgp_pdb: Any, structure_pdb: Any = None
+                  ) -> tuple[Any, dict[str, Any]]:
+    """A ``solve_loop(..., cap=True)`` result re-solved with CAP's volume as a load (:func:`solve_with_cap_volume`):
+    the solution and a copy of ``report`` whose :data:`LOAD_REPORT_KEYS`, ``cap_volume`` (the check, on the new loop)
+    and ``details`` are those of the new loop; ``cap_load`` is True. Loops with electrostatics are refused (the
+    energy split of a combined load is not re-derived here)."""
+    from dnarod.lac.report import loop_report
+    from dnarod.sterics import contact_report
+
+    if report.get("ionic_strength_mM") is not None:
+        raise ValueError("the CAP load is available without electrostatics only: drop --ionic-strength-mM")
+    if not report.get("cap"):
+        raise ValueError("the CAP load needs a CAP loop (cap=True)")
+    sol = solve_with_cap_volume(solution, cgp_pdb, structure_pdb)
+    rep = loop_report(sol)
+    rep.update(contact_report(sol))
+    out = {**report, **{k: rep[k] for k in LOAD_REPORT_KEYS}, "cap_load": True,
+           "cap_volume": cap_clearance(sol, cgp_pdb, structure_pdb)}
+    out["details"] = {**report.get("details", {}), **rep}
+    return sol, out
