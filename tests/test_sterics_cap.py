@@ -171,3 +171,21 @@ def test_lac_solve_cli_with_the_cap_load(tmp_path):
     assert d["details"]["within_tolerance"] is True
     bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "U", "--cap", "--cap-load"])
     assert bad.exit_code != 0 and "--cap-load needs" in bad.output
+
+
+def test_attached_cloud_bad_input():
+    X = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0.0]])
+    with pytest.raises(ValueError, match="collinear"):
+        AttachedCloud([[0, 0, 0]], [1.0], [[0, 0, 0], [1, 0, 0], [2, 0, 0.0]], [0, 1, 2], (0, 3))
+    with pytest.raises(ValueError, match="site_s_nm"):
+        AttachedCloud([[0, 0, 0]], [1.0], X, [0, 2, 1], (0, 3))
+    with pytest.raises(ValueError, match="exclude_nm"):
+        AttachedCloud([[0, 0, 0]], [1.0], X, [0, 1, 2], (3, 1))
+    with pytest.raises(ValueError, match="radii"):
+        AttachedCloud([[0, 0, 0]], [-1.0], X, [0, 1, 2], (0, 3))
+    with pytest.raises(TypeError, match="partners"):
+        AttachedCloud([[0, 0, 0]], [1.0], X, [0, 1, 2], (0, 3), partners=[object()])
+    body = AttachedCloud([[0, 0, 0]], [1.0], X, [0, 1, 30.0], (0, 3))
+    s = np.linspace(0, 10.0, 11)
+    with pytest.raises(ValueError, match="beyond the rod"):
+        steric_force(obstacles=[body]).force(s, np.stack([s, 0 * s, 0 * s], axis=1))

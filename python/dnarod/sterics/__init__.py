@@ -6,9 +6,10 @@ continues the stiffness towards the hard limit and reports contacts. The model a
 docs/sterics.md.
 """
 
+from dnarod.sterics.attached import AttachedCloud
 from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, DEFAULT_STIFFNESS, Obstacle, StericForce, steric_force
 from dnarod.sterics.problems import (CONTACT_TOLERANCE_NM, DEFAULT_STIFFNESS_SEQUENCE, CombinedLoad, contact_report, load_energies_kT, solve_with_sterics,
                                      sterics_of, with_sterics)
 
-__all__ = ["CONTACT_TOLERANCE_NM", "DEFAULT_CONTACT_SPACING_NM", "DEFAULT_STIFFNESS", "DEFAULT_STIFFNESS_SEQUENCE", "Obstacle", "StericForce",
+__all__ = ["AttachedCloud", "CONTACT_TOLERANCE_NM", "DEFAULT_CONTACT_SPACING_NM", "DEFAULT_STIFFNESS", "DEFAULT_STIFFNESS_SEQUENCE", "Obstacle", "StericForce",
            "steric_force", "CombinedLoad", "contact_report", "load_energies_kT", "solve_with_sterics", "sterics_of", "with_sterics"]
