@@ -53,7 +53,7 @@ def scan(loop: str, stop: int) -> list[dict]:
         t0 = time.perf_counter()
         try:
             if n > 76:
-                sol = pipeline._grow(sol, n, True)
+                sol = pipeline.grow_length(sol, n, True)
         except Exception as e:
             rows.append({"loop": loop, "length_bp": n, "error": f"{type(e).__name__}: {e}"[:300]})
             print(json.dumps(rows[-1]), flush=True)

@@ -69,7 +69,7 @@ def test_length_step_through_a_contact_event_by_the_soft_contact(monkeypatch):
     from dnarod.sterics import contact_report
 
     sol, _ = solve_loop("U", cap=True, sterics=True)
-    direct = pipeline._grow(sol, 77, True)
+    direct = pipeline.grow_length(sol, 77, True)
     real = pipeline.follow_family
     calls = []
 
@@ -80,7 +80,7 @@ def test_length_step_through_a_contact_event_by_the_soft_contact(monkeypatch):
         return real(*a, **kw)
 
     monkeypatch.setattr(pipeline, "follow_family", stalls_once)
-    soft = pipeline._grow(sol, 77, True)
+    soft = pipeline.grow_length(sol, 77, True)
     assert soft.diagnostics["soft_contact_step"] and "soft contact" in calls[1]
     assert sterics_of(soft.problem).stiffness == sterics_of(direct.problem).stiffness == 1e6
     s = np.linspace(0.0, soft.s_nm[-1], 200)

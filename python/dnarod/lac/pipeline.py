@@ -25,7 +25,7 @@ from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_ene
 from dnarod.structure.rebuild import RodBasePairs, frames_on_rod, write_atomic_pdb
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["LOOPS", "add_cap", "solve_loop", "scan_length", "LOOP_SEQUENCE_76", "loop_base_pairs",
+__all__ = ["LOOPS", "grow_length", "add_cap", "solve_loop", "scan_length", "LOOP_SEQUENCE_76", "loop_base_pairs",
            "write_all_atom_pdb"]
 
 LOOPS = ("U", "O")
@@ -194,11 +194,12 @@ def add_sterics(solution: RodSolution, stiffnesses: Any = None, progress: Callab
 
 
 SOFT_CONTACT_STIFFNESS = 1.0e2
-"""Stiffness (pN/nm^4) of the soft contact a length step falls back to when the stiff one fails (see :func:`_grow`)."""
+"""Stiffness (pN/nm^4) of the soft contact a length step falls back to when the stiff one fails (see :func:`grow_length`)."""
 
 
-def _grow(sol: RodSolution, n: int, sterics: bool) -> RodSolution:
-    """The loop one bp longer (``n`` bp), by continuation in the rod length from ``sol``.
+def grow_length(sol: RodSolution, n: int, sterics: bool) -> RodSolution:
+    """The loop one bp longer (``n`` bp, a positive integer), by continuation in the rod length from ``sol``
+    (a lac loop solution, with ``sterics`` contact on or off); returns the solution at ``n`` bp.
 
     Quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets Newton jump
     to another linking-number class (the rod may pass through itself), measured. With sterics, a contact
@@ -271,7 +272,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
         if n > a:
             # quarter-bp natural steps: one whole bp (34 deg of intrinsic twist against fixed clamps) lets
             # Newton jump to another linking-number class (the rod may pass through itself), measured
-            sol = _grow(sol, n, sterics)
+            sol = grow_length(sol, n, sterics)
         rep = loop_report(sol)
         if sterics:
             rows_extra = {"soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False))}
