@@ -3,8 +3,8 @@
 C(t) = <R(t) . R(0)> / <R^2> is estimated from each trajectory's time average over all pairs of records
 t apart (no mean subtracted: <R> = 0 by symmetry, so each lag is unbiased) and averaged over the
 trajectories. Its longest relaxation time tau_1 comes from a straight-line fit of ln C(t) over the lags where
-C lies between ``c_hi`` (0.4) and ``c_lo`` (0.1), weighted by (C / sd C)^2,, past the fast modes and before the noise dominates; the
-integrated time is int_0^t_c C dt (trapezoids up to the first lag with C < c_lo) plus the exponential tail
+C lies between ``c_hi`` (0.4) and ``c_lo`` (0.1), weighted by (C / sd C)^2: past the fast modes and before the noise
+dominates. The integrated time is int_0^t_c C dt (trapezoids up to the first lag with C < c_lo) plus the exponential tail
 C(t_c) tau_1. Both errors are jackknife errors over the independent trajectories (leave one out, the fit
 window fixed by the full average), i.e. from the scatter of the trajectories, which sees slow tails
 that a windowed autocorrelation sum cuts off.
@@ -115,6 +115,9 @@ def end_to_end_relaxation(r_nm: np.ndarray, record_ns: float, *, c_hi: float = C
         The fit window of ln C(t): from the first lag with C < c_hi to the first with C < c_lo.
     max_lag_fraction : float
         Longest lag used, as a fraction of the trajectory length.
+    weighted : bool
+        Weight the fit of ln C by (C / sd C)^2 (default; sd C from the scatter of the trajectories), else
+        unweighted (on the OU series of the module tests the weights halve the scatter of tau_1 at c_lo = 0.05).
 
     Returns
     -------
