@@ -20,11 +20,13 @@ The runs behind docs/wlc_bd.md ("Relaxation"), each appended to one file per set
     python benchmarks/bd_relaxation_study.py --set flexible --segments 8,16,32 --hydro none            # seed 5
     python benchmarks/bd_relaxation_study.py --set flexible --segments 8,16 --hydro none --trajectories 32 --seed 6
     python benchmarks/bd_relaxation_study.py --set flexible --segments 8 --hydro rpy --rpy-speedup 1.5
-    python benchmarks/bd_relaxation_study.py --set flexible --segments 16 --hydro rpy --rpy-speedup 1.5 --tau-multiple 40
+    python benchmarks/bd_relaxation_study.py --set flexible --segments 16 --hydro rpy --rpy-speedup 1.5 \
+        --tau-multiple 40
     python benchmarks/bd_relaxation_study.py --summarise flexible.jsonl
     python benchmarks/bd_relaxation_study.py --set dna --lengths 1,2,4 --hydro none --tau-guess-us 4.3,34,170 \
         --tau-multiple 30 --dt-ns 2
-    python benchmarks/bd_relaxation_study.py --set dna --lengths 1 --hydro rpy --tau-guess-us 4.5 --tau-multiple 40 --dt-ns 1
+    python benchmarks/bd_relaxation_study.py --set dna --lengths 1 --hydro rpy --tau-guess-us 4.5 \
+        --tau-multiple 40 --dt-ns 1
     python benchmarks/bd_relaxation_study.py --set dna --lengths 2 --hydro rpy --tau-guess-us 22 --tau-multiple 30 \
         --trajectories 8 --dt-ns 1
 """
