@@ -5,9 +5,9 @@ t apart (no mean subtracted: <R> = 0 by symmetry, so each lag is unbiased) and a
 trajectories. Its longest relaxation time tau_1 comes from a straight-line fit of ln C(t) over the lags where
 C lies between ``c_hi`` (0.4) and ``c_lo`` (0.1), weighted by (C / sd C)^2: past the fast modes and before
 the noise dominates. The integrated time is int_0^t_c C dt (trapezoids up to the first lag with C < c_lo)
-plus the exponential tail C(t_c) tau_1. Both errors are jackknife errors over the independent trajectories (leave one out, the fit
-window fixed by the full average), i.e. from the scatter of the trajectories, which sees slow tails
-that a windowed autocorrelation sum cuts off.
+plus the exponential tail C(t_c) tau_1. Both errors are jackknife errors over the independent trajectories
+(leave one out, the fit window fixed by the full average), i.e. from the scatter of the trajectories, which
+sees slow tails that a windowed autocorrelation sum cuts off.
 """
 
 from __future__ import annotations
