@@ -22,6 +22,8 @@ The runs behind docs/wlc_bd.md ("Relaxation"), each appended to one file per set
     python benchmarks/bd_relaxation_study.py --set flexible --segments 8 --hydro rpy --rpy-speedup 1.5
     python benchmarks/bd_relaxation_study.py --set flexible --segments 16 --hydro rpy --rpy-speedup 1.5 \
         --tau-multiple 40
+    python benchmarks/bd_relaxation_study.py --set flexible --segments 32 --hydro rpy --rpy-speedup 1.83 \
+        --trajectories 8 --tau-multiple 25 --records-per-tau 40
     python benchmarks/bd_relaxation_study.py --summarise flexible.jsonl
     python benchmarks/bd_relaxation_study.py --set dna --lengths 1,2,4 --hydro none --tau-guess-us 4.3,34,170 \
         --tau-multiple 30 --dt-ns 2
