@@ -125,11 +125,13 @@ def figure_5b(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn =
             res.theory_sss_ms = sss_theory(model, a, seed=seed, threads=threads)
             rows.append(res.summary())
             wall[a] = wall.get(a, 0.0) + res.elapsed_s
-    # with RPY hydrodynamic interactions: in the demo only l = 2 l_p at a = 10 nm with 3 events at 2 ns
-    # (the full curve costs about 100x the freely draining one; docs/wlc_bd.md)
-    hi_rows = closure_curve([2.0] if quick else [1, 2, 3, 4, 5, 6], 10.0, 3 if quick else n_events,
-                            hydrodynamics="rpy", dt_ns=2.0 if quick else 0.5, seed=seed, threads=threads,
-                            output_dir=runs, task=task)
+    # with RPY hydrodynamic interactions: in the demo only l = 2 l_p at a = 10 nm with 3 events at 2 ns; the
+    # full run has both radii (~150 core-hours: run it on a Dask cluster; docs/wlc_bd.md)
+    hi_rows = []
+    for a in ((10.0,) if quick else (5.0, 10.0)):
+        hi_rows += closure_curve([2.0] if quick else [1, 2, 3, 4, 5, 6], a, 3 if quick else n_events,
+                                 hydrodynamics="rpy", dt_ns=2.0 if quick else 0.5, seed=seed, threads=threads,
+                                 output_dir=runs, task=task)
     png = plot.figure_5b(rows, out / "figure5b.png", hi_rows=hi_rows,
                          title="Figure 5b: loop-closure time, l_p = 50 nm, b = 10 nm"
                          + (f" (QUICK: {n_events} events per point)" if quick else ""))
