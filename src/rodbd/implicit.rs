@@ -30,7 +30,7 @@
 //! Leimkuhler-Matthews averaging: the Gaussian argument needs independent increments).
 
 use super::constraints::{add_metric, Mobility};
-use super::integrator::{forces, run_with, Run, StepError, Workspace, SUBSTEPS};
+use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
 use crate::rng::Stream;
 
@@ -534,26 +534,7 @@ fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q
             }
         }
     }
-    let mut worst: f64 = 0.0;
-    let mut bad = 0;
-    for j in 0..n {
-        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) / p.ds);
-        q[j] = spin(&transport(&q[j], &t), im.dphi[j]);
-        let dd = d3(&q[j]);
-        let c = super::cross(&dd, &t);
-        let r = dot(&c, &c).sqrt().max((dot(&dd, &t) - 1.0).abs());
-        if !(r <= worst) {
-            worst = r;
-            bad = j;
-        }
-    }
-    if !worst.is_finite() {
-        return Err(StepError::NonFinite { step: s });
-    }
-    if worst > 1e-9 {
-        return Err(StepError::Frame { step: s, segment: bad, residual: worst });
-    }
-    Ok(())
+    carry_frames(p, x, q, &im.dphi, s)
 }
 
 /// Symmetric tridiagonal solve (diagonal d, off-diagonal o[j] = A[j][j+1]) of r in place; tmp scratch.

@@ -158,14 +158,17 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
         }
     }
     ws.hand_w += frac;
+    carry_frames(p, x, q, &ws.dphi, s)
+}
+
+/// Carries each frame onto its new bond by the minimal rotation, spins it by dphi, and checks that d3 lies
+/// along the bond (both integrators end their step here): a non-finite or broken frame stops the run.
+pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64) -> Result<(), StepError> {
     let mut worst: f64 = 0.0;
     let mut bad = 0;
-    for j in 0..n {
-        let mut t = [0.0; 3];
-        for a in 0..3 {
-            t[a] = (x[j + 1][a] - x[j][a]) / p.ds;
-        }
-        q[j] = spin(&transport(&q[j], &t), ws.dphi[j]);
+    for j in 0..p.n_segments {
+        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) / p.ds);
+        q[j] = spin(&transport(&q[j], &t), dphi[j]);
         let dd = d3(&q[j]);
         let c = cross(&dd, &t);
         let r = dot(&c, &c).sqrt().max((dot(&dd, &t) - 1.0).abs());
