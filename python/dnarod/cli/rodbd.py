@@ -128,13 +128,7 @@ def rod_bd_cmd(
         ck = out / "rod_bd_checkpoint.npz"
         key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
                f"{duration_us} {dt_ns} {trajectories} {record_every} {temperature_K} {seed} {checkpoint_ns}")
-        if hydrodynamics != "none":
-            key += f" hydro={hydrodynamics} a={bead_radius_nm}"
-        if integrator != "explicit":
-            key += f" {integrator}"
-        done = _load_checkpoint(ck, key) if resume else None
-        if resume and done is None:
-            fail(f"--resume: no checkpoint at {ck}")
+        done = _resume_point(ck, key + _key_options(hydrodynamics, bead_radius_nm, integrator), resume)
         if checkpoint_ns is not None and not checkpoint_ns > 0:
             fail(f"--checkpoint-ns must be > 0 ns, got {checkpoint_ns}")
 
@@ -292,6 +286,21 @@ def _save_checkpoint(path: Path, key: str, res: Any, chunks: int) -> None:
                  **{k: getattr(res, k) for k in _CK_FIELDS}, **extra)
 
 
+def _key_options(hydrodynamics: str, bead_radius_nm: float | None, integrator: str) -> str:
+    """The checkpoint key's part for the options added in session 5 (empty at their defaults, so that older
+    checkpoints still resume)."""
+    key = f" hydro={hydrodynamics} a={bead_radius_nm}" if hydrodynamics != "none" else ""
+    return key + (f" {integrator}" if integrator != "explicit" else "")
+
+
+def _resume_point(ck: Path, key: str, resume: bool):
+    """The finished work of checkpoint ``ck`` when ``resume`` (its key must match), else None."""
+    done = _load_checkpoint(ck, key) if resume else None
+    if resume and done is None:
+        fail(f"--resume: no checkpoint at {ck}")
+    return done
+
+
 def _load_checkpoint(path: Path, key: str) -> Any:
     """(BdResult so far, pieces done) from a checkpoint written with the same options, else a CLI error."""
     import numpy as np
@@ -407,13 +416,7 @@ def lac_bd_cmd(
         key = f"{loop} {anisotropy} {segment_bp} {duration_us} {relax_ns} {dt_ns} {trajectories} {t} {seed} {checkpoint_ns}"
         if ionic_strength_mM is not None:
             key += f" I={ionic_strength_mM}"
-        if hydrodynamics != "none":
-            key += f" hydro={hydrodynamics} a={bead_radius_nm}"
-        if integrator != "explicit":
-            key += f" {integrator}"
-        done = _load_checkpoint(ck, key) if resume else None
-        if resume and done is None:
-            fail(f"--resume: no checkpoint at {ck}")
+        done = _resume_point(ck, key + _key_options(hydrodynamics, bead_radius_nm, integrator), resume)
 
         def save(k: int, total: int, r: Any) -> None:
             _save_checkpoint(ck, key, r, k)
