@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 import pytest
+from shapes import clamped_arc
 
 from dnarod.geometry import quat_to_matrix
 from dnarod.rodbd import Clamp, RodModel, energy, strain_mean_square
@@ -54,17 +55,7 @@ def test_implicit_same_on_one_and_two_threads_constraints_and_refusals():
 
 def _arc(n=12, ds=1.7, kappa=0.08):
     """The planar clamped arc of test_rodbd_loops: an exact discrete equilibrium, zero force, moment A kappa d1."""
-    from dnarod.geometry import quat_exp, quat_mul, quat_normalize
-
-    k = np.array([kappa, 0.0, 0.0])
-    q0 = quat_normalize(np.array([0.9, 0.2, -0.3, 0.1]))
-    q = np.stack([quat_mul(q0, quat_exp(k * ds * (j + 0.5))) for j in range(n)])
-    qe = quat_mul(q0, quat_exp(k * ds * n))
-    base = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
-    x = positions_from_frames(base, q, r0=(1.0, 2.0, 3.0))
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
-                     clamp_start=Clamp(tuple(x[0]), tuple(q0)), clamp_end=Clamp(tuple(x[-1]), tuple(qe)))
-    return model, x, q, q0, qe, kappa
+    return clamped_arc(A, n, ds, kappa)
 
 
 def test_implicit_clamped_arc_relaxes_to_its_exact_energy_and_loads():

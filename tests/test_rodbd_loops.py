@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shapes import clamped_arc
 
 from dnarod.geometry import quat_exp, quat_mul, quat_normalize, quat_to_matrix
 from dnarod.rodbd import Clamp, RodModel, energy
@@ -17,17 +18,7 @@ A = 205.8
 
 
 def _arc(n=12, ds=1.7, kappa=0.08):
-    """A planar arc bent about d1 (curvature kappa, no twist): the clamped equilibrium with zero force and the
-    constant moment A kappa d1 (exact for the discrete rod: every joint and half joint has strain kappa)."""
-    k = np.array([kappa, 0.0, 0.0])
-    q0 = quat_normalize(np.array([0.9, 0.2, -0.3, 0.1]))
-    q = np.stack([quat_mul(q0, quat_exp(k * ds * (j + 0.5))) for j in range(n)])
-    qe = quat_mul(q0, quat_exp(k * ds * n))
-    base = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
-    x = positions_from_frames(base, q, r0=(1.0, 2.0, 3.0))
-    model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0),
-                     clamp_start=Clamp(tuple(x[0]), tuple(q0)), clamp_end=Clamp(tuple(x[-1]), tuple(qe)))
-    return model, x, q, q0, qe, kappa
+    return clamped_arc(A, n, ds, kappa)
 
 
 def test_clamped_arc_relaxes_to_its_exact_energy_and_loads():

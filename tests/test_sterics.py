@@ -3,6 +3,7 @@ no change, a lac loop pushed by a sphere (balance of the whole rod), the stiffne
 
 import numpy as np
 import pytest
+from shapes import hairpin
 
 from dnarod.bvp.options import SolverOptions
 from dnarod.geometry import quat_from_axis_angle
@@ -16,17 +17,7 @@ D = DNA_STERIC_DIAMETER_NM
 
 
 def _hairpin(s, rng):
-    a, R = 12.0, 0.9
-    out = np.zeros((len(s), 3))
-    for i, x in enumerate(s):
-        if x < a:
-            out[i] = [x, 0, 0]
-        elif x < a + np.pi * R:
-            t = (x - a) / R
-            out[i] = [a + R * np.sin(t), R - R * np.cos(t), 0.1 * np.sin(t)]
-        else:
-            out[i] = [a - (x - a - np.pi * R), 2 * R, 0]
-    return out + 0.01 * rng.standard_normal((len(s), 3))
+    return hairpin(s, rng, radius_nm=0.9, lift_nm=0.1)
 
 
 def test_force_is_minus_the_gradient_and_the_jacobian_its_derivative():

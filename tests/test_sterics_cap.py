@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shapes import hairpin
 
 from dnarod.sterics import CONTACT_TOLERANCE_NM, contact_report, steric_force
 from dnarod.sterics.attached import AttachedCloud
@@ -21,17 +22,7 @@ needs_files = pytest.mark.skipif(not (CGP.is_file() and LACA.is_file()),
 
 
 def _hairpin(s, rng):
-    a, R = 12.0, 1.5
-    out = np.zeros((len(s), 3))
-    for i, x in enumerate(s):
-        if x < a:
-            out[i] = [x, 0, 0]
-        elif x < a + np.pi * R:
-            t = (x - a) / R
-            out[i] = [a + R * np.sin(t), R - R * np.cos(t), 0.3 * np.sin(t)]
-        else:
-            out[i] = [a - (x - a - np.pi * R), 2 * R, 0]
-    return out + 0.01 * rng.standard_normal((len(s), 3))
+    return hairpin(s, rng, radius_nm=1.5, lift_nm=0.3)
 
 
 def _setup(partner: bool):
