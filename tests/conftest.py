@@ -18,6 +18,17 @@ def reference_dir() -> Path:
     return REFERENCE
 
 
+@pytest.fixture(scope="module")
+def client():
+    """A Dask client on an in-process LocalCluster (one worker, two threads; skipped without dask.distributed),
+    one per test module."""
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
+                                  host="127.0.0.1", dashboard_address=None) as cl, \
+            distributed.Client(cl) as c:
+        yield c
+
+
 @pytest.fixture
 def rod_loop_toml() -> str:
     """A 40-nm clamped loop for `dnarod rod solve`: the ring, then the end moved to a target clamp (6 steps).

@@ -22,15 +22,6 @@ def _same(a, b):
     assert np.array_equal(a.times_ns, b.times_ns)
 
 
-@pytest.fixture(scope="module")
-def client():
-    distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
-                                  host="127.0.0.1", dashboard_address=None) as cl, \
-            distributed.Client(cl) as c:
-        yield c
-
-
 def test_ensemble_over_dask_equals_the_local_run(client):
     model = RodModel(n_segments=12, ds_nm=1.7, A1_pN_nm2=400.0, A2_pN_nm2=100.0)
     start = equilibrium_states(model, 5, seed=2)

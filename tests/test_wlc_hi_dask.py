@@ -10,22 +10,12 @@ import csv
 import json
 
 import numpy as np
-import pytest
 
 from dnarod.wlc import DiscreteWLC
 from dnarod.wlc.bd import BeadRodModel, simulate
 from dnarod.wlc.looping import first_passage
 
 A_NM = 40.0  # reaction radius close to the 50 nm contour: closures within a few thousand steps
-
-
-@pytest.fixture(scope="module")
-def client():
-    distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
-                                  host="127.0.0.1", dashboard_address=None) as cl, \
-            distributed.Client(cl) as c:
-        yield c
 
 
 def _model() -> BeadRodModel:
