@@ -37,3 +37,20 @@ def hairpin(s, rng, radius_nm: float, lift_nm: float):
         else:
             out[i] = [a - (x - a - np.pi * R), 2 * R, 0]
     return out + 0.01 * rng.standard_normal((len(s), 3))
+
+
+def stiff_arc_closure():
+    """150 steps, l_p = 200 nm, l_tw = 300 nm, closing on the end frame of its planar arc of total bend pi/2
+    (E* = 4.8 kT, an off-axis target without a zero mode): the plain split MC closes often and the harmonic J is
+    within 1.4(26) % of it. Returns (chain, target, harmonic LoopJ)."""
+    from dnarod.jfactor.chain import dna_chain
+    from dnarod.jfactor.harmonic import Target, kinematics, ring_guess
+    from dnarod.jfactor.loops import loop_j
+
+    ch = dna_chain(150, lp_nm=200.0, ltw_nm=300.0)
+    th = ring_guess(ch, None)
+    th[:, :2] *= 0.25
+    cl = kinematics(ch, th)
+    tg = Target(cl.Q[-1], cl.r[-1])
+    h, _ = loop_j(ch, tg)
+    return ch, tg, h

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from shapes import stiff_arc_closure
 from scipy.spatial.transform import Rotation
 
 from dnarod.jfactor.chain import dna_chain
@@ -160,13 +161,7 @@ def test_harmonic_and_mc_agree_on_a_stiff_off_axis_closure():
     path; E = 4.8 kT, so the MC closes often). Split MC with small windows (0.3-1 nm, 0.05-0.15 rad; larger
     ones are biased by the narrow longitudinal fluctuations near full extension) agrees with the harmonic J
     within 4 sigma (measured 1.014(26); at l_p = 50 nm, L / l_p = 1: 1.08(5))."""
-    from dnarod.jfactor.harmonic import kinematics, ring_guess
-    ch = dna_chain(150, lp_nm=200.0, ltw_nm=300.0)
-    th = ring_guess(ch, None)
-    th[:, :2] *= 0.25
-    cl = kinematics(ch, th)
-    tg = Target(cl.Q[-1], cl.r[-1])
-    h, _ = loop_j(ch, tg)
+    ch, tg, h = stiff_arc_closure()
     r = mc_j(ch, "frame", samples=45_000, batches=6, eps_r_nm=np.linspace(0.3, 1.0, 4),
              eps_t_rad=np.linspace(0.05, 0.15, 4), seed=2, threads=2, target=tg)
     assert r.stderr_per_nm3 < 0.08 * r.j_per_nm3

@@ -7,23 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from shapes import stiff_arc_closure
 
 from dnarod.jfactor.chain import TwistedChain, dna_chain, sample_end_frames
-from dnarod.jfactor.harmonic import Target, kinematics, ring_guess
-from dnarod.jfactor.loops import loop_j
 from dnarod.jfactor.tilted import log_likelihood_constant, tilted_mc_j
 
 
 def _stiff_arc():
-    """150 steps, l_p = 200 nm, closing on the end frame of its planar arc of total bend pi/2 (E* = 4.8 kT):
-    the plain split MC closes often and the harmonic J is within 1.4(26) % of it (test_jfactor_loops)."""
-    ch = dna_chain(150, lp_nm=200.0, ltw_nm=300.0)
-    th = ring_guess(ch, None)
-    th[:, :2] *= 0.25
-    cl = kinematics(ch, th)
-    tg = Target(cl.Q[-1], cl.r[-1])
-    h, _ = loop_j(ch, tg)
-    return ch, tg, h
+    return stiff_arc_closure()
 
 
 def test_likelihood_ratio_of_the_tilted_law_has_mean_one():
