@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DEPS   := $(VENV)/.deps-installed
 BUILT  := $(VENV)/.core-built
-RUST_SOURCES := $(wildcard src/*.rs) Cargo.toml Cargo.lock
+RUST_SOURCES := $(shell find src -name "*.rs") Cargo.toml Cargo.lock
 PYTEST_ARGS ?=
 
 .PHONY: all venv build test test-quick demo bench clean
