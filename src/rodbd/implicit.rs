@@ -26,10 +26,14 @@
 //! bond rows of the eliminated nodes independent), so a banded LDL^T without pivoting factors it in O(N).
 //! The bond lengths are met exactly (|g|/ds^2 < 1e-12) by the |delta b|^2 term of the constraint, iterated
 //! with the rest and finished by sweeps with the one factorisation. A step whose iteration diverges or does
-//! not converge is redone as substeps (the explicit step's fallback). Fresh noise each step (no
-//! Leimkuhler-Matthews averaging: the Gaussian argument needs independent increments).
+//! not converge is solved again by Newton (`implicit_newton`: the same midpoint equations with their exact
+//! banded Jacobian and a line search), and only if that fails too redone as substeps (the explicit step's
+//! fallback, counted; substeps of the midpoint damp the stiff modes and bias them low at large dt, which the
+//! Newton rescue removes). Fresh noise each step (no Leimkuhler-Matthews averaging: the Gaussian argument
+//! needs independent increments).
 
 use super::constraints::{add_metric, Mobility};
+use super::implicit_newton::{self, Newton};
 use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
 use crate::rng::Stream;
@@ -552,10 +556,10 @@ fn tridiag(d: &[f64], o: &[f64], r: &mut [f64], tmp: &mut [f64]) {
     }
 }
 
-/// One implicit step (see the module notes); the fallback of `integrator::step` (substeps with the step's
-/// noise held) when the constraint sweeps do not converge.
-fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64)
-        -> Result<(f64, bool), StepError> {
+/// One implicit step (see the module notes): the fixed-point iteration, Newton where it does not converge,
+/// and the fallback of `integrator::step` (substeps with the step's noise held) where neither does.
+fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], rng: &mut Stream,
+        s: u64) -> Result<(f64, bool), StepError> {
     let n = p.n_segments;
     let e = forces(p, ws, x, q);
     if !e.is_finite() {
@@ -572,11 +576,21 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &
     }
     ws.x0.copy_from_slice(x);
     let q0 = q.to_vec();
-    match advance(p, ws, im, x, q, 1.0, s) {
+    let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
+    let mut r = advance(p, ws, im, x, q, 1.0, s);
+    if let Err(StepError::Constraint { .. }) = r {
+        // the same midpoint equations by Newton (from the start state; the loads of the failed try dropped)
+        x.copy_from_slice(&ws.x0);
+        q.copy_from_slice(&q0);
+        (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+        r = implicit_newton::advance(p, ws, nw, x, q, 1.0, s);
+    }
+    match r {
         Ok(()) => Ok((e, false)),
         Err(StepError::Constraint { .. }) => {
             x.copy_from_slice(&ws.x0);
             q.copy_from_slice(&q0);
+            (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
             for _ in 0..SUBSTEPS {
                 forces(p, ws, x, q);
                 advance(p, ws, im, x, q, 1.0 / SUBSTEPS as f64, s)?;
@@ -592,8 +606,8 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64)
            -> Result<Run, StepError> {
     assert!(!p.ring, "the implicit integrator has no ring");
-    let mut im = Implicit::new(p);
-    run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, x, q, rng, s))
+    let (mut im, mut nw) = (Implicit::new(p), Newton::new(p));
+    run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, &mut nw, x, q, rng, s))
 }
 
 #[cfg(test)]

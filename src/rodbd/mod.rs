@@ -12,6 +12,7 @@ mod constraints;
 pub mod elec;
 pub mod hydro;
 mod implicit;
+mod implicit_newton;
 mod integrator;
 #[cfg(test)]
 mod tests;
