@@ -6,9 +6,10 @@ Every number is measured on one thread in this run. PyElastica integrates a diff
 extensible and shearable Cosserat rod with a linear damper); each program runs at the largest time step it
 is stable at for the same rod (DNA stiffness, 30 elements of 3.4 nm): dnarod at its explicit Brownian limit
 x 0.5 (noise off, the relaxation that is comparable), PyElastica at the step found by halving from 0.1 ns
-until a damped run of 200 steps from a small random velocity stays finite and bounded. The implicit
-integrator is for fine segments (1-2 bp; at 10 bp its iteration does not converge): its rows are the lac loop
-at 1 bp beside the explicit one of the same run, and its cost per step vs N at 1 bp.
+until a damped run of 200 steps from a small random velocity stays finite and bounded; dnarod's implicit step
+(unconditionally stable; with the Newton rescue it also runs at 10 bp) at 30 x the explicit limit is a further
+row. The implicit rows: the lac loop at 1 bp beside the explicit one of the same run, and its cost per step vs N
+at 1 bp.
 """
 
 from __future__ import annotations
@@ -25,11 +26,13 @@ from dnarod.rodbd.theory import equilibrium_states
 A = 205.8
 
 
-def _steps_per_s(model: RodModel, steps: int, dt_fraction: float = 0.1, noise: bool = True) -> float:
+def _steps_per_s(model: RodModel, steps: int, dt_fraction: float = 0.1, noise: bool = True,
+                 integrator: str = "explicit") -> float:
     x0, q0 = equilibrium_states(model, 1, seed=1)
     dt = dt_fraction * model.stability_limit_ns()
     t = time.perf_counter()
-    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1, noise=noise)
+    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1, noise=noise,
+             integrator=integrator)
     return steps / (time.perf_counter() - t)
 
 
@@ -87,27 +90,33 @@ def _lac_row(quick: bool) -> dict:
 
 
 def _lac_implicit_rows(quick: bool, explicit: dict) -> list[dict]:
-    """The lac loop at 1 bp with the implicit integrator at its default step (thermal, 298 K, from the BVP
-    state), beside the explicit row of the same run."""
+    """The lac loop at 1 bp with the implicit integrator (thermal, 298 K, from the BVP state) at its default step
+    and at 300 x the explicit limit (the largest step with bending within ~5 %: docs/rod_bd.md), beside the
+    explicit row of the same run."""
     from dnarod.rodbd.dynamics import DEFAULT_IMPLICIT_DT_FRACTION
     from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
 
     sol = lac_solution("U", 1.0)
     model = model_of_solution(sol, 1)
     x, q = state_of_solution(model, sol)
-    dt = DEFAULT_IMPLICIT_DT_FRACTION * model.stability_limit_ns()
-    steps = 500 if quick else 5000
-    t = time.perf_counter()
-    simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1, integrator="implicit")
-    w = time.perf_counter() - t
-    ns_per_s = steps * dt / w
     goal = 1e4 / 60.0
-    return [{"name": "76-bp lac loop at 1 bp, 298 K, implicit", "unit": "simulated ns per wall s", "baseline": goal,
-             "value": ns_per_s, "ratio": ns_per_s / goal, "goal": ">= 1 (10 us in < 1 min)",
-             "note": f"implicit dt = {dt:.2e} ns ({DEFAULT_IMPLICIT_DT_FRACTION:g} x limit), {1e6 * w / steps:.0f} us/step"},
-            {"name": "lac loop at 1 bp: implicit / explicit simulated time per wall s", "unit": "ratio",
-             "baseline": explicit["value"], "value": ns_per_s, "ratio": ns_per_s / explicit["value"],
-             "note": "same run, each at its default step"}]
+    rows = []
+    for frac in (DEFAULT_IMPLICIT_DT_FRACTION, 300.0):
+        dt = frac * model.stability_limit_ns()
+        steps = 300 if quick else 3000
+        t = time.perf_counter()
+        r = simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1,
+                     integrator="implicit")
+        w = time.perf_counter() - t
+        ns_per_s = steps * dt / w
+        rows += [{"name": f"76-bp lac loop at 1 bp, 298 K, implicit {frac:g} x limit", "unit": "simulated ns per wall s",
+                  "baseline": goal, "value": ns_per_s, "ratio": ns_per_s / goal, "goal": ">= 1 (10 us in < 1 min)",
+                  "note": f"implicit dt = {dt:.2e} ns, {1e6 * w / steps:.0f} us/step, "
+                          f"{int(r.fallbacks.sum())} of {steps} steps split"},
+                 {"name": f"lac loop at 1 bp: implicit ({frac:g} x) / explicit simulated time per wall s", "unit": "ratio",
+                  "baseline": explicit["value"], "value": ns_per_s, "ratio": ns_per_s / explicit["value"],
+                  "note": "same run, explicit at its default step"}]
+    return rows
 
 
 def _implicit_cost_rows(quick: bool) -> list[dict]:
@@ -172,10 +181,17 @@ def _elastica_rows(quick: bool) -> list[dict]:
     model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
     rate = _steps_per_s(model, 20_000 if quick else 200_000, dt_fraction=0.5, noise=False)
     sim_rate = rate * 0.5 * model.stability_limit_ns()
+    # the implicit step at 30 x the explicit limit (noise off, the relaxation): unconditionally stable, so this
+    # is a chosen accurate step, not the largest stable one
+    irate = _steps_per_s(model, 500 if quick else 5000, dt_fraction=30.0, noise=False, integrator="implicit")
+    isim = irate * 30.0 * model.stability_limit_ns()
     return [{"name": "steps/s vs PyElastica (30 elements)", "unit": "steps/s", "baseline": el_rate, "value": rate,
              "ratio": rate / el_rate, "goal": ">= 10x", "note": f"PyElastica dt = {dt:.3g} ns"},
             {"name": "simulated time per wall s vs PyElastica", "unit": "ns/s", "baseline": el_sim, "value": sim_rate,
-             "ratio": sim_rate / el_sim, "goal": ">= 1000x", "note": "each at its largest stable step"}]
+             "ratio": sim_rate / el_sim, "goal": ">= 1000x", "note": "each at its largest stable step"},
+            {"name": "simulated time per wall s vs PyElastica, dnarod implicit 30 x limit", "unit": "ns/s",
+             "baseline": el_sim, "value": isim, "ratio": isim / el_sim, "goal": ">= 1000x",
+             "note": f"dnarod implicit dt = {30.0 * model.stability_limit_ns():.3g} ns (noise off)"}]
 
 
 def run(quick: bool) -> list[dict]:

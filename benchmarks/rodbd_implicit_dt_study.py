@@ -3,7 +3,10 @@ per-joint equipartition (free rod, 1-bp segments, B-DNA twist, anisotropic drag,
 clamped lac loop's mean elastic energy above its minimum against the harmonic (3 N - 3)/2 kT, as functions of
 dt / (explicit stability limit). Not part of the suite (minutes); prints one line per case.
 
-    PYTHONPATH=python python benchmarks/rodbd_implicit_dt_study.py free|lac [fractions...]
+    PYTHONPATH=python python benchmarks/rodbd_implicit_dt_study.py free|lac|lac1 [fractions...]
+
+``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
+issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
 """
 
 from __future__ import annotations
@@ -42,7 +45,8 @@ def free(fracs: list[float], n: int = 40, m: int = 8, duration_ns: float = 3.0) 
                   + f"  fallbacks {int(r.fallbacks.sum())}  wall {time.perf_counter() - t:.0f} s", flush=True)
 
 
-def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0) -> None:
+def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0, burn_in_ns: float = 20.0,
+        relax_ns: float = 300.0) -> None:
     from dnarod.rodbd.lacloop import thermal_loop
     from dnarod.rodbd.loops import lac_solution
 
@@ -54,16 +58,23 @@ def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float 
 
         lim = model_of_solution(sol, segment_bp).stability_limit_ns()
         s, _ = thermal_loop("U", solution=sol, anisotropy=1.0, segment_bp=segment_bp, duration_ns=duration_ns,
-                            burn_in_ns=20.0, relax_ns=300.0, trajectories=m, seed=3, threads=1, integrator=integ,
-                            dt_ns=f * lim)
+                            burn_in_ns=burn_in_ns, relax_ns=relax_ns, trajectories=m, seed=3, threads=1,
+                            integrator=integ, dt_ns=f * lim)
+        wall = time.perf_counter() - t
         fm, fs = np.array(s["hand_force_mean_pN"][0]), np.array(s["hand_force_stderr_pN"][0])
         print(f"lac U {segment_bp} bp {integ} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
               f"({100 * s['energy_above_minimum_stderr_kT']:.0f}) kT vs {s['energy_above_minimum_harmonic_kT']:.1f};"
               f" E_min {s['energy_zero_temperature_kT']:.4f} kT; start hand force "
               + ", ".join(f"{a:.2f}({100 * b:.0f})" for a, b in zip(fm, fs))
-              + f" pN; fallbacks {s['fallback_steps']}; wall {time.perf_counter() - t:.0f} s", flush=True)
+              + f" pN; fallbacks {s['fallback_steps']}; wall {wall:.0f} s"
+              f" ({m * (duration_ns + burn_in_ns) / wall:.2f} ns/s incl. relaxation)", flush=True)
 
 
 if __name__ == "__main__":
     which, fr = sys.argv[1], [float(a) for a in sys.argv[2:]]
-    (free if which == "free" else lac)(fr or ([10, 30, 100, 300] if which == "free" else [0.2, 10, 30, 100]))
+    if which == "free":
+        free(fr or [10, 30, 100, 300, 1000])
+    elif which == "lac1":
+        lac(fr or [30, 100, 300], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0)
+    else:
+        lac(fr or [0.2, 10, 30, 100])

@@ -197,3 +197,18 @@ def test_implicit_step_that_does_not_converge_says_so():
     lim = model.stability_limit_ns()
     with pytest.raises(RuntimeError, match=r"implicit step's iteration did not converge at step 1 .*dt_ns = "):
         simulate(model, 100 * 30 * lim, dt_ns=30 * lim, record_every=10, start=(x, q), integrator="implicit")
+
+
+def test_implicit_steps_far_above_the_limit_are_all_solved_by_the_midpoint():
+    """300 x the explicit limit (free rod, 16 x 1 bp, B-DNA twist): every step is solved by the midpoint
+    equations (the fixed-point iteration, else Newton), none redone as substeps. Before the Newton rescue ~7 %
+    of such steps fell back to 8 substeps with the step's noise held, which damps the stiff modes: bending came
+    out 0.53 x exact at N = 40 (docs/rod_bd.md, "Implicit integrator"; now 0.96 / 0.93). The bonds stay exact."""
+    model = _bp_rod(16)
+    x0, q0 = equilibrium_states(model, 4, seed=11)
+    dt = 300 * model.stability_limit_ns()
+    r = simulate(model, 150 * dt, dt_ns=dt, record_every=10, trajectories=4, seed=11, start=(x0, q0),
+                 integrator="implicit")
+    assert int(r.fallbacks.sum()) == 0
+    bonds = np.linalg.norm(np.diff(r.positions, axis=2), axis=-1)
+    assert np.abs(bonds - model.ds_nm).max() < 1e-11

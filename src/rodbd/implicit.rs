@@ -585,8 +585,20 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x
         (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
         r = implicit_newton::advance(p, ws, nw, x, q, 1.0, s);
     }
+    if r.is_ok() {
+        return Ok((e, false));
+    }
+    if let Err(StepError::Constraint { .. }) = r {
+        // two half steps on the same Brownian path: the halves' increments W/2 +- (bridge), the bridge drawn
+        // now (a consistent refinement that keeps the noise of each half; holding the step's noise over
+        // substeps instead damps the stiff modes)
+        x.copy_from_slice(&ws.x0);
+        q.copy_from_slice(&q0);
+        (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+        r = halves(p, ws, im, nw, x, q, rng, s);
+    }
     match r {
-        Ok(()) => Ok((e, false)),
+        Ok(()) => Ok((e, true)),
         Err(StepError::Constraint { .. }) => {
             x.copy_from_slice(&ws.x0);
             q.copy_from_slice(&q0);
@@ -599,6 +611,52 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x
         }
         Err(err) => Err(err),
     }
+}
+
+/// The (sub)step of fraction `frac` by the fixed-point iteration, else by Newton (from the same start).
+#[allow(clippy::too_many_arguments)]
+fn solve(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+         -> Result<(), StepError> {
+    let (x0, q0, hand) = (x.to_vec(), q.to_vec(), (ws.hand_f, ws.hand_t, ws.hand_w));
+    match advance(p, ws, im, x, q, frac, s) {
+        Err(StepError::Constraint { .. }) => {
+            x.copy_from_slice(&x0);
+            q.copy_from_slice(&q0);
+            (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+            implicit_newton::advance(p, ws, nw, x, q, frac, s)
+        }
+        r => r,
+    }
+}
+
+/// The step as two half steps on the same Brownian path (the noise ws.z, ws.sn of the full step is W; the
+/// halves get W/2 +- B with the bridge B ~ N(0, h/4) drawn here); from the start state, forces renewed.
+#[allow(clippy::too_many_arguments)]
+fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat],
+          rng: &mut Stream, s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let (z, sn) = (ws.z.clone(), ws.sn.clone());
+    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    let bz: Vec<V3> = (0..=n).map(|_| if p.kt > 0.0 { [rng.normal(), rng.normal(), rng.normal()] } else { [0.0; 3] }).collect();
+    let bs: Vec<f64> = (0..n).map(|_| if p.kt > 0.0 { sig_s * rng.normal() } else { 0.0 }).collect();
+    let mut r = Ok(());
+    for sign in [1.0, -1.0] {
+        // advance(frac = 1/2) applies half of the full step's noise scale: z + sign bz gives W/2 +- B
+        for k in 0..=n {
+            ws.z[k] = std::array::from_fn(|a| z[k][a] + sign * bz[k][a]);
+        }
+        for j in 0..n {
+            ws.sn[j] = sn[j] + sign * bs[j];
+        }
+        forces(p, ws, x, q);
+        r = solve(p, ws, im, nw, x, q, 0.5, s);
+        if r.is_err() {
+            break;
+        }
+    }
+    ws.z.copy_from_slice(&z);
+    ws.sn.copy_from_slice(&sn);
+    r
 }
 
 /// `integrator::run` with the implicit step (open rods: free or clamped ends; no ring).
