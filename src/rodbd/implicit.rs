@@ -33,6 +33,7 @@
 //! needs independent increments).
 
 use super::constraints::{add_metric, Mobility};
+use super::anderson::Anderson;
 use super::implicit_newton::{self, Newton};
 use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
@@ -71,91 +72,6 @@ pub(super) struct Implicit {
     aa: Anderson,
     /// Iterations of the last (sub)step (diagnostics).
     pub iterations: usize,
-}
-
-/// Memory of the Anderson acceleration of the fixed-point iteration.
-const AA_M: usize = 4;
-
-/// Anderson mixing (type II, memory `AA_M`): from the values g = G(v) and residuals f = G(v) - v of the
-/// iterates, the next iterate g - dG gamma with gamma the least-squares fit of f by the residual differences
-/// dF. Cuts the iterations of the midpoint solve about twofold (the map is nearly linear, contraction ~0.3).
-struct Anderson {
-    g: Vec<f64>,
-    f: Vec<f64>,
-    out: Vec<f64>,
-    gp: Vec<f64>,
-    fp: Vec<f64>,
-    dg: Vec<Vec<f64>>,
-    df: Vec<Vec<f64>>,
-    count: usize,
-}
-
-impl Anderson {
-    fn new(nv: usize) -> Self {
-        let z = || vec![0.0; nv];
-        Anderson { g: z(), f: z(), out: z(), gp: z(), fp: z(), dg: (0..AA_M).map(|_| z()).collect(),
-                   df: (0..AA_M).map(|_| z()).collect(), count: 0 }
-    }
-
-    fn reset(&mut self) {
-        self.count = 0;
-    }
-
-    fn mix(&mut self) {
-        let nv = self.g.len();
-        if self.count > 0 {
-            let slot = (self.count - 1) % AA_M;
-            for i in 0..nv {
-                self.df[slot][i] = self.f[i] - self.fp[i];
-                self.dg[slot][i] = self.g[i] - self.gp[i];
-            }
-        }
-        self.fp.copy_from_slice(&self.f);
-        self.gp.copy_from_slice(&self.g);
-        let mk = self.count.min(AA_M);
-        self.count += 1;
-        self.out.copy_from_slice(&self.g);
-        if mk == 0 {
-            return;
-        }
-        // normal equations (dF^T dF + eps) gamma = dF^T f, solved by Gaussian elimination (mk <= AA_M)
-        let mut a = [[0.0; AA_M + 1]; AA_M];
-        for r in 0..mk {
-            for c in 0..mk {
-                a[r][c] = self.df[r].iter().zip(&self.df[c]).map(|(x, y)| x * y).sum();
-            }
-            a[r][mk] = self.df[r].iter().zip(&self.f).map(|(x, y)| x * y).sum();
-        }
-        let tr: f64 = (0..mk).map(|r| a[r][r]).sum();
-        if !(tr > 0.0) {
-            return;
-        }
-        for r in 0..mk {
-            a[r][r] += 1e-12 * tr;
-        }
-        for c in 0..mk {
-            let piv = a[c][c];
-            for r in c + 1..mk {
-                let l = a[r][c] / piv;
-                for k in c..=mk {
-                    a[r][k] -= l * a[c][k];
-                }
-            }
-        }
-        let mut gam = [0.0; AA_M];
-        for r in (0..mk).rev() {
-            let s: f64 = (r + 1..mk).map(|k| a[r][k] * gam[k]).sum();
-            gam[r] = (a[r][mk] - s) / a[r][r];
-        }
-        if gam.iter().any(|v| !v.is_finite()) {
-            return;
-        }
-        for (slot, g) in gam.iter().enumerate().take(mk) {
-            for i in 0..nv {
-                self.out[i] -= g * self.dg[slot][i];
-            }
-        }
-    }
 }
 
 impl Implicit {

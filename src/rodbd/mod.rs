@@ -8,6 +8,7 @@
 //! Layout: this file holds the parameters, the quaternion algebra and the elastic energy with its analytic
 //! gradient (torques on segments, forces on nodes); `integrator` the time step; `tests` the unit tests.
 
+mod anderson;
 mod constraints;
 pub mod elec;
 pub mod hydro;

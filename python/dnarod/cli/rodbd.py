@@ -374,8 +374,9 @@ def lac_bd_cmd(
     relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit; "
                                        "implicit: 30 x)."),
-    integrator: str = typer.Option("explicit", "--integrator", help="explicit or implicit (large steps, also for the "
-                                   "relaxation; docs/rod_bd.md)."),
+    integrator: str = typer.Option("auto", "--integrator", help="explicit, implicit (large steps, also for the "
+                                   "relaxation; docs/rod_bd.md) or auto: implicit at 1-2 bp per segment without "
+                                   "hydrodynamics (accurate at its 30 x step there, ~10-40 x faster), else explicit."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
@@ -405,8 +406,12 @@ def lac_bd_cmd(
     with user_errors():
         if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
             fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
-        if integrator not in ("explicit", "implicit"):
-            fail(f"--integrator {integrator!r}: must be explicit or implicit")
+        if integrator not in ("explicit", "implicit", "auto"):
+            fail(f"--integrator {integrator!r}: must be explicit, implicit or auto")
+        if integrator == "auto":
+            # docs/rod_bd.md "Implicit integrator": at 1 bp <E> - E_min = 112.72(52) kT against the harmonic
+            # 112.5 at 30 x, at 2 bp within 1.5 sigma of the explicit run in 1/44 of its wall time
+            integrator = "implicit" if segment_bp <= 2 and hydrodynamics == "none" else "explicit"
         if segment_bp < 1 or 76 % segment_bp:
             fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
         t = 0.0 if no_noise else temperature_K
