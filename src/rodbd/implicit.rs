@@ -26,10 +26,15 @@
 //! bond rows of the eliminated nodes independent), so a banded LDL^T without pivoting factors it in O(N).
 //! The bond lengths are met exactly (|g|/ds^2 < 1e-12) by the |delta b|^2 term of the constraint, iterated
 //! with the rest and finished by sweeps with the one factorisation. A step whose iteration diverges or does
-//! not converge is redone as substeps (the explicit step's fallback). Fresh noise each step (no
-//! Leimkuhler-Matthews averaging: the Gaussian argument needs independent increments).
+//! not converge is solved again by Newton (`implicit_newton`: the same midpoint equations with their exact
+//! banded Jacobian and a line search), and only if that fails too redone as substeps (the explicit step's
+//! fallback, counted; substeps of the midpoint damp the stiff modes and bias them low at large dt, which the
+//! Newton rescue removes). Fresh noise each step (no Leimkuhler-Matthews averaging: the Gaussian argument
+//! needs independent increments).
 
 use super::constraints::{add_metric, Mobility};
+use super::anderson::Anderson;
+use super::implicit_newton::{self, Newton};
 use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
 use crate::rng::Stream;
@@ -67,91 +72,6 @@ pub(super) struct Implicit {
     aa: Anderson,
     /// Iterations of the last (sub)step (diagnostics).
     pub iterations: usize,
-}
-
-/// Memory of the Anderson acceleration of the fixed-point iteration.
-const AA_M: usize = 4;
-
-/// Anderson mixing (type II, memory `AA_M`): from the values g = G(v) and residuals f = G(v) - v of the
-/// iterates, the next iterate g - dG gamma with gamma the least-squares fit of f by the residual differences
-/// dF. Cuts the iterations of the midpoint solve about twofold (the map is nearly linear, contraction ~0.3).
-struct Anderson {
-    g: Vec<f64>,
-    f: Vec<f64>,
-    out: Vec<f64>,
-    gp: Vec<f64>,
-    fp: Vec<f64>,
-    dg: Vec<Vec<f64>>,
-    df: Vec<Vec<f64>>,
-    count: usize,
-}
-
-impl Anderson {
-    fn new(nv: usize) -> Self {
-        let z = || vec![0.0; nv];
-        Anderson { g: z(), f: z(), out: z(), gp: z(), fp: z(), dg: (0..AA_M).map(|_| z()).collect(),
-                   df: (0..AA_M).map(|_| z()).collect(), count: 0 }
-    }
-
-    fn reset(&mut self) {
-        self.count = 0;
-    }
-
-    fn mix(&mut self) {
-        let nv = self.g.len();
-        if self.count > 0 {
-            let slot = (self.count - 1) % AA_M;
-            for i in 0..nv {
-                self.df[slot][i] = self.f[i] - self.fp[i];
-                self.dg[slot][i] = self.g[i] - self.gp[i];
-            }
-        }
-        self.fp.copy_from_slice(&self.f);
-        self.gp.copy_from_slice(&self.g);
-        let mk = self.count.min(AA_M);
-        self.count += 1;
-        self.out.copy_from_slice(&self.g);
-        if mk == 0 {
-            return;
-        }
-        // normal equations (dF^T dF + eps) gamma = dF^T f, solved by Gaussian elimination (mk <= AA_M)
-        let mut a = [[0.0; AA_M + 1]; AA_M];
-        for r in 0..mk {
-            for c in 0..mk {
-                a[r][c] = self.df[r].iter().zip(&self.df[c]).map(|(x, y)| x * y).sum();
-            }
-            a[r][mk] = self.df[r].iter().zip(&self.f).map(|(x, y)| x * y).sum();
-        }
-        let tr: f64 = (0..mk).map(|r| a[r][r]).sum();
-        if !(tr > 0.0) {
-            return;
-        }
-        for r in 0..mk {
-            a[r][r] += 1e-12 * tr;
-        }
-        for c in 0..mk {
-            let piv = a[c][c];
-            for r in c + 1..mk {
-                let l = a[r][c] / piv;
-                for k in c..=mk {
-                    a[r][k] -= l * a[c][k];
-                }
-            }
-        }
-        let mut gam = [0.0; AA_M];
-        for r in (0..mk).rev() {
-            let s: f64 = (r + 1..mk).map(|k| a[r][k] * gam[k]).sum();
-            gam[r] = (a[r][mk] - s) / a[r][r];
-        }
-        if gam.iter().any(|v| !v.is_finite()) {
-            return;
-        }
-        for (slot, g) in gam.iter().enumerate().take(mk) {
-            for i in 0..nv {
-                self.out[i] -= g * self.dg[slot][i];
-            }
-        }
-    }
 }
 
 impl Implicit {
@@ -552,10 +472,10 @@ fn tridiag(d: &[f64], o: &[f64], r: &mut [f64], tmp: &mut [f64]) {
     }
 }
 
-/// One implicit step (see the module notes); the fallback of `integrator::step` (substeps with the step's
-/// noise held) when the constraint sweeps do not converge.
-fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64)
-        -> Result<(f64, bool), StepError> {
+/// One implicit step (see the module notes): the fixed-point iteration, Newton where it does not converge,
+/// and the fallback of `integrator::step` (substeps with the step's noise held) where neither does.
+fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], rng: &mut Stream,
+        s: u64) -> Result<(f64, bool), StepError> {
     let n = p.n_segments;
     let e = forces(p, ws, x, q);
     if !e.is_finite() {
@@ -572,11 +492,33 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &
     }
     ws.x0.copy_from_slice(x);
     let q0 = q.to_vec();
-    match advance(p, ws, im, x, q, 1.0, s) {
-        Ok(()) => Ok((e, false)),
+    let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
+    let mut r = advance(p, ws, im, x, q, 1.0, s);
+    if let Err(StepError::Constraint { .. }) = r {
+        // the same midpoint equations by Newton (from the start state; the loads of the failed try dropped)
+        x.copy_from_slice(&ws.x0);
+        q.copy_from_slice(&q0);
+        (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+        r = implicit_newton::advance(p, ws, nw, x, q, 1.0, s);
+    }
+    if r.is_ok() {
+        return Ok((e, false));
+    }
+    if let Err(StepError::Constraint { .. }) = r {
+        // two half steps on the same Brownian path: the halves' increments W/2 +- (bridge), the bridge drawn
+        // now (a consistent refinement that keeps the noise of each half; holding the step's noise over
+        // substeps instead damps the stiff modes)
+        x.copy_from_slice(&ws.x0);
+        q.copy_from_slice(&q0);
+        (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+        r = halves(p, ws, im, nw, x, q, rng, s);
+    }
+    match r {
+        Ok(()) => Ok((e, true)),
         Err(StepError::Constraint { .. }) => {
             x.copy_from_slice(&ws.x0);
             q.copy_from_slice(&q0);
+            (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
             for _ in 0..SUBSTEPS {
                 forces(p, ws, x, q);
                 advance(p, ws, im, x, q, 1.0 / SUBSTEPS as f64, s)?;
@@ -587,13 +529,59 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &
     }
 }
 
+/// The (sub)step of fraction `frac` by the fixed-point iteration, else by Newton (from the same start).
+#[allow(clippy::too_many_arguments)]
+fn solve(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+         -> Result<(), StepError> {
+    let (x0, q0, hand) = (x.to_vec(), q.to_vec(), (ws.hand_f, ws.hand_t, ws.hand_w));
+    match advance(p, ws, im, x, q, frac, s) {
+        Err(StepError::Constraint { .. }) => {
+            x.copy_from_slice(&x0);
+            q.copy_from_slice(&q0);
+            (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+            implicit_newton::advance(p, ws, nw, x, q, frac, s)
+        }
+        r => r,
+    }
+}
+
+/// The step as two half steps on the same Brownian path (the noise ws.z, ws.sn of the full step is W; the
+/// halves get W/2 +- B with the bridge B ~ N(0, h/4) drawn here); from the start state, forces renewed.
+#[allow(clippy::too_many_arguments)]
+fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat],
+          rng: &mut Stream, s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let (z, sn) = (ws.z.clone(), ws.sn.clone());
+    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    let bz: Vec<V3> = (0..=n).map(|_| if p.kt > 0.0 { [rng.normal(), rng.normal(), rng.normal()] } else { [0.0; 3] }).collect();
+    let bs: Vec<f64> = (0..n).map(|_| if p.kt > 0.0 { sig_s * rng.normal() } else { 0.0 }).collect();
+    let mut r = Ok(());
+    for sign in [1.0, -1.0] {
+        // advance(frac = 1/2) applies half of the full step's noise scale: z + sign bz gives W/2 +- B
+        for k in 0..=n {
+            ws.z[k] = std::array::from_fn(|a| z[k][a] + sign * bz[k][a]);
+        }
+        for j in 0..n {
+            ws.sn[j] = sn[j] + sign * bs[j];
+        }
+        forces(p, ws, x, q);
+        r = solve(p, ws, im, nw, x, q, 0.5, s);
+        if r.is_err() {
+            break;
+        }
+    }
+    ws.z.copy_from_slice(&z);
+    ws.sn.copy_from_slice(&sn);
+    r
+}
+
 /// `integrator::run` with the implicit step (open rods: free or clamped ends; no ring).
 #[allow(clippy::too_many_arguments)]
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64)
            -> Result<Run, StepError> {
     assert!(!p.ring, "the implicit integrator has no ring");
-    let mut im = Implicit::new(p);
-    run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, x, q, rng, s))
+    let (mut im, mut nw) = (Implicit::new(p), Newton::new(p));
+    run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, &mut nw, x, q, rng, s))
 }
 
 #[cfg(test)]

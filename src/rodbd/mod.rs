@@ -8,10 +8,12 @@
 //! Layout: this file holds the parameters, the quaternion algebra and the elastic energy with its analytic
 //! gradient (torques on segments, forces on nodes); `integrator` the time step; `tests` the unit tests.
 
+mod anderson;
 mod constraints;
 pub mod elec;
 pub mod hydro;
 mod implicit;
+mod implicit_newton;
 mod integrator;
 #[cfg(test)]
 mod tests;
