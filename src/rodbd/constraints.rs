@@ -23,6 +23,9 @@ pub struct Mobility {
     pub beta: f64,
     /// Closed ring: node N is node 0, whose tangent joins the last and the first bond.
     pub ring: bool,
+    /// sqrt(alpha) and sqrt(alpha + beta), the square root of M_k across and along t_k (computed once).
+    sqrt_alpha: f64,
+    sqrt_par: f64,
 }
 
 impl Mobility {
@@ -31,8 +34,9 @@ impl Mobility {
         let mut free = vec![true; n + 1];
         free[0] = p.clamp[0].is_none();
         free[n] = p.clamp[1].is_none();
-        Mobility { t: vec![[0.0; 3]; n + 1], free, alpha: 1.0 / p.xi_perp, beta: 1.0 / p.xi_par - 1.0 / p.xi_perp,
-                   ring: p.ring }
+        let (alpha, beta) = (1.0 / p.xi_perp, 1.0 / p.xi_par - 1.0 / p.xi_perp);
+        Mobility { t: vec![[0.0; 3]; n + 1], free, alpha, beta, ring: p.ring, sqrt_alpha: alpha.sqrt(),
+                   sqrt_par: (alpha + beta).sqrt() }
     }
 
     /// Node tangents of the bonds u (N of them).
@@ -48,8 +52,8 @@ impl Mobility {
             } else {
                 [u[k - 1][0] + u[k][0], u[k - 1][1] + u[k][1], u[k - 1][2] + u[k][2]]
             };
-            let l = dot(&w, &w).sqrt();
-            self.t[k] = [w[0] / l, w[1] / l, w[2] / l];
+            let il = 1.0 / dot(&w, &w).sqrt();
+            self.t[k] = [w[0] * il, w[1] * il, w[2] * il];
         }
     }
 
@@ -71,8 +75,8 @@ impl Mobility {
             return [0.0; 3];
         }
         let t = &self.t[k];
-        let sa = self.alpha.sqrt();
-        let c = ((self.alpha + self.beta).sqrt() - sa) * dot(t, v);
+        let sa = self.sqrt_alpha;
+        let c = (self.sqrt_par - sa) * dot(t, v);
         [sa * v[0] + c * t[0], sa * v[1] + c * t[1], sa * v[2] + c * t[2]]
     }
 
@@ -93,6 +97,9 @@ impl Mobility {
 pub struct Scratch {
     a: Vec<V3>,
     b: Vec<V3>,
+    /// a + b, and the bonds of the projection's current iterate.
+    ab: Vec<V3>,
+    d: Vec<V3>,
     lo: Vec<f64>,
     di: Vec<f64>,
     up: Vec<f64>,
@@ -115,7 +122,7 @@ impl Scratch {
     pub fn new(n: usize) -> Self {
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
-        Scratch { a: v3(n), b: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
+        Scratch { a: v3(n), b: v3(n), ab: v3(n), d: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
                   gt: v3(n + 1), r: s(n), s: s(n),
                   wd: s(n), wo: s(n), z0: s(n), z1: s(n) }
     }
@@ -168,16 +175,24 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
         sc.a[j] = mob.apply(j, &u[j]); // node j's response to bond j
         sc.b[j] = mob.apply(j + 1, &u[j]); // node j+1's response to bond j
     }
+    for j in 0..n {
+        sc.ab[j] = [sc.a[j][0] + sc.b[j][0], sc.a[j][1] + sc.b[j][1], sc.a[j][2] + sc.b[j][2]];
+    }
     sc.mu.iter_mut().for_each(|m| *m = 0.0);
     let mut resid = f64::INFINITY;
+    // neighbouring bonds of bond j (None at an open end)
+    let next = |j: usize| if j + 1 < n { Some(j + 1) } else if ring { Some(0) } else { None };
+    let prev = |j: usize| if j > 0 { Some(j - 1) } else if ring { Some(n - 1) } else { None };
     for _ in 0..50 {
-        resid = 0.0;
+        // the bonds d_j of the iterate and max |g_j|, then one division (division by b2 > 0 is monotone, so
+        // this is max |g_j| / b2 exactly; a NaN sticks, f64::max would drop it); the Newton matrix only when
+        // another iteration follows
+        let mut gmax: f64 = 0.0;
         for j in 0..n {
             let mut d = [0.0; 3];
-            let (jn, jp) = (if j + 1 < n { Some(j + 1) } else if ring { Some(0) } else { None },
-                            if j > 0 { Some(j - 1) } else if ring { Some(n - 1) } else { None });
+            let (jn, jp) = (next(j), prev(j));
             for c in 0..3 {
-                d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * (sc.a[j][c] + sc.b[j][c]);
+                d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * sc.ab[j][c];
                 if let Some(i) = jn {
                     d[c] += sc.mu[i] * sc.a[i][c];
                 }
@@ -186,13 +201,14 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
                 }
             }
             let g = dot(&d, &d) - b2;
-            resid = resid.max(g.abs() / b2);
+            let ag = g.abs();
+            if ag > gmax || ag.is_nan() {
+                gmax = ag;
+            }
             sc.rhs[j] = -g;
-            let s = [sc.a[j][0] + sc.b[j][0], sc.a[j][1] + sc.b[j][1], sc.a[j][2] + sc.b[j][2]];
-            sc.di[j] = -2.0 * dot(&d, &s);
-            sc.up[j] = jn.map_or(0.0, |i| 2.0 * dot(&d, &sc.a[i]));
-            sc.lo[j] = jp.map_or(0.0, |i| 2.0 * dot(&d, &sc.b[i]));
+            sc.d[j] = d;
         }
+        resid = gmax / b2;
         if !resid.is_finite() {
             return Err(resid);
         }
@@ -215,6 +231,12 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
                 x[n] = x[0];
             }
             return Ok(());
+        }
+        for j in 0..n {
+            let d = &sc.d[j];
+            sc.di[j] = -2.0 * dot(d, &sc.ab[j]);
+            sc.up[j] = next(j).map_or(0.0, |i| 2.0 * dot(d, &sc.a[i]));
+            sc.lo[j] = prev(j).map_or(0.0, |i| 2.0 * dot(d, &sc.b[i]));
         }
         if ring {
             cyclic_thomas(&mut sc.lo, &mut sc.di, &mut sc.up, &mut sc.rhs, &mut sc.tmp, &mut sc.w);
@@ -289,13 +311,13 @@ fn ring_corner(sc: &mut Scratch, n: usize) -> (f64, [[f64; 2]; 2]) {
 fn metric_weights(mob: &Mobility, sc: &mut Scratch, n: usize) {
     // forward and backward pivots of T: (T^-1)_ii = 1/(r_i + s_i - T_ii), (T^-1)_{i,i+1} = -T_{i,i+1}/(r_i s_{i+1} - T_{i,i+1}^2)
     let tup = |sc: &Scratch, i: usize| if i + 1 < n { sc.up[i] } else { 0.0 };
+    // the two recurrences are independent chains of divisions: interleaved so that they overlap
     sc.r[0] = sc.di[0];
+    sc.s[n - 1] = sc.di[n - 1];
     for i in 1..n {
         sc.r[i] = sc.di[i] - tup(sc, i - 1).powi(2) / sc.r[i - 1];
-    }
-    sc.s[n - 1] = sc.di[n - 1];
-    for i in (0..n - 1).rev() {
-        sc.s[i] = sc.di[i] - tup(sc, i).powi(2) / sc.s[i + 1];
+        let k = n - 1 - i;
+        sc.s[k] = sc.di[k] - tup(sc, k).powi(2) / sc.s[k + 1];
     }
     for j in 0..n {
         sc.wd[j] = 1.0 / (sc.r[j] + sc.s[j] - sc.di[j]);

@@ -164,24 +164,27 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
 /// Carries each frame onto its new bond by the minimal rotation, spins it by dphi, and checks that d3 lies
 /// along the bond (both integrators end their step here): a non-finite or broken frame stops the run.
 pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64) -> Result<(), StepError> {
+    // the worst squared residual max(|d3 x t|^2, (d3.t - 1)^2): one square root per step, not per segment
     let mut worst: f64 = 0.0;
     let mut bad = 0;
+    let inv_ds = 1.0 / p.ds;
     for j in 0..p.n_segments {
-        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) / p.ds);
+        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) * inv_ds);
         q[j] = spin(&transport(&q[j], &t), dphi[j]);
         let dd = d3(&q[j]);
         let c = cross(&dd, &t);
-        let r = dot(&c, &c).sqrt().max((dot(&dd, &t) - 1.0).abs());
-        if !(r <= worst) {
-            worst = r;
+        let e = dot(&dd, &t) - 1.0;
+        let r2 = dot(&c, &c).max(e * e);
+        if r2 > worst || r2.is_nan() {
+            worst = r2;
             bad = j;
         }
     }
     if !worst.is_finite() {
         return Err(StepError::NonFinite { step: s });
     }
-    if worst > 1e-9 {
-        return Err(StepError::Frame { step: s, segment: bad, residual: worst });
+    if worst > 1e-18 {
+        return Err(StepError::Frame { step: s, segment: bad, residual: worst.sqrt() });
     }
     Ok(())
 }

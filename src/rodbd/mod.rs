@@ -90,8 +90,8 @@ pub fn qconj(q: &Quat) -> Quat {
 
 #[inline]
 pub fn qnormalize(q: &Quat) -> Quat {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    let inv = 1.0 / (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    [q[0] * inv, q[1] * inv, q[2] * inv, q[3] * inv]
 }
 
 /// Columns d1, d2, d3 of R(q) (unit q).
@@ -113,6 +113,7 @@ pub fn d3(q: &Quat) -> V3 {
 
 /// Rotation vector (angle in [0, pi]) of a unit quaternion, sign of q ignored.
 #[inline]
+#[cfg(test)]
 pub fn qlog(q: &Quat) -> V3 {
     let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
     let v = [s * q[1], s * q[2], s * q[3]];
@@ -121,11 +122,11 @@ pub fn qlog(q: &Quat) -> V3 {
     [fac * v[0], fac * v[1], fac * v[2]]
 }
 
-/// Body rotation by `angle` about d3: q exp(angle e3 / 2).
+/// Body rotation by `angle` about d3: q exp(angle e3 / 2) (the product with (c, 0, 0, s) written out).
 #[inline]
 pub fn spin(q: &Quat, angle: f64) -> Quat {
     let (s, c) = (0.5 * angle).sin_cos();
-    qmul(q, &[c, 0.0, 0.0, s])
+    [q[0] * c - q[3] * s, q[1] * c + q[2] * s, q[2] * c - q[1] * s, q[3] * c + q[0] * s]
 }
 
 /// The frame q carried by the minimal rotation that takes its d3 to the unit vector t (horizontal transport).
@@ -134,26 +135,35 @@ pub fn transport(q: &Quat, t: &V3) -> Quat {
     let a = d3(q);
     let c = dot(&a, t);
     let ax = cross(&a, t);
-    // (1 + c, a x t) / norm is the half-angle quaternion of the rotation a -> t (c > -1 for any step taken here)
-    let r = qnormalize(&[1.0 + c, ax[0], ax[1], ax[2]]);
-    qnormalize(&qmul(&r, q))
+    // (1 + c, a x t) is |.| x the half-angle quaternion of the rotation a -> t (c > -1 for any step taken here);
+    // the product is normalised once, so the factor |.| needs no normalisation of its own
+    qnormalize(&qmul(&[1.0 + c, ax[0], ax[1], ax[2]], q))
 }
 
-/// beta(t) = 1/t^2 - (1 + cos t) / (2 t sin t) of the inverse SO(3) Jacobians.
+/// Rotation vector theta (as `qlog`) of a unit quaternion and beta(|theta|) = 1/t^2 - (1 + cos t) / (2 t sin t)
+/// of the inverse SO(3) Jacobians. With w = cos(t/2), n = sin(t/2) (q's scalar part and |vector part|, sign
+/// of q fixed to w >= 0), 1 + cos t = 2 w^2 and sin t = 2 w n, so beta = 1/t^2 - w / (2 t n): no cos or sin.
 #[inline]
-fn beta(t: f64) -> f64 {
-    if t < 1e-4 {
-        1.0 / 12.0 + t * t / 720.0
+fn log_beta(q: &Quat) -> (V3, f64) {
+    let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let v = [s * q[1], s * q[2], s * q[3]];
+    let w = s * q[0];
+    let n = dot(&v, &v).sqrt();
+    let (fac, t) = if n > 1e-15 {
+        let t = 2.0 * n.atan2(w);
+        (t / n, t)
     } else {
-        1.0 / (t * t) - (1.0 + t.cos()) / (2.0 * t * t.sin())
-    }
+        (2.0 / w, 2.0 * n / w)
+    };
+    let b = if t < 1e-4 { 1.0 / 12.0 + t * t / 720.0 } else { 1.0 / (t * t) - w / (2.0 * t * n) };
+    ([fac * v[0], fac * v[1], fac * v[2]], b)
 }
 
 /// Energy of the joint between frames qa (before) and qb (after) of length h (pN nm) with the body
 /// derivatives Jl^-1 m (to the frame after) and -Jr^-1 m (to the frame before) of a rotation of each frame.
 #[inline]
 fn joint(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3) -> (f64, V3, V3) {
-    let th = qlog(&qmul(&qconj(qa), qb));
+    let (th, b) = log_beta(&qmul(&qconj(qa), qb));
     let mut m = [0.0; 3];
     let mut e = 0.0;
     for a in 0..3 {
@@ -161,7 +171,6 @@ fn joint(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3) -> (f64, V3, 
         m[a] = p.k[a] * d;
         e += 0.5 * h * p.k[a] * d * d;
     }
-    let b = beta(dot(&th, &th).sqrt());
     let tm = cross(&th, &m);
     let ttm = cross(&th, &tm);
     let after = std::array::from_fn(|a| m[a] - 0.5 * tm[a] + b * ttm[a]);
@@ -221,6 +230,7 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
     for v in f.iter_mut() {
         *v = [0.0; 3];
     }
+    let inv_ds = 1.0 / ds;
     for j in 0..n {
         let fr = frame(&q[j]);
         let mut t = [0.0; 3];
@@ -230,8 +240,8 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         tau[j] = t;
         let fb = cross(&t, &fr[2]);
         for a in 0..3 {
-            f[j + 1][a] += fb[a] / ds;
-            f[j][a] -= fb[a] / ds;
+            f[j + 1][a] += fb[a] * inv_ds;
+            f[j][a] -= fb[a] * inv_ds;
         }
     }
     e

@@ -1,0 +1,75 @@
+"""Seeded arrays of the explicit rod step (``dnarod.rodbd``) for a before/after check of kernel changes that
+must not change results beyond rounding (the speed work of session 6: docs/rod_bd.md, "Performance").
+
+    python benchmarks/rodbd_step_arrays.py save before.npz      # with the old extension
+    python benchmarks/rodbd_step_arrays.py compare before.npz   # with the new one: largest relative difference
+
+Cases: free rods (10-bp, anisotropic and isotropic drag, noise on and off, without the metric), 1-bp B-DNA,
+A1/A2 = 4 with intrinsic twist, the lac U loop at 4 bp (clamped), a ring, Debye-Hueckel, RPY; 1000-4000 steps,
+two trajectories each. Session 6 measured at most 8e-14 relative (positions, frames, energies, clamp forces) and
+the same fallback counts.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from dnarod.electrostatics import DebyeHuckel
+from dnarod.rodbd import RodModel
+from dnarod.rodbd.dynamics import simulate
+from dnarod.rodbd.loops import lac_solution, model_of_solution, ring_state, state_of_solution
+from dnarod.rodbd.theory import equilibrium_states
+
+A = 205.8
+
+
+def arrays() -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+
+    def rec(name, model, steps, frac=0.1, noise=True, start=None, **kw):
+        start = equilibrium_states(model, 2, seed=3) if start is None else start
+        dt = frac * model.stability_limit_ns()
+        r = simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps // 4, start=start, trajectories=2, seed=5,
+                     threads=1, noise=noise, **kw)
+        out.update({f"{name}_x": r.positions, f"{name}_q": r.frames, f"{name}_e": r.energy_pN_nm,
+                    f"{name}_hf": r.hand_force_pN, f"{name}_fb": r.fallbacks})
+
+    rod = dict(n_segments=30, ds_nm=3.4, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
+    m30 = RodModel(**rod)
+    rec("free30", m30, 4000)
+    rec("free30_off", m30, 4000, frac=0.5, noise=False)
+    rec("free30_iso", RodModel(**rod, drag="isotropic"), 4000)
+    rec("bp76", RodModel(n_segments=76, ds_nm=0.34), 4000)
+    rec("mu4", RodModel(n_segments=20, ds_nm=1.7, A1_pN_nm2=4 * A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 1.0)), 4000)
+    rec("nometric", m30, 2000, metric=False)
+    sol = lac_solution("U", 1.0)
+    ml = model_of_solution(sol, 4)
+    rec("lac4", ml, 4000, start=state_of_solution(ml, sol), frac=0.2)
+    mr = RodModel(**{**rod, "n_segments": 12}, ring=True)
+    rec("ring", mr, 4000, start=ring_state(mr, 0, out_of_plane_nm=0.3, seed=1))
+    rec("elec", RodModel(**rod, electrostatics=DebyeHuckel(10.0)), 1000)
+    rec("rpy", RodModel(**{**rod, "n_segments": 10}, hydrodynamics="rpy"), 1000)
+    return out
+
+
+def compare(ref: dict[str, np.ndarray], new: dict[str, np.ndarray]) -> float:
+    """Largest relative difference (to each array's largest entry) over the arrays; fallback counts must agree."""
+    worst = 0.0
+    for k, a in ref.items():
+        b = new[k]
+        if k.endswith("_fb"):
+            assert np.array_equal(a, b), k
+        elif a.size:
+            worst = max(worst, float(np.abs(a - b).max() / max(np.abs(a).max(), 1e-300)))
+    return worst
+
+
+if __name__ == "__main__":
+    mode, path = sys.argv[1], sys.argv[2]
+    if mode == "save":
+        np.savez(path, **arrays())
+    else:
+        with np.load(path) as z:
+            print(f"largest relative difference {compare(dict(z), arrays()):.3g}")
