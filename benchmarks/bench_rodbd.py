@@ -4,9 +4,9 @@ simulated time per wall second against PyElastica's damped Cosserat rod of 30 el
 
 Every number is measured on one thread in this run. PyElastica integrates a different model (inertial,
 extensible and shearable Cosserat rod with a linear damper); each program runs at the largest time step it
-is stable at for the same rod (DNA stiffness, 30 elements of 3.4 nm): dnarod at its explicit Brownian limit
-x 0.5 (noise off, the relaxation that is comparable), PyElastica at the step found by halving from 0.1 ns
-until a damped run of 200 steps from a small random velocity stays finite and bounded. The implicit
+is stable at for the same rod (DNA stiffness, 30 elements of 3.4 nm), both found by the same search
+(``_largest_stable``; dnarod's is capped by its analytic explicit limit, which it refuses to exceed), and
+both are timed in CPU seconds of this process (`_elastica_rows`). The implicit
 integrator is for fine segments (1-2 bp; at 10 bp its iteration does not converge): its rows are the lac loop
 at 1 bp beside the explicit one of the same run, and its cost per step vs N at 1 bp.
 """
@@ -19,7 +19,8 @@ import time
 import numpy as np
 
 from dnarod.rodbd import RodModel
-from dnarod.rodbd.dynamics import simulate
+from dnarod.rodbd.dynamics import DEFAULT_DT_FRACTION, simulate
+from dnarod.rodbd.model import energy
 from dnarod.rodbd.theory import equilibrium_states
 
 A = 205.8
@@ -131,7 +132,36 @@ def _implicit_cost_rows(quick: bool) -> list[dict]:
     return rows
 
 
+def _largest_stable(ok, dt_max: float, rel: float = 0.02) -> float:
+    """The largest step dt <= dt_max with ok(dt), found the same way for both programs: dt_max if it passes,
+    else halving until a step passes, then bisection (geometric) between it and its double to ``rel``."""
+    if ok(dt_max):
+        return dt_max
+    hi = dt_max
+    lo = dt_max / 2
+    while not ok(lo):
+        hi, lo = lo, lo / 2
+        if lo < 1e-12 * dt_max:
+            raise RuntimeError("no stable step found")
+    while hi / lo > 1 + rel:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
 def _elastica_rows(quick: bool) -> list[dict]:
+    """dnarod against PyElastica (30 elements of 3.4 nm, DNA bending stiffness, its damped Cosserat rod), in
+    steps and simulated time per CPU second of this process (one core each: PyElastica's numba kernels and
+    dnarod's threads=1; CPU time, not wall time, so that the load of a shared machine does not enter).
+
+    The time step of each is its largest stable one, found by the same procedure (`_largest_stable`, 2 %):
+    a run of 2000 steps from a perturbed rod must stay finite and must not gain energy (PyElastica: damped,
+    from a small random velocity, positions within 0.1 L and the largest speed not above 10 x the start's;
+    dnarod: noise off from a thermal state, the elastic energy at the end not above the start's). dnarod
+    refuses steps above its analytic explicit limit (the zigzag bending mode; exact for the straight rod), so
+    its search starts there. The timed runs are longer runs at the steps found (stepped down by 2 % if one
+    fails). Both deterministic relaxations (PyElastica has no thermal noise); the thermal dnarod step (298 K,
+    Fixman metric and noise, at the default dt) is reported beside it."""
     try:
         import elastica as ea
     except ImportError:
@@ -141,7 +171,7 @@ def _elastica_rows(quick: bool) -> list[dict]:
     E = A / (math.pi * radius**4 / 4)  # A = E I (pN nm^2 / nm^4 = pN/nm^2)
     density = 1.7e-3  # 1.7 g/cm^3 in pN ns^2 nm^-4 (1 kg = 1e21 pN ns^2 / nm)
 
-    def run_elastica(dt: float, final: float) -> tuple[bool, float, int]:
+    def run_elastica(dt: float, steps: int) -> tuple[bool, float]:
         class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Damping):
             pass
 
@@ -151,31 +181,59 @@ def _elastica_rows(quick: bool) -> list[dict]:
         sim.append(rod)
         # a small random initial velocity: an unstable step blows it up, a stable one damps it
         rod.velocity_collection[:] += 0.01 * np.random.default_rng(1).normal(size=rod.velocity_collection.shape)
-        x0 = rod.position_collection.copy()
+        x0, v0 = rod.position_collection.copy(), float(np.abs(rod.velocity_collection).max())
         sim.dampen(rod).using(ea.AnalyticalLinearDamper, damping_constant=1.0, time_step=dt)
         sim.finalize()
-        steps = int(final / dt)
-        t = time.perf_counter()
-        ea.integrate(ea.PositionVerlet(), sim, final, steps, progress_bar=False)
-        w = time.perf_counter() - t
-        ok = bool(np.all(np.isfinite(rod.position_collection))) and float(np.abs(rod.position_collection - x0).max()) < 0.1 * L
-        return ok, w, steps
+        c = time.process_time()
+        ea.integrate(ea.PositionVerlet(), sim, steps * dt, steps, progress_bar=False)
+        cpu = time.process_time() - c
+        xs, vs = rod.position_collection, rod.velocity_collection
+        ok = (bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(vs))) and float(np.abs(xs - x0).max()) < 0.1 * L
+              and float(np.abs(vs).max()) <= 10 * v0)
+        return ok, cpu
 
-    dt = 0.1
-    while dt > 1e-12:
-        ok, _, _ = run_elastica(dt, 200 * dt)
-        if ok:
-            break
-        dt /= 2
-    ok, w, steps = run_elastica(dt, (200 if quick else 2000) * dt)
-    el_rate, el_sim = steps / w, steps * dt / w
     model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
-    rate = _steps_per_s(model, 20_000 if quick else 200_000, dt_fraction=0.5, noise=False)
-    sim_rate = rate * 0.5 * model.stability_limit_ns()
-    return [{"name": "steps/s vs PyElastica (30 elements)", "unit": "steps/s", "baseline": el_rate, "value": rate,
-             "ratio": rate / el_rate, "goal": ">= 10x", "note": f"PyElastica dt = {dt:.3g} ns"},
-            {"name": "simulated time per wall s vs PyElastica", "unit": "ns/s", "baseline": el_sim, "value": sim_rate,
-             "ratio": sim_rate / el_sim, "goal": ">= 1000x", "note": "each at its largest stable step"}]
+    lim = model.stability_limit_ns()
+    x0, q0 = equilibrium_states(model, 1, seed=1)
+
+    def run_dnarod(dt: float, steps: int, noise: bool = False) -> tuple[bool, float]:
+        c = time.process_time()
+        try:
+            r = simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1,
+                         noise=noise)
+        except (RuntimeError, ValueError):
+            return False, time.process_time() - c
+        cpu = time.process_time() - c
+        e0 = float(np.ravel(energy(model, q0))[0])
+        return noise or bool(np.isfinite(r.energy_pN_nm[0, -1]) and r.energy_pN_nm[0, -1] <= e0), cpu
+
+    def timed(run, dt: float, steps: int, **kw) -> tuple[float, float]:
+        for _ in range(5):
+            ok, cpu = run(dt, steps, **kw)
+            if ok:
+                return dt, cpu
+            dt *= 0.98
+        raise RuntimeError(f"no stable long run near dt = {dt:g} ns")
+
+    el_steps, our_steps = (2000, 20_000) if quick else (20_000, 200_000)
+    el_dt = _largest_stable(lambda dt: run_elastica(dt, 2000)[0], 0.1)
+    el_dt, el_cpu = timed(run_elastica, el_dt, el_steps)
+    our_dt = _largest_stable(lambda dt: run_dnarod(dt, 2000)[0], lim)
+    our_dt, our_cpu = timed(run_dnarod, our_dt, our_steps)
+    th_dt = DEFAULT_DT_FRACTION * lim
+    _, th_cpu = timed(run_dnarod, th_dt, our_steps, noise=True)
+    el_rate, rate, th_rate = el_steps / el_cpu, our_steps / our_cpu, our_steps / th_cpu
+    el_sim, sim_rate = el_rate * el_dt, rate * our_dt
+    return [{"name": "steps per CPU s vs PyElastica (30 elements, noise off)", "unit": "steps/s", "baseline": el_rate,
+             "value": rate, "ratio": rate / el_rate, "goal": ">= 10x",
+             "note": f"{1e6 / rate:.2f} us/step against {1e6 / el_rate:.1f}"},
+            {"name": "thermal steps per CPU s vs PyElastica (298 K, Fixman metric)", "unit": "steps/s",
+             "baseline": el_rate, "value": th_rate, "ratio": th_rate / el_rate,
+             "note": f"{1e6 / th_rate:.2f} us/step at the default dt {th_dt:.3g} ns"},
+            {"name": "simulated time per CPU s vs PyElastica", "unit": "ns/s", "baseline": el_sim, "value": sim_rate,
+             "ratio": sim_rate / el_sim, "goal": ">= 1000x",
+             "note": f"largest stable steps: dnarod {our_dt:.3g} ns ({our_dt / lim:.2f} x its limit), "
+                     f"PyElastica {el_dt:.3g} ns"}]
 
 
 def run(quick: bool) -> list[dict]:
