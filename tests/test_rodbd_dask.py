@@ -35,10 +35,11 @@ def test_ensemble_over_dask_equals_the_local_run(client):
     _same(simulate_chunks(model, dur, dur / 2, start=start, trajectories=5, client=client, batch=3, **kw), loc)
 
 
-@pytest.mark.parametrize("command", ["rod", "lac"])
+@pytest.mark.parametrize("command", ["rod", "lac", "ring"])
 def test_bd_cli_with_scheduler_equals_the_local_run(client, tmp_path, command):
-    """``dnarod rod bd --bc clamped`` and ``dnarod lac bd`` (thermal_loop's ``client``) with ``--scheduler
-    ADDRESS``: the summary JSON is that of the local run."""
+    """``dnarod rod bd --bc clamped``, ``dnarod lac bd`` (thermal_loop's ``client``) and the thermal ring
+    ``rod bd --bc ring`` (with RPY hydrodynamics, which travel with the model) with ``--scheduler ADDRESS``:
+    the summary JSON is that of the local run."""
     from typer.testing import CliRunner
 
     from dnarod.cli import app
@@ -46,6 +47,9 @@ def test_bd_cli_with_scheduler_equals_the_local_run(client, tmp_path, command):
     if command == "rod":
         args = ["rod", "bd", "--length-bp", "60", "--segment-bp", "10", "--bc", "clamped", "--duration-us", "0.02",
                 "--trajectories", "3", "--seed", "4"]
+    elif command == "ring":
+        args = ["rod", "bd", "--bc", "ring", "--length-bp", "120", "--segment-bp", "10", "--duration-us", "0.01",
+                "--trajectories", "3", "--seed", "4", "--hydrodynamics", "rpy"]
     else:
         args = ["lac", "bd", "--segment-bp", "4", "--duration-us", "0.001", "--burn-in-ns", "0.2", "--relax-ns", "2",
                 "--trajectories", "4", "--seed", "3", "--no-trajectory"]
@@ -54,7 +58,7 @@ def test_bd_cli_with_scheduler_equals_the_local_run(client, tmp_path, command):
     assert r_loc.exit_code == 0, r_loc.output
     r_d = runner.invoke(app, args + ["--out", str(tmp_path / "dask"), "--scheduler", client.scheduler.address])
     assert r_d.exit_code == 0, r_d.output
-    name = f"{command}_bd_summary.json"
+    name = f"{'lac' if command == 'lac' else 'rod'}_bd_summary.json"
     s_loc = json.loads((tmp_path / "loc" / name).read_text())
     s_d = json.loads((tmp_path / "dask" / name).read_text())
     s_loc.pop("files", None), s_d.pop("files", None)  # paths under the two OUT folders

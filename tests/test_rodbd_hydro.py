@@ -215,3 +215,39 @@ def test_thermal_ring_with_rpy_keeps_the_harmonic_energy():
     assert abs(e.mean() - 14.5) < 4 * e.std(ddof=1) / 4, (e.mean(), e.std(ddof=1) / 4)
     assert np.abs(r.positions[:, :, -1] - r.positions[:, :, 0]).max() < 1e-12
     assert np.abs(np.linalg.norm(np.diff(r.positions[:, -1], axis=1), axis=-1) - m.ds_nm).max() < 1e-9
+
+
+def test_rod_bd_ring_cli_with_rpy_is_the_api_run(tmp_path):
+    """`dnarod rod bd --bc ring --hydrodynamics rpy` (thermal) reports the mean energy above the circle of the
+    API run of the same RPY ring (`RodModel(ring=True, hydrodynamics="rpy")`, `loops.ring_state`, 0.05 x the
+    limit, same seed) exactly, and not that of the free-draining ring; the 0 K relaxation takes the option too."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+    from dnarod.rodbd.loops import ring_state
+    from dnarod.rodbd.model import energy
+
+    args = ["rod", "bd", "--bc", "ring", "--length-bp", "120", "--segment-bp", "10", "--duration-us", "0.02",
+            "--trajectories", "4", "--seed", "4", "--record-every", "10", "--hydrodynamics", "rpy"]
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "t")])
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "t" / "rod_bd_summary.json").read_text())
+    assert s["hydrodynamics"] == "rpy" and s["bead_radius_nm"] == 1.2
+    means = {}
+    for hyd in ("rpy", "none"):
+        m = _rod(12, ring=True, hydrodynamics=hyd, kappa0_per_nm=(0.0, 0.0, 2 * np.pi / (12 * 3.4)))
+        x, q = ring_state(m, 1)
+        dt = 0.05 * m.stability_limit_ns()
+        res = simulate(m, 20.0, dt_ns=dt, record_every=10, trajectories=4, seed=4, start=(x, q))
+        keep = slice(res.energy_pN_nm.shape[1] // 10, None)
+        means[hyd] = float((res.energy_pN_nm[:, keep] / m.kT - float(energy(m, q)) / m.kT).mean(axis=1).mean())
+    assert abs(s["energy_above_circle_mean_kT"] - means["rpy"]) < 1e-9 * abs(means["rpy"])
+    assert abs(means["rpy"] - means["none"]) > 1e-6
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "ring", "--length-bp", "120", "--segment-bp", "10",
+                                 "--temperature-K", "0", "--duration-us", "0.02", "--hydrodynamics", "rpy",
+                                 "--out", str(tmp_path / "z")])
+    assert r.exit_code == 0, r.output
+    z = json.loads((tmp_path / "z" / "rod_bd_summary.json").read_text())
+    assert z["hydrodynamics"] == "rpy" and z["energy_final_kT"] <= z["energy_start_kT"]

@@ -49,9 +49,9 @@ def rod_bd_cmd(
                                                "many ns, writing OUT/rod_bd_checkpoint.npz after each (progress, --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/rod_bd_checkpoint.npz (same options)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
-    scheduler: str | None = typer.Option(None, "--scheduler", help="Free/clamped: Dask scheduler address to spread "
-                                         "the trajectories over (same numbers as the local run)."),
-    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="Free/clamped: none (local drag, default) or rpy "
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Free/clamped/thermal ring: Dask scheduler address "
+                                         "to spread the trajectories over (same numbers as the local run)."),
+    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="none (local drag, default) or rpy "
                                       "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md)."),
     bead_radius_nm: float | None = typer.Option(None, "--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
                                                 "hydrodynamic radius 1.2 nm)."),
@@ -72,19 +72,17 @@ def rod_bd_cmd(
         if integrator not in ("explicit", "implicit"):
             fail(f"--integrator {integrator!r}: must be explicit or implicit")
         if bc == "ring":
-            if hydrodynamics != "none":
-                fail("--hydrodynamics rpy: --bc free or clamped (the ring keeps the local drag on the command line)")
             if integrator != "explicit":
                 fail("--integrator implicit: open rods only (--bc free or clamped); the ring runs explicit")
-            if scheduler:
-                fail("--scheduler: the ring runs here only (--bc free or clamped spread over Dask)")
             if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
                 fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
             if temperature_K < 0:
                 fail(f"--temperature-K must be >= 0, got {temperature_K}")
+            hydro = {"hydrodynamics": hydrodynamics, "bead_radius_nm": bead_radius_nm}
             if temperature_K > 0:
                 s = _ring_thermal(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed,
-                                  temperature_K, trajectories, record_every, threads, ionic_strength_mM)
+                                  temperature_K, trajectories, record_every, threads, ionic_strength_mM, hydro,
+                                  scheduler)
                 jpath = json_path or out / "rod_bd_summary.json"
                 io.write_json(jpath, s)
                 console.print(f"thermal ring dLk = {delta_lk:g}: <E> - E_circle = {s['energy_above_circle_mean_kT']:.3f} ± "
@@ -92,7 +90,11 @@ def rod_bd_cmd(
                               f"Lk drift {s['link_drift_max_turns']:.2g} turn")
                 console.print(f"wrote {jpath}")
                 return
-            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed, ionic_strength_mM)
+            if scheduler:
+                fail("--scheduler: the 0 K ring relaxation is one trajectory and runs here (thermal rings, "
+                     "--temperature-K > 0, spread over Dask)")
+            s = _ring_relax(length_bp, segment_bp, delta_lk, anisotropy, mean, duration_us, dt_ns, seed,
+                            ionic_strength_mM, hydro)
             jpath = json_path or out / "rod_bd_summary.json"
             io.write_json(jpath, s)
             console.print(f"ring dLk = {delta_lk:g}: E = {s['energy_final_kT']:.4g} kT, Wr = {s['writhe_turns']:.3f}, "
@@ -166,9 +168,10 @@ def rod_bd_cmd(
 
 
 def _ring_model(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str,
-                temperature_K: float, ionic_strength_mM: float | None):
+                temperature_K: float, ionic_strength_mM: float | None, hydro: dict | None = None):
     """The ring of ``--bc ring``: Lk = 1 turn of frame rotation and the intrinsic twist that leaves ``delta_lk``
-    turns in excess, bending rigidities split about kT l_p, optional Debye-Hueckel self-interaction."""
+    turns in excess, bending rigidities split about kT l_p, optional Debye-Hueckel self-interaction and RPY
+    hydrodynamics (``hydro``: the ``RodModel`` keywords ``hydrodynamics``, ``bead_radius_nm``)."""
     from dnarod.rodbd import RodModel
 
     n = length_bp // segment_bp
@@ -183,18 +186,19 @@ def _ring_model(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
 
         dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
     return RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, kappa0_per_nm=(0.0, 0.0, w0), ring=True,
-                    temperature_K=temperature_K, electrostatics=dh)
+                    temperature_K=temperature_K, electrostatics=dh, **(hydro or {}))
 
 
 def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
-                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None) -> dict:
+                dt_ns: float | None, seed: int, ionic_strength_mM: float | None = None, hydro: dict | None = None) -> dict:
     """Zero-temperature relaxation of a ring with excess link delta_lk from a slightly non-planar circle."""
     from dnarod.geometry import writhe_turns
     from dnarod.rodbd.dynamics import simulate
     from dnarod.rodbd.loops import ring_state
     from dnarod.rodbd.model import energy, strains
 
-    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, DEFAULT_TEMPERATURE_K, ionic_strength_mM)
+    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, DEFAULT_TEMPERATURE_K, ionic_strength_mM,
+                        hydro)
     n, ds, A1, A2 = model.n_segments, model.ds_nm, model.A1_pN_nm2, model.A2_pN_nm2
     x, q = ring_state(model, 1, out_of_plane_nm=0.05, seed=seed)
     dt = 0.5 * model.stability_limit_ns() if dt_ns is None else dt_ns
@@ -211,32 +215,46 @@ def _ring_relax(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: fl
             "C_pN_nm2": model.C_pN_nm2, "energy_start_kT": float(energy(model, q) / model.kT),
             "energy_final_kT": float(r.energy_pN_nm[0, -1] / model.kT), "writhe_turns": float(wr),
             "excess_twist_turns": tw, "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2),
-            "writhed": bool(abs(wr) > 0.1)}
+            "writhed": bool(abs(wr) > 0.1), **_hydro_keys(model)}
+
+
+def _hydro_keys(model: Any) -> dict:
+    """The summary keys of the node hydrodynamics (``none``: the local drag)."""
+    keys: dict = {"hydrodynamics": model.hydrodynamics}
+    if model.hydrodynamics != "none":
+        keys["bead_radius_nm"] = float(model.bead_radius_nm)
+    return keys
 
 
 def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: float, mean: str, duration_us: float,
                   dt_ns: float | None, seed: int, temperature_K: float, trajectories: int, record_every: int,
-                  threads: int, ionic_strength_mM: float | None = None) -> dict:
+                  threads: int, ionic_strength_mM: float | None = None, hydro: dict | None = None,
+                  scheduler: str | None = None) -> dict:
     """Thermal ring (cyclic Fixman metric) of Lk = 1 turn with delta_lk turns of excess link, from the flat
     circle: mean energy above the circle (against the harmonic count (3N - 7)/2 kT of an isotropic ring, or
-    (3N - 6)/2 kT anisotropic, valid below the writhing threshold) and the drift of Tw + Wr (Lk)."""
+    (3N - 6)/2 kT anisotropic, valid below the writhing threshold) and the drift of Tw + Wr (Lk). With
+    ``scheduler`` the trajectories run over Dask (``simulate_ensemble``: the numbers of the local run)."""
     import numpy as np
 
     from dnarod.geometry import writhe_turns
-    from dnarod.rodbd.dynamics import simulate
+    from dnarod.rodbd.dynamics import simulate_ensemble
     from dnarod.stats import batch_mean, mean_with_tau
     from dnarod.rodbd.loops import ring_state
     from dnarod.rodbd.model import energy, strains
 
-    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, temperature_K, ionic_strength_mM)
+    model = _ring_model(length_bp, segment_bp, delta_lk, anisotropy, mean, temperature_K, ionic_strength_mM, hydro)
     n, ds, A1, A2 = model.n_segments, model.ds_nm, model.A1_pN_nm2, model.A2_pN_nm2
     x, q = ring_state(model, 1)
     dt = 0.05 * model.stability_limit_ns() if dt_ns is None else dt_ns
+    client = _client(scheduler)
     try:
-        r = simulate(model, duration_us * 1e3, dt_ns=dt, record_every=record_every, trajectories=trajectories,
-                     seed=seed, threads=threads, start=(x, q))
+        r = simulate_ensemble(model, duration_us * 1e3, dt_ns=dt, record_every=record_every, trajectories=trajectories,
+                              seed=seed, threads=threads, start=(x, q), client=client)
     except RuntimeError as exc:
         fail(str(exc))
+    finally:
+        if client is not None:
+            client.close()
     e_circle = float(energy(model, q) / model.kT)
     keep = slice(r.energy_pN_nm.shape[1] // 10, None)
     e = r.energy_pN_nm[:, keep] / model.kT - e_circle
@@ -255,7 +273,8 @@ def _ring_thermal(length_bp: int, segment_bp: int, delta_lk: float, anisotropy: 
             "link_start_turns": lk0, "link_drift_max_turns": float(np.abs(tw + wr - lk0).max()),
             "michell_twist_turns": float(math.sqrt(3.0) * A1 / model.C_pN_nm2), "fallback_steps": int(r.fallbacks.sum()),
             "ionic_strength_mM": ionic_strength_mM,
-            "electrostatic_energy_mean_kT": None if model.electrostatics is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT)}
+            "electrostatic_energy_mean_kT": None if model.electrostatics is None else float(r.electrostatic_energy_pN_nm.mean() / model.kT),
+            **_hydro_keys(model)}
 
 
 _CK_FIELDS = ("times_ns", "positions", "frames", "energy_pN_nm", "last_positions", "last_frames", "fallbacks",
