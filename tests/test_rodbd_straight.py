@@ -68,3 +68,43 @@ def test_taut_straight_rod_thermal_twist_obeys_equipartition():
     expected = model.kT / (model.C_pN_nm2 * DS) * (1 - 1 / N)
     assert abs(w2.value - expected) < 4 * w2.stderr, (w2, expected)
     assert np.abs(r.hand_force_pN).max() < 1e-9
+
+
+def _zigzag(slack: float) -> tuple[RodModel, np.ndarray, np.ndarray]:
+    """The 2-bp rod clamped at both ends as a planar zigzag whose bonds make angles +-arccos(1 - slack) with z:
+    the clamps are the relative `slack` short of the contour length."""
+    from dnarod.rodbd.loops import transport_frames
+
+    a = np.arccos(1.0 - slack)
+    x = np.zeros((N + 1, 3))
+    for k in range(N):
+        x[k + 1] = x[k] + DS * np.array([(-1) ** k * np.sin(a), 0.0, np.cos(a)])
+    q = transport_frames(x, np.tile([1.0, 0.0, 0.0, 0.0], (N, 1)))
+    model = RodModel(n_segments=N, ds_nm=DS, kappa0_per_nm=(0.0, 0.0, 0.0), clamp_start=Clamp(tuple(x[0]), tuple(q[0])),
+                     clamp_end=Clamp(tuple(x[-1]), tuple(q[-1])))
+    return model, x, q
+
+
+def test_nearly_taut_thermal_rod_is_refused_with_the_slack_and_the_valid_range():
+    """Slack 1e-11..1e-6 (the nodes' room ~ds sqrt(slack) below one step's Brownian displacement): a thermal run
+    used to stop at step 1 with a projection failure; it is refused up front, the message naming the slack and
+    the valid range (taut, or slack >= 2 kT dt / (xi ds^2)). Noise off such rods run, and just above the bound
+    (3 x; runs measured to work from ~0.3 x) the thermal run keeps its bonds."""
+    from dnarod.rodbd.dynamics import slack_bounds
+
+    for slack in (1e-11, 1e-8, 1e-6):
+        model, x, q = _zigzag(slack)
+        dt = 0.2 * model.stability_limit_ns()
+        s, least = slack_bounds(model, dt)
+        assert s == pytest.approx(slack, rel=1e-3, abs=1e-14) and least > 1e-4
+        with pytest.raises(ValueError, match=r"short of the taut rod.*slack <= 1e-12.*slack >= "):
+            simulate(model, 100 * dt, dt_ns=dt, record_every=50, start=(x, q), seed=1)
+        r = simulate(model, 100 * dt, dt_ns=dt, record_every=50, start=(x, q), noise=False)
+        assert np.isfinite(r.energy_pN_nm).all()
+    model, _, _ = _zigzag(1e-3)
+    dt = 0.2 * model.stability_limit_ns()
+    least = slack_bounds(model, dt)[1]
+    model, x, q = _zigzag(3 * least)
+    r = simulate(model, 1000 * dt, dt_ns=dt, record_every=100, start=(x, q), trajectories=2, seed=1)
+    bonds = np.linalg.norm(np.diff(r.positions, axis=2), axis=-1)
+    assert np.abs(bonds - DS).max() < 1e-9 and np.array_equal(r.positions[:, :, -1], np.broadcast_to(x[-1], (2, 10, 3)))

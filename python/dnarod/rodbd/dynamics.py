@@ -57,6 +57,9 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     if dt > lim and not implicit:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
                          f"(ds_nm = {model.ds_nm:g}; bending xi ds^3/(8 A), twist lambda3 ds^2/(2 C))")
+    if noise and not implicit:
+        # the implicit step reports its own non-convergence there (src/rodbd/implicit.rs)
+        _check_slack(model, dt)
     xi_par, xi_perp = model.bead_friction_par_perp
     cs, ce = (None if c is None else list(c.q) for c in (model.clamp_start, model.clamp_end))
     return _core.RodBdModel(model.n_segments, model.ds_nm, list(map(float, model.stiffness)),
@@ -65,6 +68,46 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
                             list(model.end_force_pN), list(model.end_torque_pN_nm), hydro=hydro.kernel_args(model),
                             implicit=implicit,
                             **_elec_kwargs(model))
+
+
+TAUT_SLACK = 1e-12
+"""Relative slack ``1 - |r_end - r_start| / (N ds)`` of a rod clamped at both ends below which it counts as taut
+(the kernel's ``TAUT_TOL``: every node frozen, src/rodbd/integrator.rs)."""
+
+
+def slack_bounds(model: RodModel, dt_ns: float) -> tuple[float, float] | None:
+    """(slack, smallest slack a thermal step dt_ns can take) of a rod clamped at both ends, None otherwise.
+
+    Between taut and ``2 kT dt / (xi ds^2)`` (xi the smaller node friction; RPY: the bead's 6 pi eta a) the
+    nodes have less transverse room, ~ds sqrt(slack), than one step's Brownian displacement
+    ``sqrt(2 kT dt / xi)``, and the bond projection has no solution: measured (zigzag starts, 2 x 1000 steps,
+    N = 6 / 10 / 19 at 10 / 2 / 4 bp, dt = 0.05 / 0.2 / 0.5 x the limit) every slack from 0.13-0.33 x that
+    bound on ran and every smaller one stopped within the first steps, so the bound has a factor ~3 of margin."""
+    if model.clamp_start is None or model.clamp_end is None:
+        return None
+    n, ds = model.n_segments, model.ds_nm
+    gap = np.asarray(model.clamp_end.r_nm, dtype=float) - np.asarray(model.clamp_start.r_nm, dtype=float)
+    slack = 1.0 - float(np.linalg.norm(gap)) / (n * ds)
+    if model.hydrodynamics == "rpy":
+        xi = 6 * np.pi * model.eta * model.bead_radius_nm
+    else:
+        xi = min(model.bead_friction_par_perp)
+    return slack, 2 * model.kT * dt_ns / (xi * ds**2)
+
+
+def _check_slack(model: RodModel, dt_ns: float) -> None:
+    """ValueError for a thermal run of a nearly taut rod (see `slack_bounds`), naming the slack and the range."""
+    b = slack_bounds(model, dt_ns)
+    if b is None:
+        return
+    slack, least = b
+    if TAUT_SLACK < slack < least:
+        raise ValueError(
+            f"the clamps are {slack:.3g} (relative slack 1 - |r_end - r_start| / (N ds)) short of the taut rod: a "
+            f"thermal step of dt_ns = {dt_ns:.4g} has no solution of the bond constraints there (the nodes' room "
+            f"~ds sqrt(slack) is below one step's Brownian displacement); valid: slack <= {TAUT_SLACK:g} (taut, "
+            f"nodes frozen) or slack >= {least:.3g} = 2 kT dt / (xi ds^2) (proportional to dt_ns: a smaller dt_ns "
+            "lowers it), or noise off")
 
 
 def _integrator(integrator: str, model: RodModel) -> bool:
