@@ -27,11 +27,12 @@ A = 205.8
 
 
 def _steps_per_s(model: RodModel, steps: int, dt_fraction: float = 0.1, noise: bool = True) -> float:
+    """Steps per CPU second of this process (one thread; CPU time, so that a loaded machine's waits do not count)."""
     x0, q0 = equilibrium_states(model, 1, seed=1)
     dt = dt_fraction * model.stability_limit_ns()
-    t = time.perf_counter()
+    t = time.process_time()
     simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x0, q0), threads=1, noise=noise)
-    return steps / (time.perf_counter() - t)
+    return steps / (time.process_time() - t)
 
 
 def _cost_rows(quick: bool) -> list[dict]:
