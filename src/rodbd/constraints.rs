@@ -231,9 +231,10 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
     let prev = |j: usize| if j > 0 { Some(j - 1) } else if ring { Some(n - 1) } else { None };
     for _ in 0..50 {
         // the bonds d_j of the iterate and max |g_j|, then one division (division by b2 > 0 is monotone, so
-        // this is max |g_j| / b2 exactly; a NaN sticks, f64::max would drop it); the Newton matrix only when
-        // another iteration follows
+        // this is max |g_j| / b2 exactly; a NaN is flagged apart, f64::max would drop it); the Newton matrix
+        // only when another iteration follows
         let mut gmax: f64 = 0.0;
+        let mut nan = false;
         for j in 0..n {
             let mut d = [0.0; 3];
             let (jn, jp) = (next(j), prev(j));
@@ -248,11 +249,15 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
             }
             let g = dot(&d, &d) - b2;
             let ag = g.abs();
-            if ag > gmax || ag.is_nan() {
+            if ag > gmax {
                 gmax = ag;
             }
+            nan |= ag.is_nan();
             sc.rhs[j] = -g;
             sc.d[j] = d;
+        }
+        if nan {
+            gmax = f64::NAN;
         }
         resid = gmax / b2;
         if !resid.is_finite() {

@@ -164,29 +164,43 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
 /// Carries each frame onto its new bond by the minimal rotation, spins it by dphi, and checks that d3 lies
 /// along the bond (both integrators end their step here): a non-finite or broken frame stops the run.
 pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64) -> Result<(), StepError> {
-    // the worst squared residual max(|d3 x t|^2, (d3.t - 1)^2): one square root per step, not per segment
-    let mut worst: f64 = 0.0;
-    let mut bad = 0;
+    // the squared residuals |d3 x t|^2 and (d3.t - 1)^2 against 1e-18, collected as a flag (no loop-carried
+    // max); only a failed check looks for the worst segment (second pass over the new frames)
     let inv_ds = 1.0 / p.ds;
-    for j in 0..p.n_segments {
+    let residual2 = |j: usize, q: &[Quat]| {
         let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) * inv_ds);
-        q[j] = spin(&transport(&q[j], &t), dphi[j]);
         let dd = d3(&q[j]);
         let c = cross(&dd, &t);
         let e = dot(&dd, &t) - 1.0;
-        let r2 = dot(&c, &c).max(e * e);
-        if r2 > worst || r2.is_nan() {
-            worst = r2;
+        (dot(&c, &c), e * e)
+    };
+    let mut fail = false;
+    for j in 0..p.n_segments {
+        let t: V3 = std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) * inv_ds);
+        q[j] = spin(&transport(&q[j], &t), dphi[j]);
+        let (c2, e2) = residual2(j, q);
+        fail |= !(c2 <= 1e-18) | !(e2 <= 1e-18);
+    }
+    if !fail {
+        return Ok(());
+    }
+    let mut worst: f64 = 0.0;
+    let mut bad = 0;
+    for j in 0..p.n_segments {
+        let (c2, e2) = residual2(j, q);
+        let r2 = c2.max(e2);
+        if r2 > worst || r2.is_nan() || c2.is_nan() || e2.is_nan() {
+            worst = if c2.is_nan() || e2.is_nan() { f64::NAN } else { r2 };
             bad = j;
+            if worst.is_nan() {
+                break;
+            }
         }
     }
     if !worst.is_finite() {
         return Err(StepError::NonFinite { step: s });
     }
-    if worst > 1e-18 {
-        return Err(StepError::Frame { step: s, segment: bad, residual: worst.sqrt() });
-    }
-    Ok(())
+    Err(StepError::Frame { step: s, segment: bad, residual: worst.sqrt() })
 }
 
 /// Substeps of the fallback (see `step`).

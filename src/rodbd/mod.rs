@@ -161,7 +161,7 @@ fn log_beta(q: &Quat) -> (V3, f64) {
 
 /// Energy of the joint between frames qa (before) and qb (after) of length h (pN nm) with the body
 /// derivatives Jl^-1 m (to the frame after) and -Jr^-1 m (to the frame before) of a rotation of each frame.
-#[inline]
+#[inline(always)]
 fn joint(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3) -> (f64, V3, V3) {
     let (th, b) = log_beta(&qmul(&qconj(qa), qb));
     let mut m = [0.0; 3];
