@@ -161,8 +161,8 @@ def _elastica_rows(quick: bool) -> list[dict]:
     dnarod: noise off from a thermal state, the elastic energy at the end not above the start's). dnarod
     refuses steps above its analytic explicit limit (the zigzag bending mode; exact for the straight rod), so
     its search starts there. The timed runs are longer runs at the steps found (stepped down by 2 % if one
-    fails). Both deterministic relaxations (PyElastica has no thermal noise); the thermal dnarod step (298 K,
-    Fixman metric and noise, at the default dt) is reported beside it."""
+    fails; the least CPU time of three). Both are deterministic relaxations (PyElastica has no thermal
+    noise); the thermal dnarod step (298 K, Fixman metric and noise, at the default dt) is reported beside."""
     try:
         import elastica as ea
     except ImportError:
@@ -209,10 +209,11 @@ def _elastica_rows(quick: bool) -> list[dict]:
         return noise or bool(np.isfinite(r.energy_pN_nm[0, -1]) and r.energy_pN_nm[0, -1] <= e0), cpu
 
     def timed(run, dt: float, steps: int, **kw) -> tuple[float, float]:
+        """(dt, least CPU time of three runs): the same for both programs, so that load spikes do not count."""
         for _ in range(5):
             ok, cpu = run(dt, steps, **kw)
             if ok:
-                return dt, cpu
+                return dt, min([cpu, *(run(dt, steps, **kw)[1] for _ in range(2))])
             dt *= 0.98
         raise RuntimeError(f"no stable long run near dt = {dt:g} ns")
 
