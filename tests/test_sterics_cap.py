@@ -65,6 +65,21 @@ def test_cap_term_force_and_jacobian_match_finite_differences(partner):
             assert np.abs(Jd - J[:, :, i, a]).max() < 1e-5 * (1 + np.abs(Jd).max())
 
 
+@pytest.mark.parametrize("partner", [False, True])
+def test_batched_hessian_is_the_one_at_a_time_difference(partner):
+    """The vectorised Hessian (all perturbed gradients at once) against the loop over terms() (same step)."""
+    s, r, st = _setup(partner)
+    g = st._geometry(s)
+    x = np.asarray(g["P"] @ r)
+    (body,) = st.obstacles
+    cand = body.candidates(x, g["sigma"], D)
+    S, H = body.hessian_blocks(x, cand, g["c"], D, st.stiffness)
+    S0, H0 = body.hessian_blocks_reference(x, cand, g["c"], D, st.stiffness)
+    assert np.array_equal(S, S0) and len(S) > 12
+    # the two differ by rounding only: eps * |g| / step ~ 1e-16 * 1e3 / 1e-6 relative to |H| ~ 1e3 (measured 5e-9)
+    assert np.abs(H - H0).max() < 1e-7 * np.abs(H0).max()
+
+
 def test_cap_internal_forces_cancel_and_the_partner_push_is_carried():
     for partner in (False, True):
         s, r, st = _setup(partner)

@@ -46,6 +46,8 @@ Array = NDArray[np.float64]
 
 _FD_STEP_NM = 1e-6
 _PAIR_MARGIN_NM = 0.05
+_BATCH = 96
+"""Perturbations per vectorised gradient evaluation of the Hessian (bounds the temporary arrays)."""
 
 
 def kabsch(X: Array, Y: Array) -> tuple[Array, Array, Array]:
@@ -200,7 +202,26 @@ class AttachedCloud:
         return {"U": U, "grad": gx, "rod": rod, "partners": part, "centres": c}
 
     def hessian_blocks(self, x: Array, cand: dict, c_len: Array, D: float, k: float) -> tuple[Array, Array]:
-        """The involved grid points and their point Hessian (n, 3, n, 3) by central differences of the gradient."""
+        """The involved grid points and their point Hessian (n, 3, n, 3): central differences of the analytic
+        gradient, all 6n perturbed gradients evaluated at once (:meth:`_gradient_batch`; the same differences
+        as :meth:`hessian_blocks_reference`, to rounding)."""
+        t0 = self.terms(x, cand, c_len, D, k)
+        S = np.unique(np.concatenate([t0["rod"][0], cand["sidx"].ravel()]))
+        H = np.zeros((len(S), 3, len(S), 3))
+        if not (len(t0["rod"][0]) or t0["partners"]):
+            return S, H
+        h = _FD_STEP_NM
+        a, d = np.divmod(np.arange(3 * len(S)), 3)                      # perturbed point (index in S), direction
+        for lo in range(0, len(a), _BATCH):
+            sl = slice(lo, lo + _BATCH)
+            gp = self._gradient_batch(x, cand, c_len, D, k, S, a[sl], d[sl], h)
+            gm = self._gradient_batch(x, cand, c_len, D, k, S, a[sl], d[sl], -h)
+            H[:, :, a[sl], d[sl]] = ((gp - gm) / (2 * h)).transpose(1, 2, 0)
+        H = 0.5 * (H + H.transpose(2, 3, 0, 1))                         # the Hessian of an energy is symmetric
+        return S, H
+
+    def hessian_blocks_reference(self, x: Array, cand: dict, c_len: Array, D: float, k: float) -> tuple[Array, Array]:
+        """:meth:`hessian_blocks` one perturbation at a time through :meth:`terms` (the reference of the tests)."""
         t0 = self.terms(x, cand, c_len, D, k)
         S = np.unique(np.concatenate([t0["rod"][0], cand["sidx"].ravel()]))
         H = np.zeros((len(S), 3, len(S), 3))
@@ -216,8 +237,70 @@ class AttachedCloud:
                 gm = self.terms(xp, cand, c_len, D, k)["grad"][S]
                 xp[kpt, d] = x[kpt, d]
                 H[:, :, a, d] = (gp - gm) / (2 * h)
-        H = 0.5 * (H + H.transpose(2, 3, 0, 1))                         # the Hessian of an energy is symmetric
+        H = 0.5 * (H + H.transpose(2, 3, 0, 1))
         return S, H
+
+    def _gradient_batch(self, x: Array, cand: dict, c_len: Array, D: float, k: float, S: Array, a: Array,
+                        d: Array, h: float) -> Array:
+        """The gradient of :meth:`terms` on the grid points S (B, |S|, 3) for the B rod states x + h e(S[a_b], d_b).
+
+        The same formulas as :meth:`terms`, vectorised over the perturbations: the site points, the placement
+        (batched Kabsch), the pair terms of every candidate pair (a pair outside the kernel's reach gives zero)
+        and the chain rule back to the site points."""
+        B, nS = len(a), len(S)
+        pos = np.full(len(x), -1)
+        pos[S] = np.arange(nS)
+        sidx, sw = cand["sidx"], cand["sw"]
+        p = len(sidx)
+        wS = np.zeros((p, nS))                                          # site weight of each point of S
+        np.add.at(wS, (np.repeat(np.arange(p), 2), pos[sidx.ravel()]), sw.ravel())
+        Y0 = np.einsum("pk,pkd->pd", sw, x[sidx])
+        dY = np.zeros((B, p, 3))
+        dY[np.arange(B), :, d] = h * wS[:, a].T
+        Y = Y0[None] + dY                                               # (B, p, 3)
+        Xc = self.site_ref_nm - self.site_ref_nm.mean(axis=0)
+        Yb = Y.mean(axis=1)
+        M = np.einsum("bpi,pj->bij", Y - Yb[:, None], Xc)
+        U_, _, Vt = np.linalg.svd(M)
+        sgn = np.sign(np.linalg.det(U_ @ Vt))
+        sgn[sgn == 0] = 1.0
+        U_[:, :, 2] *= sgn[:, None]
+        G = U_ @ Vt                                                     # (B, 3, 3)
+        A = np.transpose(G, (0, 2, 1)) @ M
+        ri, rj = cand["ri"], cand["rj"]
+        used = np.unique(np.concatenate([rj] + [i for _, i, _ in cand["partners"]]).astype(int))
+        loc = np.full(len(self), -1)
+        loc[used] = np.arange(len(used))
+        c = np.einsum("ji,bki->bjk", self._bc[used], G) + Yb[:, None]   # (B, n_used, 3)
+        gc = np.zeros((len(used), B, 3))
+        gx = np.zeros((nS, B, 3))
+        if len(ri):
+            xr = np.broadcast_to(x[ri], (B, len(ri), 3)).copy()
+            hit = pos[ri][None] == a[:, None]                           # the perturbed point is this pair's rod point
+            bb, qq = np.nonzero(hit)
+            xr[bb, qq, d[bb]] += h
+            dv = xr - c[:, loc[rj]]
+            r = np.linalg.norm(dv, axis=2)
+            pen = np.maximum(self.radii_nm[rj] + D / 2 - r, 0.0)
+            gpair = -((c_len[ri] * D * k) * pen**2 / r)[..., None] * dv   # (B, npair, 3)
+            np.add.at(gc, loc[rj], -gpair.transpose(1, 0, 2))
+            ins = pos[ri] >= 0
+            np.add.at(gx, pos[ri][ins], gpair[:, ins].transpose(1, 0, 2))
+        for n, i, j in cand["partners"]:
+            if not len(i):
+                continue
+            P = self.partners[n]
+            dv = c[:, loc[i]] - P.centres_nm[j][None]
+            r = np.linalg.norm(dv, axis=2)
+            pen = np.maximum(self.radii_nm[i] + P.radii_nm[j] - r, 0.0)
+            gp = -(D * D * k * pen**2 / r)[..., None] * dv
+            np.add.at(gc, loc[i], gp.transpose(1, 0, 2))
+        gc = gc.transpose(1, 0, 2)                                      # (B, n_used, 3)
+        tau = np.cross(self._bc[used][None], np.einsum("bjk,bki->bji", gc, G)).sum(axis=1)
+        Bm = np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3) - A
+        v = np.linalg.solve(Bm, tau[..., None])[..., 0]
+        gY = gc.sum(axis=1)[:, None] / p + np.einsum("bpi,bji->bpj", np.cross(v[:, None], Xc[None]), G)
+        return gx.transpose(1, 0, 2) + np.einsum("ps,bpd->bsd", wS, gY)
 
     def to_dict(self) -> dict[str, Any]:
         return {"label": self.label, "spheres": len(self), "attached": True, "site_s_nm": [float(self.site_s_nm[0]),
