@@ -118,15 +118,33 @@ def scan_cmd(
     sterics: bool = typer.Option(False, "--sterics", help="Steric self-contact at every length (docs/sterics.md)."),
     protein_pdb: Path | None = typer.Option(None, "--protein-pdb", help=PROTEIN_HELP),
     cap_pdb: Path | None = typer.Option(None, "--cap-pdb", help=CAP_HELP),
+    cap_load: bool = typer.Option(False, "--cap-load", help="With --sterics --cap --cap-pdb: CAP's volume as a load "
+                                  "carried by the loop at every length (docs/sterics.md s. 4b)."),
+    step_budget_s: float | None = typer.Option(None, "--step-budget-s", help="With --cap-load: wall-time budget of "
+                                               "one length step (s); a step over it stops the scan, naming the length."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
 ) -> None:
     """Elastic energy versus loop length (Figure 4c) with fixed clamps; reports the optimal length."""
+    if cap_load and not (sterics and cap and cap_pdb is not None):
+        fail("--cap-load needs --sterics, --cap and --cap-pdb (1CGP)")
+    if step_budget_s is not None and not cap_load:
+        fail("--step-budget-s applies to the --cap-load scan only")
     with _lac_errors():
-        res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
-                          sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,
-                          progress=lambda m: console.print(m))
+        if cap_load:
+            from dnarod.lac.capscan import scan_length_cap_load
+
+            res = scan_length_cap_load(loop, cap_pdb, protein_pdb, start_bp=start, stop_bp=stop, anisotropy=anisotropy,
+                                       mean=mean, step_budget_s=step_budget_s, progress=lambda m: console.print(m))
+        else:
+            res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
+                              sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,
+                              progress=lambda m: console.print(m))
     console.print(f"optimal length {res['optimal_length_bp']} bp ({res['optimal_energy_kT']:.2f} kT)")
+    if res.get("first_minimum_bp") is not None:
+        console.print(f"first local minimum {res['first_minimum_bp']} bp ({res['first_minimum_kT']:.2f} kT)")
+    if res.get("stopped"):
+        console.print(f"scan stopped at {res['stopped']['at_bp']} bp: {res['stopped']['reason']}")
     if res.get("cap_possible_bp") is not None:
         ok = res["cap_possible_bp"]
         console.print(f"CAP's volume fits at {ok} bp" if ok else "CAP's volume fits at no length of the scan")

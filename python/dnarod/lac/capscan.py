@@ -1,0 +1,167 @@
+"""The lac length scan with CAP's volume as a load (issue 15 s. 3; docs/sterics.md s. 4b).
+
+:func:`scan_length_cap_load` is :func:`dnarod.lac.pipeline.scan_length` with sterics where CAP (1CGP's residue
+spheres, :func:`dnarod.lac.volume.cap_attached`) is carried by the loop and repels the rest of the loop and the
+repressor at every length, instead of being checked on loops solved without it. The loop at the first length is
+the pipeline's CAP loop with sterics re-solved with the CAP load (:func:`dnarod.lac.volume.with_cap_load`); each
+next length is the previous loop grown by one bp (:func:`dnarod.lac.pipeline.grow_length`: quarter-bp natural
+steps, the soft-contact fallback at a stalled contact event). CAP's site pairs are spaced by the rise, so the same
+attached body serves every length.
+
+A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``} (the failing length, the
+solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
+through something), as in ``scan_length``. ``step_budget_s`` bounds one length step's wall time: a step over it
+is abandoned with a ``stopped`` entry naming the length (the O + CAP 88 -> 89 bp step of the first study had not
+finished after 5 min: docs/sterics.md s. 4b).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from dnarod import _validate as V
+from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP
+from dnarod.lac.figures import first_local_minimum
+from dnarod.lac.pipeline import grow_length, solve_loop
+from dnarod.lac.report import loop_report
+from dnarod.lac.volume import cap_clearance, with_cap_load
+from dnarod.rod import ConvergenceError
+from dnarod.sterics import contact_report
+
+__all__ = ["scan_length_cap_load", "grow_length_within", "ROW_KEYS", "StepTimeout"]
+
+ROW_KEYS = ("energy_elastic_kT", "twist_turns", "excess_twist_turns", "writhe_turns", "link_turns", "open_link_turns",
+            "min_self_distance_nm", "self_overlap", "stable", "d_min_nm", "contacts", "contact_energy_kT",
+            "within_tolerance", "protein_clearance_nm", "penetration_nm")
+"""The :func:`dnarod.lac.report.loop_report` keys of every scan row (as ``scan_length`` with sterics)."""
+
+
+class StepTimeout(TimeoutError):
+    """A length step ran past its wall-time budget (``step_budget_s``). Not a ConvergenceError, so that no
+    fallback of the step (the soft contact, the step halving) takes it for a failed Newton solve."""
+
+
+def _contacts_summary(contacts: list[dict[str, Any]]) -> str:
+    if not contacts:
+        return "no contact"
+    return ", ".join(f"{c.get('obstacle') or 'self'} {c['force_pN']:.1f} pN" for c in contacts)
+
+
+def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, start_bp: int = PAPER_LOOP_BP,
+                         stop_bp: int = 90, anisotropy: float = 4.0, case: int = DEFAULT_CASE,
+                         convention: str = "extend", mean: str = "harmonic", stability: bool = False,
+                         step_budget_s: float | None = None,
+                         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Elastic energy versus loop length with CAP's volume as a load (module notes).
+
+    Parameters
+    ----------
+    loop : {"U", "O"}
+        The linking-number class (always with CAP).
+    cgp_pdb : path
+        1CGP (CAP's residues, chains A, B, and its DNA's base-pair origins).
+    protein_pdb : path, optional
+        The LacA model (not shipped): the repressor's and operators' volumes as obstacles, and CAP's partners.
+    start_bp, stop_bp : int
+        First and last loop length (bp steps, 40..200, start <= stop).
+    anisotropy, case, convention, mean
+        As for :func:`dnarod.lac.solve_loop`.
+    stability : bool
+        Evaluate each row's stability (``stable``; ~1-3 s per row with the CAP load), else None.
+    step_budget_s : float, optional
+        Wall-time budget of one length step (s, > 0); a step over it stops the scan (checked between the
+        continuation's substeps: the step in flight finishes first). None: no budget.
+    progress : callable, optional
+        Receives one line per length.
+
+    Returns
+    -------
+    dict
+        ``rows`` (``length_bp``, the :data:`ROW_KEYS`, ``cap_clearance_nm`` (the load's smallest CAP gap, nm),
+        ``attached_clearance_nm``, ``cap_volume`` (the check of :func:`dnarod.lac.volume.cap_clearance` on the
+        row's loop), ``soft_contact_step``, ``step_s``), ``optimal_length_bp`` / ``optimal_energy_kT`` (the
+        lowest row), ``first_minimum_bp`` / ``first_minimum_kT`` (the first local minimum), ``cap_possible_bp``
+        (rows where the check finds CAP sterically possible), ``stopped`` (None or ``at_bp``, ``reason``),
+        ``cap_load`` (True), ``sterics`` (True), ``protein_volume``, ``elapsed_s`` and the scan's settings.
+    """
+    a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
+    b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
+    budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
+    t0 = time.perf_counter()
+    sol, rep0 = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=True, case=case, convention=convention,
+                           mean=mean, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
+    sol, _ = with_cap_load(sol, rep0, cgp_pdb, protein_pdb)
+    rows: list[dict[str, Any]] = []
+    stopped: dict[str, Any] | None = None
+    prev_lk = None
+    step_s = time.perf_counter() - t0
+    for n in range(a, b + 1):
+        if n > a:
+            t = time.perf_counter()
+            try:
+                sol = grow_length_within(sol, n, budget)
+            except (ConvergenceError, StepTimeout) as exc:
+                last = rows[-1]
+                why = "over the step budget" if isinstance(exc, StepTimeout) else "the length step failed"
+                stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
+                           f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
+                if progress:
+                    progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
+                break
+            step_s = time.perf_counter() - t
+        rep = loop_report(sol, stability=stability)
+        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
+            stopped = {"at_bp": n, "reason": f"the linking number jumps between {n - 1} and {n} bp "
+                                             f"(Lk {prev_lk:.3f} -> {rep['link_turns']:.3f})"}
+            if progress:
+                progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
+            break
+        prev_lk = rep["link_turns"]
+        c = contact_report(sol)
+        row = {"length_bp": n, **{k: rep.get(k) for k in ROW_KEYS}, "cap_clearance_nm": c["cap_clearance_nm"],
+               "attached_clearance_nm": c["attached_clearance_nm"],
+               "cap_volume": cap_clearance(sol, cgp_pdb, protein_pdb),
+               "soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False)), "step_s": step_s}
+        rows.append(row)
+        if progress:
+            progress(f"{loop} + CAP (load) {n} bp: {rep['energy_elastic_kT']:.2f} kT, CAP gap "
+                     f"{c['cap_clearance_nm']:.3f} nm, {_contacts_summary(rep['contacts'])} ({step_s:.1f} s)")
+    best = min(rows, key=lambda r: r["energy_elastic_kT"])
+    first = first_local_minimum(rows)
+    ok = [r for r in rows if not r["self_overlap"]]
+    best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
+    return {"loop": loop, "cap": True, "cap_load": True, "sterics": True, "protein_volume": protein_pdb is not None,
+            "anisotropy": float(anisotropy), "bending_split": mean, "rows": rows, "stopped": stopped,
+            "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
+            "first_minimum_bp": first["length_bp"], "first_minimum_kT": first["energy_elastic_kT"],
+            "cap_possible_bp": [r["length_bp"] for r in rows if r["cap_volume"]["cap_sterically_possible"]],
+            "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
+            "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
+            "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
+            "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention,
+            "mean_rigidity": mean}
+
+
+def grow_length_within(sol: Any, n: int, budget: float | None) -> Any:
+    """:func:`dnarod.lac.pipeline.grow_length` to ``n`` bp with sterics, abandoned (:class:`StepTimeout`) past
+    ``budget`` s (wall time; None: no budget). The timer is SIGALRM: on the main thread only (elsewhere the step
+    runs to its end), and it interrupts between Python statements, so a Newton step in the extension finishes."""
+    if budget is None:
+        return grow_length(sol, n, True)
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        return grow_length(sol, n, True)                 # no timer off the main thread: the step runs to its end
+
+    def _alarm(signum: int, frame: Any) -> None:
+        raise StepTimeout(f"loop length {n - 1} -> {n} bp ran past its budget of {budget:g} s")
+
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, budget)
+    try:
+        return grow_length(sol, n, True)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
