@@ -118,6 +118,57 @@ def test_without_contact_the_cap_load_changes_nothing():
     assert rep["contacts"] == [] and rep["cap_clearance_nm"] > 1.0
 
 
+def test_cap_load_beside_electrostatics():
+    """The CAP body and the Debye-Hueckel load together (a CombinedLoad, as with_cap_load builds it for a loop with
+    electrostatics): the summed Jacobian factors are the finite differences of the summed force; far apart, the
+    combined solve is the electrostatic-only solve and its load the sum of the two single loads (CAP's is zero)."""
+    from dnarod.electrostatics import DebyeHuckel, rod_electrostatic_force, with_electrostatics
+    from dnarod.electrostatics.examples import clamped_loop
+    from dnarod.rod.solver import solve
+    from dnarod.sterics import CombinedLoad, load_energies_kT, with_sterics
+
+    s, r, st = _setup(True)
+    st = st.with_stiffness(1.0)                                             # forces of the electrostatic size
+    el = rod_electrostatic_force(DebyeHuckel(25.0))
+    comb = CombinedLoad((el, st))
+    M = len(s)
+    Lf, Rf = comb.jacobian_factors(s, r)
+    J = (Lf.reshape(3 * M, -1) @ Rf.reshape(-1, 3 * M)).reshape(M, 3, M, 3)
+    rng = np.random.default_rng(7)
+    site_nodes, leg = np.nonzero((s > 12.5) & (s < 16))[0], np.nonzero((s > 3) & (s < 6))[0]
+    assert 0.1 < np.abs(el(s, r)).max() / np.abs(st(s, r)).max() < 10       # both loads matter here
+    for i in np.concatenate([rng.choice(site_nodes, 2, replace=False), rng.choice(leg, 2, replace=False)]):
+        for a in range(3):
+            rp, rm = r.copy(), r.copy()
+            rp[i, a] += 1e-6
+            rm[i, a] -= 1e-6
+            Jd = (comb(s, rp) - comb(s, rm)) / 2e-6
+            assert np.abs(Jd - J[:, :, i, a]).max() < 1e-5 * (1 + np.abs(Jd).max())
+    loop = clamped_loop()
+    pe = with_electrostatics(loop.problem, DebyeHuckel(100.0))
+    only_el = solve(pe, loop)
+    site = np.linspace(2.0, 8.0, 7)
+    X = np.stack([site, 0.3 * np.sin(site), np.zeros(7)], axis=1)
+    far = AttachedCloud([[40.0, 40.0, 0.0], [38.0, 40.0, 1.0]], [1.0, 1.5], X, site, (1.0, 9.0), label="CAP")
+    both = solve(with_sterics(pe, obstacles=[far], self_contact=False), only_el)
+    assert isinstance(both.problem.model.external_force, CombinedLoad)
+    # the same problem (the penalty is exactly zero): equal to the extra Newton step from a converged state
+    # (measured 1.6e-10 in the state, whose internal forces are ~30 pN)
+    assert np.array_equal(both.s_nm, only_el.s_nm)
+    assert np.abs(both.state - only_el.state).max() < 1e-10 * np.abs(only_el.state).max()
+    f_both = both.problem.model.external_force(both.s_nm, both.r_nm)
+    f_sum = only_el.problem.model.external_force(both.s_nm, both.r_nm) + sterics_of_force(both)
+    assert np.abs(f_both - f_sum).max() < 1e-12 * np.abs(f_both).max()
+    e = load_energies_kT(both)
+    assert e["contact"] == 0.0 and e["electrostatic"] == pytest.approx(load_energies_kT(only_el)["electrostatic"], rel=1e-12)
+
+
+def sterics_of_force(sol):
+    from dnarod.sterics import sterics_of
+
+    return sterics_of(sol.problem)(sol.s_nm, sol.r_nm)
+
+
 @needs_files
 def test_o_cap_76_with_cap_volume_clears_the_repressor_and_balances():
     from dnarod.lac import solve_loop

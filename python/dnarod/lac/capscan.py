@@ -8,11 +8,24 @@ next length is the previous loop grown by one bp (:func:`dnarod.lac.pipeline.gro
 steps, the soft-contact fallback at a stalled contact event). CAP's site pairs are spaced by the rise, so the same
 attached body serves every length.
 
+**Folds.** A length step first takes the natural quarter-bp steps. Where they stall short of the next length,
+the loop's stability decides (:func:`dnarod.lac.report.stability_verdict`): if the lowest eigenvalue of the
+second variation at the stall has fallen below :data:`FOLD_EIGENVALUE_RATIO` of its value at the last whole
+length, the branch is at a fold (saddle-node) in the length, where the lowest eigenvalue vanishes like
+sqrt(L* - L): this loop does not exist beyond L*, and no fallback can reach the next length on it. The scan stops
+there (:class:`BranchFold`; ``stopped`` names the length, the eigenvalues and the fold bracket: L* lies between
+the stall and the zero of lambda^2 extrapolated linearly from the last length, an upper bound where lambda^2 is
+concave, as measured). Measured: the O + CAP loop with the CAP load folds at 88.52 bp (lowest eigenvalue 2.49
+at 88 bp, 2.12, 1.75, 1.44, 0.93, 0.57 at L = 30.05, 30.08, 30.09, 30.095, 30.097 nm and 0.13 at the stall,
+30.0974 nm; CAP squeezed between the loop, 10 -> 19 pN, and the repressor, gap 0.049 -> 0.015 nm): the step
+88 -> 89 bp that the first study left running for 5 min (natural steps, then pseudo-arclength > 5 min, then the
+soft contact) now stops after the natural steps and two stability evaluations (112 s on the loaded machine). A stall that is not a fold goes on to :func:`dnarod.lac.pipeline.grow_length` (pseudo-
+arclength, the soft-contact fallback).
+
 A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``} (the failing length, the
 solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
 through something), as in ``scan_length``. ``step_budget_s`` bounds one length step's wall time: a step over it
-is abandoned with a ``stopped`` entry naming the length (the O + CAP 88 -> 89 bp step of the first study had not
-finished after 5 min: docs/sterics.md s. 4b).
+is abandoned with a ``stopped`` entry naming the length.
 """
 
 from __future__ import annotations
@@ -24,17 +37,36 @@ from dnarod import _validate as V
 from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP
 from dnarod.lac.figures import first_local_minimum
 from dnarod.lac.pipeline import grow_length, solve_loop
-from dnarod.lac.report import loop_report
+from dnarod.lac.report import loop_report, stability_verdict
 from dnarod.lac.volume import cap_clearance, with_cap_load
 from dnarod.rod import ConvergenceError
+from dnarod.rod.continuation import continuation
 from dnarod.sterics import contact_report
+from dnarod.units import DNA_RISE_NM
 
-__all__ = ["scan_length_cap_load", "grow_length_within", "ROW_KEYS", "StepTimeout"]
+__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "ROW_KEYS", "StepTimeout", "BranchFold",
+           "FOLD_EIGENVALUE_RATIO"]
+
+FOLD_EIGENVALUE_RATIO = 0.5
+"""A stalled length step is a fold when the lowest stability eigenvalue at the stall is below this fraction of its
+value at the last whole length (module notes; measured 0.05 at the O + CAP fold at 88.52 bp)."""
 
 ROW_KEYS = ("energy_elastic_kT", "twist_turns", "excess_twist_turns", "writhe_turns", "link_turns", "open_link_turns",
             "min_self_distance_nm", "self_overlap", "stable", "d_min_nm", "contacts", "contact_energy_kT",
             "within_tolerance", "protein_clearance_nm", "penetration_nm")
 """The :func:`dnarod.lac.report.loop_report` keys of every scan row (as ``scan_length`` with sterics)."""
+
+
+class BranchFold(ConvergenceError):
+    """The loop's branch folds in the length before the next whole length (module notes).
+
+    Attributes ``length_bp`` (the target), ``stall_bp`` (where the natural steps stalled), ``fold_bp`` (the
+    extrapolated zero of the lowest eigenvalue) and ``eigenvalues`` (at the last length and at the stall)."""
+
+    def __init__(self, message: str, length_bp: int, stall_bp: float, fold_bp: float, eigenvalues: tuple) -> None:
+        super().__init__(message)
+        RuntimeError.__init__(self, message)            # the diagnosis alone: no Newton history to show
+        self.length_bp, self.stall_bp, self.fold_bp, self.eigenvalues = length_bp, stall_bp, fold_bp, eigenvalues
 
 
 class StepTimeout(TimeoutError):
@@ -100,12 +132,15 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
         if n > a:
             t = time.perf_counter()
             try:
-                sol = grow_length_within(sol, n, budget)
+                sol = grow_length_within(sol, n, budget, step=length_step)
             except (ConvergenceError, StepTimeout) as exc:
                 last = rows[-1]
-                why = "over the step budget" if isinstance(exc, StepTimeout) else "the length step failed"
+                why = ("the branch folds" if isinstance(exc, BranchFold) else "over the step budget"
+                       if isinstance(exc, StepTimeout) else "the length step failed")
                 stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
                            f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
+                if isinstance(exc, BranchFold):
+                    stopped.update({"fold_bp": [exc.stall_bp, exc.fold_bp], "lowest_eigenvalues": list(exc.eigenvalues)})
                 if progress:
                     progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
                 break
@@ -143,17 +178,44 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
             "mean_rigidity": mean}
 
 
-def grow_length_within(sol: Any, n: int, budget: float | None) -> Any:
+def length_step(sol: Any, n: int) -> Any:
+    """The loop (with sterics and the CAP load) grown to ``n`` bp; :class:`BranchFold` at a fold (module notes).
+
+    Natural quarter-bp steps in the rod length; where they stall, the stability at the stall against the last
+    length decides between a fold and :func:`dnarod.lac.pipeline.grow_length`'s fallbacks."""
+    L0, L1 = float(sol.problem.model.length_nm), n * DNA_RISE_NM
+    br = continuation(lambda p: sol.problem.with_model(length_nm=p), L0, L1, guess=sol, method="natural",
+                      stability=False, step=0.25 * DNA_RISE_NM)
+    if br.completed:
+        return br.last
+    p = float(br.points[-1].parameter) if br.points else L0
+    if p > L0 + 1e-9:
+        lam0 = stability_verdict(sol).get("lowest_eigenvalue")
+        lam1 = stability_verdict(br.points[-1].solution).get("lowest_eigenvalue")
+        if lam0 is not None and lam1 is not None and 0 < lam1 < FOLD_EIGENVALUE_RATIO * lam0:
+            fold = p + lam1**2 * (p - L0) / (lam0**2 - lam1**2)        # the zero of lambda^2, linear from L0
+            raise BranchFold(f"the natural steps stall at {p / DNA_RISE_NM:.3f} bp (L = {p:.4f} nm, {br.message}) "
+                             f"where the lowest stability eigenvalue has fallen from {lam0:.3g} at {n - 1} bp to "
+                             f"{lam1:.3g}: a fold in the length at {p / DNA_RISE_NM:.3f}-{fold / DNA_RISE_NM:.3f} bp, "
+                             f"beyond which this loop does not exist (it must snap to another shape)",
+                             n, p / DNA_RISE_NM, fold / DNA_RISE_NM, (lam0, lam1))
+    return grow_length(sol, n, True)
+
+
+def grow_length_within(sol: Any, n: int, budget: float | None, step: Any = None) -> Any:
     """:func:`dnarod.lac.pipeline.grow_length` to ``n`` bp with sterics, abandoned (:class:`StepTimeout`) past
     ``budget`` s (wall time; None: no budget). The timer is SIGALRM: on the main thread only (elsewhere the step
     runs to its end), and it interrupts between Python statements, so a Newton step in the extension finishes."""
+    def run() -> Any:
+        return grow_length(sol, n, True) if step is None else step(sol, n)
+
     if budget is None:
-        return grow_length(sol, n, True)
+        return run()
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        return grow_length(sol, n, True)                 # no timer off the main thread: the step runs to its end
+        return run()                                     # no timer off the main thread: the step runs to its end
 
     def _alarm(signum: int, frame: Any) -> None:
         raise StepTimeout(f"loop length {n - 1} -> {n} bp ran past its budget of {budget:g} s")
@@ -161,7 +223,7 @@ def grow_length_within(sol: Any, n: int, budget: float | None) -> Any:
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, budget)
     try:
-        return grow_length(sol, n, True)
+        return run()
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)

@@ -180,9 +180,9 @@ def solve_with_cap_volume(solution: Any, cgp_pdb: Any, structure_pdb: Any = None
     return solve_with_sterics(with_sterics(solution.problem, load), solution, ks, options)[-1]
 
 
-LOAD_REPORT_KEYS = ("energy_total_kT", "energy_elastic_kT", "twist_turns", "writhe_turns", "link_turns",
-                    "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm", "d_min_nm", "contacts",
-                    "protein_clearance_nm", "contact_energy_kT", "cap_clearance_nm")
+LOAD_REPORT_KEYS = ("energy_total_kT", "energy_elastic_kT", "energy_electrostatic_kT", "twist_turns", "writhe_turns",
+                    "link_turns", "min_self_distance_nm", "stable", "end_forces_pN", "end_torques_pN_nm", "d_min_nm",
+                    "contacts", "protein_clearance_nm", "contact_energy_kT", "cap_clearance_nm")
 """The loop-report keys :func:`with_cap_load` replaces (those of the loop re-solved with CAP's volume as a load)."""
 
 
@@ -190,17 +190,20 @@ def with_cap_load(solution: Any, report: dict[str, Any], cgp_pdb: Any, structure
                   ) -> tuple[Any, dict[str, Any]]:
     """A ``solve_loop(..., cap=True)`` result re-solved with CAP's volume as a load (:func:`solve_with_cap_volume`):
     the solution and a copy of ``report`` whose :data:`LOAD_REPORT_KEYS`, ``cap_volume`` (the check, on the new loop)
-    and ``details`` are those of the new loop; ``cap_load`` is True. Loops with electrostatics are refused (the
-    energy split of a combined load is not re-derived here)."""
-    from dnarod.lac.report import loop_report
-    from dnarod.sterics import contact_report
+    and ``details`` are those of the new loop; ``cap_load`` is True.
 
-    if report.get("ionic_strength_mM") is not None:
-        raise ValueError("the CAP load is available without electrostatics only: drop --ionic-strength-mM")
+    A loop with electrostatics keeps its electrostatic load beside the steric one (a
+    :class:`dnarod.sterics.CombinedLoad`: forces, Jacobians and low-rank factors summed); its
+    ``energy_electrostatic_kT`` is that load's energy on the new loop and ``energy_total_kT`` = elastic +
+    electrostatic, as in ``solve_loop`` with sterics (the steric penalty is reported apart, ``contact_energy_kT``)."""
+    from dnarod.lac.report import loop_report
+    from dnarod.sterics import contact_report, load_energies_kT
+
     if not report.get("cap"):
         raise ValueError("the CAP load needs a CAP loop (cap=True)")
     sol = solve_with_cap_volume(solution, cgp_pdb, structure_pdb)
-    rep = loop_report(sol)
+    e_el = load_energies_kT(sol)["electrostatic"] if report.get("ionic_strength_mM") is not None else 0.0
+    rep = loop_report(sol, electrostatic_kT=e_el)
     rep.update(contact_report(sol))
     out = {**report, **{k: rep[k] for k in LOAD_REPORT_KEYS}, "cap_load": True,
            "cap_volume": cap_clearance(sol, cgp_pdb, structure_pdb)}
