@@ -65,3 +65,34 @@ def test_scan_length_with_the_cap_load_cli(tmp_path):
     assert d["rows"][1]["cap_clearance_nm"] == pytest.approx(direct["cap_clearance_nm"], abs=2e-3)
     bad = CliRunner().invoke(app, ["lac", "scan-length", "--loop", "O", "--cap", "--cap-load"])
     assert bad.exit_code != 0 and "--cap-load needs" in bad.output
+
+
+def test_claims_text_with_the_cap_load():
+    """The claims-table cells from the CAP-load numbers: where CAP sits without pushing, the cost of its volume
+    against the checked scan, the first minimum, the stop (synthetic numbers of the documented shape)."""
+    from dnarod.lac.claims import cap_load_claim, report_cap_load
+
+    rep = {"cap_to_loop_nm": 0.1, "cap_to_repressor_nm": 0.0}
+    push = [{"source": "attached-partner", "obstacle": "CAP/repressor", "force_pN": 46.0}]
+    loop76 = {"energy_check_kT": 55.69, "cap_check": {"cap_to_loop_nm": -0.22, "cap_to_repressor_nm": -0.53},
+              "energy_load_kT": 58.69, "cap_load_check": rep, "contacts": push, "link_turns": 8.0}
+    E = {76: 58.68, 77: 55.95, 78: 54.28, 79: 53.59, 80: 53.77, 81: 54.75, 82: 56.40, 83: 58.48, 84: 58.44}
+    Ec = {76: 55.69, 77: 53.69, 78: 52.65, 79: 52.49, 80: 53.13, 81: 54.47, 82: 56.36, 83: 58.48, 84: 58.44}
+    rows = [{"length_bp": n, "energy_elastic_kT": e, "contacts": push if n <= 82 else []} for n, e in E.items()]
+    scan = {"rows": rows, "optimal_length_bp": 79, "optimal_energy_kT": 53.59, "first_minimum_bp": 79,
+            "first_minimum_kT": 53.59, "cap_possible_bp": list(E), "stopped": {"at_bp": 85, "reason": "the branch folds"}}
+    r4 = {"cap_load": {"protein_volume": True, "76": {"U + CAP": loop76, "O + CAP": loop76}},
+          "sterics_scans": {"O + CAP": {"rows": [{"length_bp": n, "energy_elastic_kT": e} for n, e in Ec.items()]}}}
+    quick = cap_load_claim(r4)
+    assert "+3.00 kT" in quick and "repressor 46 pN" in quick and "full run" in quick
+    assert any("| O + CAP | 55.69 | -0.22 / -0.53 | 58.69 | +3.00 |" in x for x in report_cap_load(r4))
+    r4["cap_load"]["scans"] = {"O + CAP": scan}
+    full = cap_load_claim(r4)
+    assert "without pushing only at 83-84 bp" in full and "at 0.04-2.99 kT" in full and "79 bp (53.59 kT)" in full
+    assert full.endswith("first minimum is at 79 bp |") and full.split(" | ")[-1].startswith("partly")
+    text = "\n".join(report_cap_load(r4))
+    assert "| 76 | 58.68 (55.69); repressor 46 pN |" in text and "stopped at 85 bp: the branch folds" in text
+    for r in rows:
+        r["contacts"] = push                                   # CAP pushes everywhere: the claim's lengths are missed
+    assert cap_load_claim(r4).split(" | ")[-1].startswith("disagrees")
+    assert report_cap_load({}) == [] and cap_load_claim({}) is None

@@ -22,7 +22,9 @@ from dnarod.lac import lac_ends, write_all_atom_pdb
 from dnarod.lac.view import write_complex_views
 from dnarod.lac.figures import convention_data, figure3_data, figure4_data, first_local_minimum, towards_data
 from dnarod.lac.frames import PROTEIN_CHAIN_CENTROIDS_A
-from dnarod.lac.claims import cap_fit_note, o_cap_claim, other_side_note, overlap_note, report_sterics, steric_word
+from dnarod.lac.capscan import cap_load_data
+from dnarod.lac.claims import (cap_fit_note, cap_load_claim, o_cap_claim, other_side_note, overlap_note, report_cap_load,
+                               report_sterics, steric_word)
 from dnarod.lac.sterics import contact_report
 from dnarod.outlook import jfactor_demo, report_rod_bd, thermal_lac_loop
 from dnarod.units import (ANGSTROM_NM, DNA_BP_PER_TURN, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM,
@@ -283,6 +285,9 @@ def figure_4(out: Path, *, quick: bool, seed: int, threads: int, task: TaskFn = 
     ref = Path(__file__).resolve().parents[3] / "shared" / "reference" / "structures"
     laca, cgp = (p if p.is_file() else None for p in (ref / "lacR_tetramer_model_LacA.pdb", ref / "1cgp.pdb"))
     r = figure4_data(quick=quick, phasing=not quick, sterics_scans=not quick, protein_pdb=laca, cap_pdb=cgp)
+    if cgp is not None:
+        # CAP's volume as a load (issue 15): the 76-bp CAP loops (~20 s), the 76-90 bp scans in the full run only
+        r["cap_load"] = cap_load_data(cgp, laca, scans=not quick)
     upd(1, 1)
     curves = {k: v["rows"] for k, v in r["scans"].items()}
     files = [plot.lac_length_scan(curves, out / "figure4c_length.png", title="Figure 4c: elastic energy vs loop length")]
@@ -383,6 +388,7 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
                      f"{c['outside_cap_kT']:.2f} | {c['inside_cap_kT']:.2f} | {c['min_self_distance_nm']:.2f} | "
                      f"{steric_word(c)} | - |")
     lines += report_sterics(r4)
+    lines += report_cap_load(r4)
     lines += ["", f"Loop-length scan ({r4['scan_range']} bp, clamps fixed; x in figure4c_length.png: the loop passes "
               "through itself):", ""]
     for k, s in r4["scans"].items():
@@ -498,6 +504,9 @@ def _report_4(r3: dict[str, Any], r4: dict[str, Any]) -> str:
               f"{sUc['optimal_length_bp']} bp{overlap_note(sUc)} | "
               f"{'agrees' if sU['optimal_length_bp'] <= 78 else 'disagrees'}"
               f"{'' if not sUc['self_overlap_bp'] else ' for plain U; U + CAP passes through itself from ' + str(min(sUc['self_overlap_bp'])) + ' bp, so its optimum is not a DNA loop'} |", ""]
+    claim = cap_load_claim(r4)
+    if claim:
+        lines.insert(len(lines) - 2, claim)               # beside the "O accommodates CAP" row
     return "\n".join(lines) + "\n"
 
 

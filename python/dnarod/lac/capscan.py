@@ -44,8 +44,8 @@ from dnarod.rod.continuation import continuation
 from dnarod.sterics import contact_report
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "ROW_KEYS", "StepTimeout", "BranchFold",
-           "FOLD_EIGENVALUE_RATIO"]
+__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "ROW_KEYS", "StepTimeout",
+           "BranchFold", "FOLD_EIGENVALUE_RATIO"]
 
 FOLD_EIGENVALUE_RATIO = 0.5
 """A stalled length step is a fold when the lowest stability eigenvalue at the stall is below this fraction of its
@@ -227,3 +227,38 @@ def grow_length_within(sol: Any, n: int, budget: float | None, step: Any = None)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+
+
+def _cap_contacts(contacts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: c[k] for k in ("source", "obstacle", "s1_nm", "s2_nm", "force_pN") if k in c} for c in contacts]
+
+
+def cap_load_data(cgp_pdb: Any, protein_pdb: Any = None, *, scans: bool = False, stop_bp: int = 90,
+                  step_budget_s: float | None = 600.0, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The numbers of the claims table with CAP's volume as a load (``dnarod reproduce``, Figure 4).
+
+    ``out["76"][k]`` for k in "U + CAP", "O + CAP": the 76-bp loop with sterics and CAP only checked
+    (``energy_check_kT``, ``cap_check``: :func:`dnarod.lac.volume.cap_clearance`) beside the same loop with the
+    CAP load (``energy_load_kT``, ``cap_load_check``, ``cap_clearance_nm``, ``contacts``, ``link_turns``,
+    ``within_tolerance``); ~10 s of CPU per loop. ``scans``: also ``out["scans"][k]``, the scans 76..``stop_bp``
+    with the load (:func:`scan_length_cap_load`, minutes of CPU each; ``step_budget_s`` per length step).
+    """
+    say = progress or (lambda _m: None)
+    out: dict[str, Any] = {"76": {}, "protein_volume": protein_pdb is not None}
+    for loop in ("U", "O"):
+        t = time.perf_counter()
+        sol, rep = solve_loop(loop, cap=True, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
+        _, lrep = with_cap_load(sol, rep, cgp_pdb, protein_pdb)
+        out["76"][f"{loop} + CAP"] = {
+            "energy_check_kT": rep["energy_elastic_kT"], "cap_check": rep["cap_volume"],
+            "contacts_check": _cap_contacts(rep["contacts"]), "energy_load_kT": lrep["energy_elastic_kT"],
+            "cap_load_check": lrep["cap_volume"], "cap_clearance_nm": lrep["cap_clearance_nm"],
+            "contacts": _cap_contacts(lrep["contacts"]), "link_turns": lrep["link_turns"],
+            "within_tolerance": lrep["details"]["within_tolerance"], "elapsed_s": time.perf_counter() - t}
+        say(f"{loop} + CAP, 76 bp: {rep['energy_elastic_kT']:.2f} kT with CAP checked, {lrep['energy_elastic_kT']:.2f} kT "
+            "with CAP's volume as a load")
+    if scans:
+        for loop in ("U", "O"):
+            out.setdefault("scans", {})[f"{loop} + CAP"] = scan_length_cap_load(
+                loop, cgp_pdb, protein_pdb, stop_bp=stop_bp, step_budget_s=step_budget_s, progress=progress)
+    return out

@@ -99,3 +99,101 @@ def o_cap_claim(sO: dict[str, Any], sOc: dict[str, Any], loc: dict[str, Any], ph
                 + " / ".join(f"{m['length_bp']} bp ({m['energy_elastic_kT']:.2f} kT)" for m in mins)
                 + f", {' and '.join(str(g) for g in gaps)} bp apart (helical repeat {DNA_BP_PER_TURN:g} bp)")
     return txt
+
+
+def _cap_pushes(contacts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The contacts that involve CAP's volume (CAP on the loop, CAP on the repressor)."""
+    return [c for c in contacts if c.get("source") in ("attached", "attached-partner")]
+
+
+def _push_word(contacts: list[dict[str, Any]]) -> str:
+    cp = _cap_pushes(contacts)
+    return "none" if not cp else " + ".join(
+        f"{'repressor' if c['source'] == 'attached-partner' else 'loop'} {c['force_pN']:.0f} pN" for c in cp)
+
+
+def _span(v: list[int]) -> str:
+    if not v:
+        return "no length"
+    runs, a = [], v[0]
+    for x, y in zip(v, v[1:] + [None]):
+        if y != x + 1:
+            runs.append(f"{a}" if a == x else f"{a}-{x}")
+            a = y
+    return ", ".join(runs)
+
+
+def report_cap_load(r4: dict[str, Any]) -> list[str]:
+    """CAP's volume as a load (docs/sterics.md s. 4b): the 76-bp CAP loops with CAP checked beside CAP carried by
+    the loop, and (full run) the scans with the load beside the scans with CAP checked."""
+    cl = r4.get("cap_load") or {}
+    if not cl:
+        return []
+    lines = ["", "CAP's volume as a load (1CGP's residue spheres carried by the loop at its CAP site, repelling the loop "
+             f"and {'the repressor' if cl['protein_volume'] else 'nothing else (LacA model not found)'}; sterics as "
+             "above; docs/sterics.md s. 4b):", "",
+             "| loop, 76 bp | E, CAP checked (kT) | CAP gap loop / repressor, checked (nm) | E, CAP as a load | cost of "
+             "CAP's volume | CAP gap loop / repressor with the load | CAP pushes on | Lk |", "|---|---|---|---|---|---|---|---|"]
+    f2 = lambda v: "-" if v is None else f"{v:+.2f}"  # noqa: E731
+    for k, x in cl["76"].items():
+        a, b = x["cap_check"], x["cap_load_check"]
+        lines.append(f"| {k} | {x['energy_check_kT']:.2f} | {f2(a['cap_to_loop_nm'])} / {f2(a['cap_to_repressor_nm'])} | "
+                     f"{x['energy_load_kT']:.2f} | {x['energy_load_kT'] - x['energy_check_kT']:+.2f} | "
+                     f"{f2(b['cap_to_loop_nm'])} / {f2(b['cap_to_repressor_nm'])} | {_push_word(x['contacts'])} | "
+                     f"{x['link_turns']:.4f} |")
+    sc = cl.get("scans") or {}
+    if not sc:
+        return lines + ["", "(The length scans with the CAP load: full run only.)"]
+    checked = {k: {r["length_bp"]: r for r in s["rows"]} for k, s in (r4.get("sterics_scans") or {}).items()}
+    lines += ["", "Length scans with the CAP load (E elastic, kT; in brackets E with CAP only checked; CAP's pushes):", "",
+              "| bp | " + " | ".join(sc) + " |", "|---|" + "---|" * len(sc)]
+    lengths = sorted({r["length_bp"] for s in sc.values() for r in s["rows"]})
+    for n in lengths:
+        cells = []
+        for k, s in sc.items():
+            r = next((x for x in s["rows"] if x["length_bp"] == n), None)
+            c = checked.get(k, {}).get(n)
+            cells.append("-" if r is None else f"{r['energy_elastic_kT']:.2f}" + ("" if c is None else
+                         f" ({c['energy_elastic_kT']:.2f})") + f"; {_push_word(r['contacts'])}")
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    for k, s in sc.items():
+        free = [r["length_bp"] for r in s["rows"] if not _cap_pushes(r["contacts"])]
+        lines.append(f"- {k} with the CAP load ({s['rows'][0]['length_bp']}..{s['rows'][-1]['length_bp']} bp): optimum "
+                     f"{s['optimal_length_bp']} bp ({s['optimal_energy_kT']:.2f} kT), first local minimum "
+                     f"{s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT); CAP sits without pushing at "
+                     f"{_span(free)} bp; the check on the loaded loops finds CAP possible at {_span(s['cap_possible_bp'])} bp"
+                     + (f"; stopped at {s['stopped']['at_bp']} bp: {s['stopped']['reason']}" if s.get("stopped") else ""))
+    return lines
+
+
+def cap_load_claim(r4: dict[str, Any]) -> str | None:
+    """The claims-table row "O accommodates CAP only at 82-84 bp" against the CAP-load numbers (None without them)."""
+    cl = r4.get("cap_load") or {}
+    if not cl:
+        return None
+    o = cl["76"]["O + CAP"]
+    txt = (f"76 bp: O + CAP takes CAP's volume at {o['energy_load_kT'] - o['energy_check_kT']:+.2f} kT "
+           f"({o['energy_check_kT']:.2f} -> {o['energy_load_kT']:.2f} kT; CAP pushes on {_push_word(o['contacts'])})")
+    s = (cl.get("scans") or {}).get("O + CAP")
+    if s is None:
+        return (f"| O accommodates CAP only at 82-84 bp, with CAP's volume as a load | {txt}; the scans with the load: "
+                "full run | at 76 bp not sterically prohibitive: the loop bends CAP away at a few kT |")
+    rows = s["rows"]
+    free = [r["length_bp"] for r in rows if not _cap_pushes(r["contacts"])]
+    chk = {r["length_bp"]: r for r in ((r4.get("sterics_scans") or {}).get("O + CAP") or {"rows": []})["rows"]}
+    cost = {r["length_bp"]: r["energy_elastic_kT"] - chk[r["length_bp"]]["energy_elastic_kT"] for r in rows
+            if r["length_bp"] in chk}
+    short = [v for n, v in cost.items() if n < (free[0] if free else 10**9)]
+    fits = s["cap_possible_bp"]
+    txt += (f"; scan {rows[0]['length_bp']}..{rows[-1]['length_bp']} bp with the load: CAP fits at "
+            + ("every length" if len(fits) == len(rows) else f"{_span(fits)} bp")
+            + f", sitting without pushing only at {_span(free)} bp" + (f" (below that the loop makes room for CAP at "
+            f"{min(short):.2f}-{max(short):.2f} kT over the checked loop)" if short else "")
+            + f"; first local minimum {s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT)"
+            + (f"; stopped at {s['stopped']['at_bp']} bp" if s.get("stopped") else ""))
+    hit = bool(set(free) & {82, 83, 84})
+    verdict = (("partly: CAP sits without pushing only at " + _span(free) + " bp, overlapping the paper's 82-84, but "
+                "the shorter loops are not sterically prohibitive: they make room for CAP at a few kT, and the energy's "
+                f"first minimum is at {s['first_minimum_bp']} bp") if hit else
+               ("disagrees: the lengths where CAP sits without pushing (" + _span(free) + " bp) miss 82-84"))
+    return f"| O accommodates CAP only at 82-84 bp, with CAP's volume as a load | {txt} | {verdict} |"
