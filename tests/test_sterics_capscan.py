@@ -96,3 +96,38 @@ def test_claims_text_with_the_cap_load():
         r["contacts"] = push                                   # CAP pushes everywhere: the claim's lengths are missed
     assert cap_load_claim(r4).split(" | ")[-1].startswith("disagrees")
     assert report_cap_load({}) == [] and cap_load_claim({}) is None
+
+
+def test_a_stalled_length_step_is_a_fold_only_when_the_lowest_eigenvalue_collapses(monkeypatch):
+    """The decision of length_step (the physics, the O + CAP fold at 88.52 bp, is in docs/sterics.md s. 4b): a stall
+    whose lowest eigenvalue fell below half the last length's is a fold, bracketed by the stall and the zero of
+    lambda^2 extrapolated linearly; any other stall goes on to grow_length from the stall."""
+    from types import SimpleNamespace
+
+    from dnarod.units import DNA_RISE_NM
+
+    L0 = 88 * DNA_RISE_NM
+
+    class Sol:
+        def __init__(self, L, lam):
+            self.lam = lam
+            self.problem = SimpleNamespace(model=SimpleNamespace(length_nm=L), with_model=lambda **kw: None)
+
+    start, stall = Sol(L0, 2.49), Sol(30.0974, 0.13)
+    branch = SimpleNamespace(completed=False, message="step size fell below min_step",
+                             points=[SimpleNamespace(parameter=L0, solution=start),
+                                     SimpleNamespace(parameter=30.0974, solution=stall)])
+    monkeypatch.setattr(capscan, "continuation", lambda *a, **kw: branch)
+    monkeypatch.setattr(capscan, "stability_verdict", lambda s: {"lowest_eigenvalue": s.lam})
+    calls = []
+    monkeypatch.setattr(capscan, "grow_length", lambda s, n, st: calls.append((s, n, st)) or "grown")
+    with pytest.raises(capscan.BranchFold, match="fold in the length at 88.522-88.523 bp") as e:
+        capscan.length_step(start, 89)
+    fold = 30.0974 + 0.13**2 * (30.0974 - L0) / (2.49**2 - 0.13**2)
+    assert e.value.fold_bp == pytest.approx(fold / DNA_RISE_NM, rel=1e-12)
+    assert e.value.stall_bp == pytest.approx(30.0974 / DNA_RISE_NM) and e.value.eigenvalues == (2.49, 0.13)
+    assert "mesh nodes" not in str(e.value) and not calls
+    stall.lam = 1.5                                            # fell, but not by half: not a fold
+    assert capscan.length_step(start, 89) == "grown" and calls[-1] == (stall, 89, True)
+    branch.completed, branch.last = True, "at 89 bp"
+    assert capscan.length_step(start, 89) == "at 89 bp" and len(calls) == 1

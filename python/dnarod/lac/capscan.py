@@ -182,7 +182,7 @@ def length_step(sol: Any, n: int) -> Any:
     """The loop (with sterics and the CAP load) grown to ``n`` bp; :class:`BranchFold` at a fold (module notes).
 
     Natural quarter-bp steps in the rod length; where they stall, the stability at the stall against the last
-    length decides between a fold and :func:`dnarod.lac.pipeline.grow_length`'s fallbacks."""
+    length decides between a fold and :func:`dnarod.lac.pipeline.grow_length`'s fallbacks (from the stall)."""
     L0, L1 = float(sol.problem.model.length_nm), n * DNA_RISE_NM
     br = continuation(lambda p: sol.problem.with_model(length_nm=p), L0, L1, guess=sol, method="natural",
                       stability=False, step=0.25 * DNA_RISE_NM)
@@ -199,6 +199,8 @@ def length_step(sol: Any, n: int) -> Any:
                              f"{lam1:.3g}: a fold in the length at {p / DNA_RISE_NM:.3f}-{fold / DNA_RISE_NM:.3f} bp, "
                              f"beyond which this loop does not exist (it must snap to another shape)",
                              n, p / DNA_RISE_NM, fold / DNA_RISE_NM, (lam0, lam1))
+        # not a fold: the fallbacks from where the natural steps got to (not again from the last length)
+        return grow_length(br.points[-1].solution, n, True)
     return grow_length(sol, n, True)
 
 
