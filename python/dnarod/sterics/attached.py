@@ -47,6 +47,8 @@ Array = NDArray[np.float64]
 _FD_STEP_NM = 1e-6
 _PAIR_MARGIN_NM = 0.05
 _BATCH = 96
+_ACTIVE_MARGIN_NM = 1e-3
+"""Pairs farther than this (nm) beyond the kernel's reach are left out of the Hessian's perturbed gradients."""
 """Perturbations per vectorised gradient evaluation of the Hessian (bounds the temporary arrays)."""
 
 
@@ -211,11 +213,12 @@ class AttachedCloud:
         if not (len(t0["rod"][0]) or t0["partners"]):
             return S, H
         h = _FD_STEP_NM
+        near = self._near(x, cand, t0["centres"], D)
         a, d = np.divmod(np.arange(3 * len(S)), 3)                      # perturbed point (index in S), direction
         for lo in range(0, len(a), _BATCH):
             sl = slice(lo, lo + _BATCH)
-            gp = self._gradient_batch(x, cand, c_len, D, k, S, a[sl], d[sl], h)
-            gm = self._gradient_batch(x, cand, c_len, D, k, S, a[sl], d[sl], -h)
+            gp = self._gradient_batch(x, near, c_len, D, k, S, a[sl], d[sl], h)
+            gm = self._gradient_batch(x, near, c_len, D, k, S, a[sl], d[sl], -h)
             H[:, :, a[sl], d[sl]] = ((gp - gm) / (2 * h)).transpose(1, 2, 0)
         H = 0.5 * (H + H.transpose(2, 3, 0, 1))                         # the Hessian of an energy is symmetric
         return S, H
@@ -239,6 +242,19 @@ class AttachedCloud:
                 H[:, :, a, d] = (gp - gm) / (2 * h)
         H = 0.5 * (H + H.transpose(2, 3, 0, 1))
         return S, H
+
+    def _near(self, x: Array, cand: dict, c: Array, D: float) -> dict:
+        """The candidate pairs a +-h perturbation can bring within the kernel's reach (the others contribute zero
+        to every perturbed gradient): a change h of one point moves a sphere by at most h times the site's lever
+        (|b_j - Xbar| / |Z|, a few), far below :data:`_ACTIVE_MARGIN_NM`."""
+        ri, rj = cand["ri"], cand["rj"]
+        keep = np.linalg.norm(x[ri] - c[rj], axis=1) < self.radii_nm[rj] + D / 2 + _ACTIVE_MARGIN_NM
+        parts = []
+        for n, i, j in cand["partners"]:
+            P = self.partners[n]
+            kp = np.linalg.norm(c[i] - P.centres_nm[j], axis=1) < self.radii_nm[i] + P.radii_nm[j] + _ACTIVE_MARGIN_NM
+            parts.append((n, i[kp], j[kp]))
+        return {**cand, "ri": ri[keep], "rj": rj[keep], "partners": parts}
 
     def _gradient_batch(self, x: Array, cand: dict, c_len: Array, D: float, k: float, S: Array, a: Array,
                         d: Array, h: float) -> Array:
@@ -268,7 +284,8 @@ class AttachedCloud:
         G = U_ @ Vt                                                     # (B, 3, 3)
         A = np.transpose(G, (0, 2, 1)) @ M
         ri, rj = cand["ri"], cand["rj"]
-        used = np.unique(np.concatenate([rj] + [i for _, i, _ in cand["partners"]]).astype(int))
+        parts = cand["partners"]
+        used = np.unique(np.concatenate([rj] + [i for _, i, _ in parts]).astype(int))
         loc = np.full(len(self), -1)
         loc[used] = np.arange(len(used))
         c = np.einsum("ji,bki->bjk", self._bc[used], G) + Yb[:, None]   # (B, n_used, 3)
@@ -286,7 +303,7 @@ class AttachedCloud:
             np.add.at(gc, loc[rj], -gpair.transpose(1, 0, 2))
             ins = pos[ri] >= 0
             np.add.at(gx, pos[ri][ins], gpair[:, ins].transpose(1, 0, 2))
-        for n, i, j in cand["partners"]:
+        for n, i, j in parts:
             if not len(i):
                 continue
             P = self.partners[n]
