@@ -160,7 +160,7 @@ def scan_cmd(
         from dnarod import plot  # matplotlib: only when a figure is asked for
 
         out.mkdir(parents=True, exist_ok=True)
-        lab = f"{res['loop']}" + (" + CAP" if cap else "")
+        lab = f"{res['loop']}" + (" + CAP" if cap else "") + (" (CAP's volume as a load)" if cap_load else "")
         p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}.png")
         console.print(f"wrote {p}")
 
