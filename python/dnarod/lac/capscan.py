@@ -19,8 +19,9 @@ concave, as measured). Measured: the O + CAP loop with the CAP load folds at 88.
 at 88 bp, 2.12, 1.75, 1.44, 0.93, 0.57 at L = 30.05, 30.08, 30.09, 30.095, 30.097 nm and 0.13 at the stall,
 30.0974 nm; CAP squeezed between the loop, 10 -> 19 pN, and the repressor, gap 0.049 -> 0.015 nm): the step
 88 -> 89 bp that the first study left running for 5 min (natural steps, then pseudo-arclength > 5 min, then the
-soft contact) now stops after the natural steps and two stability evaluations (112 s on the loaded machine). A stall that is not a fold goes on to :func:`dnarod.lac.pipeline.grow_length` (pseudo-
-arclength, the soft-contact fallback).
+soft contact) now stops after the natural steps and two stability evaluations (112 s on the loaded machine).
+A stall that is not a fold (a contact event: CAP leaving the repressor at 83 bp) goes on from the stall to
+:func:`dnarod.lac.pipeline.grow_length` (pseudo-arclength, the soft-contact fallback).
 
 A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``} (the failing length, the
 solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
@@ -140,7 +141,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                 stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
                            f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
                 if isinstance(exc, BranchFold):
-                    stopped.update({"fold_bp": [exc.stall_bp, exc.fold_bp], "lowest_eigenvalues": list(exc.eigenvalues)})
+                    stopped.update({"fold_bp": [exc.stall_bp, exc.fold_bp],
+                                    "lowest_eigenvalues": list(exc.eigenvalues)})
                 if progress:
                     progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
                 break
@@ -257,8 +259,8 @@ def cap_load_data(cgp_pdb: Any, protein_pdb: Any = None, *, scans: bool = False,
             "cap_load_check": lrep["cap_volume"], "cap_clearance_nm": lrep["cap_clearance_nm"],
             "contacts": _cap_contacts(lrep["contacts"]), "link_turns": lrep["link_turns"],
             "within_tolerance": lrep["details"]["within_tolerance"], "elapsed_s": time.perf_counter() - t}
-        say(f"{loop} + CAP, 76 bp: {rep['energy_elastic_kT']:.2f} kT with CAP checked, {lrep['energy_elastic_kT']:.2f} kT "
-            "with CAP's volume as a load")
+        say(f"{loop} + CAP, 76 bp: {rep['energy_elastic_kT']:.2f} kT with CAP checked, "
+            f"{lrep['energy_elastic_kT']:.2f} kT with CAP's volume as a load")
     if scans:
         for loop in ("U", "O"):
             out.setdefault("scans", {})[f"{loop} + CAP"] = scan_length_cap_load(
