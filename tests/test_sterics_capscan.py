@@ -131,3 +131,23 @@ def test_a_stalled_length_step_is_a_fold_only_when_the_lowest_eigenvalue_collaps
     assert capscan.length_step(start, 89) == "grown" and calls[-1] == (stall, 89, True)
     branch.completed, branch.last = True, "at 89 bp"
     assert capscan.length_step(start, 89) == "at 89 bp" and len(calls) == 1
+
+
+def test_energy_jumps_mark_the_step_that_leaves_the_branch():
+    """The U + CAP scan with the CAP load (docs/sterics.md s. 4b): 85 -> 86 bp snaps (E 97.81 -> 83.57 kT); the
+    O + CAP reshaping at 83-85 bp (second differences -2.1, -3.1 kT) is continuous."""
+    from dnarod.lac.claims import report_cap_load
+
+    U = [87.47, 84.57, 82.93, 81.90, 82.18, 83.89, 85.84, 88.53, 92.52, 97.81, 83.57, 89.61, 96.86, 105.11, 114.31]
+    O = [58.68, 55.95, 54.28, 53.59, 53.77, 54.75, 56.40, 58.48, 58.44, 55.35, 52.41, 50.10, 48.76]
+    rows = [{"length_bp": 76 + i, "energy_elastic_kT": e} for i, e in enumerate(U)]
+    # the jump shows twice in the second difference (down, then back up): only the step that left is a jump
+    assert capscan.energy_jumps(rows) == [10]
+    assert capscan.energy_jumps([{"energy_elastic_kT": e} for e in O]) == []
+    for r in rows:
+        r["contacts"] = []
+    rows[10]["branch_jump"] = True
+    scan = {"rows": rows, "optimal_length_bp": 79, "optimal_energy_kT": 81.90, "first_minimum_bp": 79,
+            "first_minimum_kT": 81.90, "cap_possible_bp": [], "branch_jump_bp": [86]}
+    text = "\n".join(report_cap_load({"cap_load": {"protein_volume": True, "76": {}, "scans": {"U + CAP": scan}}}))
+    assert "| 86 | 83.57; none; JUMP to another branch |" in text and "leaves the branch at 86 bp" in text

@@ -45,8 +45,15 @@ from dnarod.rod.continuation import continuation
 from dnarod.sterics import contact_report
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "ROW_KEYS", "StepTimeout",
-           "BranchFold", "FOLD_EIGENVALUE_RATIO"]
+__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "energy_jumps", "ROW_KEYS",
+           "StepTimeout", "BranchFold", "FOLD_EIGENVALUE_RATIO", "ENERGY_JUMP_KT"]
+
+ENERGY_JUMP_KT = 8.0
+"""A row whose energy step differs from the previous step by more than this (kT; a second difference of E(n)) is
+marked ``branch_jump``: the length step left the branch (a snap through a fold, e.g. by pseudo-arclength or the soft
+contact). Measured on the continued rows of the U + CAP and O + CAP scans with the CAP load: |second difference| <=
+3.1 kT (O + CAP reshaping at 83-85 bp); the U + CAP step 85 -> 86 bp: -19.5 kT (E 97.81 -> 83.57 kT, Wr -0.60 ->
+-0.81, a new contact on the operator DNA and CAP on the repressor)."""
 
 FOLD_EIGENVALUE_RATIO = 0.5
 """A stalled length step is a fold when the lowest stability eigenvalue at the stall is below this fraction of its
@@ -113,7 +120,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
     dict
         ``rows`` (``length_bp``, the :data:`ROW_KEYS`, ``cap_clearance_nm`` (the load's smallest CAP gap, nm),
         ``attached_clearance_nm``, ``cap_volume`` (the check of :func:`dnarod.lac.volume.cap_clearance` on the
-        row's loop), ``soft_contact_step``, ``step_s``), ``optimal_length_bp`` / ``optimal_energy_kT`` (the
+        row's loop), ``soft_contact_step``, ``step_s``, ``branch_jump`` where :func:`energy_jumps` finds one;
+        ``branch_jump_bp`` lists them), ``optimal_length_bp`` / ``optimal_energy_kT`` (the
         lowest row), ``first_minimum_bp`` / ``first_minimum_kT`` (the first local minimum), ``cap_possible_bp``
         (rows where the check finds CAP sterically possible), ``stopped`` (None or ``at_bp``, ``reason``),
         ``cap_load`` (True), ``sterics`` (True), ``protein_volume``, ``elapsed_s`` and the scan's settings.
@@ -161,6 +169,11 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                "cap_volume": cap_clearance(sol, cgp_pdb, protein_pdb),
                "soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False)), "step_s": step_s}
         rows.append(row)
+        if n - a in energy_jumps(rows):
+            row["branch_jump"] = True
+            if progress:
+                progress(f"{loop} + CAP (load) {n} bp: the energy step jumps (second difference beyond "
+                         f"{ENERGY_JUMP_KT:g} kT): this row is on another branch")
         if progress:
             progress(f"{loop} + CAP (load) {n} bp: {rep['energy_elastic_kT']:.2f} kT, CAP gap "
                      f"{c['cap_clearance_nm']:.3f} nm, {_contacts_summary(rep['contacts'])} ({step_s:.1f} s)")
@@ -174,10 +187,23 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
             "first_minimum_bp": first["length_bp"], "first_minimum_kT": first["energy_elastic_kT"],
             "cap_possible_bp": [r["length_bp"] for r in rows if r["cap_volume"]["cap_sterically_possible"]],
             "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
+            "branch_jump_bp": [r["length_bp"] for r in rows if r.get("branch_jump")],
             "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
             "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
             "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention,
             "mean_rigidity": mean}
+
+
+def energy_jumps(rows: list[dict[str, Any]], threshold_kT: float = ENERGY_JUMP_KT) -> list[int]:
+    """Indices i of scan rows whose energy step E_i - E_{i-1} differs from E_{i-1} - E_{i-2} by more than
+    ``threshold_kT`` (kT; :data:`ENERGY_JUMP_KT`): where a length step left the branch."""
+    E = [r["energy_elastic_kT"] for r in rows]
+    out: list[int] = []
+    for i in range(2, len(E)):
+        # the step after a jump differs from the jump itself: that is the branch's own slope again, not a jump
+        if abs(E[i] - 2 * E[i - 1] + E[i - 2]) > threshold_kT and (i - 1) not in out:
+            out.append(i)
+    return out
 
 
 def length_step(sol: Any, n: int) -> Any:

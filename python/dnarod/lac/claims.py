@@ -154,7 +154,8 @@ def report_cap_load(r4: dict[str, Any]) -> list[str]:
             r = next((x for x in s["rows"] if x["length_bp"] == n), None)
             c = checked.get(k, {}).get(n)
             cells.append("-" if r is None else f"{r['energy_elastic_kT']:.2f}" + ("" if c is None else
-                         f" ({c['energy_elastic_kT']:.2f})") + f"; {_push_word(r['contacts'])}")
+                         f" ({c['energy_elastic_kT']:.2f})") + f"; {_push_word(r['contacts'])}"
+                         + ("; JUMP to another branch" if r.get("branch_jump") else ""))
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     for k, s in sc.items():
         free = [r["length_bp"] for r in s["rows"] if not _cap_pushes(r["contacts"])]
@@ -162,6 +163,8 @@ def report_cap_load(r4: dict[str, Any]) -> list[str]:
                      f"{s['optimal_length_bp']} bp ({s['optimal_energy_kT']:.2f} kT), first local minimum "
                      f"{s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT); CAP sits without pushing at "
                      f"{_span(free)} bp; the check on the loaded loops finds CAP possible at {_span(s['cap_possible_bp'])} bp"
+                     + (f"; the length step leaves the branch at {_span(s['branch_jump_bp'])} bp (an energy jump: the "
+                        "loop snaps to another shape; the rows after it are on that branch)" if s.get("branch_jump_bp") else "")
                      + (f"; stopped at {s['stopped']['at_bp']} bp: {s['stopped']['reason']}" if s.get("stopped") else ""))
     return lines
 
