@@ -127,6 +127,10 @@ def test_a_stalled_length_step_is_a_fold_only_when_the_lowest_eigenvalue_collaps
     assert e.value.fold_bp == pytest.approx(fold / DNA_RISE_NM, rel=1e-12)
     assert e.value.stall_bp == pytest.approx(30.0974 / DNA_RISE_NM) and e.value.eigenvalues == (2.49, 0.13)
     assert "mesh nodes" not in str(e.value) and not calls
+    stall.lam = -5.7                          # negative at the stall (U + CAP at 85.83 bp): stability lost on the way
+    with pytest.raises(capscan.BranchFold, match="lost stability between 88 and 88.522 bp") as e:
+        capscan.length_step(start, 89)
+    assert (e.value.stall_bp, e.value.fold_bp) == (88.0, pytest.approx(30.0974 / DNA_RISE_NM)) and not calls
     stall.lam = 1.5                                            # fell, but not by half: not a fold
     assert capscan.length_step(start, 89) == "grown" and calls[-1] == (stall, 89, True)
     branch.completed, branch.last = True, "at 89 bp"

@@ -20,8 +20,12 @@ at 88 bp, 2.12, 1.75, 1.44, 0.93, 0.57 at L = 30.05, 30.08, 30.09, 30.095, 30.09
 30.0974 nm; CAP squeezed between the loop, 10 -> 19 pN, and the repressor, gap 0.049 -> 0.015 nm): the step
 88 -> 89 bp that the first study left running for 5 min (natural steps, then pseudo-arclength > 5 min, then the
 soft contact) now stops after the natural steps and two stability evaluations (112 s on the loaded machine).
-A stall that is not a fold (a contact event: CAP leaving the repressor at 83 bp) goes on from the stall to
-:func:`dnarod.lac.pipeline.grow_length` (pseudo-arclength, the soft-contact fallback).
+Where the eigenvalue at the stall is negative the loop has lost stability on the way (U + CAP 85 -> 86 bp: 2.85 at
+85 bp, 2.27 at 85.815 bp, -6.7 at 85.829 bp, stalling at 85.831 bp with CAP pressing on the loop with 54 + 39 pN):
+the scan stops there too, bracketing the loss between the last length and the stall (before this, the fallback's
+pseudo-arclength jumped to another branch, E 97.81 -> 83.57 kT). A stall that is not a fold (a contact event: CAP
+leaving the repressor at 83 bp) goes on from the stall to :func:`dnarod.lac.pipeline.grow_length`
+(pseudo-arclength, the soft-contact fallback).
 
 A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``} (the failing length, the
 solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
@@ -66,10 +70,11 @@ ROW_KEYS = ("energy_elastic_kT", "twist_turns", "excess_twist_turns", "writhe_tu
 
 
 class BranchFold(ConvergenceError):
-    """The loop's branch folds in the length before the next whole length (module notes).
+    """The loop's branch folds in the length, or loses stability, before the next whole length (module notes).
 
-    Attributes ``length_bp`` (the target), ``stall_bp`` (where the natural steps stalled), ``fold_bp`` (the
-    extrapolated zero of the lowest eigenvalue) and ``eigenvalues`` (at the last length and at the stall)."""
+    Attributes ``length_bp`` (the target), ``stall_bp`` / ``fold_bp`` (the bracket of the end, bp: the stall and
+    the extrapolated zero of the lowest eigenvalue at a fold; the last length and the stall where the eigenvalue
+    at the stall is negative) and ``eigenvalues`` (at the last length and at the stall)."""
 
     def __init__(self, message: str, length_bp: int, stall_bp: float, fold_bp: float, eigenvalues: tuple) -> None:
         super().__init__(message)
@@ -144,7 +149,7 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                 sol = grow_length_within(sol, n, budget, step=length_step)
             except (ConvergenceError, StepTimeout) as exc:
                 last = rows[-1]
-                why = ("the branch folds" if isinstance(exc, BranchFold) else "over the step budget"
+                why = ("the branch ends" if isinstance(exc, BranchFold) else "over the step budget"
                        if isinstance(exc, StepTimeout) else "the length step failed")
                 stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
                            f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
@@ -220,13 +225,19 @@ def length_step(sol: Any, n: int) -> Any:
     if p > L0 + 1e-9:
         lam0 = stability_verdict(sol).get("lowest_eigenvalue")
         lam1 = stability_verdict(br.points[-1].solution).get("lowest_eigenvalue")
-        if lam0 is not None and lam1 is not None and 0 < lam1 < FOLD_EIGENVALUE_RATIO * lam0:
-            fold = p + lam1**2 * (p - L0) / (lam0**2 - lam1**2)        # the zero of lambda^2, linear from L0
-            raise BranchFold(f"the natural steps stall at {p / DNA_RISE_NM:.3f} bp (L = {p:.4f} nm, {br.message}) "
-                             f"where the lowest stability eigenvalue has fallen from {lam0:.3g} at {n - 1} bp to "
-                             f"{lam1:.3g}: a fold in the length at {p / DNA_RISE_NM:.3f}-{fold / DNA_RISE_NM:.3f} bp, "
-                             f"beyond which this loop does not exist (it must snap to another shape)",
-                             n, p / DNA_RISE_NM, fold / DNA_RISE_NM, (lam0, lam1))
+        if lam0 is not None and lam1 is not None and lam1 < FOLD_EIGENVALUE_RATIO * lam0:
+            stall = p / DNA_RISE_NM
+            if lam1 > 0:
+                fold = p + lam1**2 * (p - L0) / (lam0**2 - lam1**2)    # the zero of lambda^2, linear from L0
+                lo, hi = stall, fold / DNA_RISE_NM
+                what = f"a fold in the length at {lo:.3f}-{hi:.3f} bp, beyond which this loop does not exist"
+            else:
+                lo, hi = n - 1.0, stall
+                what = (f"the loop has lost stability between {n - 1} and {stall:.3f} bp (an unstable equilibrium at "
+                        "the stall: past the instability it does not stay on this branch)")
+            raise BranchFold(f"the natural steps stall at {stall:.3f} bp (L = {p:.4f} nm, {br.message}) where the "
+                             f"lowest stability eigenvalue has fallen from {lam0:.3g} at {n - 1} bp to {lam1:.3g}: "
+                             f"{what} (it must snap to another shape)", n, lo, hi, (lam0, lam1))
         # not a fold: the fallbacks from where the natural steps got to (not again from the last length)
         return grow_length(br.points[-1].solution, n, True)
     return grow_length(sol, n, True)
