@@ -1,0 +1,305 @@
+"""The lac length scan with CAP's volume as a load (issue 15 s. 3; docs/sterics.md s. 4b).
+
+:func:`scan_length_cap_load` is :func:`dnarod.lac.pipeline.scan_length` with sterics where CAP (1CGP's residue
+spheres, :func:`dnarod.lac.volume.cap_attached`) is carried by the loop and repels the rest of the loop and the
+repressor at every length, instead of being checked on loops solved without it. The loop at the first length is
+the pipeline's CAP loop with sterics re-solved with the CAP load (:func:`dnarod.lac.volume.with_cap_load`); each
+next length is the previous loop grown by one bp (:func:`dnarod.lac.pipeline.grow_length`: quarter-bp natural
+steps, the soft-contact fallback at a stalled contact event). CAP's site pairs are spaced by the rise, so the same
+attached body serves every length.
+
+**Folds.** A length step first takes the natural quarter-bp steps. Where they stall short of the next length,
+the loop's stability decides (:func:`dnarod.lac.report.stability_verdict`): if the lowest eigenvalue of the
+second variation at the stall has fallen below :data:`FOLD_EIGENVALUE_RATIO` of its value at the last whole
+length, the branch is at a fold (saddle-node) in the length, where the lowest eigenvalue vanishes like
+sqrt(L* - L): this loop does not exist beyond L*, and no fallback can reach the next length on it. The scan stops
+there (:class:`BranchFold`; ``stopped`` names the length, the eigenvalues and the fold bracket: L* lies between
+the stall and the zero of lambda^2 extrapolated linearly from the last length, an upper bound where lambda^2 is
+concave, as measured). Measured: the O + CAP loop with the CAP load folds at 88.52 bp (lowest eigenvalue 2.49
+at 88 bp, 2.12, 1.75, 1.44, 0.93, 0.57 at L = 30.05, 30.08, 30.09, 30.095, 30.097 nm and 0.13 at the stall,
+30.0974 nm; CAP squeezed between the loop, 10 -> 19 pN, and the repressor, gap 0.049 -> 0.015 nm): the step
+88 -> 89 bp that the first study left running for 5 min (natural steps, then pseudo-arclength > 5 min, then the
+soft contact) now stops after the natural steps and two stability evaluations (112 s on the loaded machine).
+Where the eigenvalue at the stall is negative the loop has lost stability on the way (U + CAP 85 -> 86 bp: 2.85 at
+85 bp, 2.27 at 85.815 bp, -6.7 at 85.829 bp, stalling at 85.831 bp with CAP pressing on the loop with 54 + 39 pN):
+the scan stops there too, bracketing the loss between the last length and the stall (before this, the fallback's
+pseudo-arclength jumped to another branch, E 97.81 -> 83.57 kT). A stall that is not a fold (a contact event: CAP
+leaving the repressor at 83 bp) goes on from the stall to :func:`dnarod.lac.pipeline.grow_length`
+(pseudo-arclength, the soft-contact fallback).
+
+A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``} (the failing length, the
+solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
+through something), as in ``scan_length``. ``step_budget_s`` bounds one length step's wall time: a step over it
+is abandoned with a ``stopped`` entry naming the length.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from dnarod import _validate as V
+from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP
+from dnarod.lac.figures import first_local_minimum
+from dnarod.lac.pipeline import grow_length, solve_loop
+from dnarod.lac.report import loop_report, stability_verdict
+from dnarod.lac.volume import cap_clearance, with_cap_load
+from dnarod.rod import ConvergenceError
+from dnarod.rod.continuation import continuation
+from dnarod.sterics import contact_report
+from dnarod.units import DNA_RISE_NM
+
+__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "energy_jumps", "ROW_KEYS",
+           "StepTimeout", "BranchFold", "FOLD_EIGENVALUE_RATIO", "ENERGY_JUMP_KT"]
+
+ENERGY_JUMP_KT = 8.0
+"""A row whose energy step differs from the previous step by more than this (kT; a second difference of E(n)) is
+marked ``branch_jump``: the length step left the branch (a snap through a fold, e.g. by pseudo-arclength or the soft
+contact). Measured on the continued rows of the U + CAP and O + CAP scans with the CAP load: |second difference| <=
+3.1 kT (O + CAP reshaping at 83-85 bp); the U + CAP step 85 -> 86 bp: -19.5 kT (E 97.81 -> 83.57 kT, Wr -0.60 ->
+-0.81, a new contact on the operator DNA and CAP on the repressor)."""
+
+FOLD_EIGENVALUE_RATIO = 0.5
+"""A stalled length step is a fold when the lowest stability eigenvalue at the stall is below this fraction of its
+value at the last whole length (module notes; measured 0.05 at the O + CAP fold at 88.52 bp)."""
+
+ROW_KEYS = ("energy_elastic_kT", "twist_turns", "excess_twist_turns", "writhe_turns", "link_turns", "open_link_turns",
+            "min_self_distance_nm", "self_overlap", "stable", "d_min_nm", "contacts", "contact_energy_kT",
+            "within_tolerance", "protein_clearance_nm", "penetration_nm")
+"""The :func:`dnarod.lac.report.loop_report` keys of every scan row (as ``scan_length`` with sterics)."""
+
+
+class BranchFold(ConvergenceError):
+    """The loop's branch folds in the length, or loses stability, before the next whole length (module notes).
+
+    Attributes ``length_bp`` (the target), ``stall_bp`` / ``fold_bp`` (the bracket of the end, bp: the stall and
+    the extrapolated zero of the lowest eigenvalue at a fold; the last length and the stall where the eigenvalue
+    at the stall is negative) and ``eigenvalues`` (at the last length and at the stall)."""
+
+    def __init__(self, message: str, length_bp: int, stall_bp: float, fold_bp: float, eigenvalues: tuple) -> None:
+        super().__init__(message)
+        RuntimeError.__init__(self, message)            # the diagnosis alone: no Newton history to show
+        self.length_bp, self.stall_bp, self.fold_bp, self.eigenvalues = length_bp, stall_bp, fold_bp, eigenvalues
+
+
+class StepTimeout(TimeoutError):
+    """A length step ran past its wall-time budget (``step_budget_s``). Not a ConvergenceError, so that no
+    fallback of the step (the soft contact, the step halving) takes it for a failed Newton solve."""
+
+
+def _contacts_summary(contacts: list[dict[str, Any]]) -> str:
+    if not contacts:
+        return "no contact"
+    return ", ".join(f"{c.get('obstacle') or 'self'} {c['force_pN']:.1f} pN" for c in contacts)
+
+
+def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, start_bp: int = PAPER_LOOP_BP,
+                         stop_bp: int = 90, anisotropy: float = 4.0, case: int = DEFAULT_CASE,
+                         convention: str = "extend", mean: str = "harmonic", stability: bool = False,
+                         step_budget_s: float | None = None,
+                         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Elastic energy versus loop length with CAP's volume as a load (module notes).
+
+    Parameters
+    ----------
+    loop : {"U", "O"}
+        The linking-number class (always with CAP).
+    cgp_pdb : path
+        1CGP (CAP's residues, chains A, B, and its DNA's base-pair origins).
+    protein_pdb : path, optional
+        The LacA model (not shipped): the repressor's and operators' volumes as obstacles, and CAP's partners.
+    start_bp, stop_bp : int
+        First and last loop length (bp steps, 40..200, start <= stop).
+    anisotropy, case, convention, mean
+        As for :func:`dnarod.lac.solve_loop`.
+    stability : bool
+        Evaluate each row's stability (``stable``; ~1-3 s per row with the CAP load), else None.
+    step_budget_s : float, optional
+        Wall-time budget of one length step (s, > 0); a step over it stops the scan (checked between the
+        continuation's substeps: the step in flight finishes first). None: no budget.
+    progress : callable, optional
+        Receives one line per length.
+
+    Returns
+    -------
+    dict
+        ``rows`` (``length_bp``, the :data:`ROW_KEYS`, ``cap_clearance_nm`` (the load's smallest CAP gap, nm),
+        ``attached_clearance_nm``, ``cap_volume`` (the check of :func:`dnarod.lac.volume.cap_clearance` on the
+        row's loop), ``soft_contact_step``, ``step_s``, ``branch_jump`` where :func:`energy_jumps` finds one;
+        ``branch_jump_bp`` lists them), ``optimal_length_bp`` / ``optimal_energy_kT`` (the
+        lowest row), ``first_minimum_bp`` / ``first_minimum_kT`` (the first local minimum), ``cap_possible_bp``
+        (rows where the check finds CAP sterically possible), ``stopped`` (None or ``at_bp``, ``reason``),
+        ``cap_load`` (True), ``sterics`` (True), ``protein_volume``, ``elapsed_s`` and the scan's settings.
+    """
+    a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
+    b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
+    budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
+    t0 = time.perf_counter()
+    sol, rep0 = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=True, case=case, convention=convention,
+                           mean=mean, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
+    sol, _ = with_cap_load(sol, rep0, cgp_pdb, protein_pdb)
+    rows: list[dict[str, Any]] = []
+    stopped: dict[str, Any] | None = None
+    prev_lk = None
+    step_s = time.perf_counter() - t0
+    for n in range(a, b + 1):
+        if n > a:
+            t = time.perf_counter()
+            try:
+                sol = grow_length_within(sol, n, budget, step=length_step)
+            except (ConvergenceError, StepTimeout) as exc:
+                last = rows[-1]
+                why = ("the branch ends" if isinstance(exc, BranchFold) else "over the step budget"
+                       if isinstance(exc, StepTimeout) else "the length step failed")
+                stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
+                           f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
+                if isinstance(exc, BranchFold):
+                    stopped.update({"fold_bp": [exc.stall_bp, exc.fold_bp],
+                                    "lowest_eigenvalues": list(exc.eigenvalues)})
+                if progress:
+                    progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
+                break
+            step_s = time.perf_counter() - t
+        rep = loop_report(sol, stability=stability)
+        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
+            stopped = {"at_bp": n, "reason": f"the linking number jumps between {n - 1} and {n} bp "
+                                             f"(Lk {prev_lk:.3f} -> {rep['link_turns']:.3f})"}
+            if progress:
+                progress(f"{loop} + CAP (load): {stopped['reason']}; scan stopped")
+            break
+        prev_lk = rep["link_turns"]
+        c = contact_report(sol)
+        row = {"length_bp": n, **{k: rep.get(k) for k in ROW_KEYS}, "cap_clearance_nm": c["cap_clearance_nm"],
+               "attached_clearance_nm": c["attached_clearance_nm"],
+               "cap_volume": cap_clearance(sol, cgp_pdb, protein_pdb),
+               "soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False)), "step_s": step_s}
+        rows.append(row)
+        if n - a in energy_jumps(rows):
+            row["branch_jump"] = True
+            if progress:
+                progress(f"{loop} + CAP (load) {n} bp: the energy step jumps (second difference beyond "
+                         f"{ENERGY_JUMP_KT:g} kT): this row is on another branch")
+        if progress:
+            progress(f"{loop} + CAP (load) {n} bp: {rep['energy_elastic_kT']:.2f} kT, CAP gap "
+                     f"{c['cap_clearance_nm']:.3f} nm, {_contacts_summary(rep['contacts'])} ({step_s:.1f} s)")
+    best = min(rows, key=lambda r: r["energy_elastic_kT"])
+    first = first_local_minimum(rows)
+    ok = [r for r in rows if not r["self_overlap"]]
+    best_ok = min(ok, key=lambda r: r["energy_elastic_kT"]) if ok else None
+    return {"loop": loop, "cap": True, "cap_load": True, "sterics": True, "protein_volume": protein_pdb is not None,
+            "anisotropy": float(anisotropy), "bending_split": mean, "rows": rows, "stopped": stopped,
+            "optimal_length_bp": best["length_bp"], "optimal_energy_kT": best["energy_elastic_kT"],
+            "first_minimum_bp": first["length_bp"], "first_minimum_kT": first["energy_elastic_kT"],
+            "cap_possible_bp": [r["length_bp"] for r in rows if r["cap_volume"]["cap_sterically_possible"]],
+            "self_overlap_bp": [r["length_bp"] for r in rows if r["self_overlap"]],
+            "branch_jump_bp": [r["length_bp"] for r in rows if r.get("branch_jump")],
+            "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
+            "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
+            "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention,
+            "mean_rigidity": mean}
+
+
+def energy_jumps(rows: list[dict[str, Any]], threshold_kT: float = ENERGY_JUMP_KT) -> list[int]:
+    """Indices i of scan rows whose energy step E_i - E_{i-1} differs from E_{i-1} - E_{i-2} by more than
+    ``threshold_kT`` (kT; :data:`ENERGY_JUMP_KT`): where a length step left the branch."""
+    E = [r["energy_elastic_kT"] for r in rows]
+    out: list[int] = []
+    for i in range(2, len(E)):
+        # the step after a jump differs from the jump itself: that is the branch's own slope again, not a jump
+        if abs(E[i] - 2 * E[i - 1] + E[i - 2]) > threshold_kT and (i - 1) not in out:
+            out.append(i)
+    return out
+
+
+def length_step(sol: Any, n: int) -> Any:
+    """The loop (with sterics and the CAP load) grown to ``n`` bp; :class:`BranchFold` at a fold (module notes).
+
+    Natural quarter-bp steps in the rod length; where they stall, the stability at the stall against the last
+    length decides between a fold and :func:`dnarod.lac.pipeline.grow_length`'s fallbacks (from the stall)."""
+    L0, L1 = float(sol.problem.model.length_nm), n * DNA_RISE_NM
+    br = continuation(lambda p: sol.problem.with_model(length_nm=p), L0, L1, guess=sol, method="natural",
+                      stability=False, step=0.25 * DNA_RISE_NM)
+    if br.completed:
+        return br.last
+    p = float(br.points[-1].parameter) if br.points else L0
+    if p > L0 + 1e-9:
+        lam0 = stability_verdict(sol).get("lowest_eigenvalue")
+        lam1 = stability_verdict(br.points[-1].solution).get("lowest_eigenvalue")
+        if lam0 is not None and lam1 is not None and lam1 < FOLD_EIGENVALUE_RATIO * lam0:
+            stall = p / DNA_RISE_NM
+            if lam1 > 0:
+                fold = p + lam1**2 * (p - L0) / (lam0**2 - lam1**2)    # the zero of lambda^2, linear from L0
+                lo, hi = stall, fold / DNA_RISE_NM
+                what = f"a fold in the length at {lo:.3f}-{hi:.3f} bp, beyond which this loop does not exist"
+            else:
+                lo, hi = n - 1.0, stall
+                what = (f"the loop has lost stability between {n - 1} and {stall:.3f} bp (an unstable equilibrium at "
+                        "the stall: past the instability it does not stay on this branch)")
+            raise BranchFold(f"the natural steps stall at {stall:.3f} bp (L = {p:.4f} nm, {br.message}) where the "
+                             f"lowest stability eigenvalue has fallen from {lam0:.3g} at {n - 1} bp to {lam1:.3g}: "
+                             f"{what} (it must snap to another shape)", n, lo, hi, (lam0, lam1))
+        # not a fold: the fallbacks from where the natural steps got to (not again from the last length)
+        return grow_length(br.points[-1].solution, n, True)
+    return grow_length(sol, n, True)
+
+
+def grow_length_within(sol: Any, n: int, budget: float | None, step: Any = None) -> Any:
+    """:func:`dnarod.lac.pipeline.grow_length` to ``n`` bp with sterics, abandoned (:class:`StepTimeout`) past
+    ``budget`` s (wall time; None: no budget). The timer is SIGALRM: on the main thread only (elsewhere the step
+    runs to its end), and it interrupts between Python statements, so a Newton step in the extension finishes."""
+    def run() -> Any:
+        return grow_length(sol, n, True) if step is None else step(sol, n)
+
+    if budget is None:
+        return run()
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        return run()                                     # no timer off the main thread: the step runs to its end
+
+    def _alarm(signum: int, frame: Any) -> None:
+        raise StepTimeout(f"loop length {n - 1} -> {n} bp ran past its budget of {budget:g} s")
+
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, budget)
+    try:
+        return run()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _cap_contacts(contacts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: c[k] for k in ("source", "obstacle", "s1_nm", "s2_nm", "force_pN") if k in c} for c in contacts]
+
+
+def cap_load_data(cgp_pdb: Any, protein_pdb: Any = None, *, scans: bool = False, stop_bp: int = 90,
+                  step_budget_s: float | None = 600.0, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The numbers of the claims table with CAP's volume as a load (``dnarod reproduce``, Figure 4).
+
+    ``out["76"][k]`` for k in "U + CAP", "O + CAP": the 76-bp loop with sterics and CAP only checked
+    (``energy_check_kT``, ``cap_check``: :func:`dnarod.lac.volume.cap_clearance`) beside the same loop with the
+    CAP load (``energy_load_kT``, ``cap_load_check``, ``cap_clearance_nm``, ``contacts``, ``link_turns``,
+    ``within_tolerance``); ~10 s of CPU per loop. ``scans``: also ``out["scans"][k]``, the scans 76..``stop_bp``
+    with the load (:func:`scan_length_cap_load`, minutes of CPU each; ``step_budget_s`` per length step).
+    """
+    say = progress or (lambda _m: None)
+    out: dict[str, Any] = {"76": {}, "protein_volume": protein_pdb is not None}
+    for loop in ("U", "O"):
+        t = time.perf_counter()
+        sol, rep = solve_loop(loop, cap=True, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
+        _, lrep = with_cap_load(sol, rep, cgp_pdb, protein_pdb)
+        out["76"][f"{loop} + CAP"] = {
+            "energy_check_kT": rep["energy_elastic_kT"], "cap_check": rep["cap_volume"],
+            "contacts_check": _cap_contacts(rep["contacts"]), "energy_load_kT": lrep["energy_elastic_kT"],
+            "cap_load_check": lrep["cap_volume"], "cap_clearance_nm": lrep["cap_clearance_nm"],
+            "contacts": _cap_contacts(lrep["contacts"]), "link_turns": lrep["link_turns"],
+            "within_tolerance": lrep["details"]["within_tolerance"], "elapsed_s": time.perf_counter() - t}
+        say(f"{loop} + CAP, 76 bp: {rep['energy_elastic_kT']:.2f} kT with CAP checked, "
+            f"{lrep['energy_elastic_kT']:.2f} kT with CAP's volume as a load")
+    if scans:
+        for loop in ("U", "O"):
+            out.setdefault("scans", {})[f"{loop} + CAP"] = scan_length_cap_load(
+                loop, cgp_pdb, protein_pdb, stop_bp=stop_bp, step_budget_s=step_budget_s, progress=progress)
+    return out
