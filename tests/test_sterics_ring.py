@@ -34,10 +34,10 @@ def branch(model):
 
 
 def _total_energy_pN_nm(pt) -> float:
-    sol = pt.solution
-    load = sol.problem.model.external_force
-    e = sol.energy_kT * sol.kT
-    return e + (load.energy(sol.s_nm, sol.r_nm) if load is not None else 0.0)
+    """Elastic + contact penalty energy (pN nm): the energy of the discrete stationarity problem, whose
+    Lk-derivative is 2 pi m3 (:attr:`RodSolution.energy_kT` holds both parts)."""
+    en = pt.solution.energies_pN_nm
+    return en["bend"] + en["twist"] + en["external"]
 
 
 def _torque(pt) -> np.ndarray:
@@ -86,12 +86,18 @@ def test_energy_derivative_is_twist_torque(branch):
     and the energy along the whole branch equals the torque's work (trapezoid, step by step)."""
     p = np.array([pt.link_turns for pt in branch.points])
     i_fold = int(np.argmax(p))
-    # relative differences measured on 49 / 97 nodes: 4e-4 / 1.8e-4 before the fold, 1.1e-4 / 6e-6 after it
-    # (discretisation); 3.5e-3 / 3.9e-3 on the contact branch (not falling with the mesh: docs/sterics.md s. 7)
-    for j, rel in ((i_fold - 1, 1e-3), (i_fold + 3, 5e-4), (-1, 1e-2)):
+    # relative differences measured on 49 / 97 nodes: 4e-4 / 1.8e-4 before the fold, 1.1e-4 / 6e-6 after it,
+    # 7.3e-4 at Lk 1.08 on the contact branch (97 / 193 nodes at Lk 1.30: 5.4e-4 / 1.6e-4, the discretisation
+    # of the contact's kink). The energy is elastic + penalty once: the rows used to add the penalty a second
+    # time, which put dU/dLk into dE/dLk (3.5e-3 here, 3.9e-3 on 97 nodes, not falling with the mesh)
+    for j, rel in ((i_fold - 1, 1e-3), (i_fold + 3, 5e-4), (-1, 1.5e-3)):
         pt, d = branch.points[j], 1e-4
         ep, em = (_total_energy_pN_nm(ring_point_at(pt, pt.link_turns + x)) for x in (d, -d))
         assert (ep - em) / (2 * d) == pytest.approx(2 * np.pi * np.mean(_torque(pt)), rel=rel)
+    row = branch.points[-1].row()
+    assert row["total_energy_kT"] == pytest.approx(row["elastic_energy_kT"] + row["contact_energy_kT"], abs=1e-12)
+    assert row["total_energy_kT"] * branch.points[-1].solution.kT == pytest.approx(
+        _total_energy_pN_nm(branch.points[-1]), rel=1e-14)
     e = np.array([_total_energy_pN_nm(pt) for pt in branch.points])
     m3 = np.array([np.mean(_torque(pt)) for pt in branch.points])
     work = 2 * np.pi * 0.5 * (m3[1:] + m3[:-1]) * np.diff(p)

@@ -183,14 +183,20 @@ class RingBranchPoint:
     info: dict[str, Any] = field(default_factory=dict)
 
     def row(self) -> dict[str, Any]:
-        """JSON-ready: energies (kT), Tw, Wr, Lk - (Tw + Wr), twist torque, d_min and the contacts."""
+        """JSON-ready: energies (kT), Tw, Wr, Lk - (Tw + Wr), twist torque, d_min and the contacts.
+
+        ``energy_kT`` = ``total_energy_kT`` is the energy whose Lk-derivative is 2 pi m3: elastic (bend + twist)
+        plus the contact penalty (:attr:`RodSolution.energy_kT` already holds both; adding the penalty once more,
+        as this row did, added dU/dLk to dE/dLk: the 0.3-0.4 % "error" of dE/dLk = 2 pi m3 on the contact
+        branch that did not fall with the mesh, docs/sterics.md s. 7); ``elastic_energy_kT`` and ``contact_energy_kT`` are its two parts."""
         sol = self.solution
         rep = contact_report(sol)
         m3 = np.einsum("ij,ij->i", sol.moment_pN_nm, sol.frames[2])
         tw, wr = sol.excess_twist_turns(), sol.writhe_turns()
+        en = sol.energies_pN_nm
         return {"link_turns": self.link_turns, "energy_kT": sol.energy_kT,
-                "contact_energy_kT": rep["contact_energy_kT"],
-                "total_energy_kT": sol.energy_kT + rep["contact_energy_kT"],
+                "elastic_energy_kT": (en["bend"] + en["twist"]) / sol.kT,
+                "contact_energy_kT": rep["contact_energy_kT"], "total_energy_kT": sol.energy_kT,
                 "twist_turns": tw, "writhe_turns": wr, "link_error_turns": self.link_turns - tw - wr,
                 "twist_torque_pN_nm": float(np.mean(m3)), "twist_torque_spread_pN_nm": float(np.ptp(m3)),
                 "d_min_nm": rep["d_min_nm"], "penetration_nm": rep["penetration_nm"],
