@@ -18,6 +18,7 @@ from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.stability import stability
 from dnarod.sterics.ring import (michell_link_turns, ring_point_at, ring_stability, ring_stiffness_sequence,
                                  writhed_ring_branch)
+from dnarod.sterics.ring_line import contact_line_branch, contact_mesh, ring_point_on_mesh
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 L_NM, NODES = 100.0, 49
@@ -146,6 +147,68 @@ def test_hard_limit_sequence_converges(branch):
     assert all(abs(r["energy_change_kT"]) < 0.01 for r in rows[1:])
     assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows)    # the writhe of the kink on 49 nodes
     assert all(r["contacts"] and r["contacts"][0]["force_pN"] > 0 for r in rows)
+
+
+@pytest.fixture(scope="module")
+def line(branch):
+    """The contact branch from the fixture's last point (Lk 1.08) to Lk 2.6 in steps of 0.1 turns, each point
+    on its contact-adapted mesh (0.5 nm on the contact ranges, 2 nm elsewhere: 74-105 nodes)."""
+    pts, msg = contact_line_branch(branch.points[-1], 2.6, step_turns=0.1, fine_nm=0.5, coarse_nm=2.0)
+    assert pts[-1].link_turns == pytest.approx(2.6, abs=1e-12), msg
+    return pts
+
+
+def test_contact_mesh_is_fine_on_the_contact(line):
+    pt = line[-1]
+    c = pt.row()["contacts"][0]
+    mesh = contact_mesh(pt, fine_nm=0.5, coarse_nm=2.0) * L_NM
+    h, mid = np.diff(mesh), 0.5 * (mesh[1:] + mesh[:-1])
+    on = (mid > c["s1_range_nm"][0]) & (mid < c["s1_range_nm"][1])
+    assert h[on].max() < 0.51 and h.max() < 2.01 and h.min() > 0.49
+    with pytest.raises(ValueError, match="fine_nm"):
+        contact_mesh(pt, fine_nm=3.0, coarse_nm=2.0)
+
+
+def test_contact_line_interwound(line):
+    """The point contact at the figure eight's crossing (s2 - s1 = L/2) becomes, past the split into two
+    contacts, one contact line of the interwound ring: touching pairs (s, c - s) over > 8 nm, growing with Lk;
+    Lk = Tw + Wr along it (97-node uniform and 212-node adapted runs: docs/sterics.md s. 7)."""
+    first, last = line[0].row(), line[-1].row()
+    (c0,) = first["contacts"]
+    assert c0["line_length_nm"] < 1.5 and abs(abs(c0["s2_nm"] - c0["s1_nm"]) - L_NM / 2) < 1.0
+    (c,) = last["contacts"]
+    assert c["line_length_nm"] > 8.0
+    # interwound symmetry: the line pairs s with c - s (both ends of the line give the same sum, to a grid step
+    # and the mesh's pinning of the phase)
+    assert abs((c["s1_range_nm"][0] + c["s2_range_nm"][1]) - (c["s1_range_nm"][1] + c["s2_range_nm"][0])) < 1.0
+    assert c["force_sum_pN"] > 2.0 * c["force_pN"]        # a helical line: its resultant partly cancels
+    assert last["d_min_nm"] > DNA_STERIC_DIAMETER_NM - 0.1   # k = 1e3: penetration 0.08 nm
+    assert last["writhe_turns"] > 2.0 and last["twist_turns"] < 0.6        # the link went into writhe
+    cs = [pt.row()["contacts"][0] for pt in line[-4:]]
+    # the line grows with Lk (its length by whole contact-grid steps) and presses harder
+    assert np.all(np.diff([c["line_length_nm"] for c in cs]) >= 0) and cs[-1]["line_length_nm"] > cs[0]["line_length_nm"]
+    assert np.all(np.diff([c["force_sum_pN"] for c in cs]) > 0)
+    for row in (first, line[len(line) // 2].row(), last):
+        # measured: 3e-7, 6e-7, 2.5e-6 turns; twist torque uniform to 3e-5 relative
+        assert abs(row["link_error_turns"]) < 1e-5, row["link_turns"]
+        assert row["twist_torque_spread_pN_nm"] < 1e-4 * abs(row["twist_torque_pN_nm"])
+
+
+def test_contact_line_energy_is_torque_work(line):
+    """Energy (elastic + penalty) continuous in Lk along the contact branch, through the split and the merge
+    into a line: each step's change is the torque's work (trapezoid; measured 0.4 % in all, 2 % at most on the
+    first, most curved step), and dE/dLk = 2 pi m3 by central differences on the point's own mesh (measured
+    1.3e-4 at Lk 1.99, 6e-4 at 2.6)."""
+    p = np.array([pt.link_turns for pt in line])
+    e = np.array([_total_energy_pN_nm(pt) for pt in line])
+    m3 = np.array([np.mean(_torque(pt)) for pt in line])
+    err = np.diff(e) - 2 * np.pi * 0.5 * (m3[1:] + m3[:-1]) * np.diff(p)
+    assert np.abs(err).sum() < 1e-2 * np.abs(np.diff(e)).sum()
+    assert np.all(np.abs(err) < 0.05 * np.abs(np.diff(e)))
+    pt, d = line[-1], 1e-4
+    ep, em = (_total_energy_pN_nm(ring_point_on_mesh(pt, pt.solution.scaled_mesh, link_turns=pt.link_turns + x))
+              for x in (d, -d))
+    assert (ep - em) / (2 * d) == pytest.approx(2 * np.pi * np.mean(_torque(pt)), rel=1.5e-3)
 
 
 def test_cli_rod_ring_sterics(tmp_path):

@@ -333,6 +333,12 @@ class StericForce:
         t = self._evaluate(s_nm, r_nm)[1]
         return bool(len(t["I"]) or t["obstacle"] or t["attached"])
 
+    def grid_force_density(self, s_nm: Array, r_nm: Array) -> tuple[Array, Array, Array]:
+        """The contact grid sigma_k (nm), its points x_k (nm, (K, 3)) and the contact force per length on
+        them, F_k / c_k (pN/nm, (K, 3)): the line load of a contact line, point by point."""
+        g, t = self._evaluate(s_nm, r_nm)
+        return g["sigma"], np.asarray(g["P"] @ np.asarray(r_nm, dtype=float)), t["F"] / g["c"][:, None]
+
     # --- reports --------------------------------------------------------------------------------------
     def min_distance_nm(self, s_nm: Array, r_nm: Array) -> float:
         """Smallest distance (nm) between contact-grid points at least b apart along the rod (NaN if none)."""
@@ -379,11 +385,21 @@ class StericForce:
             out[o.label] = gaps
         return out
 
+    def _span(self, sig: Array, idx: Array) -> list[float]:
+        """[first, last] arclength (nm) of contact-grid points idx, across s = 0 on a ring (first may be < 0)."""
+        x = sig[idx]
+        if self.period_nm is not None:
+            x = x[0] + (x - x[0] + self.period_nm / 2) % self.period_nm - self.period_nm / 2
+        return [float(x.min()), float(x.max())]
+
     def contacts(self, s_nm: Array, r_nm: Array) -> list[dict[str, Any]]:
         """Contacts as clusters of touching pairs: ``s1_nm``, ``s2_nm`` (closest pair; ``obstacle`` label for
         an obstacle contact), ``s1_centroid_nm`` / ``s2_centroid_nm`` (force-weighted), ``distance_nm`` (axis to axis for
         the rod itself, axis to the obstacle's surface for an obstacle),
-        ``force_pN`` (|resultant| on the s1 side) and ``force_vector_pN`` (pN, lab frame)."""
+        ``force_pN`` (|resultant| on the s1 side) and ``force_vector_pN`` (pN, lab frame); a self-contact also
+        ``s1_range_nm`` / ``s2_range_nm`` ([first, last] touching point), ``line_length_nm`` (the s1 range's
+        extent: ~0 for a point contact, the length of a contact line) and ``force_sum_pN`` (sum of the
+        per-point resultants' magnitudes on the s1 side: the total normal force of a contact line)."""
         g, t = self._evaluate(s_nm, r_nm)
         sig = g["sigma"]
         x = np.asarray(g["P"] @ np.asarray(r_nm, dtype=float))
@@ -404,9 +420,17 @@ class StericForce:
                 b = np.argmin(d)
                 F = f[sel].sum(axis=0)
                 fn = np.linalg.norm(f[sel], axis=1)
+                r1, r2 = self._span(sig, I[sel]), self._span(sig, J[sel])
+                # a contact line (plectoneme): the touching points' extent on the s1 side and the sum of the
+                # magnitudes of the per-point resultants there (the resultant of a helical line cancels)
+                on, inv = np.unique(I[sel], return_inverse=True)
+                fp = np.zeros((len(on), 3))
+                np.add.at(fp, inv, f[sel])
                 out.append({"s1_nm": float(sig[I[sel][b]]), "s2_nm": float(sig[J[sel][b]]),
                             "s1_centroid_nm": float(fn @ sig[I[sel]] / fn.sum()),
                             "s2_centroid_nm": float(fn @ sig[J[sel]] / fn.sum()),
+                            "s1_range_nm": r1, "s2_range_nm": r2, "line_length_nm": r1[1] - r1[0],
+                            "force_sum_pN": float(np.linalg.norm(fp, axis=1).sum()),
                             "distance_nm": float(d[b]), "force_pN": float(np.linalg.norm(F)),
                             "force_vector_pN": F.tolist(), "source": "self"})
         for n, on_all, fo_all, d_all in t["obstacle"]:

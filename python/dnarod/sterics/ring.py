@@ -46,7 +46,8 @@ from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, StericForce, ster
 from dnarod.sterics.problems import contact_report, with_sterics
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
-           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
+           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "ring_disc_at", "branch_point",
+           "fixed_link_newton", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
 
 Array = NDArray[np.float64]
 
@@ -248,14 +249,17 @@ def _natural_step(disc_at: Callable[[float], RodDiscretisation], pts: list[tuple
     return None
 
 
-def _ring_disc(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
+def ring_disc_at(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
+    """``p -> RodDiscretisation`` of the ring of link p (turns) with the steric ``load`` (or none) on the scaled
+    ``mesh``: the family :func:`bordered_newton` solves in."""
     def disc_at(p: float) -> RodDiscretisation:
         prob = ring_problem(model, float(p))
         return RodDiscretisation(prob if load is None else with_sterics(prob, load), mesh)
     return disc_at
 
 
-def _solution(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float, info: dict) -> RingBranchPoint:
+def branch_point(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float, info: dict) -> RingBranchPoint:
+    """The :class:`RingBranchPoint` of the scaled state Y at link p (turns) on ``disc_at(p)``."""
     d = disc_at(p)
     return RingBranchPoint(p, RodSolution.from_scaled(d.problem, d, Y, dict(info)), info)
 
@@ -282,13 +286,13 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
     pos = mode[0:3].ravel()
     mode = -mode / pos[np.argmax(np.abs(pos))]
     mesh, Yc = circ.scaled_mesh, circ.scaled_state
-    disc_at = _ring_disc(model, load, mesh)
+    disc_at = ring_disc_at(model, load, mesh)
     pts: list[tuple[float, Array]] = []
     out: list[RingBranchPoint] = []
     for a in (amplitude, 2 * amplitude):
         Y, p, info = bordered_newton(disc_at, Yc + a * mode, pc, amplitude_row=mode, options=opts)
         pts.append((p, Y))
-        out.append(_solution(disc_at, Y, p, info))
+        out.append(branch_point(disc_at, Y, p, info))
     if callback:
         for pt in out:
             callback(pt)
@@ -334,7 +338,7 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
                     break
         n_seen = max(n_seen, n_new)
         pts.append((p, Y))
-        out.append(_solution(disc_at, Y, p, info))
+        out.append(branch_point(disc_at, Y, p, info))
         if callback:
             callback(out[-1])
         if info["iterations"] <= 4:
@@ -346,6 +350,20 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
             message = f"the branch turned back below Lk = {p:.4g} turns"
             break
     return RingBranch(out, pc, False, message)
+
+
+def fixed_link_newton(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float,
+                       opts: SolverOptions) -> tuple[Array, float, dict[str, Any]]:
+    """Newton at fixed Lk. On a uniform mesh the shift along the ring is a near-symmetry: both bordered. On a
+    graded mesh (:mod:`dnarod.sterics.ring_line`) the mesh pins it: the axial turn alone first (a true
+    discrete equilibrium, no multiplier on the shift), both as the fallback."""
+    h = np.diff(disc_at(p).s)
+    for phases in ((2,) if np.ptp(h) < 1e-9 * h.max() else (1, 2)):
+        try:
+            return bordered_newton(disc_at, Y, p, options=opts, phases=phases)
+        except ConvergenceError as exc:
+            err = exc
+    raise err
 
 
 def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float], options: SolverOptions | None,
@@ -369,9 +387,9 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
     for k in ks:
         target = k
         for _ in range(16):
-            disc_at = _ring_disc(model, load0.with_stiffness(target), sol.scaled_mesh)
+            disc_at = ring_disc_at(model, load0.with_stiffness(target), sol.scaled_mesh)
             try:
-                Yn, _, info = bordered_newton(disc_at, Y, point.link_turns, options=opts)
+                Yn, _, info = fixed_link_newton(disc_at, Y, point.link_turns, opts)
                 # a step that loses the contact has jumped to another branch at this Lk (the contact force
                 # of a stiffer penalty overshoots): refused, the step in log k is halved
                 if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
@@ -386,7 +404,7 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
             target = k
         else:
             raise ConvergenceError(f"the stiffness step to {k:g} pN/nm^4 failed at Lk = {point.link_turns:g} turns")
-        cur = _solution(disc_at, Y, point.link_turns, info)
+        cur = branch_point(disc_at, Y, point.link_turns, info)
         row = cur.row()
         row["shape_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
         row["energy_change_kT"] = row["energy_kT"] - prev.solution.energy_kT
@@ -448,10 +466,10 @@ def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOpti
         Y0[3:7] /= np.linalg.norm(Y0[3:7], axis=0)
     n = len(mesh)
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
-    disc_at = _ring_disc(model, ef if isinstance(ef, StericForce) else None, mesh)
+    disc_at = ring_disc_at(model, ef if isinstance(ef, StericForce) else None, mesh)
     with single_threaded_blas():
         Y, p, info = bordered_newton(disc_at, Y0, float(link_turns), options=opts)
-    return _solution(disc_at, Y, p, info)
+    return branch_point(disc_at, Y, p, info)
 
 
 SHIFT_MODE_RESIDUAL = 0.1
