@@ -211,6 +211,24 @@ def test_contact_line_energy_is_torque_work(line):
     assert (ep - em) / (2 * d) == pytest.approx(2 * np.pi * np.mean(_torque(pt)), rel=1.5e-3)
 
 
+def test_contact_line_hard_limit(line):
+    """The contact line at Lk 2.6 re-solved at 1e3..1e5 pN/nm^4 (0.1-nm grid, its adapted mesh): one line
+    throughout, penetration ~ k^-0.35, energy, total force and shape converge (on the 212-node 0.25-nm mesh to
+    1e6 and the two-ply check: docs/sterics.md s. 7)."""
+    rows = ring_stiffness_sequence(line[-1], (1e3, 1e4, 1e5))
+    seen = [(r["energy_kT"], r["penetration_nm"], r["shape_change_nm"], r["link_error_turns"],
+             [(c["line_length_nm"], c["force_sum_pN"]) for c in r["contacts"]]) for r in rows]
+    assert all(len(r["contacts"]) == 1 and r["contacts"][0]["line_length_nm"] > 8.0 for r in rows), seen
+    pen = [r["penetration_nm"] for r in rows]
+    assert pen[0] > 2.0 * pen[1] > 4.0 * pen[2] > 0, seen  # measured 0.082, 0.037, 0.017 nm
+    de = [abs(r["energy_change_kT"]) for r in rows[1:]]
+    assert de[1] < 0.6 * de[0] and de[0] < 0.2, seen  # 0.136, 0.060 kT
+    f = [r["contacts"][0]["force_sum_pN"] for r in rows]
+    assert abs(f[2] - f[1]) < 0.6 * abs(f[1] - f[0]) and abs(f[2] - f[0]) < 0.02 * f[0], seen  # 19.26, 19.15, 19.11 pN
+    assert rows[2]["shape_change_nm"] < rows[1]["shape_change_nm"] < 0.3, seen
+    assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows), seen  # 1.1e-4 at 1e5: the 0.5-nm mesh's limit
+
+
 def test_cli_rod_ring_sterics(tmp_path):
     import json
 
@@ -227,7 +245,9 @@ def test_cli_rod_ring_sterics(tmp_path):
     w = json.loads((tmp_path / "summary.json").read_text())["writhed"]
     assert w["completed"] and w["first_contact_link_turns"] == pytest.approx(1.0299, abs=2e-3)
     last = w["rows"][-1]
-    assert last["link_turns"] >= 1.031 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN"} <= set(last["contacts"][0])
+    assert last["link_turns"] >= 1.031 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN", "s1_range_nm",
+                                                                 "line_length_nm", "force_sum_pN"} <= set(last["contacts"][0])
+    assert last["mesh"] == "uniform" and last["nodes"] == 49 and w["line_from_link_turns"] is None
     seq = w["stiffness_sequence"]
     assert [r["stiffness_pN_per_nm4"] for r in seq] == [1e3, 1e4, 1e5, 1e6]
     pen = [r["penetration_nm"] for r in seq]

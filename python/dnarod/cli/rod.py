@@ -78,6 +78,9 @@ def ring_cmd(
                                  "Michell-Zajac point with self-contact on, to Lk = --scan-to on the contact "
                                  "branch (docs/sterics.md s. 7), and its hard-limit sequence at the last point."),
     nodes: int = typer.Option(97, "--nodes", help="Uniform mesh of the writhed branch (--sterics)."),
+    line_from: float = typer.Option(2.0, "--line-from", help="With --sterics and --scan-to beyond it: the branch "
+                                    "past this link (turns) on contact-adapted meshes, in steps of 0.05 turns "
+                                    "(the interwound ring's contact line; docs/sterics.md s. 7)."),
 ) -> None:
     """The closed, twisted isotropic ring: exact energy check, stability and the Michell-Zajac instability."""
     t0 = time.perf_counter()
@@ -105,7 +108,7 @@ def ring_cmd(
         if sterics:
             if scan_to is None:
                 raise ValueError("--sterics needs --scan-to (the link, turns, to reach on the contact branch)")
-            summary["writhed"] = _writhed_ring(model, scan_to, nodes, out)
+            summary["writhed"] = _writhed_ring(model, scan_to, nodes, out, line_from)
         elif scan_to is not None:
             if scan_to == twist_turns:
                 raise ValueError("--scan-to must differ from --twist-turns")
@@ -141,55 +144,92 @@ _WRITHED_KEYS = ("link_turns", "energy_kT", "total_energy_kT", "twist_turns", "w
                  "energy_change_kT", "stiffness_pN_per_nm4")
 
 
-def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path) -> dict[str, Any]:
-    """``rod ring --sterics``: the writhed branch with contact, its hard-limit sequence, files and figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path, line_from: float) -> dict[str, Any]:
+    """``rod ring --sterics``: the writhed branch with contact (uniform mesh, then past ``line_from`` on
+    contact-adapted meshes), its hard-limit sequence at the last point, files and figure."""
     from dnarod.sterics.ring import ring_stiffness_sequence, writhed_ring_branch
+    from dnarod.sterics.ring_line import contact_line_branch
 
-    br = writhed_ring_branch(model, link_stop, nodes=nodes, max_steps=400, max_step=0.6)
-    rows = [{k: r[k] for k in _WRITHED_KEYS if k in r} for r in br.rows()]
+    line = link_stop > line_from
+    br = writhed_ring_branch(model, line_from if line else link_stop, nodes=nodes, max_steps=400, max_step=0.6)
+    points, kinds, message, completed = list(br.points), ["uniform"] * len(br.points), br.message, br.completed
+    if line and completed:
+        more, message = contact_line_branch(br.points[-1], link_stop, step_turns=0.05)
+        points += more
+        kinds += ["adapted"] * len(more)
+        completed = more[-1].link_turns >= link_stop - 1e-9
+    rows = [{**{k: r[k] for k in _WRITHED_KEYS if k in r}, "mesh": kind, "nodes": pt.solution.nodes}
+            for pt, kind, r in zip(points, kinds, (pt.row() for pt in points))]
     first = br.first_contact()
-    i_c = br.points.index(first) if first else len(rows)
-    res: dict[str, Any] = {"michell_link_turns": br.michell_link_turns, "completed": br.completed,
-                           "message": br.message, "nodes": nodes,
+    i_c = br.points.index(first) if first else len(br.points)
+    res: dict[str, Any] = {"michell_link_turns": br.michell_link_turns, "completed": completed,
+                           "message": message, "nodes": nodes, "line_from_link_turns": line_from if line else None,
                            "fold_link_turns": max(r["link_turns"] for r in rows[:i_c]),
                            "first_contact_link_turns": min(r["link_turns"] for r in rows) if first else None,
                            "rows": rows}
     if rows[-1]["contacts"]:
         try:
             res["stiffness_sequence"] = [{k: r[k] for k in _WRITHED_KEYS if k in r}
-                                         for r in ring_stiffness_sequence(br.points[-1])]
+                                         for r in ring_stiffness_sequence(points[-1])]
         except ConvergenceError as exc:     # the branch stands; the hard limit of this contact is reported open
             res["stiffness_sequence_error"] = str(exc)
             note(f"the hard-limit sequence at the last point failed: {exc}")
-    res["files"] = _write_outputs(br.points[-1].solution, out, "ring_writhed",
+    res["files"] = _write_outputs(points[-1].solution, out, "ring_writhed",
                                   f"dnarod rod ring --sterics --scan-to {link_stop}")
+    res["files"]["branch_png"] = _branch_figure(model, br.michell_link_turns, points, rows, out)
+    return res
+
+
+def _branch_figure(model: Any, pc: float, points: list, rows: list[dict[str, Any]], out: Path) -> str:
+    """ring_writhed_branch.png: energy (and the circle's), Tw and Wr, the contact force and line length against
+    Lk; the shapes at four links (projected on their two widest principal axes, contacts marked)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     lk = np.array([r["link_turns"] for r in rows])
     kT = model.kT
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
-    lc = np.linspace(min(lk.min(), br.michell_link_turns) - 0.02, max(lk.max(), br.michell_link_turns) + 0.02, 50)
-    ax[0].plot(lc, [ring_energy_pN_nm(model, x) / kT for x in lc], "k--", lw=1, label="circle")
-    ax[0].plot(lk, [r["total_energy_kT"] for r in rows], "C0.-", label="writhed branch")
-    ax[0].axvline(br.michell_link_turns, color="grey", lw=0.8)
-    ax[0].set(xlabel="Lk (turns)", ylabel="energy (kT)", title="energy")
-    ax[0].legend()
-    ax[1].plot(lk, [r["writhe_turns"] for r in rows], "C1.-", label="Wr")
-    ax[1].plot(lk, [r["twist_turns"] for r in rows], "C2.-", label="Tw")
-    ax[1].set(xlabel="Lk (turns)", ylabel="turns", title="Lk = Tw + Wr")
-    ax[1].legend()
-    ax[2].plot(lk, [sum(c["force_pN"] for c in r["contacts"]) for r in rows], "C3.-")
-    ax[2].set(xlabel="Lk (turns)", ylabel="total contact force (pN)", title=f"self-contact ({nodes} nodes, k = 1e3)")
+    fig, ax = plt.subplots(2, 4, figsize=(16, 7.5))
+    lc = np.linspace(min(lk.min(), pc) - 0.02, max(lk.max(), pc) + 0.02, 80)
+    ax[0, 0].plot(lc, [ring_energy_pN_nm(model, x) / kT for x in lc], "k--", lw=1, label="circle")
+    ax[0, 0].plot(lk, [r["total_energy_kT"] for r in rows], "C0.-", ms=3, label="writhed branch")
+    ax[0, 0].axvline(pc, color="grey", lw=0.8)
+    ax[0, 0].set(xlabel="Lk (turns)", ylabel="energy, elastic + contact (kT)", title="energy")
+    ax[0, 0].legend()
+    ax[0, 1].plot(lk, [r["writhe_turns"] for r in rows], "C1.-", ms=3, label="Wr")
+    ax[0, 1].plot(lk, [r["twist_turns"] for r in rows], "C2.-", ms=3, label="Tw")
+    ax[0, 1].set(xlabel="Lk (turns)", ylabel="turns", title="Lk = Tw + Wr")
+    ax[0, 1].legend()
+    ax[0, 2].plot(lk, [sum(c["force_sum_pN"] for c in r["contacts"]) for r in rows], "C3.-", ms=3)
+    ax[0, 2].set(xlabel="Lk (turns)", ylabel="total contact force (pN)", title="self-contact (k = 1e3 pN/nm^4)")
+    ax[0, 3].plot(lk, [sum(c["line_length_nm"] for c in r["contacts"]) for r in rows], "C4.-", ms=3)
+    ax[0, 3].plot(lk, [len(r["contacts"]) for r in rows], "k:", lw=1, label="number of contacts")
+    ax[0, 3].set(xlabel="Lk (turns)", ylabel="contact line length (nm)", title="contact set")
+    ax[0, 3].legend()
+    touching = [i for i, r in enumerate(rows) if r["contacts"]]
+    picks = sorted({0, touching[0] if touching else 0, (len(rows) - 1 + (touching[0] if touching else 0)) // 2,
+                    len(rows) - 1})
+    for a, i in zip(ax[1], picks[-4:] if len(picks) >= 4 else picks + picks[-1:] * (4 - len(picks))):
+        sol = points[i].solution
+        r = sol.r_nm - sol.r_nm.mean(axis=0)
+        _, _, vt = np.linalg.svd(r, full_matrices=False)
+        xy = r @ vt[:2].T
+        a.plot(xy[:, 0], xy[:, 1], "C0-", lw=2.5, alpha=0.8)
+        for c in rows[i]["contacts"]:
+            for key in ("s1_range_nm", "s2_range_nm"):
+                lo, hi = c[key]
+                L = sol.s_nm[-1]
+                sel = np.abs((sol.s_nm - 0.5 * (lo + hi) + L / 2) % L - L / 2) <= 0.5 * (hi - lo) + 0.5
+                a.plot(xy[sel, 0], xy[sel, 1], "C3.", ms=3)
+        a.set_aspect("equal")
+        a.set(title=f"Lk = {rows[i]['link_turns']:.3f}, Wr = {rows[i]['writhe_turns']:.3f}", xlabel="nm")
     fig.tight_layout()
     png = out / "ring_writhed_branch.png"
     with atomic_path(png) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+        fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
-    res["files"]["branch_png"] = str(png)
-    return res
+    return str(png)
 
 
 # --- solve ------------------------------------------------------------------------------------------
