@@ -5,7 +5,9 @@ branch: the figure-eight branch leaves the circle at sqrt(3) A/C, folds, falls i
 at the crossing, and the contact branch rises again. Checks: Lk = Tw + Wr (Calugareanu-White-Fuller), the
 energy's derivative in Lk equals 2 pi times the twist torque (the virtual work of the imposed link), the twist
 torque is uniform along the ring (isotropic rod, forces only), the first contact joins the points s and s + L/2
-(the figure eight's symmetry), and the hard-limit sequence converges.
+(the figure eight's symmetry), and the hard-limit sequence converges. From the fixture's last point the contact
+branch goes on to Lk 2.6 on contact-adapted meshes (dnarod.sterics.ring_line): the point contact becomes the
+interwound ring's contact line, with the same checks and the hard limit of the line.
 """
 
 from __future__ import annotations
@@ -186,7 +188,8 @@ def test_contact_line_interwound(line):
     assert last["writhe_turns"] > 2.0 and last["twist_turns"] < 0.6        # the link went into writhe
     cs = [pt.row()["contacts"][0] for pt in line[-4:]]
     # the line grows with Lk (its length by whole contact-grid steps) and presses harder
-    assert np.all(np.diff([c["line_length_nm"] for c in cs]) >= 0) and cs[-1]["line_length_nm"] > cs[0]["line_length_nm"]
+    lengths = [c["line_length_nm"] for c in cs]
+    assert np.all(np.diff(lengths) >= 0) and lengths[-1] > lengths[0]
     assert np.all(np.diff([c["force_sum_pN"] for c in cs]) > 0)
     for row in (first, line[len(line) // 2].row(), last):
         # measured: 3e-7, 6e-7, 2.5e-6 turns; twist torque uniform to 3e-5 relative
@@ -245,8 +248,8 @@ def test_cli_rod_ring_sterics(tmp_path):
     w = json.loads((tmp_path / "summary.json").read_text())["writhed"]
     assert w["completed"] and w["first_contact_link_turns"] == pytest.approx(1.0299, abs=2e-3)
     last = w["rows"][-1]
-    assert last["link_turns"] >= 1.031 and last["contacts"] and {"s1_nm", "s2_nm", "force_pN", "s1_range_nm",
-                                                                 "line_length_nm", "force_sum_pN"} <= set(last["contacts"][0])
+    keys = {"s1_nm", "s2_nm", "force_pN", "s1_range_nm", "line_length_nm", "force_sum_pN"}
+    assert last["link_turns"] >= 1.031 and last["contacts"] and keys <= set(last["contacts"][0])
     assert last["mesh"] == "uniform" and last["nodes"] == 49 and w["line_from_link_turns"] is None
     seq = w["stiffness_sequence"]
     assert [r["stiffness_pN_per_nm4"] for r in seq] == [1e3, 1e4, 1e5, 1e6]

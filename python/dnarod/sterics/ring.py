@@ -189,7 +189,8 @@ class RingBranchPoint:
         ``energy_kT`` = ``total_energy_kT`` is the energy whose Lk-derivative is 2 pi m3: elastic (bend + twist)
         plus the contact penalty (:attr:`RodSolution.energy_kT` already holds both; adding the penalty once more,
         as this row did, added dU/dLk to dE/dLk: the 0.3-0.4 % "error" of dE/dLk = 2 pi m3 on the contact
-        branch that did not fall with the mesh, docs/sterics.md s. 7); ``elastic_energy_kT`` and ``contact_energy_kT`` are its two parts."""
+        branch that did not fall with the mesh, docs/sterics.md s. 7); ``elastic_energy_kT`` and
+        ``contact_energy_kT`` are its two parts."""
         sol = self.solution
         rep = contact_report(sol)
         m3 = np.einsum("ij,ij->i", sol.moment_pN_nm, sol.frames[2])

@@ -31,7 +31,8 @@ from dnarod.sterics.contact import StericForce
 from dnarod.sterics.problems import contact_report
 from dnarod.sterics.ring import RingBranchPoint, branch_point, fixed_link_newton, ring_disc_at
 
-__all__ = ["contact_mesh", "ring_point_on_mesh", "contact_line_branch", "two_ply_check", "LINE_FINE_NM", "LINE_COARSE_NM"]
+__all__ = ["contact_mesh", "ring_point_on_mesh", "contact_line_branch", "two_ply_check", "LINE_FINE_NM",
+           "LINE_COARSE_NM"]
 
 Array = NDArray[np.float64]
 
