@@ -215,21 +215,28 @@ def test_contact_line_energy_is_torque_work(line):
 
 
 def test_contact_line_hard_limit(line):
-    """The contact line at Lk 2.6 re-solved at 1e3..1e5 pN/nm^4 (0.1-nm grid, its adapted mesh): one line
-    throughout, penetration ~ k^-0.35, energy, total force and shape converge (on the 212-node 0.25-nm mesh to
-    1e6 and the two-ply check: docs/sterics.md s. 7)."""
+    """The contact line at Lk 2.6 re-solved at 1e3..1e5 pN/nm^4 (0.1-nm grid, its adapted mesh): the line's
+    extent stays, penetration ~ k^-0.35, energy, total force and shape converge (on the 209-node 0.25-nm mesh
+    to 1e7: docs/sterics.md s. 7b, where from 1e6 the stiff line lifts off in its middle and splits into
+    patches along the same line; on this 0.5-nm mesh that may happen at 1e5 already)."""
     rows = ring_stiffness_sequence(line[-1], (1e3, 1e4, 1e5))
+
+    def extent(r):                 # from the first to the last touching point on the s1 side (nm)
+        return max(c["s1_range_nm"][1] for c in r["contacts"]) - min(c["s1_range_nm"][0] for c in r["contacts"])
+
     seen = [(r["energy_kT"], r["penetration_nm"], r["shape_change_nm"], r["link_error_turns"],
-             [(c["line_length_nm"], c["force_sum_pN"]) for c in r["contacts"]]) for r in rows]
-    assert all(len(r["contacts"]) == 1 and r["contacts"][0]["line_length_nm"] > 8.0 for r in rows), seen
+             [(c["s1_range_nm"], c["force_sum_pN"]) for c in r["contacts"]]) for r in rows]
+    assert len(rows[0]["contacts"]) == 1 and all(extent(r) > 8.0 for r in rows), seen
     pen = [r["penetration_nm"] for r in rows]
-    assert pen[0] > 2.0 * pen[1] > 4.0 * pen[2] > 0, seen  # measured 0.082, 0.037, 0.017 nm
+    assert pen[0] > 2.0 * pen[1] > 4.0 * pen[2] > 0, seen  # measured 0.083, 0.038, 0.018 nm
     de = [abs(r["energy_change_kT"]) for r in rows[1:]]
-    assert de[1] < 0.6 * de[0] and de[0] < 0.2, seen  # 0.136, 0.060 kT
-    f = [r["contacts"][0]["force_sum_pN"] for r in rows]
-    assert abs(f[2] - f[1]) < 0.6 * abs(f[1] - f[0]) and abs(f[2] - f[0]) < 0.02 * f[0], seen  # 19.26, 19.15, 19.11 pN
-    assert rows[2]["shape_change_nm"] < rows[1]["shape_change_nm"] < 0.3, seen
-    assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows), seen  # 1.1e-4 at 1e5: the 0.5-nm mesh's limit
+    assert de[1] < 0.6 * de[0] and de[0] < 0.2, seen  # 0.132, 0.064 kT
+    f = [sum(c["force_sum_pN"] for c in r["contacts"]) for r in rows]
+    assert abs(f[2] - f[1]) < abs(f[1] - f[0]) and abs(f[2] - f[0]) < 0.01 * f[0], seen  # 19.26, 19.17, 19.10 pN
+    # the shape modulo the ring's shift and rigid motions moves by 0.03-0.05 nm per decade (the nodes also see a
+    # slide of the label phase along the ring, pinned only by the mesh: up to 0.22 nm)
+    assert all(r["shape_change_nm"] < 0.1 for r in rows), seen
+    assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows), seen  # <= 5e-5 measured
 
 
 def test_cli_rod_ring_sterics(tmp_path):

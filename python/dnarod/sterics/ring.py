@@ -47,13 +47,18 @@ from dnarod.sterics.problems import contact_report, with_sterics
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
            "ring_stiffness_sequence", "ring_point_at", "ring_stability", "ring_disc_at", "branch_point",
-           "fixed_link_newton", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
+           "fixed_link_newton", "ring_shape_change_nm", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM",
+           "RING_CONTACT_EXPONENT"]
 
 Array = NDArray[np.float64]
 
 RING_STIFFNESS = 1.0e3
 """Contact stiffness (pN/nm^4) of the branch continuation; the hard limit is approached at fixed Lk by
 :func:`ring_stiffness_sequence`."""
+RING_CONTACT_EXPONENT = 1.0 / 3.0
+"""The ring's contacts settle like k^-1/3 towards the hard limit (penetration ratios 2.05-2.3 per decade on the
+point contacts and the contact line; lines crossing at an angle: F ~ k delta^3, exponent 1/3; an ideal line
+contact: 2/5); the stiffness sequence's predictor."""
 RING_CONTACT_SPACING_NM = 0.25
 """Contact-grid spacing of the ring (nm; at most D / 4): the ring's contacts carry a few pN, and the bead
 ripple (h/2)^2 / D = 0.008 nm stays below the contact tolerance."""
@@ -384,22 +389,40 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
     n = sol.nodes
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
     Y, k_done, rows = sol.scaled_state, load0.stiffness, []
+    hist = [(k_done, Y)]                     # accepted (stiffness, state), distinct stiffnesses
     prev = RingBranchPoint(point.link_turns, sol, point.info)
     for k in ks:
         target = k
         for _ in range(16):
             disc_at = ring_disc_at(model, load0.with_stiffness(target), sol.scaled_mesh)
+            starts = [Y]
+            if len(hist) > 1:
+                # the contact settles like its penetration, ~ k^-1/3 on the ring (docs/sterics.md s. 7b): the last
+                # two solutions extrapolated along k^-1/3 first (fewer Newton steps), the last one as the fallback
+                (ka, Ya), (kb, Yb) = hist[-2], hist[-1]
+                f = (target ** -RING_CONTACT_EXPONENT - kb ** -RING_CONTACT_EXPONENT) / \
+                    (kb ** -RING_CONTACT_EXPONENT - ka ** -RING_CONTACT_EXPONENT)
+                Yp = Yb + f * (Yb - Ya)
+                Yp[3:7] /= np.linalg.norm(Yp[3:7], axis=0)
+                starts.insert(0, Yp)
             try:
-                Yn, _, info = fixed_link_newton(disc_at, Y, point.link_turns, opts)
-                # a step that loses the contact has jumped to another branch at this Lk (the contact force
-                # of a stiffer penalty overshoots): refused, the step in log k is halved
-                if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
-                    raise ConvergenceError("the contact was lost")
+                for i, Y0 in enumerate(starts):
+                    try:
+                        Yn, _, info = fixed_link_newton(disc_at, Y0, point.link_turns, opts)
+                        # a step that loses the contact has jumped to another branch at this Lk (the contact
+                        # force of a stiffer penalty overshoots): refused, the step in log k is halved
+                        if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
+                            raise ConvergenceError("the contact was lost")
+                        break
+                    except ConvergenceError:
+                        if i == len(starts) - 1:
+                            raise
                 Y = Yn
             except ConvergenceError:
                 target = float(np.sqrt(k_done * target))
                 continue
             k_done = target
+            hist = [h for h in hist if h[0] != target][-1:] + [(target, Y)]
             if target == k:
                 break
             target = k
@@ -407,11 +430,33 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
             raise ConvergenceError(f"the stiffness step to {k:g} pN/nm^4 failed at Lk = {point.link_turns:g} turns")
         cur = branch_point(disc_at, Y, point.link_turns, info)
         row = cur.row()
-        row["shape_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
+        row["shape_change_nm"] = ring_shape_change_nm(prev.solution, cur.solution)
+        row["nodal_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
         row["energy_change_kT"] = row["energy_kT"] - prev.solution.energy_kT
         rows.append(row)
         prev = cur
     return rows
+
+
+def ring_shape_change_nm(a: RodSolution, b: RodSolution, *, max_shift_nm: float = 2.0, step_nm: float = 0.05,
+                         samples: int = 1000) -> float:
+    """Largest distance (nm) between two ring shapes modulo the ring's symmetries: the shift of the material
+    label along the ring (within +-``max_shift_nm``, in steps of ``step_nm``) and rigid motions (Kabsch), on
+    ``samples`` points of the collocation interpolants. A writhed ring's shift is pinned only by the mesh (and
+    the contact grid), so two solutions of one shape may sit at label phases a fraction of a nm apart, which
+    the nodal displacement counts as a change of shape (up to 0.2 nm in a stiffness sequence)."""
+    L = float(a.s_nm[-1])
+    t = np.arange(samples) / samples
+    xb = b.centreline_curve()(t)
+    xb = xb - xb.mean(axis=0)
+    ca, best = a.centreline_curve(), np.inf
+    for s0 in np.arange(-max_shift_nm, max_shift_nm + step_nm / 2, step_nm):
+        xa = ca((t + s0 / L) % 1.0)
+        xa = xa - xa.mean(axis=0)
+        U, _, Vt = np.linalg.svd(xa.T @ xb)
+        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        best = min(best, float(np.linalg.norm(xa @ R - xb, axis=1).max()))
+    return best
 
 
 def writhed_ring_branch(model: Any, link_stop: float, **kw: Any) -> RingBranch:
@@ -443,7 +488,8 @@ def ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float]
     Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
     on the point's mesh); where Newton fails or the contact is lost (a jump to another branch), the step in
     log k is halved. Returns one row per stiffness: :meth:`RingBranchPoint.row` plus ``shape_change_nm``
-    (largest nodal displacement from the previous stiffness; the first from the point itself) and
+    (:func:`ring_shape_change_nm` from the previous stiffness; the first from the point itself),
+    ``nodal_change_nm`` (largest nodal displacement, which also counts a slide of the label phase) and
     ``energy_change_kT``. ``spacing_nm``: the contact grid of the sequence (default 0.1 nm; None: the point's).
     A point contact narrows as k^-0.2: on the branch's 0.25-nm grid the contact slides by a grid cell at
     1e6 pN/nm^4 (energy +-0.01 kT, shape 0.19 nm); on 0.1 nm the sequence converges (docs/sterics.md s. 7).

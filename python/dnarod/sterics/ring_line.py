@@ -103,7 +103,10 @@ def ring_point_on_mesh(point: RingBranchPoint, mesh: Array, *, link_turns: float
         raise ValueError("mesh must be increasing from 0 to 1 (scaled arclength) with at least 17 nodes")
     p = point.link_turns if link_turns is None else float(link_turns)
     disc_at = ring_disc_at(sol.problem.model.replace(external_force=None), load, mesh)
-    Y0 = _interpolate(point, mesh) if predictor is None else predictor
+    Y0 = _interpolate(point, mesh) if predictor is None else np.asarray(predictor, dtype=float)
+    if Y0.shape != (sol.scaled_state.shape[0], len(mesh)):
+        raise ValueError(f"predictor must be a scaled state of shape {(sol.scaled_state.shape[0], len(mesh))} on the "
+                         f"mesh, got {Y0.shape}")
     with single_threaded_blas():
         Y, p, info = fixed_link_newton(disc_at, Y0, p, _options(options, len(mesh)))
     return branch_point(disc_at, Y, p, info)
