@@ -249,6 +249,8 @@ def test_cli_rod_ring_sterics(tmp_path):
     runner = CliRunner()
     res = runner.invoke(app, ["rod", "ring", "--sterics", "--out", str(tmp_path)])
     assert res.exit_code != 0 and "--scan-to" in res.output
+    # (the --line-from path, the branch on contact-adapted meshes, costs +9 s CPU here: tested through the API,
+    # test_contact_line_*; the CLI run to Lk 4: docs/sterics.md s. 7b)
     res = runner.invoke(app, ["rod", "ring", "--sterics", "--scan-to", "1.031", "--nodes", "49",
                               "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output

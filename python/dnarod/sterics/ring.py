@@ -364,12 +364,20 @@ def fixed_link_newton(disc_at: Callable[[float], RodDiscretisation], Y: Array, p
     graded mesh (:mod:`dnarod.sterics.ring_line`) the mesh pins it: the axial turn alone first (a true
     discrete equilibrium, no multiplier on the shift), both as the fallback."""
     h = np.diff(disc_at(p).s)
-    for phases in ((2,) if np.ptp(h) < 1e-9 * h.max() else (1, 2)):
+    tries = [(2, opts)] if np.ptp(h) < 1e-9 * h.max() else \
+        [(1, opts.updated(max_newton=min(opts.max_newton, FIXED_LINK_PHASE1_ITERATIONS))), (2, opts)]
+    for phases, o in tries:
         try:
-            return bordered_newton(disc_at, Y, p, options=opts, phases=phases)
+            return bordered_newton(disc_at, Y, p, options=o, phases=phases)
         except ConvergenceError as exc:
             err = exc
     raise err
+
+
+FIXED_LINK_PHASE1_ITERATIONS = 15
+"""Newton steps of the axial-only bordering on a graded mesh before :func:`fixed_link_newton` falls back to both
+(the contact line's points took 4-13; one that has not converged by 15 is where the mesh pins the shift too
+weakly, near a barely touching contact, and would run to the limit)."""
 
 
 def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float], options: SolverOptions | None,
