@@ -20,7 +20,7 @@ from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.stability import stability
 from dnarod.sterics.ring import (michell_link_turns, ring_point_at, ring_stability, ring_stiffness_sequence,
                                  writhed_ring_branch)
-from dnarod.sterics.ring_line import contact_line_branch, contact_mesh, ring_point_on_mesh
+from dnarod.sterics.ring_line import contact_line_branch, contact_mesh, ring_point_on_mesh, two_ply_check
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 L_NM, NODES = 100.0, 49
@@ -191,6 +191,12 @@ def test_contact_line_interwound(line):
     lengths = [c["line_length_nm"] for c in cs]
     assert np.all(np.diff(lengths) >= 0) and lengths[-1] > lengths[0]
     assert np.all(np.diff([c["force_sum_pN"] for c in cs]) > 0)
+    # the ply: left-handed (positive supercoiling), superhelix radius (D - penetration) / 2, pitch angle ~16
+    # degrees (its load matches the uniform two-ply only on longer lines, Lk >= 3: docs/sterics.md s. 7b)
+    ply = two_ply_check(line[-1])
+    assert two_ply_check(line[0]) is None and ply["handedness"] == -1.0
+    assert DNA_STERIC_DIAMETER_NM / 2 - 0.05 < ply["radius_nm"] < DNA_STERIC_DIAMETER_NM / 2
+    assert 14.0 < ply["pitch_angle_deg"] < 19.0 and 18.0 < ply["pitch_nm"] < 24.0
     for row in (first, line[len(line) // 2].row(), last):
         # measured: 3e-7, 6e-7, 2.5e-6 turns; twist torque uniform to 3e-5 relative
         assert abs(row["link_error_turns"]) < 1e-5, row["link_turns"]

@@ -157,7 +157,7 @@ def contact_line_branch(start: RingBranchPoint, link_stop: float, *, step_turns:
     return pts, f"reached Lk = {pts[-1].link_turns:.5g} turns"
 
 
-def two_ply_check(point: RingBranchPoint) -> dict[str, Any]:
+def two_ply_check(point: RingBranchPoint, *, min_line_nm: float = 4.0) -> dict[str, Any] | None:
     """The contact line's middle against the uniform two-ply model (two helices in line contact, no end load).
 
     At the middle of the (first) contact line, s1 (grid point) and its partner s2 (the closest grid point on
@@ -172,10 +172,13 @@ def two_ply_check(point: RingBranchPoint) -> dict[str, Any]:
     (left-handed: M + A sin cos / R). Returns ``s1_nm``, ``s2_nm``, ``radius_nm``, ``pitch_angle_deg``,
     ``pitch_nm`` (2 pi R / tan theta), ``handedness``, ``twist_torque_pN_nm``, ``line_load_pN_per_nm``
     (measured: the contact force per length at s1) and ``two_ply_load_pN_per_nm``; None without a contact
-    line. Independent of the solver's balance only to the extent that the ply is uniform (a long line)."""
+    line of at least ``min_line_nm`` (nm; a point contact has no ply). Independent of the solver's balance; a
+    test of the shape and the load only where the ply is uniform (a line longer than ~15 nm on the 100-nm
+    ring, docs/sterics.md s. 7b)."""
     sol = point.solution
     load = sol.problem.model.external_force
-    lines = [c for c in contact_report(sol)["contacts"] if c.get("s2_nm") is not None and c["line_length_nm"] > 0]
+    lines = [c for c in contact_report(sol)["contacts"]
+             if c.get("s2_nm") is not None and c["line_length_nm"] >= min_line_nm]
     if not isinstance(load, StericForce) or not lines:
         return None
     c = max(lines, key=lambda c: c["line_length_nm"])
