@@ -46,13 +46,19 @@ from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, StericForce, ster
 from dnarod.sterics.problems import contact_report, with_sterics
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
-           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM"]
+           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "ring_disc_at", "branch_point",
+           "fixed_link_newton", "ring_shape_change_nm", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM",
+           "RING_CONTACT_EXPONENT"]
 
 Array = NDArray[np.float64]
 
 RING_STIFFNESS = 1.0e3
 """Contact stiffness (pN/nm^4) of the branch continuation; the hard limit is approached at fixed Lk by
 :func:`ring_stiffness_sequence`."""
+RING_CONTACT_EXPONENT = 1.0 / 3.0
+"""The ring's contacts settle like k^-1/3 towards the hard limit (penetration ratios 2.05-2.3 per decade on the
+point contacts and the contact line; lines crossing at an angle: F ~ k delta^3, exponent 1/3; an ideal line
+contact: 2/5); the stiffness sequence's predictor."""
 RING_CONTACT_SPACING_NM = 0.25
 """Contact-grid spacing of the ring (nm; at most D / 4): the ring's contacts carry a few pN, and the bead
 ripple (h/2)^2 / D = 0.008 nm stays below the contact tolerance."""
@@ -183,14 +189,21 @@ class RingBranchPoint:
     info: dict[str, Any] = field(default_factory=dict)
 
     def row(self) -> dict[str, Any]:
-        """JSON-ready: energies (kT), Tw, Wr, Lk - (Tw + Wr), twist torque, d_min and the contacts."""
+        """JSON-ready: energies (kT), Tw, Wr, Lk - (Tw + Wr), twist torque, d_min and the contacts.
+
+        ``energy_kT`` = ``total_energy_kT`` is the energy whose Lk-derivative is 2 pi m3: elastic (bend + twist)
+        plus the contact penalty (:attr:`RodSolution.energy_kT` already holds both; adding the penalty once more,
+        as this row did, added dU/dLk to dE/dLk: the 0.3-0.4 % "error" of dE/dLk = 2 pi m3 on the contact
+        branch that did not fall with the mesh, docs/sterics.md s. 7); ``elastic_energy_kT`` and
+        ``contact_energy_kT`` are its two parts."""
         sol = self.solution
         rep = contact_report(sol)
         m3 = np.einsum("ij,ij->i", sol.moment_pN_nm, sol.frames[2])
         tw, wr = sol.excess_twist_turns(), sol.writhe_turns()
+        en = sol.energies_pN_nm
         return {"link_turns": self.link_turns, "energy_kT": sol.energy_kT,
-                "contact_energy_kT": rep["contact_energy_kT"],
-                "total_energy_kT": sol.energy_kT + rep["contact_energy_kT"],
+                "elastic_energy_kT": (en["bend"] + en["twist"]) / sol.kT,
+                "contact_energy_kT": rep["contact_energy_kT"], "total_energy_kT": sol.energy_kT,
                 "twist_turns": tw, "writhe_turns": wr, "link_error_turns": self.link_turns - tw - wr,
                 "twist_torque_pN_nm": float(np.mean(m3)), "twist_torque_spread_pN_nm": float(np.ptp(m3)),
                 "d_min_nm": rep["d_min_nm"], "penetration_nm": rep["penetration_nm"],
@@ -242,14 +255,17 @@ def _natural_step(disc_at: Callable[[float], RodDiscretisation], pts: list[tuple
     return None
 
 
-def _ring_disc(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
+def ring_disc_at(model: Any, load: StericForce | None, mesh: Array) -> Callable[[float], RodDiscretisation]:
+    """``p -> RodDiscretisation`` of the ring of link p (turns) with the steric ``load`` (or none) on the scaled
+    ``mesh``: the family :func:`bordered_newton` solves in."""
     def disc_at(p: float) -> RodDiscretisation:
         prob = ring_problem(model, float(p))
         return RodDiscretisation(prob if load is None else with_sterics(prob, load), mesh)
     return disc_at
 
 
-def _solution(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float, info: dict) -> RingBranchPoint:
+def branch_point(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float, info: dict) -> RingBranchPoint:
+    """The :class:`RingBranchPoint` of the scaled state Y at link p (turns) on ``disc_at(p)``."""
     d = disc_at(p)
     return RingBranchPoint(p, RodSolution.from_scaled(d.problem, d, Y, dict(info)), info)
 
@@ -276,13 +292,13 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
     pos = mode[0:3].ravel()
     mode = -mode / pos[np.argmax(np.abs(pos))]
     mesh, Yc = circ.scaled_mesh, circ.scaled_state
-    disc_at = _ring_disc(model, load, mesh)
+    disc_at = ring_disc_at(model, load, mesh)
     pts: list[tuple[float, Array]] = []
     out: list[RingBranchPoint] = []
     for a in (amplitude, 2 * amplitude):
         Y, p, info = bordered_newton(disc_at, Yc + a * mode, pc, amplitude_row=mode, options=opts)
         pts.append((p, Y))
-        out.append(_solution(disc_at, Y, p, info))
+        out.append(branch_point(disc_at, Y, p, info))
     if callback:
         for pt in out:
             callback(pt)
@@ -328,7 +344,7 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
                     break
         n_seen = max(n_seen, n_new)
         pts.append((p, Y))
-        out.append(_solution(disc_at, Y, p, info))
+        out.append(branch_point(disc_at, Y, p, info))
         if callback:
             callback(out[-1])
         if info["iterations"] <= 4:
@@ -340,6 +356,28 @@ def _writhed_ring_branch(model: Any, link_stop: float, *, stiffness: float | Non
             message = f"the branch turned back below Lk = {p:.4g} turns"
             break
     return RingBranch(out, pc, False, message)
+
+
+def fixed_link_newton(disc_at: Callable[[float], RodDiscretisation], Y: Array, p: float,
+                       opts: SolverOptions) -> tuple[Array, float, dict[str, Any]]:
+    """Newton at fixed Lk. On a uniform mesh the shift along the ring is a near-symmetry: both bordered. On a
+    graded mesh (:mod:`dnarod.sterics.ring_line`) the mesh pins it: the axial turn alone first (a true
+    discrete equilibrium, no multiplier on the shift), both as the fallback."""
+    h = np.diff(disc_at(p).s)
+    tries = [(2, opts)] if np.ptp(h) < 1e-9 * h.max() else \
+        [(1, opts.updated(max_newton=min(opts.max_newton, FIXED_LINK_PHASE1_ITERATIONS))), (2, opts)]
+    for phases, o in tries:
+        try:
+            return bordered_newton(disc_at, Y, p, options=o, phases=phases)
+        except ConvergenceError as exc:
+            err = exc
+    raise err
+
+
+FIXED_LINK_PHASE1_ITERATIONS = 15
+"""Newton steps of the axial-only bordering on a graded mesh before :func:`fixed_link_newton` falls back to both
+(the contact line's points took 4-13; one that has not converged by 15 is where the mesh pins the shift too
+weakly, near a barely touching contact, and would run to the limit)."""
 
 
 def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float], options: SolverOptions | None,
@@ -359,34 +397,74 @@ def _ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float
     n = sol.nodes
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
     Y, k_done, rows = sol.scaled_state, load0.stiffness, []
+    hist = [(k_done, Y)]                     # accepted (stiffness, state), distinct stiffnesses
     prev = RingBranchPoint(point.link_turns, sol, point.info)
     for k in ks:
         target = k
         for _ in range(16):
-            disc_at = _ring_disc(model, load0.with_stiffness(target), sol.scaled_mesh)
+            disc_at = ring_disc_at(model, load0.with_stiffness(target), sol.scaled_mesh)
+            starts = [Y]
+            if len(hist) > 1:
+                # the contact settles like its penetration, ~ k^-1/3 on the ring (docs/sterics.md s. 7b): the last
+                # two solutions extrapolated along k^-1/3 first (fewer Newton steps), the last one as the fallback
+                (ka, Ya), (kb, Yb) = hist[-2], hist[-1]
+                f = (target ** -RING_CONTACT_EXPONENT - kb ** -RING_CONTACT_EXPONENT) / \
+                    (kb ** -RING_CONTACT_EXPONENT - ka ** -RING_CONTACT_EXPONENT)
+                Yp = Yb + f * (Yb - Ya)
+                Yp[3:7] /= np.linalg.norm(Yp[3:7], axis=0)
+                starts.insert(0, Yp)
             try:
-                Yn, _, info = bordered_newton(disc_at, Y, point.link_turns, options=opts)
-                # a step that loses the contact has jumped to another branch at this Lk (the contact force
-                # of a stiffer penalty overshoots): refused, the step in log k is halved
-                if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
-                    raise ConvergenceError("the contact was lost")
+                for i, Y0 in enumerate(starts):
+                    try:
+                        Yn, _, info = fixed_link_newton(disc_at, Y0, point.link_turns, opts)
+                        # a step that loses the contact has jumped to another branch at this Lk (the contact
+                        # force of a stiffer penalty overshoots): refused, the step in log k is halved
+                        if _contacts(disc_at(point.link_turns).load, disc_at(point.link_turns), Yn) == 0:
+                            raise ConvergenceError("the contact was lost")
+                        break
+                    except ConvergenceError:
+                        if i == len(starts) - 1:
+                            raise
                 Y = Yn
             except ConvergenceError:
                 target = float(np.sqrt(k_done * target))
                 continue
             k_done = target
+            hist = [h for h in hist if h[0] != target][-1:] + [(target, Y)]
             if target == k:
                 break
             target = k
         else:
             raise ConvergenceError(f"the stiffness step to {k:g} pN/nm^4 failed at Lk = {point.link_turns:g} turns")
-        cur = _solution(disc_at, Y, point.link_turns, info)
+        cur = branch_point(disc_at, Y, point.link_turns, info)
         row = cur.row()
-        row["shape_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
+        row["shape_change_nm"] = ring_shape_change_nm(prev.solution, cur.solution)
+        row["nodal_change_nm"] = float(np.max(np.linalg.norm(cur.solution.r_nm - prev.solution.r_nm, axis=1)))
         row["energy_change_kT"] = row["energy_kT"] - prev.solution.energy_kT
         rows.append(row)
         prev = cur
     return rows
+
+
+def ring_shape_change_nm(a: RodSolution, b: RodSolution, *, max_shift_nm: float = 2.0, step_nm: float = 0.05,
+                         samples: int = 1000) -> float:
+    """Largest distance (nm) between two ring shapes modulo the ring's symmetries: the shift of the material
+    label along the ring (within +-``max_shift_nm``, in steps of ``step_nm``) and rigid motions (Kabsch), on
+    ``samples`` points of the collocation interpolants. A writhed ring's shift is pinned only by the mesh (and
+    the contact grid), so two solutions of one shape may sit at label phases a fraction of a nm apart, which
+    the nodal displacement counts as a change of shape (up to 0.2 nm in a stiffness sequence)."""
+    L = float(a.s_nm[-1])
+    t = np.arange(samples) / samples
+    xb = b.centreline_curve()(t)
+    xb = xb - xb.mean(axis=0)
+    ca, best = a.centreline_curve(), np.inf
+    for s0 in np.arange(-max_shift_nm, max_shift_nm + step_nm / 2, step_nm):
+        xa = ca((t + s0 / L) % 1.0)
+        xa = xa - xa.mean(axis=0)
+        U, _, Vt = np.linalg.svd(xa.T @ xb)
+        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        best = min(best, float(np.linalg.norm(xa @ R - xb, axis=1).max()))
+    return best
 
 
 def writhed_ring_branch(model: Any, link_stop: float, **kw: Any) -> RingBranch:
@@ -418,7 +496,8 @@ def ring_stiffness_sequence(point: RingBranchPoint, stiffnesses: Sequence[float]
     Each stiffness (pN/nm^4, increasing) starts from the last solution (:func:`bordered_newton` with Lk fixed,
     on the point's mesh); where Newton fails or the contact is lost (a jump to another branch), the step in
     log k is halved. Returns one row per stiffness: :meth:`RingBranchPoint.row` plus ``shape_change_nm``
-    (largest nodal displacement from the previous stiffness; the first from the point itself) and
+    (:func:`ring_shape_change_nm` from the previous stiffness; the first from the point itself),
+    ``nodal_change_nm`` (largest nodal displacement, which also counts a slide of the label phase) and
     ``energy_change_kT``. ``spacing_nm``: the contact grid of the sequence (default 0.1 nm; None: the point's).
     A point contact narrows as k^-0.2: on the branch's 0.25-nm grid the contact slides by a grid cell at
     1e6 pN/nm^4 (energy +-0.01 kT, shape 0.19 nm); on 0.1 nm the sequence converges (docs/sterics.md s. 7).
@@ -442,10 +521,10 @@ def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOpti
         Y0[3:7] /= np.linalg.norm(Y0[3:7], axis=0)
     n = len(mesh)
     opts = (options or SolverOptions()).updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
-    disc_at = _ring_disc(model, ef if isinstance(ef, StericForce) else None, mesh)
+    disc_at = ring_disc_at(model, ef if isinstance(ef, StericForce) else None, mesh)
     with single_threaded_blas():
         Y, p, info = bordered_newton(disc_at, Y0, float(link_turns), options=opts)
-    return _solution(disc_at, Y, p, info)
+    return branch_point(disc_at, Y, p, info)
 
 
 SHIFT_MODE_RESIDUAL = 0.1
