@@ -1,16 +1,18 @@
 """Per-joint bending of a free rod against the exact (N- and end-independent) expectation, with the node
-friction anisotropy xi_perp / xi_par set by hand (session 6, docs/rod_bd.md "Measured"): the local-mobility
-path of the explicit step (`src/rodbd/constraints.rs`) has the Ito drift kT div M and the Fixman force of
-C M C^T, but not the projection's non-gradient drift of a configuration-dependent M (the term
-P sum_j (d_j M)(C^T K^-1 C M)_{., j} of `src/bd/hi.rs`, which the RPY path carries). This study shows the
-resulting dt-independent bias at an exaggerated anisotropy.
+friction anisotropy xi_perp / xi_par set by hand (session 6, docs/rod_bd.md "Drag and noise"): the
+local-mobility path of the explicit step had the Ito drift kT div M and the Fixman force of C M C^T but not the
+projection drift of a configuration-dependent M (P sum_j (d_j M)(C^T K^-1 C M)_{., j}, `src/bd/hi.rs`), and
+paired its noise with M^(1/2) of the wrong step; this study showed the dt-independent bias at an exaggerated
+anisotropy, and that the fix removes it.
 
     python benchmarks/rodbd_mobility_bias_study.py RATIO N TRAJECTORIES STEPS DT_FRACTION
 
 Session 6 (10-bp segments, A = 205.8 pN nm^2, exact starts, record every 20 steps, stderr from the scatter
 of the trajectory means): N = 4, 64 x 100 000 steps, bend / exact = 0.9995(20) isotropic (ratio 1),
 0.9990(22) at ratio 1.5 (the physical Tirado ratio is 1.3-1.5), 1.0043(30) at 5, 1.0246(23) at 0.2 and
-1.0241(31) at 0.2 with dt = 0.03 x the limit (so not an O(dt) error); twist exact in all.
+1.0241(31) at 0.2 with dt = 0.03 x the limit (so not an O(dt) error); twist exact in all. After the fix
+(`constraints::add_metric_local` and the noise pairing of `integrator::step`): 0.9994(21) at 0.2, 1.0001(30)
+at 5.
 """
 
 from __future__ import annotations

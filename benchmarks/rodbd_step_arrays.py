@@ -6,8 +6,11 @@ must not change results beyond rounding (the speed work of session 6: docs/rod_b
 
 Cases: free rods (10-bp, anisotropic and isotropic drag, noise on and off, without the metric), 1-bp B-DNA,
 A1/A2 = 4 with intrinsic twist, the lac U loop at 4 bp (clamped), a ring, Debye-Hueckel, RPY; 1000-4000 steps,
-two trajectories each. Session 6 measured at most 8e-14 relative (positions, frames, energies, clamp forces) and
-the same fallback counts.
+two trajectories each. Session 6 measured at most 5e-14 relative (positions, frames, energies, clamp forces) and
+the same fallback counts for its speed changes; its later fix of the anisotropic mobility (noise pairing and
+projection drift, docs/rod_bd.md "Drag and noise") changes the anisotropic-drag thermal cases by design
+(free30, nometric, bp76, mu4, lac4, elec) and leaves the others at rounding (isotropic, noise off) or identical
+(ring, RPY).
 """
 
 from __future__ import annotations

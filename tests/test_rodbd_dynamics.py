@@ -284,3 +284,29 @@ def test_one_end_clamped_rod_equipartition_and_zero_mean_clamp_load():
     # the instantaneous loads are large (thermal): the zero mean is a real cancellation
     assert np.abs(r.hand_force_pN[:, :, 0]).mean() > 10 * np.abs(r.hand_force_pN[:, :, 0].mean(axis=(0, 1))).max()
     assert np.all(r.hand_force_pN[:, :, 1] == 0)
+
+
+def test_equipartition_with_a_strongly_anisotropic_node_mobility():
+    """Node frictions (xi, 0.2 xi) along and across the tangent, far from the Tirado ratio 1.3-1.5 so that
+    the mobility's configuration dependence shows: bending stays exact within 4 sigma (32 trajectories from
+    exact starts, stderr from the scatter of their means, < 0.6 % so that the old +2.5 % is > 4 sigma
+    away). Needs both parts of the session-6 fix
+    (`src/rodbd/integrator.rs` / `constraints.rs`): M^(1/2) of the step that drew each noise (the former
+    M^(1/2)(x_n) times the previous step's draw gave +2.5 % at ratio 0.2, N = 4) and the projection drift
+    D of `add_metric_local` with the Fixman force through the bond directions only (without it: -3.6 % / +1.8 %
+    at ratio 0.2 / 5); benchmarks/rodbd_mobility_bias_study.py measured 0.9994(21) and 1.0001(30)."""
+
+    class Aniso(RodModel):
+        @property
+        def bead_friction_par_perp(self):
+            return self.bead_friction, 0.2 * self.bead_friction
+
+    model = Aniso(n_segments=4, ds_nm=3.4, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
+    m = 32
+    x0, q0 = equilibrium_states(model, m, seed=21)
+    dt = 0.1 * model.stability_limit_ns()
+    r = simulate(model, 50_000.5 * dt, dt_ns=dt, record_every=20, trajectories=m, seed=22, start=(x0, q0))
+    ex = strain_mean_square(model)[0]
+    bend = ((r.strains()[..., :2] ** 2).mean(axis=(1, 2)) / ex[:2]).mean(axis=1)
+    se = bend.std(ddof=1) / math.sqrt(m)
+    assert abs(bend.mean() - 1) < 4 * se and se < 0.006, (bend.mean(), se)

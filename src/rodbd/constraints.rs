@@ -100,6 +100,8 @@ pub struct Scratch {
     /// a + b, and the bonds of the projection's current iterate.
     ab: Vec<V3>,
     d: Vec<V3>,
+    /// M_j u_{j-1} and M_j u_j per node (the projection drift of `add_metric_local`).
+    mu2: Vec<[V3; 2]>,
     lo: Vec<f64>,
     di: Vec<f64>,
     up: Vec<f64>,
@@ -122,7 +124,7 @@ impl Scratch {
     pub fn new(n: usize) -> Self {
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
-        Scratch { a: v3(n), b: v3(n), ab: v3(n), d: v3(n), lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
+        Scratch { a: v3(n), b: v3(n), ab: v3(n), d: v3(n), mu2: vec![[[0.0; 3]; 2]; n + 1], lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
                   gt: v3(n + 1), r: s(n), s: s(n),
                   wd: s(n), wo: s(n), z0: s(n), z1: s(n) }
     }
@@ -411,6 +413,99 @@ fn metric_weights(mob: &Mobility, sc: &mut Scratch, n: usize) {
 /// Ring: G is cyclic (its corner joins bonds N - 1 and 0 at node N = node 0), the force on node 0 is kept in
 /// f[0] and f[N] = f[0] on return.
 pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3]) {
+    metric_force(mob, sc, u, kt, f, true);
+}
+
+/// The metric of an open rod with the local mobility as the explicit step needs it: the Fixman force
+/// -(kT/2) grad_C ln det(C M C^T) through the bond directions at fixed M into `f`, and into `drift` the
+/// non-gradient term D = sum_j (d_j M)(C^T K^-1 C M)_{., j} (K = C M C^T) of the projected step with a
+/// configuration-dependent mobility (derivation in `crate::bd::hi`: with the Ito drift kT div M added before
+/// the projection, the step is reversible for exp(-U/kT) when its drift is M_S F + kT div M - (kT/2) M_S
+/// grad_C ln det K - kT P D); the caller adds -kT D to the node velocities before projecting (P comes from
+/// the projection). For isotropic M, D = 0 and this is `add_metric`. M_k depends on the tangent t_k,
+/// (x_{k+1} - x_{k-1}) / |..| inside and the end bond at a free end, so D_k needs (K^-1)_{il} for
+/// |i - l| <= 2 only: O(N).
+pub fn add_metric_local(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3], drift: &mut [V3]) {
+    metric_force(mob, sc, u, kt, f, false);
+    let n = u.len();
+    drift.iter_mut().for_each(|d| *d = [0.0; 3]);
+    let be = mob.beta;
+    if be == 0.0 {
+        return;
+    }
+    // (K^-1)_{il}, |i - l| <= 2, from the pivots of `metric_weights` (sc.wd = diagonal, sc.wo = -2 x first
+    // off-diagonal, sc.r forward pivots): (K^-1)_{i,i+2} = e_i e_{i+1} / (r_i r_{i+1}) (K^-1)_{i+2,i+2}
+    let kinv = |sc: &Scratch, i: usize, l: usize| -> f64 {
+        let (a, b) = (i.min(l), i.max(l));
+        match b - a {
+            0 => sc.wd[a],
+            1 => -0.5 * sc.wo[a],
+            2 => sc.up[a] * sc.up[a + 1] / (sc.r[a] * sc.r[a + 1]) * sc.wd[a + 2],
+            _ => 0.0,
+        }
+    };
+    // bonds at node k with the sign of node k in their constraint row (-u_i at node i, +u_i at node i + 1)
+    let bonds = |k: usize| -> [(usize, f64); 2] {
+        [(k.wrapping_sub(1), 1.0), (k, -1.0)]
+    };
+    // M_j u_l for the two bonds l of node j (index 0: bond j - 1, 1: bond j), once per node
+    for j in 0..=n {
+        sc.mu2[j] = [if j > 0 { mob.apply(j, &u[j - 1]) } else { [0.0; 3] },
+                     if j < n { mob.apply(j, &u[j]) } else { [0.0; 3] }];
+    }
+    for k in 0..=n {
+        if !mob.free[k] {
+            continue;
+        }
+        let t = &mob.t[k];
+        // the nodes t_k depends on, with the sign of d t_k / d x_j = +-(I - t t)/|w|
+        let (deps, wlen): ([(usize, f64); 2], f64) = if k == 0 {
+            ([(1, 1.0), (0, -1.0)], dot(&u[0], &u[0]).sqrt())
+        } else if k == n {
+            ([(n, 1.0), (n - 1, -1.0)], dot(&u[n - 1], &u[n - 1]).sqrt())
+        } else {
+            let w = [u[k - 1][0] + u[k][0], u[k - 1][1] + u[k][1], u[k - 1][2] + u[k][2]];
+            ([(k + 1, 1.0), (k - 1, -1.0)], dot(&w, &w).sqrt())
+        };
+        let mut acc = [0.0; 3];
+        for (j, sj) in deps {
+            if !mob.free[j] {
+                continue; // M_j = 0: the block W_kj vanishes
+            }
+            // v = W_kj^T t and phi = <W_kj, I - t t>_F, W_kj = sum_{i, l} s_ik s_lj (K^-1)_il u_i (M_j u_l)^T
+            let mut v = [0.0; 3];
+            let mut phi = 0.0;
+            for (i, si) in bonds(k) {
+                if i >= n {
+                    continue;
+                }
+                let ut = dot(&u[i], t);
+                for (side, (l, sl)) in bonds(j).into_iter().enumerate() {
+                    if l >= n {
+                        continue;
+                    }
+                    let c = si * sl * kinv(sc, i, l);
+                    let ml = sc.mu2[j][side];
+                    let um = dot(&u[i], &ml) - ut * dot(t, &ml);
+                    for a in 0..3 {
+                        v[a] += c * ut * ml[a];
+                    }
+                    phi += c * um;
+                }
+            }
+            let tv = dot(t, &v);
+            let s = sj * be / wlen;
+            for a in 0..3 {
+                acc[a] += s * (v[a] - t[a] * tv + phi * t[a]);
+            }
+        }
+        drift[k] = acc;
+    }
+}
+
+/// The Fixman force of `add_metric`; `through_m`: also the gradient through the tangents of M (the
+/// pseudo-potential's full gradient), else through the bond directions at fixed M only.
+fn metric_force(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3], through_m: bool) {
     let n = u.len();
     let ring = mob.ring;
     gram(mob, u, &mut sc.di, &mut sc.up);
@@ -446,7 +541,7 @@ pub fn add_metric(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [
             }
         }
     }
-    if be != 0.0 {
+    if be != 0.0 && through_m {
         if ring {
             // node N is node 0: one tangent
             let g = sc.gt[n];

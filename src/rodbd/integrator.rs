@@ -13,7 +13,7 @@
 //! With RPY hydrodynamics (`RodParams::hydro`) the nodes move by the dense Ermak-McCammon step of `hydro`
 //! (its own noise pairing and metric drift) instead of the local mobility; the frames and spins are as above.
 
-use super::constraints::{add_metric, project, Mobility, Scratch};
+use super::constraints::{add_metric, add_metric_local, project, Mobility, Scratch};
 use super::hydro::HiRod;
 use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
 use crate::rng::Stream;
@@ -56,6 +56,9 @@ pub(super) struct Workspace {
     pub(super) taut: bool,
     /// RPY hydrodynamics of the nodes (`hydro`): the dense translational step replaces the local one.
     pub(super) hi: Option<HiRod>,
+    /// The projection drift D of the local anisotropic mobility (`constraints::add_metric_local`; N + 1,
+    /// zero unless the explicit step's metric is on).
+    pub(super) pdrift: Vec<V3>,
 }
 
 impl Workspace {
@@ -67,13 +70,21 @@ impl Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
             clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
             hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1), taut: false,
-            hi: p.hydro.map(|h| HiRod::new(p, h)),
+            hi: p.hydro.map(|h| HiRod::new(p, h)), pdrift: v3(n + 1),
         }
     }
 }
 
 /// Forces (elastic + metric) and torques at (x, q) into ws, node tangents updated; returns the elastic energy.
+/// The metric is `add_metric`'s pseudo-force (what the implicit step uses; the explicit step calls
+/// `forces_with(.., true)`).
 pub(super) fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
+    forces_with(p, ws, x, q, false)
+}
+
+/// `forces`; with `local_drift` an open rod's metric is `add_metric_local` (the Fixman force through the bond
+/// directions and the projection drift D into ws.pdrift, which `advance` applies): the explicit step.
+fn forces_with(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat], local_drift: bool) -> f64 {
     let n = p.n_segments;
     let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau);
     for j in 0..n {
@@ -105,7 +116,11 @@ pub(super) fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) ->
     }
     if p.metric && p.kt > 0.0 && !ws.taut && ws.hi.is_none() {
         // with RPY the metric is a drift of the dense step (`hydro`)
-        add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
+        if local_drift && !p.ring {
+            add_metric_local(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f, &mut ws.pdrift);
+        } else {
+            add_metric(&ws.mob, &mut ws.sc, &ws.u, p.kt, &mut ws.f);
+        }
     }
     e
 }
@@ -120,10 +135,12 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
     // with RPY the nodes move in `hydro` (below); here the local mobility
     for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
         let m = ws.mob.apply(k, &ws.f[k]);
-        let w = ws.mob.apply_sqrt(k, &ws.z[k]);
+        // open rods: M^(1/2) applied when drawn (`step`); a ring keeps M^(1/2) of the (sub)step
+        let w = if p.ring { ws.mob.apply_sqrt(k, &ws.z[k]) } else { ws.z[k] };
         let dv = ws.mob.ito_drift(k, &ws.u);
+        let pd = &ws.pdrift[k];
         for a in 0..3 {
-            ws.y[k][a] = x[k][a] + h * (m[a] + p.kt * dv[a]) + sig * w[a];
+            ws.y[k][a] = x[k][a] + h * (m[a] + p.kt * (dv[a] - pd[a])) + sig * w[a];
         }
     }
     if p.ring {
@@ -214,7 +231,7 @@ pub(super) const SUBSTEPS: usize = 8;
 /// unchanged and the step stays a consistent discretisation. The runs count these steps.
 fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &mut Stream, s: u64) -> Result<(f64, bool), StepError> {
     let n = p.n_segments;
-    let e = forces(p, ws, x, q);
+    let e = forces_with(p, ws, x, q, true);
     if !e.is_finite() {
         return Err(StepError::NonFinite { step: s });
     }
@@ -227,10 +244,18 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
         }
     }
     for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
+        // each draw enters this step and the next, both times with M^(1/2) of this step (the node tangents
+        // of x_n, set by `forces_with`), as the RPY path pairs them (`hydro`): a factor of x_n times the
+        // previous step's draw, which moved x_n, would add the drift (kT/2) sum_l (d_l B) B_l
+        let mut z = [0.0; 3];
+        if p.kt > 0.0 {
+            z = [rng.normal(), rng.normal(), rng.normal()];
+        }
+        // (a ring keeps the raw draws and its former metric: `add_metric_local` is for open rods)
+        let v = if p.ring { z } else { ws.mob.apply_sqrt(k, &z) };
         for a in 0..3 {
-            let z = if p.kt > 0.0 { rng.normal() } else { 0.0 };
-            ws.z[k][a] = 0.5 * (ws.prev_x[k][a] + z);
-            ws.prev_x[k][a] = z;
+            ws.z[k][a] = 0.5 * (ws.prev_x[k][a] + v[a]);
+            ws.prev_x[k][a] = v[a];
         }
     }
     for j in 0..n {
@@ -245,7 +270,7 @@ fn step(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], rng: &m
             // the projection leaves x and q untouched when it fails
             x.copy_from_slice(&ws.x0);
             for _ in 0..SUBSTEPS {
-                forces(p, ws, x, q);
+                forces_with(p, ws, x, q, true);
                 advance(p, ws, x, q, 1.0 / SUBSTEPS as f64, s)?;
             }
             Ok((e, true))
@@ -323,8 +348,16 @@ where
         if let Some(hi) = ws.hi.as_mut() {
             hi.z0.iter_mut().for_each(|z| *z = rng.normal());
         }
+        if ws.hi.is_none() {
+            // the first draw with M^(1/2) of the start (see `step`)
+            for j in 0..n {
+                ws.u[j] = std::array::from_fn(|a| x[j + 1][a] - x[j][a]);
+            }
+            ws.mob.update(&ws.u);
+        }
         for k in 0..(if ws.hi.is_some() { 0 } else { n + 1 }) {
-            ws.prev_x[k] = [rng.normal(), rng.normal(), rng.normal()];
+            let z = [rng.normal(), rng.normal(), rng.normal()];
+            ws.prev_x[k] = if p.ring { z } else { ws.mob.apply_sqrt(k, &z) };
         }
         for j in 0..n {
             ws.prev_s[j] = rng.normal();
