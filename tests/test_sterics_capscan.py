@@ -36,20 +36,56 @@ def test_a_length_step_over_its_budget_is_abandoned_with_the_length(monkeypatch)
 
 
 @needs_files
-def test_scan_length_with_the_cap_load_cli(tmp_path):
+def test_scan_length_with_the_cap_load_cli(tmp_path, monkeypatch):
     """O + CAP 76 -> 77 bp with the CAP load: the grown 77-bp row is the 77-bp loop solved directly with the load
-    (an independent path: pipeline at 77 bp, then the CAP load), CAP clear of the loop and the repressor."""
+    (an independent path: pipeline at 77 bp, then the CAP load), CAP clear of the loop and the repressor. The run
+    writes a checkpoint after every length; resumed from the one after 76 bp (what an interrupt during the
+    76 -> 77 step leaves), the scan gives the uninterrupted run's rows."""
+    import shutil
+
     from typer.testing import CliRunner
 
     from dnarod.cli import app
     from dnarod.lac import solve_loop
     from dnarod.lac.volume import with_cap_load
 
-    js = tmp_path / "scan.json"
-    res = CliRunner().invoke(app, ["lac", "scan-length", "--loop", "O", "--cap", "--sterics", "--protein-pdb", str(LACA),
-                                   "--cap-pdb", str(CGP), "--cap-load", "--from", "76", "--to", "77", "--json", str(js)])
+    js, ck, ck76 = tmp_path / "scan.json", tmp_path / "scan_ck.npz", tmp_path / "after76.npz"
+    write = capscan._write_checkpoint
+
+    def keep_first(path, key, sol, rows, stopped, elapsed_s):
+        write(path, key, sol, rows, stopped, elapsed_s)
+        if len(rows) == 1 and not ck76.exists():
+            shutil.copy(path, ck76)
+
+    monkeypatch.setattr(capscan, "_write_checkpoint", keep_first)
+    base = ["lac", "scan-length", "--loop", "O", "--cap", "--sterics", "--protein-pdb", str(LACA), "--cap-pdb",
+            str(CGP), "--cap-load", "--from", "76", "--to", "77"]
+    res = CliRunner().invoke(app, base + ["--json", str(js), "--checkpoint", str(ck)])
     assert res.exit_code == 0, res.output
     d = json.loads(js.read_text())
+    monkeypatch.setattr(capscan, "_write_checkpoint", write)
+    js2 = tmp_path / "resumed.json"
+    res = CliRunner().invoke(app, base + ["--json", str(js2), "--checkpoint", str(ck76), "--resume"])
+    assert res.exit_code == 0, res.output
+    assert "after 76 bp (1 rows)" in " ".join(res.output.split())          # the console wraps lines
+    d2 = json.loads(js2.read_text())
+    assert d2["resumed"] is True and [r["length_bp"] for r in d2["rows"]] == [76, 77]
+    for r1, r2 in zip(d["rows"], d2["rows"]):
+        for k in ("energy_elastic_kT", "link_turns", "cap_clearance_nm", "d_min_nm", "writhe_turns"):
+            assert r2[k] == pytest.approx(r1[k], rel=1e-9, abs=1e-9), k
+        assert [c["source"] for c in r2["contacts"]] == [c["source"] for c in r1["contacts"]]
+        assert [c["force_pN"] for c in r2["contacts"]] == pytest.approx([c["force_pN"] for c in r1["contacts"]],
+                                                                          rel=1e-7)
+    # other settings than the checkpoint's: refused before any solve, naming both keys
+    other = CliRunner().invoke(app, base + ["--anisotropy", "3", "--checkpoint", str(ck76), "--resume"])
+    msg = " ".join(other.output.split())
+    assert other.exit_code != 0 and "other settings" in msg and '"anisotropy": 3.0' in msg, msg
+    with pytest.raises(ValueError, match="no checkpoint at"):
+        capscan.scan_length_cap_load("O", CGP, LACA, checkpoint=tmp_path / "none.npz", resume=True)
+    with pytest.raises(ValueError, match="needs the checkpoint file"):
+        capscan.scan_length_cap_load("O", CGP, LACA, resume=True)
+    bad = CliRunner().invoke(app, base[:-5] + ["--checkpoint", str(ck)])
+    assert bad.exit_code != 0 and "--cap-load scan only" in " ".join(bad.output.split())
     assert d["cap_load"] is True and d["stopped"] is None and [r["length_bp"] for r in d["rows"]] == [76, 77]
     for r in d["rows"]:
         assert r["cap_clearance_nm"] >= -CONTACT_TOLERANCE_NM and r["within_tolerance"]

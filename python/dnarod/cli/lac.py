@@ -122,6 +122,10 @@ def scan_cmd(
                                   "carried by the loop at every length (docs/sterics.md s. 4b)."),
     step_budget_s: float | None = typer.Option(None, "--step-budget-s", help="With --cap-load: wall-time budget of "
                                                "one length step (s); a step over it stops the scan, naming the length."),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="With --cap-load: write the scan's state to this "
+                                           "file (.npz) after every length (progress, --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="With --cap-load: continue from --checkpoint FILE (same "
+                                "options; --to may be larger)."),
     json_path: Path | None = typer.Option(None, "--json", help="JSON results file."),
     out: Path | None = typer.Option(None, "--out", help="Directory for the PNG (Figure 4c)."),
 ) -> None:
@@ -130,12 +134,17 @@ def scan_cmd(
         fail("--cap-load needs --sterics, --cap and --cap-pdb (1CGP)")
     if step_budget_s is not None and not cap_load:
         fail("--step-budget-s applies to the --cap-load scan only")
+    if (checkpoint is not None or resume) and not cap_load:
+        fail("--checkpoint and --resume apply to the --cap-load scan only")
+    if resume and checkpoint is None:
+        fail("--resume needs --checkpoint FILE (the checkpoint to continue from)")
     with _lac_errors():
         if cap_load:
             from dnarod.lac.capscan import scan_length_cap_load
 
             res = scan_length_cap_load(loop, cap_pdb, protein_pdb, start_bp=start, stop_bp=stop, anisotropy=anisotropy,
-                                       mean=mean, step_budget_s=step_budget_s, progress=lambda m: console.print(m))
+                                       mean=mean, step_budget_s=step_budget_s, checkpoint=checkpoint, resume=resume,
+                                       progress=lambda m: console.print(m))
         else:
             res = scan_length(loop, cap=cap, start_bp=start, stop_bp=stop, anisotropy=anisotropy, mean=mean,
                               sterics=sterics, protein_pdb=protein_pdb, cap_pdb=cap_pdb,

@@ -31,26 +31,46 @@ A length step that fails ends the scan with ``stopped`` = {``at_bp``, ``reason``
 solver's message and the contacts of the last loop); so does a jump of the linking number (the branch passed
 through something), as in ``scan_length``. ``step_budget_s`` bounds one length step's wall time: a step over it
 is abandoned with a ``stopped`` entry naming the length.
+
+**Checkpoint and resume.** With ``checkpoint`` (a file path), the scan writes its state after every length
+(atomically, :func:`dnarod.io.atomic_path`): the rows so far, ``stopped``, and the last loop (its problem, with
+the steric and CAP loads, and its state). ``resume=True`` continues from that file: the finished rows are kept,
+the last loop is re-solved from its saved state (one Newton solve that starts converged, ~0.02 s) and the scan goes
+on with the next length, so an interrupted 10-20 min scan loses at most the length step in flight. The file's key
+(:func:`checkpoint_key`: loop, first length, anisotropy, case, convention, bending split, stability, the structure
+files) must match the call's, else the resume is refused naming both; ``stop_bp`` and ``step_budget_s`` are not
+in the key (the rows do not depend on them: a finished scan can be extended to longer loops). The loop is stored
+as a pickle inside the ``.npz``: resume only from checkpoints you wrote.
 """
 
 from __future__ import annotations
 
+import json
+import pickle
 import time
+from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
+from dnarod import __version__, io
 from dnarod import _validate as V
 from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP
 from dnarod.lac.figures import first_local_minimum
 from dnarod.lac.pipeline import grow_length, solve_loop
 from dnarod.lac.report import loop_report, stability_verdict
 from dnarod.lac.volume import cap_clearance, with_cap_load
-from dnarod.rod import ConvergenceError
+from dnarod.rod import ConvergenceError, RodSolution, solve
 from dnarod.rod.continuation import continuation
 from dnarod.sterics import contact_report
 from dnarod.units import DNA_RISE_NM
 
 __all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "energy_jumps", "ROW_KEYS",
-           "StepTimeout", "BranchFold", "FOLD_EIGENVALUE_RATIO", "ENERGY_JUMP_KT"]
+           "StepTimeout", "BranchFold", "FOLD_EIGENVALUE_RATIO", "ENERGY_JUMP_KT", "checkpoint_key",
+           "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = "dnarod lac scan-length --cap-load checkpoint 1"
+"""The format tag in every checkpoint's key (module notes)."""
 
 ENERGY_JUMP_KT = 8.0
 """A row whose energy step differs from the previous step by more than this (kT; a second difference of E(n)) is
@@ -96,7 +116,7 @@ def _contacts_summary(contacts: list[dict[str, Any]]) -> str:
 def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, start_bp: int = PAPER_LOOP_BP,
                          stop_bp: int = 90, anisotropy: float = 4.0, case: int = DEFAULT_CASE,
                          convention: str = "extend", mean: str = "harmonic", stability: bool = False,
-                         step_budget_s: float | None = None,
+                         step_budget_s: float | None = None, checkpoint: Any = None, resume: bool = False,
                          progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Elastic energy versus loop length with CAP's volume as a load (module notes).
 
@@ -117,6 +137,10 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
     step_budget_s : float, optional
         Wall-time budget of one length step (s, > 0); a step over it stops the scan (checked between the
         continuation's substeps: the step in flight finishes first). None: no budget.
+    checkpoint : path, optional
+        File (``.npz``) the scan's state is written to after every length (module notes).
+    resume : bool
+        Continue from ``checkpoint`` (it must exist and carry the same key, :func:`checkpoint_key`).
     progress : callable, optional
         Receives one line per length.
 
@@ -134,15 +158,31 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
+    if resume and checkpoint is None:
+        raise ValueError("resume=True needs the checkpoint file to continue from (checkpoint=...)")
+    key = checkpoint_key(loop, cgp_pdb, protein_pdb, start_bp=a, anisotropy=anisotropy, case=case,
+                         convention=convention, mean=mean, stability=stability)
     t0 = time.perf_counter()
-    sol, rep0 = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=True, case=case, convention=convention,
-                           mean=mean, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
-    sol, _ = with_cap_load(sol, rep0, cgp_pdb, protein_pdb)
     rows: list[dict[str, Any]] = []
     stopped: dict[str, Any] | None = None
     prev_lk = None
+    elapsed0 = 0.0
+    if resume:
+        sol, rows, stopped, elapsed0 = _read_checkpoint(checkpoint, key)
+        if progress:
+            progress(f"{loop} + CAP (load): resumed from {checkpoint} after {rows[-1]['length_bp'] if rows else a} bp "
+                     f"({len(rows)} rows)")
+        prev_lk = rows[-1]["link_turns"] if rows else None
+        first = rows[-1]["length_bp"] + 1 if rows else a
+    else:
+        sol, rep0 = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=True, case=case, convention=convention,
+                               mean=mean, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
+        sol, _ = with_cap_load(sol, rep0, cgp_pdb, protein_pdb)
+        first = a
     step_s = time.perf_counter() - t0
-    for n in range(a, b + 1):
+    for n in range(first, b + 1):
+        if stopped is not None:                           # a resumed scan that had stopped: nothing more on this branch
+            break
         if n > a:
             t = time.perf_counter()
             try:
@@ -174,14 +214,20 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                "cap_volume": cap_clearance(sol, cgp_pdb, protein_pdb),
                "soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False)), "step_s": step_s}
         rows.append(row)
-        if n - a in energy_jumps(rows):
+        if len(rows) - 1 in energy_jumps(rows):
             row["branch_jump"] = True
             if progress:
                 progress(f"{loop} + CAP (load) {n} bp: the energy step jumps (second difference beyond "
                          f"{ENERGY_JUMP_KT:g} kT): this row is on another branch")
+        if checkpoint is not None:
+            _write_checkpoint(checkpoint, key, sol, rows, None, elapsed0 + time.perf_counter() - t0)
         if progress:
             progress(f"{loop} + CAP (load) {n} bp: {rep['energy_elastic_kT']:.2f} kT, CAP gap "
                      f"{c['cap_clearance_nm']:.3f} nm, {_contacts_summary(rep['contacts'])} ({step_s:.1f} s)")
+    if checkpoint is not None and stopped is not None:
+        _write_checkpoint(checkpoint, key, sol, rows, stopped, elapsed0 + time.perf_counter() - t0)
+    if not rows:
+        raise ValueError(f"the checkpoint {checkpoint} holds no rows: nothing to report")
     best = min(rows, key=lambda r: r["energy_elastic_kT"])
     first = first_local_minimum(rows)
     ok = [r for r in rows if not r["self_overlap"]]
@@ -195,8 +241,61 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
             "branch_jump_bp": [r["length_bp"] for r in rows if r.get("branch_jump")],
             "optimal_feasible_length_bp": None if best_ok is None else best_ok["length_bp"],
             "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
-            "elapsed_s": time.perf_counter() - t0, "case": case, "length_convention": convention,
-            "mean_rigidity": mean}
+            "elapsed_s": elapsed0 + time.perf_counter() - t0, "case": case, "length_convention": convention,
+            "mean_rigidity": mean, "resumed": bool(resume)}
+
+
+def checkpoint_key(loop: str, cgp_pdb: Any, protein_pdb: Any = None, **settings: Any) -> str:
+    """The key of a CAP-load scan's checkpoint (JSON): the format, the loop, the structure files (resolved paths)
+    and the scan's settings that change its rows (``start_bp``, ``anisotropy``, ``case``, ``convention``,
+    ``mean``, ``stability``)."""
+    files = {"cgp_pdb": str(Path(cgp_pdb).resolve()),
+             "protein_pdb": None if protein_pdb is None else str(Path(protein_pdb).resolve())}
+    return json.dumps({"format": CHECKPOINT_FORMAT, "loop": str(loop), **files,
+                       **{k: settings[k] for k in sorted(settings)}}, sort_keys=True)
+
+
+def _plain(obj: Any) -> Any:
+    """JSON-ready copy of a row (numpy scalars and arrays as Python numbers and lists)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _write_checkpoint(path: Any, key: str, sol: Any, rows: list[dict[str, Any]], stopped: dict[str, Any] | None,
+                      elapsed_s: float) -> None:
+    """The scan so far and its last loop (module notes), atomically."""
+    loop = {"problem": sol.problem, "s_nm": sol.s_nm, "state": sol.state, "scaled_mesh": sol.scaled_mesh,
+            "scaled_state": sol.scaled_state, "scales": sol.scales}
+    blob = np.frombuffer(pickle.dumps(loop, protocol=pickle.HIGHEST_PROTOCOL), dtype=np.uint8)
+    data = json.dumps({"rows": _plain(rows), "stopped": _plain(stopped), "elapsed_s": float(elapsed_s),
+                       "dnarod": __version__})
+    with io.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, key=np.array(key), data=np.array(data), loop=blob)
+
+
+def _read_checkpoint(path: Any, key: str) -> tuple[Any, list[dict[str, Any]], dict[str, Any] | None, float]:
+    """(last loop re-solved, rows, stopped, elapsed s) from a checkpoint with this key, else a ValueError."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"resume: no checkpoint at {str(p)!r} (run the scan with checkpoint= first)")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            old, data, blob = str(z["key"]), json.loads(str(z["data"])), z["loop"].tobytes()
+    except (OSError, KeyError, ValueError) as exc:
+        raise ValueError(f"resume: {str(p)!r} is not a CAP-load scan checkpoint ({exc})") from None
+    if old != key:
+        raise ValueError(f"resume: {str(p)!r} was written with other settings ({old}) than now ({key})")
+    loop = pickle.loads(blob)
+    guess = RodSolution(loop["problem"], loop["s_nm"], loop["state"])
+    guess.scaled_mesh, guess.scaled_state, guess.scales = loop["scaled_mesh"], loop["scaled_state"], loop["scales"]
+    # the saved state is converged: Newton starts there and stops (the solution object with its result again)
+    sol = solve(loop["problem"], guess)
+    return sol, data["rows"], data["stopped"], float(data["elapsed_s"])
 
 
 def energy_jumps(rows: list[dict[str, Any]], threshold_kT: float = ENERGY_JUMP_KT) -> list[int]:
