@@ -8,7 +8,9 @@ is timed twice, interleaved, and the faster of each kept (the machine is shared)
 
 With 1CGP and the LacA model in ../shared/reference/structures, also the solve with CAP's volume as a load
 (docs/sterics.md s. 4b: sterics + the repressor's volume + CAP carried by the loop, ``with_cap_load``) against the
-same CAP loop without sterics.
+same CAP loop without sterics: ``dnarod.lac.capscan.solve_loop_cap_load``, the one-pass form of ``solve_loop(...,
+sterics=True, protein_pdb, cap_pdb)`` then ``with_cap_load`` (the same solution, without the sterics-only loop's
+report that ``with_cap_load`` replaces).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def _pair(loop: str) -> tuple[float, float, dict]:
 
 
 def _cap_load_pair(loop: str) -> tuple[float, float, dict]:
-    from dnarod.lac.volume import with_cap_load
+    from dnarod.lac.capscan import solve_loop_cap_load
 
     best = [float("inf"), float("inf")]
     rep = {}
@@ -46,8 +48,7 @@ def _cap_load_pair(loop: str) -> tuple[float, float, dict]:
         solve_loop(loop, cap=True)
         best[0] = min(best[0], time.perf_counter() - t)
         t = time.perf_counter()
-        sol, r = solve_loop(loop, cap=True, sterics=True, protein_pdb=LACA, cap_pdb=CGP)
-        _, rep = with_cap_load(sol, r, CGP, LACA)
+        _, rep = solve_loop_cap_load(loop, CGP, LACA)
         best[1] = min(best[1], time.perf_counter() - t)
     return best[0], best[1], rep
 

@@ -226,6 +226,27 @@ def test_lac_solve_cli_with_the_cap_load(tmp_path):
     assert cap and cap[0]["obstacle"] == "CAP" and cap[0]["s1_nm"] > (30 - 2) * 0.34 and cap[0]["force_pN"] > 1.0
     assert d["link_turns"] == pytest.approx(7.0, abs=1e-3)
     assert d["details"]["within_tolerance"] is True
+    # the CAP segment's share is that of the loaded loop (it was the sterics-only loop's, 85.06 kT in all)
+    split = d["details"]["energy_elastic_inside_cap_kT"] + d["details"]["energy_elastic_outside_cap_kT"]
+    assert split == pytest.approx(d["energy_elastic_kT"], abs=0.05)
+    # the one-pass CAP-load solve (no sterics-only report in between, issue 15 s. 6's cost): the same loop
+    from dnarod.lac.capscan import solve_loop_cap_load
+
+    _, one = solve_loop_cap_load("U", CGP, LACA)
+    assert set(one) >= set(d) - {"details"}
+    for k in ("energy_elastic_kT", "energy_total_kT", "writhe_turns", "link_turns", "cap_clearance_nm", "d_min_nm",
+              "min_self_distance_nm", "end_forces_pN", "end_torques_pN_nm", "stable"):
+        assert np.ravel(one[k]).tolist() == pytest.approx(np.ravel(d[k]).tolist(), rel=1e-12, abs=1e-12), k
+    assert [(c["source"], c["force_pN"]) for c in one["contacts"]] == \
+        [(c["source"], pytest.approx(c["force_pN"], rel=1e-12)) for c in d["contacts"]]
+    for k in ("cap_to_loop_nm", "cap_to_repressor_nm", "cap_to_operator_dna_nm", "cap_sterically_possible"):
+        assert one["cap_volume"][k] == pytest.approx(d["cap_volume"][k], rel=1e-12, abs=1e-12), k
+    assert one["cap_load"] is True
+    for k in ("energy_elastic_inside_cap_kT", "penetration_nm"):
+        assert one["details"][k] == pytest.approx(d["details"][k], rel=1e-12), k
+    assert one["details"]["within_tolerance"] is True and one["details"]["citation"] == d["details"]["citation"]
+    assert [(g["name"], g["energy_kT"]) for g in one["details"]["stages"]] == \
+        [(g["name"], pytest.approx(g["energy_kT"], rel=1e-12)) for g in d["details"]["stages"]]
     bad = CliRunner().invoke(app, ["lac", "solve", "--loop", "U", "--cap", "--cap-load"])
     assert bad.exit_code != 0 and "--cap-load needs" in bad.output
 

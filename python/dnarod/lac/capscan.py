@@ -55,17 +55,20 @@ import numpy as np
 
 from dnarod import __version__, io
 from dnarod import _validate as V
-from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP
+from dnarod.lac.cap import cap_energy_split_kT
+from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, lac_ends
 from dnarod.lac.figures import first_local_minimum
-from dnarod.lac.pipeline import grow_length, solve_loop
+from dnarod.lac.frames import CITATION
+from dnarod.lac.pipeline import LOOPS, add_cap, add_sterics, grow_length, solve_loop
 from dnarod.lac.report import loop_report, stability_verdict
-from dnarod.lac.volume import cap_clearance, with_cap_load
+from dnarod.lac.stages import elastic_loops
+from dnarod.lac.volume import LOAD_REPORT_KEYS, cap_clearance, repressor_volume, solve_with_cap_volume, with_cap_load
 from dnarod.rod import ConvergenceError, RodSolution, solve
 from dnarod.rod.continuation import continuation
 from dnarod.sterics import contact_report
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["scan_length_cap_load", "grow_length_within", "length_step", "cap_load_data", "energy_jumps", "ROW_KEYS",
+__all__ = ["scan_length_cap_load", "solve_loop_cap_load", "grow_length_within", "length_step", "cap_load_data", "energy_jumps", "ROW_KEYS",
            "StepTimeout", "BranchFold", "FOLD_EIGENVALUE_RATIO", "ENERGY_JUMP_KT", "checkpoint_key",
            "CHECKPOINT_FORMAT"]
 
@@ -175,9 +178,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
         prev_lk = rows[-1]["link_turns"] if rows else None
         first = rows[-1]["length_bp"] + 1 if rows else a
     else:
-        sol, rep0 = solve_loop(loop, length_bp=a, anisotropy=anisotropy, cap=True, case=case, convention=convention,
-                               mean=mean, sterics=True, protein_pdb=protein_pdb, cap_pdb=cgp_pdb)
-        sol, _ = with_cap_load(sol, rep0, cgp_pdb, protein_pdb)
+        sol, _ = solve_loop_cap_load(loop, cgp_pdb, protein_pdb, length_bp=a, anisotropy=anisotropy, case=case,
+                                     convention=convention, mean=mean)
         first = a
     step_s = time.perf_counter() - t0
     for n in range(first, b + 1):
@@ -243,6 +245,55 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
             "optimal_feasible_energy_kT": None if best_ok is None else best_ok["energy_elastic_kT"],
             "elapsed_s": elapsed0 + time.perf_counter() - t0, "case": case, "length_convention": convention,
             "mean_rigidity": mean, "resumed": bool(resume)}
+
+
+def solve_loop_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, length_bp: int = PAPER_LOOP_BP,
+                        anisotropy: float = 4.0, case: int = DEFAULT_CASE, convention: str = "extend",
+                        mean: str = "harmonic", progress: Callable[[str], None] | None = None
+                        ) -> tuple[Any, dict[str, Any]]:
+    """A CAP loop with sterics and CAP's volume as a load in one pass: the solution and report of
+    ``with_cap_load(*solve_loop(loop, cap=True, sterics=True, protein_pdb=..., cap_pdb=...), ...)``
+    (:func:`dnarod.lac.volume.with_cap_load`), without the loop report of the sterics-only loop in between, which
+    ``with_cap_load`` replaces (its stability and writhe: ~2 s of ~7 s on the 76-bp U + CAP loop; issue 15 s. 6,
+    docs/sterics.md s. 4b **Cost**). The stages are those of :func:`dnarod.lac.solve_loop` (the Figure 3 pipeline,
+    CAP, the sterics with the repressor's volume) and then :func:`dnarod.lac.volume.solve_with_cap_volume`, the same
+    calls on the same states, so the solution is the same (tested to 1e-12 relative). Without electrostatics
+    (with them: ``solve_loop`` and ``with_cap_load``, which keep the electrostatic load beside the steric one).
+
+    Parameters
+    ----------
+    loop : {"U", "O"}
+    cgp_pdb, protein_pdb : path
+        1CGP; the LacA model (optional: the repressor's and operators' volumes, and CAP's partners).
+    length_bp, anisotropy, case, convention, mean, progress
+        As for :func:`dnarod.lac.solve_loop`.
+
+    Returns
+    -------
+    (RodSolution, dict)
+        The report has ``solve_loop``'s keys (with sterics and ``cap_pdb``), the loop's values with the load, as
+        ``with_cap_load`` gives them, and ``energy_elastic_cap_kT`` etc. (the CAP segment's share) of this loop.
+    """
+    loop = V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
+    length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
+    V.positive("anisotropy", anisotropy)
+    t0 = time.perf_counter()
+    ends = lac_ends(case, convention)
+    stages = elastic_loops(length_bp, ends=ends, anisotropy=anisotropy, mean=mean, progress=progress)[loop]
+    sol = add_cap(stages[-1].solution)
+    sol = add_sterics(sol, progress=progress, obstacles=() if protein_pdb is None else repressor_volume(protein_pdb))
+    sol = solve_with_cap_volume(sol, cgp_pdb, protein_pdb)
+    rep = loop_report(sol)
+    rep.update(contact_report(sol))
+    rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
+    out = {"loop": loop, "length_bp": length_bp, "anisotropy": float(anisotropy), "bending_split": mean,
+           "ionic_strength_mM": None, "cap": True, **{k: rep[k] for k in LOAD_REPORT_KEYS}, "cap_load": True,
+           "cap_volume": cap_clearance(sol, cgp_pdb, protein_pdb), "elapsed_s": time.perf_counter() - t0}
+    out["details"] = {**rep, **ends.describe(), "mean_rigidity": mean, "phosphates": False,
+                      "rod_length_nm": length_bp * DNA_RISE_NM,
+                      "stages": [{"name": s.name, "energy_kT": s.solution.energy_kT, "elapsed_s": s.elapsed_s}
+                                 for s in stages], "citation": CITATION}
+    return sol, out
 
 
 def checkpoint_key(loop: str, cgp_pdb: Any, protein_pdb: Any = None, **settings: Any) -> str:

@@ -196,6 +196,7 @@ def with_cap_load(solution: Any, report: dict[str, Any], cgp_pdb: Any, structure
     :class:`dnarod.sterics.CombinedLoad`: forces, Jacobians and low-rank factors summed); its
     ``energy_electrostatic_kT`` is that load's energy on the new loop and ``energy_total_kT`` = elastic +
     electrostatic, as in ``solve_loop`` with sterics (the steric penalty is reported apart, ``contact_energy_kT``)."""
+    from dnarod.lac.cap import cap_energy_split_kT
     from dnarod.lac.report import loop_report
     from dnarod.sterics import contact_report, load_energies_kT
 
@@ -205,6 +206,8 @@ def with_cap_load(solution: Any, report: dict[str, Any], cgp_pdb: Any, structure
     e_el = load_energies_kT(sol)["electrostatic"] if report.get("ionic_strength_mM") is not None else 0.0
     rep = loop_report(sol, electrostatic_kT=e_el)
     rep.update(contact_report(sol))
+    # the CAP segment's share of the elastic energy on the new loop (not the sterics-only loop's, in ``details``)
+    rep.update({f"energy_elastic_{k}": v for k, v in cap_energy_split_kT(sol).items()})
     out = {**report, **{k: rep[k] for k in LOAD_REPORT_KEYS}, "cap_load": True,
            "cap_volume": cap_clearance(sol, cgp_pdb, structure_pdb)}
     out["details"] = {**report.get("details", {}), **rep}
