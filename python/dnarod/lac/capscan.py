@@ -36,7 +36,8 @@ is abandoned with a ``stopped`` entry naming the length.
 (atomically, :func:`dnarod.io.atomic_path`): the rows so far, ``stopped``, and the last loop (its problem, with
 the steric and CAP loads, and its state). ``resume=True`` continues from that file: the finished rows are kept,
 the last loop is re-solved from its saved state (one Newton solve that starts converged, ~0.02 s) and the scan goes
-on with the next length, so an interrupted 10-20 min scan loses at most the length step in flight. The file's key
+on with the next length, so an interrupted 10-20 min scan loses at most the length step in flight. A fresh scan
+never overwrites an existing checkpoint (resume it or remove it). The file's key
 (:func:`checkpoint_key`: loop, first length, anisotropy, case, convention, bending split, stability, the structure
 files) must match the call's, else the resume is refused naming both; ``stop_bp`` and ``step_budget_s`` are not
 in the key (the rows do not depend on them: a finished scan can be extended to longer loops). The loop is stored
@@ -163,6 +164,9 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
     budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
     if resume and checkpoint is None:
         raise ValueError("resume=True needs the checkpoint file to continue from (checkpoint=...)")
+    if checkpoint is not None and not resume and Path(checkpoint).exists():
+        raise ValueError(f"checkpoint {str(checkpoint)!r} exists (an earlier scan's finished work): resume=True "
+                         "continues it; remove the file to start again")
     key = checkpoint_key(loop, cgp_pdb, protein_pdb, start_bp=a, anisotropy=anisotropy, case=case,
                          convention=convention, mean=mean, stability=stability)
     t0 = time.perf_counter()
