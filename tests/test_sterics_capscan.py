@@ -82,7 +82,7 @@ def test_scan_length_with_the_cap_load_cli(tmp_path, monkeypatch):
     assert other.exit_code != 0 and "other settings" in msg and '"anisotropy": 3.0' in msg, msg
     with pytest.raises(ValueError, match="no checkpoint at"):
         capscan.scan_length_cap_load("O", CGP, LACA, checkpoint=tmp_path / "none.npz", resume=True)
-    with pytest.raises(ValueError, match="exists .an earlier scan's finished work.: resume=True continues it"):
+    with pytest.raises(ValueError, match="exists .an earlier scan's finished work.: resume it .resume=True, the CLI's --resume."):
         capscan.scan_length_cap_load("O", CGP, LACA, checkpoint=ck76)
     with pytest.raises(ValueError, match="needs the checkpoint file"):
         capscan.scan_length_cap_load("O", CGP, LACA, resume=True)

@@ -165,8 +165,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
     if resume and checkpoint is None:
         raise ValueError("resume=True needs the checkpoint file to continue from (checkpoint=...)")
     if checkpoint is not None and not resume and Path(checkpoint).exists():
-        raise ValueError(f"checkpoint {str(checkpoint)!r} exists (an earlier scan's finished work): resume=True "
-                         "continues it; remove the file to start again")
+        raise ValueError(f"checkpoint {str(checkpoint)!r} exists (an earlier scan's finished work): resume it "
+                         "(resume=True, the CLI's --resume) or remove the file to start again")
     key = checkpoint_key(loop, cgp_pdb, protein_pdb, start_bp=a, anisotropy=anisotropy, case=case,
                          convention=convention, mean=mean, stability=stability)
     t0 = time.perf_counter()
