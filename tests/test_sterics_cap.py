@@ -229,10 +229,12 @@ def test_lac_solve_cli_with_the_cap_load(tmp_path):
     # the CAP segment's share is that of the loaded loop (it was the sterics-only loop's, 85.06 kT in all)
     split = d["details"]["energy_elastic_inside_cap_kT"] + d["details"]["energy_elastic_outside_cap_kT"]
     assert split == pytest.approx(d["energy_elastic_kT"], abs=0.05)
-    # the one-pass CAP-load solve (no sterics-only report in between, issue 15 s. 6's cost): the same loop
-    from dnarod.lac.capscan import solve_loop_cap_load
+    # the CLI takes the one-pass CAP-load solve (no sterics-only report in between, issue 15 s. 6's cost): the same
+    # loop as the two-step path, solve_loop with sterics and then with_cap_load
+    from dnarod.lac import solve_loop
+    from dnarod.lac.volume import with_cap_load
 
-    _, one = solve_loop_cap_load("U", CGP, LACA)
+    _, one = with_cap_load(*solve_loop("U", cap=True, sterics=True, protein_pdb=LACA, cap_pdb=CGP), CGP, LACA)
     assert set(one) >= set(d) - {"details"}
     for k in ("energy_elastic_kT", "energy_total_kT", "writhe_turns", "link_turns", "cap_clearance_nm", "d_min_nm",
               "min_self_distance_nm", "end_forces_pN", "end_torques_pN_nm", "stable"):
