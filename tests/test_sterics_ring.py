@@ -123,6 +123,10 @@ def test_stability_along_the_branch(branch):
     # physical lowest is 8.2-8.4 A/L^2 from Lk 1.03 to 1.68)
     last = ring_stability(pts[-1])
     assert last["physically_stable"] and last["physical_lowest_eigenvalue"] > 5.0
+    # here the shift is nearly a discrete symmetry (its pencil eigenvalue ~0): constraining it out gives the
+    # pencil's next eigenvalue (measured 8.371 both)
+    assert last["symmetry_generators"] == ["axial", "shift"] and abs(last["unconstrained_eigenvalues"][0]) < 0.5
+    assert last["lowest_eigenvalue"] == pytest.approx(last["unconstrained_eigenvalues"][1], rel=1e-3)
 
 
 def test_without_contact_identical_to_plain(branch):
@@ -243,6 +247,28 @@ def test_contact_line_hard_limit(line):
     # slide of the label phase along the ring, pinned only by the mesh: up to 0.22 nm)
     assert all(r["shape_change_nm"] < 0.1 for r in rows), seen
     assert all(abs(r["link_error_turns"]) < 2e-4 for r in rows), seen  # <= 5e-5 measured
+
+
+def test_contact_line_stability_on_the_complement(line):
+    """The contact line at Lk 2.6 on its graded mesh is stable. The old ring_stability set the lowest pencil
+    mode aside by its shape (the shift, residual < 0.1) and read the next one: on the branch's 0.25-nm contact
+    grid that mode is at -59 A/L^2, a ripple of the grid's quadrature (-3.2 at 0.1 nm, -0.4 at 0.05 nm), and
+    at Lk 4.0 its residual 0.19 made the point "unstable". Now the perturbations are orthogonal to the axial
+    turn and the shift in the eigenproblem's metric and a touching point is evaluated on a 0.05-nm grid: 12.04
+    A/L^2 (0.025 nm: 12.044; 193 uniform nodes: 12.004; docs/sterics.md s. 7b)."""
+    pt = line[-1]
+    st = ring_stability(pt)
+    assert st["symmetry_generators"] == ["axial", "shift"] and st["contact_spacing_nm"] == 0.05
+    assert st["stable"] and st["index"] == 0 and 11.5 < st["lowest_eigenvalue"] < 12.5, st["eigenvalues"]
+    # on the fine grid the shift is nearly a discrete symmetry again: the pencil's lowest is near zero and its
+    # next is the complement's lowest (interlacing)
+    assert abs(st["unconstrained_eigenvalues"][0]) < 1.0 and st["shift_mode_residual"] < 0.01
+    assert st["lowest_eigenvalue"] == pytest.approx(st["unconstrained_eigenvalues"][1], rel=1e-3)
+    coarse = ring_stability(pt, spacing_nm=None)      # the branch's own grid: the ripple's mode
+    assert coarse["contact_spacing_nm"] == 0.25 and coarse["unconstrained_eigenvalues"][0] < -20.0
+    # a second mesh family: the same point re-solved on a uniform mesh
+    uni = ring_stability(ring_point_at(pt, pt.link_turns, nodes=145))
+    assert uni["lowest_eigenvalue"] == pytest.approx(st["lowest_eigenvalue"], abs=0.2), uni["eigenvalues"]
 
 
 def test_cli_rod_ring_sterics(tmp_path):
