@@ -258,8 +258,10 @@ def test_contact_line_stability_on_the_complement(line):
     A/L^2 (0.025 nm: 12.044; 193 uniform nodes: 12.004; docs/sterics.md s. 7b)."""
     pt = line[-1]
     st = ring_stability(pt)
-    assert st["symmetry_generators"] == ["axial", "shift"] and st["contact_spacing_nm"] == 0.05
-    assert st["stable"] and st["index"] == 0 and 11.5 < st["lowest_eigenvalue"] < 12.5, st["eigenvalues"]
+    # the old code: stable only as "physically_stable", lowest_eigenvalue -59.5, physical_lowest 11.27
+    assert st["stable"] and 11.5 < st["lowest_eigenvalue"] < 12.5, st["eigenvalues"]
+    assert st["physically_stable"] and st["physical_lowest_eigenvalue"] == st["lowest_eigenvalue"] > 11.5
+    assert st["index"] == 0 and st["symmetry_generators"] == ["axial", "shift"] and st["contact_spacing_nm"] == 0.05
     # on the fine grid the shift is nearly a discrete symmetry again: the pencil's lowest is near zero and its
     # next is the complement's lowest (interlacing)
     assert abs(st["unconstrained_eigenvalues"][0]) < 1.0 and st["shift_mode_residual"] < 0.01
