@@ -18,9 +18,10 @@ import pytest
 from dnarod.rod import dna_model, ring_problem
 from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.stability import stability
-from dnarod.sterics.ring import (michell_link_turns, ring_point_at, ring_stability, ring_stiffness_sequence,
+from dnarod.sterics.ring import (michell_link_turns, ring_point_at, ring_stiffness_sequence,
                                  writhed_ring_branch)
 from dnarod.sterics.ring_line import contact_line_branch, contact_mesh, ring_point_on_mesh, two_ply_check
+from dnarod.sterics.ring_modes import ring_stability
 from dnarod.units import DNA_STERIC_DIAMETER_NM
 
 L_NM, NODES = 100.0, 49

@@ -44,10 +44,9 @@ from dnarod.rod.solver import solve
 from dnarod.rod.stability import stability
 from dnarod.sterics.contact import DEFAULT_CONTACT_SPACING_NM, StericForce, steric_force
 from dnarod.sterics.problems import contact_report, with_sterics
-from dnarod.sterics.ring_modes import constrained_eigenvalues
 
 __all__ = ["michell_link_turns", "bordered_newton", "RingBranchPoint", "RingBranch", "writhed_ring_branch",
-           "ring_stiffness_sequence", "ring_point_at", "ring_stability", "ring_disc_at", "branch_point",
+           "ring_stiffness_sequence", "ring_point_at", "ring_disc_at", "branch_point",
            "fixed_link_newton", "ring_shape_change_nm", "RING_STIFFNESS", "RING_CONTACT_SPACING_NM",
            "RING_CONTACT_EXPONENT"]
 
@@ -526,79 +525,3 @@ def ring_point_at(point: RingBranchPoint, link_turns: float, options: SolverOpti
     with single_threaded_blas():
         Y, p, info = bordered_newton(disc_at, Y0, float(link_turns), options=opts)
     return branch_point(disc_at, Y, p, info)
-
-
-RING_STABILITY_SPACING_NM = 0.05
-"""Contact grid (nm) on which :func:`ring_stability` evaluates a touching ring: the grid's quadrature of the
-contact integral ripples along the ring, and its curvature breaks the shift symmetry (at Lk 2.6 the pencil's
-near-shift eigenvalue is -58, -2.2, -0.2 A/L^2 on grids of 0.25, 0.1, 0.05 nm, and the lowest eigenvalue on the
-symmetry complement 6.2, 11.87, 12.07: docs/sterics.md s. 7b)."""
-
-
-def _on_grid(point: RingBranchPoint, spacing_nm: float) -> RingBranchPoint:
-    """The touching point re-solved at its link on its mesh with the contact grid ``spacing_nm`` (nm)."""
-    sol = point.solution
-    ef = sol.problem.model.external_force
-    load = steric_force(diameter_nm=ef.diameter_nm, stiffness=ef.stiffness, exclude_nm=ef.exclude_nm,
-                        spacing_nm=spacing_nm, obstacles=ef.obstacles, self_contact=ef.self_contact,
-                        period_nm=ef.period_nm)
-    n = sol.nodes
-    opts = SolverOptions().updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
-    disc_at = ring_disc_at(sol.problem.model.replace(external_force=None), load, sol.scaled_mesh)
-    with single_threaded_blas():
-        Y, p, info = fixed_link_newton(disc_at, sol.scaled_state, point.link_turns, opts)
-    return branch_point(disc_at, Y, p, info)
-
-
-def ring_stability(point: RingBranchPoint, k: int = 6, tol: float = 1e-6,
-                   spacing_nm: float | None = RING_STABILITY_SPACING_NM) -> dict[str, Any]:
-    """Stability of a writhed ring: the second variation on the complement of its symmetry generators.
-
-    The ring has two continuous symmetries, the axial turn and the shift of the label along the ring; on a
-    graded (contact-adapted) mesh, and with a multi-pN contact on any mesh of the contact grid, the shift is no
-    discrete symmetry and the pencil's eigenvalue of the mode nearest to it is far from zero (-55 to -80 A/L^2
-    on the contact line at Lk 2.6). The perturbations are therefore constrained to be orthogonal to both
-    generators in the eigenproblem's metric (:mod:`dnarod.sterics.ring_modes`), and the eigenvalues are those
-    on that complement. A touching point whose contact grid is coarser than ``spacing_nm`` (nm; default
-    :data:`RING_STABILITY_SPACING_NM`; None: the point's own) is first re-solved at its link on that grid: the
-    coarse grid's ripple is a curvature of the discrete energy along a near-shift direction that the
-    constraint does not remove (docs/sterics.md s. 7b).
-
-    Returns
-    -------
-    dict
-        ``eigenvalues`` (the ``k`` lowest on the complement, A/L^2, ascending), ``lowest_eigenvalue`` =
-        ``physical_lowest_eigenvalue``, ``stable`` = ``physically_stable`` (lowest > ``tol``), ``index``
-        (negative ones among them), ``lowest_mode`` (13, M), ``symmetry_generators`` (the names constrained
-        out), ``eigenvalue_unit_pN``; for comparison ``unconstrained_eigenvalues`` (those of
-        :func:`dnarod.rod.stability.stability`, the axial zero mode dropped) and ``shift_mode_residual`` (how
-        far the lowest unconstrained mode's position part lies outside the span of d3 and the rigid motions,
-        relative: small where that mode is the shift), ``contact_spacing_nm`` (the grid evaluated; None
-        without a steric load), ``energy_kT`` (of the state evaluated).
-    """
-    sol = point.solution
-    if sol.scaled_mesh is None:
-        raise ValueError("ring_stability needs a solution produced by the rod solver (with its mesh)")
-    ef = sol.problem.model.external_force
-    grid = ef.spacing_nm if isinstance(ef, StericForce) else None
-    if spacing_nm is not None and grid is not None:
-        V.in_range("spacing_nm", spacing_nm, 1e-3, ef.diameter_nm / 4)
-        if spacing_nm < grid and ef.touching(sol.s_nm, sol.r_nm):
-            point, grid = _on_grid(point, spacing_nm), spacing_nm
-            sol = point.solution
-    st = stability(sol, k=k)
-    r = sol.r_nm
-    mode = st["lowest_mode"][0:3].T.ravel()
-    basis = [sol.frames[2]] + [np.tile(e, (len(r), 1)) for e in np.eye(3)] + \
-            [np.cross(e, r - r[0]) for e in np.eye(3)]
-    B = np.stack([b.ravel() for b in basis], axis=1)
-    c, *_ = np.linalg.lstsq(B, mode, rcond=None)
-    res = float(np.linalg.norm(mode - B @ c) / max(np.linalg.norm(mode), 1e-300))
-    disc = RodDiscretisation(sol.problem, sol.scaled_mesh)
-    lam, modes, names = constrained_eigenvalues(disc, sol.scaled_state, k=k)
-    low = float(lam[0])
-    return {"eigenvalues": lam.tolist(), "lowest_eigenvalue": low, "physical_lowest_eigenvalue": low,
-            "stable": bool(low > tol), "physically_stable": bool(low > tol), "index": int(np.sum(lam < -tol)),
-            "lowest_mode": modes[0], "symmetry_generators": names,
-            "eigenvalue_unit_pN": st["eigenvalue_unit_pN"], "unconstrained_eigenvalues": st["eigenvalues"],
-            "shift_mode_residual": res, "contact_spacing_nm": grid, "energy_kT": sol.energy_kT}

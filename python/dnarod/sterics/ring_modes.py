@@ -21,6 +21,9 @@ constraint is the Simpson quadrature of the mesh (its own weights at nodes and m
 
 Generators (lab-frame rotation fields, zero at s = 0 and s = 1): the axial turn, delta theta = t0 - d3; the
 shift, delta theta = u(s) - u(0) with u the Darboux vector (d_i' = u x d_i, from the quaternion's derivative).
+
+:func:`ring_stability` applies this to a point of the writhed branch (:mod:`dnarod.sterics.ring`), a touching
+one on a fine contact grid first (:data:`RING_STABILITY_SPACING_NM`: the grid's ripple breaks the shift).
 """
 
 from __future__ import annotations
@@ -30,12 +33,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dnarod import _validate as V
+from dnarod._blas import single_threaded_blas
+from dnarod.bvp.options import SolverOptions
 from dnarod.bvp.stability import second_variation_eigenvalues
 from dnarod.geometry import quat_rotate
 from dnarod.rod.discretisation import RodDiscretisation
 from dnarod.rod.equations import directors, lab_rotation_matrix
+from dnarod.rod.stability import stability
+from dnarod.sterics.contact import StericForce, steric_force
+from dnarod.sterics.ring import RingBranchPoint, branch_point, fixed_link_newton, ring_disc_at
 
-__all__ = ["ConstrainedJacobi", "ring_generators", "constrained_eigenvalues", "GENERATOR_RANK_TOL"]
+__all__ = ["ConstrainedJacobi", "ring_generators", "constrained_eigenvalues", "ring_stability", "GENERATOR_RANK_TOL",
+           "RING_STABILITY_SPACING_NM"]
 
 Array = NDArray[np.float64]
 
@@ -128,14 +138,17 @@ class ConstrainedJacobi:
         self.load_rows, self.load_cols, self.has_load = disc.load_rows, disc.load_cols, disc.has_load
 
     def _pad(self, J: Array) -> Array:
+        """Blocks (..., 13, 13) of the rod embedded in the extended state (zeros for c and mu)."""
         out = np.zeros(J.shape[:-2] + (self.nstate, self.nstate))
         out[..., :self.n0, :self.n0] = J
         return out
 
     def stages(self, Y: Array) -> Any:
+        """The rod's stages (the eigensolver reads the midpoint states and whether there is a source)."""
         return self.inner.stages(Y)
 
     def local_jacobians(self, Y: Array) -> tuple[Array, Array]:
+        """The rod's Jacobians with the constraint rows c_j' and the multipliers' torque columns."""
         Jn, Jm = self.inner.local_jacobians(Y)
         _, Ym, _, _ = self.inner.stages(Y)
         out = []
@@ -150,10 +163,12 @@ class ConstrainedJacobi:
         return out[0], out[1]
 
     def metric_blocks(self, Y: Array, Ym: Array) -> tuple[Array, Array]:
+        """The rod's metric (the eigenvalue's torque), zero on the added states."""
         Gn, Gm = self.inner.metric_blocks(Y, Ym)
         return self._pad(Gn), self._pad(Gm)
 
     def bc_blocks(self) -> tuple[Array, Array]:
+        """The rod's boundary rows, and c_j = 0 at both ends (mu_j is free: mu_j' = 0 fixes it as a constant)."""
         Ba, Bb = self.inner.bc_blocks()
         m, n0, n = self.m, self.n0, self.nstate
         A = np.zeros((Ba.shape[0] + m, n))
@@ -165,9 +180,11 @@ class ConstrainedJacobi:
         return A, B
 
     def load_jacobian_scaled(self, Y: Array) -> Array:
+        """The rod's source Jacobian (the source depends on the rod's positions only)."""
         return self.inner.load_jacobian_scaled(Y)
 
     def source_matrix(self) -> Array:
+        """The rod's source matrix, zero rows for the added states."""
         E = self.inner.source_matrix()
         out = np.zeros((self.nstate, E.shape[1]))
         out[:self.n0] = E
@@ -181,3 +198,91 @@ def constrained_eigenvalues(disc: RodDiscretisation, Y: Array, k: int = 6, sigma
     Gn, Gm, names = ring_generators(disc, Y)
     lam, vecs = second_variation_eigenvalues(ConstrainedJacobi(disc, Gn, Gm), Y, k=k, sigma=sigma)
     return lam, vecs[:, :disc.nstate], names
+
+
+RING_STABILITY_SPACING_NM = 0.05
+"""Contact grid (nm) on which :func:`ring_stability` evaluates a touching ring: the grid's quadrature of the
+contact integral ripples along the ring, and its curvature breaks the shift symmetry (at Lk 2.6 the pencil's
+near-shift eigenvalue is -58, -2.2, -0.2 A/L^2 on grids of 0.25, 0.1, 0.05 nm, and the lowest eigenvalue on the
+symmetry complement 6.2, 11.87, 12.07: docs/sterics.md s. 7b)."""
+
+
+def _on_grid(point: RingBranchPoint, spacing_nm: float) -> RingBranchPoint:
+    """The touching point re-solved at its link on its mesh with the contact grid ``spacing_nm`` (nm)."""
+    sol = point.solution
+    ef = sol.problem.model.external_force
+    load = steric_force(diameter_nm=ef.diameter_nm, stiffness=ef.stiffness, exclude_nm=ef.exclude_nm,
+                        spacing_nm=spacing_nm, obstacles=ef.obstacles, self_contact=ef.self_contact,
+                        period_nm=ef.period_nm)
+    n = sol.nodes
+    opts = SolverOptions().updated(nodes=n, min_nodes=n, max_nodes=n, adapt=False, max_newton=30)
+    disc_at = ring_disc_at(sol.problem.model.replace(external_force=None), load, sol.scaled_mesh)
+    with single_threaded_blas():
+        Y, p, info = fixed_link_newton(disc_at, sol.scaled_state, point.link_turns, opts)
+    return branch_point(disc_at, Y, p, info)
+
+
+def ring_stability(point: RingBranchPoint, k: int = 6, tol: float = 1e-6,
+                   spacing_nm: float | None = RING_STABILITY_SPACING_NM) -> dict[str, Any]:
+    """Stability of a writhed ring: the second variation on the complement of its symmetry generators.
+
+    The ring has two continuous symmetries, the axial turn and the shift of the label along the ring; on a
+    graded (contact-adapted) mesh, and with a multi-pN contact on any mesh of the contact grid, the shift is no
+    discrete symmetry and the pencil's eigenvalue of the mode nearest to it is far from zero (-55 to -80 A/L^2
+    on the contact line at Lk 2.6). The perturbations are therefore constrained to be orthogonal to both
+    generators in the eigenproblem's metric (:mod:`dnarod.sterics.ring_modes`), and the eigenvalues are those
+    on that complement. A touching point whose contact grid is coarser than ``spacing_nm`` (nm; default
+    :data:`RING_STABILITY_SPACING_NM`; None: the point's own) is first re-solved at its link on that grid: the
+    coarse grid's ripple is a curvature of the discrete energy along a near-shift direction that the
+    constraint does not remove (docs/sterics.md s. 7b).
+
+    Parameters
+    ----------
+    point : RingBranchPoint
+        A point of the writhed branch (uniform or graded mesh, with or without the steric load).
+    k : int
+        Number of eigenvalues computed (on the complement).
+    tol : float
+        Eigenvalues (A/L^2) with |lambda| < tol count as zero (marginal).
+    spacing_nm : float or None
+        Contact grid (nm, at most D / 4) of the evaluation.
+
+    Returns
+    -------
+    dict
+        ``eigenvalues`` (the ``k`` lowest on the complement, A/L^2, ascending), ``lowest_eigenvalue`` =
+        ``physical_lowest_eigenvalue``, ``stable`` = ``physically_stable`` (lowest > ``tol``), ``index``
+        (negative ones among them), ``lowest_mode`` (13, M), ``symmetry_generators`` (the names constrained
+        out), ``eigenvalue_unit_pN``; for comparison ``unconstrained_eigenvalues`` (those of
+        :func:`dnarod.rod.stability.stability`, the axial zero mode dropped) and ``shift_mode_residual`` (how
+        far the lowest unconstrained mode's position part lies outside the span of d3 and the rigid motions,
+        relative: small where that mode is the shift), ``contact_spacing_nm`` (the grid evaluated; None
+        without a steric load), ``energy_kT`` (of the state evaluated).
+    """
+    sol = point.solution
+    if sol.scaled_mesh is None:
+        raise ValueError("ring_stability needs a solution produced by the rod solver (with its mesh)")
+    k = V.integer("k", k, 1)
+    ef = sol.problem.model.external_force
+    grid = ef.spacing_nm if isinstance(ef, StericForce) else None
+    if spacing_nm is not None and grid is not None:
+        V.in_range("spacing_nm", spacing_nm, 1e-3, ef.diameter_nm / 4)
+        if spacing_nm < grid and ef.touching(sol.s_nm, sol.r_nm):
+            point, grid = _on_grid(point, spacing_nm), spacing_nm
+            sol = point.solution
+    st = stability(sol, k=k)
+    r = sol.r_nm
+    mode = st["lowest_mode"][0:3].T.ravel()
+    basis = [sol.frames[2]] + [np.tile(e, (len(r), 1)) for e in np.eye(3)] + \
+            [np.cross(e, r - r[0]) for e in np.eye(3)]
+    B = np.stack([b.ravel() for b in basis], axis=1)
+    c, *_ = np.linalg.lstsq(B, mode, rcond=None)
+    res = float(np.linalg.norm(mode - B @ c) / max(np.linalg.norm(mode), 1e-300))
+    disc = RodDiscretisation(sol.problem, sol.scaled_mesh)
+    lam, modes, names = constrained_eigenvalues(disc, sol.scaled_state, k=k)
+    low = float(lam[0])
+    return {"eigenvalues": lam.tolist(), "lowest_eigenvalue": low, "physical_lowest_eigenvalue": low,
+            "stable": bool(low > tol), "physically_stable": bool(low > tol), "index": int(np.sum(lam < -tol)),
+            "lowest_mode": modes[0], "symmetry_generators": names,
+            "eigenvalue_unit_pN": st["eigenvalue_unit_pN"], "unconstrained_eigenvalues": st["eigenvalues"],
+            "shift_mode_residual": res, "contact_spacing_nm": grid, "energy_kT": sol.energy_kT}
