@@ -161,8 +161,9 @@ def report_cap_load(r4: dict[str, Any]) -> list[str]:
         free = [r["length_bp"] for r in s["rows"] if not _cap_pushes(r["contacts"])]
         lines.append(f"- {k} with the CAP load ({s['rows'][0]['length_bp']}..{s['rows'][-1]['length_bp']} bp): optimum "
                      f"{s['optimal_length_bp']} bp ({s['optimal_energy_kT']:.2f} kT), first local minimum "
-                     f"{s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT); CAP sits without pushing at "
-                     f"{_span(free)} bp; the check on the loaded loops finds CAP possible at {_span(s['cap_possible_bp'])} bp"
+                     f"{s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT); CAP sits without pushing "
+                     + (f"at {_span(free)} bp" if free else "at no length")
+                     + f"; the check on the loaded loops finds CAP possible at {_span(s['cap_possible_bp'])} bp"
                      + (f"; the length step leaves the branch at {_span(s['branch_jump_bp'])} bp (an energy jump: the "
                         "loop snaps to another shape; the rows after it are on that branch)" if s.get("branch_jump_bp") else "")
                      + (f"; stopped at {s['stopped']['at_bp']} bp: {s['stopped']['reason']}" if s.get("stopped") else ""))
