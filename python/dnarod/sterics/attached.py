@@ -203,13 +203,17 @@ class AttachedCloud:
             np.add.at(gx, sidx[:, 1], sw[:, 1:] * gY)
         return {"U": U, "grad": gx, "rod": rod, "partners": part, "centres": c}
 
+    def _involved(self, x: Array, cand: dict, c_len: Array, D: float, k: float) -> tuple[dict, Array, Array]:
+        """The terms at x, the involved grid points (touching or on CAP's site) and a zero Hessian for them."""
+        t0 = self.terms(x, cand, c_len, D, k)
+        S = np.unique(np.concatenate([t0["rod"][0], cand["sidx"].ravel()]))
+        return t0, S, np.zeros((len(S), 3, len(S), 3))
+
     def hessian_blocks(self, x: Array, cand: dict, c_len: Array, D: float, k: float) -> tuple[Array, Array]:
         """The involved grid points and their point Hessian (n, 3, n, 3): central differences of the analytic
         gradient, all 6n perturbed gradients evaluated at once (:meth:`_gradient_batch`; the same differences
         as :meth:`hessian_blocks_reference`, to rounding)."""
-        t0 = self.terms(x, cand, c_len, D, k)
-        S = np.unique(np.concatenate([t0["rod"][0], cand["sidx"].ravel()]))
-        H = np.zeros((len(S), 3, len(S), 3))
+        t0, S, H = self._involved(x, cand, c_len, D, k)
         if not (len(t0["rod"][0]) or t0["partners"]):
             return S, H
         h = _FD_STEP_NM
@@ -225,9 +229,7 @@ class AttachedCloud:
 
     def hessian_blocks_reference(self, x: Array, cand: dict, c_len: Array, D: float, k: float) -> tuple[Array, Array]:
         """:meth:`hessian_blocks` one perturbation at a time through :meth:`terms` (the reference of the tests)."""
-        t0 = self.terms(x, cand, c_len, D, k)
-        S = np.unique(np.concatenate([t0["rod"][0], cand["sidx"].ravel()]))
-        H = np.zeros((len(S), 3, len(S), 3))
+        t0, S, H = self._involved(x, cand, c_len, D, k)
         if not (len(t0["rod"][0]) or t0["partners"]):
             return S, H
         h = _FD_STEP_NM
