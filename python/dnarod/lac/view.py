@@ -75,12 +75,14 @@ def plot_complex_3d(solution: Any, path: Any, *, repressor_pdb: Any = None, cgp_
     fig = plt.figure(figsize=(9, 4.5))
     s = np.linspace(0.0, solution.s_nm[-1], 300)
     r, _ = solution.at(s)
-    clouds = []
+    clouds, names = [], [("tab:red", "loop (2-nm tube)")]
     if repressor_pdb is not None:
         prot, dna = repressor_volume(repressor_pdb)
         clouds += [(prot, "0.5", 0.25), (dna, "tab:orange", 0.5)]
+        names += [("0.5", "repressor"), ("tab:orange", "operators")]
     if cgp_pdb is not None:
         clouds.append((cap_volume(solution, cgp_pdb), "tab:blue", 0.5))
+        names.append(("tab:blue", "CAP"))
     for k, (elev, azim) in enumerate(((20, -60), (20, 30))):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         for c, col, alpha in clouds:
@@ -90,7 +92,8 @@ def plot_complex_3d(solution: Any, path: Any, *, repressor_pdb: Any = None, cgp_
         ax.view_init(elev=elev, azim=azim)
         ax.set_xlabel("x (nm)")
         ax.set_ylabel("y (nm)")
-        ax.set_zlabel("z (nm)")
+        ax.set_zlabel("z (nm)", labelpad=8)    # clear of the tick labels
+        ax.tick_params(labelsize=7)
         pts = np.vstack([r] + [c.centres_nm for c, _, _ in clouds])
         mid, half = pts.mean(axis=0), np.ptp(pts, axis=0).max() / 2
         ax.set_xlim(mid[0] - half, mid[0] + half)
@@ -98,6 +101,9 @@ def plot_complex_3d(solution: Any, path: Any, *, repressor_pdb: Any = None, cgp_
         ax.set_zlim(mid[2] - half, mid[2] + half)
     if title:
         fig.suptitle(title)
+    fig.legend(handles=[plt.Line2D([], [], color=c, marker="o", ls="", label=n) for c, n in names],
+               loc="lower center", ncol=len(names), frameon=False, fontsize=8)
+    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.1, wspace=0.15)
     p = Path(path)
     with atomic_path(p) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
