@@ -34,6 +34,10 @@ TemperatureK = Annotated[float, typer.Option("--temperature-K", help="Temperatur
 ViscosityMPaS = Annotated[float, typer.Option("--viscosity-mPa-s", help="Solvent viscosity in mPa s.")]
 DtNs = Annotated[float | None, typer.Option("--dt-ns", help="Time step in ns (default 1 ns x (b/10 nm)^2).")]
 Scheme = Annotated[str, typer.Option("--scheme", help="leimkuhler-matthews | midpoint (Hinch).")]
+RodHydrodynamics = Annotated[str, typer.Option("--hydrodynamics", help="none (local drag, default) or rpy "
+                                              "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md).")]
+RodBeadRadiusNm = Annotated[float | None, typer.Option("--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
+                                                       "hydrodynamic radius 1.2 nm).")]
 
 # --- electrostatics -----------------------------------------------------------------------------------------
 IONIC_STRENGTH_HELP = "Screened segment-segment electrostatics at this ionic strength (mM)."

@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from dnarod import io
+from dnarod.cli import options as opt
 from dnarod.cli._common import console, fail, user_errors
 from dnarod.rod.model import split_bending_rigidity
 from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_RISE_NM, intrinsic_twist_rad_per_nm,
@@ -51,10 +52,8 @@ def rod_bd_cmd(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results of an earlier run in OUT."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Free/clamped/thermal ring: Dask scheduler address "
                                          "to spread the trajectories over (same numbers as the local run)."),
-    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="none (local drag, default) or rpy "
-                                      "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md)."),
-    bead_radius_nm: float | None = typer.Option(None, "--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
-                                                "hydrodynamic radius 1.2 nm)."),
+    hydrodynamics: opt.RodHydrodynamics = "none",
+    bead_radius_nm: opt.RodBeadRadiusNm = None,
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
@@ -413,10 +412,8 @@ def lac_bd_cmd(
                                     "(OUT/lac_bd_trajectory.h5: nodes, and the segment quaternions under /observables)."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address to spread the thermal "
                                          "trajectories over (the relaxation runs here; same numbers as the local run)."),
-    hydrodynamics: str = typer.Option("none", "--hydrodynamics", help="none (local drag, default) or rpy "
-                                      "(Rotne-Prager-Yamakawa interactions between the nodes; docs/rod_bd.md)."),
-    bead_radius_nm: float | None = typer.Option(None, "--bead-radius-nm", help="RPY bead radius (nm; default the DNA "
-                                                "hydrodynamic radius 1.2 nm)."),
+    hydrodynamics: opt.RodHydrodynamics = "none",
+    bead_radius_nm: opt.RodBeadRadiusNm = None,
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
