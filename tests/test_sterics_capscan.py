@@ -110,10 +110,11 @@ def test_claims_text_with_the_cap_load():
     against the checked scan, the first minimum, the stop (synthetic numbers of the documented shape)."""
     from dnarod.lac.claims import cap_load_claim, report_cap_load
 
-    rep = {"cap_to_loop_nm": 0.1, "cap_to_repressor_nm": 0.0}
+    rep = {"cap_to_loop_nm": 0.1, "cap_to_repressor_nm": 0.0, "cap_sterically_possible": True}
     push = [{"source": "attached-partner", "obstacle": "CAP/repressor", "force_pN": 46.0}]
     loop76 = {"energy_check_kT": 55.69, "cap_check": {"cap_to_loop_nm": -0.22, "cap_to_repressor_nm": -0.53},
-              "energy_load_kT": 58.69, "cap_load_check": rep, "contacts": push, "link_turns": 8.0}
+              "energy_load_kT": 58.69, "cap_load_check": rep, "contacts": push, "link_turns": 8.0,
+              "within_tolerance": True}
     E = {76: 58.68, 77: 55.95, 78: 54.28, 79: 53.59, 80: 53.77, 81: 54.75, 82: 56.40, 83: 58.48, 84: 58.44}
     Ec = {76: 55.69, 77: 53.69, 78: 52.65, 79: 52.49, 80: 53.13, 81: 54.47, 82: 56.36, 83: 58.48, 84: 58.44}
     rows = [{"length_bp": n, "energy_elastic_kT": e, "contacts": push if n <= 82 else []} for n, e in E.items()]
@@ -123,11 +124,16 @@ def test_claims_text_with_the_cap_load():
           "sterics_scans": {"O + CAP": {"rows": [{"length_bp": n, "energy_elastic_kT": e} for n, e in Ec.items()]}}}
     quick = cap_load_claim(r4)
     assert "+3.00 kT" in quick and "repressor 46 pN" in quick and "full run" in quick
+    assert quick.split(" | ")[-1].startswith("at 76 bp not sterically prohibitive") and "+3.00 kT |" in quick
+    rep["cap_sterically_possible"] = False                  # the verdict follows the numbers, not a fixed text
+    assert "sterically prohibitive, as the paper says" in cap_load_claim(r4)
+    rep["cap_sterically_possible"] = True
     assert any("| O + CAP | 55.69 | -0.22 / -0.53 | 58.69 | +3.00 |" in x for x in report_cap_load(r4))
     r4["cap_load"]["scans"] = {"O + CAP": scan}
     full = cap_load_claim(r4)
     assert "without pushing only at 83-84 bp" in full and "at 0.04-2.99 kT" in full and "79 bp (53.59 kT)" in full
     assert full.endswith("first minimum is at 79 bp |") and full.split(" | ")[-1].startswith("partly")
+    assert "shorter loops (76-82 bp)" in full
     text = "\n".join(report_cap_load(r4))
     assert "| 76 | 58.68 (55.69); repressor 46 pN |" in text and "stopped at 85 bp: the branch folds" in text
     for r in rows:
@@ -193,3 +199,44 @@ def test_energy_jumps_mark_the_step_that_leaves_the_branch():
             "first_minimum_kT": 81.90, "cap_possible_bp": [], "branch_jump_bp": [86]}
     text = "\n".join(report_cap_load({"cap_load": {"protein_volume": True, "76": {}, "scans": {"U + CAP": scan}}}))
     assert "| 86 | 83.57; none; JUMP to another branch |" in text and "leaves the branch at 86 bp" in text
+
+
+def test_a_budget_stop_is_not_saved_so_a_resume_tries_the_length_again(monkeypatch, tmp_path):
+    """A length step over its budget says nothing of the branch: the checkpoint keeps the rows before it and no
+    stop, so the resumed scan (with a larger budget) solves that length; a fold stop is saved and ends a resume.
+    Control flow only: the solves, reports and checkpoint files are replaced by stand-ins."""
+    from types import SimpleNamespace
+
+    store: dict = {}
+    budget_left = {"timeouts": 1}
+
+    def grow(sol, n, budget, step=None):
+        if budget is not None and budget < 1.0 and budget_left["timeouts"]:
+            budget_left["timeouts"] -= 1
+            raise capscan.StepTimeout(f"{n - 1} -> {n} bp ran past its budget of {budget:g} s")
+        return SimpleNamespace(n=n, diagnostics={})
+
+    monkeypatch.setattr(capscan, "solve_loop_cap_load", lambda *a, **k: (SimpleNamespace(n=76, diagnostics={}), {}))
+    monkeypatch.setattr(capscan, "grow_length_within", grow)
+    monkeypatch.setattr(capscan, "loop_report", lambda sol, stability=True: {
+        "energy_elastic_kT": 60.0 - sol.n / 10, "link_turns": 8.0, "self_overlap": False, "contacts": []})
+    monkeypatch.setattr(capscan, "contact_report", lambda sol: {"cap_clearance_nm": 0.1, "attached_clearance_nm": 0.1})
+    monkeypatch.setattr(capscan, "cap_clearance", lambda sol, c, p: {"cap_sterically_possible": True})
+    monkeypatch.setattr(capscan, "_write_checkpoint",
+                        lambda path, key, sol, rows, stopped, el: store.update(
+                            {path: (key, sol, [dict(r) for r in rows], stopped, el)}))
+    monkeypatch.setattr(capscan, "_read_checkpoint", lambda path, key: store[path][1:])
+    ck = tmp_path / "scan.npz"
+    ck.parent.mkdir(exist_ok=True)
+    r = capscan.scan_length_cap_load("o", tmp_path / "1cgp.pdb", start_bp=76, stop_bp=78, step_budget_s=0.5,
+                                     checkpoint=ck)
+    assert r["loop"] == "O" and [x["length_bp"] for x in r["rows"]] == [76]
+    assert r["stopped"]["at_bp"] == 77 and "over the step budget" in r["stopped"]["reason"]
+    assert store[ck][3] is None                      # the budget stop is not saved
+    r2 = capscan.scan_length_cap_load("O", tmp_path / "1cgp.pdb", start_bp=76, stop_bp=78, step_budget_s=5.0,
+                                      checkpoint=ck, resume=True)
+    assert [x["length_bp"] for x in r2["rows"]] == [76, 77, 78] and r2["stopped"] is None
+    # a fold is a property of the branch: saved, and a resume does not try again
+    store[ck] = store[ck][:3] + ({"at_bp": 79, "reason": "the branch ends"},) + store[ck][4:]
+    r3 = capscan.scan_length_cap_load("O", tmp_path / "1cgp.pdb", start_bp=76, stop_bp=80, checkpoint=ck, resume=True)
+    assert [x["length_bp"] for x in r3["rows"]] == [76, 77, 78] and r3["stopped"]["at_bp"] == 79

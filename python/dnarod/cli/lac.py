@@ -179,7 +179,8 @@ def scan_cmd(
 
         out.mkdir(parents=True, exist_ok=True)
         lab = f"{res['loop']}" + (" + CAP" if cap else "") + (" (CAP's volume as a load)" if cap_load else "")
-        p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}.png")
+        p = plot.lac_length_scan({lab: res["rows"]}, out / f"lac_scan_{res['loop']}{'_cap' if cap else ''}"
+                                   f"{'_load' if cap_load else ''}.png")    # beside the checked-CAP scan's figure
         console.print(f"wrote {p}")
 
 

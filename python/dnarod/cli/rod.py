@@ -165,7 +165,7 @@ def _writhed_ring(model: Any, link_stop: float, nodes: int, out: Path, line_from
     res: dict[str, Any] = {"michell_link_turns": br.michell_link_turns, "completed": completed,
                            "message": message, "nodes": nodes, "line_from_link_turns": line_from if line else None,
                            "fold_link_turns": max(r["link_turns"] for r in rows[:i_c]),
-                           "first_contact_link_turns": min(r["link_turns"] for r in rows) if first else None,
+                           "first_contact_link_turns": first.link_turns if first else None,
                            "rows": rows}
     if rows[-1]["contacts"]:
         try:

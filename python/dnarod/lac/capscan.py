@@ -159,6 +159,7 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
         (rows where the check finds CAP sterically possible), ``stopped`` (None or ``at_bp``, ``reason``),
         ``cap_load`` (True), ``sterics`` (True), ``protein_volume``, ``elapsed_s`` and the scan's settings.
     """
+    loop = V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
@@ -199,6 +200,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                        if isinstance(exc, StepTimeout) else "the length step failed")
                 stopped = {"at_bp": n, "reason": f"{why} between {n - 1} and {n} bp ({exc}); the {n - 1}-bp loop: "
                            f"{_contacts_summary(last['contacts'])}, CAP gap {last['cap_clearance_nm']:.3f} nm"}
+                if isinstance(exc, StepTimeout):
+                    stopped["retry"] = True           # not a property of the branch: a resume may try again
                 if isinstance(exc, BranchFold):
                     stopped.update({"fold_bp": [exc.stall_bp, exc.fold_bp],
                                     "lowest_eigenvalues": list(exc.eigenvalues)})
@@ -230,7 +233,8 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
         if progress:
             progress(f"{loop} + CAP (load) {n} bp: {rep['energy_elastic_kT']:.2f} kT, CAP gap "
                      f"{c['cap_clearance_nm']:.3f} nm, {_contacts_summary(rep['contacts'])} ({step_s:.1f} s)")
-    if checkpoint is not None and stopped is not None:
+    if checkpoint is not None and stopped is not None and not stopped.get("retry"):
+        # a stop over the step budget is not saved: a resume (with a larger budget) continues from the last row
         _write_checkpoint(checkpoint, key, sol, rows, stopped, elapsed0 + time.perf_counter() - t0)
     if not rows:
         raise ValueError(f"the checkpoint {checkpoint} holds no rows: nothing to report")
@@ -379,7 +383,8 @@ def length_step(sol: Any, n: int) -> Any:
     if p > L0 + 1e-9:
         lam0 = stability_verdict(sol).get("lowest_eigenvalue")
         lam1 = stability_verdict(br.points[-1].solution).get("lowest_eigenvalue")
-        if lam0 is not None and lam1 is not None and lam1 < FOLD_EIGENVALUE_RATIO * lam0:
+        # only a loop stable at the last length can lose stability (or fold) on the way
+        if lam0 is not None and lam1 is not None and lam0 > 0 and lam1 < FOLD_EIGENVALUE_RATIO * lam0:
             stall = p / DNA_RISE_NM
             if lam1 > 0:
                 fold = p + lam1**2 * (p - L0) / (lam0**2 - lam1**2)    # the zero of lambda^2, linear from L0

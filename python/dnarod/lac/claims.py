@@ -180,8 +180,12 @@ def cap_load_claim(r4: dict[str, Any]) -> str | None:
            f"({o['energy_check_kT']:.2f} -> {o['energy_load_kT']:.2f} kT; CAP pushes on {_push_word(o['contacts'])})")
     s = (cl.get("scans") or {}).get("O + CAP")
     if s is None:
+        fits76 = bool(o["cap_load_check"]["cap_sterically_possible"] and o["within_tolerance"])
+        v76 = (f"at 76 bp not sterically prohibitive: the loop makes room for CAP at "
+               f"{o['energy_load_kT'] - o['energy_check_kT']:+.2f} kT" if fits76 else
+               "at 76 bp CAP does not fit even as a load: sterically prohibitive, as the paper says")
         return (f"| O accommodates CAP only at 82-84 bp, with CAP's volume as a load | {txt}; the scans with the load: "
-                "full run | at 76 bp not sterically prohibitive: the loop bends CAP away at a few kT |")
+                f"full run | {v76} |")
     rows = s["rows"]
     free = [r["length_bp"] for r in rows if not _cap_pushes(r["contacts"])]
     chk = {r["length_bp"]: r for r in ((r4.get("sterics_scans") or {}).get("O + CAP") or {"rows": []})["rows"]}
@@ -196,8 +200,16 @@ def cap_load_claim(r4: dict[str, Any]) -> str | None:
             + f"; first local minimum {s['first_minimum_bp']} bp ({s['first_minimum_kT']:.2f} kT)"
             + (f"; stopped at {s['stopped']['at_bp']} bp" if s.get("stopped") else ""))
     hit = bool(set(free) & {82, 83, 84})
-    verdict = (("partly: CAP sits without pushing only at " + _span(free) + " bp, overlapping the paper's 82-84, but "
-                "the shorter loops are not sterically prohibitive: they make room for CAP at a few kT, and the energy's "
-                f"first minimum is at {s['first_minimum_bp']} bp") if hit else
-               ("disagrees: the lengths where CAP sits without pushing (" + _span(free) + " bp) miss 82-84"))
+    shorter = [n for n in fits if free and n < free[0]]
+    if not hit:
+        verdict = "disagrees: the lengths where CAP sits without pushing (" + (_span(free) if free else "none") + \
+                  " bp) miss 82-84"
+    elif shorter:
+        verdict = ("partly: CAP sits without pushing only at " + _span(free) + " bp, overlapping the paper's 82-84, but "
+                   f"the shorter loops ({_span(shorter)} bp) are not sterically prohibitive: they make room for CAP"
+                   + (f" at {min(short):.2f}-{max(short):.2f} kT" if short else "")
+                   + f", and the energy's first minimum is at {s['first_minimum_bp']} bp")
+    else:
+        verdict = ("agrees: CAP sits without pushing only at " + _span(free) + " bp and the shorter loops cannot take "
+                   "its volume")
     return f"| O accommodates CAP only at 82-84 bp, with CAP's volume as a load | {txt} | {verdict} |"

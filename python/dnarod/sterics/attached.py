@@ -46,10 +46,11 @@ Array = NDArray[np.float64]
 
 _FD_STEP_NM = 1e-6
 _PAIR_MARGIN_NM = 0.05
+"""Margin (nm) beyond the kernel's reach within which candidate pairs are gathered."""
 _BATCH = 96
+"""Perturbations per vectorised gradient evaluation of the Hessian (bounds the temporary arrays)."""
 _ACTIVE_MARGIN_NM = 1e-3
 """Pairs farther than this (nm) beyond the kernel's reach are left out of the Hessian's perturbed gradients."""
-"""Perturbations per vectorised gradient evaluation of the Hessian (bounds the temporary arrays)."""
 
 
 def kabsch(X: Array, Y: Array) -> tuple[Array, Array, Array]:
