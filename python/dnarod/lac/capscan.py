@@ -60,7 +60,7 @@ from dnarod.lac.cap import cap_energy_split_kT
 from dnarod.lac.ends import DEFAULT_CASE, MAX_LOOP_BP, MIN_LOOP_BP, PAPER_LOOP_BP, lac_ends
 from dnarod.lac.figures import first_local_minimum
 from dnarod.lac.frames import CITATION
-from dnarod.lac.pipeline import LOOPS, add_cap, add_sterics, grow_length, solve_loop
+from dnarod.lac.pipeline import LINK_JUMP_TURNS, add_cap, add_sterics, check_loop, grow_length, solve_loop
 from dnarod.lac.report import loop_report, stability_verdict
 from dnarod.lac.stages import elastic_loops
 from dnarod.lac.volume import LOAD_REPORT_KEYS, cap_clearance, repressor_volume, solve_with_cap_volume, with_cap_load
@@ -159,7 +159,7 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
         (rows where the check finds CAP sterically possible), ``stopped`` (None or ``at_bp``, ``reason``),
         ``cap_load`` (True), ``sterics`` (True), ``protein_volume``, ``elapsed_s`` and the scan's settings.
     """
-    loop = V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
+    loop = check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     budget = None if step_budget_s is None else V.positive("step_budget_s", step_budget_s, "s")
@@ -210,7 +210,7 @@ def scan_length_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, st
                 break
             step_s = time.perf_counter() - t
         rep = loop_report(sol, stability=stability)
-        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
+        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > LINK_JUMP_TURNS:
             stopped = {"at_bp": n, "reason": f"the linking number jumps between {n - 1} and {n} bp "
                                              f"(Lk {prev_lk:.3f} -> {rep['link_turns']:.3f})"}
             if progress:
@@ -282,7 +282,7 @@ def solve_loop_cap_load(loop: str, cgp_pdb: Any, protein_pdb: Any = None, *, len
         The report has ``solve_loop``'s keys (with sterics and ``cap_pdb``), the loop's values with the load, as
         ``with_cap_load`` gives them, and ``energy_elastic_cap_kT`` etc. (the CAP segment's share) of this loop.
     """
-    loop = V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
+    loop = check_loop(loop)
     length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     V.positive("anisotropy", anisotropy)
     t0 = time.perf_counter()

@@ -25,14 +25,20 @@ from dnarod.sterics import (DEFAULT_STIFFNESS_SEQUENCE, contact_report, load_ene
 from dnarod.structure.rebuild import RodBasePairs, frames_on_rod, write_atomic_pdb
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["LOOPS", "grow_length", "add_cap", "solve_loop", "scan_length", "LOOP_SEQUENCE_76", "loop_base_pairs",
+__all__ = ["LOOPS", "LINK_JUMP_TURNS", "check_loop", "grow_length", "add_cap", "solve_loop", "scan_length", "LOOP_SEQUENCE_76", "loop_base_pairs",
            "write_all_atom_pdb"]
 
 LOOPS = ("U", "O")
 """The two linking-number classes of the loop: underwound and overwound."""
 
 
-def _check_loop(loop: str) -> str:
+LINK_JUMP_TURNS = 0.25
+"""A change of the loop's linking number larger than this (turns) between consecutive lengths of a scan: the step
+left the loop's class (the scans stop there)."""
+
+
+def check_loop(loop: str) -> str:
+    """The loop name, upper case, checked against :data:`LOOPS` (a ValueError naming ``loop`` otherwise)."""
     return V.choice("loop", str(loop).upper() if isinstance(loop, str) else loop, list(LOOPS))
 
 
@@ -129,7 +135,7 @@ def solve_loop(loop: str = "U", *, length_bp: int = PAPER_LOOP_BP, anisotropy: f
         ``min_self_distance_nm``, ``stable``, end loads (pN, pN nm), ``elapsed_s`` and ``details`` (the whole
         :func:`dnarod.lac.report.loop_report`, the ends, the stages and the citation).
     """
-    loop = _check_loop(loop)
+    loop = check_loop(loop)
     length_bp = V.integer("length_bp", length_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     V.positive("anisotropy", anisotropy)
     if ionic_strength_mM is not None:
@@ -259,7 +265,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
     ``protein_pdb`` adds the repressor's volume, ``cap_pdb`` the CAP-volume check of every row (``cap_volume``,
     and ``cap_possible_bp``: the lengths where CAP fits), as in :func:`solve_loop`.
     """
-    loop = _check_loop(loop)
+    loop = check_loop(loop)
     a = V.integer("start_bp", start_bp, MIN_LOOP_BP, MAX_LOOP_BP)
     b = V.integer("stop_bp", stop_bp, a, MAX_LOOP_BP)
     t0 = time.perf_counter()
@@ -276,7 +282,7 @@ def scan_length(loop: str = "U", *, cap: bool = False, start_bp: int = PAPER_LOO
         rep = loop_report(sol)
         if sterics:
             rows_extra = {"soft_contact_step": bool(sol.diagnostics.get("soft_contact_step", False))}
-        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > 0.25:
+        if prev_lk is not None and abs(rep["link_turns"] - prev_lk) > LINK_JUMP_TURNS:
             # the equilibrium branch passes through itself (the rod model has no self-contact): beyond this
             # length the loop of this topology does not exist as a continuation of the 76-bp loop
             stopped = {"at_bp": n, "reason": f"the branch passes through itself between {n - 1} and {n} bp "
