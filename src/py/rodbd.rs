@@ -250,4 +250,81 @@ impl RodBdModel {
         d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
         Ok(d)
     }
+
+    /// Noise-off relaxations (kT = 0, implicit model) of the starts (x0 (m, N+1, 3), q0 (m, N, 4)) with the
+    /// error-controlled step (`crate::rodbd::relax_adaptive`), recorded at `times` (ns, increasing); in parallel
+    /// over the starts. Returns the records as `run` does plus the controller's counts per start.
+    #[pyo3(signature = (times, x0, q0, atol_nm, rtol, h0, h_max, h_min, max_trials, threads))]
+    #[allow(clippy::too_many_arguments)]
+    fn relax<'py>(&self, py: Python<'py>, times: PyReadonlyArray1<'py, f64>, x0: PyReadonlyArray3<'py, f64>, q0: PyReadonlyArray3<'py, f64>,
+                  atol_nm: f64, rtol: f64, h0: f64, h_max: f64, h_min: f64, max_trials: u64, threads: usize) -> PyResult<Bound<'py, PyDict>> {
+        let p = &self.p;
+        if !self.implicit || p.kt != 0.0 {
+            return Err(PyValueError::new_err("the adaptive relaxation needs the implicit model with the noise off (kT = 0)"));
+        }
+        let ts = times.as_slice()?.to_vec();
+        if ts.is_empty() || ts.iter().any(|t| !(t.is_finite() && *t > 0.0)) || ts.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(PyValueError::new_err("times must be finite, > 0 and increasing"));
+        }
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(atol_nm) && ok(rtol) && atol_nm + rtol > 0.0 && h0 > 0.0 && h0.is_finite() && h_max >= h0 && h_min > 0.0 && h_min < h0) {
+            return Err(PyValueError::new_err("need atol_nm, rtol >= 0 (not both 0) and 0 < h_min < h0 <= h_max"));
+        }
+        let n = p.n_segments;
+        let xs: Vec<Vec<V3>> = rows::<3>(&x0, n + 1, "x0")?;
+        let qs: Vec<Vec<Quat>> = rows::<4>(&q0, n, "q0")?;
+        if xs.len() != qs.len() {
+            return Err(PyValueError::new_err("one start (x0, q0) per trajectory is required"));
+        }
+        let ap = rodbd::AdaptParams { atol_nm, rtol, h0, h_max, h_min, max_trials };
+        let pl = pool(threads)?;
+        let res: Vec<Result<rodbd::AdaptRun, StepError>> = py.detach(|| {
+            pl.install(|| xs.into_par_iter().zip(qs.into_par_iter()).map(|(x, q)| rodbd::relax_adaptive(p, x, q, &ts, &ap)).collect())
+        });
+        let (m, nrec) = (res.len(), ts.len());
+        let (mut pos, mut fr, mut en, mut ee, mut lx, mut lq, mut hf, mut ht) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut acc, mut rej, mut fail, mut hlo, mut hhi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (t, r) in res.into_iter().enumerate() {
+            let a = r.map_err(|e| PyRuntimeError::new_err(format!(
+                "the adaptive relaxation of start {t} stopped: {} (atol_nm = {atol_nm:e}, rtol = {rtol:e}, h_min = {h_min:.3e} ns, \
+                 max_trials = {max_trials}): loosen the tolerances, lower h_min or use a fixed dt_ns",
+                match e {
+                    StepError::Constraint { step, residual } if residual.is_nan() => format!("{step} trial steps did not reach the last record"),
+                    StepError::Constraint { step, residual } => format!("the step fell below h_min at trial {step} (scaled error or residual {residual:.3e})"),
+                    StepError::NonFinite { step } => format!("non-finite state at trial {step} with the step below h_min"),
+                    StepError::Frame { step, segment, residual } => format!("frame {segment} left its bond at trial {step} (residual {residual:.3e}) with the step below h_min"),
+                })))?;
+            let r = a.run;
+            pos.extend(r.positions.into_iter().flatten());
+            fr.extend(r.frames.into_iter().flatten());
+            en.extend(r.energy);
+            ee.extend(r.elec_energy);
+            lx.extend(r.last_x.into_iter().flatten());
+            lq.extend(r.last_q.into_iter().flatten());
+            hf.extend(r.hand_force.into_iter().flatten().flatten());
+            ht.extend(r.hand_torque.into_iter().flatten().flatten());
+            acc.push(a.accepted);
+            rej.push(a.rejected);
+            fail.push(a.failed);
+            hlo.push(a.h_min);
+            hhi.push(a.h_max);
+        }
+        let d = PyDict::new(py);
+        d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
+        d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
+        d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
+        if p.elec.is_some() {
+            d.set_item("elec_energy", ee.into_pyarray(py).reshape([m, nrec])?)?;
+        }
+        d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
+        d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
+        d.set_item("hand_force", hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
+        d.set_item("hand_torque", ht.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
+        d.set_item("accepted", acc.into_pyarray(py))?;
+        d.set_item("rejected", rej.into_pyarray(py))?;
+        d.set_item("failed", fail.into_pyarray(py))?;
+        d.set_item("h_min", hlo.into_pyarray(py))?;
+        d.set_item("h_max", hhi.into_pyarray(py))?;
+        Ok(d)
+    }
 }

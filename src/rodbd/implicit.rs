@@ -547,9 +547,10 @@ fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x
     }
 }
 
-/// The (sub)step of fraction `frac` by the fixed-point iteration, else by Newton (from the same start).
+/// The (sub)step of fraction `frac` by the fixed-point iteration, else by Newton (from the same start); also
+/// the trial step of the adaptive noise-off relaxation (`implicit_adapt`).
 #[allow(clippy::too_many_arguments)]
-fn solve(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+pub(super) fn solve(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
          -> Result<(), StepError> {
     if nw.newton_only() {
         return implicit_newton::advance(p, ws, nw, x, q, frac, s);

@@ -13,6 +13,7 @@ mod constraints;
 pub mod elec;
 pub mod hydro;
 mod implicit;
+mod implicit_adapt;
 mod implicit_band;
 mod implicit_newton;
 mod integrator;
@@ -20,6 +21,7 @@ mod integrator;
 mod tests;
 
 pub use implicit::run as run_implicit;
+pub use implicit_adapt::{relax as relax_adaptive, AdaptParams, AdaptRun};
 pub use integrator::{run, Run, StepError};
 
 /// The rod and integrator settings (nm, pN, ns; kt in pN nm).

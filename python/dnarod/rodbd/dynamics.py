@@ -24,6 +24,7 @@ import numpy as np
 from dnarod import _core
 from dnarod import _validate as v
 from dnarod.geometry import quat_conj, quat_log, quat_mul, quat_to_matrix
+from dnarod.rodbd import adaptive as _adaptive
 from dnarod.rodbd import hydro
 from dnarod.rodbd.model import RodModel, energy_parts, intrinsic_configuration, strains
 from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangent_correlation_exact,
@@ -178,6 +179,10 @@ class BdResult:
     electrostatic_energy_pN_nm : ndarray (m, nrec) or None
         Debye-Hueckel energy at the records (None without electrostatics); the Boltzmann weight is
         exp(-(energy_pN_nm + electrostatic_energy_pN_nm) / kT).
+    adaptive : dict or None
+        With ``simulate(..., adaptive=True)``: arrays (m,) ``accepted``, ``rejected`` (trial steps; ``failed``:
+        the rejections by a failed solve), ``h_min_ns``, ``h_max_ns`` (accepted steps); ``dt_ns`` is then the
+        first trial step.
     """
 
     model: RodModel
@@ -193,6 +198,7 @@ class BdResult:
     hand_torque_pN_nm: np.ndarray | None = None
     electrostatic_energy_pN_nm: np.ndarray | None = None
     noise_fallbacks: np.ndarray | None = None
+    adaptive: dict | None = None
 
     def strains(self) -> np.ndarray:
         """Strain deviations kappa - kappa0 (m, nrec, N - 1, 3) in nm^-1."""
@@ -238,7 +244,8 @@ class BdResult:
 def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None, record_every: int = 10,
              trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
              metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0,
-             integrator: str = "explicit") -> BdResult:
+             integrator: str = "explicit", adaptive: bool = False, atol_nm: float | None = None,
+             rtol: float | None = None, record_times_ns: Any = None) -> BdResult:
     """Brownian dynamics of the rod (free, clamped or ring), run here on ``threads`` threads.
 
     Parameters
@@ -267,6 +274,15 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     integrator : str
         ``"explicit"`` (dt below the stability limit) or ``"implicit"`` (the large-step scheme of
         ``src/rodbd/implicit.rs``, open rods; dt may exceed the explicit limit, docs/rod_bd.md time-step study).
+    adaptive : bool
+        Noise-off implicit runs only (``noise=False, integrator="implicit"``): the error-controlled step size
+        (``dnarod.rodbd.adaptive``, step doubling); ``dt_ns`` is the first trial step, the records land on the
+        times of the fixed-step run (every ``record_every`` x dt_ns) or on ``record_times_ns``.
+    atol_nm, rtol : float, optional
+        Adaptive only: local error per step, absolute (nm; frames as rotation angle x ds) and relative to the
+        step's change (defaults ``adaptive.DEFAULT_ATOL_NM`` = 0.01 nm and 0).
+    record_times_ns : array, optional
+        Adaptive only: the record times (ns from the start, increasing, <= duration_ns) instead of the grid.
 
     Returns
     -------
@@ -279,6 +295,13 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     rec = v.integer("record_every", record_every, minimum=1)
     m = v.integer("trajectories", trajectories, minimum=1)
     steps = int(dur / dt)
+    if adaptive and (noise or integrator != "implicit"):
+        raise ValueError(f"adaptive=True is the noise-off implicit relaxation: it needs noise=False and "
+                         f"integrator='implicit' (got noise={noise!r}, integrator={integrator!r})")
+    if not adaptive and (atol_nm is not None or rtol is not None or record_times_ns is not None):
+        raise ValueError("atol_nm, rtol and record_times_ns apply to adaptive=True only")
+    if adaptive and record_times_ns is not None:
+        steps, rec = 1, 1  # the records are the given times
     if steps < rec:
         raise ValueError(f"duration_ns = {dur:g} is shorter than one record ({rec} steps of {dt:g} ns)")
     n = model.n_segments
@@ -303,9 +326,19 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
             if off > 1e-8 * model.ds_nm:
                 raise ValueError(f"start: node {node} must sit at {name}.r_nm (off by {off:.3g} nm)")
     idx = np.arange(first_index, first_index + m, dtype=np.uint64)
-    out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
+    if adaptive:
+        times = (_adaptive.record_times(record_times_ns, dur) if record_times_ns is not None
+                 else dt * rec * np.arange(1, steps // rec + 1))
+        out = _adaptive.run(k, times, x0, q0, dt, *_adaptive.tolerances(atol_nm, rtol), v.threads("threads", threads))
+        out["fallbacks"] = np.zeros(m, dtype=np.uint64)
+        stats = {key: out[key] for key in ("accepted", "rejected", "failed")}
+        stats.update(h_min_ns=out["h_min"], h_max_ns=out["h_max"])
+    else:
+        times, stats = None, None
+        out = k.run(steps, rec, v.seed("seed", seed), idx, x0, q0, v.threads("threads", threads), chunk)
     nrec = steps // rec
-    return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1), positions=out["positions"],
+    return BdResult(model=model, dt_ns=dt, times_ns=dt * rec * np.arange(1, nrec + 1) if times is None else times,
+                    adaptive=stats, positions=out["positions"],
                     frames=out["frames"], energy_pN_nm=out["energy"], last_positions=out["last_positions"],
                     last_frames=out["last_frames"], fallbacks=out["fallbacks"], hand_force_pN=out["hand_force"],
                     hand_torque_pN_nm=out["hand_torque"], electrostatic_energy_pN_nm=out.get("elec_energy"),
