@@ -22,10 +22,13 @@ use super::implicit_newton::Newton;
 use super::integrator::{forces, Run, StepError, Workspace};
 use super::{elastic, Quat, RodParams, V3};
 
+/// Order p of the step in the estimate (|whole - halves| / (2^p - 1)) and the controller (err^(-1/(p + 1))).
+const ORDER: i32 = 1;
 /// Step-size controller bounds and safety factor (Hairer & Wanner's usual choices).
 const FAC_MIN: f64 = 0.2;
 const FAC_MAX: f64 = 4.0;
 const SAFETY: f64 = 0.9;
+const RICH: f64 = ((1 << ORDER) - 1) as f64;
 /// Step-size cut after a failed solve.
 const FAIL_CUT: f64 = 0.25;
 
@@ -78,12 +81,12 @@ fn scaled_error(p: &RodParams, ap: &AdaptParams, free: &[bool], x0: &[V3], q0: &
     let mut err: f64 = 0.0;
     for k in 0..x0.len() {
         if free[k] {
-            err = err.max(norm(&xf[k], &xh[k], 1.0) / 3.0 / (ap.atol_nm + ap.rtol * norm(&xh[k], &x0[k], 1.0)));
+            err = err.max(norm(&xf[k], &xh[k], 1.0) / RICH / (ap.atol_nm + ap.rtol * norm(&xh[k], &x0[k], 1.0)));
         }
     }
     let sgn = |a: &Quat, b: &Quat| if a.iter().zip(b).map(|(u, v)| u * v).sum::<f64>() < 0.0 { -1.0 } else { 1.0 };
     for j in 0..q0.len() {
-        let e = 2.0 * p.ds * norm(&qf[j], &qh[j], sgn(&qf[j], &qh[j])) / 3.0;
+        let e = 2.0 * p.ds * norm(&qf[j], &qh[j], sgn(&qf[j], &qh[j])) / RICH;
         err = err.max(e / (ap.atol_nm + ap.rtol * 2.0 * p.ds * norm(&qh[j], &q0[j], sgn(&qh[j], &q0[j]))));
     }
     if err.is_nan() { f64::INFINITY } else { err }
@@ -138,13 +141,13 @@ pub fn relax(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, times: &[f64], ap:
                 q.copy_from_slice(&qh);
                 hmin = hmin.min(hs);
                 hmax = hmax.max(hs);
-                let fac = (SAFETY * err.powf(-1.0 / 3.0)).clamp(FAC_MIN, fac_cap);
+                let fac = (SAFETY * err.powf(-1.0 / (ORDER + 1) as f64)).clamp(FAC_MIN, fac_cap);
                 h = if clipped { (hs * fac).max(h) } else { hs * fac }.min(ap.h_max);
                 fac_cap = FAC_MAX;
             } else {
                 rej += 1;
                 (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
-                let fac = if err.is_finite() { (SAFETY * err.powf(-1.0 / 3.0)).clamp(FAC_MIN, 1.0) } else { FAIL_CUT };
+                let fac = if err.is_finite() { (SAFETY * err.powf(-1.0 / (ORDER + 1) as f64)).clamp(FAC_MIN, 1.0) } else { FAIL_CUT };
                 h = hs * fac;
                 fac_cap = 1.0;
                 if h < ap.h_min {
