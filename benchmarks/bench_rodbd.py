@@ -10,7 +10,8 @@ both are timed in CPU seconds of this process (`_elastica_rows`; the least of fi
 ratio over the five run pairs). dnarod's implicit step (unconditionally stable) has no largest stable step: its
 rows take the largest multiple of the explicit limit whose noise-off relaxation path agrees with the explicit
 one (`implicit_path`, `PATH_TOLERANCE`: 1 % of the energy drop and 0.05 nm at every node), over the whole path
-and after its first `PATH_LATE_NS` (the fast modes' transient), and 30 x (the former row) with its path errors. The implicit rows: the lac loop at 1 bp beside
+and after its first `PATH_LATE_NS` (the fast modes' transient), and 30 x (the former row) with its path errors; the
+error-controlled noise-off relaxation (``adaptive=True``, `adaptive_path`) over the whole path with its path errors. The implicit rows: the lac loop at 1 bp beside
 the explicit one of the same run, and its cost per step vs N at 1 bp.
 """
 
@@ -212,6 +213,40 @@ def implicit_path(model: RodModel, start: tuple[np.ndarray, np.ndarray], horizon
     return rows
 
 
+ADAPTIVE_RECORDS = 40
+"""Records of the adaptive path check (`adaptive_path`): log-spaced over the reference's records."""
+
+
+def adaptive_path(model: RodModel, start: tuple[np.ndarray, np.ndarray], horizon_ns: float,
+                  atol_nm: float) -> dict:
+    """The error-controlled noise-off relaxation (``simulate(..., adaptive=True)``, first step 0.1 x the limit)
+    against the explicit path at 0.05 x the limit as in `implicit_path`, at ``ADAPTIVE_RECORDS`` record times
+    log-spaced over the reference's records (t = lim .. horizon_ns; the steps land on them, which they barely
+    constrain: the accepted steps grow ~1.2-1.5 x each). The same measures as `implicit_path` (keys without
+    ``f``), plus the controller's counts."""
+    lim = model.stability_limit_ns()
+    kT = model.kT
+    nrec = int(horizon_ns / lim)
+    ref = simulate(model, (20 * nrec + 0.5) * 0.05 * lim, dt_ns=0.05 * lim, record_every=20, start=start, threads=1,
+                   noise=False)
+    idx = np.unique(np.geomspace(1, nrec, ADAPTIVE_RECORDS).astype(int)) - 1
+    t = ref.times_ns[idx]
+    r = simulate(model, float(t[-1]), dt_ns=0.1 * lim, start=start, threads=1, noise=False, integrator="implicit",
+                 adaptive=True, atol_nm=atol_nm, record_times_ns=t)
+    e_ref, x_ref = ref.energy_pN_nm[0, idx] / kT, ref.positions[0, idx]
+    e, x = r.energy_pN_nm[0] / kT, r.positions[0]
+    drop = float(np.ravel(energy(model, start[1]))[0]) / kT - float(ref.energy_pN_nm[0, -1]) / kT
+    de = np.abs(e - e_ref) / drop
+    dx = np.linalg.norm(x - x_ref, axis=-1).max(axis=1)
+    dr = np.abs(np.linalg.norm(x[:, -1] - x[:, 0], axis=-1) - np.linalg.norm(x_ref[:, -1] - x_ref[:, 0], axis=-1))
+    late = t >= PATH_LATE_NS
+    return {"energy": float(de.max()), "node_nm": float(dx.max()), "end_to_end_nm": float(dr.max()),
+            "energy_late": float(de[late].max()), "node_late_nm": float(dx[late].max()),
+            "t_worst_ns": float(t[int(de.argmax())]), "records": int(t.size),
+            **{k: int(r.adaptive[k][0]) for k in ("accepted", "rejected", "failed")},
+            "h_max_x_limit": float(r.adaptive["h_max_ns"][0] / lim)}
+
+
 def _agrees(row: dict, late: bool = False) -> bool:
     sfx = "_late" if late else ""
     return row["energy" + sfx] <= PATH_TOLERANCE[0] and row["node" + sfx + "_nm"] <= PATH_TOLERANCE[1]
@@ -338,6 +373,32 @@ def _elastica_rows(quick: bool) -> list[dict]:
                              f"{spread(cpus, im_steps, f * lim)}; path vs explicit: |dE| <= {p['energy']:.2g} of the "
                              f"drop (t >= {PATH_LATE_NS:g} ns: {p['energy_late']:.2g}), nodes <= {p['node_nm']:.3f} nm "
                              f"({p['node_late_nm']:.3f}); tolerance {PATH_TOLERANCE}"})
+    # the error-controlled noise-off relaxation (dnarod.rodbd.adaptive, default atol_nm): its path against the same
+    # explicit reference (`adaptive_path`), and its simulated time over the whole horizon (one record at the end)
+    from dnarod.rodbd.adaptive import DEFAULT_ATOL_NM
+
+    horizon = 300.0 if quick else 1000.0
+    ap = adaptive_path(model, (x0, q0), horizon, DEFAULT_ATOL_NM)
+    counts = {}
+
+    def run_adaptive(t_ns: float, steps: int) -> tuple[bool, float]:
+        c = time.process_time()
+        r = simulate(model, t_ns, dt_ns=0.1 * lim, start=(x0, q0), threads=1, noise=False, integrator="implicit",
+                     adaptive=True, record_times_ns=[t_ns])
+        counts.update({k: int(r.adaptive[k][0]) for k in ("accepted", "rejected")})
+        return True, time.process_time() - c
+
+    _, cpus = timed(run_adaptive, horizon, 1)
+    asim = horizon / min(cpus)
+    rows.append({"name": f"simulated time per CPU s vs PyElastica, dnarod implicit adaptive (whole {horizon:g}-ns path)",
+                 "unit": "ns/s", "baseline": el_sim, "value": asim, "ratio": asim / el_sim, "goal": ">= 1000x",
+                 "note": f"atol_nm = {DEFAULT_ATOL_NM:g}, noise off, {counts['accepted']} steps ({counts['rejected']} "
+                         f"rejected, x 3 solves), {1e3 * min(cpus):.2f} ms per path; ratio {spread(cpus, 1, horizon)}; path "
+                         f"at {ap['records']} log-spaced records ({ap['accepted']} steps, {ap['rejected']} rejected, up to "
+                         f"{ap['h_max_x_limit']:.0f} x the limit) vs explicit: |dE| <= {ap['energy']:.2g} of the drop "
+                         f"(t >= {PATH_LATE_NS:g} ns: {ap['energy_late']:.2g}), nodes <= {ap['node_nm']:.3f} nm "
+                         f"({ap['node_late_nm']:.3f}); tolerance {PATH_TOLERANCE}: "
+                         f"{'agrees' if _agrees(ap) else 'DISAGREES'}"})
     table = "; ".join(f"{r['f']} x: {100 * r['energy']:.2g} % {r['node_nm']:.3f} nm (late {100 * r['energy_late']:.2g} % "
                       f"{r['node_late_nm']:.3f} nm)" for r in paths)
     for label, late in (("whole path", False), (f"after {PATH_LATE_NS:g} ns", True)):

@@ -4,15 +4,18 @@
 //! tends to -1, so a step far above the explicit limit reflects a stiff mode instead of relaxing it, and a
 //! fixed large step keeps the fast modes' energy through the transient (docs/rod_bd.md, `implicit_path`).
 //! Here the step size follows a local error estimate by step doubling (Hairer, Norsett & Wanner, Solving ODEs
-//! I, II.4): each trial step h is taken once whole and once as two halves from the same start; for the
-//! second-order midpoint rule the halves' local error is about |y_h - y_{h/2,h/2}| / (2^2 - 1). A reflected
-//! stiff mode of amplitude a gives y_h ~ -a and y_{h/2,h/2} ~ +a (factors -1 and (-1)^2), so the estimate
-//! is ~ 2a/3 and the step is rejected until the mode has relaxed (a below the tolerance): h stays small in
-//! the transient and grows with the slowest modes still moving (about in proportion to t for a rod's
-//! spectrum). The halves are kept (the more accurate result; no local extrapolation, which would amplify the
-//! stiff modes). Controller: err = max over nodes and segments of the estimate over atol + rtol |change of
-//! the step| (nodes in nm; frames as 2 ds |q_h - q_{h/2,h/2}| in nm, ~ the rotation angle times ds); accept
-//! if err <= 1; h_new = h min(FAC_MAX, max(FAC_MIN, SAFETY err^(-1/3))), not above h after a rejection.
+//! I, II.4): each trial step h is taken once whole and once as two halves from the same start; for a step of
+//! order p the halves' local error is about |y_h - y_{h/2,h/2}| / (2^p - 1). The constrained step converges at
+//! first order (the bond rows and the constraint force at the start of the step: measured node errors against
+//! the explicit path 6e-4 / 3e-4 / 1e-4 nm at 1 / 0.5 / 0.25 x the limit, a free 16 x 3.4 nm rod, 172 ns), so
+//! p = 1 (`ORDER`), although the midpoint part is of order 2. A reflected stiff mode of amplitude a gives
+//! y_h ~ -a and y_{h/2,h/2} ~ +a (factors -1 and (-1)^2), so the estimate is ~ 2a and the step is rejected
+//! until the mode has relaxed (a below the tolerance): h stays small in the transient and grows with the
+//! slowest modes still moving (about in proportion to t for a rod's spectrum). The halves are kept (the more
+//! accurate result; no local extrapolation 2 y_{h/2,h/2} - y_h, whose factor 3 for a stiff mode is unstable).
+//! Controller: err = max over nodes and segments of the estimate over atol + rtol |change of the step| (nodes
+//! in nm; frames as 2 ds |q_h - q_{h/2,h/2}| in nm, ~ the rotation angle times ds); accept if err <= 1;
+//! h_new = h min(FAC_MAX, max(FAC_MIN, SAFETY err^(-1/(p + 1)))), not above h after a rejection.
 //! A trial whose solve fails (the iteration and Newton do not converge, a non-finite state or a frame off its
 //! bond) counts as a rejection with h / 4. Records land on the requested times: a step is shortened to end
 //! on the next one (the controller's own proposal is kept for the step after).

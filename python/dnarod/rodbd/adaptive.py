@@ -1,11 +1,12 @@
 """Error-controlled noise-off relaxation with the implicit step (kernel ``src/rodbd/implicit_adapt.rs``).
 
 A noise-off (kT = 0) run of the implicit midpoint step whose step size follows a local error estimate by
-step doubling (each trial step taken whole and as two halves; the halves kept, the error |whole - halves| / 3
-against ``atol_nm + rtol x`` the step's own change, per node in nm and per frame as 2 ds |dq| ~ the rotation
-angle x ds; h_new = h clamp(0.9 err^(-1/3), 0.2, 4), rejected steps redone). The midpoint rule does not damp
+step doubling (each trial step taken whole and as two halves; the halves kept, the error |whole - halves|
+(the constrained step is of first order) against ``atol_nm + rtol x`` the step's own change, per node in nm and
+per frame as 2 ds |dq| ~ the rotation angle x ds; h_new = h clamp(0.9 err^(-1/2), 0.2, 4), rejected steps
+redone). The midpoint rule does not damp
 the stiff modes (its factor per step -> -1 far above the explicit limit); the estimate sees that reflection
-(the whole step and the halves differ by ~2/3 of the mode's amplitude), so the step stays small while the
+(the whole step and the halves differ by ~2 x the mode's amplitude), so the step stays small while the
 fast modes relax and grows once they have (docs/rod_bd.md, "Adaptive noise-off relaxation (session 8)").
 Records land on the requested times (a step is shortened to end there; no interpolation).
 
