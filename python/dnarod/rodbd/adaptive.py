@@ -27,7 +27,7 @@ __all__ = ["DEFAULT_ATOL_NM", "DEFAULT_RTOL", "MAX_TRIALS", "record_times", "run
 DEFAULT_ATOL_NM = 0.01
 """Default absolute local error per step (nm; nodes, and frames as rotation angle x ds): on the bench's rod
 (30 x 3.4 nm) the whole 1-us relaxation path then agrees with the explicit one to ~0.4 % of the energy drop
-and 0.03 nm (docs/rod_bd.md)."""
+and 0.016 nm, in 29 steps (docs/rod_bd.md)."""
 
 DEFAULT_RTOL = 0.0
 """Default local error relative to each node's (frame's) change over the step."""
