@@ -132,3 +132,21 @@ def test_bad_adaptive_options_are_refused():
             simulate(model, 10 * lim, record_times_ns=bad, **kw)
     with pytest.raises(ValueError, match="adaptive=True only"):
         simulate(model, 10 * lim, dt_ns=0.5 * lim, start=start, noise=False, atol_nm=0.01)
+
+
+def test_taut_twisted_rod_keeps_its_nodes_and_relaxes_to_the_uniform_twist():
+    """Both ends clamped at the distance N ds (taut: every node frozen, as the fixed-step run does), the end clamp
+    turned by 0.6 rad about the axis: the frames spin to the uniform twist, E = C 0.6^2 / (2 N ds) (measured to
+    3e-10 relative in 18 steps; before the taut test the run made 10^6 rejected trials)."""
+    n, ds = 8, 3.4
+    x = np.zeros((n + 1, 3))
+    x[:, 2] = ds * np.arange(n + 1)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    model = RodModel(n_segments=n, ds_nm=ds, kappa0_per_nm=(0.0, 0.0, 0.0), clamp_start=Clamp(tuple(x[0]), (1.0, 0.0, 0.0, 0.0)),
+                     clamp_end=Clamp(tuple(x[-1]), (np.cos(0.3), 0.0, 0.0, np.sin(0.3))))
+    lim = model.stability_limit_ns()
+    r = simulate(model, 1000 * lim, dt_ns=0.1 * lim, start=(x, q), noise=False, integrator="implicit", adaptive=True,
+                 record_times_ns=[1000 * lim])
+    assert np.array_equal(r.positions[0, -1], x)
+    assert r.energy_pN_nm[0, -1] == pytest.approx(model.C_pN_nm2 * 0.6**2 / (2 * n * ds), rel=1e-8)
+    assert r.adaptive["accepted"][0] < 100

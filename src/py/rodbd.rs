@@ -286,8 +286,8 @@ impl RodBdModel {
         let (mut acc, mut rej, mut fail, mut hlo, mut hhi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (t, r) in res.into_iter().enumerate() {
             let a = r.map_err(|e| PyRuntimeError::new_err(format!(
-                "the adaptive relaxation of start {t} stopped: {} (atol_nm = {atol_nm:e}, rtol = {rtol:e}, h_min = {h_min:.3e} ns, \
-                 max_trials = {max_trials}): loosen the tolerances, lower h_min or use a fixed dt_ns",
+                "the adaptive relaxation of start {t} stopped: {} (atol_nm = {atol_nm:e}, rtol = {rtol:e}, smallest step {h_min:.3e} ns, \
+                 at most {max_trials} trials): loosen atol_nm / rtol or use a fixed dt_ns",
                 match e {
                     StepError::Constraint { step, residual } if residual.is_nan() => format!("{step} trial steps did not reach the last record"),
                     StepError::Constraint { step, residual } => format!("the step fell below h_min at trial {step} (scaled error or residual {residual:.3e})"),

@@ -95,6 +95,14 @@ fn scaled_error(p: &RodParams, ap: &AdaptParams, free: &[bool], x0: &[V3], q0: &
     if err.is_nan() { f64::INFINITY } else { err }
 }
 
+/// Both ends clamped at the distance N ds to `TAUT_TOL`: `integrator::taut` (private there), the same test.
+fn taut(p: &RodParams, x: &[V3]) -> bool {
+    const TAUT_TOL: f64 = 1e-12;
+    let n = p.n_segments;
+    let r: V3 = std::array::from_fn(|c| x[n][c] - x[0][c]);
+    p.clamp[0].is_some() && p.clamp[1].is_some() && r.iter().map(|v| v * v).sum::<f64>().sqrt() >= n as f64 * p.ds * (1.0 - TAUT_TOL)
+}
+
 /// The noise-off relaxation of (x, q) (p.kt = 0; open rods, local drag) with the step-doubling controller,
 /// recording at `times` (ns from the start, increasing). p.dt only scales the fraction passed to the
 /// implicit step (any positive value).
@@ -102,6 +110,11 @@ pub fn relax(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, times: &[f64], ap:
     assert!(p.kt == 0.0 && !p.ring && p.hydro.is_none(), "the adaptive relaxation is noise-off, open and free-draining");
     let n = p.n_segments;
     let (mut ws, mut im, mut nw) = (Workspace::new(p), Implicit::new(p), Newton::new(p));
+    if taut(p, &x) {
+        // as `integrator::run_with`: every node frozen (the constraint manifold is one point), the frames spin
+        ws.taut = true;
+        ws.mob.free.iter_mut().for_each(|f| *f = false);
+    }
     let free = ws.mob.free.clone();
     let mut out = Run { positions: Vec::with_capacity(times.len() * (n + 1)), frames: Vec::with_capacity(times.len() * n),
                         energy: Vec::with_capacity(times.len()), elec_energy: Vec::new(), last_x: Vec::new(), last_q: Vec::new(),
