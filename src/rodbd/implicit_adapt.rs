@@ -192,3 +192,38 @@ pub fn relax(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, times: &[f64], ap:
     out.last_q = q;
     Ok(AdaptRun { run: out, accepted: acc, rejected: rej, failed, h_min: hmin, h_max: hmax })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against a second path: the fixed implicit step at 0.05 x the explicit limit (`implicit::run`, 2000 steps)
+    /// of a jittered free rod (anisotropic bending and drag, twist; E 120 -> 0.45 pN nm), noise off. The adaptive
+    /// run (atol 1e-3 nm) lands on the records (t = 10 lim, 100 lim) and agrees there to 1e-3 nm (measured
+    /// 4e-5) in 32 steps; a first trial of 10 x the limit is rejected (the reflected stiff modes) and ends at
+    /// the same state.
+    #[test]
+    fn adaptive_relaxation_matches_small_fixed_implicit_steps() {
+        let n = 10;
+        let mut p = RodParams { n_segments: n, ds: 3.4, k: [150.0, 260.0, 290.0], kappa0: vec![[0.0; 3]; n - 1], kt: 0.0,
+                                xi_par: 2.0, xi_perp: 3.0, spin_friction: 4.0, dt: 1.0, metric: true, clamp: [None, None],
+                                ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None };
+        let lim = p.stability_limit();
+        let (q, x) = crate::rodbd::tests::jittered_rod(n, p.ds, [0.15, -0.1, 0.6]);
+        p.dt = 0.05 * lim;
+        let fixed = super::super::implicit::run(&p, x.clone(), q.clone(), 2000, 20, 1, 0, 0, 0).expect("fixed run");
+        let times = [10.0 * lim, 100.0 * lim];
+        for h0 in [0.1 * lim, 10.0 * lim] {
+            let ap = AdaptParams { atol_nm: 1e-3, rtol: 0.0, h0, h_max: f64::INFINITY, h_min: 1e-9 * lim, max_trials: 10_000 };
+            let a = relax(&p, x.clone(), q.clone(), &times, &ap).expect("adaptive run");
+            assert_eq!(a.run.energy.len(), 2);
+            assert!(a.accepted < 200 && (h0 < lim || a.rejected > 0), "h0 {h0}: {} accepted, {} rejected", a.accepted, a.rejected);
+            for (r, rec) in [(0usize, 9usize), (1, 99)] {
+                let worst = (0..=n).map(|k| (0..3).map(|c| (a.run.positions[r * (n + 1) + k][c] - fixed.positions[rec * (n + 1) + k][c]).abs())
+                                               .fold(0.0, f64::max)).fold(0.0, f64::max);
+                assert!(worst < 1e-3, "h0 {h0}, record {r}: nodes differ by {worst:e} nm");
+            }
+            assert!(a.run.energy[1] < 0.1 * a.run.energy[0], "the rod relaxes: {:?}", a.run.energy);
+        }
+    }
+}
