@@ -5,7 +5,8 @@ noise averaging, projection onto the bond lengths, Fixman metric force) under th
 follow their bonds by horizontal transport and spin about d3 under the spin torque with the rotational
 noise of eq. 2.10. The time step must stay below :meth:`RodModel.stability_limit_ns`. ``integrator="implicit"``
 (open rods; ``src/rodbd/implicit.rs``): the constrained implicit midpoint in the elastic and Fixman forces,
-equipartition within ~1 % up to ~50 x that limit at 1-2 bp (docs/rod_bd.md, "Implicit integrator").
+equipartition within ~1 % up to ~50 x that limit at 1-2 bp (docs/rod_bd.md, "Implicit integrator"); noise off,
+``adaptive=True`` gives it an error-controlled step size (``dnarod.rodbd.adaptive``).
 
 Drag (per node and per segment): node friction ``ds (zeta_par t t + zeta_perp (1 - t t))`` about the node
 tangent t (eq. 2.7; ``RodModel.drag``), spin friction ``lambda_3 ds``. Noise: ``<R R> = 2 kT xi / dt`` per
