@@ -244,7 +244,7 @@ def adaptive_path(model: RodModel, start: tuple[np.ndarray, np.ndarray], horizon
             "energy_late": float(de[late].max()), "node_late_nm": float(dx[late].max()),
             "t_worst_ns": float(t[int(de.argmax())]), "records": int(t.size),
             **{k: int(r.adaptive[k][0]) for k in ("accepted", "rejected", "failed")},
-            "h_max_x_limit": float(r.adaptive["h_max_ns"][0] / lim)}
+            "h_max_x_limit": float(r.adaptive["h_max_ns"][0] / lim), "times_ns": t}
 
 
 def _agrees(row: dict, late: bool = False) -> bool:
@@ -381,13 +381,15 @@ def _elastica_rows(quick: bool) -> list[dict]:
     ap = adaptive_path(model, (x0, q0), horizon, DEFAULT_ATOL_NM)
     counts = {}
 
-    def run_adaptive(t_ns: float, steps: int) -> tuple[bool, float]:
+    def run_adaptive(t_ns: float, steps: int, records: np.ndarray | None = None) -> tuple[bool, float]:
         c = time.process_time()
         r = simulate(model, t_ns, dt_ns=0.1 * lim, start=(x0, q0), threads=1, noise=False, integrator="implicit",
-                     adaptive=True, record_times_ns=[t_ns])
+                     adaptive=True, record_times_ns=[t_ns] if records is None else records)
         counts.update({k: int(r.adaptive[k][0]) for k in ("accepted", "rejected")})
         return True, time.process_time() - c
 
+    # the run of the path check itself (its records shorten some steps), then the whole path with one record
+    _, pcpus = timed(run_adaptive, float(ap["times_ns"][-1]), 1, records=ap["times_ns"])
     _, cpus = timed(run_adaptive, horizon, 1)
     asim = horizon / min(cpus)
     rows.append({"name": f"simulated time per CPU s vs PyElastica, dnarod implicit adaptive (whole {horizon:g}-ns path)",
@@ -395,7 +397,8 @@ def _elastica_rows(quick: bool) -> list[dict]:
                  "note": f"atol_nm = {DEFAULT_ATOL_NM:g}, noise off, {counts['accepted']} steps ({counts['rejected']} "
                          f"rejected, x 3 solves), {1e3 * min(cpus):.2f} ms per path; ratio {spread(cpus, 1, horizon)}; path "
                          f"at {ap['records']} log-spaced records ({ap['accepted']} steps, {ap['rejected']} rejected, up to "
-                         f"{ap['h_max_x_limit']:.0f} x the limit) vs explicit: |dE| <= {ap['energy']:.2g} of the drop "
+                         f"{ap['h_max_x_limit']:.0f} x the limit; that run itself {ap['times_ns'][-1] / min(pcpus) / el_sim:.0f} x, "
+                         f"{spread(pcpus, 1, float(ap['times_ns'][-1]))}) vs explicit: |dE| <= {ap['energy']:.2g} of the drop "
                          f"(t >= {PATH_LATE_NS:g} ns: {ap['energy_late']:.2g}), nodes <= {ap['node_nm']:.3f} nm "
                          f"({ap['node_late_nm']:.3f}); tolerance {PATH_TOLERANCE}: "
                          f"{'agrees' if _agrees(ap) else 'DISAGREES'}"})
