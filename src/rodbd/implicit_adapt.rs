@@ -79,7 +79,9 @@ fn trial(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, 
 }
 
 /// The scaled error of the full step (xf, qf) against the halves (xh, qh) from the start (x0, q0).
-fn scaled_error(p: &RodParams, ap: &AdaptParams, free: &[bool], x0: &[V3], q0: &[Quat], xf: &[V3], qf: &[Quat], xh: &[V3], qh: &[Quat]) -> f64 {
+#[allow(clippy::too_many_arguments)]
+fn scaled_error(p: &RodParams, ap: &AdaptParams, free: &[bool], x0: &[V3], q0: &[Quat], xf: &[V3], qf: &[Quat],
+                xh: &[V3], qh: &[Quat]) -> f64 {
     let norm = |a: &[f64], b: &[f64], sign: f64| a.iter().zip(b).map(|(u, v)| (u - sign * v).powi(2)).sum::<f64>().sqrt();
     let mut err: f64 = 0.0;
     for k in 0..x0.len() {
@@ -163,7 +165,8 @@ pub fn relax(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, times: &[f64], ap:
             } else {
                 rej += 1;
                 (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
-                let fac = if err.is_finite() { (SAFETY * err.powf(-1.0 / (ORDER + 1) as f64)).clamp(FAC_MIN, 1.0) } else { FAIL_CUT };
+                let fac = if err.is_finite() { (SAFETY * err.powf(-1.0 / (ORDER + 1) as f64)).clamp(FAC_MIN, 1.0) }
+                          else { FAIL_CUT };
                 h = hs * fac;
                 fac_cap = 1.0;
                 if h < ap.h_min {
@@ -219,8 +222,8 @@ mod tests {
             assert_eq!(a.run.energy.len(), 2);
             assert!(a.accepted < 200 && (h0 < lim || a.rejected > 0), "h0 {h0}: {} accepted, {} rejected", a.accepted, a.rejected);
             for (r, rec) in [(0usize, 9usize), (1, 99)] {
-                let worst = (0..=n).map(|k| (0..3).map(|c| (a.run.positions[r * (n + 1) + k][c] - fixed.positions[rec * (n + 1) + k][c]).abs())
-                                               .fold(0.0, f64::max)).fold(0.0, f64::max);
+                let (pa, pf) = (&a.run.positions[r * (n + 1)..], &fixed.positions[rec * (n + 1)..]);
+                let worst = (0..=n).map(|k| (0..3).map(|c| (pa[k][c] - pf[k][c]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
                 assert!(worst < 1e-3, "h0 {h0}, record {r}: nodes differ by {worst:e} nm");
             }
             assert!(a.run.energy[1] < 0.1 * a.run.energy[0], "the rod relaxes: {:?}", a.run.energy);
