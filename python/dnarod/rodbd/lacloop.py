@@ -28,14 +28,14 @@ from dnarod.rodbd.hydro import noise_fallback_count
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
-__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_IMPLICIT_DT_FRACTION"]
+__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_ADAPTIVE_FIRST_DT_FRACTION"]
 
 DEFAULT_LOOP_DT_FRACTION = 0.2
 """Default thermal step of the clamped loop as a fraction of the explicit stability limit (time-step study)."""
 
-RELAX_IMPLICIT_DT_FRACTION = 100.0
-"""Noise-off relaxation step of the implicit integrator (multiple of the explicit limit; gradient flow has no
-noise to resolve, only the slow modes' decay)."""
+RELAX_ADAPTIVE_FIRST_DT_FRACTION = 0.1
+"""First trial step of the implicit integrator's error-controlled noise-off relaxation (multiple of the explicit
+limit; the controller grows it once the stiff modes have relaxed)."""
 
 
 def harmonic_dof(n_segments: int) -> int:
@@ -102,8 +102,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
         them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
     integrator : {"explicit", "implicit"}
-        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit runs the relaxation at
-        ``RELAX_IMPLICIT_DT_FRACTION`` and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` x the limit.
+        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit runs the relaxation with
+        error-controlled steps (``dnarod.rodbd.adaptive``, first trial ``RELAX_ADAPTIVE_FIRST_DT_FRACTION`` x the
+        limit; JSON ``relax_steps_accepted`` / ``relax_steps_rejected``) and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` x the limit.
     client, batch :
         A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
         the same numbers as without (per-trajectory streams).
@@ -134,11 +135,16 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     # the relaxation runs free draining: the minimum does not depend on the mobility
     fd = replace(model, hydrodynamics="none")
     implicit = integrator == "implicit"
-    relax_dt = (RELAX_IMPLICIT_DT_FRACTION if implicit else 0.5) * fd.stability_limit_ns()
     relax_ns = v.positive("relax_ns", relax_ns, "ns")
-    # the implicit relaxation takes ~1/200 of the explicit steps: record every 1000 steps only when there are many
-    rec = max(1, min(1000, int(relax_ns / relax_dt) // 10)) if implicit else 1000
-    relax = simulate(fd, relax_ns, dt_ns=relax_dt, record_every=rec, start=(x, q), noise=False, integrator=integrator)
+    if implicit:
+        # error-controlled steps (dnarod.rodbd.adaptive): small while the stiff modes relax, then growing; the
+        # loads are averaged over a record's interval, so the last record covers only the last 1 % of the run
+        relax = simulate(fd, relax_ns, dt_ns=RELAX_ADAPTIVE_FIRST_DT_FRACTION * fd.stability_limit_ns(),
+                         start=(x, q), noise=False, integrator=integrator, adaptive=True,
+                         record_times_ns=[0.99 * relax_ns, relax_ns])
+    else:
+        relax = simulate(fd, relax_ns, dt_ns=0.5 * fd.stability_limit_ns(), record_every=1000, start=(x, q),
+                         noise=False, integrator=integrator)
     e_min = float(relax.energy_pN_nm[0, -1] / model.kT)
     dh = relax.electrostatic_energy_pN_nm
     e_dh_min = None if dh is None else float(dh[0, -1] / model.kT)
@@ -154,6 +160,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         "hydrodynamics": model.hydrodynamics, "bead_radius_nm": model.bead_radius_nm if hydrodynamics != "none" else None,
         "viscosity_mPa_s": model.viscosity_mPa_s,
     }
+    if relax.adaptive is not None:
+        out["relax_steps_accepted"] = int(relax.adaptive["accepted"][0])
+        out["relax_steps_rejected"] = int(relax.adaptive["rejected"][0])
     say(f"relaxed ({relax.times_ns[-1]:.1f} ns, noise off): {e_min:.3f} kT")
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
