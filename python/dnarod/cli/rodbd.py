@@ -19,8 +19,8 @@ from dnarod.units import (DEFAULT_TEMPERATURE_K, DNA_PERSISTENCE_LENGTH_NM, DNA_
 def rod_bd_cmd(
     length_bp: int = typer.Option(200, "--length-bp", help="Rod length in base pairs."),
     segment_bp: int = typer.Option(10, "--segment-bp", help="Base pairs per segment."),
-    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (fixed Lk; "
-                           "--temperature-K 0: relaxation)."),
+    bc: str = typer.Option("free", "--bc", help="free, clamped (start clamped, end free) or ring (fixed Lk); "
+                           "with --temperature-K 0 each relaxes to its nearest equilibrium."),
     delta_lk: float = typer.Option(0.0, "--delta-lk", help="Ring: excess link over the relaxed twist (turns)."),
     force_pN: float = typer.Option(0.0, "--force-pN", help="Clamped: stretching force on the free end along the clamp's d3 (z)."),
     torque_pN_nm: float = typer.Option(0.0, "--torque-pN-nm", help="Clamped: torque on the free end about z (tweezers)."),
@@ -29,14 +29,20 @@ def rod_bd_cmd(
                                                    "this ionic strength (mM; Manning charge; free and clamped). Default: none."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
-    duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us."),
+    duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us (0 K: of the "
+                                      "relaxation; a 34-nm cantilever's slowest mode takes ~0.5 us)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit; "
-                                       "implicit: 30 x)."),
-    integrator: str = typer.Option("explicit", "--integrator", help="explicit or implicit (large steps; free and "
-                                   "clamped, docs/rod_bd.md)."),
+                                       "implicit: 30 x; 0 K: implicit first trial 0.1 x, explicit 0.5 x)."),
+    integrator: str | None = typer.Option(None, "--integrator", help="explicit or implicit (large steps; free and "
+                                          "clamped, docs/rod_bd.md). Default explicit; free/clamped at 0 K: implicit "
+                                          "with error-controlled steps."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts)."),
     record_every: int = typer.Option(20, "--record-every", help="Steps between records."),
-    temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature in K."),
+    temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature in K; 0: noise "
+                                        "off, relaxation to the nearest equilibrium (free/clamped: from an exact "
+                                        "298.15-K state of --seed, with the exact 0-K values beside; energies in kT "
+                                        "at 298.15 K)."),
+    no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
@@ -57,6 +63,9 @@ def rod_bd_cmd(
 ) -> None:
     """Brownian rod: equipartition, twist variance, tangent persistence and diffusion against the exact values
     (free; clamped: start clamped, end free, with the mean clamp loads; ring: 0 K relaxation of a twisted ring).
+    At 0 K (--temperature-K 0 or --no-noise) free and clamped rods relax from a perturbed start
+    (``dnarod.rodbd.relax``): energies, and for clamped rods the end loads, end position and twist angle, beside
+    their exact values.
 
     The B-DNA twist enters modulo one turn per segment (the strain measure holds |omega_0 ds| < pi), which
     is the same rod for isotropic bending. A1, A2 from ``dnarod.rod.model.split_bending_rigidity`` (A = kT l_p).
@@ -68,6 +77,11 @@ def rod_bd_cmd(
     with user_errors():
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
+        temperature_K = 0.0 if no_noise else temperature_K
+        if not temperature_K >= 0:
+            fail(f"--temperature-K must be >= 0 K (0: noise off, relaxation), got {temperature_K}")
+        if integrator is None:
+            integrator = "implicit" if temperature_K == 0 and bc != "ring" else "explicit"
         if integrator not in ("explicit", "implicit"):
             fail(f"--integrator {integrator!r}: must be explicit or implicit")
         if bc == "ring":
@@ -100,8 +114,7 @@ def rod_bd_cmd(
                           f"Tw = {s['excess_twist_turns']:.3f} (Michell-Zajac sqrt(3) A/C = {s['michell_twist_turns']:.4g})")
             console.print(f"wrote {jpath}")
             return
-        if temperature_K <= 0:
-            fail(f"--temperature-K must be > 0 for --bc {bc}, got {temperature_K}")
+        t_model = temperature_K if temperature_K > 0 else DEFAULT_TEMPERATURE_K  # 0 K: the energy unit's
         if segment_bp < 1 or length_bp < 2 * segment_bp:
             fail(f"--length-bp {length_bp} must hold at least two segments of --segment-bp {segment_bp}")
         if not anisotropy > 0:
@@ -110,7 +123,7 @@ def rod_bd_cmd(
         w0 = intrinsic_twist_rad_per_nm()
         turn = 2 * math.pi / ds
         w = w0 - turn * round(w0 / turn)
-        A1, A2 = split_bending_rigidity(kT_pN_nm(temperature_K) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
+        A1, A2 = split_bending_rigidity(kT_pN_nm(t_model) * DNA_PERSISTENCE_LENGTH_NM, anisotropy, mean)
         clamp = Clamp((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)) if bc == "clamped" else None
         if (force_pN or torque_pN_nm) and clamp is None:
             fail("--force-pN / --torque-pN-nm need --bc clamped (the load sits on the free end)")
@@ -120,11 +133,20 @@ def rod_bd_cmd(
 
             if not ionic_strength_mM >= 0:
                 fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
-            dh = DebyeHuckel(ionic_strength_mM, temperature_K=temperature_K)
+            dh = DebyeHuckel(ionic_strength_mM, temperature_K=t_model)
         model = RodModel(n_segments=length_bp // segment_bp, ds_nm=ds, A1_pN_nm2=A1, A2_pN_nm2=A2, electrostatics=dh,
-                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=temperature_K, clamp_start=clamp,
+                         kappa0_per_nm=(0.0, 0.0, w), temperature_K=t_model, clamp_start=clamp,
                          end_force_pN=(0.0, 0.0, force_pN), end_torque_pN_nm=(0.0, 0.0, torque_pN_nm),
                          hydrodynamics=hydrodynamics, bead_radius_nm=bead_radius_nm)
+        if temperature_K == 0:
+            off = [name for name, on in (("--checkpoint-ns", checkpoint_ns is not None), ("--resume", resume),
+                                         ("--scheduler", bool(scheduler)), ("--trajectory", trajectory),
+                                         ("--rebuild-frame", rebuild_frame is not None)) if on]
+            if off:
+                fail(f"{', '.join(off)}: thermal runs only; the 0 K relaxation is one short deterministic run")
+            _rod_relax(model, duration_us, dt_ns, integrator, seed, threads, anisotropy, mean,
+                       json_path or out / "rod_bd_summary.json")
+            return
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
         ck = out / "rod_bd_checkpoint.npz"
         key = (f"{length_bp} {segment_bp} {bc} {force_pN} {torque_pN_nm} {anisotropy} {mean} {ionic_strength_mM} "
@@ -163,6 +185,30 @@ def rod_bd_cmd(
     for k, e in s["equipartition"].items():
         console.print(f"{k}: <d kappa^2> = {e['measured']:.5g} ± {e['stderr']:.2g} nm^-2 "
                       f"(exact {e['expected_exact']:.5g}, kT/(K ds) {e['expected']:.5g})")
+    console.print(f"wrote {jpath}")
+
+
+def _rod_relax(model: Any, duration_us: float, dt_ns: float | None, integrator: str, seed: int, threads: int,
+              anisotropy: float, mean: str, jpath: Path) -> None:
+    """``rod bd --bc free|clamped --temperature-K 0``: :func:`dnarod.rodbd.relax.relax_rod` and its JSON."""
+    from dnarod.rodbd.relax import relax_rod
+
+    try:
+        s, _ = relax_rod(model, duration_us * 1e3, seed=seed, integrator=integrator, dt_ns=dt_ns, threads=threads)
+    except RuntimeError as exc:
+        fail(str(exc))
+    s.update({"anisotropy": float(anisotropy), "bending_split": mean})
+    io.write_json(jpath, s)
+    exact = "" if s["energy_exact_kT"] is None else f" (exact {s['energy_exact_kT']:.6g})"
+    console.print(f"{s['bc']} rod, 0 K: E {s['energy_initial_kT']:.4g} -> {s['energy_final_kT']:.6g} kT{exact} in "
+                  f"{s['duration_us']:g} us, {s['steps_accepted']} steps ({s['steps_rejected']} rejected)")
+    if s["bc"] == "clamped" and s["twist_angle_exact_rad"] is not None:
+        console.print(f"end z = {s['end_position_nm'][2]:.6g} nm (exact {s['end_position_exact_nm'][2]:.6g}), twist "
+                      f"{s['twist_angle_rad']:.6g} rad (exact {s['twist_angle_exact_rad']:.6g}), clamp force z "
+                      f"{s['clamp_force_pN'][2]:.6g} pN, torque z {s['clamp_torque_pN_nm'][2]:.6g} pN nm")
+    if s["energy_change_last_percent_kT"] is not None and abs(s["energy_change_last_percent_kT"]) > 1e-6:
+        console.print(f"note: E changed by {s['energy_change_last_percent_kT']:.3g} kT over the last 1 % of the run: "
+                      "still relaxing (or at the step control's tolerance); a longer --duration-us gets closer")
     console.print(f"wrote {jpath}")
 
 
