@@ -11,7 +11,7 @@ import pytest
 
 from dnarod.rodbd import Clamp, RodModel
 from dnarod.rodbd.adaptive import DEFAULT_ATOL_NM
-from dnarod.rodbd.relax import exact_references, relax_rod
+from dnarod.rodbd.relax import exact_references, relax_rod, relaxation_time_ns
 from dnarod.units import DNA_RISE_NM, intrinsic_twist_rad_per_nm
 
 DS = 10 * DNA_RISE_NM
@@ -109,7 +109,7 @@ def test_rod_bd_zero_temperature_cli(tmp_path):
     from dnarod.cli import app
 
     base = ["rod", "bd", "--bc", "clamped", "--length-bp", "60", "--segment-bp", "10", "--force-pN", "1",
-            "--torque-pN-nm", "3", "--duration-us", "5", "--seed", "4"]
+            "--torque-pN-nm", "3", "--seed", "4"]
     j = tmp_path / "a.json"
     r = CliRunner().invoke(app, base + ["--temperature-K", "0", "--json", str(j), "--out", str(tmp_path / "a")])
     assert r.exit_code == 0, r.output
@@ -120,6 +120,7 @@ def test_rod_bd_zero_temperature_cli(tmp_path):
               "clamp_force_pN", "clamp_force_exact_pN", "clamp_torque_pN_nm", "clamp_torque_exact_pN_nm"):
         assert k in s, k
     assert s["temperature_K"] == 0.0 and s["integrator"] == "implicit" and s["length_bp"] == 60
+    assert s["duration_default"] and s["duration_us"] == pytest.approx(30 * s["relaxation_time_estimate_ns"] / 1e3)
     assert s["twist_angle_rad"] == pytest.approx(3 * 5.5 * DS / s["C_pN_nm2"], abs=1e-3)
     assert s["clamp_force_pN"][2] == pytest.approx(-1.0, abs=1e-4)
     j2 = tmp_path / "b.json"
@@ -131,3 +132,20 @@ def test_rod_bd_zero_temperature_cli(tmp_path):
     r = CliRunner().invoke(app, base + ["--temperature-K", "0", "--integrator", "explicit", "--dt-ns", "5",
                                         "--out", str(tmp_path / "d")])
     assert r.exit_code == 2 and "dt_ns = 5 exceeds the explicit stability limit" in r.output
+
+
+def test_relaxation_time_estimate_brackets_the_measured_decay():
+    """The Euler-Bernoulli estimate of the slowest mode's decay time is 10-40 % below the measured decay of the
+    noise-off energy (E ~ exp(-2 t / tau)) of a free and a clamped rod: the default duration (30 tau) suffices."""
+    from dnarod.rodbd.dynamics import simulate
+    from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
+
+    for clamp in (None, CLAMP):
+        m = RodModel(n_segments=N, ds_nm=DS, kappa0_per_nm=(0.0, 0.0, 0.0), clamp_start=clamp)
+        tau = relaxation_time_ns(m)
+        x, q = (clamped_equilibrium_states if clamp else equilibrium_states)(m, 1, seed=5)
+        r = simulate(m, 8 * tau, dt_ns=0.1 * m.stability_limit_ns(), start=(x[0], q[0]), noise=False,
+                     integrator="implicit", adaptive=True, record_times_ns=[4 * tau, 8 * tau])
+        e = r.energy_pN_nm[0]
+        measured = 2 * 4 * tau / math.log(e[0] / e[1])
+        assert 1.0 < measured / tau < 1.6, (clamp, measured, tau)

@@ -29,8 +29,9 @@ def rod_bd_cmd(
                                                    "this ionic strength (mM; Manning charge; free and clamped). Default: none."),
     mean: str = typer.Option("harmonic", "--mean", help="Which mean of A1, A2 stays kT l_p: harmonic (keeps the "
                              "tangent persistence of a fast-twisting rod) or arithmetic."),
-    duration_us: float = typer.Option(1.0, "--duration-us", help="Simulated time per trajectory in us (0 K: of the "
-                                      "relaxation; a 34-nm cantilever's slowest mode takes ~0.5 us)."),
+    duration_us: float | None = typer.Option(None, "--duration-us", help="Simulated time per trajectory in us "
+                                             "(default 1; free/clamped at 0 K: 30 x the slowest bending mode's "
+                                             "decay time, dnarod.rodbd.relax.relaxation_time_ns)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit; "
                                        "implicit: 30 x; 0 K: implicit first trial 0.1 x, explicit 0.5 x)."),
     integrator: str | None = typer.Option(None, "--integrator", help="explicit or implicit (large steps; free and "
@@ -82,6 +83,8 @@ def rod_bd_cmd(
             fail(f"--temperature-K must be >= 0 K (0: noise off, relaxation), got {temperature_K}")
         if integrator is None:
             integrator = "implicit" if temperature_K == 0 and bc != "ring" else "explicit"
+        if duration_us is None and not (temperature_K == 0 and bc != "ring"):
+            duration_us = 1.0
         if integrator not in ("explicit", "implicit"):
             fail(f"--integrator {integrator!r}: must be explicit or implicit")
         if bc == "ring":
@@ -188,13 +191,13 @@ def rod_bd_cmd(
     console.print(f"wrote {jpath}")
 
 
-def _rod_relax(model: Any, duration_us: float, dt_ns: float | None, integrator: str, seed: int, threads: int,
+def _rod_relax(model: Any, duration_us: float | None, dt_ns: float | None, integrator: str, seed: int, threads: int,
               anisotropy: float, mean: str, jpath: Path) -> None:
     """``rod bd --bc free|clamped --temperature-K 0``: :func:`dnarod.rodbd.relax.relax_rod` and its JSON."""
     from dnarod.rodbd.relax import relax_rod
 
     try:
-        s, _ = relax_rod(model, duration_us * 1e3, seed=seed, integrator=integrator, dt_ns=dt_ns, threads=threads)
+        s, _ = relax_rod(model, None if duration_us is None else duration_us * 1e3, seed=seed, integrator=integrator, dt_ns=dt_ns, threads=threads)
     except RuntimeError as exc:
         fail(str(exc))
     s.update({"anisotropy": float(anisotropy), "bending_split": mean})

@@ -36,7 +36,8 @@ from dnarod.rodbd.model import RodModel, clamp_strains, energy, intrinsic_config
 from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "relax_rod", "exact_references", "twist_angle_rad"]
+__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "DEFAULT_DURATION_TIMES", "relax_rod", "exact_references",
+           "relaxation_time_ns", "twist_angle_rad"]
 
 FIRST_DT_FRACTION = 0.1
 """First trial step of the implicit error-controlled relaxation, a multiple of the explicit stability limit (as
@@ -45,6 +46,27 @@ FIRST_DT_FRACTION = 0.1
 EXPLICIT_DT_FRACTION = 0.5
 """Default fixed step of the explicit relaxation, a fraction of the explicit stability limit (as the ring's and
 the lac loop's explicit 0-K relaxations)."""
+
+
+DEFAULT_DURATION_TIMES = 30.0
+"""Default relaxation time as a multiple of :func:`relaxation_time_ns` (the slowest mode's amplitude then falls
+by ~e^-20 or more: the estimate is 10-40 % below the measured decay time)."""
+
+
+def relaxation_time_ns(model: RodModel) -> float:
+    """Estimate (ns) of the decay time of the slowest bending mode's amplitude: the Euler-Bernoulli beam in a
+    viscous medium, zeta_perp L^4 / (min(A1, A2) (beta L)^4) with beta L = 4.730 (free ends) or 1.875 (clamped-
+    free), for a clamped rod divided by 1 + F / F_c (axial end force F, Euler's load F_c; at most 20 x longer near
+    buckling). Measured (10 / 20 segments of 10 bp, noise-off energy decay): 2.26 / 27.5 us clamped against the
+    estimate's 1.88 / 25.2, 65 / 742 ns free against 47 / 622. An end torque slows it (Greenhill), not counted."""
+    L = model.n_segments * model.ds_nm
+    bl = 4.730 if model.clamp_start is None else 1.875
+    tau = model.zeta_perp * L**4 / (min(model.A1_pN_nm2, model.A2_pN_nm2) * bl**4)
+    if model.clamp_start is not None:
+        d3 = quat_to_matrix(np.asarray(model.clamp_start.q))[:, 2]
+        fc = math.pi**2 * min(model.A1_pN_nm2, model.A2_pN_nm2) / (4 * L**2)
+        tau /= max(0.05, 1.0 + float(np.asarray(model.end_force_pN) @ d3) / fc)
+    return float(tau)
 
 
 def _check(model: RodModel) -> None:
@@ -103,7 +125,7 @@ def exact_references(model: RodModel) -> dict[str, Any]:
             "clamp_force_exact_pN": (-F).tolist(), "clamp_torque_exact_pN_nm": (-T).tolist()}
 
 
-def relax_rod(model: RodModel, duration_ns: float, *, start: tuple[np.ndarray, np.ndarray] | None = None,
+def relax_rod(model: RodModel, duration_ns: float | None = None, *, start: tuple[np.ndarray, np.ndarray] | None = None,
               seed: int = 0, integrator: str = "implicit", dt_ns: float | None = None, atol_nm: float | None = None,
               threads: int = 0) -> tuple[dict[str, Any], BdResult]:
     """Noise-off relaxation of a free or start-clamped rod from a perturbed start, with the exact 0-K values.
@@ -114,8 +136,8 @@ def relax_rod(model: RodModel, duration_ns: float, *, start: tuple[np.ndarray, n
         Free ends, or ``clamp_start`` with an optional end load (``end_force_pN``, ``end_torque_pN_nm``); its
         temperature sets the energy unit kT and the start's perturbation, not the dynamics (kT = 0 there);
         local drag (the minimum does not depend on the mobility; RPY: ValueError).
-    duration_ns : float
-        Relaxation time (ns).
+    duration_ns : float, optional
+        Relaxation time (ns); default ``DEFAULT_DURATION_TIMES`` x :func:`relaxation_time_ns`.
     start : (positions (N + 1, 3), frames (N, 4)), optional
         Start state; default one exact equilibrium state of ``model`` at its temperature (stream ``seed``).
     seed : int
@@ -143,7 +165,8 @@ def relax_rod(model: RodModel, duration_ns: float, *, start: tuple[np.ndarray, n
     if model.hydrodynamics != "none":
         raise ValueError(f"relax_rod runs freely draining (hydrodynamics = {model.hydrodynamics!r}): the minimum "
                          "does not depend on the mobility; use hydrodynamics = 'none'")
-    dur = v.positive("duration_ns", duration_ns, "ns")
+    tau = relaxation_time_ns(model)
+    dur = DEFAULT_DURATION_TIMES * tau if duration_ns is None else v.positive("duration_ns", duration_ns, "ns")
     v.choice("integrator", integrator, ["implicit", "explicit"])
     lim = model.stability_limit_ns()
     if start is None:
@@ -175,6 +198,7 @@ def relax_rod(model: RodModel, duration_ns: float, *, start: tuple[np.ndarray, n
         "A2_pN_nm2": model.A2_pN_nm2, "C_pN_nm2": model.C_pN_nm2, "temperature_K": 0.0,
         "energy_unit_temperature_K": model.temperature_K, "integrator": integrator, "dt_ns": dt,
         "stability_limit_ns": lim, "duration_us": float(res.times_ns[-1]) / 1e3,
+        "relaxation_time_estimate_ns": tau, "duration_default": duration_ns is None,
         "steps_accepted": acc, "steps_rejected": rej,
         "energy_initial_kT": float(energy(model, q0) / kT), "energy_final_kT": float(e[-1]),
         "energy_change_last_percent_kT": float(e[-2] - e[-1]) if len(e) > 1 else None,
