@@ -149,3 +149,15 @@ def test_relaxation_time_estimate_brackets_the_measured_decay():
         e = r.energy_pN_nm[0]
         measured = 2 * 4 * tau / math.log(e[0] / e[1])
         assert 1.0 < measured / tau < 1.6, (clamp, measured, tau)
+
+
+def test_rod_bd_zero_temperature_refuses_thermal_only_options(tmp_path):
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+
+    base = ["rod", "bd", "--bc", "clamped", "--no-noise", "--length-bp", "60"]
+    r = CliRunner().invoke(app, base + ["--checkpoint-ns", "5", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 2 and "--checkpoint-ns: thermal runs only" in r.output
+    r = CliRunner().invoke(app, base + ["--hydrodynamics", "rpy", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 2 and "freely draining" in r.output

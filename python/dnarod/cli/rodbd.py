@@ -147,6 +147,9 @@ def rod_bd_cmd(
                                          ("--rebuild-frame", rebuild_frame is not None)) if on]
             if off:
                 fail(f"{', '.join(off)}: thermal runs only; the 0 K relaxation is one short deterministic run")
+            if hydrodynamics != "none":
+                fail(f"--hydrodynamics {hydrodynamics}: the 0 K relaxation runs freely draining (its minimum does "
+                     "not depend on the mobility); leave --hydrodynamics none")
             _rod_relax(model, duration_us, dt_ns, integrator, seed, threads, anisotropy, mean,
                        json_path or out / "rod_bd_summary.json")
             return
