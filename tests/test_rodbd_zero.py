@@ -70,7 +70,8 @@ def test_clamped_rod_with_end_torque_twists_by_T_L_over_C():
             s, _ = relax_rod(m, 30_000.0, seed=3, integrator=integrator)
             # the angle to the node tolerance over one segment length; the energy to second order in it
             assert s["twist_angle_rad"] == pytest.approx(angle, abs=tol_nm / DS), (integrator, F)
-            assert s["energy_final_kT"] == pytest.approx(e_kT, abs=max(1e-9, 10 * (tol_nm / DS) * e_kT)), (integrator, F)
+            e_tol = max(1e-9, 10 * (tol_nm / DS) * e_kT)
+            assert s["energy_final_kT"] == pytest.approx(e_kT, abs=e_tol), (integrator, F)
             assert s["clamp_torque_pN_nm"][2] == pytest.approx(-T, abs=tol_nm * T / DS + 1e-9)
             # sideways: the untensioned cantilever's bending mode decays in ~2.3 us (measured), so 30 us leave
             # ~1e-4 nm of the start's ~10-nm deflection (explicit); the twist relaxes much faster
