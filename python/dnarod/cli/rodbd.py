@@ -38,7 +38,7 @@ def rod_bd_cmd(
                                           "clamped, docs/rod_bd.md). Default explicit; free/clamped at 0 K: implicit "
                                           "with error-controlled steps."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts; "
-                                     "free/clamped at 0 K: one relaxation, from the first)."),
+                                     "free/clamped at 0 K: one relaxation, from one exact state of --seed)."),
     record_every: int = typer.Option(20, "--record-every", help="Steps between records."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature in K; 0: noise "
                                         "off, relaxation to the nearest equilibrium (free/clamped: from an exact "
