@@ -36,7 +36,7 @@
 use super::constraints::{add_metric, Mobility};
 use super::anderson::Anderson;
 use super::implicit_band::{ldl, ldl_solve, tridiag, BondNewton, BW};
-use super::implicit_newton::implicit_mid::MidRows;
+use super::implicit_mid::MidRows;
 use super::implicit_newton::{self, Newton};
 use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};

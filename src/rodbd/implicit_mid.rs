@@ -1,5 +1,4 @@
-//! (A child of `implicit_newton`, declared there by path: it shares that module's private band layout `at`,
-//! `NB` and band solvers.)
+//! (Uses `implicit_newton`'s band layout `at`, `NB`, `W` and its band solvers, visible in the room.)
 //! Variants of the implicit step's constraint rows (issue 12; docs/design/rod_bd_midpoint_rows.md), an
 //! experiment behind a run option (`MidRows`): the default `Start` is today's step, bit for bit.
 //!
@@ -14,7 +13,7 @@
 //! unscaled step divides by ds); the radial part of the gradient is left out (along c_s: it changes the
 //! multipliers only, not dx). A clamp's half joint scales by the rho of its segment.
 
-use super::{at, band_lu, band_solve, NB};
+use super::implicit_newton::{at, band_lu, band_solve, NB, W};
 use crate::chain::cross;
 use crate::rodbd::{frame, joint, lab_torque, Quat, RodParams, V3};
 
@@ -160,7 +159,7 @@ pub(super) fn step_metric_force(p: &RodParams, jel: &[f64], free: &[bool], u: &[
     if node_b {
         // drop the node-spin coupling (spin unknowns at NB k + 4)
         for i in 0..m {
-            for j in i.saturating_sub(super::W)..=(i + super::W).min(m - 1) {
+            for j in i.saturating_sub(W)..=(i + W).min(m - 1) {
                 if (i % NB == 4) != (j % NB == 4) && (i % NB != 3 && j % NB != 3) {
                     w[at(i, j)] = 0.0;
                 }
@@ -240,7 +239,7 @@ mod tests {
         let n = p.n_segments;
         let m = NB * (n + 1);
         let u: Vec<V3> = q.iter().map(|qj| { let t = crate::rodbd::d3(qj); std::array::from_fn(|a| p.ds * t[a]) }).collect();
-        let mut jel = vec![0.0; m * (2 * super::super::W + 1)];
+        let mut jel = vec![0.0; m * (2 * W + 1)];
         jel[at(3, 3)] = 1.0;
         jel[at(4, 4)] = 1.0;
         for k in 0..=n {

@@ -13,18 +13,15 @@
 //! including the non-symmetric transport terms; the Fixman force is iterated but left out of the Jacobian (its
 //! stiffness is ~kT/ds^2, 1 % of the bending's at 1 bp, and it is non-local).
 
-#[path = "implicit_mid.rs"]
-pub(super) mod implicit_mid;
-
-use self::implicit_mid::{mid_elastic, step_metric_force, MidRows};
+use super::implicit_mid::{mid_elastic, step_metric_force, MidRows};
 use super::constraints::{add_metric, Mobility};
 use super::integrator::{carry_frames, StepError, Workspace};
 use super::{d3, dot, elastic, spin, transport, Quat, RodParams, V3};
 
 /// Unknowns per block.
-const NB: usize = 5;
+pub(super) const NB: usize = 5;
 /// Half bandwidth of the Jacobian.
-const W: usize = 14;
+pub(super) const W: usize = 14;
 const WW: usize = 2 * W + 1;
 /// Finite-difference steps of the Jacobian (relative to ds for the nodes, rad for the spins).
 const FD_REL: f64 = 1e-7;
@@ -104,18 +101,18 @@ pub(super) struct Newton {
 }
 
 #[inline]
-fn at(i: usize, j: usize) -> usize {
+pub(super) fn at(i: usize, j: usize) -> usize {
     debug_assert!(i.abs_diff(j) <= W);
     i * WW + j + W - i
 }
 
 /// In-place LU of the band matrix (unit L), no pivoting; Err(row) on a zero or non-finite pivot.
-fn band_lu(a: &mut [f64], m: usize) -> Result<(), usize> {
+pub(super) fn band_lu(a: &mut [f64], m: usize) -> Result<(), usize> {
     super::implicit_band::band_lu::<W>(a, m)
 }
 
 /// Solves L U x = b in place.
-fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
+pub(super) fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
     super::implicit_band::band_solve::<W>(a, m, b)
 }
 

@@ -14,6 +14,7 @@ pub mod elec;
 pub mod hydro;
 mod implicit;
 mod implicit_band;
+mod implicit_mid;
 mod implicit_newton;
 mod integrator;
 #[cfg(test)]
