@@ -10,7 +10,8 @@ issue's speed case), each with the wall time and the simulated time per wall sec
 ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
-(``rows0`` .. ``rows6``: one variant): the constraint-row variants of the implicit step on the session-6
+(``rows0`` .. ``rows6``: one variant; ``rows|suite MODES [fractions] [--seed S]``, e.g. ``suite 6,7,8 30 300``: the
+variants MODES on the diagnosis rod, seed 11, or in the suite's configuration, seed 7): the constraint-row variants of the implicit step on the session-6
 diagnosis rod (N = 15, 1 bp, isotropic, kappa0 = 0, 32 x 1500 steps; docs/design/rod_bd_midpoint_rows.md).
 """
 
@@ -113,23 +114,25 @@ def cost(sizes: list[int]) -> None:
 
 ROWS = {0: "start rows", 1: "midpoint rows", 2: "midpoint rows, scaled joint energies",
         3: "midpoint rows, scaled joint energies, step-metric Fixman force", 4: "3 with the radial gradient",
-        5: "3 with B decoupled from the spins", 6: "3 with B renewed at every Newton iterate"}
+        5: "3 with B decoupled from the spins", 6: "3 with B renewed at every Newton iterate",
+        7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled"}
 
 
 def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which: tuple[int, ...] = (0, 1, 2, 3),
-         drag: str = "isotropic", kappa0: bool = False, seed: int = 7) -> None:
+         drag: str = "isotropic", kappa0: bool = False, seed: int = 7, mu: float = 1.0, record_every: int = 5) -> None:
     """The session-6 diagnosis of the large-dt bias (docs/rod_bd.md "Implicit integrator", item 2): free rod,
     1 bp, isotropic drag, kappa0 = 0, 32 x 1500 steps from exact equilibrium, per-joint mean squares over exact
     (stderr from the trajectory scatter) for the implicit step's constraint rows (the kernel's private
     ``_mid_rows``: 0 start, 1 midpoint, 2 midpoint with the joint energies scaled by rho_j rho_{j+1}, 3 as 2
-    with the step-metric Fixman force, 4-6 its variants (``ROWS``); docs/design/rod_bd_midpoint_rows.md, "Rod runs, session 7").
-    ``kappa0``/``drag``: the suite's configuration instead."""
+    with the step-metric Fixman force, 4-8 its variants (``ROWS``); docs/design/rod_bd_midpoint_rows.md, "Rod runs,
+    sessions 7 and 8"). ``kappa0``/``drag``/``mu``: the suite's configuration instead (``suite``). The same seed
+    gives the same starts and noise in every variant (paired differences)."""
     import functools
 
     from dnarod.rodbd import dynamics
 
     kw = {} if kappa0 else {"kappa0_per_nm": (0.0, 0.0, 0.0)}
-    model = RodModel(n_segments=n, ds_nm=0.34, A1_pN_nm2=A, A2_pN_nm2=A, drag=drag, **kw)
+    model = RodModel(n_segments=n, ds_nm=0.34, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu), drag=drag, **kw)
     lim, exact = model.stability_limit_ns(), strain_mean_square(model)[0]
     x0, q0 = equilibrium_states(model, m, seed=seed)
     base = dynamics.kernel
@@ -139,18 +142,44 @@ def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which:
             for f in fracs:
                 dt = f * lim
                 t = time.perf_counter()
-                r = simulate(model, steps * dt * (1 + 1e-9), dt_ns=dt, record_every=5, trajectories=m, seed=seed,
+                r = simulate(model, steps * dt * (1 + 1e-9), dt_ns=dt, record_every=record_every, trajectories=m, seed=seed,
                              start=(x0, q0), integrator="implicit", threads=1)
                 d2 = (r.strains() ** 2).mean(axis=2).mean(axis=1)
                 ratio, se = d2.mean(0) / exact, d2.std(0, ddof=1) / math.sqrt(m) / exact
-                print(f"rows={code} ({ROWS[code]}) N={n} {drag} dt/limit={f:g}: bend1 bend2 twist / exact = "
+                print(f"rows={code} ({ROWS[code]}) N={n} {drag} mu={mu:g} seed={seed} dt/limit={f:g}: bend1 bend2 twist / exact = "
                       + " ".join(f"{a:.4f}({1e4 * b:.0f})" for a, b in zip(ratio, se))
+                      + " [" + ", ".join(f"{(a - 1) / b:+.1f}" for a, b in zip(ratio, se)) + "]"
                       + f"  split {int(r.fallbacks.sum())}  wall {time.perf_counter() - t:.0f} s", flush=True)
     finally:
         dynamics.kernel = base
 
 
+def suite(fracs: list[float], which: tuple[int, ...], seed: int = 7) -> None:
+    """The suite's configuration (``test_implicit_equipartition_far_above_the_explicit_limit``: N = 16, 1 bp,
+    B-DNA twist, anisotropic drag, 16 trajectories, the steps of 2 ns at 30 x, record every 10) at mu = 1 and 4
+    for the ``_mid_rows`` variants ``which``; z-scores in brackets."""
+    for mu in (1.0, 4.0):
+        model = RodModel(n_segments=16, ds_nm=0.34, A1_pN_nm2=2 * A / (1 + mu), A2_pN_nm2=2 * A * mu / (1 + mu))
+        steps = round(2.0 / (30 * model.stability_limit_ns()))
+        rows(fracs, n=16, m=16, steps=steps, which=which, drag="anisotropic", kappa0=True, seed=seed, mu=mu,
+             record_every=10)
+
+
 if __name__ == "__main__":
+    if sys.argv[1] in ("rows", "suite") and len(sys.argv) > 2 and "," in sys.argv[2] + ",":
+        # rows|suite MODES [fractions...] [--seed S]: e.g. ``suite 6,7,8 30 100 300``
+        args = sys.argv[3:]
+        seed = 11 if sys.argv[1] == "rows" else 7
+        if "--seed" in args:
+            i = args.index("--seed")
+            seed, args = int(args[i + 1]), args[:i] + args[i + 2:]
+        fr = [float(a) for a in args] or [30, 100, 300]
+        modes = tuple(int(c) for c in sys.argv[2].split(","))
+        if sys.argv[1] == "rows":
+            rows(fr, which=modes, seed=seed)
+        else:
+            suite(fr, modes, seed=seed)
+        sys.exit(0)
     which, fr = sys.argv[1], [float(a) for a in sys.argv[2:]]
     if which == "free":
         free(fr or [10, 30, 100, 300, 1000])

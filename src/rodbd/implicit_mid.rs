@@ -13,9 +13,9 @@
 //! unscaled step divides by ds); the radial part of the gradient is left out (along c_s: it changes the
 //! multipliers only, not dx). A clamp's half joint scales by the rho of its segment.
 
-use super::implicit_newton::{at, band_lu, band_solve, NB, W};
+use super::implicit_newton::{at, band_lu, NB, W};
 use crate::chain::cross;
-use crate::rodbd::{frame, joint, lab_torque, Quat, RodParams, V3};
+use crate::rodbd::{frame, lab_torque, log_beta, qconj, qmul, Quat, RodParams, V3};
 
 /// Which constraint rows the implicit step uses (the `mid_rows` option of `implicit::run`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,10 +34,16 @@ pub enum MidRows {
     NodeB,
     /// `StepMetric` with B (the Jacobian) renewed at every Newton iterate (up to the Jacobian limit).
     FreshB,
+    /// `StepMetric` with B held consistently: the force's B is the Jacobian at an iterate within `TOL_B` of the
+    /// solution (a fixed point of force and solution; `implicit_newton::advance`), held within each solve.
+    Consistent,
+    /// `Consistent` with only the bending part of the joint energies scaled (the twist is not bilinear in the
+    /// bond directions).
+    BendOnly,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0, 1, 2); None otherwise.
+    /// From the kernel's integer code (0 to 8, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -47,6 +53,8 @@ impl MidRows {
             4 => Some(MidRows::Radial),
             5 => Some(MidRows::NodeB),
             6 => Some(MidRows::FreshB),
+            7 => Some(MidRows::Consistent),
+            8 => Some(MidRows::BendOnly),
             _ => None,
         }
     }
@@ -60,11 +68,33 @@ pub(super) fn mid_rho(p: &RodParams, u: &[V3], dx: &[V3], rho: &mut [f64]) {
     }
 }
 
+/// `rodbd::joint` with the bending strains' energy weighted by `wb` and the twist's by `wt` (the gradient of the
+/// weighted energy: the derivatives are linear in the moments m_a = dE/dtheta_a). Returns (weighted energy,
+/// the unweighted energy of the weighted part, before, after).
+fn joint_w(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3, wb: f64, wt: f64, bend_only: bool) -> (f64, f64, V3, V3) {
+    let (th, b) = log_beta(&qmul(&qconj(qa), qb));
+    let (mut m, mut e, mut es) = ([0.0; 3], 0.0, 0.0);
+    for a in 0..3 {
+        let d = th[a] / h - kappa0[a];
+        let w = if a < 2 { wb } else { wt };
+        m[a] = w * p.k[a] * d;
+        let ea = 0.5 * h * p.k[a] * d * d;
+        e += w * ea;
+        if a < 2 || !bend_only {
+            es += ea;
+        }
+    }
+    let tm = cross(&th, &m);
+    let ttm = cross(&th, &tm);
+    (e, es, std::array::from_fn(|a| -(m[a] + 0.5 * tm[a] + b * ttm[a])), std::array::from_fn(|a| m[a] - 0.5 * tm[a] + b * ttm[a]))
+}
+
 /// `super::elastic` of the scaled extension: joint j's energy times rho_j rho_{j+1} (a half joint's times the
-/// rho of its segment) and the tangential part of its gradient (module notes). Open rods only. Returns the
-/// scaled energy.
+/// rho of its segment) and the tangential part of its gradient (module notes); `bend_only`: the bending part
+/// of each joint's energy scaled, the twist's not. Open rods only. Returns the scaled energy.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn elastic_scaled(p: &RodParams, q: &[Quat], rho: &[f64], tau: &mut [V3], f: &mut [V3], de: &mut [V3],
-                             clamp_tau: &mut [V3; 2], radial: bool) -> f64 {
+                             clamp_tau: &mut [V3; 2], radial: bool, bend_only: bool) -> f64 {
     debug_assert!(!p.ring);
     let n = p.n_segments;
     let ds = p.ds;
@@ -80,40 +110,39 @@ pub(super) fn elastic_scaled(p: &RodParams, q: &[Quat], rho: &[f64], tau: &mut [
             }
         }
     };
+    let wt = |w: f64| if bend_only { 1.0 } else { w };
     let mut e = 0.0;
     for j in 0..n - 1 {
         let w = rho[j] * rho[j + 1];
-        let (ej, before, after) = joint(p, &q[j], &q[j + 1], ds, &p.kappa0[j]);
-        e += w * ej;
+        let (ew, ej, before, after) = joint_w(p, &q[j], &q[j + 1], ds, &p.kappa0[j], w, wt(w), bend_only);
+        e += ew;
         rad(j, rho[j + 1] * ej);
         rad(j + 1, rho[j] * ej);
         for a in 0..3 {
-            de[j + 1][a] += w * after[a];
-            de[j][a] += w * before[a];
+            de[j + 1][a] += after[a];
+            de[j][a] += before[a];
         }
     }
     *clamp_tau = [[0.0; 3]; 2];
     if let Some(qc) = &p.clamp[0] {
         let w = rho[0];
-        let (ej, before, after) = joint(p, qc, &q[0], 0.5 * ds, &p.kappa0[0]);
-        e += w * ej;
+        let (ew, ej, before, after) = joint_w(p, qc, &q[0], 0.5 * ds, &p.kappa0[0], w, wt(w), bend_only);
+        e += ew;
         rad(0, ej);
         for a in 0..3 {
-            de[0][a] += w * after[a];
+            de[0][a] += after[a];
         }
-        let t = lab_torque(qc, &before);
-        clamp_tau[0] = std::array::from_fn(|a| w * t[a]);
+        clamp_tau[0] = lab_torque(qc, &before);
     }
     if let Some(qc) = &p.clamp[1] {
         let w = rho[n - 1];
-        let (ej, before, after) = joint(p, &q[n - 1], qc, 0.5 * ds, &p.kappa0[n - 2]);
-        e += w * ej;
+        let (ew, ej, before, after) = joint_w(p, &q[n - 1], qc, 0.5 * ds, &p.kappa0[n - 2], w, wt(w), bend_only);
+        e += ew;
         rad(n - 1, ej);
         for a in 0..3 {
-            de[n - 1][a] += w * before[a];
+            de[n - 1][a] += before[a];
         }
-        let t = lab_torque(qc, &after);
-        clamp_tau[1] = std::array::from_fn(|a| w * t[a]);
+        clamp_tau[1] = lab_torque(qc, &after);
     }
     for j in 0..n {
         let fr = frame(&q[j]);
@@ -130,29 +159,56 @@ pub(super) fn elastic_scaled(p: &RodParams, q: &[Quat], rho: &[f64], tau: &mut [
     e
 }
 
-/// The elastic forces at the midpoint frames `q`: `super::super::elastic`, or with `scaled` the scaled extension
-/// at the midpoint bonds of the increments `dx` (rho into `rho`; `Some(true)`: with the radial part).
+/// The elastic forces at the midpoint frames `q`: `rodbd::elastic`, or with `scaled` the scaled extension
+/// at the midpoint bonds of the increments `dx` (rho into `rho`; `Some((radial, bend_only))`: with the radial
+/// part, with only the bending scaled).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn mid_elastic(p: &RodParams, scaled: Option<bool>, u: &[V3], dx: &[V3], rho: &mut [f64], q: &[Quat], tau: &mut [V3],
+pub(super) fn mid_elastic(p: &RodParams, scaled: Option<(bool, bool)>, u: &[V3], dx: &[V3], rho: &mut [f64], q: &[Quat], tau: &mut [V3],
                           f: &mut [V3], de: &mut [V3], ct: &mut [V3; 2]) -> f64 {
-    if let Some(radial) = scaled {
+    if let Some((radial, bend_only)) = scaled {
         mid_rho(p, u, dx, rho);
-        elastic_scaled(p, q, rho, tau, f, de, ct, radial)
+        elastic_scaled(p, q, rho, tau, f, de, ct, radial, bend_only)
     } else {
         crate::rodbd::elastic(p, q, tau, f, de, ct)
     }
 }
 
-/// The step-metric Fixman force -(kT/2) grad_z ln det(K(z) B^-1 K(z)^T) at the midpoint z, B held
-/// (docs/design/rod_bd_midpoint_rows.md, section 3 and recipe A.2), added to `f`. `jel`: the Newton matrix's
-/// friction + elastic part (Xi + (h/2) Hess E and the spins; from the last Jacobian), completed here into the
-/// bordered matrix W = [[B, K^T], [K, 0]] with the midpoint bonds K in both places and B including the
-/// multipliers' +-mu_j/2 terms; then, with Z_{k,j} the (node k, multiplier j) entry of W^-1,
-/// f_{j+1} -= kT (Z_{j+1,j} - Z_{j,j}), f_j += kT (Z_{j+1,j} - Z_{j,j}). One band LU and one solve per bond
-/// (O(N^2): an experiment; the selected inversion of the recipe is O(N)). Err on a singular pivot.
+/// The band of the inverse Z = A^-1 (entries |i - j| <= W, in `at`'s layout) from the band LU of A (`band_lu`:
+/// unit L below the diagonal, U on and above it): the selected inversion (Takahashi, Fagan & Chin 1973;
+/// Erisman & Tinney, Commun ACM 18:177 (1975)) from U Z = L^-1 (upper triangular part: Z_ij for i <= j) and
+/// Z L = U^-1 (strictly lower part), row and column i from the entries below and right of it, which the band
+/// closes: O(m W^2), about one more factorisation.
+pub(super) fn band_inverse(lu: &[f64], m: usize, z: &mut [f64]) {
+    for i in (0..m).rev() {
+        let hi = (i + W).min(m - 1);
+        let d = lu[at(i, i)];
+        for j in (i + 1..=hi).rev() {
+            let mut s = 0.0;
+            for k in i + 1..=hi.min(j + W) {
+                s += lu[at(i, k)] * z[at(k, j)];
+            }
+            z[at(i, j)] = -s / d;
+        }
+        for j in i + 1..=hi {
+            let mut s = 0.0;
+            for k in i + 1..=hi.min(j + W) {
+                s += z[at(j, k)] * lu[at(k, i)];
+            }
+            z[at(j, i)] = -s;
+        }
+        let mut s = 0.0;
+        for k in i + 1..=hi {
+            s += lu[at(i, k)] * z[at(k, i)];
+        }
+        z[at(i, i)] = (1.0 - s) / d;
+    }
+}
+
+/// The bordered matrix W = [[B, K^T], [K, 0]] of the step-metric force into `w` (band layout): B from `jel`
+/// plus the multipliers' +-mu_j/2 terms, K the midpoint bonds of the increments `dx`; `node_b`: B without its
+/// node-spin coupling.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn step_metric_force(p: &RodParams, jel: &[f64], free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64],
-                                col: &mut [f64], f: &mut [V3], node_b: bool) -> Result<(), usize> {
+pub(super) fn bordered(p: &RodParams, jel: &[f64], free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64], node_b: bool) {
     let n = p.n_segments;
     let m = NB * (n + 1);
     w.copy_from_slice(jel);
@@ -189,16 +245,30 @@ pub(super) fn step_metric_force(p: &RodParams, jel: &[f64], free: &[bool], u: &[
             }
         }
     }
+}
+
+/// The step-metric Fixman force -(kT/2) grad_z ln det(K(z) B^-1 K(z)^T) at the midpoint z, B held
+/// (docs/design/rod_bd_midpoint_rows.md, section 3 and recipe A.2), added to `f`. `jel`: the Newton matrix's
+/// friction + elastic part (Xi + (h/2) Hess E and the spins), completed into the bordered matrix W (`bordered`);
+/// then, with Z_{k,j} the (node k, multiplier j) entry of W^-1, f_{j+1} -= kT (Z_{j+1,j} - Z_{j,j}),
+/// f_j += kT (Z_{j+1,j} - Z_{j,j}) (for a non-symmetric B: -kT grad_z ln det(K(z) B^-1 K^T) with the right K
+/// held, the term of the reversal ratio). Z's entries lie within the band: one band LU and its selected
+/// inversion (`band_inverse`), O(N). `w`, `z`: band scratch. Err on a singular pivot.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn step_metric_force(p: &RodParams, jel: &[f64], free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64],
+                                z: &mut [f64], f: &mut [V3], node_b: bool) -> Result<(), usize> {
+    let n = p.n_segments;
+    let m = NB * (n + 1);
+    bordered(p, jel, free, u, dx, mu, w, node_b);
     band_lu(w, m)?;
+    band_inverse(w, m, z);
     for j in 0..n {
         if !free[j] && !free[j + 1] {
             continue;
         }
-        col.iter_mut().for_each(|v| *v = 0.0);
-        col[NB * (j + 1) + 3] = 1.0;
-        band_solve(w, m, col);
+        let r = NB * (j + 1) + 3;
         for c in 0..3 {
-            let d = p.kt * (col[NB * (j + 1) + c] - col[NB * j + c]);
+            let d = p.kt * (z[at(NB * (j + 1) + c, r)] - z[at(NB * j + c, r)]);
             if free[j + 1] {
                 f[j + 1][c] -= d;
             }
@@ -250,7 +320,7 @@ mod tests {
                 jel[at(NB * k + 4, NB * k + 4)] = p.spin_friction;
             }
         }
-        let (mut w, mut col) = (jel.clone(), vec![0.0; m]);
+        let (mut w, mut col) = (jel.clone(), jel.clone());
         let mut f1 = vec![[0.0; 3]; n + 1];
         step_metric_force(&p, &jel, &vec![true; n + 1], &u, &vec![[0.0; 3]; n + 1], &vec![0.0; n], &mut w, &mut col, &mut f1, false)
             .expect("factorisable");
@@ -276,7 +346,7 @@ mod tests {
             let (mut t1, mut f1, mut d1, mut c1) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n], [[0.0; 3]; 2]);
             let (mut t2, mut f2, mut d2, mut c2) = (t1.clone(), f1.clone(), d1.clone(), c1);
             let e1 = elastic(&p, &q, &mut t1, &mut f1, &mut d1, &mut c1);
-            let e2 = elastic_scaled(&p, &q, &vec![1.0; n], &mut t2, &mut f2, &mut d2, &mut c2, false);
+            let e2 = elastic_scaled(&p, &q, &vec![1.0; n], &mut t2, &mut f2, &mut d2, &mut c2, false, false);
             assert!((e1 - e2).abs() < 1e-12 * e1.abs().max(1.0));
             for k in 0..=n {
                 for a in 0..3 {
@@ -288,6 +358,178 @@ mod tests {
                     assert!((t1[j][a] - t2[j][a]).abs() < 1e-10, "segment {j}");
                 }
             }
+        }
+    }
+
+    /// Gauss-Jordan inverse with partial pivoting and ln|det| (dense reference).
+    fn dense_inv(a: &[Vec<f64>]) -> (Vec<Vec<f64>>, f64) {
+        let n = a.len();
+        let mut m: Vec<Vec<f64>> = a.iter().enumerate().map(|(i, r)| {
+            let mut r = r.clone();
+            r.extend((0..n).map(|j| if i == j { 1.0 } else { 0.0 }));
+            r
+        }).collect();
+        let mut ld = 0.0;
+        for c in 0..n {
+            let piv = (c..n).max_by(|&x, &y| m[x][c].abs().total_cmp(&m[y][c].abs())).unwrap();
+            m.swap(c, piv);
+            let d = m[c][c];
+            ld += d.abs().ln();
+            m[c].iter_mut().for_each(|v| *v /= d);
+            for r in 0..n {
+                if r != c {
+                    let f = m[r][c];
+                    if f != 0.0 {
+                        let row = m[c].clone();
+                        m[r].iter_mut().zip(&row).for_each(|(v, w)| *v -= f * w);
+                    }
+                }
+            }
+        }
+        (m.into_iter().map(|r| r[n..].to_vec()).collect(), ld)
+    }
+
+    /// The selected inversion gives the band of the inverse of a non-symmetric band matrix (the Newton
+    /// matrix's pattern and sign structure: positive and negative pivots) like a dense inverse.
+    #[test]
+    fn band_inverse_is_the_band_of_the_dense_inverse() {
+        let m = 47;
+        let mut rng = crate::rng::Stream::new(3, 1, 0);
+        let mut band = vec![0.0; m * (2 * W + 1)];
+        let mut dense = vec![vec![0.0; m]; m];
+        for i in 0..m {
+            for j in i.saturating_sub(W)..=(i + W).min(m - 1) {
+                let v = if i == j { (if i % NB == 3 { -12.0 } else { 15.0 }) + rng.uniform() } else { rng.uniform() - 0.5 };
+                band[at(i, j)] = v;
+                dense[i][j] = v;
+            }
+        }
+        let (inv, _) = dense_inv(&dense);
+        band_lu(&mut band, m).expect("factorisable");
+        let mut z = vec![0.0; band.len()];
+        band_inverse(&band, m, &mut z);
+        let scale = inv.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+        for i in 0..m {
+            for j in i.saturating_sub(W)..=(i + W).min(m - 1) {
+                assert!((z[at(i, j)] - inv[i][j]).abs() < 1e-12 * scale, "({i}, {j}): {} vs {}", z[at(i, j)], inv[i][j]);
+            }
+        }
+    }
+
+    /// The step-metric force at h > 0 (the Newton matrix's friction + elastic block at an iterate away from
+    /// zero, multipliers nonzero, anisotropic drag and bending; free and clamped rods) against central
+    /// differences of dense determinants in the midpoint nodes z (K(z) the midpoint bonds): with B symmetrised,
+    /// -(kT/2) grad ln det(K B^-1 K^T); with the Newton matrix's own non-symmetric B, -kT grad_z ln det(K(z)
+    /// B^-1 K0^T) (K0 held: the reversal ratio's term). Also that B is far from the friction (h (Hess L) ~ Xi),
+    /// so that the force differs from the bare Fixman force.
+    #[test]
+    fn step_metric_force_is_minus_half_kt_grad_log_det_at_a_large_step() {
+        use crate::rodbd::implicit_newton::{prepare, Newton};
+        use crate::rodbd::integrator::Workspace;
+        for clamped in [false, true] {
+            let n = 7;
+            let mut p = RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1],
+                                    kt: 4.1, xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false,
+                                    clamp: [None, None], ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None,
+                                    hydro: None };
+            let (q, x) = crate::rodbd::tests::jittered_rod(n, p.ds, [0.3, -0.2, 0.4]);
+            if clamped {
+                p.clamp = [Some(q[0]), Some(q[n - 1])];
+            }
+            let mut ws = Workspace::new(&p);
+            crate::rodbd::integrator::forces(&p, &mut ws, &x, &q);
+            let mut nw = Newton::new(&p);
+            nw.set_rows(MidRows::Consistent);
+            prepare(&p, &mut ws, &mut nw, &q, 1.0, false);
+            let mut rng = crate::rng::Stream::new(9, 1, 0);
+            let free = ws.mob.free.clone();
+            for k in 0..=n {
+                if free[k] {
+                    nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
+                }
+            }
+            for j in 0..n {
+                nw.dphi[j] = 0.1 * rng.normal();
+                nw.mu[j] = 0.5 * rng.normal();
+            }
+            nw.jacobian(&p, &ws, &q, p.dt).expect("factorisable");
+            let m = NB * (n + 1);
+            let (dx0, mu) = (nw.dx.clone(), nw.mu.clone());
+            let mut jsym = nw.jel.clone();
+            for i in 0..m {
+                for j in i.saturating_sub(W)..=(i + W).min(m - 1) {
+                    jsym[at(i, j)] = 0.5 * (nw.jel[at(i, j)] + nw.jel[at(j, i)]);
+                }
+            }
+            // the unknowns of B (all but the multipliers) and the dense B of the bordered matrix
+            let sidx: Vec<usize> = (0..m).filter(|i| i % NB != 3).collect();
+            let dense_b = |jel: &[f64]| -> Vec<Vec<f64>> {
+                let mut w = jel.to_vec();
+                bordered(&p, jel, &free, &ws.u, &dx0, &mu, &mut w, false);
+                sidx.iter().map(|&i| sidx.iter().map(|&j| if i.abs_diff(j) <= W { w[at(i, j)] } else { 0.0 }).collect()).collect()
+            };
+            let kmat = |dx: &[V3]| -> Vec<Vec<f64>> {
+                (0..n).map(|j| {
+                    let mut row = vec![0.0; sidx.len()];
+                    let c: V3 = std::array::from_fn(|a| ws.u[j][a] + 0.5 * (dx[j + 1][a] - dx[j][a]));
+                    for (node, sg) in [(j + 1, 1.0), (j, -1.0)] {
+                        if free[node] {
+                            for a in 0..3 {
+                                row[sidx.iter().position(|&i| i == NB * node + a).unwrap()] = sg * c[a];
+                            }
+                        }
+                    }
+                    row
+                }).collect()
+            };
+            // ln|det(K1 B^-1 K2^T)|
+            let logdet = |binv: &[Vec<f64>], k1: &[Vec<f64>], k2: &[Vec<f64>]| -> f64 {
+                let bk: Vec<Vec<f64>> = (0..sidx.len()).map(|r| (0..n).map(|j| (0..sidx.len()).map(|s| binv[r][s] * k2[j][s]).sum()).collect()).collect();
+                let mm: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| (0..sidx.len()).map(|r| k1[i][r] * bk[r][j]).sum()).collect()).collect();
+                dense_inv(&mm).1
+            };
+            let k0 = kmat(&dx0);
+            let mut forces = Vec::new();
+            for (sym, jel) in [(true, &jsym), (false, &nw.jel)] {
+                let (binv, _) = dense_inv(&dense_b(jel));
+                let (mut w, mut z) = (jel.clone(), jel.clone());
+                let mut f = vec![[0.0; 3]; n + 1];
+                step_metric_force(&p, jel, &free, &ws.u, &dx0, &mu, &mut w, &mut z, &mut f, false).expect("factorisable");
+                let scale = f.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+                let e = 1e-5 * p.ds;
+                for k in 0..=n {
+                    for a in 0..3 {
+                        if !free[k] {
+                            assert_eq!(f[k][a], 0.0);
+                            continue;
+                        }
+                        // z = x + dx/2: a shift e of z is 2 e of dx
+                        let g = |s: f64| {
+                            let mut d = dx0.clone();
+                            d[k][a] += 2.0 * s * e;
+                            let kz = kmat(&d);
+                            if sym { 0.5 * logdet(&binv, &kz, &kz) } else { logdet(&binv, &kz, &k0) }
+                        };
+                        let fd = -p.kt * (g(1.0) - g(-1.0)) / (2.0 * e);
+                        assert!((f[k][a] - fd).abs() < 1e-6 * scale, "clamped {clamped} sym {sym} node {k}.{a}: {} vs {fd}", f[k][a]);
+                    }
+                }
+                forces.push(f);
+            }
+            // B is far from the friction: its non-symmetric part and the force's change are not small
+            let asym = (0..m).flat_map(|i| (i.saturating_sub(W)..=(i + W).min(m - 1)).map(move |j| (i, j)))
+                .fold(0.0f64, |a, (i, j)| a.max((nw.jel[at(i, j)] - nw.jel[at(j, i)]).abs()));
+            assert!(asym > 0.05 * p.xi_perp, "non-symmetric part {asym}");
+            let mut jxi = vec![0.0; nw.jel.len()];
+            for i in 0..m {
+                jxi[at(i, i)] = nw.jel[at(i, i)];
+            }
+            let (mut w, mut z) = (jxi.clone(), jxi.clone());
+            let mut fxi = vec![[0.0; 3]; n + 1];
+            step_metric_force(&p, &jxi, &free, &ws.u, &dx0, &mu, &mut w, &mut z, &mut fxi, false).expect("factorisable");
+            let dif = (0..=n).flat_map(|k| (0..3).map(move |a| (k, a))).fold(0.0f64, |a, (k, c)| a.max((forces[1][k][c] - fxi[k][c]).abs()));
+            let sc = fxi.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(dif > 0.05 * sc, "B's elastic part changes the force by {dif:e} of {sc:e}");
         }
     }
 }

@@ -36,6 +36,10 @@ const MAX_HALVINGS: usize = 6;
 /// relinearised (a new factorisation without new forces) while the increment exceeds `REFACTOR_INC`.
 const REFRESH: f64 = 0.5;
 const REFACTOR_INC: f64 = 1e-2;
+/// `MidRows::Consistent`: the largest distance (nodes / ds, spins in rad) of the solution from the iterate of
+/// the force's B, and the number of renewals of B per (sub)step.
+const TOL_B: f64 = 1e-6;
+const MAX_HOLDS: usize = 8;
 /// The constraint force along the midpoint bonds u_j + (dx_{j+1} - dx_j)/2 (then exactly tangent: C_mid dx = 0)
 /// instead of the start bonds u_j of the explicit scheme. Measured (docs/rod_bd.md, "Implicit integrator"):
 /// at 300-1000 x the explicit limit it keeps bending within ~1-5 % where the start rows lose 13-36 %, but at
@@ -48,13 +52,13 @@ pub(super) struct Newton {
     m: usize,
     jac: Vec<f64>,
     /// The elastic and friction part of the Jacobian (without the constraint terms).
-    jel: Vec<f64>,
+    pub(super) jel: Vec<f64>,
     lu: Vec<f64>,
     res: Vec<f64>,
     del: Vec<f64>,
-    dx: Vec<V3>,
-    dphi: Vec<f64>,
-    mu: Vec<f64>,
+    pub(super) dx: Vec<V3>,
+    pub(super) dphi: Vec<f64>,
+    pub(super) mu: Vec<f64>,
     /// The trial iterate of the line search.
     tdx: Vec<V3>,
     tdphi: Vec<f64>,
@@ -93,6 +97,13 @@ pub(super) struct Newton {
     radial: bool,
     node_b: bool,
     fresh_b: bool,
+    /// `MidRows::Consistent`/`BendOnly`: the force's B held in `jsm`, taken at the iterate (bdx, bdphi), renewed
+    /// until the solution lies within `TOL_B` of it; `BendOnly`: only the bending part scaled.
+    consistent: bool,
+    bend_only: bool,
+    jsm: Vec<f64>,
+    bdx: Vec<V3>,
+    bdphi: Vec<f64>,
     rho: Vec<f64>,
     /// The step-metric Fixman force instead of the bare one (`MidRows::StepMetric`), its matrix and scratch.
     step_metric: bool,
@@ -144,7 +155,8 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 scaled: false, radial: false, node_b: false, fresh_b: false, rho: s(n), step_metric: false, wsm: Vec::new(), csm: Vec::new() }
+                 scaled: false, radial: false, node_b: false, fresh_b: false, rho: s(n), step_metric: false, wsm: Vec::new(), csm: Vec::new(),
+                 consistent: false, bend_only: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
     /// The run's choice of constraint rows (`implicit_mid::MidRows`; `Start` leaves `MID_ROWS`).
@@ -152,12 +164,16 @@ impl Newton {
         self.cmid = MID_ROWS || rows != MidRows::Start;
         self.scaled = matches!(rows, MidRows::Scaled | MidRows::StepMetric | MidRows::Radial);
         self.radial = rows == MidRows::Radial;
-        self.step_metric = matches!(rows, MidRows::StepMetric | MidRows::Radial | MidRows::NodeB | MidRows::FreshB);
+        self.step_metric = matches!(rows, MidRows::StepMetric | MidRows::Radial | MidRows::NodeB | MidRows::FreshB
+                                          | MidRows::Consistent | MidRows::BendOnly);
+        self.consistent = matches!(rows, MidRows::Consistent | MidRows::BendOnly);
+        self.bend_only = rows == MidRows::BendOnly;
         self.scaled |= self.step_metric;
         (self.node_b, self.fresh_b) = (rows == MidRows::NodeB, rows == MidRows::FreshB);
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
-            self.csm = vec![0.0; self.m];
+            self.csm = vec![0.0; self.jel.len()];
+            self.jsm = vec![0.0; self.jel.len()];
         }
     }
 
@@ -171,13 +187,14 @@ impl Newton {
     fn residual(&mut self, p: &RodParams, ws: &mut Workspace, q: &[Quat], h: f64, metric: bool) -> (f64, f64) {
         let n = p.n_segments;
         mid_frames(p, q, &ws.u, &self.tdx, &self.tdphi, &mut self.qm);
-        mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.tdx, &mut self.rho, &self.qm, &mut self.tm, &mut self.fm, &mut self.de,
+        mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.tdx, &mut self.rho, &self.qm, &mut self.tm, &mut self.fm, &mut self.de,
                     &mut self.ct);
         for j in 0..n {
             self.sm[j] = dot(&self.tm[j], &d3(&self.qm[j]));
         }
         if metric && self.step_metric {
-            if step_metric_force(p, &self.jel, &ws.mob.free, &ws.u, &self.tdx, &self.tmu, &mut self.wsm, &mut self.csm,
+            let b = if self.consistent { &self.jsm } else { &self.jel };
+            if step_metric_force(p, b, &ws.mob.free, &ws.u, &self.tdx, &self.tmu, &mut self.wsm, &mut self.csm,
                                  &mut self.fm, self.node_b).is_err() {
                 return (f64::NAN, f64::NAN);
             }
@@ -239,13 +256,13 @@ impl Newton {
 
     /// Assembles the Jacobian at the current iterate (dx, dphi) into `jac` (elastic part by coloured finite
     /// differences, bond rows at the current bonds) and factors it into `lu`.
-    fn jacobian(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) -> Result<(), usize> {
+    pub(super) fn jacobian(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) -> Result<(), usize> {
         let n = p.n_segments;
         let free = &ws.mob.free;
         self.jac.iter_mut().for_each(|v| *v = 0.0);
         let mut ct = [[0.0; 3]; 2];
         mid_frames(p, q, &ws.u, &self.dx, &self.dphi, &mut self.qp);
-        mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.dx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fb, &mut self.de,
+        mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.dx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fb, &mut self.de,
                     &mut ct);
         for j in 0..n {
             self.sb[j] = dot(&self.tp[j], &d3(&self.qp[j]));
@@ -269,7 +286,7 @@ impl Newton {
                     continue;
                 }
                 mid_frames(p, q, &ws.u, &self.pdx, &self.pdphi, &mut self.qp);
-                mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.pdx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fp, &mut self.de,
+                mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.pdx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fp, &mut self.de,
                             &mut ct);
                 let eps = if ty < 3 { ex } else { ep };
                 for br in 0..=n {
@@ -373,6 +390,21 @@ impl Newton {
         band_lu(&mut self.lu, self.m)
     }
 
+    /// The force's B (`consistent`): the Jacobian's friction and elastic part at the current iterate, held.
+    fn hold_b(&mut self) {
+        if self.consistent {
+            self.jsm.copy_from_slice(&self.jel);
+            self.bdx.copy_from_slice(&self.dx);
+            self.bdphi.copy_from_slice(&self.dphi);
+        }
+    }
+
+    /// How far the current iterate is from the one of the held B (nodes / ds, spins in rad).
+    fn b_offset(&self, ds: f64) -> f64 {
+        let a = self.dx.iter().zip(&self.bdx).flat_map(|(u, v)| (0..3).map(move |c| (u[c] - v[c]).abs() / ds));
+        a.chain(self.dphi.iter().zip(&self.bdphi).map(|(u, v)| (u - v).abs())).fold(0.0, f64::max)
+    }
+
     /// Copies the trial iterate onto the current one.
     fn accept(&mut self) {
         self.dx.copy_from_slice(&self.tdx);
@@ -402,7 +434,7 @@ impl Newton {
 /// when the iteration does not converge (the caller's substeps).
 /// The parts of the midpoint equations held over a (sub)step of fraction `frac`: the start forces f0, t0 and
 /// the held node and spin right-hand sides (other forces, Ito drift, noise).
-fn prepare(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, q: &[Quat], frac: f64, metric: bool) {
+pub(super) fn prepare(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, q: &[Quat], frac: f64, metric: bool) {
     let n = p.n_segments;
     let h = frac * p.dt;
     let sig = frac * (2.0 * p.kt * p.dt).sqrt();
@@ -450,6 +482,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
     if nw.step_metric {
         // the step-metric force needs B (the Jacobian's friction and elastic part) before the first residual
         nw.jacobian(p, ws, q, h).map_err(nonfinite)?;
+        nw.hold_b();
     }
     let (mut norm, mut bond) = nw.residual(p, ws, q, h, metric);
     if !nw.step_metric {
@@ -458,7 +491,8 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
     nw.solves += 1;
     let mut prev_inc = f64::INFINITY;
     let mut converged = false;
-    let jac0 = nw.jacobians;
+    let mut jac0 = nw.jacobians;
+    let mut holds = 0;
     for it in 0..MAX_IT {
         nw.iterations += 1;
         for i in 0..nw.m {
@@ -497,6 +531,20 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
         nw.accept();
         let step_inc = lam * inc;
         if step_inc < TOL_INC && bond < TOL_BOND {
+            if nw.consistent && nw.b_offset(p.ds) > TOL_B {
+                // the force's B from an iterate away from this solution: renew it here and iterate on
+                if holds == MAX_HOLDS {
+                    break;
+                }
+                holds += 1;
+                nw.jacobian(p, ws, q, h).map_err(nonfinite)?;
+                nw.hold_b();
+                jac0 = nw.jacobians;
+                nw.trial(0.0, n);
+                (norm, bond) = nw.residual(p, ws, q, h, metric);
+                prev_inc = f64::INFINITY;
+                continue;
+            }
             converged = true;
             break;
         }
