@@ -7,7 +7,7 @@ dt / (explicit stability limit). Not part of the suite (minutes); prints one lin
 
 ``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
 issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
-``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
+``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
 (``rows0`` .. ``rows6``: one variant; ``rows|suite MODES [fractions] [--seed S]``, e.g. ``suite 6,7,8 30 300``: the
@@ -52,7 +52,22 @@ def free(fracs: list[float], n: int = 40, m: int = 8, duration_ns: float = 3.0) 
 
 
 def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0, burn_in_ns: float = 20.0,
-        relax_ns: float = 300.0) -> None:
+        relax_ns: float = 300.0, mid_rows: int = 0) -> None:
+    """``mid_rows``: the implicit step's private ``_mid_rows`` variant (``ROWS``; the relaxation included)."""
+    import functools
+
+    from dnarod.rodbd import dynamics
+
+    base = dynamics.kernel
+    dynamics.kernel = functools.partial(base, _mid_rows=mid_rows)
+    try:
+        _lac(fracs, segment_bp, m, duration_ns, burn_in_ns, relax_ns, mid_rows)
+    finally:
+        dynamics.kernel = base
+
+
+def _lac(fracs: list[float], segment_bp: int, m: int, duration_ns: float, burn_in_ns: float, relax_ns: float,
+         mid_rows: int) -> None:
     from dnarod.rodbd.lacloop import thermal_loop
     from dnarod.rodbd.loops import lac_solution
 
@@ -68,7 +83,7 @@ def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float 
                             integrator=integ, dt_ns=f * lim)
         wall = time.perf_counter() - t
         fm, fs = np.array(s["hand_force_mean_pN"][0]), np.array(s["hand_force_stderr_pN"][0])
-        print(f"lac U {segment_bp} bp {integ} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
+        print(f"lac U {segment_bp} bp {integ} rows={mid_rows} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
               f"({100 * s['energy_above_minimum_stderr_kT']:.0f}) kT vs {s['energy_above_minimum_harmonic_kT']:.1f};"
               f" E_min {s['energy_zero_temperature_kT']:.4f} kT; start hand force "
               + ", ".join(f"{a:.2f}({100 * b:.0f})" for a, b in zip(fm, fs))
@@ -115,7 +130,8 @@ def cost(sizes: list[int]) -> None:
 ROWS = {0: "start rows", 1: "midpoint rows", 2: "midpoint rows, scaled joint energies",
         3: "midpoint rows, scaled joint energies, step-metric Fixman force", 4: "3 with the radial gradient",
         5: "3 with B decoupled from the spins", 6: "3 with B renewed at every Newton iterate",
-        7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled"}
+        7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled",
+        9: "6 with only the bending scaled"}
 
 
 def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which: tuple[int, ...] = (0, 1, 2, 3),
@@ -166,6 +182,11 @@ def suite(fracs: list[float], which: tuple[int, ...], seed: int = 7) -> None:
 
 
 if __name__ == "__main__":
+    if sys.argv[1] == "lacmid":
+        # lacmid MODE [fractions...]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
+        for f in [float(a) for a in sys.argv[3:]] or [300, 1000]:
+            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]))
+        sys.exit(0)
     if sys.argv[1] in ("rows", "suite") and len(sys.argv) > 2 and "," in sys.argv[2] + ",":
         # rows|suite MODES [fractions...] [--seed S]: e.g. ``suite 6,7,8 30 100 300``
         args = sys.argv[3:]

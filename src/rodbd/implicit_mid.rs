@@ -40,10 +40,12 @@ pub enum MidRows {
     /// `Consistent` with only the bending part of the joint energies scaled (the twist is not bilinear in the
     /// bond directions).
     BendOnly,
+    /// `FreshB` with only the bending part of the joint energies scaled.
+    FreshBend,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 8, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 9, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -55,6 +57,7 @@ impl MidRows {
             6 => Some(MidRows::FreshB),
             7 => Some(MidRows::Consistent),
             8 => Some(MidRows::BendOnly),
+            9 => Some(MidRows::FreshBend),
             _ => None,
         }
     }

@@ -165,11 +165,11 @@ impl Newton {
         self.scaled = matches!(rows, MidRows::Scaled | MidRows::StepMetric | MidRows::Radial);
         self.radial = rows == MidRows::Radial;
         self.step_metric = matches!(rows, MidRows::StepMetric | MidRows::Radial | MidRows::NodeB | MidRows::FreshB
-                                          | MidRows::Consistent | MidRows::BendOnly);
+                                          | MidRows::Consistent | MidRows::BendOnly | MidRows::FreshBend);
         self.consistent = matches!(rows, MidRows::Consistent | MidRows::BendOnly);
-        self.bend_only = rows == MidRows::BendOnly;
+        self.bend_only = matches!(rows, MidRows::BendOnly | MidRows::FreshBend);
         self.scaled |= self.step_metric;
-        (self.node_b, self.fresh_b) = (rows == MidRows::NodeB, rows == MidRows::FreshB);
+        (self.node_b, self.fresh_b) = (rows == MidRows::NodeB, matches!(rows, MidRows::FreshB | MidRows::FreshBend));
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
             self.csm = vec![0.0; self.jel.len()];
