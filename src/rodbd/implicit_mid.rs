@@ -270,14 +270,12 @@ pub(super) fn step_metric_force(p: &RodParams, jel: &[f64], free: &[bool], u: &[
             continue;
         }
         let r = NB * (j + 1) + 3;
+        // also on a fixed node (its Z rows are zero: W has the identity there): the gradient through its
+        // bond's direction, which the clamp's load includes as the bare Fixman force's
         for c in 0..3 {
             let d = p.kt * (z[at(NB * (j + 1) + c, r)] - z[at(NB * j + c, r)]);
-            if free[j + 1] {
-                f[j + 1][c] -= d;
-            }
-            if free[j] {
-                f[j][c] += d;
-            }
+            f[j + 1][c] -= d;
+            f[j][c] += d;
         }
     }
     Ok(())
@@ -502,11 +500,7 @@ mod tests {
                 let e = 1e-5 * p.ds;
                 for k in 0..=n {
                     for a in 0..3 {
-                        if !free[k] {
-                            assert_eq!(f[k][a], 0.0);
-                            continue;
-                        }
-                        // z = x + dx/2: a shift e of z is 2 e of dx
+                        // z = x + dx/2: a shift e of z is 2 e of dx (a fixed node's too: its bond's direction)
                         let g = |s: f64| {
                             let mut d = dx0.clone();
                             d[k][a] += 2.0 * s * e;
