@@ -7,6 +7,7 @@ dt / (explicit stability limit). Not part of the suite (minutes); prints one lin
 
 ``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
 issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
+``spin MODES [factor]``: the suite's mu = 4 rod at 300 x with the spin friction x factor (default 30).
 ``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
@@ -181,7 +182,44 @@ def suite(fracs: list[float], which: tuple[int, ...], seed: int = 7) -> None:
              record_every=10)
 
 
+def spin(modes: tuple[int, ...], factor: float = 30.0, f: float = 300.0) -> None:
+    """The suite's mu = 4 rod at ``f`` x its explicit limit with the spin friction times ``factor`` (same dt; the
+    stationary measure does not depend on the friction): isolates the spin chord's part of the large-dt bias."""
+
+    class SlowSpin(RodModel):
+        @property
+        def spin_friction(self) -> float:
+            return factor * self.lambda3 * self.ds_nm
+
+    import functools
+
+    from dnarod.rodbd import dynamics
+
+    kw = dict(n_segments=16, ds_nm=0.34, A1_pN_nm2=2 * A / 5, A2_pN_nm2=8 * A / 5)
+    lim = RodModel(**kw).stability_limit_ns()
+    steps, model = round(2.0 / (30 * lim)), SlowSpin(**kw)
+    exact = strain_mean_square(model)[0]
+    x0, q0 = equilibrium_states(model, 16, seed=7)
+    base = dynamics.kernel
+    try:
+        for code in modes:
+            dynamics.kernel = functools.partial(base, _mid_rows=code)
+            r = simulate(model, steps * f * lim * (1 + 1e-9), dt_ns=f * lim, record_every=10, trajectories=16, seed=7,
+                         start=(x0, q0), integrator="implicit", threads=1)
+            d2 = (r.strains() ** 2).mean(axis=2).mean(axis=1)
+            ratio, se = d2.mean(0) / exact, d2.std(0, ddof=1) / 4.0 / exact
+            print(f"spin friction x{factor:g} rows={code} mu=4 dt/limit={f:g}: bend1 bend2 twist / exact = "
+                  + " ".join(f"{a:.4f}({1e4 * b:.0f})" for a, b in zip(ratio, se))
+                  + f"  split {int(r.fallbacks.sum())}", flush=True)
+    finally:
+        dynamics.kernel = base
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "spin":
+        # spin MODES [factor]: e.g. ``spin 1,9 30``
+        spin(tuple(int(c) for c in sys.argv[2].split(",")), *(float(a) for a in sys.argv[3:4]))
+        sys.exit(0)
     if sys.argv[1] == "lacmid":
         # lacmid MODE [fractions...]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
         for f in [float(a) for a in sys.argv[3:]] or [300, 1000]:
