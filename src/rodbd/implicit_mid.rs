@@ -15,7 +15,7 @@
 
 use super::implicit_newton::{at, band_lu, NB, W};
 use crate::chain::cross;
-use crate::rodbd::{frame, lab_torque, log_beta, qconj, qmul, Quat, RodParams, V3};
+use crate::rodbd::{d3, dot, frame, lab_torque, log_beta, qconj, qmul, spin, transport, Quat, RodParams, V3};
 
 /// Which constraint rows the implicit step uses (the `mid_rows` option of `implicit::run`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,10 +42,13 @@ pub enum MidRows {
     BendOnly,
     /// `FreshB` with only the bending part of the joint energies scaled.
     FreshBend,
+    /// `FreshBend` with the radial part kept and the elastic forces and spin torques averaged along the chord
+    /// (3-point Gauss-Legendre in the step fraction, `Chord`) instead of taken at the midpoint.
+    Chord,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 9, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 10, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -58,7 +61,89 @@ impl MidRows {
             7 => Some(MidRows::Consistent),
             8 => Some(MidRows::BendOnly),
             9 => Some(MidRows::FreshBend),
+            10 => Some(MidRows::Chord),
             _ => None,
+        }
+    }
+}
+
+/// Frames at the fraction `s` of the step: frame j transported onto the bond u_j + s (dx_{j+1} - dx_j) and spun by
+/// s dphi_j (s = 1/2: the midpoint frames). The bonds of one chord stay in one plane, so the transports compose
+/// and the frames at s are the same from either end of the step.
+pub(super) fn frames_at(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[f64], s: f64, qm: &mut [Quat]) {
+    for j in 0..p.n_segments {
+        let mut t: V3 = std::array::from_fn(|c| u[j][c] + s * (dx[j + 1][c] - dx[j][c]));
+        let l = dot(&t, &t).sqrt();
+        t.iter_mut().for_each(|v| *v /= l);
+        qm[j] = spin(&transport(&q[j], &t), s * dphi[j]);
+    }
+}
+
+/// Gauss-Legendre points and weights on [0, 1] (3 points: exact to degree 5).
+const GAUSS3: [(f64, f64); 3] = [(0.5 - 0.387_298_334_620_741_7, 5.0 / 18.0), (0.5, 4.0 / 9.0), (0.5 + 0.387_298_334_620_741_7, 5.0 / 18.0)];
+
+/// The elastic part of the step's equations: the node forces, spin torques (about d3) and clamp torques at the
+/// midpoint, or with `avf` averaged along the chord (the average vector field: with the radial part kept the
+/// forces are a true gradient along the chord, so E(y) - E(x) = -d . F_avg up to the quadrature's error, and
+/// the energy factor of the reversal ratio vanishes for any extension; the spins' midpoint rule, far from
+/// exact with anisotropic bending at large steps, is replaced too).
+pub(super) struct Chord {
+    /// `Some((radial, bend_only))`: the scaled extension (`mid_elastic`).
+    pub(super) scaled: Option<(bool, bool)>,
+    pub(super) avf: bool,
+    rho: Vec<f64>,
+    q: Vec<Quat>,
+    t: Vec<V3>,
+    f: Vec<V3>,
+}
+
+impl Chord {
+    pub(super) fn new(n: usize) -> Self {
+        Chord { scaled: None, avf: false, rho: vec![0.0; n], q: vec![[1.0, 0.0, 0.0, 0.0]; n], t: vec![[0.0; 3]; n], f: vec![[0.0; 3]; n + 1] }
+    }
+
+    /// Forces `f`, spin torques `sp` and clamp torques `ct` of the increments (dx, dphi); the midpoint frames
+    /// into `qm`, the midpoint lab torques into `tm` (without `avf`); `de` scratch.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn eval(&mut self, p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[f64], qm: &mut [Quat], tm: &mut [V3],
+                       f: &mut [V3], sp: &mut [f64], de: &mut [V3], ct: &mut [V3; 2]) {
+        let n = p.n_segments;
+        frames_at(p, q, u, dx, dphi, 0.5, qm);
+        if !self.avf {
+            mid_elastic(p, self.scaled, u, dx, &mut self.rho, qm, tm, f, de, ct);
+            for j in 0..n {
+                sp[j] = dot(&tm[j], &d3(&qm[j]));
+            }
+            return;
+        }
+        f.iter_mut().for_each(|v| *v = [0.0; 3]);
+        sp.iter_mut().for_each(|v| *v = 0.0);
+        *ct = [[0.0; 3]; 2];
+        for (s, w) in GAUSS3 {
+            frames_at(p, q, u, dx, dphi, s, &mut self.q);
+            let mut c = [[0.0; 3]; 2];
+            if let Some((radial, bend_only)) = self.scaled {
+                for j in 0..n {
+                    let b: V3 = std::array::from_fn(|a| u[j][a] + s * (dx[j + 1][a] - dx[j][a]));
+                    self.rho[j] = dot(&b, &b).sqrt() / p.ds;
+                }
+                elastic_scaled(p, &self.q, &self.rho, &mut self.t, &mut self.f, de, &mut c, radial, bend_only);
+            } else {
+                crate::rodbd::elastic(p, &self.q, &mut self.t, &mut self.f, de, &mut c);
+            }
+            for k in 0..=n {
+                for a in 0..3 {
+                    f[k][a] += w * self.f[k][a];
+                }
+            }
+            for j in 0..n {
+                sp[j] += w * dot(&self.t[j], &d3(&self.q[j]));
+            }
+            for e in 0..2 {
+                for a in 0..3 {
+                    ct[e][a] += w * c[e][a];
+                }
+            }
         }
     }
 }

@@ -13,10 +13,10 @@
 //! including the non-symmetric transport terms; the Fixman force is iterated but left out of the Jacobian (its
 //! stiffness is ~kT/ds^2, 1 % of the bending's at 1 bp, and it is non-local).
 
-use super::implicit_mid::{mid_elastic, step_metric_force, MidRows};
+use super::implicit_mid::{step_metric_force, Chord, MidRows};
 use super::constraints::{add_metric, Mobility};
 use super::integrator::{carry_frames, StepError, Workspace};
-use super::{d3, dot, elastic, spin, transport, Quat, RodParams, V3};
+use super::{d3, dot, elastic, Quat, RodParams, V3};
 
 /// Unknowns per block.
 pub(super) const NB: usize = 5;
@@ -91,20 +91,18 @@ pub(super) struct Newton {
     pub jacobians: u64,
     pub solves: u64,
     /// The constraint force along the midpoint bonds instead of the start ones (`MID_ROWS`, or the run's
-    /// `MidRows` option), and the joint energies scaled at the midpoint (`MidRows::Scaled`).
+    /// `MidRows` option); the elastic part (scaled energies, the chord average: `MidRows`) and its scratch.
     cmid: bool,
-    scaled: bool,
-    radial: bool,
+    chord: Chord,
+    sp: Vec<f64>,
     node_b: bool,
     fresh_b: bool,
     /// `MidRows::Consistent`/`BendOnly`: the force's B held in `jsm`, taken at the iterate (bdx, bdphi), renewed
-    /// until the solution lies within `TOL_B` of it; `BendOnly`: only the bending part scaled.
+    /// until the solution lies within `TOL_B` of it.
     consistent: bool,
-    bend_only: bool,
     jsm: Vec<f64>,
     bdx: Vec<V3>,
     bdphi: Vec<f64>,
-    rho: Vec<f64>,
     /// The step-metric Fixman force instead of the bare one (`MidRows::StepMetric`), its matrix and scratch.
     step_metric: bool,
     wsm: Vec<f64>,
@@ -127,16 +125,6 @@ pub(super) fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
     super::implicit_band::band_solve::<W>(a, m, b)
 }
 
-/// Midpoint frames: frame j transported onto the midpoint bond u_j + (dx_{j+1} - dx_j)/2 and spun by dphi_j/2.
-fn mid_frames(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[f64], qm: &mut [Quat]) {
-    for j in 0..p.n_segments {
-        let mut t: V3 = std::array::from_fn(|c| u[j][c] + 0.5 * (dx[j + 1][c] - dx[j][c]));
-        let l = dot(&t, &t).sqrt();
-        t.iter_mut().for_each(|v| *v /= l);
-        qm[j] = spin(&transport(&q[j], &t), 0.5 * dphi[j]);
-    }
-}
-
 /// Xi_k v (the node friction tensor at the start of the step).
 #[inline]
 fn xi_apply(p: &RodParams, t: &V3, v: &V3) -> V3 {
@@ -155,21 +143,21 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 scaled: false, radial: false, node_b: false, fresh_b: false, rho: s(n), step_metric: false, wsm: Vec::new(), csm: Vec::new(),
-                 consistent: false, bend_only: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
+                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, wsm: Vec::new(), csm: Vec::new(),
+                 consistent: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
     /// The run's choice of constraint rows (`implicit_mid::MidRows`; `Start` leaves `MID_ROWS`).
     pub(super) fn set_rows(&mut self, rows: MidRows) {
         self.cmid = MID_ROWS || rows != MidRows::Start;
-        self.scaled = matches!(rows, MidRows::Scaled | MidRows::StepMetric | MidRows::Radial);
-        self.radial = rows == MidRows::Radial;
-        self.step_metric = matches!(rows, MidRows::StepMetric | MidRows::Radial | MidRows::NodeB | MidRows::FreshB
-                                          | MidRows::Consistent | MidRows::BendOnly | MidRows::FreshBend);
-        self.consistent = matches!(rows, MidRows::Consistent | MidRows::BendOnly);
-        self.bend_only = matches!(rows, MidRows::BendOnly | MidRows::FreshBend);
-        self.scaled |= self.step_metric;
-        (self.node_b, self.fresh_b) = (rows == MidRows::NodeB, matches!(rows, MidRows::FreshB | MidRows::FreshBend));
+        use MidRows::*;
+        self.step_metric = matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord);
+        self.consistent = matches!(rows, Consistent | BendOnly);
+        let scaled = self.step_metric || rows == Scaled;
+        let radial = matches!(rows, Radial | Chord);
+        self.chord.scaled = scaled.then_some((radial, matches!(rows, BendOnly | FreshBend | Chord)));
+        self.chord.avf = rows == Chord;
+        (self.node_b, self.fresh_b) = (rows == NodeB, matches!(rows, FreshB | FreshBend | Chord));
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
             self.csm = vec![0.0; self.jel.len()];
@@ -186,12 +174,7 @@ impl Newton {
     /// qm, fm, tm, sm, ct; returns (scaled 2-norm, worst relative bond residual).
     fn residual(&mut self, p: &RodParams, ws: &mut Workspace, q: &[Quat], h: f64, metric: bool) -> (f64, f64) {
         let n = p.n_segments;
-        mid_frames(p, q, &ws.u, &self.tdx, &self.tdphi, &mut self.qm);
-        mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.tdx, &mut self.rho, &self.qm, &mut self.tm, &mut self.fm, &mut self.de,
-                    &mut self.ct);
-        for j in 0..n {
-            self.sm[j] = dot(&self.tm[j], &d3(&self.qm[j]));
-        }
+        self.chord.eval(p, q, &ws.u, &self.tdx, &self.tdphi, &mut self.qm, &mut self.tm, &mut self.fm, &mut self.sm, &mut self.de, &mut self.ct);
         if metric && self.step_metric {
             let b = if self.consistent { &self.jsm } else { &self.jel };
             if step_metric_force(p, b, &ws.mob.free, &ws.u, &self.tdx, &self.tmu, &mut self.wsm, &mut self.csm,
@@ -261,12 +244,7 @@ impl Newton {
         let free = &ws.mob.free;
         self.jac.iter_mut().for_each(|v| *v = 0.0);
         let mut ct = [[0.0; 3]; 2];
-        mid_frames(p, q, &ws.u, &self.dx, &self.dphi, &mut self.qp);
-        mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.dx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fb, &mut self.de,
-                    &mut ct);
-        for j in 0..n {
-            self.sb[j] = dot(&self.tp[j], &d3(&self.qp[j]));
-        }
+        self.chord.eval(p, q, &ws.u, &self.dx, &self.dphi, &mut self.qp, &mut self.tp, &mut self.fb, &mut self.sb, &mut self.de, &mut ct);
         let (ex, ep) = (FD_REL * p.ds, FD_REL);
         for ph in 0..5 {
             for ty in 0..4 {
@@ -285,9 +263,7 @@ impl Newton {
                 if !any {
                     continue;
                 }
-                mid_frames(p, q, &ws.u, &self.pdx, &self.pdphi, &mut self.qp);
-                mid_elastic(p, self.scaled.then_some((self.radial, self.bend_only)), &ws.u, &self.pdx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fp, &mut self.de,
-                            &mut ct);
+                self.chord.eval(p, q, &ws.u, &self.pdx, &self.pdphi, &mut self.qp, &mut self.tp, &mut self.fp, &mut self.sp, &mut self.de, &mut ct);
                 let eps = if ty < 3 { ex } else { ep };
                 for br in 0..=n {
                     // the perturbed block within two of br
@@ -315,8 +291,7 @@ impl Newton {
                     }
                     if br >= 1 {
                         let j = br - 1;
-                        let s = dot(&self.tp[j], &d3(&self.qp[j]));
-                        self.jac[at(NB * br + 4, col)] -= h * (s - self.sb[j]) / eps;
+                        self.jac[at(NB * br + 4, col)] -= h * (self.sp[j] - self.sb[j]) / eps;
                     }
                 }
             }
@@ -620,7 +595,7 @@ mod tests {
     #[test]
     fn newton_matrix_is_the_jacobian_of_the_midpoint_residual() {
         for (clamped, rows) in [(false, MidRows::Start), (true, MidRows::Start), (false, MidRows::Mid), (false, MidRows::Scaled),
-                                (true, MidRows::Scaled), (true, MidRows::Radial)] {
+                                (true, MidRows::Scaled), (true, MidRows::Radial), (false, MidRows::Chord), (true, MidRows::Chord)] {
             let n = 7;
             let mut p = RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1],
                                     kt: 4.1, xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false,
