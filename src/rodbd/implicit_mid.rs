@@ -614,4 +614,51 @@ mod tests {
             assert!(dif > 0.05 * sc, "B's elastic part changes the force by {dif:e} of {sc:e}");
         }
     }
+
+    /// The chord average is a true discrete gradient: with the scaled extension and its radial part,
+    /// E(end) - E(start) = -(F_avg . dx + s_avg . dphi) along the step's chord (nodes, bonds' transports and
+    /// spins) to the 3-point rule's O(d^6), for a step with the nodes moved ~0.1 ds and the spins turned ~0.5 rad
+    /// (free and clamped, anisotropic bending, bending-only scaling or all); the midpoint rule misses it by orders.
+    #[test]
+    fn chord_average_is_a_discrete_gradient_of_the_scaled_extension() {
+        for (clamped, bend_only) in [(false, false), (false, true), (true, true)] {
+            let (mut p, q) = rod(clamped);
+            let n = p.n_segments;
+            if clamped {
+                p.clamp = [Some(q[0]), Some(q[n - 1])];
+            }
+            let u: Vec<V3> = q.iter().map(|qj| { let t = d3(qj); std::array::from_fn(|a| p.ds * t[a]) }).collect();
+            let mut rng = crate::rng::Stream::new(4, 1, 0);
+            let mut dx = vec![[0.0; 3]; n + 1];
+            for k in 0..=n {
+                if !clamped || (k > 0 && k < n) {
+                    dx[k] = [0.05 * rng.normal(), 0.05 * rng.normal(), 0.05 * rng.normal()];
+                }
+            }
+            let dphi: Vec<f64> = (0..n).map(|_| 0.5 * rng.normal()).collect();
+            let energy_at = |s: f64| {
+                let mut qs = q.clone();
+                frames_at(&p, &q, &u, &dx, &dphi, s, &mut qs);
+                let rho: Vec<f64> = (0..n).map(|j| {
+                    let b: V3 = std::array::from_fn(|a| u[j][a] + s * (dx[j + 1][a] - dx[j][a]));
+                    dot(&b, &b).sqrt() / p.ds
+                }).collect();
+                let (mut t, mut f, mut de, mut c) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n], [[0.0; 3]; 2]);
+                elastic_scaled(&p, &qs, &rho, &mut t, &mut f, &mut de, &mut c, true, bend_only)
+            };
+            let de_exact = energy_at(1.0) - energy_at(0.0);
+            let work = |avf: bool| {
+                let mut ch = Chord::new(n);
+                ch.scaled = Some((true, bend_only));
+                ch.avf = avf;
+                let (mut qm, mut tm, mut f, mut sp, mut de, mut c) = (q.clone(), vec![[0.0; 3]; n], vec![[0.0; 3]; n + 1], vec![0.0; n], vec![[0.0; 3]; n], [[0.0; 3]; 2]);
+                ch.eval(&p, &q, &u, &dx, &dphi, &mut qm, &mut tm, &mut f, &mut sp, &mut de, &mut c);
+                -(0..=n).map(|k| dot(&f[k], &dx[k])).sum::<f64>() - (0..n).map(|j| sp[j] * dphi[j]).sum::<f64>()
+            };
+            let (w_avf, w_mid) = (work(true), work(false));
+            assert!(de_exact.abs() > 1.0, "the step changes the energy ({de_exact} pN nm)");
+            assert!((w_avf - de_exact).abs() < 1e-4 * de_exact.abs(), "clamped {clamped} bend_only {bend_only}: {w_avf} vs {de_exact}");
+            assert!((w_mid - de_exact).abs() > 30.0 * (w_avf - de_exact).abs(), "midpoint {w_mid} vs {de_exact}");
+        }
+    }
 }
