@@ -36,7 +36,7 @@
 use super::constraints::{add_metric, Mobility};
 use super::anderson::Anderson;
 use super::implicit_band::{ldl, ldl_solve, tridiag, BondNewton, BW};
-use super::implicit_newton::implicit_mid::MidRows;
+use super::implicit_mid::MidRows;
 use super::implicit_newton::{self, Newton};
 use super::integrator::{carry_frames, forces, run_with, Run, StepError, Workspace, SUBSTEPS};
 use super::{d3, dot, frame, qnormalize, spin, transport, Quat, RodParams, V3};
@@ -618,12 +618,13 @@ fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton,
 /// constraint rows (`implicit_mid::MidRows::from_code`: 0 the default start rows, 1 midpoint rows, 2 midpoint
 /// rows with the scaled joint energies, 3 as 2 with the step-metric Fixman force, 4 as 3
 /// with the radial part of the scaled gradient, 5 and 6 as 3 with B decoupled from the
-/// spins or renewed each iteration; 1 to 6 solve every step by Newton; an experiment, issue 12).
+/// spins or renewed each iteration, 7 as 3 with B at the solution, 8 and 9 as 7 and 6 with only the bending
+/// scaled, 10 as 9 averaged along the chord; 1 to 10 solve every step by Newton; an experiment, issue 12).
 #[allow(clippy::too_many_arguments)]
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64,
            mid_rows: u8) -> Result<Run, StepError> {
     assert!(!p.ring, "the implicit integrator has no ring");
-    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 6");
+    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 10");
     let (mut im, mut nw) = (Implicit::new(p), Newton::new(p));
     nw.set_rows(rows);
     run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, &mut nw, x, q, rng, s))

@@ -13,18 +13,15 @@
 //! including the non-symmetric transport terms; the Fixman force is iterated but left out of the Jacobian (its
 //! stiffness is ~kT/ds^2, 1 % of the bending's at 1 bp, and it is non-local).
 
-#[path = "implicit_mid.rs"]
-pub(super) mod implicit_mid;
-
-use self::implicit_mid::{mid_elastic, step_metric_force, MidRows};
+use super::implicit_mid::{step_metric_force, Chord, MidRows};
 use super::constraints::{add_metric, Mobility};
 use super::integrator::{carry_frames, StepError, Workspace};
-use super::{d3, dot, elastic, spin, transport, Quat, RodParams, V3};
+use super::{d3, dot, elastic, Quat, RodParams, V3};
 
 /// Unknowns per block.
-const NB: usize = 5;
+pub(super) const NB: usize = 5;
 /// Half bandwidth of the Jacobian.
-const W: usize = 14;
+pub(super) const W: usize = 14;
 const WW: usize = 2 * W + 1;
 /// Finite-difference steps of the Jacobian (relative to ds for the nodes, rad for the spins).
 const FD_REL: f64 = 1e-7;
@@ -39,6 +36,10 @@ const MAX_HALVINGS: usize = 6;
 /// relinearised (a new factorisation without new forces) while the increment exceeds `REFACTOR_INC`.
 const REFRESH: f64 = 0.5;
 const REFACTOR_INC: f64 = 1e-2;
+/// `MidRows::Consistent`: the largest distance (nodes / ds, spins in rad) of the solution from the iterate of
+/// the force's B, and the number of renewals of B per (sub)step.
+const TOL_B: f64 = 1e-6;
+const MAX_HOLDS: usize = 8;
 /// The constraint force along the midpoint bonds u_j + (dx_{j+1} - dx_j)/2 (then exactly tangent: C_mid dx = 0)
 /// instead of the start bonds u_j of the explicit scheme. Measured (docs/rod_bd.md, "Implicit integrator"):
 /// at 300-1000 x the explicit limit it keeps bending within ~1-5 % where the start rows lose 13-36 %, but at
@@ -51,13 +52,13 @@ pub(super) struct Newton {
     m: usize,
     jac: Vec<f64>,
     /// The elastic and friction part of the Jacobian (without the constraint terms).
-    jel: Vec<f64>,
+    pub(super) jel: Vec<f64>,
     lu: Vec<f64>,
     res: Vec<f64>,
     del: Vec<f64>,
-    dx: Vec<V3>,
-    dphi: Vec<f64>,
-    mu: Vec<f64>,
+    pub(super) dx: Vec<V3>,
+    pub(super) dphi: Vec<f64>,
+    pub(super) mu: Vec<f64>,
     /// The trial iterate of the line search.
     tdx: Vec<V3>,
     tdphi: Vec<f64>,
@@ -90,13 +91,18 @@ pub(super) struct Newton {
     pub jacobians: u64,
     pub solves: u64,
     /// The constraint force along the midpoint bonds instead of the start ones (`MID_ROWS`, or the run's
-    /// `MidRows` option), and the joint energies scaled at the midpoint (`MidRows::Scaled`).
+    /// `MidRows` option); the elastic part (scaled energies, the chord average: `MidRows`) and its scratch.
     cmid: bool,
-    scaled: bool,
-    radial: bool,
+    chord: Chord,
+    sp: Vec<f64>,
     node_b: bool,
     fresh_b: bool,
-    rho: Vec<f64>,
+    /// `MidRows::Consistent`/`BendOnly`: the force's B held in `jsm`, taken at the iterate (bdx, bdphi), renewed
+    /// until the solution lies within `TOL_B` of it.
+    consistent: bool,
+    jsm: Vec<f64>,
+    bdx: Vec<V3>,
+    bdphi: Vec<f64>,
     /// The step-metric Fixman force instead of the bare one (`MidRows::StepMetric`), its matrix and scratch.
     step_metric: bool,
     wsm: Vec<f64>,
@@ -104,29 +110,19 @@ pub(super) struct Newton {
 }
 
 #[inline]
-fn at(i: usize, j: usize) -> usize {
+pub(super) fn at(i: usize, j: usize) -> usize {
     debug_assert!(i.abs_diff(j) <= W);
     i * WW + j + W - i
 }
 
 /// In-place LU of the band matrix (unit L), no pivoting; Err(row) on a zero or non-finite pivot.
-fn band_lu(a: &mut [f64], m: usize) -> Result<(), usize> {
+pub(super) fn band_lu(a: &mut [f64], m: usize) -> Result<(), usize> {
     super::implicit_band::band_lu::<W>(a, m)
 }
 
 /// Solves L U x = b in place.
-fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
+pub(super) fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
     super::implicit_band::band_solve::<W>(a, m, b)
-}
-
-/// Midpoint frames: frame j transported onto the midpoint bond u_j + (dx_{j+1} - dx_j)/2 and spun by dphi_j/2.
-fn mid_frames(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[f64], qm: &mut [Quat]) {
-    for j in 0..p.n_segments {
-        let mut t: V3 = std::array::from_fn(|c| u[j][c] + 0.5 * (dx[j + 1][c] - dx[j][c]));
-        let l = dot(&t, &t).sqrt();
-        t.iter_mut().for_each(|v| *v /= l);
-        qm[j] = spin(&transport(&q[j], &t), 0.5 * dphi[j]);
-    }
 }
 
 /// Xi_k v (the node friction tensor at the start of the step).
@@ -147,20 +143,25 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 scaled: false, radial: false, node_b: false, fresh_b: false, rho: s(n), step_metric: false, wsm: Vec::new(), csm: Vec::new() }
+                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, wsm: Vec::new(), csm: Vec::new(),
+                 consistent: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
     /// The run's choice of constraint rows (`implicit_mid::MidRows`; `Start` leaves `MID_ROWS`).
     pub(super) fn set_rows(&mut self, rows: MidRows) {
         self.cmid = MID_ROWS || rows != MidRows::Start;
-        self.scaled = matches!(rows, MidRows::Scaled | MidRows::StepMetric | MidRows::Radial);
-        self.radial = rows == MidRows::Radial;
-        self.step_metric = matches!(rows, MidRows::StepMetric | MidRows::Radial | MidRows::NodeB | MidRows::FreshB);
-        self.scaled |= self.step_metric;
-        (self.node_b, self.fresh_b) = (rows == MidRows::NodeB, rows == MidRows::FreshB);
+        use MidRows::*;
+        self.step_metric = matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord);
+        self.consistent = matches!(rows, Consistent | BendOnly);
+        let scaled = self.step_metric || rows == Scaled;
+        let radial = matches!(rows, Radial | Chord);
+        self.chord.scaled = scaled.then_some((radial, matches!(rows, BendOnly | FreshBend | Chord)));
+        self.chord.avf = rows == Chord;
+        (self.node_b, self.fresh_b) = (rows == NodeB, matches!(rows, FreshB | FreshBend | Chord));
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
-            self.csm = vec![0.0; self.m];
+            self.csm = vec![0.0; self.jel.len()];
+            self.jsm = vec![0.0; self.jel.len()];
         }
     }
 
@@ -173,14 +174,10 @@ impl Newton {
     /// qm, fm, tm, sm, ct; returns (scaled 2-norm, worst relative bond residual).
     fn residual(&mut self, p: &RodParams, ws: &mut Workspace, q: &[Quat], h: f64, metric: bool) -> (f64, f64) {
         let n = p.n_segments;
-        mid_frames(p, q, &ws.u, &self.tdx, &self.tdphi, &mut self.qm);
-        mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.tdx, &mut self.rho, &self.qm, &mut self.tm, &mut self.fm, &mut self.de,
-                    &mut self.ct);
-        for j in 0..n {
-            self.sm[j] = dot(&self.tm[j], &d3(&self.qm[j]));
-        }
+        self.chord.eval(p, q, &ws.u, &self.tdx, &self.tdphi, &mut self.qm, &mut self.tm, &mut self.fm, &mut self.sm, &mut self.de, &mut self.ct);
         if metric && self.step_metric {
-            if step_metric_force(p, &self.jel, &ws.mob.free, &ws.u, &self.tdx, &self.tmu, &mut self.wsm, &mut self.csm,
+            let b = if self.consistent { &self.jsm } else { &self.jel };
+            if step_metric_force(p, b, &ws.mob.free, &ws.u, &self.tdx, &self.tmu, &mut self.wsm, &mut self.csm,
                                  &mut self.fm, self.node_b).is_err() {
                 return (f64::NAN, f64::NAN);
             }
@@ -242,17 +239,12 @@ impl Newton {
 
     /// Assembles the Jacobian at the current iterate (dx, dphi) into `jac` (elastic part by coloured finite
     /// differences, bond rows at the current bonds) and factors it into `lu`.
-    fn jacobian(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) -> Result<(), usize> {
+    pub(super) fn jacobian(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) -> Result<(), usize> {
         let n = p.n_segments;
         let free = &ws.mob.free;
         self.jac.iter_mut().for_each(|v| *v = 0.0);
         let mut ct = [[0.0; 3]; 2];
-        mid_frames(p, q, &ws.u, &self.dx, &self.dphi, &mut self.qp);
-        mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.dx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fb, &mut self.de,
-                    &mut ct);
-        for j in 0..n {
-            self.sb[j] = dot(&self.tp[j], &d3(&self.qp[j]));
-        }
+        self.chord.eval(p, q, &ws.u, &self.dx, &self.dphi, &mut self.qp, &mut self.tp, &mut self.fb, &mut self.sb, &mut self.de, &mut ct);
         let (ex, ep) = (FD_REL * p.ds, FD_REL);
         for ph in 0..5 {
             for ty in 0..4 {
@@ -271,9 +263,7 @@ impl Newton {
                 if !any {
                     continue;
                 }
-                mid_frames(p, q, &ws.u, &self.pdx, &self.pdphi, &mut self.qp);
-                mid_elastic(p, self.scaled.then_some(self.radial), &ws.u, &self.pdx, &mut self.rho, &self.qp, &mut self.tp, &mut self.fp, &mut self.de,
-                            &mut ct);
+                self.chord.eval(p, q, &ws.u, &self.pdx, &self.pdphi, &mut self.qp, &mut self.tp, &mut self.fp, &mut self.sp, &mut self.de, &mut ct);
                 let eps = if ty < 3 { ex } else { ep };
                 for br in 0..=n {
                     // the perturbed block within two of br
@@ -301,8 +291,7 @@ impl Newton {
                     }
                     if br >= 1 {
                         let j = br - 1;
-                        let s = dot(&self.tp[j], &d3(&self.qp[j]));
-                        self.jac[at(NB * br + 4, col)] -= h * (s - self.sb[j]) / eps;
+                        self.jac[at(NB * br + 4, col)] -= h * (self.sp[j] - self.sb[j]) / eps;
                     }
                 }
             }
@@ -376,6 +365,21 @@ impl Newton {
         band_lu(&mut self.lu, self.m)
     }
 
+    /// The force's B (`consistent`): the Jacobian's friction and elastic part at the current iterate, held.
+    fn hold_b(&mut self) {
+        if self.consistent {
+            self.jsm.copy_from_slice(&self.jel);
+            self.bdx.copy_from_slice(&self.dx);
+            self.bdphi.copy_from_slice(&self.dphi);
+        }
+    }
+
+    /// How far the current iterate is from the one of the held B (nodes / ds, spins in rad).
+    fn b_offset(&self, ds: f64) -> f64 {
+        let a = self.dx.iter().zip(&self.bdx).flat_map(|(u, v)| (0..3).map(move |c| (u[c] - v[c]).abs() / ds));
+        a.chain(self.dphi.iter().zip(&self.bdphi).map(|(u, v)| (u - v).abs())).fold(0.0, f64::max)
+    }
+
     /// Copies the trial iterate onto the current one.
     fn accept(&mut self) {
         self.dx.copy_from_slice(&self.tdx);
@@ -405,7 +409,7 @@ impl Newton {
 /// when the iteration does not converge (the caller's substeps).
 /// The parts of the midpoint equations held over a (sub)step of fraction `frac`: the start forces f0, t0 and
 /// the held node and spin right-hand sides (other forces, Ito drift, noise).
-fn prepare(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, q: &[Quat], frac: f64, metric: bool) {
+pub(super) fn prepare(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, q: &[Quat], frac: f64, metric: bool) {
     let n = p.n_segments;
     let h = frac * p.dt;
     let sig = frac * (2.0 * p.kt * p.dt).sqrt();
@@ -453,6 +457,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
     if nw.step_metric {
         // the step-metric force needs B (the Jacobian's friction and elastic part) before the first residual
         nw.jacobian(p, ws, q, h).map_err(nonfinite)?;
+        nw.hold_b();
     }
     let (mut norm, mut bond) = nw.residual(p, ws, q, h, metric);
     if !nw.step_metric {
@@ -461,7 +466,8 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
     nw.solves += 1;
     let mut prev_inc = f64::INFINITY;
     let mut converged = false;
-    let jac0 = nw.jacobians;
+    let mut jac0 = nw.jacobians;
+    let mut holds = 0;
     for it in 0..MAX_IT {
         nw.iterations += 1;
         for i in 0..nw.m {
@@ -500,6 +506,20 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
         nw.accept();
         let step_inc = lam * inc;
         if step_inc < TOL_INC && bond < TOL_BOND {
+            if nw.consistent && nw.b_offset(p.ds) > TOL_B {
+                // the force's B from an iterate away from this solution: renew it here and iterate on
+                if holds == MAX_HOLDS {
+                    break;
+                }
+                holds += 1;
+                nw.jacobian(p, ws, q, h).map_err(nonfinite)?;
+                nw.hold_b();
+                jac0 = nw.jacobians;
+                nw.trial(0.0, n);
+                (norm, bond) = nw.residual(p, ws, q, h, metric);
+                prev_inc = f64::INFINITY;
+                continue;
+            }
             converged = true;
             break;
         }
@@ -575,7 +595,7 @@ mod tests {
     #[test]
     fn newton_matrix_is_the_jacobian_of_the_midpoint_residual() {
         for (clamped, rows) in [(false, MidRows::Start), (true, MidRows::Start), (false, MidRows::Mid), (false, MidRows::Scaled),
-                                (true, MidRows::Scaled), (true, MidRows::Radial)] {
+                                (true, MidRows::Scaled), (true, MidRows::Radial), (false, MidRows::Chord), (true, MidRows::Chord)] {
             let n = 7;
             let mut p = RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1],
                                     kt: 4.1, xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false,

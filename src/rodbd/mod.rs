@@ -15,6 +15,7 @@ pub mod hydro;
 mod implicit;
 mod implicit_adapt;
 mod implicit_band;
+mod implicit_mid;
 mod implicit_newton;
 mod integrator;
 #[cfg(test)]
