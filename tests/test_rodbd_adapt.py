@@ -150,3 +150,22 @@ def test_taut_twisted_rod_keeps_its_nodes_and_relaxes_to_the_uniform_twist():
     assert np.array_equal(r.positions[0, -1], x)
     assert r.energy_pN_nm[0, -1] == pytest.approx(model.C_pN_nm2 * 0.6**2 / (2 * n * ds), rel=1e-8)
     assert r.adaptive["accepted"][0] < 100
+
+
+def test_adaptive_run_records_the_end_by_default_and_refuses_a_non_finite_start():
+    """Without record_times_ns one record at the end (a grid of records would cut every step to the grid); a
+    NaN in the start is refused up front (it passed the bond check, NaN > tol being False)."""
+    model, start = _rods()[0]
+    lim = model.stability_limit_ns()
+    r = simulate(model, 200 * lim, dt_ns=0.1 * lim, start=start, noise=False, integrator="implicit", adaptive=True)
+    assert r.times_ns.tolist() == [pytest.approx(200 * lim)] and r.adaptive["h_max_ns"][0] > 10 * lim
+    x, q = (np.array(a, dtype=float) for a in start)
+    x[..., 2, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        simulate(model, 10 * lim, dt_ns=lim, start=(x, q), noise=False, integrator="implicit", adaptive=True)
+    with pytest.raises(ValueError, match="1-D"):
+        simulate(model, 10 * lim, dt_ns=lim, start=start, noise=False, integrator="implicit", adaptive=True,
+                 record_times_ns=[[lim, 2 * lim]])
+    with pytest.raises(ValueError, match="max_step_ns"):
+        simulate(model, 10 * lim, dt_ns=lim, start=start, noise=False, integrator="implicit", adaptive=True,
+                 max_step_ns=-1.0)

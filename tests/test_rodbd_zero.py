@@ -162,3 +162,45 @@ def test_rod_bd_zero_temperature_refuses_thermal_only_options(tmp_path):
     assert r.exit_code == 2 and "--checkpoint-ns: thermal runs only" in r.output
     r = CliRunner().invoke(app, base + ["--hydrodynamics", "rpy", "--out", str(tmp_path / "b")])
     assert r.exit_code == 2 and "freely draining" in r.output
+
+
+def test_capped_implicit_relaxation_keeps_converging_with_time():
+    """The largest step is MAX_STEP_TIMES x the slowest mode's decay time: the end state then approaches the exact
+    one as the run grows (without the cap the slowest mode was reflected once its amplitude fell below the
+    tolerance, and the end node stayed ~atol_nm off however long the run). Clamped rod with an end torque:
+    measured end-node errors 2.8e-5 / 3e-7 nm at 30 / 3000 decay times."""
+    m = _model(clamp_start=CLAMP, end_torque_pN_nm=(0.0, 0.0, 5.0))
+    tau = relaxation_time_ns(m)
+    errs = []
+    for k in (30, 3000):
+        s, r = relax_rod(m, k * tau, seed=1)
+        assert r.adaptive["h_max_ns"][0] <= 2.0 * tau * (1 + 1e-9)
+        errs.append(np.abs(np.subtract(s["end_position_nm"], s["end_position_exact_nm"])).max())
+    assert errs[1] < 0.1 * errs[0] and errs[1] < 1e-3 * DEFAULT_ATOL_NM
+
+
+def test_clamped_rod_with_salt_reports_no_exact_values_and_the_cli_does_not_fail(tmp_path):
+    """Debye-Hueckel at 0 K: every clamped exact key is there and None (no closed form), and the CLI prints
+    and writes its summary (it failed on the missing twist key)."""
+    from typer.testing import CliRunner
+
+    from dnarod.cli import app
+    from dnarod.electrostatics import DebyeHuckel
+
+    ref = exact_references(_model(clamp_start=CLAMP, electrostatics=DebyeHuckel(100.0)))
+    for k in ("energy_exact_kT", "end_position_exact_nm", "twist_angle_exact_rad", "clamp_force_exact_pN",
+              "clamp_torque_exact_pN_nm"):
+        assert k in ref and ref[k] is None, k
+    j = tmp_path / "s.json"
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "clamped", "--length-bp", "60", "--segment-bp", "10",
+                                 "--temperature-K", "0", "--ionic-strength-mM", "100", "--json", str(j),
+                                 "--out", str(tmp_path / "s")])
+    assert r.exit_code == 0, r.output
+    s = json.loads(j.read_text())
+    assert s["twist_angle_exact_rad"] is None and np.isfinite(s["energy_electrostatic_final_kT"])
+    r = CliRunner().invoke(app, ["rod", "bd", "--bc", "clamped", "--length-bp", "60", "--segment-bp", "10",
+                                 "--no-noise", "--temperature-K", "310", "--out", str(tmp_path / "t")])
+    assert r.exit_code == 2 and "--no-noise with --temperature-K 310" in r.output
+    r = CliRunner().invoke(app, ["rod", "bd", "--length-bp", "60", "--segment-bp", "10", "--atol-nm", "0.001",
+                                 "--out", str(tmp_path / "u")])
+    assert r.exit_code == 2 and "--atol-nm" in r.output

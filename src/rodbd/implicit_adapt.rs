@@ -46,7 +46,8 @@ pub struct AdaptParams {
     pub h0: f64,
     /// Largest step, ns (f64::INFINITY: none).
     pub h_max: f64,
-    /// Smallest step, ns: a rejection below it stops the run (`StepError::Constraint` with the last error).
+    /// Smallest step, ns: a rejection below it stops the run (the failed solve's own error, else
+    /// `StepError::Constraint` with the last error estimate as its residual).
     pub h_min: f64,
     /// Largest number of trial steps (accepted + rejected).
     pub max_trials: u64,
@@ -59,7 +60,7 @@ pub struct AdaptRun {
     pub rejected: u64,
     /// Rejections because a solve failed (included in `rejected`).
     pub failed: u64,
-    /// Smallest and largest accepted step, ns.
+    /// Smallest and largest accepted step, ns (a step cut short to end on a record time counts as taken).
     pub h_min: f64,
     pub h_max: f64,
 }

@@ -45,6 +45,9 @@ def rod_bd_cmd(
                                         "298.15-K state of --seed, with the exact 0-K values beside; energies in kT "
                                         "at 298.15 K)."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
+    atol_nm: float | None = typer.Option(None, "--atol-nm", help="Free/clamped at 0 K, implicit: local error per "
+                                         "step of the step-size control (nm; default 0.01): the end state is "
+                                         "within about this of the minimum."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     threads: int = typer.Option(0, "--threads", help="Threads (0: all cores); results do not depend on it."),
     out: Path = typer.Option(Path("results/rod_bd"), "--out", help="Output directory."),
@@ -79,7 +82,11 @@ def rod_bd_cmd(
     with user_errors():
         if bc not in ("free", "clamped", "ring"):
             fail(f"--bc {bc!r}: must be free, clamped or ring")
+        if no_noise and temperature_K not in (0.0, DEFAULT_TEMPERATURE_K):
+            fail(f"--no-noise with --temperature-K {temperature_K}: give one of them (--no-noise = --temperature-K 0)")
         temperature_K = 0.0 if no_noise else temperature_K
+        if atol_nm is not None and not (temperature_K == 0 and bc != "ring"):
+            fail("--atol-nm: the 0 K relaxation of free and clamped rods only (--temperature-K 0)")
         if not temperature_K >= 0:
             fail(f"--temperature-K must be >= 0 K (0: noise off, relaxation), got {temperature_K}")
         if integrator is None:
@@ -151,7 +158,7 @@ def rod_bd_cmd(
             if hydrodynamics != "none":
                 fail(f"--hydrodynamics {hydrodynamics}: the 0 K relaxation runs freely draining (its minimum does "
                      "not depend on the mobility); leave --hydrodynamics none")
-            _rod_relax(model, duration_us, dt_ns, integrator, seed, threads, anisotropy, mean,
+            _rod_relax(model, duration_us, dt_ns, atol_nm, integrator, seed, threads, anisotropy, mean,
                        json_path or out / "rod_bd_summary.json")
             return
         start = (clamped_equilibrium_states if clamp else equilibrium_states)(model, trajectories, seed=seed)
@@ -195,13 +202,15 @@ def rod_bd_cmd(
     console.print(f"wrote {jpath}")
 
 
-def _rod_relax(model: Any, duration_us: float | None, dt_ns: float | None, integrator: str, seed: int, threads: int,
+def _rod_relax(model: Any, duration_us: float | None, dt_ns: float | None, atol_nm: float | None, integrator: str,
+               seed: int, threads: int,
               anisotropy: float, mean: str, jpath: Path) -> None:
     """``rod bd --bc free|clamped --temperature-K 0``: :func:`dnarod.rodbd.relax.relax_rod` and its JSON."""
     from dnarod.rodbd.relax import relax_rod
 
     try:
-        s, _ = relax_rod(model, None if duration_us is None else duration_us * 1e3, seed=seed, integrator=integrator, dt_ns=dt_ns, threads=threads)
+        s, _ = relax_rod(model, None if duration_us is None else duration_us * 1e3, seed=seed, integrator=integrator, dt_ns=dt_ns,
+                         atol_nm=atol_nm, threads=threads)
     except RuntimeError as exc:
         fail(str(exc))
     s.update({"anisotropy": float(anisotropy), "bending_split": mean})
@@ -215,7 +224,8 @@ def _rod_relax(model: Any, duration_us: float | None, dt_ns: float | None, integ
                       f"{s['clamp_force_pN'][2]:.6g} pN, torque z {s['clamp_torque_pN_nm'][2]:.6g} pN nm")
     if s["energy_change_last_percent_kT"] is not None and abs(s["energy_change_last_percent_kT"]) > 1e-6:
         console.print(f"note: E changed by {s['energy_change_last_percent_kT']:.3g} kT over the last 1 % of the run: "
-                      "still relaxing (or at the step control's tolerance); a longer --duration-us gets closer")
+                      "still relaxing (a longer --duration-us gets closer) or at the step control's tolerance "
+                      "(implicit: a smaller --atol-nm gets closer)")
     console.print(f"wrote {jpath}")
 
 

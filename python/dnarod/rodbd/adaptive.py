@@ -47,7 +47,9 @@ def tolerances(atol_nm: float | None, rtol: float | None) -> tuple[float, float]
 
 def record_times(times_ns: Any, duration_ns: float) -> np.ndarray:
     """The record times (ns from the start) as an increasing float array in (0, duration_ns] (ValueError)."""
-    t = np.asarray(times_ns, dtype=float).ravel()
+    t = np.asarray(times_ns, dtype=float)
+    if t.ndim != 1:
+        raise ValueError(f"record_times_ns must be 1-D, got shape {t.shape}")
     if t.size == 0 or not np.all(np.isfinite(t)) or t[0] <= 0.0 or np.any(np.diff(t) <= 0.0):
         raise ValueError(f"record_times_ns must be finite, > 0 and strictly increasing, got {np.asarray(times_ns)!r}")
     if t[-1] > duration_ns * (1 + 1e-12):

@@ -248,7 +248,7 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
              trajectories: int = 1, seed: int = 0, threads: int = 0, start: tuple[np.ndarray, np.ndarray] | None = None,
              metric: bool = True, noise: bool = True, first_index: int = 0, chunk: int = 0,
              integrator: str = "explicit", adaptive: bool = False, atol_nm: float | None = None,
-             rtol: float | None = None, record_times_ns: Any = None) -> BdResult:
+             rtol: float | None = None, record_times_ns: Any = None, max_step_ns: float | None = None) -> BdResult:
     """Brownian dynamics of the rod (free, clamped or ring), run here on ``threads`` threads.
 
     Parameters
@@ -279,13 +279,19 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
         ``src/rodbd/implicit.rs``, open rods; dt may exceed the explicit limit, docs/rod_bd.md time-step study).
     adaptive : bool
         Noise-off implicit runs only (``noise=False, integrator="implicit"``): the error-controlled step size
-        (``dnarod.rodbd.adaptive``, step doubling); ``dt_ns`` is the first trial step, the records land on the
-        times of the fixed-step run (every ``record_every`` x dt_ns) or on ``record_times_ns``.
+        (``dnarod.rodbd.adaptive``, step doubling); ``dt_ns`` is the first trial step, the records land on
+        ``record_times_ns`` (default: one record at ``duration_ns``; every record time ends a step, so close
+        records cap the step; ``record_every`` is not used).
     atol_nm, rtol : float, optional
         Adaptive only: local error per step, absolute (nm; frames as rotation angle x ds) and relative to the
         step's change (defaults ``adaptive.DEFAULT_ATOL_NM`` = 0.01 nm and 0).
     record_times_ns : array, optional
-        Adaptive only: the record times (ns from the start, increasing, <= duration_ns) instead of the grid.
+        Adaptive only: the record times (ns from the start, increasing, <= duration_ns; 1-D); the run ends at
+        the last one.
+    max_step_ns : float, optional
+        Adaptive only: the largest step (ns; default none). A step far above the slowest mode's decay time
+        reflects that mode (midpoint factor -> -1) instead of damping it: cap it at ~2 x that time to relax
+        to the minimum rather than to the control's tolerance.
 
     Returns
     -------
@@ -301,10 +307,11 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     if adaptive and (noise or integrator != "implicit"):
         raise ValueError(f"adaptive=True is the noise-off implicit relaxation: it needs noise=False and "
                          f"integrator='implicit' (got noise={noise!r}, integrator={integrator!r})")
-    if not adaptive and (atol_nm is not None or rtol is not None or record_times_ns is not None):
-        raise ValueError("atol_nm, rtol and record_times_ns apply to adaptive=True only")
-    if adaptive and record_times_ns is not None:
-        steps, rec = 1, 1  # the records are the given times
+    if not adaptive and (atol_nm is not None or rtol is not None or record_times_ns is not None
+                         or max_step_ns is not None):
+        raise ValueError("atol_nm, rtol, record_times_ns and max_step_ns apply to adaptive=True only")
+    if adaptive:
+        steps, rec = 1, 1  # the records are the given times (default: the end)
     if steps < rec:
         raise ValueError(f"duration_ns = {dur:g} is shorter than one record ({rec} steps of {dt:g} ns)")
     n = model.n_segments
@@ -316,8 +323,10 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     q0 = np.ascontiguousarray(np.broadcast_to(q0, (m, n, 4)))
     d3 = quat_to_matrix(q0)[..., :, 2]
     b = np.diff(x0, axis=1)
+    if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(q0))):
+        raise ValueError("start: positions and frames must be finite (a NaN or inf was given)")
     err = np.abs(b - model.ds_nm * d3).max()
-    if err > 1e-8 * model.ds_nm:
+    if not err <= 1e-8 * model.ds_nm:
         raise ValueError(f"start: bonds must equal ds_nm * d3 of their frames (largest deviation {err:.3g} nm)")
     if model.ring:
         gap = np.abs(x0[:, n] - x0[:, 0]).max()
@@ -330,9 +339,10 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
                 raise ValueError(f"start: node {node} must sit at {name}.r_nm (off by {off:.3g} nm)")
     idx = np.arange(first_index, first_index + m, dtype=np.uint64)
     if adaptive:
-        times = (_adaptive.record_times(record_times_ns, dur) if record_times_ns is not None
-                 else dt * rec * np.arange(1, steps // rec + 1))
-        out = _adaptive.run(k, times, x0, q0, dt, *_adaptive.tolerances(atol_nm, rtol), v.threads("threads", threads))
+        times = _adaptive.record_times([dur] if record_times_ns is None else record_times_ns, dur)
+        hmax = np.inf if max_step_ns is None else v.positive("max_step_ns", max_step_ns, "ns")
+        out = _adaptive.run(k, times, x0, q0, dt, *_adaptive.tolerances(atol_nm, rtol), v.threads("threads", threads),
+                            max_step_ns=hmax)
         out["fallbacks"] = np.zeros(m, dtype=np.uint64)
         stats = {key: out[key] for key in ("accepted", "rejected", "failed")}
         stats.update(h_min_ns=out["h_min"], h_max_ns=out["h_max"])

@@ -26,6 +26,7 @@ from dnarod.rodbd.dynamics import (DEFAULT_IMPLICIT_DT_FRACTION, BdResult, simul
                                    simulate_ensemble)
 from dnarod.rodbd.hydro import noise_fallback_count
 from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution, zero_temperature_reference
+from dnarod.rodbd.relax import MAX_STEP_TIMES, relaxation_time_ns
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
 __all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_ADAPTIVE_FIRST_DT_FRACTION"]
@@ -141,7 +142,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         # loads are averaged over a record's interval, so the last record covers only the last 1 % of the run
         relax = simulate(fd, relax_ns, dt_ns=RELAX_ADAPTIVE_FIRST_DT_FRACTION * fd.stability_limit_ns(),
                          start=(x, q), noise=False, integrator=integrator, adaptive=True,
-                         record_times_ns=[0.99 * relax_ns, relax_ns])
+                         record_times_ns=[0.99 * relax_ns, relax_ns],
+                         max_step_ns=MAX_STEP_TIMES * relaxation_time_ns(fd))
     else:
         relax = simulate(fd, relax_ns, dt_ns=0.5 * fd.stability_limit_ns(), record_every=1000, start=(x, q),
                          noise=False, integrator=integrator)

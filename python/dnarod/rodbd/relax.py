@@ -36,7 +36,7 @@ from dnarod.rodbd.model import RodModel, clamp_strains, energy, intrinsic_config
 from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "DEFAULT_DURATION_TIMES", "relax_rod", "exact_references",
+__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "MAX_STEP_TIMES", "DEFAULT_DURATION_TIMES", "relax_rod", "exact_references",
            "relaxation_time_ns", "twist_angle_rad"]
 
 FIRST_DT_FRACTION = 0.1
@@ -48,6 +48,12 @@ EXPLICIT_DT_FRACTION = 0.5
 the lac loop's explicit 0-K relaxations)."""
 
 
+MAX_STEP_TIMES = 2.0
+"""Largest step of the implicit error-controlled relaxation as a multiple of :func:`relaxation_time_ns`: the
+midpoint factor of the slowest mode per step, (1 - z/2)/(1 + z/2) with z = h / tau, stays >= 0, so that mode
+decays monotonically instead of being reflected at a step far above its decay time (without the cap the end
+state stays at the control's tolerance however long the run)."""
+
 DEFAULT_DURATION_TIMES = 30.0
 """Default relaxation time as a multiple of :func:`relaxation_time_ns` (the slowest mode's amplitude then falls
 by ~e^-20 or more: the estimate is 10-40 % below the measured decay time)."""
@@ -55,14 +61,15 @@ by ~e^-20 or more: the estimate is 10-40 % below the measured decay time)."""
 
 def relaxation_time_ns(model: RodModel) -> float:
     """Estimate (ns) of the decay time of the slowest bending mode's amplitude: the Euler-Bernoulli beam in a
-    viscous medium, zeta_perp L^4 / (min(A1, A2) (beta L)^4) with beta L = 4.730 (free ends) or 1.875 (clamped-
-    free), for a clamped rod divided by 1 + F / F_c (axial end force F, Euler's load F_c; at most 20 x longer near
-    buckling). Measured (10 / 20 segments of 10 bp, noise-off energy decay): 2.26 / 27.5 us clamped against the
+    viscous medium, zeta_perp L^4 / (min(A1, A2) (beta L)^4) with beta L = 4.730 (free ends, or both clamped:
+    a loop, whose own curvature is not counted) or 1.875 (clamped-free), for a clamped-free rod divided by
+    1 + F / F_c (axial end force F, Euler's load F_c; at most 20 x longer near buckling). Measured (10 / 20 segments of 10 bp, noise-off energy decay): 2.26 / 27.5 us clamped against the
     estimate's 1.88 / 25.2, 65 / 742 ns free against 47 / 622. An end torque slows it (Greenhill), not counted."""
     L = model.n_segments * model.ds_nm
-    bl = 4.730 if model.clamp_start is None else 1.875
+    cantilever = (model.clamp_start is None) != (model.clamp_end is None)
+    bl = 1.875 if cantilever else 4.730
     tau = model.zeta_perp * L**4 / (min(model.A1_pN_nm2, model.A2_pN_nm2) * bl**4)
-    if model.clamp_start is not None:
+    if model.clamp_start is not None and model.clamp_end is None:
         d3 = quat_to_matrix(np.asarray(model.clamp_start.q))[:, 2]
         fc = math.pi**2 * min(model.A1_pN_nm2, model.A2_pN_nm2) / (4 * L**2)
         tau /= max(0.05, 1.0 + float(np.asarray(model.end_force_pN) @ d3) / fc)
@@ -102,10 +109,12 @@ def exact_references(model: RodModel) -> dict[str, Any]:
         a torque: not checked).
     """
     _check(model)
-    if model.electrostatics is not None:
-        return {"energy_exact_kT": None}
+    none = {"energy_exact_kT": None, "end_position_exact_nm": None, "twist_angle_exact_rad": None,
+            "clamp_force_exact_pN": None, "clamp_torque_exact_pN_nm": None}
     if model.clamp_start is None:
-        return {"energy_exact_kT": 0.0}
+        return {"energy_exact_kT": None if model.electrostatics is not None else 0.0}
+    if model.electrostatics is not None:
+        return {**none, "euler_critical_force_pN": None, "straight_rod_stable": None}
     c = model.clamp_start
     d3 = quat_to_matrix(np.asarray(c.q))[:, 2]
     F, T = np.asarray(model.end_force_pN), np.asarray(model.end_torque_pN_nm)
@@ -116,8 +125,7 @@ def exact_references(model: RodModel) -> dict[str, Any]:
     out: dict[str, Any] = {"euler_critical_force_pN": fc, "straight_rod_stable": stable}
     axial = np.allclose(F, f * d3, atol=1e-12 * (1 + abs(f))) and np.allclose(T, t * d3, atol=1e-12 * (1 + abs(t)))
     if not axial or np.any(model.kappa0[:, :2] != 0) or stable is False:
-        return {**out, "energy_exact_kT": None, "end_position_exact_nm": None, "twist_angle_exact_rad": None,
-                "clamp_force_exact_pN": None, "clamp_torque_exact_pN_nm": None}
+        return {**out, **none}
     leff = (model.n_segments - 0.5) * model.ds_nm
     return {**out, "energy_exact_kT": t**2 * leff / (2 * model.C_pN_nm2) / model.kT,
             "end_position_exact_nm": (np.asarray(c.r_nm) + L * d3).tolist(),
@@ -144,7 +152,8 @@ def relax_rod(model: RodModel, duration_ns: float | None = None, *, start: tuple
         Seed of the default start.
     integrator : {"implicit", "explicit"}
         Implicit: error-controlled steps (``atol_nm``, default ``dnarod.rodbd.adaptive.DEFAULT_ATOL_NM``), the
-        first trial ``dt_ns`` (default ``FIRST_DT_FRACTION`` x the explicit limit). Explicit: fixed ``dt_ns``
+        first trial ``dt_ns`` (default ``FIRST_DT_FRACTION`` x the explicit limit), none longer than
+        ``MAX_STEP_TIMES`` x :func:`relaxation_time_ns`. Explicit: fixed ``dt_ns``
         (default ``EXPLICIT_DT_FRACTION`` x the limit; above it: ValueError naming dt and the limit).
     threads : int
         Threads (0: all).
@@ -178,7 +187,8 @@ def relax_rod(model: RodModel, duration_ns: float | None = None, *, start: tuple
         dt = FIRST_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
         # the loads are a record interval's mean: the last record covers the last 1 %, so they are the end state's
         res = simulate(model, dur, dt_ns=dt, start=(x0, q0), noise=False, integrator="implicit", adaptive=True,
-                       atol_nm=atol_nm, record_times_ns=[0.99 * dur, dur], threads=threads)
+                       atol_nm=atol_nm, record_times_ns=[0.99 * dur, dur], threads=threads,
+                       max_step_ns=max(dt, MAX_STEP_TIMES * tau))
         acc, rej = int(res.adaptive["accepted"][0]), int(res.adaptive["rejected"][0])
     else:
         if atol_nm is not None:
