@@ -11,6 +11,7 @@
 mod anderson;
 mod constraints;
 pub mod elec;
+mod fast_atan;
 pub mod hydro;
 mod implicit;
 mod implicit_band;
@@ -217,17 +218,23 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         *v = [0.0; 3];
     }
     let mut e = 0.0;
-    // the interior joints in two passes: the relative rotations and their atan2 (a library call, which the
-    // second pass's arithmetic would otherwise have to keep live across), parked in `f` (v) and `tau`
-    // ((w, |v|, atan2)), both written only afterwards; then the strains, energies and derivatives
+    // the interior joints in three passes, short loop bodies (measured faster than one: sessions 7 and 8): the
+    // relative rotations and their half angles (`fast_atan`, fdlibm's atan inline), parked in `f` (v) and `tau`
+    // ((w, |v|, angle)), both written only afterwards; the rotation vectors and beta (the divisions), in place;
+    // then the strains, energies and derivatives
     for j in 0..n - 1 {
         let (v, w, nv) = rel(&q[j], &q[j + 1]);
         f[j] = v;
-        tau[j] = [w, nv, nv.atan2(w)];
+        tau[j] = [w, nv, fast_atan::atan2_nonneg(nv, w)];
     }
     for j in 0..n - 1 {
         let [w, nv, at] = tau[j];
-        let (ej, before, after) = joint_of(p, log_beta_of(&f[j], w, nv, at), ds, &p.kappa0[j]);
+        let (th, b) = log_beta_of(&f[j], w, nv, at);
+        f[j] = th;
+        tau[j][0] = b;
+    }
+    for j in 0..n - 1 {
+        let (ej, before, after) = joint_of(p, (f[j], tau[j][0]), ds, &p.kappa0[j]);
         e += ej;
         for a in 0..3 {
             de[j + 1][a] += after[a];

@@ -1,0 +1,119 @@
+//! atan2(n, w) for the joints' half angles (n = |v| >= 0, w >= 0 of a relative quaternion), inline: the
+//! library call was 15 % of the explicit step at N = 30 (docs/rod_bd.md "Performance", session 8).
+//!
+//! fdlibm's atan (s_atan.c): for z = n / w < 7/16 (joints bent by less than 47 degrees, the common case) its
+//! odd polynomial x - x (s1 + s2) (the even and odd coefficient chains in z^4, error < 1 ulp) after one
+//! division; above, its reduction atan(z) = atan(c) + atan((z - c) / (1 + c z)) about c = 1/2, 1, 3/2 and
+//! infinity (atan(c) as hi + lo), with the reduced argument formed from n and w directly ((n - c w) / (w + c n),
+//! one rounding fewer than through z). Zeros, NaN and infinities go to the library. Against `f64::atan2` the
+//! result differs by at most 2 ulp below 7/16 and 1 ulp above (tested: `fast_atan2_matches_the_library`).
+
+/// fdlibm's aT[0..10] (s_atan.c; the hex words there are these doubles).
+const AT: [f64; 11] = [
+    3.333_333_333_333_293_180_27e-1,
+    -1.999_999_999_987_648_324_76e-1,
+    1.428_571_427_250_346_637_11e-1,
+    -1.111_111_040_546_235_578_80e-1,
+    9.090_887_133_436_506_561_96e-2,
+    -7.691_876_205_044_829_994_95e-2,
+    6.661_073_137_387_531_206_69e-2,
+    -5.833_570_133_790_573_486_45e-2,
+    4.976_877_994_615_932_360_17e-2,
+    -3.653_157_274_421_691_552_70e-2,
+    1.628_582_011_536_578_236_23e-2,
+];
+
+/// fdlibm's atanhi / atanlo: atan(1/2), atan(1), atan(3/2), pi/2 as hi + lo.
+const AT_HI: [f64; 4] = [4.636_476_090_008_060_935_15e-1, 7.853_981_633_974_482_789_99e-1, 9.827_937_232_473_290_540_82e-1,
+                         1.570_796_326_794_896_558_00];
+const AT_LO: [f64; 4] = [2.269_877_745_296_168_709_24e-17, 3.061_616_997_868_383_017_93e-17, 1.390_331_103_123_099_845_16e-17,
+                         6.123_233_995_736_766_035_87e-17];
+
+/// x (s1 + s2) of fdlibm's atan: atan(x) = x - x (s1 + s2) for |x| < 7/16.
+#[inline(always)]
+fn tail(x: f64) -> f64 {
+    let z = x * x;
+    let q = z * z;
+    let s1 = z * (AT[0] + q * (AT[2] + q * (AT[4] + q * (AT[6] + q * (AT[8] + q * AT[10])))));
+    let s2 = q * (AT[1] + q * (AT[3] + q * (AT[5] + q * (AT[7] + q * AT[9]))));
+    x * (s1 + s2)
+}
+
+/// atan2(n, w) for n, w >= 0 (any other input: the library's value).
+#[inline(always)]
+pub(super) fn atan2_nonneg(n: f64, w: f64) -> f64 {
+    // NaN, zeros and w <= 0 fail the test
+    if 16.0 * n < 7.0 * w {
+        let x = n / w;
+        x - tail(x)
+    } else {
+        reduced(n, w)
+    }
+}
+
+/// `atan2_nonneg` for z = n / w >= 7/16 (and the library's cases), out of line: rods whose joints bend
+/// by less than 47 degrees never come here.
+#[inline(never)]
+fn reduced(n: f64, w: f64) -> f64 {
+    if !(n > 0.0 && w >= 0.0 && n < f64::INFINITY && w < f64::INFINITY) {
+        return n.atan2(w);
+    }
+    let (x, i) = if 16.0 * n < 11.0 * w {
+        ((2.0 * n - w) / (2.0 * w + n), 0)
+    } else if 16.0 * n < 19.0 * w {
+        ((n - w) / (n + w), 1)
+    } else if 16.0 * n < 39.0 * w {
+        ((n - 1.5 * w) / (w + 1.5 * n), 2)
+    } else {
+        (-w / n, 3)
+    };
+    AT_HI[i] - ((tail(x) - AT_LO[i]) - x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::atan2_nonneg;
+
+    /// Distance in units in the last place (both finite, same sign).
+    fn ulps(a: f64, b: f64) -> u64 {
+        (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs()
+    }
+
+    #[test]
+    fn fast_atan2_matches_the_library() {
+        let mut rng = crate::rng::Stream::new(11, 0, 0);
+        let mut worst = 0;
+        let mut off = 0usize;
+        let m = 400_000;
+        for i in 0..m {
+            // the whole quadrant, uniform in (n, w) and in the half angle of unit quaternions, the small joint
+            // angles of rods, then many decades of n
+            let (n, w) = match i % 4 {
+                0 => (rng.uniform(), rng.uniform()),
+                1 => {
+                    let h = std::f64::consts::FRAC_PI_2 * rng.uniform();
+                    (h.sin(), h.cos())
+                }
+                2 => {
+                    let h = 0.3 * rng.uniform();
+                    (h.sin(), h.cos())
+                }
+                _ => (10f64.powf(-30.0 * rng.uniform()), 0.5 + rng.uniform()),
+            };
+            let (a, b) = (atan2_nonneg(n, w), n.atan2(w));
+            let d = ulps(a, b);
+            worst = worst.max(d);
+            off += (d > 0) as usize;
+        }
+        assert!(worst <= 2, "worst {worst} ulp");
+        assert!(off < m / 5, "{off} of {m} differ");
+        // the edges and the library path: the boundary z = 7/16, zeros, large angles, NaN, infinities
+        for (n, w) in [(7.0, 16.0), (7.0 * (1.0 - 1e-16), 16.0), (11.0, 16.0), (19.0, 16.0), (39.0, 16.0), (0.0, 1.0),
+                       (0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (1e-300, 1.0), (5e-324, 1.0), (1.0, 1e-300), (1.0, 5e-324),
+                       (1e300, 1e-300), (f64::INFINITY, 1.0), (1.0, f64::INFINITY), (f64::INFINITY, f64::INFINITY)] {
+            let (a, b) = (atan2_nonneg(n, w), n.atan2(w));
+            assert!(ulps(a, b) <= 2, "atan2({n:e}, {w:e}): {a:e} against {b:e}");
+        }
+        assert!(atan2_nonneg(f64::NAN, 1.0).is_nan() && atan2_nonneg(1.0, f64::NAN).is_nan());
+    }
+}
