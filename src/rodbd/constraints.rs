@@ -13,6 +13,7 @@
 //! pseudo-potential (kT/2) ln det(C M C^T) restores uniform bond directions (Haar measure on the frames).
 //! For equal isotropic beads C M C^T = (ds^2/xi) tridiag(-c, 2, -c), the metric of `crate::bonds`.
 
+use super::tridiag::{cyclic_thomas, thomas, thomas_twisted};
 use super::{dot, RodParams, V3};
 
 /// Per-node tangent and mobility coefficients (alpha, beta); `free[k]` false at clamped nodes.
@@ -135,88 +136,6 @@ impl Scratch {
     }
 }
 
-fn thomas(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64]) {
-    let n = di.len();
-    let mut piv = 1.0 / di[0];
-    tmp[0] = up[0] * piv;
-    rhs[0] *= piv;
-    for i in 1..n {
-        piv = 1.0 / (di[i] - lo[i] * tmp[i - 1]);
-        tmp[i] = up[i] * piv;
-        rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) * piv;
-    }
-    for i in (0..n - 1).rev() {
-        rhs[i] -= tmp[i] * rhs[i + 1];
-    }
-}
-
-/// Solves the tridiagonal system as `thomas` does, eliminating from both ends at once and meeting in the
-/// middle (a twisted factorisation): the two recurrences, each a chain of divisions, are independent and
-/// overlap, which halves the latency of the solve (the projection's Newton step is latency-bound). Equal to
-/// `thomas` up to rounding. `tmp` and `w` are scratch (n).
-fn thomas_twisted(lo: &[f64], di: &[f64], up: &[f64], rhs: &mut [f64], tmp: &mut [f64], w: &mut [f64]) {
-    let n = di.len();
-    if n < 4 {
-        return thomas(lo, di, up, rhs, tmp);
-    }
-    let m = n / 2;
-    // top: rows 0..m-1 become x_i + tmp_i x_{i+1} = rhs_i; bottom: rows n-1..m+1 become x_i + w_i x_{i-1} = rhs_i
-    let mut pa = 1.0 / di[0];
-    tmp[0] = up[0] * pa;
-    rhs[0] *= pa;
-    let mut pb = 1.0 / di[n - 1];
-    w[n - 1] = lo[n - 1] * pb;
-    rhs[n - 1] *= pb;
-    let (top, bot) = (m - 1, n - 2 - m); // remaining rows of each sweep
-    for k in 1..=top.max(bot) {
-        if k <= top {
-            let i = k;
-            pa = 1.0 / (di[i] - lo[i] * tmp[i - 1]);
-            tmp[i] = up[i] * pa;
-            rhs[i] = (rhs[i] - lo[i] * rhs[i - 1]) * pa;
-        }
-        if k <= bot {
-            let i = n - 1 - k;
-            pb = 1.0 / (di[i] - up[i] * w[i + 1]);
-            w[i] = lo[i] * pb;
-            rhs[i] = (rhs[i] - up[i] * rhs[i + 1]) * pb;
-        }
-    }
-    // row m with x_{m-1} = rhs_{m-1} - tmp_{m-1} x_m and x_{m+1} = rhs_{m+1} - w_{m+1} x_m
-    rhs[m] = (rhs[m] - lo[m] * rhs[m - 1] - up[m] * rhs[m + 1]) / (di[m] - lo[m] * tmp[m - 1] - up[m] * w[m + 1]);
-    for k in 1..=m.max(n - 1 - m) {
-        if k <= m {
-            let i = m - k;
-            rhs[i] -= tmp[i] * rhs[i + 1];
-        }
-        if m + k < n {
-            let i = m + k;
-            rhs[i] -= w[i] * rhs[i - 1];
-        }
-    }
-}
-
-/// Solves the cyclic tridiagonal system (corners lo[0] at (0, n-1) and up[n-1] at (n-1, 0)) by
-/// Sherman-Morrison on `thomas`.
-fn cyclic_thomas(lo: &mut [f64], di: &mut [f64], up: &mut [f64], rhs: &mut [f64], tmp: &mut [f64], w: &mut [f64]) {
-    let n = di.len();
-    let (alpha, beta) = (up[n - 1], lo[0]); // A[n-1][0], A[0][n-1]
-    let gamma = -di[0];
-    di[0] -= gamma;
-    di[n - 1] -= alpha * beta / gamma;
-    lo[0] = 0.0;
-    up[n - 1] = 0.0;
-    thomas(lo, di, up, rhs, tmp);
-    w.iter_mut().for_each(|v| *v = 0.0);
-    w[0] = gamma;
-    w[n - 1] = alpha;
-    thomas(lo, di, up, w, tmp);
-    let fact = (rhs[0] + beta * rhs[n - 1] / gamma) / (1.0 + w[0] + beta * w[n - 1] / gamma);
-    for i in 0..n {
-        rhs[i] -= fact * w[i];
-    }
-}
-
 /// Projects y onto |b_j| = ds: x_k = y_k + M_k (mu_k u_k - mu_{k-1} u_{k-1}) with u the bonds at the start of
 /// the step, by Newton on mu (tridiagonal; cyclic for a ring, whose node N is node 0: y[N] must equal y[0]). Writes x and leaves mu (pN ns/nm) in `sc.mu`; the constraint
 /// force on node k over the step is (mu_k u_k - mu_{k-1} u_{k-1}) / dt. Err(residual) without convergence.
@@ -224,10 +143,19 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
     let n = u.len();
     let ring = mob.ring;
     let b2 = ds * ds;
+    let mut umax2: f64 = 0.0;
     for j in 0..n {
         sc.a[j] = mob.apply(j, &u[j]); // node j's response to bond j
         sc.b[j] = mob.apply(j + 1, &u[j]); // node j+1's response to bond j
+        umax2 = umax2.max(dot(&u[j], &u[j]));
     }
+    // g_j is quadratic in mu, so after an exact Newton step g_j = |dd_j|^2, dd_j = -s_j ab_j + s_{j+1} a_{j+1} +
+    // s_{j-1} b_{j-1} the change of bond j (s the step): |dd_j|^2 <= 16 m^2 max|u|^2 |s|^2 (m the largest eigenvalue
+    // of the M_k); below 1e-14 b2 the next residual is below tolerance to rounding (1e-12 b2) and is not evaluated:
+    // the same x as after its evaluation (noise off ~98 % of the steps: one pass of two)
+    let mmax = mob.alpha.max(mob.alpha + mob.beta);
+    let skip_scale = 16.0 * mmax * mmax * umax2;
+    let mut skip = false;
     for j in 0..n {
         sc.ab[j] = [sc.a[j][0] + sc.b[j][0], sc.a[j][1] + sc.b[j][1], sc.a[j][2] + sc.b[j][2]];
     }
@@ -242,54 +170,40 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
         // the bonds d_j of the iterate and max |g_j|, then one division (division by b2 > 0 is monotone, so
         // this is max |g_j| / b2 exactly; a NaN is flagged apart, f64::max would drop it); the Newton matrix
         // only when another iteration follows
-        let mut gmax: f64 = 0.0;
-        let mut nan = false;
-        for j in 0..n {
-            let mut d = [0.0; 3];
-            let (jn, jp) = (next(j), prev(j));
-            for c in 0..3 {
-                d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * sc.ab[j][c];
-                if let Some(i) = jn {
-                    d[c] += sc.mu[i] * sc.a[i][c];
-                }
-                if let Some(i) = jp {
-                    d[c] += sc.mu[i] * sc.b[i][c];
-                }
-            }
-            let g = dot(&d, &d) - b2;
-            let ag = g.abs();
-            if ag > gmax {
-                gmax = ag;
-            }
-            nan |= ag.is_nan();
-            sc.rhs[j] = -g;
-            sc.d[j] = d;
-        }
-        if nan {
-            gmax = f64::NAN;
-        }
-        resid = gmax / b2;
-        if !resid.is_finite() {
-            return Err(resid);
-        }
-        if resid < 1e-12 {
-            for k in 0..=n {
-                let mut v = y[k];
+        if !skip {
+            let mut gmax: f64 = 0.0;
+            let mut nan = false;
+            for j in 0..n {
+                let mut d = [0.0; 3];
+                let (jn, jp) = (next(j), prev(j));
                 for c in 0..3 {
-                    if k < n {
-                        v[c] += sc.mu[k] * sc.a[k][c];
+                    d[c] = y[j + 1][c] - y[j][c] - sc.mu[j] * sc.ab[j][c];
+                    if let Some(i) = jn {
+                        d[c] += sc.mu[i] * sc.a[i][c];
                     }
-                    if k > 0 {
-                        v[c] -= sc.mu[k - 1] * sc.b[k - 1][c];
-                    } else if ring {
-                        v[c] -= sc.mu[n - 1] * sc.b[n - 1][c];
+                    if let Some(i) = jp {
+                        d[c] += sc.mu[i] * sc.b[i][c];
                     }
                 }
-                x[k] = v;
+                let g = dot(&d, &d) - b2;
+                let ag = g.abs();
+                if ag > gmax {
+                    gmax = ag;
+                }
+                nan |= ag.is_nan();
+                sc.rhs[j] = -g;
+                sc.d[j] = d;
             }
-            if ring {
-                x[n] = x[0];
+            if nan {
+                gmax = f64::NAN;
             }
+            resid = gmax / b2;
+            if !resid.is_finite() {
+                return Err(resid);
+            }
+        }
+        if skip || resid < 1e-12 {
+            finish(sc, y, ring, x);
             return Ok(());
         }
         for j in 0..n {
@@ -303,11 +217,41 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
         } else {
             thomas_twisted(&sc.lo, &sc.di, &sc.up, &mut sc.rhs, &mut sc.tmp, &mut sc.w);
         }
+        let mut s2 = 0.0;
         for j in 0..n {
             sc.mu[j] += sc.rhs[j];
+            s2 += sc.rhs[j] * sc.rhs[j];
         }
+        skip = skip_scale * s2 < 1e-14 * b2; // false for NaN
+    }
+    if skip {
+        finish(sc, y, ring, x);
+        return Ok(());
     }
     Err(resid)
+}
+
+/// x_k = y_k + M_k (mu_k u_k - mu_{k-1} u_{k-1}) of `project` (node N = node 0 on a ring).
+#[inline(always)]
+fn finish(sc: &Scratch, y: &[V3], ring: bool, x: &mut [V3]) {
+    let n = sc.mu.len();
+    for k in 0..=n {
+        let mut v = y[k];
+        for c in 0..3 {
+            if k < n {
+                v[c] += sc.mu[k] * sc.a[k][c];
+            }
+            if k > 0 {
+                v[c] -= sc.mu[k - 1] * sc.b[k - 1][c];
+            } else if ring {
+                v[c] -= sc.mu[n - 1] * sc.b[n - 1][c];
+            }
+        }
+        x[k] = v;
+    }
+    if ring {
+        x[n] = x[0];
+    }
 }
 
 /// The Gram matrix G = C M C^T (diagonal `di`, upper `up`) of the bonds u.
@@ -655,30 +599,50 @@ fn metric_force(mob: &Mobility, sc: &mut Scratch, u: &[V3], kt: f64, f: &mut [V3
 }
 
 #[cfg(test)]
-mod solver_tests {
-    use super::{thomas, thomas_twisted};
+mod projection_tests {
+    use super::{project, Mobility, Scratch};
+    use crate::rodbd::{dot, RodParams, V3};
 
     #[test]
-    fn twisted_thomas_solves_as_thomas() {
-        let mut rng = crate::rng::Stream::new(3, 0, 0);
-        for n in 1..12 {
-            let lo: Vec<f64> = (0..n).map(|i| if i > 0 { rng.uniform() - 0.5 } else { 0.0 }).collect();
-            let up: Vec<f64> = (0..n).map(|i| if i + 1 < n { rng.uniform() - 0.5 } else { 0.0 }).collect();
-            let di: Vec<f64> = (0..n).map(|_| 1.5 + rng.uniform()).collect();
-            let b: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
-            let (mut x1, mut x2, mut t, mut w) = (b.clone(), b.clone(), vec![0.0; n], vec![0.0; n]);
-            thomas(&lo, &di, &up, &mut x1, &mut t);
-            thomas_twisted(&lo, &di, &up, &mut x2, &mut t, &mut w);
-            for i in 0..n {
-                // the residual of the twisted solution, and its agreement with thomas
-                let mut r = di[i] * x2[i] - b[i];
-                if i > 0 {
-                    r += lo[i] * x2[i - 1];
+    fn projection_meets_its_tolerance_where_it_skips_the_last_residual() {
+        // after a Newton step whose bound puts the next residual below the tolerance, `project` does not evaluate
+        // it: the result must still meet the tolerance (max |g_j| < 1e-12 ds^2), for kicks from large (several
+        // Newton steps) to tiny (the first step is the last); clamped anisotropic, free and ring rods
+        let ds = 3.4;
+        for (clamped, ring, n) in [(true, false, 12), (false, false, 30), (false, true, 9)] {
+            let p = RodParams { n_segments: n, ds, k: [200.0; 3], kappa0: vec![[0.0; 3]; n], kt: 4.1, xi_par: 1.0,
+                                xi_perp: 2.0, spin_friction: 10.0, dt: 0.1, metric: false,
+                                clamp: if clamped { [Some([1.0, 0.0, 0.0, 0.0]); 2] } else { [None; 2] }, ring,
+                                end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None };
+            let x: Vec<V3> = if ring {
+                let r = ds / (2.0 * (std::f64::consts::PI / n as f64).sin());
+                (0..=n).map(|k| {
+                    let a = 2.0 * std::f64::consts::PI * (k % n) as f64 / n as f64;
+                    [r * a.cos(), r * a.sin(), 0.0]
+                }).collect()
+            } else {
+                crate::rodbd::tests::jittered_rod(n, ds, [0.3, 0.2, 0.1]).1
+            };
+            let u: Vec<V3> = (0..n).map(|j| std::array::from_fn(|a| x[j + 1][a] - x[j][a])).collect();
+            let mut mob = Mobility::new(&p);
+            mob.update(&u);
+            for amp in [0.2, 0.05, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8] {
+                let mut y: Vec<V3> = (0..=n).map(|k| {
+                    let fixed = clamped && (k == 0 || k == n);
+                    std::array::from_fn(|a| x[k][a] + if fixed { 0.0 } else { amp * ((k % n * 3 + a) as f64).sin() })
+                }).collect();
+                if ring {
+                    y[n] = y[0];
                 }
-                if i + 1 < n {
-                    r += up[i] * x2[i + 1];
-                }
-                assert!(r.abs() < 1e-14 && (x1[i] - x2[i]).abs() < 1e-14, "n = {n}, row {i}: {r:e}");
+                let mut sc = Scratch::new(n);
+                let mut out = vec![[0.0; 3]; n + 1];
+                project(&mob, &mut sc, &u, &y, ds, &mut out)
+                    .unwrap_or_else(|r| panic!("clamped {clamped} ring {ring} kick {amp}: no convergence, {r:e}"));
+                let worst = (0..n).map(|j| {
+                    let d: V3 = std::array::from_fn(|a| out[j + 1][a] - out[j][a]);
+                    (dot(&d, &d) - ds * ds).abs() / (ds * ds)
+                }).fold(0.0, f64::max);
+                assert!(worst < 1e-12, "clamped {clamped} ring {ring} kick {amp}: residual {worst:e}");
             }
         }
     }

@@ -34,8 +34,10 @@ const AT_LO: [f64; 4] = [2.269_877_745_296_168_709_24e-17, 3.061_616_997_868_383
 fn tail(x: f64) -> f64 {
     let z = x * x;
     let q = z * z;
-    let s1 = z * (AT[0] + q * (AT[2] + q * (AT[4] + q * (AT[6] + q * (AT[8] + q * AT[10])))));
-    let s2 = q * (AT[1] + q * (AT[3] + q * (AT[5] + q * (AT[7] + q * AT[9]))));
+    let q2 = q * q;
+    let q4 = q2 * q2;
+    let s1 = z * ((AT[0] + q * AT[2]) + q2 * (AT[4] + q * AT[6]) + q4 * (AT[8] + q * AT[10]));
+    let s2 = q * ((AT[1] + q * AT[3]) + q2 * (AT[5] + q * AT[7]) + q4 * AT[9]);
     x * (s1 + s2)
 }
 

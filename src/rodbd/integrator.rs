@@ -15,7 +15,7 @@
 
 use super::constraints::{add_metric, add_metric_local, project, Mobility, Scratch};
 use super::hydro::HiRod;
-use super::{cross, d3, dot, elastic, spin, transport, Quat, RodParams, V3};
+use super::{cross, d3, dot, elastic, elastic_d3, spin, transport, transport_from, Quat, RodParams, V3};
 use crate::rng::Stream;
 
 /// Why a run stopped (the step counts from 1).
@@ -61,6 +61,8 @@ pub(super) struct Workspace {
     pub(super) pdrift: Vec<V3>,
     /// Length of the last (sub)step whose projection converged (0: none; `advance`'s tension predictor).
     pub(super) h_prev: f64,
+    /// d3 of each frame at the last `forces_with` (N; `advance` reuses them while the frames are unchanged).
+    pub(super) d3: Vec<V3>,
 }
 
 impl Workspace {
@@ -72,12 +74,13 @@ impl Workspace {
             u: v3(n), f: v3(n + 1), tau: v3(n), de: v3(n), y: v3(n + 1), mob: Mobility::new(p), sc: Scratch::new(n),
             clamp_tau: [[0.0; 3]; 2], prev_x: v3(n + 1), prev_s: s(n), dphi: s(n), z: v3(n + 1), sn: s(n), x0: v3(n + 1),
             hand_f: [[0.0; 3]; 2], hand_t: [[0.0; 3]; 2], hand_w: 0.0, etmp: v3(n + 1), taut: false,
-            hi: p.hydro.map(|h| HiRod::new(p, h)), pdrift: v3(n + 1), h_prev: 0.0,
+            hi: p.hydro.map(|h| HiRod::new(p, h)), pdrift: v3(n + 1), h_prev: 0.0, d3: v3(n),
         }
     }
 }
 
-/// Forces (elastic + metric) and torques at (x, q) into ws, node tangents updated; returns the elastic energy.
+/// Forces (elastic + metric) and torques at (x, q) into ws, node tangents and frame directions ws.d3 updated;
+/// returns the elastic energy.
 /// The metric is `add_metric`'s pseudo-force (what the implicit step uses; the explicit step calls
 /// `forces_with(.., true)`).
 pub(super) fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) -> f64 {
@@ -88,7 +91,7 @@ pub(super) fn forces(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) ->
 /// directions and the projection drift D into ws.pdrift, which `advance` applies): the explicit step.
 fn forces_with(p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat], local_drift: bool) -> f64 {
     let n = p.n_segments;
-    let e = elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau);
+    let e = elastic_d3(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau, Some(&mut ws.d3));
     for j in 0..n {
         for a in 0..3 {
             ws.u[j][a] = x[j + 1][a] - x[j][a];
@@ -162,7 +165,8 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
     }
     let hs = h / p.spin_friction;
     for j in 0..n {
-        ws.dphi[j] = hs * dot(&ws.tau[j], &d3(&q[j])) + frac * ws.sn[j];
+        // ws.d3 of the frames q, which `forces_with` saw (the step's start or the substep's)
+        ws.dphi[j] = hs * dot(&ws.tau[j], &ws.d3[j]) + frac * ws.sn[j];
     }
     if let Some(hi) = ws.hi.as_mut() {
         hi.advance(p, &ws.f, x, frac, &mut ws.sc.mu).map_err(|r| match r {
@@ -192,12 +196,19 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
         }
     }
     ws.hand_w += frac;
-    carry_frames(p, x, q, &ws.dphi, s)
+    carry_frames_from(p, x, q, &ws.dphi, s, Some(&ws.d3))
 }
 
 /// Carries each frame onto its new bond by the minimal rotation, spins it by dphi, and checks that d3 lies
 /// along the bond (both integrators end their step here): a non-finite or broken frame stops the run.
 pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64) -> Result<(), StepError> {
+    carry_frames_from(p, x, q, dphi, s, None)
+}
+
+/// `carry_frames` with the frames' d3 (`d3` of q on entry) given or not.
+#[inline(always)]
+fn carry_frames_from(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64, d3s: Option<&[V3]>)
+                     -> Result<(), StepError> {
     // the squared residual |d3 - t|^2 = |d3 x t|^2 + (d3.t - 1)^2 (unit d3) against 1e-18 (|d3 - b/ds| < 1e-9),
     // with the bond direction t of the transport, collected as a flag (no loop-carried max); only a failed check
     // looks for the worst segment (second pass over the new frames)
@@ -210,8 +221,17 @@ pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64]
     let bond = |j: usize| -> V3 { std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) * inv_ds) };
     // two passes, the transports (no library calls) and then the spins (a sin_cos call each, with little live
     // across it) with the check: the same operations as spin(transport(..)) in one
-    for j in 0..p.n_segments {
-        q[j] = transport(&q[j], &bond(j));
+    match d3s {
+        Some(d) => {
+            for j in 0..p.n_segments {
+                q[j] = transport_from(&q[j], &d[j], &bond(j));
+            }
+        }
+        None => {
+            for j in 0..p.n_segments {
+                q[j] = transport(&q[j], &bond(j));
+            }
+        }
     }
     let mut fail = false;
     for j in 0..p.n_segments {

@@ -17,6 +17,7 @@ mod implicit;
 mod implicit_band;
 mod implicit_newton;
 mod integrator;
+mod tridiag;
 #[cfg(test)]
 mod tests;
 
@@ -136,9 +137,14 @@ pub fn spin(q: &Quat, angle: f64) -> Quat {
 /// The frame q carried by the minimal rotation that takes its d3 to the unit vector t (horizontal transport).
 #[inline]
 pub fn transport(q: &Quat, t: &V3) -> Quat {
-    let a = d3(q);
-    let c = dot(&a, t);
-    let ax = cross(&a, t);
+    transport_from(q, &d3(q), t)
+}
+
+/// `transport` with the frame's d3 (= `d3(q)`) given.
+#[inline(always)]
+pub(super) fn transport_from(q: &Quat, a: &V3, t: &V3) -> Quat {
+    let c = dot(a, t);
+    let ax = cross(a, t);
     // (1 + c, a x t) is |.| x the half-angle quaternion of the rotation a -> t (c > -1 for any step taken here);
     // the product is normalised once, so the factor |.| needs no normalisation of its own
     qnormalize(&qmul(&[1.0 + c, ax[0], ax[1], ax[2]], q))
@@ -212,6 +218,14 @@ fn lab_torque(q: &Quat, de: &V3) -> V3 {
 /// (see model.py for the derivation); `tau` has N entries, `f` N + 1, `de` is scratch (N). The torques
 /// on the clamp frames (the moment each clamp receives from the rod, lab) go to `clamp_tau`.
 pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3], clamp_tau: &mut [V3; 2]) -> f64 {
+    elastic_d3(p, q, tau, f, de, clamp_tau, None)
+}
+
+/// `elastic`, also writing each frame's d3 into `d3s` (N) when given (the explicit step's `advance` reuses them:
+/// the same bits as `d3` of the unchanged frames).
+#[inline(always)]
+pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3], clamp_tau: &mut [V3; 2],
+                         mut d3s: Option<&mut [V3]>) -> f64 {
     let n = p.n_segments;
     let ds = p.ds;
     for v in de.iter_mut() {
@@ -278,6 +292,9 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         }
         tau[j] = t;
         let fb = cross(&t, &fr[2]);
+        if let Some(d) = d3s.as_deref_mut() {
+            d[j] = fr[2];
+        }
         for a in 0..3 {
             f[j + 1][a] += fb[a] * inv_ds;
             f[j][a] -= fb[a] * inv_ds;
