@@ -98,9 +98,8 @@ impl Mobility {
 pub struct Scratch {
     a: Vec<V3>,
     b: Vec<V3>,
-    /// a + b, and the bonds of the projection's current iterate.
+    /// a + b.
     ab: Vec<V3>,
-    d: Vec<V3>,
     /// M_j u_{j-1} and M_j u_j per node (the projection drift of `add_metric_local`).
     mu2: Vec<[V3; 2]>,
     lo: Vec<f64>,
@@ -130,7 +129,7 @@ impl Scratch {
     pub fn new(n: usize) -> Self {
         let v3 = |m: usize| vec![[0.0; 3]; m];
         let s = |m: usize| vec![0.0; m];
-        Scratch { a: v3(n), b: v3(n), ab: v3(n), d: v3(n), mu2: vec![[[0.0; 3]; 2]; n + 1], lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
+        Scratch { a: v3(n), b: v3(n), ab: v3(n), mu2: vec![[[0.0; 3]; 2]; n + 1], lo: s(n), di: s(n), up: s(n), rhs: s(n), tmp: s(n), w: s(n), mu: s(n), gu: v3(n),
                   gt: v3(n + 1), r: s(n), s: s(n),
                   wd: s(n), wo: s(n), z0: s(n), z1: s(n), kw: [[0.0; 2]; 2], warm: 0.0 }
     }
@@ -168,8 +167,8 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
     let prev = |j: usize| if j > 0 { Some(j - 1) } else if ring { Some(n - 1) } else { None };
     for _ in 0..50 {
         // the bonds d_j of the iterate and max |g_j|, then one division (division by b2 > 0 is monotone, so
-        // this is max |g_j| / b2 exactly; a NaN is flagged apart, f64::max would drop it); the Newton matrix
-        // only when another iteration follows
+        // this is max |g_j| / b2 exactly; a NaN is flagged apart, f64::max would drop it), with the Newton
+        // matrix in the same pass (one pass over the bonds fewer; unused on the converged pass)
         if !skip {
             let mut gmax: f64 = 0.0;
             let mut nan = false;
@@ -192,7 +191,9 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
                 }
                 nan |= ag.is_nan();
                 sc.rhs[j] = -g;
-                sc.d[j] = d;
+                sc.di[j] = -2.0 * dot(&d, &sc.ab[j]);
+                sc.up[j] = jn.map_or(0.0, |i| 2.0 * dot(&d, &sc.a[i]));
+                sc.lo[j] = jp.map_or(0.0, |i| 2.0 * dot(&d, &sc.b[i]));
             }
             if nan {
                 gmax = f64::NAN;
@@ -205,12 +206,6 @@ pub fn project(mob: &Mobility, sc: &mut Scratch, u: &[V3], y: &[V3], ds: f64, x:
         if skip || resid < 1e-12 {
             finish(sc, y, ring, x);
             return Ok(());
-        }
-        for j in 0..n {
-            let d = &sc.d[j];
-            sc.di[j] = -2.0 * dot(d, &sc.ab[j]);
-            sc.up[j] = next(j).map_or(0.0, |i| 2.0 * dot(d, &sc.a[i]));
-            sc.lo[j] = prev(j).map_or(0.0, |i| 2.0 * dot(d, &sc.b[i]));
         }
         if ring {
             cyclic_thomas(&mut sc.lo, &mut sc.di, &mut sc.up, &mut sc.rhs, &mut sc.tmp, &mut sc.w);

@@ -284,6 +284,8 @@ pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3]
         *v = [0.0; 3];
     }
     let inv_ds = 1.0 / ds;
+    // two passes (shorter loop bodies, measured faster): the lab torques and the node-force pairs, parked in
+    // `de` (consumed here), then their sums on the nodes (the same order of additions as in one pass)
     for j in 0..n {
         let fr = frame(&q[j]);
         let mut t = [0.0; 3];
@@ -295,9 +297,12 @@ pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3]
         if let Some(d) = d3s.as_deref_mut() {
             d[j] = fr[2];
         }
+        de[j] = std::array::from_fn(|a| fb[a] * inv_ds);
+    }
+    for j in 0..n {
         for a in 0..3 {
-            f[j + 1][a] += fb[a] * inv_ds;
-            f[j][a] -= fb[a] * inv_ds;
+            f[j + 1][a] += de[j][a];
+            f[j][a] -= de[j][a];
         }
     }
     e
