@@ -16,6 +16,7 @@ the explicit one of the same run, and its cost per step vs N at 1 bp.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import time
 
@@ -217,6 +218,40 @@ def _agrees(row: dict, late: bool = False) -> bool:
     return row["energy" + sfx] <= PATH_TOLERANCE[0] and row["node" + sfx + "_nm"] <= PATH_TOLERANCE[1]
 
 
+ELASTICA_ROD = (30, 3.4, 1.0)  # elements, length of one (nm), radius (nm)
+
+
+def run_elastica(dt: float, steps: int) -> tuple[bool, float]:
+    """PyElastica's rod of `_elastica_rows` (30 elements of 3.4 nm, DNA stiffness, its AnalyticalLinearDamper and
+    PositionVerlet): `steps` steps of `dt` ns; (stable, CPU seconds). Needs ``elastica``."""
+    import elastica as ea
+
+    n, ds, radius = ELASTICA_ROD
+    L = n * ds
+    E = A / (math.pi * radius**4 / 4)  # A = E I (pN nm^2 / nm^4 = pN/nm^2)
+    density = 1.7e-3  # 1.7 g/cm^3 in pN ns^2 nm^-4 (1 kg = 1e21 pN ns^2 / nm)
+
+    class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Damping):
+        pass
+
+    sim = Sim()
+    rod = ea.CosseratRod.straight_rod(n, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), L,
+                                      radius, density, youngs_modulus=E, shear_modulus=E / 1.5)
+    sim.append(rod)
+    # a small random initial velocity: an unstable step blows it up, a stable one damps it
+    rod.velocity_collection[:] += 0.01 * np.random.default_rng(1).normal(size=rod.velocity_collection.shape)
+    x0, v0 = rod.position_collection.copy(), float(np.abs(rod.velocity_collection).max())
+    sim.dampen(rod).using(ea.AnalyticalLinearDamper, damping_constant=1.0, time_step=dt)
+    sim.finalize()
+    c = time.process_time()
+    ea.integrate(ea.PositionVerlet(), sim, steps * dt, steps, progress_bar=False)
+    cpu = time.process_time() - c
+    xs, vs = rod.position_collection, rod.velocity_collection
+    ok = (bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(vs))) and float(np.abs(xs - x0).max()) < 0.1 * L
+          and float(np.abs(vs).max()) <= 10 * v0)
+    return ok, cpu
+
+
 def _elastica_rows(quick: bool) -> list[dict]:
     """dnarod against PyElastica (30 elements of 3.4 nm, DNA bending stiffness, its damped Cosserat rod), in
     steps and simulated time per CPU second of this process (one core each: PyElastica's numba kernels and
@@ -230,36 +265,9 @@ def _elastica_rows(quick: bool) -> list[dict]:
     its search starts there. The timed runs are longer runs at the steps found (stepped down by 2 % if one
     fails; the least CPU time of three). Both are deterministic relaxations (PyElastica has no thermal
     noise); the thermal dnarod step (298 K, Fixman metric and noise, at the default dt) is reported beside."""
-    try:
-        import elastica as ea
-    except ImportError:
+    if importlib.util.find_spec("elastica") is None:
         return []
-    n, ds, radius = 30, 3.4, 1.0
-    L = n * ds
-    E = A / (math.pi * radius**4 / 4)  # A = E I (pN nm^2 / nm^4 = pN/nm^2)
-    density = 1.7e-3  # 1.7 g/cm^3 in pN ns^2 nm^-4 (1 kg = 1e21 pN ns^2 / nm)
-
-    def run_elastica(dt: float, steps: int) -> tuple[bool, float]:
-        class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Damping):
-            pass
-
-        sim = Sim()
-        rod = ea.CosseratRod.straight_rod(n, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), L,
-                                          radius, density, youngs_modulus=E, shear_modulus=E / 1.5)
-        sim.append(rod)
-        # a small random initial velocity: an unstable step blows it up, a stable one damps it
-        rod.velocity_collection[:] += 0.01 * np.random.default_rng(1).normal(size=rod.velocity_collection.shape)
-        x0, v0 = rod.position_collection.copy(), float(np.abs(rod.velocity_collection).max())
-        sim.dampen(rod).using(ea.AnalyticalLinearDamper, damping_constant=1.0, time_step=dt)
-        sim.finalize()
-        c = time.process_time()
-        ea.integrate(ea.PositionVerlet(), sim, steps * dt, steps, progress_bar=False)
-        cpu = time.process_time() - c
-        xs, vs = rod.position_collection, rod.velocity_collection
-        ok = (bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(vs))) and float(np.abs(xs - x0).max()) < 0.1 * L
-              and float(np.abs(vs).max()) <= 10 * v0)
-        return ok, cpu
-
+    n, ds = ELASTICA_ROD[:2]
     model = RodModel(n_segments=n, ds_nm=ds, A1_pN_nm2=A, A2_pN_nm2=A, kappa0_per_nm=(0.0, 0.0, 0.0))
     lim = model.stability_limit_ns()
     x0, q0 = equilibrium_states(model, 1, seed=1)
