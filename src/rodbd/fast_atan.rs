@@ -2,11 +2,14 @@
 //! library call was 15 % of the explicit step at N = 30 (docs/rod_bd.md "Performance", session 8).
 //!
 //! fdlibm's atan (s_atan.c): for z = n / w < 7/16 (joints bent by less than 47 degrees, the common case) its
-//! odd polynomial x - x (s1 + s2) (the even and odd coefficient chains in z^4, error < 1 ulp) after one
-//! division; above, its reduction atan(z) = atan(c) + atan((z - c) / (1 + c z)) about c = 1/2, 1, 3/2 and
-//! infinity (atan(c) as hi + lo), with the reduced argument formed from n and w directly ((n - c w) / (w + c n),
-//! one rounding fewer than through z). Zeros, NaN and infinities go to the library. Against `f64::atan2` the
-//! result differs by at most 2 ulp below 7/16 and 1 ulp above (tested: `fast_atan2_matches_the_library`).
+//! odd polynomial x - x (s1 + s2) (the even and odd coefficient chains in z^4, here in Estrin's form; error
+//! < 1 ulp) after one division; above, its reduction atan(z) = atan(c) + atan((z - c) / (1 + c z)) about c = 1/2,
+//! 1, 3/2 and infinity (atan(c) as hi + lo), with the reduced argument formed from n and w directly
+//! ((n - c w) / (w + c n), one rounding fewer than through z). Zeros, NaN and infinities go to the library.
+//! Against `f64::atan2` the result differs by at most 2 ulp (tested: `fast_atan2_matches_the_library`). The
+//! kernel calls the loop form `atan2_nonneg_slices`: the polynomial for every entry in a loop without branches,
+//! which the compiler vectorises (two lanes with the portable x86-64 baseline), then the entries outside its
+//! range again.
 
 /// fdlibm's aT[0..10] (s_atan.c; the hex words there are these doubles).
 const AT: [f64; 11] = [
@@ -41,8 +44,9 @@ fn tail(x: f64) -> f64 {
     x * (s1 + s2)
 }
 
-/// atan2(n, w) for n, w >= 0 (any other input: the library's value).
-#[inline(always)]
+/// atan2(n, w) for n, w >= 0 (any other input: the library's value); the kernel uses the loop form
+/// `atan2_nonneg_slices` (the same values, tested).
+#[cfg(test)]
 pub(super) fn atan2_nonneg(n: f64, w: f64) -> f64 {
     // NaN, zeros and w <= 0 fail the test
     if 16.0 * n < 7.0 * w {
@@ -50,6 +54,21 @@ pub(super) fn atan2_nonneg(n: f64, w: f64) -> f64 {
         x - tail(x)
     } else {
         reduced(n, w)
+    }
+}
+
+/// `atan2_nonneg` of each (n[j], w[j]) into out[j], the same values: the polynomial for every entry in one loop
+/// without branches (which the compiler vectorises), then the entries outside its range again.
+#[inline(always)]
+pub(super) fn atan2_nonneg_slices(n: &[f64], w: &[f64], out: &mut [f64]) {
+    for ((o, &a), &b) in out.iter_mut().zip(n).zip(w) {
+        let x = a / b;
+        *o = x - tail(x);
+    }
+    for ((o, &a), &b) in out.iter_mut().zip(n).zip(w) {
+        if !(16.0 * a < 7.0 * b) {
+            *o = reduced(a, b);
+        }
     }
 }
 
@@ -108,6 +127,17 @@ mod tests {
             off += (d > 0) as usize;
         }
         assert!(worst <= 2, "worst {worst} ulp");
+        // the loop form gives the same bits, with arguments on both sides of 7/16 and the library's mixed in
+        let mut ns: Vec<f64> = (0..1000).map(|i| (i as f64 * 0.37).sin().abs()).collect();
+        let ws: Vec<f64> = (0..1000).map(|i| (i as f64 * 0.61).cos().abs()).collect();
+        ns[3] = f64::NAN;
+        ns[5] = 0.0;
+        let mut out = vec![0.0; 1000];
+        super::atan2_nonneg_slices(&ns, &ws, &mut out);
+        for j in 0..1000 {
+            let a = atan2_nonneg(ns[j], ws[j]);
+            assert!(out[j].to_bits() == a.to_bits(), "{j}: {:e} against {a:e}", out[j]);
+        }
         assert!(off < m / 5, "{off} of {m} differ");
         // the edges and the library path: the boundary z = 7/16, zeros, large angles, NaN, infinities
         for (n, w) in [(7.0, 16.0), (7.0 * (1.0 - 1e-16), 16.0), (11.0, 16.0), (19.0, 16.0), (39.0, 16.0), (0.0, 1.0),

@@ -232,27 +232,34 @@ pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3]
         *v = [0.0; 3];
     }
     let mut e = 0.0;
-    // the interior joints in three passes, short loop bodies (measured faster than one: sessions 7 and 8): the
-    // relative rotations and their half angles (`fast_atan`, fdlibm's atan inline), parked in `f` (v) and `tau`
-    // ((w, |v|, angle)), both written only afterwards; the rotation vectors and beta (the divisions), in place;
-    // then the strains, energies and derivatives
-    for j in 0..n - 1 {
-        let (v, w, nv) = rel(&q[j], &q[j + 1]);
-        f[j] = v;
-        tau[j] = [w, nv, fast_atan::atan2_nonneg(nv, w)];
-    }
-    for j in 0..n - 1 {
-        let [w, nv, at] = tau[j];
-        let (th, b) = log_beta_of(&f[j], w, nv, at);
-        f[j] = th;
-        tau[j][0] = b;
-    }
-    for j in 0..n - 1 {
-        let (ej, before, after) = joint_of(p, (f[j], tau[j][0]), ds, &p.kappa0[j]);
-        e += ej;
-        for a in 0..3 {
-            de[j + 1][a] += after[a];
-            de[j][a] += before[a];
+    // the interior joints in passes with short loop bodies (measured faster than one: sessions 7 and 8), their
+    // scalars in `f` as flat columns (w, |v|, then the half angle and beta; f is zeroed below) and the vectors in
+    // `tau` (v, then theta): the relative rotations; their half angles (`fast_atan`, fdlibm's atan, a loop the
+    // compiler vectorises); the rotation vectors and beta (the divisions); the strains, energies and derivatives
+    {
+        let m = n - 1;
+        let (fw, rest) = f.as_flattened_mut().split_at_mut(m);
+        let (fnv, rest) = rest.split_at_mut(m);
+        let fat = &mut rest[..m];
+        for j in 0..m {
+            let (v, w, nv) = rel(&q[j], &q[j + 1]);
+            tau[j] = v;
+            fw[j] = w;
+            fnv[j] = nv;
+        }
+        fast_atan::atan2_nonneg_slices(fnv, fw, fat);
+        for j in 0..m {
+            let (th, b) = log_beta_of(&tau[j], fw[j], fnv[j], fat[j]);
+            tau[j] = th;
+            fat[j] = b;
+        }
+        for j in 0..m {
+            let (ej, before, after) = joint_of(p, (tau[j], fat[j]), ds, &p.kappa0[j]);
+            e += ej;
+            for a in 0..3 {
+                de[j + 1][a] += after[a];
+                de[j][a] += before[a];
+            }
         }
     }
     if p.ring {
