@@ -15,7 +15,8 @@
 
 use super::constraints::{add_metric, add_metric_local, project, Mobility, Scratch};
 use super::hydro::HiRod;
-use super::{cross, d3, dot, elastic, elastic_d3, spin, transport, transport_from, Quat, RodParams, V3};
+use super::fast_trig::half_sin_cos_slices;
+use super::{cross, d3, dot, elastic, elastic_d3, spin, spin_sc, transport, transport_from, Quat, RodParams, V3};
 use crate::rng::Stream;
 
 /// Why a run stopped (the step counts from 1).
@@ -50,7 +51,7 @@ pub(super) struct Workspace {
     pub(super) hand_f: [V3; 2],
     pub(super) hand_t: [V3; 2],
     pub(super) hand_w: f64,
-    /// Scratch of the electrostatic forces (kT/nm, N + 1).
+    /// Scratch of the electrostatic forces (kT/nm, N + 1); `advance` also takes 2 N of its entries for the spins.
     pub(super) etmp: Vec<V3>,
     /// Both ends clamped at the distance N ds (see `taut`): the nodes are frozen and the metric is off.
     pub(super) taut: bool,
@@ -196,7 +197,7 @@ fn advance(p: &RodParams, ws: &mut Workspace, x: &mut [V3], q: &mut [Quat], frac
         }
     }
     ws.hand_w += frac;
-    carry_frames_from(p, x, q, &ws.dphi, s, Some(&ws.d3))
+    carry_frames_from(p, x, q, &ws.dphi, s, Some((&ws.d3, ws.etmp.as_flattened_mut())))
 }
 
 /// Carries each frame onto its new bond by the minimal rotation, spins it by dphi, and checks that d3 lies
@@ -205,9 +206,9 @@ pub(super) fn carry_frames(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64]
     carry_frames_from(p, x, q, dphi, s, None)
 }
 
-/// `carry_frames` with the frames' d3 (`d3` of q on entry) given or not.
+/// `carry_frames` with the frames' d3 (`d3` of q on entry) and scratch (2 N) given or not.
 #[inline(always)]
-fn carry_frames_from(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64, d3s: Option<&[V3]>)
+fn carry_frames_from(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u64, d3s: Option<(&[V3], &mut [f64])>)
                      -> Result<(), StepError> {
     // the squared residual |d3 - t|^2 = |d3 x t|^2 + (d3.t - 1)^2 (unit d3) against 1e-18 (|d3 - b/ds| < 1e-9),
     // with the bond direction t of the transport, collected as a flag (no loop-carried max); only a failed check
@@ -219,24 +220,33 @@ fn carry_frames_from(p: &RodParams, x: &[V3], q: &mut [Quat], dphi: &[f64], s: u
         dot(&r, &r)
     };
     let bond = |j: usize| -> V3 { std::array::from_fn(|a| (x[j + 1][a] - x[j][a]) * inv_ds) };
-    // two passes, the transports (no library calls) and then the spins (a sin_cos call each, with little live
-    // across it) with the check: the same operations as spin(transport(..)) in one
+    // two passes, the transports (no library calls) and then the spins with the check: the same operations as
+    // spin(transport(..)) in one; the explicit step (d3s given, with scratch for two columns) takes sin and cos of
+    // the half angles from `fast_trig` in a loop of their own, the implicit steps the library's in `spin`
+    let n = p.n_segments;
+    let mut fail = false;
     match d3s {
-        Some(d) => {
-            for j in 0..p.n_segments {
+        Some((d, scratch)) => {
+            for j in 0..n {
                 q[j] = transport_from(&q[j], &d[j], &bond(j));
+            }
+            let (sn, rest) = scratch.split_at_mut(n);
+            let cs = &mut rest[..n];
+            half_sin_cos_slices(dphi, sn, cs);
+            for j in 0..n {
+                q[j] = spin_sc(&q[j], sn[j], cs[j]);
+                fail |= !(residual2(j, q, &bond(j)) <= 1e-18);
             }
         }
         None => {
-            for j in 0..p.n_segments {
+            for j in 0..n {
                 q[j] = transport(&q[j], &bond(j));
             }
+            for j in 0..n {
+                q[j] = spin(&q[j], dphi[j]);
+                fail |= !(residual2(j, q, &bond(j)) <= 1e-18);
+            }
         }
-    }
-    let mut fail = false;
-    for j in 0..p.n_segments {
-        q[j] = spin(&q[j], dphi[j]);
-        fail |= !(residual2(j, q, &bond(j)) <= 1e-18);
     }
     if !fail {
         return Ok(());

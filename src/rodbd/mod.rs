@@ -11,7 +11,7 @@
 mod anderson;
 mod constraints;
 pub mod elec;
-mod fast_atan;
+mod fast_trig;
 pub mod hydro;
 mod implicit;
 mod implicit_band;
@@ -131,6 +131,12 @@ pub fn qlog(q: &Quat) -> V3 {
 #[inline]
 pub fn spin(q: &Quat, angle: f64) -> Quat {
     let (s, c) = (0.5 * angle).sin_cos();
+    spin_sc(q, s, c)
+}
+
+/// `spin` from sin and cos of angle / 2.
+#[inline(always)]
+pub(super) fn spin_sc(q: &Quat, s: f64, c: f64) -> Quat {
     [q[0] * c - q[3] * s, q[1] * c + q[2] * s, q[2] * c - q[1] * s, q[3] * c + q[0] * s]
 }
 
@@ -234,7 +240,7 @@ pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3]
     let mut e = 0.0;
     // the interior joints in passes with short loop bodies (measured faster than one: sessions 7 and 8), their
     // scalars in `f` as flat columns (w, |v|, then the half angle and beta; f is zeroed below) and the vectors in
-    // `tau` (v, then theta): the relative rotations; their half angles (`fast_atan`, fdlibm's atan, a loop the
+    // `tau` (v, then theta): the relative rotations; their half angles (`fast_trig`, fdlibm's atan, a loop the
     // compiler vectorises); the rotation vectors and beta (the divisions); the strains, energies and derivatives
     {
         let m = n - 1;
@@ -247,7 +253,7 @@ pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3]
             fw[j] = w;
             fnv[j] = nv;
         }
-        fast_atan::atan2_nonneg_slices(fnv, fw, fat);
+        fast_trig::atan2_nonneg_slices(fnv, fw, fat);
         for j in 0..m {
             let (th, b) = log_beta_of(&tau[j], fw[j], fnv[j], fat[j]);
             tau[j] = th;

@@ -1,15 +1,19 @@
-//! atan2(n, w) for the joints' half angles (n = |v| >= 0, w >= 0 of a relative quaternion), inline: the
-//! library call was 15 % of the explicit step at N = 30 (docs/rod_bd.md "Performance", session 8).
+//! Inline fdlibm kernels for the explicit step's hot loops (docs/rod_bd.md "Performance", session 8): atan2 of
+//! the joints' half angles (the library call was 15 % of a step at N = 30) and sin/cos of the spins' half
+//! angles (4 %), each as a loop without branches over a column, which the compiler vectorises (two lanes with
+//! the portable x86-64 baseline), the entries outside the kernel's range redone by the library or the reduction.
 //!
-//! fdlibm's atan (s_atan.c): for z = n / w < 7/16 (joints bent by less than 47 degrees, the common case) its
-//! odd polynomial x - x (s1 + s2) (the even and odd coefficient chains in z^4, here in Estrin's form; error
+//! atan2(n, w) (n = |v| >= 0, w >= 0 of a relative quaternion): fdlibm's atan (s_atan.c): for z = n / w < 7/16
+//! (joints bent by less than 47 degrees, the common case) its odd polynomial x - x (s1 + s2) (the even and odd coefficient chains in z^4, here in Estrin's form; error
 //! < 1 ulp) after one division; above, its reduction atan(z) = atan(c) + atan((z - c) / (1 + c z)) about c = 1/2,
 //! 1, 3/2 and infinity (atan(c) as hi + lo), with the reduced argument formed from n and w directly
 //! ((n - c w) / (w + c n), one rounding fewer than through z). Zeros, NaN and infinities go to the library.
-//! Against `f64::atan2` the result differs by at most 2 ulp (tested: `fast_atan2_matches_the_library`). The
-//! kernel calls the loop form `atan2_nonneg_slices`: the polynomial for every entry in a loop without branches,
-//! which the compiler vectorises (two lanes with the portable x86-64 baseline), then the entries outside its
-//! range again.
+//! Against `f64::atan2` the result differs by at most 2 ulp (tested: `fast_atan2_matches_the_library`); the
+//! kernel calls the loop form `atan2_nonneg_slices` (the same bits).
+//!
+//! sin and cos of x / 2 (`half_sin_cos_slices`): fdlibm's __kernel_sin and __kernel_cos (k_sin.c, k_cos.c, error
+//! < 1 ulp) for |x / 2| <= pi/4, the library beyond and for NaN; against `f64::sin_cos` at most 1 ulp (tested:
+//! `fast_sin_cos_matches_the_library`). (The scalar kernels inline in `spin` were slower than the library.)
 
 /// fdlibm's aT[0..10] (s_atan.c; the hex words there are these doubles).
 const AT: [f64; 11] = [
@@ -25,6 +29,34 @@ const AT: [f64; 11] = [
     -3.653_157_274_421_691_552_70e-2,
     1.628_582_011_536_578_236_23e-2,
 ];
+
+/// fdlibm's S1..S6 (k_sin.c) and C1..C6 (k_cos.c).
+const S: [f64; 6] = [-1.666_666_666_666_663_243_48e-1, 8.333_333_333_322_489_461_24e-3, -1.984_126_982_985_794_931_34e-4,
+                     2.755_731_370_707_006_767_89e-6, -2.505_076_025_340_686_341_95e-8, 1.589_690_995_211_550_102_21e-10];
+const C: [f64; 6] = [4.166_666_666_666_660_190_37e-2, -1.388_888_888_887_410_957_49e-3, 2.480_158_728_947_672_941_78e-5,
+                     -2.755_731_435_139_066_330_35e-7, 2.087_572_321_298_174_827_90e-9, -1.135_964_755_778_819_482_65e-11];
+
+/// sin and cos of x / 2 for each x into (s, c): fdlibm's __kernel_sin and __kernel_cos (error < 1 ulp) for
+/// |x / 2| <= pi/4 in a loop without branches (vectorised), then the library for the others (and NaN).
+#[inline(always)]
+pub(super) fn half_sin_cos_slices(x: &[f64], s: &mut [f64], c: &mut [f64]) {
+    for ((&x, s), c) in x.iter().zip(s.iter_mut()).zip(c.iter_mut()) {
+        let h = 0.5 * x;
+        let z = h * h;
+        *s = h + z * h * (S[0] + z * (S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5])))));
+        let w = z * z;
+        let r = z * (C[0] + z * (C[1] + z * C[2])) + w * w * (C[3] + z * (C[4] + z * C[5]));
+        // 1 - z/2 + z r with the rounding of 1 - z/2 carried (k_cos.c)
+        let hz = 0.5 * z;
+        let c1 = 1.0 - hz;
+        *c = c1 + (((1.0 - c1) - hz) + z * r);
+    }
+    for ((&x, s), c) in x.iter().zip(s.iter_mut()).zip(c.iter_mut()) {
+        if !((0.5 * x).abs() <= std::f64::consts::FRAC_PI_4) {
+            (*s, *c) = (0.5 * x).sin_cos();
+        }
+    }
+}
 
 /// fdlibm's atanhi / atanlo: atan(1/2), atan(1), atan(3/2), pi/2 as hi + lo.
 const AT_HI: [f64; 4] = [4.636_476_090_008_060_935_15e-1, 7.853_981_633_974_482_789_99e-1, 9.827_937_232_473_290_540_82e-1,
@@ -147,5 +179,35 @@ mod tests {
             assert!(ulps(a, b) <= 2, "atan2({n:e}, {w:e}): {a:e} against {b:e}");
         }
         assert!(atan2_nonneg(f64::NAN, 1.0).is_nan() && atan2_nonneg(1.0, f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn fast_sin_cos_matches_the_library() {
+        let mut rng = crate::rng::Stream::new(12, 0, 0);
+        let close = |a: f64, b: f64| if a == b { 0 } else { ulps(a, b) };
+        // the kernels' range (|x/2| <= pi/4), the spins' small angles, many decades, beyond the range (library),
+        // and the edges
+        let mut x: Vec<f64> = (0..300_000).map(|i| match i % 4 {
+            0 => std::f64::consts::FRAC_PI_2 * (2.0 * rng.uniform() - 1.0),
+            1 => 0.1 * (2.0 * rng.uniform() - 1.0),
+            2 => 10f64.powf(-30.0 * rng.uniform()) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 },
+            _ => 40.0 * (2.0 * rng.uniform() - 1.0),
+        }).collect();
+        x.extend([0.0, std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2, 5e-324, 2.0, 1e300, f64::INFINITY]);
+        let (mut s, mut c) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+        super::half_sin_cos_slices(&x, &mut s, &mut c);
+        let mut worst = 0;
+        for j in 0..x.len() {
+            let (sl, cl) = (0.5 * x[j]).sin_cos();
+            if sl.is_nan() {
+                assert!(s[j].is_nan() && c[j].is_nan(), "sin_cos({:e})", x[j]);
+                continue;
+            }
+            worst = worst.max(close(s[j], sl)).max(close(c[j], cl));
+        }
+        assert!(worst <= 1, "worst {worst} ulp");
+        let (mut s, mut c) = ([0.0], [0.0]);
+        super::half_sin_cos_slices(&[f64::NAN], &mut s, &mut c);
+        assert!(s[0].is_nan() && c[0].is_nan());
     }
 }
