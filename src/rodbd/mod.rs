@@ -11,6 +11,7 @@
 mod anderson;
 mod constraints;
 pub mod elec;
+mod fast_trig;
 pub mod hydro;
 mod implicit;
 mod implicit_adapt;
@@ -18,6 +19,7 @@ mod implicit_band;
 mod implicit_mid;
 mod implicit_newton;
 mod integrator;
+mod tridiag;
 #[cfg(test)]
 mod tests;
 
@@ -132,15 +134,26 @@ pub fn qlog(q: &Quat) -> V3 {
 #[inline]
 pub fn spin(q: &Quat, angle: f64) -> Quat {
     let (s, c) = (0.5 * angle).sin_cos();
+    spin_sc(q, s, c)
+}
+
+/// `spin` from sin and cos of angle / 2.
+#[inline(always)]
+pub(super) fn spin_sc(q: &Quat, s: f64, c: f64) -> Quat {
     [q[0] * c - q[3] * s, q[1] * c + q[2] * s, q[2] * c - q[1] * s, q[3] * c + q[0] * s]
 }
 
 /// The frame q carried by the minimal rotation that takes its d3 to the unit vector t (horizontal transport).
 #[inline]
 pub fn transport(q: &Quat, t: &V3) -> Quat {
-    let a = d3(q);
-    let c = dot(&a, t);
-    let ax = cross(&a, t);
+    transport_from(q, &d3(q), t)
+}
+
+/// `transport` with the frame's d3 (= `d3(q)`) given.
+#[inline(always)]
+pub(super) fn transport_from(q: &Quat, a: &V3, t: &V3) -> Quat {
+    let c = dot(a, t);
+    let ax = cross(a, t);
     // (1 + c, a x t) is |.| x the half-angle quaternion of the rotation a -> t (c > -1 for any step taken here);
     // the product is normalised once, so the factor |.| needs no normalisation of its own
     qnormalize(&qmul(&[1.0 + c, ax[0], ax[1], ax[2]], q))
@@ -214,27 +227,48 @@ fn lab_torque(q: &Quat, de: &V3) -> V3 {
 /// (see model.py for the derivation); `tau` has N entries, `f` N + 1, `de` is scratch (N). The torques
 /// on the clamp frames (the moment each clamp receives from the rod, lab) go to `clamp_tau`.
 pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3], clamp_tau: &mut [V3; 2]) -> f64 {
+    elastic_d3(p, q, tau, f, de, clamp_tau, None)
+}
+
+/// `elastic`, also writing each frame's d3 into `d3s` (N) when given (the explicit step's `advance` reuses them:
+/// the same bits as `d3` of the unchanged frames).
+#[inline(always)]
+pub(super) fn elastic_d3(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut [V3], clamp_tau: &mut [V3; 2],
+                         mut d3s: Option<&mut [V3]>) -> f64 {
     let n = p.n_segments;
     let ds = p.ds;
     for v in de.iter_mut() {
         *v = [0.0; 3];
     }
     let mut e = 0.0;
-    // the interior joints in two passes: the relative rotations and their atan2 (a library call, which the
-    // second pass's arithmetic would otherwise have to keep live across), parked in `f` (v) and `tau`
-    // ((w, |v|, atan2)), both written only afterwards; then the strains, energies and derivatives
-    for j in 0..n - 1 {
-        let (v, w, nv) = rel(&q[j], &q[j + 1]);
-        f[j] = v;
-        tau[j] = [w, nv, nv.atan2(w)];
-    }
-    for j in 0..n - 1 {
-        let [w, nv, at] = tau[j];
-        let (ej, before, after) = joint_of(p, log_beta_of(&f[j], w, nv, at), ds, &p.kappa0[j]);
-        e += ej;
-        for a in 0..3 {
-            de[j + 1][a] += after[a];
-            de[j][a] += before[a];
+    // the interior joints in passes with short loop bodies (measured faster than one: sessions 7 and 8), their
+    // scalars in `f` as flat columns (w, |v|, then the half angle and beta; f is zeroed below) and the vectors in
+    // `tau` (v, then theta): the relative rotations; their half angles (`fast_trig`, fdlibm's atan, a loop the
+    // compiler vectorises); the rotation vectors and beta (the divisions); the strains, energies and derivatives
+    {
+        let m = n - 1;
+        let (fw, rest) = f.as_flattened_mut().split_at_mut(m);
+        let (fnv, rest) = rest.split_at_mut(m);
+        let fat = &mut rest[..m];
+        for j in 0..m {
+            let (v, w, nv) = rel(&q[j], &q[j + 1]);
+            tau[j] = v;
+            fw[j] = w;
+            fnv[j] = nv;
+        }
+        fast_trig::atan2_nonneg_slices(fnv, fw, fat);
+        for j in 0..m {
+            let (th, b) = log_beta_of(&tau[j], fw[j], fnv[j], fat[j]);
+            tau[j] = th;
+            fat[j] = b;
+        }
+        for j in 0..m {
+            let (ej, before, after) = joint_of(p, (tau[j], fat[j]), ds, &p.kappa0[j]);
+            e += ej;
+            for a in 0..3 {
+                de[j + 1][a] += after[a];
+                de[j][a] += before[a];
+            }
         }
     }
     if p.ring {
@@ -266,6 +300,8 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         *v = [0.0; 3];
     }
     let inv_ds = 1.0 / ds;
+    // two passes (shorter loop bodies, measured faster): the lab torques and the node-force pairs, parked in
+    // `de` (consumed here), then their sums on the nodes (the same order of additions as in one pass)
     for j in 0..n {
         let fr = frame(&q[j]);
         let mut t = [0.0; 3];
@@ -274,9 +310,15 @@ pub fn elastic(p: &RodParams, q: &[Quat], tau: &mut [V3], f: &mut [V3], de: &mut
         }
         tau[j] = t;
         let fb = cross(&t, &fr[2]);
+        if let Some(d) = d3s.as_deref_mut() {
+            d[j] = fr[2];
+        }
+        de[j] = std::array::from_fn(|a| fb[a] * inv_ds);
+    }
+    for j in 0..n {
         for a in 0..3 {
-            f[j + 1][a] += fb[a] * inv_ds;
-            f[j][a] -= fb[a] * inv_ds;
+            f[j + 1][a] += de[j][a];
+            f[j][a] -= de[j][a];
         }
     }
     e
