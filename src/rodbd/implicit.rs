@@ -158,6 +158,12 @@ const STALL_AFTER: usize = 16;
 const STALL_SPAN: usize = 8;
 const STALL_RATIO: f64 = 0.5;
 
+/// An iteration whose change exceeds this (ds) is taken as diverging (Newton from zero: `rescue`). Far above
+/// the explicit limit a converging step's first increment alone exceeds ds (measured on the lac loop at 1 bp:
+/// ~1.0-1.5 ds at 1000-3000 x), so a bound of 1 ds sent 40 % / 90 % of the steps at 1000 x / 3000 x to
+/// Newton (~13 chord iterations, 2-3 x the cost) that the iteration solves in ~11.
+const DIVERGED_DS: f64 = 4.0;
+
 /// A stalled iteration goes to the halves without Newton (`rescue`).
 const SKIP_NEWTON_AFTER_STALL: bool = true;
 
@@ -374,13 +380,13 @@ fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q
         }
         im.iterations = it + 1;
         hist[it] = change;
-        if !im.last_resort && it >= STALL_AFTER && change > STALL_RATIO * hist[it - STALL_SPAN] && change.is_finite() && change <= 1.0 {
+        if !im.last_resort && it >= STALL_AFTER && change > STALL_RATIO * hist[it - STALL_SPAN] && change.is_finite() && change <= DIVERGED_DS {
             // stalled (typically at one node whose bond turns far in the step, the rest converging slowly
             // because that node's residual dominates the Anderson fit): see `rescue`
             im.stalled = true;
             return Err(StepError::Constraint { step: s, residual: resid.max(change) });
         }
-        if !(resid.is_finite() && change.is_finite()) || change > 1.0 {
+        if !(resid.is_finite() && change.is_finite()) || change > DIVERGED_DS {
             // diverging (a kick too large for the surrogate's preconditioning): Newton from zero
             return Err(StepError::Constraint { step: s, residual: f64::INFINITY });
         }

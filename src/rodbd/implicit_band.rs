@@ -165,21 +165,34 @@ impl BondNewton {
 pub(super) fn band_solve<const W: usize>(a: &[f64], m: usize, b: &mut [f64]) {
     let ww = 2 * W + 1;
     for i in 0..m {
-        let r = i * ww + W - i;
-        let mut s = b[i];
-        for k in i.saturating_sub(W)..i {
-            s -= a[r + k] * b[k];
-        }
-        b[i] = s;
+        let (lo, r) = (i.saturating_sub(W), i * ww + W - i);
+        let s = dot_acc(&a[r + lo..r + i], &b[lo..i]);
+        b[i] -= s;
     }
     for i in (0..m).rev() {
-        let r = i * ww + W - i;
-        let mut s = b[i];
-        for j in i + 1..=(i + W).min(m - 1) {
-            s -= a[r + j] * b[j];
-        }
-        b[i] = s / a[r + i];
+        let (hi, r) = ((i + W).min(m - 1), i * ww + W - i);
+        let s = dot_acc(&a[r + i + 1..=r + hi], &b[i + 1..=hi]);
+        b[i] = (b[i] - s) / a[r + i];
     }
+}
+
+/// The dot product of two equal slices with four partial sums (the band solves are bound by the latency of
+/// one running sum: 2-3 x faster for W = 14).
+#[inline]
+fn dot_acc(x: &[f64], y: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (u, v) in xc.zip(yc) {
+        for c in 0..4 {
+            s[c] += u[c] * v[c];
+        }
+    }
+    let mut t = (s[0] + s[1]) + (s[2] + s[3]);
+    for (u, v) in xr.iter().zip(yr) {
+        t += u * v;
+    }
+    t
 }
 
 /// In-place band LU (unit L), no pivoting, of a band matrix of half-width W stored by rows of 2 W + 1 entries
