@@ -83,8 +83,9 @@ pub(super) struct Implicit {
     last_resort: bool,
     /// Iterations whose bond lengths Newton finished (diagnostics, tests).
     pub bond_newton_uses: u64,
-    /// Iterations of the last (sub)step (diagnostics).
+    /// Iterations of the last (sub)step and its first change (ds; diagnostics, tests).
     pub iterations: usize,
+    pub first_change: f64,
 }
 
 impl Implicit {
@@ -98,7 +99,7 @@ impl Implicit {
                    dphi: vec![0.0; n], sj: vec![[[0.0; 3]; 3]; n], sc: [[[0.0; 3]; 3]; 2], sd: vec![0.0; n],
                    so: vec![0.0; n], sr: vec![0.0; n], sfix: vec![0.0; n], st: vec![0.0; n], um: v3(n), mm: Mobility::new(p),
                    aa: Anderson::new(4 * n + 3), bond_newton: BOND_NEWTON, stalled: false,
-                   last_resort: false, bond_newton_uses: 0, iterations: 0 }
+                   last_resort: false, bond_newton_uses: 0, iterations: 0, first_change: 0.0 }
     }
 
     #[inline]
@@ -218,7 +219,7 @@ fn add_kdx(im: &mut Implicit, free: &[bool], n: usize, c3: f64, clamp: [bool; 2]
 /// solves the midpoint equations with the bare friction (the surrogate only sets the convergence rate, about
 /// its relative error in the stiff modes). mid: nodes x + dx/2, frames transported onto the midpoint bonds and
 /// spun by dphi/2. Electrostatics, Fixman metric, end loads and the Ito drift stay at the start (explicit).
-fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+pub(super) fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
            -> Result<(), StepError> {
     let n = p.n_segments;
     let m = 4 * (n + 1);
@@ -379,6 +380,9 @@ fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &mut [V3], q
             resid = resid.max((dot(&b, &b) - b2).abs() / b2);
         }
         im.iterations = it + 1;
+        if it == 0 {
+            im.first_change = change;
+        }
         hist[it] = change;
         if !im.last_resort && it >= STALL_AFTER && change > STALL_RATIO * hist[it - STALL_SPAN] && change.is_finite() && change <= DIVERGED_DS {
             // stalled (typically at one node whose bond turns far in the step, the rest converging slowly

@@ -16,6 +16,7 @@ mod implicit;
 mod implicit_adapt;
 mod implicit_band;
 mod implicit_newton;
+#[cfg(test)] mod implicit_tests;
 mod integrator;
 #[cfg(test)]
 mod tests;
