@@ -23,7 +23,7 @@
 use super::implicit::{solve, Implicit};
 use super::implicit_newton::Newton;
 use super::integrator::{forces, Run, StepError, Workspace};
-use super::{elastic, Quat, RodParams, V3};
+use super::{Quat, RodParams, V3};
 
 /// Order p of the step in the estimate (|whole - halves| / (2^p - 1)) and the controller (err^(-1/(p + 1))).
 const ORDER: i32 = 1;
@@ -178,19 +178,8 @@ pub fn relax(p: &RodParams, mut x: Vec<V3>, mut q: Vec<Quat>, times: &[f64], ap:
                 }
             }
         }
-        out.positions.extend_from_slice(&x);
-        out.frames.extend_from_slice(&q);
-        out.energy.push(elastic(p, &q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau));
-        if let Some(el) = &p.elec {
-            out.elec_energy.push(el.add_forces(&x, &mut ws.y, &mut ws.etmp));
-        }
-        // the time mean of the clamp loads over the record interval (each half step weighted by its length)
-        let w = if ws.hand_w > 0.0 { 1.0 / ws.hand_w } else { 0.0 };
-        out.hand_force.push(ws.hand_f.map(|v| v.map(|c| c * w)));
-        out.hand_torque.push(ws.hand_t.map(|v| v.map(|c| c * w)));
-        ws.hand_f = [[0.0; 3]; 2];
-        ws.hand_t = [[0.0; 3]; 2];
-        ws.hand_w = 0.0;
+        // the clamp loads' time mean over the record interval: each half step weighted by its length
+        out.record(p, &mut ws, &x, &q);
     }
     out.last_x = x;
     out.last_q = q;

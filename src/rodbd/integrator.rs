@@ -371,6 +371,26 @@ pub struct Run {
     pub hand_torque: Vec<[V3; 2]>,
 }
 
+impl Run {
+    /// Append a record: the state, its elastic (and electrostatic) energy, and the time means of the clamp loads
+    /// accumulated since the previous record (weights `ws.hand_w`: steps or step fractions), which it resets.
+    pub(super) fn record(&mut self, p: &RodParams, ws: &mut Workspace, x: &[V3], q: &[Quat]) {
+        self.positions.extend_from_slice(x);
+        self.frames.extend_from_slice(q);
+        self.energy.push(elastic(p, q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau));
+        if let Some(el) = &p.elec {
+            // ws.y is free between steps
+            self.elec_energy.push(el.add_forces(x, &mut ws.y, &mut ws.etmp));
+        }
+        let w = if ws.hand_w > 0.0 { 1.0 / ws.hand_w } else { 0.0 };
+        self.hand_force.push(ws.hand_f.map(|v| v.map(|c| c * w)));
+        self.hand_torque.push(ws.hand_t.map(|v| v.map(|c| c * w)));
+        ws.hand_f = [[0.0; 3]; 2];
+        ws.hand_t = [[0.0; 3]; 2];
+        ws.hand_w = 0.0;
+    }
+}
+
 /// `steps` steps of trajectory `traj` (its own stream of `seed`; `chunk` numbers the pieces of a
 /// trajectory run in several calls) from (x, q), recording every `record_every` steps.
 #[allow(clippy::too_many_arguments)]
@@ -431,19 +451,7 @@ where
             out.fallbacks += 1;
         }
         if s % record_every == 0 {
-            out.positions.extend_from_slice(&x);
-            out.frames.extend_from_slice(&q);
-            out.energy.push(elastic(p, &q, &mut ws.tau, &mut ws.f, &mut ws.de, &mut ws.clamp_tau));
-            if let Some(el) = &p.elec {
-                // ws.y is free between steps
-                out.elec_energy.push(el.add_forces(&x, &mut ws.y, &mut ws.etmp));
-            }
-            let w = 1.0 / ws.hand_w;
-            out.hand_force.push(ws.hand_f.map(|v| v.map(|c| c * w)));
-            out.hand_torque.push(ws.hand_t.map(|v| v.map(|c| c * w)));
-            ws.hand_f = [[0.0; 3]; 2];
-            ws.hand_t = [[0.0; 3]; 2];
-            ws.hand_w = 0.0;
+            out.record(p, &mut ws, &x, &q);
         }
     }
     out.last_x = x;
