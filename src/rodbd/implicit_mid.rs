@@ -45,10 +45,13 @@ pub enum MidRows {
     /// `FreshBend` with the radial part kept and the elastic forces and spin torques averaged along the chord
     /// (3-point Gauss-Legendre in the step fraction, `Chord`) instead of taken at the midpoint.
     Chord,
+    /// The split step (`implicit_split`): the nodes by `FreshBend` with the spins frozen, then the spins alone by
+    /// midpoint substeps.
+    Split,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 10, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 11, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -62,6 +65,7 @@ impl MidRows {
             8 => Some(MidRows::BendOnly),
             9 => Some(MidRows::FreshBend),
             10 => Some(MidRows::Chord),
+            11 => Some(MidRows::Split),
             _ => None,
         }
     }

@@ -105,6 +105,10 @@ pub(super) struct Newton {
     bdphi: Vec<f64>,
     /// The step-metric Fixman force instead of the bare one (`MidRows::StepMetric`), its matrix and scratch.
     step_metric: bool,
+    /// `MidRows::Split`'s node part: the spin rows are dphi = 0 (`implicit_split`).
+    pub(super) frozen_spins: bool,
+    /// `MidRows::Split`'s spin substeps (their scratch).
+    pub(super) spins: Option<super::implicit_split::Spins>,
     wsm: Vec<f64>,
     csm: Vec<f64>,
 }
@@ -143,7 +147,7 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, wsm: Vec::new(), csm: Vec::new(),
+                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, frozen_spins: false, spins: None, wsm: Vec::new(), csm: Vec::new(),
                  consistent: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
@@ -151,13 +155,15 @@ impl Newton {
     pub(super) fn set_rows(&mut self, rows: MidRows) {
         self.cmid = MID_ROWS || rows != MidRows::Start;
         use MidRows::*;
-        self.step_metric = matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord);
+        self.step_metric = matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord | Split);
         self.consistent = matches!(rows, Consistent | BendOnly);
         let scaled = self.step_metric || rows == Scaled;
         let radial = matches!(rows, Radial | Chord);
-        self.chord.scaled = scaled.then_some((radial, matches!(rows, BendOnly | FreshBend | Chord)));
+        self.chord.scaled = scaled.then_some((radial, matches!(rows, BendOnly | FreshBend | Chord | Split)));
         self.chord.avf = rows == Chord;
-        (self.node_b, self.fresh_b) = (rows == NodeB, matches!(rows, FreshB | FreshBend | Chord));
+        (self.node_b, self.fresh_b) = (rows == NodeB, matches!(rows, FreshB | FreshBend | Chord | Split));
+        self.frozen_spins = rows == Split;
+        self.spins = (rows == Split).then(|| super::implicit_split::Spins::new(self.dphi.len()));
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
             self.csm = vec![0.0; self.jel.len()];
@@ -230,7 +236,7 @@ impl Newton {
             };
             self.res[NB * k + 3] = r;
             norm += (r / b2) * (r / b2);
-            let r = p.spin_friction * self.tdphi[j] - h * self.sm[j] - self.sfixed[j];
+            let r = if self.frozen_spins { p.spin_friction * self.tdphi[j] } else { p.spin_friction * self.tdphi[j] - h * self.sm[j] - self.sfixed[j] };
             self.res[NB * k + 4] = r;
             norm += (r * sl) * (r * sl);
         }
@@ -255,7 +261,7 @@ impl Newton {
                     if ty < 3 && free[b] {
                         self.pdx[b][ty] += ex;
                         any = true;
-                    } else if ty == 3 && b >= 1 {
+                    } else if ty == 3 && b >= 1 && !self.frozen_spins {
                         self.pdphi[b - 1] += ep;
                         any = true;
                     }

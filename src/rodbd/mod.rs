@@ -18,6 +18,7 @@ mod implicit_adapt;
 mod implicit_band;
 mod implicit_mid;
 mod implicit_newton;
+mod implicit_split;
 #[cfg(test)] mod implicit_tests;
 mod integrator;
 mod tridiag;
