@@ -32,7 +32,8 @@ use crate::rng::Stream;
 pub(super) const SPIN_CHORD_RAD: f64 = 0.2;
 /// At most this many spin substeps per step.
 const MAX_SPIN_SUB: usize = 400;
-/// Substeps of the node part when its Newton fails (the step's noise held), as `implicit::step`'s last resort.
+/// Substeps of the node part when its Newton fails on both halves (the step's noise held), as `implicit::step`'s
+/// last resort.
 const NODE_SUB: usize = 8;
 /// The spin Newton: tolerance of the increment (rad), iterations, finite-difference step (rad).
 const TOL: f64 = 1e-11;
@@ -206,13 +207,38 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
     match implicit_newton::advance(p, ws, nw, x, q, 1.0, s) {
         Ok(()) => {}
         Err(StepError::Constraint { .. }) => {
+            split = true;
             x.copy_from_slice(&ws.x0);
             q.copy_from_slice(&q0);
             (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
-            split = true;
-            for _ in 0..NODE_SUB {
+            // two half steps on the same Brownian path (W/2 +- the bridge, as `implicit::halves`), else substeps
+            // with the step's noise held (the last resort)
+            let z = ws.z.clone();
+            let bz: Vec<V3> = (0..=n).map(|_| if p.kt > 0.0 { [rng.normal(), rng.normal(), rng.normal()] } else { [0.0; 3] }).collect();
+            let mut r = Ok(());
+            for sign in [1.0, -1.0] {
+                for k in 0..=n {
+                    ws.z[k] = std::array::from_fn(|a| z[k][a] + sign * bz[k][a]);
+                }
                 forces(p, ws, x, q);
-                implicit_newton::advance(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
+                r = implicit_newton::advance(p, ws, nw, x, q, 0.5, s);
+                if r.is_err() {
+                    break;
+                }
+            }
+            ws.z.copy_from_slice(&z);
+            match r {
+                Ok(()) => {}
+                Err(StepError::Constraint { .. }) => {
+                    x.copy_from_slice(&ws.x0);
+                    q.copy_from_slice(&q0);
+                    (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
+                    for _ in 0..NODE_SUB {
+                        forces(p, ws, x, q);
+                        implicit_newton::advance(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
+                    }
+                }
+                Err(err) => return Err(err),
             }
         }
         Err(err) => return Err(err),
