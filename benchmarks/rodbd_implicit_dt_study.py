@@ -8,7 +8,8 @@ dt / (explicit stability limit). Not part of the suite (minutes); prints one lin
 ``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
 issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
 ``spin MODES [factor]``: the suite's mu = 4 rod at 300 x with the spin friction x factor (default 30).
-``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
+``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x);
+``lacspeedmid MODES [fractions]``: ``lacspeed`` of those variants (300 steps, min of 2). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
 (``rows0`` .. ``rows6``: one variant; ``rows|suite MODES [fractions] [--seed S]``, e.g. ``suite 6,7,8 30 300``: the
@@ -117,6 +118,29 @@ def lacspeed(fracs: list[float], steps: int = 2000) -> None:
         print(f"lac U 1 bp {integ} dt/limit={f:g}: {us:.0f} us/step, {ns_s:.2f} ns/s, split {split}/{steps}", flush=True)
 
 
+def lacspeedmid(modes: tuple[int, ...], fracs: list[float], steps: int = 300) -> None:
+    """``lacspeed`` for the implicit step's ``_mid_rows`` variants ``modes`` (the default 0 beside them)."""
+    import functools
+
+    from dnarod.rodbd import dynamics
+    from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
+
+    sol = lac_solution("U", 1.0)
+    model = model_of_solution(sol, 1)
+    start = state_of_solution(model, sol)
+    base = dynamics.kernel
+    try:
+        for code in modes:
+            dynamics.kernel = functools.partial(base, _mid_rows=code)
+            for f in fracs:
+                us, split = _cpu_per_step(model, f, steps, start, repeats=2)
+                ns_s = f * model.stability_limit_ns() / (1e-6 * us)
+                print(f"lac U 1 bp implicit rows={code} dt/limit={f:g}: {us:.0f} us/step, {ns_s:.2f} ns/s, split {split}/{steps}",
+                      flush=True)
+    finally:
+        dynamics.kernel = base
+
+
 def cost(sizes: list[int]) -> None:
     for n in sizes:
         model = RodModel(n_segments=n, ds_nm=0.34, A1_pN_nm2=A, A2_pN_nm2=A)
@@ -220,6 +244,10 @@ if __name__ == "__main__":
     if sys.argv[1] == "spin":
         # spin MODES [factor]: e.g. ``spin 1,9 30``
         spin(tuple(int(c) for c in sys.argv[2].split(",")), *(float(a) for a in sys.argv[3:4]))
+        sys.exit(0)
+    if sys.argv[1] == "lacspeedmid":
+        # lacspeedmid MODES [fractions...]: e.g. ``lacspeedmid 0,9,11 300 1000``
+        lacspeedmid(tuple(int(c) for c in sys.argv[2].split(",")), [float(a) for a in sys.argv[3:]] or [300, 1000])
         sys.exit(0)
     if sys.argv[1] == "lacmid":
         # lacmid MODE [fractions...]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
