@@ -498,8 +498,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, x: &
 /// and the fallback of `integrator::step` (substeps with the step's noise held) where neither does.
 fn step(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], rng: &mut Stream,
         s: u64) -> Result<(f64, bool), StepError> {
-    if let Some(mut sp) = nw.spins.take() {
-        // `MidRows::Split`: its own step (`implicit_split`)
+    if let Some(mut sp) = nw.spins.take() { // `MidRows::Split`: its own step (`implicit_split`)
         let r = super::implicit_split::step(p, ws, nw, &mut sp, x, q, rng, s);
         nw.spins = Some(sp);
         return r;
@@ -635,8 +634,7 @@ fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton,
 /// rows with the scaled joint energies, 3 as 2 with the step-metric Fixman force, 4 as 3
 /// with the radial part of the scaled gradient, 5 and 6 as 3 with B decoupled from the
 /// spins or renewed each iteration, 7 as 3 with B at the solution, 8 and 9 as 7 and 6 with only the bending
-/// scaled, 10 as 9 averaged along the chord, 11 the split step of `implicit_split`; 1 to 11 solve every step by
-/// Newton; an experiment, issue 12).
+/// scaled, 10 as 9 averaged along the chord, 11 split (`implicit_split`); 1-11 by Newton; an experiment, issue 12).
 #[allow(clippy::too_many_arguments)]
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64,
            mid_rows: u8) -> Result<Run, StepError> {
