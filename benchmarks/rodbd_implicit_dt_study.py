@@ -54,8 +54,9 @@ def free(fracs: list[float], n: int = 40, m: int = 8, duration_ns: float = 3.0) 
 
 
 def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0, burn_in_ns: float = 20.0,
-        relax_ns: float = 300.0, mid_rows: int = 0) -> None:
-    """``mid_rows``: the implicit step's private ``_mid_rows`` variant (``ROWS``; the relaxation included)."""
+        relax_ns: float = 300.0, mid_rows: int = 0, anisotropy: float = 1.0) -> None:
+    """``mid_rows``: the implicit step's private ``_mid_rows`` variant (``ROWS``; the relaxation included);
+    ``anisotropy``: A1/A2 of the loop (``lac_solution``; 1 in sections 8-9 except where stated)."""
     import functools
 
     from dnarod.rodbd import dynamics
@@ -63,33 +64,34 @@ def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float 
     base = dynamics.kernel
     dynamics.kernel = functools.partial(base, _mid_rows=mid_rows)
     try:
-        _lac(fracs, segment_bp, m, duration_ns, burn_in_ns, relax_ns, mid_rows)
+        _lac(fracs, segment_bp, m, duration_ns, burn_in_ns, relax_ns, mid_rows, anisotropy)
     finally:
         dynamics.kernel = base
 
 
 def _lac(fracs: list[float], segment_bp: int, m: int, duration_ns: float, burn_in_ns: float, relax_ns: float,
-         mid_rows: int) -> None:
+         mid_rows: int, anisotropy: float = 1.0) -> None:
     from dnarod.rodbd.lacloop import thermal_loop
     from dnarod.rodbd.loops import lac_solution
 
-    sol = lac_solution("U", 1.0)
+    sol = lac_solution("U", anisotropy)
     for f in fracs:
         t = time.perf_counter()
         integ = "explicit" if f < 1 else "implicit"
         from dnarod.rodbd.loops import model_of_solution
 
         lim = model_of_solution(sol, segment_bp).stability_limit_ns()
-        s, _ = thermal_loop("U", solution=sol, anisotropy=1.0, segment_bp=segment_bp, duration_ns=duration_ns,
+        s, _ = thermal_loop("U", solution=sol, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_ns,
                             burn_in_ns=burn_in_ns, relax_ns=relax_ns, trajectories=m, seed=3, threads=1,
                             integrator=integ, dt_ns=f * lim)
         wall = time.perf_counter() - t
         fm, fs = np.array(s["hand_force_mean_pN"][0]), np.array(s["hand_force_stderr_pN"][0])
-        print(f"lac U {segment_bp} bp {integ} rows={mid_rows} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
+        f0 = ", ".join(f"{a:.3f}" for a in s["hand_force_zero_temperature_pN"][0])
+        print(f"lac U {segment_bp} bp mu={anisotropy:g} {integ} rows={mid_rows} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
               f"({100 * s['energy_above_minimum_stderr_kT']:.0f}) kT vs {s['energy_above_minimum_harmonic_kT']:.1f};"
               f" E_min {s['energy_zero_temperature_kT']:.4f} kT; start hand force "
               + ", ".join(f"{a:.2f}({100 * b:.0f})" for a, b in zip(fm, fs))
-              + f" pN; fallbacks {s['fallback_steps']}; wall {wall:.0f} s"
+              + f" pN (0 K: {f0}); fallbacks {s['fallback_steps']}; wall {wall:.0f} s"
               f" ({m * (duration_ns + burn_in_ns) / wall:.2f} ns/s incl. relaxation)", flush=True)
 
 
@@ -250,9 +252,14 @@ if __name__ == "__main__":
         lacspeedmid(tuple(int(c) for c in sys.argv[2].split(",")), [float(a) for a in sys.argv[3:]] or [300, 1000])
         sys.exit(0)
     if sys.argv[1] == "lacmid":
-        # lacmid MODE [fractions...]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
-        for f in [float(a) for a in sys.argv[3:]] or [300, 1000]:
-            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]))
+        # lacmid MODE [fractions...] [--mu A1/A2]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
+        args, mu = sys.argv[3:], 1.0
+        if "--mu" in args:
+            i = args.index("--mu")
+            mu, args = float(args[i + 1]), args[:i] + args[i + 2:]
+        for f in [float(a) for a in args] or [300, 1000]:
+            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]),
+                anisotropy=mu)
         sys.exit(0)
     if sys.argv[1] in ("rows", "suite") and len(sys.argv) > 2 and "," in sys.argv[2] + ",":
         # rows|suite MODES [fractions...] [--seed S]: e.g. ``suite 6,7,8 30 100 300``
