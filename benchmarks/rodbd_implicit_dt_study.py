@@ -8,7 +8,8 @@ dt / (explicit stability limit). Not part of the suite (minutes); prints one lin
 ``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
 issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
 ``spin MODES [factor]``: the suite's mu = 4 rod at 300 x with the spin friction x factor (default 30).
-``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
+``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x);
+``lacspeedmid MODES [fractions]``: ``lacspeed`` of those variants (300 steps, min of 2). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
 (``rows0`` .. ``rows6``: one variant; ``rows|suite MODES [fractions] [--seed S]``, e.g. ``suite 6,7,8 30 300``: the
@@ -53,8 +54,9 @@ def free(fracs: list[float], n: int = 40, m: int = 8, duration_ns: float = 3.0) 
 
 
 def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float = 100.0, burn_in_ns: float = 20.0,
-        relax_ns: float = 300.0, mid_rows: int = 0) -> None:
-    """``mid_rows``: the implicit step's private ``_mid_rows`` variant (``ROWS``; the relaxation included)."""
+        relax_ns: float = 300.0, mid_rows: int = 0, anisotropy: float = 1.0) -> None:
+    """``mid_rows``: the implicit step's private ``_mid_rows`` variant (``ROWS``; the relaxation included);
+    ``anisotropy``: A1/A2 of the loop (``lac_solution``; 1 in sections 8-9 except where stated)."""
     import functools
 
     from dnarod.rodbd import dynamics
@@ -62,33 +64,34 @@ def lac(fracs: list[float], segment_bp: int = 2, m: int = 4, duration_ns: float 
     base = dynamics.kernel
     dynamics.kernel = functools.partial(base, _mid_rows=mid_rows)
     try:
-        _lac(fracs, segment_bp, m, duration_ns, burn_in_ns, relax_ns, mid_rows)
+        _lac(fracs, segment_bp, m, duration_ns, burn_in_ns, relax_ns, mid_rows, anisotropy)
     finally:
         dynamics.kernel = base
 
 
 def _lac(fracs: list[float], segment_bp: int, m: int, duration_ns: float, burn_in_ns: float, relax_ns: float,
-         mid_rows: int) -> None:
+         mid_rows: int, anisotropy: float = 1.0) -> None:
     from dnarod.rodbd.lacloop import thermal_loop
     from dnarod.rodbd.loops import lac_solution
 
-    sol = lac_solution("U", 1.0)
+    sol = lac_solution("U", anisotropy)
     for f in fracs:
         t = time.perf_counter()
         integ = "explicit" if f < 1 else "implicit"
         from dnarod.rodbd.loops import model_of_solution
 
         lim = model_of_solution(sol, segment_bp).stability_limit_ns()
-        s, _ = thermal_loop("U", solution=sol, anisotropy=1.0, segment_bp=segment_bp, duration_ns=duration_ns,
+        s, _ = thermal_loop("U", solution=sol, anisotropy=anisotropy, segment_bp=segment_bp, duration_ns=duration_ns,
                             burn_in_ns=burn_in_ns, relax_ns=relax_ns, trajectories=m, seed=3, threads=1,
                             integrator=integ, dt_ns=f * lim)
         wall = time.perf_counter() - t
         fm, fs = np.array(s["hand_force_mean_pN"][0]), np.array(s["hand_force_stderr_pN"][0])
-        print(f"lac U {segment_bp} bp {integ} rows={mid_rows} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
+        f0 = ", ".join(f"{a:.3f}" for a in s["hand_force_zero_temperature_pN"][0])
+        print(f"lac U {segment_bp} bp mu={anisotropy:g} {integ} rows={mid_rows} dt/limit={f:g}: <E> - E_min = {s['energy_above_minimum_kT']:.2f}"
               f"({100 * s['energy_above_minimum_stderr_kT']:.0f}) kT vs {s['energy_above_minimum_harmonic_kT']:.1f};"
               f" E_min {s['energy_zero_temperature_kT']:.4f} kT; start hand force "
               + ", ".join(f"{a:.2f}({100 * b:.0f})" for a, b in zip(fm, fs))
-              + f" pN; fallbacks {s['fallback_steps']}; wall {wall:.0f} s"
+              + f" pN (0 K: {f0}); fallbacks {s['fallback_steps']}; wall {wall:.0f} s"
               f" ({m * (duration_ns + burn_in_ns) / wall:.2f} ns/s incl. relaxation)", flush=True)
 
 
@@ -117,6 +120,29 @@ def lacspeed(fracs: list[float], steps: int = 2000) -> None:
         print(f"lac U 1 bp {integ} dt/limit={f:g}: {us:.0f} us/step, {ns_s:.2f} ns/s, split {split}/{steps}", flush=True)
 
 
+def lacspeedmid(modes: tuple[int, ...], fracs: list[float], steps: int = 300) -> None:
+    """``lacspeed`` for the implicit step's ``_mid_rows`` variants ``modes`` (the default 0 beside them)."""
+    import functools
+
+    from dnarod.rodbd import dynamics
+    from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
+
+    sol = lac_solution("U", 1.0)
+    model = model_of_solution(sol, 1)
+    start = state_of_solution(model, sol)
+    base = dynamics.kernel
+    try:
+        for code in modes:
+            dynamics.kernel = functools.partial(base, _mid_rows=code)
+            for f in fracs:
+                us, split = _cpu_per_step(model, f, steps, start, repeats=2)
+                ns_s = f * model.stability_limit_ns() / (1e-6 * us)
+                print(f"lac U 1 bp implicit rows={code} dt/limit={f:g}: {us:.0f} us/step, {ns_s:.2f} ns/s, split {split}/{steps}",
+                      flush=True)
+    finally:
+        dynamics.kernel = base
+
+
 def cost(sizes: list[int]) -> None:
     for n in sizes:
         model = RodModel(n_segments=n, ds_nm=0.34, A1_pN_nm2=A, A2_pN_nm2=A)
@@ -132,7 +158,8 @@ ROWS = {0: "start rows", 1: "midpoint rows", 2: "midpoint rows, scaled joint ene
         3: "midpoint rows, scaled joint energies, step-metric Fixman force", 4: "3 with the radial gradient",
         5: "3 with B decoupled from the spins", 6: "3 with B renewed at every Newton iterate",
         7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled",
-        9: "6 with only the bending scaled", 10: "9 averaged along the chord (radial part kept)"}
+        9: "6 with only the bending scaled", 10: "9 averaged along the chord (radial part kept)",
+        11: "split: nodes by 9 with the spins frozen, then the spins by midpoint substeps"}
 
 
 def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which: tuple[int, ...] = (0, 1, 2, 3),
@@ -220,10 +247,19 @@ if __name__ == "__main__":
         # spin MODES [factor]: e.g. ``spin 1,9 30``
         spin(tuple(int(c) for c in sys.argv[2].split(",")), *(float(a) for a in sys.argv[3:4]))
         sys.exit(0)
+    if sys.argv[1] == "lacspeedmid":
+        # lacspeedmid MODES [fractions...]: e.g. ``lacspeedmid 0,9,11 300 1000``
+        lacspeedmid(tuple(int(c) for c in sys.argv[2].split(",")), [float(a) for a in sys.argv[3:]] or [300, 1000])
+        sys.exit(0)
     if sys.argv[1] == "lacmid":
-        # lacmid MODE [fractions...]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
-        for f in [float(a) for a in sys.argv[3:]] or [300, 1000]:
-            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]))
+        # lacmid MODE [fractions...] [--mu A1/A2]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
+        args, mu = sys.argv[3:], 1.0
+        if "--mu" in args:
+            i = args.index("--mu")
+            mu, args = float(args[i + 1]), args[:i] + args[i + 2:]
+        for f in [float(a) for a in args] or [300, 1000]:
+            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]),
+                anisotropy=mu)
         sys.exit(0)
     if sys.argv[1] in ("rows", "suite") and len(sys.argv) > 2 and "," in sys.argv[2] + ",":
         # rows|suite MODES [fractions...] [--seed S]: e.g. ``suite 6,7,8 30 100 300``
