@@ -377,10 +377,7 @@ mod tests {
 
     fn rod(clamped: bool) -> (RodParams, Vec<Quat>) {
         let n = 6;
-        let mut p = RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1],
-                                kt: 4.1, xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false,
-                                clamp: [None, None], ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None,
-                                hydro: None };
+        let mut p = crate::rodbd::tests::anisotropic_params(n);
         let q: Vec<Quat> = (0..n).map(|j| qnormalize(&[0.9, 0.1 + 0.2 * (j as f64).sin(), -0.3, 0.2 + 0.1 * j as f64])).collect();
         if clamped {
             p.clamp = [Some(qnormalize(&[1.0, 0.1, 0.0, 0.0])), Some(qnormalize(&[0.8, 0.0, 0.3, 0.1]))];
@@ -518,10 +515,7 @@ mod tests {
         use crate::rodbd::integrator::Workspace;
         for clamped in [false, true] {
             let n = 7;
-            let mut p = RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1],
-                                    kt: 4.1, xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false,
-                                    clamp: [None, None], ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None,
-                                    hydro: None };
+            let mut p = crate::rodbd::tests::anisotropic_params(n);
             let (q, x) = crate::rodbd::tests::jittered_rod(n, p.ds, [0.3, -0.2, 0.4]);
             if clamped {
                 p.clamp = [Some(q[0]), Some(q[n - 1])];

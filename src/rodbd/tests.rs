@@ -9,6 +9,14 @@ fn params() -> RodParams {
                 end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None }
 }
 
+/// The implicit steps' test rod of n segments: anisotropic bending (A1 != A2 != C), intrinsic bend and twist,
+/// anisotropic drag, a large step (2e-3 ns), metric off, free ends (the tests set the clamps).
+pub(super) fn anisotropic_params(n: usize) -> RodParams {
+    RodParams { n_segments: n, ds: 0.5, k: [150.0, 400.0, 250.0], kappa0: vec![[0.2, -0.1, 0.8]; n - 1], kt: 4.1,
+                xi_par: 2.0, xi_perp: 3.0, spin_friction: 18.0, dt: 2e-3, metric: false, clamp: [None, None],
+                ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None }
+}
+
 /// A rod of n segments from the origin with frames turned joint by joint by (amp0 sin j, amp1 cos 1.7 j,
 /// amp2) (bent and twisted, away from any symmetry): (frames, nodes). Shared by the implicit steps' tests.
 pub(super) fn jittered_rod(n: usize, ds: f64, amp: [f64; 3]) -> (Vec<Quat>, Vec<V3>) {
