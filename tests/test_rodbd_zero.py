@@ -204,3 +204,11 @@ def test_clamped_rod_with_salt_reports_no_exact_values_and_the_cli_does_not_fail
     r = CliRunner().invoke(app, ["rod", "bd", "--length-bp", "60", "--segment-bp", "10", "--atol-nm", "0.001",
                                  "--out", str(tmp_path / "u")])
     assert r.exit_code == 2 and "--atol-nm" in r.output
+
+
+def test_an_hours_long_explicit_relaxation_is_refused_with_its_estimate():
+    """The default duration grows as L^4 (30 decay times): a 2000-bp clamped rod at 10 bp would need ~1e10
+    explicit segment-steps; refused up front with the estimate, the implicit path runs."""
+    m = RodModel(n_segments=200, ds_nm=DS, kappa0_per_nm=(0.0, 0.0, _twist()), clamp_start=CLAMP)
+    with pytest.raises(ValueError, match="segment-steps.*integrator='implicit'"):
+        relax_rod(m, integrator="explicit")

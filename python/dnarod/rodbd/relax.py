@@ -36,7 +36,7 @@ from dnarod.rodbd.model import RodModel, clamp_strains, energy, intrinsic_config
 from dnarod.rodbd.theory import clamped_equilibrium_states, equilibrium_states
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "MAX_STEP_TIMES", "DEFAULT_DURATION_TIMES", "relax_rod", "exact_references",
+__all__ = ["FIRST_DT_FRACTION", "EXPLICIT_DT_FRACTION", "MAX_STEP_TIMES", "MAX_EXPLICIT_SEGMENT_STEPS", "DEFAULT_DURATION_TIMES", "relax_rod", "exact_references",
            "relaxation_time_ns", "twist_angle_rad"]
 
 FIRST_DT_FRACTION = 0.1
@@ -53,6 +53,10 @@ MAX_STEP_TIMES = 2.0
 midpoint factor of the slowest mode per step, (1 - z/2)/(1 + z/2) with z = h / tau, stays >= 0, so that mode
 decays monotonically instead of being reflected at a step far above its decay time (without the cap the end
 state stays at the control's tolerance however long the run)."""
+
+MAX_EXPLICIT_SEGMENT_STEPS = 2e9
+"""Largest explicit relaxation accepted (steps x segments, ~10 min of CPU at ~0.25 us per segment and step):
+above it `relax_rod` refuses with the estimate instead of starting an hours-long run."""
 
 DEFAULT_DURATION_TIMES = 30.0
 """Default relaxation time as a multiple of :func:`relaxation_time_ns` (the slowest mode's amplitude then falls
@@ -194,6 +198,13 @@ def relax_rod(model: RodModel, duration_ns: float | None = None, *, start: tuple
         if atol_nm is not None:
             raise ValueError("atol_nm applies to the implicit (error-controlled) relaxation only")
         dt = EXPLICIT_DT_FRACTION * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
+        work = dur / dt * model.n_segments
+        if work > MAX_EXPLICIT_SEGMENT_STEPS:
+            # the default duration grows as L^4 while the explicit limit is fixed by the segment length
+            raise ValueError(f"the explicit relaxation would take {dur / dt:.3g} steps of {dt:.3g} ns for "
+                             f"{dur:.4g} ns ({work:.2g} segment-steps, ~{work * 0.25e-6:.0f} s at ~0.25 us each; "
+                             f"at most {MAX_EXPLICIT_SEGMENT_STEPS:.0e}): use integrator='implicit' (error-controlled "
+                             "steps) or a shorter duration_ns")
         rec = max(1, int(dur / dt) // 100)  # 100 records: the last one's loads are the last 1 %'s mean
         res = simulate(model, dur, dt_ns=dt, record_every=rec, start=(x0, q0), noise=False, integrator="explicit",
                        threads=threads)
