@@ -206,8 +206,7 @@ impl RodBdModel {
             })
         });
         let (m, nrec) = (idx.len(), (steps / record_every) as usize);
-        let (mut pos, mut fr, mut en, mut lx, mut lq, mut fb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let (mut hf, mut ht, mut ee, mut nfb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut rec = Records::default();
         for r in res {
             let r = r.map_err(|(e, t)| match e {
                 StepError::NonFinite { step } => PyRuntimeError::new_err(format!(
@@ -224,31 +223,9 @@ impl RodBdModel {
                     "frame {segment} left its bond at step {step} of trajectory {t} (residual {residual:.3e}; dt_ns = {:.4e}, stability limit {:.4e} ns)",
                     p.dt, p.stability_limit())),
             })?;
-            pos.extend(r.positions.into_iter().flatten());
-            fr.extend(r.frames.into_iter().flatten());
-            en.extend(r.energy);
-            ee.extend(r.elec_energy);
-            lx.extend(r.last_x.into_iter().flatten());
-            lq.extend(r.last_q.into_iter().flatten());
-            fb.push(r.fallbacks);
-            nfb.push(r.noise_fallbacks);
-            hf.extend(r.hand_force.into_iter().flatten().flatten());
-            ht.extend(r.hand_torque.into_iter().flatten().flatten());
+            rec.push(r);
         }
-        let d = PyDict::new(py);
-        d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
-        d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
-        d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
-        if self.p.elec.is_some() {
-            d.set_item("elec_energy", ee.into_pyarray(py).reshape([m, nrec])?)?;
-        }
-        d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
-        d.set_item("fallbacks", fb.into_pyarray(py))?;
-        d.set_item("noise_fallbacks", nfb.into_pyarray(py))?;
-        d.set_item("hand_force", hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
-        d.set_item("hand_torque", ht.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
-        d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
-        Ok(d)
+        rec.into_dict(py, [m, nrec, n], self.p.elec.is_some())
     }
 
     /// Noise-off relaxations (kT = 0, implicit model) of the starts (x0 (m, N+1, 3), q0 (m, N, 4)) with the
@@ -282,7 +259,7 @@ impl RodBdModel {
             pl.install(|| xs.into_par_iter().zip(qs.into_par_iter()).map(|(x, q)| rodbd::relax_adaptive(p, x, q, &ts, &ap)).collect())
         });
         let (m, nrec) = (res.len(), ts.len());
-        let (mut pos, mut fr, mut en, mut ee, mut lx, mut lq, mut hf, mut ht) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut rec = Records::default();
         let (mut acc, mut rej, mut fail, mut hlo, mut hhi) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (t, r) in res.into_iter().enumerate() {
             let a = r.map_err(|e| PyRuntimeError::new_err(format!(
@@ -294,37 +271,59 @@ impl RodBdModel {
                     StepError::NonFinite { step } => format!("non-finite state at trial {step} with the step below h_min"),
                     StepError::Frame { step, segment, residual } => format!("frame {segment} left its bond at trial {step} (residual {residual:.3e}) with the step below h_min"),
                 })))?;
-            let r = a.run;
-            pos.extend(r.positions.into_iter().flatten());
-            fr.extend(r.frames.into_iter().flatten());
-            en.extend(r.energy);
-            ee.extend(r.elec_energy);
-            lx.extend(r.last_x.into_iter().flatten());
-            lq.extend(r.last_q.into_iter().flatten());
-            hf.extend(r.hand_force.into_iter().flatten().flatten());
-            ht.extend(r.hand_torque.into_iter().flatten().flatten());
+            rec.push(a.run);
             acc.push(a.accepted);
             rej.push(a.rejected);
             fail.push(a.failed);
             hlo.push(a.h_min);
             hhi.push(a.h_max);
         }
-        let d = PyDict::new(py);
-        d.set_item("positions", pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
-        d.set_item("frames", fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
-        d.set_item("energy", en.into_pyarray(py).reshape([m, nrec])?)?;
-        if p.elec.is_some() {
-            d.set_item("elec_energy", ee.into_pyarray(py).reshape([m, nrec])?)?;
-        }
-        d.set_item("last_positions", lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
-        d.set_item("last_frames", lq.into_pyarray(py).reshape([m, n, 4])?)?;
-        d.set_item("hand_force", hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
-        d.set_item("hand_torque", ht.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
+        let d = rec.into_dict(py, [m, nrec, n], p.elec.is_some())?;
         d.set_item("accepted", acc.into_pyarray(py))?;
         d.set_item("rejected", rej.into_pyarray(py))?;
         d.set_item("failed", fail.into_pyarray(py))?;
         d.set_item("h_min", hlo.into_pyarray(py))?;
         d.set_item("h_max", hhi.into_pyarray(py))?;
+        Ok(d)
+    }
+}
+
+/// The records of several runs (one per trajectory), gathered for the dict of `run` and `relax`.
+#[derive(Default)]
+struct Records {
+    pos: Vec<f64>, fr: Vec<f64>, en: Vec<f64>, ee: Vec<f64>, lx: Vec<f64>, lq: Vec<f64>, fb: Vec<u64>, nfb: Vec<u64>,
+    hf: Vec<f64>, ht: Vec<f64>,
+}
+
+impl Records {
+    fn push(&mut self, r: rodbd::Run) {
+        self.pos.extend(r.positions.into_iter().flatten());
+        self.fr.extend(r.frames.into_iter().flatten());
+        self.en.extend(r.energy);
+        self.ee.extend(r.elec_energy);
+        self.lx.extend(r.last_x.into_iter().flatten());
+        self.lq.extend(r.last_q.into_iter().flatten());
+        self.fb.push(r.fallbacks);
+        self.nfb.push(r.noise_fallbacks);
+        self.hf.extend(r.hand_force.into_iter().flatten().flatten());
+        self.ht.extend(r.hand_torque.into_iter().flatten().flatten());
+    }
+
+    /// The arrays for `[m trajectories, nrec records, n segments]` (elec_energy only with electrostatics).
+    fn into_dict(self, py: Python<'_>, [m, nrec, n]: [usize; 3], elec: bool) -> PyResult<Bound<'_, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("positions", self.pos.into_pyarray(py).reshape([m, nrec, n + 1, 3])?)?;
+        d.set_item("frames", self.fr.into_pyarray(py).reshape([m, nrec, n, 4])?)?;
+        d.set_item("energy", self.en.into_pyarray(py).reshape([m, nrec])?)?;
+        if elec {
+            d.set_item("elec_energy", self.ee.into_pyarray(py).reshape([m, nrec])?)?;
+        }
+        d.set_item("last_positions", self.lx.into_pyarray(py).reshape([m, n + 1, 3])?)?;
+        d.set_item("last_frames", self.lq.into_pyarray(py).reshape([m, n, 4])?)?;
+        d.set_item("fallbacks", self.fb.into_pyarray(py))?;
+        d.set_item("noise_fallbacks", self.nfb.into_pyarray(py))?;
+        d.set_item("hand_force", self.hf.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
+        d.set_item("hand_torque", self.ht.into_pyarray(py).reshape([m, nrec, 2, 3])?)?;
         Ok(d)
     }
 }
