@@ -512,16 +512,9 @@ mod tests {
     #[test]
     fn step_metric_force_is_minus_half_kt_grad_log_det_at_a_large_step() {
         use crate::rodbd::implicit_newton::{prepare, Newton};
-        use crate::rodbd::integrator::Workspace;
         for clamped in [false, true] {
-            let n = 7;
-            let mut p = crate::rodbd::tests::anisotropic_params(n);
-            let (q, x) = crate::rodbd::tests::jittered_rod(n, p.ds, [0.3, -0.2, 0.4]);
-            if clamped {
-                p.clamp = [Some(q[0]), Some(q[n - 1])];
-            }
-            let mut ws = Workspace::new(&p);
-            crate::rodbd::integrator::forces(&p, &mut ws, &x, &q);
+            let (p, q, _x, mut ws) = crate::rodbd::tests::jittered_case(clamped);
+            let n = p.n_segments;
             let mut nw = Newton::new(&p);
             nw.set_rows(MidRows::Consistent);
             prepare(&p, &mut ws, &mut nw, &q, 1.0, false);

@@ -602,14 +602,8 @@ mod tests {
     fn newton_matrix_is_the_jacobian_of_the_midpoint_residual() {
         for (clamped, rows) in [(false, MidRows::Start), (true, MidRows::Start), (false, MidRows::Mid), (false, MidRows::Scaled),
                                 (true, MidRows::Scaled), (true, MidRows::Radial), (false, MidRows::Chord), (true, MidRows::Chord)] {
-            let n = 7;
-            let mut p = crate::rodbd::tests::anisotropic_params(n);
-            let (q, x) = crate::rodbd::tests::jittered_rod(n, p.ds, [0.3, -0.2, 0.4]);
-            if clamped {
-                p.clamp = [Some(q[0]), Some(q[n - 1])];
-            }
-            let mut ws = Workspace::new(&p);
-            super::super::integrator::forces(&p, &mut ws, &x, &q);
+            let (p, q, _x, mut ws) = crate::rodbd::tests::jittered_case(clamped);
+            let n = p.n_segments;
             let mut rng = Stream::new(9, 1, 0);
             for k in 0..=n {
                 ws.z[k] = [rng.normal(), rng.normal(), rng.normal()];

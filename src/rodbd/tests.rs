@@ -17,6 +17,21 @@ pub(super) fn anisotropic_params(n: usize) -> RodParams {
                 ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None, hydro: None }
 }
 
+/// The implicit steps' Jacobian/metric test set-up: `anisotropic_params(7)` on the jittered rod (amplitudes 0.3,
+/// -0.2, 0.4), both end frames clamped if `clamped`, and a workspace with the forces at that state:
+/// (params, frames, nodes, workspace).
+pub(super) fn jittered_case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, integrator::Workspace) {
+    let n = 7;
+    let mut p = anisotropic_params(n);
+    let (q, x) = jittered_rod(n, p.ds, [0.3, -0.2, 0.4]);
+    if clamped {
+        p.clamp = [Some(q[0]), Some(q[n - 1])];
+    }
+    let mut ws = integrator::Workspace::new(&p);
+    integrator::forces(&p, &mut ws, &x, &q);
+    (p, q, x, ws)
+}
+
 /// A rod of n segments from the origin with frames turned joint by joint by (amp0 sin j, amp1 cos 1.7 j,
 /// amp2) (bent and twisted, away from any symmetry): (frames, nodes). Shared by the implicit steps' tests.
 pub(super) fn jittered_rod(n: usize, ds: f64, amp: [f64; 3]) -> (Vec<Quat>, Vec<V3>) {
