@@ -111,6 +111,14 @@ def test_adaptive_runs_are_the_same_on_one_and_two_threads():
     assert np.array_equal(a.positions, b.positions) and np.array_equal(a.adaptive["accepted"], b.adaptive["accepted"])
     # a translated start relaxes the same way (translation invariance)
     assert np.allclose(a.positions[1] - 1.0, a.positions[0], atol=1e-9)
+    # stacking and concatenating keep the step statistics (trajectories side by side; pieces summed)
+    from dnarod.rodbd.dynamics import concatenate, stack
+
+    st = stack([a, b])
+    assert np.array_equal(st.adaptive["accepted"], np.concatenate([a.adaptive["accepted"], b.adaptive["accepted"]]))
+    cat = concatenate([a, b])
+    assert np.array_equal(cat.adaptive["rejected"], a.adaptive["rejected"] + b.adaptive["rejected"])
+    assert np.array_equal(cat.adaptive["h_max_ns"], np.maximum(a.adaptive["h_max_ns"], b.adaptive["h_max_ns"]))
 
 
 def test_bad_adaptive_options_are_refused():

@@ -162,6 +162,8 @@ def test_rod_bd_zero_temperature_refuses_thermal_only_options(tmp_path):
     assert r.exit_code == 2 and "--checkpoint-ns: thermal runs only" in r.output
     r = CliRunner().invoke(app, base + ["--hydrodynamics", "rpy", "--out", str(tmp_path / "b")])
     assert r.exit_code == 2 and "freely draining" in r.output
+    r = CliRunner().invoke(app, base + ["--record-every", "5", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 2 and "--record-every 5: thermal runs only" in r.output
 
 
 def test_capped_implicit_relaxation_keeps_converging_with_time():

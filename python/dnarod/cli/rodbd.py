@@ -39,7 +39,8 @@ def rod_bd_cmd(
                                           "with error-controlled steps."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts; "
                                      "free/clamped at 0 K: one relaxation, from one exact state of --seed)."),
-    record_every: int = typer.Option(20, "--record-every", help="Steps between records."),
+    record_every: int | None = typer.Option(None, "--record-every", help="Steps between records (thermal runs; "
+                                            "default 20)."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature in K; 0: noise "
                                         "off, relaxation to the nearest equilibrium (free/clamped: from an exact "
                                         "298.15-K state of --seed, with the exact 0-K values beside; energies in kT "
@@ -85,6 +86,9 @@ def rod_bd_cmd(
         if no_noise and temperature_K not in (0.0, DEFAULT_TEMPERATURE_K):
             fail(f"--no-noise with --temperature-K {temperature_K}: give one of them (--no-noise = --temperature-K 0)")
         temperature_K = 0.0 if no_noise else temperature_K
+        if record_every is not None and temperature_K == 0:
+            fail(f"--record-every {record_every}: thermal runs only; the 0 K relaxation records its end state")
+        record_every = 20 if record_every is None else record_every
         if atol_nm is not None and not (temperature_K == 0 and bc != "ring"):
             fail("--atol-nm: the 0 K relaxation of free and clamped rods only (--temperature-K 0)")
         if not temperature_K >= 0:

@@ -361,7 +361,7 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
 
 def concatenate(pieces: list[BdResult]) -> BdResult:
     """Consecutive pieces of the same trajectories (each started from the previous one's last state) as one
-    result: records joined, times continued, fallbacks summed."""
+    result: records joined, times continued, fallbacks (and adaptive step counts) summed."""
     if not pieces:
         raise ValueError("concatenate needs at least one piece")
     t, off = [], 0.0
@@ -370,6 +370,12 @@ def concatenate(pieces: list[BdResult]) -> BdResult:
         off += float(p.times_ns[-1])
     cat = lambda name: np.concatenate([getattr(p, name) for p in pieces], axis=1)  # noqa: E731
     last = pieces[-1]
+    ad = None
+    if all(p.adaptive is not None for p in pieces):
+        # the pieces are consecutive: step counts add up, the step range spans all of them
+        ad = {k: sum(p.adaptive[k] for p in pieces) for k in ("accepted", "rejected", "failed")}
+        ad["h_min_ns"] = np.min([p.adaptive["h_min_ns"] for p in pieces], axis=0)
+        ad["h_max_ns"] = np.max([p.adaptive["h_max_ns"] for p in pieces], axis=0)
     return BdResult(model=last.model, dt_ns=last.dt_ns, times_ns=np.concatenate(t), positions=cat("positions"),
                     frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=last.last_positions,
                     last_frames=last.last_frames, fallbacks=sum(p.fallbacks for p in pieces),
@@ -377,7 +383,7 @@ def concatenate(pieces: list[BdResult]) -> BdResult:
                     electrostatic_energy_pN_nm=None if last.electrostatic_energy_pN_nm is None
                     else cat("electrostatic_energy_pN_nm"),
                     noise_fallbacks=None if any(p.noise_fallbacks is None for p in pieces)
-                    else sum(p.noise_fallbacks for p in pieces))
+                    else sum(p.noise_fallbacks for p in pieces), adaptive=ad)
 
 
 def stack(groups: list[BdResult]) -> BdResult:
@@ -392,7 +398,9 @@ def stack(groups: list[BdResult]) -> BdResult:
                     frames=cat("frames"), energy_pN_nm=cat("energy_pN_nm"), last_positions=cat("last_positions"),
                     last_frames=cat("last_frames"), fallbacks=cat("fallbacks"), hand_force_pN=cat("hand_force_pN"),
                     hand_torque_pN_nm=cat("hand_torque_pN_nm"),
-                    electrostatic_energy_pN_nm=cat("electrostatic_energy_pN_nm"), noise_fallbacks=cat("noise_fallbacks"))
+                    electrostatic_energy_pN_nm=cat("electrostatic_energy_pN_nm"), noise_fallbacks=cat("noise_fallbacks"),
+                    adaptive=None if any(g.adaptive is None for g in groups)
+                    else {k: np.concatenate([g.adaptive[k] for g in groups]) for k in g0.adaptive})
 
 
 def _run_group(args: tuple) -> BdResult:
