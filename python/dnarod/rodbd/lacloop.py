@@ -66,7 +66,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  on_chunk: Callable[[int, int, BdResult], None] | None = None,
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
                  client: Any = None, batch: int = 1, hydrodynamics: str = "none",
-                 bead_radius_nm: float | None = None, integrator: str = "explicit") -> tuple[dict[str, Any], BdResult]:
+                 bead_radius_nm: float | None = None, integrator: str = "explicit", mc_iterations: int | None = None,
+                 mc_chains: int = 32) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -113,6 +114,12 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         "rpy": RPY interactions between the nodes in the thermal run (``RodModel``; ``dnarod.rodbd.hydro``). The
         noise-off relaxation is freely draining: the minimum it finds does not depend on the mobility.
 
+    mc_iterations, mc_chains : int, optional
+        Also draw the loop's exact Boltzmann distribution by Monte Carlo (:func:`dnarod.rodbd.loopmc.sample_clamped_loop`,
+        ``mc_iterations`` moves of ``mc_chains`` chains about the relaxed state; elastic loops only): keys
+        ``energy_above_minimum_mc_kT``, ``hand_force_mc_pN``, ``hand_torque_mc_pN_nm`` with ``*_stderr*``, an
+        independent reference for the dynamics' averages (the same measure, no time step).
+
     Returns
     -------
     (dict, BdResult or None)
@@ -121,6 +128,9 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     say = progress or (lambda _m: None)
     if temperature_K != 0 and not 0 <= burn_in_ns < v.positive("duration_ns", duration_ns, "ns"):
         raise ValueError(f"burn_in_ns = {burn_in_ns:g} must lie in [0, duration_ns = {duration_ns:g})")
+    if mc_iterations is not None and (temperature_K == 0 or ionic_strength_mM is not None):
+        raise ValueError(f"mc_iterations = {mc_iterations}: the exact sampler draws the thermal elastic loop "
+                         "(temperature_K > 0, no ionic_strength_mM)")
     sol = lac_solution(loop, anisotropy) if solution is None else solution
     ref = zero_temperature_reference(sol)
     kw = {} if temperature_K in (None, 0) else {"temperature_K": v.positive("temperature_K", temperature_K, "K")}
@@ -166,6 +176,20 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         out["relax_steps_accepted"] = int(relax.adaptive["accepted"][0])
         out["relax_steps_rejected"] = int(relax.adaptive["rejected"][0])
     say(f"relaxed ({relax.times_ns[-1]:.1f} ns, noise off): {e_min:.3f} kT")
+    if mc_iterations is not None:
+        from dnarod.rodbd.loopmc import sample_clamped_loop
+
+        mc = sample_clamped_loop(model, (relax.last_positions[0], relax.last_frames[0]),
+                                 iterations=v.integer("mc_iterations", mc_iterations, minimum=20),
+                                 burn_in=max(10, mc_iterations // 10), chains=mc_chains, seed=seed)
+        out.update({"energy_above_minimum_mc_kT": mc["energy_above_minimum_kT"],
+                    "energy_above_minimum_mc_stderr_kT": mc["energy_above_minimum_stderr_kT"],
+                    "hand_force_mc_pN": mc["hand_force_mean_pN"], "hand_force_mc_stderr_pN": mc["hand_force_stderr_pN"],
+                    "hand_torque_mc_pN_nm": mc["hand_torque_mean_pN_nm"],
+                    "hand_torque_mc_stderr_pN_nm": mc["hand_torque_stderr_pN_nm"], "mc_acceptance": mc["acceptance"],
+                    "mc_samples": mc["samples"], "mc_chains": mc["chains"]})
+        say(f"exact sampler: <E> - E_min = {mc['energy_above_minimum_kT']:.3f} ± "
+            f"{mc['energy_above_minimum_stderr_kT']:.3f} kT (acceptance {mc['acceptance']:.2f})")
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
         return out, None
