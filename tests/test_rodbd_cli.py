@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+
 
 def test_rod_bd_free_summary(tmp_path):
     out = tmp_path / "o"
@@ -66,6 +68,18 @@ def test_lac_bd_no_noise_writes_the_zero_temperature_keys(tmp_path):
     assert len(s["hand_force_zero_temperature_pN"]) == 2 and len(s["hand_torque_bvp_pN_nm"]) == 2
     r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "3", "--out", str(tmp_path / "bad1")])
     assert r.exit_code != 0 and "--segment-bp 3" in r.output
+    r = CliRunner().invoke(app, ["lac", "bd", "--segment-bp", "4", "--no-noise", "--mc-iterations", "50",
+                                 "--out", str(tmp_path / "bad4")])
+    assert r.exit_code != 0 and "mc_iterations = 50: the exact sampler draws the thermal elastic loop" in r.output
+    # thermal, with the exact sampler's reference beside the dynamics' averages
+    j = tmp_path / "mc.json"
+    r = CliRunner().invoke(app, ["lac", "bd", "--anisotropy", "1", "--segment-bp", "4", "--duration-us", "0.01",
+                                 "--burn-in-ns", "2", "--relax-ns", "20", "--trajectories", "4", "--no-trajectory",
+                                 "--mc-iterations", "60", "--json", str(j), "--out", str(tmp_path / "mc")])
+    assert r.exit_code == 0, r.output
+    s = json.loads(j.read_text())
+    assert np.array(s["hand_force_mc_pN"]).shape == (2, 3) and s["mc_chains"] == 32 and 0 < s["mc_acceptance"] <= 1
+    assert abs(s["energy_above_minimum_mc_kT"] - 27.0) < 1.5 and "exact sampler" in r.output
     r = CliRunner().invoke(app, ["lac", "bd", "--ionic-strength-mM", "-1", "--out", str(tmp_path / "bad2")])
     assert r.exit_code != 0 and "--ionic-strength-mM must be >= 0" in r.output
     # with the Debye-Hueckel self-interaction: its zero-temperature energy beside the elastic one

@@ -484,6 +484,10 @@ def lac_bd_cmd(
                                          "trajectories over (the relaxation runs here; same numbers as the local run)."),
     hydrodynamics: opt.RodHydrodynamics = "none",
     bead_radius_nm: opt.RodBeadRadiusNm = None,
+    mc_iterations: int | None = typer.Option(None, "--mc-iterations", help="Also draw the loop's exact Boltzmann "
+                                             "distribution by Monte Carlo (this many moves of 32 chains; "
+                                             "dnarod.rodbd.loopmc; no electrostatics): the *_mc_* keys, an "
+                                             "independent reference for the dynamics' averages."),
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
@@ -520,7 +524,7 @@ def lac_bd_cmd(
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
                                   chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
                                   ionic_strength_mM=ionic_strength_mM, client=client, hydrodynamics=hydrodynamics,
-                                  bead_radius_nm=bead_radius_nm, integrator=integrator)
+                                  bead_radius_nm=bead_radius_nm, integrator=integrator, mc_iterations=mc_iterations)
         except RuntimeError as exc:
             fail(str(exc))
         finally:
@@ -535,6 +539,9 @@ def lac_bd_cmd(
     if "hand_force_mean_pN" in s:
         for i, name in enumerate(("start", "end")):
             f, e, z = s["hand_force_mean_pN"][i], s["hand_force_stderr_pN"][i], s["hand_force_zero_temperature_pN"][i]
+            mc = "" if "hand_force_mc_pN" not in s else (
+                "; exact sampler: " + ", ".join(f"{a:.2f}±{b:.2f}" for a, b in zip(s["hand_force_mc_pN"][i],
+                                                                               s["hand_force_mc_stderr_pN"][i])))
             console.print(f"hand {name}: F = " + ", ".join(f"{a:.2f}±{b:.2f}" for a, b in zip(f, e))
-                          + " pN (0 K: " + ", ".join(f"{a:.2f}" for a in z) + ")")
+                          + " pN (0 K: " + ", ".join(f"{a:.2f}" for a in z) + mc + ")")
     console.print(f"wrote {jpath}")
