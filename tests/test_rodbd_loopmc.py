@@ -93,3 +93,22 @@ def test_bad_input_is_refused(loop4):
 
     with pytest.raises(ValueError, match="mc_iterations = 100: the exact sampler draws the thermal elastic loop"):
         thermal_loop("U", segment_bp=4, temperature_K=0, mc_iterations=100)
+
+
+def test_reduced_hessian_is_the_hessian_of_the_chart_potential(loop4):
+    """The O(N) reduced Hessian of the Lagrangian (block tridiagonal in the body rotations) against central
+    differences of U(q) itself, which re-solve the end constraint at every point (5e-4 measured: the left-out
+    ln |det dg/dc| term and the differences' own error)."""
+    from dnarod.rodbd.loopmc import _hessian
+
+    model, relax = loop4
+    ch = loop_chart(model, relax.last_positions[0], relax.last_frames[0])
+    n, h = ch.dim, 1e-3
+    u0 = ch.potential(np.zeros(n))[0]
+    eye = np.eye(n) * h
+    up, um = ch.potential(eye)[0], ch.potential(-eye)[0]
+    full = np.diag((up + um - 2 * u0) / h**2)
+    i, j = np.triu_indices(n, 1)
+    pp, mm = ch.potential(eye[i] + eye[j])[0], ch.potential(-eye[i] - eye[j])[0]
+    full[i, j] = full[j, i] = (pp + mm - up[i] - um[i] - up[j] - um[j] + 2 * u0) / (2 * h**2)
+    assert np.abs(_hessian(ch) - full).max() < 2e-3 * np.abs(full).max()

@@ -55,8 +55,8 @@ FD_STEP_NM = 1e-4
 FD_STEP_RAD = 1e-5
 """Central-difference step of the clamp-frame rotation for the mean torque (rad)."""
 
-HESSIAN_STEP = 1e-3
-"""Central-difference step of the chart coordinates for the Hessian of U (rad); the Hessian only shapes the
+HESSIAN_STEP = 1e-4
+"""Central-difference step of the body rotations for the Hessian of U (rad); the Hessian only shapes the
 proposal, so its error costs acceptance, never correctness."""
 
 _E3HAT = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
@@ -170,22 +170,54 @@ def loop_chart(model: RodModel, x_ref: np.ndarray, q_ref: np.ndarray) -> LoopCha
     return LoopChart(model, x_ref, q_ref, np.ascontiguousarray(vt[3:].T), np.ascontiguousarray(G.T))
 
 
-def _hessian(chart: LoopChart, batch: int = 2048) -> np.ndarray:
-    """Hessian of U at q = 0 by central differences (kT per rad^2), batched over pairs of coordinates."""
-    n, h = chart.dim, HESSIAN_STEP
-    u0 = chart.potential(np.zeros(n))[0]
-    eye = np.eye(n) * h
-    up, um = chart.potential(eye)[0], chart.potential(-eye)[0]
-    H = np.zeros((n, n))
-    H[np.diag_indices(n)] = (up + um - 2 * u0) / h**2
-    ii, jj = np.triu_indices(n, 1)
-    for s in range(0, len(ii), batch):
-        a, b = ii[s:s + batch], jj[s:s + batch]
-        pp = chart.potential(eye[a] + eye[b])[0]
-        mm = chart.potential(-eye[a] - eye[b])[0]
-        H[a, b] = (pp + mm - up[a] - um[a] - up[b] - um[b] + 2 * u0) / (2 * h**2)
-    H = np.triu(H, 1) + np.triu(H, 1).T + np.diag(np.diag(H))
+def _theta_potential(chart: LoopChart, th: np.ndarray) -> np.ndarray:
+    """E / kT - sum ln J at body rotations th (..., N, 3), the end constraint not imposed."""
+    Q = quat_mul(chart.q_ref, quat_exp(th))
+    return energy(chart.model, Q) / chart.model.kT - _log_haar(th)
+
+
+def _end_position(chart: LoopChart, th: np.ndarray) -> np.ndarray:
+    """ds sum_j d3_j (..., 3) at body rotations th (..., N, 3)."""
+    return chart.model.ds_nm * quat_to_matrix(quat_mul(chart.q_ref, quat_exp(th)))[..., :, 2].sum(-2)
+
+
+def _local_pairs(n: int, reach: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i <= j) of the 3 n coordinates whose segments are at most ``reach`` apart."""
+    i, j = np.triu_indices(3 * n)
+    keep = (j // 3 - i // 3) <= reach
+    return i[keep], j[keep]
+
+
+def _fd_hessian(f: Callable[[np.ndarray], np.ndarray], n: int, reach: int, h: float) -> np.ndarray:
+    """Central-difference Hessian (3 n, 3 n, ...) of f(theta (..., n, 3)) over the pairs within ``reach``
+    segments (the other entries are zero for the functions here), one vectorised batch."""
+    i, j = _local_pairs(n, reach)
+    e = np.eye(3 * n) * h
+    d = np.stack([e[i] + e[j], e[i] - e[j], -e[i] + e[j], -e[i] - e[j]]).reshape(4, len(i), n, 3)
+    v = f(d)
+    vals = (v[0] - v[1] - v[2] + v[3]) / (4 * h * h)
+    H = np.zeros((3 * n, 3 * n) + vals.shape[1:])
+    H[i, j] = vals
+    H[j, i] = vals
     return H
+
+
+def _hessian(chart: LoopChart) -> np.ndarray:
+    """Hessian of U at q = 0 (kT per rad^2): the reduced Hessian V^T (Hess U_theta - lambda . Hess g) V of the
+    Lagrangian in the null space of the end constraint, with U_theta = E / kT - sum ln J and lambda the constraint's
+    multipliers at the reference (a second-order expansion of U(q) through c(q); the ln |det dg/dc| term is left
+    out: it is O(1) against the elastic O(A / (kT ds)) and the Hessian only shapes the proposal). E is a sum of
+    joint terms and g a sum over segments, so both Hessians are block tridiagonal / diagonal in theta: one
+    batch of O(N) energies instead of O(N^2)."""
+    n, h = chart.model.n_segments, HESSIAN_STEP
+    e = np.eye(3 * n).reshape(3 * n, n, 3) * h
+    grad = (_theta_potential(chart, e) - _theta_potential(chart, -e)) / (2 * h)
+    G = chart.W.T
+    lam = np.linalg.solve(G @ G.T, G @ grad)
+    hu = _fd_hessian(lambda d: _theta_potential(chart, d), n, 1, h)
+    hg = _fd_hessian(lambda d: _end_position(chart, d), n, 0, h)
+    hl = hu - hg @ lam
+    return chart.V.T @ hl @ chart.V
 
 
 def _clamp_torques(model: RodModel, Q: np.ndarray) -> np.ndarray:
