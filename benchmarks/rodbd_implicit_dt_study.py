@@ -159,7 +159,8 @@ ROWS = {0: "start rows", 1: "midpoint rows", 2: "midpoint rows, scaled joint ene
         5: "3 with B decoupled from the spins", 6: "3 with B renewed at every Newton iterate",
         7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled",
         9: "6 with only the bending scaled", 10: "9 averaged along the chord (radial part kept)",
-        11: "split: nodes by 9 with the spins frozen, then the spins by midpoint substeps"}
+        11: "split: nodes by 9 with the spins frozen, then the spins by midpoint substeps",
+        12: "11 with the node part's equations solved cheaply (implicit_split_nodes)"}
 
 
 def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which: tuple[int, ...] = (0, 1, 2, 3),

@@ -639,7 +639,7 @@ fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton,
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64,
            mid_rows: u8) -> Result<Run, StepError> {
     assert!(!p.ring, "the implicit integrator has no ring");
-    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 11");
+    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 12");
     let (mut im, mut nw) = (Implicit::new(p), Newton::new(p));
     nw.set_rows(rows);
     run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, &mut nw, x, q, rng, s))

@@ -48,10 +48,12 @@ pub enum MidRows {
     /// The split step (`implicit_split`): the nodes by `FreshBend` with the spins frozen, then the spins alone by
     /// midpoint substeps.
     Split,
+    /// `Split` with its node part's equations solved cheaply (`implicit_split_nodes`).
+    SplitFast,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 11, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 12, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -66,6 +68,7 @@ impl MidRows {
             9 => Some(MidRows::FreshBend),
             10 => Some(MidRows::Chord),
             11 => Some(MidRows::Split),
+            12 => Some(MidRows::SplitFast),
             _ => None,
         }
     }
@@ -79,7 +82,9 @@ pub(super) fn frames_at(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[
         let mut t: V3 = std::array::from_fn(|c| u[j][c] + s * (dx[j + 1][c] - dx[j][c]));
         let l = dot(&t, &t).sqrt();
         t.iter_mut().for_each(|v| *v /= l);
-        qm[j] = spin(&transport(&q[j], &t), s * dphi[j]);
+        let a = s * dphi[j];
+        // (a zero spin is the identity to the bit: the frozen spins of `implicit_split_nodes` skip its sin_cos)
+        qm[j] = if a == 0.0 { transport(&q[j], &t) } else { spin(&transport(&q[j], &t), a) };
     }
 }
 

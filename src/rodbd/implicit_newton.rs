@@ -24,7 +24,7 @@ pub(super) const NB: usize = 5;
 pub(super) const W: usize = 14;
 const WW: usize = 2 * W + 1;
 /// Finite-difference steps of the Jacobian (relative to ds for the nodes, rad for the spins).
-const FD_REL: f64 = 1e-7;
+pub(super) const FD_REL: f64 = 1e-7;
 /// Tolerances: the largest Newton increment (nodes / ds, spins in rad) and the relative bond residual.
 const TOL_INC: f64 = 1e-6;
 const TOL_BOND: f64 = 1e-12;
@@ -64,18 +64,18 @@ pub(super) struct Newton {
     tdphi: Vec<f64>,
     tmu: Vec<f64>,
     /// Node right-hand side held over the step (h F_other + noise) and the spin one.
-    fixed: Vec<V3>,
+    pub(super) fixed: Vec<V3>,
     sfixed: Vec<f64>,
     /// Elastic + Fixman forces at the start (to separate the held rest of ws.f) and the start torques.
-    f0: Vec<V3>,
+    pub(super) f0: Vec<V3>,
     t0: Vec<V3>,
     /// Midpoint state and its forces (elastic + Fixman), spin torques and clamp torques.
-    qm: Vec<Quat>,
-    fm: Vec<V3>,
-    tm: Vec<V3>,
-    sm: Vec<f64>,
-    de: Vec<V3>,
-    ct: [V3; 2],
+    pub(super) qm: Vec<Quat>,
+    pub(super) fm: Vec<V3>,
+    pub(super) tm: Vec<V3>,
+    pub(super) sm: Vec<f64>,
+    pub(super) de: Vec<V3>,
+    pub(super) ct: [V3; 2],
     /// Finite-difference scratch.
     fb: Vec<V3>,
     sb: Vec<f64>,
@@ -93,7 +93,7 @@ pub(super) struct Newton {
     /// The constraint force along the midpoint bonds instead of the start ones (`MID_ROWS`, or the run's
     /// `MidRows` option); the elastic part (scaled energies, the chord average: `MidRows`) and its scratch.
     cmid: bool,
-    chord: Chord,
+    pub(super) chord: Chord,
     sp: Vec<f64>,
     node_b: bool,
     fresh_b: bool,
@@ -109,6 +109,8 @@ pub(super) struct Newton {
     pub(super) frozen_spins: bool,
     /// `MidRows::Split`'s spin substeps (their scratch).
     pub(super) spins: Option<super::implicit_split::Spins>,
+    /// `MidRows::SplitFast`'s node solve (`implicit_split_nodes`).
+    pub(super) nodes: Option<super::implicit_split_nodes::Nodes>,
     wsm: Vec<f64>,
     csm: Vec<f64>,
 }
@@ -131,7 +133,7 @@ pub(super) fn band_solve(a: &[f64], m: usize, b: &mut [f64]) {
 
 /// Xi_k v (the node friction tensor at the start of the step).
 #[inline]
-fn xi_apply(p: &RodParams, t: &V3, v: &V3) -> V3 {
+pub(super) fn xi_apply(p: &RodParams, t: &V3, v: &V3) -> V3 {
     let c = (p.xi_par - p.xi_perp) * dot(t, v);
     std::array::from_fn(|r| p.xi_perp * v[r] + c * t[r])
 }
@@ -147,7 +149,7 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, frozen_spins: false, spins: None, wsm: Vec::new(), csm: Vec::new(),
+                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, frozen_spins: false, spins: None, nodes: None, wsm: Vec::new(), csm: Vec::new(),
                  consistent: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
@@ -155,15 +157,17 @@ impl Newton {
     pub(super) fn set_rows(&mut self, rows: MidRows) {
         self.cmid = MID_ROWS || rows != MidRows::Start;
         use MidRows::*;
-        self.step_metric = matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord | Split);
+        let split = matches!(rows, Split | SplitFast);
+        self.step_metric = split || matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord);
         self.consistent = matches!(rows, Consistent | BendOnly);
         let scaled = self.step_metric || rows == Scaled;
         let radial = matches!(rows, Radial | Chord);
-        self.chord.scaled = scaled.then_some((radial, matches!(rows, BendOnly | FreshBend | Chord | Split)));
+        self.chord.scaled = scaled.then_some((radial, split || matches!(rows, BendOnly | FreshBend | Chord)));
         self.chord.avf = rows == Chord;
-        (self.node_b, self.fresh_b) = (rows == NodeB, matches!(rows, FreshB | FreshBend | Chord | Split));
-        self.frozen_spins = rows == Split;
-        self.spins = (rows == Split).then(|| super::implicit_split::Spins::new(self.dphi.len()));
+        (self.node_b, self.fresh_b) = (rows == NodeB, split || matches!(rows, FreshB | FreshBend | Chord));
+        self.frozen_spins = split;
+        self.spins = split.then(|| super::implicit_split::Spins::new(self.dphi.len()));
+        self.nodes = (rows == SplitFast).then(|| super::implicit_split_nodes::Nodes::new(self.dphi.len()));
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
             self.csm = vec![0.0; self.jel.len()];
@@ -246,6 +250,14 @@ impl Newton {
     /// Assembles the Jacobian at the current iterate (dx, dphi) into `jac` (elastic part by coloured finite
     /// differences, bond rows at the current bonds) and factors it into `lu`.
     pub(super) fn jacobian(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) -> Result<(), usize> {
+        self.assemble(p, ws, q, h);
+        self.bond_rows(ws, p.n_segments);
+        self.factor()
+    }
+
+    /// The friction and elastic part of the Jacobian at the current iterate (dx, dphi) into `jel` (and `jac`):
+    /// `jacobian` without the constraint terms and the factorisation.
+    pub(super) fn assemble(&mut self, p: &RodParams, ws: &Workspace, q: &[Quat], h: f64) {
         let n = p.n_segments;
         let free = &ws.mob.free;
         self.jac.iter_mut().for_each(|v| *v = 0.0);
@@ -324,9 +336,7 @@ impl Newton {
             }
         }
         self.jel.copy_from_slice(&self.jac);
-        self.bond_rows(ws, n);
         self.jacobians += 1;
-        self.factor()
     }
 
     /// From the elastic and friction part `jel`: the Jacobian `jac` with the constraint terms at the current
@@ -542,6 +552,15 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mu
     if !converged {
         return Err(StepError::Constraint { step: s, residual: norm.max(bond) });
     }
+    finish(p, ws, nw, x, q, frac, s)
+}
+
+/// The end of a converged (sub)step at the solution (nw.dx, nw.mu, nw.dphi; nw.fm, nw.ct its midpoint forces):
+/// the clamps' loads, the nodes and the frames.
+pub(super) fn finish(p: &RodParams, ws: &mut Workspace, nw: &Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+                     -> Result<(), StepError> {
+    let n = p.n_segments;
+    let h = frac * p.dt;
     // loads on the clamps as in the explicit step: the force on the fixed node (elastic at the midpoint) plus
     // the bond tension; nw.fm, nw.ct hold the midpoint of the accepted iterate
     let clamp = [p.clamp[0].is_some(), p.clamp[1].is_some()];

@@ -177,6 +177,20 @@ impl Spins {
     }
 }
 
+/// The node part of a split step (fraction `frac`): `implicit_newton::advance` (`MidRows::Split`) or the cheap
+/// solve of the same equations (`MidRows::SplitFast`, `implicit_split_nodes`).
+fn node_part(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+             -> Result<(), StepError> {
+    match nw.nodes.take() {
+        Some(mut nd) => {
+            let r = super::implicit_split_nodes::advance(p, ws, nw, &mut nd, x, q, frac, s);
+            nw.nodes = Some(nd);
+            r
+        }
+        None => implicit_newton::advance(p, ws, nw, x, q, frac, s),
+    }
+}
+
 /// One split step (module notes): the node part by `implicit_newton::advance` with the spins frozen (`nw` set up
 /// by `Newton::set_rows(MidRows::Split)`), then the k spin substeps. Returns (energy at the start, whether the
 /// node part needed substeps).
@@ -204,7 +218,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
     let q0 = q.to_vec();
     let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
     let mut split = false;
-    match implicit_newton::advance(p, ws, nw, x, q, 1.0, s) {
+    match node_part(p, ws, nw, x, q, 1.0, s) {
         Ok(()) => {}
         Err(StepError::Constraint { .. }) => {
             split = true;
@@ -221,7 +235,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
                     ws.z[k] = std::array::from_fn(|a| z[k][a] + sign * bz[k][a]);
                 }
                 forces(p, ws, x, q);
-                r = implicit_newton::advance(p, ws, nw, x, q, 0.5, s);
+                r = node_part(p, ws, nw, x, q, 0.5, s);
                 if r.is_err() {
                     break;
                 }
@@ -235,7 +249,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
                     (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
                     for _ in 0..NODE_SUB {
                         forces(p, ws, x, q);
-                        implicit_newton::advance(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
+                        node_part(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
                     }
                 }
                 Err(err) => return Err(err),
@@ -331,17 +345,24 @@ mod tests {
         }
     }
 
-    /// The split step's seeded run (clamped rod, 300 x the explicit limit) is the same bit for bit on one and two
-    /// threads (trajectories run in parallel as the Python kernel runs them), and its node part keeps the bonds.
+    /// The split step's seeded run (clamped rod, 300 x the explicit limit; mode 11 and mode 12, its cheap node
+    /// solve) is the same bit for bit on one and two threads (trajectories run in parallel as the Python kernel
+    /// runs them), and its node part keeps the bonds.
     #[test]
     fn split_step_seeded_result_is_the_same_on_one_and_two_threads() {
+        for mode in [11, 12] {
+            split_threads(mode);
+        }
+    }
+
+    fn split_threads(mode: u8) {
         use rayon::prelude::*;
         let n = 10;
         let (p, q, x) = rod(n, true);
         let runs = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
             pool.install(|| {
-                (0..4u64).into_par_iter().map(|t| super::super::implicit::run(&p, x.clone(), q.clone(), 12, 4, 5, t, 0, 11)
+                (0..4u64).into_par_iter().map(|t| super::super::implicit::run(&p, x.clone(), q.clone(), 12, 4, 5, t, 0, mode)
                     .expect("the split steps converge")).collect::<Vec<_>>()
             })
         };

@@ -1,0 +1,552 @@
+//! The node part of the split step (`implicit_split`) solved cheaply: `MidRows::SplitFast` (`_mid_rows = 12`;
+//! issue 12, docs/design/rod_bd_midpoint_rows.md section 10). The same equations as mode 11's node part (the
+//! midpoint rows, bending-scaled energies, the step-metric Fixman force -(kT/2) grad ln det(K B^-1 K^T) with B
+//! the friction + elastic Jacobian at the solution, the spins frozen) by a different iteration:
+//!
+//! * The spins are not unknowns (their increments are zero): the node-multiplier system alone, blocks of 4
+//!   (node k, the multiplier of bond k - 1), half-width 10 instead of mode 11's 5-blocks of half-width 14 (the
+//!   frozen spin block is triangular, so K B^-1 K^T is that of the node block either way). Its Jacobian is
+//!   exact (mode 11 kept the spin rows' node derivatives against the residual's `Lambda dphi`, which made its
+//!   iterates carry small spins and its convergence linear).
+//! * The step-metric force (a band LU and a selected inversion, 60-75 % of mode 11's step) is held between
+//!   evaluations and renewed only near the solution: its gradient is ~kT/ds^2, ~1 % of the elastic stiffness,
+//!   so a held force moves the root by ~1 % of the distance to the iterate where it was taken. Likewise B: the
+//!   solution ends with the force and B taken within `TOL_AT` (ds) of it.
+//! * The Newton matrix is renewed only when the iteration contracts slowly (a chord method otherwise, its bond
+//!   rows relinearised while the increment is large).
+//!
+//! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances.
+
+use super::implicit_band::{band_lu, band_solve};
+use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
+use super::integrator::{StepError, Workspace};
+use super::{dot, Quat, RodParams, V3};
+
+/// Half bandwidth of the node-multiplier system (node k at 4k..4k+2, bond k - 1's multiplier at 4k + 3).
+const W4: usize = 10;
+const WW4: usize = 2 * W4 + 1;
+/// Iteration limits (as `implicit_newton`'s): iterations, Newton matrices per (sub)step, line-search halvings.
+const MAX_IT: usize = 60;
+const MAX_JAC: u64 = 6;
+const MAX_HALVINGS: usize = 6;
+/// A fresh Newton matrix when an iteration shrinks the increment by less than this factor.
+const REFRESH: f64 = 0.3;
+/// The bond rows are relinearised (a refactorisation, no forces) while the increment exceeds this (ds).
+const REFACTOR_INC: f64 = 1e-2;
+/// B and the step-metric force are renewed once the increment is below this (ds): further away the iterate
+/// moves on (each renewal moves the root by ~1-2 % of the distance to the iterate of the previous one).
+const NEAR: f64 = 1e-2;
+
+#[inline]
+fn at4(i: usize, j: usize) -> usize {
+    debug_assert!(i.abs_diff(j) <= W4);
+    i * WW4 + j + W4 - i
+}
+
+/// Tolerances of the node solve (nodes in ds): the last increment, the distance of the solution from the
+/// iterates of the step-metric force and of B, the relative bond residual; `reference`: every matrix, B and
+/// force renewed at every iterate.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Tol {
+    pub(super) inc: f64,
+    pub(super) at: f64,
+    pub(super) bond: f64,
+    pub(super) reference: bool,
+}
+
+impl Tol {
+    /// The run's tolerances (mode 11's increment and bond tolerances).
+    pub(super) fn run() -> Self {
+        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, reference: false }
+    }
+
+    /// A tight reference solve (tests; its floor, from the rounding of the renewed finite-difference B, is
+    /// ~3e-11 ds).
+    #[cfg(test)]
+    pub(super) fn reference() -> Self {
+        Tol { inc: 1e-9, at: 1e-9, bond: 1e-13, reference: true }
+    }
+}
+
+/// Scratch and counters of the node solve (held in `Newton::nodes`).
+pub(super) struct Nodes {
+    m: usize,
+    /// B: friction + elastic Jacobian of the node block (4-layout), taken at the iterate `xb`.
+    jel: Vec<f64>,
+    lu: Vec<f64>,
+    w: Vec<f64>,
+    z: Vec<f64>,
+    res: Vec<f64>,
+    del: Vec<f64>,
+    /// The step-metric force, taken at the iterate `xf`.
+    fmet: Vec<V3>,
+    xb: Vec<V3>,
+    xf: Vec<V3>,
+    tdx: Vec<V3>,
+    tmu: Vec<f64>,
+    zeros: Vec<f64>,
+    /// Finite-difference scratch of `take_b`.
+    fb: Vec<V3>,
+    fp: Vec<V3>,
+    pdx: Vec<V3>,
+    qp: Vec<Quat>,
+    tp: Vec<V3>,
+    de: Vec<V3>,
+    spb: Vec<f64>,
+    pub(super) tol: Tol,
+    /// Totals (diagnostics): iterations, Newton matrices (force Jacobians), metric forces, solves.
+    pub(super) iterations: u64,
+    pub(super) jacobians: u64,
+    pub(super) metrics: u64,
+    pub(super) solves: u64,
+}
+
+impl Nodes {
+    pub(super) fn new(n: usize) -> Self {
+        let m = 4 * (n + 1);
+        let b = || vec![0.0; m * WW4];
+        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
+                xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
+                zeros: vec![0.0; n], fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1], pdx: vec![[0.0; 3]; n + 1],
+                qp: vec![[1.0, 0.0, 0.0, 0.0]; n], tp: vec![[0.0; 3]; n], de: vec![[0.0; 3]; n], spb: vec![0.0; n], tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0 }
+    }
+
+    /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian (`Newton::assemble`'s
+    /// coloured forward differences, the node columns only: nodes five apart perturbed together, 15 force
+    /// evaluations and the base).
+    fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
+        let n = p.n_segments;
+        let free = &ws.mob.free;
+        self.jel.iter_mut().for_each(|v| *v = 0.0);
+        let mut ct = [[0.0; 3]; 2];
+        nw.chord.eval(p, q, &ws.u, &nw.dx, &self.zeros, &mut self.qp, &mut self.tp, &mut self.fb, &mut self.spb, &mut self.de, &mut ct);
+        let ex = FD_REL * p.ds;
+        for ph in 0..5 {
+            for ty in 0..3 {
+                self.pdx.copy_from_slice(&nw.dx);
+                let mut any = false;
+                for b in (ph..=n).step_by(5) {
+                    if free[b] {
+                        self.pdx[b][ty] += ex;
+                        any = true;
+                    }
+                }
+                if !any {
+                    continue;
+                }
+                nw.chord.eval(p, q, &ws.u, &self.pdx, &self.zeros, &mut self.qp, &mut self.tp, &mut self.fp, &mut self.spb, &mut self.de, &mut ct);
+                for br in (0..=n).filter(|&k| free[k]) {
+                    // the perturbed node within two of br
+                    let off = (ph + 5 - br % 5) % 5;
+                    let b = if off > 2 { br as isize + off as isize - 5 } else { (br + off) as isize };
+                    if b < 0 || b > n as isize || !free[b as usize] {
+                        continue;
+                    }
+                    let col = 4 * b as usize + ty;
+                    for c in 0..3 {
+                        self.jel[at4(4 * br + c, col)] = -h * (self.fp[br][c] - self.fb[br][c]) / ex;
+                    }
+                }
+            }
+        }
+        self.jel[at4(3, 3)] = 1.0;
+        for k in 0..=n {
+            if !free[k] {
+                (0..3).for_each(|c| self.jel[at4(4 * k + c, 4 * k + c)] = 1.0);
+                continue;
+            }
+            let t = ws.mob.t[k];
+            for r in 0..3 {
+                for c in 0..3 {
+                    self.jel[at4(4 * k + r, 4 * k + c)] += (p.xi_par - p.xi_perp) * t[r] * t[c] + if r == c { p.xi_perp } else { 0.0 };
+                }
+            }
+        }
+        self.xb.copy_from_slice(&nw.dx);
+        self.jacobians += 1;
+    }
+
+    /// The Newton matrix (B plus the constraint terms at the iterate nw.dx, nw.mu) factored into `lu`.
+    fn factor(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
+        self.lu.copy_from_slice(&self.jel);
+        bordered(p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.lu, true);
+        band_lu::<W4>(&mut self.lu, self.m)
+    }
+
+    /// The step-metric force at the iterate (nw.dx, nw.mu) with the held B into `fmet` (`step_metric_force4`).
+    fn take_metric(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
+        self.fmet.iter_mut().for_each(|v| *v = [0.0; 3]);
+        step_metric_force4(p, &self.jel, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.w, &mut self.z, &mut self.fmet)?;
+        self.xf.copy_from_slice(&nw.dx);
+        self.metrics += 1;
+        Ok(())
+    }
+
+    /// The residual at (tdx, tmu) with the held metric force into `res` (4-layout); its midpoint forces into
+    /// nw.fm (metric force included), nw.ct. Returns (scaled 2-norm, worst relative bond residual).
+    fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) -> (f64, f64) {
+        let n = p.n_segments;
+        nw.chord.eval(p, q, &ws.u, &self.tdx, &self.zeros, &mut nw.qm, &mut nw.tm, &mut nw.fm, &mut nw.sm, &mut nw.de, &mut nw.ct);
+        for k in 0..=n {
+            for c in 0..3 {
+                nw.fm[k][c] += self.fmet[k][c];
+            }
+        }
+        let free = &ws.mob.free;
+        let b2 = p.ds * p.ds;
+        let sx = 1.0 / (p.xi_perp * p.ds);
+        let (mut norm, mut bond) = (0.0, 0.0f64);
+        self.res[3] = 0.0;
+        for k in 0..=n {
+            if free[k] {
+                let xv = xi_apply(p, &ws.mob.t[k], &self.tdx[k]);
+                let cm = |j: usize, c: usize| ws.u[j][c] + 0.5 * (self.tdx[j + 1][c] - self.tdx[j][c]);
+                for c in 0..3 {
+                    let mut r = xv[c] - h * nw.fm[k][c] - nw.fixed[k][c];
+                    if k > 0 {
+                        r += self.tmu[k - 1] * cm(k - 1, c);
+                    }
+                    if k < n {
+                        r -= self.tmu[k] * cm(k, c);
+                    }
+                    self.res[4 * k + c] = r;
+                    norm += (r * sx) * (r * sx);
+                }
+            } else {
+                (0..3).for_each(|c| self.res[4 * k + c] = 0.0);
+            }
+            if k == 0 {
+                continue;
+            }
+            let j = k - 1;
+            let r = if !free[j] && !free[j + 1] {
+                -self.tmu[j]
+            } else {
+                let b: V3 = std::array::from_fn(|c| ws.u[j][c] + self.tdx[j + 1][c] - self.tdx[j][c]);
+                let g = 0.5 * (dot(&b, &b) - b2);
+                bond = bond.max(2.0 * g.abs() / b2);
+                g
+            };
+            self.res[4 * k + 3] = r;
+            norm += (r / b2) * (r / b2);
+        }
+        (norm.sqrt(), bond)
+    }
+}
+
+/// Largest node distance (ds) between two sets of increments.
+fn dist(a: &[V3], b: &[V3], ds: f64) -> f64 {
+    a.iter().zip(b).flat_map(|(u, v)| (0..3).map(move |c| (u[c] - v[c]).abs())).fold(0.0, f64::max) / ds
+}
+
+/// The constraint terms at the increments `dx`, multipliers `mu` added to `w` (4-layout, B already there): the
+/// midpoint bonds c_j in the force columns and their +-mu_j/2 derivative; in the bond rows the end bonds
+/// u_j + dx_{j+1} - dx_j (`newton`: the Newton matrix) or the midpoint bonds (the step metric's bordered matrix).
+fn bordered(p: &RodParams, free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64], newton: bool) {
+    let n = p.n_segments;
+    w[at4(3, 3)] = 1.0;
+    for j in 0..n {
+        let r = 4 * (j + 1) + 3;
+        if !free[j] && !free[j + 1] {
+            w[at4(r, r)] = -1.0;
+            continue;
+        }
+        let cm: V3 = std::array::from_fn(|c| u[j][c] + 0.5 * (dx[j + 1][c] - dx[j][c]));
+        let b: V3 = if newton { std::array::from_fn(|c| u[j][c] + dx[j + 1][c] - dx[j][c]) } else { cm };
+        let hm = 0.5 * mu[j];
+        for (node, sg) in [(j + 1, 1.0), (j, -1.0)] {
+            if !free[node] {
+                continue;
+            }
+            for c in 0..3 {
+                w[at4(4 * node + c, r)] = sg * cm[c];
+                w[at4(r, 4 * node + c)] = sg * b[c];
+                for (other, so) in [(j + 1, 1.0), (j, -1.0)] {
+                    if free[other] {
+                        w[at4(4 * node + c, 4 * other + c)] += sg * so * hm;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `implicit_mid::band_inverse` for half-width W4, by rows: the band of Z = A^-1 from the band LU of A, the
+/// upper part of row i as a combination of the rows below it and the lower part of column i as dot products
+/// with L's column i (gathered), contiguous in the row layout.
+fn band_inverse4(lu: &[f64], m: usize, z: &mut [f64]) {
+    let mut acc = [0.0; W4];
+    let mut lcol = [0.0; W4];
+    for i in (0..m).rev() {
+        let hi = (i + W4).min(m - 1);
+        let len = hi - i;
+        let d = lu[at4(i, i)];
+        // upper: z[i][i+1..=hi] = -(1/d) sum_k U[i][k] z[k][i+1..=hi]
+        acc[..len].iter_mut().for_each(|v| *v = 0.0);
+        for k in i + 1..=hi {
+            let uik = lu[at4(i, k)];
+            if uik == 0.0 {
+                continue;
+            }
+            let zk = &z[at4(k, i + 1)..=at4(k, hi)];
+            for (a, v) in acc[..len].iter_mut().zip(zk) {
+                *a += uik * v;
+            }
+        }
+        let zi = at4(i, i + 1);
+        for (t, a) in acc[..len].iter().enumerate() {
+            z[zi + t] = -a / d;
+        }
+        // lower: z[j][i] = -sum_k z[j][k] L[k][i], j in i+1..=hi
+        for (t, k) in (i + 1..=hi).enumerate() {
+            lcol[t] = lu[at4(k, i)];
+        }
+        for j in i + 1..=hi {
+            let zj = &z[at4(j, i + 1)..=at4(j, hi)];
+            let s: f64 = zj.iter().zip(&lcol[..len]).map(|(a, b)| a * b).sum();
+            z[at4(j, i)] = -s;
+        }
+        let mut s = 0.0;
+        for k in i + 1..=hi {
+            s += lu[at4(i, k)] * z[at4(k, i)];
+        }
+        z[at4(i, i)] = (1.0 - s) / d;
+    }
+}
+
+/// `implicit_mid::step_metric_force` on the node block: with B = `jel` (4-layout) completed into the bordered
+/// matrix [[B + mu terms, K^T], [K, 0]] (K the midpoint bonds), Z its inverse's band, the force
+/// f_{j+1} -= kT (Z_{j+1,j} - Z_{j,j}), f_j += the same, added to `f`. Err on a singular pivot.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn step_metric_force4(p: &RodParams, jel: &[f64], free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64],
+                                 z: &mut [f64], f: &mut [V3]) -> Result<(), usize> {
+    let n = p.n_segments;
+    let m = 4 * (n + 1);
+    w.copy_from_slice(jel);
+    bordered(p, free, u, dx, mu, w, false);
+    band_lu::<W4>(w, m)?;
+    band_inverse4(w, m, z);
+    for j in 0..n {
+        if !free[j] && !free[j + 1] {
+            continue;
+        }
+        let r = 4 * (j + 1) + 3;
+        for c in 0..3 {
+            let d = p.kt * (z[at4(4 * (j + 1) + c, r)] - z[at4(4 * j + c, r)]);
+            f[j + 1][c] -= d;
+            f[j][c] += d;
+        }
+    }
+    Ok(())
+}
+
+/// A fraction `frac` of the split step's node part (`implicit_newton::advance`'s equations with the spins
+/// frozen, `MidRows::Split`), solved as in the module notes; Err(Constraint) when it does not converge.
+pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, x: &mut [V3], q: &mut [Quat], frac: f64,
+                      s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let h = frac * p.dt;
+    let metric = p.metric && p.kt > 0.0 && !ws.taut;
+    let tol = nd.tol;
+    prepare(p, ws, nw, q, frac, metric);
+    nw.dx.iter_mut().for_each(|v| *v = [0.0; 3]);
+    nw.dphi.iter_mut().for_each(|v| *v = 0.0);
+    nw.mu.iter_mut().for_each(|v| *v = 0.0);
+    nd.fmet.iter_mut().for_each(|v| *v = [0.0; 3]);
+    let nonfinite = |_| StepError::NonFinite { step: s };
+    nd.take_b(p, ws, nw, q, h);
+    nd.factor(p, ws, nw).map_err(nonfinite)?;
+    // no force yet: the first renewal comes near the solution (or at once in the reference)
+    let mut have_f = false;
+    if metric && tol.reference {
+        nd.take_metric(p, ws, nw).map_err(nonfinite)?;
+        have_f = true;
+    }
+    nd.tdx.copy_from_slice(&nw.dx);
+    nd.tmu.copy_from_slice(&nw.mu);
+    let (mut norm, mut bond) = nd.residual(p, ws, nw, q, h);
+    nd.solves += 1;
+    let mut prev_inc = f64::INFINITY;
+    let mut slow_renewals = 0;
+    for _ in 0..MAX_IT {
+        nd.iterations += 1;
+        for i in 0..nd.m {
+            nd.del[i] = -nd.res[i];
+        }
+        band_solve::<W4>(&nd.lu, nd.m, &mut nd.del);
+        let inc = (0..=n).flat_map(|k| (0..3).map(move |c| 4 * k + c)).fold(0.0f64, |a, i| a.max(nd.del[i].abs())) / p.ds;
+        if !inc.is_finite() {
+            return Err(StepError::NonFinite { step: s });
+        }
+        let mut lam = 1.0;
+        let mut ok = false;
+        for _ in 0..=MAX_HALVINGS {
+            for k in 0..=n {
+                for c in 0..3 {
+                    nd.tdx[k][c] = nw.dx[k][c] + lam * nd.del[4 * k + c];
+                }
+                if k >= 1 {
+                    nd.tmu[k - 1] = nw.mu[k - 1] + lam * nd.del[4 * k + 3];
+                }
+            }
+            let (nt, bt) = nd.residual(p, ws, nw, q, h);
+            if nt.is_finite() && (nt < (1.0 - 1e-4 * lam) * norm || inc * lam < tol.inc) {
+                (norm, bond) = (nt, bt);
+                ok = true;
+                break;
+            }
+            lam *= 0.5;
+        }
+        if !ok {
+            return Err(StepError::Constraint { step: s, residual: norm });
+        }
+        nw.dx.copy_from_slice(&nd.tdx);
+        nw.mu.copy_from_slice(&nd.tmu);
+        let step_inc = lam * inc;
+        let near = step_inc < NEAR || tol.reference;
+        // B and the metric force at the solution: renewed once near it, until it lies within tol.at of both
+        // (the first force with the B at hand: the force moves the solution by ~1e-2 ds, so a B taken before
+        // it would be renewed again)
+        let stale_b = metric && near && (have_f || tol.reference) && dist(&nw.dx, &nd.xb, p.ds) > tol.at;
+        let stale_f = metric && near && (!have_f || stale_b || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
+        if step_inc < tol.inc && bond < tol.bond && !stale_f {
+            return finish(p, ws, nw, x, q, frac, s);
+        }
+        let slow = (step_inc > REFRESH * prev_inc || lam < 1.0) && slow_renewals < MAX_JAC;
+        slow_renewals += slow as u64;
+        let renew = tol.reference || stale_b || slow;
+        if renew {
+            nd.take_b(p, ws, nw, q, h);
+        }
+        if stale_f {
+            nd.take_metric(p, ws, nw).map_err(nonfinite)?;
+            have_f = true;
+        }
+        if renew || step_inc > REFACTOR_INC {
+            nd.factor(p, ws, nw).map_err(nonfinite)?;
+        }
+        if stale_f {
+            nd.tdx.copy_from_slice(&nw.dx);
+            nd.tmu.copy_from_slice(&nw.mu);
+            (norm, bond) = nd.residual(p, ws, nw, q, h);
+            prev_inc = f64::INFINITY;
+        } else {
+            prev_inc = step_inc;
+        }
+    }
+    Err(StepError::Constraint { step: s, residual: norm.max(bond) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rodbd::implicit_mid::{step_metric_force, MidRows};
+    use crate::rodbd::implicit_newton::{NB, W};
+    use crate::rng::Stream;
+
+    /// The jittered anisotropic test rod (`tests::jittered_case`) with the metric on, the noise of one step drawn.
+    fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Workspace) {
+        let (mut p, q, x, mut ws) = crate::rodbd::tests::jittered_case(clamped);
+        p.metric = true;
+        crate::rodbd::integrator::forces(&p, &mut ws, &x, &q);
+        let mut rng = Stream::new(17, 4, 0);
+        for k in 0..=p.n_segments {
+            ws.z[k] = [rng.normal(), rng.normal(), rng.normal()];
+        }
+        (p, q, x, ws)
+    }
+
+    /// The node block's B (`take_b`, 4-blocks) and the step-metric force on it (`step_metric_force4`, with its
+    /// row-wise selected inversion) equal mode 11's (`Newton::assemble` with the spins frozen and
+    /// `implicit_mid::step_metric_force` on the 5-block bordered matrix, whose frozen spin block is triangular)
+    /// at an iterate away from zero, free and clamped rods.
+    #[test]
+    fn node_block_metric_force_equals_the_five_block_one() {
+        for clamped in [false, true] {
+            let (p, q, _x, mut ws) = case(clamped);
+            let n = p.n_segments;
+            let mut nw = Newton::new(&p);
+            nw.set_rows(MidRows::Split);
+            prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
+            let mut rng = Stream::new(9, 1, 0);
+            for k in (0..=n).filter(|&k| ws.mob.free[k]) {
+                nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
+            }
+            for j in 0..n {
+                nw.mu[j] = 0.5 * rng.normal();
+            }
+            let mut nd = Nodes::new(n);
+            nd.take_b(&p, &ws, &mut nw, &q, p.dt);
+            nw.assemble(&p, &ws, &q, p.dt);
+            let free = ws.mob.free.clone();
+            let (mut w5, mut z5) = (nw.jel.clone(), nw.jel.clone());
+            let mut f5 = vec![[0.0; 3]; n + 1];
+            step_metric_force(&p, &nw.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut w5, &mut z5, &mut f5, false).expect("factorisable");
+            let mut f4 = vec![[0.0; 3]; n + 1];
+            step_metric_force4(&p, &nd.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut nd.w, &mut nd.z, &mut f4).expect("factorisable");
+            let scale = f5.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(scale > 1e-3, "a nonzero force ({scale:e} pN)");
+            for k in 0..=n {
+                for c in 0..3 {
+                    assert!((f4[k][c] - f5[k][c]).abs() < 1e-10 * scale, "clamped {clamped}, node {k}: {:?} vs {:?}", f4[k], f5[k]);
+                }
+            }
+            // and B itself: the node block of mode 11's
+            let m5 = NB * (n + 1);
+            for i in (0..m5).filter(|i| i % NB < 3) {
+                for j in (i.saturating_sub(W)..=(i + W).min(m5 - 1)).filter(|j| j % NB < 3 && (i / NB).abs_diff(j / NB) <= 2) {
+                    let (i4, j4) = (4 * (i / NB) + i % NB, 4 * (j / NB) + j % NB);
+                    assert_eq!(nd.jel[at4(i4, j4)], nw.jel[crate::rodbd::implicit_newton::at(i, j)], "B ({i}, {j})");
+                }
+            }
+        }
+    }
+
+    /// One node part, thermal, far above the explicit limit: the cheap solve (`Tol::run`) ends where the reference
+    /// solve (every matrix, B and force renewed at every iterate, tolerances 1e-9 ds) does, to 1e-9 nm and rad, free
+    /// and clamped anisotropic rods; mode 11's iteration of the same equations lands within its own error (its
+    /// spin rows and B held from its fifth iterate: < 1e-5 nm here), and the step moves the nodes by > 1e-2 nm.
+    #[test]
+    fn cheap_node_solve_equals_the_reference_solve() {
+        for clamped in [false, true] {
+            let (p, q, x, _) = case(clamped);
+            let n = p.n_segments;
+            let mut out = Vec::new();
+            for (rows, tol) in [(MidRows::SplitFast, Some(Tol::run())), (MidRows::SplitFast, Some(Tol::reference())), (MidRows::Split, None)] {
+                let (_, _, _, mut w) = case(clamped);
+                let (mut xs, mut qs) = (x.clone(), q.clone());
+                let mut nw = Newton::new(&p);
+                nw.set_rows(rows);
+                let r = match tol {
+                    Some(t) => {
+                        let mut nd = Nodes::new(n);
+                        nd.tol = t;
+                        let r = advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1);
+                        assert!(nd.metrics > 0 && nd.jacobians > 1, "the force and B renewed");
+                        r
+                    }
+                    None => crate::rodbd::implicit_newton::advance(&p, &mut w, &mut nw, &mut xs, &mut qs, 1.0, 1),
+                };
+                r.expect("the node part converges");
+                for j in 0..n {
+                    let b: V3 = std::array::from_fn(|c| xs[j + 1][c] - xs[j][c]);
+                    assert!(((dot(&b, &b) - p.ds * p.ds) / (p.ds * p.ds)).abs() < 1e-11, "bond {j}");
+                }
+                out.push((xs, qs, w.hand_f));
+            }
+            let dxs = |a: usize, b: usize| (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[a].0[k][c] - out[b].0[k][c]).abs()));
+            let dqs = |a: usize, b: usize| (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[a].1[j][c] - out[b].1[j][c]).abs()));
+            let moved = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[1].0[k][c] - x[k][c]).abs()));
+            assert!(moved > 1e-2, "the step moves the nodes ({moved:e} nm)");
+            assert!(dxs(0, 1) < 1e-9 && dqs(0, 1) < 1e-9, "clamped {clamped}: cheap vs reference {:e} nm, {:e}", dxs(0, 1), dqs(0, 1));
+            assert!(dxs(2, 1) < 1e-5 && dqs(2, 1) < 1e-5, "clamped {clamped}: mode 11 vs reference {:e} nm, {:e}", dxs(2, 1), dqs(2, 1));
+            if clamped {
+                let dh = (0..2).flat_map(|e| (0..3).map(move |c| (e, c))).fold(0.0f64, |w, (e, c)| w.max((out[0].2[e][c] - out[1].2[e][c]).abs()));
+                let scale = out[1].2.iter().flatten().fold(0.0f64, |w, v| w.max(v.abs()));
+                assert!(dh < 1e-7 * scale, "clamp loads differ by {dh:e} of {scale:e} pN");
+            }
+            eprintln!("clamped {clamped}: moved {moved:.3e} nm; cheap vs reference {:.2e} nm {:.2e}; mode 11 vs reference {:.2e} nm {:.2e}",
+                      dxs(0, 1), dqs(0, 1), dxs(2, 1), dqs(2, 1));
+        }
+    }
+}
