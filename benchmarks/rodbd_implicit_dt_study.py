@@ -8,7 +8,7 @@ dt / (explicit stability limit). Not part of the suite (minutes); prints one lin
 ``lac`` is the loop at 2 bp per segment (4 x 100 ns), ``lac1`` at 1 bp (N = 76, 4 x 50 ns after 10 ns; the
 issue's speed case), each with the wall time and the simulated time per wall second of the thermal part.
 ``spin MODES [factor]``: the suite's mu = 4 rod at 300 x with the spin friction x factor (default 30).
-``lacmid MODE [fractions]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x);
+``lacmid MODE [fractions] [--mu A1/A2] [--traj M]``: ``lac1`` with the ``_mid_rows`` variant MODE (default 300 and 1000 x);
 ``lacspeedmid MODES [fractions]``: ``lacspeed`` of those variants (300 steps, min of 2). ``lacspeed``: pure stepping of the 1-bp loop from its BVP state (one trajectory, one thread; CPU time, min of
 3 repeats), the explicit step at 0.5 x its limit beside the implicit one. ``cost [N...]``: implicit us per
 step of free 1-bp rods from exact equilibrium at 30 and 300 x (the docs' cost-vs-N table). ``rows``
@@ -160,7 +160,8 @@ ROWS = {0: "start rows", 1: "midpoint rows", 2: "midpoint rows, scaled joint ene
         7: "3 with B at the solution (fixed point)", 8: "7 with only the bending scaled",
         9: "6 with only the bending scaled", 10: "9 averaged along the chord (radial part kept)",
         11: "split: nodes by 9 with the spins frozen, then the spins by midpoint substeps",
-        12: "11 with the node part's equations solved cheaply (implicit_split_nodes)"}
+        12: "11 with the node part's equations solved cheaply (implicit_split_nodes)",
+        13: "12 in the Strang order spins (h/2), nodes (h), spins (h/2)"}
 
 
 def rows(fracs: list[float], n: int = 15, m: int = 32, steps: int = 1500, which: tuple[int, ...] = (0, 1, 2, 3),
@@ -253,13 +254,19 @@ if __name__ == "__main__":
         lacspeedmid(tuple(int(c) for c in sys.argv[2].split(",")), [float(a) for a in sys.argv[3:]] or [300, 1000])
         sys.exit(0)
     if sys.argv[1] == "lacmid":
-        # lacmid MODE [fractions...] [--mu A1/A2]: lac1 (1 bp, 4 x 50 ns) with the _mid_rows variant MODE
-        args, mu = sys.argv[3:], 1.0
-        if "--mu" in args:
-            i = args.index("--mu")
-            mu, args = float(args[i + 1]), args[:i] + args[i + 2:]
+        # lacmid MODE [fractions...] [--mu A1/A2] [--traj M]: lac1 (1 bp, M x 50 ns, default 4) with the _mid_rows
+        # variant MODE
+        args, mu, traj = sys.argv[3:], 1.0, 4
+        for flag in ("--mu", "--traj"):
+            if flag in args:
+                i = args.index(flag)
+                if flag == "--mu":
+                    mu = float(args[i + 1])
+                else:
+                    traj = int(args[i + 1])
+                args = args[:i] + args[i + 2:]
         for f in [float(a) for a in args] or [300, 1000]:
-            lac([f], segment_bp=1, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]),
+            lac([f], segment_bp=1, m=traj, duration_ns=50.0, burn_in_ns=10.0, relax_ns=100.0, mid_rows=int(sys.argv[2]),
                 anisotropy=mu)
         sys.exit(0)
     if sys.argv[1] in ("rows", "suite") and len(sys.argv) > 2 and "," in sys.argv[2] + ",":

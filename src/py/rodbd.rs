@@ -131,8 +131,8 @@ impl RodBdModel {
             return Err(PyValueError::new_err(format!(
                 "dt_ns = {dt:.4e} exceeds the explicit stability limit {lim:.4e} ns (bending xi ds^3/(8 A), twist Lambda ds/(2 C))")));
         }
-        if _mid_rows > 12 {
-            return Err(PyValueError::new_err(format!("_mid_rows = {_mid_rows}: 0 (start rows), 1 to 10 (midpoint rows), 11 (split), 12 (split, the cheap node solve) only")));
+        if _mid_rows > 13 {
+            return Err(PyValueError::new_err(format!("_mid_rows = {_mid_rows}: 0 (start rows), 1 to 10 (midpoint rows), 11 (split), 12 (split, the cheap node solve), 13 (12 in the Strang order) only")));
         }
         Ok(RodBdModel { p, implicit, mid_rows: _mid_rows })
     }

@@ -629,17 +629,17 @@ fn halves(p: &RodParams, ws: &mut Workspace, im: &mut Implicit, nw: &mut Newton,
     r
 }
 
-/// `integrator::run` with the implicit step (open rods: free or clamped ends; no ring). `mid_rows`: the
-/// constraint rows (`implicit_mid::MidRows::from_code`: 0 the default start rows, 1 midpoint rows, 2 midpoint
-/// rows with the scaled joint energies, 3 as 2 with the step-metric Fixman force, 4 as 3
-/// with the radial part of the scaled gradient, 5 and 6 as 3 with B decoupled from the
-/// spins or renewed each iteration, 7 as 3 with B at the solution, 8 and 9 as 7 and 6 with only the bending
-/// scaled, 10 as 9 averaged along the chord, 11 split (`implicit_split`); 1-11 by Newton; an experiment, issue 12).
+/// `integrator::run` with the implicit step (open rods: free or clamped ends; no ring). `mid_rows`: the constraint rows
+/// (`implicit_mid::MidRows::from_code`: 0 the default start rows, 1 midpoint rows, 2 midpoint rows with the scaled joint
+/// energies, 3 as 2 with the step-metric Fixman force, 4 as 3 with the radial part of the scaled gradient, 5 and 6 as 3
+/// with B decoupled from the spins or renewed each iteration, 7 as 3 with B at the solution, 8 and 9 as 7 and 6 with only
+/// the bending scaled, 10 as 9 averaged along the chord, 11 split (`implicit_split`), 12 11 with its node part solved
+/// cheaply (`implicit_split_nodes`), 13 12 in the Strang order; 1-13 by Newton; an experiment, issue 12).
 #[allow(clippy::too_many_arguments)]
 pub fn run(p: &RodParams, x: Vec<V3>, q: Vec<Quat>, steps: u64, record_every: u64, seed: u64, traj: u64, chunk: u64,
            mid_rows: u8) -> Result<Run, StepError> {
     assert!(!p.ring, "the implicit integrator has no ring");
-    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 12");
+    let rows = MidRows::from_code(mid_rows).expect("mid_rows is 0 to 13");
     let (mut im, mut nw) = (Implicit::new(p), Newton::new(p));
     nw.set_rows(rows);
     run_with(p, x, q, steps, record_every, seed, traj, chunk, |p, ws, x, q, rng, s| step(p, ws, &mut im, &mut nw, x, q, rng, s))

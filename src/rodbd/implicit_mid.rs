@@ -50,10 +50,12 @@ pub enum MidRows {
     Split,
     /// `Split` with its node part's equations solved cheaply (`implicit_split_nodes`).
     SplitFast,
+    /// `SplitFast` in the Strang order spins (h/2), nodes (h), spins (h/2).
+    SplitStrang,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 12, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 13, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -69,6 +71,7 @@ impl MidRows {
             10 => Some(MidRows::Chord),
             11 => Some(MidRows::Split),
             12 => Some(MidRows::SplitFast),
+            13 => Some(MidRows::SplitStrang),
             _ => None,
         }
     }

@@ -109,8 +109,9 @@ pub(super) struct Newton {
     pub(super) frozen_spins: bool,
     /// `MidRows::Split`'s spin substeps (their scratch).
     pub(super) spins: Option<super::implicit_split::Spins>,
-    /// `MidRows::SplitFast`'s node solve (`implicit_split_nodes`).
+    /// `MidRows::SplitFast`'s node solve (`implicit_split_nodes`); `SplitStrang`: the Strang order.
     pub(super) nodes: Option<super::implicit_split_nodes::Nodes>,
+    pub(super) strang: bool,
     wsm: Vec<f64>,
     csm: Vec<f64>,
 }
@@ -149,7 +150,7 @@ impl Newton {
                  qm: vec![[1.0, 0.0, 0.0, 0.0]; n], fm: v3(n + 1), tm: v3(n), sm: s(n), de: v3(n), ct: [[0.0; 3]; 2],
                  fb: v3(n + 1), sb: s(n), fp: v3(n + 1), tp: v3(n), qp: vec![[1.0, 0.0, 0.0, 0.0]; n],
                  pdx: v3(n + 1), pdphi: s(n), um: v3(n), mm: Mobility::new(p), iterations: 0, jacobians: 0, solves: 0, cmid: MID_ROWS,
-                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, frozen_spins: false, spins: None, nodes: None, wsm: Vec::new(), csm: Vec::new(),
+                 chord: Chord::new(n), sp: s(n), node_b: false, fresh_b: false, step_metric: false, frozen_spins: false, spins: None, nodes: None, strang: false, wsm: Vec::new(), csm: Vec::new(),
                  consistent: false, jsm: Vec::new(), bdx: v3(n + 1), bdphi: s(n) }
     }
 
@@ -157,7 +158,7 @@ impl Newton {
     pub(super) fn set_rows(&mut self, rows: MidRows) {
         self.cmid = MID_ROWS || rows != MidRows::Start;
         use MidRows::*;
-        let split = matches!(rows, Split | SplitFast);
+        let split = matches!(rows, Split | SplitFast | SplitStrang);
         self.step_metric = split || matches!(rows, StepMetric | Radial | NodeB | FreshB | Consistent | BendOnly | FreshBend | Chord);
         self.consistent = matches!(rows, Consistent | BendOnly);
         let scaled = self.step_metric || rows == Scaled;
@@ -167,7 +168,8 @@ impl Newton {
         (self.node_b, self.fresh_b) = (rows == NodeB, split || matches!(rows, FreshB | FreshBend | Chord));
         self.frozen_spins = split;
         self.spins = split.then(|| super::implicit_split::Spins::new(self.dphi.len()));
-        self.nodes = (rows == SplitFast).then(|| super::implicit_split_nodes::Nodes::new(self.dphi.len()));
+        self.nodes = matches!(rows, SplitFast | SplitStrang).then(|| super::implicit_split_nodes::Nodes::new(self.dphi.len()));
+        self.strang = rows == SplitStrang;
         if self.step_metric {
             self.wsm = vec![0.0; self.jel.len()];
             self.csm = vec![0.0; self.jel.len()];

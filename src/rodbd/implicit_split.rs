@@ -214,6 +214,11 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         let o: V3 = std::array::from_fn(|c| ws.tau[j][c] - sp.tau[j][c]);
         sp.other[j] = dot(&o, &d3(&q[j]));
     }
+    if nw.strang {
+        // `MidRows::SplitStrang`: spins (h/2), nodes (h), spins (h/2); the node part from the spun frames
+        spin_part(p, sp, q, rng, 0.5, s)?;
+        forces(p, ws, x, q);
+    }
     ws.x0.copy_from_slice(x);
     let q0 = q.to_vec();
     let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
@@ -257,9 +262,17 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         }
         Err(err) => return Err(err),
     }
-    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    spin_part(p, sp, q, rng, if nw.strang { 0.5 } else { 1.0 }, s)?;
+    Ok((e, split))
+}
+
+/// The spin part of a fraction `frac` of the step: k midpoint substeps (k from the free spin of that fraction),
+/// each with its own noise.
+fn spin_part(p: &RodParams, sp: &mut Spins, q: &mut [Quat], rng: &mut Stream, frac: f64, s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let sig_s = (2.0 * p.kt * frac * p.dt / p.spin_friction).sqrt();
     let k = if p.kt > 0.0 { spin_substeps(sig_s) } else { 1 };
-    let h = p.dt / k as f64;
+    let h = frac * p.dt / k as f64;
     let sig = (2.0 * p.kt * h * p.spin_friction).sqrt();
     let mut fixed = std::mem::take(&mut sp.fixed);
     for _ in 0..k {
@@ -272,7 +285,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         }
     }
     sp.fixed = fixed;
-    Ok((e, split))
+    Ok(())
 }
 
 #[cfg(test)]
@@ -345,12 +358,12 @@ mod tests {
         }
     }
 
-    /// The split step's seeded run (clamped rod, 300 x the explicit limit; mode 11 and mode 12, its cheap node
-    /// solve) is the same bit for bit on one and two threads (trajectories run in parallel as the Python kernel
-    /// runs them), and its node part keeps the bonds.
+    /// The split step's seeded run (clamped rod, 300 x the explicit limit; modes 11, 12 (its cheap node solve)
+    /// and 13 (12 in the Strang order)) is the same bit for bit on one and two threads (trajectories run in
+    /// parallel as the Python kernel runs them), and its node part keeps the bonds.
     #[test]
     fn split_step_seeded_result_is_the_same_on_one_and_two_threads() {
-        for mode in [11, 12] {
+        for mode in [11, 12, 13] {
             split_threads(mode);
         }
     }

@@ -17,7 +17,7 @@
 //!
 //! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances.
 
-use super::implicit_band::{band_lu, band_solve};
+use super::implicit_band::band_solve;
 use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
 use super::integrator::{StepError, Workspace};
 use super::{dot, Quat, RodParams, V3};
@@ -170,7 +170,7 @@ impl Nodes {
     fn factor(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
         self.lu.copy_from_slice(&self.jel);
         bordered(p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.lu, true);
-        band_lu::<W4>(&mut self.lu, self.m)
+        band_lu4(&mut self.lu, self.m)
     }
 
     /// The step-metric force at the iterate (nw.dx, nw.mu) with the held B into `fmet` (`step_metric_force4`).
@@ -271,26 +271,71 @@ fn bordered(p: &RodParams, free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &m
     }
 }
 
+/// `implicit_band::band_lu::<W4>` (the same operations in the same order, so the same bits) with the rows of
+/// full length as fixed-size arrays (unrolled; ~2 x faster at this half-width).
+fn band_lu4(a: &mut [f64], m: usize) -> Result<(), usize> {
+    for k in 0..m {
+        let piv = a[k * WW4 + W4];
+        if !piv.is_finite() || piv == 0.0 {
+            return Err(k);
+        }
+        let inv = 1.0 / piv;
+        let end = (k + W4).min(m - 1);
+        let len = end - k;
+        let (head, tail) = a.split_at_mut((k + 1) * WW4);
+        let rowk = &head[k * WW4 + W4 + 1..k * WW4 + W4 + 1 + len];
+        let full: Option<[f64; W4]> = rowk.try_into().ok();
+        for i in k + 1..=end {
+            let ik = (i - k - 1) * WW4 + k + W4 - i;
+            let l = tail[ik] * inv;
+            tail[ik] = l;
+            if l == 0.0 {
+                continue;
+            }
+            match &full {
+                Some(r) => {
+                    let x: &mut [f64; W4] = (&mut tail[ik + 1..ik + 1 + W4]).try_into().expect("a band row");
+                    for t in 0..W4 {
+                        x[t] -= l * r[t];
+                    }
+                }
+                None => {
+                    for (x, y) in tail[ik + 1..ik + 1 + len].iter_mut().zip(rowk) {
+                        *x -= l * y;
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `implicit_mid::band_inverse` for half-width W4, by rows: the band of Z = A^-1 from the band LU of A, the
 /// upper part of row i as a combination of the rows below it and the lower part of column i as dot products
 /// with L's column i (gathered), contiguous in the row layout.
 fn band_inverse4(lu: &[f64], m: usize, z: &mut [f64]) {
-    let mut acc = [0.0; W4];
-    let mut lcol = [0.0; W4];
     for i in (0..m).rev() {
         let hi = (i + W4).min(m - 1);
         let len = hi - i;
         let d = lu[at4(i, i)];
-        // upper: z[i][i+1..=hi] = -(1/d) sum_k U[i][k] z[k][i+1..=hi]
-        acc[..len].iter_mut().for_each(|v| *v = 0.0);
+        // upper: z[i][i+1..=hi] = -(1/d) sum_k U[i][k] z[k][i+1..=hi] (all of the rows' entries lie in the band)
+        let mut acc = [0.0; W4];
         for k in i + 1..=hi {
             let uik = lu[at4(i, k)];
             if uik == 0.0 {
                 continue;
             }
-            let zk = &z[at4(k, i + 1)..=at4(k, hi)];
-            for (a, v) in acc[..len].iter_mut().zip(zk) {
-                *a += uik * v;
+            let a = at4(k, i + 1);
+            if len == W4 {
+                // the full-length rows (all but the last W4): fixed-size, unrolled
+                let zk: &[f64; W4] = z[a..a + W4].try_into().expect("a band row");
+                for t in 0..W4 {
+                    acc[t] += uik * zk[t];
+                }
+            } else {
+                for (t, v) in z[a..a + len].iter().enumerate() {
+                    acc[t] += uik * v;
+                }
             }
         }
         let zi = at4(i, i + 1);
@@ -298,12 +343,22 @@ fn band_inverse4(lu: &[f64], m: usize, z: &mut [f64]) {
             z[zi + t] = -a / d;
         }
         // lower: z[j][i] = -sum_k z[j][k] L[k][i], j in i+1..=hi
+        let mut lcol = [0.0; W4];
         for (t, k) in (i + 1..=hi).enumerate() {
             lcol[t] = lu[at4(k, i)];
         }
         for j in i + 1..=hi {
-            let zj = &z[at4(j, i + 1)..=at4(j, hi)];
-            let s: f64 = zj.iter().zip(&lcol[..len]).map(|(a, b)| a * b).sum();
+            let a = at4(j, i + 1);
+            let s = if len == W4 {
+                let zj: &[f64; W4] = z[a..a + W4].try_into().expect("a band row");
+                let mut p = [0.0; W4];
+                for t in 0..W4 {
+                    p[t] = zj[t] * lcol[t];
+                }
+                p.iter().sum::<f64>()
+            } else {
+                z[a..a + len].iter().zip(&lcol[..len]).map(|(u, v)| u * v).sum()
+            };
             z[at4(j, i)] = -s;
         }
         let mut s = 0.0;
@@ -324,7 +379,7 @@ pub(super) fn step_metric_force4(p: &RodParams, jel: &[f64], free: &[bool], u: &
     let m = 4 * (n + 1);
     w.copy_from_slice(jel);
     bordered(p, free, u, dx, mu, w, false);
-    band_lu::<W4>(w, m)?;
+    band_lu4(w, m)?;
     band_inverse4(w, m, z);
     for j in 0..n {
         if !free[j] && !free[j + 1] {

@@ -57,7 +57,7 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     Fixman force and its diagnostics, 8-9 with only the bending part scaled (9: the best, exact on the 1-bp lac
     loop at 300 and 1000 x, not on the mu = 4 rod at 300 x), 10 the forces averaged along the chord, 11 the
     split step: the nodes by 9 with the spins frozen, then the spins by midpoint substeps (src/rodbd/implicit_split.rs),
-    12 the split step with its node equations solved cheaply (src/rodbd/implicit_split_nodes.rs);
+    12 the split step with its node equations solved cheaply (src/rodbd/implicit_split_nodes.rs), 13 12 in the Strang order;
     src/rodbd/implicit_mid.rs, docs/design/rod_bd_midpoint_rows.md sections 7-10)."""
     dt = v.positive("dt_ns", dt_ns, "ns")
     implicit = _integrator(integrator, model)
