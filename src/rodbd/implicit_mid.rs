@@ -171,7 +171,7 @@ pub(super) fn mid_rho(p: &RodParams, u: &[V3], dx: &[V3], rho: &mut [f64]) {
 /// `rodbd::joint` with the bending strains' energy weighted by `wb` and the twist's by `wt` (the gradient of the
 /// weighted energy: the derivatives are linear in the moments m_a = dE/dtheta_a). Returns (weighted energy,
 /// the unweighted energy of the weighted part, before, after).
-fn joint_w(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3, wb: f64, wt: f64, bend_only: bool) -> (f64, f64, V3, V3) {
+pub(super) fn joint_w(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3, wb: f64, wt: f64, bend_only: bool) -> (f64, f64, V3, V3) {
     let (th, b) = log_beta(&qmul(&qconj(qa), qb));
     let (mut m, mut e, mut es) = ([0.0; 3], 0.0, 0.0);
     for a in 0..3 {

@@ -85,14 +85,12 @@ pub(super) struct Nodes {
     tdx: Vec<V3>,
     tmu: Vec<f64>,
     zeros: Vec<f64>,
-    /// Finite-difference scratch of `take_b`.
+    /// Finite-difference scratch of `take_b` (the incremental evaluations, `implicit_split_fd`).
+    fd: super::implicit_split_fd::Fd,
     fb: Vec<V3>,
     fp: Vec<V3>,
     pdx: Vec<V3>,
-    qp: Vec<Quat>,
-    tp: Vec<V3>,
-    de: Vec<V3>,
-    spb: Vec<f64>,
+    moved: Vec<usize>,
     pub(super) tol: Tol,
     /// Totals (diagnostics): iterations, Newton matrices (force Jacobians), metric forces, solves.
     pub(super) iterations: u64,
@@ -107,34 +105,34 @@ impl Nodes {
         let b = || vec![0.0; m * WW4];
         Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
                 xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
-                zeros: vec![0.0; n], fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1], pdx: vec![[0.0; 3]; n + 1],
-                qp: vec![[1.0, 0.0, 0.0, 0.0]; n], tp: vec![[0.0; 3]; n], de: vec![[0.0; 3]; n], spb: vec![0.0; n], tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0 }
+                zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
+                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(), tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0 }
     }
 
     /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian (`Newton::assemble`'s
     /// coloured forward differences, the node columns only: nodes five apart perturbed together, 15 force
-    /// evaluations and the base).
+    /// evaluations and the base, each perturbed one recomputing only what the perturbation changes,
+    /// `implicit_split_fd`).
     fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
         let n = p.n_segments;
         let free = &ws.mob.free;
         self.jel.iter_mut().for_each(|v| *v = 0.0);
-        let mut ct = [[0.0; 3]; 2];
-        nw.chord.eval(p, q, &ws.u, &nw.dx, &self.zeros, &mut self.qp, &mut self.tp, &mut self.fb, &mut self.spb, &mut self.de, &mut ct);
+        self.fd.base(p, q, &ws.u, &nw.dx, &mut self.fb);
         let ex = FD_REL * p.ds;
         for ph in 0..5 {
             for ty in 0..3 {
                 self.pdx.copy_from_slice(&nw.dx);
-                let mut any = false;
+                self.moved.clear();
                 for b in (ph..=n).step_by(5) {
                     if free[b] {
                         self.pdx[b][ty] += ex;
-                        any = true;
+                        self.moved.push(b);
                     }
                 }
-                if !any {
+                if self.moved.is_empty() {
                     continue;
                 }
-                nw.chord.eval(p, q, &ws.u, &self.pdx, &self.zeros, &mut self.qp, &mut self.tp, &mut self.fp, &mut self.spb, &mut self.de, &mut ct);
+                self.fd.perturbed(p, q, &ws.u, &self.pdx, &self.moved, &mut self.fp);
                 for br in (0..=n).filter(|&k| free[k]) {
                     // the perturbed node within two of br
                     let off = (ph + 5 - br % 5) % 5;

@@ -19,6 +19,7 @@ mod implicit_band;
 mod implicit_mid;
 mod implicit_newton;
 mod implicit_split;
+mod implicit_split_fd;
 mod implicit_split_nodes;
 #[cfg(test)] mod implicit_tests;
 mod integrator;
