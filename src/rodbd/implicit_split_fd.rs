@@ -45,6 +45,8 @@ impl Fd {
         self.joint.iter_mut().for_each(|v| *v = true);
         eval(p, q, u, dx, &self.seg, &self.joint, &mut self.base);
         forces(n, &self.base.g, f);
+        // the perturbed copy equals the base outside what a colour changes (`perturbed` restores it)
+        self.pert.clone_from(&self.base);
     }
 
     /// The node forces into `f` at the increments `pdx`, which differ from the base's only at the nodes `moved`.
@@ -67,9 +69,20 @@ impl Fd {
         self.joint[n - 1] = self.seg[n - 1];
         self.joint[n] = self.seg[0];
         let Fd { base, pert, seg, joint } = self;
-        pert.clone_from(base);
         eval(p, q, u, pdx, seg, joint, pert);
         forces(n, &pert.g, f);
+        for j in 0..n {
+            if seg[j] {
+                (pert.q[j], pert.rho[j]) = (base.q[j], base.rho[j]);
+            }
+            if joint[j] {
+                (pert.before[j], pert.after[j]) = (base.before[j], base.after[j]);
+            }
+            if touched(j, n, seg, joint) {
+                (pert.de[j], pert.g[j]) = (base.de[j], base.g[j]);
+            }
+        }
+        pert.clamp = base.clamp;
     }
 }
 
@@ -100,8 +113,7 @@ fn eval(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], seg: &[bool], joint: &[b
     }
     for j in 0..n {
         // segment j's derivative: joint j - 1's `after`, joint j's `before`, a clamp's (in `elastic_scaled`'s order)
-        let touched = seg[j] || (j >= 1 && joint[j - 1]) || (j + 1 < n && joint[j]) || (j == 0 && joint[n]) || (j == n - 1 && joint[n - 1]);
-        if !touched {
+        if !touched(j, n, seg, joint) {
             continue;
         }
         let mut de = [0.0; 3];
@@ -132,6 +144,11 @@ fn eval(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], seg: &[bool], joint: &[b
         let fb = cross(&t, &fr[2]);
         s.g[j] = std::array::from_fn(|a| fb[a] * inv);
     }
+}
+
+/// Whether segment j's derivative and force term change: its frame, or a joint (or clamp) of it.
+fn touched(j: usize, n: usize, seg: &[bool], joint: &[bool]) -> bool {
+    seg[j] || (j >= 1 && joint[j - 1]) || (j + 1 < n && joint[j]) || (j == 0 && joint[n]) || (j == n - 1 && joint[n - 1])
 }
 
 /// The node forces from the segments' terms: f_k = g_{k-1} - g_k (`elastic_scaled`'s order).

@@ -36,6 +36,10 @@ const REFACTOR_INC: f64 = 1e-2;
 /// B and the step-metric force are renewed once the increment is below this (ds): further away the iterate
 /// moves on (each renewal moves the root by ~1-2 % of the distance to the iterate of the previous one).
 const NEAR: f64 = 1e-2;
+/// A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
+/// (`continuation`) in this many stages.
+const CONTINUATION: bool = true;
+const CONTINUATION_STAGES: usize = 4;
 
 #[inline]
 fn at4(i: usize, j: usize) -> usize {
@@ -97,6 +101,8 @@ pub(super) struct Nodes {
     pub(super) jacobians: u64,
     pub(super) metrics: u64,
     pub(super) solves: u64,
+    /// Node parts solved by the continuation.
+    pub(super) continuations: u64,
 }
 
 impl Nodes {
@@ -106,7 +112,7 @@ impl Nodes {
         Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
                 xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
-                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(), tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0 }
+                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(), tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
     }
 
     /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian (`Newton::assemble`'s
@@ -397,14 +403,54 @@ pub(super) fn step_metric_force4(p: &RodParams, jel: &[f64], free: &[bool], u: &
 /// frozen, `MidRows::Split`), solved as in the module notes; Err(Constraint) when it does not converge.
 pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, x: &mut [V3], q: &mut [Quat], frac: f64,
                       s: u64) -> Result<(), StepError> {
-    let n = p.n_segments;
     let h = frac * p.dt;
     let metric = p.metric && p.kt > 0.0 && !ws.taut;
-    let tol = nd.tol;
     prepare(p, ws, nw, q, frac, metric);
+    zero(nw);
+    match solve(p, ws, nw, nd, q, h, metric, s) {
+        Err(StepError::Constraint { .. }) if CONTINUATION && !nd.tol.reference => {
+            continuation(p, ws, nw, nd, q, h, metric, s)?;
+            nd.continuations += 1;
+        }
+        r => r?,
+    }
+    finish(p, ws, nw, x, q, frac, s)
+}
+
+fn zero(nw: &mut Newton) {
     nw.dx.iter_mut().for_each(|v| *v = [0.0; 3]);
     nw.dphi.iter_mut().for_each(|v| *v = 0.0);
     nw.mu.iter_mut().for_each(|v| *v = 0.0);
+}
+
+/// A continuation in the held right-hand side (other forces, noise) from zero: the roots at `lam` = 1/4, 1/2, 3/4 of
+/// it, each from the last, then the step's root (the same equations; only Newton's start differs). Halves the node
+/// parts that need the step's halves at 3000 x the explicit limit (section 10).
+#[allow(clippy::too_many_arguments)]
+fn continuation(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: &[Quat], h: f64, metric: bool, s: u64)
+                -> Result<(), StepError> {
+    let full = nw.fixed.clone();
+    zero(nw);
+    for k in 1..=CONTINUATION_STAGES {
+        let lam = k as f64 / CONTINUATION_STAGES as f64;
+        for (f, g) in nw.fixed.iter_mut().zip(&full) {
+            *f = std::array::from_fn(|c| lam * g[c]);
+        }
+        let r = solve(p, ws, nw, nd, q, h, metric, s);
+        if r.is_err() {
+            nw.fixed.copy_from_slice(&full);
+            return r;
+        }
+    }
+    Ok(())
+}
+
+/// Newton on the node part's equations (module notes) from the iterate (nw.dx, nw.mu), the spins zero.
+#[allow(clippy::too_many_arguments)]
+fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: &[Quat], h: f64, metric: bool, s: u64)
+         -> Result<(), StepError> {
+    let n = p.n_segments;
+    let tol = nd.tol;
     nd.fmet.iter_mut().for_each(|v| *v = [0.0; 3]);
     let nonfinite = |_| StepError::NonFinite { step: s };
     nd.take_b(p, ws, nw, q, h);
@@ -463,7 +509,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &m
         let stale_b = metric && near && (have_f || tol.reference) && dist(&nw.dx, &nd.xb, p.ds) > tol.at;
         let stale_f = metric && near && (!have_f || stale_b || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
         if step_inc < tol.inc && bond < tol.bond && !stale_f {
-            return finish(p, ws, nw, x, q, frac, s);
+            return Ok(());
         }
         let slow = (step_inc > REFRESH * prev_inc || lam < 1.0) && slow_renewals < MAX_JAC;
         slow_renewals += slow as u64;
@@ -600,6 +646,38 @@ mod tests {
             }
             eprintln!("clamped {clamped}: moved {moved:.3e} nm; cheap vs reference {:.2e} nm {:.2e}; mode 11 vs reference {:.2e} nm {:.2e}",
                       dxs(0, 1), dqs(0, 1), dxs(2, 1), dqs(2, 1));
+        }
+    }
+
+    /// The continuation (`continuation`, the node parts that fail from zero) ends at the root that Newton finds
+    /// from zero where both converge, to 1e-8 nm and rad (the run tolerances: measured 4e-9 clamped), free and
+    /// clamped rods.
+    #[test]
+    fn continuation_reaches_the_direct_root() {
+        for clamped in [false, true] {
+            let (p, q, x, _) = case(clamped);
+            let n = p.n_segments;
+            let mut out = Vec::new();
+            for cont in [false, true] {
+                let (_, _, _, mut w) = case(clamped);
+                let (mut xs, mut qs) = (x.clone(), q.clone());
+                let mut nw = Newton::new(&p);
+                nw.set_rows(MidRows::SplitFast);
+                let mut nd = Nodes::new(n);
+                if cont {
+                    prepare(&p, &mut w, &mut nw, &q, 1.0, true);
+                    continuation(&p, &mut w, &mut nw, &mut nd, &q, p.dt, true, 1).expect("the continuation converges");
+                    finish(&p, &mut w, &nw, &mut xs, &mut qs, 1.0, 1).expect("finite frames");
+                    assert_eq!(nd.solves, CONTINUATION_STAGES as u64, "one solve per stage");
+                } else {
+                    advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1).expect("the node part converges");
+                    assert_eq!((nd.solves, nd.continuations), (1, 0), "solved from zero");
+                }
+                out.push((xs, qs));
+            }
+            let dx = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[0].0[k][c] - out[1].0[k][c]).abs()));
+            let dq = (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[0].1[j][c] - out[1].1[j][c]).abs()));
+            assert!(dx < 1e-8 && dq < 1e-8, "clamped {clamped}: {dx:e} nm, {dq:e}");
         }
     }
 }
