@@ -19,7 +19,9 @@
 //!    finite-difference Jacobian and the Thomas algorithm: O(N) per iteration.
 //!
 //! The node noise is drawn first (as the default step's), then each spin substep's normals in order: the
-//! seeded result depends only on the trajectory's stream. With the noise off (kT = 0) k = 1. The clamps' loads
+//! seeded result depends only on the trajectory's stream. `MidRows::SplitFast` (12) solves the node part's
+//! equations by `implicit_split_nodes` instead; `SplitStrang` (13) is 12 in the Strang order spins (h/2), nodes
+//! (h), spins (h/2), each spin half with its own substeps and noise, the node part's forces from the spun frames. With the noise off (kT = 0) k = 1. The clamps' loads
 //! are those of the node part (its midpoint); the spin substeps add none.
 
 use super::implicit_newton::{self, Newton};

@@ -10,12 +10,17 @@
 //!   iterates carry small spins and its convergence linear).
 //! * The step-metric force (a band LU and a selected inversion, 60-75 % of mode 11's step) is held between
 //!   evaluations and renewed only near the solution: its gradient is ~kT/ds^2, ~1 % of the elastic stiffness,
-//!   so a held force moves the root by ~1 % of the distance to the iterate where it was taken. Likewise B: the
-//!   solution ends with the force and B taken within `TOL_AT` (ds) of it.
+//!   so a held force moves the root by ~1 % of the distance to the iterate where it was taken. Likewise B (a
+//!   renewal moves the root by 1-2 % of the distance to the previous B's iterate): the solution ends with the
+//!   force and B taken within `Tol::at` (1e-6 ds) of it, 3-4 renewals per step on the lac loop. B's coloured
+//!   differences recompute only what each colour changes (`implicit_split_fd`, the same bits).
 //! * The Newton matrix is renewed only when the iteration contracts slowly (a chord method otherwise, its bond
 //!   rows relinearised while the increment is large).
+//! * A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
+//!   (`continuation`), before the caller's halves.
 //!
-//! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances.
+//! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances. Measured
+//! (section 10): 3e-9 nm from the reference over 200 steps of the lac loop at 300 x, 4-20 x cheaper than mode 11.
 
 use super::implicit_band::band_solve;
 use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
