@@ -509,7 +509,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         let step_inc = lam * inc;
         let near = step_inc < NEAR || tol.reference;
         // B and the metric force at the solution: renewed once near it, until it lies within tol.at of both
-        // (the first force with the B at hand: the force moves the solution by ~1e-2 ds, so a B taken before
+        // (the first force with the B at hand: the force moves the solution by ~5e-3 ds, so a B taken before
         // it would be renewed again)
         let stale_b = metric && near && (have_f || tol.reference) && dist(&nw.dx, &nd.xb, p.ds) > tol.at;
         let stale_f = metric && near && (!have_f || stale_b || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
