@@ -62,6 +62,9 @@ pub(super) struct Spins {
     up: Vec<f64>,
     pub(super) res: Vec<f64>,
     tmp: Vec<f64>,
+    del: Vec<f64>,
+    /// The frames at the start of the step (the node part's fallbacks).
+    q0: Vec<Quat>,
     other: Vec<f64>,
     fixed: Vec<f64>,
     /// Spin substeps and Newton iterations over the run (diagnostics).
@@ -73,7 +76,7 @@ impl Spins {
     pub(super) fn new(n: usize) -> Self {
         let s = || vec![0.0; n];
         Spins { tau: vec![[0.0; 3]; n], f: vec![[0.0; 3]; n + 1], de: vec![[0.0; 3]; n], qm: vec![[1.0, 0.0, 0.0, 0.0]; n], dphi: s(), pd: s(),
-                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), other: s(), fixed: s(), substeps: 0, iterations: 0 }
+                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), del: s(), q0: vec![[1.0, 0.0, 0.0, 0.0]; n], other: s(), fixed: s(), substeps: 0, iterations: 0 }
     }
 
     /// The elastic spin torques tau_j.d3_j (pN nm) of the frames q spun by `frac` x `dphi` into `out`.
@@ -148,15 +151,20 @@ impl Spins {
         let mut r = self.residual(p, q, h, fixed, &dphi);
         for _ in 0..MAX_IT {
             self.iterations += 1;
-            let mut del: Vec<f64> = self.res.iter().map(|v| -v).collect();
+            let mut del = std::mem::take(&mut self.del);
+            for (d, r) in del.iter_mut().zip(&self.res) {
+                *d = -r;
+            }
             thomas(&self.lo, &self.di, &self.up, &mut del, &mut self.tmp);
             let inc = del.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             if !inc.is_finite() {
+                self.del = del;
                 break;
             }
             for j in 0..n {
                 dphi[j] += del[j];
             }
+            self.del = del;
             r = self.residual(p, q, h, fixed, &dphi);
             if inc < TOL {
                 ok = true;
@@ -222,7 +230,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         forces(p, ws, x, q);
     }
     ws.x0.copy_from_slice(x);
-    let q0 = q.to_vec();
+    sp.q0.copy_from_slice(q);
     let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
     let mut split = false;
     match node_part(p, ws, nw, x, q, 1.0, s) {
@@ -230,7 +238,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         Err(StepError::Constraint { .. }) => {
             split = true;
             x.copy_from_slice(&ws.x0);
-            q.copy_from_slice(&q0);
+            q.copy_from_slice(&sp.q0);
             (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
             // two half steps on the same Brownian path (W/2 +- the bridge, as `implicit::halves`), else substeps
             // with the step's noise held (the last resort)
@@ -252,7 +260,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
                 Ok(()) => {}
                 Err(StepError::Constraint { .. }) => {
                     x.copy_from_slice(&ws.x0);
-                    q.copy_from_slice(&q0);
+                    q.copy_from_slice(&sp.q0);
                     (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
                     for _ in 0..NODE_SUB {
                         forces(p, ws, x, q);
