@@ -649,8 +649,6 @@ mod tests {
                 let scale = out[1].2.iter().flatten().fold(0.0f64, |w, v| w.max(v.abs()));
                 assert!(dh < 1e-7 * scale, "clamp loads differ by {dh:e} of {scale:e} pN");
             }
-            eprintln!("clamped {clamped}: moved {moved:.3e} nm; cheap vs reference {:.2e} nm {:.2e}; mode 11 vs reference {:.2e} nm {:.2e}",
-                      dxs(0, 1), dqs(0, 1), dxs(2, 1), dqs(2, 1));
         }
     }
 
