@@ -48,10 +48,14 @@ pub enum MidRows {
     /// The split step (`implicit_split`): the nodes by `FreshBend` with the spins frozen, then the spins alone by
     /// midpoint substeps.
     Split,
+    /// `Split` with its node part's equations solved cheaply (`implicit_split_nodes`).
+    SplitFast,
+    /// `SplitFast` in the Strang order spins (h/2), nodes (h), spins (h/2).
+    SplitStrang,
 }
 
 impl MidRows {
-    /// From the kernel's integer code (0 to 11, in the order above); None otherwise.
+    /// From the kernel's integer code (0 to 13, in the order above); None otherwise.
     pub fn from_code(c: u8) -> Option<Self> {
         match c {
             0 => Some(MidRows::Start),
@@ -66,6 +70,8 @@ impl MidRows {
             9 => Some(MidRows::FreshBend),
             10 => Some(MidRows::Chord),
             11 => Some(MidRows::Split),
+            12 => Some(MidRows::SplitFast),
+            13 => Some(MidRows::SplitStrang),
             _ => None,
         }
     }
@@ -79,7 +85,9 @@ pub(super) fn frames_at(p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3], dphi: &[
         let mut t: V3 = std::array::from_fn(|c| u[j][c] + s * (dx[j + 1][c] - dx[j][c]));
         let l = dot(&t, &t).sqrt();
         t.iter_mut().for_each(|v| *v /= l);
-        qm[j] = spin(&transport(&q[j], &t), s * dphi[j]);
+        let a = s * dphi[j];
+        // (a zero spin is the identity to the bit: the frozen spins of `implicit_split_nodes` skip its sin_cos)
+        qm[j] = if a == 0.0 { transport(&q[j], &t) } else { spin(&transport(&q[j], &t), a) };
     }
 }
 
@@ -163,7 +171,7 @@ pub(super) fn mid_rho(p: &RodParams, u: &[V3], dx: &[V3], rho: &mut [f64]) {
 /// `rodbd::joint` with the bending strains' energy weighted by `wb` and the twist's by `wt` (the gradient of the
 /// weighted energy: the derivatives are linear in the moments m_a = dE/dtheta_a). Returns (weighted energy,
 /// the unweighted energy of the weighted part, before, after).
-fn joint_w(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3, wb: f64, wt: f64, bend_only: bool) -> (f64, f64, V3, V3) {
+pub(super) fn joint_w(p: &RodParams, qa: &Quat, qb: &Quat, h: f64, kappa0: &V3, wb: f64, wt: f64, bend_only: bool) -> (f64, f64, V3, V3) {
     let (th, b) = log_beta(&qmul(&qconj(qa), qb));
     let (mut m, mut e, mut es) = ([0.0; 3], 0.0, 0.0);
     for a in 0..3 {

@@ -19,7 +19,9 @@
 //!    finite-difference Jacobian and the Thomas algorithm: O(N) per iteration.
 //!
 //! The node noise is drawn first (as the default step's), then each spin substep's normals in order: the
-//! seeded result depends only on the trajectory's stream. With the noise off (kT = 0) k = 1. The clamps' loads
+//! seeded result depends only on the trajectory's stream. `MidRows::SplitFast` (12) solves the node part's
+//! equations by `implicit_split_nodes` instead; `SplitStrang` (13) is 12 in the Strang order spins (h/2), nodes
+//! (h), spins (h/2), each spin half with its own substeps and noise, the node part's forces from the spun frames. With the noise off (kT = 0) k = 1. The clamps' loads
 //! are those of the node part (its midpoint); the spin substeps add none.
 
 use super::implicit_newton::{self, Newton};
@@ -60,6 +62,9 @@ pub(super) struct Spins {
     up: Vec<f64>,
     pub(super) res: Vec<f64>,
     tmp: Vec<f64>,
+    del: Vec<f64>,
+    /// The frames at the start of the step (the node part's fallbacks).
+    q0: Vec<Quat>,
     other: Vec<f64>,
     fixed: Vec<f64>,
     /// Spin substeps and Newton iterations over the run (diagnostics).
@@ -71,7 +76,7 @@ impl Spins {
     pub(super) fn new(n: usize) -> Self {
         let s = || vec![0.0; n];
         Spins { tau: vec![[0.0; 3]; n], f: vec![[0.0; 3]; n + 1], de: vec![[0.0; 3]; n], qm: vec![[1.0, 0.0, 0.0, 0.0]; n], dphi: s(), pd: s(),
-                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), other: s(), fixed: s(), substeps: 0, iterations: 0 }
+                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), del: s(), q0: vec![[1.0, 0.0, 0.0, 0.0]; n], other: s(), fixed: s(), substeps: 0, iterations: 0 }
     }
 
     /// The elastic spin torques tau_j.d3_j (pN nm) of the frames q spun by `frac` x `dphi` into `out`.
@@ -146,15 +151,20 @@ impl Spins {
         let mut r = self.residual(p, q, h, fixed, &dphi);
         for _ in 0..MAX_IT {
             self.iterations += 1;
-            let mut del: Vec<f64> = self.res.iter().map(|v| -v).collect();
+            let mut del = std::mem::take(&mut self.del);
+            for (d, r) in del.iter_mut().zip(&self.res) {
+                *d = -r;
+            }
             thomas(&self.lo, &self.di, &self.up, &mut del, &mut self.tmp);
             let inc = del.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             if !inc.is_finite() {
+                self.del = del;
                 break;
             }
             for j in 0..n {
                 dphi[j] += del[j];
             }
+            self.del = del;
             r = self.residual(p, q, h, fixed, &dphi);
             if inc < TOL {
                 ok = true;
@@ -174,6 +184,20 @@ impl Spins {
         }
         self.dphi = dphi;
         if ok { Ok(()) } else { Err(r) }
+    }
+}
+
+/// The node part of a split step (fraction `frac`): `implicit_newton::advance` (`MidRows::Split`) or the cheap
+/// solve of the same equations (`MidRows::SplitFast`, `implicit_split_nodes`).
+fn node_part(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mut [V3], q: &mut [Quat], frac: f64, s: u64)
+             -> Result<(), StepError> {
+    match nw.nodes.take() {
+        Some(mut nd) => {
+            let r = super::implicit_split_nodes::advance(p, ws, nw, &mut nd, x, q, frac, s);
+            nw.nodes = Some(nd);
+            r
+        }
+        None => implicit_newton::advance(p, ws, nw, x, q, frac, s),
     }
 }
 
@@ -200,16 +224,21 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         let o: V3 = std::array::from_fn(|c| ws.tau[j][c] - sp.tau[j][c]);
         sp.other[j] = dot(&o, &d3(&q[j]));
     }
+    if nw.strang {
+        // `MidRows::SplitStrang`: spins (h/2), nodes (h), spins (h/2); the node part from the spun frames
+        spin_part(p, sp, q, rng, 0.5, s)?;
+        forces(p, ws, x, q);
+    }
     ws.x0.copy_from_slice(x);
-    let q0 = q.to_vec();
+    sp.q0.copy_from_slice(q);
     let hand = (ws.hand_f, ws.hand_t, ws.hand_w);
     let mut split = false;
-    match implicit_newton::advance(p, ws, nw, x, q, 1.0, s) {
+    match node_part(p, ws, nw, x, q, 1.0, s) {
         Ok(()) => {}
         Err(StepError::Constraint { .. }) => {
             split = true;
             x.copy_from_slice(&ws.x0);
-            q.copy_from_slice(&q0);
+            q.copy_from_slice(&sp.q0);
             (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
             // two half steps on the same Brownian path (W/2 +- the bridge, as `implicit::halves`), else substeps
             // with the step's noise held (the last resort)
@@ -221,7 +250,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
                     ws.z[k] = std::array::from_fn(|a| z[k][a] + sign * bz[k][a]);
                 }
                 forces(p, ws, x, q);
-                r = implicit_newton::advance(p, ws, nw, x, q, 0.5, s);
+                r = node_part(p, ws, nw, x, q, 0.5, s);
                 if r.is_err() {
                     break;
                 }
@@ -231,11 +260,11 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
                 Ok(()) => {}
                 Err(StepError::Constraint { .. }) => {
                     x.copy_from_slice(&ws.x0);
-                    q.copy_from_slice(&q0);
+                    q.copy_from_slice(&sp.q0);
                     (ws.hand_f, ws.hand_t, ws.hand_w) = hand;
                     for _ in 0..NODE_SUB {
                         forces(p, ws, x, q);
-                        implicit_newton::advance(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
+                        node_part(p, ws, nw, x, q, 1.0 / NODE_SUB as f64, s)?;
                     }
                 }
                 Err(err) => return Err(err),
@@ -243,9 +272,17 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         }
         Err(err) => return Err(err),
     }
-    let sig_s = (2.0 * p.kt * p.dt / p.spin_friction).sqrt();
+    spin_part(p, sp, q, rng, if nw.strang { 0.5 } else { 1.0 }, s)?;
+    Ok((e, split))
+}
+
+/// The spin part of a fraction `frac` of the step: k midpoint substeps (k from the free spin of that fraction),
+/// each with its own noise.
+fn spin_part(p: &RodParams, sp: &mut Spins, q: &mut [Quat], rng: &mut Stream, frac: f64, s: u64) -> Result<(), StepError> {
+    let n = p.n_segments;
+    let sig_s = (2.0 * p.kt * frac * p.dt / p.spin_friction).sqrt();
     let k = if p.kt > 0.0 { spin_substeps(sig_s) } else { 1 };
-    let h = p.dt / k as f64;
+    let h = frac * p.dt / k as f64;
     let sig = (2.0 * p.kt * h * p.spin_friction).sqrt();
     let mut fixed = std::mem::take(&mut sp.fixed);
     for _ in 0..k {
@@ -258,7 +295,7 @@ pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut 
         }
     }
     sp.fixed = fixed;
-    Ok((e, split))
+    Ok(())
 }
 
 #[cfg(test)]
@@ -331,17 +368,24 @@ mod tests {
         }
     }
 
-    /// The split step's seeded run (clamped rod, 300 x the explicit limit) is the same bit for bit on one and two
-    /// threads (trajectories run in parallel as the Python kernel runs them), and its node part keeps the bonds.
+    /// The split step's seeded run (clamped rod, 300 x the explicit limit; modes 11, 12 (its cheap node solve)
+    /// and 13 (12 in the Strang order)) is the same bit for bit on one and two threads (trajectories run in
+    /// parallel as the Python kernel runs them), and its node part keeps the bonds.
     #[test]
     fn split_step_seeded_result_is_the_same_on_one_and_two_threads() {
+        for mode in [11, 12, 13] {
+            split_threads(mode);
+        }
+    }
+
+    fn split_threads(mode: u8) {
         use rayon::prelude::*;
         let n = 10;
         let (p, q, x) = rod(n, true);
         let runs = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
             pool.install(|| {
-                (0..4u64).into_par_iter().map(|t| super::super::implicit::run(&p, x.clone(), q.clone(), 12, 4, 5, t, 0, 11)
+                (0..4u64).into_par_iter().map(|t| super::super::implicit::run(&p, x.clone(), q.clone(), 12, 4, 5, t, 0, mode)
                     .expect("the split steps converge")).collect::<Vec<_>>()
             })
         };
