@@ -159,7 +159,7 @@ def test_rod_bd_cli_implicit_and_its_refusals(tmp_path):
     assert s["integrator"] == "implicit" and s["dt_ns"] == pytest.approx(30 * s["stability_limit_ns"])
     for e in s["equipartition"].values():
         assert abs(e["measured"] - e["expected_exact"]) < 4 * e["stderr"]
-    for extra, msg in ((["--integrator", "rk4"], "must be explicit or implicit"),
+    for extra, msg in ((["--integrator", "rk4"], "must be explicit, implicit or split"),
                        (["--bc", "ring", "--integrator", "implicit"], "open rods only")):
         p = subprocess.run([sys.executable, "-m", "dnarod", "rod", "bd", "--length-bp", "120", "--duration-us", "0.01",
                             "--out", str(tmp_path / "x"), *extra], capture_output=True, text=True, timeout=120)
@@ -233,4 +233,4 @@ def test_lac_bd_takes_the_implicit_step_at_fine_segments_by_default(tmp_path):
         want, frac = ("implicit", 30.0) if seg == "2" else ("explicit", 0.2)
         assert s["integrator"] == want and s["dt_ns"] == pytest.approx(frac * s["stability_limit_ns"])
     r = CliRunner().invoke(app, ["lac", "bd", "--integrator", "rk4", "--out", str(tmp_path / "bad")])
-    assert r.exit_code != 0 and "must be explicit, implicit or auto" in r.output
+    assert r.exit_code != 0 and "must be explicit, implicit, split or auto" in r.output

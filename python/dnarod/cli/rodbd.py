@@ -33,10 +33,11 @@ def rod_bd_cmd(
                                              "(default 1; free/clamped at 0 K: 30 x the slowest bending mode's "
                                              "decay time, dnarod.rodbd.relax.relaxation_time_ns)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Time step (default 0.05 x the stability limit; "
-                                       "implicit: 30 x; 0 K: implicit first trial 0.1 x, explicit 0.5 x)."),
-    integrator: str | None = typer.Option(None, "--integrator", help="explicit or implicit (large steps; free and "
-                                          "clamped, docs/rod_bd.md). Default explicit; free/clamped at 0 K: implicit "
-                                          "with error-controlled steps."),
+                                       "implicit: 30 x; split: 300 x; 0 K: implicit first trial 0.1 x, explicit 0.5 x)."),
+    integrator: str | None = typer.Option(None, "--integrator", help="explicit, implicit (large steps, accurate to "
+                                          "~30-100 x the explicit limit) or split (to ~1000 x; ~3 x an implicit "
+                                          "step's cost); the large steps for free and clamped rods (docs/rod_bd.md). "
+                                          "Default explicit; free/clamped at 0 K: implicit with error-controlled steps."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories (exact equilibrium starts; "
                                      "free/clamped at 0 K: one relaxation, from one exact state of --seed)."),
     record_every: int | None = typer.Option(None, "--record-every", help="Steps between records (thermal runs; "
@@ -97,11 +98,14 @@ def rod_bd_cmd(
             integrator = "implicit" if temperature_K == 0 and bc != "ring" else "explicit"
         if duration_us is None and not (temperature_K == 0 and bc != "ring"):
             duration_us = 1.0
-        if integrator not in ("explicit", "implicit"):
-            fail(f"--integrator {integrator!r}: must be explicit or implicit")
+        if integrator not in ("explicit", "implicit", "split"):
+            fail(f"--integrator {integrator!r}: must be explicit, implicit or split")
+        if integrator == "split" and temperature_K == 0:
+            fail("--integrator split: thermal runs only; the 0 K relaxation takes implicit (error-controlled) or "
+                 "explicit steps")
         if bc == "ring":
             if integrator != "explicit":
-                fail("--integrator implicit: open rods only (--bc free or clamped); the ring runs explicit")
+                fail(f"--integrator {integrator}: open rods only (--bc free or clamped); the ring runs explicit")
             if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
                 fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
             if temperature_K < 0:
@@ -461,10 +465,12 @@ def lac_bd_cmd(
     burn_in_ns: float = typer.Option(20.0, "--burn-in-ns", help="Dropped start of each trajectory (ns)."),
     relax_ns: float = typer.Option(100.0, "--relax-ns", help="Noise-off relaxation from the BVP solution (ns)."),
     dt_ns: float | None = typer.Option(None, "--dt-ns", help="Thermal time step (default 0.2 x the stability limit; "
-                                       "implicit: 30 x)."),
+                                       "implicit: 30 x; split: 1000 x)."),
     integrator: str = typer.Option("auto", "--integrator", help="explicit, implicit (large steps, also for the "
-                                   "relaxation; docs/rod_bd.md) or auto: implicit at 1-2 bp per segment without "
-                                   "hydrodynamics (accurate at its 30 x step there, ~10-40 x faster), else explicit."),
+                                   "relaxation; docs/rod_bd.md), split (the split large step at 1000 x the explicit "
+                                   "limit: the 1-bp loop's exact energy at ~4 x implicit's speed per simulated time) "
+                                   "or auto: implicit at 1-2 bp per segment without hydrodynamics (accurate at its "
+                                   "30 x step there, ~10-40 x faster), else explicit."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
@@ -496,8 +502,10 @@ def lac_bd_cmd(
     with user_errors():
         if ionic_strength_mM is not None and not ionic_strength_mM >= 0:
             fail(f"--ionic-strength-mM must be >= 0 mM, got {ionic_strength_mM}")
-        if integrator not in ("explicit", "implicit", "auto"):
-            fail(f"--integrator {integrator!r}: must be explicit, implicit or auto")
+        if integrator not in ("explicit", "implicit", "split", "auto"):
+            fail(f"--integrator {integrator!r}: must be explicit, implicit, split or auto")
+        if integrator == "split" and hydrodynamics != "none":
+            fail(f"--integrator split has the local drag only; --hydrodynamics {hydrodynamics} needs explicit")
         if integrator == "auto":
             # docs/rod_bd.md "Implicit integrator": at 1 bp <E> - E_min = 112.72(52) kT against the harmonic
             # 112.5 at 30 x, at 2 bp within 1.5 sigma of the explicit run in 1/44 of its wall time

@@ -33,7 +33,7 @@ from dnarod.rodbd.theory import (leading_mean_square, strain_mean_square, tangen
 from dnarod.stats import Estimate, mean_with_tau
 from dnarod.units import DNA_RISE_NM
 
-__all__ = ["INTEGRATORS", "kernel", "electrostatic", "simulate", "simulate_ensemble", "simulate_chunks", "stack", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION", "DEFAULT_IMPLICIT_DT_FRACTION",
+__all__ = ["INTEGRATORS", "DEFAULT_SPLIT_DT_FRACTION", "kernel", "electrostatic", "simulate", "simulate_ensemble", "simulate_chunks", "stack", "concatenate", "summary", "BdResult", "DEFAULT_DT_FRACTION", "DEFAULT_IMPLICIT_DT_FRACTION",
            "com_diffusion_straight"]
 
 DEFAULT_DT_FRACTION = 0.05
@@ -44,9 +44,19 @@ DEFAULT_IMPLICIT_DT_FRACTION = 30.0
 """Default time step of the implicit integrator as a multiple of the explicit stability limit (the implicit
 time-step study in docs/rod_bd.md: equipartition within 1 % at 1 bp up to ~50 x)."""
 
-INTEGRATORS = ("explicit", "implicit")
+DEFAULT_SPLIT_DT_FRACTION = 300.0
+"""Default time step of the split integrator as a multiple of the explicit stability limit (docs/rod_bd.md,
+"Split integrator": equipartition of every strain within 4 sigma at 300 and 1000 x on the suite's rods, the
+1-bp lac loop's energy right at 300-3000 x)."""
+
+INTEGRATORS = ("explicit", "implicit", "split")
 """``explicit``: the step below the explicit stability limit; ``implicit``: the large-step scheme
-(``dnarod.rodbd.implicit``; open rods)."""
+(``src/rodbd/implicit.rs``; open rods), accurate to ~30-100 x the limit; ``split``: the split large step (nodes by
+the midpoint constraint rows with the step-metric Fixman force and the spins frozen, then the spins;
+``src/rodbd/implicit_split*.rs``; open rods), accurate to ~1000 x, ~3 implicit steps' cost."""
+
+_SPLIT_ROWS = 12
+"""The kernel's variant code of the split step (``_mid_rows``; docs/design/rod_bd_midpoint_rows.md section 10)."""
 
 
 def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = True,
@@ -61,6 +71,10 @@ def kernel(model: RodModel, dt_ns: float, metric: bool = True, noise: bool = Tru
     src/rodbd/implicit_mid.rs, docs/design/rod_bd_midpoint_rows.md sections 7-10)."""
     dt = v.positive("dt_ns", dt_ns, "ns")
     implicit = _integrator(integrator, model)
+    if integrator == "split":
+        if _mid_rows not in (0, _SPLIT_ROWS):
+            raise ValueError(f"_mid_rows = {_mid_rows} is a variant of integrator='implicit', not of 'split'")
+        _mid_rows = _SPLIT_ROWS
     lim = model.stability_limit_ns()
     if dt > lim and not implicit:
         raise ValueError(f"dt_ns = {dt:g} exceeds the explicit stability limit {lim:.4g} ns of this rod "
@@ -122,12 +136,13 @@ def _integrator(integrator: str, model: RodModel) -> bool:
     """Whether ``integrator`` is the implicit one (ValueError naming the choices or the ring)."""
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if integrator == "implicit" and model.ring:
-        raise ValueError("integrator = 'implicit' handles open rods (free or clamped ends); use 'explicit' for a ring")
-    if integrator == "implicit" and model.hydrodynamics != "none":
-        raise ValueError(f"integrator = 'implicit' has the local drag only; hydrodynamics = {model.hydrodynamics!r} "
+    large = integrator in ("implicit", "split")
+    if large and model.ring:
+        raise ValueError(f"integrator = {integrator!r} handles open rods (free or clamped ends); use 'explicit' for a ring")
+    if large and model.hydrodynamics != "none":
+        raise ValueError(f"integrator = {integrator!r} has the local drag only; hydrodynamics = {model.hydrodynamics!r} "
                          "needs integrator = 'explicit'")
-    return integrator == "implicit"
+    return large
 
 
 def _elec_kwargs(model: RodModel) -> dict:
@@ -277,8 +292,9 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     chunk : int
         Number of a continuation piece (its own random streams).
     integrator : str
-        ``"explicit"`` (dt below the stability limit) or ``"implicit"`` (the large-step scheme of
-        ``src/rodbd/implicit.rs``, open rods; dt may exceed the explicit limit, docs/rod_bd.md time-step study).
+        ``"explicit"`` (dt below the stability limit), ``"implicit"`` (the large-step scheme of
+        ``src/rodbd/implicit.rs``, open rods; dt may exceed the explicit limit, docs/rod_bd.md time-step study) or
+        ``"split"`` (the split large step, accurate to ~1000 x the limit; ``INTEGRATORS``).
     adaptive : bool
         Noise-off implicit runs only (``noise=False, integrator="implicit"``): the error-controlled step size
         (``dnarod.rodbd.adaptive``, step doubling); ``dt_ns`` is the first trial step, the records land on
@@ -300,7 +316,7 @@ def simulate(model: RodModel, duration_ns: float, *, dt_ns: float | None = None,
     BdResult
     """
     dur = v.positive("duration_ns", duration_ns, "ns")
-    frac = DEFAULT_IMPLICIT_DT_FRACTION if integrator == "implicit" else DEFAULT_DT_FRACTION
+    frac = {"implicit": DEFAULT_IMPLICIT_DT_FRACTION, "split": DEFAULT_SPLIT_DT_FRACTION}.get(integrator, DEFAULT_DT_FRACTION)
     dt = model.stability_limit_ns() * frac if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     k = kernel(model, dt, metric=metric, noise=noise, integrator=integrator)
     rec = v.integer("record_every", record_every, minimum=1)

@@ -29,10 +29,16 @@ from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solutio
 from dnarod.rodbd.relax import MAX_STEP_TIMES, relaxation_time_ns
 from dnarod.stats import Estimate, batch_mean, mean_with_tau
 
-__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "RELAX_ADAPTIVE_FIRST_DT_FRACTION"]
+__all__ = ["thermal_loop", "harmonic_dof", "DEFAULT_LOOP_DT_FRACTION", "DEFAULT_LOOP_SPLIT_DT_FRACTION",
+           "RELAX_ADAPTIVE_FIRST_DT_FRACTION"]
 
 DEFAULT_LOOP_DT_FRACTION = 0.2
 """Default thermal step of the clamped loop as a fraction of the explicit stability limit (time-step study)."""
+
+DEFAULT_LOOP_SPLIT_DT_FRACTION = 1000.0
+"""Default thermal step of the loop with ``integrator="split"`` (multiple of the explicit limit): the 1-bp U loop at
+mu = 4 samples its exact energy there (docs/rod_bd.md, "Split integrator": 112.45(24) kT against the exact
+sampler's 111.83(35)); 3000 x is within its errors too (111.71(65)), 10 000 x is not (103.6(9))."""
 
 RELAX_ADAPTIVE_FIRST_DT_FRACTION = 0.1
 """First trial step of the implicit integrator's error-controlled noise-off relaxation (multiple of the explicit
@@ -103,10 +109,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         ``electrostatics``): part of the relaxation and of the thermal dynamics. The BVP reference keys
         (``*_bvp_*``) stay those of the elastic loop; ``energy_*`` keys are elastic, with the DH energy beside
         them (``energy_electrostatic_*``) and the total above its minimum against the harmonic count.
-    integrator : {"explicit", "implicit"}
-        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit runs the relaxation with
-        error-controlled steps (``dnarod.rodbd.adaptive``, first trial ``RELAX_ADAPTIVE_FIRST_DT_FRACTION`` x the
-        limit; JSON ``relax_steps_accepted`` / ``relax_steps_rejected``) and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` x the limit.
+    integrator : {"explicit", "implicit", "split"}
+        The time step (``dnarod.rodbd.dynamics.INTEGRATORS``): implicit and split run the relaxation with the
+        implicit step's error-controlled steps (``dnarod.rodbd.adaptive``, first trial
+        ``RELAX_ADAPTIVE_FIRST_DT_FRACTION`` x the limit; JSON ``relax_steps_accepted`` / ``relax_steps_rejected``)
+        and the thermal part at ``DEFAULT_IMPLICIT_DT_FRACTION`` / ``DEFAULT_LOOP_SPLIT_DT_FRACTION`` x the limit.
     client, batch :
         A Dask client to spread the thermal trajectories over, ``batch`` per task (the relaxation runs here);
         the same numbers as without (per-trajectory streams).
@@ -145,13 +152,14 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     say(f"BVP {loop}: {ref['energy_kT']:.3f} kT; discrete rod N = {model.n_segments}, stability limit {lim:.3g} ns")
     # the relaxation runs free draining: the minimum does not depend on the mobility
     fd = replace(model, hydrodynamics="none")
-    implicit = integrator == "implicit"
+    v.choice("integrator", integrator, ["explicit", "implicit", "split"])
+    implicit = integrator in ("implicit", "split")  # the large steps; the noise-off relaxation is the implicit one's
     relax_ns = v.positive("relax_ns", relax_ns, "ns")
     if implicit:
         # error-controlled steps (dnarod.rodbd.adaptive): small while the stiff modes relax, then growing; the
         # loads are averaged over a record's interval, so the last record covers only the last 1 % of the run
         relax = simulate(fd, relax_ns, dt_ns=RELAX_ADAPTIVE_FIRST_DT_FRACTION * fd.stability_limit_ns(),
-                         start=(x, q), noise=False, integrator=integrator, adaptive=True,
+                         start=(x, q), noise=False, integrator="implicit", adaptive=True,
                          record_times_ns=[0.99 * relax_ns, relax_ns],
                          max_step_ns=MAX_STEP_TIMES * relaxation_time_ns(fd))
     else:
@@ -193,7 +201,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     if temperature_K == 0:
         out["energy_final_kT"] = e_min
         return out, None
-    frac = DEFAULT_IMPLICIT_DT_FRACTION if implicit else DEFAULT_LOOP_DT_FRACTION
+    frac = {"implicit": DEFAULT_IMPLICIT_DT_FRACTION, "split": DEFAULT_LOOP_SPLIT_DT_FRACTION}.get(integrator,
+                                                                                            DEFAULT_LOOP_DT_FRACTION)
     dt = frac * lim if dt_ns is None else v.positive("dt_ns", dt_ns, "ns")
     m = v.integer("trajectories", trajectories, minimum=1)
     if record_every is None:
