@@ -95,7 +95,7 @@ def _lac_row(quick: bool) -> dict:
             "note": f"explicit step dt = {dt:.2e} ns ({DEFAULT_LOOP_DT_FRACTION} x limit), {1e6 * w / steps:.1f} us/step"}
 
 
-def _lac_accuracy(frac: float, quick: bool, limit_ns: float) -> str:
+def _lac_accuracy(frac: float, quick: bool, limit_ns: float, integrator: str = "implicit") -> str:
     """<E> - E_min of the thermal 1-bp lac U loop (isotropic bending, as the speed rows) at ``frac`` x the
     explicit limit against the harmonic (degrees of freedom)/2, as a note: the speed rows are worth only as much
     as the step's accuracy (docs/rod_bd.md: the default step is exact to 4 sigma at 30 x only)."""
@@ -107,7 +107,7 @@ def _lac_accuracy(frac: float, quick: bool, limit_ns: float) -> str:
         return "accuracy: full mode only"
     dur, burn = 60.0, 20.0
     s, _ = thermal_loop("U", anisotropy=1.0, segment_bp=1, duration_ns=dur, burn_in_ns=burn, trajectories=2,
-                        threads=1, seed=1, integrator="implicit", dt_ns=frac * limit_ns)
+                        threads=1, seed=1, integrator=integrator, dt_ns=frac * limit_ns)
     e, se, h = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"], s["energy_above_minimum_harmonic_kT"]
     return (f"<E> - E_min = {e:.1f} +- {se:.1f} kT against the harmonic {h:g} ({(e - h) / se:+.1f} sigma; 2 x "
             f"{dur - burn:g} ns after {burn:g} ns burn-in)")
@@ -115,8 +115,9 @@ def _lac_accuracy(frac: float, quick: bool, limit_ns: float) -> str:
 
 def _lac_implicit_rows(quick: bool, explicit: dict) -> list[dict]:
     """The lac loop at 1 bp with the implicit integrator (thermal, 298 K, from the BVP state) at its default step
-    and at 300 / 1000 / 3000 x the explicit limit, beside the explicit row of the same run, each with its
-    accuracy (`_lac_accuracy`: only the default step is accurate; docs/rod_bd.md)."""
+    and at 300 / 1000 / 3000 x the explicit limit, and with the split one at 1000 / 3000 x, beside the explicit row
+    of the same run, each with its accuracy (`_lac_accuracy`: of the implicit rows only the default step is
+    accurate; the split rows are; docs/rod_bd.md)."""
     from dnarod.rodbd.dynamics import DEFAULT_IMPLICIT_DT_FRACTION
     from dnarod.rodbd.loops import lac_solution, model_of_solution, state_of_solution
 
@@ -125,19 +126,23 @@ def _lac_implicit_rows(quick: bool, explicit: dict) -> list[dict]:
     x, q = state_of_solution(model, sol)
     goal = 1e4 / 60.0
     rows = []
-    for frac in (DEFAULT_IMPLICIT_DT_FRACTION, 300.0, 1000.0, 3000.0):
+    # the split step (integrator="split") is the one whose measure stays right at 1000-3000 x (docs/rod_bd.md)
+    cases = [("implicit", f) for f in (DEFAULT_IMPLICIT_DT_FRACTION, 300.0, 1000.0, 3000.0)] + [
+        ("split", f) for f in (1000.0, 3000.0)]
+    for integ, frac in cases:
         dt = frac * model.stability_limit_ns()
         steps = 300 if quick else 3000
         t = time.perf_counter()
         r = simulate(model, (steps + 0.5) * dt, dt_ns=dt, record_every=steps, start=(x, q), threads=1,
-                     integrator="implicit")
+                     integrator=integ)
         w = time.perf_counter() - t
         ns_per_s = steps * dt / w
-        rows += [{"name": f"76-bp lac loop at 1 bp, 298 K, implicit {frac:g} x limit", "unit": "simulated ns per wall s",
+        acc = _lac_accuracy(frac, quick, model.stability_limit_ns(), integ)
+        rows += [{"name": f"76-bp lac loop at 1 bp, 298 K, {integ} {frac:g} x limit", "unit": "simulated ns per wall s",
                   "baseline": goal, "value": ns_per_s, "ratio": ns_per_s / goal, "goal": ">= 1 (10 us in < 1 min)",
-                  "note": f"implicit dt = {dt:.2e} ns, {1e6 * w / steps:.0f} us/step, "
-                          f"{int(r.fallbacks.sum())} of {steps} steps split; {_lac_accuracy(frac, quick, model.stability_limit_ns())}"},
-                 {"name": f"lac loop at 1 bp: implicit ({frac:g} x) / explicit simulated time per wall s", "unit": "ratio",
+                  "note": f"{integ} dt = {dt:.2e} ns, {1e6 * w / steps:.0f} us/step, "
+                          f"{int(r.fallbacks.sum())} of {steps} steps split; {acc}"},
+                 {"name": f"lac loop at 1 bp: {integ} ({frac:g} x) / explicit simulated time per wall s", "unit": "ratio",
                   "baseline": explicit["value"], "value": ns_per_s, "ratio": ns_per_s / explicit["value"],
                   "note": "same run, explicit at its default step"}]
     return rows
