@@ -30,7 +30,7 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
     from dnarod.rodbd.lacloop import thermal_loop
     upd = (task or noop_task)("Thermal lac loop (rod BD)", 1)
     s, res = thermal_loop("U", anisotropy=4.0, segment_bp=4 if quick else 2, duration_ns=100.0 if quick else 200.0,
-                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads)
+                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads, mc_iterations=600 if quick else 2000)
     upd(1, 1)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
     pos, c = res.positions[0], res.positions[0].mean(axis=(0, 1))
@@ -41,7 +41,10 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
     ax.set(xlabel="nm (loop plane)", ylabel="nm", aspect="equal",
            title=f"U loop at {s['temperature_K']:.0f} K ({s['segment_bp']} bp/segment; black: time mean)")
     f, e, z = (np.array(s[k]).ravel() for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
-    bx.errorbar(range(6), f, yerr=e, fmt="o", label="thermal mean ± stderr"), bx.plot(range(6), z, "x", ms=9, label="0 K")
+    fm, em = (np.array(s[k]).ravel() for k in ("hand_force_mc_pN", "hand_force_mc_stderr_pN"))
+    bx.errorbar(range(6), f, yerr=e, fmt="o", label="thermal mean ± stderr (dynamics)")
+    bx.errorbar(np.arange(6) + 0.18, fm, yerr=em, fmt="s", ms=4, label="exact sampler (MC, same measure)")
+    bx.plot(range(6), z, "x", ms=9, label="0 K")
     bx.set(xticks=range(6), xticklabels=[f"{h} F{c}" for h in ("start", "end") for c in "xyz"], ylabel="force on the hand (pN)", title="Hand forces")
     bx.legend(), fig.tight_layout()
     png = out / "rod_bd_lac_loop.png"
@@ -53,14 +56,17 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
 
 def report_rod_bd(r: dict[str, Any]) -> str:
     rows = [f"| {h} | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mean_pN"][i], r["hand_force_stderr_pN"][i]))
+            + " | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mc_pN"][i], r["hand_force_mc_stderr_pN"][i]))
             + " | " + ", ".join(f"{a:.2f}" for a in r["hand_force_zero_temperature_pN"][i]) + " |" for i, h in enumerate(("start", "end"))]
     return "\n".join([
         "## Thermal lac loop (Brownian Kirchhoff rod, issue 12)", "",
         f"U loop, {r['segment_bp']} bp per segment, {r['trajectories']} x {r['duration_us'] * 1e3:.0f} ns at {r['temperature_K']:.1f} K: "
         f"<E> - E_min = {r['energy_above_minimum_kT']:.2f} ± {r['energy_above_minimum_stderr_kT']:.2f} kT against the harmonic "
         f"{r['energy_above_minimum_harmonic_kT']:.1f} kT ({r['degrees_of_freedom']} degrees of freedom); discrete minimum "
-        f"{r['energy_zero_temperature_kT']:.2f} kT, BVP {r['energy_bvp_kT']:.2f} kT (the O(ds^2) discretisation error).", "",
-        "| hand | thermal force (pN) | 0 K force (pN) |", "|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
+        f"{r['energy_zero_temperature_kT']:.2f} kT, BVP {r['energy_bvp_kT']:.2f} kT (the O(ds^2) discretisation error). "
+        f"The exact sampler of the same measure (dnarod.rodbd.loopmc, {r['mc_chains']} chains x {r['mc_samples']} moves): "
+        f"{r['energy_above_minimum_mc_kT']:.2f} ± {r['energy_above_minimum_mc_stderr_kT']:.2f} kT.", "",
+        "| hand | thermal force, dynamics (pN) | exact sampler (pN) | 0 K force (pN) |", "|---|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
 
 
 def jfactor_demo(out: Path, *, quick: bool, task: TaskFn | None = None) -> dict[str, Any]:
