@@ -77,7 +77,7 @@ def test_thermal_lac_loop_energy_is_harmonic_and_loads_have_error_bars(lac_isotr
     from dnarod.rodbd.lacloop import thermal_loop
 
     s, res = thermal_loop("U", solution=lac_isotropic["U"], anisotropy=1.0, segment_bp=4, duration_ns=100.0,
-                          relax_ns=300.0, trajectories=4, seed=3, mc_iterations=600)
+                          relax_ns=300.0, trajectories=4, seed=3, mc_iterations=600, configurational_loads=True)
     assert s["degrees_of_freedom"] == 54
     de, se = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"]
     assert abs(de - 27.0) < 4 * se and se < 0.5, (de, se)
@@ -93,6 +93,13 @@ def test_thermal_lac_loop_energy_is_harmonic_and_loads_have_error_bars(lac_isotr
         assert np.all(np.abs(bd - mc) < 4 * np.hypot(bd_se, mc_se)), (key, bd, mc, bd_se, mc_se)
         assert np.all(mc_se < bd_se), (key, mc_se, bd_se)  # the reference is the sharper one
     assert abs(s["energy_above_minimum_mc_kT"] - 27.0) < 1.0 and s["mc_acceptance"] > 0.5
+    # the loads as functions of the recorded states agree with the sampler too, with smaller errors than the
+    # dynamics' own (tension-based) loads
+    for key, unit in (("hand_force", "pN"), ("hand_torque", "pN_nm")):
+        c, cse = np.array(s[f"{key}_configurational_{unit}"]), np.array(s[f"{key}_configurational_stderr_{unit}"])
+        mc, mc_se = np.array(s[f"{key}_mc_{unit}"]), np.array(s[f"{key}_mc_stderr_{unit}"])
+        assert np.all(np.abs(c - mc) < 4 * np.hypot(cse, mc_se)), (key, c, mc, cse, mc_se)
+    assert np.mean(s["hand_force_configurational_stderr_pN"]) < np.mean(s["hand_force_stderr_pN"])
     f, fse, f0 = (np.array(s[k]) for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
     assert f.shape == fse.shape == f0.shape == (2, 3) and np.all((fse > 0) & (fse < 3))
     # zero temperature: the two hands' forces balance once relaxed (no external load on the rod)

@@ -51,7 +51,8 @@ def test_split_lac_loop_at_1bp_samples_the_exact_energy_and_loads():
     from dnarod.rodbd.lacloop import DEFAULT_LOOP_SPLIT_DT_FRACTION, thermal_loop
 
     s, res = thermal_loop("U", anisotropy=4.0, segment_bp=1, duration_ns=20.0, burn_in_ns=4.0, trajectories=4, seed=2,
-                          integrator="split", mc_iterations=200)
+                          integrator="split", mc_iterations=200, configurational_loads=True,
+                          configurational_records=300)
     assert s["integrator"] == "split" and s["dt_ns"] == pytest.approx(DEFAULT_LOOP_SPLIT_DT_FRACTION * s["stability_limit_ns"])
     assert s["degrees_of_freedom"] == 225
     de, se = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"]
@@ -60,6 +61,8 @@ def test_split_lac_loop_at_1bp_samples_the_exact_energy_and_loads():
     f, fse = np.array(s["hand_force_mean_pN"]), np.array(s["hand_force_stderr_pN"])
     fm, fmse = np.array(s["hand_force_mc_pN"]), np.array(s["hand_force_mc_stderr_pN"])
     assert np.all(np.abs(f - fm) < 4 * np.hypot(fse, fmse)), (f, fm, fse, fmse)
+    fc, fcse = np.array(s["hand_force_configurational_pN"]), np.array(s["hand_force_configurational_stderr_pN"])
+    assert np.all(np.abs(fc - fm) < 4 * np.hypot(fcse, fmse)), (fc, fm, fcse, fmse)
     assert int(res.fallbacks.sum()) <= 4 * len(res.times_ns)  # node parts redone as halves: rare
 
 

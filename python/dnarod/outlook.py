@@ -30,7 +30,8 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
     from dnarod.rodbd.lacloop import thermal_loop
     upd = (task or noop_task)("Thermal lac loop (rod BD)", 1)
     s, res = thermal_loop("U", anisotropy=4.0, segment_bp=4 if quick else 2, duration_ns=100.0 if quick else 200.0,
-                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads, mc_iterations=600 if quick else 2000)
+                          relax_ns=300.0, trajectories=4, seed=seed, threads=threads, mc_iterations=600 if quick else 2000,
+                          configurational_loads=True)
     upd(1, 1)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
     pos, c = res.positions[0], res.positions[0].mean(axis=(0, 1))

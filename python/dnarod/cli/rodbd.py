@@ -494,6 +494,9 @@ def lac_bd_cmd(
                                              "distribution by Monte Carlo (this many moves of 32 chains; "
                                              "dnarod.rodbd.loopmc; no electrostatics): the *_mc_* keys, an "
                                              "independent reference for the dynamics' averages."),
+    configurational_loads: bool = typer.Option(False, "--configurational-loads", help="Also the hand loads as "
+                                               "functions of the recorded states (step-independent, ~4 x smaller "
+                                               "variance; no electrostatics): the *_configurational_* keys."),
 ) -> None:
     """Brownian dynamics of the lac loop clamped at the LacA ends: mean elastic energy and the thermal loads
     on the two repressor hands beside the zero-temperature (relaxed discrete and BVP) ones."""
@@ -532,7 +535,8 @@ def lac_bd_cmd(
                                   temperature_K=t, seed=seed, threads=threads, progress=console.print,
                                   chunk_ns=checkpoint_ns, on_chunk=save if checkpoint_ns else None, resume=done,
                                   ionic_strength_mM=ionic_strength_mM, client=client, hydrodynamics=hydrodynamics,
-                                  bead_radius_nm=bead_radius_nm, integrator=integrator, mc_iterations=mc_iterations)
+                                  bead_radius_nm=bead_radius_nm, integrator=integrator, mc_iterations=mc_iterations,
+                                  configurational_loads=configurational_loads)
         except RuntimeError as exc:
             fail(str(exc))
         finally:
@@ -547,6 +551,10 @@ def lac_bd_cmd(
     if "hand_force_mean_pN" in s:
         for i, name in enumerate(("start", "end")):
             f, e, z = s["hand_force_mean_pN"][i], s["hand_force_stderr_pN"][i], s["hand_force_zero_temperature_pN"][i]
+            if "hand_force_configurational_pN" in s:
+                console.print(f"hand {name}: F (configurational) = " + ", ".join(
+                    f"{a:.2f}±{b:.2f}" for a, b in zip(s["hand_force_configurational_pN"][i],
+                                                     s["hand_force_configurational_stderr_pN"][i])) + " pN")
             mc = "" if "hand_force_mc_pN" not in s else (
                 "; exact sampler: " + ", ".join(f"{a:.2f}±{b:.2f}" for a, b in zip(s["hand_force_mc_pN"][i],
                                                                                s["hand_force_mc_stderr_pN"][i])))

@@ -40,6 +40,10 @@ DEFAULT_LOOP_SPLIT_DT_FRACTION = 1000.0
 mu = 4 samples its exact energy there (docs/rod_bd.md, "Split integrator": 112.45(24) kT against the exact
 sampler's 111.83(35)); 3000 x is within its errors too (111.71(65)), 10 000 x is not (103.6(9))."""
 
+CONFIGURATIONAL_RECORDS = 2000
+"""Most records per trajectory (evenly spaced after the burn-in) at which ``thermal_loop(configurational_loads=True)``
+evaluates the loads (each ~0.1-1 ms; the loads' error is that of the slow modes, which this many records resolve)."""
+
 RELAX_ADAPTIVE_FIRST_DT_FRACTION = 0.1
 """First trial step of the implicit integrator's error-controlled noise-off relaxation (multiple of the explicit
 limit; the controller grows it once the stiff modes have relaxed)."""
@@ -73,7 +77,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
                  resume: tuple[BdResult, int] | None = None, ionic_strength_mM: float | None = None,
                  client: Any = None, batch: int = 1, hydrodynamics: str = "none",
                  bead_radius_nm: float | None = None, integrator: str = "explicit", mc_iterations: int | None = None,
-                 mc_chains: int = 32) -> tuple[dict[str, Any], BdResult]:
+                 mc_chains: int = 32, configurational_loads: bool = False,
+                 configurational_records: int | None = None) -> tuple[dict[str, Any], BdResult]:
     """Brownian dynamics of the clamped lac loop.
 
     Parameters
@@ -127,6 +132,14 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         ``energy_above_minimum_mc_kT``, ``hand_force_mc_pN``, ``hand_torque_mc_pN_nm`` with ``*_stderr*``, an
         independent reference for the dynamics' averages (the same measure, no time step).
 
+    configurational_loads, configurational_records :
+        Also the hand loads as functions of the recorded states (:func:`dnarod.rodbd.loopmc.configurational_loads`,
+        at most ``configurational_records`` (default ``CONFIGURATIONAL_RECORDS``) records per trajectory after the
+        burn-in; elastic loops only): keys
+        ``hand_force_configurational_pN``, ``hand_torque_configurational_pN_nm`` with ``*_stderr*``. Their mean
+        does not carry the step's error of the dynamics' own loads (tension and midpoint forces), and their
+        variance is ~4 x smaller (docs/rod_bd.md).
+
     Returns
     -------
     (dict, BdResult or None)
@@ -135,6 +148,8 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     say = progress or (lambda _m: None)
     if temperature_K != 0 and not 0 <= burn_in_ns < v.positive("duration_ns", duration_ns, "ns"):
         raise ValueError(f"burn_in_ns = {burn_in_ns:g} must lie in [0, duration_ns = {duration_ns:g})")
+    if configurational_loads and (temperature_K == 0 or ionic_strength_mM is not None):
+        raise ValueError("configurational_loads: the thermal elastic loop only (temperature_K > 0, no ionic_strength_mM)")
     if mc_iterations is not None and (temperature_K == 0 or ionic_strength_mM is not None):
         raise ValueError(f"mc_iterations = {mc_iterations}: the exact sampler draws the thermal elastic loop "
                          "(temperature_K > 0, no ionic_strength_mM)")
@@ -244,5 +259,17 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         "hand_torque_mean_pN_nm": tmean, "hand_torque_stderr_pN_nm": tse,
         "fallback_steps": int(res.fallbacks.sum()), "noise_fallbacks": noise_fallback_count(res),
     })
+    if configurational_loads:
+        from dnarod.rodbd.loopmc import configurational_loads as conf
+
+        idx = np.nonzero(keep)[0]
+        most = CONFIGURATIONAL_RECORDS if configurational_records is None else v.integer(
+            "configurational_records", configurational_records, minimum=4)
+        idx = idx[np.unique(np.linspace(0, len(idx) - 1, min(len(idx), most)).round().astype(int))]
+        cf, ct = conf(model, (relax.last_positions[0], relax.last_frames[0]), res.frames[:, idx])
+        (cfm, cfs), (ctm, cts) = _vec_est(cf), _vec_est(ct)
+        out.update({"hand_force_configurational_pN": cfm, "hand_force_configurational_stderr_pN": cfs,
+                    "hand_torque_configurational_pN_nm": ctm, "hand_torque_configurational_stderr_pN_nm": cts,
+                    "configurational_records": int(len(idx))})
     say(f"thermal: <E> - E_min = {ee.value:.2f} ± {ee.stderr:.2f} kT (harmonic {dof / 2:.1f} kT)")
     return out, res

@@ -44,7 +44,7 @@ from dnarod.geometry import quat_exp, quat_mul, quat_to_matrix
 from dnarod.rodbd.model import RodModel, energy
 from dnarod.stats import Estimate, batch_mean
 
-__all__ = ["LoopChart", "loop_chart", "sample_clamped_loop", "NEWTON_TOL_NM", "FD_STEP_NM", "FD_STEP_RAD"]
+__all__ = ["LoopChart", "loop_chart", "sample_clamped_loop", "configurational_loads", "NEWTON_TOL_NM", "FD_STEP_NM", "FD_STEP_RAD"]
 
 NEWTON_TOL_NM = 1e-11
 """End-constraint residual (nm) at which the chart's Newton solve for c stops."""
@@ -241,6 +241,61 @@ def _clamp_torques(model: RodModel, Q: np.ndarray) -> np.ndarray:
     return out
 
 
+def _loads(chart: LoopChart, qv: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Instantaneous thermodynamic loads (forces (m, 2, 3) pN, torques (m, 2, 3) pN nm) on [start, end] clamps of
+    the states with chart coordinates qv (m, 3 N - 3) and frames Q (m, N, 4): -kT dU/dR at fixed q (central
+    differences, the chart re-solved) and its negative, and :func:`_clamp_torques`."""
+    m = len(qv)
+    shifts = np.concatenate([np.eye(3), -np.eye(3)]) * FD_STEP_NM
+    us = chart.potential(np.repeat(qv[:, None, :], 6, axis=1), np.broadcast_to(shifts, (m, 6, 3)))[0]
+    f_end = -chart.model.kT * (us[:, :3] - us[:, 3:]) / (2 * FD_STEP_NM)
+    return np.stack([-f_end, f_end], axis=1), _clamp_torques(chart.model, Q)
+
+
+def configurational_loads(model: RodModel, minimum: tuple[np.ndarray, np.ndarray], frames: np.ndarray,
+                          batch: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The thermodynamic hand loads as functions of the configuration, for states of any sampler of the loop's
+    Boltzmann distribution (e.g. the records of a Brownian run): their mean is the mean load whatever the time step.
+
+    The dynamics' own load (the elastic force on the clamped node plus its bond's tension, averaged over the steps)
+    carries the step's error at large steps; these do not: each state is mapped into the chart about ``minimum``
+    (``theta_j = log(Q_j^ref* Q_j)``, ``q = V^T theta``) and the loads of :func:`sample_clamped_loop` are taken there.
+
+    Parameters
+    ----------
+    model : RodModel
+        Clamped at both ends, no electrostatics.
+    minimum : (positions (N + 1, 3), frames (N, 4))
+        The chart's reference (the 0-K loop).
+    frames : ndarray (..., N, 4)
+        The states' frames (their nodes follow from them and the start clamp).
+
+    Returns
+    -------
+    (forces (..., 2, 3) pN, torques (..., 2, 3) pN nm)
+        What the rod exerts on its [start, end] clamps (lab), as ``BdResult.hand_force_pN`` / ``hand_torque_pN_nm``.
+    """
+    from dnarod.geometry import quat_conj, quat_log
+
+    chart = loop_chart(model, *minimum)
+    q = np.asarray(frames, dtype=float)
+    if q.shape[-2:] != chart.q_ref.shape:
+        raise ValueError(f"frames must have shape (..., {model.n_segments}, 4), got {q.shape}")
+    lead = q.shape[:-2]
+    flat = q.reshape(-1, *chart.q_ref.shape)
+    th = quat_log(quat_mul(quat_conj(chart.q_ref), flat)).reshape(len(flat), -1)
+    qv = th @ chart.V
+    f, t = np.empty((len(flat), 2, 3)), np.empty((len(flat), 2, 3))
+    for s in range(0, len(flat), batch):
+        f[s:s + batch], t[s:s + batch] = _loads(chart, qv[s:s + batch], flat[s:s + batch])
+    _, back, _, ok = chart.frames(qv[:batch])
+    dev = np.abs(np.abs(np.sum(back * flat[:batch], -1)) - 1.0).max()
+    if not ok.all() or dev > 1e-9:
+        raise ValueError(f"a state lies outside the chart about the given minimum (frame mismatch {dev:.2g}): pass "
+                         "the 0-K state of the same loop")
+    return f.reshape(*lead, 2, 3), t.reshape(*lead, 2, 3)
+
+
 def sample_clamped_loop(model: RodModel, minimum: tuple[np.ndarray, np.ndarray], *, iterations: int = 2000,
                         chains: int = 32, burn_in: int = 200, rho: float = 0.0, measure_every: int = 10, seed: int = 0,
                         progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
@@ -299,7 +354,6 @@ def sample_clamped_loop(model: RodModel, minimum: tuple[np.ndarray, np.ndarray],
     r = np.where(ok, u - 0.5 * (y * y).sum(-1), np.inf)
     acc = fails = tried = 0
     es, forces, torques = [], [], []
-    shifts = np.concatenate([np.eye(3), -np.eye(3)]) * FD_STEP_NM
     for k in range(it):
         y2 = rho * y + np.sqrt(1.0 - rho * rho) * rng.normal(size=(m, n))
         u2, e2, Q2, ok2 = chart.potential(to_q(y2))
@@ -312,11 +366,9 @@ def sample_clamped_loop(model: RodModel, minimum: tuple[np.ndarray, np.ndarray],
             tried += m
             es.append(e.copy())
             if (k - b) % me == 0:
-                qv = np.repeat(to_q(y)[:, None, :], 6, axis=1)
-                us = chart.potential(qv, np.broadcast_to(shifts, (m, 6, 3)))[0]
-                f_end = -kT * (us[:, :3] - us[:, 3:]) / (2 * FD_STEP_NM)
-                forces.append(np.stack([-f_end, f_end], axis=1))
-                torques.append(_clamp_torques(model, Q))
+                f, t = _loads(chart, to_q(y), Q)
+                forces.append(f)
+                torques.append(t)
         if progress is not None and (k + 1) % 100 == 0:
             progress(k + 1, it)
     if not np.isfinite(r).all():
