@@ -44,6 +44,8 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
     f, e, z = (np.array(s[k]).ravel() for k in ("hand_force_mean_pN", "hand_force_stderr_pN", "hand_force_zero_temperature_pN"))
     fm, em = (np.array(s[k]).ravel() for k in ("hand_force_mc_pN", "hand_force_mc_stderr_pN"))
     bx.errorbar(range(6), f, yerr=e, fmt="o", label="thermal mean ± stderr (dynamics)")
+    fc, ec = (np.array(s[k]).ravel() for k in ("hand_force_configurational_pN", "hand_force_configurational_stderr_pN"))
+    bx.errorbar(np.arange(6) - 0.18, fc, yerr=ec, fmt="D", ms=4, label="dynamics' states, configurational load")
     bx.errorbar(np.arange(6) + 0.18, fm, yerr=em, fmt="s", ms=4, label="exact sampler (MC, same measure)")
     bx.plot(range(6), z, "x", ms=9, label="0 K")
     bx.set(xticks=range(6), xticklabels=[f"{h} F{c}" for h in ("start", "end") for c in "xyz"], ylabel="force on the hand (pN)", title="Hand forces")
@@ -57,6 +59,8 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
 
 def report_rod_bd(r: dict[str, Any]) -> str:
     rows = [f"| {h} | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mean_pN"][i], r["hand_force_stderr_pN"][i]))
+            + " | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_configurational_pN"][i],
+                                                                   r["hand_force_configurational_stderr_pN"][i]))
             + " | " + ", ".join(f"{a:.2f} ± {b:.2f}" for a, b in zip(r["hand_force_mc_pN"][i], r["hand_force_mc_stderr_pN"][i]))
             + " | " + ", ".join(f"{a:.2f}" for a in r["hand_force_zero_temperature_pN"][i]) + " |" for i, h in enumerate(("start", "end"))]
     return "\n".join([
@@ -67,7 +71,8 @@ def report_rod_bd(r: dict[str, Any]) -> str:
         f"{r['energy_zero_temperature_kT']:.2f} kT, BVP {r['energy_bvp_kT']:.2f} kT (the O(ds^2) discretisation error). "
         f"The exact sampler of the same measure (dnarod.rodbd.loopmc, {r['mc_chains']} chains x {r['mc_samples']} moves): "
         f"{r['energy_above_minimum_mc_kT']:.2f} ± {r['energy_above_minimum_mc_stderr_kT']:.2f} kT.", "",
-        "| hand | thermal force, dynamics (pN) | exact sampler (pN) | 0 K force (pN) |", "|---|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
+        "| hand | thermal force, dynamics (pN) | dynamics' states, configurational (pN) | exact sampler (pN) | 0 K force (pN) |",
+        "|---|---|---|---|---|", *rows, "", f"Figure: `{Path(r['files'][0]).name}`.", ""])
 
 
 def jfactor_demo(out: Path, *, quick: bool, task: TaskFn | None = None) -> dict[str, Any]:
