@@ -37,8 +37,8 @@ DEFAULT_LOOP_DT_FRACTION = 0.2
 
 DEFAULT_LOOP_SPLIT_DT_FRACTION = 1000.0
 """Default thermal step of the loop with ``integrator="split"`` (multiple of the explicit limit): the 1-bp U loop at
-mu = 4 samples its exact energy there (docs/rod_bd.md, "Split integrator": 112.45(24) kT against the exact
-sampler's 111.83(35)); 3000 x is within its errors too (111.71(65)), 10 000 x is not (103.6(9))."""
+mu = 4 samples its energy there to ~0.6 % (docs/rod_bd.md, "Split integrator": 112.45(24) kT against the exact
+sampler's 111.83(35); 300 x within 1 sigma); 3000 x is within its errors (111.71(65)), 10 000 x is not (103.6(9))."""
 
 CONFIGURATIONAL_RECORDS = 2000
 """Most records per trajectory (evenly spaced after the burn-in) at which ``thermal_loop(configurational_loads=True)``
