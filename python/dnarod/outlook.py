@@ -49,7 +49,9 @@ def thermal_lac_loop(out: Path, *, quick: bool, seed: int, threads: int, task: T
     bx.errorbar(np.arange(6) + 0.18, fm, yerr=em, fmt="s", ms=4, label="exact sampler (MC, same measure)")
     bx.plot(range(6), z, "x", ms=9, label="0 K")
     bx.set(xticks=range(6), xticklabels=[f"{h} F{c}" for h in ("start", "end") for c in "xyz"], ylabel="force on the hand (pN)", title="Hand forces")
-    bx.legend(), fig.tight_layout()
+    lo, hi = bx.get_ylim()
+    bx.set_ylim(lo, hi + 0.45 * (hi - lo))  # room for the legend above the points
+    bx.legend(fontsize=8, loc="upper left"), fig.tight_layout()
     png = out / "rod_bd_lac_loop.png"
     with io.atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
