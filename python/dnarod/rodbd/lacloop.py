@@ -153,6 +153,11 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
     if mc_iterations is not None and (temperature_K == 0 or ionic_strength_mM is not None):
         raise ValueError(f"mc_iterations = {mc_iterations}: the exact sampler draws the thermal elastic loop "
                          "(temperature_K > 0, no ionic_strength_mM)")
+    # checked before the runs, not after them
+    if mc_iterations is not None:
+        v.integer("mc_iterations", mc_iterations, minimum=20)
+    most = CONFIGURATIONAL_RECORDS if configurational_records is None else v.integer(
+        "configurational_records", configurational_records, minimum=4)
     sol = lac_solution(loop, anisotropy) if solution is None else solution
     ref = zero_temperature_reference(sol)
     kw = {} if temperature_K in (None, 0) else {"temperature_K": v.positive("temperature_K", temperature_K, "K")}
@@ -203,7 +208,7 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         from dnarod.rodbd.loopmc import sample_clamped_loop
 
         mc = sample_clamped_loop(model, (relax.last_positions[0], relax.last_frames[0]),
-                                 iterations=v.integer("mc_iterations", mc_iterations, minimum=20),
+                                 iterations=mc_iterations,
                                  burn_in=max(10, mc_iterations // 10), chains=mc_chains, seed=seed)
         out.update({"energy_above_minimum_mc_kT": mc["energy_above_minimum_kT"],
                     "energy_above_minimum_mc_stderr_kT": mc["energy_above_minimum_stderr_kT"],
@@ -263,8 +268,6 @@ def thermal_loop(loop: str = "U", *, anisotropy: float = 4.0, segment_bp: int = 
         from dnarod.rodbd.loopmc import configurational_loads as conf
 
         idx = np.nonzero(keep)[0]
-        most = CONFIGURATIONAL_RECORDS if configurational_records is None else v.integer(
-            "configurational_records", configurational_records, minimum=4)
         idx = idx[np.unique(np.linspace(0, len(idx) - 1, min(len(idx), most)).round().astype(int))]
         cf, ct = conf(model, (relax.last_positions[0], relax.last_frames[0]), res.frames[:, idx])
         (cfm, cfs), (ctm, cts) = _vec_est(cf), _vec_est(ct)

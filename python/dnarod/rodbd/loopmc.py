@@ -287,12 +287,14 @@ def configurational_loads(model: RodModel, minimum: tuple[np.ndarray, np.ndarray
     qv = th @ chart.V
     f, t = np.empty((len(flat), 2, 3)), np.empty((len(flat), 2, 3))
     for s in range(0, len(flat), batch):
-        f[s:s + batch], t[s:s + batch] = _loads(chart, qv[s:s + batch], flat[s:s + batch])
-    _, back, _, ok = chart.frames(qv[:batch])
-    dev = np.abs(np.abs(np.sum(back * flat[:batch], -1)) - 1.0).max()
-    if not ok.all() or dev > 1e-9:
-        raise ValueError(f"a state lies outside the chart about the given minimum (frame mismatch {dev:.2g}): pass "
-                         "the 0-K state of the same loop")
+        part = slice(s, s + batch)
+        # every state must be the chart's own point for its q (the end constraint's root found from c = 0)
+        _, back, _, ok = chart.frames(qv[part])
+        dev = np.abs(np.abs(np.sum(back * flat[part], -1)) - 1.0).max()
+        if not ok.all() or dev > 1e-9:
+            raise ValueError(f"a state lies outside the chart about the given minimum (frame mismatch {dev:.2g}): "
+                             "pass the 0-K state of the same loop")
+        f[part], t[part] = _loads(chart, qv[part], flat[part])
     return f.reshape(*lead, 2, 3), t.reshape(*lead, 2, 3)
 
 
