@@ -214,23 +214,24 @@ def test_implicit_steps_far_above_the_limit_are_all_solved_by_the_midpoint():
     assert np.abs(bonds - model.ds_nm).max() < 1e-11
 
 
-def test_lac_bd_takes_the_implicit_step_at_fine_segments_by_default(tmp_path):
-    """`dnarod lac bd` (--integrator auto): implicit at 30 x the explicit limit at 2 bp per segment (docs/rod_bd.md:
-    accurate there, within 1.5 sigma of the explicit run in 1/44 of its wall time; at 1 bp <E> - E_min =
-    112.72(52) kT against 112.5), explicit at 4 bp (and with RPY hydrodynamics, not run here); a bad choice is
-    refused."""
+def test_lac_bd_takes_the_large_steps_at_fine_segments_by_default(tmp_path):
+    """`dnarod lac bd` (--integrator auto): the split step at 1000 x the explicit limit at 1 bp per segment
+    (docs/rod_bd.md "Split integrator": the exact sampler's energy to ~0.6 %), implicit at 30 x at 2 bp (within
+    1.5 sigma of the explicit run in 1/44 of its wall time), explicit at 4 bp (and with RPY hydrodynamics, not
+    run here); a bad choice is refused."""
     from typer.testing import CliRunner
 
     from dnarod.cli import app
 
-    runs = {"2": ["--segment-bp", "2", "--relax-ns", "5", "--duration-us", "0.005", "--burn-in-ns", "2"],
+    runs = {"1": ["--segment-bp", "1", "--relax-ns", "5", "--duration-us", "0.004", "--burn-in-ns", "1"],
+            "2": ["--segment-bp", "2", "--relax-ns", "5", "--duration-us", "0.005", "--burn-in-ns", "2"],
             "4": ["--segment-bp", "4", "--relax-ns", "5", "--duration-us", "0.002", "--burn-in-ns", "1"]}
     for seg, extra in runs.items():
         r = CliRunner().invoke(app, ["lac", "bd", "--anisotropy", "1", "--trajectories", "2", "--no-trajectory",
                                      "--out", str(tmp_path / seg), *extra])
         assert r.exit_code == 0, r.output
         s = json.loads((tmp_path / seg / "lac_bd_summary.json").read_text())
-        want, frac = ("implicit", 30.0) if seg == "2" else ("explicit", 0.2)
+        want, frac = {"1": ("split", 1000.0), "2": ("implicit", 30.0), "4": ("explicit", 0.2)}[seg]
         assert s["integrator"] == want and s["dt_ns"] == pytest.approx(frac * s["stability_limit_ns"])
     r = CliRunner().invoke(app, ["lac", "bd", "--integrator", "rk4", "--out", str(tmp_path / "bad")])
     assert r.exit_code != 0 and "must be explicit, implicit, split or auto" in r.output

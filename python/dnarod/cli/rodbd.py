@@ -469,8 +469,9 @@ def lac_bd_cmd(
     integrator: str = typer.Option("auto", "--integrator", help="explicit, implicit (large steps, also for the "
                                    "relaxation; docs/rod_bd.md), split (the split large step at 1000 x the explicit "
                                    "limit: the 1-bp loop's exact energy at ~4 x implicit's speed per simulated time) "
-                                   "or auto: implicit at 1-2 bp per segment without hydrodynamics (accurate at its "
-                                   "30 x step there, ~10-40 x faster), else explicit."),
+                                   "or auto: split at 1 bp per segment and implicit at 2 bp (each accurate at its "
+                                   "default step there: 1000 x and 30 x the limit) without hydrodynamics, else "
+                                   "explicit."),
     trajectories: int = typer.Option(4, "--trajectories", help="Independent trajectories."),
     temperature_K: float = typer.Option(DEFAULT_TEMPERATURE_K, "--temperature-K", help="Temperature (K); 0: relax only."),
     no_noise: bool = typer.Option(False, "--no-noise", help="Same as --temperature-K 0."),
@@ -510,9 +511,12 @@ def lac_bd_cmd(
         if integrator == "split" and hydrodynamics != "none":
             fail(f"--integrator split has the local drag only; --hydrodynamics {hydrodynamics} needs explicit")
         if integrator == "auto":
-            # docs/rod_bd.md "Implicit integrator": at 1 bp <E> - E_min = 112.72(52) kT against the harmonic
-            # 112.5 at 30 x, at 2 bp within 1.5 sigma of the explicit run in 1/44 of its wall time
-            integrator = "implicit" if segment_bp <= 2 and hydrodynamics == "none" else "explicit"
+            # docs/rod_bd.md "Split integrator": at 1 bp the split step at 1000 x samples the exact energy to
+            # ~0.6 % (~10 x the implicit step's simulated time per CPU second at its accurate 30 x); at 2 bp the
+            # split step's 1000 x (144-361 ps) is too long (mu = 4: +2 %), and the implicit step at 30 x is within
+            # 1.5 sigma of the explicit run in 1/44 of its wall time ("Implicit integrator")
+            integrator = ("explicit" if segment_bp > 2 or hydrodynamics != "none" else
+                          "split" if segment_bp == 1 else "implicit")
         if segment_bp < 1 or 76 % segment_bp:
             fail(f"--segment-bp {segment_bp}: must divide the 76-bp loop")
         t = 0.0 if no_noise else temperature_K
