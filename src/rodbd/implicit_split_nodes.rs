@@ -100,6 +100,9 @@ pub(super) struct Nodes {
     fp: Vec<V3>,
     pdx: Vec<V3>,
     moved: Vec<usize>,
+    /// The exact B's scratch (`implicit_split_hess`); `fd_b`: B by finite differences instead (tests).
+    hess: super::implicit_split_hess::Hess,
+    pub(super) fd_b: bool,
     pub(super) tol: Tol,
     /// Totals (diagnostics): iterations, Newton matrices (force Jacobians), metric forces, solves.
     pub(super) iterations: u64,
@@ -117,17 +120,54 @@ impl Nodes {
         Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
                 xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
-                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(), tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
+                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
+                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
     }
 
-    /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian (`Newton::assemble`'s
-    /// coloured forward differences, the node columns only: nodes five apart perturbed together, 15 force
-    /// evaluations and the base, each perturbed one recomputing only what the perturbation changes,
-    /// `implicit_split_fd`).
+    /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian, exact (`implicit_split_hess`,
+    /// dual numbers) or, with `fd_b` (tests' reference), `Newton::assemble`'s coloured forward differences.
     fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
         let n = p.n_segments;
         let free = &ws.mob.free;
         self.jel.iter_mut().for_each(|v| *v = 0.0);
+        if self.fd_b {
+            self.fd_elastic(p, ws, nw, q, h);
+        } else {
+            self.hess.eval(p, q, &ws.u, &nw.dx);
+            for k in (0..=n).filter(|&k| free[k]) {
+                for l in (k.saturating_sub(2)..=(k + 2).min(n)).filter(|&l| free[l]) {
+                    let blk = &self.hess.jac[k][l + 2 - k];
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            self.jel[at4(4 * k + r, 4 * l + c)] = -h * blk[r][c];
+                        }
+                    }
+                }
+            }
+        }
+        self.jel[at4(3, 3)] = 1.0;
+        for k in 0..=n {
+            if !free[k] {
+                (0..3).for_each(|c| self.jel[at4(4 * k + c, 4 * k + c)] = 1.0);
+                continue;
+            }
+            let t = ws.mob.t[k];
+            for r in 0..3 {
+                for c in 0..3 {
+                    self.jel[at4(4 * k + r, 4 * k + c)] += (p.xi_par - p.xi_perp) * t[r] * t[c] + if r == c { p.xi_perp } else { 0.0 };
+                }
+            }
+        }
+        self.xb.copy_from_slice(&nw.dx);
+        self.jacobians += 1;
+    }
+
+    /// B's elastic part by `Newton::assemble`'s coloured forward differences (the node columns only: nodes five
+    /// apart perturbed together, 15 force evaluations and the base, each perturbed one recomputing only what
+    /// the perturbation changes, `implicit_split_fd`).
+    fn fd_elastic(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton, q: &[Quat], h: f64) {
+        let n = p.n_segments;
+        let free = &ws.mob.free;
         self.fd.base(p, q, &ws.u, &nw.dx, &mut self.fb);
         let ex = FD_REL * p.ds;
         for ph in 0..5 {
@@ -158,21 +198,6 @@ impl Nodes {
                 }
             }
         }
-        self.jel[at4(3, 3)] = 1.0;
-        for k in 0..=n {
-            if !free[k] {
-                (0..3).for_each(|c| self.jel[at4(4 * k + c, 4 * k + c)] = 1.0);
-                continue;
-            }
-            let t = ws.mob.t[k];
-            for r in 0..3 {
-                for c in 0..3 {
-                    self.jel[at4(4 * k + r, 4 * k + c)] += (p.xi_par - p.xi_perp) * t[r] * t[c] + if r == c { p.xi_perp } else { 0.0 };
-                }
-            }
-        }
-        self.xb.copy_from_slice(&nw.dx);
-        self.jacobians += 1;
     }
 
     /// The Newton matrix (B plus the constraint terms at the iterate nw.dx, nw.mu) factored into `lu`.
@@ -542,145 +567,5 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rodbd::implicit_mid::{step_metric_force, MidRows};
-    use crate::rodbd::implicit_newton::{NB, W};
-    use crate::rng::Stream;
-
-    /// The jittered anisotropic test rod (`tests::jittered_case`) with the metric on, the noise of one step drawn.
-    fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Workspace) {
-        let (mut p, q, x, mut ws) = crate::rodbd::tests::jittered_case(clamped);
-        p.metric = true;
-        crate::rodbd::integrator::forces(&p, &mut ws, &x, &q);
-        let mut rng = Stream::new(17, 4, 0);
-        for k in 0..=p.n_segments {
-            ws.z[k] = [rng.normal(), rng.normal(), rng.normal()];
-        }
-        (p, q, x, ws)
-    }
-
-    /// The node block's B (`take_b`, 4-blocks) and the step-metric force on it (`step_metric_force4`, with its
-    /// row-wise selected inversion) equal mode 11's (`Newton::assemble` with the spins frozen and
-    /// `implicit_mid::step_metric_force` on the 5-block bordered matrix, whose frozen spin block is triangular)
-    /// at an iterate away from zero, free and clamped rods.
-    #[test]
-    fn node_block_metric_force_equals_the_five_block_one() {
-        for clamped in [false, true] {
-            let (p, q, _x, mut ws) = case(clamped);
-            let n = p.n_segments;
-            let mut nw = Newton::new(&p);
-            nw.set_rows(MidRows::Split);
-            prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-            let mut rng = Stream::new(9, 1, 0);
-            for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-                nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-            }
-            for j in 0..n {
-                nw.mu[j] = 0.5 * rng.normal();
-            }
-            let mut nd = Nodes::new(n);
-            nd.take_b(&p, &ws, &mut nw, &q, p.dt);
-            nw.assemble(&p, &ws, &q, p.dt);
-            let free = ws.mob.free.clone();
-            let (mut w5, mut z5) = (nw.jel.clone(), nw.jel.clone());
-            let mut f5 = vec![[0.0; 3]; n + 1];
-            step_metric_force(&p, &nw.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut w5, &mut z5, &mut f5, false).expect("factorisable");
-            let mut f4 = vec![[0.0; 3]; n + 1];
-            step_metric_force4(&p, &nd.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut nd.w, &mut nd.z, &mut f4).expect("factorisable");
-            let scale = f5.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-            assert!(scale > 1e-3, "a nonzero force ({scale:e} pN)");
-            for k in 0..=n {
-                for c in 0..3 {
-                    assert!((f4[k][c] - f5[k][c]).abs() < 1e-10 * scale, "clamped {clamped}, node {k}: {:?} vs {:?}", f4[k], f5[k]);
-                }
-            }
-            // and B itself: the node block of mode 11's
-            let m5 = NB * (n + 1);
-            for i in (0..m5).filter(|i| i % NB < 3) {
-                for j in (i.saturating_sub(W)..=(i + W).min(m5 - 1)).filter(|j| j % NB < 3 && (i / NB).abs_diff(j / NB) <= 2) {
-                    let (i4, j4) = (4 * (i / NB) + i % NB, 4 * (j / NB) + j % NB);
-                    assert_eq!(nd.jel[at4(i4, j4)], nw.jel[crate::rodbd::implicit_newton::at(i, j)], "B ({i}, {j})");
-                }
-            }
-        }
-    }
-
-    /// One node part, thermal, far above the explicit limit: the cheap solve (`Tol::run`) ends where the reference
-    /// solve (every matrix, B and force renewed at every iterate, tolerances 1e-9 ds) does, to 1e-9 nm and rad, free
-    /// and clamped anisotropic rods; mode 11's iteration of the same equations lands within its own error (its
-    /// spin rows and B held from its fifth iterate: < 1e-5 nm here), and the step moves the nodes by > 1e-2 nm.
-    #[test]
-    fn cheap_node_solve_equals_the_reference_solve() {
-        for clamped in [false, true] {
-            let (p, q, x, _) = case(clamped);
-            let n = p.n_segments;
-            let mut out = Vec::new();
-            for (rows, tol) in [(MidRows::SplitFast, Some(Tol::run())), (MidRows::SplitFast, Some(Tol::reference())), (MidRows::Split, None)] {
-                let (_, _, _, mut w) = case(clamped);
-                let (mut xs, mut qs) = (x.clone(), q.clone());
-                let mut nw = Newton::new(&p);
-                nw.set_rows(rows);
-                let r = match tol {
-                    Some(t) => {
-                        let mut nd = Nodes::new(n);
-                        nd.tol = t;
-                        let r = advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1);
-                        assert!(nd.metrics > 0 && nd.jacobians > 1, "the force and B renewed");
-                        r
-                    }
-                    None => crate::rodbd::implicit_newton::advance(&p, &mut w, &mut nw, &mut xs, &mut qs, 1.0, 1),
-                };
-                r.expect("the node part converges");
-                for j in 0..n {
-                    let b: V3 = std::array::from_fn(|c| xs[j + 1][c] - xs[j][c]);
-                    assert!(((dot(&b, &b) - p.ds * p.ds) / (p.ds * p.ds)).abs() < 1e-11, "bond {j}");
-                }
-                out.push((xs, qs, w.hand_f));
-            }
-            let dxs = |a: usize, b: usize| (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[a].0[k][c] - out[b].0[k][c]).abs()));
-            let dqs = |a: usize, b: usize| (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[a].1[j][c] - out[b].1[j][c]).abs()));
-            let moved = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[1].0[k][c] - x[k][c]).abs()));
-            assert!(moved > 1e-2, "the step moves the nodes ({moved:e} nm)");
-            assert!(dxs(0, 1) < 1e-9 && dqs(0, 1) < 1e-9, "clamped {clamped}: cheap vs reference {:e} nm, {:e}", dxs(0, 1), dqs(0, 1));
-            assert!(dxs(2, 1) < 1e-5 && dqs(2, 1) < 1e-5, "clamped {clamped}: mode 11 vs reference {:e} nm, {:e}", dxs(2, 1), dqs(2, 1));
-            if clamped {
-                let dh = (0..2).flat_map(|e| (0..3).map(move |c| (e, c))).fold(0.0f64, |w, (e, c)| w.max((out[0].2[e][c] - out[1].2[e][c]).abs()));
-                let scale = out[1].2.iter().flatten().fold(0.0f64, |w, v| w.max(v.abs()));
-                assert!(dh < 1e-7 * scale, "clamp loads differ by {dh:e} of {scale:e} pN");
-            }
-        }
-    }
-
-    /// The continuation (`continuation`, the node parts that fail from zero) ends at the root that Newton finds
-    /// from zero where both converge, to 1e-8 nm and rad (the run tolerances: measured 4e-9 clamped), free and
-    /// clamped rods.
-    #[test]
-    fn continuation_reaches_the_direct_root() {
-        for clamped in [false, true] {
-            let (p, q, x, _) = case(clamped);
-            let n = p.n_segments;
-            let mut out = Vec::new();
-            for cont in [false, true] {
-                let (_, _, _, mut w) = case(clamped);
-                let (mut xs, mut qs) = (x.clone(), q.clone());
-                let mut nw = Newton::new(&p);
-                nw.set_rows(MidRows::SplitFast);
-                let mut nd = Nodes::new(n);
-                if cont {
-                    prepare(&p, &mut w, &mut nw, &q, 1.0, true);
-                    continuation(&p, &mut w, &mut nw, &mut nd, &q, p.dt, true, 1).expect("the continuation converges");
-                    finish(&p, &mut w, &nw, &mut xs, &mut qs, 1.0, 1).expect("finite frames");
-                    assert_eq!(nd.solves, CONTINUATION_STAGES as u64, "one solve per stage");
-                } else {
-                    advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1).expect("the node part converges");
-                    assert_eq!((nd.solves, nd.continuations), (1, 0), "solved from zero");
-                }
-                out.push((xs, qs));
-            }
-            let dx = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[0].0[k][c] - out[1].0[k][c]).abs()));
-            let dq = (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[0].1[j][c] - out[1].1[j][c]).abs()));
-            assert!(dx < 1e-8 && dq < 1e-8, "clamped {clamped}: {dx:e} nm, {dq:e}");
-        }
-    }
-}
+#[path = "implicit_split_nodes_tests.rs"]
+mod tests;

@@ -10,6 +10,7 @@
 
 mod anderson;
 mod constraints;
+mod dual;
 pub mod elec;
 mod fast_trig;
 pub mod hydro;
@@ -20,6 +21,7 @@ mod implicit_mid;
 mod implicit_newton;
 mod implicit_split;
 mod implicit_split_fd;
+mod implicit_split_hess;
 mod implicit_split_nodes;
 #[cfg(test)] mod implicit_tests;
 mod integrator;

@@ -1,0 +1,194 @@
+//! The exact Jacobian of the split step's node forces (`implicit_split_fd::eval`: `elastic_scaled`'s node
+//! forces with the radial part off, bending scaled by rho_j rho_{j+1}, the spins frozen) with respect to the
+//! node increments, by forward-mode dual numbers (`dual`) over the local pieces of the force:
+//!
+//! * segment j: the midpoint bond c_j = u_j + (dx_{j+1} - dx_j)/2 -> the frame q_j transported onto it and
+//!   rho_j = |c_j|/ds (3 tangents: c_j);
+//! * joint j (segments j, j + 1): `joint_w`'s derivatives (before, after) with the weight rho_j rho_{j+1}
+//!   (6 tangents: c_j, c_{j+1}); a clamp's half joint with the weight of its segment (3 tangents);
+//! * segment j's force term g_j = (tau_j x d3_j)/|c_j|, tau_j = -R(q_j) (after_{j-1} + before_j [+ clamp])
+//!   (9 tangents: c_{j-1}, c_j, c_{j+1});
+//!
+//! and the node forces f_k = g_{k-1} - g_k with dc_j/d(dx_{j+1}) = 1/2, dc_j/d(dx_j) = -1/2. One evaluation
+//! with derivatives replaces `take_b`'s 15 coloured finite differences (the same function differentiated
+//! exactly instead of to ~1e-7; section 11 of docs/design/rod_bd_midpoint_rows.md for the costs).
+
+use super::dual::{dcross, ddot, dframe, dqmul, DQ, DV, D};
+use super::{d3, Quat, RodParams, V3};
+
+/// A 3 x 3 block (rows: force components, columns: increment components).
+pub(super) type M3 = [[f64; 3]; 3];
+
+/// Scratch of the Jacobian: the segments' and joints' dual values and, per node k, the blocks
+/// d f_k / d dx_l for l = k - 2 ..= k + 2 (`jac[k][l + 2 - k]`).
+pub(super) struct Hess {
+    q: Vec<DQ<3>>,
+    rho: Vec<D<3>>,
+    before: Vec<DV<6>>,
+    after: Vec<DV<6>>,
+    pub(super) jac: Vec<[M3; 5]>,
+}
+
+impl Hess {
+    pub(super) fn new(n: usize) -> Self {
+        let z3 = D::<3>::c(0.0);
+        let z6 = D::<6>::c(0.0);
+        Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 3]; n], after: vec![[z6; 3]; n],
+               jac: vec![[[[0.0; 3]; 3]; 5]; n + 1] }
+    }
+
+    /// The blocks d f_k / d dx_l of the node forces at the increments `dx` into `jac` (pN/nm).
+    pub(super) fn eval(&mut self, p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3]) {
+        let n = p.n_segments;
+        let ds = p.ds;
+        for j in 0..n {
+            (self.q[j], self.rho[j]) = segment(&q[j], &u[j], &dx[j], &dx[j + 1], ds);
+        }
+        for j in 0..n - 1 {
+            let qa = self.q[j].map(|v| v.lift::<6>(0));
+            let qb = self.q[j + 1].map(|v| v.lift::<6>(3));
+            let w = self.rho[j].lift::<6>(0) * self.rho[j + 1].lift::<6>(3);
+            (self.before[j], self.after[j]) = joint(p, &qa, &qb, ds, &p.kappa0[j], w);
+        }
+        let clamp0 = p.clamp[0].map(|qc| joint(p, &qc.map(D::c), &self.q[0], 0.5 * ds, &p.kappa0[0], self.rho[0]).1);
+        let clamp1 = p.clamp[1].map(|qc| joint(p, &self.q[n - 1], &qc.map(D::c), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
+        self.jac.iter_mut().for_each(|b| *b = [[[0.0; 3]; 3]; 5]);
+        for j in 0..n {
+            // de_j over (c_{j-1}, c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
+            let mut de: DV<9> = [D::c(0.0); 3];
+            if j >= 1 {
+                de = std::array::from_fn(|a| de[a] + self.after[j - 1][a].lift::<9>(0));
+            }
+            if j + 1 < n {
+                de = std::array::from_fn(|a| de[a] + self.before[j][a].lift::<9>(3));
+            }
+            if let (0, Some(c)) = (j, &clamp0) {
+                de = std::array::from_fn(|a| de[a] + c[a].lift::<9>(3));
+            }
+            if let (true, Some(c)) = (j == n - 1, &clamp1) {
+                de = std::array::from_fn(|a| de[a] + c[a].lift::<9>(3));
+            }
+            // g_j = (tau_j x d3_j)/|c_j| with tau_j = -(d1 de^1 + d2 de^2 + d3 de^3): (de^1 d2 - de^2 d1)/|c_j|
+            // (d1 x d3 = -d2, d2 x d3 = d1); the frame and rho depend on c_j alone (slots 3..6)
+            let fr = dframe(&self.q[j]);
+            let inv = D::c(1.0) / (self.rho[j] * ds);
+            let (d1, d2) = (fr[0].map(|v| (v * inv).lift::<9>(3)), fr[1].map(|v| (v * inv).lift::<9>(3)));
+            let g: DV<9> = std::array::from_fn(|a| de[0] * d2[a] - de[1] * d1[a]);
+            // f_{j+1} += g_j, f_j -= g_j; c_i (i = j - 1 + o) moves with dx_{i+1} (+1/2) and dx_i (-1/2)
+            for o in 0..3 {
+                let i = j as isize - 1 + o as isize;
+                if i < 0 || i >= n as isize {
+                    continue;
+                }
+                let i = i as usize;
+                for (row, sr) in [(j + 1, 1.0), (j, -1.0)] {
+                    for (col, sc) in [(i + 1, 0.5), (i, -0.5)] {
+                        let blk = &mut self.jac[row][col + 2 - row];
+                        for r in 0..3 {
+                            for c in 0..3 {
+                                blk[r][c] += sr * sc * g[r].d[3 * o + c];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Segment j's frame transported onto its midpoint bond and rho_j, with derivatives by the bond c_j.
+#[inline(always)]
+fn segment(q0: &Quat, u: &V3, dxa: &V3, dxb: &V3, ds: f64) -> (DQ<3>, D<3>) {
+    let c: DV<3> = std::array::from_fn(|a| D::var(u[a] + 0.5 * (dxb[a] - dxa[a]), a));
+    let l = ddot(&c, &c).sqrt();
+    let t: DV<3> = c.map(|v| v / l);
+    let a = d3(q0).map(D::c);
+    let cd = ddot(&a, &t);
+    let ax = dcross(&a, &t);
+    let r = dqmul(&[cd + 1.0, ax[0], ax[1], ax[2]], &q0.map(D::c));
+    let inv = D::c(1.0) / (r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3]).sqrt();
+    (r.map(|v| v * inv), l / ds)
+}
+
+/// `implicit_mid::joint_w` with `bend_only` and the twist weight 1 on dual frames: (before, after).
+#[inline(always)]
+fn joint<const N: usize>(p: &RodParams, qa: &DQ<N>, qb: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> (DV<N>, DV<N>) {
+    let ca = [qa[0], -qa[1], -qa[2], -qa[3]];
+    let r = dqmul(&ca, qb);
+    let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
+    let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
+    let w = r[0] * s;
+    let nv = ddot(&v, &v).sqrt();
+    // `log_beta_of`'s branches
+    let (fac, t) = if nv.v > 1e-15 {
+        let t = nv.atan2(w) * 2.0;
+        (t / nv, t)
+    } else {
+        (D::c(2.0) / w, nv * 2.0 / w)
+    };
+    let b = if t.v < 1e-4 { t * t / 720.0 + 1.0 / 12.0 } else { D::c(1.0) / (t * t) - w / (t * nv * 2.0) };
+    let th: DV<N> = v.map(|x| fac * x);
+    let m: DV<N> = std::array::from_fn(|a| {
+        let d = th[a] / h - kappa0[a];
+        if a < 2 { wb * d * p.k[a] } else { d * p.k[a] }
+    });
+    let tm = dcross(&th, &m);
+    let ttm = dcross(&th, &tm);
+    let before = std::array::from_fn(|a| -(m[a] + tm[a] * 0.5 + b * ttm[a]));
+    let after = std::array::from_fn(|a| m[a] - tm[a] * 0.5 + b * ttm[a]);
+    (before, after)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Stream;
+    use crate::rodbd::implicit_split_fd::Fd;
+
+    /// The jittered anisotropic rod (kappa0 != 0) with node increments of ~0.08 ds that turn the bonds away
+    /// from the frames' d3 (so the transport and rho_j != 1 matter): (params, frames, bonds u, increments).
+    fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Vec<V3>) {
+        let (p, q, x, _) = crate::rodbd::tests::jittered_case(clamped);
+        let n = p.n_segments;
+        let u: Vec<V3> = (0..n).map(|j| std::array::from_fn(|c| x[j + 1][c] - x[j][c])).collect();
+        let mut rng = Stream::new(5, 2, 0);
+        let dx = (0..=n).map(|_| std::array::from_fn(|_| 0.04 * rng.normal())).collect();
+        (p, q, u, dx)
+    }
+
+    /// The exact Jacobian equals central differences of `implicit_split_fd`'s node forces (the function the
+    /// residual evaluates; step 1e-5 nm, truncation ~1e-10 relative) to 1e-8 of its largest entry, every block
+    /// within two nodes and zero beyond, free and clamped anisotropic rods with kappa0 != 0.
+    #[test]
+    fn exact_b_equals_central_differences_of_the_forces() {
+        for clamped in [false, true] {
+            let (p, q, u, dx) = case(clamped);
+            let n = p.n_segments;
+            let mut hs = Hess::new(n);
+            hs.eval(&p, &q, &u, &dx);
+            let scale = hs.jac.iter().flatten().flatten().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(scale > 100.0, "a stiff rod ({scale:e} pN/nm)");
+            let mut fd = Fd::new(n);
+            let (mut fp, mut fm) = (vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n + 1]);
+            let e = 1e-5;
+            let mut worst = 0.0f64;
+            for l in 0..=n {
+                for c in 0..3 {
+                    let mut d = dx.clone();
+                    d[l][c] += e;
+                    fd.base(&p, &q, &u, &d, &mut fp);
+                    d[l][c] -= 2.0 * e;
+                    fd.base(&p, &q, &u, &d, &mut fm);
+                    for k in 0..=n {
+                        for r in 0..3 {
+                            let num = (fp[k][r] - fm[k][r]) / (2.0 * e);
+                            let ana = if k.abs_diff(l) <= 2 { hs.jac[k][l + 2 - k][r][c] } else { 0.0 };
+                            worst = worst.max((num - ana).abs() / scale);
+                        }
+                    }
+                }
+            }
+            assert!(worst < 1e-8, "clamped {clamped}: exact vs central differences {worst:e} of {scale:e}");
+        }
+    }
+}
