@@ -8,14 +8,17 @@
 //!   frozen spin block is triangular, so K B^-1 K^T is that of the node block either way). Its Jacobian is
 //!   exact (mode 11 kept the spin rows' node derivatives against the residual's `Lambda dphi`, which made its
 //!   iterates carry small spins and its convergence linear).
-//! * The step-metric force (a band LU and a selected inversion, 60-75 % of mode 11's step) is held between
-//!   evaluations and renewed only near the solution: its gradient is ~kT/ds^2, ~1 % of the elastic stiffness,
-//!   so a held force moves the root by ~1 % of the distance to the iterate where it was taken. Likewise B (a
-//!   renewal moves the root by 1-2 % of the distance to the previous B's iterate): the solution ends with the
-//!   force and B taken within `Tol::at` (1e-6 ds) of it, 3-4 renewals per step on the lac loop. B's coloured
-//!   differences recompute only what each colour changes (`implicit_split_fd`, the same bits).
-//! * The Newton matrix is renewed only when the iteration contracts slowly (a chord method otherwise, its bond
-//!   rows relinearised while the increment is large).
+//! * Newton with the exact B (`implicit_split_hess`: the node forces' Jacobian by dual numbers, ~1/3 of the
+//!   coloured finite differences' cost) and the Newton matrix renewed at every iterate until the increment is
+//!   below `Tol::chord` (1e-3 ds), then held (a chord step, contracting by ~the distance to its iterate).
+//!   Session 10 (section 11); before it, B came from coloured differences (`implicit_split_fd`, now the tests'
+//!   reference, `Nodes::fd_b`) and both were held while the iteration contracted fast.
+//! * The step-metric force (a band LU and a selected inversion) is held between evaluations and renewed only
+//!   once an increment is below `Tol::near` (1e-1 ds), then at every iterate until the solution lies within
+//!   `Tol::at` (1e-6 ds) of the iterate where it was taken, each time with B renewed at that iterate (the force
+//!   is that of B at the solution): its gradient is ~kT/ds^2, ~1-3 % of the elastic stiffness, so a held force
+//!   moves the root by ~1-3 % of the distance to its iterate (~4 renewals per step on the lac loop at 3000 x).
+//!   The residual is linear in the force, so a renewal updates it without evaluating the forces.
 //! * A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 //!   (`continuation`), before the caller's halves.
 //!
@@ -30,17 +33,9 @@ use super::{dot, Quat, RodParams, V3};
 /// Half bandwidth of the node-multiplier system (node k at 4k..4k+2, bond k - 1's multiplier at 4k + 3).
 const W4: usize = 10;
 const WW4: usize = 2 * W4 + 1;
-/// Iteration limits (as `implicit_newton`'s): iterations, Newton matrices per (sub)step, line-search halvings.
+/// Iteration limits (as `implicit_newton`'s): iterations, line-search halvings.
 const MAX_IT: usize = 60;
-const MAX_JAC: u64 = 6;
 const MAX_HALVINGS: usize = 6;
-/// A fresh Newton matrix when an iteration shrinks the increment by less than this factor.
-const REFRESH: f64 = 0.3;
-/// The bond rows are relinearised (a refactorisation, no forces) while the increment exceeds this (ds).
-const REFACTOR_INC: f64 = 1e-2;
-/// B and the step-metric force are renewed once the increment is below this (ds): further away the iterate
-/// moves on (each renewal moves the root by ~1-2 % of the distance to the iterate of the previous one).
-const NEAR: f64 = 1e-2;
 /// A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 /// (`continuation`) in this many stages.
 const CONTINUATION: bool = true;
@@ -53,27 +48,30 @@ fn at4(i: usize, j: usize) -> usize {
 }
 
 /// Tolerances of the node solve (nodes in ds): the last increment, the distance of the solution from the
-/// iterates of the step-metric force and of B, the relative bond residual; `reference`: every matrix, B and
-/// force renewed at every iterate.
+/// iterate of the step-metric force, the relative bond residual; `near`: the metric force is first taken once
+/// an increment is below it (further away the iterate moves on: each renewal moves the root by ~1-2 % of the
+/// distance to the iterate of the previous one); `chord`: below it B and the Newton matrix are held (a chord
+/// step); `reference`: B, the matrix and the force renewed at every iterate.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Tol {
     pub(super) inc: f64,
     pub(super) at: f64,
     pub(super) bond: f64,
+    pub(super) near: f64,
+    pub(super) chord: f64,
     pub(super) reference: bool,
 }
 
 impl Tol {
     /// The run's tolerances (mode 11's increment and bond tolerances).
     pub(super) fn run() -> Self {
-        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, reference: false }
+        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, near: 1e-1, chord: 1e-3, reference: false }
     }
 
-    /// A tight reference solve (tests; its floor, from the rounding of the renewed finite-difference B, is
-    /// ~3e-11 ds).
+    /// A tight reference solve (tests; its floor, from the rounding of B, is ~3e-11 ds).
     #[cfg(test)]
     pub(super) fn reference() -> Self {
-        Tol { inc: 1e-9, at: 1e-9, bond: 1e-13, reference: true }
+        Tol { inc: 1e-9, at: 1e-9, bond: 1e-13, near: f64::INFINITY, chord: 0.0, reference: true }
     }
 }
 
@@ -89,6 +87,7 @@ pub(super) struct Nodes {
     del: Vec<f64>,
     /// The step-metric force, taken at the iterate `xf`.
     fmet: Vec<V3>,
+    fold: Vec<V3>,
     xb: Vec<V3>,
     xf: Vec<V3>,
     tdx: Vec<V3>,
@@ -111,17 +110,22 @@ pub(super) struct Nodes {
     pub(super) solves: u64,
     /// Node parts solved by the continuation.
     pub(super) continuations: u64,
+    /// Residual evaluations and Newton-matrix factorisations.
+    pub(super) residuals: u64,
+    pub(super) factors: u64,
 }
+
 
 impl Nodes {
     pub(super) fn new(n: usize) -> Self {
         let m = 4 * (n + 1);
         let b = || vec![0.0; m * WW4];
-        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
+        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1], fold: vec![[0.0; 3]; n + 1],
                 xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
                 pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
-                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
+                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0,
+                residuals: 0, factors: 0 }
     }
 
     /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian, exact (`implicit_split_hess`,
@@ -202,6 +206,7 @@ impl Nodes {
 
     /// The Newton matrix (B plus the constraint terms at the iterate nw.dx, nw.mu) factored into `lu`.
     fn factor(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
+        self.factors += 1;
         self.lu.copy_from_slice(&self.jel);
         bordered(p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.lu, true);
         band_lu4(&mut self.lu, self.m)
@@ -216,10 +221,37 @@ impl Nodes {
         Ok(())
     }
 
+    /// The step-metric force renewed at the iterate nw.dx (= tdx, where `res` and nw.fm were taken): the
+    /// residual's node rows and nw.fm moved by the force's change (the residual is linear in it), no forces
+    /// evaluated. Returns the residual's new scaled 2-norm (the bond rows unchanged).
+    fn renew_metric(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, h: f64) -> Result<f64, usize> {
+        let n = p.n_segments;
+        self.fold.copy_from_slice(&self.fmet);
+        self.take_metric(p, ws, nw)?;
+        let sx = 1.0 / (p.xi_perp * p.ds);
+        let b2 = p.ds * p.ds;
+        let mut norm = 0.0;
+        for k in 0..=n {
+            if ws.mob.free[k] {
+                for c in 0..3 {
+                    let d = self.fmet[k][c] - self.fold[k][c];
+                    nw.fm[k][c] += d;
+                    self.res[4 * k + c] -= h * d;
+                    norm += (self.res[4 * k + c] * sx) * (self.res[4 * k + c] * sx);
+                }
+            }
+            if k > 0 {
+                norm += (self.res[4 * k + 3] / b2) * (self.res[4 * k + 3] / b2);
+            }
+        }
+        Ok(norm.sqrt())
+    }
+
     /// The residual at (tdx, tmu) with the held metric force into `res` (4-layout); its midpoint forces into
     /// nw.fm (metric force included), nw.ct. Returns (scaled 2-norm, worst relative bond residual).
     fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) -> (f64, f64) {
         let n = p.n_segments;
+        self.residuals += 1;
         nw.chord.eval(p, q, &ws.u, &self.tdx, &self.zeros, &mut nw.qm, &mut nw.tm, &mut nw.fm, &mut nw.sm, &mut nw.de, &mut nw.ct);
         for k in 0..=n {
             for c in 0..3 {
@@ -495,8 +527,6 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
     nd.tmu.copy_from_slice(&nw.mu);
     let (mut norm, mut bond) = nd.residual(p, ws, nw, q, h);
     nd.solves += 1;
-    let mut prev_inc = f64::INFINITY;
-    let mut slow_renewals = 0;
     for _ in 0..MAX_IT {
         nd.iterations += 1;
         for i in 0..nd.m {
@@ -532,35 +562,25 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         nw.dx.copy_from_slice(&nd.tdx);
         nw.mu.copy_from_slice(&nd.tmu);
         let step_inc = lam * inc;
-        let near = step_inc < NEAR || tol.reference;
-        // B and the metric force at the solution: renewed once near it, until it lies within tol.at of both
-        // (the first force with the B at hand: the force moves the solution by ~5e-3 ds, so a B taken before
-        // it would be renewed again)
-        let stale_b = metric && near && (have_f || tol.reference) && dist(&nw.dx, &nd.xb, p.ds) > tol.at;
-        let stale_f = metric && near && (!have_f || stale_b || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
+        // the metric force at the solution: renewed once near it (with B at the same iterate, fresh), until the
+        // solution lies within tol.at of the iterate where it was taken
+        let stale_f = metric && (step_inc < tol.near || tol.reference) && (!have_f || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
         if step_inc < tol.inc && bond < tol.bond && !stale_f {
             return Ok(());
         }
-        let slow = (step_inc > REFRESH * prev_inc || lam < 1.0) && slow_renewals < MAX_JAC;
-        slow_renewals += slow as u64;
-        let renew = tol.reference || stale_b || slow;
-        if renew {
+        // Newton: the exact B and the matrix at every iterate until the increment is below tol.chord, then the
+        // matrix held (a chord step: its contraction ~ the distance to its iterate, far below the force's ~2 %)
+        // and B renewed only with the force (which needs B at its own iterate)
+        let newton = step_inc > tol.chord || tol.reference;
+        if newton || stale_f {
             nd.take_b(p, ws, nw, q, h);
         }
-        if stale_f {
-            nd.take_metric(p, ws, nw).map_err(nonfinite)?;
-            have_f = true;
-        }
-        if renew || step_inc > REFACTOR_INC {
+        if newton {
             nd.factor(p, ws, nw).map_err(nonfinite)?;
         }
         if stale_f {
-            nd.tdx.copy_from_slice(&nw.dx);
-            nd.tmu.copy_from_slice(&nw.mu);
-            (norm, bond) = nd.residual(p, ws, nw, q, h);
-            prev_inc = f64::INFINITY;
-        } else {
-            prev_inc = step_inc;
+            norm = nd.renew_metric(p, ws, nw, h).map_err(nonfinite)?;
+            have_f = true;
         }
     }
     Err(StepError::Constraint { step: s, residual: norm.max(bond) })

@@ -197,4 +197,17 @@ fn b_cost() {
         nd.hess.eval(&p, &q, &ws.u, &nw.dx);
     }
     eprintln!("Hess::eval alone: {:.1} us", t.elapsed().as_secs_f64() * 1e6 / 2000.0);
+    let time = |name: &str, f: &mut dyn FnMut()| {
+        let t = std::time::Instant::now();
+        for _ in 0..2000 {
+            f();
+        }
+        eprintln!("{name}: {:.1} us", t.elapsed().as_secs_f64() * 1e6 / 2000.0);
+    };
+    time("factor", &mut || nd.factor(&p, &ws, &nw).expect("factorisable"));
+    time("metric", &mut || nd.take_metric(&p, &ws, &nw).expect("factorisable"));
+    time("residual", &mut || {
+        nd.residual(&p, &ws, &mut nw, &q, p.dt);
+    });
+    time("band_solve", &mut || band_solve::<W4>(&nd.lu, nd.m, &mut nd.del));
 }
