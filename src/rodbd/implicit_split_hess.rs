@@ -14,7 +14,7 @@
 //! exactly instead of to ~1e-7; section 11 of docs/design/rod_bd_midpoint_rows.md for the costs).
 
 use super::dual::{dcross, ddot, dframe, dqmul, DQ, DV, D};
-use super::{d3, Quat, RodParams, V3};
+use super::{d3, qconj, qmul, Quat, RodParams, V3};
 
 /// A 3 x 3 block (rows: force components, columns: increment components).
 pub(super) type M3 = [[f64; 3]; 3];
@@ -45,13 +45,15 @@ impl Hess {
             (self.q[j], self.rho[j]) = segment(&q[j], &u[j], &dx[j], &dx[j + 1], ds);
         }
         for j in 0..n - 1 {
-            let qa = self.q[j].map(|v| v.lift::<6>(0));
-            let qb = self.q[j + 1].map(|v| v.lift::<6>(3));
-            let w = self.rho[j].lift::<6>(0) * self.rho[j + 1].lift::<6>(3);
-            (self.before[j], self.after[j]) = joint(p, &qa, &qb, ds, &p.kappa0[j], w);
+            let r = rel(&self.q[j], &self.q[j + 1]);
+            let (ra, rb) = (self.rho[j], self.rho[j + 1]);
+            // rho_j rho_{j+1}: slots 0..3 from c_j, 3..6 from c_{j+1}
+            let w = D { v: ra.v * rb.v, d: std::array::from_fn(|i| if i < 3 { ra.d[i] * rb.v } else { ra.v * rb.d[i - 3] }) };
+            (self.before[j], self.after[j]) = joint(p, &r, ds, &p.kappa0[j], w);
         }
-        let clamp0 = p.clamp[0].map(|qc| joint(p, &qc.map(D::c), &self.q[0], 0.5 * ds, &p.kappa0[0], self.rho[0]).1);
-        let clamp1 = p.clamp[1].map(|qc| joint(p, &self.q[n - 1], &qc.map(D::c), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
+        let conj = |q: &DQ<3>| [q[0], -q[1], -q[2], -q[3]];
+        let clamp0 = p.clamp[0].map(|qc| joint(p, &dqmul(&qconj(&qc).map(D::c), &self.q[0]), 0.5 * ds, &p.kappa0[0], self.rho[0]).1);
+        let clamp1 = p.clamp[1].map(|qc| joint(p, &dqmul(&conj(&self.q[n - 1]), &qc.map(D::c)), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
         self.jac.iter_mut().for_each(|b| *b = [[[0.0; 3]; 3]; 5]);
         for j in 0..n {
             // de_j over (c_{j-1}, c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
@@ -110,11 +112,22 @@ fn segment(q0: &Quat, u: &V3, dxa: &V3, dxb: &V3, ds: f64) -> (DQ<3>, D<3>) {
     (r.map(|v| v * inv), l / ds)
 }
 
-/// `implicit_mid::joint_w` with `bend_only` and the twist weight 1 on dual frames: (before, after).
+/// The relative rotation q_a^* q_b of two dual frames that depend on different bonds (c_j, c_{j+1}): its
+/// derivatives in slots 0..3 (through q_a) and 3..6 (through q_b), by seven plain quaternion products.
 #[inline(always)]
-fn joint<const N: usize>(p: &RodParams, qa: &DQ<N>, qb: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> (DV<N>, DV<N>) {
-    let ca = [qa[0], -qa[1], -qa[2], -qa[3]];
-    let r = dqmul(&ca, qb);
+fn rel(qa: &DQ<3>, qb: &DQ<3>) -> DQ<6> {
+    let (av, bv): (Quat, Quat) = (qa.map(|x| x.v), qb.map(|x| x.v));
+    let ac = qconj(&av);
+    let v = qmul(&ac, &bv);
+    let da: [Quat; 3] = std::array::from_fn(|i| qmul(&qconj(&qa.map(|x| x.d[i])), &bv));
+    let db: [Quat; 3] = std::array::from_fn(|i| qmul(&ac, &qb.map(|x| x.d[i])));
+    std::array::from_fn(|c| D { v: v[c], d: std::array::from_fn(|i| if i < 3 { da[i][c] } else { db[i - 3][c] }) })
+}
+
+/// `implicit_mid::joint_w` with `bend_only` and the twist weight 1 on a dual relative rotation r = q_a^* q_b:
+/// (before, after).
+#[inline(always)]
+fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> (DV<N>, DV<N>) {
     let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
     let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
     let w = r[0] * s;

@@ -25,7 +25,6 @@
 //! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances. Measured
 //! (section 10): 3e-9 nm from the reference over 200 steps of the lac loop at 300 x, 4-20 x cheaper than mode 11.
 
-use super::implicit_band::band_solve;
 use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
 use super::integrator::{StepError, Workspace};
 use super::{dot, Quat, RodParams, V3};
@@ -376,6 +375,29 @@ fn band_lu4(a: &mut [f64], m: usize) -> Result<(), usize> {
     Ok(())
 }
 
+/// `implicit_band::band_solve::<W4>` by columns: after each unknown is final, its column of L (or U) is
+/// subtracted from the unknowns it couples to, so the chain of dependent operations per unknown is one
+/// multiply-add (the row form waits for a dot product per unknown). The same solution, other rounding.
+fn band_solve4(a: &[f64], m: usize, b: &mut [f64]) {
+    const S: usize = WW4 - 1;
+    for k in 0..m {
+        let bk = b[k];
+        let end = (k + W4).min(m - 1);
+        // L[i][k] at i WW4 + k + W4 - i = (k + W4) + i (WW4 - 1)
+        for i in k + 1..=end {
+            b[i] -= a[k + W4 + i * S] * bk;
+        }
+    }
+    for k in (0..m).rev() {
+        let bk = b[k] / a[k * WW4 + W4];
+        b[k] = bk;
+        let lo = k.saturating_sub(W4);
+        for i in lo..k {
+            b[i] -= a[k + W4 + i * S] * bk;
+        }
+    }
+}
+
 /// `implicit_mid::band_inverse` for half-width W4, by rows: the band of Z = A^-1 from the band LU of A, the
 /// upper part of row i as a combination of the rows below it and the lower part of column i as dot products
 /// with L's column i (gathered), contiguous in the row layout.
@@ -532,7 +554,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         for i in 0..nd.m {
             nd.del[i] = -nd.res[i];
         }
-        band_solve::<W4>(&nd.lu, nd.m, &mut nd.del);
+        band_solve4(&nd.lu, nd.m, &mut nd.del);
         let inc = (0..=n).flat_map(|k| (0..3).map(move |c| 4 * k + c)).fold(0.0f64, |a, i| a.max(nd.del[i].abs())) / p.ds;
         if !inc.is_finite() {
             return Err(StepError::NonFinite { step: s });
