@@ -25,14 +25,6 @@ impl<const N: usize> D<N> {
         D { v, d }
     }
 
-    /// The same number with its tangents placed at slots `off..off + N` of M tangents (the others zero).
-    #[inline(always)]
-    pub(super) fn lift<const M: usize>(self, off: usize) -> D<M> {
-        let mut d = [0.0; M];
-        d[off..off + N].copy_from_slice(&self.d);
-        D { v: self.v, d }
-    }
-
     /// f(v) with f'(v) = `df`.
     #[inline(always)]
     fn chain(self, v: f64, df: f64) -> Self {

@@ -6,8 +6,9 @@
 //!   rho_j = |c_j|/ds (3 tangents: c_j);
 //! * joint j (segments j, j + 1): `joint_w`'s derivatives (before, after) with the weight rho_j rho_{j+1}
 //!   (6 tangents: c_j, c_{j+1}); a clamp's half joint with the weight of its segment (3 tangents);
-//! * segment j's force term g_j = (tau_j x d3_j)/|c_j|, tau_j = -R(q_j) (after_{j-1} + before_j [+ clamp])
-//!   (9 tangents: c_{j-1}, c_j, c_{j+1});
+//! * segment j's force term g_j = (tau_j x d3_j)/|c_j|, tau_j = -R(q_j) (after_{j-1} + before_j [+ clamp]),
+//!   i.e. (de^1 d2 - de^2 d1)/|c_j| in de's body components: its derivatives by c_{j-1}, c_j, c_{j+1} by the
+//!   product rule from the joints' (de) and the segment's (d1, d2, rho_j) dual parts;
 //!
 //! and the node forces f_k = g_{k-1} - g_k with dc_j/d(dx_{j+1}) = 1/2, dc_j/d(dx_j) = -1/2. One evaluation
 //! with derivatives replaces `take_b`'s 15 coloured finite differences (the same function differentiated
@@ -56,26 +57,46 @@ impl Hess {
         let clamp1 = p.clamp[1].map(|qc| joint(p, &dqmul(&conj(&self.q[n - 1]), &qc.map(D::c)), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
         self.jac.iter_mut().for_each(|b| *b = [[[0.0; 3]; 3]; 5]);
         for j in 0..n {
-            // de_j over (c_{j-1}, c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
-            let mut de: DV<9> = [D::c(0.0); 3];
+            // de_j's first two components (the third does not enter g_j) and their derivatives by (c_{j-1},
+            // c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
+            let (mut e, mut dd) = ([0.0; 2], [[0.0; 9]; 2]);
+            let mut add = |v: &DV<6>, off: usize| {
+                for a in 0..2 {
+                    e[a] += v[a].v;
+                    for (s, x) in v[a].d.iter().enumerate() {
+                        dd[a][off + s] += x;
+                    }
+                }
+            };
             if j >= 1 {
-                de = std::array::from_fn(|a| de[a] + self.after[j - 1][a].lift::<9>(0));
+                add(&self.after[j - 1], 0);
             }
             if j + 1 < n {
-                de = std::array::from_fn(|a| de[a] + self.before[j][a].lift::<9>(3));
+                add(&self.before[j], 3);
             }
-            if let (0, Some(c)) = (j, &clamp0) {
-                de = std::array::from_fn(|a| de[a] + c[a].lift::<9>(3));
-            }
-            if let (true, Some(c)) = (j == n - 1, &clamp1) {
-                de = std::array::from_fn(|a| de[a] + c[a].lift::<9>(3));
+            let clamp = if j == 0 { clamp0.as_ref() } else { None }.or(if j == n - 1 { clamp1.as_ref() } else { None });
+            if let Some(c) = clamp {
+                for a in 0..2 {
+                    e[a] += c[a].v;
+                    for s in 0..3 {
+                        dd[a][3 + s] += c[a].d[s];
+                    }
+                }
             }
             // g_j = (tau_j x d3_j)/|c_j| with tau_j = -(d1 de^1 + d2 de^2 + d3 de^3): (de^1 d2 - de^2 d1)/|c_j|
-            // (d1 x d3 = -d2, d2 x d3 = d1); the frame and rho depend on c_j alone (slots 3..6)
+            // (d1 x d3 = -d2, d2 x d3 = d1); the frame and rho depend on c_j alone (slot 3..6)
             let fr = dframe(&self.q[j]);
             let inv = D::c(1.0) / (self.rho[j] * ds);
-            let (d1, d2) = (fr[0].map(|v| (v * inv).lift::<9>(3)), fr[1].map(|v| (v * inv).lift::<9>(3)));
-            let g: DV<9> = std::array::from_fn(|a| de[0] * d2[a] - de[1] * d1[a]);
+            let (pv, qv): (DV<3>, DV<3>) = (fr[1].map(|v| v * inv), fr[0].map(|v| v * inv));
+            let mut gd = [[0.0; 9]; 3];
+            for r in 0..3 {
+                for s in 0..9 {
+                    gd[r][s] = dd[0][s] * pv[r].v - dd[1][s] * qv[r].v;
+                }
+                for s in 0..3 {
+                    gd[r][3 + s] += e[0] * pv[r].d[s] - e[1] * qv[r].d[s];
+                }
+            }
             // f_{j+1} += g_j, f_j -= g_j; c_i (i = j - 1 + o) moves with dx_{i+1} (+1/2) and dx_i (-1/2)
             for o in 0..3 {
                 let i = j as isize - 1 + o as isize;
@@ -88,7 +109,7 @@ impl Hess {
                         let blk = &mut self.jac[row][col + 2 - row];
                         for r in 0..3 {
                             for c in 0..3 {
-                                blk[r][c] += sr * sc * g[r].d[3 * o + c];
+                                blk[r][c] += sr * sc * gd[r][3 * o + c];
                             }
                         }
                     }

@@ -143,7 +143,7 @@ fn continuation_reaches_the_direct_root() {
 }
 
 /// The exact B (`implicit_split_hess`) equals the coloured forward differences (`fd_b`) to their accuracy
-/// (step 1e-7 ds: ~1e-7 relative; bound 1e-5 of the largest entry), free and clamped rods, at an iterate
+/// (step 1e-7 ds; measured 2e-8 of the largest entry, bound 1e-6), free and clamped rods, at an iterate
 /// away from zero.
 #[test]
 fn exact_b_equals_the_finite_difference_b() {
@@ -164,7 +164,7 @@ fn exact_b_equals_the_finite_difference_b() {
         nd.take_b(&p, &ws, &mut nw, &q, p.dt);
         let scale = exact.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let worst = exact.iter().zip(&nd.jel).fold(0.0f64, |a, (u, v)| a.max((u - v).abs()));
-        assert!(worst < 1e-5 * scale && worst > 0.0, "clamped {clamped}: {worst:e} of {scale:e}");
+        assert!(worst < 1e-6 * scale && worst > 0.0, "clamped {clamped}: {worst:e} of {scale:e}");
     }
 }
 
