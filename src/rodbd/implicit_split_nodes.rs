@@ -136,6 +136,7 @@ impl Nodes {
         if self.fd_b {
             self.fd_elastic(p, ws, nw, q, h);
         } else {
+            self.hess.eval(p, q, &ws.u, &nw.dx);
             for k in (0..=n).filter(|&k| free[k]) {
                 for l in (k.saturating_sub(2)..=(k + 2).min(n)).filter(|&l| free[l]) {
                     let blk = &self.hess.jac[k][l + 2 - k];
@@ -488,6 +489,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &m
                       s: u64) -> Result<(), StepError> {
     let h = frac * p.dt;
     let metric = p.metric && p.kt > 0.0 && !ws.taut;
+    prepare(p, ws, nw, q, frac, metric);
     zero(nw);
     match solve(p, ws, nw, nd, q, h, metric, s) {
         Err(StepError::Constraint { .. }) if CONTINUATION && !nd.tol.reference => {
@@ -496,6 +498,7 @@ pub(super) fn advance(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &m
         }
         r => r?,
     }
+    finish(p, ws, nw, x, q, frac, s)
 }
 
 fn zero(nw: &mut Newton) {
@@ -534,6 +537,8 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
     let tol = nd.tol;
     nd.fmet.iter_mut().for_each(|v| *v = [0.0; 3]);
     let nonfinite = |_| StepError::NonFinite { step: s };
+    nd.take_b(p, ws, nw, q, h);
+    nd.factor(p, ws, nw).map_err(nonfinite)?;
     // no force yet: the first renewal comes near the solution (or at once in the reference)
     let mut have_f = false;
     if metric && tol.reference {
@@ -549,6 +554,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         for i in 0..nd.m {
             nd.del[i] = -nd.res[i];
         }
+        band_solve4(&nd.lu, nd.m, &mut nd.del);
         let inc = (0..=n).flat_map(|k| (0..3).map(move |c| 4 * k + c)).fold(0.0f64, |a, i| a.max(nd.del[i].abs())) / p.ds;
         if !inc.is_finite() {
             return Err(StepError::NonFinite { step: s });
@@ -564,6 +570,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
                     nd.tmu[k - 1] = nw.mu[k - 1] + lam * nd.del[4 * k + 3];
                 }
             }
+            let (nt, bt) = nd.residual(p, ws, nw, q, h);
             if nt.is_finite() && (nt < (1.0 - 1e-4 * lam) * norm || inc * lam < tol.inc) {
                 (norm, bond) = (nt, bt);
                 ok = true;
@@ -588,10 +595,13 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         // and B renewed only with the force (which needs B at its own iterate)
         let newton = step_inc > tol.chord || tol.reference;
         if newton || stale_f {
+            nd.take_b(p, ws, nw, q, h);
         }
         if newton {
+            nd.factor(p, ws, nw).map_err(nonfinite)?;
         }
         if stale_f {
+            norm = nd.renew_metric(p, ws, nw, h).map_err(nonfinite)?;
             have_f = true;
         }
     }
