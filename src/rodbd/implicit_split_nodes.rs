@@ -25,6 +25,7 @@
 //! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances. Measured
 //! (section 10): 3e-9 nm from the reference over 200 steps of the lac loop at 300 x, 4-20 x cheaper than mode 11.
 
+use super::implicit_band::band_solve;
 use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
 use super::integrator::{StepError, Workspace};
 use super::{dot, Quat, RodParams, V3};
@@ -77,7 +78,7 @@ impl Tol {
 /// Scratch and counters of the node solve (held in `Newton::nodes`).
 pub(super) struct Nodes {
     m: usize,
-    /// B: friction + elastic Jacobian of the node block (4-layout), taken at the iterate `xb`.
+    /// B: friction + elastic Jacobian of the node block (4-layout), at the iterate of its last renewal.
     jel: Vec<f64>,
     lu: Vec<f64>,
     w: Vec<f64>,
@@ -87,7 +88,6 @@ pub(super) struct Nodes {
     /// The step-metric force, taken at the iterate `xf`.
     fmet: Vec<V3>,
     fold: Vec<V3>,
-    xb: Vec<V3>,
     xf: Vec<V3>,
     tdx: Vec<V3>,
     tmu: Vec<f64>,
@@ -120,7 +120,7 @@ impl Nodes {
         let m = 4 * (n + 1);
         let b = || vec![0.0; m * WW4];
         Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1], fold: vec![[0.0; 3]; n + 1],
-                xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
+                xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
                 pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
                 hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0,
@@ -161,7 +161,6 @@ impl Nodes {
                 }
             }
         }
-        self.xb.copy_from_slice(&nw.dx);
         self.jacobians += 1;
     }
 
@@ -375,29 +374,6 @@ fn band_lu4(a: &mut [f64], m: usize) -> Result<(), usize> {
     Ok(())
 }
 
-/// `implicit_band::band_solve::<W4>` by columns: after each unknown is final, its column of L (or U) is
-/// subtracted from the unknowns it couples to, so the chain of dependent operations per unknown is one
-/// multiply-add (the row form waits for a dot product per unknown). The same solution, other rounding.
-fn band_solve4(a: &[f64], m: usize, b: &mut [f64]) {
-    const S: usize = WW4 - 1;
-    for k in 0..m {
-        let bk = b[k];
-        let end = (k + W4).min(m - 1);
-        // L[i][k] at i WW4 + k + W4 - i = (k + W4) + i (WW4 - 1)
-        for i in k + 1..=end {
-            b[i] -= a[k + W4 + i * S] * bk;
-        }
-    }
-    for k in (0..m).rev() {
-        let bk = b[k] / a[k * WW4 + W4];
-        b[k] = bk;
-        let lo = k.saturating_sub(W4);
-        for i in lo..k {
-            b[i] -= a[k + W4 + i * S] * bk;
-        }
-    }
-}
-
 /// `implicit_mid::band_inverse` for half-width W4, by rows: the band of Z = A^-1 from the band LU of A, the
 /// upper part of row i as a combination of the rows below it and the lower part of column i as dot products
 /// with L's column i (gathered), contiguous in the row layout.
@@ -554,7 +530,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         for i in 0..nd.m {
             nd.del[i] = -nd.res[i];
         }
-        band_solve4(&nd.lu, nd.m, &mut nd.del);
+        band_solve::<W4>(&nd.lu, nd.m, &mut nd.del);
         let inc = (0..=n).flat_map(|k| (0..3).map(move |c| 4 * k + c)).fold(0.0f64, |a, i| a.max(nd.del[i].abs())) / p.ds;
         if !inc.is_finite() {
             return Err(StepError::NonFinite { step: s });

@@ -168,31 +168,6 @@ fn exact_b_equals_the_finite_difference_b() {
     }
 }
 
-/// `band_solve4` (by columns) solves as `implicit_band::band_solve` (by rows) does, to rounding, on the
-/// factored Newton matrix of the jittered rod at an iterate away from zero.
-#[test]
-fn column_band_solve_equals_the_row_solve() {
-    let (p, q, _x, mut ws) = case(true);
-    let n = p.n_segments;
-    let mut nw = Newton::new(&p);
-    nw.set_rows(MidRows::SplitFast);
-    prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-    let mut rng = Stream::new(3, 1, 0);
-    for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-        nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-    }
-    let mut nd = Nodes::new(n);
-    nd.take_b(&p, &ws, &mut nw, &q, p.dt);
-    nd.factor(&p, &ws, &nw).expect("factorisable");
-    let rhs: Vec<f64> = (0..nd.m).map(|_| rng.normal()).collect();
-    let (mut r, mut c) = (rhs.clone(), rhs);
-    crate::rodbd::implicit_band::band_solve::<W4>(&nd.lu, nd.m, &mut r);
-    band_solve4(&nd.lu, nd.m, &mut c);
-    let scale = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let worst = r.iter().zip(&c).fold(0.0f64, |a, (u, v)| a.max((u - v).abs()));
-    assert!(worst < 1e-12 * scale, "{worst:e} of {scale:e}");
-}
-
 /// The cost of B, exact and by finite differences, on a 76-segment jittered rod (timing only: `cargo test
 /// --release b_cost -- --ignored --nocapture`).
 #[test]
@@ -234,6 +209,5 @@ fn b_cost() {
     time("residual", &mut || {
         nd.residual(&p, &ws, &mut nw, &q, p.dt);
     });
-    time("band_solve (rows)", &mut || crate::rodbd::implicit_band::band_solve::<W4>(&nd.lu, nd.m, &mut nd.del));
-    time("band_solve4 (columns)", &mut || band_solve4(&nd.lu, nd.m, &mut nd.del));
+    time("band_solve", &mut || band_solve::<W4>(&nd.lu, nd.m, &mut nd.del));
 }
