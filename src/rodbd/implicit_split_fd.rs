@@ -1,4 +1,5 @@
-//! The coloured finite differences of `implicit_split_nodes::Nodes::take_b` evaluated incrementally: the
+//! The coloured finite differences of B (`implicit_split_nodes::Nodes::fd_elastic`; since session 10 the tests'
+//! reference for the exact B of `implicit_split_hess`, which differentiates `eval`) evaluated incrementally: the
 //! midpoint node forces of `implicit_mid::Chord::eval` for the split step's node part (bending-scaled
 //! energies, radial part off, the spins frozen: `mid_elastic` with `Some((false, true))`), where a colour's
 //! perturbation (nodes five apart) changes only the segments next to a perturbed node, the joints next to
