@@ -25,8 +25,8 @@ pub(super) type M3 = [[f64; 3]; 3];
 pub(super) struct Hess {
     q: Vec<DQ<3>>,
     rho: Vec<D<3>>,
-    before: Vec<DV<6>>,
-    after: Vec<DV<6>>,
+    before: Vec<[D<6>; 2]>,
+    after: Vec<[D<6>; 2]>,
     pub(super) jac: Vec<[M3; 5]>,
 }
 
@@ -34,7 +34,7 @@ impl Hess {
     pub(super) fn new(n: usize) -> Self {
         let z3 = D::<3>::c(0.0);
         let z6 = D::<6>::c(0.0);
-        Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 3]; n], after: vec![[z6; 3]; n],
+        Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 2]; n], after: vec![[z6; 2]; n],
                jac: vec![[[[0.0; 3]; 3]; 5]; n + 1] }
     }
 
@@ -60,7 +60,7 @@ impl Hess {
             // de_j's first two components (the third does not enter g_j) and their derivatives by (c_{j-1},
             // c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
             let (mut e, mut dd) = ([0.0; 2], [[0.0; 9]; 2]);
-            let mut add = |v: &DV<6>, off: usize| {
+            let mut add = |v: &[D<6>; 2], off: usize| {
                 for a in 0..2 {
                     e[a] += v[a].v;
                     for (s, x) in v[a].d.iter().enumerate() {
@@ -146,9 +146,9 @@ fn rel(qa: &DQ<3>, qb: &DQ<3>) -> DQ<6> {
 }
 
 /// `implicit_mid::joint_w` with `bend_only` and the twist weight 1 on a dual relative rotation r = q_a^* q_b:
-/// (before, after).
+/// the first two (bending) components of (before, after), the only ones the node forces use.
 #[inline(always)]
-fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> (DV<N>, DV<N>) {
+fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> ([D<N>; 2], [D<N>; 2]) {
     let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
     let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
     let w = r[0] * s;
@@ -167,10 +167,10 @@ fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>
         if a < 2 { wb * d * p.k[a] } else { d * p.k[a] }
     });
     let tm = dcross(&th, &m);
-    let ttm = dcross(&th, &tm);
-    let before = std::array::from_fn(|a| -(m[a] + tm[a] * 0.5 + b * ttm[a]));
-    let after = std::array::from_fn(|a| m[a] - tm[a] * 0.5 + b * ttm[a]);
-    (before, after)
+    // the first two components of th x tm
+    let ttm = [th[1] * tm[2] - th[2] * tm[1], th[2] * tm[0] - th[0] * tm[2]];
+    let (half, bt): ([D<N>; 2], [D<N>; 2]) = (std::array::from_fn(|a| tm[a] * 0.5), std::array::from_fn(|a| b * ttm[a]));
+    (std::array::from_fn(|a| -(m[a] + half[a] + bt[a])), std::array::from_fn(|a| m[a] - half[a] + bt[a]))
 }
 
 #[cfg(test)]
