@@ -20,14 +20,14 @@ use super::{d3, qconj, qmul, Quat, RodParams, V3};
 /// A 3 x 3 block (rows: force components, columns: increment components).
 pub(super) type M3 = [[f64; 3]; 3];
 
-/// Scratch of the Jacobian: the segments' and joints' dual values and, per node k, the blocks
-/// d f_k / d dx_l for l = k - 2 ..= k + 2 (`jac[k][l + 2 - k]`).
+/// Scratch of the Jacobian: the segments' and joints' dual values and, per segment j, the blocks
+/// d g_j / d c_i for i = j - 1, j, j + 1 (`gblk[j][i + 1 - j]`), from which `block` sums the node blocks.
 pub(super) struct Hess {
     q: Vec<DQ<3>>,
     rho: Vec<D<3>>,
     before: Vec<[D<6>; 2]>,
     after: Vec<[D<6>; 2]>,
-    pub(super) jac: Vec<[M3; 5]>,
+    gblk: Vec<[M3; 3]>,
 }
 
 impl Hess {
@@ -35,10 +35,10 @@ impl Hess {
         let z3 = D::<3>::c(0.0);
         let z6 = D::<6>::c(0.0);
         Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 2]; n], after: vec![[z6; 2]; n],
-               jac: vec![[[[0.0; 3]; 3]; 5]; n + 1] }
+               gblk: vec![[[[0.0; 3]; 3]; 3]; n] }
     }
 
-    /// The blocks d f_k / d dx_l of the node forces at the increments `dx` into `jac` (pN/nm).
+    /// The segment blocks at the increments `dx` (`block` gives the node forces' d f_k / d dx_l, pN/nm).
     pub(super) fn eval(&mut self, p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3]) {
         let n = p.n_segments;
         let ds = p.ds;
@@ -55,7 +55,6 @@ impl Hess {
         let conj = |q: &DQ<3>| [q[0], -q[1], -q[2], -q[3]];
         let clamp0 = p.clamp[0].map(|qc| joint(p, &dqmul(&qconj(&qc).map(D::c), &self.q[0]), 0.5 * ds, &p.kappa0[0], self.rho[0]).1);
         let clamp1 = p.clamp[1].map(|qc| joint(p, &dqmul(&conj(&self.q[n - 1]), &qc.map(D::c)), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
-        self.jac.iter_mut().for_each(|b| *b = [[[0.0; 3]; 3]; 5]);
         for j in 0..n {
             // de_j's first two components (the third does not enter g_j) and their derivatives by (c_{j-1},
             // c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
@@ -97,25 +96,36 @@ impl Hess {
                     gd[r][3 + s] += e[0] * pv[r].d[s] - e[1] * qv[r].d[s];
                 }
             }
-            // f_{j+1} += g_j, f_j -= g_j; c_i (i = j - 1 + o) moves with dx_{i+1} (+1/2) and dx_i (-1/2)
             for o in 0..3 {
-                let i = j as isize - 1 + o as isize;
+                self.gblk[j][o] = std::array::from_fn(|r| std::array::from_fn(|c| gd[r][3 * o + c]));
+            }
+        }
+    }
+
+    /// d f_k / d dx_l (|k - l| <= 2, both in 0..=N) from the segment blocks: f_k = g_{k-1} - g_k, and c_i moves
+    /// with dx_{i+1} (+1/2) and dx_i (-1/2).
+    #[inline]
+    pub(super) fn block(&self, k: usize, l: usize, n: usize) -> M3 {
+        let mut b = [[0.0; 3]; 3];
+        for (j, sr) in [(k as isize - 1, 1.0), (k as isize, -1.0)] {
+            if j < 0 || j >= n as isize {
+                continue;
+            }
+            for o in 0..3 {
+                let i = j - 1 + o as isize;
                 if i < 0 || i >= n as isize {
                     continue;
                 }
-                let i = i as usize;
-                for (row, sr) in [(j + 1, 1.0), (j, -1.0)] {
-                    for (col, sc) in [(i + 1, 0.5), (i, -0.5)] {
-                        let blk = &mut self.jac[row][col + 2 - row];
-                        for r in 0..3 {
-                            for c in 0..3 {
-                                blk[r][c] += sr * sc * gd[r][3 * o + c];
-                            }
-                        }
+                let sc = if l as isize == i + 1 { 0.5 } else if l as isize == i { -0.5 } else { continue };
+                let g = &self.gblk[j as usize][o];
+                for r in 0..3 {
+                    for c in 0..3 {
+                        b[r][c] += sr * sc * g[r][c];
                     }
                 }
             }
         }
+        b
     }
 }
 
@@ -200,7 +210,7 @@ mod tests {
             let n = p.n_segments;
             let mut hs = Hess::new(n);
             hs.eval(&p, &q, &u, &dx);
-            let scale = hs.jac.iter().flatten().flatten().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            let scale = (0..=n).flat_map(|k| (k.saturating_sub(2)..=(k + 2).min(n)).map(move |l| (k, l))).flat_map(|(k, l)| hs.block(k, l, n).into_iter().flatten()).fold(0.0f64, |a, v| a.max(v.abs()));
             assert!(scale > 100.0, "a stiff rod ({scale:e} pN/nm)");
             let mut fd = Fd::new(n);
             let (mut fp, mut fm) = (vec![[0.0; 3]; n + 1], vec![[0.0; 3]; n + 1]);
@@ -216,7 +226,7 @@ mod tests {
                     for k in 0..=n {
                         for r in 0..3 {
                             let num = (fp[k][r] - fm[k][r]) / (2.0 * e);
-                            let ana = if k.abs_diff(l) <= 2 { hs.jac[k][l + 2 - k][r][c] } else { 0.0 };
+                            let ana = if k.abs_diff(l) <= 2 { hs.block(k, l, n)[r][c] } else { 0.0 };
                             worst = worst.max((num - ana).abs() / scale);
                         }
                     }

@@ -132,14 +132,16 @@ impl Nodes {
     fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
         let n = p.n_segments;
         let free = &ws.mob.free;
-        self.jel.iter_mut().for_each(|v| *v = 0.0);
         if self.fd_b {
+            self.jel.iter_mut().for_each(|v| *v = 0.0);
             self.fd_elastic(p, ws, nw, q, h);
         } else {
+            // every node block within two nodes overwritten (zero where a node is not free); the multiplier rows
+            // and columns are never written (zero) but for (3, 3), set below
             self.hess.eval(p, q, &ws.u, &nw.dx);
-            for k in (0..=n).filter(|&k| free[k]) {
-                for l in (k.saturating_sub(2)..=(k + 2).min(n)).filter(|&l| free[l]) {
-                    let blk = &self.hess.jac[k][l + 2 - k];
+            for k in 0..=n {
+                for l in k.saturating_sub(2)..=(k + 2).min(n) {
+                    let blk = if free[k] && free[l] { self.hess.block(k, l, n) } else { [[0.0; 3]; 3] };
                     for r in 0..3 {
                         for c in 0..3 {
                             self.jel[at4(4 * k + r, 4 * l + c)] = -h * blk[r][c];
