@@ -8,14 +8,17 @@
 //!   frozen spin block is triangular, so K B^-1 K^T is that of the node block either way). Its Jacobian is
 //!   exact (mode 11 kept the spin rows' node derivatives against the residual's `Lambda dphi`, which made its
 //!   iterates carry small spins and its convergence linear).
-//! * The step-metric force (a band LU and a selected inversion, 60-75 % of mode 11's step) is held between
-//!   evaluations and renewed only near the solution: its gradient is ~kT/ds^2, ~1 % of the elastic stiffness,
-//!   so a held force moves the root by ~1 % of the distance to the iterate where it was taken. Likewise B (a
-//!   renewal moves the root by 1-2 % of the distance to the previous B's iterate): the solution ends with the
-//!   force and B taken within `Tol::at` (1e-6 ds) of it, 3-4 renewals per step on the lac loop. B's coloured
-//!   differences recompute only what each colour changes (`implicit_split_fd`, the same bits).
-//! * The Newton matrix is renewed only when the iteration contracts slowly (a chord method otherwise, its bond
-//!   rows relinearised while the increment is large).
+//! * Newton with the exact B (`implicit_split_hess`: the node forces' Jacobian by dual numbers, ~1/3 of the
+//!   coloured finite differences' cost) and the Newton matrix renewed at every iterate until the increment is
+//!   below `Tol::chord` (1e-3 ds), then held (a chord step, contracting by ~the distance to its iterate).
+//!   Session 10 (section 11); before it, B came from coloured differences (`implicit_split_fd`, now the tests'
+//!   reference, `Nodes::fd_b`) and both were held while the iteration contracted fast.
+//! * The step-metric force (a band LU and a selected inversion) is held between evaluations and renewed only
+//!   once an increment is below `Tol::near` (1e-1 ds), then at every iterate until the solution lies within
+//!   `Tol::at` (1e-6 ds) of the iterate where it was taken, each time with B renewed at that iterate (the force
+//!   is that of B at the solution): its gradient is ~kT/ds^2, ~1-3 % of the elastic stiffness, so a held force
+//!   moves the root by ~1-3 % of the distance to its iterate (~4 renewals per step on the lac loop at 3000 x).
+//!   The residual is linear in the force, so a renewal updates it without evaluating the forces.
 //! * A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 //!   (`continuation`), before the caller's halves.
 //!
@@ -30,17 +33,9 @@ use super::{dot, Quat, RodParams, V3};
 /// Half bandwidth of the node-multiplier system (node k at 4k..4k+2, bond k - 1's multiplier at 4k + 3).
 const W4: usize = 10;
 const WW4: usize = 2 * W4 + 1;
-/// Iteration limits (as `implicit_newton`'s): iterations, Newton matrices per (sub)step, line-search halvings.
+/// Iteration limits (as `implicit_newton`'s): iterations, line-search halvings.
 const MAX_IT: usize = 60;
-const MAX_JAC: u64 = 6;
 const MAX_HALVINGS: usize = 6;
-/// A fresh Newton matrix when an iteration shrinks the increment by less than this factor.
-const REFRESH: f64 = 0.3;
-/// The bond rows are relinearised (a refactorisation, no forces) while the increment exceeds this (ds).
-const REFACTOR_INC: f64 = 1e-2;
-/// B and the step-metric force are renewed once the increment is below this (ds): further away the iterate
-/// moves on (each renewal moves the root by ~1-2 % of the distance to the iterate of the previous one).
-const NEAR: f64 = 1e-2;
 /// A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 /// (`continuation`) in this many stages.
 const CONTINUATION: bool = true;
@@ -53,34 +48,37 @@ fn at4(i: usize, j: usize) -> usize {
 }
 
 /// Tolerances of the node solve (nodes in ds): the last increment, the distance of the solution from the
-/// iterates of the step-metric force and of B, the relative bond residual; `reference`: every matrix, B and
-/// force renewed at every iterate.
+/// iterate of the step-metric force, the relative bond residual; `near`: the metric force is first taken once
+/// an increment is below it (further away the iterate moves on: each renewal moves the root by ~1-2 % of the
+/// distance to the iterate of the previous one); `chord`: below it B and the Newton matrix are held (a chord
+/// step); `reference`: B, the matrix and the force renewed at every iterate.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Tol {
     pub(super) inc: f64,
     pub(super) at: f64,
     pub(super) bond: f64,
+    pub(super) near: f64,
+    pub(super) chord: f64,
     pub(super) reference: bool,
 }
 
 impl Tol {
     /// The run's tolerances (mode 11's increment and bond tolerances).
     pub(super) fn run() -> Self {
-        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, reference: false }
+        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, near: 1e-1, chord: 1e-3, reference: false }
     }
 
-    /// A tight reference solve (tests; its floor, from the rounding of the renewed finite-difference B, is
-    /// ~3e-11 ds).
+    /// A tight reference solve (tests; its floor, from the rounding of B, is ~3e-11 ds).
     #[cfg(test)]
     pub(super) fn reference() -> Self {
-        Tol { inc: 1e-9, at: 1e-9, bond: 1e-13, reference: true }
+        Tol { inc: 1e-9, at: 1e-9, bond: 1e-13, near: f64::INFINITY, chord: 0.0, reference: true }
     }
 }
 
 /// Scratch and counters of the node solve (held in `Newton::nodes`).
 pub(super) struct Nodes {
     m: usize,
-    /// B: friction + elastic Jacobian of the node block (4-layout), taken at the iterate `xb`.
+    /// B: friction + elastic Jacobian of the node block (4-layout), at the iterate of its last renewal.
     jel: Vec<f64>,
     lu: Vec<f64>,
     w: Vec<f64>,
@@ -89,7 +87,7 @@ pub(super) struct Nodes {
     del: Vec<f64>,
     /// The step-metric force, taken at the iterate `xf`.
     fmet: Vec<V3>,
-    xb: Vec<V3>,
+    fold: Vec<V3>,
     xf: Vec<V3>,
     tdx: Vec<V3>,
     tmu: Vec<f64>,
@@ -100,6 +98,9 @@ pub(super) struct Nodes {
     fp: Vec<V3>,
     pdx: Vec<V3>,
     moved: Vec<usize>,
+    /// The exact B's scratch (`implicit_split_hess`); `fd_b`: B by finite differences instead (tests).
+    hess: super::implicit_split_hess::Hess,
+    pub(super) fd_b: bool,
     pub(super) tol: Tol,
     /// Totals (diagnostics): iterations, Newton matrices (force Jacobians), metric forces, solves.
     pub(super) iterations: u64,
@@ -108,26 +109,69 @@ pub(super) struct Nodes {
     pub(super) solves: u64,
     /// Node parts solved by the continuation.
     pub(super) continuations: u64,
+    /// Residual evaluations and Newton-matrix factorisations.
+    pub(super) residuals: u64,
+    pub(super) factors: u64,
 }
+
 
 impl Nodes {
     pub(super) fn new(n: usize) -> Self {
         let m = 4 * (n + 1);
         let b = || vec![0.0; m * WW4];
-        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1],
-                xb: vec![[0.0; 3]; n + 1], xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
+        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1], fold: vec![[0.0; 3]; n + 1],
+                xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
-                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(), tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
+                pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
+                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0,
+                residuals: 0, factors: 0 }
     }
 
-    /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian (`Newton::assemble`'s
-    /// coloured forward differences, the node columns only: nodes five apart perturbed together, 15 force
-    /// evaluations and the base, each perturbed one recomputing only what the perturbation changes,
-    /// `implicit_split_fd`).
+    /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian, exact (`implicit_split_hess`,
+    /// dual numbers) or, with `fd_b` (tests' reference), `Newton::assemble`'s coloured forward differences.
     fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
         let n = p.n_segments;
         let free = &ws.mob.free;
-        self.jel.iter_mut().for_each(|v| *v = 0.0);
+        if self.fd_b {
+            self.jel.iter_mut().for_each(|v| *v = 0.0);
+            self.fd_elastic(p, ws, nw, q, h);
+        } else {
+            // every node block within two nodes overwritten (zero where a node is not free); the multiplier rows
+            // and columns are never written (zero) but for (3, 3), set below
+            self.hess.eval(p, q, &ws.u, &nw.dx);
+            for k in 0..=n {
+                for l in k.saturating_sub(2)..=(k + 2).min(n) {
+                    let blk = if free[k] && free[l] { self.hess.block(k, l, n) } else { [[0.0; 3]; 3] };
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            self.jel[at4(4 * k + r, 4 * l + c)] = -h * blk[r][c];
+                        }
+                    }
+                }
+            }
+        }
+        self.jel[at4(3, 3)] = 1.0;
+        for k in 0..=n {
+            if !free[k] {
+                (0..3).for_each(|c| self.jel[at4(4 * k + c, 4 * k + c)] = 1.0);
+                continue;
+            }
+            let t = ws.mob.t[k];
+            for r in 0..3 {
+                for c in 0..3 {
+                    self.jel[at4(4 * k + r, 4 * k + c)] += (p.xi_par - p.xi_perp) * t[r] * t[c] + if r == c { p.xi_perp } else { 0.0 };
+                }
+            }
+        }
+        self.jacobians += 1;
+    }
+
+    /// B's elastic part by `Newton::assemble`'s coloured forward differences (the node columns only: nodes five
+    /// apart perturbed together, 15 force evaluations and the base, each perturbed one recomputing only what
+    /// the perturbation changes, `implicit_split_fd`).
+    fn fd_elastic(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton, q: &[Quat], h: f64) {
+        let n = p.n_segments;
+        let free = &ws.mob.free;
         self.fd.base(p, q, &ws.u, &nw.dx, &mut self.fb);
         let ex = FD_REL * p.ds;
         for ph in 0..5 {
@@ -158,25 +202,11 @@ impl Nodes {
                 }
             }
         }
-        self.jel[at4(3, 3)] = 1.0;
-        for k in 0..=n {
-            if !free[k] {
-                (0..3).for_each(|c| self.jel[at4(4 * k + c, 4 * k + c)] = 1.0);
-                continue;
-            }
-            let t = ws.mob.t[k];
-            for r in 0..3 {
-                for c in 0..3 {
-                    self.jel[at4(4 * k + r, 4 * k + c)] += (p.xi_par - p.xi_perp) * t[r] * t[c] + if r == c { p.xi_perp } else { 0.0 };
-                }
-            }
-        }
-        self.xb.copy_from_slice(&nw.dx);
-        self.jacobians += 1;
     }
 
     /// The Newton matrix (B plus the constraint terms at the iterate nw.dx, nw.mu) factored into `lu`.
     fn factor(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
+        self.factors += 1;
         self.lu.copy_from_slice(&self.jel);
         bordered(p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.lu, true);
         band_lu4(&mut self.lu, self.m)
@@ -191,10 +221,37 @@ impl Nodes {
         Ok(())
     }
 
+    /// The step-metric force renewed at the iterate nw.dx (= tdx, where `res` and nw.fm were taken): the
+    /// residual's node rows and nw.fm moved by the force's change (the residual is linear in it), no forces
+    /// evaluated. Returns the residual's new scaled 2-norm (the bond rows unchanged).
+    fn renew_metric(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, h: f64) -> Result<f64, usize> {
+        let n = p.n_segments;
+        self.fold.copy_from_slice(&self.fmet);
+        self.take_metric(p, ws, nw)?;
+        let sx = 1.0 / (p.xi_perp * p.ds);
+        let b2 = p.ds * p.ds;
+        let mut norm = 0.0;
+        for k in 0..=n {
+            if ws.mob.free[k] {
+                for c in 0..3 {
+                    let d = self.fmet[k][c] - self.fold[k][c];
+                    nw.fm[k][c] += d;
+                    self.res[4 * k + c] -= h * d;
+                    norm += (self.res[4 * k + c] * sx) * (self.res[4 * k + c] * sx);
+                }
+            }
+            if k > 0 {
+                norm += (self.res[4 * k + 3] / b2) * (self.res[4 * k + 3] / b2);
+            }
+        }
+        Ok(norm.sqrt())
+    }
+
     /// The residual at (tdx, tmu) with the held metric force into `res` (4-layout); its midpoint forces into
     /// nw.fm (metric force included), nw.ct. Returns (scaled 2-norm, worst relative bond residual).
     fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) -> (f64, f64) {
         let n = p.n_segments;
+        self.residuals += 1;
         nw.chord.eval(p, q, &ws.u, &self.tdx, &self.zeros, &mut nw.qm, &mut nw.tm, &mut nw.fm, &mut nw.sm, &mut nw.de, &mut nw.ct);
         for k in 0..=n {
             for c in 0..3 {
@@ -470,8 +527,6 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
     nd.tmu.copy_from_slice(&nw.mu);
     let (mut norm, mut bond) = nd.residual(p, ws, nw, q, h);
     nd.solves += 1;
-    let mut prev_inc = f64::INFINITY;
-    let mut slow_renewals = 0;
     for _ in 0..MAX_IT {
         nd.iterations += 1;
         for i in 0..nd.m {
@@ -507,180 +562,30 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         nw.dx.copy_from_slice(&nd.tdx);
         nw.mu.copy_from_slice(&nd.tmu);
         let step_inc = lam * inc;
-        let near = step_inc < NEAR || tol.reference;
-        // B and the metric force at the solution: renewed once near it, until it lies within tol.at of both
-        // (the first force with the B at hand: the force moves the solution by ~5e-3 ds, so a B taken before
-        // it would be renewed again)
-        let stale_b = metric && near && (have_f || tol.reference) && dist(&nw.dx, &nd.xb, p.ds) > tol.at;
-        let stale_f = metric && near && (!have_f || stale_b || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
+        // the metric force at the solution: renewed once near it (with B at the same iterate, fresh), until the
+        // solution lies within tol.at of the iterate where it was taken
+        let stale_f = metric && (step_inc < tol.near || tol.reference) && (!have_f || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
         if step_inc < tol.inc && bond < tol.bond && !stale_f {
             return Ok(());
         }
-        let slow = (step_inc > REFRESH * prev_inc || lam < 1.0) && slow_renewals < MAX_JAC;
-        slow_renewals += slow as u64;
-        let renew = tol.reference || stale_b || slow;
-        if renew {
+        // Newton: the exact B and the matrix at every iterate until the increment is below tol.chord, then the
+        // matrix held (a chord step: its contraction ~ the distance to its iterate, far below the force's ~2 %)
+        // and B renewed only with the force (which needs B at its own iterate)
+        let newton = step_inc > tol.chord || tol.reference;
+        if newton || stale_f {
             nd.take_b(p, ws, nw, q, h);
         }
-        if stale_f {
-            nd.take_metric(p, ws, nw).map_err(nonfinite)?;
-            have_f = true;
-        }
-        if renew || step_inc > REFACTOR_INC {
+        if newton {
             nd.factor(p, ws, nw).map_err(nonfinite)?;
         }
         if stale_f {
-            nd.tdx.copy_from_slice(&nw.dx);
-            nd.tmu.copy_from_slice(&nw.mu);
-            (norm, bond) = nd.residual(p, ws, nw, q, h);
-            prev_inc = f64::INFINITY;
-        } else {
-            prev_inc = step_inc;
+            norm = nd.renew_metric(p, ws, nw, h).map_err(nonfinite)?;
+            have_f = true;
         }
     }
     Err(StepError::Constraint { step: s, residual: norm.max(bond) })
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rodbd::implicit_mid::{step_metric_force, MidRows};
-    use crate::rodbd::implicit_newton::{NB, W};
-    use crate::rng::Stream;
-
-    /// The jittered anisotropic test rod (`tests::jittered_case`) with the metric on, the noise of one step drawn.
-    fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Workspace) {
-        let (mut p, q, x, mut ws) = crate::rodbd::tests::jittered_case(clamped);
-        p.metric = true;
-        crate::rodbd::integrator::forces(&p, &mut ws, &x, &q);
-        let mut rng = Stream::new(17, 4, 0);
-        for k in 0..=p.n_segments {
-            ws.z[k] = [rng.normal(), rng.normal(), rng.normal()];
-        }
-        (p, q, x, ws)
-    }
-
-    /// The node block's B (`take_b`, 4-blocks) and the step-metric force on it (`step_metric_force4`, with its
-    /// row-wise selected inversion) equal mode 11's (`Newton::assemble` with the spins frozen and
-    /// `implicit_mid::step_metric_force` on the 5-block bordered matrix, whose frozen spin block is triangular)
-    /// at an iterate away from zero, free and clamped rods.
-    #[test]
-    fn node_block_metric_force_equals_the_five_block_one() {
-        for clamped in [false, true] {
-            let (p, q, _x, mut ws) = case(clamped);
-            let n = p.n_segments;
-            let mut nw = Newton::new(&p);
-            nw.set_rows(MidRows::Split);
-            prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-            let mut rng = Stream::new(9, 1, 0);
-            for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-                nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-            }
-            for j in 0..n {
-                nw.mu[j] = 0.5 * rng.normal();
-            }
-            let mut nd = Nodes::new(n);
-            nd.take_b(&p, &ws, &mut nw, &q, p.dt);
-            nw.assemble(&p, &ws, &q, p.dt);
-            let free = ws.mob.free.clone();
-            let (mut w5, mut z5) = (nw.jel.clone(), nw.jel.clone());
-            let mut f5 = vec![[0.0; 3]; n + 1];
-            step_metric_force(&p, &nw.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut w5, &mut z5, &mut f5, false).expect("factorisable");
-            let mut f4 = vec![[0.0; 3]; n + 1];
-            step_metric_force4(&p, &nd.jel, &free, &ws.u, &nw.dx, &nw.mu, &mut nd.w, &mut nd.z, &mut f4).expect("factorisable");
-            let scale = f5.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-            assert!(scale > 1e-3, "a nonzero force ({scale:e} pN)");
-            for k in 0..=n {
-                for c in 0..3 {
-                    assert!((f4[k][c] - f5[k][c]).abs() < 1e-10 * scale, "clamped {clamped}, node {k}: {:?} vs {:?}", f4[k], f5[k]);
-                }
-            }
-            // and B itself: the node block of mode 11's
-            let m5 = NB * (n + 1);
-            for i in (0..m5).filter(|i| i % NB < 3) {
-                for j in (i.saturating_sub(W)..=(i + W).min(m5 - 1)).filter(|j| j % NB < 3 && (i / NB).abs_diff(j / NB) <= 2) {
-                    let (i4, j4) = (4 * (i / NB) + i % NB, 4 * (j / NB) + j % NB);
-                    assert_eq!(nd.jel[at4(i4, j4)], nw.jel[crate::rodbd::implicit_newton::at(i, j)], "B ({i}, {j})");
-                }
-            }
-        }
-    }
-
-    /// One node part, thermal, far above the explicit limit: the cheap solve (`Tol::run`) ends where the reference
-    /// solve (every matrix, B and force renewed at every iterate, tolerances 1e-9 ds) does, to 1e-9 nm and rad, free
-    /// and clamped anisotropic rods; mode 11's iteration of the same equations lands within its own error (its
-    /// spin rows and B held from its fifth iterate: < 1e-5 nm here), and the step moves the nodes by > 1e-2 nm.
-    #[test]
-    fn cheap_node_solve_equals_the_reference_solve() {
-        for clamped in [false, true] {
-            let (p, q, x, _) = case(clamped);
-            let n = p.n_segments;
-            let mut out = Vec::new();
-            for (rows, tol) in [(MidRows::SplitFast, Some(Tol::run())), (MidRows::SplitFast, Some(Tol::reference())), (MidRows::Split, None)] {
-                let (_, _, _, mut w) = case(clamped);
-                let (mut xs, mut qs) = (x.clone(), q.clone());
-                let mut nw = Newton::new(&p);
-                nw.set_rows(rows);
-                let r = match tol {
-                    Some(t) => {
-                        let mut nd = Nodes::new(n);
-                        nd.tol = t;
-                        let r = advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1);
-                        assert!(nd.metrics > 0 && nd.jacobians > 1, "the force and B renewed");
-                        r
-                    }
-                    None => crate::rodbd::implicit_newton::advance(&p, &mut w, &mut nw, &mut xs, &mut qs, 1.0, 1),
-                };
-                r.expect("the node part converges");
-                for j in 0..n {
-                    let b: V3 = std::array::from_fn(|c| xs[j + 1][c] - xs[j][c]);
-                    assert!(((dot(&b, &b) - p.ds * p.ds) / (p.ds * p.ds)).abs() < 1e-11, "bond {j}");
-                }
-                out.push((xs, qs, w.hand_f));
-            }
-            let dxs = |a: usize, b: usize| (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[a].0[k][c] - out[b].0[k][c]).abs()));
-            let dqs = |a: usize, b: usize| (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[a].1[j][c] - out[b].1[j][c]).abs()));
-            let moved = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[1].0[k][c] - x[k][c]).abs()));
-            assert!(moved > 1e-2, "the step moves the nodes ({moved:e} nm)");
-            assert!(dxs(0, 1) < 1e-9 && dqs(0, 1) < 1e-9, "clamped {clamped}: cheap vs reference {:e} nm, {:e}", dxs(0, 1), dqs(0, 1));
-            assert!(dxs(2, 1) < 1e-5 && dqs(2, 1) < 1e-5, "clamped {clamped}: mode 11 vs reference {:e} nm, {:e}", dxs(2, 1), dqs(2, 1));
-            if clamped {
-                let dh = (0..2).flat_map(|e| (0..3).map(move |c| (e, c))).fold(0.0f64, |w, (e, c)| w.max((out[0].2[e][c] - out[1].2[e][c]).abs()));
-                let scale = out[1].2.iter().flatten().fold(0.0f64, |w, v| w.max(v.abs()));
-                assert!(dh < 1e-7 * scale, "clamp loads differ by {dh:e} of {scale:e} pN");
-            }
-        }
-    }
-
-    /// The continuation (`continuation`, the node parts that fail from zero) ends at the root that Newton finds
-    /// from zero where both converge, to 1e-8 nm and rad (the run tolerances: measured 4e-9 clamped), free and
-    /// clamped rods.
-    #[test]
-    fn continuation_reaches_the_direct_root() {
-        for clamped in [false, true] {
-            let (p, q, x, _) = case(clamped);
-            let n = p.n_segments;
-            let mut out = Vec::new();
-            for cont in [false, true] {
-                let (_, _, _, mut w) = case(clamped);
-                let (mut xs, mut qs) = (x.clone(), q.clone());
-                let mut nw = Newton::new(&p);
-                nw.set_rows(MidRows::SplitFast);
-                let mut nd = Nodes::new(n);
-                if cont {
-                    prepare(&p, &mut w, &mut nw, &q, 1.0, true);
-                    continuation(&p, &mut w, &mut nw, &mut nd, &q, p.dt, true, 1).expect("the continuation converges");
-                    finish(&p, &mut w, &nw, &mut xs, &mut qs, 1.0, 1).expect("finite frames");
-                    assert_eq!(nd.solves, CONTINUATION_STAGES as u64, "one solve per stage");
-                } else {
-                    advance(&p, &mut w, &mut nw, &mut nd, &mut xs, &mut qs, 1.0, 1).expect("the node part converges");
-                    assert_eq!((nd.solves, nd.continuations), (1, 0), "solved from zero");
-                }
-                out.push((xs, qs));
-            }
-            let dx = (0..=n).flat_map(|k| (0..3).map(move |c| (k, c))).fold(0.0f64, |w, (k, c)| w.max((out[0].0[k][c] - out[1].0[k][c]).abs()));
-            let dq = (0..n).flat_map(|j| (0..4).map(move |c| (j, c))).fold(0.0f64, |w, (j, c)| w.max((out[0].1[j][c] - out[1].1[j][c]).abs()));
-            assert!(dx < 1e-8 && dq < 1e-8, "clamped {clamped}: {dx:e} nm, {dq:e}");
-        }
-    }
-}
+#[path = "implicit_split_nodes_tests.rs"]
+mod tests;
