@@ -16,7 +16,8 @@
 //!    `SPIN_CHORD_RAD`, which makes that error small where the anisotropic bending's cos 2 phi dependence made
 //!    mode 9's single 1-rad chord wrong (section 8). The spin torques are tridiagonal in the spins (joint j
 //!    couples segments j and j + 1; a clamp's half joint one), solved by Newton with a coloured
-//!    finite-difference Jacobian and the Thomas algorithm: O(N) per iteration.
+//!    finite-difference Jacobian (modes 12 and 13: exact, `implicit_split_spin`, with torques from the joints' twist
+//!    components only) and the Thomas algorithm: O(N) per iteration.
 //!
 //! The node noise is drawn first (as the default step's), then each spin substep's normals in order: the
 //! seeded result depends only on the trajectory's stream. `MidRows::SplitFast` (12) solves the node part's
@@ -57,9 +58,9 @@ pub(super) struct Spins {
     pd: Vec<f64>,
     sb: Vec<f64>,
     sp: Vec<f64>,
-    lo: Vec<f64>,
-    di: Vec<f64>,
-    up: Vec<f64>,
+    pub(super) lo: Vec<f64>,
+    pub(super) di: Vec<f64>,
+    pub(super) up: Vec<f64>,
     pub(super) res: Vec<f64>,
     tmp: Vec<f64>,
     del: Vec<f64>,
@@ -67,6 +68,9 @@ pub(super) struct Spins {
     q0: Vec<Quat>,
     other: Vec<f64>,
     fixed: Vec<f64>,
+    /// The Jacobian exact (`implicit_split_spin`; modes 12 and 13, not rings) instead of by differences.
+    pub(super) exact: bool,
+    ts: super::implicit_split_spin::TorqueScratch,
     /// Spin substeps and Newton iterations over the run (diagnostics).
     pub(super) substeps: u64,
     pub(super) iterations: u64,
@@ -76,13 +80,18 @@ impl Spins {
     pub(super) fn new(n: usize) -> Self {
         let s = || vec![0.0; n];
         Spins { tau: vec![[0.0; 3]; n], f: vec![[0.0; 3]; n + 1], de: vec![[0.0; 3]; n], qm: vec![[1.0, 0.0, 0.0, 0.0]; n], dphi: s(), pd: s(),
-                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), del: s(), q0: vec![[1.0, 0.0, 0.0, 0.0]; n], other: s(), fixed: s(), substeps: 0, iterations: 0 }
+                sb: s(), sp: s(), lo: s(), di: s(), up: s(), res: s(), tmp: s(), del: s(), q0: vec![[1.0, 0.0, 0.0, 0.0]; n], other: s(), fixed: s(), exact: false, ts: super::implicit_split_spin::TorqueScratch::new(n), substeps: 0, iterations: 0 }
     }
 
     /// The elastic spin torques tau_j.d3_j (pN nm) of the frames q spun by `frac` x `dphi` into `out`.
     fn torques(&mut self, p: &RodParams, q: &[Quat], dphi: &[f64], frac: f64, out: &mut [f64]) {
         for j in 0..p.n_segments {
             self.qm[j] = spin(&q[j], frac * dphi[j]);
+        }
+        if self.exact && !p.ring {
+            // modes 12, 13: the twist components only (the same torques to rounding)
+            super::implicit_split_spin::spin_torques(p, &self.qm, &mut self.ts, out);
+            return;
         }
         let mut ct = [[0.0; 3]; 2];
         elastic(p, &self.qm, &mut self.tau, &mut self.f, &mut self.de, &mut ct);
@@ -105,9 +114,18 @@ impl Spins {
         w
     }
 
+    /// The tridiagonal Jacobian (lo, di, up) of the residual at `dphi`: exact (`exact`) or `jacobian_fd`.
+    pub(super) fn jacobian(&mut self, p: &RodParams, q: &[Quat], h: f64, dphi: &[f64]) {
+        if self.exact && !p.ring {
+            super::implicit_split_spin::spin_jacobian(p, q, h, dphi, &mut self.qm, &mut self.lo, &mut self.di, &mut self.up);
+        } else {
+            self.jacobian_fd(p, q, h, dphi);
+        }
+    }
+
     /// The tridiagonal Jacobian (lo, di, up) of the residual at `dphi` by forward differences in three colours
     /// (spins three apart perturbed together: 4 torque evaluations).
-    pub(super) fn jacobian(&mut self, p: &RodParams, q: &[Quat], h: f64, dphi: &[f64]) {
+    pub(super) fn jacobian_fd(&mut self, p: &RodParams, q: &[Quat], h: f64, dphi: &[f64]) {
         let n = p.n_segments;
         let mut base = std::mem::take(&mut self.sb);
         let mut pert = std::mem::take(&mut self.sp);
@@ -207,6 +225,7 @@ fn node_part(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, x: &mut [V3], q
 pub(super) fn step(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, sp: &mut Spins, x: &mut [V3], q: &mut [Quat],
                    rng: &mut Stream, s: u64) -> Result<(f64, bool), StepError> {
     let n = p.n_segments;
+    sp.exact = nw.nodes.is_some();
     let e = forces(p, ws, x, q);
     if !e.is_finite() {
         return Err(StepError::NonFinite { step: s });
@@ -299,10 +318,10 @@ fn spin_part(p: &RodParams, sp: &mut Spins, q: &mut [Quat], rng: &mut Stream, fr
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    fn rod(n: usize, clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>) {
+    pub(in crate::rodbd) fn rod(n: usize, clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>) {
         let mut p = RodParams { n_segments: n, ds: 0.34, k: [150.0, 400.0, 290.0], kappa0: vec![[0.1, -0.2, 1.8]; n - 1],
                                 kt: 4.1, xi_par: 0.95, xi_perp: 1.32, spin_friction: 6.15, dt: 0.0, metric: true,
                                 clamp: [None, None], ring: false, end_force: [0.0; 3], end_torque: [0.0; 3], elec: None,

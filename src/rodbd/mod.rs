@@ -23,6 +23,7 @@ mod implicit_split;
 mod implicit_split_fd;
 mod implicit_split_hess;
 mod implicit_split_nodes;
+mod implicit_split_spin;
 #[cfg(test)] mod implicit_tests;
 mod integrator;
 mod tridiag;
