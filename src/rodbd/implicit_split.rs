@@ -117,7 +117,7 @@ impl Spins {
     /// The tridiagonal Jacobian (lo, di, up) of the residual at `dphi`: exact (`exact`) or `jacobian_fd`.
     pub(super) fn jacobian(&mut self, p: &RodParams, q: &[Quat], h: f64, dphi: &[f64]) {
         if self.exact && !p.ring {
-            super::implicit_split_spin::spin_jacobian(p, q, h, dphi, &mut self.qm, &mut self.lo, &mut self.di, &mut self.up);
+            super::implicit_split_spin::spin_jacobian(p, q, h, dphi, &mut self.qm, &mut self.ts, &mut self.lo, &mut self.di, &mut self.up);
         } else {
             self.jacobian_fd(p, q, h, dphi);
         }

@@ -64,20 +64,36 @@ pub(super) fn spin_torques(p: &RodParams, qm: &[Quat], sc: &mut TorqueScratch, o
 /// The twist components (before, after) of `joint_of` on a dual relative rotation r = q_a^* q_b (the same
 /// branches as `rel` + `log_beta_of`: the sign of r fixed to w >= 0, the small-angle forms).
 #[inline(always)]
-fn joint_twist<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &[f64; 3]) -> (D<N>, D<N>) {
+fn joint_twist<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &[f64; 3], half: Option<f64>) -> (D<N>, D<N>) {
     let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
     let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
     let w = r[0] * s;
     let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let (fac, t) = if nv.v > 1e-15 {
-        let t = nv.atan2(w) * 2.0;
-        (t / nv, t)
+    // one division each for 1/|v| and 1/t (the dual quotients' reciprocals shared)
+    let (fac, t, inv_t) = if nv.v > 1e-15 {
+        // the half angle atan2(|v|, w) (`half`: its value from `fast_trig`, batched by the caller)
+        let a = match half {
+            Some(a) => {
+                let r2 = nv.v * nv.v + w.v * w.v;
+                D { v: a, d: std::array::from_fn(|i| (w.v * nv.d[i] - nv.v * w.d[i]) / r2) }
+            }
+            None => nv.atan2(w),
+        };
+        let t = a * 2.0;
+        let inv_nv = D::c(1.0) / nv;
+        let inv_t = D::c(1.0) / t;
+        (t * inv_nv, t, Some((inv_t, inv_nv)))
     } else {
-        (D::c(2.0) / w, nv * 2.0 / w)
+        (D::c(2.0) / w, nv * 2.0 / w, None)
     };
-    let b = if t.v < 1e-4 { t * t / 720.0 + 1.0 / 12.0 } else { D::c(1.0) / (t * t) - w / (t * nv * 2.0) };
+    let b = match inv_t {
+        _ if t.v < 1e-4 => t * t / 720.0 + 1.0 / 12.0,
+        Some((it, inv)) => it * it - w * it * inv * 0.5,
+        None => D::c(1.0) / (t * t) - w / (t * nv * 2.0),
+    };
     let th: DV<N> = v.map(|x| fac * x);
-    let m: DV<N> = std::array::from_fn(|a| (th[a] / h - kappa0[a]) * p.k[a]);
+    let inv_h = 1.0 / h;
+    let m: DV<N> = std::array::from_fn(|a| (th[a] * inv_h - kappa0[a]) * p.k[a]);
     let tm = dcross(&th, &m);
     let ttm2 = th[0] * tm[1] - th[1] * tm[0];
     let (half, bt) = (tm[2] * 0.5, b * ttm2);
@@ -96,19 +112,26 @@ fn rel2(qa: &Quat, qb: &Quat) -> DQ<2> {
 /// The tridiagonal Jacobian (lo, di, up) of the substep residual at `dphi` (step h), exact; `qm` is scratch (N).
 /// Not for rings (the spin system is then cyclic; the callers use the finite differences there).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn spin_jacobian(p: &RodParams, q: &[Quat], h: f64, dphi: &[f64], qm: &mut [Quat], lo: &mut [f64], di: &mut [f64],
-                            up: &mut [f64]) {
+pub(super) fn spin_jacobian(p: &RodParams, q: &[Quat], h: f64, dphi: &[f64], qm: &mut [Quat], sc: &mut TorqueScratch, lo: &mut [f64],
+                            di: &mut [f64], up: &mut [f64]) {
     let n = p.n_segments;
     debug_assert!(!p.ring);
     for j in 0..n {
         qm[j] = spin(&q[j], 0.5 * dphi[j]);
     }
+    // the joints' half angles first, batched (`fast_trig`, as `elastic`)
+    for j in 0..n - 1 {
+        let (_, w, nv) = rel(&qm[j], &qm[j + 1]);
+        sc.w[j] = w;
+        sc.nv[j] = nv;
+    }
+    fast_trig::atan2_nonneg_slices(&sc.nv[..n - 1], &sc.w[..n - 1], &mut sc.at[..n - 1]);
     // dS_i / d(spin angle of l) into lo (l = i - 1), di, up (l = i + 1); S_j = -(de_j)_3
     lo.iter_mut().for_each(|v| *v = 0.0);
     di.iter_mut().for_each(|v| *v = 0.0);
     up.iter_mut().for_each(|v| *v = 0.0);
     for j in 0..n - 1 {
-        let (before, after) = joint_twist(p, &rel2(&qm[j], &qm[j + 1]), p.ds, &p.kappa0[j]);
+        let (before, after) = joint_twist(p, &rel2(&qm[j], &qm[j + 1]), p.ds, &p.kappa0[j], Some(sc.at[j]));
         di[j] -= before.d[0];
         up[j] -= before.d[1];
         lo[j + 1] -= after.d[0];
@@ -116,11 +139,11 @@ pub(super) fn spin_jacobian(p: &RodParams, q: &[Quat], h: f64, dphi: &[f64], qm:
     }
     if let Some(qc) = &p.clamp[0] {
         // the clamp's frame does not spin: only slot 1 (segment 0)
-        let (_, after) = joint_twist(p, &rel2(qc, &qm[0]), 0.5 * p.ds, &p.kappa0[0]);
+        let (_, after) = joint_twist(p, &rel2(qc, &qm[0]), 0.5 * p.ds, &p.kappa0[0], None);
         di[0] -= after.d[1];
     }
     if let Some(qc) = &p.clamp[1] {
-        let (before, _) = joint_twist(p, &rel2(&qm[n - 1], qc), 0.5 * p.ds, &p.kappa0[n - 2]);
+        let (before, _) = joint_twist(p, &rel2(&qm[n - 1], qc), 0.5 * p.ds, &p.kappa0[n - 2], None);
         di[n - 1] -= before.d[0];
     }
     // r = Lambda dphi - h S(dphi / 2): d r / d dphi = Lambda - (h / 2) dS
@@ -151,7 +174,7 @@ mod tests {
             let fixed: Vec<f64> = (0..n).map(|_| (2.0 * p.kt * h * p.spin_friction).sqrt() * rng.normal()).collect();
             let dphi: Vec<f64> = (0..n).map(|_| 0.3 * rng.normal()).collect();
             let (mut lo, mut di, mut up, mut qm) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![[0.0; 4]; n]);
-            spin_jacobian(&p, &q, h, &dphi, &mut qm, &mut lo, &mut di, &mut up);
+            spin_jacobian(&p, &q, h, &dphi, &mut qm, &mut TorqueScratch::new(n), &mut lo, &mut di, &mut up);
             let mut sp = Spins::new(n);
             let e = 1e-5;
             let (mut worst, mut off): (f64, f64) = (0.0, 0.0);
@@ -194,5 +217,31 @@ mod tests {
                 assert!((s[j] - t).abs() < 1e-12 * scale, "clamped {clamped}, segment {j}: {} vs {t}", s[j]);
             }
         }
+    }
+
+    /// The cost of the spin Jacobian (exact and by differences) and of one torque evaluation on a 76-segment
+    /// rod (timing only: `cargo test --release spin_cost -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn spin_cost() {
+        let n = 76;
+        let (p, q, _) = super::super::implicit_split::tests::rod(n, true);
+        let dphi = vec![0.0; n];
+        let mut sp = Spins::new(n);
+        let (mut lo, mut di, mut up, mut qm, mut sc) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![[0.0; 4]; n], TorqueScratch::new(n));
+        let mut out = vec![0.0; n];
+        let time = |name: &str, f: &mut dyn FnMut()| {
+            let t = std::time::Instant::now();
+            for _ in 0..5000 {
+                f();
+            }
+            eprintln!("{name}: {:.2} us", t.elapsed().as_secs_f64() * 1e6 / 5000.0);
+        };
+        time("exact Jacobian", &mut || spin_jacobian(&p, &q, p.dt, &dphi, &mut qm, &mut sc, &mut lo, &mut di, &mut up));
+        time("differences Jacobian", &mut || sp.jacobian_fd(&p, &q, p.dt, &dphi));
+        time("twist torques", &mut || spin_torques(&p, &q, &mut sc, &mut out));
+        time("residual (elastic)", &mut || {
+            sp.residual(&p, &q, p.dt, &dphi, &dphi);
+        });
     }
 }
