@@ -15,7 +15,7 @@
 //! exactly instead of to ~1e-7; section 11 of docs/design/rod_bd_midpoint_rows.md for the costs).
 
 use super::dual::{dcross, ddot, dframe, dqmul, DQ, DV, D};
-use super::{d3, qconj, qmul, Quat, RodParams, V3};
+use super::{d3, fast_trig, qconj, qmul, Quat, RodParams, V3};
 
 /// A 3 x 3 block (rows: force components, columns: increment components).
 pub(super) type M3 = [[f64; 3]; 3];
@@ -28,6 +28,10 @@ pub(super) struct Hess {
     before: Vec<[D<6>; 2]>,
     after: Vec<[D<6>; 2]>,
     gblk: Vec<[M3; 3]>,
+    /// The joints' w, |v| and half angles (batched through `fast_trig` before the duals).
+    hw: Vec<f64>,
+    hn: Vec<f64>,
+    ha: Vec<f64>,
 }
 
 impl Hess {
@@ -35,7 +39,7 @@ impl Hess {
         let z3 = D::<3>::c(0.0);
         let z6 = D::<6>::c(0.0);
         Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 2]; n], after: vec![[z6; 2]; n],
-               gblk: vec![[[[0.0; 3]; 3]; 3]; n] }
+               gblk: vec![[[[0.0; 3]; 3]; 3]; n], hw: vec![0.0; n], hn: vec![0.0; n], ha: vec![0.0; n] }
     }
 
     /// The segment blocks at the increments `dx` (`block` gives the node forces' d f_k / d dx_l, pN/nm).
@@ -45,16 +49,24 @@ impl Hess {
         for j in 0..n {
             (self.q[j], self.rho[j]) = segment(&q[j], &u[j], &dx[j], &dx[j + 1], ds);
         }
+        // the joints' half angles atan2(|v|, w) first, in one vectorised pass (as `elastic`'s)
+        for j in 0..n - 1 {
+            let r = qmul(&qconj(&self.q[j].map(|x| x.v)), &self.q[j + 1].map(|x| x.v));
+            let s = if r[0] < 0.0 { -1.0 } else { 1.0 };
+            self.hw[j] = s * r[0];
+            self.hn[j] = (r[1] * r[1] + r[2] * r[2] + r[3] * r[3]).sqrt();
+        }
+        fast_trig::atan2_nonneg_slices(&self.hn[..n - 1], &self.hw[..n - 1], &mut self.ha[..n - 1]);
         for j in 0..n - 1 {
             let r = rel(&self.q[j], &self.q[j + 1]);
             let (ra, rb) = (self.rho[j], self.rho[j + 1]);
             // rho_j rho_{j+1}: slots 0..3 from c_j, 3..6 from c_{j+1}
             let w = D { v: ra.v * rb.v, d: std::array::from_fn(|i| if i < 3 { ra.d[i] * rb.v } else { ra.v * rb.d[i - 3] }) };
-            (self.before[j], self.after[j]) = joint(p, &r, ds, &p.kappa0[j], w);
+            (self.before[j], self.after[j]) = joint(p, &r, ds, &p.kappa0[j], w, Some(self.ha[j]));
         }
         let conj = |q: &DQ<3>| [q[0], -q[1], -q[2], -q[3]];
-        let clamp0 = p.clamp[0].map(|qc| joint(p, &dqmul(&qconj(&qc).map(D::c), &self.q[0]), 0.5 * ds, &p.kappa0[0], self.rho[0]).1);
-        let clamp1 = p.clamp[1].map(|qc| joint(p, &dqmul(&conj(&self.q[n - 1]), &qc.map(D::c)), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1]).0);
+        let clamp0 = p.clamp[0].map(|qc| joint(p, &dqmul(&qconj(&qc).map(D::c), &self.q[0]), 0.5 * ds, &p.kappa0[0], self.rho[0], None).1);
+        let clamp1 = p.clamp[1].map(|qc| joint(p, &dqmul(&conj(&self.q[n - 1]), &qc.map(D::c)), 0.5 * ds, &p.kappa0[n - 2], self.rho[n - 1], None).0);
         for j in 0..n {
             // de_j's first two components (the third does not enter g_j) and their derivatives by (c_{j-1},
             // c_j, c_{j+1}) in slots 0..3, 3..6, 6..9
@@ -158,14 +170,22 @@ fn rel(qa: &DQ<3>, qb: &DQ<3>) -> DQ<6> {
 /// `implicit_mid::joint_w` with `bend_only` and the twist weight 1 on a dual relative rotation r = q_a^* q_b:
 /// the first two (bending) components of (before, after), the only ones the node forces use.
 #[inline(always)]
-fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>) -> ([D<N>; 2], [D<N>; 2]) {
+fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>, half: Option<f64>) -> ([D<N>; 2], [D<N>; 2]) {
     let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
     let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
     let w = r[0] * s;
     let nv = ddot(&v, &v).sqrt();
     // `log_beta_of`'s branches
     let (fac, t) = if nv.v > 1e-15 {
-        let t = nv.atan2(w) * 2.0;
+        // `half`: the value of atan2(|v|, w) from `fast_trig` (the caller's batch), its derivatives here
+        let a = match half {
+            Some(a) => {
+                let r2 = nv.v * nv.v + w.v * w.v;
+                D { v: a, d: std::array::from_fn(|i| (w.v * nv.d[i] - nv.v * w.d[i]) / r2) }
+            }
+            None => nv.atan2(w),
+        };
+        let t = a * 2.0;
         (t / nv, t)
     } else {
         (D::c(2.0) / w, nv * 2.0 / w)
