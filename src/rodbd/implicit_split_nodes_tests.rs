@@ -183,27 +183,24 @@ fn b_cost() {
     nw.set_rows(MidRows::SplitFast);
     prepare(&p, &mut ws, &mut nw, &q, 1.0, false);
     let mut nd = Nodes::new(n);
-    for fd in [false, true, false, true] {
-        nd.fd_b = fd;
-        let reps = 2000;
-        let t = std::time::Instant::now();
-        for _ in 0..reps {
-            nd.take_b(&p, &ws, &mut nw, &q, p.dt);
-        }
-        eprintln!("B (fd {fd}): {:.1} us", t.elapsed().as_secs_f64() * 1e6 / reps as f64);
-    }
-    let t = std::time::Instant::now();
-    for _ in 0..2000 {
-        nd.hess.eval(&p, &q, &ws.u, &nw.dx);
-    }
-    eprintln!("Hess::eval alone: {:.1} us", t.elapsed().as_secs_f64() * 1e6 / 2000.0);
-    let time = |name: &str, f: &mut dyn FnMut()| {
-        let t = std::time::Instant::now();
-        for _ in 0..2000 {
-            f();
-        }
-        eprintln!("{name}: {:.1} us", t.elapsed().as_secs_f64() * 1e6 / 2000.0);
+    // min over 20 trials of 200 repetitions (the machine is shared)
+    let best = |f: &mut dyn FnMut()| {
+        (0..20).map(|_| {
+            let t = std::time::Instant::now();
+            for _ in 0..200 {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e6 / 200.0
+        }).fold(f64::INFINITY, f64::min)
     };
+    for fd in [false, true] {
+        nd.fd_b = fd;
+        let us = best(&mut || nd.take_b(&p, &ws, &mut nw, &q, p.dt));
+        eprintln!("B (fd {fd}): {us:.1} us");
+    }
+    let us = best(&mut || nd.hess.eval(&p, &q, &ws.u, &nw.dx));
+    eprintln!("Hess::eval alone: {us:.1} us");
+    let time = |name: &str, f: &mut dyn FnMut()| eprintln!("{name}: {:.1} us", best(f));
     time("factor", &mut || nd.factor(&p, &ws, &nw).expect("factorisable"));
     time("metric", &mut || nd.take_metric(&p, &ws, &nw).expect("factorisable"));
     time("residual", &mut || {
