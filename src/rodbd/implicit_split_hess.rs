@@ -28,9 +28,6 @@ pub(super) struct Hess {
     before: Vec<[D<6>; 2]>,
     after: Vec<[D<6>; 2]>,
     gblk: Vec<[M3; 3]>,
-    /// Per segment j, d g_j / d dx_l for l = j - 1..j + 2 (`gnode[j][l + 1 - j]`), from `gblk` (c_i moves with
-    /// dx_{i+1} by +1/2 and dx_i by -1/2).
-    gnode: Vec<[M3; 4]>,
     /// The joints' w, |v| and half angles (batched through `fast_trig` before the duals).
     hw: Vec<f64>,
     hn: Vec<f64>,
@@ -42,7 +39,7 @@ impl Hess {
         let z3 = D::<3>::c(0.0);
         let z6 = D::<6>::c(0.0);
         Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 2]; n], after: vec![[z6; 2]; n],
-               gblk: vec![[[[0.0; 3]; 3]; 3]; n], gnode: vec![[[[0.0; 3]; 3]; 4]; n], hw: vec![0.0; n], hn: vec![0.0; n], ha: vec![0.0; n] }
+               gblk: vec![[[[0.0; 3]; 3]; 3]; n], hw: vec![0.0; n], hn: vec![0.0; n], ha: vec![0.0; n] }
     }
 
     /// The segment blocks at the increments `dx` (`block` gives the node forces' d f_k / d dx_l, pN/nm).
@@ -114,15 +111,6 @@ impl Hess {
             for o in 0..3 {
                 self.gblk[j][o] = std::array::from_fn(|r| std::array::from_fn(|c| gd[r][3 * o + c]));
             }
-            // dx_{j-1}: -g0/2; dx_j: (g0 - g1)/2; dx_{j+1}: (g1 - g2)/2; dx_{j+2}: g2/2 (g0 = 0 at j = 0 and g2 = 0
-            // at j = N - 1: those slots are never filled)
-            let g = &self.gblk[j];
-            self.gnode[j] = [
-                std::array::from_fn(|r| std::array::from_fn(|c| -0.5 * g[0][r][c])),
-                std::array::from_fn(|r| std::array::from_fn(|c| 0.5 * (g[0][r][c] - g[1][r][c]))),
-                std::array::from_fn(|r| std::array::from_fn(|c| 0.5 * (g[1][r][c] - g[2][r][c]))),
-                std::array::from_fn(|r| std::array::from_fn(|c| 0.5 * g[2][r][c])),
-            ];
         }
     }
 
@@ -130,17 +118,26 @@ impl Hess {
     /// with dx_{i+1} (+1/2) and dx_i (-1/2).
     #[inline]
     pub(super) fn block(&self, k: usize, l: usize, n: usize) -> M3 {
-        // f_k = g_{k-1} - g_k; g_j depends on dx_{j-1}..dx_{j+2}
-        let (k, l) = (k as isize, l as isize);
-        let part = |j: isize| -> Option<&M3> {
-            (j >= 0 && j < n as isize && (j - 1..=j + 2).contains(&l)).then(|| &self.gnode[j as usize][(l + 1 - j) as usize])
-        };
-        match (part(k - 1), part(k)) {
-            (Some(a), Some(b)) => std::array::from_fn(|r| std::array::from_fn(|c| a[r][c] - b[r][c])),
-            (Some(a), None) => *a,
-            (None, Some(b)) => std::array::from_fn(|r| std::array::from_fn(|c| -b[r][c])),
-            (None, None) => [[0.0; 3]; 3],
+        let mut b = [[0.0; 3]; 3];
+        for (j, sr) in [(k as isize - 1, 1.0), (k as isize, -1.0)] {
+            if j < 0 || j >= n as isize {
+                continue;
+            }
+            for o in 0..3 {
+                let i = j - 1 + o as isize;
+                if i < 0 || i >= n as isize {
+                    continue;
+                }
+                let sc = if l as isize == i + 1 { 0.5 } else if l as isize == i { -0.5 } else { continue };
+                let g = &self.gblk[j as usize][o];
+                for r in 0..3 {
+                    for c in 0..3 {
+                        b[r][c] += sr * sc * g[r][c];
+                    }
+                }
+            }
         }
+        b
     }
 }
 
