@@ -31,7 +31,7 @@ const TOL_BOND: f64 = 1e-12;
 /// Iteration limits of one (sub)step: Newton iterations, Jacobian evaluations, halvings of the line search.
 const MAX_IT: usize = 40;
 const MAX_JAC: u64 = 4;
-const MAX_HALVINGS: usize = 6;
+pub(super) const MAX_HALVINGS: usize = 6;
 /// A fresh Jacobian when an iteration shrinks the increment by less than this factor; the constraint rows are
 /// relinearised (a new factorisation without new forces) while the increment exceeds `REFACTOR_INC`.
 const REFRESH: f64 = 0.5;

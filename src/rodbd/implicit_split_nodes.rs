@@ -26,16 +26,15 @@
 //! (section 10): 3e-9 nm from the reference over 200 steps of the lac loop at 300 x, 4-20 x cheaper than mode 11.
 
 use super::implicit_band::band_solve;
-use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL};
+use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL, MAX_HALVINGS};
 use super::integrator::{StepError, Workspace};
 use super::{dot, Quat, RodParams, V3};
 
 /// Half bandwidth of the node-multiplier system (node k at 4k..4k+2, bond k - 1's multiplier at 4k + 3).
 const W4: usize = 10;
 const WW4: usize = 2 * W4 + 1;
-/// Iteration limits (as `implicit_newton`'s): iterations, line-search halvings.
+/// Iterations of a (sub)step (the line search's halvings are `implicit_newton`'s).
 const MAX_IT: usize = 60;
-const MAX_HALVINGS: usize = 6;
 /// A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 /// (`continuation`) in this many stages.
 const CONTINUATION: bool = true;
