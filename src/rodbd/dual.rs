@@ -186,3 +186,16 @@ mod tests {
         assert_eq!(D::<1>::var(0.0, 0).sqrt().d, [0.0], "sqrt at zero");
     }
 }
+
+/// The half angle atan2(|v|, w) of a quaternion (w, v) as a dual number from the duals of |v| and w: its value
+/// `half` where the caller has it (a batch of `fast_trig`), else `atan2` here; its derivatives either way.
+#[inline(always)]
+pub(super) fn half_angle<const N: usize>(nv: D<N>, w: D<N>, half: Option<f64>) -> D<N> {
+    match half {
+        Some(a) => {
+            let r2 = nv.v * nv.v + w.v * w.v;
+            D { v: a, d: std::array::from_fn(|i| (w.v * nv.d[i] - nv.v * w.d[i]) / r2) }
+        }
+        None => nv.atan2(w),
+    }
+}

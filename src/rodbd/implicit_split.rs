@@ -334,6 +334,35 @@ pub(super) mod tests {
         (p, q, x)
     }
 
+    /// The largest difference (relative to Lambda) between the tridiagonal matrix [lo, di, up] and central
+    /// differences (1e-5 rad) of the spin substep's residual at `dphi`, every entry (zero off the diagonals).
+    #[allow(clippy::too_many_arguments)]
+    pub(in crate::rodbd) fn tridiagonal_error(sp: &mut Spins, p: &RodParams, q: &[Quat], h: f64, fixed: &[f64], dphi: &[f64],
+                                              [lo, di, up]: [&[f64]; 3]) -> f64 {
+        let n = dphi.len();
+        let e = 1e-5;
+        let mut worst: f64 = 0.0;
+        for col in 0..n {
+            let mut d = dphi.to_vec();
+            d[col] += e;
+            sp.residual(p, q, h, fixed, &d);
+            let rp = sp.res.clone();
+            d[col] -= 2.0 * e;
+            sp.residual(p, q, h, fixed, &d);
+            for row in 0..n {
+                let fd = (rp[row] - sp.res[row]) / (2.0 * e);
+                let jv = match col as isize - row as isize {
+                    -1 => lo[row],
+                    0 => di[row],
+                    1 => up[row],
+                    _ => 0.0,
+                };
+                worst = worst.max((fd - jv).abs() / p.spin_friction);
+            }
+        }
+        worst
+    }
+
     /// The spin substep's Newton matrix is the Jacobian of its residual: every entry (off the three diagonals
     /// too) against central differences of the residual at an iterate away from zero (anisotropic bending,
     /// intrinsic twist, free and clamped ends); and the substep ends at a root of the residual with d3 unchanged.
@@ -349,26 +378,7 @@ pub(super) mod tests {
             let mut sp = Spins::new(n);
             sp.jacobian(&p, &q, h, &dphi);
             let (lo, di, up) = (sp.lo.clone(), sp.di.clone(), sp.up.clone());
-            let e = 1e-5;
-            let mut worst: f64 = 0.0;
-            for col in 0..n {
-                let mut d = dphi.clone();
-                d[col] += e;
-                sp.residual(&p, &q, h, &fixed, &d);
-                let rp = sp.res.clone();
-                d[col] -= 2.0 * e;
-                sp.residual(&p, &q, h, &fixed, &d);
-                for row in 0..n {
-                    let fd = (rp[row] - sp.res[row]) / (2.0 * e);
-                    let jv = match col as isize - row as isize {
-                        -1 => lo[row],
-                        0 => di[row],
-                        1 => up[row],
-                        _ => 0.0,
-                    };
-                    worst = worst.max((fd - jv).abs() / p.spin_friction);
-                }
-            }
+            let worst = tridiagonal_error(&mut sp, &p, &q, h, &fixed, &dphi, [&lo, &di, &up]);
             assert!(worst < 1e-5, "clamped {clamped}: worst Jacobian error {worst:e} (relative to Lambda)");
             let off = (0..n).map(|i| lo[i].abs() + up[i].abs()).fold(0.0, f64::max);
             assert!(off > 1e-2 * p.spin_friction, "the spins couple ({off:e})");

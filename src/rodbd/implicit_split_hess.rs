@@ -14,7 +14,7 @@
 //! with derivatives replaces `take_b`'s 15 coloured finite differences (the same function differentiated
 //! exactly instead of to ~1e-7; section 11 of docs/design/rod_bd_midpoint_rows.md for the costs).
 
-use super::dual::{dcross, ddot, dframe, dqmul, DQ, DV, D};
+use super::dual::{dcross, ddot, dframe, dqmul, half_angle, DQ, DV, D};
 use super::{d3, fast_trig, qconj, qmul, Quat, RodParams, V3};
 
 /// A 3 x 3 block (rows: force components, columns: increment components).
@@ -178,13 +178,7 @@ fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>
     // `log_beta_of`'s branches
     let (fac, t) = if nv.v > 1e-15 {
         // `half`: the value of atan2(|v|, w) from `fast_trig` (the caller's batch), its derivatives here
-        let a = match half {
-            Some(a) => {
-                let r2 = nv.v * nv.v + w.v * w.v;
-                D { v: a, d: std::array::from_fn(|i| (w.v * nv.d[i] - nv.v * w.d[i]) / r2) }
-            }
-            None => nv.atan2(w),
-        };
+        let a = half_angle(nv, w, half);
         let t = a * 2.0;
         (t / nv, t)
     } else {

@@ -10,7 +10,7 @@
 //! midpoint angle is dphi / 2, hence the factor 1/2. Replaces three coloured forward differences (4 torque
 //! evaluations) by ~1 evaluation's work, and its rounding error (~1e-7 relative) by ~1e-16.
 
-use super::dual::{dcross, D, DQ, DV};
+use super::dual::{dcross, half_angle, D, DQ, DV};
 use super::{cross, fast_trig, joint, log_beta_of, qconj, qmul, rel, spin, Quat, RodParams, V3};
 
 /// Scratch of `spin_torques` (N each).
@@ -72,13 +72,7 @@ fn joint_twist<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &[f64; 
     // one division each for 1/|v| and 1/t (the dual quotients' reciprocals shared)
     let (fac, t, inv_t) = if nv.v > 1e-15 {
         // the half angle atan2(|v|, w) (`half`: its value from `fast_trig`, batched by the caller)
-        let a = match half {
-            Some(a) => {
-                let r2 = nv.v * nv.v + w.v * w.v;
-                D { v: a, d: std::array::from_fn(|i| (w.v * nv.d[i] - nv.v * w.d[i]) / r2) }
-            }
-            None => nv.atan2(w),
-        };
+        let a = half_angle(nv, w, half);
         let t = a * 2.0;
         let inv_nv = D::c(1.0) / nv;
         let inv_t = D::c(1.0) / t;
@@ -176,29 +170,8 @@ mod tests {
             let (mut lo, mut di, mut up, mut qm) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![[0.0; 4]; n]);
             spin_jacobian(&p, &q, h, &dphi, &mut qm, &mut TorqueScratch::new(n), &mut lo, &mut di, &mut up);
             let mut sp = Spins::new(n);
-            let e = 1e-5;
-            let (mut worst, mut off): (f64, f64) = (0.0, 0.0);
-            for col in 0..n {
-                let mut d = dphi.clone();
-                d[col] += e;
-                sp.residual(&p, &q, h, &fixed, &d);
-                let rp = sp.res.clone();
-                d[col] -= 2.0 * e;
-                sp.residual(&p, &q, h, &fixed, &d);
-                for row in 0..n {
-                    let fd = (rp[row] - sp.res[row]) / (2.0 * e);
-                    let jv = match col as isize - row as isize {
-                        -1 => lo[row],
-                        0 => di[row],
-                        1 => up[row],
-                        _ => 0.0,
-                    };
-                    worst = worst.max((fd - jv).abs() / p.spin_friction);
-                    if row != col {
-                        off = off.max(jv.abs());
-                    }
-                }
-            }
+            let worst = super::super::implicit_split::tests::tridiagonal_error(&mut sp, &p, &q, h, &fixed, &dphi, [&lo, &di, &up]);
+            let off = (1..n).map(|i| lo[i].abs().max(up[i - 1].abs())).fold(0.0, f64::max);
             assert!(worst < 1e-9, "clamped {clamped}: exact vs central differences {worst:e} (relative to Lambda)");
             assert!(off > 1e-2 * p.spin_friction, "the spins couple ({off:e})");
             sp.jacobian_fd(&p, &q, h, &dphi);
