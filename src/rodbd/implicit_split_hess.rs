@@ -114,29 +114,36 @@ impl Hess {
         }
     }
 
-    /// d f_k / d dx_l (|k - l| <= 2, both in 0..=N) from the segment blocks: f_k = g_{k-1} - g_k, and c_i moves
-    /// with dx_{i+1} (+1/2) and dx_i (-1/2).
+    /// The node blocks' terms, each segment block once: `add(k, l, s, g)` for the four (node k, node l, sign s)
+    /// that d g_j / d c_i enters (f_k = g_{k-1} - g_k; c_i moves with dx_{i+1} (+1/2) and dx_i (-1/2)), so
+    /// that d f_k / d dx_l is the sum of s g over its terms (`block` sums one block's terms instead).
     #[inline]
+    pub(super) fn terms(&self, n: usize, mut add: impl FnMut(usize, usize, f64, &M3)) {
+        for j in 0..n {
+            for o in 0..3 {
+                let Some(i) = (j + o).checked_sub(1).filter(|&i| i < n) else { continue };
+                let g = &self.gblk[j][o];
+                add(j + 1, i + 1, 0.5, g);
+                add(j + 1, i, -0.5, g);
+                add(j, i + 1, -0.5, g);
+                add(j, i, 0.5, g);
+            }
+        }
+    }
+
+    /// d f_k / d dx_l (|k - l| <= 2, both in 0..=N): the sum of its `terms` (tests; `take_b` scatters them).
+    #[cfg(test)]
     pub(super) fn block(&self, k: usize, l: usize, n: usize) -> M3 {
         let mut b = [[0.0; 3]; 3];
-        for (j, sr) in [(k as isize - 1, 1.0), (k as isize, -1.0)] {
-            if j < 0 || j >= n as isize {
-                continue;
-            }
-            for o in 0..3 {
-                let i = j - 1 + o as isize;
-                if i < 0 || i >= n as isize {
-                    continue;
-                }
-                let sc = if l as isize == i + 1 { 0.5 } else if l as isize == i { -0.5 } else { continue };
-                let g = &self.gblk[j as usize][o];
+        self.terms(n, |a, c, s, g| {
+            if (a, c) == (k, l) {
                 for r in 0..3 {
-                    for c in 0..3 {
-                        b[r][c] += sr * sc * g[r][c];
+                    for t in 0..3 {
+                        b[r][t] += s * g[r][t];
                     }
                 }
             }
-        }
+        });
         b
     }
 }

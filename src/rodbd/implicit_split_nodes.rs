@@ -25,26 +25,17 @@
 //! `Tol::reference()` (tests): the Jacobian, B and the force renewed at every iterate, tight tolerances. Measured
 //! (section 10): 3e-9 nm from the reference over 200 steps of the lac loop at 300 x, 4-20 x cheaper than mode 11.
 
-use super::implicit_band::band_solve;
+use super::implicit_split_band::{at4, band_inverse4, band_lu4, band_solve4, WW4};
 use super::implicit_newton::{finish, prepare, xi_apply, Newton, FD_REL, MAX_HALVINGS};
 use super::integrator::{StepError, Workspace};
 use super::{dot, Quat, RodParams, V3};
 
-/// Half bandwidth of the node-multiplier system (node k at 4k..4k+2, bond k - 1's multiplier at 4k + 3).
-const W4: usize = 10;
-const WW4: usize = 2 * W4 + 1;
 /// Iterations of a (sub)step (the line search's halvings are `implicit_newton`'s).
 const MAX_IT: usize = 60;
 /// A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 /// (`continuation`) in this many stages.
 const CONTINUATION: bool = true;
 const CONTINUATION_STAGES: usize = 4;
-
-#[inline]
-fn at4(i: usize, j: usize) -> usize {
-    debug_assert!(i.abs_diff(j) <= W4);
-    i * WW4 + j + W4 - i
-}
 
 /// Tolerances of the node solve (nodes in ds): the last increment, the distance of the solution from the
 /// iterate of the step-metric force, the relative bond residual; `near`: the metric force is first taken once
@@ -61,10 +52,29 @@ pub(super) struct Tol {
     pub(super) reference: bool,
 }
 
+/// The largest fraction of the distance between the iterates of two successive step-metric forces by which the
+/// second moves the root (the held force's contraction; measured 0.016-0.045 on the lac loop at 1000-10 000 x the
+/// explicit limit, section 11): a solution whose force was taken within `Tol::at` of it lies within
+/// `CONTRACTION_MAX * at` ds of the exact one (tested).
+#[cfg(test)]
+pub(super) const CONTRACTION_MAX: f64 = 0.05;
+
 impl Tol {
-    /// The run's tolerances (mode 11's increment and bond tolerances).
+    /// The run's tolerances: mode 11's increment and bond tolerances; `at` = 1e-3 ds leaves the solution within
+    /// ~0.045 x 1e-3 ds (1.5e-5 nm at 1 bp) of the exact one, the step-metric force's displacement (~1e-2 ds) to
+    /// ~0.5 %, and the whole force moves <E> of the 1-bp lac loop at 3000 x by less than its error bar (0.4 kT):
+    /// its effect is far below the statistics (docs/design/rod_bd_midpoint_rows.md, section 12); `near` = 1 ds
+    /// takes the first force on the iterates that renew B anyway (session 11: 2.7 forces and 4.7 B a step at
+    /// 3000 x, against 4.1 and 7.2 with at = 1e-6, near = 0.1).
     pub(super) fn run() -> Self {
-        Tol { inc: 1e-6, at: 1e-6, bond: 1e-12, near: 1e-1, chord: 1e-3, reference: false }
+        Tol { inc: 1e-6, at: 1e-3, bond: 1e-12, near: 1.0, chord: 1e-3, reference: false }
+    }
+
+    /// Session 10's run tolerances (at = 1e-6 ds, near = 0.1 ds): the tests' cheap solve of the reference's
+    /// solution to 1e-9 nm.
+    #[cfg(test)]
+    pub(super) fn tight() -> Self {
+        Tol { at: 1e-6, near: 1e-1, ..Tol::run() }
     }
 
     /// A tight reference solve (tests; its floor, from the rounding of B, is ~3e-11 ds).
@@ -118,7 +128,7 @@ impl Nodes {
     pub(super) fn new(n: usize) -> Self {
         let m = 4 * (n + 1);
         let b = || vec![0.0; m * WW4];
-        Nodes { m, jel: b(), lu: b(), w: b(), z: b(), res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1], fold: vec![[0.0; 3]; n + 1],
+        Nodes { m, jel: b(), lu: b(), w: b(), z: vec![0.0; 2 * m * WW4], res: vec![0.0; m], del: vec![0.0; m], fmet: vec![[0.0; 3]; n + 1], fold: vec![[0.0; 3]; n + 1],
                 xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
                 pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
@@ -140,14 +150,24 @@ impl Nodes {
             self.hess.eval(p, q, &ws.u, &nw.dx);
             for k in 0..=n {
                 for l in k.saturating_sub(2)..=(k + 2).min(n) {
-                    let blk = if free[k] && free[l] { self.hess.block(k, l, n) } else { [[0.0; 3]; 3] };
                     for r in 0..3 {
                         for c in 0..3 {
-                            self.jel[at4(4 * k + r, 4 * l + c)] = -h * blk[r][c];
+                            self.jel[at4(4 * k + r, 4 * l + c)] = 0.0;
                         }
                     }
                 }
             }
+            let jel = &mut self.jel;
+            self.hess.terms(n, |k, l, s, g| {
+                if free[k] && free[l] {
+                    let sc = -h * s;
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            jel[at4(4 * k + r, 4 * l + c)] += sc * g[r][c];
+                        }
+                    }
+                }
+            });
         }
         self.jel[at4(3, 3)] = 1.0;
         for k in 0..=n {
@@ -336,107 +356,10 @@ fn bordered(p: &RodParams, free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &m
     }
 }
 
-/// `implicit_band::band_lu::<W4>` (the same operations in the same order, so the same bits) with the rows of
-/// full length as fixed-size arrays (unrolled; ~2 x faster at this half-width).
-fn band_lu4(a: &mut [f64], m: usize) -> Result<(), usize> {
-    for k in 0..m {
-        let piv = a[k * WW4 + W4];
-        if !piv.is_finite() || piv == 0.0 {
-            return Err(k);
-        }
-        let inv = 1.0 / piv;
-        let end = (k + W4).min(m - 1);
-        let len = end - k;
-        let (head, tail) = a.split_at_mut((k + 1) * WW4);
-        let rowk = &head[k * WW4 + W4 + 1..k * WW4 + W4 + 1 + len];
-        let full: Option<[f64; W4]> = rowk.try_into().ok();
-        for i in k + 1..=end {
-            let ik = (i - k - 1) * WW4 + k + W4 - i;
-            let l = tail[ik] * inv;
-            tail[ik] = l;
-            if l == 0.0 {
-                continue;
-            }
-            match &full {
-                Some(r) => {
-                    let x: &mut [f64; W4] = (&mut tail[ik + 1..ik + 1 + W4]).try_into().expect("a band row");
-                    for t in 0..W4 {
-                        x[t] -= l * r[t];
-                    }
-                }
-                None => {
-                    for (x, y) in tail[ik + 1..ik + 1 + len].iter_mut().zip(rowk) {
-                        *x -= l * y;
-                    }
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// `implicit_mid::band_inverse` for half-width W4, by rows: the band of Z = A^-1 from the band LU of A, the
-/// upper part of row i as a combination of the rows below it and the lower part of column i as dot products
-/// with L's column i (gathered), contiguous in the row layout.
-fn band_inverse4(lu: &[f64], m: usize, z: &mut [f64]) {
-    for i in (0..m).rev() {
-        let hi = (i + W4).min(m - 1);
-        let len = hi - i;
-        let d = lu[at4(i, i)];
-        // upper: z[i][i+1..=hi] = -(1/d) sum_k U[i][k] z[k][i+1..=hi] (all of the rows' entries lie in the band)
-        let mut acc = [0.0; W4];
-        for k in i + 1..=hi {
-            let uik = lu[at4(i, k)];
-            if uik == 0.0 {
-                continue;
-            }
-            let a = at4(k, i + 1);
-            if len == W4 {
-                // the full-length rows (all but the last W4): fixed-size, unrolled
-                let zk: &[f64; W4] = z[a..a + W4].try_into().expect("a band row");
-                for t in 0..W4 {
-                    acc[t] += uik * zk[t];
-                }
-            } else {
-                for (t, v) in z[a..a + len].iter().enumerate() {
-                    acc[t] += uik * v;
-                }
-            }
-        }
-        let zi = at4(i, i + 1);
-        for (t, a) in acc[..len].iter().enumerate() {
-            z[zi + t] = -a / d;
-        }
-        // lower: z[j][i] = -sum_k z[j][k] L[k][i], j in i+1..=hi
-        let mut lcol = [0.0; W4];
-        for (t, k) in (i + 1..=hi).enumerate() {
-            lcol[t] = lu[at4(k, i)];
-        }
-        for j in i + 1..=hi {
-            let a = at4(j, i + 1);
-            let s = if len == W4 {
-                let zj: &[f64; W4] = z[a..a + W4].try_into().expect("a band row");
-                let mut p = [0.0; W4];
-                for t in 0..W4 {
-                    p[t] = zj[t] * lcol[t];
-                }
-                p.iter().sum::<f64>()
-            } else {
-                z[a..a + len].iter().zip(&lcol[..len]).map(|(u, v)| u * v).sum()
-            };
-            z[at4(j, i)] = -s;
-        }
-        let mut s = 0.0;
-        for k in i + 1..=hi {
-            s += lu[at4(i, k)] * z[at4(k, i)];
-        }
-        z[at4(i, i)] = (1.0 - s) / d;
-    }
-}
-
 /// `implicit_mid::step_metric_force` on the node block: with B = `jel` (4-layout) completed into the bordered
 /// matrix [[B + mu terms, K^T], [K, 0]] (K the midpoint bonds), Z its inverse's band, the force
-/// f_{j+1} -= kT (Z_{j+1,j} - Z_{j,j}), f_j += the same, added to `f`. Err on a singular pivot.
+/// f_{j+1} -= kT (Z_{j+1,j} - Z_{j,j}), f_j += the same, added to `f`. `w`: band scratch; `z`: two bands (Z
+/// and Z^T, `band_inverse4`). Err on a singular pivot.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn step_metric_force4(p: &RodParams, jel: &[f64], free: &[bool], u: &[V3], dx: &[V3], mu: &[f64], w: &mut [f64],
                                  z: &mut [f64], f: &mut [V3]) -> Result<(), usize> {
@@ -445,7 +368,8 @@ pub(super) fn step_metric_force4(p: &RodParams, jel: &[f64], free: &[bool], u: &
     w.copy_from_slice(jel);
     bordered(p, free, u, dx, mu, w, false);
     band_lu4(w, m)?;
-    band_inverse4(w, m, z);
+    let (z, zt) = z.split_at_mut(m * WW4);
+    band_inverse4(w, m, z, zt);
     for j in 0..n {
         if !free[j] && !free[j + 1] {
             continue;
@@ -531,7 +455,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         for i in 0..nd.m {
             nd.del[i] = -nd.res[i];
         }
-        band_solve::<W4>(&nd.lu, nd.m, &mut nd.del);
+        band_solve4(&nd.lu, nd.m, &mut nd.del);
         let inc = (0..=n).flat_map(|k| (0..3).map(move |c| 4 * k + c)).fold(0.0f64, |a, i| a.max(nd.del[i].abs())) / p.ds;
         if !inc.is_finite() {
             return Err(StepError::NonFinite { step: s });

@@ -64,9 +64,10 @@ fn node_block_metric_force_equals_the_five_block_one() {
     }
 }
 
-/// One node part, thermal, far above the explicit limit: the cheap solve (`Tol::run`) ends where the reference
-/// solve (every matrix, B and force renewed at every iterate, tolerances 1e-9 ds) does, to 1e-9 nm and rad, free
-/// and clamped anisotropic rods; mode 11's iteration of the same equations lands within its own error (its
+/// One node part, thermal, far above the explicit limit: the cheap solve with tight tolerances (`Tol::tight`)
+/// ends where the reference solve (every matrix, B and force renewed at every iterate, tolerances 1e-9 ds) does,
+/// to 1e-9 nm and rad, free and clamped anisotropic rods; with the run's (`Tol::run`) within the held force's
+/// bound `CONTRACTION_MAX * at` ds; mode 11's iteration of the same equations lands within its own error (its
 /// spin rows and B held from its fifth iterate: < 1e-5 nm here), and the step moves the nodes by > 1e-2 nm.
 #[test]
 fn cheap_node_solve_equals_the_reference_solve() {
@@ -74,7 +75,9 @@ fn cheap_node_solve_equals_the_reference_solve() {
         let (p, q, x, _) = case(clamped);
         let n = p.n_segments;
         let mut out = Vec::new();
-        for (rows, tol) in [(MidRows::SplitFast, Some(Tol::run())), (MidRows::SplitFast, Some(Tol::reference())), (MidRows::Split, None)] {
+        let cases = [(MidRows::SplitFast, Some(Tol::tight())), (MidRows::SplitFast, Some(Tol::reference())), (MidRows::Split, None),
+                     (MidRows::SplitFast, Some(Tol::run()))];
+        for (rows, tol) in cases {
             let (_, _, _, mut w) = case(clamped);
             let (mut xs, mut qs) = (x.clone(), q.clone());
             let mut nw = Newton::new(&p);
@@ -102,6 +105,10 @@ fn cheap_node_solve_equals_the_reference_solve() {
         assert!(moved > 1e-2, "the step moves the nodes ({moved:e} nm)");
         assert!(dxs(0, 1) < 1e-9 && dqs(0, 1) < 1e-9, "clamped {clamped}: cheap vs reference {:e} nm, {:e}", dxs(0, 1), dqs(0, 1));
         assert!(dxs(2, 1) < 1e-5 && dqs(2, 1) < 1e-5, "clamped {clamped}: mode 11 vs reference {:e} nm, {:e}", dxs(2, 1), dqs(2, 1));
+        // the frames turn with their bonds: a node error e moves them by ~e / ds rad
+        let bound = CONTRACTION_MAX * Tol::run().at * p.ds + 1e-9;
+        assert!(dxs(3, 1) < bound && dqs(3, 1) < bound / p.ds, "clamped {clamped}: run vs reference {:e} nm, {:e} (bound {bound:e} nm)", dxs(3, 1), dqs(3, 1));
+        eprintln!("clamped {clamped}: run vs reference {:e} nm, {:e}; tight {:e} nm", dxs(3, 1), dqs(3, 1), dxs(0, 1));
         if clamped {
             let dh = (0..2).flat_map(|e| (0..3).map(move |c| (e, c))).fold(0.0f64, |w, (e, c)| w.max((out[0].2[e][c] - out[1].2[e][c]).abs()));
             let scale = out[1].2.iter().flatten().fold(0.0f64, |w, v| w.max(v.abs()));
@@ -111,7 +118,7 @@ fn cheap_node_solve_equals_the_reference_solve() {
 }
 
 /// The continuation (`continuation`, the node parts that fail from zero) ends at the root that Newton finds
-/// from zero where both converge, to 1e-8 nm and rad (the run tolerances: measured 4e-9 clamped), free and
+/// from zero where both converge, to 1e-8 nm and rad (`Tol::tight`: measured 4e-9 clamped), free and
 /// clamped rods.
 #[test]
 fn continuation_reaches_the_direct_root() {
@@ -125,6 +132,7 @@ fn continuation_reaches_the_direct_root() {
             let mut nw = Newton::new(&p);
             nw.set_rows(MidRows::SplitFast);
             let mut nd = Nodes::new(n);
+            nd.tol = Tol::tight();
             if cont {
                 prepare(&p, &mut w, &mut nw, &q, 1.0, true);
                 continuation(&p, &mut w, &mut nw, &mut nd, &q, p.dt, true, 1).expect("the continuation converges");
@@ -206,5 +214,14 @@ fn b_cost() {
     time("residual", &mut || {
         nd.residual(&p, &ws, &mut nw, &q, p.dt);
     });
-    time("band_solve", &mut || band_solve::<W4>(&nd.lu, nd.m, &mut nd.del));
+    time("band_solve", &mut || band_solve4(&nd.lu, nd.m, &mut nd.del));
+    let (m, mut w) = (nd.m, nd.jel.clone());
+    bordered(&p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut w, false);
+    let mut lu = w.clone();
+    time("band_lu4", &mut || {
+        lu.copy_from_slice(&w);
+        band_lu4(&mut lu, m).expect("factorisable");
+    });
+    let (mut z, mut zt) = (w.clone(), w.clone());
+    time("band_inverse4", &mut || band_inverse4(&lu, m, &mut z, &mut zt));
 }

@@ -20,6 +20,7 @@ mod implicit_band;
 mod implicit_mid;
 mod implicit_newton;
 mod implicit_split;
+mod implicit_split_band;
 mod implicit_split_fd;
 mod implicit_split_hess;
 mod implicit_split_nodes;
