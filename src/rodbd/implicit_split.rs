@@ -183,11 +183,12 @@ impl Spins {
                 dphi[j] += del[j];
             }
             self.del = del;
-            r = self.residual(p, q, h, fixed, &dphi);
             if inc < TOL {
+                // (the residual at the solution is not needed)
                 ok = true;
                 break;
             }
+            r = self.residual(p, q, h, fixed, &dphi);
             if inc > 0.25 * prev {
                 // slow: the Jacobian at this iterate
                 self.jacobian(p, q, h, &dphi);

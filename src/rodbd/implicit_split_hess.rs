@@ -114,37 +114,36 @@ impl Hess {
         }
     }
 
-    /// The node blocks' terms, each segment block once: `add(k, l, s, g)` for the four (node k, node l, sign s)
-    /// that d g_j / d c_i enters (f_k = g_{k-1} - g_k; c_i moves with dx_{i+1} (+1/2) and dx_i (-1/2)), so
-    /// that d f_k / d dx_l is the sum of s g over its terms (`block` sums one block's terms instead).
+    /// Node k's row of blocks d f_k / d dx_l, l = k - 2..=k + 2 (`[l + 2 - k]`; zero where l is not a node), from
+    /// the segment blocks: f_k = g_{k-1} - g_k, and c_i moves with dx_{i+1} (+1/2) and dx_i (-1/2).
     #[inline]
-    pub(super) fn terms(&self, n: usize, mut add: impl FnMut(usize, usize, f64, &M3)) {
-        for j in 0..n {
+    pub(super) fn row(&self, k: usize, n: usize) -> [M3; 5] {
+        let mut b = [[[0.0; 3]; 3]; 5];
+        for (j, sr) in [(k.wrapping_sub(1), 0.5), (k, -0.5)] {
+            if j >= n {
+                continue;
+            }
             for o in 0..3 {
+                // c_i, i = j - 1 + o, enters blocks l = i + 1 (+) and l = i (-): slots i + 3 - k and i + 2 - k
                 let Some(i) = (j + o).checked_sub(1).filter(|&i| i < n) else { continue };
                 let g = &self.gblk[j][o];
-                add(j + 1, i + 1, 0.5, g);
-                add(j + 1, i, -0.5, g);
-                add(j, i + 1, -0.5, g);
-                add(j, i, 0.5, g);
-            }
-        }
-    }
-
-    /// d f_k / d dx_l (|k - l| <= 2, both in 0..=N): the sum of its `terms` (tests; `take_b` scatters them).
-    #[cfg(test)]
-    pub(super) fn block(&self, k: usize, l: usize, n: usize) -> M3 {
-        let mut b = [[0.0; 3]; 3];
-        self.terms(n, |a, c, s, g| {
-            if (a, c) == (k, l) {
+                let (hi, lo) = (i + 3 - k, i + 2 - k);
                 for r in 0..3 {
-                    for t in 0..3 {
-                        b[r][t] += s * g[r][t];
+                    for c in 0..3 {
+                        let v = sr * g[r][c];
+                        b[hi][r][c] += v;
+                        b[lo][r][c] -= v;
                     }
                 }
             }
-        });
+        }
         b
+    }
+
+    /// d f_k / d dx_l (|k - l| <= 2, both in 0..=N): `row`'s block (tests).
+    #[cfg(test)]
+    pub(super) fn block(&self, k: usize, l: usize, n: usize) -> M3 {
+        self.row(k, n)[l + 2 - k]
     }
 }
 

@@ -149,25 +149,20 @@ impl Nodes {
             // and columns are never written (zero) but for (3, 3), set below
             self.hess.eval(p, q, &ws.u, &nw.dx);
             for k in 0..=n {
-                for l in k.saturating_sub(2)..=(k + 2).min(n) {
-                    for r in 0..3 {
+                let row = self.hess.row(k, n);
+                for r in 0..3 {
+                    // node k's row r: node l's column c at slot 4 (l - k + 2) + c + 2 - r of the band row
+                    let i = 4 * k + r;
+                    let band: &mut [f64; WW4] = (&mut self.jel[i * WW4..(i + 1) * WW4]).try_into().expect("a band row");
+                    for (b, blk) in row.iter().enumerate() {
+                        let Some(l) = (k + b).checked_sub(2).filter(|&l| l <= n) else { continue };
+                        let on = if free[k] && free[l] { -h } else { 0.0 };
                         for c in 0..3 {
-                            self.jel[at4(4 * k + r, 4 * l + c)] = 0.0;
+                            band[4 * b + c + 2 - r] = on * blk[r][c];
                         }
                     }
                 }
             }
-            let jel = &mut self.jel;
-            self.hess.terms(n, |k, l, s, g| {
-                if free[k] && free[l] {
-                    let sc = -h * s;
-                    for r in 0..3 {
-                        for c in 0..3 {
-                            jel[at4(4 * k + r, 4 * l + c)] += sc * g[r][c];
-                        }
-                    }
-                }
-            });
         }
         self.jel[at4(3, 3)] = 1.0;
         for k in 0..=n {

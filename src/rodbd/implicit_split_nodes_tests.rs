@@ -208,6 +208,22 @@ fn b_cost() {
     }
     let us = best(&mut || nd.hess.eval(&p, &q, &ws.u, &nw.dx));
     eprintln!("Hess::eval alone: {us:.1} us");
+    // B's assembly: take_b against eval alone, interleaved (min over 40 rounds each)
+    nd.fd_b = false;
+    let (mut tb, mut te) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..40 {
+        let t = std::time::Instant::now();
+        for _ in 0..100 {
+            nd.take_b(&p, &ws, &mut nw, &q, p.dt);
+        }
+        tb = tb.min(t.elapsed().as_secs_f64() * 1e4);
+        let t = std::time::Instant::now();
+        for _ in 0..100 {
+            nd.hess.eval(&p, &q, &ws.u, &nw.dx);
+        }
+        te = te.min(t.elapsed().as_secs_f64() * 1e4);
+    }
+    eprintln!("B's assembly (interleaved): {:.1} us (take_b {tb:.1}, eval {te:.1})", tb - te);
     let time = |name: &str, f: &mut dyn FnMut()| eprintln!("{name}: {:.1} us", best(f));
     time("factor", &mut || nd.factor(&p, &ws, &nw).expect("factorisable"));
     time("metric", &mut || nd.take_metric(&p, &ws, &nw).expect("factorisable"));
