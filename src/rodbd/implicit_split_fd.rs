@@ -153,7 +153,8 @@ fn touched(j: usize, n: usize, seg: &[bool], joint: &[bool]) -> bool {
 }
 
 /// The node forces from the segments' terms: f_k = g_{k-1} - g_k (`elastic_scaled`'s order).
-fn forces(n: usize, g: &[V3], f: &mut [V3]) {
+/// The node forces f_k = g_{k-1} - g_k from the segment terms g_j (also `implicit_split_hess`'s values).
+pub(super) fn forces(n: usize, g: &[V3], f: &mut [V3]) {
     for k in 0..=n {
         for a in 0..3 {
             let mut v = 0.0;

@@ -28,6 +28,8 @@ pub(super) struct Hess {
     before: Vec<[D<6>; 2]>,
     after: Vec<[D<6>; 2]>,
     gblk: Vec<[M3; 3]>,
+    /// The values g_j (the node forces are `implicit_split_fd::forces` of them).
+    pub(super) g: Vec<V3>,
     /// The joints' w, |v| and half angles (batched through `fast_trig` before the duals).
     hw: Vec<f64>,
     hn: Vec<f64>,
@@ -39,10 +41,11 @@ impl Hess {
         let z3 = D::<3>::c(0.0);
         let z6 = D::<6>::c(0.0);
         Hess { q: vec![[z3; 4]; n], rho: vec![z3; n], before: vec![[z6; 2]; n], after: vec![[z6; 2]; n],
-               gblk: vec![[[[0.0; 3]; 3]; 3]; n], hw: vec![0.0; n], hn: vec![0.0; n], ha: vec![0.0; n] }
+               gblk: vec![[[[0.0; 3]; 3]; 3]; n], g: vec![[0.0; 3]; n], hw: vec![0.0; n], hn: vec![0.0; n], ha: vec![0.0; n] }
     }
 
-    /// The segment blocks at the increments `dx` (`block` gives the node forces' d f_k / d dx_l, pN/nm).
+    /// The segment blocks at the increments `dx` (`row` gives the node forces' d f_k / d dx_l, pN/nm) and the
+    /// values g_j.
     pub(super) fn eval(&mut self, p: &RodParams, q: &[Quat], u: &[V3], dx: &[V3]) {
         let n = p.n_segments;
         let ds = p.ds;
@@ -111,6 +114,7 @@ impl Hess {
             for o in 0..3 {
                 self.gblk[j][o] = std::array::from_fn(|r| std::array::from_fn(|c| gd[r][3 * o + c]));
             }
+            self.g[j] = std::array::from_fn(|r| e[0] * pv[r].v - e[1] * qv[r].v);
         }
     }
 

@@ -139,15 +139,22 @@ impl Nodes {
     /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian, exact (`implicit_split_hess`,
     /// dual numbers) or, with `fd_b` (tests' reference), `Newton::assemble`'s coloured forward differences.
     fn take_b(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) {
+        self.take_b_at(p, ws, nw, q, h, false);
+    }
+
+    /// `take_b` at nw.dx or (`trial`, the exact B only) at the trial iterate tdx, whose node forces are then
+    /// `hess.g`'s (`residual`).
+    fn take_b_at(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64, trial: bool) {
         let n = p.n_segments;
         let free = &ws.mob.free;
         if self.fd_b {
+            assert!(!trial, "the finite-difference B is taken at nw.dx");
             self.jel.iter_mut().for_each(|v| *v = 0.0);
             self.fd_elastic(p, ws, nw, q, h);
         } else {
             // every node block within two nodes overwritten (zero where a node is not free); the multiplier rows
             // and columns are never written (zero) but for (3, 3), set below
-            self.hess.eval(p, q, &ws.u, &nw.dx);
+            self.hess.eval(p, q, &ws.u, if trial { &self.tdx } else { &nw.dx });
             for k in 0..=n {
                 let row = self.hess.row(k, n);
                 for r in 0..3 {
@@ -262,11 +269,18 @@ impl Nodes {
     }
 
     /// The residual at (tdx, tmu) with the held metric force into `res` (4-layout); its midpoint forces into
-    /// nw.fm (metric force included), nw.ct. Returns (scaled 2-norm, worst relative bond residual).
-    fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64) -> (f64, f64) {
+    /// nw.fm (metric force included), nw.ct. Returns (scaled 2-norm, worst relative bond residual). `with_b`: B
+    /// taken at tdx too, the node forces from its values (`Hess::g`, the same function as `Chord::eval`'s, tested;
+    /// nw.ct and the midpoint frames not set: an iterate that needs B is never the solution).
+    fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64, with_b: bool) -> (f64, f64) {
         let n = p.n_segments;
         self.residuals += 1;
-        nw.chord.eval(p, q, &ws.u, &self.tdx, &self.zeros, &mut nw.qm, &mut nw.tm, &mut nw.fm, &mut nw.sm, &mut nw.de, &mut nw.ct);
+        if with_b {
+            self.take_b_at(p, ws, nw, q, h, true);
+            super::implicit_split_fd::forces(n, &self.hess.g, &mut nw.fm);
+        } else {
+            nw.chord.eval(p, q, &ws.u, &self.tdx, &self.zeros, &mut nw.qm, &mut nw.tm, &mut nw.fm, &mut nw.sm, &mut nw.de, &mut nw.ct);
+        }
         for k in 0..=n {
             for c in 0..3 {
                 nw.fm[k][c] += self.fmet[k][c];
@@ -433,17 +447,22 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
     let tol = nd.tol;
     nd.fmet.iter_mut().for_each(|v| *v = [0.0; 3]);
     let nonfinite = |_| StepError::NonFinite { step: s };
-    nd.take_b(p, ws, nw, q, h);
-    nd.factor(p, ws, nw).map_err(nonfinite)?;
+    // B taken with the residual where the iterate needs it (one evaluation of the forces instead of two); the
+    // reference and the finite-difference B as before
+    let merge = !tol.reference && !nd.fd_b;
+    nd.tdx.copy_from_slice(&nw.dx);
+    nd.tmu.copy_from_slice(&nw.mu);
+    if !merge {
+        nd.take_b(p, ws, nw, q, h);
+    }
     // no force yet: the first renewal comes near the solution (or at once in the reference)
     let mut have_f = false;
     if metric && tol.reference {
         nd.take_metric(p, ws, nw).map_err(nonfinite)?;
         have_f = true;
     }
-    nd.tdx.copy_from_slice(&nw.dx);
-    nd.tmu.copy_from_slice(&nw.mu);
-    let (mut norm, mut bond) = nd.residual(p, ws, nw, q, h);
+    let (mut norm, mut bond) = nd.residual(p, ws, nw, q, h, merge);
+    nd.factor(p, ws, nw).map_err(nonfinite)?;
     nd.solves += 1;
     for _ in 0..MAX_IT {
         nd.iterations += 1;
@@ -456,7 +475,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
             return Err(StepError::NonFinite { step: s });
         }
         let mut lam = 1.0;
-        let mut ok = false;
+        let (mut ok, mut with_b) = (false, false);
         for _ in 0..=MAX_HALVINGS {
             for k in 0..=n {
                 for c in 0..3 {
@@ -466,7 +485,10 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
                     nd.tmu[k - 1] = nw.mu[k - 1] + lam * nd.del[4 * k + 3];
                 }
             }
-            let (nt, bt) = nd.residual(p, ws, nw, q, h);
+            // whether this trial, if accepted, needs B (the tests below, at the trial iterate)
+            let si = lam * inc;
+            with_b = merge && (si > tol.chord || (metric && si < tol.near && (!have_f || dist(&nd.tdx, &nd.xf, p.ds) > tol.at)));
+            let (nt, bt) = nd.residual(p, ws, nw, q, h, with_b);
             if nt.is_finite() && (nt < (1.0 - 1e-4 * lam) * norm || inc * lam < tol.inc) {
                 (norm, bond) = (nt, bt);
                 ok = true;
@@ -490,7 +512,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         // matrix held (a chord step: its contraction ~ the distance to its iterate, far below the force's ~2 %)
         // and B renewed only with the force (which needs B at its own iterate)
         let newton = step_inc > tol.chord || tol.reference;
-        if newton || stale_f {
+        if (newton || stale_f) && !with_b {
             nd.take_b(p, ws, nw, q, h);
         }
         if newton {

@@ -176,6 +176,45 @@ fn exact_b_equals_the_finite_difference_b() {
     }
 }
 
+/// The residual taken with B (`residual(.., true)`: the node forces from `Hess::g`) equals the one from
+/// `Chord::eval`'s forces to rounding (1e-12 of the largest force term), and its B equals `take_b`'s at the same
+/// iterate, free and clamped rods at an iterate away from zero.
+#[test]
+fn residual_with_b_equals_the_chord_residual() {
+    for clamped in [false, true] {
+        let (p, q, _x, mut ws) = case(clamped);
+        let n = p.n_segments;
+        let mut nw = Newton::new(&p);
+        nw.set_rows(MidRows::SplitFast);
+        prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
+        let mut rng = Stream::new(9, 1, 0);
+        let mut nd = Nodes::new(n);
+        for k in (0..=n).filter(|&k| ws.mob.free[k]) {
+            nd.tdx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
+        }
+        for j in 0..n {
+            nd.tmu[j] = 0.5 * rng.normal();
+        }
+        let (n0, b0) = nd.residual(&p, &ws, &mut nw, &q, p.dt, false);
+        let (r0, f0) = (nd.res.clone(), nw.fm.clone());
+        let (n1, b1) = nd.residual(&p, &ws, &mut nw, &q, p.dt, true);
+        let scale = f0.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(scale > 1.0, "nonzero forces ({scale:e} pN)");
+        for k in 0..=n {
+            for c in 0..3 {
+                assert!((nw.fm[k][c] - f0[k][c]).abs() < 1e-12 * scale, "clamped {clamped}, node {k}: {:?} vs {:?}", nw.fm[k], f0[k]);
+            }
+        }
+        let rs = r0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(r0.iter().zip(&nd.res).all(|(a, b)| (a - b).abs() < 1e-12 * rs.max(p.dt * scale)), "clamped {clamped}: residuals");
+        assert!((n0 - n1).abs() < 1e-10 * n0 && b0 == b1, "clamped {clamped}: norms {n0:e} vs {n1:e}, bonds {b0:e} vs {b1:e}");
+        let trial_b = nd.jel.clone();
+        nw.dx.copy_from_slice(&nd.tdx);
+        nd.take_b(&p, &ws, &mut nw, &q, p.dt);
+        assert_eq!(trial_b, nd.jel, "clamped {clamped}: B at the trial iterate");
+    }
+}
+
 /// The cost of B, exact and by finite differences, on a 76-segment jittered rod (timing only: `cargo test
 /// --release b_cost -- --ignored --nocapture`).
 #[test]
@@ -228,7 +267,7 @@ fn b_cost() {
     time("factor", &mut || nd.factor(&p, &ws, &nw).expect("factorisable"));
     time("metric", &mut || nd.take_metric(&p, &ws, &nw).expect("factorisable"));
     time("residual", &mut || {
-        nd.residual(&p, &ws, &mut nw, &q, p.dt);
+        nd.residual(&p, &ws, &mut nw, &q, p.dt, false);
     });
     time("band_solve", &mut || band_solve4(&nd.lu, nd.m, &mut nd.del));
     let (m, mut w) = (nd.m, nd.jel.clone());
