@@ -63,11 +63,11 @@ impl Tol {
     /// The run's tolerances: mode 11's increment and bond tolerances; `at` = 1e-3 ds leaves the solution within
     /// ~0.045 x 1e-3 ds (1.5e-5 nm at 1 bp) of the exact one, the step-metric force's displacement (~1e-2 ds) to
     /// ~0.5 %, and the whole force moves <E> of the 1-bp lac loop at 3000 x by less than its error bar (0.4 kT):
-    /// its effect is far below the statistics (docs/design/rod_bd_midpoint_rows.md, section 12); `near` = 1 ds
-    /// takes the first force on the iterates that renew B anyway (session 11: 2.7 forces and 4.7 B a step at
-    /// 3000 x, against 4.1 and 7.2 with at = 1e-6, near = 0.1).
+    /// its effect is far below the statistics (docs/design/rod_bd_midpoint_rows.md, section 12); `near` = 0.5 ds
+    /// takes the first force one Newton iterate earlier than 0.1 ds, on iterates that renew B anyway (session
+    /// 11: 2.1 forces and 4.8 B a step at 3000 x, against 4.1 and 7.2 with at = 1e-6, near = 0.1).
     pub(super) fn run() -> Self {
-        Tol { inc: 1e-6, at: 1e-3, bond: 1e-12, near: 1.0, chord: 1e-3, reference: false }
+        Tol { inc: 1e-6, at: 1e-3, bond: 1e-12, near: 0.5, chord: 1e-3, reference: false }
     }
 
     /// Session 10's run tolerances (at = 1e-6 ds, near = 0.1 ds): the tests' cheap solve of the reference's
