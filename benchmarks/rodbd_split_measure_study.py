@@ -32,8 +32,10 @@ def study(mu: float, segment_bp: int, fracs: list[float], trajectories: int, dur
                             configurational_loads=True)
         if i == 0:
             exact = (s["energy_above_minimum_mc_kT"], s["energy_above_minimum_mc_stderr_kT"], s["hand_force_mc_pN"][0])
+            exact_se = [round(v, 2) for v in s["hand_force_mc_stderr_pN"][0]]
             print(f"mu = {mu:g}, {segment_bp} bp: exact sampler <E> - E_min = {exact[0]:.2f}({exact[1]:.2f}) kT, "
-                  f"start hand force {[round(v, 2) for v in exact[2]]} pN; explicit limit {limit * 1e6:.1f} fs", flush=True)
+                  f"start hand force {[round(v, 2) for v in exact[2]]} +- {exact_se} pN; explicit limit {limit * 1e6:.1f} fs",
+                  flush=True)
         e, se = s["energy_above_minimum_kT"], s["energy_above_minimum_stderr_kT"]
         z = (e - exact[0]) / (se ** 2 + exact[1] ** 2) ** 0.5
         own = [round(v, 2) for v in s["hand_force_mean_pN"][0]]
