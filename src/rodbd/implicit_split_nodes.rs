@@ -13,12 +13,14 @@
 //!   below `Tol::chord` (1e-3 ds), then held (a chord step, contracting by ~the distance to its iterate).
 //!   Session 10 (section 11); before it, B came from coloured differences (`implicit_split_fd`, now the tests'
 //!   reference, `Nodes::fd_b`) and both were held while the iteration contracted fast.
-//! * The step-metric force (a band LU and a selected inversion) is held between evaluations and renewed only
-//!   once an increment is below `Tol::near` (1e-1 ds), then at every iterate until the solution lies within
-//!   `Tol::at` (1e-6 ds) of the iterate where it was taken, each time with B renewed at that iterate (the force
-//!   is that of B at the solution): its gradient is ~kT/ds^2, ~1-3 % of the elastic stiffness, so a held force
-//!   moves the root by ~1-3 % of the distance to its iterate (~4 renewals per step on the lac loop at 3000 x).
-//!   The residual is linear in the force, so a renewal updates it without evaluating the forces.
+//! * The step-metric force (a band LU and a selected inversion, `implicit_split_band`) is held between
+//!   evaluations and renewed only once an increment is below `Tol::near` (0.5 ds), then at every iterate until
+//!   the solution lies within `Tol::at` (1e-3 ds) of the iterate where it was taken, each time with B renewed at
+//!   that iterate (the force is that of B at the solution): its gradient is ~kT/ds^2, ~1-3 % of the elastic
+//!   stiffness, so a held force moves the root by at most ~5 % of the distance to its iterate (`CONTRACTION_MAX`;
+//!   ~2 renewals per step on the lac loop at 3000 x; session 11, section 12, for why at = 1e-3 ds suffices).
+//!   The residual is linear in the force, so a renewal updates it without evaluating the forces. At the
+//!   iterates that need B the residual's forces come from B's dual numbers (`residual(.., with_b)`).
 //! * A node part that Newton does not solve from zero is retried by a continuation in its right-hand side
 //!   (`continuation`), before the caller's halves.
 //!
