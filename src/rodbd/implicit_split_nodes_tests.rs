@@ -17,6 +17,23 @@ fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Workspace) {
     (p, q, x, ws)
 }
 
+/// `case` with a prepared Newton of `rows` and an iterate away from zero: node increments ~0.03 nm (zero on
+/// fixed nodes) and multipliers ~0.5 (the same draws in every test).
+fn prepared_iterate(clamped: bool, rows: MidRows) -> (RodParams, Vec<Quat>, Workspace, Newton, Vec<V3>, Vec<f64>) {
+    let (p, q, _x, mut ws) = case(clamped);
+    let n = p.n_segments;
+    let mut nw = Newton::new(&p);
+    nw.set_rows(rows);
+    prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
+    let mut rng = Stream::new(9, 1, 0);
+    let mut dx = vec![[0.0; 3]; n + 1];
+    for k in (0..=n).filter(|&k| ws.mob.free[k]) {
+        dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
+    }
+    let mu = (0..n).map(|_| 0.5 * rng.normal()).collect();
+    (p, q, ws, nw, dx, mu)
+}
+
 /// The node block's B (`take_b`, 4-blocks) and the step-metric force on it (`step_metric_force4`, with its
 /// row-wise selected inversion) equal mode 11's (`Newton::assemble` with the spins frozen and
 /// `implicit_mid::step_metric_force` on the 5-block bordered matrix, whose frozen spin block is triangular)
@@ -24,18 +41,9 @@ fn case(clamped: bool) -> (RodParams, Vec<Quat>, Vec<V3>, Workspace) {
 #[test]
 fn node_block_metric_force_equals_the_five_block_one() {
     for clamped in [false, true] {
-        let (p, q, _x, mut ws) = case(clamped);
+        let (p, q, ws, mut nw, dx, mu) = prepared_iterate(clamped, MidRows::Split);
         let n = p.n_segments;
-        let mut nw = Newton::new(&p);
-        nw.set_rows(MidRows::Split);
-        prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-        let mut rng = Stream::new(9, 1, 0);
-        for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-            nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-        }
-        for j in 0..n {
-            nw.mu[j] = 0.5 * rng.normal();
-        }
+        (nw.dx, nw.mu) = (dx, mu);
         let mut nd = Nodes::new(n);
         nd.fd_b = true;
         nd.take_b(&p, &ws, &mut nw, &q, p.dt);
@@ -156,15 +164,9 @@ fn continuation_reaches_the_direct_root() {
 #[test]
 fn exact_b_equals_the_finite_difference_b() {
     for clamped in [false, true] {
-        let (p, q, _x, mut ws) = case(clamped);
+        let (p, q, ws, mut nw, dx, _) = prepared_iterate(clamped, MidRows::SplitFast);
         let n = p.n_segments;
-        let mut nw = Newton::new(&p);
-        nw.set_rows(MidRows::SplitFast);
-        prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-        let mut rng = Stream::new(9, 1, 0);
-        for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-            nw.dx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-        }
+        nw.dx = dx;
         let mut nd = Nodes::new(n);
         nd.take_b(&p, &ws, &mut nw, &q, p.dt);
         let exact = nd.jel.clone();
@@ -182,19 +184,10 @@ fn exact_b_equals_the_finite_difference_b() {
 #[test]
 fn residual_with_b_equals_the_chord_residual() {
     for clamped in [false, true] {
-        let (p, q, _x, mut ws) = case(clamped);
+        let (p, q, ws, mut nw, dx, mu) = prepared_iterate(clamped, MidRows::SplitFast);
         let n = p.n_segments;
-        let mut nw = Newton::new(&p);
-        nw.set_rows(MidRows::SplitFast);
-        prepare(&p, &mut ws, &mut nw, &q, 1.0, true);
-        let mut rng = Stream::new(9, 1, 0);
         let mut nd = Nodes::new(n);
-        for k in (0..=n).filter(|&k| ws.mob.free[k]) {
-            nd.tdx[k] = [0.03 * rng.normal(), 0.03 * rng.normal(), 0.03 * rng.normal()];
-        }
-        for j in 0..n {
-            nd.tmu[j] = 0.5 * rng.normal();
-        }
+        (nd.tdx, nd.tmu) = (dx, mu);
         let (n0, b0) = nd.residual(&p, &ws, &mut nw, &q, p.dt, false);
         let (r0, f0) = (nd.res.clone(), nw.fm.clone());
         let (n1, b1) = nd.residual(&p, &ws, &mut nw, &q, p.dt, true);
