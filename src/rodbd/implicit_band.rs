@@ -197,7 +197,10 @@ fn dot_acc(x: &[f64], y: &[f64]) -> f64 {
 
 /// In-place band LU (unit L), no pivoting, of a band matrix of half-width W stored by rows of 2 W + 1 entries
 /// (entry (i, j) at i (2 W + 1) + j + W - i): the bond Newton's (W = BW) and the step Newton's
-/// (`implicit_newton`, W = 14) factorisation. Err(row) on a zero or non-finite pivot.
+/// (`implicit_newton`, W = 14) and the split step's node system's (`implicit_split_band`, W = 10)
+/// factorisation; the rows of full length as fixed-size arrays (unrolled: ~2 x faster at W = 10, the same
+/// operations in the same order). Err(row) on a zero or non-finite pivot.
+#[inline(always)]
 pub(super) fn band_lu<const W: usize>(a: &mut [f64], m: usize) -> Result<(), usize> {
     let ww = 2 * W + 1;
     for k in 0..m {
@@ -211,6 +214,7 @@ pub(super) fn band_lu<const W: usize>(a: &mut [f64], m: usize) -> Result<(), usi
         // row k's entries k + 1..=end, and below it rows k + 1..=end (row i starts at i * ww)
         let (head, tail) = a.split_at_mut((k + 1) * ww);
         let rowk = &head[k * ww + W + 1..k * ww + W + 1 + len];
+        let full: Option<[f64; W]> = rowk.try_into().ok();
         for i in k + 1..=end {
             let ik = (i - k - 1) * ww + k + W - i;
             let l = tail[ik] * inv;
@@ -218,8 +222,18 @@ pub(super) fn band_lu<const W: usize>(a: &mut [f64], m: usize) -> Result<(), usi
             if l == 0.0 {
                 continue; // the structural zeros of the step Newton's blocks
             }
-            for (x, y) in tail[ik + 1..ik + 1 + len].iter_mut().zip(rowk) {
-                *x -= l * y;
+            match &full {
+                Some(r) => {
+                    let x: &mut [f64; W] = (&mut tail[ik + 1..ik + 1 + W]).try_into().expect("a band row");
+                    for t in 0..W {
+                        x[t] -= l * r[t];
+                    }
+                }
+                None => {
+                    for (x, y) in tail[ik + 1..ik + 1 + len].iter_mut().zip(rowk) {
+                        *x -= l * y;
+                    }
+                }
             }
         }
     }

@@ -16,9 +16,8 @@ pub(super) fn at4(i: usize, j: usize) -> usize {
     i * WW4 + j + W4 - i
 }
 
-/// `implicit_band::band_lu::<W4>` (the same operations in the same order, so the same bits) with the rows of
-/// full length as fixed-size arrays (unrolled; ~2 x faster at this half-width). Err(row) on a zero or
-/// non-finite pivot.
+/// `implicit_band::band_lu::<W4>`, compiled a second time for AVX2 (chosen at run time; no FMA, so the same
+/// bits). Err(row) on a zero or non-finite pivot.
 pub(super) fn band_lu4(a: &mut [f64], m: usize) -> Result<(), usize> {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
@@ -36,40 +35,7 @@ unsafe fn band_lu4_avx2(a: &mut [f64], m: usize) -> Result<(), usize> {
 
 #[inline(always)]
 fn band_lu4_body(a: &mut [f64], m: usize) -> Result<(), usize> {
-    for k in 0..m {
-        let piv = a[k * WW4 + W4];
-        if !piv.is_finite() || piv == 0.0 {
-            return Err(k);
-        }
-        let inv = 1.0 / piv;
-        let end = (k + W4).min(m - 1);
-        let len = end - k;
-        let (head, tail) = a.split_at_mut((k + 1) * WW4);
-        let rowk = &head[k * WW4 + W4 + 1..k * WW4 + W4 + 1 + len];
-        let full: Option<[f64; W4]> = rowk.try_into().ok();
-        for i in k + 1..=end {
-            let ik = (i - k - 1) * WW4 + k + W4 - i;
-            let l = tail[ik] * inv;
-            tail[ik] = l;
-            if l == 0.0 {
-                continue;
-            }
-            match &full {
-                Some(r) => {
-                    let x: &mut [f64; W4] = (&mut tail[ik + 1..ik + 1 + W4]).try_into().expect("a band row");
-                    for t in 0..W4 {
-                        x[t] -= l * r[t];
-                    }
-                }
-                None => {
-                    for (x, y) in tail[ik + 1..ik + 1 + len].iter_mut().zip(rowk) {
-                        *x -= l * y;
-                    }
-                }
-            }
-        }
-    }
-    Ok(())
+    super::implicit_band::band_lu::<W4>(a, m)
 }
 
 /// Solves L U x = b in place with the factors of `band_lu4`, column-wise: each solved entry is subtracted from
