@@ -98,7 +98,8 @@ def _equipartition(model, dt_fraction, trajectories, duration_limits, seed):
 def test_equipartition_free_rod(mu):
     """<(kappa_a - kappa0_a)^2> per joint within 4 sigma (batch means over 16 independent trajectories from
     exact equilibrium starts) of the exact Haar-weighted value, which differs from kT/(K ds) by 0.7-2.9 %
-    here; 34-nm rod of 10-bp segments at dt = 0.05 x the stability limit (docs/rod_bd.md: time-step study)."""
+    here; 34-nm rod of 10-bp segments at dt = 0.05 x the stability limit (docs/rod_bd.md: time-step study).
+    Isotropic: <R^2> and the distribution of |R| against the exact discrete chain (twist decouples)."""
     model = _coarse(mu, n=10)
     mean, se, tw = _equipartition(model, 0.05, 16, 20_000, seed=7)
     exact = strain_mean_square(model)[0]
@@ -124,6 +125,18 @@ def test_equipartition_free_rod(mu):
         e2e = r.positions[:, :, -1] - r.positions[:, :, 0]
         r2 = (e2e**2).sum(-1).mean(axis=1)
         assert abs(r2.mean() - r2_wlc) < 4 * r2.std(ddof=1) / math.sqrt(len(r2)), (r2.mean() / r2_wlc)
+        # and the distribution of |R|: the exact discrete chain by direct sampling of its independent joints
+        # (40 000 states), cut into 8 bins of probability 1/8; the dynamics' fraction in each bin per
+        # trajectory (16 independent batches) within 4 sigma of the scatter (plus the exact sample's own error)
+        xe, _ = equilibrium_states(model, 40_000, seed=99)
+        re = np.linalg.norm(xe[:, -1] - xe[:, 0], axis=-1)
+        edges = np.quantile(re, np.linspace(0.0, 1.0, 9)[1:-1])
+        frac = np.stack([np.bincount(np.searchsorted(edges, np.linalg.norm(t, axis=-1)), minlength=8) / len(t)
+                         for t in e2e])
+        ref = np.bincount(np.searchsorted(edges, re), minlength=8) / len(re)
+        se = np.sqrt(frac.std(0, ddof=1) ** 2 / len(frac) + ref * (1 - ref) / len(re))
+        assert np.all(np.abs(frac.mean(0) - ref) < 4 * se), (frac.mean(0), ref, se)
+        assert se.max() < 0.012  # measured <= 0.0072: 4 sigma resolves a bin's probability to ~1/4 of itself
 
 
 def _msd_coefficient(series, lag, dim_sum_axis=None):
