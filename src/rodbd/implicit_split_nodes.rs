@@ -120,11 +120,7 @@ pub(super) struct Nodes {
     pub(super) solves: u64,
     /// Node parts solved by the continuation.
     pub(super) continuations: u64,
-    /// Residual evaluations and Newton-matrix factorisations.
-    pub(super) residuals: u64,
-    pub(super) factors: u64,
 }
-
 
 impl Nodes {
     pub(super) fn new(n: usize) -> Self {
@@ -134,8 +130,7 @@ impl Nodes {
                 xf: vec![[0.0; 3]; n + 1], tdx: vec![[0.0; 3]; n + 1], tmu: vec![0.0; n],
                 zeros: vec![0.0; n], fd: super::implicit_split_fd::Fd::new(n), fb: vec![[0.0; 3]; n + 1], fp: vec![[0.0; 3]; n + 1],
                 pdx: vec![[0.0; 3]; n + 1], moved: Vec::new(),
-                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0,
-                residuals: 0, factors: 0 }
+                hess: super::implicit_split_hess::Hess::new(n), fd_b: false, tol: Tol::run(), iterations: 0, jacobians: 0, metrics: 0, solves: 0, continuations: 0 }
     }
 
     /// B at the current iterate nw.dx: the friction and the elastic forces' Jacobian, exact (`implicit_split_hess`,
@@ -229,7 +224,6 @@ impl Nodes {
 
     /// The Newton matrix (B plus the constraint terms at the iterate nw.dx, nw.mu) factored into `lu`.
     fn factor(&mut self, p: &RodParams, ws: &Workspace, nw: &Newton) -> Result<(), usize> {
-        self.factors += 1;
         self.lu.copy_from_slice(&self.jel);
         bordered(p, &ws.mob.free, &ws.u, &nw.dx, &nw.mu, &mut self.lu, true);
         band_lu4(&mut self.lu, self.m)
@@ -251,23 +245,30 @@ impl Nodes {
         let n = p.n_segments;
         self.fold.copy_from_slice(&self.fmet);
         self.take_metric(p, ws, nw)?;
-        let sx = 1.0 / (p.xi_perp * p.ds);
-        let b2 = p.ds * p.ds;
+        for k in (0..=n).filter(|&k| ws.mob.free[k]) {
+            for c in 0..3 {
+                let d = self.fmet[k][c] - self.fold[k][c];
+                nw.fm[k][c] += d;
+                self.res[4 * k + c] -= h * d;
+            }
+        }
+        Ok(self.norm(p))
+    }
+
+    /// The residual's scaled 2-norm: node rows over xi_perp ds (a fixed node's rows are zero), bond rows over
+    /// ds^2.
+    fn norm(&self, p: &RodParams) -> f64 {
+        let (sx, b2) = (1.0 / (p.xi_perp * p.ds), p.ds * p.ds);
         let mut norm = 0.0;
-        for k in 0..=n {
-            if ws.mob.free[k] {
-                for c in 0..3 {
-                    let d = self.fmet[k][c] - self.fold[k][c];
-                    nw.fm[k][c] += d;
-                    self.res[4 * k + c] -= h * d;
-                    norm += (self.res[4 * k + c] * sx) * (self.res[4 * k + c] * sx);
-                }
+        for k in 0..=p.n_segments {
+            for c in 0..3 {
+                norm += (self.res[4 * k + c] * sx) * (self.res[4 * k + c] * sx);
             }
             if k > 0 {
                 norm += (self.res[4 * k + 3] / b2) * (self.res[4 * k + 3] / b2);
             }
         }
-        Ok(norm.sqrt())
+        norm.sqrt()
     }
 
     /// The residual at (tdx, tmu) with the held metric force into `res` (4-layout); its midpoint forces into
@@ -276,7 +277,6 @@ impl Nodes {
     /// nw.ct and the midpoint frames not set: an iterate that needs B is never the solution).
     fn residual(&mut self, p: &RodParams, ws: &Workspace, nw: &mut Newton, q: &[Quat], h: f64, with_b: bool) -> (f64, f64) {
         let n = p.n_segments;
-        self.residuals += 1;
         if with_b {
             self.take_b_at(p, ws, nw, q, h, true);
             super::implicit_split_fd::forces(n, &self.hess.g, &mut nw.fm);
@@ -290,8 +290,7 @@ impl Nodes {
         }
         let free = &ws.mob.free;
         let b2 = p.ds * p.ds;
-        let sx = 1.0 / (p.xi_perp * p.ds);
-        let (mut norm, mut bond) = (0.0, 0.0f64);
+        let mut bond = 0.0f64;
         self.res[3] = 0.0;
         for k in 0..=n {
             if free[k] {
@@ -306,7 +305,6 @@ impl Nodes {
                         r -= self.tmu[k] * cm(k, c);
                     }
                     self.res[4 * k + c] = r;
-                    norm += (r * sx) * (r * sx);
                 }
             } else {
                 (0..3).for_each(|c| self.res[4 * k + c] = 0.0);
@@ -324,9 +322,8 @@ impl Nodes {
                 g
             };
             self.res[4 * k + 3] = r;
-            norm += (r / b2) * (r / b2);
         }
-        (norm.sqrt(), bond)
+        (self.norm(p), bond)
     }
 }
 
@@ -477,7 +474,7 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
             return Err(StepError::NonFinite { step: s });
         }
         let mut lam = 1.0;
-        let (mut ok, mut with_b) = (false, false);
+        let (mut ok, mut newton, mut stale_f) = (false, false, false);
         for _ in 0..=MAX_HALVINGS {
             for k in 0..=n {
                 for c in 0..3 {
@@ -487,10 +484,16 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
                     nd.tmu[k - 1] = nw.mu[k - 1] + lam * nd.del[4 * k + 3];
                 }
             }
-            // whether this trial, if accepted, needs B (the tests below, at the trial iterate)
+            // what this trial, if accepted, renews (decided before its residual, so that B comes with it).
+            // Newton: the exact B and the matrix at every iterate until the increment is below tol.chord, then the
+            // matrix held (a chord step: its contraction ~ the distance to its iterate, far below the force's
+            // ~2 %) and B renewed only with the force (which needs B at its own iterate); the metric force at the
+            // solution: renewed once near it, until the solution lies within tol.at of the iterate where it was
+            // taken
             let si = lam * inc;
-            with_b = merge && (si > tol.chord || (metric && si < tol.near && (!have_f || dist(&nd.tdx, &nd.xf, p.ds) > tol.at)));
-            let (nt, bt) = nd.residual(p, ws, nw, q, h, with_b);
+            newton = si > tol.chord || tol.reference;
+            stale_f = metric && (si < tol.near || tol.reference) && (!have_f || dist(&nd.tdx, &nd.xf, p.ds) > tol.at);
+            let (nt, bt) = nd.residual(p, ws, nw, q, h, merge && (newton || stale_f));
             if nt.is_finite() && (nt < (1.0 - 1e-4 * lam) * norm || inc * lam < tol.inc) {
                 (norm, bond) = (nt, bt);
                 ok = true;
@@ -503,18 +506,10 @@ fn solve(p: &RodParams, ws: &mut Workspace, nw: &mut Newton, nd: &mut Nodes, q: 
         }
         nw.dx.copy_from_slice(&nd.tdx);
         nw.mu.copy_from_slice(&nd.tmu);
-        let step_inc = lam * inc;
-        // the metric force at the solution: renewed once near it (with B at the same iterate, fresh), until the
-        // solution lies within tol.at of the iterate where it was taken
-        let stale_f = metric && (step_inc < tol.near || tol.reference) && (!have_f || dist(&nw.dx, &nd.xf, p.ds) > tol.at);
-        if step_inc < tol.inc && bond < tol.bond && !stale_f {
+        if lam * inc < tol.inc && bond < tol.bond && !stale_f {
             return Ok(());
         }
-        // Newton: the exact B and the matrix at every iterate until the increment is below tol.chord, then the
-        // matrix held (a chord step: its contraction ~ the distance to its iterate, far below the force's ~2 %)
-        // and B renewed only with the force (which needs B at its own iterate)
-        let newton = step_inc > tol.chord || tol.reference;
-        if (newton || stale_f) && !with_b {
+        if (newton || stale_f) && !merge {
             nd.take_b(p, ws, nw, q, h);
         }
         if newton {
