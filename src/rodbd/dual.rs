@@ -199,3 +199,29 @@ pub(super) fn half_angle<const N: usize>(nv: D<N>, w: D<N>, half: Option<f64>) -
         None => nv.atan2(w),
     }
 }
+
+/// `rodbd::log_beta` on a dual unit quaternion r: the rotation vector theta and the coefficient b of the inverse
+/// SO(3) Jacobian, with `log_beta_of`'s branches (the sign of r fixed to w >= 0, the small-angle forms), one
+/// division each for 1/|v| and 1/t (the dual quotients' reciprocals shared); `half`: the value of
+/// atan2(|v|, w) where the caller has it (a `fast_trig` batch), its derivatives here.
+#[inline(always)]
+pub(super) fn dlog_beta<const N: usize>(r: &DQ<N>, half: Option<f64>) -> (DV<N>, D<N>) {
+    let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
+    let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
+    let w = r[0] * s;
+    let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let (fac, t, inv_t) = if nv.v > 1e-15 {
+        let t = half_angle(nv, w, half) * 2.0;
+        let inv_nv = D::c(1.0) / nv;
+        let inv_t = D::c(1.0) / t;
+        (t * inv_nv, t, Some((inv_t, inv_nv)))
+    } else {
+        (D::c(2.0) / w, nv * 2.0 / w, None)
+    };
+    let b = match inv_t {
+        _ if t.v < 1e-4 => t * t / 720.0 + 1.0 / 12.0,
+        Some((it, inv)) => it * it - w * it * inv * 0.5,
+        None => D::c(1.0) / (t * t) - w / (t * nv * 2.0),
+    };
+    (v.map(|x| fac * x), b)
+}

@@ -14,7 +14,7 @@
 //! with derivatives replaces `take_b`'s 15 coloured finite differences (the same function differentiated
 //! exactly instead of to ~1e-7; section 11 of docs/design/rod_bd_midpoint_rows.md for the costs).
 
-use super::dual::{dcross, ddot, dframe, dqmul, half_angle, DQ, DV, D};
+use super::dual::{dcross, ddot, dframe, dlog_beta, dqmul, DQ, DV, D};
 use super::{d3, fast_trig, qconj, qmul, Quat, RodParams, V3};
 
 /// A 3 x 3 block (rows: force components, columns: increment components).
@@ -181,21 +181,7 @@ fn rel(qa: &DQ<3>, qb: &DQ<3>) -> DQ<6> {
 /// the first two (bending) components of (before, after), the only ones the node forces use.
 #[inline(always)]
 fn joint<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &V3, wb: D<N>, half: Option<f64>) -> ([D<N>; 2], [D<N>; 2]) {
-    let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
-    let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
-    let w = r[0] * s;
-    let nv = ddot(&v, &v).sqrt();
-    // `log_beta_of`'s branches
-    let (fac, t) = if nv.v > 1e-15 {
-        // `half`: the value of atan2(|v|, w) from `fast_trig` (the caller's batch), its derivatives here
-        let a = half_angle(nv, w, half);
-        let t = a * 2.0;
-        (t / nv, t)
-    } else {
-        (D::c(2.0) / w, nv * 2.0 / w)
-    };
-    let b = if t.v < 1e-4 { t * t / 720.0 + 1.0 / 12.0 } else { D::c(1.0) / (t * t) - w / (t * nv * 2.0) };
-    let th: DV<N> = v.map(|x| fac * x);
+    let (th, b) = dlog_beta(r, half);
     let m: DV<N> = std::array::from_fn(|a| {
         let d = th[a] / h - kappa0[a];
         if a < 2 { wb * d * p.k[a] } else { d * p.k[a] }

@@ -10,7 +10,7 @@
 //! midpoint angle is dphi / 2, hence the factor 1/2. Replaces three coloured forward differences (4 torque
 //! evaluations) by ~1 evaluation's work, and its rounding error (~1e-7 relative) by ~1e-16.
 
-use super::dual::{dcross, half_angle, D, DQ, DV};
+use super::dual::{dcross, dlog_beta, D, DQ, DV};
 use super::{cross, fast_trig, joint, log_beta_of, qconj, qmul, rel, spin, Quat, RodParams, V3};
 
 /// Scratch of `spin_torques` (N each).
@@ -61,31 +61,11 @@ pub(super) fn spin_torques(p: &RodParams, qm: &[Quat], sc: &mut TorqueScratch, o
     }
 }
 
-/// The twist components (before, after) of `joint_of` on a dual relative rotation r = q_a^* q_b (the same
-/// branches as `rel` + `log_beta_of`: the sign of r fixed to w >= 0, the small-angle forms).
+/// The twist components (before, after) of `joint_of` on a dual relative rotation r = q_a^* q_b (`dlog_beta`:
+/// the branches of `rel` + `log_beta_of`).
 #[inline(always)]
 fn joint_twist<const N: usize>(p: &RodParams, r: &DQ<N>, h: f64, kappa0: &[f64; 3], half: Option<f64>) -> (D<N>, D<N>) {
-    let s = if r[0].v < 0.0 { -1.0 } else { 1.0 };
-    let v: DV<N> = [r[1] * s, r[2] * s, r[3] * s];
-    let w = r[0] * s;
-    let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    // one division each for 1/|v| and 1/t (the dual quotients' reciprocals shared)
-    let (fac, t, inv_t) = if nv.v > 1e-15 {
-        // the half angle atan2(|v|, w) (`half`: its value from `fast_trig`, batched by the caller)
-        let a = half_angle(nv, w, half);
-        let t = a * 2.0;
-        let inv_nv = D::c(1.0) / nv;
-        let inv_t = D::c(1.0) / t;
-        (t * inv_nv, t, Some((inv_t, inv_nv)))
-    } else {
-        (D::c(2.0) / w, nv * 2.0 / w, None)
-    };
-    let b = match inv_t {
-        _ if t.v < 1e-4 => t * t / 720.0 + 1.0 / 12.0,
-        Some((it, inv)) => it * it - w * it * inv * 0.5,
-        None => D::c(1.0) / (t * t) - w / (t * nv * 2.0),
-    };
-    let th: DV<N> = v.map(|x| fac * x);
+    let (th, b) = dlog_beta(r, half);
     let inv_h = 1.0 / h;
     let m: DV<N> = std::array::from_fn(|a| (th[a] * inv_h - kappa0[a]) * p.k[a]);
     let tm = dcross(&th, &m);
